@@ -1,0 +1,29 @@
+# One local command = CI: `.ci/run` calls `make test`.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: install demo test bench lint clean
+
+$(STAMP): pyproject.toml
+	@command -v $(PY) >/dev/null || { echo "need $(PY) on PATH (or make PY=python3)"; exit 2; }
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)  ## .venv with gcss installed (.venv/bin/gcss)
+
+demo: $(STAMP)  ## run the bolt-pulling example; outputs in out/bolt-pulling
+	$(BIN)/gcss optimize tasks/bolt_pulling.yaml -o out/bolt-pulling
+	@echo "outputs: out/bolt-pulling (open the recording with: $(BIN)/rerun out/bolt-pulling/recording.rrd)"
+
+test: $(STAMP)  ## run the test suite
+	$(BIN)/python -m pytest tests
+
+bench: $(STAMP)  ## benchmark the solvers (prints a table; see README)
+	$(BIN)/python bench/bench.py
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

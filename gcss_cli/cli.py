@@ -1,0 +1,197 @@
+"""The command line: translates arguments to pipeline calls and results to exit codes.
+
+Exit codes: 0 all checks pass, 1 a check fails (outputs are still written),
+2 bad input (one message naming file, field and reason; nothing written).
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .errors import GcssError
+
+app = typer.Typer(
+    name="gcss",
+    help="Geometric Cartesian stiffness shaping (Knežević et al. 2024): find joint configurations along an "
+         "end-effector path so the major axis of the Cartesian stiffness ellipse points along (or across) "
+         "the motion.\n\nExit codes: 0 checks pass, 1 a check fails, 2 bad input.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    from rich.markup import escape
+
+    from .summary import console
+
+    console(stderr=True).print(f"[bold red]error[/]: {escape(message)}")
+    raise typer.Exit(code)
+
+
+def handles_errors(fn):
+    """Turn gcss errors into one message and exit 2; Ctrl-C into exit 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except GcssError as e:
+            _fail(str(e), e.exit_code)
+        except KeyboardInterrupt:
+            _fail("interrupted; earlier outputs were left as they were", 130)
+
+    return wrapper
+
+
+@app.command()
+@handles_errors
+def optimize(
+    task: Annotated[Path, typer.Argument(help="task YAML file")],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
+    no_overwrite: Annotated[bool, typer.Option("--no-overwrite", help="refuse to run when the output folder exists")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,
+    no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
+    quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only the verdict line")] = False,
+):
+    """Run every stage (resolve, baseline IK, initial stiffness, optimise, verify) and write the outputs.
+
+    Writes task.yaml, joints.csv, stiffness.csv, result.npz, report.json, recording.rrd and plots/ into the
+    output folder, which is replaced whole only when complete.
+    """
+    import time
+
+    from . import outputs
+    from .pipeline import run
+    from .summary import checks_table, comparison_table, console, shortfall, timings_line
+
+    out = console()
+    t_start = time.perf_counter()
+    progress_cb, finish = _progress(quiet)
+    try:
+        r = run(task, progress=progress_cb)
+    finally:
+        finish()
+    name = r.resolved.task.name or task.stem
+    folder = output or (Path(r.resolved.task.output) if r.resolved.task.output else Path("out") / name)
+    if r.resolved.task.output and output is None and not folder.is_absolute():
+        folder = Path(r.resolved.task.output)  # relative to the working directory, like -o
+    t0 = time.perf_counter()
+    with outputs.staged_folder(folder, overwrite=not no_overwrite) as tmp:
+        task_dict = outputs.write_core(r, tmp)
+        arrays = outputs.result_arrays(r)
+        if not no_recording:
+            from .recording import write_recording
+
+            write_recording(arrays, tmp / "recording.rrd")
+        if not no_plots:
+            from .plots import write_plots
+
+            write_plots(arrays, tmp / "plots")
+        r.timings_s["write"] = time.perf_counter() - t0
+        r.timings_s["total"] = time.perf_counter() - t_start
+        outputs.write_json(tmp / "report.json", outputs.report_dict(r, task_dict))
+    ev = r.verification.evaluation
+    if not quiet:
+        out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "
+                                   f"{r.resolved.task.stiffness.space}, α={r.resolved.alpha:g}, {r.resolved.path.n} waypoints",
+                                   r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj))
+        out.print(checks_table(r.verification.checks))
+        out.print(timings_line(r.timings_s))
+    miss = shortfall(ev, r.resolved.task.verify.max_axis_error_deg, r.resolved.mode)
+    if r.passed:
+        out.print(f"[green]PASS[/]: outputs in {folder}")
+        raise typer.Exit(0)
+    failed = ", ".join(c.name for c in r.verification.checks if not c.passed)
+    out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
+    if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
+        out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
+                  "initial-stiffness stage (Eq. 13) choose one for this task")
+    out.print(f"outputs in {folder}")
+    raise typer.Exit(1)
+
+
+def _progress(quiet: bool):
+    """A progress bar on stderr for long runs in a terminal; silent otherwise."""
+    if quiet or not sys.stderr.isatty():
+        return None, lambda: None
+    from rich.progress import Progress
+
+    bar = Progress(transient=True, console=__import__("rich.console").console.Console(stderr=True))
+    state = {}
+
+    def cb(stage: str, i: int, n: int):
+        if n < 200:
+            return
+        if "task" not in state:
+            bar.start()
+            state["task"] = bar.add_task(stage, total=n)
+        bar.update(state["task"], completed=i)
+
+    return cb, bar.stop
+
+
+@app.command()
+@handles_errors
+def verify(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    task: Annotated[Optional[Path], typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
+):
+    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json.
+
+    Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable.
+    """
+    import json
+
+    from . import outputs
+    from .pipeline import verify_folder
+    from .summary import checks_table, comparison_table, console
+
+    fv = verify_folder(folder, task)
+    out = console()
+    ev = fv.verification.evaluation
+    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None, ev, fv.q, fv.kj))
+    out.print(checks_table(fv.verification.checks))
+    rep_path = folder / "report.json"
+    rep = {}
+    if rep_path.exists():
+        try:
+            rep = json.loads(rep_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            rep = {}
+    rep["checks"] = [c.as_dict() for c in fv.verification.checks]
+    rep["passed"] = fv.verification.passed
+    rep.setdefault("metrics", {})["verified"] = outputs.metrics(ev, fv.q)
+    rep.setdefault("timings_s", {})["verify"] = fv.time_s
+    outputs.write_json(rep_path, rep)
+    if fv.verification.passed:
+        out.print("[green]PASS[/]")
+        raise typer.Exit(0)
+    out.print("[red]FAIL[/]: " + ", ".join(c.name for c in fv.verification.checks if not c.passed))
+    raise typer.Exit(1)
+
+
+@app.command()
+@handles_errors
+def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
+    """Check the task file against the schema and the robot (joints, frame, path); run nothing."""
+    from .pipeline import load_and_resolve
+    from .summary import console
+
+    t, _, res = load_and_resolve(task)
+    console().print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
+                    f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+
+
+def main() -> None:
+    app(prog_name="gcss")
+
+
+if __name__ == "__main__":
+    main()

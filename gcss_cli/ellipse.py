@@ -1,0 +1,160 @@
+"""The stiffness ellipse/ellipsoid and the GCSS objective (paper Eq. 2–11, SPEC §1).
+
+Pure numpy, no robot: inputs are the task-space Jacobian `J_S` (m×n, m = 2 or 3),
+the joint stiffness `kj` (n,) [N·m/rad] and the desired major axis `d` (m,).
+Everything is computed on the compliance `C = J_S Kj⁻¹ J_Sᵀ` [m/N], so nothing is
+inverted near a singularity: the stiffness eigenvalues are `λ = 1/σ(C)` [N/m] and the
+major stiffness axis is the eigenvector of the smallest compliance σ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Below this compliance eigen-gap (relative) the major axis is undefined: the
+# eigenvector derivative 1/(σ0 − σi) is clipped there instead of blowing up.
+_GAP_FLOOR = 1e-9
+# A compliance eigenvalue below this fraction of the largest marks a singular direction
+# (stiffness → ∞): the waypoint is flagged and its numbers clipped, never inf/NaN.
+SINGULAR_RATIO = 1e-12
+
+AXES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2), "xyz": (0, 1, 2)}
+
+
+def selection(space: str) -> np.ndarray:
+    """Rows of the 3×3 identity that pick the stiffness space S (m×3)."""
+    return np.eye(3)[list(AXES[space])]
+
+
+def compliance(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """Cartesian compliance C = J_S Kj⁻¹ J_Sᵀ [m/N] (inverse of Eq. 2)."""
+    return (js / kj) @ js.T
+
+
+@dataclass
+class Ellipse:
+    """Eigen-decomposition of the Cartesian stiffness (Eq. 3–6), in S coordinates."""
+
+    sigma: np.ndarray  # compliance eigenvalues ascending [m/N]
+    vectors: np.ndarray  # columns: eigenvectors; column 0 is the major stiffness axis
+    singular: bool  # some direction has (numerically) zero compliance
+
+    @property
+    def major(self) -> np.ndarray:
+        return self.vectors[:, 0]
+
+    @property
+    def lambda_max(self) -> float:
+        """Largest stiffness eigenvalue [N/m] (Eq. 5)."""
+        return 1.0 / self.sigma[0]
+
+    @property
+    def lambda_min(self) -> float:
+        """Smallest stiffness eigenvalue [N/m] (Eq. 6)."""
+        return 1.0 / self.sigma[-1]
+
+    @property
+    def ratio(self) -> float:
+        """λmax/λmin = σmax/σmin."""
+        return self.sigma[-1] / self.sigma[0]
+
+
+def decompose(c: np.ndarray) -> Ellipse:
+    """Symmetric eigen-decomposition of the compliance, guarded against singularity."""
+    c = 0.5 * (c + c.T)
+    sigma, vectors = np.linalg.eigh(c)
+    top = max(float(sigma[-1]), 1e-300)
+    floor = top * SINGULAR_RATIO
+    singular = bool(sigma[0] <= floor)
+    sigma = np.maximum(sigma, floor)
+    return Ellipse(sigma=sigma, vectors=vectors, singular=singular)
+
+
+def axis_angle(major: np.ndarray, desired: np.ndarray) -> float:
+    """θ = arcsin(|U_max × U_d|) [rad] in [0, π/2] (Eq. 8); eigenvector sign is irrelevant."""
+    u = major / np.linalg.norm(major)
+    d = desired / np.linalg.norm(desired)
+    c = min(1.0, abs(float(u @ d)))
+    s = np.sqrt(max(0.0, 1.0 - c * c))  # |u × d| for unit vectors, in any dimension
+    return float(np.arcsin(min(1.0, s)))
+
+
+def beta(ratio: float, alpha: float) -> float:
+    """β = min(λmax/λmin, α) (Eq. 11)."""
+    return min(ratio, alpha)
+
+
+def objective(theta: float, b: float, mode: str) -> float:
+    """f = θ/β (along, Eq. 9) or (π/2 − θ)/β (perpendicular, Eq. 10)."""
+    return (theta if mode == "along" else np.pi / 2 - theta) / b
+
+
+def axis_error(theta: float, mode: str) -> float:
+    """The figure every report shows [rad]: θ (along) or π/2 − θ (perpendicular)."""
+    return theta if mode == "along" else np.pi / 2 - theta
+
+
+def surrogate_and_gradient(
+    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
+) -> tuple[float, np.ndarray | None]:
+    """Smooth surrogate g of the objective and its gradient.
+
+    g = sin²θ/β (along) or cos²θ/β (perpendicular); sin²θ = 1 − (u·d)² is smooth
+    where θ is not, and has the same minimisers. `djs` (m×n×p) holds ∂J_S/∂x_k for
+    the p variables x; None skips the gradient. Eigenvector derivative:
+    ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi).
+    """
+    c = compliance(js, kj)
+    e = decompose(c)
+    u = e.major
+    ud = float(u @ d)
+    fit = 1.0 - ud * ud if mode == "along" else ud * ud
+    r = e.ratio
+    b = min(r, alpha)
+    g = fit / b
+    if djs is None:
+        return g, None
+    # ∂C/∂x_k = ∂J K⁻¹ Jᵀ + J K⁻¹ ∂Jᵀ, for all k at once: (m, m, p)
+    jk = js / kj  # m×n
+    t = np.einsum("anp,bn->abp", djs, jk)
+    dc = t + t.transpose(1, 0, 2)
+    return g, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)
+
+
+def _surrogate_grad_from_dc(e: Ellipse, d, dc, ud, fit, r, b, alpha, mode) -> np.ndarray:
+    v = e.vectors
+    s = e.sigma
+    u = v[:, 0]
+    dcu = np.einsum("abp,b->ap", dc, u)  # ∂C u, (m, p)
+    proj = v.T @ dcu  # v_iᵀ ∂C u, (m, p)
+    gap = s[0] - s[1:]
+    gap = np.where(np.abs(gap) < _GAP_FLOOR * s[-1], -_GAP_FLOOR * s[-1], gap)
+    coef = (v[:, 1:].T @ d) / gap  # (m-1,)
+    d_ud = coef @ proj[1:]  # ∂(u·d), (p,)
+    dfit = (-2.0 if mode == "along" else 2.0) * ud * d_ud
+    grad = dfit / b
+    if r < alpha:
+        ds0 = proj[0]  # u0ᵀ ∂C u0
+        vl = v[:, -1]
+        dsl = np.einsum("a,abp,b->p", vl, dc, vl)
+        dr = (dsl * s[0] - s[-1] * ds0) / (s[0] * s[0])
+        grad = grad - fit / (b * b) * dr
+    return grad
+
+
+def kj_gradient(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float) -> tuple[float, np.ndarray]:
+    """Surrogate and its gradient with respect to log(kj) (for Eq. 13).
+
+    ∂C/∂log k_i = −J_i J_iᵀ / k_i (column i of J_S).
+    """
+    c = compliance(js, kj)
+    e = decompose(c)
+    u = e.major
+    ud = float(u @ d)
+    fit = 1.0 - ud * ud if mode == "along" else ud * ud
+    r = e.ratio
+    b = min(r, alpha)
+    dc = -np.einsum("ap,bp->abp", js, js) / kj
+    return fit / b, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)

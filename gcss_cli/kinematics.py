@@ -1,0 +1,89 @@
+"""Forward kinematics, Jacobians and their derivatives on a Pinocchio model.
+
+All in world-aligned axes (`pin.LOCAL_WORLD_ALIGNED` for the linear part). The
+derivative of the linear Jacobian comes from the spatial (WORLD) Jacobian through
+Lie brackets — for joints j before k in the chain, ∂S_k/∂q_j = ad(S_j) S_k — so no
+finite differences are needed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .robots import Arm
+
+POSE_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
+
+
+@dataclass
+class Kin:
+    """Kinematics at one configuration."""
+
+    position: np.ndarray  # (3,) [m] world
+    rotation: np.ndarray  # (3,3) world_R_ee
+    jv: np.ndarray  # (3,n) linear Jacobian, world-aligned [m/rad]
+    jw: np.ndarray  # (3,n) angular Jacobian, world [1]
+    spatial: np.ndarray | None = None  # (6,n) WORLD Jacobian (for the Hessian)
+
+
+def kinematics(arm: Arm, q: np.ndarray) -> Kin:
+    """FK and Jacobians of the end-effector frame at joint angles q (n,)."""
+    model, data = arm.model, arm.data
+    qp = arm.to_pin(q)
+    pin.computeJointJacobians(model, data, qp)  # also runs forward kinematics
+    pin.updateFramePlacement(model, data, arm.frame_id)
+    js = pin.getFrameJacobian(model, data, arm.frame_id, pin.WORLD)
+    oMf = data.oMf[arm.frame_id]
+    p = np.array(oMf.translation)
+    jw = js[3:]
+    jv = js[:3] + np.cross(jw.T, p).T  # velocity of the frame origin: v_o + ω × p
+    return Kin(position=p, rotation=np.array(oMf.rotation), jv=jv, jw=jw.copy(), spatial=js)
+
+
+def linear_jacobian_derivative(kin: Kin) -> np.ndarray:
+    """∂J_v/∂q as (3, n, n): [:, k, j] = ∂(column k)/∂q_j, world-aligned."""
+    js = kin.spatial
+    v, w = js[:3], js[3:]
+    n = v.shape[1]
+    p = kin.position
+    # ad(S_j) S_k = (ω_j × v_k + v_j × ω_k, ω_j × ω_k), only for j < k (j an ancestor).
+    wj = w.T[None, :, :]  # (1, n_j, 3)
+    vj = v.T[None, :, :]
+    wk = w.T[:, None, :]  # (n_k, 1, 3)
+    vk = v.T[:, None, :]
+    dv = np.cross(wj, vk) + np.cross(vj, wk)  # (k, j, 3)
+    dw = np.cross(wj, wk)
+    mask = np.tril(np.ones((n, n), dtype=bool), k=-1)[:, :, None]  # j < k
+    dv = np.where(mask, dv, 0.0)
+    dw = np.where(mask, dw, 0.0)
+    # column k of J_v is v_k + ω_k × p, and ∂p/∂q_j = J_v[:, j]
+    jv = kin.jv
+    h = dv + np.cross(dw, p) + np.cross(w.T[:, None, :], jv.T[None, :, :])
+    return h.transpose(2, 0, 1)
+
+
+def pose_residual(kin: Kin, target_p: np.ndarray, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Eq. 12 residual on the held components: position p − p_d [m] (world) and
+    log3(R_dᵀ R) [rad] about the target frame's own axes."""
+    r = np.empty(6)
+    r[:3] = kin.position - target_p
+    r[3:] = pin.log3(target_R.T @ kin.rotation)
+    return r[idx]
+
+
+def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """∂(pose residual)/∂q, rows for the held components (len(idx)×n)."""
+    jac = np.empty((6, kin.jv.shape[1]))
+    jac[:3] = kin.jv
+    rel = target_R.T @ kin.rotation
+    # d log3(R_dᵀR) = Jlog3 · ω_local, ω_local = Rᵀ ω_world
+    jac[3:] = pin.Jlog3(rel) @ (kin.rotation.T @ kin.jw)
+    return jac[idx]
+
+
+def pose_errors(kin: Kin, target_p: np.ndarray, target_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Full (6) position [m] and rotation [rad] error vectors, for reports."""
+    return kin.position - target_p, np.asarray(pin.log3(target_R.T @ kin.rotation))

@@ -1,0 +1,238 @@
+"""Writers and readers of the output folder (SPEC §5), apart from the math.
+
+A run is written into a temporary sibling folder and renamed into place only when
+complete, so an earlier output folder is never half-overwritten.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import __version__
+from .errors import OutputError
+from .evaluate import joint_steps
+
+STIFFNESS_HEADER = ["t", "axis_error_deg", "theta_deg", "beta", "lambda_max", "lambda_min", "major_x", "major_y",
+                    "major_z", "desired_x", "desired_y", "desired_z"]
+
+
+def dependency_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for name in ("numpy", "scipy", "pin", "example-robot-data", "pydantic", "typer", "rerun-sdk", "matplotlib",
+                 "mujoco"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def task_as_run(run) -> dict:
+    """The task with every default filled in; re-running it reproduces the result
+    (Kj chosen by the initial-stiffness stage is written as `stiffness.joint`)."""
+    res = run.resolved
+    t = res.task.model_dump(mode="json", exclude_none=True)
+    arm = res.arm
+    t["name"] = res.task.name or res.task_file.stem
+    robot = t["robot"]
+    if "urdf" in robot:
+        robot["urdf"] = str((res.task_file.parent / robot["urdf"]).resolve())
+    robot["end_effector"] = arm.frame_name
+    robot.setdefault("locked_joints", [])
+    robot["q0"] = [float(v) for v in arm.q0]
+    traj = t["trajectory"]
+    if traj["type"] == "csv":
+        traj["file"] = str((res.task_file.parent / traj["file"]).resolve())
+    else:
+        if traj["type"] == "line":
+            traj.setdefault("start", [float(v) for v in res.path.position[0]])
+        traj.setdefault("orientation", {"quat_xyzw": [float(v) for v in res.path.quat_xyzw[0]]})
+    t["stiffness"]["joint"] = [float(v) for v in run.kj]
+    t.pop("output", None)
+    return t
+
+
+def task_hash(task_dict: dict) -> str:
+    return hashlib.sha256(json.dumps(task_dict, sort_keys=True).encode()).hexdigest()
+
+
+def _csv_text(header: list[str], rows: np.ndarray) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([repr(float(v)) for v in r])  # repr: shortest exact round-trip
+    return buf.getvalue()
+
+
+def result_arrays(run) -> dict[str, np.ndarray]:
+    """Contents of result.npz (SPEC §5, plus what the plots and simulation need)."""
+    res, ev, bev = run.resolved, run.verification.evaluation, run.baseline_eval
+    return {
+        "t": res.path.t, "q": run.optimized.q, "joint_names": np.array(res.arm.joint_names), "kj": run.kj,
+        "position": res.path.position, "quat_xyzw": res.path.quat_xyzw, "tangent": res.path.tangent,
+        "desired_axis": res.desired_world, "major_axis": ev.major_axis, "theta_deg": ev.theta_deg,
+        "axis_error_deg": ev.axis_error_deg, "beta": ev.beta, "lambda_max": ev.lambda_max,
+        "lambda_min": ev.lambda_min, "ellipse_axes": ev.axes, "ellipse_stiffness": ev.stiffness,
+        "ee_position": ev.ee_position, "position_error": ev.position_error, "rotation_error": ev.rotation_error,
+        "baseline_q": run.baseline.q, "baseline_axis_error_deg": bev.axis_error_deg,
+        "baseline_theta_deg": bev.theta_deg, "baseline_beta": bev.beta, "baseline_major_axis": bev.major_axis,
+        "baseline_ellipse_axes": bev.axes, "baseline_ellipse_stiffness": bev.stiffness,
+        "baseline_lambda_max": bev.lambda_max, "baseline_lambda_min": bev.lambda_min,
+        "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
+        "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
+        "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.task.stiffness.space),
+        "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.task.verify.max_axis_error_deg),
+        "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
+        "urdf": np.array(str(res.arm.urdf_path)),
+    }
+
+
+def metrics(ev, q: np.ndarray) -> dict:
+    m = ev.summary()
+    m["largest_joint_step_rad"] = float(joint_steps(q).max()) if len(q) > 1 else 0.0
+    return m
+
+
+def report_dict(run, task_dict: dict) -> dict:
+    opt = run.optimized
+    rep = {
+        "gcss_version": __version__,
+        "dependencies": dependency_versions(),
+        "task_sha256": task_hash(task_dict),
+        "task": task_dict.get("name"),
+        "passed": run.passed,
+        "timings_s": {k: float(v) for k, v in run.timings_s.items()},
+        "solver": {
+            "method": run.resolved.task.solver.method,
+            "strategy": run.resolved.task.solver.strategy,
+            "waypoints": len(opt.waypoints),
+            "iterations_total": int(opt.iterations.sum()),
+            "iterations_mean": float(opt.iterations.mean()),
+            "iterations_per_waypoint": opt.iterations.tolist(),
+            "failures": len(opt.failures),
+            "failed_waypoints": [{"waypoint": i, "message": opt.waypoints[i].message,
+                                  "constraint_violation": opt.waypoints[i].constraint_violation}
+                                 for i in opt.failures[:50]],
+        },
+        "kj": [float(v) for v in run.kj],
+        "metrics": {"baseline": metrics(run.baseline_eval, run.baseline.q),
+                    "optimized": metrics(run.verification.evaluation, opt.q)},
+        "checks": [c.as_dict() for c in run.verification.checks],
+    }
+    if run.initial is not None:
+        ini = run.initial
+        rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),
+                                    "objective_eq13": ini.objective, "starts": ini.starts, "time_s": ini.time_s}
+    return rep
+
+
+@contextmanager
+def staged_folder(target: Path, overwrite: bool = True):
+    """Yield a temporary sibling folder; on success it replaces `target` whole."""
+    target = Path(target)
+    if target.exists() and not overwrite:
+        raise OutputError(f"output folder exists and --no-overwrite was given: {target}", field="output")
+    if target.exists() and not target.is_dir():
+        raise OutputError(f"output path exists and is not a folder: {target}", field="output")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    except OSError as e:
+        raise OutputError(f"cannot create the output folder {target}: {e}", field="output") from e
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if target.exists():
+        old = target.parent / f".{target.name}.old-{os.getpid()}"
+        shutil.rmtree(old, ignore_errors=True)
+        os.rename(target, old)
+    os.rename(tmp, target)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def write_core(run, folder: Path) -> dict:
+    """task.yaml, joints.csv, stiffness.csv, result.npz (report.json comes last)."""
+    res, ev = run.resolved, run.verification.evaluation
+    task_dict = task_as_run(run)
+    (folder / "task.yaml").write_text(
+        "# The task as run by gcss, defaults filled in. `gcss optimize` on this file reproduces the result.\n"
+        + yaml.safe_dump(task_dict, sort_keys=False), encoding="utf-8")
+    t = res.path.t[:, None]
+    (folder / "joints.csv").write_text(_csv_text(["t", *res.arm.joint_names], np.hstack([t, run.optimized.q])),
+                                       encoding="utf-8")
+    rows = np.hstack([t, ev.axis_error_deg[:, None], ev.theta_deg[:, None], ev.beta[:, None],
+                      ev.lambda_max[:, None], ev.lambda_min[:, None], ev.major_axis, res.desired_world])
+    (folder / "stiffness.csv").write_text(_csv_text(STIFFNESS_HEADER, rows), encoding="utf-8")
+    np.savez(folder / "result.npz", **result_arrays(run))
+    return task_dict
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write JSON atomically (temp file + rename in the same folder)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
+    """joints.csv → (t (N,), q (N,n)); `OutputError` naming the row/column on any defect."""
+    if not path.exists():
+        raise OutputError("file not found", file=path)
+    try:
+        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError) as e:
+        raise OutputError(f"cannot read: {e}", file=path) from e
+    if not rows:
+        raise OutputError("empty file; expected a header t,<joint names>", file=path)
+    header = [h.strip() for h in rows[0]]
+    expected = ["t", *joint_names]
+    if header != expected:
+        raise OutputError(f"header is {','.join(header)}; expected {','.join(expected)}", file=path, field="header")
+    data = []
+    for r, row in enumerate(rows[1:], start=2):
+        if len(row) != len(expected):
+            raise OutputError(f"row {r} has {len(row)} columns, expected {len(expected)} (truncated?)", file=path)
+        try:
+            vals = [float(c) for c in row]
+        except ValueError:
+            raise OutputError(f"row {r}: not a number", file=path) from None
+        bad = [expected[k] for k, v in enumerate(vals) if not np.isfinite(v)]
+        if bad:
+            raise OutputError(f"row {r}, column '{bad[0]}': not finite", file=path)
+        data.append(vals)
+    if len(data) != n_waypoints:
+        raise OutputError(f"has {len(data)} rows; the task has {n_waypoints} waypoints (truncated?)", file=path)
+    a = np.array(data)
+    return a[:, 0], a[:, 1:]
+
+
+def read_stiffness_csv(path: Path) -> np.ndarray | None:
+    """stiffness.csv as an array, or None when absent; `OutputError` when malformed."""
+    if not path.exists():
+        return None
+    try:
+        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+        header = [h.strip() for h in rows[0]]
+        if header != STIFFNESS_HEADER:
+            raise OutputError(f"header is {','.join(header)}; expected {','.join(STIFFNESS_HEADER)}", file=path)
+        return np.array([[float(c) for c in row] for row in rows[1:]])
+    except (OSError, UnicodeDecodeError, ValueError, IndexError) as e:
+        raise OutputError(f"malformed: {e}", file=path) from e

@@ -1,0 +1,159 @@
+"""Sample the task's end-effector path into N waypoints (SPEC §2, stage 1)."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .errors import PathError
+from .task import CirclePath, CsvPath, LinePath, Orientation, PolylinePath
+
+# Consecutive waypoints closer than this [m] have no tangent.
+MIN_STEP_M = 1e-9
+
+
+@dataclass
+class SampledPath:
+    """Waypoints of the path: targets, tangents and times."""
+
+    t: np.ndarray  # (N,) [s] when timed, else path parameter in [0, 1]
+    position: np.ndarray  # (N,3) [m] world
+    rotation: np.ndarray  # (N,3,3) world_R_target
+    tangent: np.ndarray  # (N,3) unit tangent, world
+    timed: bool
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def quat_xyzw(self) -> np.ndarray:
+        return Rotation.from_matrix(self.rotation).as_quat()
+
+
+def orientation_matrix(o: Orientation) -> np.ndarray:
+    if o.rpy_deg is not None:
+        return Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
+    return Rotation.from_quat(o.quat_xyzw).as_matrix()
+
+
+def tangents(position: np.ndarray) -> np.ndarray:
+    """Unit tangents: central differences inside, one-sided at the ends (SPEC §1)."""
+    if len(position) < 2:
+        raise PathError("a path needs at least 2 waypoints", field="trajectory")
+    step = np.linalg.norm(np.diff(position, axis=0), axis=1)
+    bad = np.flatnonzero(step < MIN_STEP_M)
+    if bad.size:
+        shown = ", ".join(f"{i}→{i + 1}" for i in bad[:8]) + (" …" if bad.size > 8 else "")
+        raise PathError(
+            f"waypoints repeat (no tangent) at {shown}: consecutive points must differ by ≥ {MIN_STEP_M} m",
+            field="trajectory",
+        )
+    d = np.empty_like(position)
+    d[1:-1] = position[2:] - position[:-2]
+    d[0] = position[1] - position[0]
+    d[-1] = position[-1] - position[-2]
+    norm = np.linalg.norm(d, axis=1)
+    # a path that turns back on itself: central difference vanishes → use the forward step
+    back = norm < MIN_STEP_M
+    d[back] = (np.roll(position, -1, axis=0) - position)[back]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nrm = normal / np.linalg.norm(normal)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(nrm[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - (ref @ nrm) * nrm
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(nrm, e1)
+
+
+def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    field = "trajectory.file"
+    if not path.exists():
+        raise PathError(f"CSV file not found: {path}", field=field)
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError) as e:
+        raise PathError(f"cannot read {path}: {e}", field=field) from e
+    if not rows:
+        raise PathError(f"{path} is empty; expected a header t,x,y,z[,qx,qy,qz,qw]", field=field)
+    header = [h.strip() for h in rows[0]]
+    need = ["t", "x", "y", "z"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise PathError(f"{path}: header lacks column(s) {', '.join(missing)}; found {', '.join(header)}", field=field)
+    quat_cols = ["qx", "qy", "qz", "qw"]
+    has_q = all(c in header for c in quat_cols)
+    cols = need + (quat_cols if has_q else [])
+    index = [header.index(c) for c in cols]
+    data = []
+    for r, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        vals = []
+        for c, i in zip(cols, index):
+            cell = row[i].strip() if i < len(row) else ""
+            try:
+                v = float(cell)
+            except ValueError:
+                raise PathError(f"{path}: row {r}, column '{c}': not a number ({cell!r})", field=field) from None
+            if not np.isfinite(v):
+                raise PathError(f"{path}: row {r}, column '{c}': must be finite ({cell!r})", field=field)
+            vals.append(v)
+        data.append(vals)
+    if len(data) < 2:
+        raise PathError(f"{path}: needs at least 2 waypoint rows, found {len(data)}", field=field)
+    a = np.array(data)
+    t = a[:, 0]
+    if np.any(np.diff(t) <= 0):
+        r = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
+        raise PathError(f"{path}: row {r}, column 't': times must increase", field=field)
+    quat = a[:, 4:8] if has_q else None
+    if quat is not None and np.any(np.linalg.norm(quat, axis=1) < 1e-9):
+        r = int(np.flatnonzero(np.linalg.norm(quat, axis=1) < 1e-9)[0]) + 2
+        raise PathError(f"{path}: row {r}: zero quaternion", field=field)
+    return t, a[:, 1:4], quat
+
+
+def sample_path(spec, start_position: np.ndarray, start_rotation: np.ndarray, base_dir: Path) -> SampledPath:
+    """Waypoints of a trajectory spec. `start_*` (FK of q0) fill omitted start/orientation."""
+    rot = orientation_matrix(spec.orientation) if spec.orientation is not None else start_rotation
+    if isinstance(spec, CsvPath):
+        t, pos, quat = _read_csv((base_dir / spec.file) if not Path(spec.file).is_absolute() else Path(spec.file))
+        rots = Rotation.from_quat(quat).as_matrix() if quat is not None else np.repeat(rot[None], len(t), axis=0)
+        return SampledPath(t=t - t[0], position=pos, rotation=rots, tangent=tangents(pos), timed=True)
+    n = spec.samples
+    s = np.linspace(0.0, 1.0, n)
+    if isinstance(spec, LinePath):
+        p0 = np.array(spec.start, float) if spec.start is not None else start_position
+        p1 = np.array(spec.end, float) if spec.end is not None else p0 + np.array(spec.offset, float)
+        if np.linalg.norm(p1 - p0) < MIN_STEP_M * n:
+            raise PathError("line has zero length: start and end coincide", field="trajectory.end")
+        pos = p0 + s[:, None] * (p1 - p0)
+    elif isinstance(spec, PolylinePath):
+        pts = np.array(spec.points, float)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        zero = np.flatnonzero(seg < MIN_STEP_M)
+        if zero.size:
+            raise PathError(f"points {zero[0]} and {zero[0] + 1} coincide", field=f"trajectory.points[{zero[0] + 1}]")
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        arc = s * cum[-1]
+        pos = np.stack([np.interp(arc, cum, pts[:, k]) for k in range(3)], axis=1)
+    elif isinstance(spec, CirclePath):
+        e1, e2 = _circle_basis(np.array(spec.normal, float))
+        ang = np.deg2rad(spec.start_angle_deg + s * spec.sweep_deg)
+        if abs(spec.sweep_deg) >= 360.0:
+            # a full circle would repeat its first point at the end
+            ang = np.deg2rad(spec.start_angle_deg) + np.sign(spec.sweep_deg) * np.linspace(0, 2 * np.pi, n, endpoint=False)
+        pos = np.array(spec.center, float) + spec.radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+    else:  # pragma: no cover - the schema admits no other type
+        raise PathError(f"unknown trajectory type {type(spec).__name__}", field="trajectory.type")
+    t = s * spec.duration if spec.duration is not None else s
+    rots = np.repeat(rot[None], n, axis=0)
+    return SampledPath(t=t, position=pos, rotation=rots, tangent=tangents(pos), timed=spec.duration is not None)

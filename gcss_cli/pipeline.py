@@ -1,0 +1,132 @@
+"""The thin pipeline: resolve → baseline → initial stiffness → optimise → verify."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .baseline import Baseline, track
+from .errors import GcssError
+from .evaluate import Evaluation, evaluate
+from .initial_stiffness import InitialStiffness, choose_stiffness
+from .optimize import Optimized, optimize
+from .resolve import Resolved, resolve, with_file
+from .task import Task, load_task
+from .verify import Verification, verify
+
+
+@dataclass
+class Run:
+    """Every stage's typed result, and the seconds each took."""
+
+    resolved: Resolved
+    baseline: Baseline
+    baseline_eval: Evaluation
+    initial: InitialStiffness | None
+    kj: np.ndarray
+    optimized: Optimized
+    verification: Verification
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return self.verification.passed
+
+
+def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
+    task, raw = load_task(task_file)
+    try:
+        return task, raw, resolve(task, task_file)
+    except GcssError as e:
+        raise with_file(e, task_file) from None
+
+
+def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None) -> Run:
+    """Run every stage on a task file. Raises `GcssError` for bad input (exit 2)."""
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    t0 = time.perf_counter()
+    task, _, res = load_and_resolve(task_file)
+    timings["resolve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    base = track(res)
+    timings["baseline"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    initial = None
+    if res.kj is not None:
+        kj = res.kj
+    else:
+        initial = choose_stiffness(res, base.q)
+        kj = initial.kj
+    timings["initial_stiffness"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    step = (lambda i, n: progress("optimize", i, n)) if progress else None
+    opt = optimize(res, kj, base.q[0], progress=step)
+    timings["optimize"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    ver = verify(res, opt.q, kj)
+    base_eval = evaluate(res, base.q, kj)
+    timings["verify"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return Run(resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
+               verification=ver, timings_s=timings)
+
+
+@dataclass
+class FolderVerification:
+    """`gcss verify DIR`: the recomputation from joints.csv and the task."""
+
+    resolved: Resolved
+    q: np.ndarray
+    kj: np.ndarray
+    verification: Verification
+    time_s: float
+
+
+def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerification:
+    """Recompute from `folder/joints.csv` and the task (default `folder/task.yaml`).
+
+    Raises `OutputError`/`GcssError` when a file is missing or unreadable (exit 2).
+    """
+    from .errors import OutputError
+    from .outputs import read_joints_csv, read_stiffness_csv
+    from .verify import Check
+
+    t0 = time.perf_counter()
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError("output folder not found", file=folder)
+    task_file = task_file or folder / "task.yaml"
+    if not Path(task_file).exists():
+        raise OutputError("file not found (pass --task TASK.yaml)", file=task_file)
+    task, _, res = load_and_resolve(Path(task_file))
+    if res.kj is None:
+        raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
+                          field="stiffness.joint")
+    t, q = read_joints_csv(folder / "joints.csv", res.arm.joint_names, res.path.n)
+    ver = verify(res, q, res.kj)
+    if not np.allclose(t, res.path.t, rtol=0, atol=1e-9):
+        k = int(np.argmax(np.abs(t - res.path.t)))
+        ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
+                                f"joints.csv t at row {k + 2} differs from the task's waypoint time"))
+    recorded = read_stiffness_csv(folder / "stiffness.csv")
+    if recorded is not None:
+        ev = ver.evaluation
+        if recorded.shape != (res.path.n, 12):
+            ver.checks.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
+                                    "stiffness.csv has a different number of rows or columns"))
+        else:
+            diff = max(float(np.abs(recorded[:, 1] - ev.axis_error_deg).max()),
+                       float(np.abs(recorded[:, 3] - ev.beta).max()))
+            ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
+                                    "recorded axis error and β recomputed from joints.csv"))
+    return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0)

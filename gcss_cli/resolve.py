@@ -1,0 +1,109 @@
+"""Stage 1 — resolve: load the robot, sample the path, derive the desired axes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import ellipse
+from .errors import GcssError, PathError, Problem, RobotError
+from .kinematics import POSE_INDEX, kinematics
+from .path import SampledPath, sample_path
+from .robots import Arm, load_arm
+from .task import Task
+
+# A tangent whose projection onto S is shorter than this has no direction in S.
+MIN_PROJECTED_TANGENT = 1e-6
+
+
+@dataclass
+class Resolved:
+    """Everything the later stages need, checked against the robot."""
+
+    task: Task
+    task_file: Path
+    arm: Arm
+    path: SampledPath
+    sel: np.ndarray  # (m,3) rows of S
+    desired: np.ndarray  # (N,m) unit desired major axis, S coordinates
+    pose_idx: np.ndarray  # held pose components (indices into x,y,z,rx,ry,rz)
+    kj: np.ndarray | None  # (n,) fixed joint stiffness [N·m/rad], or None
+    kj_bounds: np.ndarray | None  # (n,2) [N·m/rad], or None
+
+    @property
+    def mode(self) -> str:
+        return self.task.stiffness.mode
+
+    @property
+    def alpha(self) -> float:
+        return self.task.stiffness.alpha
+
+    @property
+    def desired_world(self) -> np.ndarray:
+        return self.desired @ self.sel
+
+
+def resolve(task: Task, task_file: Path) -> Resolved:
+    """Load the arm and sample the path; raise `GcssError` naming the field on mismatch."""
+    base = task_file.parent
+    r = task.robot
+    urdf = None
+    if r.urdf is not None:
+        urdf = Path(r.urdf) if Path(r.urdf).is_absolute() else (base / r.urdf)
+    arm = load_arm(name=r.name, urdf=urdf, end_effector=r.end_effector, locked_joints=r.locked_joints, q0=r.q0)
+    n = arm.n
+    problems: list[Problem] = []
+    st = task.stiffness
+    kj = None
+    if st.joint is not None:
+        kj = np.asarray(st.joint, dtype=float)
+        if kj.shape != (n,):
+            problems.append(Problem(
+                f"has {kj.size} values; '{arm.name}' has {n} actuated joints ({', '.join(arm.joint_names)})",
+                field="stiffness.joint"))
+    bounds = None
+    if st.joint_bounds is not None:
+        try:
+            bounds = np.asarray(st.bound_pairs(n), dtype=float)
+        except ValueError as e:
+            problems.append(Problem(str(e), field="stiffness.joint_bounds"))
+        else:
+            if bounds.shape != (n, 2):
+                problems.append(Problem(
+                    f"has {len(bounds)} pairs; give one pair or {n} (one per joint of '{arm.name}')",
+                    field="stiffness.joint_bounds"))
+                bounds = None
+            elif kj is not None and kj.shape == (n,):
+                out = [k for k in range(n) if not bounds[k, 0] <= kj[k] <= bounds[k, 1]]
+                if out:
+                    problems.append(Problem(
+                        "outside joint_bounds for joint(s) " + ", ".join(arm.joint_names[k] for k in out),
+                        field="stiffness.joint"))
+    if problems:
+        raise RobotError([Problem(p.reason, p.field, str(task_file)) for p in problems])
+    k0 = kinematics(arm, arm.q0)
+    path = sample_path(task.trajectory, k0.position, k0.rotation, base)
+    sel = ellipse.selection(st.space)
+    proj = path.tangent @ sel.T
+    norm = np.linalg.norm(proj, axis=1)
+    flat = np.flatnonzero(norm < MIN_PROJECTED_TANGENT)
+    if flat.size:
+        raise PathError(
+            f"the path tangent has no component in stiffness space '{st.space}' at waypoint(s) "
+            f"{', '.join(map(str, flat[:8]))}{' …' if flat.size > 8 else ''}: no desired axis there; "
+            "choose a space that contains the motion (e.g. xyz)",
+            field="stiffness.space", file=task_file)
+    desired = proj / norm[:, None]
+    pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
+    return Resolved(task=task, task_file=task_file, arm=arm, path=path, sel=sel, desired=desired,
+                    pose_idx=pose_idx, kj=kj, kj_bounds=bounds)
+
+
+def with_file(err: GcssError, file: Path) -> GcssError:
+    """Fill in the task file on problems raised without one."""
+    for p in err.problems:
+        p.file = p.file or str(file)
+    err.args = ("\n".join(str(p) for p in err.problems),)
+    return err

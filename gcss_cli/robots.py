@@ -1,0 +1,233 @@
+"""Load an arm as a Pinocchio model with its gripper locked (SPEC §1).
+
+Joint values in gcss are *angles* (one per actuated joint, rad or m), also for
+continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` maps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import RobotError, did_you_mean
+
+# Defaults per example-robot-data arm: end-effector frame, locked gripper joints and a
+# non-singular start configuration q0 (rad, actuated joints only).
+KNOWN_ARMS: dict[str, dict] = {
+    "panda": {
+        "end_effector": "panda_hand_tcp",
+        "locked_joints": ["panda_finger_joint1", "panda_finger_joint2"],
+        "q0": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # SRDF "default"
+    },
+    "ur5": {"end_effector": "tool0", "locked_joints": [], "q0": [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]},
+    "ur10": {"end_effector": "tool0", "locked_joints": [], "q0": [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]},
+    "xarm7": {"end_effector": "link_eef", "locked_joints": [], "q0": [0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0]},
+    "talos_arm": {
+        "end_effector": "gripper_left_base_link",
+        "locked_joints": ["gripper_left_joint"],
+        "q0": [0.4, 0.3, -0.5, -1.2, 0.0, 0.0],
+    },
+    "z1": {"end_effector": "gripperStator", "locked_joints": ["jointGripper"], "q0": [0.0, 1.2, -1.0, -0.2, 0.0, 0.0]},
+    "kinova": {"end_effector": "j2s6s200_end_effector", "locked_joints": [], "q0": [0.0, 3.6, 1.5, 0.5, 2.5, 0.0]},
+}
+
+
+@dataclass
+class Arm:
+    """A fixed-base arm reduced to its `n` actuated 1-DoF joints."""
+
+    model: pin.Model
+    data: pin.Data
+    name: str
+    urdf_path: Path
+    frame_id: int
+    frame_name: str
+    joint_names: list[str]
+    lower: np.ndarray  # rad; -inf for continuous joints
+    upper: np.ndarray
+    velocity_limit: np.ndarray  # rad/s
+    q0: np.ndarray
+    # continuous joints: (angle index, pin q index); plain joints: (angle index, pin q index)
+    _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+    _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    def to_pin(self, q: np.ndarray) -> np.ndarray:
+        """Joint angles (n,) → Pinocchio configuration (nq,)."""
+        out = np.empty(self.model.nq)
+        ia, iq = self._plain
+        out[iq] = q[ia]
+        ca, cq = self._circle
+        out[cq] = np.cos(q[ca])
+        out[cq + 1] = np.sin(q[ca])
+        return out
+
+    def from_pin(self, qp: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (nq,) → joint angles (n,)."""
+        out = np.empty(self.n)
+        ia, iq = self._plain
+        out[ia] = qp[iq]
+        ca, cq = self._circle
+        out[ca] = np.arctan2(qp[cq + 1], qp[cq])
+        return out
+
+
+def _erd_names() -> list[str]:
+    import example_robot_data as erd
+
+    return sorted(erd.ROBOTS) if hasattr(erd, "ROBOTS") else sorted(KNOWN_ARMS)
+
+
+def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Path, str, np.ndarray | None]:
+    if urdf is not None:
+        if not urdf.exists():
+            raise RobotError(f"URDF file not found: {urdf}", field="robot.urdf")
+        try:
+            model = pin.buildModelFromUrdf(str(urdf))
+        except Exception as e:  # Pinocchio raises plain RuntimeError/ValueError
+            raise RobotError(f"cannot parse URDF {urdf}: {e}", field="robot.urdf") from e
+        return model, urdf, model.name or urdf.stem, None
+    from os.path import join
+
+    import example_robot_data as erd
+    from example_robot_data.robots_loader import ROBOTS, getModelPath
+
+    names = _erd_names()
+    if name not in names:
+        arms = ", ".join(sorted(KNOWN_ARMS))
+        raise RobotError(
+            f"unknown robot '{name}'{did_you_mean(name, names)}; arms with defaults: {arms}; "
+            f"any example-robot-data name works ({len(names)} available), or give robot.urdf",
+            field="robot.name",
+        )
+    loader = ROBOTS[name]
+    if not loader.urdf_filename or loader.free_flyer:
+        raise RobotError(
+            f"'{name}' is not a fixed-base URDF arm in example-robot-data; give its URDF with robot.urdf",
+            field="robot.name",
+        )
+    # Only the kinematic model: building it from the URDF skips the meshes erd.load reads.
+    rel = join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+    root = loader.model_path or getModelPath(rel)
+    urdf_path = Path(join(root, rel)).resolve()
+    try:
+        model = pin.buildModelFromUrdf(str(urdf_path))
+    except Exception as e:
+        raise RobotError(f"example-robot-data cannot load '{name}': {e}", field="robot.name") from e
+    ref = None
+    if loader.srdf_filename:
+        srdf = join(root, loader.path, loader.srdf_subpath, loader.srdf_filename)
+        try:
+            pin.loadReferenceConfigurations(model, srdf, False)
+            configs = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
+            ref = configs.get(loader.ref_posture, next(iter(configs.values()), None))
+        except Exception:  # a broken SRDF only costs the default posture
+            ref = None
+    del erd
+    return model, urdf_path, name, ref
+
+
+def _frame_id(model: pin.Model, name: str) -> int:
+    """Frame index by name; a link name shared with its fixed joint picks the link."""
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    bodies = [i for i in ids if model.frames[i].type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
+    return (bodies or ids)[0]
+
+
+def load_arm(
+    name: str | None = None,
+    urdf: Path | None = None,
+    end_effector: str | None = None,
+    locked_joints: list[str] | None = None,
+    q0: list[float] | None = None,
+) -> Arm:
+    """Load, lock the gripper joints and check the end-effector frame and q0."""
+    model, urdf_path, label, ref = _load_full_model(name, urdf)
+    defaults = KNOWN_ARMS.get(name or "", {})
+    joint_names_all = [model.names[i] for i in range(1, model.njoints)]
+    if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
+        raise RobotError(
+            f"'{label}' has a floating base; gcss needs a fixed-base arm (build it from its URDF with robot.urdf)",
+            field="robot.name",
+        )
+    locked = locked_joints if locked_joints is not None else defaults.get("locked_joints", [])
+    for j in locked:
+        if j not in joint_names_all:
+            raise RobotError(
+                f"unknown joint '{j}'{did_you_mean(j, joint_names_all)}; joints: {', '.join(joint_names_all)}",
+                field="robot.locked_joints",
+            )
+    q_ref = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
+    if locked:
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked], q_ref)
+    joint_names = [model.names[i] for i in range(1, model.njoints)]
+    plain_a, plain_q, circ_a, circ_q = [], [], [], []
+    for k, jid in enumerate(range(1, model.njoints)):
+        j = model.joints[jid]
+        if j.nv != 1 or j.nq not in (1, 2):
+            raise RobotError(
+                f"joint '{joint_names[k]}' ({j.shortname()}) is not a 1-DoF joint; lock it with robot.locked_joints",
+                field="robot.locked_joints",
+            )
+        if j.idx_v != k:
+            raise RobotError("joint velocity indices are not in chain order", field="robot")
+        (plain_a if j.nq == 1 else circ_a).append(k)
+        (plain_q if j.nq == 1 else circ_q).append(j.idx_q)
+    n = len(joint_names)
+    if n < 2:
+        raise RobotError(f"'{label}' has {n} actuated joint(s); need at least 2", field="robot")
+    frame = end_effector or defaults.get("end_effector") or model.frames[len(model.frames) - 1].name
+    frames = list(dict.fromkeys(f.name for f in model.frames))
+    if frame not in frames:
+        raise RobotError(
+            f"unknown frame '{frame}'{did_you_mean(frame, frames)}; frames of '{label}': {', '.join(frames[1:])}",
+            field="robot.end_effector",
+        )
+    lower = np.full(n, -np.inf)
+    upper = np.full(n, np.inf)
+    for k, (a, iq) in enumerate(zip(plain_a, plain_q)):
+        lower[a], upper[a] = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+    bad = ~(np.isfinite(lower) & np.isfinite(upper)) | (lower >= upper) | (np.abs(lower) > 1e6)
+    lower[bad], upper[bad] = -np.inf, np.inf
+    vel = np.asarray(model.velocityLimit, dtype=float).copy()
+    vel[~np.isfinite(vel) | (vel <= 0)] = np.inf
+    arm = Arm(
+        model=model,
+        data=model.createData(),
+        name=label,
+        urdf_path=urdf_path,
+        frame_id=_frame_id(model, frame),
+        frame_name=frame,
+        joint_names=joint_names,
+        lower=lower,
+        upper=upper,
+        velocity_limit=vel,
+        q0=np.zeros(n),
+        _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
+        _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
+    )
+    if q0 is None:
+        q0 = defaults.get("q0")
+    if q0 is None:
+        qn = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
+        q0 = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
+    q0 = np.asarray(q0, dtype=float)
+    if q0.shape != (n,):
+        raise RobotError(
+            f"has {q0.size} values; '{label}' has {n} actuated joints ({', '.join(joint_names)})", field="robot.q0"
+        )
+    outside = [
+        f"{joint_names[k]}={q0[k]:.4g} not in [{lower[k]:.4g}, {upper[k]:.4g}]"
+        for k in range(n)
+        if not (lower[k] - 1e-9 <= q0[k] <= upper[k] + 1e-9)
+    ]
+    if outside:
+        raise RobotError("outside the joint limits: " + "; ".join(outside), field="robot.q0")
+    arm.q0 = q0
+    return arm
