@@ -158,3 +158,42 @@ def kj_gradient(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha:
     b = min(r, alpha)
     dc = -np.einsum("ap,bp->abp", js, js) / kj
     return fit / b, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)
+
+
+def residual_and_jacobian(
+    js: np.ndarray, djs: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares form of the surrogate: g = ‖r‖² with
+
+    r = (I − uuᵀ)d/√β (along: ‖r‖² = sin²θ/β) or r = (u·d)u/√β (perpendicular:
+    ‖r‖² = cos²θ/β); both are invariant to the eigenvector's sign. Returns r (m,) and
+    ∂r/∂x (m×p) for a Gauss–Newton solver.
+    """
+    c = compliance(js, kj)
+    e = decompose(c)
+    v, s = e.vectors, e.sigma
+    u = v[:, 0]
+    ud = float(u @ d)
+    ratio = e.ratio
+    b = min(ratio, alpha)
+    sb = np.sqrt(b)
+    jk = js / kj
+    t = np.einsum("anp,bn->abp", djs, jk)
+    dc = t + t.transpose(1, 0, 2)
+    proj = v.T @ np.einsum("abp,b->ap", dc, u)  # v_iᵀ ∂C u
+    gap = s[0] - s[1:]
+    gap = np.where(np.abs(gap) < _GAP_FLOOR * s[-1], -_GAP_FLOOR * s[-1], gap)
+    du = v[:, 1:] @ (proj[1:] / gap[:, None])  # (m, p)
+    dud = d @ du  # (p,)
+    if mode == "along":
+        r = (d - ud * u) / sb
+        dr = -(np.outer(u, dud) + ud * du) / sb
+    else:
+        r = ud * u / sb
+        dr = (np.outer(u, dud) + ud * du) / sb
+    if ratio < alpha:
+        vl = v[:, -1]
+        dsl = np.einsum("a,abp,b->p", vl, dc, vl)
+        dratio = (dsl * s[0] - s[-1] * proj[0]) / (s[0] * s[0])
+        dr = dr - np.outer(r, dratio) / (2.0 * b)
+    return r, dr

@@ -93,23 +93,104 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
                           constraint_violation=viol, time_s=time.perf_counter() - t0)
 
 
-def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
-             progress: Callable[[int, int], None] | None = None) -> Optimized:
-    """Greedy per-waypoint optimisation along the path (the paper's scheme)."""
+def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> WaypointResult:
+    """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp."""
+    if solver.method == "slsqp":
+        return solve_slsqp(prob, q_init, lo, hi, solver.ftol, solver.maxiter)
+    from .sqp import solve_gn_sqp
+
+    return solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol, maxiter=solver.maxiter, ctol=min(1e-10, solver.ctol))
+
+
+def _axis_error(prob: WaypointProblem, q: np.ndarray) -> float:
+    """Axis error [deg] by its definition (not the surrogate)."""
+    from . import ellipse
+
+    e = ellipse.decompose(ellipse.compliance(prob.js(q), prob.kj))
+    return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, prob.desired), prob.mode)))
+
+
+def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: int, seed: int = 0) -> list[np.ndarray]:
+    """Optima of the first waypoint from `count` null-space seeds around q_start, best first, distinct."""
     s = res.task.solver
-    q = np.zeros((res.path.n, res.arm.n))
-    results = []
-    q_prev = None
-    for i in range(res.path.n):
+    prob = problem_at(res, 0, kj)
+    arm = res.arm
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    rng = np.random.default_rng(seed)
+    found = []
+    for j in range(count):
+        seed_q = q_start if j == 0 else np.clip(q_start + 0.5 * (1 + j // 8) * rng.standard_normal(arm.n), lo_f, hi_f)
+        seed_q = project_to_pose(prob, seed_q, arm.lower, arm.upper, steps=20)
+        w = solve_waypoint(prob, seed_q, arm.lower, arm.upper, s)
+        if w.constraint_violation <= s.ctol:
+            found.append((_axis_error(prob, w.q), float(np.linalg.norm(w.q - q_start)), w.q))
+    found.sort(key=lambda c: (round(c[0], 6), c[1]))
+    distinct: list[np.ndarray] = []
+    for _, _, q in found:
+        if all(np.abs(q - d).max() > 1e-3 for d in distinct):
+            distinct.append(q)
+    return distinct or [q_start]
+
+
+def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: int, q_prev: np.ndarray | None,
+           out_q: np.ndarray, results: list, progress=None) -> float:
+    """Greedy warm-started solves for waypoints [lo_i, hi_i); returns the summed axis error [deg]."""
+    s = res.task.solver
+    total = 0.0
+    for i in range(lo_i, hi_i):
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q_prev)
-        start = q_start if q_prev is None else q_prev
+        start = q_first if q_prev is None else q_prev
         start = project_to_pose(prob, np.clip(start, lo, hi), lo, hi)
-        w = solve_slsqp(prob, start, lo, hi, s.ftol, s.maxiter)
+        w = solve_waypoint(prob, start, lo, hi, s)
         w.success = w.success and w.constraint_violation <= s.ctol
         results.append(w)
-        q[i] = w.q
+        out_q[i] = w.q
         q_prev = w.q
+        total += _axis_error(prob, w.q)
         if progress is not None:
             progress(i + 1, res.path.n)
+    return total
+
+
+# "tracks": how many first-waypoint optima are followed, and for how long before the
+# worse ones are dropped (a track within this margin of the best is a tie → less motion).
+TRACK_SEEDS = 16
+TRACKS = 4
+TRIAL_FRACTION = 0.1
+TIE_DEG = 0.01
+
+
+def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
+             progress: Callable[[int, int], None] | None = None) -> Optimized:
+    """Per-waypoint optimisation along the path.
+
+    `greedy` (the paper): start from the IK solution of the first waypoint and warm-start
+    each waypoint from the previous optimum. `tracks` (default): the same greedy sweep
+    from several optima of the first waypoint (multi-start), each followed for the first
+    10 % of the path under the same step bounds; the track with the lowest axis error
+    (ties: least joint motion) continues to the end.
+    """
+    n_wp = res.path.n
+    q = np.zeros((n_wp, res.arm.n))
+    if res.task.solver.strategy == "greedy":
+        results: list[WaypointResult] = []
+        _track(res, kj, q_start, 0, n_wp, None, q, results, progress)
+        return Optimized(q=q, waypoints=results)
+    starts = start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]
+    trial_end = max(2, int(np.ceil(TRIAL_FRACTION * n_wp))) if n_wp > 2 else n_wp
+    trials = []
+    for q_first in starts:
+        tq = np.zeros_like(q)
+        tr: list[WaypointResult] = []
+        err = _track(res, kj, q_first, 0, trial_end, None, tq, tr)
+        motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
+        trials.append((err / trial_end, motion, tq, tr))
+    best_err = min(t[0] for t in trials)
+    err, _, tq, results = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
+    q[:trial_end] = tq[:trial_end]
+    if progress is not None:
+        progress(trial_end, n_wp)
+    _track(res, kj, q[trial_end - 1], trial_end, n_wp, q[trial_end - 1], q, results, progress)
     return Optimized(q=q, waypoints=results)

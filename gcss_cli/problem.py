@@ -58,3 +58,9 @@ class WaypointProblem:
 
     def constraint_jac(self, q: np.ndarray) -> np.ndarray:
         return pose_residual_jacobian(self.kin(q), self.target_R, self.pose_idx)
+
+    def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
+        k = self.kin(q)
+        djs = np.einsum("ab,bnp->anp", self.sel, linear_jacobian_derivative(k))
+        return ellipse.residual_and_jacobian(self.sel @ k.jv, djs, self.kj, self.desired, self.mode, self.alpha)

@@ -7,14 +7,27 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 from .errors import Problem, TaskError, did_you_mean
+from .simulate_schema import Simulate
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+def _not_bool(v):
+    # pydantic's lax mode reads `true` as 1: a boolean where a number belongs is a typo
+    if isinstance(v, bool):
+        raise PydanticCustomError("bool_not_number", "expected a number, found a boolean")
+    return v
+
+
+Float = Annotated[float, BeforeValidator(_not_bool)]
+Int = Annotated[int, BeforeValidator(_not_bool)]
+Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
 POSE_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 
 
@@ -28,7 +41,7 @@ class Orientation(Strict):
     """End-effector orientation held along the path (world frame)."""
 
     rpy_deg: Vec3 | None = None
-    quat_xyzw: Annotated[list[float], Field(min_length=4, max_length=4)] | None = None
+    quat_xyzw: Annotated[list[Float], Field(min_length=4, max_length=4)] | None = None
 
     @model_validator(mode="after")
     def _one_of(self):
@@ -41,8 +54,8 @@ class Orientation(Strict):
 
 class _PathBase(Strict):
     orientation: Orientation | None = None
-    samples: int = Field(100, ge=2, le=1_000_000, description="waypoints, both ends included")
-    duration: float | None = Field(None, gt=0, description="s; when set the path is timed")
+    samples: Int = Field(100, ge=2, le=1_000_000, description="waypoints, both ends included")
+    duration: Float | None = Field(None, gt=0, description="s; when set the path is timed")
 
 
 class LinePath(_PathBase):
@@ -72,10 +85,10 @@ class CirclePath(_PathBase):
 
     type: Literal["circle"]
     center: Vec3
-    radius: float = Field(gt=0)
+    radius: Float = Field(gt=0)
     normal: Vec3 = [0.0, 0.0, 1.0]
-    start_angle_deg: float = 0.0
-    sweep_deg: float = Field(360.0, ne=0)
+    start_angle_deg: Float = 0.0
+    sweep_deg: Float = Field(360.0, ne=0)
 
     @field_validator("normal")
     @classmethod
@@ -103,7 +116,7 @@ class Robot(Strict):
     urdf: str | None = None
     end_effector: str | None = None
     locked_joints: list[str] | None = None
-    q0: list[float] | None = Field(None, description="rad, one per actuated joint")
+    q0: list[Float] | None = Field(None, description="rad, one per actuated joint")
 
     @model_validator(mode="after")
     def _name_or_urdf(self):
@@ -129,22 +142,49 @@ class Stiffness(Strict):
     """Eq. 9–11: mode, α and joint stiffness Kj [N·m/rad]."""
 
     mode: Literal["along", "perpendicular"]
-    alpha: float = Field(gt=1, description="maximal axis ratio λmax/λmin (Eq. 11)")
+    alpha: Float = Field(gt=1, description="maximal axis ratio λmax/λmin (Eq. 11)")
     space: Literal["xy", "xz", "yz", "xyz"] = "xyz"
-    joint: list[Annotated[float, Field(gt=0)]] | None = None
+    joint: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = None
     joint_bounds: list[float] | list[list[float]] | None = None
+
+    @field_validator("joint_bounds", mode="before")
+    @classmethod
+    def _bounds(cls, v: Any):
+        """One pair [lower, upper] or one pair per joint; every bound finite, > 0, lower ≤ upper.
+
+        Checked by hand so that the message names the exact entry (`joint_bounds[3][0]`)."""
+        if v is None:
+            return v
+        shape = "expected one pair [lower, upper] or one pair per joint [[lower, upper], ...]"
+        if not isinstance(v, list) or not v:
+            raise _bad(shape, "", v)
+        flat = not any(isinstance(x, list) for x in v)
+        pairs = [v] if flat else v
+        out = []
+        for k, pair in enumerate(pairs):
+            at = "" if flat else f"[{k}]"
+            if not isinstance(pair, list) or len(pair) != 2:
+                raise _bad(shape, at, pair)
+            vals = []
+            for j, x in enumerate(pair):
+                try:
+                    if isinstance(x, bool):
+                        raise ValueError
+                    f = float(x)
+                except (TypeError, ValueError):
+                    raise _bad("expected a number", f"{at}[{j}]", x) from None
+                if not math.isfinite(f) or f <= 0:
+                    raise _bad("a stiffness bound must be finite and > 0", f"{at}[{j}]", x)
+                vals.append(f)
+            if vals[0] > vals[1]:
+                raise _bad(f"lower bound {vals[0]:g} is above upper bound {vals[1]:g}", at, pair)
+            out.append(vals)
+        return out[0] if flat else out
 
     @model_validator(mode="after")
     def _joint_or_bounds(self):
         if self.joint is None and self.joint_bounds is None:
             raise ValueError("give 'joint' (fixed Kj) or 'joint_bounds' (Kj chosen by the initial-stiffness stage)")
-        if self.joint_bounds is not None:
-            pairs = self.bound_pairs(1)
-            for lo, hi in pairs:
-                if not (lo > 0 and hi > 0):
-                    raise ValueError("joint_bounds: stiffness bounds must be > 0")
-                if lo > hi:
-                    raise ValueError(f"joint_bounds: lower {lo} is above upper {hi}")
         return self
 
     def bound_pairs(self, n: int) -> list[tuple[float, float]]:
@@ -163,20 +203,20 @@ class Stiffness(Strict):
 
 
 class Solver(Strict):
-    ftol: float = Field(1e-10, gt=0)
-    ctol: float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
-    maxiter: int = Field(200, ge=1)
-    method: Literal["slsqp", "gn-sqp"] = "slsqp"
-    strategy: Literal["greedy", "dp"] = "greedy"
-    initial_stiffness_waypoints: int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
-    initial_stiffness_starts: int = Field(4, ge=1)
-    jump_threshold_rad: float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")
+    ftol: Float = Field(1e-10, gt=0)
+    ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
+    maxiter: Int = Field(200, ge=1)
+    method: Literal["gn-sqp", "slsqp"] = Field("gn-sqp", description="gn-sqp: gcss's Gauss–Newton SQP; slsqp: scipy's (the paper's)")
+    strategy: Literal["tracks", "greedy"] = Field("tracks", description="greedy: the paper's sweep; tracks: multi-start first waypoint")
+    initial_stiffness_waypoints: Int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
+    initial_stiffness_starts: Int = Field(4, ge=1)
+    jump_threshold_rad: Float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")
 
 
 class Verify(Strict):
-    max_axis_error_deg: float = Field(1.0, ge=0)
-    max_position_error_m: float = Field(1e-4, gt=0)
-    max_orientation_error_rad: float = Field(1e-3, gt=0)
+    max_axis_error_deg: Float = Field(1.0, ge=0)
+    max_position_error_m: Float = Field(1e-4, gt=0)
+    max_orientation_error_rad: Float = Field(1e-3, gt=0)
 
 
 class Task(Strict):
@@ -188,7 +228,89 @@ class Task(Strict):
     solver: Solver = Solver()
     verify: Verify = Verify()
     output: str | None = None
-    simulate: dict | None = None
+    simulate: "Simulate | None" = None
+
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v):
+        # the default output folder is out/<name>: a name must not climb out of it
+        if v is not None and (not v.strip() or v.strip() in (".", "..") or "/" in v or "\\" in v):
+            raise _bad("must be a plain, non-empty name without '/' (it names the output folder out/<name>)", "", v)
+        return v
+
+    @field_validator("output")
+    @classmethod
+    def _nonempty_output(cls, v):
+        if v is not None and not v.strip():
+            raise _bad("must be a folder path, not empty", "", v)
+        return v
+
+
+def _bad(reason: str, at: str, found) -> PydanticCustomError:
+    """A schema error whose message already says what was found; `at` extends the field path."""
+    return PydanticCustomError("gcss", "{reason}", {"reason": f"{reason}; found {_found(found)}", "at": at})
+
+
+def _found(v) -> str:
+    """What the YAML held, in YAML words."""
+    if isinstance(v, bool):
+        return f"{str(v).lower()} (a boolean)"
+    if v is None:
+        return "nothing (null)"
+    if isinstance(v, dict):
+        return "a mapping {" + ", ".join(map(str, list(v)[:6])) + (", …" if len(v) > 6 else "") + "}"
+    if isinstance(v, list):
+        text = repr(v)
+        return f"a list of {len(v)}: {text if len(text) <= 60 else text[:57] + '…'}"
+    if isinstance(v, str):
+        return repr(v) if len(v) <= 60 else repr(v[:57] + "…")
+    if isinstance(v, float) and math.isnan(v):
+        return ".nan"
+    if isinstance(v, float) and math.isinf(v):
+        return ".inf" if v > 0 else "-.inf"
+    return repr(v)
+
+
+_BOUND_WORDS = {"greater_than": (">", "gt"), "greater_than_equal": ("≥", "ge"), "less_than": ("<", "lt"),
+                "less_than_equal": ("≤", "le")}
+
+
+def _message(e: dict) -> str:
+    """One pydantic error → 'what is allowed; found what'."""
+    t, ctx, msg = e["type"], e.get("ctx") or {}, e["msg"]
+    found = f"; found {_found(e['input'])}" if "input" in e else ""
+    if t == "missing":
+        return "required key is missing"
+    if t == "gcss":
+        return str(ctx["reason"])
+    if t in ("bool_not_number", "float_parsing", "float_type"):
+        return "expected a number" + found
+    if t in ("int_parsing", "int_type", "int_from_float"):
+        return "expected a whole number" + found
+    if t == "finite_number":
+        return "must be a finite number (not .nan or .inf)" + found
+    if t in _BOUND_WORDS:
+        op, key = _BOUND_WORDS[t]
+        return f"must be {op} {ctx.get(key)}" + found
+    if t == "literal_error":
+        options = re.findall(r"'([^']*)'", str(ctx.get("expected", "")))
+        hint = did_you_mean(e["input"], options) if isinstance(e.get("input"), str) else ""
+        return f"must be one of {', '.join(options)}{found}{hint}"
+    if t == "too_short":
+        return f"needs at least {ctx.get('min_length')} item(s), found {ctx.get('actual_length')}"
+    if t == "too_long":
+        return f"allows at most {ctx.get('max_length')} item(s), found {ctx.get('actual_length')}"
+    if t in ("dict_type", "model_type", "model_attributes_type"):
+        return "expected a mapping (key: value)" + found
+    if t == "list_type":
+        return "expected a list [...]" + found
+    if t == "string_type":
+        return "expected text" + found
+    if t == "value_error":
+        return msg.removeprefix("Value error, ")
+    if isinstance(e.get("input"), (dict, list)):
+        return msg
+    return msg + found
 
 
 def _field_path(loc: tuple, raw: dict | None) -> str:
@@ -202,9 +324,10 @@ def _field_path(loc: tuple, raw: dict | None) -> str:
             continue
         if isinstance(node, dict) and part not in node and part in ("line", "polyline", "circle", "csv"):
             continue  # discriminated-union tag, not written in YAML
+        part = str(part)
         if part.startswith("function-") or part in ("list[float]", "list[list[float]]", "float", "int"):
             continue
-        out += ("." if out else "") + str(part)
+        out += ("." if out else "") + part
         node = node.get(part) if isinstance(node, dict) else None
     return out
 
@@ -223,32 +346,65 @@ def _allowed_keys(loc: tuple) -> list[str]:
             return []
         ann = f.annotation
         model = next((a for a in getattr(ann, "__args__", (ann,)) if isinstance(a, type) and issubclass(a, BaseModel)), None)
-        if part == "trajectory":
-            model = None
     return list(model.model_fields) if model is not None else []
 
 
 def problems_from_validation(err: ValidationError, raw: dict, file: str) -> list[Problem]:
-    problems = []
+    problems: list[Problem] = []
     for e in err.errors(include_url=False):
         loc = tuple(e["loc"])
-        field = _field_path(loc, raw)
-        msg = e["msg"].removeprefix("Value error, ")
+        field = _field_path(loc, raw) + str((e.get("ctx") or {}).get("at", ""))
+        msg = _message(e)
         if e["type"] == "extra_forbidden":
             key = str(loc[-1])
-            msg = f"unknown key '{key}'{did_you_mean(key, _allowed_keys(loc))}"
             allowed = _allowed_keys(loc)
+            msg = f"unknown key '{key}'{did_you_mean(key, allowed)}"
             if allowed:
                 msg += f"; allowed here: {', '.join(allowed)}"
-        elif e["type"] == "union_tag_invalid" or e["type"] == "union_tag_not_found":
-            msg = "trajectory 'type' must be one of: line, polyline, circle, csv"
-            found = raw.get("trajectory", {}).get("type") if isinstance(raw.get("trajectory"), dict) else None
-            if isinstance(found, str):
-                msg = f"unknown trajectory type '{found}'{did_you_mean(found, ['line', 'polyline', 'circle', 'csv'])}; allowed: line, polyline, circle, csv"
-        elif "input" in e and e["type"] not in ("missing",) and not isinstance(e["input"], (dict, list)):
-            msg = f"{msg} (found {e['input']!r})"
-        problems.append(Problem(msg, field=field, file=file))
+        elif e["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            types = ["line", "polyline", "circle", "csv"]
+            found = e.get("input", {}).get("type") if isinstance(e.get("input"), dict) else None
+            if e["type"] == "union_tag_not_found":
+                msg = f"required key is missing; allowed: {', '.join(types)}"
+            elif isinstance(found, str):
+                msg = f"unknown trajectory type '{found}'{did_you_mean(found, types)}; allowed: {', '.join(types)}"
+            else:
+                msg = f"must be one of {', '.join(types)}; found {_found(found)}"
+            field = (field + ".type") if field else "type"
+        p = Problem(msg, field=field, file=file)
+        if not any(q.field == p.field and q.reason == p.reason for q in problems):
+            problems.append(p)
     return problems
+
+
+def _yaml_loader():
+    """A SafeLoader that records duplicate mapping keys (PyYAML keeps the last one silently)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        duplicates: list[str] = []
+
+    Loader.duplicates = []
+
+    def construct_mapping(loader, node, deep=False):
+        loader.flatten_mapping(node)
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=True)
+            try:
+                first = seen.get(key)
+            except TypeError:
+                continue  # unhashable key: the base constructor reports it
+            if first is not None:
+                loader.duplicates.append(
+                    f"YAML line {key_node.start_mark.line + 1}, column {key_node.start_mark.column + 1}: "
+                    f"duplicate key '{key}' (first at line {first.line + 1}); each key may appear once")
+            else:
+                seen[key] = key_node.start_mark
+        return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct_mapping)
+    return Loader
 
 
 def load_task(path: str | Path) -> tuple[Task, dict]:
@@ -268,14 +424,27 @@ def load_task(path: str | Path) -> tuple[Task, dict]:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise TaskError(f"cannot read: {e}", file=file) from e
+    loader = _yaml_loader()
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        raise TaskError(f"YAML syntax error: {where}{getattr(e, 'problem', None) or e}", file=file) from e
+        context = getattr(e, "context", None)
+        what = getattr(e, "problem", None) or str(e)
+        raise TaskError(f"YAML syntax error: {where}{what}{f' ({context})' if context else ''}", file=file) from None
+    except RecursionError:
+        raise TaskError("YAML nests too deeply", file=file) from None
+    if loader.duplicates:
+        raise TaskError([Problem(d, file=file) for d in loader.duplicates])
+    sections = "robot:, trajectory:, stiffness: (optional: name:, constraints:, solver:, verify:, output:)"
+    if raw is None:
+        raise TaskError(f"the file is empty; expected a mapping with the sections {sections}", file=file)
     if not isinstance(raw, dict):
-        raise TaskError("expected a mapping of sections (robot, trajectory, stiffness, ...)", file=file)
+        raise TaskError(f"the top level is {_found(raw)}; expected a mapping with the sections {sections}", file=file)
+    bad_keys = [k for k in raw if not isinstance(k, str)]
+    if bad_keys:
+        raise TaskError(f"section names must be text; found key {_found(bad_keys[0])}", file=file)
     try:
         task = Task.model_validate(raw)
     except ValidationError as e:

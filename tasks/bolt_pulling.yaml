@@ -9,8 +9,8 @@ robot:
   q0: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]   # rad: start of the baseline IK
 trajectory:
   type: line
-  start: [0.45, -0.15, 0.30]           # m, world
-  end: [0.45, 0.15, 0.30]
+  start: [0.40, -0.20, 0.40]           # m, world
+  end: [0.40, 0.20, 0.40]
   orientation: {rpy_deg: [180, 0, 0]}  # gripper pointing down
   samples: 100
   duration: 6.0                        # s: joint steps stay within the URDF velocity limits

@@ -1,0 +1,128 @@
+"""A small Gauss–Newton SQP solver for one waypoint (n ≤ ~9 variables, ≤ 6 equality
+constraints, bounds) — the default `solver.method: gn-sqp`.
+
+Each iteration solves the equality-constrained least-squares step
+
+    min ½‖r + R·dq‖² + ½μ‖dq‖²   s.t.   h + A·dq = 0,   lo ≤ q + dq ≤ hi
+
+by its KKT system, with bounds handled by fixing violated variables at their bound
+(a few active-set passes), then a backtracking line search on ½‖r‖² + ρ‖h‖₁.
+For a reachable axis (zero residual) Gauss–Newton converges quadratically, so a
+warm-started waypoint needs one to three iterations. scipy's SLSQP (the paper's
+solver) stays available as `solver.method: slsqp`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .problem import WaypointProblem
+
+MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
+
+
+def _restore(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ctol: float,
+             steps: int = 4) -> np.ndarray:
+    """Minimum-norm Newton steps on h(q) = 0 only (cheap: no objective derivatives)."""
+    for _ in range(steps):
+        h = prob.constraint(q)
+        if h.size == 0 or np.abs(h).max() <= 0.01 * ctol:
+            break
+        a = prob.constraint_jac(q)
+        q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
+    return q
+
+
+def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, free: np.ndarray,
+              fixed_dq: np.ndarray) -> np.ndarray:
+    """Solve the equality-constrained LS step over the free variables."""
+    dq = fixed_dq.copy()
+    f = np.flatnonzero(free)
+    if f.size == 0:
+        return dq
+    c = a.shape[0]
+    h_eff = h + a[:, ~free] @ fixed_dq[~free]
+    g_eff = rhs[f] - rr[np.ix_(f, ~free)] @ fixed_dq[~free]
+    af = a[:, f]
+    kkt = np.zeros((f.size + c, f.size + c))
+    kkt[: f.size, : f.size] = rr[np.ix_(f, f)]
+    kkt[: f.size, f.size:] = af.T
+    kkt[f.size:, : f.size] = af
+    sol = np.linalg.lstsq(kkt, np.concatenate([g_eff, -h_eff]), rcond=None)[0] if f.size < c else None
+    if sol is None:
+        try:
+            sol = np.linalg.solve(kkt, np.concatenate([g_eff, -h_eff]))
+        except np.linalg.LinAlgError:
+            sol = np.linalg.lstsq(kkt, np.concatenate([g_eff, -h_eff]), rcond=None)[0]
+    dq[f] = sol[: f.size]
+    return dq
+
+
+def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
+    """KKT step; variables that would leave their bounds are fixed there and the rest re-solved."""
+    free = np.ones(len(q), dtype=bool)
+    fixed = np.zeros(len(q))
+    dq = fixed
+    for _ in range(len(q)):
+        dq = _kkt_step(rr, rhs, a, h, free, fixed)
+        q_new = q + dq
+        viol = free & ((q_new < lo - 1e-15) | (q_new > hi + 1e-15))
+        if not viol.any():
+            break
+        free &= ~viol
+        fixed[viol] = np.clip(q_new, lo, hi)[viol] - q[viol]
+    return dq
+
+
+def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10):
+    """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`."""
+    from .optimize import WaypointResult
+
+    t0 = time.perf_counter()
+    q = _restore(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, ctol)
+    r, jr = prob.residual(q)
+    h = prob.constraint(q)
+    f = float(r @ r)
+    message = "iteration limit"
+    success = False
+    it = 0
+    mu = MU
+    for it in range(1, maxiter + 1):
+        a = prob.constraint_jac(q)
+        jtj = jr.T @ jr
+        scale = 1.0 + np.trace(jtj)
+        rhs = -jr.T @ r
+        # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
+        # damping (shorter, more gradient-like step), an accepted one lowers it.
+        accepted = False
+        for _ in range(12):
+            rr = jtj.copy()
+            rr[np.diag_indices_from(rr)] += mu * scale
+            dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
+            q_try = _restore(prob, np.clip(q + dq, lo, hi), lo, hi, ctol)
+            r_try, jr_try = prob.residual(q_try)
+            h_try = prob.constraint(q_try)
+            f_try = float(r_try @ r_try)
+            feasible = float(np.abs(h_try).max()) <= max(ctol, float(np.abs(h).max()))
+            if feasible and f_try <= f:
+                accepted = True
+                mu = max(MU, mu * 0.1)
+                break
+            mu *= 10.0
+        if not accepted:
+            message = "no descent"
+            success = float(np.abs(h).max()) <= ctol if h.size else True
+            break
+        moved = float(np.abs(q_try - q).max())
+        improvement = f - f_try
+        q, r, jr, h, f = q_try, r_try, jr_try, h_try, f_try
+        hmax = float(np.abs(h).max()) if h.size else 0.0
+        if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < 1e-26):
+            message, success = "converged", True
+            break
+    viol = float(np.abs(h).max()) if h.size else 0.0
+    return WaypointResult(q=q, success=success, message=message, iterations=it, constraint_violation=viol,
+                          time_s=time.perf_counter() - t0)
