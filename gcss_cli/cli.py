@@ -189,6 +189,75 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
                     f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
 
 
+_PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis", "axis_error_deg", "beta",
+              "ellipse_axes", "ellipse_stiffness")
+
+
+def _load_result_npz(folder: Path) -> dict:
+    """DIR/result.npz as a dict of arrays; `OutputError` when missing, corrupt or incomplete."""
+    import zipfile
+
+    import numpy as np
+
+    from .errors import OutputError
+
+    path = folder / "result.npz"
+    if not folder.is_dir():
+        raise OutputError("output folder not found (run `gcss optimize` first)", file=folder)
+    if not path.is_file():
+        raise OutputError("file not found (run `gcss optimize` first)", file=path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        detail = f": {e}" if isinstance(e, OSError) else ""
+        raise OutputError(f"not a readable .npz file (corrupt or truncated?){detail}", file=path) from e
+    missing = [k for k in _PLOT_KEYS if k not in arrays]
+    if missing:
+        raise OutputError(f"missing arrays {', '.join(missing)} (written by another gcss version?)", file=path)
+    return arrays
+
+
+@app.command()
+@handles_errors
+def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
+    """Redraw DIR/plots/*.png (axis error, joint angles, stiffness ellipses) from DIR/result.npz."""
+    from .plots import write_plots
+    from .summary import console
+
+    arrays = _load_result_npz(folder)
+    files = write_plots(arrays, folder / "plots")
+    console().print("wrote " + ", ".join(str(f) for f in files))
+
+
+@app.command()
+@handles_errors
+def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
+    """Open DIR/recording.rrd in the Rerun viewer (without a display: print how to open it)."""
+    import os
+    import shutil
+    import subprocess
+
+    from .errors import OutputError
+    from .summary import console
+
+    rrd = folder / "recording.rrd"
+    if not rrd.is_file():
+        raise OutputError("file not found (run `gcss optimize` without --no-recording first)", file=rrd)
+    out = console()
+    exe = Path(sys.executable).with_name("rerun")
+    exe = str(exe) if exe.is_file() else shutil.which("rerun")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or exe is None:
+        why = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if exe else "the `rerun` viewer executable was not found"
+        out.print(f"{why}; open the recording on a machine with a display with:\n  rerun {rrd}")
+        raise typer.Exit(0)
+    try:
+        subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL, start_new_session=True)
+    except OSError as e:
+        raise OutputError(f"cannot start the Rerun viewer {exe}: {e}; open it with: rerun {rrd}", file=rrd) from e
+    out.print(f"opened {rrd} in the Rerun viewer")
+
+
 def main() -> None:
     app(prog_name="gcss")
 
