@@ -13,7 +13,9 @@ import numpy as np
 
 from .errors import PathError
 from .ik import solve_ik
+from .kinematics import kinematics
 from .resolve import Resolved
+from .robots import reach
 
 REACH_TOL = 1e-8  # [m, rad] residual below which a waypoint counts as reached
 RESTARTS = 8
@@ -33,7 +35,17 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
     q_prev = arm.q0
     rng = np.random.default_rng(seed)
     unreachable = []
+    # Waypoints outside the arm's reach ball cannot be held: no IK needed to know (fast refusal).
+    too_far = np.zeros(path.n, dtype=bool)
+    ball = reach(arm) if all(c in res.task.constraints.pose for c in ("x", "y", "z")) else None
+    if ball is not None:
+        dist = np.linalg.norm(path.position - ball[0], axis=1)
+        too_far = dist > ball[1] * (1 + 1e-9) + 1e-9
     for i in range(path.n):
+        if too_far[i]:
+            unreachable.append((i, float(dist[i] - ball[1]), float("nan")))
+            q[i], resid[i] = q_prev, np.inf
+            continue
         qi, ok, err = solve_ik(arm, q_prev, path.position[i], path.rotation[i], res.pose_idx)
         tries = 0
         while not ok and tries < RESTARTS:
@@ -47,15 +59,41 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
                 qi, err = qj, ej
             tries += 1
         if not ok and err > REACH_TOL:
-            unreachable.append((i, err))
+            miss = float(np.linalg.norm(kinematics(arm, qi).position - path.position[i]))
+            unreachable.append((i, miss, err))
         q[i], resid[i] = qi, err
         q_prev = qi
     if unreachable:
-        shown = "; ".join(f"waypoint {i} at {res.path.position[i].round(4).tolist()} misses by {e:.3g}"
-                          for i, e in unreachable[:6])
-        more = f" (and {len(unreachable) - 6} more)" if len(unreachable) > 6 else ""
-        raise PathError(
-            f"{len(unreachable)} of {path.n} waypoints cannot be reached with the held pose components "
-            f"{', '.join(res.task.constraints.pose)}: {shown}{more}",
-            field="trajectory", file=res.task_file)
+        raise PathError(unreachable_message(res, unreachable, ball), field="trajectory", file=res.task_file)
     return Baseline(q=q, residual=resid)
+
+
+def _ranges(idx: list[int]) -> str:
+    """[0, 1, 2, 5, 7, 8] → '0–2, 5, 7–8'."""
+    out, start = [], None
+    for k, i in enumerate(idx):
+        if start is None:
+            start = i
+        if k + 1 == len(idx) or idx[k + 1] != i + 1:
+            out.append(f"{start}" if start == i else f"{start}–{i}")
+            start = None
+    return ", ".join(out)
+
+
+def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float]], ball) -> str:
+    """Which waypoints, where, and how far the arm stays from them."""
+    path = res.path
+    idx = [i for i, _, _ in unreachable]
+    lines = []
+    for i, miss, err in unreachable[:3]:
+        at = [round(float(v), 4) for v in path.position[i]]
+        if np.isnan(err):
+            lines.append(f"waypoint {i} at {at} m lies {miss:.3g} m beyond the arm's reach "
+                         f"(at most {ball[1]:.3g} m from {[round(float(v), 3) for v in ball[0]]})")
+        else:
+            lines.append(f"waypoint {i} at {at} m: the closest IK solution is {miss:.3g} m away "
+                         f"(pose residual {err:.3g})")
+    more = f"; … and {len(unreachable) - 3} more" if len(unreachable) > 3 else ""
+    return (f"{len(unreachable)} of {path.n} waypoints cannot be reached from q0 with the held pose components "
+            f"{', '.join(res.task.constraints.pose)}: waypoint(s) {_ranges(idx)}. " + "; ".join(lines) + more
+            + ". Move the path closer to the robot, or hold fewer pose components (constraints.pose)")

@@ -73,13 +73,16 @@ def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """t, positions and optional quaternions of a waypoint CSV; `PathError` naming the row/column."""
     field = "trajectory.file"
     if not path.exists():
         raise PathError(f"CSV file not found: {path}", field=field)
+    if path.is_dir():
+        raise PathError(f"{path} is a folder, expected a CSV file", field=field)
     try:
-        with path.open(newline="", encoding="utf-8") as fh:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
             rows = list(csv.reader(fh))
-    except (OSError, UnicodeDecodeError) as e:
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise PathError(f"cannot read {path}: {e}", field=field) from e
     if not rows:
         raise PathError(f"{path} is empty; expected a header t,x,y,z[,qx,qy,qz,qw]", field=field)
@@ -87,12 +90,21 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     need = ["t", "x", "y", "z"]
     missing = [c for c in need if c not in header]
     if missing:
-        raise PathError(f"{path}: header lacks column(s) {', '.join(missing)}; found {', '.join(header)}", field=field)
+        raise PathError(f"{path}: header lacks column(s) {', '.join(missing)}; found {','.join(header)}; "
+                        "expected t,x,y,z[,qx,qy,qz,qw]", field=field)
+    dup = sorted({h for h in header if h and header.count(h) > 1})
+    if dup:
+        raise PathError(f"{path}: header repeats column(s) {', '.join(dup)}", field=field)
     quat_cols = ["qx", "qy", "qz", "qw"]
-    has_q = all(c in header for c in quat_cols)
+    some_q = [c for c in quat_cols if c in header]
+    if some_q and len(some_q) != 4:
+        raise PathError(f"{path}: header has {', '.join(some_q)} but not "
+                        f"{', '.join(c for c in quat_cols if c not in header)}; give all of qx,qy,qz,qw or none",
+                        field=field)
+    has_q = bool(some_q)
     cols = need + (quat_cols if has_q else [])
     index = [header.index(c) for c in cols]
-    data = []
+    data, lines = [], []
     for r, row in enumerate(rows[1:], start=2):
         if not any(cell.strip() for cell in row):
             continue
@@ -102,22 +114,32 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
             try:
                 v = float(cell)
             except ValueError:
-                raise PathError(f"{path}: row {r}, column '{c}': not a number ({cell!r})", field=field) from None
+                what = "missing" if i >= len(row) else f"not a number ({cell!r})"
+                raise PathError(f"{path}: row {r}, column '{c}': {what}", field=field) from None
             if not np.isfinite(v):
                 raise PathError(f"{path}: row {r}, column '{c}': must be finite ({cell!r})", field=field)
             vals.append(v)
         data.append(vals)
+        lines.append(r)
     if len(data) < 2:
         raise PathError(f"{path}: needs at least 2 waypoint rows, found {len(data)}", field=field)
     a = np.array(data)
     t = a[:, 0]
-    if np.any(np.diff(t) <= 0):
-        r = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 3
-        raise PathError(f"{path}: row {r}, column 't': times must increase", field=field)
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0])
+        raise PathError(f"{path}: row {lines[k + 1]}, column 't': times must increase "
+                        f"({t[k + 1]:g} after {t[k]:g} in row {lines[k]})", field=field)
+    step = np.linalg.norm(np.diff(a[:, 1:4], axis=0), axis=1)
+    rep = np.flatnonzero(step < MIN_STEP_M)
+    if rep.size:
+        shown = ", ".join(f"{lines[k + 1]}" for k in rep[:8]) + (" …" if rep.size > 8 else "")
+        raise PathError(f"{path}: row(s) {shown} repeat the previous row's x,y,z (no tangent there); "
+                        f"consecutive points must differ by ≥ {MIN_STEP_M} m", field=field)
     quat = a[:, 4:8] if has_q else None
     if quat is not None and np.any(np.linalg.norm(quat, axis=1) < 1e-9):
-        r = int(np.flatnonzero(np.linalg.norm(quat, axis=1) < 1e-9)[0]) + 2
-        raise PathError(f"{path}: row {r}: zero quaternion", field=field)
+        k = int(np.flatnonzero(np.linalg.norm(quat, axis=1) < 1e-9)[0])
+        raise PathError(f"{path}: row {lines[k]}, columns 'qx,qy,qz,qw': zero quaternion", field=field)
     return t, a[:, 1:4], quat
 
 

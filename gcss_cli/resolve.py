@@ -16,6 +16,8 @@ from .task import Task
 
 # A tangent whose projection onto S is shorter than this has no direction in S.
 MIN_PROJECTED_TANGENT = 1e-6
+# Joint stiffness [N·m/rad] outside this range makes the compliance under/overflow.
+KJ_RANGE = (1e-6, 1e12)
 
 
 @dataclass
@@ -52,17 +54,23 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     urdf = None
     if r.urdf is not None:
         urdf = Path(r.urdf) if Path(r.urdf).is_absolute() else (base / r.urdf)
-    arm = load_arm(name=r.name, urdf=urdf, end_effector=r.end_effector, locked_joints=r.locked_joints, q0=r.q0)
-    n = arm.n
     problems: list[Problem] = []
+    arm = load_arm(name=r.name, urdf=urdf, end_effector=r.end_effector, locked_joints=r.locked_joints, q0=r.q0,
+                   problems=problems)
+    n = arm.n
     st = task.stiffness
     kj = None
+    lo_k, hi_k = KJ_RANGE
     if st.joint is not None:
         kj = np.asarray(st.joint, dtype=float)
         if kj.shape != (n,):
             problems.append(Problem(
                 f"has {kj.size} values; '{arm.name}' has {n} actuated joints ({', '.join(arm.joint_names)})",
                 field="stiffness.joint"))
+        for k, v in enumerate(kj):
+            if not lo_k <= v <= hi_k:
+                problems.append(Problem(f"{v:g} N·m/rad is outside the supported range {lo_k:g} … {hi_k:g}",
+                                        field=f"stiffness.joint[{k}]"))
     bounds = None
     if st.joint_bounds is not None:
         try:
@@ -75,6 +83,10 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                     f"has {len(bounds)} pairs; give one pair or {n} (one per joint of '{arm.name}')",
                     field="stiffness.joint_bounds"))
                 bounds = None
+            elif not np.all((bounds >= lo_k) & (bounds <= hi_k)):
+                problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
+                                        field="stiffness.joint_bounds"))
+                bounds = None
             elif kj is not None and kj.shape == (n,):
                 out = [k for k in range(n) if not bounds[k, 0] <= kj[k] <= bounds[k, 1]]
                 if out:
@@ -85,6 +97,10 @@ def resolve(task: Task, task_file: Path) -> Resolved:
         raise RobotError([Problem(p.reason, p.field, str(task_file)) for p in problems])
     k0 = kinematics(arm, arm.q0)
     path = sample_path(task.trajectory, k0.position, k0.rotation, base)
+    if not (np.all(np.isfinite(path.position)) and np.all(np.isfinite(path.rotation))
+            and np.all(np.isfinite(path.tangent)) and np.all(np.isfinite(path.t))):
+        raise PathError("the sampled path is not finite (overflow in the path's numbers?)", field="trajectory",
+                        file=task_file)
     sel = ellipse.selection(st.space)
     proj = path.tangent @ sel.T
     norm = np.linalg.norm(proj, axis=1)

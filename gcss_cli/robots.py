@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .errors import RobotError, did_you_mean
+from .errors import Problem, RobotError, did_you_mean
 
 # Defaults per example-robot-data arm: end-effector frame, locked gripper joints and a
 # non-singular start configuration q0 (rad, actuated joints only).
@@ -146,8 +146,13 @@ def load_arm(
     end_effector: str | None = None,
     locked_joints: list[str] | None = None,
     q0: list[float] | None = None,
+    problems: list[Problem] | None = None,
 ) -> Arm:
-    """Load, lock the gripper joints and check the end-effector frame and q0."""
+    """Load, lock the gripper joints and check the end-effector frame and q0.
+
+    With a `problems` list, a bad q0 is appended to it (and the default q0 kept) instead
+    of raised, so the caller can report it together with its own findings.
+    """
     model, urdf_path, label, ref = _load_full_model(name, urdf)
     defaults = KNOWN_ARMS.get(name or "", {})
     joint_names_all = [model.names[i] for i in range(1, model.njoints)]
@@ -212,22 +217,51 @@ def load_arm(
         _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
         _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
     )
-    if q0 is None:
-        q0 = defaults.get("q0")
-    if q0 is None:
+    default = defaults.get("q0")
+    if default is None or len(default) != n:
         qn = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
-        q0 = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
-    q0 = np.asarray(q0, dtype=float)
-    if q0.shape != (n,):
-        raise RobotError(
-            f"has {q0.size} values; '{label}' has {n} actuated joints ({', '.join(joint_names)})", field="robot.q0"
-        )
-    outside = [
-        f"{joint_names[k]}={q0[k]:.4g} not in [{lower[k]:.4g}, {upper[k]:.4g}]"
-        for k in range(n)
-        if not (lower[k] - 1e-9 <= q0[k] <= upper[k] + 1e-9)
-    ]
-    if outside:
-        raise RobotError("outside the joint limits: " + "; ".join(outside), field="robot.q0")
-    arm.q0 = q0
+        default = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
+    arm.q0 = np.clip(np.asarray(default, dtype=float), lower, upper)
+    if q0 is not None:
+        found = q0_problems(arm, q0)
+        if found and problems is None:
+            raise RobotError(found)
+        if found:
+            problems.extend(found)
+        else:
+            arm.q0 = np.asarray(q0, dtype=float)
     return arm
+
+
+def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
+    """(centre, radius) [m] of a ball the end-effector frame never leaves, or None.
+
+    For revolute joints the distance between consecutive joint origins is fixed, so the
+    frame stays within Σ link lengths of the first joint's origin (which the base fixes).
+    Prismatic joints change lengths: no bound then.
+    """
+    model, data = arm.model, arm.model.createData()
+    if any(model.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic"))
+           for j in range(1, model.njoints)):
+        return None
+    pin.framesForwardKinematics(model, data, arm.to_pin(arm.q0))
+    origins = [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
+    origins.append(np.array(data.oMf[arm.frame_id].translation))
+    radius = float(sum(np.linalg.norm(b - a) for a, b in zip(origins[:-1], origins[1:])))
+    return origins[0], radius
+
+
+def q0_problems(arm: Arm, q0) -> list[Problem]:
+    """A start configuration's length, finiteness and joint limits, checked against the arm."""
+    q0 = np.asarray(q0, dtype=float)
+    if q0.shape != (arm.n,):
+        return [Problem(f"has {q0.size} values; '{arm.name}' has {arm.n} actuated joints "
+                        f"({', '.join(arm.joint_names)})", field="robot.q0")]
+    out = []
+    for k in range(arm.n):
+        if not np.isfinite(q0[k]):
+            out.append(Problem(f"{arm.joint_names[k]}: must be finite, found {q0[k]}", field=f"robot.q0[{k}]"))
+        elif not (arm.lower[k] - 1e-9 <= q0[k] <= arm.upper[k] + 1e-9):
+            out.append(Problem(f"{arm.joint_names[k]}={q0[k]:.4g} rad is outside the joint limits "
+                               f"[{arm.lower[k]:.4g}, {arm.upper[k]:.4g}]", field=f"robot.q0[{k}]"))
+    return out
