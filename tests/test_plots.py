@@ -1,0 +1,112 @@
+"""DIR/plots/*.png (issue 3) and `gcss plot DIR`, which redraws them from result.npz."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+ROOT = Path(__file__).resolve().parents[1]
+PNGS = ("axis_error.png", "joints.png", "ellipses_top.png")
+
+
+def small_task(folder: Path, samples: int = 20) -> Path:
+    data = yaml.safe_load((ROOT / "tasks" / "bolt_pulling.yaml").read_text())
+    data["trajectory"]["samples"] = samples
+    data.pop("output", None)
+    path = folder / "bolt_small.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    from gcss_cli.cli import app
+
+    tmp = tmp_path_factory.mktemp("plots")
+    out = tmp / "out"
+    res = CliRunner().invoke(app, ["optimize", str(small_task(tmp)), "-o", str(out), "-q", "--no-recording"],
+                             prog_name="gcss")
+    assert res.exit_code in (0, 1), res.output + str(res.exception)
+    return out
+
+
+def check_png(path: Path) -> None:
+    from PIL import Image
+
+    assert path.is_file(), path
+    with Image.open(path) as im:
+        w, h = im.size
+        assert im.format == "PNG"
+        assert 500 <= w <= 4000 and 400 <= h <= 4000, (path.name, im.size)
+        px = np.asarray(im.convert("L"))
+    assert px.std() > 5, f"{path.name} looks blank"
+
+
+def test_optimize_writes_the_plots(run_dir):
+    for name in PNGS:
+        check_png(run_dir / "plots" / name)
+
+
+def test_gcss_plot_regenerates_them(run_dir):
+    from gcss_cli.cli import app
+
+    shutil.rmtree(run_dir / "plots")
+    res = CliRunner().invoke(app, ["plot", str(run_dir)], prog_name="gcss")
+    assert res.exit_code == 0, res.output + res.stderr
+    for name in PNGS:
+        check_png(run_dir / "plots" / name)
+
+
+@pytest.mark.parametrize("space", ["xz", "yz", "xyz"])
+def test_other_stiffness_planes(run_dir, tmp_path, space):
+    """The ellipse plot picks the stiffness plane; 3-D ellipsoids are drawn as their shadow."""
+    from gcss_cli.plots import write_plots
+
+    with np.load(run_dir / "result.npz") as d:
+        arrays = {k: d[k] for k in d.files}
+    arrays["space"] = np.array(space)
+    if space == "xyz":  # complete the 2-D ellipse to a 3-D ellipsoid
+        for p in ("", "baseline_"):
+            ax = arrays[f"{p}ellipse_axes"]
+            third = np.cross(ax[:, :, 0], ax[:, :, 1])
+            arrays[f"{p}ellipse_axes"] = np.concatenate([ax, third[:, :, None]], axis=2)
+            lam = arrays[f"{p}ellipse_stiffness"]
+            arrays[f"{p}ellipse_stiffness"] = np.concatenate([lam, lam[:, 1:] * 0.5], axis=1)
+    files = write_plots(arrays, tmp_path / "plots")
+    assert [f.name for f in files] == list(PNGS)
+    for f in files:
+        check_png(f)
+
+
+def test_plot_missing_result_exits_2(tmp_path):
+    from gcss_cli.cli import app
+
+    res = CliRunner().invoke(app, ["plot", str(tmp_path)], prog_name="gcss")
+    assert res.exit_code == 2
+    assert "result.npz" in res.stderr and "not found" in res.stderr
+
+
+def test_plot_corrupt_result_exits_2(tmp_path):
+    from gcss_cli.cli import app
+
+    (tmp_path / "result.npz").write_bytes(b"PK\x03\x04 truncated")
+    res = CliRunner().invoke(app, ["plot", str(tmp_path)], prog_name="gcss")
+    assert res.exit_code == 2
+    assert "result.npz" in res.stderr
+    assert not (tmp_path / "plots").exists()
+
+
+def test_help_imports_neither_matplotlib_nor_rerun():
+    code = ("import sys\nfrom typer.testing import CliRunner\nfrom gcss_cli.cli import app\n"
+            "r = CliRunner().invoke(app, ['--help'], prog_name='gcss')\nassert r.exit_code == 0\n"
+            "print(sorted(m for m in ('matplotlib', 'rerun') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"
