@@ -9,8 +9,8 @@ robot:
   q0: [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]   # rad: start of the baseline IK
 trajectory:
   type: line
-  start: [0.40, -0.20, 0.40]           # m, world
-  end: [0.40, 0.20, 0.40]
+  start: [0.45, -0.20, 0.30]           # m, world
+  end: [0.45, 0.20, 0.30]
   orientation: {rpy_deg: [180, 0, 0]}  # gripper pointing down
   samples: 100
   duration: 6.0                        # s: joint steps stay within the URDF velocity limits
@@ -23,3 +23,13 @@ stiffness:
   joint: [1200, 20, 1200, 20, 250, 20, 20]   # the paper's Kj [N·m/rad]
 verify:
   max_axis_error_deg: 0.1              # the paper reports < 0.1° over the whole path
+# `gcss simulate DIR` (MuJoCo, paper Fig. 5): the profile is a rigid slot along the first
+# 2/3 of the path, rotated 7° about its start (the paper's disturbance); the bolt then
+# leaves it into free space. Above 20 N of (10 ms low-passed) interaction force the robot
+# stops like the Panda's collision reflex (libfranka's example threshold).
+simulate:
+  slot:
+    angle_deg: 7
+    clearance: 0.001                   # m each side of the 4 mm bolt
+    friction: 0.3
+  force_limit: 20                      # N

@@ -21,3 +21,11 @@ stiffness:
   joint_bounds: [20, 1200]             # N·m/rad, the same range for every joint
 verify:
   max_axis_error_deg: 1.0
+# `gcss simulate DIR` (MuJoCo, paper Fig. 7): the tape resists the knife with ~10 N along
+# the cut while it moves (from 0.5 s to the end of the 5 s cut), then it is cut through.
+simulate:
+  disturbances:
+    - force: [-10.0, 0.0, 0.0]         # N in path axes (along, lateral, normal): against the motion
+      frame: path
+      start: 0.5                       # s
+      end: 5.0

@@ -1,0 +1,41 @@
+"""Shared fixtures: the real pipeline on small copies of the example tasks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+TASKS = ROOT / "tasks"
+
+
+def write_task(folder: Path, base: str, name: str | None = None, **changes) -> Path:
+    """Copy tasks/<base>.yaml into `folder`, with dotted-key changes ("trajectory.samples": 20)."""
+    data = yaml.safe_load((TASKS / f"{base}.yaml").read_text())
+    for key, value in changes.items():
+        node = data
+        *parents, last = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        if value is None:
+            node.pop(last, None)
+        else:
+            node[last] = value
+    path = folder / f"{name or base}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture
+def runner():
+    from typer.testing import CliRunner
+
+    return CliRunner()
+
+
+def invoke(runner, *args):
+    from gcss_cli.cli import app
+
+    return runner.invoke(app, [str(a) for a in args], prog_name="gcss")
