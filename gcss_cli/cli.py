@@ -258,6 +258,117 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
     out.print(f"opened {rrd} in the Rerun viewer")
 
 
+def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scenario, probe_force, probe_waypoints,
+                       no_probe):
+    """The task's `simulate:` section with the command-line overrides, validated by the same schema."""
+    import yaml
+    from pydantic import ValidationError
+
+    from .errors import TaskError
+    from .simulate_schema import Simulate
+
+    d = base.model_dump(mode="python")
+    if disturbance:
+        items = []
+        for k, text in enumerate(disturbance):
+            try:
+                v = yaml.safe_load(text)
+            except yaml.YAMLError as e:
+                raise TaskError(f"not a YAML mapping: {e}", field=f"--disturbance[{k}]") from None
+            if not isinstance(v, dict):
+                raise TaskError("expected a mapping such as '{force: [-10, 0, 0], frame: path, start: 1}'",
+                                field=f"--disturbance[{k}]")
+            items.append(v)
+        d["disturbances"] = items
+    if no_slot:
+        d["slot"] = None
+    elif slot_angle is not None:
+        d["slot"] = {**(d["slot"] or {}), "angle_deg": slot_angle}
+    if force_limit is not None:
+        d["force_limit"] = force_limit
+    if scenario:
+        d["scenarios"] = list(scenario)
+    if probe_force is not None:
+        d["probe"]["force"] = probe_force
+    if probe_waypoints is not None:
+        d["probe"]["waypoints"] = probe_waypoints
+    if no_probe:
+        d["probe"]["enabled"] = False
+    try:
+        return Simulate.model_validate(d)
+    except ValidationError as e:
+        msgs = []
+        for err in e.errors(include_url=False):
+            loc = ".".join(str(p) for p in err["loc"])
+            msgs.append(f"simulate.{loc} (from the command line): {err['msg'].removeprefix('Value error, ')}")
+        raise TaskError("; ".join(msgs)) from None
+
+
+@app.command()
+@handles_errors
+def simulate(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    disturbance: Annotated[Optional[list[str]], typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
+    slot_angle: Annotated[Optional[float], typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
+    no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,
+    force_limit: Annotated[Optional[float], typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
+    scenario: Annotated[Optional[list[str]], typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
+    probe_force: Annotated[Optional[float], typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
+    probe_waypoints: Annotated[Optional[int], typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
+    no_probe: Annotated[bool, typer.Option("--no-probe", help="skip the static deflection probe")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/simulation_*.png")] = False,
+    no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/simulation.rrd")] = False,
+):
+    """Run the result in MuJoCo: GCSS vs baseline IK vs uniform compliant/stiff joints, under the task's
+    `simulate:` disturbances (EE forces, a rotated rigid slot with a force limit), plus a static probe of
+    the EE deflection against the linear prediction C·F = J Kj⁻¹ Jᵀ F.
+
+    Writes DIR/simulation.json, DIR/simulation.npz, DIR/plots/simulation_*.png and DIR/simulation.rrd.
+    Exit 0 when done, 1 when the probe disagrees with C·F beyond its tolerance, 2 on bad input or
+    when MuJoCo is missing (pip install gcss[sim]).
+    """
+    from rich.table import Table
+
+    from . import simulate as sim_mod
+    from .summary import console
+
+    inp = sim_mod.load_inputs(folder)
+    sim_mod.require_mujoco()
+    inp.sim = _simulate_settings(inp.sim, disturbance, slot_angle, no_slot, force_limit, scenario, probe_force,
+                                 probe_waypoints, no_probe)
+    result = sim_mod.simulate(inp)
+    files = sim_mod.write_outputs(result, folder, plots=not no_plots, recording=not no_recording)
+    out = console()
+    rep = result.report
+    slot = rep.get("slot")
+    title = (f"simulate {folder}: {rep['trajectory_duration_s']:g} s trajectory"
+             + (f", slot rotated {slot['angle_deg']:g}°" if slot else "")
+             + (f", {len(inp.sim.disturbances)} force disturbance(s)" if inp.sim.disturbances else "")
+             + (f", force limit {inp.sim.force_limit:g} N" if inp.sim.force_limit else ""))
+    tab = Table(title=title)
+    for col in ("scenario", "along max [mm]", "along rms [mm]", "across max [mm]", "lateral max [mm]",
+                "peak force [N]", "limit exceeded", "end reached", "final dist [mm]"):
+        tab.add_column(col, justify="left" if col == "scenario" else "right")
+    for name, s in rep["scenarios"].items():
+        exceeded = f"[red]yes @ {s['stopped_at_s']:.2f} s[/]" if s["force_limit_exceeded"] else "no"
+        tab.add_row(name, f"{1e3 * s['max_along_error_m']:.2f}", f"{1e3 * s['rms_along_error_m']:.2f}",
+                    f"{1e3 * s['max_across_error_m']:.2f}", f"{1e3 * s['max_lateral_error_m']:.2f}",
+                    f"{s['peak_force_N']:.2f}", exceeded,
+                    "[green]yes[/]" if s["reached_end"] else "[red]no[/]", f"{1e3 * s['final_distance_to_end_m']:.2f}")
+    out.print(tab)
+    pr = rep["probe"]
+    ok = True
+    if pr is not None:
+        ok = pr["passed"]
+        verdict = "[green]agrees[/]" if ok else "[red]DISAGREES[/]"
+        out.print(f"static probe ({pr['force_per_axis_N']:g} N along + {pr['force_per_axis_N']:g} N across, "
+                  f"{pr['waypoints_probed']}/{pr['waypoints']} waypoints): MuJoCo deflection vs C·F {verdict}, "
+                  f"max relative error {100 * pr['max_relative_error']:.2f}% (waypoint {pr['worst_waypoint']}, "
+                  f"tolerance {100 * pr['tolerance']:g}%), mean {100 * pr['mean_relative_error']:.2f}%")
+    out.print("wrote " + ", ".join(str(f) for f in files))
+    raise typer.Exit(0 if ok else 1)
+
+
 def main() -> None:
     app(prog_name="gcss")
 

@@ -389,7 +389,9 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     stopped_at = None
     frozen = None
     f_contact = np.zeros(3)
-    peak = 0.0
+    peak = peak_raw = 0.0
+    alpha = 1.0 if sim.force_filter <= 0 else min(1.0, dt / sim.force_filter)
+    f_filt = np.zeros(3)
     has_slot = bool(sm.slot_geoms)
     has_force = bool(np.any(f_app_all))
     for k in range(steps + 1):
@@ -401,7 +403,10 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         f_app = f_app_all[k]
         if has_slot:
             f_contact = ctl.contact_force()
-        fmag = float(np.linalg.norm(f_contact + f_app))
+        f_raw = f_contact + f_app
+        f_filt = f_raw.copy() if k == 0 or alpha >= 1.0 else f_filt + alpha * (f_raw - f_filt)
+        peak_raw = max(peak_raw, float(np.linalg.norm(f_raw)))
+        fmag = float(np.linalg.norm(f_filt))
         peak = max(peak, fmag)
         if k % every == 0 or k == steps:
             p = d.site_xpos[sm.site].copy()
@@ -438,7 +443,9 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         "rms_across_error_m": float(np.sqrt(np.mean(across[moving] ** 2))),
         "max_lateral_error_m": float(np.abs(err[moving, 1]).max()),
         "peak_force_N": float(peak),
-        "peak_contact_force_N": float(np.linalg.norm(np.array(rec_c), axis=1).max()),
+        "peak_force_raw_N": float(peak_raw),
+        "force_filter_s": sim.force_filter,
+        "mean_contact_force_N": float(np.linalg.norm(np.array(rec_c)[moving], axis=1).mean()),
         "force_limit_N": sim.force_limit,
         "force_limit_exceeded": stopped_at is not None,
         "stopped_at_s": stopped_at,
@@ -487,6 +494,19 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     max_steps = int(round(pr.max_settle / sim.timestep))
     check = 50  # steps between settle checks
     d = sm.data
+    import mujoco
+
+    flags = sm.model.opt.disableflags
+    sm.model.opt.disableflags = flags | mujoco.mjtDisableBit.mjDSBL_CONTACT  # free space: no slot
+    try:
+        _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim)
+    finally:
+        sm.model.opt.disableflags = flags
+    return _probe_result(pr, forces, dsim, lin, settle, n_wp)
+
+
+def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim):
+    d = sm.data
     for i in which:
         p0 = ee_position(sm, q_wp[i])
         _reset(sm, q_wp[i])
@@ -504,6 +524,9 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
             prev = p.copy()
         dsim[i] = d.site_xpos[sm.site] - p0
         settle[i] = k * sim.timestep
+
+
+def _probe_result(pr, forces, dsim, lin, settle, n_wp) -> ProbeResult:
     rel = np.linalg.norm(dsim - lin, axis=1) / np.maximum(np.linalg.norm(lin, axis=1), 1e-12)
     probed = np.isfinite(rel)
     worst = int(np.nanargmax(rel))

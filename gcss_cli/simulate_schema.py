@@ -68,6 +68,8 @@ class Simulate(_Strict):
     armature: float = Field(0.1, ge=0, description="kg·m² reflected rotor inertia added per joint")
     end_tolerance: float = Field(0.005, gt=0, description="m: final EE within this of the path end = reached")
     force_limit: float | None = Field(None, gt=0, description="N: interaction force above it stops the robot")
+    force_filter: float = Field(0.01, ge=0, description="s: first-order low-pass of the force the limit sees "
+                                "(a robot's external-force estimate is filtered; 0 = raw)")
     uniform_stiffness: Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)] | None = None
     scenarios: list[Literal["gcss", "baseline", "compliant", "stiff"]] = list(SCENARIOS)
     disturbances: list[ForceDisturbance] = []
