@@ -179,7 +179,7 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     aspect = float(half_span[1] / half_span[0])  # height / width of one panel
     panel_h = 6.0
     panel_w = float(np.clip(panel_h / aspect, 3.6, 8.0))
-    fig, axs = plt.subplots(1, len(runs), figsize=(panel_w * len(runs) + 1.2, panel_h + 1.6), sharex=True,
+    fig, axs = plt.subplots(1, len(runs), figsize=(max(panel_w * len(runs) + 1.2, 10.0), panel_h + 1.8), sharex=True,
                             sharey=True, squeeze=False)
     tangent = np.gradient(p2, axis=0) if n > 1 else np.array([[1.0, 0.0]])
     for ax, (name, centers, ax3, lam, major, err) in zip(axs[0], runs, strict=True):
@@ -218,16 +218,18 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
         ax.set_ylabel(f"{labels[plane[1]]} [m]")
         ax.grid(True, alpha=0.3)
         ax.set_title(f"{name}\naxis error max {np.nanmax(err):.3g}°, mean {np.nanmean(err):.3g}°", fontsize=10)
+    perpendicular = str(_s(arrays, "mode", "along")) == "perpendicular"
+    desired_label = "motion direction (major axis wanted across)" if perpendicular else "desired direction"
     fig.legend(handles=[
         plt.Line2D([], [], color="0.6", lw=1.2, ls="--", label="target path"),
         Patch(facecolor=(0.16, 0.75, 0.27, 0.6), edgecolor="0.3", label=f"stiffness ellipse, axis error ≤ {thr:g}°"),
         Patch(facecolor=(0.94, 0.78, 0.12, 0.6), edgecolor="0.3", label="… above (yellow → red)"),
         plt.Line2D([], [], color="k", lw=0.8, label="major axis"),
-        plt.Line2D([], [], color=DESIRED_COLOR, lw=1.4, marker=">", label="desired direction"),
+        plt.Line2D([], [], color=DESIRED_COLOR, lw=1.4, marker=">", label=desired_label),
     ], loc="lower center", ncol=3, fontsize=8, framealpha=0.9)
     view = "top view (xy)" if plane == (0, 1) else f"{labels[plane[0]]}–{labels[plane[1]]} plane"
     shadow = ", ellipsoids shown as their shadow on xy" if space == "xyz" else ""
-    fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}  "
+    fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}\n"
                  f"(drawn normalised: major half-axis {scale * 100:.2g} cm, others ∝ λᵢ/λmax)", fontsize=11)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
     fig.savefig(path, dpi=120)

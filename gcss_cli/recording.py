@@ -218,8 +218,9 @@ def write_recording(arrays: dict, path: Path) -> Path:
         desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
         rec.send_columns("world/desired", indexes=idx,
                          columns=rr.Arrows3D.columns(origins=ee, vectors=ARROW_M * desired))
-        rec.log("world/desired", rr.Arrows3D.from_fields(colors=[DESIRED_COLOR], radii=0.002,
-                                                         labels=["desired"]), static=True)
+        label = "motion (major axis wanted ⟂)" if str(_scalar(arrays, "mode", "")) == "perpendicular" else "desired"
+        rec.log("world/desired", rr.Arrows3D.from_fields(colors=[DESIRED_COLOR], radii=0.002, labels=[label]),
+                static=True)
         runs = [("optimized", ee, "ellipse_axes", "ellipse_stiffness", "major_axis", "axis_error_deg")]
         if has_baseline and "baseline_ellipse_axes" in arrays:
             runs.append(("baseline", position, "baseline_ellipse_axes", "baseline_ellipse_stiffness",
