@@ -35,17 +35,30 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: temporary folders are removed
+
+
 def handles_errors(fn):
-    """Turn gcss errors into one message and exit 2; Ctrl-C into exit 130."""
+    """Turn gcss errors into one message and exit 2; Ctrl-C (and SIGTERM) into exit 130."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        import signal
+        import threading
+
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGTERM, _terminate)
         try:
             return fn(*args, **kwargs)
         except GcssError as e:
             _fail(str(e), e.exit_code)
         except KeyboardInterrupt:
             _fail("interrupted; earlier outputs were left as they were", 130)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
 
     return wrapper
 
@@ -70,18 +83,20 @@ def optimize(
     from . import outputs
     from .pipeline import run
     from .summary import checks_table, comparison_table, console, shortfall, timings_line
+    from .task import load_task
 
     out = console()
     t_start = time.perf_counter()
+    spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
+    name = spec.name or task.stem
+    # task `output` and -o are both relative to the working directory
+    folder = output or (Path(spec.output) if spec.output else Path("out") / name)
+    outputs.check_target(folder, overwrite=not no_overwrite)
     progress_cb, finish = _progress(quiet)
     try:
         r = run(task, progress=progress_cb)
     finally:
         finish()
-    name = r.resolved.task.name or task.stem
-    folder = output or (Path(r.resolved.task.output) if r.resolved.task.output else Path("out") / name)
-    if r.resolved.task.output and output is None and not folder.is_absolute():
-        folder = Path(r.resolved.task.output)  # relative to the working directory, like -o
     t0 = time.perf_counter()
     with outputs.staged_folder(folder, overwrite=not no_overwrite) as tmp:
         task_dict = outputs.write_core(r, tmp)
@@ -156,15 +171,21 @@ def verify(
     fv = verify_folder(folder, task)
     out = console()
     ev = fv.verification.evaluation
-    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None, ev, fv.q, fv.kj))
-    out.print(checks_table(fv.verification.checks))
+    from .verify import Check
+
     rep_path = folder / "report.json"
     rep = {}
     if rep_path.exists():
         try:
             rep = json.loads(rep_path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
+            if not isinstance(rep, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as e:
             rep = {}
+            fv.verification.checks.append(Check("report_json_readable", False, 1.0, 0.0,
+                                                f"{rep_path} was unreadable ({e}); rewritten with these checks"))
+    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None, ev, fv.q, fv.kj))
+    out.print(checks_table(fv.verification.checks))
     rep["checks"] = [c.as_dict() for c in fv.verification.checks]
     rep["passed"] = fv.verification.passed
     rep.setdefault("metrics", {})["verified"] = outputs.metrics(ev, fv.q)

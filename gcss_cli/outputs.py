@@ -51,7 +51,7 @@ def task_as_run(run) -> dict:
     if "urdf" in robot:
         robot["urdf"] = str((res.task_file.parent / robot["urdf"]).resolve())
     robot["end_effector"] = arm.frame_name
-    robot.setdefault("locked_joints", [])
+    robot["locked_joints"] = list(arm.locked_joints)  # the defaults per robot, spelt out
     robot["q0"] = [float(v) for v in arm.q0]
     traj = t["trajectory"]
     if traj["type"] == "csv":
@@ -140,14 +140,63 @@ def report_dict(run, task_dict: dict) -> dict:
     return rep
 
 
-@contextmanager
-def staged_folder(target: Path, overwrite: bool = True):
-    """Yield a temporary sibling folder; on success it replaces `target` whole."""
+# A folder holding one of these files was written by gcss and may be replaced whole.
+OUTPUT_MARKERS = ("task.yaml", "joints.csv", "report.json")
+
+
+def check_target(target: Path, overwrite: bool = True) -> None:
+    """Refuse an output folder that must not be replaced (`OutputError`, exit 2), before any work."""
     target = Path(target)
     if target.exists() and not overwrite:
         raise OutputError(f"output folder exists and --no-overwrite was given: {target}", field="output")
     if target.exists() and not target.is_dir():
         raise OutputError(f"output path exists and is not a folder: {target}", field="output")
+    try:
+        resolved, cwd = target.resolve(), Path.cwd().resolve()
+    except OSError as e:
+        raise OutputError(f"cannot resolve the output folder {target}: {e}", field="output") from e
+    if resolved == resolved.parent or resolved == cwd or resolved in cwd.parents:
+        raise OutputError(f"refusing to replace {target}: it is the working folder or one of its parents; "
+                          "give a dedicated output folder with -o", field="output")
+    if target.is_dir():
+        try:
+            entries = [p.name for p in target.iterdir()]
+        except OSError as e:
+            raise OutputError(f"cannot read the output folder {target}: {e}", field="output") from e
+        if entries and not any(m in entries for m in OUTPUT_MARKERS):
+            raise OutputError(f"refusing to replace {target}: it exists, is not empty and holds no gcss output "
+                              f"({', '.join(OUTPUT_MARKERS)}); give another folder with -o or remove it",
+                              field="output")
+
+
+@contextmanager
+def _sigint_deferred():
+    """Hold Ctrl-C for the few instructions of a folder swap, then deliver it."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    previous = signal.signal(signal.SIGINT, lambda s, f: got.append(s))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if got:
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def staged_folder(target: Path, overwrite: bool = True):
+    """Yield a temporary sibling folder; on success it replaces `target` whole.
+
+    On any exception (or Ctrl-C) the temporary folder is removed and `target` is left
+    untouched; the swap itself cannot be interrupted half-way.
+    """
+    target = Path(target)
+    check_target(target, overwrite)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
@@ -155,17 +204,34 @@ def staged_folder(target: Path, overwrite: bool = True):
         raise OutputError(f"cannot create the output folder {target}: {e}", field="output") from e
     try:
         yield tmp
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputError(f"cannot write the outputs into {target}: {e}; nothing was replaced",
+                          field="output") from e
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     old = None
-    if target.exists():
-        old = target.parent / f".{target.name}.old-{os.getpid()}"
-        shutil.rmtree(old, ignore_errors=True)
-        os.rename(target, old)
-    os.rename(tmp, target)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    try:
+        with _sigint_deferred():
+            if target.exists():
+                old = target.parent / f".{target.name}.old-{os.getpid()}"
+                shutil.rmtree(old, ignore_errors=True)
+                os.rename(target, old)
+            try:
+                os.rename(tmp, target)
+            except OSError:
+                if old is not None:
+                    os.rename(old, target)  # put the earlier result back
+                    old = None
+                raise
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputError(f"cannot move the outputs into {target}: {e}; the earlier folder was kept",
+                          field="output") from e
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 def write_core(run, folder: Path) -> dict:
@@ -200,7 +266,7 @@ def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tup
         rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
     except (OSError, UnicodeDecodeError) as e:
         raise OutputError(f"cannot read: {e}", file=path) from e
-    if not rows:
+    if not rows or not any(c.strip() for c in rows[0]):
         raise OutputError("empty file; expected a header t,<joint names>", file=path)
     header = [h.strip() for h in rows[0]]
     expected = ["t", *joint_names]
@@ -225,14 +291,39 @@ def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tup
 
 
 def read_stiffness_csv(path: Path) -> np.ndarray | None:
-    """stiffness.csv as an array, or None when absent; `OutputError` when malformed."""
+    """stiffness.csv as an array, or None when absent; `OutputError` naming the row when malformed."""
     if not path.exists():
         return None
     try:
         rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
-        header = [h.strip() for h in rows[0]]
-        if header != STIFFNESS_HEADER:
-            raise OutputError(f"header is {','.join(header)}; expected {','.join(STIFFNESS_HEADER)}", file=path)
-        return np.array([[float(c) for c in row] for row in rows[1:]])
-    except (OSError, UnicodeDecodeError, ValueError, IndexError) as e:
-        raise OutputError(f"malformed: {e}", file=path) from e
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise OutputError(f"cannot read: {e}", file=path) from e
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise OutputError(f"empty file; expected the header {','.join(STIFFNESS_HEADER)}", file=path)
+    header = [h.strip() for h in rows[0]]
+    if header != STIFFNESS_HEADER:
+        raise OutputError(f"header is {','.join(header)}; expected {','.join(STIFFNESS_HEADER)}", file=path,
+                          field="header")
+    data = []
+    for r, row in enumerate(rows[1:], start=2):
+        if len(row) != len(STIFFNESS_HEADER):
+            raise OutputError(f"row {r} has {len(row)} columns, expected {len(STIFFNESS_HEADER)} (truncated?)",
+                              file=path)
+        try:
+            data.append([float(c) for c in row])
+        except ValueError:
+            raise OutputError(f"row {r}: not a number", file=path) from None
+    return np.array(data, dtype=float).reshape(-1, len(STIFFNESS_HEADER))
+
+
+def read_result_npz(path: Path) -> dict[str, np.ndarray] | None:
+    """result.npz as arrays, or None when absent; `OutputError` when it cannot be read."""
+    if not path.exists():
+        return None
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        raise OutputError(f"cannot read (truncated or not an .npz file?): {e}", file=path) from e

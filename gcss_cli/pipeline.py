@@ -81,6 +81,11 @@ def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None
                verification=ver, timings_s=timings)
 
 
+def _worst_row(recorded: np.ndarray, ev: Evaluation) -> int:
+    d = np.maximum(np.abs(recorded[:, 1] - ev.axis_error_deg), np.abs(recorded[:, 3] - ev.beta))
+    return int(np.argmax(d)) + 2  # CSV line number (header is line 1)
+
+
 @dataclass
 class FolderVerification:
     """`gcss verify DIR`: the recomputation from joints.csv and the task."""
@@ -98,7 +103,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     Raises `OutputError`/`GcssError` when a file is missing or unreadable (exit 2).
     """
     from .errors import OutputError
-    from .outputs import read_joints_csv, read_stiffness_csv
+    from .outputs import OUTPUT_MARKERS, read_joints_csv, read_result_npz, read_stiffness_csv
     from .verify import Check
 
     t0 = time.perf_counter()
@@ -113,7 +118,20 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
                           field="stiffness.joint")
     t, q = read_joints_csv(folder / "joints.csv", res.arm.joint_names, res.path.n)
+    result = read_result_npz(folder / "result.npz")
     ver = verify(res, q, res.kj)
+    # an output folder of `gcss optimize` holds these too: a missing one is reported by name
+    if any((folder / m).exists() for m in OUTPUT_MARKERS if m != "joints.csv"):
+        absent = [f for f in ("task.yaml", "stiffness.csv", "result.npz") if not (folder / f).exists()]
+        ver.checks.append(Check("outputs_complete", not absent, float(len(absent)), 0.0,
+                                f"missing in {folder}: {', '.join(absent)}" if absent else "all present"))
+    if result is not None:
+        rq = result.get("q")
+        same = rq is not None and rq.shape == q.shape and bool(np.array_equal(rq, q))
+        diff = float(np.abs(rq - q).max()) if same is False and rq is not None and rq.shape == q.shape else 0.0
+        ver.checks.append(Check("result_npz_matches", same, diff, 0.0,
+                                "result.npz q equals joints.csv" if same else
+                                "result.npz q differs from joints.csv (one of them was edited or is stale)"))
     if not np.allclose(t, res.path.t, rtol=0, atol=1e-9):
         k = int(np.argmax(np.abs(t - res.path.t)))
         ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
@@ -123,10 +141,12 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         ev = ver.evaluation
         if recorded.shape != (res.path.n, 12):
             ver.checks.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
-                                    "stiffness.csv has a different number of rows or columns"))
+                                    f"stiffness.csv has {recorded.shape[0]} rows; the task has {res.path.n} "
+                                    "waypoints (truncated?)"))
         else:
             diff = max(float(np.abs(recorded[:, 1] - ev.axis_error_deg).max()),
                        float(np.abs(recorded[:, 3] - ev.beta).max()))
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
-                                    "recorded axis error and β recomputed from joints.csv"))
+                                    "stiffness.csv axis error and β vs. recomputed from joints.csv"
+                                    + ("" if diff <= 1e-6 else f" (worst row {_worst_row(recorded, ev)})")))
     return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0)

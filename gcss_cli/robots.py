@@ -50,6 +50,7 @@ class Arm:
     upper: np.ndarray
     velocity_limit: np.ndarray  # rad/s
     q0: np.ndarray
+    locked_joints: list[str] = field(default_factory=list)  # joints of the URDF held fixed
     # continuous joints: (angle index, pin q index); plain joints: (angle index, pin q index)
     _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
     _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
@@ -214,6 +215,7 @@ def load_arm(
         upper=upper,
         velocity_limit=vel,
         q0=np.zeros(n),
+        locked_joints=list(locked),
         _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
         _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
     )
