@@ -44,7 +44,7 @@ class Slot(_Strict):
     bolt_radius: float = Field(0.004, gt=0, description="m, sphere carried at the end-effector frame")
     friction: float = Field(0.3, ge=0, description="sliding friction coefficient bolt/slot")
     wall_thickness: float = Field(0.01, gt=0)
-    wall_height: float = Field(0.04, gt=0)
+    wall_height: float = Field(0.2, gt=0, description="m, tall enough that the bolt cannot leave over the top")
 
 
 class Probe(_Strict):
