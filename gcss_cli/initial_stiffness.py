@@ -144,5 +144,6 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0, seeds
         if best is None or f < best[0] - 1e-12:
             best = (f, kj, qs)
     f, kj, qs = best
+    kj = np.clip(kj, res.kj_bounds[:, 0], res.kj_bounds[:, 1])  # exp(log) round-off at a bound
     return InitialStiffness(kj=kj, waypoints=idx, q=qs, objective=float(f), starts=starts,
                             time_s=time.perf_counter() - t0)

@@ -88,7 +88,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                                         field="stiffness.joint_bounds"))
                 bounds = None
             elif kj is not None and kj.shape == (n,):
-                out = [k for k in range(n) if not bounds[k, 0] <= kj[k] <= bounds[k, 1]]
+                out = [k for k in range(n) if not bounds[k, 0] * (1 - 1e-9) <= kj[k] <= bounds[k, 1] * (1 + 1e-9)]
                 if out:
                     problems.append(Problem(
                         "outside joint_bounds for joint(s) " + ", ".join(arm.joint_names[k] for k in out),

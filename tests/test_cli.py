@@ -1,0 +1,116 @@
+"""The command line end to end: every example task optimised and verified; honest failures."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from tests.conftest import TASKS, invoke, write_task
+
+EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
+
+
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_every_example_task_runs_and_verifies(tmp_path, runner, name):
+    task = write_task(tmp_path, name, **{"simulate": None})  # as shipped
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    for f in ("task.yaml", "joints.csv", "stiffness.csv", "result.npz", "report.json"):
+        assert (out / f).exists(), f
+    rep = json.loads((out / "report.json").read_text())
+    assert set(rep["timings_s"]) >= {"resolve", "baseline", "initial_stiffness", "optimize", "verify", "write", "total"}
+    assert rep["passed"] is True
+    v = invoke(runner, "verify", out)
+    assert v.exit_code == 0, v.stdout + v.stderr
+    res = np.load(out / "result.npz")
+    assert res["q"].shape == (len(res["t"]), len(res["joint_names"]))
+    assert res["axis_error_deg"].max() <= rep["checks"][0]["limit"]
+
+
+def test_bolt_pulling_numbers_recomputed_independently(tmp_path, runner):
+    """< 0.1° over the whole path, pose to 1e-6, baseline tens of degrees — from joints.csv alone."""
+    import pinocchio as pin
+
+    from gcss_cli.robots import load_arm
+
+    out = tmp_path / "bolt"
+    r = invoke(runner, "optimize", TASKS / "bolt_pulling.yaml", "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    rows = list(csv.reader((out / "joints.csv").read_text().splitlines()))
+    q = np.array(rows[1:], dtype=float)[:, 1:]
+    arm = load_arm("panda")
+    model, data = arm.model, arm.model.createData()
+    fid = model.getFrameId("panda_hand_tcp")
+    kj = np.array([1200, 20, 1200, 20, 250, 20, 20], float)
+    start, end = np.array([0.45, -0.20, 0.30]), np.array([0.45, 0.20, 0.30])
+    rot_d = pin.rpy.rpyToMatrix(np.pi, 0, 0)
+    for i, qi in enumerate(q):
+        qp = np.concatenate([qi, [0.0, 0.0]])[: model.nq]
+        pin.framesForwardKinematics(model, data, qp)
+        target = start + (end - start) * i / (len(q) - 1)
+        np.testing.assert_allclose(data.oMf[fid].translation, target, atol=1e-6)
+        err = pin.log3(rot_d.T @ data.oMf[fid].rotation)
+        assert np.abs(err[:2]).max() < 1e-6
+        j = pin.computeFrameJacobian(model, data, qp, fid, pin.LOCAL_WORLD_ALIGNED)[:2, :7]
+        w, v = np.linalg.eigh(j @ np.diag(1 / kj) @ j.T)
+        major = v[:, 0]
+        assert np.degrees(np.arcsin(min(1.0, abs(major[0])))) < 0.1  # angle to the y axis
+    base = np.load(out / "result.npz")["baseline_axis_error_deg"]
+    assert base.max() > 20.0
+
+
+def test_hand_edited_joint_file_fails_verify(tmp_path, runner):
+    task = write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 20, "simulate": None})
+    out = tmp_path / "out"
+    assert invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording").exit_code == 0
+    lines = (out / "joints.csv").read_text().splitlines()
+    cells = lines[8].split(",")
+    cells[3] = repr(float(cells[3]) + 0.02)
+    lines[8] = ",".join(cells)
+    (out / "joints.csv").write_text("\n".join(lines) + "\n")
+    r = invoke(runner, "verify", out)
+    assert r.exit_code == 1
+    assert "position_error_m" in r.stdout
+    assert json.loads((out / "report.json").read_text())["passed"] is False
+
+
+def test_perpendicular_with_the_along_kj_is_reported_honestly(tmp_path, runner):
+    task = write_task(tmp_path, "bolt_pulling", "infeasible", **{"stiffness.mode": "perpendicular",
+                                                                  "trajectory.samples": 20, "simulate": None,
+                                                                  "verify.max_axis_error_deg": 1.0})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    assert "axis error above 1°" in r.stdout and "worst" in r.stdout and "over" in r.stdout
+    assert "joint_bounds" in r.stdout  # the hint to run the initial-stiffness stage
+    assert (out / "joints.csv").exists() and (out / "report.json").exists()
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["passed"] is False and rep["metrics"]["optimized"]["axis_error_deg"]["max"] > 1.0
+
+
+def test_six_dof_arm_with_five_constraints_is_reported_honestly(tmp_path, runner):
+    task = write_task(tmp_path, "ur5_wiping", "ur5_five", **{"constraints.pose": ["x", "y", "z", "rx", "ry"],
+                                                            "trajectory.orientation": {"rpy_deg": [180, 0, 0]},
+                                                            "trajectory.samples": 15, "simulate": None,
+                                                            "stiffness.joint_bounds": None,
+                                                            "stiffness.joint": [800, 200, 800, 60, 60, 20],
+                                                            "verify.max_axis_error_deg": 0.5})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code in (1, 2), r.stdout + r.stderr
+    if r.exit_code == 1:
+        assert "axis error above" in r.stdout
+        assert (out / "report.json").exists()
+    else:  # the orientation cannot be held along the arc: a clear reach message
+        assert "waypoint" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_help_names_the_commands(runner):
+    r = invoke(runner, "--help")
+    assert r.exit_code == 0
+    for cmd in ("optimize", "verify", "validate"):
+        assert cmd in r.stdout
