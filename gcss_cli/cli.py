@@ -183,7 +183,7 @@ def verify(
         except (OSError, ValueError) as e:
             rep = {}
             fv.verification.checks.append(Check("report_json_readable", False, 1.0, 0.0,
-                                                f"{rep_path} was unreadable ({e}); rewritten with these checks"))
+                                                f"report.json was unreadable ({e}); rewritten with these checks"))
     out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None, ev, fv.q, fv.kj))
     out.print(checks_table(fv.verification.checks))
     rep["checks"] = [c.as_dict() for c in fv.verification.checks]

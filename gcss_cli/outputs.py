@@ -30,9 +30,11 @@ STIFFNESS_HEADER = ["t", "axis_error_deg", "theta_deg", "beta", "lambda_max", "l
 def dependency_versions() -> dict[str, str]:
     from importlib.metadata import PackageNotFoundError, version
 
-    out = {}
-    for name in ("numpy", "scipy", "pin", "example-robot-data", "pydantic", "typer", "rerun-sdk", "matplotlib",
-                 "mujoco"):
+    import platform
+
+    out = {"python": platform.python_version()}
+    for name in ("numpy", "scipy", "pin", "example-robot-data", "example-robot-data-loaders", "pydantic", "pyyaml",
+                 "typer", "rerun-sdk", "matplotlib", "mujoco"):
         try:
             out[name] = version(name)
         except PackageNotFoundError:

@@ -88,7 +88,14 @@ class CirclePath(_PathBase):
     radius: Float = Field(gt=0)
     normal: Vec3 = [0.0, 0.0, 1.0]
     start_angle_deg: Float = 0.0
-    sweep_deg: Float = Field(360.0, ne=0)
+    sweep_deg: Float = 360.0
+
+    @field_validator("sweep_deg")
+    @classmethod
+    def _sweeps(cls, v):
+        if v == 0:
+            raise ValueError("must not be 0 (a circle path has to move); found 0")
+        return v
 
     @field_validator("normal")
     @classmethod

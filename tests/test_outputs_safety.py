@@ -1,0 +1,361 @@
+"""Nothing lost (issue 4): interrupted runs, --no-overwrite, damaged output folders, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.conftest import invoke
+from tests.test_task_errors import base_task, flat
+
+FILES = ("task.yaml", "joints.csv", "stiffness.csv", "result.npz", "report.json")
+
+
+def write(folder: Path, **trajectory) -> Path:
+    data = base_task()
+    data["trajectory"].update(trajectory)
+    path = folder / "task.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def optimize(runner, task, out, *extra):
+    return invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording", "-q", *extra)
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def leftovers(parent: Path) -> list[str]:
+    return [p.name for p in parent.iterdir() if ".tmp-" in p.name or ".old-" in p.name]
+
+
+@pytest.fixture
+def previous(tmp_path, runner):
+    """A task and a complete earlier output folder of it."""
+    task = write(tmp_path)
+    out = tmp_path / "out"
+    r = optimize(runner, task, out)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    return task, out, snapshot(out)
+
+
+# --- interrupted runs keep the previous result -------------------------------------------------------------
+
+def test_keyboard_interrupt_while_optimising(previous, runner, monkeypatch):
+    import gcss_cli.pipeline as pipeline
+
+    task, out, before = previous
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline, "optimize", interrupted)
+    r = optimize(runner, task, out)
+    assert r.exit_code == 130
+    assert "interrupted" in r.stderr and "Traceback" not in r.stderr
+    assert snapshot(out) == before
+    assert leftovers(out.parent) == []
+
+
+def test_keyboard_interrupt_while_writing(previous, runner, monkeypatch):
+    import gcss_cli.outputs as outputs
+
+    task, out, before = previous
+    real = outputs.write_core
+
+    def half_written(run, folder):
+        real(run, folder)
+        (folder / "joints.csv").write_text("t,broken\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(outputs, "write_core", half_written)
+    r = optimize(runner, task, out)
+    assert r.exit_code == 130
+    assert snapshot(out) == before
+    assert leftovers(out.parent) == []
+
+
+def test_disk_error_while_writing_is_exit_2_and_keeps_previous(previous, runner, monkeypatch):
+    import gcss_cli.outputs as outputs
+
+    task, out, before = previous
+
+    def disk_full(run, folder):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outputs, "write_core", disk_full)
+    r = optimize(runner, task, out)
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "No space left" in r.stderr and "nothing was replaced" in r.stderr
+    assert snapshot(out) == before
+    assert leftovers(out.parent) == []
+
+
+def test_bad_input_keeps_previous(previous, runner):
+    task, out, before = previous
+    task.write_text(task.read_text().replace("samples: 6", "samples: x"))
+    r = optimize(runner, task, out)
+    assert r.exit_code == 2
+    assert snapshot(out) == before
+
+
+def test_rerun_replaces_the_folder_whole(previous, runner):
+    task, out, before = previous
+    (out / "stale.txt").write_text("from an older run")
+    write(task.parent, samples=7)
+    r = optimize(runner, task, out)
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    assert not (out / "stale.txt").exists()
+    assert all((out / f).exists() for f in FILES)
+    assert len((out / "joints.csv").read_text().splitlines()) == 8
+    assert leftovers(out.parent) == []
+
+
+def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
+    """Ctrl-C in a terminal: a long run gets SIGINT mid-way; the earlier folder stays, no temp folder."""
+    out = tmp_path / "out"
+    small = write(tmp_path)
+    assert optimize(runner, small, out).exit_code == 0
+    before = snapshot(out)
+    long = tmp_path / "long.yaml"
+    data = base_task()
+    data["trajectory"].update(samples=20000, start=[0.45, -0.15, 0.3], end=[0.45, 0.15, 0.3])
+    long.write_text(yaml.safe_dump(data))
+    exe = Path(sys.executable).with_name("gcss")
+    proc = subprocess.Popen([str(exe), "optimize", str(long), "-o", str(out), "--no-plots", "--no-recording", "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # past the imports, inside the stages
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert snapshot(out) == before
+    assert leftovers(tmp_path) == []
+
+
+def test_staged_folder_swap_defers_sigint(tmp_path):
+    """A SIGINT arriving during the rename pair is delivered after it: the target is never missing."""
+    from gcss_cli import outputs
+
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "task.yaml").write_text("old")
+    real_rename = os.rename
+    calls = []
+
+    def rename(a, b):
+        calls.append((a, b))
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # between moving the old folder away and the new one in
+        real_rename(a, b)
+
+    with pytest.raises(KeyboardInterrupt):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(outputs.os, "rename", rename)
+            with outputs.staged_folder(target) as tmp:
+                (tmp / "task.yaml").write_text("new")
+    assert (target / "task.yaml").read_text() == "new"
+    assert leftovers(tmp_path) == []
+
+
+# --- --no-overwrite and folders that must not be replaced ---------------------------------------------------
+
+def test_no_overwrite_refuses_before_computing(previous, runner, monkeypatch):
+    import gcss_cli.pipeline as pipeline
+
+    task, out, before = previous
+
+    def must_not_run(*a, **k):
+        raise AssertionError("computed although --no-overwrite refuses")
+
+    monkeypatch.setattr(pipeline, "run", must_not_run)
+    r = optimize(runner, task, out, "--no-overwrite")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "--no-overwrite" in r.stderr and flat(str(out)) in flat(r.stderr)
+    assert snapshot(out) == before
+
+
+def test_no_overwrite_runs_when_folder_is_new(tmp_path, runner):
+    r = optimize(runner, write(tmp_path), tmp_path / "fresh", "--no-overwrite")
+    assert r.exit_code == 0, r.stdout + r.stderr
+
+
+def test_refuses_to_replace_a_folder_that_is_not_gcss_output(tmp_path, runner):
+    task = write(tmp_path)
+    precious = tmp_path / "home"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("years of work")
+    r = optimize(runner, task, precious)
+    assert r.exit_code == 2
+    assert "holds no gcss output" in r.stderr
+    assert (precious / "thesis.tex").read_text() == "years of work"
+
+
+def test_refuses_the_working_folder(tmp_path, runner, monkeypatch):
+    task = write(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    r = optimize(runner, task, Path("."))
+    assert r.exit_code == 2
+    assert "working folder" in r.stderr
+    assert task.exists()
+
+
+def test_output_path_is_a_file(tmp_path, runner):
+    task = write(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    r = optimize(runner, task, tmp_path / "afile")
+    assert r.exit_code == 2 and "not a folder" in r.stderr
+
+
+# --- verify on damaged folders --------------------------------------------------------------------------------
+
+def damage(out: Path, how: str) -> str:
+    """Damage one file; return the file's name."""
+    if how == "missing joints":
+        (out / "joints.csv").unlink()
+        return "joints.csv"
+    if how == "truncated joints":
+        text = (out / "joints.csv").read_bytes()
+        (out / "joints.csv").write_bytes(text[: len(text) // 2])
+        return "joints.csv"
+    if how == "joints rows cut":
+        lines = (out / "joints.csv").read_text().splitlines()
+        (out / "joints.csv").write_text("\n".join(lines[:3]) + "\n")
+        return "joints.csv"
+    if how == "empty joints":
+        (out / "joints.csv").write_text("")
+        return "joints.csv"
+    if how == "missing task":
+        (out / "task.yaml").unlink()
+        return "task.yaml"
+    if how == "truncated task":
+        text = (out / "task.yaml").read_text()
+        (out / "task.yaml").write_text(text[: len(text) // 3])
+        return "task.yaml"
+    if how == "truncated stiffness":
+        text = (out / "stiffness.csv").read_bytes()
+        (out / "stiffness.csv").write_bytes(text[: len(text) // 2])
+        return "stiffness.csv"
+    if how == "truncated npz":
+        text = (out / "result.npz").read_bytes()
+        (out / "result.npz").write_bytes(text[:100])
+        return "result.npz"
+    raise ValueError(how)
+
+
+@pytest.mark.parametrize("how", ["missing joints", "truncated joints", "joints rows cut", "empty joints",
+                                 "missing task", "truncated task", "truncated stiffness", "truncated npz"])
+def test_verify_unreadable_file_is_exit_2(previous, runner, how):
+    _, out, _ = previous
+    name = damage(out, how)
+    r = invoke(runner, "verify", out)
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert name in r.stderr and "Traceback" not in r.stderr
+
+
+def _edit_joint(out: Path):
+    lines = (out / "joints.csv").read_text().splitlines()
+    cells = lines[3].split(",")
+    cells[2] = repr(float(cells[2]) + 0.2)
+    lines[3] = ",".join(cells)
+    (out / "joints.csv").write_text("\n".join(lines) + "\n")
+
+
+def _edit_stiffness(out: Path):
+    lines = (out / "stiffness.csv").read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[1] = "45.0"
+    lines[2] = ",".join(cells)
+    (out / "stiffness.csv").write_text("\n".join(lines) + "\n")
+
+
+EDITS = {
+    "joint value edited": (_edit_joint, ["position_error_m", "result_npz_matches"]),
+    "stiffness row edited": (_edit_stiffness, ["stiffness_csv_matches"]),
+    "task alpha edited": (lambda out: (out / "task.yaml").write_text(
+        (out / "task.yaml").read_text().replace("alpha: 10", "alpha: 5")), ["stiffness_csv_matches"]),
+    "stiffness.csv missing": (lambda out: (out / "stiffness.csv").unlink(), ["outputs_complete", "stiffness.csv"]),
+    "result.npz missing": (lambda out: (out / "result.npz").unlink(), ["outputs_complete", "result.npz"]),
+    "report.json truncated": (lambda out: (out / "report.json").write_text('{"checks": ['),
+                              ["report_json_readable", "report.json"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(EDITS))
+def test_verify_edited_folder_fails_checks(previous, runner, case):
+    _, out, _ = previous
+    edit, expected = EDITS[case]
+    edit(out)
+    r = invoke(runner, "verify", out)
+    assert r.exit_code == 1, r.stdout + r.stderr
+    for e in expected:
+        assert e in r.stdout, r.stdout
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["passed"] is False
+
+
+def test_verify_untouched_folder_passes(previous, runner):
+    _, out, _ = previous
+    r = invoke(runner, "verify", out)
+    assert r.exit_code == 0, r.stdout + r.stderr
+
+
+def test_verify_missing_folder(tmp_path, runner):
+    r = invoke(runner, "verify", tmp_path / "nope")
+    assert r.exit_code == 2 and "not found" in r.stderr
+
+
+# --- determinism and provenance -------------------------------------------------------------------------------
+
+def test_same_task_gives_bit_identical_joints(tmp_path, runner):
+    task = write(tmp_path)
+    for name in ("a", "b"):
+        r = optimize(runner, task, tmp_path / name)
+        assert r.exit_code == 0, r.stdout + r.stderr
+    a, b = (tmp_path / "a"), (tmp_path / "b")
+    assert (a / "joints.csv").read_bytes() == (b / "joints.csv").read_bytes()
+    assert (a / "stiffness.csv").read_bytes() == (b / "stiffness.csv").read_bytes()
+    assert (a / "task.yaml").read_bytes() == (b / "task.yaml").read_bytes()
+    ra, rb = (json.loads((d / "report.json").read_text()) for d in (a, b))
+    assert ra["task_sha256"] == rb["task_sha256"]
+    assert np.array_equal(np.load(a / "result.npz")["q"], np.load(b / "result.npz")["q"])
+
+
+def test_report_records_versions_and_task_hash(previous):
+    from gcss_cli import __version__
+
+    _, out, _ = previous
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["gcss_version"] == __version__
+    for dep in ("python", "numpy", "scipy", "pin", "pydantic"):
+        assert rep["dependencies"].get(dep), dep
+    # the hash is of the task as run, i.e. of DIR/task.yaml
+    as_run = yaml.safe_load((out / "task.yaml").read_text())
+    assert rep["task_sha256"] == hashlib.sha256(json.dumps(as_run, sort_keys=True).encode()).hexdigest()
+
+
+def test_task_as_run_reproduces(previous, runner, tmp_path):
+    _, out, _ = previous
+    again = tmp_path / "again"
+    shutil.copy(out / "task.yaml", tmp_path / "as_run.yaml")
+    r = optimize(runner, tmp_path / "as_run.yaml", again)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert (again / "joints.csv").read_bytes() == (out / "joints.csv").read_bytes()
