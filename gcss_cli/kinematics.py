@@ -1,9 +1,8 @@
 """Forward kinematics, Jacobians and their derivatives on a Pinocchio model.
 
 All in world-aligned axes (`pin.LOCAL_WORLD_ALIGNED` for the linear part). The
-derivative of the linear Jacobian comes from the spatial (WORLD) Jacobian through
-Lie brackets — for joints j before k in the chain, ∂S_k/∂q_j = ad(S_j) S_k — so no
-finite differences are needed.
+derivative of the linear Jacobian is analytic (Lie brackets of the spatial Jacobian),
+so no finite differences are needed.
 """
 
 from __future__ import annotations
@@ -16,6 +15,13 @@ import pinocchio as pin
 from .robots import Arm
 
 POSE_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (length 3), broadcasting; np.cross costs ~20× more on small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 @dataclass
@@ -39,29 +45,22 @@ def kinematics(arm: Arm, q: np.ndarray) -> Kin:
     oMf = data.oMf[arm.frame_id]
     p = np.array(oMf.translation)
     jw = js[3:]
-    jv = js[:3] + np.cross(jw.T, p).T  # velocity of the frame origin: v_o + ω × p
+    jv = js[:3] + cross(jw.T, p).T  # velocity of the frame origin: v_o + ω × p
     return Kin(position=p, rotation=np.array(oMf.rotation), jv=jv, jw=jw.copy(), spatial=js)
 
 
 def linear_jacobian_derivative(kin: Kin) -> np.ndarray:
-    """∂J_v/∂q as (3, n, n): [:, k, j] = ∂(column k)/∂q_j, world-aligned."""
-    js = kin.spatial
-    v, w = js[:3], js[3:]
-    n = v.shape[1]
-    p = kin.position
-    # ad(S_j) S_k = (ω_j × v_k + v_j × ω_k, ω_j × ω_k), only for j < k (j an ancestor).
-    wj = w.T[None, :, :]  # (1, n_j, 3)
-    vj = v.T[None, :, :]
-    wk = w.T[:, None, :]  # (n_k, 1, 3)
-    vk = v.T[:, None, :]
-    dv = np.cross(wj, vk) + np.cross(vj, wk)  # (k, j, 3)
-    dw = np.cross(wj, wk)
-    mask = np.tril(np.ones((n, n), dtype=bool), k=-1)[:, :, None]  # j < k
-    dv = np.where(mask, dv, 0.0)
-    dw = np.where(mask, dw, 0.0)
-    # column k of J_v is v_k + ω_k × p, and ∂p/∂q_j = J_v[:, j]
-    jv = kin.jv
-    h = dv + np.cross(dw, p) + np.cross(w.T[:, None, :], jv.T[None, :, :])
+    """∂J_v/∂q as (3, n, n): [:, k, j] = ∂(column k)/∂q_j, world-aligned.
+
+    From the spatial Jacobian: for j before k, ∂S_k/∂q_j = ad(S_j)·S_k, and with
+    ∂p/∂q_j = J_v[:, j] this reduces to ∂J_v,k/∂q_j = ω_min(j,k) × J_v,max(j,k).
+    """
+    w = kin.jw.T  # (n, 3)
+    jv = kin.jv.T
+    c = cross(w[:, None, :], jv[None, :, :])  # c[a, b] = ω_a × J_v,b
+    n = len(w)
+    lower = np.tril(np.ones((n, n), dtype=bool))[:, :, None]  # j ≤ k: ω_j × J_v,k
+    h = np.where(lower, c.transpose(1, 0, 2), c)  # [k, j]
     return h.transpose(2, 0, 1)
 
 

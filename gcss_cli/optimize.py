@@ -138,15 +138,19 @@ def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: 
     """Greedy warm-started solves for waypoints [lo_i, hi_i); returns the summed axis error [deg]."""
     s = res.task.solver
     total = 0.0
+    q_before = None
     for i in range(lo_i, hi_i):
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q_prev)
         start = q_first if q_prev is None else q_prev
+        if q_before is not None:
+            start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
         start = project_to_pose(prob, np.clip(start, lo, hi), lo, hi)
         w = solve_waypoint(prob, start, lo, hi, s)
         w.success = w.success and w.constraint_violation <= s.ctol
         results.append(w)
         out_q[i] = w.q
+        q_before = q_prev
         q_prev = w.q
         total += _axis_error(prob, w.q)
         if progress is not None:
@@ -159,6 +163,7 @@ def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: 
 TRACK_SEEDS = 16
 TRACKS = 4
 TRIAL_FRACTION = 0.1
+TRIAL_MAX = 25  # waypoints: the start branch shows within a few dozen waypoints
 TIE_DEG = 0.01
 
 
@@ -169,7 +174,7 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
     `greedy` (the paper): start from the IK solution of the first waypoint and warm-start
     each waypoint from the previous optimum. `tracks` (default): the same greedy sweep
     from several optima of the first waypoint (multi-start), each followed for the first
-    10 % of the path under the same step bounds; the track with the lowest axis error
+    10 % of the path (at most 25 waypoints) under the same step bounds; the track with the lowest axis error
     (ties: least joint motion) continues to the end.
     """
     n_wp = res.path.n
@@ -179,7 +184,7 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
         _track(res, kj, q_start, 0, n_wp, None, q, results, progress)
         return Optimized(q=q, waypoints=results)
     starts = start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]
-    trial_end = max(2, int(np.ceil(TRIAL_FRACTION * n_wp))) if n_wp > 2 else n_wp
+    trial_end = min(n_wp, max(2, min(TRIAL_MAX, int(np.ceil(TRIAL_FRACTION * n_wp)))))
     trials = []
     for q_first in starts:
         tq = np.zeros_like(q)

@@ -20,6 +20,8 @@ import numpy as np
 
 from .problem import WaypointProblem
 
+# ‖r‖² below this counts as zero: sin²θ/β = 1e-18 is θ ≈ 1e-7 degrees.
+F_SMALL = 1e-18
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
@@ -90,6 +92,10 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     success = False
     it = 0
     mu = MU
+    hmax0 = float(np.abs(h).max()) if h.size else 0.0
+    if f < F_SMALL and hmax0 <= ctol:  # warm start already optimal
+        return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
+                              time_s=time.perf_counter() - t0)
     for it in range(1, maxiter + 1):
         a = prob.constraint_jac(q)
         jtj = jr.T @ jr
@@ -120,7 +126,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         improvement = f - f_try
         q, r, jr, h, f = q_try, r_try, jr_try, h_try, f_try
         hmax = float(np.abs(h).max()) if h.size else 0.0
-        if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < 1e-26):
+        if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
             message, success = "converged", True
             break
     viol = float(np.abs(h).max()) if h.size else 0.0
