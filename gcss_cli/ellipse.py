@@ -167,33 +167,35 @@ def residual_and_jacobian(
 
     r = (I − uuᵀ)d/√β (along: ‖r‖² = sin²θ/β) or r = (u·d)u/√β (perpendicular:
     ‖r‖² = cos²θ/β); both are invariant to the eigenvector's sign. Returns r (m,) and
-    ∂r/∂x (m×p) for a Gauss–Newton solver.
+    ∂r/∂x (m×p) for a Gauss–Newton solver. Written with batched matmuls (variables
+    first): this runs once per solver iteration.
     """
-    c = compliance(js, kj)
-    e = decompose(c)
-    v, s = e.vectors, e.sigma
+    jk = js / kj
+    c = jk @ js.T
+    sigma, v = np.linalg.eigh(c)
+    top = max(float(sigma[-1]), 1e-300)
+    sigma = np.maximum(sigma, top * SINGULAR_RATIO)
     u = v[:, 0]
     ud = float(u @ d)
-    ratio = e.ratio
+    ratio = sigma[-1] / sigma[0]
     b = min(ratio, alpha)
     sb = np.sqrt(b)
-    jk = js / kj
-    t = np.einsum("anp,bn->abp", djs, jk)
-    dc = t + t.transpose(1, 0, 2)
-    proj = v.T @ np.einsum("abp,b->ap", dc, u)  # v_iᵀ ∂C u
-    gap = s[0] - s[1:]
-    gap = np.where(np.abs(gap) < _GAP_FLOOR * s[-1], -_GAP_FLOOR * s[-1], gap)
-    du = v[:, 1:] @ (proj[1:] / gap[:, None])  # (m, p)
-    dud = d @ du  # (p,)
+    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
+    dc = t + t.transpose(0, 2, 1)
+    proj = (dc @ u) @ v  # (p, m): v_iᵀ ∂C u
+    gap = sigma[0] - sigma[1:]
+    gap = np.where(np.abs(gap) < _GAP_FLOOR * sigma[-1], -_GAP_FLOOR * sigma[-1], gap)
+    du = (proj[:, 1:] / gap) @ v[:, 1:].T  # (p, m)
+    dud = du @ d  # (p,)
     if mode == "along":
         r = (d - ud * u) / sb
-        dr = -(np.outer(u, dud) + ud * du) / sb
+        drt = -(dud[:, None] * u + ud * du) / sb  # (p, m)
     else:
         r = ud * u / sb
-        dr = (np.outer(u, dud) + ud * du) / sb
+        drt = (dud[:, None] * u + ud * du) / sb
     if ratio < alpha:
         vl = v[:, -1]
-        dsl = np.einsum("a,abp,b->p", vl, dc, vl)
-        dratio = (dsl * s[0] - s[-1] * proj[0]) / (s[0] * s[0])
-        dr = dr - np.outer(r, dratio) / (2.0 * b)
-    return r, dr
+        dsl = (dc @ vl) @ vl
+        dratio = (dsl * sigma[0] - sigma[-1] * proj[:, 0]) / (sigma[0] * sigma[0])
+        drt = drt - dratio[:, None] * r / (2.0 * b)
+    return r, drt.T

@@ -145,7 +145,9 @@ def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: 
         start = q_first if q_prev is None else q_prev
         if q_before is not None:
             start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
-        start = project_to_pose(prob, np.clip(start, lo, hi), lo, hi)
+        start = np.clip(start, lo, hi)
+        if s.method == "slsqp":  # gn-sqp restores feasibility itself
+            start = project_to_pose(prob, start, lo, hi)
         w = solve_waypoint(prob, start, lo, hi, s)
         w.success = w.success and w.constraint_violation <= s.ctol
         results.append(w)

@@ -20,45 +20,53 @@ import numpy as np
 
 from .problem import WaypointProblem
 
-# ‖r‖² below this counts as zero: sin²θ/β = 1e-18 is θ ≈ 1e-7 degrees.
-F_SMALL = 1e-18
+# ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
+# far below any axis-error threshold (the reported θ is always recomputed exactly).
+F_SMALL = 1e-14
+# Stop when the Gauss–Newton model predicts a relative decrease below this.
+PREDICTED_TOL = 1e-9
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
 def _restore(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ctol: float,
-             steps: int = 4) -> np.ndarray:
+             steps: int = 6) -> np.ndarray:
     """Minimum-norm Newton steps on h(q) = 0 only (cheap: no objective derivatives)."""
     for _ in range(steps):
         h = prob.constraint(q)
-        if h.size == 0 or np.abs(h).max() <= 0.01 * ctol:
+        if h.size == 0 or np.abs(h).max() <= ctol:
             break
         a = prob.constraint_jac(q)
         q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
     return q
 
 
+def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """[[H, Aᵀ], [A, 0]]·[dq, λ] = [g, −h] → dq (least squares if singular)."""
+    n, c = len(g), len(h)
+    kkt = np.zeros((n + c, n + c))
+    kkt[:n, :n] = hmat
+    kkt[:n, n:] = a.T
+    kkt[n:, :n] = a
+    rhs = np.concatenate([g, -h])
+    try:
+        if n < c:
+            raise np.linalg.LinAlgError  # more constraints than free variables
+        return np.linalg.solve(kkt, rhs)[:n]
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:n]
+
+
 def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, free: np.ndarray,
               fixed_dq: np.ndarray) -> np.ndarray:
-    """Solve the equality-constrained LS step over the free variables."""
+    """The equality-constrained LS step over the free variables (the others held at fixed_dq)."""
+    if free.all():  # the common case: no bound active
+        return _solve_kkt(rr, rhs, a, h)
     dq = fixed_dq.copy()
     f = np.flatnonzero(free)
-    if f.size == 0:
-        return dq
-    c = a.shape[0]
-    h_eff = h + a[:, ~free] @ fixed_dq[~free]
-    g_eff = rhs[f] - rr[np.ix_(f, ~free)] @ fixed_dq[~free]
-    af = a[:, f]
-    kkt = np.zeros((f.size + c, f.size + c))
-    kkt[: f.size, : f.size] = rr[np.ix_(f, f)]
-    kkt[: f.size, f.size:] = af.T
-    kkt[f.size:, : f.size] = af
-    sol = np.linalg.lstsq(kkt, np.concatenate([g_eff, -h_eff]), rcond=None)[0] if f.size < c else None
-    if sol is None:
-        try:
-            sol = np.linalg.solve(kkt, np.concatenate([g_eff, -h_eff]))
-        except np.linalg.LinAlgError:
-            sol = np.linalg.lstsq(kkt, np.concatenate([g_eff, -h_eff]), rcond=None)[0]
-    dq[f] = sol[: f.size]
+    if f.size:
+        fixed = ~free
+        dq[f] = _solve_kkt(rr[np.ix_(f, f)], rhs[f] - rr[np.ix_(f, fixed)] @ fixed_dq[fixed], a[:, f],
+                           h + a[:, fixed] @ fixed_dq[fixed])
     return dq
 
 
@@ -108,6 +116,9 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             rr = jtj.copy()
             rr[np.diag_indices_from(rr)] += mu * scale
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
+            lin = r + jr @ dq
+            if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:  # the model promises nothing more
+                break
             q_try = _restore(prob, np.clip(q + dq, lo, hi), lo, hi, ctol)
             r_try, jr_try = prob.residual(q_try)
             h_try = prob.constraint(q_try)
@@ -119,6 +130,9 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
                 break
             mu *= 10.0
         if not accepted:
+            if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
+                message, success = "converged", float(np.abs(h).max()) <= ctol if h.size else True
+                break
             message = "no descent"
             success = float(np.abs(h).max()) <= ctol if h.size else True
             break
