@@ -359,3 +359,29 @@ def test_task_as_run_reproduces(previous, runner, tmp_path):
     r = optimize(runner, tmp_path / "as_run.yaml", again)
     assert r.exit_code == 0, r.stdout + r.stderr
     assert (again / "joints.csv").read_bytes() == (out / "joints.csv").read_bytes()
+
+
+# --- numerics at the edges ------------------------------------------------------------------------------------
+
+def test_stretched_arm_gives_finite_numbers(tmp_path):
+    """Near-singular configurations (arm stretched up / forward): every reported figure stays finite."""
+    from gcss_cli import ellipse
+    from gcss_cli.evaluate import evaluate
+    from gcss_cli.pipeline import load_and_resolve
+
+    _, _, res = load_and_resolve(write(tmp_path))
+    q = np.tile(res.arm.q0, (res.path.n, 1))
+    q[0] = [0, 0, 0, -0.0698, 0, 0, 0]  # straight up, elbow at its limit
+    q[1] = [0, 1.5, 0, -0.0698, 0, -0.0175, 0]  # stretched forward
+    q[2] = np.clip(np.zeros(7), res.arm.lower, res.arm.upper)
+    for space in ("xy", "xyz"):
+        res.sel = ellipse.selection(space)
+        res.desired = np.tile(np.eye(res.sel.shape[0])[0], (res.path.n, 1))
+        for kj in (np.array([1200, 20, 1200, 20, 250, 20, 20], float), np.full(7, 1e-6), np.full(7, 1e12)):
+            ev = evaluate(res, q, kj)
+            for name in ("theta_deg", "axis_error_deg", "beta", "ratio", "lambda_max", "lambda_min", "objective",
+                         "major_axis", "stiffness"):
+                assert np.all(np.isfinite(getattr(ev, name))), (space, kj[0], name)
+            summary = ev.summary()
+            assert isinstance(summary["singular_waypoints"], list)
+            json.dumps(summary, allow_nan=False)
