@@ -65,8 +65,8 @@ def decompose(c: np.ndarray) -> Ellipse:
     """Symmetric eigen-decomposition of the compliance, guarded against singularity."""
     c = 0.5 * (c + c.T)
     sigma, vectors = np.linalg.eigh(c)
-    top = max(float(sigma[-1]), 1e-300)
-    floor = top * SINGULAR_RATIO
+    top = max(float(sigma[-1]), 1e-280)
+    floor = max(top * SINGULAR_RATIO, 1e-280)  # 1/floor stays finite
     singular = bool(sigma[0] <= floor)
     sigma = np.maximum(sigma, floor)
     return Ellipse(sigma=sigma, vectors=vectors, singular=singular)
@@ -173,8 +173,8 @@ def residual_and_jacobian(
     jk = js / kj
     c = jk @ js.T
     sigma, v = np.linalg.eigh(c)
-    top = max(float(sigma[-1]), 1e-300)
-    sigma = np.maximum(sigma, top * SINGULAR_RATIO)
+    top = max(float(sigma[-1]), 1e-280)
+    sigma = np.maximum(sigma, max(top * SINGULAR_RATIO, 1e-280))
     u = v[:, 0]
     ud = float(u @ d)
     ratio = sigma[-1] / sigma[0]

@@ -34,6 +34,7 @@ class WaypointResult:
 class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
+    bound_deg: np.ndarray | None = None  # (N,) best axis error each waypoint alone reaches, when computed
 
     @property
     def iterations(self) -> np.ndarray:
@@ -50,17 +51,20 @@ def problem_at(res: Resolved, i: int, kj: np.ndarray) -> WaypointProblem:
                            res.desired[i], res.pose_idx)
 
 
-def step_limit(res: Resolved, i: int) -> np.ndarray:
-    """Largest joint change allowed from waypoint i−1 to i [rad]."""
+def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
+    """Largest joint change allowed between waypoints j (default i−1) and i [rad]."""
+    j = i - 1 if j is None else j
     if res.path.timed:
-        return res.arm.velocity_limit * (res.path.t[i] - res.path.t[i - 1])
+        return res.arm.velocity_limit * abs(res.path.t[i] - res.path.t[j])
     return np.full(res.arm.n, res.task.solver.jump_threshold_rad)
 
 
-def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None,
+                    j: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Joint limits ∩ q_prev ± step, q_prev being the solution at the neighbour j (default i−1)."""
     lo, hi = res.arm.lower.copy(), res.arm.upper.copy()
     if q_prev is not None:
-        s = step_limit(res, i)
+        s = step_limit(res, i, j)
         lo = np.maximum(lo, q_prev - s)
         hi = np.minimum(hi, q_prev + s)
     return lo, hi
@@ -99,7 +103,16 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol, solver.maxiter)
     from .sqp import solve_gn_sqp
 
-    return solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol, maxiter=solver.maxiter, ctol=min(1e-10, solver.ctol))
+    w = solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol, maxiter=solver.maxiter, ctol=min(1e-10, solver.ctol))
+    if w.message != "converged" and hasattr(prob, "value_and_grad"):
+        # Gauss–Newton stalled (a saddle, or a residual it cannot model): let SLSQP go on from there
+        alt = solve_slsqp(prob, project_to_pose(prob, w.q, lo, hi), lo, hi, solver.ftol, solver.maxiter)
+        alt.iterations += w.iterations
+        alt.time_s += w.time_s
+        if alt.constraint_violation <= solver.ctol and prob.value(alt.q) < prob.value(w.q):
+            alt.message = f"gn-sqp: {w.message}; slsqp: {alt.message}"
+            return alt
+    return w
 
 
 def _axis_error(prob: WaypointProblem, q: np.ndarray) -> float:
@@ -133,15 +146,18 @@ def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: 
     return distinct or [q_start]
 
 
-def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: int, q_prev: np.ndarray | None,
-           out_q: np.ndarray, results: list, progress=None) -> float:
-    """Greedy warm-started solves for waypoints [lo_i, hi_i); returns the summed axis error [deg]."""
+def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.ndarray,
+          results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
+          progress=None) -> float:
+    """Warm-started solves over the waypoint indices in `order` (forward or backward),
+    each bounded by the step limit from the previous one; returns the summed axis error [deg]."""
     s = res.task.solver
     total = 0.0
     q_before = None
-    for i in range(lo_i, hi_i):
+    done = 0
+    for i in order:
         prob = problem_at(res, i, kj)
-        lo, hi = waypoint_bounds(res, i, q_prev)
+        lo, hi = waypoint_bounds(res, i, q_prev, prev_index)
         start = q_first if q_prev is None else q_prev
         if q_before is not None:
             start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
@@ -150,13 +166,13 @@ def _track(res: Resolved, kj: np.ndarray, q_first: np.ndarray, lo_i: int, hi_i: 
             start = project_to_pose(prob, start, lo, hi)
         w = solve_waypoint(prob, start, lo, hi, s)
         w.success = w.success and w.constraint_violation <= s.ctol
-        results.append(w)
+        results[i] = w
         out_q[i] = w.q
-        q_before = q_prev
-        q_prev = w.q
+        q_before, q_prev, prev_index = q_prev, w.q, i
         total += _axis_error(prob, w.q)
+        done += 1
         if progress is not None:
-            progress(i + 1, res.path.n)
+            progress(done, len(order))
     return total
 
 
@@ -169,35 +185,49 @@ TRIAL_MAX = 25  # waypoints: the start branch shows within a few dozen waypoints
 TIE_DEG = 0.01
 
 
-def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
-             progress: Callable[[int, int], None] | None = None) -> Optimized:
-    """Per-waypoint optimisation along the path.
+def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimized:
+    return Optimized(q=q, waypoints=[results[i] for i in range(len(q))])
 
-    `greedy` (the paper): start from the IK solution of the first waypoint and warm-start
-    each waypoint from the previous optimum. `tracks` (default): the same greedy sweep
-    from several optima of the first waypoint (multi-start), each followed for the first
-    10 % of the path (at most 25 waypoints) under the same step bounds; the track with the lowest axis error
-    (ties: least joint motion) continues to the end.
-    """
+
+def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) -> Optimized:
+    """The paper's scheme: from the IK solution of the first waypoint, each waypoint
+    warm-started from the previous optimum."""
+    q = np.zeros((res.path.n, res.arm.n))
+    results: dict[int, WaypointResult] = {}
+    sweep(res, kj, range(res.path.n), q_start, q, results, progress=progress)
+    return _as_optimized(q, results)
+
+
+def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) -> Optimized:
+    """Greedy sweeps from several optima of the first waypoint (multi-start), each for the
+    first 10 % of the path (≤ 25 waypoints); the lowest axis error (ties: least joint
+    motion) continues to the end."""
     n_wp = res.path.n
-    q = np.zeros((n_wp, res.arm.n))
-    if res.task.solver.strategy == "greedy":
-        results: list[WaypointResult] = []
-        _track(res, kj, q_start, 0, n_wp, None, q, results, progress)
-        return Optimized(q=q, waypoints=results)
     starts = start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]
     trial_end = min(n_wp, max(2, min(TRIAL_MAX, int(np.ceil(TRIAL_FRACTION * n_wp)))))
     trials = []
     for q_first in starts:
-        tq = np.zeros_like(q)
-        tr: list[WaypointResult] = []
-        err = _track(res, kj, q_first, 0, trial_end, None, tq, tr)
+        tq = np.zeros((n_wp, res.arm.n))
+        tr: dict[int, WaypointResult] = {}
+        err = sweep(res, kj, range(trial_end), q_first, tq, tr)
         motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
         trials.append((err / trial_end, motion, tq, tr))
     best_err = min(t[0] for t in trials)
-    err, _, tq, results = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
-    q[:trial_end] = tq[:trial_end]
-    if progress is not None:
-        progress(trial_end, n_wp)
-    _track(res, kj, q[trial_end - 1], trial_end, n_wp, q[trial_end - 1], q, results, progress)
-    return Optimized(q=q, waypoints=results)
+    _, _, q, results = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
+    step = (lambda i, n: progress(trial_end + i, n_wp)) if progress else None
+    sweep(res, kj, range(trial_end, n_wp), q[trial_end - 1], q, results, q[trial_end - 1], trial_end - 1, step)
+    return _as_optimized(q, results)
+
+
+def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
+             progress: Callable[[int, int], None] | None = None) -> Optimized:
+    """Per-waypoint optimisation along the path, by `solver.strategy` (see README)."""
+    strategy = res.task.solver.strategy
+    if strategy == "greedy":
+        return greedy(res, kj, q_start, progress)
+    first = tracks(res, kj, q_start, progress)
+    if strategy == "tracks":
+        return first
+    from .trajectory import repair
+
+    return repair(res, kj, first)

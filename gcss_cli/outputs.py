@@ -94,6 +94,8 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "baseline_theta_deg": bev.theta_deg, "baseline_beta": bev.beta, "baseline_major_axis": bev.major_axis,
         "baseline_ellipse_axes": bev.axes, "baseline_ellipse_stiffness": bev.stiffness,
         "baseline_lambda_max": bev.lambda_max, "baseline_lambda_min": bev.lambda_min,
+        "bound_axis_error_deg": (run.optimized.bound_deg if run.optimized.bound_deg is not None
+                                 else np.full(res.path.n, np.nan)),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
         "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
         "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.task.stiffness.space),
@@ -107,6 +109,20 @@ def metrics(ev, q: np.ndarray) -> dict:
     m = ev.summary()
     m["largest_joint_step_rad"] = float(joint_steps(q).max()) if len(q) > 1 else 0.0
     return m
+
+
+def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float) -> dict:
+    """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task."""
+    gap = axis_error_deg - bound_deg
+    robot_limited = bound_deg > limit_deg
+    return {
+        "per_waypoint_bound_deg": [float(v) for v in bound_deg],
+        "bound_mean_deg": float(bound_deg.mean()), "bound_max_deg": float(bound_deg.max()),
+        "trajectory_mean_deg": float(axis_error_deg.mean()), "trajectory_max_deg": float(axis_error_deg.max()),
+        "gap_mean_deg": float(gap.mean()),
+        "waypoints_limited_by_robot_and_kj": int(robot_limited.sum()),
+        "waypoints_limited_by_trajectory": int(((axis_error_deg > limit_deg) & ~robot_limited).sum()),
+    }
 
 
 def report_dict(run, task_dict: dict) -> dict:
@@ -135,6 +151,9 @@ def report_dict(run, task_dict: dict) -> dict:
                     "optimized": metrics(run.verification.evaluation, opt.q)},
         "checks": [c.as_dict() for c in run.verification.checks],
     }
+    if opt.bound_deg is not None:
+        rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
+                                             run.resolved.task.verify.max_axis_error_deg)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

@@ -76,6 +76,15 @@ def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None
     ver = verify(res, opt.q, kj)
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
+
+    axis_ok = all(c.passed for c in ver.checks if c.name == "axis_error_deg")
+    if not axis_ok and opt.bound_deg is None:
+        # What each waypoint alone can reach: tells the robot/Kj limit from the trajectory's.
+        from .reachable import waypoint_bound
+
+        t0 = time.perf_counter()
+        opt.bound_deg = waypoint_bound(res, kj, [opt.q, base.q], starts=4).best_axis_error_deg
+        timings["reachable"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, timings_s=timings)

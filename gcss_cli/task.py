@@ -214,7 +214,8 @@ class Solver(Strict):
     ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
     maxiter: Int = Field(200, ge=1)
     method: Literal["gn-sqp", "slsqp"] = Field("gn-sqp", description="gn-sqp: gcss's Gauss–Newton SQP; slsqp: scipy's (the paper's)")
-    strategy: Literal["tracks", "greedy"] = Field("tracks", description="greedy: the paper's sweep; tracks: multi-start first waypoint")
+    strategy: Literal["dp", "tracks", "greedy"] = Field(
+        "dp", description="greedy: the paper's sweep; tracks: multi-start first waypoint; dp: tracks, repaired by DP where short")
     initial_stiffness_waypoints: Int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
     initial_stiffness_starts: Int = Field(4, ge=1)
     jump_threshold_rad: Float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")

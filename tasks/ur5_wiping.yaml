@@ -15,6 +15,9 @@ trajectory:
   duration: 4.0
 constraints:
   pose: [x, y, z]
+solver:
+  initial_stiffness_waypoints: 5       # Eq. 13 over 5 evenly spaced waypoints instead of 3:
+                                       # on this arc 3 gave a Kj that misses the axis near the end
 stiffness:
   mode: perpendicular
   alpha: 5

@@ -1,0 +1,255 @@
+"""Trajectory-level strategy `dp` (default): repair a greedy result where it falls short.
+
+Per-waypoint SLSQP warm-started from the previous waypoint is greedy: it can drift
+into a poor null-space branch, or lag where the velocity bounds bind. When the
+`tracks` result misses the axis threshold somewhere, this stage
+
+1. computes what each waypoint alone can reach (multi-start, `reachable.py`);
+2. starts full-length tracks from the best single-waypoint solutions at a few
+   anchors where the gap to that bound is largest, sweeping backward and forward
+   under the same step bounds;
+3. where two tracks cross (one better before, the other after), builds transition
+   tracks that leave the first and steer through the null space onto the second
+   (pose held, step bounds kept), started a few lengths ahead of the crossing;
+4. links all tracks by dynamic programming over (waypoint, track): the cost is the
+   axis error [deg] plus a small joint-motion term, and a switch between tracks is
+   allowed only where the joint step stays within the step bound — so the result is
+   still continuous and executable;
+5. where the result still misses the threshold although the waypoints alone could
+   meet it (typically where the velocity bounds bind: a greedy sweep cannot look
+   ahead), optimises that stretch of the path as a whole — all its configurations at
+   once, pose constraints at every waypoint and the joint increments as linear
+   inequality constraints, ends joined to the rest (scipy SLSQP).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .evaluate import evaluate
+from .optimize import Optimized, WaypointResult, problem_at, solve_waypoint, step_limit, sweep, waypoint_bounds
+from .reachable import waypoint_bound
+from .resolve import Resolved
+
+ANCHORS = 6
+MOTION_WEIGHT_DEG_PER_RAD = 0.1  # tie-break: 0.1° of axis error per rad of joint motion
+STEP_SLACK = 1e-9
+
+
+def _anchors(gap: np.ndarray, count: int) -> list[int]:
+    """Indices of the largest gaps, at least N/(2·count) apart."""
+    order = np.argsort(-gap)
+    spacing = max(1, len(gap) // (2 * count))
+    chosen: list[int] = []
+    for i in order:
+        if gap[i] <= 0.5:  # degrees: nothing to gain here
+            break
+        if all(abs(int(i) - c) >= spacing for c in chosen):
+            chosen.append(int(i))
+        if len(chosen) == count:
+            break
+    return chosen
+
+
+def _link(res: Resolved, errs: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """DP over tracks: errs (T,N) [deg], qs (T,N,n) → chosen track per waypoint (N,)."""
+    t_count, n_wp = errs.shape
+    cost = errs[:, 0].copy()
+    back = np.zeros((t_count, n_wp), dtype=int)
+    for i in range(1, n_wp):
+        lim = step_limit(res, i) * (1 + STEP_SLACK) + STEP_SLACK
+        step = np.abs(qs[:, None, i - 1, :] - qs[None, :, i, :])  # (from, to, n)
+        ok = np.all(step <= lim, axis=2)
+        np.fill_diagonal(ok, True)  # staying on a track is always feasible
+        move = MOTION_WEIGHT_DEG_PER_RAD * step.sum(axis=2)
+        total = np.where(ok, cost[:, None] + move, np.inf)
+        back[:, i] = np.argmin(total, axis=0)
+        cost = total[back[:, i], np.arange(t_count)] + errs[:, i]
+    path = np.zeros(n_wp, dtype=int)
+    path[-1] = int(np.argmin(cost))
+    for i in range(n_wp - 1, 0, -1):
+        path[i - 1] = back[path[i], i]
+    return path
+
+
+class _TowardProblem:
+    """Null-space steering: min ‖q − q_target‖² with the waypoint's pose held."""
+
+    def __init__(self, prob, target: np.ndarray):
+        self.prob, self.target = prob, target
+
+    def residual(self, q):
+        return q - self.target, np.eye(len(q))
+
+    def constraint(self, q):
+        return self.prob.constraint(q)
+
+    def constraint_jac(self, q):
+        return self.prob.constraint_jac(q)
+
+
+def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, start: int):
+    """Track qa up to `start`, then steer onto qb (joining it when within 1e-6 rad)."""
+    n_wp = res.path.n
+    q = qa.copy()
+    for i in range(start + 1, n_wp):
+        prob = problem_at(res, i, kj)
+        lo, hi = waypoint_bounds(res, i, q[i - 1])
+        w = solve_waypoint(_TowardProblem(prob, qb[i]), np.clip(q[i - 1], lo, hi), lo, hi, res.task.solver)
+        if w.constraint_violation > res.task.solver.ctol:
+            return None
+        q[i] = w.q
+        if np.abs(q[i] - qb[i]).max() < 1e-6:
+            q[i:] = qb[i:]
+            return q
+    return None
+
+
+def _crossings(ea: np.ndarray, eb: np.ndarray) -> list[int]:
+    """Indices where track b becomes better than track a by more than 0.5°."""
+    better = eb < ea - 0.5
+    return [int(i) for i in np.flatnonzero(better[1:] & ~better[:-1]) + 1]
+
+
+SEGMENT_PAD = 10  # waypoints added on each side of a stretch that is refined as a whole
+SEGMENT_MAX = 60  # longest stretch refined at once (variables = length × joints)
+
+
+def _bad_segments(err: np.ndarray, bound: np.ndarray, limit: float) -> list[tuple[int, int]]:
+    """Stretches [a, b] where the trajectory misses the limit but each waypoint alone meets it."""
+    fixable = (err > limit) & (bound <= limit)
+    idx = np.flatnonzero(fixable)
+    if idx.size == 0:
+        return []
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > SEGMENT_PAD) + 1)
+    n_wp = len(err)
+    return [(max(0, int(r[0]) - SEGMENT_PAD), min(n_wp - 1, int(r[-1]) + SEGMENT_PAD)) for r in runs]
+
+
+def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int) -> np.ndarray | None:
+    """Optimise q[a..b] jointly: Σ surrogate, pose held at each waypoint, |Δq| ≤ step bound
+    (also to the fixed neighbours q[a−1] and q[b+1]). Returns the new trajectory or None."""
+    from scipy.optimize import minimize
+
+    n = res.arm.n
+    k = b - a + 1
+    probs = [problem_at(res, i, kj) for i in range(a, b + 1)]
+    # increments: rows (i, i−1) for i in a..b (+ b+1 to the fixed right neighbour)
+    pairs = [(i, i - 1) for i in range(a if a > 0 else a + 1, b + 1)]
+    if b + 1 < res.path.n:
+        pairs.append((b + 1, b))
+    lim = np.concatenate([step_limit(res, i, j) for i, j in pairs])
+    d_mat = np.zeros((len(pairs) * n, k * n))
+    const = np.zeros(len(pairs) * n)
+    for r, (i, j) in enumerate(pairs):
+        rows = slice(r * n, (r + 1) * n)
+        for idx, sign in ((i, 1.0), (j, -1.0)):
+            if a <= idx <= b:
+                d_mat[rows, (idx - a) * n:(idx - a + 1) * n] = sign * np.eye(n)
+            else:
+                const[rows] += sign * q[idx]
+    finite = np.isfinite(lim)
+    d_mat, const, lim = d_mat[finite], const[finite], lim[finite]
+
+    def fun(x):
+        g, grad = 0.0, np.zeros_like(x)
+        for j, pr in enumerate(probs):
+            gj, dj = pr.value_and_grad(x[j * n:(j + 1) * n])
+            g += gj
+            grad[j * n:(j + 1) * n] = dj
+        return g, grad
+
+    def eq(x):
+        return np.concatenate([pr.constraint(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)])
+
+    def eq_jac(x):
+        m = len(res.pose_idx)
+        jac = np.zeros((k * m, k * n))
+        for j, pr in enumerate(probs):
+            jac[j * m:(j + 1) * m, j * n:(j + 1) * n] = pr.constraint_jac(x[j * n:(j + 1) * n])
+        return jac
+
+    ineq_jac = np.vstack([-d_mat, d_mat])
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": lambda x: np.concatenate([lim - (d_mat @ x + const), lim + (d_mat @ x + const)]),
+             "jac": lambda x: ineq_jac}]
+    bounds = list(zip(np.tile(res.arm.lower, k), np.tile(res.arm.upper, k)))
+    r = minimize(fun, q[a:b + 1].ravel(), jac=True, method="SLSQP", bounds=bounds, constraints=cons,
+                 options={"maxiter": 300, "ftol": 1e-12})
+    x = r.x
+    if np.abs(eq(x)).max() > res.task.solver.ctol or (d_mat @ x + const - lim).max() > 1e-9 * (1 + lim.max()):
+        return None
+    out = q.copy()
+    out[a:b + 1] = x.reshape(k, n)
+    return out
+
+
+def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
+    """Return `first` when it meets the axis threshold, else the DP-linked best of several tracks."""
+    limit = res.task.verify.max_axis_error_deg
+    e_first = evaluate(res, first.q, kj).axis_error_deg
+    if e_first.max() <= limit:
+        return first
+    bound = waypoint_bound(res, kj, [first.q], starts=4)
+    gap = e_first - bound.best_axis_error_deg
+    n_wp = res.path.n
+    track_q = [first.q]
+    track_res = [{i: w for i, w in enumerate(first.waypoints)}]
+    for a in _anchors(gap, ANCHORS):
+        q = np.zeros_like(first.q)
+        results: dict[int, WaypointResult] = {}
+        q[a] = bound.q[a]
+        sweep(res, kj, [a], bound.q[a], q, results)  # re-solve the anchor itself (records its result)
+        sweep(res, kj, range(a + 1, n_wp), q[a], q, results, q[a], a)
+        sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
+        track_q.append(q)
+        track_res.append(results)
+    errs = [evaluate(res, q, kj).axis_error_deg for q in track_q]
+    base_tracks = len(track_q)
+    for a in range(base_tracks):
+        for b in range(base_tracks):
+            if a == b:
+                continue
+            for c in _crossings(errs[a], errs[b])[:2]:
+                steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
+                length = int(np.ceil(steps.max()))
+                best = None
+                for start in sorted({max(0, c - k * max(1, length) // 2) for k in range(4)}):
+                    q = _transition(res, kj, track_q[a], track_q[b], start)
+                    if q is None:
+                        continue
+                    e = evaluate(res, q, kj).axis_error_deg
+                    if best is None or e.sum() < best[1].sum():
+                        best = (q, e, start)
+                if best is not None:
+                    q, e, start = best
+                    results = dict(track_res[a])
+                    results.update({i: track_res[b][i] for i in range(start + 1, n_wp)})
+                    track_q.append(q)
+                    track_res.append(results)
+                    errs.append(e)
+    qs = np.stack(track_q)
+    errs = np.stack(errs)
+    choice = _link(res, errs, qs)
+    q = qs[choice, np.arange(n_wp)]
+    waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
+    err = errs[choice, np.arange(n_wp)]
+    for a, b in _bad_segments(err, bound.best_axis_error_deg, limit):
+        for lo_i in range(a, b + 1, SEGMENT_MAX):  # long stretches in overlapping pieces
+            hi_i = min(b, lo_i + SEGMENT_MAX - 1)
+            refined = refine_segment(res, kj, q, lo_i, hi_i)
+            if refined is None:
+                continue
+            e_new = evaluate(res, refined, kj).axis_error_deg
+            if e_new.sum() < err.sum():
+                q, err = refined, e_new
+                for i in range(lo_i, hi_i + 1):
+                    w = waypoints[i]
+                    waypoints[i] = WaypointResult(q=q[i], success=True, message="refined with its stretch",
+                                                  iterations=w.iterations, constraint_violation=float(
+                                                      np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
+                                                  time_s=w.time_s)
+    out = Optimized(q=q, waypoints=waypoints)
+    out.bound_deg = bound.best_axis_error_deg
+    return out
+
