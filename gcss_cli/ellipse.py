@@ -171,7 +171,14 @@ def residual_and_jacobian(
     first): this runs once per solver iteration.
     """
     jk = js / kj
-    c = jk @ js.T
+    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
+    return residual_from_dc(js, t + t.transpose(0, 2, 1), kj, d, mode, alpha)
+
+
+def residual_from_dc(js: np.ndarray, dc: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str,
+                     alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """r and ∂r/∂x given the compliance derivatives dc (p, m, m)."""
+    c = (js / kj) @ js.T
     sigma, v = np.linalg.eigh(c)
     top = max(float(sigma[-1]), 1e-280)
     sigma = np.maximum(sigma, max(top * SINGULAR_RATIO, 1e-280))
@@ -180,8 +187,6 @@ def residual_and_jacobian(
     ratio = sigma[-1] / sigma[0]
     b = min(ratio, alpha)
     sb = np.sqrt(b)
-    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
-    dc = t + t.transpose(0, 2, 1)
     proj = (dc @ u) @ v  # (p, m): v_iᵀ ∂C u
     gap = sigma[0] - sigma[1:]
     gap = np.where(np.abs(gap) < _GAP_FLOOR * sigma[-1], -_GAP_FLOOR * sigma[-1], gap)
@@ -199,3 +204,4 @@ def residual_and_jacobian(
         dratio = (dsl * sigma[0] - sigma[-1] * proj[:, 0]) / (sigma[0] * sigma[0])
         drt = drt - dratio[:, None] * r / (2.0 * b)
     return r, drt.T
+

@@ -28,12 +28,17 @@ PREDICTED_TOL = 1e-9
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
+def _hmax(h: np.ndarray) -> float:
+    """Largest constraint violation (0 without constraints)."""
+    return float(np.abs(h).max()) if h.size else 0.0
+
+
 def _restore(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ctol: float,
              steps: int = 6) -> np.ndarray:
     """Minimum-norm Newton steps on h(q) = 0 only (cheap: no objective derivatives)."""
     for _ in range(steps):
         h = prob.constraint(q)
-        if h.size == 0 or np.abs(h).max() <= ctol:
+        if _hmax(h) <= ctol:
             break
         a = prob.constraint_jac(q)
         q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
@@ -100,7 +105,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     success = False
     it = 0
     mu = MU
-    hmax0 = float(np.abs(h).max()) if h.size else 0.0
+    hmax0 = _hmax(h)
     if f < F_SMALL and hmax0 <= ctol:  # warm start already optimal
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
@@ -123,7 +128,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             r_try, jr_try = prob.residual(q_try)
             h_try = prob.constraint(q_try)
             f_try = float(r_try @ r_try)
-            feasible = float(np.abs(h_try).max()) <= max(ctol, float(np.abs(h).max()))
+            feasible = _hmax(h_try) <= max(ctol, _hmax(h))
             if feasible and f_try <= f:
                 accepted = True
                 mu = max(MU, mu * 0.1)
@@ -131,18 +136,18 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             mu *= 10.0
         if not accepted:
             if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
-                message, success = "converged", float(np.abs(h).max()) <= ctol if h.size else True
+                message, success = "converged", _hmax(h) <= ctol
                 break
             message = "no descent"
-            success = float(np.abs(h).max()) <= ctol if h.size else True
+            success = _hmax(h) <= ctol
             break
         moved = float(np.abs(q_try - q).max())
         improvement = f - f_try
         q, r, jr, h, f = q_try, r_try, jr_try, h_try, f_try
-        hmax = float(np.abs(h).max()) if h.size else 0.0
+        hmax = _hmax(h)
         if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
             message, success = "converged", True
             break
-    viol = float(np.abs(h).max()) if h.size else 0.0
+    viol = _hmax(h)
     return WaypointResult(q=q, success=success, message=message, iterations=it, constraint_violation=viol,
                           time_s=time.perf_counter() - t0)
