@@ -77,6 +77,55 @@ def run_case(label, path, rows):
     rows.append((label, "yardstick FD-SLSQP", 1e3 * t_y / res.path.n, its_y.mean(), ey.max(), ey.mean(), 1.0))
 
 
+def yardstick_eq13(res, q_base):
+    """Straightforward Eq. 13: Kj and q at first/middle/last together, FD gradient, one start."""
+    from gcss_cli.initial_stiffness import eq13_objective, eq13_waypoints
+
+    idx = eq13_waypoints(res.path.n, 3)
+    n = res.arm.n
+    probs = [problem_at(res, int(i), np.ones(n)) for i in idx]
+
+    def split(x):
+        return np.exp(x[:n]), x[n:].reshape(len(idx), n)
+
+    def fun(x):
+        kj, qs = split(x)
+        total = 0.0
+        for j, pr in enumerate(probs):
+            pr.kj = kj
+            total += pr.value(qs[j])
+        return total
+
+    def cons(x):
+        return np.concatenate([pr.constraint(split(x)[1][j]) for j, pr in enumerate(probs)])
+
+    logb = np.log(res.kj_bounds)
+    lo = np.concatenate([logb[:, 0], np.tile(res.arm.lower, len(idx))])
+    hi = np.concatenate([logb[:, 1], np.tile(res.arm.upper, len(idx))])
+    x0 = np.concatenate([logb.mean(axis=1), q_base[idx].ravel()])
+    r = minimize(fun, x0, method="SLSQP", bounds=list(zip(lo, hi)), constraints=[{"type": "eq", "fun": cons}],
+                 options={"maxiter": 200, "ftol": 1e-10})
+    kj, qs = split(np.clip(r.x, lo, hi))
+    return kj, eq13_objective(res, idx, qs, kj)
+
+
+def initial_stiffness_case(path, rows):
+    from gcss_cli.initial_stiffness import choose_stiffness
+
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    t0 = time.perf_counter()
+    _, f_y = yardstick_eq13(res, base.q)
+    t_y = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ini = choose_stiffness(res, base.q)
+    t = time.perf_counter() - t0
+    rows.append(("Eq. 13 on the cut, N=100", "gcss initial stiffness", 1e3 * t, float("nan"), ini.objective,
+                 float("nan"), t_y / t, float("nan")))
+    rows.append(("Eq. 13 on the cut, N=100", "yardstick Eq. 13 (FD, one start)", 1e3 * t_y, float("nan"), f_y,
+                 float("nan"), 1.0, float("nan")))
+
+
 def strategy_case(label, path, rows):
     """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout)."""
     _, _, res = load_and_resolve(path)
@@ -101,6 +150,7 @@ def main(sizes=(100, 1000)):
             run_case(f"planar bolt xy, N={n}", task_file(tmp, "bolt_pulling", n), rows)
             run_case(f"3-D xyz, N={n}", task_file(tmp, "insertion_3d", n, **{
                 "stiffness.joint": [1200.0, 1200.0, 20.0, 259.0, 134.5, 20.0, 30.8]}), rows)
+        initial_stiffness_case(task_file(tmp, "cutting_perpendicular", 100), rows)
         # hard tasks (issue 5): the velocity bound binds on the UR5 arc; perpendicular with the
         # along Kj on the bolt path is infeasible (the report's bound tells how far)
         strategy_case("UR5 arc, timed, perpendicular, N=60", task_file(tmp, "ur5_wiping", 60, **{
@@ -108,12 +158,41 @@ def main(sizes=(100, 1000)):
         strategy_case("bolt path, perpendicular with the along Kj (infeasible), N=100",
                       task_file(tmp, "bolt_pulling", 100, **{"stiffness.mode": "perpendicular"}), rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
+    print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")
     print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
-        speed = f"{r[6]:.1f}×" if np.isfinite(r[6]) else f"largest joint step {r[7]:.3g} rad"
+        speed = f"{r[6]:.2f}×" if np.isfinite(r[6]) else f"largest joint step {r[7]:.3g} rad"
         print(f"| {r[0]} | {r[1]} | {r[2]:.3f} | {r[3]:.2f} | {r[4]:.3g} | {r[5]:.3g} | {speed} |")
 
 
+def yardstick_process(path: Path) -> None:
+    """The straightforward version as a whole process: resolve, baseline start, FD-SLSQP loop."""
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    yardstick(res, res.kj, base.q[0])
+
+
+def whole_processes(n: int = 1000) -> None:
+    """Wall time of `gcss optimize` (imports, recording and plots included) against the
+    yardstick's whole process (its imports and its solve loop, no outputs)."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = task_file(Path(tmp), "bolt_pulling", n)
+        gcss = [str(Path(sys.executable).with_name("gcss")), "optimize", str(path), "-o", str(Path(tmp) / "out"), "-q"]
+        yard = [sys.executable, __file__, "--yardstick-process", str(path)]
+        times = {}
+        for name, cmd in (("gcss optimize (all outputs)", gcss), ("yardstick process", yard)):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=False, capture_output=True)
+            times[name] = time.perf_counter() - t0
+    print(f"\nwhole process, planar bolt N={n}: " + ", ".join(f"{k} {v:.2f} s" for k, v in times.items()))
+
+
 if __name__ == "__main__":
-    main(tuple(int(a) for a in sys.argv[1:]) or (100, 1000))
+    if sys.argv[1:2] == ["--yardstick-process"]:
+        yardstick_process(Path(sys.argv[2]))
+    else:
+        main(tuple(int(a) for a in sys.argv[1:]) or (100, 1000))
+        whole_processes()

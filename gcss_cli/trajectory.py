@@ -151,13 +151,19 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
     finite = np.isfinite(lim)
     d_mat, const, lim = d_mat[finite], const[finite], lim[finite]
 
-    def fun(x):
+    def raw(x):
         g, grad = 0.0, np.zeros_like(x)
         for j, pr in enumerate(probs):
             gj, dj = pr.value_and_grad(x[j * n:(j + 1) * n])
             g += gj
             grad[j * n:(j + 1) * n] = dj
         return g, grad
+
+    scale = 1.0 / max(raw(q[a:b + 1].ravel())[0], 1e-12)  # SLSQP stops early on a tiny objective
+
+    def fun(x):
+        g, grad = raw(x)
+        return scale * g, scale * grad
 
     def eq(x):
         return np.concatenate([pr.constraint(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)])

@@ -1,0 +1,81 @@
+"""Trajectory-level strategy (dp): continuity kept, velocity-bound stretches repaired, honest bounds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcss_cli.baseline import track
+from gcss_cli.evaluate import evaluate, joint_steps
+from gcss_cli.optimize import greedy, optimize, step_limit
+from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.trajectory import _link
+from tests.conftest import write_task
+
+# A UR5 arc where the optimum moves faster than the wrist's velocity limit around waypoints 11–17
+UR5_KJ = [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]
+
+
+@pytest.fixture(scope="module")
+def ur5(tmp_path_factory):
+    path = write_task(tmp_path_factory.mktemp("ur5"), "ur5_wiping", **{"stiffness.joint": UR5_KJ,
+                                                                         "stiffness.joint_bounds": None,
+                                                                         "solver": None})
+    _, _, res = load_and_resolve(path)
+    return res, track(res)
+
+
+def _step_ratio(res, q):
+    limits = np.stack([step_limit(res, i) for i in range(1, len(q))])
+    return float((joint_steps(q) / limits).max())
+
+
+def test_dp_repairs_where_the_velocity_bound_binds(ur5):
+    res, base = ur5
+    kj = np.array(UR5_KJ)
+    g = greedy(res, kj, base.q[0])
+    e_greedy = evaluate(res, g.q, kj).axis_error_deg
+    res.task.solver.strategy = "dp"
+    d = optimize(res, kj, base.q[0])
+    e_dp = evaluate(res, d.q, kj).axis_error_deg
+    assert e_greedy.max() > 3.0  # the greedy sweep lags behind the optimum (5.3° measured)
+    assert e_dp.max() < 0.3 * e_greedy.max() and e_dp.max() < 1.5  # 1.03° measured with this Kj
+    assert _step_ratio(res, d.q) <= 1.0 + 1e-6  # still executable
+    ev = evaluate(res, d.q, kj)
+    assert ev.held_position_error_m.max() < 1e-6
+
+
+def test_link_switches_only_within_the_step_bound(ur5):
+    res, _ = ur5
+    n_wp, n = res.path.n, res.arm.n
+    far = np.zeros((n_wp, n))
+    near = np.zeros((n_wp, n))
+    far[:] = 3.0  # never within a step of track 0
+    near[n_wp // 2:] = 1e-4  # joins track 0 half way, within a step
+    errs = np.stack([np.full(n_wp, 5.0), np.zeros(n_wp), np.r_[np.full(n_wp // 2, 9.0), np.zeros(n_wp - n_wp // 2)]])
+    qs = np.stack([np.zeros((n_wp, n)), far, near])
+    choice = _link(res, errs, qs)
+    assert choice[0] in (0, 1)
+    for i in range(1, n_wp):
+        a, b = choice[i - 1], choice[i]
+        assert np.all(np.abs(qs[a, i - 1] - qs[b, i]) <= step_limit(res, i) + 1e-9)
+    assert choice[0] == 1 and np.all(choice == 1)  # the zero-error track is feasible throughout
+
+
+def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
+    import json
+
+    from tests.conftest import invoke
+
+    task = write_task(tmp_path, "bolt_pulling", "perp", **{"stiffness.mode": "perpendicular", "trajectory.samples": 15,
+                                                            "simulate": None, "solver.strategy": "tracks"})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    assert "each waypoint alone can reach" in r.stdout
+    rep = json.loads((out / "report.json").read_text())
+    bound = np.array(rep["reachable"]["per_waypoint_bound_deg"])
+    z = np.load(out / "result.npz")
+    np.testing.assert_allclose(z["bound_axis_error_deg"], bound)
+    # the bound is seeded with the trajectory itself, so it can never be above it
+    assert np.all(bound <= z["axis_error_deg"] + 1e-6)
