@@ -178,7 +178,7 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
 
 # "tracks": how many first-waypoint optima are followed, and for how long before the
 # worse ones are dropped (a track within this margin of the best is a tie → less motion).
-TRACK_SEEDS = 16
+TRACK_SEEDS = 8
 TRACKS = 4
 TRIAL_FRACTION = 0.1
 TRIAL_MAX = 25  # waypoints: the start branch shows within a few dozen waypoints

@@ -212,28 +212,26 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
         track_res.append(results)
     errs = [evaluate(res, q, kj).axis_error_deg for q in track_q]
     base_tracks = len(track_q)
-    for a in range(base_tracks):
-        for b in range(base_tracks):
-            if a == b:
-                continue
-            for c in _crossings(errs[a], errs[b])[:2]:
-                steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
-                length = int(np.ceil(steps.max()))
-                best = None
-                for start in sorted({max(0, c - k * max(1, length) // 2) for k in range(4)}):
-                    q = _transition(res, kj, track_q[a], track_q[b], start)
-                    if q is None:
-                        continue
-                    e = evaluate(res, q, kj).axis_error_deg
-                    if best is None or e.sum() < best[1].sum():
-                        best = (q, e, start)
-                if best is not None:
-                    q, e, start = best
-                    results = dict(track_res[a])
-                    results.update({i: track_res[b][i] for i in range(start + 1, n_wp)})
-                    track_q.append(q)
-                    track_res.append(results)
-                    errs.append(e)
+    # transitions between the first result and each anchor track (both ways)
+    for a, b in [(0, t) for t in range(1, base_tracks)] + [(t, 0) for t in range(1, base_tracks)]:
+        for c in _crossings(errs[a], errs[b])[:2]:
+            steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
+            length = int(np.ceil(steps.max()))
+            best = None
+            for start in sorted({max(0, c - k * max(1, length)) for k in range(2)}):
+                q = _transition(res, kj, track_q[a], track_q[b], start)
+                if q is None:
+                    continue
+                e = evaluate(res, q, kj).axis_error_deg
+                if best is None or e.sum() < best[1].sum():
+                    best = (q, e, start)
+            if best is not None:
+                q, e, start = best
+                results = dict(track_res[a])
+                results.update({i: track_res[b][i] for i in range(start + 1, n_wp)})
+                track_q.append(q)
+                track_res.append(results)
+                errs.append(e)
     qs = np.stack(track_q)
     errs = np.stack(errs)
     choice = _link(res, errs, qs)
