@@ -96,6 +96,14 @@ def axis_error(theta: float, mode: str) -> float:
     return theta if mode == "along" else np.pi / 2 - theta
 
 
+def _fit(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float):
+    """Ellipse, u·d, the fit term (sin²θ or cos²θ), the ratio and β at one configuration."""
+    e = decompose(compliance(js, kj))
+    ud = float(e.major @ d)
+    fit = 1.0 - ud * ud if mode == "along" else ud * ud
+    return e, ud, fit, e.ratio, min(e.ratio, alpha)
+
+
 def surrogate_and_gradient(
     js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
 ) -> tuple[float, np.ndarray | None]:
@@ -106,13 +114,7 @@ def surrogate_and_gradient(
     the p variables x; None skips the gradient. Eigenvector derivative:
     ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi).
     """
-    c = compliance(js, kj)
-    e = decompose(c)
-    u = e.major
-    ud = float(u @ d)
-    fit = 1.0 - ud * ud if mode == "along" else ud * ud
-    r = e.ratio
-    b = min(r, alpha)
+    e, ud, fit, r, b = _fit(js, kj, d, mode, alpha)
     g = fit / b
     if djs is None:
         return g, None
@@ -149,13 +151,7 @@ def kj_gradient(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha:
 
     ∂C/∂log k_i = −J_i J_iᵀ / k_i (column i of J_S).
     """
-    c = compliance(js, kj)
-    e = decompose(c)
-    u = e.major
-    ud = float(u @ d)
-    fit = 1.0 - ud * ud if mode == "along" else ud * ud
-    r = e.ratio
-    b = min(r, alpha)
+    e, ud, fit, r, b = _fit(js, kj, d, mode, alpha)
     dc = -np.einsum("ap,bp->abp", js, js) / kj
     return fit / b, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)
 

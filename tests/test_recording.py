@@ -10,20 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from typer.testing import CliRunner
+from tests.conftest import write_task
 
-ROOT = Path(__file__).resolve().parents[1]
 RERUN_EXE = Path(sys.executable).with_name("rerun")
 
 
 def small_task(folder: Path, samples: int = 20) -> Path:
-    data = yaml.safe_load((ROOT / "tasks" / "bolt_pulling.yaml").read_text())
-    data["trajectory"]["samples"] = samples
-    data.pop("output", None)
-    path = folder / "bolt_small.yaml"
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    return path
+    return write_task(folder, "bolt_pulling", "bolt_small", **{"trajectory.samples": samples, "output": None})
 
 
 @pytest.fixture(scope="module")
