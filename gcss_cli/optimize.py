@@ -97,16 +97,30 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
                           constraint_violation=viol, time_s=time.perf_counter() - t0)
 
 
+def _stationarity(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Norm of the surrogate's gradient projected onto the constraints' null space, over the
+    variables not at a bound: ≈ 0 at a (local) optimum."""
+    g = prob.grad(q)
+    free = (q > lo + 1e-9) & (q < hi - 1e-9)
+    a = prob.constraint_jac(q)[:, free]
+    gf = g[free]
+    if a.size:
+        gf = gf - a.T @ np.linalg.lstsq(a @ a.T, a @ gf, rcond=None)[0]
+    return float(np.linalg.norm(gf))
+
+
 def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> WaypointResult:
     """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp."""
     if solver.method == "slsqp":
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol, solver.maxiter)
     from .sqp import solve_gn_sqp
 
-    w = solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol, maxiter=solver.maxiter, ctol=min(1e-10, solver.ctol))
-    if w.message != "converged" and hasattr(prob, "value_and_grad"):
+    # gn-sqp reads ftol as a relative decrease; below 1e-8 it only adds linear-rate iterations
+    w = solve_gn_sqp(prob, q_init, lo, hi, tol=max(solver.ftol, 1e-8), maxiter=solver.maxiter,
+                     ctol=min(1e-10, solver.ctol))
+    if w.message != "converged" and hasattr(prob, "value_and_grad") and _stationarity(prob, w.q, lo, hi) > 1e-6:
         # Gauss–Newton stalled (a saddle, or a residual it cannot model): let SLSQP go on from there
-        alt = solve_slsqp(prob, project_to_pose(prob, w.q, lo, hi), lo, hi, solver.ftol, solver.maxiter)
+        alt = solve_slsqp(prob, project_to_pose(prob, w.q, lo, hi), lo, hi, solver.ftol, min(50, solver.maxiter))
         alt.iterations += w.iterations
         alt.time_s += w.time_s
         if alt.constraint_violation <= solver.ctol and prob.value(alt.q) < prob.value(w.q):

@@ -25,6 +25,7 @@ from .problem import WaypointProblem
 F_SMALL = 1e-14
 # Stop when the Gauss–Newton model predicts a relative decrease below this.
 PREDICTED_TOL = 1e-9
+LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the initial (gradient-like steps)
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
@@ -117,7 +118,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
         accepted = False
-        for _ in range(12):
+        for _ in range(LM_TRIALS):
             rr = jtj.copy()
             rr[np.diag_indices_from(rr)] += mu * scale
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
@@ -133,7 +134,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
                 accepted = True
                 mu = max(MU, mu * 0.1)
                 break
-            mu *= 10.0
+            mu *= 100.0
         if not accepted:
             if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
                 message, success = "converged", _hmax(h) <= ctol
