@@ -114,14 +114,14 @@ def metrics(ev, q: np.ndarray) -> dict:
 def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float) -> dict:
     """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task."""
     gap = axis_error_deg - bound_deg
-    robot_limited = bound_deg > limit_deg
+    robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
     return {
         "per_waypoint_bound_deg": [float(v) for v in bound_deg],
         "bound_mean_deg": float(bound_deg.mean()), "bound_max_deg": float(bound_deg.max()),
         "trajectory_mean_deg": float(axis_error_deg.mean()), "trajectory_max_deg": float(axis_error_deg.max()),
         "gap_mean_deg": float(gap.mean()),
         "waypoints_limited_by_robot_and_kj": int(robot_limited.sum()),
-        "waypoints_limited_by_trajectory": int(((axis_error_deg > limit_deg) & ~robot_limited).sum()),
+        "waypoints_limited_by_trajectory": int(((axis_error_deg > limit_deg) & (bound_deg <= limit_deg)).sum()),
     }
 
 

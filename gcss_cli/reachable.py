@@ -36,6 +36,11 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     for i in range(n_wp):
         prob = problem_at(res, i, kj)
         seeds = [g[i] for g in guesses]
+        for q_given in seeds:  # the given trajectories count as found: the bound never exceeds them
+            if np.abs(prob.constraint(q_given)).max() <= s.ctol:
+                e = _axis_error(prob, q_given)
+                if e < best[i]:
+                    best[i], best_q[i] = e, q_given
         if i > 0:
             seeds.append(best_q[i - 1])
         seeds += [rng.uniform(lo_f, hi_f) if k % 2 else np.clip(seeds[0] + 0.7 * rng.standard_normal(arm.n), lo_f, hi_f)

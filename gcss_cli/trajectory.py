@@ -254,6 +254,8 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
                                                       np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
                                                   time_s=w.time_s)
     out = Optimized(q=q, waypoints=waypoints)
-    out.bound_deg = bound.best_axis_error_deg
+    # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
+    out.bound_deg = np.minimum(bound.best_axis_error_deg, errs.min(axis=0))
+    out.bound_deg = np.minimum(out.bound_deg, err)
     return out
 
