@@ -19,7 +19,6 @@ from .resolve import Resolved
 class WaypointBound:
     best_axis_error_deg: np.ndarray  # (N,) lowest axis error found for each waypoint alone
     q: np.ndarray  # (N,n) where it was found
-    starts: int
 
 
 def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
@@ -55,4 +54,4 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
                 best[i], best_q[i] = e, w.q
             if best[i] < 1e-6:
                 break
-    return WaypointBound(best_axis_error_deg=best, q=best_q, starts=starts)
+    return WaypointBound(best_axis_error_deg=best, q=best_q)

@@ -255,7 +255,6 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
                                                   time_s=w.time_s)
     out = Optimized(q=q, waypoints=waypoints)
     # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
-    out.bound_deg = np.minimum(bound.best_axis_error_deg, errs.min(axis=0))
-    out.bound_deg = np.minimum(out.bound_deg, err)
+    out.bound_deg = np.minimum.reduce([bound.best_axis_error_deg, errs.min(axis=0), err])
     return out
 

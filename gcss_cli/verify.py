@@ -71,9 +71,10 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     if len(q) > 1:
         steps = joint_steps(q)
         limits = np.stack([step_limit(res, i) for i in range(1, len(q))])
-        use = ratio = steps / limits
-        val = float(np.nanmax(np.where(np.isfinite(use), use, 0.0)))
-        wp, jn = np.unravel_index(int(np.argmax(np.where(np.isfinite(ratio), ratio, 0.0))), ratio.shape)
+        ratio = steps / limits  # inf limits (no velocity limit in the URDF) give 0
+        ratio = np.where(np.isfinite(ratio), ratio, 0.0)
+        val = float(ratio.max())
+        wp, jn = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         what = "velocity limit" if res.path.timed else f"jump threshold {res.task.solver.jump_threshold_rad} rad"
         checks.append(Check("joint_step_ratio", val <= 1.0 + STEP_TOL, val, 1.0,
                             f"largest step {steps.max():.4g} rad; worst {arm.joint_names[jn]} between waypoints "
