@@ -8,9 +8,10 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
 2. starts full-length tracks from the best single-waypoint solutions at a few
    anchors where the gap to that bound is largest, sweeping backward and forward
    under the same step bounds;
-3. where two tracks cross (one better before, the other after), builds transition
-   tracks that leave the first and steer through the null space onto the second
-   (pose held, step bounds kept), started a few lengths ahead of the crossing;
+3. where the first result and an anchor track cross (one better before, the other
+   after), builds transition tracks that leave one and steer through the null space
+   onto the other (pose held, step bounds kept), started at the crossing and one
+   transition length ahead of it;
 4. links all tracks by dynamic programming over (waypoint, track): the cost is the
    axis error [deg] plus a small joint-motion term, and a switch between tracks is
    allowed only where the joint step stays within the step bound — so the result is
