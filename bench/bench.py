@@ -20,7 +20,7 @@ from scipy.optimize import minimize
 
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
-from gcss_cli.optimize import optimize, problem_at, project_to_pose, waypoint_bounds
+from gcss_cli.optimize import optimize, problem_at, waypoint_bounds
 from gcss_cli.pipeline import load_and_resolve
 
 ROOT = Path(__file__).resolve().parents[1]

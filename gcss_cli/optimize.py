@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from .problem import WaypointProblem
+from .problem import WaypointProblem, project_to_pose
 from .resolve import Resolved
 
 
@@ -70,17 +70,6 @@ def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None,
     return lo, hi
 
 
-def project_to_pose(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3) -> np.ndarray:
-    """A few minimum-norm Newton steps onto h(q)=0: a feasible warm start in the same branch."""
-    for _ in range(steps):
-        h = prob.constraint(q)
-        if np.linalg.norm(h) < 1e-12:
-            break
-        j = prob.constraint_jac(q)
-        q = np.clip(q - j.T @ np.linalg.solve(j @ j.T + 1e-12 * np.eye(len(h)), h), lo, hi)
-    return q
-
-
 def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 ftol: float, maxiter: int) -> WaypointResult:
     """scipy's SLSQP on one waypoint, analytic gradients (the paper's solver)."""
@@ -129,14 +118,6 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
     return w
 
 
-def _axis_error(prob: WaypointProblem, q: np.ndarray) -> float:
-    """Axis error [deg] by its definition (not the surrogate)."""
-    from . import ellipse
-
-    e = ellipse.decompose(ellipse.compliance(prob.js(q), prob.kj))
-    return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, prob.desired), prob.mode)))
-
-
 def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: int, seed: int = 0) -> list[np.ndarray]:
     """Optima of the first waypoint from `count` null-space seeds around q_start, best first, distinct."""
     s = res.task.solver
@@ -151,7 +132,7 @@ def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: 
         seed_q = project_to_pose(prob, seed_q, arm.lower, arm.upper, steps=20)
         w = solve_waypoint(prob, seed_q, arm.lower, arm.upper, s)
         if w.constraint_violation <= s.ctol:
-            found.append((_axis_error(prob, w.q), float(np.linalg.norm(w.q - q_start)), w.q))
+            found.append((prob.axis_error_deg(w.q), float(np.linalg.norm(w.q - q_start)), w.q))
     found.sort(key=lambda c: (round(c[0], 6), c[1]))
     distinct: list[np.ndarray] = []
     for _, _, q in found:
@@ -162,11 +143,10 @@ def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: 
 
 def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.ndarray,
           results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
-          progress=None) -> float:
+          progress=None) -> None:
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
-    each bounded by the step limit from the previous one; returns the summed axis error [deg]."""
+    each bounded by the step limit from the previous one; fills out_q and results."""
     s = res.task.solver
-    total = 0.0
     q_before = None
     done = 0
     for i in order:
@@ -183,11 +163,9 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
         results[i] = w
         out_q[i] = w.q
         q_before, q_prev, prev_index = q_prev, w.q, i
-        total += _axis_error(prob, w.q)
         done += 1
         if progress is not None:
             progress(done, len(order))
-    return total
 
 
 # "tracks": how many first-waypoint optima are followed, and for how long before the
@@ -223,7 +201,8 @@ def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
     for q_first in starts:
         tq = np.zeros((n_wp, res.arm.n))
         tr: dict[int, WaypointResult] = {}
-        err = sweep(res, kj, range(trial_end), q_first, tq, tr)
+        sweep(res, kj, range(trial_end), q_first, tq, tr)
+        err = sum(problem_at(res, i, kj).axis_error_deg(tq[i]) for i in range(trial_end))
         motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
         trials.append((err / trial_end, motion, tq, tr))
     best_err = min(t[0] for t in trials)

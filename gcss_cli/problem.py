@@ -19,8 +19,7 @@ class WaypointProblem:
         self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
         self._q: np.ndarray | None = None
         self._kin: Kin | None = None
-        self._grad_q: np.ndarray | None = None
-        self._grad_kj: np.ndarray | None = None  # kj the cached gradient belongs to
+        self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
         self._grad = None
 
@@ -28,7 +27,7 @@ class WaypointProblem:
         if self._q is None or not np.array_equal(q, self._q):
             self._q = np.array(q, dtype=float)
             self._kin = kinematics(self.arm, self._q)
-            self._grad_q = None
+            self._grad_kj = None
         return self._kin
 
     def js(self, q: np.ndarray) -> np.ndarray:
@@ -37,13 +36,10 @@ class WaypointProblem:
 
     def value_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         k = self.kin(q)
-        if self._grad_q is None or self._grad_kj is not self.kj:
-            h = linear_jacobian_derivative(k)
-            djs = np.einsum("ab,bnp->anp", self.sel, h)
+        if self._grad_kj is not self.kj:
             self._g, self._grad = ellipse.surrogate_and_gradient(
-                self.sel @ k.jv, djs, self.kj, self.desired, self.mode, self.alpha
+                self.sel @ k.jv, self._djs(k), self.kj, self.desired, self.mode, self.alpha
             )
-            self._grad_q = self._q
             self._grad_kj = self.kj
         return self._g, self._grad
 
@@ -62,5 +58,28 @@ class WaypointProblem:
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
-        djs = np.einsum("ab,bnp->anp", self.sel, linear_jacobian_derivative(k))
-        return ellipse.residual_and_jacobian(self.sel @ k.jv, djs, self.kj, self.desired, self.mode, self.alpha)
+        return ellipse.residual_and_jacobian(self.sel @ k.jv, self._djs(k), self.kj, self.desired, self.mode,
+                                             self.alpha)
+
+    def _djs(self, k: Kin) -> np.ndarray:
+        """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
+        return np.einsum("ab,bnp->anp", self.sel, linear_jacobian_derivative(k))
+
+    def axis_error_deg(self, q: np.ndarray) -> float:
+        """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
+        e = ellipse.decompose(ellipse.compliance(self.js(q), self.kj))
+        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, self.desired), self.mode)))
+
+
+def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,
+                    tol: float = 1e-12) -> np.ndarray:
+    """Minimum-norm Newton steps on the pose constraints h(q) = 0 alone, clipped to [lo, hi]:
+    a feasible point in the same null-space branch, without objective derivatives.
+    `prob` is anything with `constraint` and `constraint_jac`."""
+    for _ in range(steps):
+        h = prob.constraint(q)
+        if h.size == 0 or np.abs(h).max() <= tol:
+            break
+        a = prob.constraint_jac(q)
+        q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
+    return q

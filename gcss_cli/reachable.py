@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .optimize import _axis_error, problem_at, project_to_pose, solve_waypoint
+from .optimize import problem_at, solve_waypoint
+from .problem import project_to_pose
 from .resolve import Resolved
 
 
@@ -37,7 +38,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
         seeds = [g[i] for g in guesses]
         for q_given in seeds:  # the given trajectories count as found: the bound never exceeds them
             if np.abs(prob.constraint(q_given)).max() <= s.ctol:
-                e = _axis_error(prob, q_given)
+                e = prob.axis_error_deg(q_given)
                 if e < best[i]:
                     best[i], best_q[i] = e, q_given
         if i > 0:
@@ -49,7 +50,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
             w = solve_waypoint(prob, q0, arm.lower, arm.upper, s)
             if w.constraint_violation > s.ctol:
                 continue
-            e = _axis_error(prob, w.q)
+            e = prob.axis_error_deg(w.q)
             if e < best[i]:
                 best[i], best_q[i] = e, w.q
             if best[i] < 1e-6:

@@ -6,7 +6,9 @@ Each iteration solves the equality-constrained least-squares step
     min ½‖r + R·dq‖² + ½μ‖dq‖²   s.t.   h + A·dq = 0,   lo ≤ q + dq ≤ hi
 
 by its KKT system, with bounds handled by fixing violated variables at their bound
-(a few active-set passes), then a backtracking line search on ½‖r‖² + ρ‖h‖₁.
+(a few active-set passes). Each trial point is projected back onto h = 0 and accepted
+when the objective does not rise; a rejected one raises the Levenberg damping μ
+(Levenberg–Marquardt on the constraint manifold).
 For a reachable axis (zero residual) Gauss–Newton converges quadratically, so a
 warm-started waypoint needs one to three iterations. scipy's SLSQP (the paper's
 solver) stays available as `solver.method: slsqp`.
@@ -18,7 +20,7 @@ import time
 
 import numpy as np
 
-from .problem import WaypointProblem
+from .problem import WaypointProblem, project_to_pose
 
 # ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
 # far below any axis-error threshold (the reported θ is always recomputed exactly).
@@ -32,18 +34,6 @@ MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regu
 def _hmax(h: np.ndarray) -> float:
     """Largest constraint violation (0 without constraints)."""
     return float(np.abs(h).max()) if h.size else 0.0
-
-
-def _restore(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, ctol: float,
-             steps: int = 6) -> np.ndarray:
-    """Minimum-norm Newton steps on h(q) = 0 only (cheap: no objective derivatives)."""
-    for _ in range(steps):
-        h = prob.constraint(q)
-        if _hmax(h) <= ctol:
-            break
-        a = prob.constraint_jac(q)
-        q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
-    return q
 
 
 def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -98,7 +88,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     from .optimize import WaypointResult
 
     t0 = time.perf_counter()
-    q = _restore(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, ctol)
+    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6, tol=ctol)
     r, jr = prob.residual(q)
     h = prob.constraint(q)
     f = float(r @ r)
@@ -125,7 +115,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             lin = r + jr @ dq
             if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:  # the model promises nothing more
                 break
-            q_try = _restore(prob, np.clip(q + dq, lo, hi), lo, hi, ctol)
+            q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
             r_try, jr_try = prob.residual(q_try)
             h_try = prob.constraint(q_try)
             f_try = float(r_try @ r_try)
