@@ -221,39 +221,15 @@ _PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis",
               "ellipse_axes", "ellipse_stiffness")
 
 
-def _load_result_npz(folder: Path) -> dict:
-    """DIR/result.npz as a dict of arrays; `OutputError` when missing, corrupt or incomplete."""
-    import zipfile
-
-    import numpy as np
-
-    from .errors import OutputError
-
-    path = folder / "result.npz"
-    if not folder.is_dir():
-        raise OutputError("output folder not found (run `gcss optimize` first)", file=folder)
-    if not path.is_file():
-        raise OutputError("file not found (run `gcss optimize` first)", file=path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
-        detail = f": {e}" if isinstance(e, OSError) else ""
-        raise OutputError(f"not a readable .npz file (corrupt or truncated?){detail}", file=path) from e
-    missing = [k for k in _PLOT_KEYS if k not in arrays]
-    if missing:
-        raise OutputError(f"missing arrays {', '.join(missing)} (written by another gcss version?)", file=path)
-    return arrays
-
-
 @app.command()
 @handles_errors
 def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
     """Redraw DIR/plots/*.png (axis error, joint angles, stiffness ellipses) from DIR/result.npz."""
+    from .outputs import load_result
     from .plots import write_plots
     from .summary import console
 
-    arrays = _load_result_npz(folder)
+    arrays = load_result(folder, _PLOT_KEYS)
     files = write_plots(arrays, folder / "plots")
     console().print("wrote " + ", ".join(str(f) for f in files))
 

@@ -348,3 +348,19 @@ def read_result_npz(path: Path) -> dict[str, np.ndarray] | None:
             return {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
         raise OutputError(f"cannot read (truncated or not an .npz file?): {e}", file=path) from e
+
+
+def load_result(folder: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """DIR/result.npz for a command that needs it: `OutputError` naming the folder or file
+    when the folder or file is missing, unreadable, or lacks one of `required`."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError("output folder not found (run `gcss optimize` first)", file=folder)
+    path = folder / "result.npz"
+    arrays = read_result_npz(path)
+    if arrays is None:
+        raise OutputError("file not found (run `gcss optimize` first)", file=path)
+    missing = [k for k in required if k not in arrays]
+    if missing:
+        raise OutputError(f"missing arrays {', '.join(missing)} (written by another gcss version?)", file=path)
+    return arrays

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GcssError, OutputError
+from .outputs import load_result
 from .simulate_schema import Simulate
 
 DEFAULT_UNIFORM = (20.0, 1200.0)  # N·m/rad: the paper's compliant and stiff modes
@@ -81,15 +82,8 @@ def load_inputs(folder: Path) -> SimInputs:
     if missing:
         raise OutputError(f"not a gcss output folder: {', '.join(missing)} missing (run `gcss optimize` first)",
                           file=folder)
-    try:
-        with np.load(folder / "result.npz", allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as e:
-        raise OutputError(f"cannot read result.npz: {e}", file=folder / "result.npz") from e
-    need = ("t", "q", "kj", "joint_names", "position", "tangent", "baseline_q", "urdf", "timed", "end_effector")
-    absent = [k for k in need if k not in arrays]
-    if absent:
-        raise OutputError(f"result.npz lacks {', '.join(absent)} (written by an older gcss?)", file=folder / "result.npz")
+    arrays = load_result(folder, ("t", "q", "kj", "joint_names", "position", "tangent", "baseline_q", "urdf",
+                                  "timed", "end_effector"))
     task, _ = load_task(folder / "task.yaml")
     r = task.robot
     urdf = Path(r.urdf) if r.urdf else None
