@@ -119,7 +119,7 @@ def optimize(
                                    r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj))
         out.print(checks_table(r.verification.checks))
         out.print(timings_line(r.timings_s))
-    miss = shortfall(ev, r.resolved.task.verify.max_axis_error_deg, r.resolved.mode)
+    miss = shortfall(ev, r.resolved.task.verify.max_axis_error_deg)
     if r.passed:
         out.print(f"[green]PASS[/]: outputs in {folder}")
         raise typer.Exit(0)
@@ -143,9 +143,10 @@ def _progress(quiet: bool):
     """A progress bar on stderr for long runs in a terminal; silent otherwise."""
     if quiet or not sys.stderr.isatty():
         return None, lambda: None
+    from rich.console import Console
     from rich.progress import Progress
 
-    bar = Progress(transient=True, console=__import__("rich.console").console.Console(stderr=True))
+    bar = Progress(transient=True, console=Console(stderr=True))
     state = {}
 
     def cb(stage: str, i: int, n: int):
@@ -169,35 +170,16 @@ def verify(
 
     Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable.
     """
-    import json
-
     from . import outputs
     from .pipeline import verify_folder
     from .summary import checks_table, comparison_table, console
 
     fv = verify_folder(folder, task)
     out = console()
-    ev = fv.verification.evaluation
-    from .verify import Check
-
-    rep_path = folder / "report.json"
-    rep = {}
-    if rep_path.exists():
-        try:
-            rep = json.loads(rep_path.read_text(encoding="utf-8"))
-            if not isinstance(rep, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError) as e:
-            rep = {}
-            fv.verification.checks.append(Check("report_json_readable", False, 1.0, 0.0,
-                                                f"report.json was unreadable ({e}); rewritten with these checks"))
-    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None, ev, fv.q, fv.kj))
+    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None,
+                               fv.verification.evaluation, fv.q, fv.kj))
     out.print(checks_table(fv.verification.checks))
-    rep["checks"] = [c.as_dict() for c in fv.verification.checks]
-    rep["passed"] = fv.verification.passed
-    rep.setdefault("metrics", {})["verified"] = outputs.metrics(ev, fv.q)
-    rep.setdefault("timings_s", {})["verify"] = fv.time_s
-    outputs.write_json(rep_path, rep)
+    outputs.write_verification(folder / "report.json", fv)
     if fv.verification.passed:
         out.print("[green]PASS[/]")
         raise typer.Exit(0)

@@ -364,3 +364,26 @@ def load_result(folder: Path, required: tuple[str, ...]) -> dict[str, np.ndarray
     if missing:
         raise OutputError(f"missing arrays {', '.join(missing)} (written by another gcss version?)", file=path)
     return arrays
+
+
+def read_report_json(path: Path) -> tuple[dict, str]:
+    """An existing report.json and '' — or ({}, the reason) when it is absent or unreadable."""
+    if not path.exists():
+        return {}, ""
+    try:
+        rep = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(rep, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as e:
+        return {}, str(e)
+    return rep, ""
+
+
+def write_verification(path: Path, fv) -> None:
+    """Update report.json with the checks and metrics of `gcss verify`, keeping the rest."""
+    rep = dict(fv.report)
+    rep["checks"] = [c.as_dict() for c in fv.verification.checks]
+    rep["passed"] = fv.verification.passed
+    rep.setdefault("metrics", {})["verified"] = metrics(fv.verification.evaluation, fv.q)
+    rep.setdefault("timings_s", {})["verify"] = fv.time_s
+    write_json(path, rep)

@@ -104,6 +104,7 @@ class FolderVerification:
     kj: np.ndarray
     verification: Verification
     time_s: float
+    report: dict = field(default_factory=dict)  # DIR/report.json as found ({} when absent or unreadable)
 
 
 def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerification:
@@ -112,7 +113,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     Raises `OutputError`/`GcssError` when a file is missing or unreadable (exit 2).
     """
     from .errors import OutputError
-    from .outputs import OUTPUT_MARKERS, read_joints_csv, read_result_npz, read_stiffness_csv
+    from .outputs import OUTPUT_MARKERS, read_joints_csv, read_report_json, read_result_npz, read_stiffness_csv
     from .verify import Check
 
     t0 = time.perf_counter()
@@ -158,4 +159,9 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
                                     "stiffness.csv axis error and β vs. recomputed from joints.csv"
                                     + ("" if diff <= 1e-6 else f" (worst row {_worst_row(recorded, ev)})")))
-    return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0)
+    report, problem = read_report_json(folder / "report.json")
+    if problem:
+        ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
+                                f"report.json was unreadable ({problem}); rewritten with these checks"))
+    return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0,
+                              report=report)

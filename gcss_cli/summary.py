@@ -51,7 +51,7 @@ def checks_table(checks) -> Table:
     return tab
 
 
-def shortfall(ev: Evaluation, limit_deg: float, mode: str) -> str:
+def shortfall(ev: Evaluation, limit_deg: float) -> str:
     """Where and by how much the axis-error threshold is missed ('' when it is met)."""
     bad = np.flatnonzero(ev.axis_error_deg > limit_deg)
     if bad.size == 0:
