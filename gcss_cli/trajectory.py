@@ -33,6 +33,7 @@ from .reachable import waypoint_bound
 from .resolve import Resolved
 
 ANCHORS = 6
+GAIN_DEG = 0.5  # a gap or a crossing smaller than this is not worth a new track
 MOTION_WEIGHT_DEG_PER_RAD = 0.1  # tie-break: 0.1° of axis error per rad of joint motion
 STEP_SLACK = 1e-9
 
@@ -43,7 +44,7 @@ def _anchors(gap: np.ndarray, count: int) -> list[int]:
     spacing = max(1, len(gap) // (2 * count))
     chosen: list[int] = []
     for i in order:
-        if gap[i] <= 0.5:  # degrees: nothing to gain here
+        if gap[i] <= GAIN_DEG:
             break
         if all(abs(int(i) - c) >= spacing for c in chosen):
             chosen.append(int(i))
@@ -90,9 +91,11 @@ class _TowardProblem:
 
 
 def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, start: int):
-    """Track qa up to `start`, then steer onto qb (joining it when within 1e-6 rad)."""
+    """Track qa up to `start`, then steer onto qb, joining it when within 1e-6 rad.
+    Returns (q, the steering solves by waypoint, the joining waypoint) or None."""
     n_wp = res.path.n
     q = qa.copy()
+    steered: dict[int, WaypointResult] = {}
     for i in range(start + 1, n_wp):
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q[i - 1])
@@ -102,13 +105,14 @@ def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, s
         q[i] = w.q
         if np.abs(q[i] - qb[i]).max() < 1e-6:
             q[i:] = qb[i:]
-            return q
+            return q, steered, i
+        steered[i] = w
     return None
 
 
 def _crossings(ea: np.ndarray, eb: np.ndarray) -> list[int]:
-    """Indices where track b becomes better than track a by more than 0.5°."""
-    better = eb < ea - 0.5
+    """Indices where track b becomes better than track a by more than GAIN_DEG."""
+    better = eb < ea - GAIN_DEG
     return [int(i) for i in np.flatnonzero(better[1:] & ~better[:-1]) + 1]
 
 
@@ -205,7 +209,6 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
     for a in _anchors(gap, ANCHORS):
         q = np.zeros_like(first.q)
         results: dict[int, WaypointResult] = {}
-        q[a] = bound.q[a]
         sweep(res, kj, [a], bound.q[a], q, results)  # re-solve the anchor itself (records its result)
         sweep(res, kj, range(a + 1, n_wp), q[a], q, results, q[a], a)
         sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
@@ -220,16 +223,17 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
             length = int(np.ceil(steps.max()))
             best = None
             for start in sorted({max(0, c - k * max(1, length)) for k in range(2)}):
-                q = _transition(res, kj, track_q[a], track_q[b], start)
-                if q is None:
+                found = _transition(res, kj, track_q[a], track_q[b], start)
+                if found is None:
                     continue
-                e = evaluate(res, q, kj).axis_error_deg
+                e = evaluate(res, found[0], kj).axis_error_deg
                 if best is None or e.sum() < best[1].sum():
-                    best = (q, e, start)
+                    best = (found, e)
             if best is not None:
-                q, e, start = best
-                results = dict(track_res[a])
-                results.update({i: track_res[b][i] for i in range(start + 1, n_wp)})
+                (q, steered, joined), e = best
+                results = dict(track_res[a])  # qa before the transition, the steering, then qb
+                results.update(steered)
+                results.update({i: track_res[b][i] for i in range(joined, n_wp)})
                 track_q.append(q)
                 track_res.append(results)
                 errs.append(e)

@@ -79,3 +79,32 @@ def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
     np.testing.assert_allclose(z["bound_axis_error_deg"], bound)
     # the bound is seeded with the trajectory itself, so it can never be above it
     assert np.all(bound <= z["axis_error_deg"] + 1e-6)
+
+
+def test_transition_steers_onto_another_track_within_the_step_bound(tmp_path):
+    """Two greedy tracks of the bolt task from different first-waypoint optima: steering from
+    one onto the other keeps the pose, respects the step bound and records its own solves."""
+    from gcss_cli.optimize import start_candidates, sweep
+    from gcss_cli.trajectory import _transition
+
+    path = write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 40, "simulate": None})
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    starts = start_candidates(res, res.kj, base.q[0], 8)
+    assert len(starts) >= 2
+    tracks_q = []
+    for q_first in starts[:2]:
+        q = np.zeros((res.path.n, res.arm.n))
+        sweep(res, res.kj, range(res.path.n), q_first, q, {})
+        tracks_q.append(q)
+    assert np.abs(tracks_q[0][5] - tracks_q[1][5]).max() > 1e-2  # two distinct null-space solutions
+    found = _transition(res, res.kj, tracks_q[0], tracks_q[1], start=5)
+    assert found is not None
+    q, steered, joined = found
+    np.testing.assert_array_equal(q[:6], tracks_q[0][:6])
+    np.testing.assert_array_equal(q[joined:], tracks_q[1][joined:])
+    assert joined > 6 and sorted(steered) == list(range(6, joined))
+    for i, w in steered.items():
+        np.testing.assert_array_equal(w.q, q[i])
+    assert _step_ratio(res, q) <= 1.0 + 1e-6
+    assert evaluate(res, q, res.kj).held_position_error_m.max() < 1e-6
