@@ -22,8 +22,9 @@ demo: $(STAMP)  ## run the bolt-pulling example; outputs in out/bolt-pulling
 test: $(STAMP)  ## run the test suite
 	$(BIN)/python -m pytest tests
 
-bench: $(STAMP)  ## benchmark the solvers (prints a table; see README)
+bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 	$(BIN)/python bench/bench.py
+	$(BIN)/python bench/memory.py
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

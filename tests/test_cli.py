@@ -101,12 +101,10 @@ def test_six_dof_arm_with_five_constraints_is_reported_honestly(tmp_path, runner
                                                             "verify.max_axis_error_deg": 0.5})
     out = tmp_path / "out"
     r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
-    assert r.exit_code in (1, 2), r.stdout + r.stderr
-    if r.exit_code == 1:
-        assert "axis error above" in r.stdout
-        assert (out / "report.json").exists()
-    else:  # the orientation cannot be held along the arc: a clear reach message
-        assert "waypoint" in r.stderr and "Traceback" not in r.stderr
+    assert r.exit_code == 1, r.stdout + r.stderr
+    assert "axis error above" in r.stdout and "worst" in r.stdout
+    assert "each waypoint alone can reach" in r.stdout
+    assert (out / "report.json").exists() and (out / "joints.csv").exists()
 
 
 def test_help_names_the_commands(runner):
