@@ -168,13 +168,8 @@ def residual_and_jacobian(
     """
     jk = js / kj
     t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
-    return residual_from_dc(js, t + t.transpose(0, 2, 1), kj, d, mode, alpha)
-
-
-def residual_from_dc(js: np.ndarray, dc: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str,
-                     alpha: float) -> tuple[np.ndarray, np.ndarray]:
-    """r and ∂r/∂x given the compliance derivatives dc (p, m, m)."""
-    c = (js / kj) @ js.T
+    dc = t + t.transpose(0, 2, 1)
+    c = jk @ js.T
     sigma, v = np.linalg.eigh(c)
     top = max(float(sigma[-1]), 1e-280)
     sigma = np.maximum(sigma, max(top * SINGULAR_RATIO, 1e-280))
