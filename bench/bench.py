@@ -53,6 +53,8 @@ def task_file(folder: Path, base: str, samples: int, **changes) -> Path:
         data.setdefault(sec, {})[key] = v
         if key == "joint":
             data[sec].pop("joint_bounds", None)
+        if key == "joint_bounds":
+            data[sec].pop("joint", None)
     path = folder / f"{base}_{samples}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -66,7 +68,7 @@ def run_case(label, path, rows):
     qy, its_y = yardstick(res, kj, base.q[0])
     t_y = time.perf_counter() - t0
     ey = evaluate(res, qy, kj).axis_error_deg
-    for method, strategy in (("gn-sqp", "tracks"), ("gn-sqp", "greedy"), ("slsqp", "greedy")):
+    for method, strategy in (("gn-sqp", "dp"), ("gn-sqp", "tracks"), ("gn-sqp", "greedy"), ("slsqp", "greedy")):
         res.task.solver.method, res.task.solver.strategy = method, strategy
         t0 = time.perf_counter()
         opt = optimize(res, kj, base.q[0])
@@ -109,7 +111,7 @@ def yardstick_eq13(res, q_base):
     return kj, eq13_objective(res, idx, qs, kj)
 
 
-def initial_stiffness_case(path, rows):
+def initial_stiffness_case(label, path, rows):
     from gcss_cli.initial_stiffness import choose_stiffness
 
     _, _, res = load_and_resolve(path)
@@ -117,13 +119,15 @@ def initial_stiffness_case(path, rows):
     t0 = time.perf_counter()
     _, f_y = yardstick_eq13(res, base.q)
     t_y = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    ini = choose_stiffness(res, base.q)
-    t = time.perf_counter() - t0
-    rows.append(("Eq. 13 on the cut, N=100", "gcss initial stiffness", 1e3 * t, float("nan"), ini.objective,
-                 float("nan"), t_y / t, float("nan")))
-    rows.append(("Eq. 13 on the cut, N=100", "yardstick Eq. 13 (FD, one start)", 1e3 * t_y, float("nan"), f_y,
-                 float("nan"), 1.0, float("nan")))
+    for method in ("gn-sqp", "slsqp"):
+        res.task.solver.method = method
+        t0 = time.perf_counter()
+        ini = choose_stiffness(res, base.q)
+        t = time.perf_counter() - t0
+        rows.append((label, f"gcss initial stiffness ({method})", 1e3 * t, float("nan"), ini.objective,
+                     float("nan"), t_y / t, float("nan")))
+    rows.append((label, "yardstick Eq. 13 (FD, one start)", 1e3 * t_y, float("nan"), f_y, float("nan"), 1.0,
+                 float("nan")))
 
 
 def strategy_case(label, path, rows):
@@ -150,7 +154,12 @@ def main(sizes=(100, 1000)):
             run_case(f"planar bolt xy, N={n}", task_file(tmp, "bolt_pulling", n), rows)
             run_case(f"3-D xyz, N={n}", task_file(tmp, "insertion_3d", n, **{
                 "stiffness.joint": [1200.0, 1200.0, 20.0, 259.0, 134.5, 20.0, 30.8]}), rows)
-        initial_stiffness_case(task_file(tmp, "cutting_perpendicular", 100), rows)
+        bounds = {"stiffness.joint_bounds": [20.0, 1200.0]}
+        initial_stiffness_case("Eq. 13, bolt path, bounds 20..1200 (paper Sec. 2.3), N=100",
+                               task_file(tmp, "bolt_pulling", 100, **bounds), rows)
+        initial_stiffness_case("Eq. 13, cutting perpendicular, N=100", task_file(tmp, "cutting_perpendicular", 100),
+                               rows)
+        initial_stiffness_case("Eq. 13, 3-D insertion, N=100", task_file(tmp, "insertion_3d", 100), rows)
         # hard tasks (issue 5): the velocity bound binds on the UR5 arc; perpendicular with the
         # along Kj on the bolt path is infeasible (the report's bound tells how far)
         strategy_case("UR5 arc, timed, perpendicular, N=60", task_file(tmp, "ur5_wiping", 60, **{

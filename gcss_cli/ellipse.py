@@ -146,16 +146,6 @@ def _surrogate_grad_from_dc(e: Ellipse, d, dc, ud, fit, r, b, alpha, mode) -> np
     return grad
 
 
-def kj_gradient(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float) -> tuple[float, np.ndarray]:
-    """Surrogate and its gradient with respect to log(kj) (for Eq. 13).
-
-    ∂C/∂log k_i = −J_i J_iᵀ / k_i (column i of J_S).
-    """
-    e, ud, fit, r, b = _fit(js, kj, d, mode, alpha)
-    dc = -np.einsum("ap,bp->abp", js, js) / kj
-    return fit / b, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)
-
-
 def residual_and_jacobian(
     js: np.ndarray, djs: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -36,8 +36,8 @@ def _hmax(h: np.ndarray) -> float:
     return float(np.abs(h).max()) if h.size else 0.0
 
 
-def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """[[H, Aᵀ], [A, 0]]·[dq, λ] = [g, −h] → dq (least squares if singular)."""
+def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[[H, Aᵀ], [A, 0]]·[dq, λ] = [g, −h] → (dq, λ) (least squares if singular)."""
     n, c = len(g), len(h)
     kkt = np.zeros((n + c, n + c))
     kkt[:n, :n] = hmat
@@ -47,38 +47,61 @@ def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) ->
     try:
         if n < c:
             raise np.linalg.LinAlgError  # more constraints than free variables
-        return np.linalg.solve(kkt, rhs)[:n]
+        x = np.linalg.solve(kkt, rhs)
     except np.linalg.LinAlgError:
-        return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:n]
+        x = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    return x[:n], x[n:]
 
 
 def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, free: np.ndarray,
-              fixed_dq: np.ndarray) -> np.ndarray:
+              fixed_dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The equality-constrained LS step over the free variables (the others held at fixed_dq)."""
     if free.all():  # the common case: no bound active
         return _solve_kkt(rr, rhs, a, h)
     dq = fixed_dq.copy()
     f = np.flatnonzero(free)
-    if f.size:
-        fixed = ~free
-        dq[f] = _solve_kkt(rr[np.ix_(f, f)], rhs[f] - rr[np.ix_(f, fixed)] @ fixed_dq[fixed], a[:, f],
-                           h + a[:, fixed] @ fixed_dq[fixed])
-    return dq
+    if not f.size:
+        return dq, np.linalg.lstsq(a.T, rhs - rr @ dq, rcond=None)[0] if len(h) else np.zeros(0)
+    fixed = ~free
+    dq[f], lam = _solve_kkt(rr[np.ix_(f, f)], rhs[f] - rr[np.ix_(f, fixed)] @ fixed_dq[fixed], a[:, f],
+                            h + a[:, fixed] @ fixed_dq[fixed])
+    return dq, lam
 
 
 def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
-    """KKT step; variables that would leave their bounds are fixed there and the rest re-solved."""
-    free = np.ones(len(q), dtype=bool)
-    fixed = np.zeros(len(q))
-    dq = fixed
-    for _ in range(len(q)):
-        dq = _kkt_step(rr, rhs, a, h, free, fixed)
-        q_new = q + dq
-        viol = free & ((q_new < lo - 1e-15) | (q_new > hi + 1e-15))
-        if not viol.any():
+    """The step of the bound-constrained QP, by a primal active set from dq = 0: move
+    towards the equality-constrained step until a bound blocks, fix that variable there;
+    release a fixed one whose multiplier says the model would rather move it inside."""
+    n = len(q)
+    # start with the variables at a bound that the descent direction pushes outwards fixed
+    free = ~(((q <= lo) & (rhs < 0)) | ((q >= hi) & (rhs > 0)))
+    dq = np.zeros(n)
+    scale = 1e-14 * (1.0 + np.abs(rhs).max())
+    for _ in range(3 * n + 3):
+        target, lam = _kkt_step(rr, rhs, a, h, free, dq)
+        p = target - dq
+        # ratio test: the largest fraction of p that keeps every free variable in bounds
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(p < 0, (lo - q - dq) / p, np.where(p > 0, (hi - q - dq) / p, np.inf))
+        room = np.where(free, np.maximum(room, 0.0), np.inf)
+        i = int(np.argmin(room))
+        if room[i] < 1.0:
+            dq = dq + room[i] * p
+            dq[i] = (lo[i] if p[i] < 0 else hi[i]) - q[i]
+            free[i] = False
+            continue
+        dq = target
+        if free.all():
             break
-        free &= ~viol
-        fixed[viol] = np.clip(q_new, lo, hi)[viol] - q[viol]
+        # ∂(model Lagrangian)/∂dq on the fixed variables: < 0 at a lower bound (> 0 at an
+        # upper one) means the model decreases by moving that variable inside
+        grad = rr @ dq - rhs + (a.T @ lam if lam.size else 0.0)
+        at_lo = q + dq <= lo + 1e-15
+        wrong = np.where(~free, np.where(at_lo, -grad, grad), -np.inf)
+        i = int(np.argmax(wrong))
+        if wrong[i] <= scale:
+            break
+        free[i] = True
     return dq
 
 
@@ -107,13 +130,14 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         rhs = -jr.T @ r
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
-        accepted = False
-        for _ in range(LM_TRIALS):
+        accepted = stationary = False
+        for trial in range(LM_TRIALS):
             rr = jtj.copy()
             rr[np.diag_indices_from(rr)] += mu * scale
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
             lin = r + jr @ dq
-            if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:  # the model promises nothing more
+            if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
+                stationary = True  # the model at the current damping promises nothing more
                 break
             q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
             r_try, jr_try = prob.residual(q_try)
@@ -126,7 +150,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
                 break
             mu *= 100.0
         if not accepted:
-            if it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
+            if stationary:
                 message, success = "converged", _hmax(h) <= ctol
                 break
             message = "no descent"

@@ -96,19 +96,3 @@ def test_surrogate_gradient_and_residual_against_finite_differences(mode, alpha,
                       - ellipse.residual_and_jacobian(js_at(x0 - e), djs, kj, d, mode, alpha)[0]) / (2 * eps)
     np.testing.assert_allclose(grad, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
     np.testing.assert_allclose(jr, fd_r, atol=1e-7 * max(1.0, np.abs(fd_r).max()))
-
-
-@pytest.mark.parametrize("mode", ["along", "perpendicular"])
-def test_kj_gradient_against_finite_differences(mode):
-    rng = np.random.default_rng(3)
-    js = rng.standard_normal((3, 7))
-    logk = np.log(rng.uniform(20, 1200, 7))
-    d = np.array([0.2, 0.9, 0.3]) / np.linalg.norm([0.2, 0.9, 0.3])
-    g, grad = ellipse.kj_gradient(js, np.exp(logk), d, mode, 1e6)
-    fd = np.zeros(7)
-    for k in range(7):
-        e = np.zeros(7)
-        e[k] = 1e-6
-        fd[k] = (ellipse.kj_gradient(js, np.exp(logk + e), d, mode, 1e6)[0]
-                 - ellipse.kj_gradient(js, np.exp(logk - e), d, mode, 1e6)[0]) / 2e-6
-    np.testing.assert_allclose(grad, fd, atol=1e-8)

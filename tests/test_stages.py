@@ -74,3 +74,56 @@ def test_initial_stiffness_lands_in_the_paper_pattern(bolt):
     assert min(k[0], k[2], k[4]) > max(k[1], k[3], k[5]), k
     assert ini.objective < 1e-3
     assert ini.waypoints[0] == 0 and ini.waypoints[-1] == res.path.n - 1 and len(ini.waypoints) == 3
+
+
+def test_eq13_stacked_residual_jacobian_against_finite_differences(bolt):
+    """∂r/∂(log Kj, q_1..q_k) of the stacked Eq. 13 problem, on the real Panda."""
+    from gcss_cli.initial_stiffness import StackedProblem
+    from gcss_cli.optimize import problem_at
+
+    res, base = bolt
+    idx = eq13_waypoints(res.path.n, 3)
+    n = res.arm.n
+    rng = np.random.default_rng(5)
+    x = np.concatenate([np.log(rng.uniform(20, 1200, n)), base.q[idx].ravel() + 0.05 * rng.standard_normal(3 * n)])
+    for mode in ("along", "perpendicular"):
+        problems = [problem_at(res, int(i), np.ones(n)) for i in idx]
+        for pr in problems:
+            pr.mode = mode
+        stacked = StackedProblem(problems, n)
+        r, jac = stacked.residual(x)
+        fd = np.zeros_like(jac)
+        for k in range(len(x)):
+            e = np.zeros_like(x)
+            e[k] = 1e-6
+            fd[:, k] = (stacked.residual(x + e)[0] - stacked.residual(x - e)[0]) / 2e-6
+        np.testing.assert_allclose(jac, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+        # ‖r‖² is the summed surrogate of the waypoints
+        kj, qs = stacked.split(x)
+        total = 0.0
+        for pr, qj in zip(problems, qs):
+            pr.kj = kj
+            total += pr.value(qj)
+        assert abs(r @ r - total) < 1e-12
+
+
+def test_eq13_held_objective_vectorised_matches_the_exact_evaluation(bolt):
+    from gcss_cli.initial_stiffness import eq13_objective, held_objective
+
+    res, base = bolt
+    idx = eq13_waypoints(res.path.n, 3)
+    logk = np.log(np.random.default_rng(2).uniform(20, 1200, (6, res.arm.n)))
+    batched = held_objective(res, idx, base.q[idx], logk)
+    exact = [eq13_objective(res, idx, base.q[idx], np.exp(lk)) for lk in logk]
+    np.testing.assert_allclose(batched, exact, rtol=1e-9, atol=1e-12)
+
+
+def test_eq13_gn_sqp_and_scipy_slsqp_both_reach_zero(bolt):
+    """The default (Gauss–Newton) and the paper's SLSQP reach the same Eq. 13 optimum, 0."""
+    res, base = bolt
+    res.kj_bounds = np.array([[20.0, 1200.0]] * res.arm.n)
+    for method in ("gn-sqp", "slsqp"):
+        res.task.solver.method = method
+        ini = choose_stiffness(res, base.q)
+        assert ini.objective < 1e-6, (method, ini.objective)
+    res.task.solver.method = "gn-sqp"

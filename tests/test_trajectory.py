@@ -108,3 +108,40 @@ def test_transition_steers_onto_another_track_within_the_step_bound(tmp_path):
         np.testing.assert_array_equal(w.q, q[i])
     assert _step_ratio(res, q) <= 1.0 + 1e-6
     assert evaluate(res, q, res.kj).held_position_error_m.max() < 1e-6
+
+
+def test_bounded_qp_step_matches_brute_force_active_sets():
+    """The active-set step of the Gauss–Newton SQP solves the bound-constrained QP exactly:
+    compare with the best feasible KKT point over every choice of variables fixed at bounds."""
+    import itertools
+
+    from gcss_cli.sqp import _bounded_step, _kkt_step
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        n, c = 5, 2
+        m = rng.standard_normal((n + 2, n))
+        h_mat = m.T @ m + 1e-3 * np.eye(n)
+        rhs = 3 * rng.standard_normal(n)
+        a = rng.standard_normal((c, n))
+        q = rng.uniform(-1, 1, n)
+        lo, hi = q - rng.uniform(0, 0.5, n), q + rng.uniform(0, 0.5, n)
+        h = np.zeros(c)
+        dq = _bounded_step(h_mat, rhs, a, h, q, lo, hi)
+
+        def model(d):
+            return 0.5 * d @ h_mat @ d - rhs @ d
+
+        best = np.inf
+        for choice in itertools.product((None, "lo", "hi"), repeat=n):
+            free = np.array([ch is None for ch in choice])
+            fixed = np.array([0.0 if ch is None else (lo[i] if ch == "lo" else hi[i]) - q[i]
+                              for i, ch in enumerate(choice)])
+            if free.sum() < c:
+                continue
+            d, _ = _kkt_step(h_mat, rhs, a, h, free, fixed)
+            if np.all(q + d >= lo - 1e-9) and np.all(q + d <= hi + 1e-9) and np.abs(a @ d).max() < 1e-8:
+                best = min(best, model(d))
+        assert np.all(q + dq >= lo - 1e-12) and np.all(q + dq <= hi + 1e-12)
+        assert np.abs(a @ dq).max() < 1e-8
+        assert model(dq) <= best + 1e-9 * (1 + abs(best))
