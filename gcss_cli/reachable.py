@@ -22,10 +22,16 @@ class WaypointBound:
     q: np.ndarray  # (N,n) where it was found
 
 
+RANDOM_EVERY = 4  # random restarts at every 4th waypoint (and the ends); continuation links the rest
+
+
 def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
                    seed: int = 0) -> WaypointBound:
-    """Per waypoint: solve from the given trajectories' q_i, the previous waypoint's best,
-    and `starts` random null-space seeds, within the joint limits only (no step bounds)."""
+    """Per waypoint, within the joint limits only (no step bounds): the best of the given
+    trajectories' q_i, `starts` random null-space seeds (at every RANDOM_EVERY-th waypoint
+    and the ends), and continuation — a forward pass seeded by the previous waypoint's best
+    and a backward pass seeded by the next one's, so a good solution found anywhere
+    spreads along its branch."""
     arm, s = res.arm, res.task.solver
     rng = np.random.default_rng(seed)
     lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
@@ -33,26 +39,36 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     n_wp = res.path.n
     best = np.full(n_wp, np.inf)
     best_q = np.zeros((n_wp, arm.n))
-    for i in range(n_wp):
-        prob = problem_at(res, i, kj)
-        seeds = [g[i] for g in guesses]
-        for q_given in seeds:  # the given trajectories count as found: the bound never exceeds them
-            if np.abs(prob.constraint(q_given)).max() <= s.ctol:
-                e = prob.axis_error_deg(q_given)
-                if e < best[i]:
-                    best[i], best_q[i] = e, q_given
-        if i > 0:
-            seeds.append(best_q[i - 1])
-        seeds += [rng.uniform(lo_f, hi_f) if k % 2 else np.clip(seeds[0] + 0.7 * rng.standard_normal(arm.n), lo_f, hi_f)
-                  for k in range(starts)]
-        for q0 in seeds:
-            q0 = project_to_pose(prob, np.clip(q0, arm.lower, arm.upper), arm.lower, arm.upper, steps=20)
-            w = solve_waypoint(prob, q0, arm.lower, arm.upper, s)
-            if w.constraint_violation > s.ctol:
-                continue
+    probs = [problem_at(res, i, kj) for i in range(n_wp)]
+
+    def consider(i: int, q0: np.ndarray) -> None:
+        prob = probs[i]
+        q0 = project_to_pose(prob, np.clip(q0, arm.lower, arm.upper), arm.lower, arm.upper, steps=20)
+        w = solve_waypoint(prob, q0, arm.lower, arm.upper, s)
+        if w.constraint_violation <= s.ctol:
             e = prob.axis_error_deg(w.q)
             if e < best[i]:
                 best[i], best_q[i] = e, w.q
-            if best[i] < 1e-6:
-                break
+
+    for i in range(n_wp):
+        for q_given in (g[i] for g in guesses):  # the given trajectories count as found: never above them
+            if np.abs(probs[i].constraint(q_given)).max() <= s.ctol:
+                e = probs[i].axis_error_deg(q_given)
+                if e < best[i]:
+                    best[i], best_q[i] = e, q_given
+    for i in range(n_wp):
+        if best[i] < 1e-6:
+            continue
+        if i > 0 and np.isfinite(best[i - 1]):
+            consider(i, best_q[i - 1])
+        if i % RANDOM_EVERY == 0 or i == n_wp - 1:
+            anchor = guesses[0][i] if guesses else best_q[i]
+            for k in range(starts):
+                if best[i] < 1e-6:
+                    break
+                consider(i, rng.uniform(lo_f, hi_f) if k % 2 else
+                         np.clip(anchor + 0.7 * rng.standard_normal(arm.n), lo_f, hi_f))
+    for i in range(n_wp - 2, -1, -1):
+        if best[i] > best[i + 1] + 1e-9 and np.isfinite(best[i + 1]):
+            consider(i, best_q[i + 1])
     return WaypointBound(best_axis_error_deg=best, q=best_q)
