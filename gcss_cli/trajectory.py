@@ -8,10 +8,9 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
 2. starts full-length tracks from the best single-waypoint solutions at a few
    anchors where the gap to that bound is largest, sweeping backward and forward
    under the same step bounds;
-3. where the first result and an anchor track cross (one better before, the other
-   after), builds transition tracks that leave one and steer through the null space
-   onto the other (pose held, step bounds kept), started at the crossing and one
-   transition length ahead of it;
+3. where two tracks cross (one better before, the other after), builds transition
+   tracks that leave one and steer through the null space onto the other (pose held,
+   step bounds kept), started at the crossing and one transition length ahead of it;
 4. links all tracks by dynamic programming over (waypoint, track): the cost is the
    axis error [deg] plus a small joint-motion term, and a switch between tracks is
    allowed only where the joint step stays within the step bound — so the result is
@@ -214,10 +213,15 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
         sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
         track_q.append(q)
         track_res.append(results)
+    # anchors on the same branch give the same track: keep one of each
+    kept = [t for t in range(len(track_q))
+            if all(np.abs(track_q[t] - track_q[u]).max() > 1e-3 for u in range(t))]
+    track_q = [track_q[t] for t in kept]
+    track_res = [track_res[t] for t in kept]
     errs = [evaluate(res, q, kj).axis_error_deg for q in track_q]
     base_tracks = len(track_q)
-    # transitions between the first result and each anchor track (both ways)
-    for a, b in [(0, t) for t in range(1, base_tracks)] + [(t, 0) for t in range(1, base_tracks)]:
+    # transitions between every two tracks, where one becomes better than the other
+    for a, b in [(a, b) for a in range(base_tracks) for b in range(base_tracks) if a != b]:
         for c in _crossings(errs[a], errs[b])[:2]:
             steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
             length = int(np.ceil(steps.max()))
