@@ -109,6 +109,34 @@ def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, s
     return None
 
 
+def _bridge(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, i: int, j: int):
+    """qa up to waypoint i, a straight joint-space bridge (each point projected onto its
+    pose) to qb at waypoint j, then qb. Returns (q, the bridge's points as solver
+    results) or None where a projection fails or a step exceeds the step bound."""
+    from .problem import project_to_pose
+
+    arm, s = res.arm, res.task.solver
+    q = np.concatenate([qa[:i + 1], qb[i + 1:]])
+    bridged: dict[int, WaypointResult] = {}
+    for k in range(i + 1, j):
+        t = (k - i) / (j - i)
+        prob = problem_at(res, k, kj)
+        q[k] = project_to_pose(prob, (1 - t) * qa[i] + t * qb[j], arm.lower, arm.upper, steps=10, tol=s.ctol)
+        viol = float(np.abs(prob.constraint(q[k])).max())
+        if viol > s.ctol:
+            return None
+        bridged[k] = WaypointResult(q=q[k], success=True, message="bridge between two tracks", iterations=0,
+                                    constraint_violation=viol, time_s=0.0)
+    for k in range(i + 1, j + 1):
+        if np.any(np.abs(q[k] - q[k - 1]) > step_limit(res, k) * (1 + STEP_SLACK) + STEP_SLACK):
+            return None
+    return q, bridged
+
+
+BRIDGE_EXTRA = (0, 1, 2, 4)  # waypoints added to the shortest bridge a crossing allows…
+BRIDGE_STRETCH = (1.25, 1.5, 2.0)  # …and longer ones, as multiples of it
+
+
 def _crossings(ea: np.ndarray, eb: np.ndarray) -> list[int]:
     """Indices where track b becomes better than track a by more than GAIN_DEG."""
     better = eb < ea - GAIN_DEG
@@ -238,6 +266,23 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
                 results = dict(track_res[a])  # qa before the transition, the steering, then qb
                 results.update(steered)
                 results.update({i: track_res[b][i] for i in range(joined, n_wp)})
+                track_q.append(q)
+                track_res.append(results)
+                errs.append(e)
+            # straight bridges across the crossing, as short as the step bound allows
+            bridges = []
+            shortest = max(1, length) + 1
+            for span in sorted({shortest + e for e in BRIDGE_EXTRA} | {int(shortest * f) for f in BRIDGE_STRETCH}):
+                i = max(0, c - span // 2 - 1)
+                j = min(n_wp - 1, i + span)
+                found = _bridge(res, kj, track_q[a], track_q[b], i, j) if j > i + 1 else None
+                if found is not None:
+                    bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
+            if bridges:
+                (q, bridged), i, j, e = min(bridges, key=lambda bq: bq[3].sum())
+                results = {k: track_res[a][k] for k in range(i + 1)}
+                results.update(bridged)
+                results.update({k: track_res[b][k] for k in range(j, n_wp)})
                 track_q.append(q)
                 track_res.append(results)
                 errs.append(e)

@@ -145,3 +145,32 @@ def test_bounded_qp_step_matches_brute_force_active_sets():
         assert np.all(q + dq >= lo - 1e-12) and np.all(q + dq <= hi + 1e-12)
         assert np.abs(a @ dq).max() < 1e-8
         assert model(dq) <= best + 1e-9 * (1 + abs(best))
+
+
+def test_bridge_holds_the_pose_and_the_step_bound_or_refuses(tmp_path):
+    """A straight bridge between two tracks: every point on its pose, every step within the
+    bound; a bridge too short for the step bound is refused (None)."""
+    from gcss_cli.optimize import start_candidates, step_limit, sweep
+    from gcss_cli.trajectory import _bridge
+
+    path = write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 40, "simulate": None})
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    starts = start_candidates(res, res.kj, base.q[0], 8)
+    tracks_q = []
+    for q_first in starts[:2]:
+        q = np.zeros((res.path.n, res.arm.n))
+        sweep(res, res.kj, range(res.path.n), q_first, q, {})
+        tracks_q.append(q)
+    qa, qb = tracks_q
+    need = int(np.ceil((np.abs(qa[10] - qb[20]) / step_limit(res, 15)).max()))
+    assert need > 1
+    found = _bridge(res, res.kj, qa, qb, 10, 30)
+    assert found is not None
+    q, bridged = found
+    np.testing.assert_array_equal(q[:11], qa[:11])
+    np.testing.assert_array_equal(q[30:], qb[30:])
+    assert sorted(bridged) == list(range(11, 30))
+    assert _step_ratio(res, q) <= 1.0 + 1e-6
+    assert evaluate(res, q, res.kj).held_position_error_m.max() < 1e-6
+    assert _bridge(res, res.kj, qa, qb, 10, 11) is None  # one step cannot cover the distance
