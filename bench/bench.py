@@ -55,6 +55,8 @@ def task_file(folder: Path, base: str, samples: int, **changes) -> Path:
             data[sec].pop("joint_bounds", None)
         if key == "joint_bounds":
             data[sec].pop("joint", None)
+        if v is None:
+            data[sec].pop(key)
     path = folder / f"{base}_{samples}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
@@ -131,19 +133,34 @@ def initial_stiffness_case(label, path, rows):
 
 
 def strategy_case(label, path, rows):
-    """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout)."""
+    """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout), and
+    the per-waypoint bound (each waypoint alone, multi-start) the report shows next to them."""
+    from gcss_cli.reachable import waypoint_bound
+
     _, _, res = load_and_resolve(path)
     base = track(res)
     kj = res.kj
+    found = []
     for strategy in ("greedy", "tracks", "dp"):
         res.task.solver.strategy = strategy
         t0 = time.perf_counter()
         opt = optimize(res, kj, base.q[0])
         t = time.perf_counter() - t0
         e = evaluate(res, opt.q, kj).axis_error_deg
-        steps = np.abs(np.diff(opt.q, axis=0)).max()
         rows.append((label, f"strategy {strategy}", 1e3 * t / res.path.n, opt.iterations.mean(), e.max(), e.mean(),
-                     float("nan"), steps))
+                     float("nan"), _step_ratio(res, opt.q)))
+        found.append(opt.q)
+    bound = waypoint_bound(res, kj, found + [base.q], starts=8).best_axis_error_deg
+    rows.append((label, "per-waypoint bound (multi-start)", float("nan"), float("nan"), bound.max(), bound.mean(),
+                 float("nan"), float("nan")))
+
+
+def _step_ratio(res, q) -> float:
+    """Largest joint step over its bound: URDF velocity × Δt when timed, else the jump threshold."""
+    steps = np.abs(np.diff(q, axis=0))
+    if res.path.timed:
+        return float((steps / (res.arm.velocity_limit * np.diff(res.path.t)[:, None])).max())
+    return float(steps.max() / res.task.solver.jump_threshold_rad)
 
 
 def main(sizes=(100, 1000)):
@@ -166,14 +183,21 @@ def main(sizes=(100, 1000)):
             "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]}), rows)
         strategy_case("bolt path, perpendicular with the along Kj (infeasible), N=100",
                       task_file(tmp, "bolt_pulling", 100, **{"stiffness.mode": "perpendicular"}), rows)
+        strategy_case("the same, untimed (jump threshold 0.5 rad), N=100",
+                      task_file(tmp, "bolt_pulling", 100, **{"stiffness.mode": "perpendicular",
+                                                             "trajectory.duration": None}), rows)
+        strategy_case("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml",
+                      rows)
+        strategy_case("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml", rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
     print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")
-    print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick |")
+    print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick / joint step |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
-        speed = f"{r[6]:.2f}×" if np.isfinite(r[6]) else f"largest joint step {r[7]:.3g} rad"
-        print(f"| {r[0]} | {r[1]} | {r[2]:.3f} | {r[3]:.2f} | {r[4]:.3g} | {r[5]:.3g} | {speed} |")
-
+        speed = (f"{r[6]:.2f}×" if np.isfinite(r[6]) else
+                 f"largest joint step {r[7]:.3g} × its bound" if np.isfinite(r[7]) else "")
+        cells = [f"{v:{fmt}}" if np.isfinite(v) else "" for v, fmt in zip(r[2:6], (".3f", ".2f", ".3g", ".3g"))]
+        print(f"| {r[0]} | {r[1]} | " + " | ".join(cells) + f" | {speed} |")
 
 def yardstick_process(path: Path) -> None:
     """The straightforward version as a whole process: resolve, baseline start, FD-SLSQP loop."""
