@@ -89,12 +89,17 @@ class _TowardProblem:
         return self.prob.constraint_jac(q)
 
 
+STALL_WAYPOINTS = 10  # a steering that gets no closer to its target for this long is abandoned
+
+
 def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, start: int):
     """Track qa up to `start`, then steer onto qb, joining it when within 1e-6 rad.
-    Returns (q, the steering solves by waypoint, the joining waypoint) or None."""
+    Returns (q, the steering solves by waypoint, the joining waypoint) or None — also
+    when the distance to qb has not shrunk for STALL_WAYPOINTS (steering is stuck)."""
     n_wp = res.path.n
     q = qa.copy()
     steered: dict[int, WaypointResult] = {}
+    closest, since = np.inf, 0
     for i in range(start + 1, n_wp):
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q[i - 1])
@@ -102,10 +107,14 @@ def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, s
         if w.constraint_violation > res.task.solver.ctol:
             return None
         q[i] = w.q
-        if np.abs(q[i] - qb[i]).max() < 1e-6:
+        distance = float(np.abs(q[i] - qb[i]).max())
+        if distance < 1e-6:
             q[i:] = qb[i:]
             return q, steered, i
         steered[i] = w
+        closest, since = (distance, 0) if distance < closest - 1e-3 else (closest, since + 1)
+        if since >= STALL_WAYPOINTS:
+            return None
     return None
 
 
