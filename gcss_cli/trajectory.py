@@ -9,8 +9,11 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
    anchors where the gap to that bound is largest, sweeping backward and forward
    under the same step bounds;
 3. where two tracks cross (one better before, the other after), builds transition
-   tracks that leave one and steer through the null space onto the other (pose held,
-   step bounds kept), started at the crossing and one transition length ahead of it;
+   tracks from one onto the other (pose held, step bounds kept): steering through the
+   null space, started at the crossing and one transition length ahead of it; and
+   bridges centred on the crossing, as short as the step bound allows and a few
+   longer — straight in joint space, or along a way round found by coarse null-space
+   steering at the crossing and spread over as many waypoints as the bound needs;
 4. links all tracks by dynamic programming over (waypoint, track): the cost is the
    axis error [deg] plus a small joint-motion term, and a switch between tracks is
    allowed only where the joint step stays within the step bound — so the result is
@@ -118,19 +121,30 @@ def _transition(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, s
     return None
 
 
-def _bridge(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, i: int, j: int):
-    """qa up to waypoint i, a straight joint-space bridge (each point projected onto its
-    pose) to qb at waypoint j, then qb. Returns (q, the bridge's points as solver
-    results) or None where a projection fails or a step exceeds the step bound."""
+def _bridge(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, via: np.ndarray, c: int, i: int,
+            j: int):
+    """qa up to waypoint i, a bridge to qb at waypoint j, then qb. The bridge runs along
+    `via` — configurations at waypoint c from qa[c] to qb[c] — at a uniform pace, shifted
+    by how the two tracks move between i and j (two points: straight from qa[i] to
+    qb[j]), each point projected onto its pose. Returns (q, the bridge's points as solver results),
+    or None where a projection fails or a step exceeds the step bound."""
     from .problem import project_to_pose
 
     arm, s = res.arm, res.task.solver
+    seg = np.abs(np.diff(via, axis=0)).max(axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
     q = np.concatenate([qa[:i + 1], qb[i + 1:]])
     bridged: dict[int, WaypointResult] = {}
     for k in range(i + 1, j):
         t = (k - i) / (j - i)
+        m = min(int(np.searchsorted(cum, t * cum[-1], side="right")) - 1, len(seg) - 1)
+        u = (t * cum[-1] - cum[m]) / max(seg[m], 1e-12)
+        if len(via) == 2:  # straight: from qa[i] to qb[j]
+            guess = (1 - t) * qa[i] + t * qb[j]
+        else:
+            guess = (1 - u) * via[m] + u * via[m + 1] + (1 - t) * (qa[k] - qa[c]) + t * (qb[k] - qb[c])
         prob = problem_at(res, k, kj)
-        q[k] = project_to_pose(prob, (1 - t) * qa[i] + t * qb[j], arm.lower, arm.upper, steps=10, tol=s.ctol)
+        q[k] = project_to_pose(prob, np.clip(guess, arm.lower, arm.upper), arm.lower, arm.upper, steps=10, tol=s.ctol)
         viol = float(np.abs(prob.constraint(q[k])).max())
         if viol > s.ctol:
             return None
@@ -140,6 +154,29 @@ def _bridge(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, i: in
         if np.any(np.abs(q[k] - q[k - 1]) > step_limit(res, k) * (1 + STEP_SLACK) + STEP_SLACK):
             return None
     return q, bridged
+
+
+VIA_STEP_RAD = 0.5  # the coarse steering at a crossing that finds a way round for a bridge
+VIA_STEPS = 40
+
+
+def _via_path(res: Resolved, prob, qa: np.ndarray, qb: np.ndarray) -> np.ndarray | None:
+    """Null-space steering from qa to qb at one waypoint's pose in steps of up to
+    VIA_STEP_RAD: larger steps than a timed path allows step over what blocks the fine
+    steering; `_bridge` then spreads the way over as many waypoints as the bound needs."""
+    arm = res.arm
+    points = [qa]
+    q = qa
+    for _ in range(VIA_STEPS):
+        lo, hi = np.maximum(arm.lower, q - VIA_STEP_RAD), np.minimum(arm.upper, q + VIA_STEP_RAD)
+        w = solve_waypoint(_TowardProblem(prob, qb), np.clip(q, lo, hi), lo, hi, res.task.solver)
+        if w.constraint_violation > res.task.solver.ctol or np.abs(w.q - q).max() < 1e-9:
+            return None
+        q = w.q
+        points.append(q)
+        if np.abs(q - qb).max() < 1e-6:
+            return np.array(points)
+    return None
 
 
 BRIDGE_EXTRA = (0, 1, 2, 4)  # waypoints added to the shortest bridge a crossing allows…
@@ -278,15 +315,23 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
                 track_q.append(q)
                 track_res.append(results)
                 errs.append(e)
-            # straight bridges across the crossing, as short as the step bound allows
+            # bridges across the crossing, straight or along a coarse null-space way round,
+            # as short as the step bound allows and a few longer
             bridges = []
-            shortest = max(1, length) + 1
-            for span in sorted({shortest + e for e in BRIDGE_EXTRA} | {int(shortest * f) for f in BRIDGE_STRETCH}):
-                i = max(0, c - span // 2 - 1)
-                j = min(n_wp - 1, i + span)
-                found = _bridge(res, kj, track_q[a], track_q[b], i, j) if j > i + 1 else None
-                if found is not None:
-                    bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
+            ways = [np.array([track_q[a][c], track_q[b][c]])]
+            way = _via_path(res, problem_at(res, c, kj), track_q[a][c], track_q[b][c])
+            if way is not None:
+                ways.append(way)
+            for via in ways:
+                need = (np.abs(np.diff(via, axis=0)) / np.maximum(step_limit(res, max(c, 1)), 1e-12)).max(axis=1).sum()
+                shortest = int(np.ceil(need)) + 1
+                for span in sorted({shortest + e for e in BRIDGE_EXTRA} |
+                                   {int(shortest * f) for f in BRIDGE_STRETCH}):
+                    i = max(0, c - span // 2 - 1)
+                    j = min(n_wp - 1, i + span)
+                    found = _bridge(res, kj, track_q[a], track_q[b], via, c, i, j) if j > i + 1 else None
+                    if found is not None:
+                        bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
             if bridges:
                 (q, bridged), i, j, e = min(bridges, key=lambda bq: bq[3].sum())
                 results = {k: track_res[a][k] for k in range(i + 1)}

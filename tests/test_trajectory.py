@@ -165,7 +165,8 @@ def test_bridge_holds_the_pose_and_the_step_bound_or_refuses(tmp_path):
     qa, qb = tracks_q
     need = int(np.ceil((np.abs(qa[10] - qb[20]) / step_limit(res, 15)).max()))
     assert need > 1
-    found = _bridge(res, res.kj, qa, qb, 10, 30)
+    straight = np.array([qa[20], qb[20]])
+    found = _bridge(res, res.kj, qa, qb, straight, 20, 10, 30)
     assert found is not None
     q, bridged = found
     np.testing.assert_array_equal(q[:11], qa[:11])
@@ -173,4 +174,17 @@ def test_bridge_holds_the_pose_and_the_step_bound_or_refuses(tmp_path):
     assert sorted(bridged) == list(range(11, 30))
     assert _step_ratio(res, q) <= 1.0 + 1e-6
     assert evaluate(res, q, res.kj).held_position_error_m.max() < 1e-6
-    assert _bridge(res, res.kj, qa, qb, 10, 11) is None  # one step cannot cover the distance
+    assert _bridge(res, res.kj, qa, qb, straight, 20, 10, 11) is None  # one step cannot cover the distance
+    # the coarse way round at waypoint 20: pose held, steps within VIA_STEP_RAD, ends on qb
+    from gcss_cli.optimize import problem_at
+    from gcss_cli.trajectory import VIA_STEP_RAD, _via_path
+
+    prob = problem_at(res, 20, res.kj)
+    way = _via_path(res, prob, qa[20], qb[20])
+    assert way is not None
+    np.testing.assert_array_equal(way[0], qa[20])
+    assert np.abs(way[-1] - qb[20]).max() < 1e-6
+    assert np.abs(np.diff(way, axis=0)).max() <= VIA_STEP_RAD + 1e-12
+    assert max(np.abs(prob.constraint(w)).max() for w in way) < 1e-6
+    found = _bridge(res, res.kj, qa, qb, way, 20, 5, 35)
+    assert found is not None and _step_ratio(res, found[0]) <= 1.0 + 1e-6
