@@ -26,6 +26,13 @@ from gcss_cli.pipeline import load_and_resolve
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def value_only(prob, q):
+    """The surrogate alone (no gradient work), as a straightforward FD version evaluates it."""
+    from gcss_cli.ellipse import surrogate_and_gradient
+
+    return surrogate_and_gradient(prob.js(q), None, prob.kj, prob.desired, prob.mode, prob.alpha)[0]
+
+
 def yardstick(res, kj, q_start):
     """Straightforward per-waypoint SLSQP with a finite-difference objective gradient."""
     q = np.zeros((res.path.n, res.arm.n))
@@ -35,7 +42,7 @@ def yardstick(res, kj, q_start):
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q_prev)
         x0 = np.clip(q_start if q_prev is None else q_prev, lo, hi)
-        r = minimize(prob.value, x0, method="SLSQP", bounds=list(zip(lo, hi)),
+        r = minimize(lambda x, p=prob: value_only(p, x), x0, method="SLSQP", bounds=list(zip(lo, hi)),
                      constraints=[{"type": "eq", "fun": prob.constraint, "jac": prob.constraint_jac}],
                      options={"ftol": 1e-10, "maxiter": 200})
         q[i] = q_prev = np.clip(r.x, lo, hi)
@@ -97,7 +104,7 @@ def yardstick_eq13(res, q_base):
         total = 0.0
         for j, pr in enumerate(probs):
             pr.kj = kj
-            total += pr.value(qs[j])
+            total += value_only(pr, qs[j])
         return total
 
     def cons(x):

@@ -153,12 +153,10 @@ def residual_and_jacobian(
 
     r = (I − uuᵀ)d/√β (along: ‖r‖² = sin²θ/β) or r = (u·d)u/√β (perpendicular:
     ‖r‖² = cos²θ/β); both are invariant to the eigenvector's sign. Returns r (m,) and
-    ∂r/∂x (m×p) for a Gauss–Newton solver. Written with batched matmuls (variables
+    ∂r/∂x (m×p) for a Gauss–Newton solver (None when djs is None). Written with batched matmuls (variables
     first): this runs once per solver iteration.
     """
     jk = js / kj
-    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
-    dc = t + t.transpose(0, 2, 1)
     c = jk @ js.T
     sigma, v = np.linalg.eigh(c)
     top = max(float(sigma[-1]), 1e-280)
@@ -168,6 +166,10 @@ def residual_and_jacobian(
     ratio = sigma[-1] / sigma[0]
     b = min(ratio, alpha)
     sb = np.sqrt(b)
+    if djs is None:  # the residual alone (a trial point that may end the solve)
+        return ((d - ud * u) if mode == "along" else ud * u) / sb, None
+    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
+    dc = t + t.transpose(0, 2, 1)
     proj = (dc @ u) @ v  # (p, m): v_iᵀ ∂C u
     gap = sigma[0] - sigma[1:]
     gap = np.where(np.abs(gap) < _GAP_FLOOR * sigma[-1], -_GAP_FLOOR * sigma[-1], gap)

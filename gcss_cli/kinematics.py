@@ -8,6 +8,7 @@ so no finite differences are needed.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
@@ -21,7 +22,11 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis (length 3), broadcasting; np.cross costs ~20× more on small arrays."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 @dataclass
@@ -32,7 +37,6 @@ class Kin:
     rotation: np.ndarray  # (3,3) world_R_ee
     jv: np.ndarray  # (3,n) linear Jacobian, world-aligned [m/rad]
     jw: np.ndarray  # (3,n) angular Jacobian, world [1]
-    spatial: np.ndarray | None = None  # (6,n) WORLD Jacobian (for the Hessian)
 
 
 def kinematics(arm: Arm, q: np.ndarray) -> Kin:
@@ -41,12 +45,10 @@ def kinematics(arm: Arm, q: np.ndarray) -> Kin:
     qp = arm.to_pin(q)
     pin.computeJointJacobians(model, data, qp)  # also runs forward kinematics
     pin.updateFramePlacement(model, data, arm.frame_id)
-    js = pin.getFrameJacobian(model, data, arm.frame_id, pin.WORLD)
+    # LOCAL_WORLD_ALIGNED: linear rows = velocity of the frame origin, world axes
+    j = pin.getFrameJacobian(model, data, arm.frame_id, pin.LOCAL_WORLD_ALIGNED)
     oMf = data.oMf[arm.frame_id]
-    p = np.array(oMf.translation)
-    jw = js[3:]
-    jv = js[:3] + cross(jw.T, p).T  # velocity of the frame origin: v_o + ω × p
-    return Kin(position=p, rotation=np.array(oMf.rotation), jv=jv, jw=jw.copy(), spatial=js)
+    return Kin(position=np.array(oMf.translation), rotation=np.array(oMf.rotation), jv=j[:3], jw=j[3:])
 
 
 def linear_jacobian_derivative(kin: Kin) -> np.ndarray:
@@ -58,10 +60,14 @@ def linear_jacobian_derivative(kin: Kin) -> np.ndarray:
     w = kin.jw.T  # (n, 3)
     jv = kin.jv.T
     c = cross(w[:, None, :], jv[None, :, :])  # c[a, b] = ω_a × J_v,b
-    n = len(w)
-    lower = np.tril(np.ones((n, n), dtype=bool))[:, :, None]  # j ≤ k: ω_j × J_v,k
-    h = np.where(lower, c.transpose(1, 0, 2), c)  # [k, j]
+    h = np.where(_lower(len(w)), c.transpose(1, 0, 2), c)  # [k, j]; j ≤ k: ω_j × J_v,k
     return h.transpose(2, 0, 1)
+
+
+@lru_cache(maxsize=8)
+def _lower(n: int) -> np.ndarray:
+    """(n, n, 1) mask of j ≤ k, made once per joint count."""
+    return np.tril(np.ones((n, n), dtype=bool))[:, :, None]
 
 
 def pose_residual(kin: Kin, target_p: np.ndarray, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:

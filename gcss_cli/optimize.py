@@ -28,6 +28,7 @@ class WaypointResult:
     iterations: int
     constraint_violation: float
     time_s: float
+    axis_error_deg: float = float("nan")  # at q, by its definition (filled by `sweep`)
 
 
 @dataclass
@@ -160,6 +161,7 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
             start = project_to_pose(prob, start, lo, hi)
         w = solve_waypoint(prob, start, lo, hi, s)
         w.success = w.success and w.constraint_violation <= s.ctol
+        w.axis_error_deg = prob.axis_error_deg(w.q)  # kinematics at w.q are cached: only the eigen-decomposition
         results[i] = w
         out_q[i] = w.q
         q_before, q_prev, prev_index = q_prev, w.q, i
@@ -202,7 +204,7 @@ def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
         tq = np.zeros((n_wp, res.arm.n))
         tr: dict[int, WaypointResult] = {}
         sweep(res, kj, range(trial_end), q_first, tq, tr)
-        err = sum(problem_at(res, i, kj).axis_error_deg(tq[i]) for i in range(trial_end))
+        err = sum(tr[i].axis_error_deg for i in range(trial_end))
         motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
         trials.append((err / trial_end, motion, tq, tr))
     best_err = min(t[0] for t in trials)

@@ -16,29 +16,32 @@ class WaypointProblem:
     def __init__(self, arm: Arm, sel: np.ndarray, kj: np.ndarray, mode: str, alpha: float,
                  target_p: np.ndarray, target_R: np.ndarray, desired: np.ndarray, pose_idx: np.ndarray):
         self.arm, self.sel, self.kj, self.mode, self.alpha = arm, sel, kj, mode, alpha
+        self._rows = np.argmax(sel, axis=1)  # S picks rows of J_v: index them instead of multiplying
         self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
         self._q: np.ndarray | None = None
+        self._key = b""
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
         self._grad = None
 
     def kin(self, q: np.ndarray) -> Kin:
-        if self._q is None or not np.array_equal(q, self._q):
-            self._q = np.array(q, dtype=float)
+        key = np.asarray(q, dtype=float).tobytes()  # cheaper than array_equal on 7 floats
+        if key != self._key:
+            self._key, self._q = key, np.array(q, dtype=float)
             self._kin = kinematics(self.arm, self._q)
             self._grad_kj = None
         return self._kin
 
     def js(self, q: np.ndarray) -> np.ndarray:
         """Task-space Jacobian J_S = S·J_v (m×n) [m/rad]."""
-        return self.sel @ self.kin(q).jv
+        return self.kin(q).jv[self._rows]
 
     def value_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         k = self.kin(q)
         if self._grad_kj is not self.kj:
             self._g, self._grad = ellipse.surrogate_and_gradient(
-                self.sel @ k.jv, self._djs(k), self.kj, self.desired, self.mode, self.alpha
+                k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode, self.alpha
             )
             self._grad_kj = self.kj
         return self._g, self._grad
@@ -58,12 +61,18 @@ class WaypointProblem:
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
-        return ellipse.residual_and_jacobian(self.sel @ k.jv, self._djs(k), self.kj, self.desired, self.mode,
+        return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
                                              self.alpha)
+
+    def residual_value(self, q: np.ndarray) -> np.ndarray:
+        """r alone, without its derivative (cheaper: no ∂J/∂q)."""
+        k = self.kin(q)
+        return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
+                                             self.alpha)[0]
 
     def _djs(self, k: Kin) -> np.ndarray:
         """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
-        return np.einsum("ab,bnp->anp", self.sel, linear_jacobian_derivative(k))
+        return linear_jacobian_derivative(k)[self._rows]
 
     def axis_error_deg(self, q: np.ndarray) -> float:
         """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""

@@ -28,6 +28,7 @@ F_SMALL = 1e-14
 # Stop when the Gauss–Newton model predicts a relative decrease below this.
 PREDICTED_TOL = 1e-9
 LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the initial (gradient-like steps)
+START_TOL = 1e-5  # a warm start this close to its pose is not projected first: the SQP step restores it
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
@@ -111,7 +112,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     from .optimize import WaypointResult
 
     t0 = time.perf_counter()
-    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6, tol=ctol)
+    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6, tol=START_TOL)
     r, jr = prob.residual(q)
     h = prob.constraint(q)
     f = float(r @ r)
@@ -123,7 +124,10 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     if f < F_SMALL and hmax0 <= ctol:  # warm start already optimal
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
+    lazy = hasattr(prob, "residual_value")  # trial points: r first, ∂r only if the solve goes on
     for it in range(1, maxiter + 1):
+        if jr is None:
+            jr = prob.residual(q)[1]
         a = prob.constraint_jac(q)
         jtj = jr.T @ jr
         scale = 1.0 + np.trace(jtj)
@@ -140,7 +144,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
                 stationary = True  # the model at the current damping promises nothing more
                 break
             q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
-            r_try, jr_try = prob.residual(q_try)
+            r_try, jr_try = (prob.residual_value(q_try), None) if lazy else prob.residual(q_try)
             h_try = prob.constraint(q_try)
             f_try = float(r_try @ r_try)
             feasible = _hmax(h_try) <= max(ctol, _hmax(h))

@@ -271,7 +271,9 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
 def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
     """Return `first` when it meets the axis threshold, else the DP-linked best of several tracks."""
     limit = res.task.verify.max_axis_error_deg
-    e_first = evaluate(res, first.q, kj).axis_error_deg
+    e_first = np.array([w.axis_error_deg for w in first.waypoints])
+    if not np.all(np.isfinite(e_first)):
+        e_first = evaluate(res, first.q, kj).axis_error_deg
     if e_first.max() <= limit:
         return first
     bound = waypoint_bound(res, kj, [first.q], starts=4)
