@@ -20,6 +20,7 @@ class WaypointProblem:
         self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
         self._q: np.ndarray | None = None
         self._key = b""
+        self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
@@ -53,7 +54,10 @@ class WaypointProblem:
         return self.value_and_grad(q)[1]
 
     def constraint(self, q: np.ndarray) -> np.ndarray:
-        return pose_residual(self.kin(q), self.target_p, self.target_R, self.pose_idx)
+        k = self.kin(q)
+        if self._h_of is not k:  # solvers ask for h at the same q several times
+            self._h, self._h_of = pose_residual(k, self.target_p, self.target_R, self.pose_idx), k
+        return self._h
 
     def constraint_jac(self, q: np.ndarray) -> np.ndarray:
         return pose_residual_jacobian(self.kin(q), self.target_R, self.pose_idx)

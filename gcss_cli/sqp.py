@@ -73,6 +73,9 @@ def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
     """The step of the bound-constrained QP, by a primal active set from dq = 0: move
     towards the equality-constrained step until a bound blocks, fix that variable there;
     release a fixed one whose multiplier says the model would rather move it inside."""
+    dq, _ = _solve_kkt(rr, rhs, a, h)
+    if np.all(q + dq >= lo) and np.all(q + dq <= hi):
+        return dq  # the common case: no bound in the way, the equality-constrained step is the QP's
     n = len(q)
     # start with the variables at a bound that the descent direction pushes outwards fixed
     free = ~(((q <= lo) & (rhs < 0)) | ((q >= hi) & (rhs > 0)))
@@ -137,7 +140,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         accepted = stationary = False
         for trial in range(LM_TRIALS):
             rr = jtj.copy()
-            rr[np.diag_indices_from(rr)] += mu * scale
+            rr.flat[::len(rr) + 1] += mu * scale  # the diagonal
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
             lin = r + jr @ dq
             if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
