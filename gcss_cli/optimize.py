@@ -99,15 +99,17 @@ def _stationarity(prob: WaypointProblem, q: np.ndarray, lo: np.ndarray, hi: np.n
     return float(np.linalg.norm(gf))
 
 
-def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> WaypointResult:
-    """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp."""
+def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver,
+                   zero_residual: bool = False) -> WaypointResult:
+    """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp.
+    `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper)."""
     if solver.method == "slsqp":
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol, solver.maxiter)
-    from .sqp import solve_gn_sqp
+    from .sqp import ZERO_RESIDUAL_START_TOL, solve_gn_sqp
 
     # gn-sqp reads ftol as a relative decrease; below 1e-8 it only adds linear-rate iterations
     w = solve_gn_sqp(prob, q_init, lo, hi, tol=max(solver.ftol, 1e-8), maxiter=solver.maxiter,
-                     ctol=min(1e-10, solver.ctol))
+                     ctol=min(1e-10, solver.ctol), start_tol=ZERO_RESIDUAL_START_TOL if zero_residual else None)
     if w.message != "converged" and hasattr(prob, "value_and_grad") and _stationarity(prob, w.q, lo, hi) > 1e-6:
         # Gauss–Newton stalled (a saddle, or a residual it cannot model): let SLSQP go on from there
         alt = solve_slsqp(prob, project_to_pose(prob, w.q, lo, hi), lo, hi, solver.ftol, min(50, solver.maxiter))
@@ -149,6 +151,7 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
     each bounded by the step limit from the previous one; fills out_q and results."""
     s = res.task.solver
     q_before = None
+    exact = False  # the previous waypoint met the axis exactly
     done = 0
     for i in order:
         prob = problem_at(res, i, kj)
@@ -159,12 +162,13 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
         start = np.clip(start, lo, hi)
         if s.method == "slsqp":  # gn-sqp restores feasibility itself
             start = project_to_pose(prob, start, lo, hi)
-        w = solve_waypoint(prob, start, lo, hi, s)
+        w = solve_waypoint(prob, start, lo, hi, s, zero_residual=exact)
         w.success = w.success and w.constraint_violation <= s.ctol
         w.axis_error_deg = prob.axis_error_deg(w.q)  # kinematics at w.q are cached: only the eigen-decomposition
         results[i] = w
         out_q[i] = w.q
         q_before, q_prev, prev_index = q_prev, w.q, i
+        exact = w.axis_error_deg < 1e-6
         done += 1
         if progress is not None:
             progress(done, len(order))
@@ -193,22 +197,26 @@ def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
 
 
 def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) -> Optimized:
-    """Greedy sweeps from several optima of the first waypoint (multi-start), each for the
-    first 10 % of the path (≤ 25 waypoints); the lowest axis error (ties: least joint
-    motion) continues to the end."""
+    """Greedy sweeps over the first 10 % of the path (≤ 25 waypoints): from q_start (the IK
+    solution: no reconfiguration before the task), and when that misses the axis by more
+    than TIE_DEG somewhere, from several optima of the first waypoint instead
+    (multi-start). The lowest mean axis error (ties: least joint motion) continues."""
     n_wp = res.path.n
-    starts = start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]
     trial_end = min(n_wp, max(2, min(TRIAL_MAX, int(np.ceil(TRIAL_FRACTION * n_wp)))))
-    trials = []
-    for q_first in starts:
+
+    def trial(q_first: np.ndarray):
         tq = np.zeros((n_wp, res.arm.n))
         tr: dict[int, WaypointResult] = {}
         sweep(res, kj, range(trial_end), q_first, tq, tr)
-        err = sum(tr[i].axis_error_deg for i in range(trial_end))
+        err = np.array([tr[i].axis_error_deg for i in range(trial_end)])
         motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
-        trials.append((err / trial_end, motion, tq, tr))
+        return err.mean(), motion, tq, tr, err.max()
+
+    trials = [trial(q_start)]
+    if trials[0][4] > TIE_DEG:  # the candidates include the optimum from q_start itself
+        trials = [trial(q) for q in start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]]
     best_err = min(t[0] for t in trials)
-    _, _, q, results = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
+    _, _, q, results, _ = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
     step = (lambda i, n: progress(trial_end + i, n_wp)) if progress else None
     sweep(res, kj, range(trial_end, n_wp), q[trial_end - 1], q, results, q[trial_end - 1], trial_end - 1, step)
     return _as_optimized(q, results)

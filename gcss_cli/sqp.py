@@ -28,7 +28,9 @@ F_SMALL = 1e-14
 # Stop when the Gauss–Newton model predicts a relative decrease below this.
 PREDICTED_TOL = 1e-9
 LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the initial (gradient-like steps)
-START_TOL = 1e-5  # a warm start this close to its pose is not projected first: the SQP step restores it
+# On a stretch where the axis is met exactly (zero residual), a warm start this close to
+# its pose is not projected first: the SQP step restores the pose on the way.
+ZERO_RESIDUAL_START_TOL = 1e-5
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
 
 
@@ -110,12 +112,14 @@ def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
 
 
 def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10):
-    """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`."""
+                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10, start_tol: float | None = None):
+    """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
+    first projected onto the pose to within `start_tol` (default ctol)."""
     from .optimize import WaypointResult
 
     t0 = time.perf_counter()
-    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6, tol=START_TOL)
+    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
+                        tol=ctol if start_tol is None else start_tol)
     r, jr = prob.residual(q)
     h = prob.constraint(q)
     f = float(r @ r)
