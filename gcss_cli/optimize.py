@@ -36,6 +36,7 @@ class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
     bound_deg: np.ndarray | None = None  # (N,) best axis error each waypoint alone reaches, when computed
+    multistart: bool = True  # `tracks` compared several first-waypoint optima
 
     @property
     def iterations(self) -> np.ndarray:
@@ -196,11 +197,12 @@ def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
     return _as_optimized(q, results)
 
 
-def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) -> Optimized:
+def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None, multistart: bool = False) -> Optimized:
     """Greedy sweeps over the first 10 % of the path (≤ 25 waypoints): from q_start (the IK
     solution: no reconfiguration before the task), and when that misses the axis by more
     than TIE_DEG somewhere, from several optima of the first waypoint instead
-    (multi-start). The lowest mean axis error (ties: least joint motion) continues."""
+    (multi-start; always with `multistart`). The lowest mean axis error (ties: least joint
+    motion) continues."""
     n_wp = res.path.n
     trial_end = min(n_wp, max(2, min(TRIAL_MAX, int(np.ceil(TRIAL_FRACTION * n_wp)))))
 
@@ -212,14 +214,17 @@ def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
         motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
         return err.mean(), motion, tq, tr, err.max()
 
-    trials = [trial(q_start)]
-    if trials[0][4] > TIE_DEG:  # the candidates include the optimum from q_start itself
+    trials = [] if multistart else [trial(q_start)]
+    multistart = multistart or trials[0][4] > TIE_DEG
+    if multistart:  # the candidates include the optimum from q_start itself
         trials = [trial(q) for q in start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]]
     best_err = min(t[0] for t in trials)
     _, _, q, results, _ = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
     step = (lambda i, n: progress(trial_end + i, n_wp)) if progress else None
     sweep(res, kj, range(trial_end, n_wp), q[trial_end - 1], q, results, q[trial_end - 1], trial_end - 1, step)
-    return _as_optimized(q, results)
+    out = _as_optimized(q, results)
+    out.multistart = multistart
+    return out
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
@@ -233,4 +238,6 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
         return first
     from .trajectory import repair
 
+    if not first.multistart and max(w.axis_error_deg for w in first.waypoints) > res.task.verify.max_axis_error_deg:
+        first = tracks(res, kj, q_start, multistart=True)  # a hard task: repair from the multi-start pick
     return repair(res, kj, first)
