@@ -130,8 +130,10 @@ def optimize(
                                        r.resolved.task.verify.max_axis_error_deg)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
-                  f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj, "
-                  f"{rs['waypoints_limited_by_trajectory']} by the trajectory (continuity, velocity limits)")
+                  f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
+                  f"({rs['waypoints_robot_limited_and_above_bound']} of them also by the trajectory, more than the "
+                  f"threshold above their bound), {rs['waypoints_limited_by_trajectory']} by the trajectory alone "
+                  f"(continuity, velocity limits)")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

@@ -122,6 +122,9 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
         "gap_mean_deg": float(gap.mean()),
         "waypoints_limited_by_robot_and_kj": int(robot_limited.sum()),
         "waypoints_limited_by_trajectory": int(((axis_error_deg > limit_deg) & (bound_deg <= limit_deg)).sum()),
+        # of the robot-limited ones: where the trajectory is still more than the threshold
+        # above what the waypoint alone reaches (continuity and velocity limits cost that much)
+        "waypoints_robot_limited_and_above_bound": int((robot_limited & (gap > limit_deg)).sum()),
     }
 
 

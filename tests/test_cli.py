@@ -112,3 +112,19 @@ def test_help_names_the_commands(runner):
     assert r.exit_code == 0
     for cmd in ("optimize", "verify", "validate"):
         assert cmd in r.stdout
+
+
+def test_reachable_summary_counts_what_limits_each_waypoint():
+    """Hand-made case, threshold 1°: the bound above it → robot and Kj; the bound below it →
+    the trajectory; a robot-limited waypoint far above its own bound counts for both."""
+    import numpy as np
+
+    from gcss_cli.outputs import reachable_summary
+
+    err = np.array([0.5, 5.0, 30.0, 3.0, 12.0])
+    bound = np.array([0.0, 0.2, 10.0, 2.5, 11.5])
+    rs = reachable_summary(err, bound, 1.0)
+    assert rs["waypoints_limited_by_trajectory"] == 1  # waypoint 1
+    assert rs["waypoints_limited_by_robot_and_kj"] == 3  # waypoints 2, 3, 4
+    assert rs["waypoints_robot_limited_and_above_bound"] == 1  # waypoint 2: 20° above its bound
+    assert abs(rs["gap_mean_deg"] - np.mean(err - bound)) < 1e-12
