@@ -94,9 +94,6 @@ class StackedProblem:
 
     def __init__(self, problems: list[WaypointProblem], n: int):
         self.problems, self.n, self.k = problems, n, len(problems)
-        # ∂J_S/∂log k_i written as a J_S derivative: column i of −½J_S, so that
-        # ∂C/∂log k_i = −J_i J_iᵀ / k_i comes out of the same formula as ∂C/∂q
-        self._diag = np.arange(n)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """x → (Kj [N·m/rad], q (k×n) [rad])."""
@@ -104,22 +101,22 @@ class StackedProblem:
 
     def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         kj, qs = self.split(x)
-        n = self.n
-        rs, jac = [], np.zeros((0, len(x)))
-        rows = []
+        n, diag = self.n, np.arange(self.n)
+        rs, rows = [], []
         for j, pr in enumerate(self.problems):
-            kin = pr.kin(qs[j])
-            js = pr.sel @ kin.jv
+            js = pr.js(qs[j])
+            # ∂J_S/∂log k_i written as a J_S derivative (column i of −½J_S), so that
+            # ∂C/∂log k_i = −J_i J_iᵀ / k_i comes out of the same formula as ∂C/∂q
             dlog = np.zeros(js.shape + (n,))
-            dlog[:, self._diag, self._diag] = -0.5 * js
-            r, dr = ellipse.residual_and_jacobian(js, np.concatenate([dlog, pr._djs(kin)], axis=2), kj,
+            dlog[:, diag, diag] = -0.5 * js
+            r, dr = ellipse.residual_and_jacobian(js, np.concatenate([dlog, pr._djs(pr.kin(qs[j]))], axis=2), kj,
                                                   pr.desired, pr.mode, pr.alpha)
             block = np.zeros((len(r), len(x)))
             block[:, :n] = dr[:, :n]
             block[:, n + j * n:n + (j + 1) * n] = dr[:, n:]
             rs.append(r)
             rows.append(block)
-        return np.concatenate(rs), np.vstack(rows) if rows else jac
+        return np.concatenate(rs), np.vstack(rows)
 
     def constraint(self, x: np.ndarray) -> np.ndarray:
         _, qs = self.split(x)
