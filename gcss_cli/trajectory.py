@@ -126,8 +126,8 @@ def _bridge(res: Resolved, kj: np.ndarray, qa: np.ndarray, qb: np.ndarray, via: 
     """qa up to waypoint i, a bridge to qb at waypoint j, then qb. The bridge runs along
     `via` — configurations at waypoint c from qa[c] to qb[c] — at a uniform pace, shifted
     by how the two tracks move between i and j (two points: straight from qa[i] to
-    qb[j]), each point projected onto its pose. Returns (q, the bridge's points as solver results),
-    or None where a projection fails or a step exceeds the step bound."""
+    qb[j]), each point projected onto its pose. Returns (q, the bridge's points as
+    solver results), or None where a projection fails or a step exceeds the step bound."""
     from .problem import project_to_pose
 
     arm, s = res.arm, res.task.solver
