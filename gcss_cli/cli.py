@@ -152,12 +152,13 @@ def _progress(quiet: bool):
     state = {}
 
     def cb(stage: str, i: int, n: int):
-        if n < 200:
+        if stage == "optimize" and n < 200:  # short sweeps end before a bar is worth it
             return
-        if "task" not in state:
+        if not state:
             bar.start()
-            state["task"] = bar.add_task(stage, total=n)
-        bar.update(state["task"], completed=i)
+        if stage not in state:  # one bar per stage: the sweep, then a dp repair on a hard task
+            state[stage] = bar.add_task(stage, total=n)
+        bar.update(state[stage], completed=i, total=n)
 
     return cb, bar.stop
 

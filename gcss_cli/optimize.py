@@ -228,16 +228,18 @@ def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None, mu
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
-             progress: Callable[[int, int], None] | None = None) -> Optimized:
-    """Per-waypoint optimisation along the path, by `solver.strategy` (see README)."""
+             progress: Callable[[str, int, int], None] | None = None) -> Optimized:
+    """Per-waypoint optimisation along the path, by `solver.strategy` (see README).
+    `progress(stage, done, total)` hears of the sweep ("optimize") and of a dp repair."""
     strategy = res.task.solver.strategy
+    step = (lambda i, n: progress("optimize", i, n)) if progress else None
     if strategy == "greedy":
-        return greedy(res, kj, q_start, progress)
-    first = tracks(res, kj, q_start, progress)
+        return greedy(res, kj, q_start, step)
+    first = tracks(res, kj, q_start, step)
     if strategy == "tracks":
         return first
-    from .trajectory import repair
+    from .trajectory import REPAIR_STAGE, repair
 
     if not first.multistart and max(w.axis_error_deg for w in first.waypoints) > res.task.verify.max_axis_error_deg:
         first = tracks(res, kj, q_start, multistart=True)  # a hard task: repair from the multi-start pick
-    return repair(res, kj, first)
+    return repair(res, kj, first, (lambda i, n: progress(REPAIR_STAGE, i, n)) if progress else None)

@@ -68,8 +68,7 @@ def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None
     timings["initial_stiffness"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    step = (lambda i, n: progress("optimize", i, n)) if progress else None
-    opt = optimize(res, kj, base.q[0], progress=step)
+    opt = optimize(res, kj, base.q[0], progress=progress)
     timings["optimize"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

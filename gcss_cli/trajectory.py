@@ -268,14 +268,20 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
     return out
 
 
-def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
-    """Return `first` when it meets the axis threshold, else the DP-linked best of several tracks."""
+REPAIR_STAGE = "dp repair (bound, tracks, transitions)"
+
+
+def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Optimized:
+    """Return `first` when it meets the axis threshold, else the DP-linked best of several
+    tracks. `progress(done, total)` hears of each track pair looked at."""
     limit = res.task.verify.max_axis_error_deg
     e_first = np.array([w.axis_error_deg for w in first.waypoints])
     if not np.all(np.isfinite(e_first)):
         e_first = evaluate(res, first.q, kj).axis_error_deg
     if e_first.max() <= limit:
         return first
+    if progress is not None:
+        progress(0, 1)  # the repair has begun (the bound and the tracks take a while)
     bound = waypoint_bound(res, kj, [first.q], starts=4)
     gap = e_first - bound.best_axis_error_deg
     n_wp = res.path.n
@@ -296,8 +302,11 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
     track_res = [track_res[t] for t in kept]
     errs = [evaluate(res, q, kj).axis_error_deg for q in track_q]
     base_tracks = len(track_q)
+    pairs = [(a, b) for a in range(base_tracks) for b in range(base_tracks) if a != b]
     # transitions between every two tracks, where one becomes better than the other
-    for a, b in [(a, b) for a in range(base_tracks) for b in range(base_tracks) if a != b]:
+    for done, (a, b) in enumerate(pairs):
+        if progress is not None:
+            progress(done, len(pairs))
         for c in _crossings(errs[a], errs[b])[:2]:
             steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
             length = int(np.ceil(steps.max()))
@@ -342,6 +351,8 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized) -> Optimized:
                 track_q.append(q)
                 track_res.append(results)
                 errs.append(e)
+    if progress is not None:
+        progress(len(pairs), len(pairs))
     qs = np.stack(track_q)
     errs = np.stack(errs)
     choice = _link(res, errs, qs)

@@ -36,10 +36,16 @@ def test_dp_repairs_where_the_velocity_bound_binds(ur5):
     g = greedy(res, kj, base.q[0])
     e_greedy = evaluate(res, g.q, kj).axis_error_deg
     res.task.solver.strategy = "dp"
-    d = optimize(res, kj, base.q[0])
+    heard = []
+    d = optimize(res, kj, base.q[0], progress=lambda stage, i, n: heard.append((stage, i, n)))
     e_dp = evaluate(res, d.q, kj).axis_error_deg
+    from gcss_cli.trajectory import REPAIR_STAGE
+
+    stages = {h[0] for h in heard}
+    assert stages == {"optimize", REPAIR_STAGE}  # the sweep, then the repair this task needs
+    assert all(0 <= i <= n for _, i, n in heard)
     assert e_greedy.max() > 3.0  # the greedy sweep lags behind the optimum (5.3° measured)
-    assert e_dp.max() < 0.3 * e_greedy.max() and e_dp.max() < 1.5  # 1.03° measured with this Kj
+    assert e_dp.max() < 0.3 * e_greedy.max() and e_dp.max() < 1.0  # 1e-5° measured with this Kj
     assert _step_ratio(res, d.q) <= 1.0 + 1e-6  # still executable
     ev = evaluate(res, d.q, kj)
     assert ev.held_position_error_m.max() < 1e-6
