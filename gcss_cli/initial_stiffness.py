@@ -118,6 +118,12 @@ class StackedProblem:
             rows.append(block)
         return np.concatenate(rs), np.vstack(rows)
 
+    def residual_value(self, x: np.ndarray) -> np.ndarray:
+        """r alone (a trial point), without derivatives."""
+        kj, qs = self.split(x)
+        return np.concatenate([ellipse.residual_and_jacobian(pr.js(qs[j]), None, kj, pr.desired, pr.mode,
+                                                             pr.alpha)[0] for j, pr in enumerate(self.problems)])
+
     def constraint(self, x: np.ndarray) -> np.ndarray:
         _, qs = self.split(x)
         return np.concatenate([pr.constraint(qs[j]) for j, pr in enumerate(self.problems)])

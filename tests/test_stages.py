@@ -92,6 +92,7 @@ def test_eq13_stacked_residual_jacobian_against_finite_differences(bolt):
             pr.mode = mode
         stacked = StackedProblem(problems, n)
         r, jac = stacked.residual(x)
+        np.testing.assert_array_equal(stacked.residual_value(x), r)  # the trial-point shortcut
         fd = np.zeros_like(jac)
         for k in range(len(x)):
             e = np.zeros_like(x)
