@@ -82,7 +82,7 @@ def optimize(
 
     from . import outputs
     from .pipeline import run
-    from .summary import checks_table, comparison_table, console, shortfall, timings_line
+    from .summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
     from .task import load_task
 
     out = console()
@@ -134,6 +134,10 @@ def optimize(
                   f"({rs['waypoints_robot_limited_and_above_bound']} of them also by the trajectory, more than the "
                   f"threshold above their bound), {rs['waypoints_limited_by_trajectory']} by the trajectory alone "
                   f"(continuity, velocity limits)")
+    v = r.resolved.task.verify
+    lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
+    if lost:
+        out.print(lost)
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

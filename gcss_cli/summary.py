@@ -51,14 +51,29 @@ def checks_table(checks) -> Table:
     return tab
 
 
+def _spans(idx: np.ndarray) -> str:
+    """Waypoint indices as ranges: '3–7, 12'."""
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    return ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+
+
+def pose_shortfall(ev: Evaluation, max_position_m: float, max_orientation_rad: float) -> str:
+    """Where the held pose is lost ('' when it is held everywhere)."""
+    lost = np.flatnonzero((ev.held_position_error_m > max_position_m) | (ev.held_rotation_error_rad > max_orientation_rad))
+    if lost.size == 0:
+        return ""
+    return (f"the pose is not held at {lost.size} waypoints ({_spans(lost)}): worst position error "
+            f"{ev.held_position_error_m.max():.3g} m, orientation {ev.held_rotation_error_rad.max():.3g} rad "
+            f"(the solver found no configuration there within the joint limits and the step bound)")
+
+
 def shortfall(ev: Evaluation, limit_deg: float) -> str:
     """Where and by how much the axis-error threshold is missed ('' when it is met)."""
     bad = np.flatnonzero(ev.axis_error_deg > limit_deg)
     if bad.size == 0:
         return ""
     worst = int(np.argmax(ev.axis_error_deg))
-    runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
-    spans = ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+    spans = _spans(bad)
     return (f"axis error above {limit_deg:g}° at {bad.size} of {len(ev.axis_error_deg)} waypoints ({spans}); "
             f"worst {ev.axis_error_deg[worst]:.3g}° at waypoint {worst}, {ev.axis_error_deg[worst] - limit_deg:.3g}° over; "
             f"mean {ev.axis_error_deg.mean():.3g}°")

@@ -128,3 +128,19 @@ def test_reachable_summary_counts_what_limits_each_waypoint():
     assert rs["waypoints_limited_by_robot_and_kj"] == 3  # waypoints 2, 3, 4
     assert rs["waypoints_robot_limited_and_above_bound"] == 1  # waypoint 2: 20° above its bound
     assert abs(rs["gap_mean_deg"] - np.mean(err - bound)) < 1e-12
+
+
+def test_pose_shortfall_names_the_waypoints_that_lose_the_pose():
+    import numpy as np
+
+    from gcss_cli.evaluate import Evaluation
+    from gcss_cli.summary import pose_shortfall
+
+    ev = Evaluation.__new__(Evaluation)
+    ev.held_position_error_m = np.array([0.0, 2e-4, 3e-4, 0.0, 0.0, 5e-2])
+    ev.held_rotation_error_rad = np.array([0.0, 0.0, 0.0, 0.0, 2e-3, 0.0])
+    text = pose_shortfall(ev, 1e-4, 1e-3)
+    assert "at 4 waypoints (1–2, 4–5)" in text and "0.05 m" in text
+    ev.held_position_error_m = np.zeros(6)
+    ev.held_rotation_error_rad = np.zeros(6)
+    assert pose_shortfall(ev, 1e-4, 1e-3) == ""
