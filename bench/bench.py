@@ -144,9 +144,11 @@ def strategy_case(label, path, rows):
     the per-waypoint bound (each waypoint alone, multi-start) the report shows next to them."""
     from gcss_cli.reachable import waypoint_bound
 
+    from gcss_cli.initial_stiffness import choose_stiffness
+
     _, _, res = load_and_resolve(path)
     base = track(res)
-    kj = res.kj
+    kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj  # bounds: Eq. 13 first
     found = []
     for strategy in ("greedy", "tracks", "dp"):
         res.task.solver.strategy = strategy
@@ -196,6 +198,7 @@ def main(sizes=(100, 1000)):
         strategy_case("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml",
                       rows)
         strategy_case("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml", rows)
+        strategy_case("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml", rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
     print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")
     print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick / joint step |")

@@ -10,7 +10,7 @@ from gcss_cli.evaluate import evaluate, joint_steps
 from gcss_cli.optimize import greedy, optimize, step_limit
 from gcss_cli.pipeline import load_and_resolve
 from gcss_cli.trajectory import _link
-from tests.conftest import write_task
+from tests.conftest import ROOT, write_task
 
 # A UR5 arc where the optimum moves faster than the wrist's velocity limit around waypoints 11–17
 UR5_KJ = [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]
@@ -194,3 +194,22 @@ def test_bridge_holds_the_pose_and_the_step_bound_or_refuses(tmp_path):
     assert max(np.abs(prob.constraint(w)).max() for w in way) < 1e-6
     found = _bridge(res, res.kj, qa, qb, way, 20, 5, 35)
     assert found is not None and _step_ratio(res, found[0]) <= 1.0 + 1e-6
+
+
+def test_timed_3d_task_meets_the_axis_where_greedy_misses_it():
+    """bench/tasks/xarm7_lift_3d.yaml: every waypoint alone reaches the axis; greedy stays on
+    a branch 21–22° off, the default strategy meets 1° everywhere within the URDF velocity
+    limits (issue 5's bar for timed 3-D tasks)."""
+    from gcss_cli.initial_stiffness import choose_stiffness
+
+    _, _, res = load_and_resolve(ROOT / "bench" / "tasks" / "xarm7_lift_3d.yaml")
+    base = track(res)
+    kj = choose_stiffness(res, base.q).kj
+    e_greedy = evaluate(res, greedy(res, kj, base.q[0]).q, kj).axis_error_deg
+    res.task.solver.strategy = "dp"
+    d = optimize(res, kj, base.q[0])
+    e_dp = evaluate(res, d.q, kj).axis_error_deg
+    assert e_greedy.max() > 10.0
+    assert e_dp.max() < 1.0
+    assert _step_ratio(res, d.q) <= 1.0 + 1e-6
+    assert evaluate(res, d.q, kj).held_position_error_m.max() < 1e-6
