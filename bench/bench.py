@@ -19,8 +19,9 @@ import yaml
 from scipy.optimize import minimize
 
 from gcss_cli.baseline import track
+from gcss_cli.ellipse import surrogate_and_gradient
 from gcss_cli.evaluate import evaluate
-from gcss_cli.optimize import optimize, problem_at, waypoint_bounds
+from gcss_cli.optimize import optimize, problem_at, step_ratios, waypoint_bounds
 from gcss_cli.pipeline import load_and_resolve
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,8 +29,6 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def value_only(prob, q):
     """The surrogate alone (no gradient work), as a straightforward FD version evaluates it."""
-    from gcss_cli.ellipse import surrogate_and_gradient
-
     return surrogate_and_gradient(prob.js(q), None, prob.kj, prob.desired, prob.mode, prob.alpha)[0]
 
 
@@ -142,9 +141,8 @@ def initial_stiffness_case(label, path, rows):
 def strategy_case(label, path, rows):
     """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout), and
     the per-waypoint bound (each waypoint alone, multi-start) the report shows next to them."""
-    from gcss_cli.reachable import waypoint_bound
-
     from gcss_cli.initial_stiffness import choose_stiffness
+    from gcss_cli.reachable import waypoint_bound
 
     _, _, res = load_and_resolve(path)
     base = track(res)
@@ -157,19 +155,11 @@ def strategy_case(label, path, rows):
         t = time.perf_counter() - t0
         e = evaluate(res, opt.q, kj).axis_error_deg
         rows.append((label, f"strategy {strategy}", 1e3 * t / res.path.n, opt.iterations.mean(), e.max(), e.mean(),
-                     float("nan"), _step_ratio(res, opt.q)))
+                     float("nan"), float(step_ratios(res, opt.q).max())))
         found.append(opt.q)
     bound = waypoint_bound(res, kj, found + [base.q], starts=8).best_axis_error_deg
     rows.append((label, "per-waypoint bound (multi-start)", float("nan"), float("nan"), bound.max(), bound.mean(),
                  float("nan"), float("nan")))
-
-
-def _step_ratio(res, q) -> float:
-    """Largest joint step over its bound: URDF velocity × Δt when timed, else the jump threshold."""
-    steps = np.abs(np.diff(q, axis=0))
-    if res.path.timed:
-        return float((steps / (res.arm.velocity_limit * np.diff(res.path.t)[:, None])).max())
-    return float(steps.max() / res.task.solver.jump_threshold_rad)
 
 
 def main(sizes=(100, 1000)):

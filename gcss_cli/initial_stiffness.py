@@ -29,6 +29,7 @@ from .kinematics import kinematics
 from .optimize import problem_at
 from .problem import WaypointProblem
 from .resolve import Resolved
+from .sqp import solve_gn_sqp
 
 
 @dataclass
@@ -82,7 +83,7 @@ def _slsqp(stacked: "StackedProblem", x0: np.ndarray, lo: np.ndarray, hi: np.nda
 
 
 SEED_SAMPLES = 512  # log-uniform Kj draws scored at the baseline configurations
-TIE = 1e-6  # Eq. 13 values this close [rad] count as equal; the larger mean β then wins
+TIE = 1e-6  # Eq. 13 values in the same bin of this width [rad] count as equal; the larger mean β then wins
 POLISH_ABOVE = 1e-6  # a best Eq. 13 above this is polished by SLSQP (nonzero residual)
 GN_ITERATIONS = 15  # per start; a zero-residual start converges in 3–6
 
@@ -161,7 +162,7 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
     2. Kj and the configurations together (pose constraints kept): Gauss–Newton SQP
        (`solver.method: gn-sqp`) or scipy SLSQP with analytic gradients (`slsqp`).
        Where the best stays above POLISH_ABOVE, SLSQP polishes the two best.
-    3. The lowest Eq. 13 wins; among values within TIE the largest mean β (Eq. 11) —
+    3. The lowest Eq. 13 wins; among values in the same TIE-wide bin the largest mean β (Eq. 11) —
        with θ = 0 Eq. 13 no longer sees β, but a stiffer major axis is what the task is for.
        A start with θ = 0 and β = α at every waypoint ends the search (nothing ranks higher).
     """
@@ -195,10 +196,7 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
         if s.method == "slsqp":
             record(logk0, *_slsqp(stacked, x0, lo, hi, s), "slsqp")
         else:
-            from .sqp import solve_gn_sqp
-
-            r = solve_gn_sqp(stacked, x0, lo, hi, maxiter=GN_ITERATIONS,
-                             ctol=min(s.ctol, 1e-10))
+            r = solve_gn_sqp(stacked, x0, lo, hi, maxiter=GN_ITERATIONS, ctol=min(s.ctol, 1e-10))
             kj, qs = stacked.split(r.q)
             record(logk0, kj, qs, r.success, r.iterations, r.constraint_violation, "gn-sqp")
         if starts[-1]["objective"] < TIE and starts[-1]["beta_mean"] >= res.alpha * (1 - 1e-9):
@@ -219,5 +217,5 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
 
 
 def _rank(start: dict) -> tuple[float, float]:
-    """Lower Eq. 13 first (values within TIE equal), then the larger mean β."""
+    """Lower Eq. 13 first (values in the same TIE-wide bin equal), then the larger mean β."""
     return (np.floor(start["objective"] / TIE) if np.isfinite(start["objective"]) else np.inf, -start["beta_mean"])

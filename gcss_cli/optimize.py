@@ -61,6 +61,14 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
     return np.full(res.arm.n, res.task.solver.jump_threshold_rad)
 
 
+def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
+    """Each joint step of the trajectory q (N×n) over its step limit, (N−1, n); a joint
+    without a velocity limit in the URDF counts 0."""
+    limits = np.stack([step_limit(res, i) for i in range(1, len(q))])
+    ratio = np.abs(np.diff(q, axis=0)) / limits
+    return np.where(np.isfinite(ratio), ratio, 0.0)
+
+
 def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None,
                     j: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Joint limits ∩ q_prev ± step, q_prev being the solution at the neighbour j (default i−1)."""

@@ -54,12 +54,14 @@ def checks_table(checks) -> Table:
 def _spans(idx: np.ndarray) -> str:
     """Waypoint indices as ranges: '3–7, 12'."""
     runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-    return ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+    shown = ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs[:6])
+    return shown + (" …" if len(runs) > 6 else "")
 
 
 def pose_shortfall(ev: Evaluation, max_position_m: float, max_orientation_rad: float) -> str:
     """Where the held pose is lost ('' when it is held everywhere)."""
-    lost = np.flatnonzero((ev.held_position_error_m > max_position_m) | (ev.held_rotation_error_rad > max_orientation_rad))
+    lost = np.flatnonzero((ev.held_position_error_m > max_position_m)
+                          | (ev.held_rotation_error_rad > max_orientation_rad))
     if lost.size == 0:
         return ""
     return (f"the pose is not held at {lost.size} waypoints ({_spans(lost)}): worst position error "

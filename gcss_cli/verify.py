@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .evaluate import Evaluation, evaluate, joint_steps
-from .optimize import step_limit
+from .optimize import step_ratios
 from .resolve import Resolved
 
 LIMIT_TOL = 1e-9  # [rad] slack on joint limits for round-off
@@ -70,9 +70,7 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
                         f"{arm.joint_names[jn]} at waypoint {wp}" if val > LIMIT_TOL else "all inside"))
     if len(q) > 1:
         steps = joint_steps(q)
-        limits = np.stack([step_limit(res, i) for i in range(1, len(q))])
-        ratio = steps / limits  # inf limits (no velocity limit in the URDF) give 0
-        ratio = np.where(np.isfinite(ratio), ratio, 0.0)
+        ratio = step_ratios(res, q)
         val = float(ratio.max())
         wp, jn = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         what = "velocity limit" if res.path.timed else f"jump threshold {res.task.solver.jump_threshold_rad} rad"
