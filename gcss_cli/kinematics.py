@@ -92,3 +92,24 @@ def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> n
 def pose_errors(kin: Kin, target_p: np.ndarray, target_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Full (6) position [m] and rotation [rad] error vectors, for reports."""
     return kin.position - target_p, np.asarray(pin.log3(target_R.T @ kin.rotation))
+
+
+def free_joints(arm: Arm, pose_idx: np.ndarray, samples: int = 6, seed: int = 0) -> np.ndarray:
+    """(n,) mask of joints that move neither the end-effector position nor a held rotation
+    component, at every configuration: e.g. a last joint whose axis carries the tool frame
+    when the rotation about it is free. Such a joint changes neither the pose residual nor
+    the Cartesian stiffness (J_v does not depend on it), so any value of it is as good as
+    another. Tested at `samples` random configurations within the limits."""
+    rng = np.random.default_rng(seed)
+    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    held_rot = [int(i) - 3 for i in pose_idx if i >= 3]
+    free = np.ones(arm.n, dtype=bool)
+    for _ in range(samples):
+        k = kinematics(arm, rng.uniform(lo, hi))
+        local_w = k.rotation.T @ k.jw  # each joint's axis in end-effector axes
+        moves = np.linalg.norm(k.jv, axis=0) > 1e-9
+        if held_rot:
+            moves |= np.abs(local_w[held_rot]).max(axis=0) > 1e-9
+        free &= ~moves
+    return free

@@ -30,8 +30,10 @@ from __future__ import annotations
 import numpy as np
 
 from .evaluate import evaluate
+from .kinematics import free_joints
 from .optimize import Optimized, WaypointResult, problem_at, solve_waypoint, step_limit, sweep, waypoint_bounds
 from .reachable import waypoint_bound
+from .sampled import sampled_path
 from .resolve import Resolved
 
 ANCHORS = 6
@@ -268,6 +270,36 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
     return out
 
 
+def _follow(res: Resolved, kj: np.ndarray, guide: np.ndarray, optimise: bool):
+    """A track that follows `guide` (N,n; near the pose, e.g. the sampled dp's path), each
+    step within the step bound: with `optimise`, each waypoint's objective minimised
+    within one step bound of the guide, so the track keeps the guide's global course;
+    else the configuration on the pose nearest the guide (the guide's own axis errors).
+    Returns (q, results) or None where no configuration on the pose is found."""
+    s = res.task.solver
+    q = np.zeros_like(guide)
+    results: dict[int, WaypointResult] = {}
+    for i in range(res.path.n):
+        prob = problem_at(res, i, kj)
+        lo, hi = waypoint_bounds(res, i, q[i - 1] if i else None)
+        reach = step_limit(res, max(i, 1))
+        boxes = [(np.maximum(lo, guide[i] - reach), np.minimum(hi, guide[i] + reach)), (lo, hi)]
+        goal = prob if optimise else _TowardProblem(prob, guide[i])
+        tries = [(goal, guide[i], b) for b in boxes] + ([(prob, q[i - 1], boxes[1])] if i else [])
+        for problem, start, (b_lo, b_hi) in tries:  # last: plain continuation, rejoining the guide later
+            if np.any(b_lo > b_hi):
+                continue
+            w = solve_waypoint(problem, np.clip(start, b_lo, b_hi), b_lo, b_hi, s)
+            if w.constraint_violation <= s.ctol:
+                break
+        else:
+            return None
+        w.success = True
+        w.axis_error_deg = prob.axis_error_deg(w.q)
+        q[i], results[i] = w.q, w
+    return q, results
+
+
 REPAIR_STAGE = "dp repair (bound, tracks, transitions)"
 
 
@@ -282,9 +314,13 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         return first
     if progress is not None:
         progress(0, 1)  # the repair has begun (the bound and the tracks take a while)
-    bound = waypoint_bound(res, kj, [first.q], starts=4)
+    sampled = sampled_path(res, kj, first.q)
+    guided = [] if sampled is None else [g for g in (_follow(res, kj, sampled.q, o) for o in (False, True)) if g]
+    bound = waypoint_bound(res, kj, [first.q] + [g[0] for g in guided], starts=4,
+                           seeds=sampled.best_q if sampled is not None else None)
     gap = e_first - bound.best_axis_error_deg
     n_wp = res.path.n
+    free = free_joints(res.arm, res.pose_idx)
     track_q = [first.q]
     track_res = [{i: w for i, w in enumerate(first.waypoints)}]
     for a in _anchors(gap, ANCHORS):
@@ -293,6 +329,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         sweep(res, kj, [a], bound.q[a], q, results)  # re-solve the anchor itself (records its result)
         sweep(res, kj, range(a + 1, n_wp), q[a], q, results, q[a], a)
         sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
+        q[:, free] = first.q[:, free]  # free joints follow the first track: a switch never waits for them
         track_q.append(q)
         track_res.append(results)
     # anchors on the same branch give the same track: keep one of each
@@ -351,6 +388,10 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
                 track_q.append(q)
                 track_res.append(results)
                 errs.append(e)
+    for q, results in guided:
+        track_q.append(q)
+        track_res.append(results)
+        errs.append(evaluate(res, q, kj).axis_error_deg)
     if progress is not None:
         progress(len(pairs), len(pairs))
     qs = np.stack(track_q)

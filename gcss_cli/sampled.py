@@ -1,0 +1,216 @@
+"""Dense null-space candidates for the dp strategy, linked over the whole path.
+
+Tracks started from a few anchors find the good branches, but the best *continuous*
+trajectory of a hard task often leaves one branch for another across configurations
+no optimum passes through (measured: a Panda polyline where every track stays 13° above
+the sampled optimum). Here each waypoint's self-motion manifold — the configurations
+that hold the pose — is covered by samples spaced well below the step bound, and
+dynamic programming over all of them picks the path of least total axis error whose
+every step is within the bound: a discretised global search, as in global redundancy
+resolution. Samples are carried from waypoint to waypoint by one Gauss–Newton step on
+the pose (they follow the path through their own null-space coordinates), thinned to
+one per cell of the step bound, and topped up with fresh random seeds so branches that
+open up along the path are found. The result guides a polished track (`trajectory.py`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .kinematics import free_joints, kinematics
+from .optimize import step_limit
+from .resolve import Resolved
+
+SAMPLES = 2000  # largest candidate set per waypoint
+CELL = 0.3  # thinning: one sample per cell of this fraction of the step bound (per joint)
+FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
+FRESH_EVERY = 10
+FIRST_SEEDS = 1500  # …and at the first waypoint
+SEED_STEPS = 25
+DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
+DENSIFY = 1  # …and where fresh seeds are added
+PROJECT_STEPS = 3  # Gauss–Newton steps that take a random seed onto the pose
+ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
+STEP_MARGIN = 0.95  # the dp's steps stay this far inside the bound: room to project onto the pose
+MOTION_WEIGHT_DEG_PER_RAD = 0.1  # as in the track dp: a tie-break toward less motion
+
+
+@dataclass
+class SampledPath:
+    q: np.ndarray  # (N,n) the dp's path through the samples [rad]
+    axis_error_deg: np.ndarray  # (N,) at those samples (approximately on the pose)
+    best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone
+
+
+def _log3(rel: np.ndarray) -> np.ndarray:
+    """Batched rotation logarithm (M,3,3) → (M,3) [rad], as pin.log3 away from θ = π."""
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    vee = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], 1)
+    sin = np.sin(theta)
+    scale = np.where(sin > 1e-9, theta / np.maximum(sin, 1e-300), 1.0)
+    return vee * scale[:, None]
+
+
+def _jlog3(r: np.ndarray) -> np.ndarray:
+    """Batched Jacobian of log3 (M,3) → (M,3,3), as pin.Jlog3 (right Jacobian inverse)."""
+    theta = np.linalg.norm(r, axis=1)
+    k = np.zeros((len(r), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    coef = np.where(small, 1.0 / 12.0, 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    return np.eye(3) + 0.5 * k + coef[:, None, None] * (k @ k)
+
+
+def _measure(res: Resolved, qs: np.ndarray, waypoints: tuple[int, ...]):
+    """Per sample one kinematics call; then, batched, for each of the waypoints' pose
+    targets the residual (T,M,k) as in `kinematics.pose_residual`; its Jacobian (M,k,n)
+    at the first target (used for the next one too: a Gauss–Newton step one waypoint
+    ahead); and J_S (M,m,n)."""
+    arm, rows = res.arm, np.argmax(res.sel, axis=1)
+    m = len(qs)
+    pos, rot = np.empty((m, 3)), np.empty((m, 3, 3))
+    jac = np.empty((m, 6, arm.n))
+    for s, q in enumerate(qs):
+        kin = kinematics(arm, q)
+        pos[s], rot[s], jac[s, :3], jac[s, 3:] = kin.position, kin.rotation, kin.jv, kin.jw
+    local_w = rot.transpose(0, 2, 1) @ jac[:, 3:]  # joint axes in end-effector axes
+    h = np.empty((len(waypoints), m, len(res.pose_idx)))
+    for t, i in enumerate(waypoints):
+        log = _log3(res.path.rotation[i].T @ rot)
+        h[t] = np.concatenate([pos - res.path.position[i], log], axis=1)[:, res.pose_idx]
+        if t == 0:  # the Jacobian at the first target (the others are one waypoint away)
+            a = np.concatenate([jac[:, :3], _jlog3(log) @ local_w], axis=1)[:, res.pose_idx]
+    return h, a, jac[:, rows]
+
+
+def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """One minimum-norm Gauss–Newton step on the pose for every sample, clipped to the limits."""
+    aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
+    step = (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0]
+    return np.clip(qs - step, lo, hi)
+
+
+def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """Axis error [deg] of every sample (batched Eq. 8; θ or 90° − θ)."""
+    c = (js / kj) @ js.transpose(0, 2, 1)
+    _, v = np.linalg.eigh(c)
+    ud = np.abs(v[:, :, 0] @ res.desired[i])
+    ud = np.clip(ud, 0.0, 1.0)
+    err = np.arccos(ud) if res.mode == "along" else np.arcsin(ud)
+    return np.rad2deg(err)
+
+
+def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
+    """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES."""
+    cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
+    _, first = np.unique(cells, axis=0, return_index=True)
+    qs = qs[np.sort(first)]
+    if len(qs) > SAMPLES:
+        qs = qs[rng.choice(len(qs), SAMPLES, replace=False)]
+    return qs
+
+
+def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
+             rounds: int) -> np.ndarray:
+    """Walk every sample one step bound along a random direction of its manifold's tangent
+    (the null space of the held pose rows, free joints left out), both ways, and project
+    back onto the pose: fills the gaps between random seeds, so the dp can move along
+    the manifold as fast as the step bound allows."""
+    arm = res.arm
+    for _ in range(rounds):
+        h, a, _ = _measure(res, qs, (i,))
+        ak = a[:, :, keep] * scale[keep]  # in step-bound units
+        _, _, vt = np.linalg.svd(ak, full_matrices=True)
+        null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
+        if null.shape[1] == 0:
+            return qs
+        t = np.einsum("md,mdk->mk", rng.standard_normal((len(qs), null.shape[1])), null)
+        t /= np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-12)  # one step bound on the largest joint
+        step = np.zeros_like(qs)
+        step[:, keep] = t * scale[keep]
+        new = np.clip(np.vstack([qs + step, qs - step]), arm.lower, arm.upper)
+        for _ in range(PROJECT_STEPS):
+            hn, an, _ = _measure(res, new, (i,))
+            new = _newton(new, hn[0], an, arm.lower, arm.upper)
+        qs = _thin(np.vstack([qs, new]), scale, keep, rng)
+    return qs
+
+
+def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 0) -> SampledPath | None:
+    """DP over dense pose-holding samples: the least total axis error (plus a small motion
+    term) with every step within STEP_MARGIN of the step bound. `q_free` (N,n) gives the values of the
+    free joints (`kinematics.free_joints`), which the samples ignore. None when some
+    waypoint has no sample on its pose."""
+    arm, n_wp = res.arm, res.path.n
+    rng = np.random.default_rng(seed)
+    keep = ~free_joints(arm, res.pose_idx)
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    samples, errors = [], []
+    carried = np.empty((0, arm.n))
+    for i in range(n_wp):
+        scale = step_limit(res, max(i, 1))
+        scale = np.where(np.isfinite(scale), scale, np.pi)
+        fresh = FIRST_SEEDS if i == 0 else FRESH if i % FRESH_EVERY == 0 else 0
+        if fresh:
+            seeds = rng.uniform(lo_f, hi_f, size=(fresh, arm.n))
+            for _ in range(SEED_STEPS):
+                h, a, _ = _measure(res, seeds, (i,))
+                seeds = _newton(seeds, h[0], a, arm.lower, arm.upper)
+            carried = _densify(res, i, np.vstack([carried, seeds]), scale, keep, rng,
+                               DENSIFY_FIRST if i == 0 else DENSIFY)
+        ahead = (i, i + 1) if i + 1 < n_wp else (i,)
+        h, a, js = _measure(res, carried, ahead)
+        off = np.linalg.norm(h[0], axis=1) >= ON_POSE
+        if off.any():  # one more step for those the carry left off the pose (fast paths)
+            carried[off] = _newton(carried[off], h[0][off], a[off], arm.lower, arm.upper)
+            h[:, off], a[off], js[off] = _measure(res, carried[off], ahead)
+        on = np.linalg.norm(h[0], axis=1) < ON_POSE
+        if not on.any():
+            return None
+        samples.append(carried[on])
+        errors.append(_axis_error_deg(res, i, js[on], kj))
+        if i + 1 < n_wp:  # carried onto the next waypoint's pose (same kinematics), then thinned
+            carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
+    return _link(res, samples, errors, keep, q_free)
+
+
+def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) -> SampledPath | None:
+    n_wp = len(samples)
+    cost = errors[0].copy()
+    backs = []
+    for i in range(1, n_wp):
+        lim = step_limit(res, i)
+        lim = STEP_MARGIN * np.where(np.isfinite(lim), lim, np.inf)[keep]
+        za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
+        pairs = cKDTree(za).sparse_distance_matrix(cKDTree(zb), 1.0, p=np.inf, output_type="coo_matrix")
+        src, dst = pairs.row, pairs.col
+        move = MOTION_WEIGHT_DEG_PER_RAD * np.abs(samples[i - 1][src][:, keep] - samples[i][dst][:, keep]).sum(axis=1)
+        total = cost[src] + move
+        order = np.lexsort((total, dst))  # by destination, cheapest first
+        dst, src, total = dst[order], src[order], total[order]
+        first = np.r_[True, dst[1:] != dst[:-1]] if len(dst) else np.zeros(0, dtype=bool)
+        new = np.full(len(samples[i]), np.inf)
+        back = np.full(len(samples[i]), -1)
+        new[dst[first]], back[dst[first]] = total[first], src[first]
+        cost = new + errors[i]
+        backs.append(back)
+        if not np.isfinite(cost).any():
+            return None
+    k = int(np.argmin(cost))
+    q = np.zeros((n_wp, res.arm.n))
+    err = np.zeros(n_wp)
+    for i in range(n_wp - 1, -1, -1):
+        q[i], err[i] = samples[i][k], errors[i][k]
+        if i:
+            k = backs[i - 1][k]
+    q[:, ~keep] = q_free[:, ~keep]
+    best = np.stack([s[int(np.argmin(e))] for s, e in zip(samples, errors)])
+    best[:, ~keep] = q_free[:, ~keep]
+    return SampledPath(q=q, axis_error_deg=err, best_q=best)
