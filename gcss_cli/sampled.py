@@ -2,14 +2,14 @@
 
 Tracks started from a few anchors find the good branches, but the best *continuous*
 trajectory of a hard task often leaves one branch for another across configurations
-no optimum passes through (measured: a Panda polyline where every track stays 13° above
-the sampled optimum). Here each waypoint's self-motion manifold — the configurations
+no optimum passes through (`bench/tasks/panda_polyline_infeasible.yaml`: tracks and
+transitions alone end 12° above what the samples find). Here each waypoint's self-motion manifold — the configurations
 that hold the pose — is covered by samples spaced well below the step bound, and
 dynamic programming over all of them picks the path of least total axis error whose
 every step is within the bound: a discretised global search, as in global redundancy
 resolution. Samples are carried from waypoint to waypoint by one Gauss–Newton step on
 the pose (they follow the path through their own null-space coordinates), thinned to
-one per cell of the step bound, and topped up with fresh random seeds so branches that
+one per cell of 0.3 step bounds, and topped up with fresh random seeds so branches that
 open up along the path are found. The result guides a polished track (`trajectory.py`).
 """
 
@@ -182,6 +182,8 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
 
 
 def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) -> SampledPath | None:
+    """Least-cost path through per-waypoint samples (lists of (M_i,n) and (M_i,) [deg]),
+    a step allowed between two samples only within STEP_MARGIN of the step bound."""
     n_wp = len(samples)
     cost = errors[0].copy()
     backs = []
