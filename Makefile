@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench lint clean
+.PHONY: install demo test bench bench-hard lint clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "need $(PY) on PATH (or make PY=python3)"; exit 2; }
@@ -25,6 +25,9 @@ test: $(STAMP)  ## run the test suite
 bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 	$(BIN)/python bench/bench.py
 	$(BIN)/python bench/memory.py
+
+bench-hard: $(STAMP)  ## random hard tasks: dp against the per-waypoint bound (a few minutes)
+	$(BIN)/python bench/hard_tasks.py --count 20 --seed 1
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -61,6 +61,17 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
     return np.full(res.arm.n, res.task.solver.jump_threshold_rad)
 
 
+EXCESS_WEIGHT = 10.0  # dp cost per degree above the task's threshold, on top of the degree itself
+
+
+def dp_cost(axis_error_deg: np.ndarray, limit_deg: float) -> np.ndarray:
+    """What a waypoint's axis error costs in the dp strategies [deg]: the error, plus
+    EXCESS_WEIGHT times its excess over the threshold, so a path that meets the threshold
+    everywhere beats one that is better on average but misses it somewhere; where
+    every path misses, it still minimises the mean."""
+    return axis_error_deg + EXCESS_WEIGHT * np.maximum(axis_error_deg - limit_deg, 0.0)
+
+
 def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
     """Each joint step of the trajectory q (N×n) over its step limit, (N−1, n); a joint
     without a velocity limit in the URDF counts 0."""

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .kinematics import free_joints, kinematics
-from .optimize import step_limit
+from .optimize import dp_cost, step_limit
 from .resolve import Resolved
 
 SAMPLES = 2000  # largest candidate set per waypoint
@@ -182,10 +182,12 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
 
 
 def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) -> SampledPath | None:
-    """Least-cost path through per-waypoint samples (lists of (M_i,n) and (M_i,) [deg]),
-    a step allowed between two samples only within STEP_MARGIN of the step bound."""
+    """Least-cost path through per-waypoint samples (lists of (M_i,n) and (M_i,) [deg]; the
+    cost is `dp_cost` plus a small motion term), a step allowed between two samples only
+    within STEP_MARGIN of the step bound."""
     n_wp = len(samples)
-    cost = errors[0].copy()
+    limit = res.task.verify.max_axis_error_deg
+    cost = dp_cost(errors[0], limit)
     backs = []
     for i in range(1, n_wp):
         lim = step_limit(res, i)
@@ -201,7 +203,7 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) 
         new = np.full(len(samples[i]), np.inf)
         back = np.full(len(samples[i]), -1)
         new[dst[first]], back[dst[first]] = total[first], src[first]
-        cost = new + errors[i]
+        cost = new + dp_cost(errors[i], limit)
         backs.append(back)
         if not np.isfinite(cost).any():
             return None

@@ -31,7 +31,7 @@ import numpy as np
 
 from .evaluate import evaluate
 from .kinematics import free_joints
-from .optimize import Optimized, WaypointResult, problem_at, solve_waypoint, step_limit, sweep, waypoint_bounds
+from .optimize import Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint, step_limit, sweep, waypoint_bounds
 from .reachable import waypoint_bound
 from .sampled import sampled_path
 from .resolve import Resolved
@@ -58,8 +58,10 @@ def _anchors(gap: np.ndarray, count: int) -> list[int]:
 
 
 def _link(res: Resolved, errs: np.ndarray, qs: np.ndarray) -> np.ndarray:
-    """DP over tracks: errs (T,N) [deg], qs (T,N,n) → chosen track per waypoint (N,)."""
+    """DP over tracks: errs (T,N) [deg], qs (T,N,n) → chosen track per waypoint (N,);
+    the cost is `dp_cost` plus a small joint-motion term."""
     t_count, n_wp = errs.shape
+    errs = dp_cost(errs, res.task.verify.max_axis_error_deg)
     cost = errs[:, 0].copy()
     back = np.zeros((t_count, n_wp), dtype=int)
     for i in range(1, n_wp):
@@ -270,6 +272,70 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
     return out
 
 
+def _connect(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs: list, a: int, b: int) -> None:
+    """Transition and bridge tracks from track a onto track b where b becomes better
+    (`_crossings`), appended to the lists (joint angles, solver results, axis errors)."""
+    n_wp = res.path.n
+    for c in _crossings(errs[a], errs[b])[:2]:
+        steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
+        length = int(np.ceil(steps.max()))
+        best = None
+        for start in sorted({max(0, c - k * max(1, length)) for k in range(2)}):
+            found = _transition(res, kj, track_q[a], track_q[b], start)
+            if found is None:
+                continue
+            e = evaluate(res, found[0], kj).axis_error_deg
+            if best is None or e.sum() < best[1].sum():
+                best = (found, e)
+        if best is not None:
+            (q, steered, joined), e = best
+            results = dict(track_res[a])  # qa before the transition, the steering, then qb
+            results.update(steered)
+            results.update({i: track_res[b][i] for i in range(joined, n_wp)})
+            track_q.append(q)
+            track_res.append(results)
+            errs.append(e)
+        # bridges across the crossing, straight or along a coarse null-space way round,
+        # as short as the step bound allows and a few longer
+        bridges = []
+        ways = [np.array([track_q[a][c], track_q[b][c]])]
+        way = _via_path(res, problem_at(res, c, kj), track_q[a][c], track_q[b][c])
+        if way is not None:
+            ways.append(way)
+        for via in ways:
+            need = (np.abs(np.diff(via, axis=0)) / np.maximum(step_limit(res, max(c, 1)), 1e-12)).max(axis=1).sum()
+            shortest = int(np.ceil(need)) + 1
+            for span in sorted({shortest + e for e in BRIDGE_EXTRA} |
+                               {int(shortest * f) for f in BRIDGE_STRETCH}):
+                i = max(0, c - span // 2 - 1)
+                j = min(n_wp - 1, i + span)
+                found = _bridge(res, kj, track_q[a], track_q[b], via, c, i, j) if j > i + 1 else None
+                if found is not None:
+                    bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
+        if bridges:
+            (q, bridged), i, j, e = min(bridges, key=lambda bq: bq[3].sum())
+            results = {k: track_res[a][k] for k in range(i + 1)}
+            results.update(bridged)
+            results.update({k: track_res[b][k] for k in range(j, n_wp)})
+            track_q.append(q)
+            track_res.append(results)
+            errs.append(e)
+
+
+def _anchor_track(res: Resolved, kj: np.ndarray, q_anchor: np.ndarray, a: int, q_first: np.ndarray,
+                  free: np.ndarray):
+    """A full-length track through waypoint a from q_anchor: swept forward and backward
+    under the step bounds. Its free joints follow q_first, so a switch never waits for them."""
+    n_wp = res.path.n
+    q = np.zeros_like(q_first)
+    results: dict[int, WaypointResult] = {}
+    sweep(res, kj, [a], q_anchor, q, results)  # re-solve the anchor itself (records its result)
+    sweep(res, kj, range(a + 1, n_wp), q[a], q, results, q[a], a)
+    sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
+    q[:, free] = q_first[:, free]
+    return q, results
+
+
 def _follow(res: Resolved, kj: np.ndarray, guide: np.ndarray, optimise: bool):
     """A track that follows `guide` (N,n; near the pose, e.g. the sampled dp's path), each
     step within the step bound: with `optimise`, each waypoint's objective minimised
@@ -324,12 +390,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     track_q = [first.q]
     track_res = [{i: w for i, w in enumerate(first.waypoints)}]
     for a in _anchors(gap, ANCHORS):
-        q = np.zeros_like(first.q)
-        results: dict[int, WaypointResult] = {}
-        sweep(res, kj, [a], bound.q[a], q, results)  # re-solve the anchor itself (records its result)
-        sweep(res, kj, range(a + 1, n_wp), q[a], q, results, q[a], a)
-        sweep(res, kj, range(a - 1, -1, -1), q[a], q, results, q[a], a)
-        q[:, free] = first.q[:, free]  # free joints follow the first track: a switch never waits for them
+        q, results = _anchor_track(res, kj, bound.q[a], a, first.q, free)
         track_q.append(q)
         track_res.append(results)
     # anchors on the same branch give the same track: keep one of each
@@ -344,50 +405,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     for done, (a, b) in enumerate(pairs):
         if progress is not None:
             progress(done, len(pairs))
-        for c in _crossings(errs[a], errs[b])[:2]:
-            steps = np.abs(track_q[a][c] - track_q[b][c]) / np.maximum(step_limit(res, max(c, 1)), 1e-12)
-            length = int(np.ceil(steps.max()))
-            best = None
-            for start in sorted({max(0, c - k * max(1, length)) for k in range(2)}):
-                found = _transition(res, kj, track_q[a], track_q[b], start)
-                if found is None:
-                    continue
-                e = evaluate(res, found[0], kj).axis_error_deg
-                if best is None or e.sum() < best[1].sum():
-                    best = (found, e)
-            if best is not None:
-                (q, steered, joined), e = best
-                results = dict(track_res[a])  # qa before the transition, the steering, then qb
-                results.update(steered)
-                results.update({i: track_res[b][i] for i in range(joined, n_wp)})
-                track_q.append(q)
-                track_res.append(results)
-                errs.append(e)
-            # bridges across the crossing, straight or along a coarse null-space way round,
-            # as short as the step bound allows and a few longer
-            bridges = []
-            ways = [np.array([track_q[a][c], track_q[b][c]])]
-            way = _via_path(res, problem_at(res, c, kj), track_q[a][c], track_q[b][c])
-            if way is not None:
-                ways.append(way)
-            for via in ways:
-                need = (np.abs(np.diff(via, axis=0)) / np.maximum(step_limit(res, max(c, 1)), 1e-12)).max(axis=1).sum()
-                shortest = int(np.ceil(need)) + 1
-                for span in sorted({shortest + e for e in BRIDGE_EXTRA} |
-                                   {int(shortest * f) for f in BRIDGE_STRETCH}):
-                    i = max(0, c - span // 2 - 1)
-                    j = min(n_wp - 1, i + span)
-                    found = _bridge(res, kj, track_q[a], track_q[b], via, c, i, j) if j > i + 1 else None
-                    if found is not None:
-                        bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
-            if bridges:
-                (q, bridged), i, j, e = min(bridges, key=lambda bq: bq[3].sum())
-                results = {k: track_res[a][k] for k in range(i + 1)}
-                results.update(bridged)
-                results.update({k: track_res[b][k] for k in range(j, n_wp)})
-                track_q.append(q)
-                track_res.append(results)
-                errs.append(e)
+        _connect(res, kj, track_q, track_res, errs, a, b)
     for q, results in guided:
         track_q.append(q)
         track_res.append(results)
@@ -397,9 +415,28 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     qs = np.stack(track_q)
     errs = np.stack(errs)
     choice = _link(res, errs, qs)
+    err = errs[choice, np.arange(n_wp)]
+    # where the link still misses although the waypoint alone meets the threshold: tracks
+    # from there too (the first anchors sat where the first result was worst), linked again
+    missed = np.where((err > limit) & (bound.best_axis_error_deg <= limit), err - bound.best_axis_error_deg, 0.0)
+    again = _anchors(missed, ANCHORS)
+    if again:
+        errs = list(errs)
+        linked = sorted(set(choice.tolist()))
+        for a in again:
+            q, results = _anchor_track(res, kj, bound.q[a], a, first.q, free)
+            track_q.append(q)
+            track_res.append(results)
+            errs.append(evaluate(res, q, kj).axis_error_deg)
+            t = len(track_q) - 1
+            for u in linked:  # onto and off the tracks the link uses
+                _connect(res, kj, track_q, track_res, errs, u, t)
+                _connect(res, kj, track_q, track_res, errs, t, u)
+        qs, errs = np.stack(track_q), np.stack(errs)
+        choice = _link(res, errs, qs)
+        err = errs[choice, np.arange(n_wp)]
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
-    err = errs[choice, np.arange(n_wp)]
     for a, b in _bad_segments(err, bound.best_axis_error_deg, limit):
         for lo_i in range(a, b + 1, SEGMENT_MAX):  # long stretches in overlapping pieces
             hi_i = min(b, lo_i + SEGMENT_MAX - 1)

@@ -1,0 +1,91 @@
+"""Random hard tasks (issue 5): how close `dp` gets to the per-waypoint bound.
+
+Each task is a timed 3-point polyline (gripper down, 5 pose components held, 60
+waypoints, 0.15–0.35 m/s so the joint velocity bounds bind) with a random Kj
+(log-uniform in 20..1200 N·m/rad), `perpendicular` in `xy` on the Panda by default.
+Most such tasks are infeasible: no Kj-independent configuration puts the major axis across
+the motion everywhere. Per task: greedy and dp mean axis error, the per-waypoint bound
+that dp reports (multi-start, samples and tracks: each waypoint alone), the gap, and
+whether every step is within the URDF velocity limits. The same seed gives the same tasks.
+
+Run: `.venv/bin/python bench/hard_tasks.py [--count 20] [--seed 1] [--robot panda]
+[--mode perpendicular] [--space xy]` (about 10 s a task on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gcss_cli.baseline import track
+from gcss_cli.evaluate import evaluate
+from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.pipeline import load_and_resolve
+
+CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
+
+
+def random_task(rng, robot: str, mode: str, space: str, name: str) -> dict:
+    c = np.array(CENTRE.get(robot, CENTRE["panda"]))
+    pts = [c + rng.uniform([-0.12, -0.2, -0.1], [0.12, 0.2, 0.1]) for _ in range(3)]
+    length = sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(2))
+    kj = np.exp(rng.uniform(np.log(20), np.log(1200), 7))
+    return {"name": name, "robot": {"name": robot},
+            "trajectory": {"type": "polyline", "points": [[float(round(v, 4)) for v in p] for p in pts],
+                           "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60,
+                           "duration": float(round(length / rng.uniform(0.15, 0.35), 3))},
+            "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
+            "stiffness": {"mode": mode, "alpha": 5 if space == "xyz" else 10, "space": space,
+                          "joint": [float(round(v, 1)) for v in kj]},
+            "verify": {"max_axis_error_deg": 1.0}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--robot", default="panda")
+    ap.add_argument("--mode", default="perpendicular", choices=["along", "perpendicular"])
+    ap.add_argument("--space", default="xy", choices=["xy", "xz", "yz", "xyz"])
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    gaps, within, timings, steps = [], 0, [], []
+    print("| task | greedy mean [deg] | dp mean [deg] | bound mean [deg] | dp − bound [deg] | dp [s] | largest step / bound |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.count):
+            path = Path(tmp) / f"task{k}.yaml"
+            path.write_text(yaml.safe_dump(random_task(rng, args.robot, args.mode, args.space, f"random-{k}")))
+            try:
+                _, _, res = load_and_resolve(path)
+            except Exception as e:  # an unreachable random path: says so and goes on
+                print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
+                continue
+            base = track(res)
+            res.task.solver.strategy = "greedy"
+            e_greedy = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
+            res.task.solver.strategy = "dp"
+            t0 = time.perf_counter()
+            d = optimize(res, res.kj, base.q[0])
+            t = time.perf_counter() - t0
+            e = evaluate(res, d.q, res.kj).axis_error_deg
+            bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+            gap = float(e.mean() - bound.mean())
+            step = float(step_ratios(res, d.q).max())
+            gaps.append(gap)
+            within += gap <= 2.0
+            timings.append(t)
+            steps.append(step)
+            print(f"| {k} | {e_greedy.mean():.2f} | {e.mean():.2f} | {bound.mean():.2f} | {gap:.2f} | {t:.1f} | {step:.3f} |",
+                  flush=True)
+    print(f"\n{len(gaps)} tasks: dp within 2° of the bound on {within}; mean gap {np.mean(gaps):.2f}°, "
+          f"median {np.median(gaps):.2f}°; dp {np.mean(timings):.1f} s a task; largest step {max(steps):.3f} × its bound")
+
+
+if __name__ == "__main__":
+    main()
