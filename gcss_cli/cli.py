@@ -127,13 +127,20 @@ def optimize(
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
-                                       r.resolved.task.verify.max_axis_error_deg)
+                                       r.resolved.task.verify.max_axis_error_deg, outputs.bound_jumps(r))
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
                   f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
                   f"({rs['waypoints_robot_limited_and_above_bound']} of them also by the trajectory, more than the "
                   f"threshold above their bound), {rs['waypoints_limited_by_trajectory']} by the trajectory alone "
                   f"(continuity, velocity limits)")
+        if rs.get("bound_steps_above_step_bound"):
+            big = rs["bound_largest_step"]
+            out.print(f"the best configurations found per waypoint are not one executable path: "
+                      f"{rs['bound_steps_above_step_bound']} steps between them exceed the step bound, the largest "
+                      f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
+                      f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
+                      f"trajectory pays for switching between them")
     v = r.resolved.task.verify
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
     if lost:

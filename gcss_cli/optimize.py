@@ -36,6 +36,7 @@ class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
     bound_deg: np.ndarray | None = None  # (N,) best axis error each waypoint alone reaches, when computed
+    bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
     multistart: bool = True  # `tracks` compared several first-waypoint optima
 
     @property

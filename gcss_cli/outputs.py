@@ -96,6 +96,8 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "baseline_lambda_max": bev.lambda_max, "baseline_lambda_min": bev.lambda_min,
         "bound_axis_error_deg": (run.optimized.bound_deg if run.optimized.bound_deg is not None
                                  else np.full(res.path.n, np.nan)),
+        "bound_q": (run.optimized.bound_q if run.optimized.bound_q is not None
+                    else np.full((res.path.n, res.arm.n), np.nan)),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
         "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
         "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.task.stiffness.space),
@@ -111,11 +113,14 @@ def metrics(ev, q: np.ndarray) -> dict:
     return m
 
 
-def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float) -> dict:
-    """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task."""
+def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float,
+                      jumps=None) -> dict:
+    """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task;
+    with `jumps` (`reachable.branch_jumps`), where the bound's configurations are not one
+    executable path."""
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
-    return {
+    out = {
         "per_waypoint_bound_deg": [float(v) for v in bound_deg],
         "bound_mean_deg": float(bound_deg.mean()), "bound_max_deg": float(bound_deg.max()),
         "trajectory_mean_deg": float(axis_error_deg.mean()), "trajectory_max_deg": float(axis_error_deg.max()),
@@ -126,6 +131,19 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
         # above what the waypoint alone reaches (continuity and velocity limits cost that much)
         "waypoints_robot_limited_and_above_bound": int((robot_limited & (gap > limit_deg)).sum()),
     }
+    if jumps is not None:
+        out["bound_steps_above_step_bound"] = jumps.count
+        out["bound_largest_step"] = {"from_waypoint": jumps.waypoint, "joint": jumps.joint,
+                                     "step_rad": jumps.step_rad, "times_step_bound": jumps.times_bound}
+    return out
+
+
+def bound_jumps(run):
+    """`reachable.branch_jumps` of the run's bound, or None when it has no configurations."""
+    from .reachable import branch_jumps
+
+    q = run.optimized.bound_q
+    return branch_jumps(run.resolved, q) if q is not None and len(q) > 1 else None
 
 
 def report_dict(run, task_dict: dict) -> dict:
@@ -156,7 +174,7 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
-                                             run.resolved.task.verify.max_axis_error_deg)
+                                             run.resolved.task.verify.max_axis_error_deg, bound_jumps(run))
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

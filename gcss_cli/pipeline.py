@@ -82,7 +82,8 @@ def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None
         from .reachable import waypoint_bound
 
         t0 = time.perf_counter()
-        opt.bound_deg = waypoint_bound(res, kj, [opt.q, base.q], starts=4).best_axis_error_deg
+        found = waypoint_bound(res, kj, [opt.q, base.q], starts=4)
+        opt.bound_deg, opt.bound_q = found.best_axis_error_deg, found.q
         timings["reachable"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .optimize import problem_at, solve_waypoint
+from .kinematics import free_joints
+from .optimize import problem_at, solve_waypoint, step_ratios
 from .problem import project_to_pose
 from .resolve import Resolved
 
@@ -75,3 +76,26 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
         if best[i] > best[i + 1] + 1e-9 and np.isfinite(best[i + 1]):
             consider(i, best_q[i + 1])
     return WaypointBound(best_axis_error_deg=best, q=best_q)
+
+
+@dataclass
+class BranchJumps:
+    """Where the per-waypoint best configurations are not one executable path."""
+
+    count: int  # steps between consecutive best configurations above the step bound
+    waypoint: int  # the largest is from this waypoint to the next
+    joint: str
+    step_rad: float
+    times_bound: float  # the largest step over its bound
+
+
+def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
+    """Steps between consecutive per-waypoint best configurations, against the step bound
+    (v_max·Δt when timed, the jump threshold when not), joints that move neither the
+    position nor a held rotation left out. Many large ones: the bound lies on branches
+    a continuous trajectory cannot follow, so the trajectory stays above it."""
+    ratio = step_ratios(res, bound_q)
+    ratio[:, free_joints(res.arm, res.pose_idx)] = 0.0
+    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    return BranchJumps(count=int((ratio.max(axis=1) > 1.0).sum()), waypoint=int(i), joint=res.arm.joint_names[j],
+                       step_rad=float(abs(bound_q[i + 1, j] - bound_q[i, j])), times_bound=float(ratio[i, j]))

@@ -454,6 +454,10 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
                                                   time_s=w.time_s)
     out = Optimized(q=q, waypoints=waypoints)
     # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
-    out.bound_deg = np.minimum.reduce([bound.best_axis_error_deg, errs.min(axis=0), err])
+    found_e = np.concatenate([bound.best_axis_error_deg[None], errs, err[None]])
+    found_q = np.concatenate([bound.q[None], qs, q[None]])
+    best = np.argmin(found_e, axis=0)
+    out.bound_deg = found_e[best, np.arange(n_wp)]
+    out.bound_q = found_q[best, np.arange(n_wp)]
     return out
 

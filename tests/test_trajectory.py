@@ -87,6 +87,36 @@ def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
     assert np.all(bound <= z["axis_error_deg"] + 1e-6)
 
 
+def test_report_says_where_the_bound_is_not_one_executable_path(tmp_path, runner):
+    """Bolt path, perpendicular with the along Kj: the per-waypoint best configurations sit
+    on mirror branches (q1 of opposite sign), so the bound's configurations jump by many
+    step bounds in the middle; the report says where, recomputable from result.npz."""
+    import json
+
+    from tests.conftest import invoke
+
+    task = write_task(tmp_path, "bolt_pulling", "perp", **{"stiffness.mode": "perpendicular", "trajectory.samples": 30,
+                                                            "simulate": None})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    assert "not one executable path" in r.stdout
+    big = json.loads((out / "report.json").read_text())["reachable"]["bound_largest_step"]
+    z = np.load(out / "result.npz")
+    names = list(z["joint_names"])
+    i, j = big["from_waypoint"], names.index(big["joint"])
+    assert big["joint"] != "panda_joint7"  # the flange joint (rz free) moves nothing that counts
+    step = abs(z["bound_q"][i + 1, j] - z["bound_q"][i, j])
+    limit = z["velocity_limit"][j] * (z["t"][i + 1] - z["t"][i])
+    np.testing.assert_allclose(big["step_rad"], step)
+    np.testing.assert_allclose(big["times_step_bound"], step / limit)
+    assert big["times_step_bound"] > 5.0  # q1 swaps sign: far more than one waypoint's motion
+    # the bound's own errors are those of its configurations
+    _, _, res = load_and_resolve(out / "task.yaml")
+    np.testing.assert_allclose(evaluate(res, z["bound_q"], z["kj"]).axis_error_deg, z["bound_axis_error_deg"],
+                               atol=1e-6)
+
+
 def test_transition_steers_onto_another_track_within_the_step_bound(tmp_path):
     """Two greedy tracks of the bolt task from different first-waypoint optima: steering from
     one onto the other keeps the pose, respects the step bound and records its own solves."""
