@@ -24,8 +24,8 @@ from .kinematics import free_joints, kinematics
 from .optimize import dp_cost, step_limit
 from .resolve import Resolved
 
-SAMPLES = 2000  # largest candidate set per waypoint
-CELL = 0.3  # thinning: one sample per cell of this fraction of the step bound (per joint)
+SAMPLES = 2500  # largest candidate set per waypoint
+CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound (per joint)
 FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
 FRESH_EVERY = 10
 FIRST_SEEDS = 1500  # …and at the first waypoint
@@ -34,7 +34,7 @@ DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
 DENSIFY = 1  # …and where fresh seeds are added
 PROJECT_STEPS = 3  # Gauss–Newton steps that take a random seed onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
-STEP_MARGIN = 0.95  # the dp's steps stay this far inside the bound: room to project onto the pose
+STEP_MARGIN = 0.99  # the dp's steps stay this far inside the bound: room to project onto the pose
 MOTION_WEIGHT_DEG_PER_RAD = 0.1  # as in the track dp: a tie-break toward less motion
 
 
