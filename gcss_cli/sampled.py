@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .kinematics import free_joints, kinematics
 from .optimize import dp_cost, step_limit
@@ -185,6 +184,8 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) 
     """Least-cost path through per-waypoint samples (lists of (M_i,n) and (M_i,) [deg]; the
     cost is `dp_cost` plus a small motion term), a step allowed between two samples only
     within STEP_MARGIN of the step bound."""
+    from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
+
     n_wp = len(samples)
     limit = res.task.verify.max_axis_error_deg
     cost = dp_cost(errors[0], limit)
