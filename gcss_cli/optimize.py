@@ -258,8 +258,8 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
     first = tracks(res, kj, q_start, step)
     if strategy == "tracks":
         return first
-    from .trajectory import REPAIR_STAGE, repair
+    from .trajectory import repair
 
     if not first.multistart and max(w.axis_error_deg for w in first.waypoints) > res.task.verify.max_axis_error_deg:
         first = tracks(res, kj, q_start, multistart=True)  # a hard task: repair from the multi-start pick
-    return repair(res, kj, first, (lambda i, n: progress(REPAIR_STAGE, i, n)) if progress else None)
+    return repair(res, kj, first, progress)

@@ -141,11 +141,12 @@ def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.
     return qs
 
 
-def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 0) -> SampledPath | None:
+def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 0,
+                 progress=None) -> SampledPath | None:
     """DP over dense pose-holding samples: the least total axis error (plus a small motion
     term) with every step within STEP_MARGIN of the step bound. `q_free` (N,n) gives the values of the
     free joints (`kinematics.free_joints`), which the samples ignore. None when some
-    waypoint has no sample on its pose."""
+    waypoint has no sample on its pose. `progress(done, total)` hears of each waypoint."""
     arm, n_wp = res.arm, res.path.n
     rng = np.random.default_rng(seed)
     keep = ~free_joints(arm, res.pose_idx)
@@ -177,6 +178,8 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
         errors.append(_axis_error_deg(res, i, js[on], kj))
         if i + 1 < n_wp:  # carried onto the next waypoint's pose (same kinematics), then thinned
             carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
+        if progress is not None:
+            progress(i + 1, n_wp)
     return _link(res, samples, errors, keep, q_free)
 
 

@@ -366,21 +366,25 @@ def _follow(res: Resolved, kj: np.ndarray, guide: np.ndarray, optimise: bool):
     return q, results
 
 
+SAMPLE_STAGE = "dp: sampling each waypoint's null space"
 REPAIR_STAGE = "dp repair (bound, tracks, transitions)"
 
 
 def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Optimized:
     """Return `first` when it meets the axis threshold, else the DP-linked best of several
-    tracks. `progress(done, total)` hears of each track pair looked at."""
+    tracks. `progress(stage, done, total)` hears of the sampled waypoints (SAMPLE_STAGE)
+    and of each track pair looked at (REPAIR_STAGE)."""
     limit = res.task.verify.max_axis_error_deg
     e_first = np.array([w.axis_error_deg for w in first.waypoints])
     if not np.all(np.isfinite(e_first)):
         e_first = evaluate(res, first.q, kj).axis_error_deg
     if e_first.max() <= limit:
         return first
-    if progress is not None:
-        progress(0, 1)  # the repair has begun (the bound and the tracks take a while)
-    sampled = sampled_path(res, kj, first.q)
+    def heard(stage: str):
+        return None if progress is None else (lambda i, n: progress(stage, i, n))
+
+    pairs_heard = heard(REPAIR_STAGE)
+    sampled = sampled_path(res, kj, first.q, progress=heard(SAMPLE_STAGE))
     guided = [] if sampled is None else [g for g in (_follow(res, kj, sampled.q, o) for o in (False, True)) if g]
     bound = waypoint_bound(res, kj, [first.q] + [g[0] for g in guided], starts=4,
                            seeds=sampled.best_q if sampled is not None else None)
@@ -403,15 +407,15 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     pairs = [(a, b) for a in range(base_tracks) for b in range(base_tracks) if a != b]
     # transitions between every two tracks, where one becomes better than the other
     for done, (a, b) in enumerate(pairs):
-        if progress is not None:
-            progress(done, len(pairs))
+        if pairs_heard is not None:
+            pairs_heard(done, len(pairs))
         _connect(res, kj, track_q, track_res, errs, a, b)
     for q, results in guided:
         track_q.append(q)
         track_res.append(results)
         errs.append(evaluate(res, q, kj).axis_error_deg)
-    if progress is not None:
-        progress(len(pairs), len(pairs))
+    if pairs_heard is not None:
+        pairs_heard(len(pairs), len(pairs))
     qs = np.stack(track_q)
     errs = np.stack(errs)
     choice = _link(res, errs, qs)

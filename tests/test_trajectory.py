@@ -39,10 +39,12 @@ def test_dp_repairs_where_the_velocity_bound_binds(ur5):
     heard = []
     d = optimize(res, kj, base.q[0], progress=lambda stage, i, n: heard.append((stage, i, n)))
     e_dp = evaluate(res, d.q, kj).axis_error_deg
-    from gcss_cli.trajectory import REPAIR_STAGE
+    from gcss_cli.trajectory import REPAIR_STAGE, SAMPLE_STAGE
 
-    stages = {h[0] for h in heard}
-    assert stages == {"optimize", REPAIR_STAGE}  # the sweep, then the repair this task needs
+    stages = [h[0] for h in heard]
+    assert set(stages) == {"optimize", SAMPLE_STAGE, REPAIR_STAGE}  # the sweep, then the repair this task needs
+    assert stages.index(SAMPLE_STAGE) < stages.index(REPAIR_STAGE)
+    assert (SAMPLE_STAGE, res.path.n, res.path.n) in heard  # every waypoint sampled
     assert all(0 <= i <= n for _, i, n in heard)
     assert e_greedy.max() > 3.0  # the greedy sweep lags behind the optimum (5.3° measured)
     assert e_dp.max() < 0.3 * e_greedy.max() and e_dp.max() < 1.0  # 1e-5° measured with this Kj
