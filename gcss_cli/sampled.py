@@ -35,13 +35,16 @@ PROJECT_STEPS = 3  # Gauss–Newton steps that take a random seed onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
 STEP_MARGIN = 0.99  # the dp's steps stay this far inside the bound: room to project onto the pose
 MOTION_WEIGHT_DEG_PER_RAD = 0.1  # as in the track dp: a tie-break toward less motion
+MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
 
 @dataclass
 class SampledPath:
-    q: np.ndarray  # (N,n) the dp's path through the samples [rad]
-    axis_error_deg: np.ndarray  # (N,) at those samples (approximately on the pose)
-    best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone
+    q: np.ndarray  # (N,n) the dp's path [rad]: through samples at `waypoints`, straight in between
+    waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to MAX_SAMPLED_WAYPOINTS)
+    axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to ON_POSE)
+    best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone (the nearest sampled one)
+    best_error_deg: np.ndarray  # (N,) its axis error
 
 
 def _log3(rel: np.ndarray) -> np.ndarray:
@@ -141,31 +144,40 @@ def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.
     return qs
 
 
+def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
+    """Largest joint change between waypoints j < i: the sum of the step bounds in between [rad]."""
+    return np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
+
+
 def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 0,
                  progress=None) -> SampledPath | None:
-    """DP over dense pose-holding samples: the least total axis error (plus a small motion
-    term) with every step within STEP_MARGIN of the step bound. `q_free` (N,n) gives the values of the
-    free joints (`kinematics.free_joints`), which the samples ignore. None when some
-    waypoint has no sample on its pose. `progress(done, total)` hears of each waypoint."""
+    """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
+    motion term) with every step within STEP_MARGIN of the step bound. Paths longer than
+    MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
+    them. `q_free` (N,n) gives the values of the free joints (`kinematics.free_joints`),
+    which the samples ignore. None when some sampled waypoint has no sample on its pose.
+    `progress(done, total)` hears of each sampled waypoint."""
     arm, n_wp = res.arm, res.path.n
     rng = np.random.default_rng(seed)
     keep = ~free_joints(arm, res.pose_idx)
     lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
     hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    stride = int(np.ceil(n_wp / MAX_SAMPLED_WAYPOINTS))
+    at = sorted(set(range(0, n_wp, stride)) | {n_wp - 1})
+    limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in zip(at, at[1:]))]
     samples, errors = [], []
     carried = np.empty((0, arm.n))
-    for i in range(n_wp):
-        scale = step_limit(res, max(i, 1))
-        scale = np.where(np.isfinite(scale), scale, np.pi)
-        fresh = FIRST_SEEDS if i == 0 else FRESH if i % FRESH_EVERY == 0 else 0
+    for k, i in enumerate(at):
+        scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
+        fresh = FIRST_SEEDS if k == 0 else FRESH if k % FRESH_EVERY == 0 else 0
         if fresh:
             seeds = rng.uniform(lo_f, hi_f, size=(fresh, arm.n))
             for _ in range(SEED_STEPS):
                 h, a, _ = _measure(res, seeds, (i,))
                 seeds = _newton(seeds, h[0], a, arm.lower, arm.upper)
             carried = _densify(res, i, np.vstack([carried, seeds]), scale, keep, rng,
-                               DENSIFY_FIRST if i == 0 else DENSIFY)
-        ahead = (i, i + 1) if i + 1 < n_wp else (i,)
+                               DENSIFY_FIRST if k == 0 else DENSIFY)
+        ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, carried, ahead)
         off = np.linalg.norm(h[0], axis=1) >= ON_POSE
         if off.any():  # one more step for those the carry left off the pose (fast paths)
@@ -176,17 +188,30 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
             return None
         samples.append(carried[on])
         errors.append(_axis_error_deg(res, i, js[on], kj))
-        if i + 1 < n_wp:  # carried onto the next waypoint's pose (same kinematics), then thinned
+        if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
             carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
         if progress is not None:
-            progress(i + 1, n_wp)
-    return _link(res, samples, errors, keep, q_free)
+            progress(k + 1, len(at))
+    linked = _link(res, samples, errors, keep, limits)
+    if linked is None:
+        return None
+    q_at, err_at = linked
+    q = np.stack([np.interp(np.arange(n_wp), at, q_at[:, j]) for j in range(arm.n)], axis=1)
+    nearest = np.searchsorted(at, np.arange(n_wp) - stride / 2)  # each waypoint's nearest sampled one
+    nearest = np.clip(nearest, 0, len(at) - 1)
+    best_k = [int(np.argmin(e)) for e in errors]
+    best_q = np.stack([samples[k][best_k[k]] for k in nearest])
+    best_err = np.array([errors[k][best_k[k]] for k in nearest])
+    q[:, ~keep] = q_free[:, ~keep]
+    best_q[:, ~keep] = q_free[:, ~keep]
+    return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err)
 
 
-def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) -> SampledPath | None:
-    """Least-cost path through per-waypoint samples (lists of (M_i,n) and (M_i,) [deg]; the
-    cost is `dp_cost` plus a small motion term), a step allowed between two samples only
-    within STEP_MARGIN of the step bound."""
+def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.ndarray, np.ndarray] | None:
+    """Least-cost path through the samples of consecutive sampled waypoints (lists of (M_k,n)
+    [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
+    waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad]. Returns
+    the path's samples (K,n) and their errors (K,), or None when no path exists."""
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
 
     n_wp = len(samples)
@@ -194,8 +219,7 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) 
     cost = dp_cost(errors[0], limit)
     backs = []
     for i in range(1, n_wp):
-        lim = step_limit(res, i)
-        lim = STEP_MARGIN * np.where(np.isfinite(lim), lim, np.inf)[keep]
+        lim = STEP_MARGIN * limits[i - 1][keep]
         za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
         pairs = cKDTree(za).sparse_distance_matrix(cKDTree(zb), 1.0, p=np.inf, output_type="coo_matrix")
         src, dst = pairs.row, pairs.col
@@ -218,7 +242,4 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, q_free: np.ndarray) 
         q[i], err[i] = samples[i][k], errors[i][k]
         if i:
             k = backs[i - 1][k]
-    q[:, ~keep] = q_free[:, ~keep]
-    best = np.stack([s[int(np.argmin(e))] for s, e in zip(samples, errors)])
-    best[:, ~keep] = q_free[:, ~keep]
-    return SampledPath(q=q, axis_error_deg=err, best_q=best)
+    return q, err

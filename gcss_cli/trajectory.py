@@ -387,7 +387,8 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     sampled = sampled_path(res, kj, first.q, progress=heard(SAMPLE_STAGE))
     guided = [] if sampled is None else [g for g in (_follow(res, kj, sampled.q, o) for o in (False, True)) if g]
     bound = waypoint_bound(res, kj, [first.q] + [g[0] for g in guided], starts=4,
-                           seeds=sampled.best_q if sampled is not None else None)
+                           seeds=sampled.best_q if sampled is not None else None,
+                           seed_errors=sampled.best_error_deg if sampled is not None else None)
     gap = e_first - bound.best_axis_error_deg
     n_wp = res.path.n
     free = free_joints(res.arm, res.pose_idx)

@@ -51,16 +51,17 @@ def test_sample_link_finds_the_cheapest_path_within_the_step_bound(tmp_path):
     at = lambda *xs: np.array([[x] + [0.0] * (n - 1) for x in xs])  # noqa: E731 — samples on joint 1
     samples = [at(0.0, 1.0), at(0.45, 0.6), at(0.2, 0.9)]
     errors = [np.array([0.0, 5.0]), np.array([1.0, 1.0]), np.array([30.0, 0.0])]
-    got = _link(res, samples, errors, keep, np.zeros((3, n)))
+    limits = [np.full(n, res.task.solver.jump_threshold_rad)] * 2
+    got_q, got_e = _link(res, samples, errors, keep, limits)
     # 0.0 → 0.45 → 0.9 (0.45 twice, within) costs 0 + 1 + 0; 1.0 → 0.6 → 0.9 costs 5 + 1 + 0;
     # 0.0 → 0.6 (0.6) and 1.0 → 0.45 (0.55) are out of reach
-    np.testing.assert_allclose(got.q[:, 0], [0.0, 0.45, 0.9])
-    np.testing.assert_allclose(got.axis_error_deg, [0.0, 1.0, 0.0])
-    assert np.all(np.abs(np.diff(got.q[:, 0])) <= lim + 1e-12)
+    np.testing.assert_allclose(got_q[:, 0], [0.0, 0.45, 0.9])
+    np.testing.assert_allclose(got_e, [0.0, 1.0, 0.0])
+    assert np.all(np.abs(np.diff(got_q[:, 0])) <= lim + 1e-12)
     errors[1] = np.array([1.0, 0.0])  # now 1.0 → 0.6 → 0.9 costs 5 + 0 + 0, still more
-    assert _link(res, samples, errors, keep, np.zeros((3, n))).q[0, 0] == 0.0
+    assert _link(res, samples, errors, keep, limits)[0][0, 0] == 0.0
     errors[0] = np.array([0.0, 0.5])
-    assert _link(res, samples, errors, keep, np.zeros((3, n))).q[0, 0] == 1.0
+    assert _link(res, samples, errors, keep, limits)[0][0, 0] == 1.0
 
 
 def test_sampled_path_holds_the_pose_and_the_step_bound(infeasible):
@@ -72,8 +73,36 @@ def test_sampled_path_holds_the_pose_and_the_step_bound(infeasible):
     steps = np.abs(np.diff(sp.q, axis=0))
     limits = np.stack([step_limit(res, i) for i in range(1, res.path.n)])
     assert np.all(steps <= limits * (1 + 1e-9))
+    np.testing.assert_array_equal(sp.waypoints, np.arange(res.path.n))  # 60 waypoints: every one sampled
     np.testing.assert_allclose(sp.axis_error_deg, ev.axis_error_deg, atol=1e-6)  # its errors are the definition's
     np.testing.assert_array_equal(sp.q[:, 6], base.q[:, 6])  # the free joint follows q_free
+    assert np.all(sp.best_error_deg <= sp.axis_error_deg + 1e-9)
+
+
+def test_a_long_path_is_sampled_at_every_kth_waypoint_within_the_step_bound(tmp_path, monkeypatch):
+    """300 waypoints, at most 150 sampled: every 2nd is sampled (and the last), two step
+    bounds between them; the path between them is straight in joint space, so each step
+    stays within the bound."""
+    import yaml
+
+    from gcss_cli import sampled
+
+    monkeypatch.setattr(sampled, "MAX_SAMPLED_WAYPOINTS", 150)
+
+    data = yaml.safe_load(INFEASIBLE.read_text())
+    data["trajectory"]["samples"] = 300
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(data))
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    sp = sampled_path(res, res.kj, base.q)
+    assert sp.waypoints[1] == 2 and sp.waypoints[-1] == res.path.n - 1 and len(sp.waypoints) == 151
+    ev = evaluate(res, sp.q, res.kj)
+    assert ev.held_position_error_m[sp.waypoints].max() < ON_POSE  # the sampled waypoints hold the pose
+    np.testing.assert_allclose(sp.axis_error_deg, ev.axis_error_deg[sp.waypoints], atol=1e-6)
+    steps = np.abs(np.diff(sp.q, axis=0))
+    limits = np.stack([step_limit(res, i) for i in range(1, res.path.n)])
+    assert np.all(steps <= limits * (1 + 1e-9))
 
 
 def test_dp_on_an_infeasible_polyline_stays_within_the_velocity_limits_and_near_the_bound(infeasible):
