@@ -14,11 +14,16 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
    bridges centred on the crossing, as short as the step bound allows and a few
    longer — straight in joint space, or along a way round found by coarse null-space
    steering at the crossing and spread over as many waypoints as the bound needs;
-4. links all tracks by dynamic programming over (waypoint, track): the cost is the
-   axis error [deg] plus a small joint-motion term, and a switch between tracks is
-   allowed only where the joint step stays within the step bound — so the result is
-   still continuous and executable;
-5. where the result still misses the threshold although the waypoints alone could
+4. adds two tracks that follow the dynamic program over dense samples of each
+   waypoint's self-motion manifold (`sampled.py`): a discretised global search that
+   finds branch switches no track's optimum passes through;
+5. links all tracks by dynamic programming over (waypoint, track): the cost is
+   `optimize.dp_cost` of the axis error [deg] plus a small joint-motion term, and a
+   switch between tracks is allowed only where the joint step stays within the step
+   bound — so the result is still continuous and executable; where the link still
+   misses at waypoints that alone meet the threshold, tracks from there (with
+   transitions onto and off the linked ones) join a second link;
+6. where the result still misses the threshold although the waypoints alone could
    meet it (typically where the velocity bounds bind: a greedy sweep cannot look
    ahead), optimises that stretch of the path as a whole — all its configurations at
    once, pose constraints at every waypoint and the joint increments as linear
@@ -380,6 +385,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         e_first = evaluate(res, first.q, kj).axis_error_deg
     if e_first.max() <= limit:
         return first
+
     def heard(stage: str):
         return None if progress is None else (lambda i, n: progress(stage, i, n))
 
