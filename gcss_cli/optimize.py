@@ -63,6 +63,7 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
 
 
 EXCESS_WEIGHT = 10.0  # dp cost per degree above the task's threshold, on top of the degree itself
+MOTION_WEIGHT_DEG_PER_RAD = 0.1  # dp tie-break: 0.1° of axis error per rad of joint motion
 
 
 def dp_cost(axis_error_deg: np.ndarray, limit_deg: float) -> np.ndarray:

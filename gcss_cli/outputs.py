@@ -138,14 +138,6 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
     return out
 
 
-def bound_jumps(run):
-    """`reachable.branch_jumps` of the run's bound, or None when it has no configurations."""
-    from .reachable import branch_jumps
-
-    q = run.optimized.bound_q
-    return branch_jumps(run.resolved, q) if q is not None and len(q) > 1 else None
-
-
 def report_dict(run, task_dict: dict) -> dict:
     opt = run.optimized
     rep = {
@@ -174,7 +166,7 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
-                                             run.resolved.task.verify.max_axis_error_deg, bound_jumps(run))
+                                             run.resolved.task.verify.max_axis_error_deg, run.bound_jumps)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Callable
 
@@ -35,6 +36,15 @@ class Run:
     @property
     def passed(self) -> bool:
         return self.verification.passed
+
+    @cached_property
+    def bound_jumps(self):
+        """Where the bound's configurations are not one executable path
+        (`reachable.branch_jumps`), or None when the run has none."""
+        from .reachable import branch_jumps
+
+        q = self.optimized.bound_q
+        return branch_jumps(self.resolved, q) if q is not None and len(q) > 1 else None
 
 
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:

@@ -3,14 +3,15 @@
 Tracks started from a few anchors find the good branches, but the best *continuous*
 trajectory of a hard task often leaves one branch for another across configurations
 no optimum passes through (`bench/tasks/panda_polyline_infeasible.yaml`: tracks and
-transitions alone end 12° above what the samples find). Here each waypoint's self-motion manifold — the configurations
-that hold the pose — is covered by samples spaced well below the step bound, and
-dynamic programming over all of them picks the path of least total axis error whose
-every step is within the bound: a discretised global search, as in global redundancy
-resolution. Samples are carried from waypoint to waypoint by one Gauss–Newton step on
-the pose (they follow the path through their own null-space coordinates), thinned to
-one per cell of 0.3 step bounds, and topped up with fresh random seeds so branches that
-open up along the path are found. The result guides a polished track (`trajectory.py`).
+transitions alone end 12° above what the samples find). Here each waypoint's
+self-motion manifold — the configurations that hold the pose — is covered by samples
+spaced well below the step bound, and dynamic programming over all of them picks the
+path of least total cost (`optimize.dp_cost`) whose every step is within the bound: a
+discretised global search, as in global redundancy resolution. Samples are carried from
+waypoint to waypoint by one Gauss–Newton step on the pose (they follow the path through
+their own null-space coordinates), thinned to one per cell of CELL step bounds, and
+topped up with fresh random seeds so branches that open up along the path are found.
+The result guides two tracks (`trajectory.py`).
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import ellipse
 from .kinematics import free_joints, kinematics
-from .optimize import dp_cost, step_limit
+from .optimize import MOTION_WEIGHT_DEG_PER_RAD, dp_cost, step_limit
 from .resolve import Resolved
 
 SAMPLES = 2500  # largest candidate set per waypoint
@@ -28,13 +30,12 @@ CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound 
 FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
 FRESH_EVERY = 10
 FIRST_SEEDS = 1500  # …and at the first waypoint
-SEED_STEPS = 25
+SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
 DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
 DENSIFY = 1  # …and where fresh seeds are added
-PROJECT_STEPS = 3  # Gauss–Newton steps that take a random seed onto the pose
+PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
 STEP_MARGIN = 0.99  # the dp's steps stay this far inside the bound: room to project onto the pose
-MOTION_WEIGHT_DEG_PER_RAD = 0.1  # as in the track dp: a tie-break toward less motion
 MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
 
@@ -102,10 +103,8 @@ def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np
     """Axis error [deg] of every sample (batched Eq. 8; θ or 90° − θ)."""
     c = (js / kj) @ js.transpose(0, 2, 1)
     _, v = np.linalg.eigh(c)
-    ud = np.abs(v[:, :, 0] @ res.desired[i])
-    ud = np.clip(ud, 0.0, 1.0)
-    err = np.arccos(ud) if res.mode == "along" else np.arcsin(ud)
-    return np.rad2deg(err)
+    theta = np.arccos(np.clip(np.abs(v[:, :, 0] @ res.desired[i]), 0.0, 1.0))  # θ of ellipse.axis_angle
+    return np.rad2deg(ellipse.axis_error(theta, res.mode))
 
 
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
@@ -126,7 +125,7 @@ def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.
     the manifold as fast as the step bound allows."""
     arm = res.arm
     for _ in range(rounds):
-        h, a, _ = _measure(res, qs, (i,))
+        _, a, _ = _measure(res, qs, (i,))
         ak = a[:, :, keep] * scale[keep]  # in step-bound units
         _, _, vt = np.linalg.svd(ak, full_matrices=True)
         null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
@@ -214,11 +213,11 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
     the path's samples (K,n) and their errors (K,), or None when no path exists."""
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
 
-    n_wp = len(samples)
+    count = len(samples)
     limit = res.task.verify.max_axis_error_deg
     cost = dp_cost(errors[0], limit)
     backs = []
-    for i in range(1, n_wp):
+    for i in range(1, count):
         lim = STEP_MARGIN * limits[i - 1][keep]
         za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
         pairs = cKDTree(za).sparse_distance_matrix(cKDTree(zb), 1.0, p=np.inf, output_type="coo_matrix")
@@ -236,9 +235,9 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
         if not np.isfinite(cost).any():
             return None
     k = int(np.argmin(cost))
-    q = np.zeros((n_wp, res.arm.n))
-    err = np.zeros(n_wp)
-    for i in range(n_wp - 1, -1, -1):
+    q = np.zeros((count, res.arm.n))
+    err = np.zeros(count)
+    for i in range(count - 1, -1, -1):
         q[i], err[i] = samples[i][k], errors[i][k]
         if i:
             k = backs[i - 1][k]

@@ -36,14 +36,14 @@ import numpy as np
 
 from .evaluate import evaluate
 from .kinematics import free_joints
-from .optimize import Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint, step_limit, sweep, waypoint_bounds
+from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
+                       step_limit, sweep, waypoint_bounds)
 from .reachable import waypoint_bound
 from .sampled import sampled_path
 from .resolve import Resolved
 
 ANCHORS = 6
 GAIN_DEG = 0.5  # a gap or a crossing smaller than this is not worth a new track
-MOTION_WEIGHT_DEG_PER_RAD = 0.1  # tie-break: 0.1° of axis error per rad of joint motion
 STEP_SLACK = 1e-9
 
 

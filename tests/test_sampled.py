@@ -39,6 +39,19 @@ def test_free_joints_move_neither_the_pose_nor_the_stiffness(tmp_path):
     np.testing.assert_allclose(ellipse.compliance(k1.jv[:2], kj), ellipse.compliance(k0.jv[:2], kj), atol=1e-15)
 
 
+def test_batched_log3_and_its_jacobian_match_pinocchio():
+    """The samples' pose residual is batched: it must be Pinocchio's log3 and Jlog3."""
+    import pinocchio as pin
+
+    from gcss_cli.sampled import _jlog3, _log3
+
+    rng = np.random.default_rng(3)
+    rots = np.array([pin.exp3(rng.normal(size=3) * scale) for scale in (1e-7, 1e-3, 0.3, 1.0, 2.5)])
+    logs = _log3(rots)
+    np.testing.assert_allclose(logs, [pin.log3(r) for r in rots], atol=1e-12)
+    np.testing.assert_allclose(_jlog3(logs), [pin.Jlog3(r) for r in rots], atol=1e-9)
+
+
 def test_sample_link_finds_the_cheapest_path_within_the_step_bound(tmp_path):
     """Three waypoints, hand-made samples: the cheap sample at the last waypoint is out of
     reach from the first waypoint's cheap one, so the optimum pays at the start."""
@@ -120,6 +133,8 @@ def test_dp_on_an_infeasible_polyline_stays_within_the_velocity_limits_and_near_
     assert e_greedy.mean() > 60.0
     assert ev.axis_error_deg.mean() < 40.0
     assert np.all(d.bound_deg <= ev.axis_error_deg + 1e-9)
+    # the bound is what its own configurations reach, recomputed from them
+    np.testing.assert_allclose(evaluate(res, d.bound_q, kj).axis_error_deg, d.bound_deg, atol=1e-6)
     assert ev.axis_error_deg.mean() - d.bound_deg.mean() < 6.0
     assert np.all(steps <= limits * (1 + 1e-9) + 1e-9)
     assert ev.held_position_error_m.max() < 1e-6
