@@ -200,6 +200,9 @@ def _crossings(ea: np.ndarray, eb: np.ndarray) -> list[int]:
 
 SEGMENT_PAD = 10  # waypoints added on each side of a stretch that is refined as a whole
 SEGMENT_MAX = 60  # longest stretch refined at once (variables = length × joints)
+# SLSQP iterations per stretch: at 60 waypoints × 7 joints an iteration costs ~0.2 s, and
+# 300 took 143 s on a position-only Panda task (bench/feasible_tasks.py --pose x,y,z, task 0)
+REFINE_MAXITER = 100
 
 
 def _bad_segments(err: np.ndarray, bound: np.ndarray, limit: float) -> list[tuple[int, int]]:
@@ -268,7 +271,7 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
              "jac": lambda x: ineq_jac}]
     bounds = list(zip(np.tile(res.arm.lower, k), np.tile(res.arm.upper, k)))
     r = minimize(fun, q[a:b + 1].ravel(), jac=True, method="SLSQP", bounds=bounds, constraints=cons,
-                 options={"maxiter": 300, "ftol": 1e-12})
+                 options={"maxiter": REFINE_MAXITER, "ftol": 1e-12})
     x = r.x
     if np.abs(eq(x)).max() > res.task.solver.ctol or (d_mat @ x + const - lim).max() > 1e-9 * (1 + lim.max()):
         return None

@@ -1,0 +1,99 @@
+"""Random timed tasks with Kj by Eq. 13 (issue 5): where each waypoint alone reaches the
+axis, does `dp` meet it along the whole path within the velocity limits?
+
+Each task is a timed 3-point polyline (gripper down, 60 waypoints, 0.10–0.25 m/s) with
+`stiffness.joint_bounds: [20, 1200]`, so the initial-stiffness stage chooses Kj for the
+first, middle and last waypoints. Per task: the per-waypoint bound that dp reports (each
+waypoint alone), dp's largest and mean axis error, its time and its largest joint step
+against v_max·Δt. The summary counts the tasks whose bound is below 0.01° everywhere
+("feasible per waypoint") and how many of them dp meets to 1° at every waypoint. The same
+seed gives the same tasks.
+
+A task can be feasible per waypoint and still not continuously: where the configurations
+that meet the axis move faster than the joints may (at a polyline's corner the desired
+axis turns within one waypoint), no executable trajectory meets it there. `--untimed`
+runs the same paths without durations, to show what the velocity limits cost.
+
+Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot panda]
+[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed]` (10–60 s a task).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from gcss_cli.baseline import track
+from gcss_cli.evaluate import evaluate
+from gcss_cli.initial_stiffness import choose_stiffness
+from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.pipeline import load_and_resolve
+
+CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
+FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
+
+
+def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: str, timed: bool) -> dict:
+    c = np.array(CENTRE.get(robot, CENTRE["panda"]))
+    pts = [c + rng.uniform([-0.12, -0.2, -0.1], [0.12, 0.2, 0.1]) for _ in range(3)]
+    length = sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(2))
+    duration = float(round(length / rng.uniform(0.1, 0.25), 3))  # drawn either way: same tasks untimed
+    traj = {"type": "polyline", "points": [[float(round(v, 4)) for v in p] for p in pts],
+            "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60}
+    if timed:
+        traj["duration"] = duration
+    return {"name": name, "robot": {"name": robot}, "trajectory": traj, "constraints": {"pose": pose},
+            "stiffness": {"mode": mode, "alpha": 5 if space == "xyz" else 10, "space": space,
+                          "joint_bounds": [20, 1200]},
+            "verify": {"max_axis_error_deg": 1.0}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--robot", default="panda")
+    ap.add_argument("--mode", default="perpendicular", choices=["along", "perpendicular"])
+    ap.add_argument("--space", default="xy", choices=["xy", "xz", "yz", "xyz"])
+    ap.add_argument("--pose", default="x,y,z,rx,ry", help="held pose components, comma-separated")
+    ap.add_argument("--untimed", action="store_true", help="the same tasks without durations")
+    args = ap.parse_args()
+    rng = np.random.default_rng(args.seed)
+    feasible, met, timings = 0, 0, []
+    print("| task | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(args.count):
+            path = Path(tmp) / f"task{k}.yaml"
+            path.write_text(yaml.safe_dump(random_task(rng, args.robot, args.mode, args.space, args.pose.split(","),
+                                                       f"random-{k}", timed=not args.untimed)))
+            try:
+                _, _, res = load_and_resolve(path)
+            except Exception as e:  # an unreachable random path: says so and goes on
+                print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
+                continue
+            base = track(res)
+            kj = choose_stiffness(res, base.q).kj
+            res.task.solver.strategy = "dp"
+            t0 = time.perf_counter()
+            d = optimize(res, kj, base.q[0])
+            t = time.perf_counter() - t0
+            e = evaluate(res, d.q, kj).axis_error_deg
+            bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+            if bound.max() < FEASIBLE_DEG:
+                feasible += 1
+                met += e.max() <= 1.0
+                timings.append(t)
+            print(f"| {k} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
+                  f"{step_ratios(res, d.q).max():.3f} |", flush=True)
+    print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
+          + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
+
+
+if __name__ == "__main__":
+    main()
