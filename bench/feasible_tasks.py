@@ -20,19 +20,15 @@ Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot 
 
 from __future__ import annotations
 
-import argparse
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
-import yaml
+from hard_tasks import resolved_tasks, task_arguments  # bench/ is the script's folder
 
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
 from gcss_cli.optimize import optimize, step_ratios
-from gcss_cli.pipeline import load_and_resolve
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
@@ -54,43 +50,30 @@ def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: s
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=5)
-    ap.add_argument("--robot", default="panda")
-    ap.add_argument("--mode", default="perpendicular", choices=["along", "perpendicular"])
-    ap.add_argument("--space", default="xy", choices=["xy", "xz", "yz", "xyz"])
+    ap = task_arguments(__doc__.splitlines()[0], count=10, seed=5)
     ap.add_argument("--pose", default="x,y,z,rx,ry", help="held pose components, comma-separated")
-    ap.add_argument("--untimed", action="store_true", help="the same tasks without durations")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     feasible, met, timings = 0, 0, []
     print("| task | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |")
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
-    with tempfile.TemporaryDirectory() as tmp:
-        for k in range(args.count):
-            path = Path(tmp) / f"task{k}.yaml"
-            path.write_text(yaml.safe_dump(random_task(rng, args.robot, args.mode, args.space, args.pose.split(","),
-                                                       f"random-{k}", timed=not args.untimed)))
-            try:
-                _, _, res = load_and_resolve(path)
-            except Exception as e:  # an unreachable random path: says so and goes on
-                print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
-                continue
-            base = track(res)
-            kj = choose_stiffness(res, base.q).kj
-            res.task.solver.strategy = "dp"
-            t0 = time.perf_counter()
-            d = optimize(res, kj, base.q[0])
-            t = time.perf_counter() - t0
-            e = evaluate(res, d.q, kj).axis_error_deg
-            bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
-            if bound.max() < FEASIBLE_DEG:
-                feasible += 1
-                met += e.max() <= 1.0
-                timings.append(t)
-            print(f"| {k} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
-                  f"{step_ratios(res, d.q).max():.3f} |", flush=True)
+    tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
+                         timed=not args.untimed) for k in range(args.count))
+    for k, res in resolved_tasks(tasks):
+        base = track(res)
+        kj = choose_stiffness(res, base.q).kj
+        res.task.solver.strategy = "dp"
+        t0 = time.perf_counter()
+        d = optimize(res, kj, base.q[0])
+        t = time.perf_counter() - t0
+        e = evaluate(res, d.q, kj).axis_error_deg
+        bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+        if bound.max() < FEASIBLE_DEG:
+            feasible += 1
+            met += e.max() <= 1.0
+            timings.append(t)
+        print(f"| {k} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
+              f"{step_ratios(res, d.q).max():.3f} |", flush=True)
     print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
           + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
 

@@ -70,14 +70,35 @@ def dense_dp(res, q_start) -> np.ndarray:
             setattr(sampled, name, value)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=1)
+def task_arguments(description: str, count: int, seed: int) -> argparse.ArgumentParser:
+    """The options every random-task script takes."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--count", type=int, default=count)
+    ap.add_argument("--seed", type=int, default=seed)
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--mode", default="perpendicular", choices=["along", "perpendicular"])
     ap.add_argument("--space", default="xy", choices=["xy", "xz", "yz", "xyz"])
     ap.add_argument("--untimed", action="store_true", help="the same tasks without durations")
+    return ap
+
+
+def resolved_tasks(tasks):
+    """(k, Resolved) for each task dict, through a task file as a user would write it; an
+    unreachable random path gets a "skipped" row instead."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for k, task in enumerate(tasks):
+            path = Path(tmp) / f"task{k}.yaml"
+            path.write_text(yaml.safe_dump(task))
+            try:
+                _, _, res = load_and_resolve(path)
+            except Exception as e:
+                print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
+                continue
+            yield k, res
+
+
+def main() -> None:
+    ap = task_arguments(__doc__.splitlines()[0], count=20, seed=1)
     ap.add_argument("--dense", action="store_true", help="also run dp with about 3× denser null-space sampling")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -85,38 +106,31 @@ def main() -> None:
     extra = " dp, denser sampling [deg] |" if args.dense else ""
     print(f"| task | greedy mean [deg] | dp mean [deg] | bound mean [deg] | dp − bound [deg] | dp [s] | largest step / bound |{extra}")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
-    with tempfile.TemporaryDirectory() as tmp:
-        for k in range(args.count):
-            path = Path(tmp) / f"task{k}.yaml"
-            path.write_text(yaml.safe_dump(random_task(rng, args.robot, args.mode, args.space, f"random-{k}",
-                                                       timed=not args.untimed)))
-            try:
-                _, _, res = load_and_resolve(path)
-            except Exception as e:  # an unreachable random path: says so and goes on
-                print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
-                continue
-            base = track(res)
-            res.task.solver.strategy = "greedy"
-            e_greedy = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
-            res.task.solver.strategy = "dp"
-            t0 = time.perf_counter()
-            d = optimize(res, res.kj, base.q[0])
-            t = time.perf_counter() - t0
-            e = evaluate(res, d.q, res.kj).axis_error_deg
-            bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
-            gap = float(e.mean() - bound.mean())
-            step = float(step_ratios(res, d.q).max())
-            gaps.append(gap)
-            within += gap <= 2.0
-            timings.append(t)
-            steps.append(step)
-            cell = ""
-            if args.dense:
-                e_dense = dense_dp(res, base.q[0])
-                dense_change.append(float(e_dense.mean() - e.mean()))
-                cell = f" {e_dense.mean():.2f} |"
-            print(f"| {k} | {e_greedy.mean():.2f} | {e.mean():.2f} | {bound.mean():.2f} | {gap:.2f} | {t:.1f} | {step:.3f} |{cell}",
-                  flush=True)
+    tasks = (random_task(rng, args.robot, args.mode, args.space, f"random-{k}", timed=not args.untimed)
+             for k in range(args.count))
+    for k, res in resolved_tasks(tasks):
+        base = track(res)
+        res.task.solver.strategy = "greedy"
+        e_greedy = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
+        res.task.solver.strategy = "dp"
+        t0 = time.perf_counter()
+        d = optimize(res, res.kj, base.q[0])
+        t = time.perf_counter() - t0
+        e = evaluate(res, d.q, res.kj).axis_error_deg
+        bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+        gap = float(e.mean() - bound.mean())
+        step = float(step_ratios(res, d.q).max())
+        gaps.append(gap)
+        within += gap <= 2.0
+        timings.append(t)
+        steps.append(step)
+        cell = ""
+        if args.dense:
+            e_dense = dense_dp(res, base.q[0])
+            dense_change.append(float(e_dense.mean() - e.mean()))
+            cell = f" {e_dense.mean():.2f} |"
+        print(f"| {k} | {e_greedy.mean():.2f} | {e.mean():.2f} | {bound.mean():.2f} | {gap:.2f} | {t:.1f} | {step:.3f} |{cell}",
+              flush=True)
     print(f"\n{len(gaps)} tasks: dp within 2° of the bound on {within}; mean gap {np.mean(gaps):.2f}°, "
           f"median {np.median(gaps):.2f}°; dp {np.mean(timings):.1f} s a task; largest step {max(steps):.3f} × its bound")
     if dense_change:
