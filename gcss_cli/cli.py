@@ -15,6 +15,9 @@ import typer
 
 from .errors import GcssError
 
+# a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
+VELOCITY_BINDS = 0.95
+
 app = typer.Typer(
     name="gcss",
     help="Geometric Cartesian stiffness shaping (Knežević et al. 2024): find joint configurations along an "
@@ -145,6 +148,10 @@ def optimize(
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
     if lost:
         out.print(lost)
+    steps = next((c for c in r.verification.checks if c.name == "joint_step_ratio"), None)
+    if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
+        out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); a longer "
+                  "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

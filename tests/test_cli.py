@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from gcss_cli.cli import VELOCITY_BINDS
 from tests.conftest import TASKS, invoke, write_task
 
 EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
@@ -90,6 +91,19 @@ def test_perpendicular_with_the_along_kj_is_reported_honestly(tmp_path, runner):
     assert (out / "joints.csv").exists() and (out / "report.json").exists()
     rep = json.loads((out / "report.json").read_text())
     assert rep["passed"] is False and rep["metrics"]["optimized"]["axis_error_deg"]["max"] > 1.0
+    # timed, and dp's branch switch runs joints at their velocity limit: the duration hint
+    ratio = next(c for c in rep["checks"] if c["name"] == "joint_step_ratio")["value"]
+    assert ratio >= VELOCITY_BINDS
+    assert "a longer trajectory.duration" in " ".join(r.stdout.split())
+
+
+def test_no_duration_hint_when_untimed(tmp_path, runner):
+    task = write_task(tmp_path, "bolt_pulling", "untimed", **{"stiffness.mode": "perpendicular",
+                                                               "trajectory.samples": 20, "trajectory.duration": None,
+                                                               "simulate": None})
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    assert "joint_bounds" in r.stdout and "trajectory.duration" not in r.stdout
 
 
 def test_six_dof_arm_with_five_constraints_is_reported_honestly(tmp_path, runner):
