@@ -201,8 +201,8 @@ def _crossings(ea: np.ndarray, eb: np.ndarray) -> list[int]:
 SEGMENT_PAD = 10  # waypoints added on each side of a stretch that is refined as a whole
 SEGMENT_MAX = 60  # longest stretch refined at once (variables = length × joints)
 # SLSQP iterations per stretch: at 60 waypoints × 7 joints an iteration costs ~0.2 s. On
-# bench/feasible_tasks.py --pose x,y,z, task 0, 300 took 64 s and 100 took 22 s, and
-# neither ended feasible
+# bench/feasible_tasks.py --pose x,y,z --count 1, dp takes 58 s with 300 and 41 s with
+# 100, to the same axis errors
 REFINE_MAXITER = 100
 
 
