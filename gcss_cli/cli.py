@@ -139,8 +139,10 @@ def optimize(
                   f"(continuity, velocity limits)")
         if rs.get("bound_steps_above_step_bound"):
             big = rs["bound_largest_step"]
+            count = rs["bound_steps_above_step_bound"]
             out.print(f"the best configurations found per waypoint are not one executable path: "
-                      f"{rs['bound_steps_above_step_bound']} steps between them exceed the step bound, the largest "
+                      f"{count} {'step' if count == 1 else 'steps'} between them "
+                      f"{'exceeds' if count == 1 else 'exceed'} the step bound, the largest "
                       f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
                       f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
                       f"trajectory pays for switching between them")

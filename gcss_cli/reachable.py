@@ -35,7 +35,9 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     and a backward pass seeded by the next one's, so a good solution found anywhere
     spreads along its branch. `seeds` (N,n), when given, are one more start per waypoint
     (e.g. the best of the sampled manifold, `sampled.py`), tried where their axis error
-    `seed_errors` (N,) [deg], when given, is below the best found so far."""
+    `seed_errors` (N,) [deg], when given, is below the best found so far. Every start counts
+    once it holds the pose, not only the optimum reached from it: the optimum minimises
+    θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
     arm, s = res.arm, res.task.solver
     rng = np.random.default_rng(seed)
     lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
@@ -45,21 +47,23 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     best_q = np.zeros((n_wp, arm.n))
     probs = [problem_at(res, i, kj) for i in range(n_wp)]
 
+    def keep_if_better(i: int, q: np.ndarray) -> None:
+        if np.abs(probs[i].constraint(q)).max() <= s.ctol:
+            e = probs[i].axis_error_deg(q)
+            if e < best[i]:
+                best[i], best_q[i] = e, q
+
     def consider(i: int, q0: np.ndarray) -> None:
         prob = probs[i]
         q0 = project_to_pose(prob, np.clip(q0, arm.lower, arm.upper), arm.lower, arm.upper, steps=20)
-        w = solve_waypoint(prob, q0, arm.lower, arm.upper, s)
-        if w.constraint_violation <= s.ctol:
-            e = prob.axis_error_deg(w.q)
-            if e < best[i]:
-                best[i], best_q[i] = e, w.q
+        # the start itself holds the pose too: the solver's optimum trades the axis against
+        # β (Eq. 9/10), so a start can have the lower axis error (a sampled manifold point)
+        keep_if_better(i, q0)
+        keep_if_better(i, solve_waypoint(prob, q0, arm.lower, arm.upper, s).q)
 
     for i in range(n_wp):
-        for q_given in (g[i] for g in guesses):  # the given trajectories count as found: never above them
-            if np.abs(probs[i].constraint(q_given)).max() <= s.ctol:
-                e = probs[i].axis_error_deg(q_given)
-                if e < best[i]:
-                    best[i], best_q[i] = e, q_given
+        for g in guesses:  # the given trajectories count as found: never above them
+            keep_if_better(i, g[i])
     for i in range(n_wp):
         if best[i] < 1e-6:
             continue
