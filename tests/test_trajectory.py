@@ -7,8 +7,9 @@ import pytest
 
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate, joint_steps
-from gcss_cli.optimize import greedy, optimize, step_limit
+from gcss_cli.optimize import greedy, optimize, problem_at, step_limit
 from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.problem import project_to_pose
 from gcss_cli.trajectory import _link
 from tests.conftest import ROOT, write_task
 
@@ -245,3 +246,21 @@ def test_timed_3d_task_meets_the_axis_where_greedy_misses_it():
     assert e_dp.max() < 1.0
     assert _step_ratio(res, d.q) <= 1.0 + 1e-6
     assert evaluate(res, d.q, kj).held_position_error_m.max() < 1e-6
+
+
+def test_bound_counts_a_start_that_beats_the_optimum_reached_from_it(tmp_path):
+    """Bolt path across the motion, at y = 0: this configuration (found by bench/bound_check.py's
+    independent sweep) holds the pose with a 38.0° axis error, while the θ/β optimum reached
+    from it has 38.65°: the bound must count the start itself, so it is not above it."""
+    from gcss_cli.reachable import waypoint_bound
+
+    task = write_task(tmp_path, "bolt_pulling", "perp", **{"stiffness.mode": "perpendicular", "trajectory.samples": 3,
+                                                            "simulate": None})
+    _, _, res = load_and_resolve(task)
+    swept = np.array([-1.343, 1.76, 2.072, -2.294, -1.374, 1.072, 0.785])  # rad, at waypoint 1 (y = 0)
+    prob = problem_at(res, 1, res.kj)
+    start = project_to_pose(prob, swept, res.arm.lower, res.arm.upper, steps=20)
+    assert np.abs(prob.constraint(start)).max() < 1e-9 and np.all(start <= res.arm.upper)
+    bound = waypoint_bound(res, res.kj, [], starts=0, seeds=np.tile(swept, (3, 1)))
+    assert bound.best_axis_error_deg[1] <= prob.axis_error_deg(start) + 1e-9
+    assert bound.best_axis_error_deg[1] < 38.3  # the optimum reached from it alone: 38.65°
