@@ -33,7 +33,7 @@ from gcss_cli.evaluate import evaluate
 from gcss_cli.optimize import optimize, step_ratios
 from gcss_cli.pipeline import load_and_resolve
 
-DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # sampled.py's defaults: 1500, 150, 2500, 0.25
+DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× sampled.py's own
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 
 

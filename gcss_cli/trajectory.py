@@ -453,7 +453,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
     for a, b in _bad_segments(err, bound.best_axis_error_deg, limit):
-        for lo_i in range(a, b + 1, SEGMENT_MAX):  # long stretches in overlapping pieces
+        for lo_i in range(a, b + 1, SEGMENT_MAX):  # long stretches in consecutive pieces
             hi_i = min(b, lo_i + SEGMENT_MAX - 1)
             refined = refine_segment(res, kj, q, lo_i, hi_i)
             if refined is None:
