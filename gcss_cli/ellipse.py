@@ -188,3 +188,57 @@ def residual_and_jacobian(
         drt = drt - dratio[:, None] * r / (2.0 * b)
     return r, drt.T
 
+
+
+def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """The unit vector `a` the major axis must lie along and an orthonormal basis B (m−1, m)
+    of the directions it must not: along: a = d; perpendicular in a plane: a = d rotated
+    by 90°. None for perpendicular in 3-D, where the major axis may be anywhere in the
+    plane normal to d (no single axis to hold it to)."""
+    if len(d) == 2:
+        normal = np.array([-d[1], d[0]])
+        return (d, normal[None]) if mode == "along" else (normal, d[None])
+    if mode != "along":
+        return None
+    _, _, vt = np.linalg.svd(d[None])  # rows 1, 2 span the plane normal to d
+    return d, vt[1:]
+
+
+def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,
+                          margin: float):
+    """The major axis exactly along `a` as smooth conditions on the compliance C (Eq. 2),
+    normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
+    eigenvector of C) and inequalities ≥ 0 that make it the one of least compliance with
+    room to spare — in a plane (bᵀCb − aᵀCa)/tr C − margin, i.e. λmax/λmin ≥
+    (1 + margin)/(1 − margin); in 3-D the trace and determinant of
+    M = BᵀCB/tr C − (aᵀCa/tr C + margin)·I (both ≥ 0: M is positive semidefinite).
+
+    Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
+    the axis through a round ellipse to turn it quickly (a polyline's corner).
+    Returns (eq (m−1,), ineq (1 or 2,), ∂eq (m−1, p), ∂ineq (·, p)); the derivatives are
+    None when djs (m×n×p, ∂J_S/∂x_k) is None."""
+    jk = js / kj
+    c = jk @ js.T
+    tr = np.trace(c)
+    cn = c / tr
+    eq = b @ cn @ a
+    m_mat = None
+    if len(a) == 2:
+        ineq = np.array([b[0] @ cn @ b[0] - a @ cn @ a - margin])
+    else:
+        m_mat = b @ cn @ b.T - (a @ cn @ a + margin) * np.eye(2)
+        ineq = np.array([np.trace(m_mat), np.linalg.det(m_mat)])
+    if djs is None:
+        return eq, ineq, None, None
+    t = np.einsum("anp,bn->abp", djs, jk)
+    dc = t + t.transpose(1, 0, 2)  # ∂C/∂x_k (m, m, p)
+    dcn = (dc - cn[:, :, None] * np.einsum("aap->p", dc)[None, None]) / tr  # ∂(C/tr C)
+    d_eq = np.einsum("ka,abp,b->kp", b, dcn, a)
+    d_aca = np.einsum("a,abp,b->p", a, dcn, a)
+    if m_mat is None:
+        d_ineq = (np.einsum("a,abp,b->p", b[0], dcn, b[0]) - d_aca)[None]
+    else:
+        dm = np.einsum("ka,abp,lb->klp", b, dcn, b) - d_aca[None, None] * np.eye(2)[:, :, None]
+        d_det = (dm[0, 0] * m_mat[1, 1] + m_mat[0, 0] * dm[1, 1] - dm[0, 1] * m_mat[1, 0] - m_mat[0, 1] * dm[1, 0])
+        d_ineq = np.stack([dm[0, 0] + dm[1, 1], d_det])
+    return eq, ineq, d_eq, d_ineq

@@ -74,6 +74,12 @@ class WaypointProblem:
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
                                              self.alpha)[0]
 
+    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], margin: float, grad: bool = True):
+        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`."""
+        k = self.kin(q)
+        return ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj, *frame,
+                                             margin)
+
     def _djs(self, k: Kin) -> np.ndarray:
         """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
         return linear_jacobian_derivative(k)[self._rows]

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import ellipse
 from .evaluate import evaluate
 from .kinematics import free_joints
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
@@ -217,16 +218,12 @@ def _bad_segments(err: np.ndarray, bound: np.ndarray, limit: float) -> list[tupl
     return [(max(0, int(r[0]) - SEGMENT_PAD), min(n_wp - 1, int(r[-1]) + SEGMENT_PAD)) for r in runs]
 
 
-def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int) -> np.ndarray | None:
-    """Optimise q[a..b] jointly: Σ surrogate, pose held at each waypoint, |Δq| ≤ step bound
-    (also to the fixed neighbours q[a−1] and q[b+1]). Returns the new trajectory or None."""
-    from scipy.optimize import minimize
-
-    n = res.arm.n
-    k = b - a + 1
-    probs = [problem_at(res, i, kj) for i in range(a, b + 1)]
-    # increments: rows (i, i−1) for i in a..b (+ b+1 to the fixed right neighbour)
-    pairs = [(i, i - 1) for i in range(a if a > 0 else a + 1, b + 1)]
+def _increments(res: Resolved, q: np.ndarray, a: int, b: int):
+    """The joint increments of q[a..b] as linear rows: D·x + const (x = q[a..b] flattened),
+    one row per joint and step, including the steps to the fixed neighbours q[a−1] and
+    q[b+1]; and their step bounds lim. Rows of joints without a velocity limit are left out."""
+    n, k = res.arm.n, b - a + 1
+    pairs = [(i, i - 1) for i in range(max(a, 1), b + 1)]
     if b + 1 < res.path.n:
         pairs.append((b + 1, b))
     lim = np.concatenate([step_limit(res, i, j) for i, j in pairs])
@@ -240,7 +237,52 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
             else:
                 const[rows] += sign * q[idx]
     finite = np.isfinite(lim)
-    d_mat, const, lim = d_mat[finite], const[finite], lim[finite]
+    return d_mat[finite], const[finite], lim[finite]
+
+
+def _stretch_slsqp(res: Resolved, q: np.ndarray, a: int, b: int, fun, eq, eq_jac, extra_ineq=None,
+                   maxiter: int = REFINE_MAXITER, pose=None) -> np.ndarray | None:
+    """SLSQP over q[a..b] with the equalities `eq` (the pose, and more), the step bounds
+    (`_increments`) and `extra_ineq` = (fun, jac) ≥ 0; the new trajectory, or None when the
+    pose (`pose(x)`, default `eq`) is off by more than ctol or a step exceeds its bound."""
+    from scipy.optimize import minimize
+
+    d_mat, const, lim = _increments(res, q, a, b)
+    k = b - a + 1
+    ineq_jac = np.vstack([-d_mat, d_mat])
+
+    def ineq(x):
+        return np.concatenate([lim - (d_mat @ x + const), lim + (d_mat @ x + const)])
+
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": ineq, "jac": lambda x: ineq_jac}]
+    if extra_ineq is not None:
+        cons.append({"type": "ineq", "fun": extra_ineq[0], "jac": extra_ineq[1]})
+    bounds = list(zip(np.tile(res.arm.lower, k), np.tile(res.arm.upper, k)))
+    x = minimize(fun, q[a:b + 1].ravel(), jac=True, method="SLSQP", bounds=bounds, constraints=cons,
+                 options={"maxiter": maxiter, "ftol": 1e-12}).x
+    if np.abs((pose or eq)(x)).max() > res.task.solver.ctol or (d_mat @ x + const - lim).max() > 1e-9 * (1 + lim.max()):
+        return None
+    out = q.copy()
+    out[a:b + 1] = x.reshape(k, res.arm.n)
+    return out
+
+
+def _blocks(parts: list[np.ndarray], n: int) -> np.ndarray:
+    """Block-diagonal stack of per-waypoint Jacobians (rows_j, n) → (Σ rows, len(parts)·n)."""
+    out = np.zeros((sum(len(p) for p in parts), len(parts) * n))
+    r = 0
+    for j, p in enumerate(parts):
+        out[r:r + len(p), j * n:(j + 1) * n] = p
+        r += len(p)
+    return out
+
+
+def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int) -> np.ndarray | None:
+    """Optimise q[a..b] jointly: Σ surrogate, pose held at each waypoint, |Δq| ≤ step bound
+    (also to the fixed neighbours q[a−1] and q[b+1]). Returns the new trajectory or None."""
+    n = res.arm.n
+    probs = [problem_at(res, i, kj) for i in range(a, b + 1)]
 
     def raw(x):
         g, grad = 0.0, np.zeros_like(x)
@@ -260,25 +302,78 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
         return np.concatenate([pr.constraint(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)])
 
     def eq_jac(x):
-        m = len(res.pose_idx)
-        jac = np.zeros((k * m, k * n))
-        for j, pr in enumerate(probs):
-            jac[j * m:(j + 1) * m, j * n:(j + 1) * n] = pr.constraint_jac(x[j * n:(j + 1) * n])
-        return jac
+        return _blocks([pr.constraint_jac(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)], n)
 
-    ineq_jac = np.vstack([-d_mat, d_mat])
-    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
-            {"type": "ineq", "fun": lambda x: np.concatenate([lim - (d_mat @ x + const), lim + (d_mat @ x + const)]),
-             "jac": lambda x: ineq_jac}]
-    bounds = list(zip(np.tile(res.arm.lower, k), np.tile(res.arm.upper, k)))
-    r = minimize(fun, q[a:b + 1].ravel(), jac=True, method="SLSQP", bounds=bounds, constraints=cons,
-                 options={"maxiter": REFINE_MAXITER, "ftol": 1e-12})
-    x = r.x
-    if np.abs(eq(x)).max() > res.task.solver.ctol or (d_mat @ x + const - lim).max() > 1e-9 * (1 + lim.max()):
+    return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac)
+
+
+EXACT_BOUND_DEG = 1e-3  # waypoints whose bound is below this get the exact-axis conditions
+EXACT_MARGIN = 0.02  # (σmax − σmin)/tr C ≥ this where the axis is held exactly: λmax/λmin ≥ 1.04
+# the exact-axis stretches are shorter and capped lower: where no such trajectory exists,
+# SLSQP's subproblem grows costly (on bench/feasible_tasks.py's task 3, 60 waypoints took
+# 100 s; 35 waypoints at 50 iterations, 4 s)
+EXACT_MAX = 40
+EXACT_MAXITER = 50
+
+
+def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, exact: np.ndarray) -> np.ndarray | None:
+    """Find q[a..b] with the major axis exactly on the desired one at the waypoints marked
+    `exact` (N,) bool (`ellipse.exact_axis_conditions` as constraints), the pose held and
+    |Δq| within the step bounds, as close to q as possible (least squares in joint space).
+    The conditions stay smooth where the ellipse is nearly round, so the trajectory can
+    turn the axis there (a polyline's corner) faster than θ's surrogate lets a solver see.
+    Returns the new trajectory, None where it is not found or the mode has no single axis
+    (perpendicular in 3-D)."""
+    n = res.arm.n
+    idx = [i for i in range(a, b + 1) if exact[i]]
+    frames = {i: ellipse.axis_frame(res.desired[i], res.mode) for i in idx}
+    if not idx or any(f is None for f in frames.values()):
         return None
-    out = q.copy()
-    out[a:b + 1] = x.reshape(k, n)
-    return out
+    probs = {i: problem_at(res, i, kj) for i in range(a, b + 1)}
+    x0 = q[a:b + 1].ravel().copy()
+
+    def at(x, i):
+        return x[(i - a) * n:(i - a + 1) * n]
+
+    def conditions(x, grad):
+        return {i: probs[i].exact_axis(at(x, i), frames[i], EXACT_MARGIN, grad) for i in idx}
+
+    def fun(x):
+        r = x - x0
+        return 0.5 * float(r @ r), r
+
+    def pose(x):
+        return np.concatenate([probs[i].constraint(at(x, i)) for i in probs])
+
+    def eq(x):
+        held = conditions(x, False)
+        return np.concatenate([pose(x)] + [held[i][0] for i in idx])
+
+    def eq_jac(x):
+        held = conditions(x, True)
+        pose = _blocks([probs[i].constraint_jac(at(x, i)) for i in probs], n)
+        axis = np.zeros((sum(len(held[i][0]) for i in idx), len(x)))
+        r = 0
+        for i in idx:
+            d_eq = held[i][2]
+            axis[r:r + len(d_eq), (i - a) * n:(i - a + 1) * n] = d_eq
+            r += len(d_eq)
+        return np.vstack([pose, axis])
+
+    def ineq(x):
+        return np.concatenate([c[1] for c in conditions(x, False).values()])
+
+    def ineq_jac(x):
+        held = conditions(x, True)
+        out = np.zeros((sum(len(held[i][1]) for i in idx), len(x)))
+        r = 0
+        for i in idx:
+            d_ineq = held[i][3]
+            out[r:r + len(d_ineq), (i - a) * n:(i - a + 1) * n] = d_ineq
+            r += len(d_ineq)
+        return out
+
+    return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac, (ineq, ineq_jac), maxiter=EXACT_MAXITER, pose=pose)
 
 
 def _connect(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs: list, a: int, b: int) -> None:
@@ -452,21 +547,30 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         err = errs[choice, np.arange(n_wp)]
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
+    exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
     for a, b in _bad_segments(err, bound.best_axis_error_deg, limit):
-        for lo_i in range(a, b + 1, SEGMENT_MAX):  # long stretches in consecutive pieces
-            hi_i = min(b, lo_i + SEGMENT_MAX - 1)
-            refined = refine_segment(res, kj, q, lo_i, hi_i)
-            if refined is None:
-                continue
-            e_new = evaluate(res, refined, kj).axis_error_deg
-            if e_new.sum() < err.sum():
+        # first with the axis held exactly where the bound is 0 (it can turn through a nearly
+        # round ellipse at a corner), then the surrogate summed where the stretch still misses;
+        # long stretches in consecutive pieces
+        for how, longest in (("the axis held exactly", EXACT_MAX), ("the surrogate", SEGMENT_MAX)):
+            for lo_i in range(a, b + 1, longest):
+                hi_i = min(b, lo_i + longest - 1)
+                if err[lo_i:hi_i + 1].max() <= limit:
+                    continue
+                refined = (refine_exact(res, kj, q, lo_i, hi_i, exact) if how == "the axis held exactly"
+                           else refine_segment(res, kj, q, lo_i, hi_i))
+                if refined is None:
+                    continue
+                e_new = evaluate(res, refined, kj).axis_error_deg
+                if dp_cost(e_new, limit).sum() >= dp_cost(err, limit).sum():
+                    continue
                 q, err = refined, e_new
                 for i in range(lo_i, hi_i + 1):
                     w = waypoints[i]
-                    waypoints[i] = WaypointResult(q=q[i], success=True, message="refined with its stretch",
-                                                  iterations=w.iterations, constraint_violation=float(
-                                                      np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
-                                                  time_s=w.time_s)
+                    waypoints[i] = WaypointResult(
+                        q=q[i], success=True, message=f"refined with its stretch ({how})", iterations=w.iterations,
+                        constraint_violation=float(np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
+                        time_s=w.time_s)
     out = Optimized(q=q, waypoints=waypoints)
     # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
     found_e = np.concatenate([bound.best_axis_error_deg[None], errs, err[None]])

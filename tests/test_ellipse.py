@@ -96,3 +96,58 @@ def test_surrogate_gradient_and_residual_against_finite_differences(mode, alpha,
                       - ellipse.residual_and_jacobian(js_at(x0 - e), djs, kj, d, mode, alpha)[0]) / (2 * eps)
     np.testing.assert_allclose(grad, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
     np.testing.assert_allclose(jr, fd_r, atol=1e-7 * max(1.0, np.abs(fd_r).max()))
+
+
+def test_exact_axis_conditions_hand_computed():
+    # C = R(φ) diag(1, 4) R(φ)ᵀ (Kj = I, J_S = R diag(1, 2)): its major stiffness axis is
+    # R(φ)·e1, C12 = cos φ sin φ (1 − 4), tr C = 5
+    phi = 0.3
+    rot = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    js = rot @ np.diag([1.0, 2.0])
+    kj = np.ones(2)
+    x, y = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    a, b = ellipse.axis_frame(x, "along")
+    eq, ineq, _, _ = ellipse.exact_axis_conditions(js, None, kj, a, b, 0.02)
+    assert eq[0] == pytest.approx(-3 * np.cos(phi) * np.sin(phi) / 5)
+    # along the true major axis: the equality holds and the margin is (4 − 1)/5 − 0.02
+    a, b = ellipse.axis_frame(rot @ x, "along")
+    eq, ineq, _, _ = ellipse.exact_axis_conditions(js, None, kj, a, b, 0.02)
+    assert eq[0] == pytest.approx(0.0, abs=1e-15)
+    assert ineq[0] == pytest.approx(0.6 - 0.02)
+    # across the minor axis is the same axis; along the minor axis the equality holds but
+    # the margin is negative (it is the wrong eigenvector)
+    a, b = ellipse.axis_frame(rot @ y, "perpendicular")
+    assert abs(a @ (rot @ x)) == pytest.approx(1.0)
+    a, b = ellipse.axis_frame(rot @ y, "along")
+    eq, ineq, _, _ = ellipse.exact_axis_conditions(js, None, kj, a, b, 0.02)
+    assert eq[0] == pytest.approx(0.0, abs=1e-15) and ineq[0] == pytest.approx(-0.6 - 0.02)
+    # 3-D along: the ellipsoid's major axis meets both equalities and both inequalities
+    js3 = np.diag([1.0, 2.0, 3.0])
+    a, b = ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "along")
+    eq, ineq, _, _ = ellipse.exact_axis_conditions(js3, None, np.ones(3), a, b, 0.02)
+    np.testing.assert_allclose(eq, 0.0, atol=1e-15)
+    # M = diag(4, 9)/14 − (1/14 + 0.02)·I in some basis of the plane: trace and determinant
+    m = np.array([4 / 14, 9 / 14]) - (1 / 14 + 0.02)
+    np.testing.assert_allclose(ineq, [m.sum(), m.prod()], rtol=1e-12)
+    assert ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "perpendicular") is None
+
+
+@pytest.mark.parametrize("mode,m", [("along", 2), ("perpendicular", 2), ("along", 3)])
+def test_exact_axis_conditions_gradient_against_finite_differences(mode, m):
+    rng = np.random.default_rng(11)
+    n, p = 6, 4
+    js0 = rng.standard_normal((m, n))
+    djs = rng.standard_normal((m, n, p))  # J_S(x) = js0 + Σ x_k djs[..., k]
+    kj = rng.uniform(20, 1200, n)
+    d = rng.standard_normal(m)
+    a, b = ellipse.axis_frame(d / np.linalg.norm(d), mode)
+    x0 = 0.1 * rng.standard_normal(p)
+    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(js0 + djs @ x0, djs, kj, a, b, 0.02)
+    eps = 1e-6
+    for k in range(p):
+        e = np.zeros(p)
+        e[k] = eps
+        up = ellipse.exact_axis_conditions(js0 + djs @ (x0 + e), None, kj, a, b, 0.02)
+        down = ellipse.exact_axis_conditions(js0 + djs @ (x0 - e), None, kj, a, b, 0.02)
+        np.testing.assert_allclose(d_eq[:, k], (up[0] - down[0]) / (2 * eps), rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(d_ineq[:, k], (up[1] - down[1]) / (2 * eps), rtol=1e-5, atol=1e-9)

@@ -264,3 +264,39 @@ def test_bound_counts_a_start_that_beats_the_optimum_reached_from_it(tmp_path):
     bound = waypoint_bound(res, res.kj, [], starts=0, seeds=np.tile(swept, (3, 1)))
     assert bound.best_axis_error_deg[1] <= prob.axis_error_deg(start) + 1e-9
     assert bound.best_axis_error_deg[1] < 38.3  # the optimum reached from it alone: 38.65°
+
+
+def test_exact_axis_refinement_turns_the_axis_at_a_corner():
+    """bench/tasks/panda_polyline_corner.yaml: every waypoint alone reaches the axis, but it
+    turns by 106° within two waypoints. The stored trajectory (dp before the exact-axis
+    refinement) misses by up to 17° before the corner, every step within v_max·Δt. Holding
+    the axis exactly at every waypoint of waypoints 25–59 finds a trajectory that meets it
+    everywhere, the pose held, the steps within the bound, and the ellipse no rounder than
+    the margin allows; outside the stretch nothing moves."""
+    from gcss_cli.trajectory import EXACT_MARGIN, refine_exact
+
+    _, _, res = load_and_resolve(ROOT / "bench" / "tasks" / "panda_polyline_corner.yaml")
+    before = np.loadtxt(ROOT / "tests" / "data" / "panda_polyline_corner_without_exact_axis.csv", delimiter=",")
+    e_before = evaluate(res, before, res.kj).axis_error_deg
+    assert e_before.max() > 10.0 and _step_ratio(res, before) <= 1.0 + 1e-6
+    q = refine_exact(res, res.kj, before, 25, 59, np.ones(res.path.n, dtype=bool))
+    assert q is not None
+    ev = evaluate(res, q, res.kj)
+    assert ev.axis_error_deg.max() < 0.01  # SLSQP holds the axis conditions to about 1e-6: ~0.003° near the margin
+    assert _step_ratio(res, q) <= 1.0 + 1e-6
+    assert ev.held_position_error_m.max() < 1e-6
+    np.testing.assert_array_equal(q[:25], before[:25])
+    assert ev.beta[25:].min() >= (1 + EXACT_MARGIN) / (1 - EXACT_MARGIN) * (1 - 1e-6)
+    assert ev.beta[25:].min() < 1.5  # it does pass a nearly round ellipse: that is how the axis turns
+
+
+def test_exact_axis_refinement_refuses_perpendicular_3d(tmp_path):
+    """Across the motion in 3-D the major axis may be anywhere in a plane: no single axis to hold."""
+    from gcss_cli.trajectory import refine_exact
+
+    path = write_task(tmp_path, "insertion_3d", **{"stiffness.mode": "perpendicular", "trajectory.samples": 10,
+                                                  "simulate": None})
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    assert refine_exact(res, res.kj if res.kj is not None else np.full(res.arm.n, 100.0), base.q, 0, 9,
+                        np.ones(10, dtype=bool)) is None
