@@ -191,6 +191,8 @@ def main(sizes=(100, 1000)):
         strategy_case("Panda polyline, timed, perpendicular, infeasible Kj, N=60",
                       ROOT / "bench/tasks/panda_polyline_infeasible.yaml", rows)
         strategy_case("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml", rows)
+        strategy_case("Panda polyline, 106° corner, timed, perpendicular, position held, N=60",
+                      ROOT / "bench/tasks/panda_polyline_corner.yaml", rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
     print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")
     print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick / joint step |")

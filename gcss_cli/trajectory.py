@@ -27,7 +27,10 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
    meet it (typically where the velocity bounds bind: a greedy sweep cannot look
    ahead), optimises that stretch of the path as a whole — all its configurations at
    once, pose constraints at every waypoint and the joint increments as linear
-   inequality constraints, ends joined to the rest (scipy SLSQP).
+   inequality constraints, ends joined to the rest (scipy SLSQP): first with the
+   major axis held exactly where each waypoint alone reaches it (`refine_exact`: the
+   axis can turn quickly only through a nearly round ellipse, as at a polyline's
+   corner), then with the surrogate summed over the stretch.
 """
 
 from __future__ import annotations
