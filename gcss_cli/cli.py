@@ -130,7 +130,7 @@ def optimize(
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
-                                       r.resolved.task.verify.max_axis_error_deg, r.bound_jumps)
+                                       r.resolved.task.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
                   f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
@@ -154,6 +154,14 @@ def optimize(
     if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
         out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); a longer "
                   "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
+    turn = r.axis_turn if miss else None
+    if turn is not None:
+        room = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
+        out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
+                  f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
+                  f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
+                  f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
+                  f"an arc) or {room} gives it room")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

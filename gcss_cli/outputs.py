@@ -114,10 +114,10 @@ def metrics(ev, q: np.ndarray) -> dict:
 
 
 def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float,
-                      jumps=None) -> dict:
+                      jumps=None, turn=None) -> dict:
     """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task;
     with `jumps` (`reachable.branch_jumps`), where the bound's configurations are not one
-    executable path."""
+    executable path; with `turn` (`reachable.sharpest_turn`), the corner next to the misses."""
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
     out = {
@@ -135,6 +135,9 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
         out["bound_steps_above_step_bound"] = jumps.count
         out["bound_largest_step"] = {"from_waypoint": jumps.waypoint, "joint": jumps.joint,
                                      "step_rad": jumps.step_rad, "times_step_bound": jumps.times_bound}
+    if turn is not None:
+        out["sharpest_axis_turn_near_misses"] = {"from_waypoint": turn.waypoint, "turn_deg": turn.turn_deg,
+                                                 "missed_waypoints_near": turn.missed}
     return out
 
 
@@ -166,7 +169,8 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
-                                             run.resolved.task.verify.max_axis_error_deg, run.bound_jumps)
+                                             run.resolved.task.verify.max_axis_error_deg, run.bound_jumps,
+                                             run.axis_turn)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

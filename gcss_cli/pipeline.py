@@ -46,6 +46,18 @@ class Run:
         q = self.optimized.bound_q
         return branch_jumps(self.resolved, q) if q is not None and len(q) > 1 else None
 
+    @cached_property
+    def axis_turn(self):
+        """The sharpest turn of the desired axis next to waypoints the trajectory misses
+        although each alone meets the threshold (`reachable.sharpest_turn`), or None."""
+        from .reachable import sharpest_turn
+
+        bound = self.optimized.bound_deg
+        if bound is None:
+            return None
+        return sharpest_turn(self.resolved.desired, self.verification.evaluation.axis_error_deg, bound,
+                             self.resolved.task.verify.max_axis_error_deg)
+
 
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
     task, raw = load_task(task_file)

@@ -105,3 +105,37 @@ def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
     i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
     return BranchJumps(count=int((ratio.max(axis=1) > 1.0).sum()), waypoint=int(i), joint=res.arm.joint_names[j],
                        step_rad=float(abs(bound_q[i + 1, j] - bound_q[i, j])), times_bound=float(ratio[i, j]))
+
+
+CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner
+NEAR_CORNER = 10  # waypoints: a miss this close to a corner is put down to it
+
+
+@dataclass
+class AxisTurn:
+    """A sharp turn of the desired axis next to waypoints the trajectory misses."""
+
+    waypoint: int  # the desired axis turns from this waypoint to the next
+    turn_deg: float
+    missed: int  # waypoints within NEAR_CORNER of it that miss although each alone meets the threshold
+
+
+def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
+                  limit_deg: float) -> AxisTurn | None:
+    """The sharpest turn of the desired axis (N,m; sign irrelevant) between neighbouring
+    waypoints within NEAR_CORNER of a waypoint that the trajectory misses although it alone
+    meets the threshold; None when there is no such miss or no turn above CORNER_DEG there.
+    The axis turns only as fast as the joints let it, so a corner of the path is where a
+    timed trajectory misses first."""
+    missed = np.flatnonzero((axis_error_deg > limit_deg) & (bound_deg <= limit_deg))
+    if missed.size == 0 or len(desired) < 2:
+        return None
+    turn = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(desired[1:] * desired[:-1], axis=1)), 0.0, 1.0)))
+    near = np.zeros(len(turn), dtype=bool)
+    for i in missed:
+        near[max(0, i - NEAR_CORNER):i + NEAR_CORNER] = True
+    k = int(np.argmax(np.where(near, turn, -1.0)))
+    if turn[k] <= CORNER_DEG:
+        return None
+    close = int(np.sum(np.abs(missed - k - 0.5) <= NEAR_CORNER))
+    return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)

@@ -300,3 +300,64 @@ def test_exact_axis_refinement_refuses_perpendicular_3d(tmp_path):
     base = track(res)
     assert refine_exact(res, res.kj if res.kj is not None else np.full(res.arm.n, 100.0), base.q, 0, 9,
                         np.ones(10, dtype=bool)) is None
+
+
+def test_sharpest_turn_is_taken_next_to_the_misses_only():
+    from gcss_cli.reachable import CORNER_DEG, NEAR_CORNER, sharpest_turn
+
+    ang = np.deg2rad(np.r_[np.zeros(20), np.full(20, 30.0), np.full(20, 33.0)])  # turns of 30° (19→20) and 3°
+    desired = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    desired[25] *= -1  # the sign of an axis is irrelevant: no turn there
+    bound = np.zeros(60)
+    err = np.zeros(60)
+    err[[18, 21, 22]] = 5.0  # misses the waypoints alone do not have
+    turn = sharpest_turn(desired, err, bound, 1.0)
+    assert turn.waypoint == 19 and turn.turn_deg == pytest.approx(30.0) and turn.missed == 3
+    bound[[18, 21, 22]] = 4.0  # now the waypoints alone miss too: the robot and Kj, not the corner
+    assert sharpest_turn(desired, err, bound, 1.0) is None
+    bound[:] = 0.0
+    err[:] = 0.0
+    err[19 + NEAR_CORNER + 2] = 5.0  # a miss too far from the corner to be put down to it
+    assert sharpest_turn(desired, err, bound, 1.0) is None
+    err[41] = 5.0  # next to the 3° turn: below CORNER_DEG
+    assert 3.0 < CORNER_DEG and sharpest_turn(desired, err, bound, 1.0) is None
+
+
+# A timed Panda polyline whose second leg nearly reverses the first: at the corner the
+# path's central-difference tangent, and so the desired axis, turns by 19° for one waypoint
+SPIKE_TASK = {
+    "name": "spike", "robot": {"name": "panda"},
+    "trajectory": {"type": "polyline", "points": [[0.4942, -0.0145, 0.2944], [0.4838, -0.1572, 0.3884],
+                                                  [0.4825, -0.0494, 0.4097]],
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 2.177},
+    "constraints": {"pose": ["x", "y", "z"]},
+    "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
+                  "joint": [296.5, 100.2, 28.9, 368.3, 26.4, 540.1, 20.6]},
+    "verify": {"max_axis_error_deg": 1.0}}
+
+
+def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
+    """Each waypoint alone reaches the axis, but a velocity-bound trajectory cannot turn it by
+    19° and back within two waypoints: the report names the corner, recomputable from the
+    desired axes in result.npz, and hints at a rounder corner or a longer duration."""
+    import json
+
+    import yaml
+
+    from tests.conftest import invoke
+
+    task = tmp_path / "spike.yaml"
+    task.write_text(yaml.safe_dump(SPIKE_TASK))
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    text = " ".join(r.stdout.split())
+    assert "a corner of the path" in text and "a longer trajectory.duration gives it room" in text
+    turn = json.loads((out / "report.json").read_text())["reachable"]["sharpest_axis_turn_near_misses"]
+    z = np.load(out / "result.npz")
+    i = turn["from_waypoint"]
+    d = z["desired_axis"]
+    assert np.rad2deg(np.arccos(abs(d[i] @ d[i + 1]))) == pytest.approx(turn["turn_deg"], abs=1e-9)
+    assert turn["turn_deg"] > 15.0 and f"{turn['turn_deg']:.3g}°" in text
+    missed = np.flatnonzero((z["axis_error_deg"] > 1.0) & (z["bound_axis_error_deg"] <= 1.0))
+    assert missed.size and np.all(np.abs(missed - i) <= 10)
