@@ -271,11 +271,13 @@ def _stretch_slsqp(res: Resolved, q: np.ndarray, a: int, b: int, fun, eq, eq_jac
     return out
 
 
-def _blocks(parts: list[np.ndarray], n: int) -> np.ndarray:
-    """Block-diagonal stack of per-waypoint Jacobians (rows_j, n) → (Σ rows, len(parts)·n)."""
-    out = np.zeros((sum(len(p) for p in parts), len(parts) * n))
+def _blocks(parts: list[np.ndarray], n: int, at: list[int] | None = None, count: int | None = None) -> np.ndarray:
+    """Per-waypoint Jacobians (rows_j, n) stacked row-wise, each in its waypoint's n columns:
+    waypoint at[j] (default j) of `count` (default len(parts)) → (Σ rows, count·n)."""
+    at = list(range(len(parts))) if at is None else at
+    out = np.zeros((sum(len(p) for p in parts), (len(parts) if count is None else count) * n))
     r = 0
-    for j, p in enumerate(parts):
+    for j, p in zip(at, parts):
         out[r:r + len(p), j * n:(j + 1) * n] = p
         r += len(p)
     return out
@@ -352,29 +354,19 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
         held = conditions(x, False)
         return np.concatenate([pose(x)] + [held[i][0] for i in idx])
 
+    cols = [i - a for i in idx]
+
     def eq_jac(x):
         held = conditions(x, True)
-        pose = _blocks([probs[i].constraint_jac(at(x, i)) for i in probs], n)
-        axis = np.zeros((sum(len(held[i][0]) for i in idx), len(x)))
-        r = 0
-        for i in idx:
-            d_eq = held[i][2]
-            axis[r:r + len(d_eq), (i - a) * n:(i - a + 1) * n] = d_eq
-            r += len(d_eq)
-        return np.vstack([pose, axis])
+        return np.vstack([_blocks([probs[i].constraint_jac(at(x, i)) for i in probs], n),
+                          _blocks([held[i][2] for i in idx], n, cols, len(probs))])
 
     def ineq(x):
         return np.concatenate([c[1] for c in conditions(x, False).values()])
 
     def ineq_jac(x):
         held = conditions(x, True)
-        out = np.zeros((sum(len(held[i][1]) for i in idx), len(x)))
-        r = 0
-        for i in idx:
-            d_ineq = held[i][3]
-            out[r:r + len(d_ineq), (i - a) * n:(i - a + 1) * n] = d_ineq
-            r += len(d_ineq)
-        return out
+        return _blocks([held[i][3] for i in idx], n, cols, len(probs))
 
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac, (ineq, ineq_jac), maxiter=EXACT_MAXITER, pose=pose)
 
