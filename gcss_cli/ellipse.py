@@ -189,7 +189,6 @@ def residual_and_jacobian(
     return r, drt.T
 
 
-
 def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None:
     """The unit vector `a` the major axis must lie along and an orthonormal basis B (m−1, m)
     of the directions it must not: along: a = d; perpendicular in a plane: a = d rotated

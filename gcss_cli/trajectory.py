@@ -314,9 +314,9 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
 
 EXACT_BOUND_DEG = 1e-3  # waypoints whose bound is below this get the exact-axis conditions
 EXACT_MARGIN = 0.02  # (σmax − σmin)/tr C ≥ this where the axis is held exactly: λmax/λmin ≥ 1.04
-# the exact-axis stretches are shorter and capped lower: where no such trajectory exists,
-# SLSQP's subproblem grows costly (on bench/feasible_tasks.py's task 3, 60 waypoints took
-# 100 s; 35 waypoints at 50 iterations, 4 s)
+# the exact-axis stretches are shorter and capped lower than the surrogate's: where no such
+# trajectory exists, SLSQP keeps iterating on an inconsistent subproblem whose cost grows
+# with the cube of the stretch's variables
 EXACT_MAX = 40
 EXACT_MAXITER = 50
 
