@@ -15,7 +15,9 @@ axis turns within one waypoint), no executable trajectory meets it there. `--unt
 runs the same paths without durations, to show what the velocity limits cost.
 
 Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot panda]
-[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed]` (10–60 s a task).
+[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180]`
+(10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
+much (the corner column: 0° is straight on), to tell corners apart from the rest.
 """
 
 from __future__ import annotations
@@ -34,9 +36,19 @@ CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middl
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
 
 
-def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: str, timed: bool) -> dict:
+def turn_deg(pts) -> float:
+    """The angle between a 3-point polyline's two legs [deg]: 0 is straight on."""
+    u, v = pts[1] - pts[0], pts[2] - pts[1]
+    return float(np.rad2deg(np.arccos(np.clip(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)), -1.0, 1.0))))
+
+
+def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: str, timed: bool,
+                max_turn_deg: float = 180.0) -> dict:
     c = np.array(CENTRE.get(robot, CENTRE["panda"]))
-    pts = [c + rng.uniform([-0.12, -0.2, -0.1], [0.12, 0.2, 0.1]) for _ in range(3)]
+    while True:  # redrawn until the corner is no sharper than max_turn_deg (always true by default)
+        pts = [c + rng.uniform([-0.12, -0.2, -0.1], [0.12, 0.2, 0.1]) for _ in range(3)]
+        if turn_deg(pts) <= max_turn_deg:
+            break
     length = sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(2))
     duration = float(round(length / rng.uniform(0.1, 0.25), 3))  # drawn either way: same tasks untimed
     traj = {"type": "polyline", "points": [[float(round(v, 4)) for v in p] for p in pts],
@@ -52,13 +64,15 @@ def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: s
 def main() -> None:
     ap = task_arguments(__doc__.splitlines()[0], count=10, seed=5)
     ap.add_argument("--pose", default="x,y,z,rx,ry", help="held pose components, comma-separated")
+    ap.add_argument("--max-turn-deg", type=float, default=180.0,
+                    help="only polylines whose corner turns by at most this [deg] (default: any)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     feasible, met, timings = 0, 0, []
-    print("| task | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
-                         timed=not args.untimed) for k in range(args.count))
+                         timed=not args.untimed, max_turn_deg=args.max_turn_deg) for k in range(args.count))
     for k, res in resolved_tasks(tasks):
         base = track(res)
         kj = choose_stiffness(res, base.q).kj
@@ -72,7 +86,8 @@ def main() -> None:
             feasible += 1
             met += e.max() <= 1.0
             timings.append(t)
-        print(f"| {k} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
+        corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
+        print(f"| {k} | {corner:.0f} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
               f"{step_ratios(res, d.q).max():.3f} |", flush=True)
     print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
           + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
