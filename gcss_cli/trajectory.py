@@ -467,12 +467,15 @@ def _follow(res: Resolved, kj: np.ndarray, guide: np.ndarray, optimise: bool):
 
 SAMPLE_STAGE = "dp: sampling each waypoint's null space"
 REPAIR_STAGE = "dp repair (bound, tracks, transitions)"
+REFINE_STAGE = "dp: refining stretches as a whole"
+EXACT_HOW = "the axis held exactly"
 
 
 def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Optimized:
     """Return `first` when it meets the axis threshold, else the DP-linked best of several
-    tracks. `progress(stage, done, total)` hears of the sampled waypoints (SAMPLE_STAGE)
-    and of each track pair looked at (REPAIR_STAGE)."""
+    tracks. `progress(stage, done, total)` hears of the sampled waypoints (SAMPLE_STAGE),
+    of each track pair looked at (REPAIR_STAGE) and of each stretch refined as a whole
+    (REFINE_STAGE)."""
     limit = res.task.verify.max_axis_error_deg
     e_first = np.array([w.axis_error_deg for w in first.waypoints])
     if not np.all(np.isfinite(e_first)):
@@ -543,29 +546,34 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
     exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
-    for a, b in _bad_segments(err, bound.best_axis_error_deg, limit):
-        # first with the axis held exactly where the bound is 0 (it can turn through a nearly
-        # round ellipse at a corner), then the surrogate summed where the stretch still misses;
-        # long stretches in consecutive pieces
-        for how, longest in (("the axis held exactly", EXACT_MAX), ("the surrogate", SEGMENT_MAX)):
-            for lo_i in range(a, b + 1, longest):
-                hi_i = min(b, lo_i + longest - 1)
-                if err[lo_i:hi_i + 1].max() <= limit:
-                    continue
-                refined = (refine_exact(res, kj, q, lo_i, hi_i, exact) if how == "the axis held exactly"
-                           else refine_segment(res, kj, q, lo_i, hi_i))
-                if refined is None:
-                    continue
-                e_new = evaluate(res, refined, kj).axis_error_deg
-                if dp_cost(e_new, limit).sum() >= dp_cost(err, limit).sum():
-                    continue
-                q, err = refined, e_new
-                for i in range(lo_i, hi_i + 1):
-                    w = waypoints[i]
-                    waypoints[i] = WaypointResult(
-                        q=q[i], success=True, message=f"refined with its stretch ({how})", iterations=w.iterations,
-                        constraint_violation=float(np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
-                        time_s=w.time_s)
+    # each stretch first with the axis held exactly where the bound is 0 (it can turn through
+    # a nearly round ellipse at a corner), then with the surrogate summed where it still
+    # misses; long stretches in consecutive pieces
+    plan = [(how, lo_i, min(b, lo_i + longest - 1))
+            for a, b in _bad_segments(err, bound.best_axis_error_deg, limit)
+            for how, longest in ((EXACT_HOW, EXACT_MAX), ("the surrogate", SEGMENT_MAX))
+            for lo_i in range(a, b + 1, longest)]
+    refine_heard = heard(REFINE_STAGE)
+    for done, (how, lo_i, hi_i) in enumerate(plan):
+        if refine_heard is not None:
+            refine_heard(done, len(plan))
+        if err[lo_i:hi_i + 1].max() <= limit:
+            continue
+        refined = (refine_exact(res, kj, q, lo_i, hi_i, exact) if how == EXACT_HOW
+                   else refine_segment(res, kj, q, lo_i, hi_i))
+        if refined is None:
+            continue
+        e_new = evaluate(res, refined, kj).axis_error_deg
+        if dp_cost(e_new, limit).sum() >= dp_cost(err, limit).sum():
+            continue
+        q, err = refined, e_new
+        for i in range(lo_i, hi_i + 1):
+            w = waypoints[i]
+            waypoints[i] = WaypointResult(
+                q=q[i], success=True, message=f"refined with its stretch ({how})", iterations=w.iterations,
+                constraint_violation=float(np.abs(problem_at(res, i, kj).constraint(q[i])).max()), time_s=w.time_s)
+    if plan and refine_heard is not None:
+        refine_heard(len(plan), len(plan))
     out = Optimized(q=q, waypoints=waypoints)
     # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
     found_e = np.concatenate([bound.best_axis_error_deg[None], errs, err[None]])

@@ -40,11 +40,15 @@ def test_dp_repairs_where_the_velocity_bound_binds(ur5):
     heard = []
     d = optimize(res, kj, base.q[0], progress=lambda stage, i, n: heard.append((stage, i, n)))
     e_dp = evaluate(res, d.q, kj).axis_error_deg
-    from gcss_cli.trajectory import REPAIR_STAGE, SAMPLE_STAGE
+    from gcss_cli.trajectory import REFINE_STAGE, REPAIR_STAGE, SAMPLE_STAGE
 
     stages = [h[0] for h in heard]
-    assert set(stages) == {"optimize", SAMPLE_STAGE, REPAIR_STAGE}  # the sweep, then the repair this task needs
+    # the sweep, then the repair this task needs, and the stretch refinement where it still misses
+    assert {"optimize", SAMPLE_STAGE, REPAIR_STAGE} <= set(stages) <= {"optimize", SAMPLE_STAGE, REPAIR_STAGE,
+                                                                        REFINE_STAGE}
     assert stages.index(SAMPLE_STAGE) < stages.index(REPAIR_STAGE)
+    refine = [(i, n) for stage, i, n in heard if stage == REFINE_STAGE]
+    assert not refine or (stages.index(REPAIR_STAGE) < stages.index(REFINE_STAGE) and refine[-1][0] == refine[-1][1])
     assert (SAMPLE_STAGE, res.path.n, res.path.n) in heard  # every waypoint sampled
     assert all(0 <= i <= n for _, i, n in heard)
     assert e_greedy.max() > 3.0  # the greedy sweep lags behind the optimum (5.3° measured)
