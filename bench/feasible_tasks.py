@@ -15,9 +15,11 @@ axis turns within one waypoint), no executable trajectory meets it there. `--unt
 runs the same paths without durations, to show what the velocity limits cost.
 
 Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot panda]
-[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180]`
+[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180] [--dense]`
 (10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
 much (the corner column: 0° is straight on), to tell corners apart from the rest.
+`--dense` runs dp a second time with about 3× denser null-space sampling
+(`hard_tasks.DENSE`): where the two agree, a miss is not the sampling's.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from hard_tasks import resolved_tasks, task_arguments  # bench/ is the script's folder
+from hard_tasks import dense_dp, resolved_tasks, task_arguments  # bench/ is the script's folder
 
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
@@ -66,11 +68,13 @@ def main() -> None:
     ap.add_argument("--pose", default="x,y,z,rx,ry", help="held pose components, comma-separated")
     ap.add_argument("--max-turn-deg", type=float, default=180.0,
                     help="only polylines whose corner turns by at most this [deg] (default: any)")
+    ap.add_argument("--dense", action="store_true", help="also run dp with about 3× denser null-space sampling")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     feasible, met, timings = 0, 0, []
-    print("| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    extra = " dp, denser sampling: max [deg] |" if args.dense else ""
+    print(f"| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |{extra}")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
     tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
                          timed=not args.untimed, max_turn_deg=args.max_turn_deg) for k in range(args.count))
     for k, res in resolved_tasks(tasks):
@@ -87,8 +91,12 @@ def main() -> None:
             met += e.max() <= 1.0
             timings.append(t)
         corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
+        dense = ""
+        if args.dense:
+            res.kj = kj  # dense_dp runs with the task's Kj
+            dense = f" {dense_dp(res, base.q[0]).max():.3g} |"
         print(f"| {k} | {corner:.0f} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
-              f"{step_ratios(res, d.q).max():.3f} |", flush=True)
+              f"{step_ratios(res, d.q).max():.3f} |{dense}", flush=True)
     print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
           + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
 
