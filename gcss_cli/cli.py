@@ -162,6 +162,11 @@ def optimize(
                   f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
                   f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
                   f"an arc) or {room} gives it room")
+        if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
+            k = turn.pair_waypoint
+            out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} (λmax/λmin ≥ 1.04) "
+                      f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
+                      f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

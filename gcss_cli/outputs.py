@@ -137,7 +137,9 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
                                      "step_rad": jumps.step_rad, "times_step_bound": jumps.times_bound}
     if turn is not None:
         out["sharpest_axis_turn_near_misses"] = {"from_waypoint": turn.waypoint, "turn_deg": turn.turn_deg,
-                                                 "missed_waypoints_near": turn.missed}
+                                                 "missed_waypoints_near": turn.missed,
+                                                 "closest_exact_pair_step_bounds": turn.pair_step_bounds,
+                                                 "closest_exact_pair_from_waypoint": turn.pair_waypoint}
     return out
 
 

@@ -49,14 +49,18 @@ class Run:
     @cached_property
     def axis_turn(self):
         """The sharpest turn of the desired axis next to waypoints the trajectory misses
-        although each alone meets the threshold (`reachable.sharpest_turn`), or None."""
-        from .reachable import sharpest_turn
+        although each alone meets the threshold (`reachable.sharpest_turn`), with how far
+        apart the closest exact-axis configurations are there (`reachable.exact_pair_gap`),
+        or None."""
+        from .reachable import exact_pair_gap, sharpest_turn
+        from .trajectory import EXACT_MARGIN
 
         bound = self.optimized.bound_deg
         if bound is None:
             return None
-        return sharpest_turn(self.resolved.desired, self.verification.evaluation.axis_error_deg, bound,
+        turn = sharpest_turn(self.resolved.desired, self.verification.evaluation.axis_error_deg, bound,
                              self.resolved.task.verify.max_axis_error_deg)
+        return None if turn is None else exact_pair_gap(self.resolved, self.kj, self.optimized.q, turn, EXACT_MARGIN)
 
 
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:

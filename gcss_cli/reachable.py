@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kinematics import free_joints
-from .optimize import problem_at, solve_waypoint, step_ratios
+from .optimize import problem_at, solve_waypoint, step_limit, step_ratios
 from .problem import project_to_pose
 from .resolve import Resolved
 
@@ -118,6 +118,10 @@ class AxisTurn:
     waypoint: int  # the desired axis turns from this waypoint to the next
     turn_deg: float
     missed: int  # waypoints within NEAR_CORNER of it that miss although each alone meets the threshold
+    # filled in by `exact_pair_gap`: the widest of the closest exact pairs at the corner
+    # (`closest_exact_pair`), as the largest joint step over its bound, and where
+    pair_step_bounds: float | None = None
+    pair_waypoint: int | None = None
 
 
 def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
@@ -139,3 +143,97 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
         return None
     close = int(np.sum(np.abs(missed - k - 0.5) <= NEAR_CORNER))
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
+
+
+PAIR_STARTS = 30  # multi-start of the closest exact pair (about 1 s a pair on the Panda)
+
+
+def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, margin: float,
+                       starts: int = PAIR_STARTS, seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """The closest two configurations that hold the pose and the major axis exactly
+    (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
+    from around `q_near` (n,): their distance as the largest joint step over its step bound
+    (v_max·Δt, or the jump threshold), and the two configurations. Above 1, no executable
+    trajectory holds the axis exactly at both (as far as the starts find). None when the
+    mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
+    from scipy.optimize import minimize
+
+    from . import ellipse
+
+    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
+    if any(f is None for f in frames):
+        return None
+    arm, n = res.arm, res.arm.n
+    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+    # joints without a velocity limit, or that move nothing that counts (`free_joints`), are left out
+    scale = np.where(free_joints(arm, res.pose_idx), np.inf, step_limit(res, k + 1))
+
+    def parts(x):
+        return x[:n], x[n:2 * n]
+
+    def eq(x):  # the pose and the axis at both waypoints
+        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, margin, False)[0]]
+                               for p, f, q in zip(probs, frames, parts(x))])
+
+    def eq_jac(x):
+        out = []
+        for j, (p, f, q) in enumerate(zip(probs, frames, parts(x))):
+            rows = np.vstack([p.constraint_jac(q), p.exact_axis(q, f, margin)[2]])
+            block = np.zeros((len(rows), 2 * n + 1))
+            block[:, j * n:(j + 1) * n] = rows
+            out.append(block)
+        return np.vstack(out)
+
+    # x = (q_k, q_k+1, t): minimise t with |q_k − q_k+1| ≤ t · step bound, per joint
+    d = np.zeros((n, 2 * n + 1))
+    d[:, :n], d[:, n:2 * n] = np.diag(1 / scale), -np.diag(1 / scale)
+
+    def ineq(x):
+        margins = [p.exact_axis(q, f, margin, False)[1] for p, f, q in zip(probs, frames, parts(x))]
+        return np.concatenate(margins + [x[-1] - d @ x, x[-1] + d @ x])
+
+    def ineq_jac(x):
+        out = []
+        for j, (p, f, q) in enumerate(zip(probs, frames, parts(x))):
+            rows = p.exact_axis(q, f, margin)[3]
+            block = np.zeros((len(rows), 2 * n + 1))
+            block[:, j * n:(j + 1) * n] = rows
+            out.append(block)
+        t_col = np.zeros((n, 2 * n + 1))
+        t_col[:, -1] = 1.0
+        return np.vstack(out + [t_col - d, t_col + d])
+
+    lo = np.r_[arm.lower, arm.lower, 0.0]
+    hi = np.r_[arm.upper, arm.upper, np.inf]
+    rng = np.random.default_rng(seed)
+    best = None
+    for s in range(starts):
+        q0 = q_near if s == 0 else q_near + rng.normal(0.0, 0.3 if s < starts // 2 else 1.0, n)
+        x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
+        x = minimize(lambda x: (x[-1], np.r_[np.zeros(2 * n), 1.0]), x0, jac=True, method="SLSQP",
+                     bounds=list(zip(lo, hi)), options={"maxiter": 300},
+                     constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
+                                  {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
+        if np.abs(eq(x)).max() > res.task.solver.ctol or ineq(x).min() < -1e-9:
+            continue
+        qa, qb = parts(x)
+        gap = float(np.max(np.abs(qa - qb) / scale))
+        if best is None or gap < best[0]:
+            best = (gap, qa.copy(), qb.copy())
+    return best
+
+
+def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn, margin: float) -> AxisTurn:
+    """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
+    across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
+    trajectory q (N,n). Above 1: no executable trajectory holds the axis exactly through
+    the corner. Unchanged where no pair is found or the mode has no single axis."""
+    widest = None
+    for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
+        found = closest_exact_pair(res, kj, k, q[k], margin)
+        if found is not None and (widest is None or found[0] > widest[0]):
+            widest = (found[0], k)
+    if widest is None:
+        return turn
+    return AxisTurn(waypoint=turn.waypoint, turn_deg=turn.turn_deg, missed=turn.missed, pair_step_bounds=widest[0],
+                    pair_waypoint=widest[1])

@@ -365,3 +365,34 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     assert turn["turn_deg"] > 15.0 and f"{turn['turn_deg']:.3g}°" in text
     missed = np.flatnonzero((z["axis_error_deg"] > 1.0) & (z["bound_axis_error_deg"] <= 1.0))
     assert missed.size and np.all(np.abs(missed - i) <= 10)
+    # the closest exact-axis configurations there are more than one step bound apart
+    k = turn["closest_exact_pair_from_waypoint"]
+    assert abs(k - i) <= 1 and turn["closest_exact_pair_step_bounds"] > 1.0
+    assert f"at waypoints {k} and {k + 1}" in text and "no executable trajectory holds the axis exactly" in text
+
+
+def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path):
+    """On SPIKE_TASK's path: at the near-reversal the closest configurations holding the axis
+    exactly at two neighbouring waypoints are more than a step bound apart; on the straight
+    leg they are within one. Both configurations hold the pose and the axis; the gap is
+    their largest joint step over its bound."""
+    import yaml
+
+    from gcss_cli.reachable import closest_exact_pair
+    from gcss_cli.trajectory import EXACT_MARGIN
+
+    task = tmp_path / "spike.yaml"
+    task.write_text(yaml.safe_dump(SPIKE_TASK))
+    _, _, res = load_and_resolve(task)
+    base = track(res)
+    gaps = {}
+    for k in (10, 35):
+        gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k], EXACT_MARGIN)
+        for i, q in ((k, qa), (k + 1, qb)):
+            prob = problem_at(res, i, res.kj)
+            assert np.abs(prob.constraint(q)).max() < 1e-6
+            assert prob.axis_error_deg(q) < 0.01
+        lim = step_limit(res, k + 1)
+        assert gap == pytest.approx((np.abs(qa - qb)[:6] / lim[:6]).max())  # joint 7 moves nothing held: left out
+        gaps[k] = gap
+    assert gaps[10] < 1.0 < gaps[35]
