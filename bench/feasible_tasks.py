@@ -18,6 +18,10 @@ Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot 
 [--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180] [--dense]`
 (10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
 much (the corner column: 0° is straight on), to tell corners apart from the rest.
+Where dp misses next to the corner although each waypoint alone meets the axis, the last
+column is the report's corner check (`reachable.exact_pair_gap`): how far apart, in step
+bounds, the closest configurations that hold the axis exactly at two neighbouring
+waypoints are. Above 1, no executable trajectory holds it exactly there.
 `--dense` runs dp a second time with about 3× denser null-space sampling
 (`hard_tasks.DENSE`): where the two agree, a miss is not the sampling's.
 """
@@ -33,6 +37,8 @@ from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
 from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.reachable import exact_pair_gap, sharpest_turn
+from gcss_cli.trajectory import EXACT_MARGIN
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
@@ -73,8 +79,9 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     feasible, met, timings = 0, 0, []
     extra = " dp, denser sampling: max [deg] |" if args.dense else ""
-    print(f"| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound |{extra}")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
+    print(f"| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound | "
+          f"closest exact pair at the corner [step bounds] |{extra}")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
     tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
                          timed=not args.untimed, max_turn_deg=args.max_turn_deg) for k in range(args.count))
     for k, res in resolved_tasks(tasks):
@@ -91,12 +98,16 @@ def main() -> None:
             met += e.max() <= 1.0
             timings.append(t)
         corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
+        turn = sharpest_turn(res.desired, e, bound, 1.0)  # as the report's corner hint
+        if turn is not None:
+            turn = exact_pair_gap(res, kj, d.q, turn, EXACT_MARGIN)
+        pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
         dense = ""
         if args.dense:
             res.kj = kj  # dense_dp runs with the task's Kj
             dense = f" {dense_dp(res, base.q[0]).max():.3g} |"
         print(f"| {k} | {corner:.0f} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
-              f"{step_ratios(res, d.q).max():.3f} |{dense}", flush=True)
+              f"{step_ratios(res, d.q).max():.3f} | {pair} |{dense}", flush=True)
     print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
           + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
 
