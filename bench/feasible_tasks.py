@@ -19,7 +19,7 @@ Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot 
 (10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
 much (the corner column: 0° is straight on), to tell corners apart from the rest.
 Where dp misses next to the corner although each waypoint alone meets the axis, the last
-column is the report's corner check (`reachable.exact_pair_gap`): how far apart, in step
+column is the report's corner check (`reachable.corner_near_misses`): how far apart, in step
 bounds, the closest configurations that hold the axis exactly at two neighbouring
 waypoints are. Above 1, no executable trajectory holds it exactly there.
 `--dense` runs dp a second time with about 3× denser null-space sampling
@@ -37,8 +37,7 @@ from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
 from gcss_cli.optimize import optimize, step_ratios
-from gcss_cli.reachable import exact_pair_gap, sharpest_turn
-from gcss_cli.trajectory import EXACT_MARGIN
+from gcss_cli.reachable import corner_near_misses
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
@@ -98,9 +97,7 @@ def main() -> None:
             met += e.max() <= 1.0
             timings.append(t)
         corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
-        turn = sharpest_turn(res.desired, e, bound, 1.0)  # as the report's corner hint
-        if turn is not None:
-            turn = exact_pair_gap(res, kj, d.q, turn, EXACT_MARGIN)
+        turn = corner_near_misses(res, kj, d.q, e, bound)  # the report's corner check
         pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
         dense = ""
         if args.dense:

@@ -163,8 +163,11 @@ def optimize(
                   f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
                   f"an arc) or {room} gives it room")
         if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
+            from .ellipse import guaranteed_ratio
+
             k = turn.pair_waypoint
-            out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} (λmax/λmin ≥ 1.04) "
+            out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
+                      f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
                       f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
                       f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:

@@ -189,6 +189,16 @@ def residual_and_jacobian(
     return r, drt.T
 
 
+# The margin of the exact-axis conditions: (σmax − σmin)/tr C ≥ this, so the wanted axis is
+# the stiffest with room to spare (λmax/λmin ≥ `guaranteed_ratio()` = 1.04)
+EXACT_MARGIN = 0.02
+
+
+def guaranteed_ratio(margin: float = EXACT_MARGIN) -> float:
+    """The least λmax/λmin that the margin of `exact_axis_conditions` leaves in a plane."""
+    return (1 + margin) / (1 - margin)
+
+
 def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None:
     """The unit vector `a` the major axis must lie along and an orthonormal basis B (m−1, m)
     of the directions it must not: along: a = d; perpendicular in a plane: a = d rotated
@@ -204,7 +214,7 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
 
 
 def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,
-                          margin: float):
+                          margin: float = EXACT_MARGIN):
     """The major axis exactly along `a` as smooth conditions on the compliance C (Eq. 2),
     normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
     eigenvector of C) and inequalities ≥ 0 that make it the one of least compliance with

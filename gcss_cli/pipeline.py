@@ -49,19 +49,15 @@ class Run:
     @cached_property
     def axis_turn(self):
         """The sharpest turn of the desired axis next to waypoints the trajectory misses
-        although each alone meets the threshold (`reachable.sharpest_turn`), with how far
-        apart the closest exact-axis configurations are there (`reachable.exact_pair_gap`),
-        or None."""
-        from .reachable import exact_pair_gap, sharpest_turn
-        from .trajectory import EXACT_MARGIN
+        although each alone meets the threshold, with how far apart the closest exact-axis
+        configurations are there (`reachable.corner_near_misses`), or None."""
+        from .reachable import corner_near_misses
 
         bound = self.optimized.bound_deg
         if bound is None:
             return None
-        turn = sharpest_turn(self.resolved.desired, self.verification.evaluation.axis_error_deg, bound,
-                             self.resolved.task.verify.max_axis_error_deg)
-        return None if turn is None else exact_pair_gap(self.resolved, self.kj, self.optimized.q, turn, EXACT_MARGIN)
-
+        return corner_near_misses(self.resolved, self.kj, self.optimized.q, self.verification.evaluation.axis_error_deg,
+                                  bound)
 
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
     task, raw = load_task(task_file)

@@ -74,11 +74,10 @@ class WaypointProblem:
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
                                              self.alpha)[0]
 
-    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], margin: float, grad: bool = True):
+    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True):
         """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`."""
         k = self.kin(q)
-        return ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj, *frame,
-                                             margin)
+        return ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj, *frame)
 
     def _djs(self, k: Kin) -> np.ndarray:
         """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
@@ -102,3 +101,15 @@ def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: 
         a = prob.constraint_jac(q)
         q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
     return q
+
+
+def stack_blocks(parts: list[np.ndarray], n: int, at: list[int] | None = None, width: int | None = None) -> np.ndarray:
+    """Per-waypoint Jacobians (rows_j, n) stacked row-wise, each in its waypoint's n columns:
+    block at[j] (default j) of a matrix `width` columns wide (default len(parts)·n)."""
+    at = list(range(len(parts))) if at is None else at
+    out = np.zeros((sum(len(p) for p in parts), len(parts) * n if width is None else width))
+    r = 0
+    for j, p in zip(at, parts):
+        out[r:r + len(p), j * n:(j + 1) * n] = p
+        r += len(p)
+    return out

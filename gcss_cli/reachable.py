@@ -13,7 +13,7 @@ import numpy as np
 
 from .kinematics import free_joints
 from .optimize import problem_at, solve_waypoint, step_limit, step_ratios
-from .problem import project_to_pose
+from .problem import project_to_pose, stack_blocks
 from .resolve import Resolved
 
 
@@ -145,11 +145,11 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
-PAIR_STARTS = 30  # multi-start of the closest exact pair (about 1 s a pair on the Panda)
+PAIR_STARTS = 30  # multi-start of the closest exact pair: half near the trajectory, half farther
 
 
-def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, margin: float,
-                       starts: int = PAIR_STARTS, seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
+def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, starts: int = PAIR_STARTS,
+                       seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
     (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
     from around `q_near` (n,): their distance as the largest joint step over its step bound
@@ -172,36 +172,28 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
         return x[:n], x[n:2 * n]
 
     def eq(x):  # the pose and the axis at both waypoints
-        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, margin, False)[0]]
+        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, grad=False)[0]]
                                for p, f, q in zip(probs, frames, parts(x))])
 
     def eq_jac(x):
-        out = []
-        for j, (p, f, q) in enumerate(zip(probs, frames, parts(x))):
-            rows = np.vstack([p.constraint_jac(q), p.exact_axis(q, f, margin)[2]])
-            block = np.zeros((len(rows), 2 * n + 1))
-            block[:, j * n:(j + 1) * n] = rows
-            out.append(block)
-        return np.vstack(out)
+        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]])
+                             for p, f, q in zip(probs, frames, parts(x))], n, width=2 * n + 1)
 
     # x = (q_k, q_k+1, t): minimise t with |q_k − q_k+1| ≤ t · step bound, per joint
     d = np.zeros((n, 2 * n + 1))
     d[:, :n], d[:, n:2 * n] = np.diag(1 / scale), -np.diag(1 / scale)
 
     def ineq(x):
-        margins = [p.exact_axis(q, f, margin, False)[1] for p, f, q in zip(probs, frames, parts(x))]
+        margins = [p.exact_axis(q, f, grad=False)[1] for p, f, q in zip(probs, frames, parts(x))]
         return np.concatenate(margins + [x[-1] - d @ x, x[-1] + d @ x])
 
+    t_col = np.zeros((n, 2 * n + 1))
+    t_col[:, -1] = 1.0
+
     def ineq_jac(x):
-        out = []
-        for j, (p, f, q) in enumerate(zip(probs, frames, parts(x))):
-            rows = p.exact_axis(q, f, margin)[3]
-            block = np.zeros((len(rows), 2 * n + 1))
-            block[:, j * n:(j + 1) * n] = rows
-            out.append(block)
-        t_col = np.zeros((n, 2 * n + 1))
-        t_col[:, -1] = 1.0
-        return np.vstack(out + [t_col - d, t_col + d])
+        margins = stack_blocks([p.exact_axis(q, f)[3] for p, f, q in zip(probs, frames, parts(x))], n,
+                               width=2 * n + 1)
+        return np.vstack([margins, t_col - d, t_col + d])
 
     lo = np.r_[arm.lower, arm.lower, 0.0]
     hi = np.r_[arm.upper, arm.upper, np.inf]
@@ -223,17 +215,25 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     return best
 
 
-def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn, margin: float) -> AxisTurn:
+def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn) -> AxisTurn:
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
     trajectory q (N,n). Above 1: no executable trajectory holds the axis exactly through
     the corner. Unchanged where no pair is found or the mode has no single axis."""
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
-        found = closest_exact_pair(res, kj, k, q[k], margin)
+        found = closest_exact_pair(res, kj, k, q[k])
         if found is not None and (widest is None or found[0] > widest[0]):
             widest = (found[0], k)
     if widest is None:
         return turn
     return AxisTurn(waypoint=turn.waypoint, turn_deg=turn.turn_deg, missed=turn.missed, pair_step_bounds=widest[0],
                     pair_waypoint=widest[1])
+
+
+def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
+                       bound_deg: np.ndarray) -> AxisTurn | None:
+    """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
+    the task's threshold, with `exact_pair_gap` there; None when there is no such corner."""
+    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.task.verify.max_axis_error_deg)
+    return None if turn is None else exact_pair_gap(res, kj, q, turn)

@@ -40,6 +40,7 @@ import numpy as np
 from . import ellipse
 from .evaluate import evaluate
 from .kinematics import free_joints
+from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
 from .reachable import waypoint_bound
@@ -271,18 +272,6 @@ def _stretch_slsqp(res: Resolved, q: np.ndarray, a: int, b: int, fun, eq, eq_jac
     return out
 
 
-def _blocks(parts: list[np.ndarray], n: int, at: list[int] | None = None, count: int | None = None) -> np.ndarray:
-    """Per-waypoint Jacobians (rows_j, n) stacked row-wise, each in its waypoint's n columns:
-    waypoint at[j] (default j) of `count` (default len(parts)) → (Σ rows, count·n)."""
-    at = list(range(len(parts))) if at is None else at
-    out = np.zeros((sum(len(p) for p in parts), (len(parts) if count is None else count) * n))
-    r = 0
-    for j, p in zip(at, parts):
-        out[r:r + len(p), j * n:(j + 1) * n] = p
-        r += len(p)
-    return out
-
-
 def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int) -> np.ndarray | None:
     """Optimise q[a..b] jointly: Σ surrogate, pose held at each waypoint, |Δq| ≤ step bound
     (also to the fixed neighbours q[a−1] and q[b+1]). Returns the new trajectory or None."""
@@ -307,13 +296,12 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
         return np.concatenate([pr.constraint(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)])
 
     def eq_jac(x):
-        return _blocks([pr.constraint_jac(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)], n)
+        return stack_blocks([pr.constraint_jac(x[j * n:(j + 1) * n]) for j, pr in enumerate(probs)], n)
 
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac)
 
 
 EXACT_BOUND_DEG = 1e-3  # waypoints whose bound is below this get the exact-axis conditions
-EXACT_MARGIN = 0.02  # (σmax − σmin)/tr C ≥ this where the axis is held exactly: λmax/λmin ≥ 1.04
 # the exact-axis stretches are shorter and capped lower than the surrogate's: where no such
 # trajectory exists, SLSQP keeps iterating on an inconsistent subproblem whose cost grows
 # with the cube of the stretch's variables
@@ -341,7 +329,7 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
         return x[(i - a) * n:(i - a + 1) * n]
 
     def conditions(x, grad):
-        return {i: probs[i].exact_axis(at(x, i), frames[i], EXACT_MARGIN, grad) for i in idx}
+        return {i: probs[i].exact_axis(at(x, i), frames[i], grad=grad) for i in idx}
 
     def fun(x):
         r = x - x0
@@ -358,15 +346,15 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
 
     def eq_jac(x):
         held = conditions(x, True)
-        return np.vstack([_blocks([probs[i].constraint_jac(at(x, i)) for i in probs], n),
-                          _blocks([held[i][2] for i in idx], n, cols, len(probs))])
+        return np.vstack([stack_blocks([probs[i].constraint_jac(at(x, i)) for i in probs], n),
+                          stack_blocks([held[i][2] for i in idx], n, cols, len(x))])
 
     def ineq(x):
         return np.concatenate([c[1] for c in conditions(x, False).values()])
 
     def ineq_jac(x):
         held = conditions(x, True)
-        return _blocks([held[i][3] for i in idx], n, cols, len(probs))
+        return stack_blocks([held[i][3] for i in idx], n, cols, len(x))
 
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac, (ineq, ineq_jac), maxiter=EXACT_MAXITER, pose=pose)
 

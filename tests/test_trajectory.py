@@ -277,7 +277,8 @@ def test_exact_axis_refinement_turns_the_axis_at_a_corner():
     the axis exactly at every waypoint of waypoints 25–59 finds a trajectory that meets it
     everywhere, the pose held, the steps within the bound, and the ellipse no rounder than
     the margin allows; outside the stretch nothing moves."""
-    from gcss_cli.trajectory import EXACT_MARGIN, refine_exact
+    from gcss_cli.ellipse import guaranteed_ratio
+    from gcss_cli.trajectory import refine_exact
 
     _, _, res = load_and_resolve(ROOT / "bench" / "tasks" / "panda_polyline_corner.yaml")
     before = np.loadtxt(ROOT / "tests" / "data" / "panda_polyline_corner_without_exact_axis.csv", delimiter=",")
@@ -290,20 +291,24 @@ def test_exact_axis_refinement_turns_the_axis_at_a_corner():
     assert _step_ratio(res, q) <= 1.0 + 1e-6
     assert ev.held_position_error_m.max() < 1e-6
     np.testing.assert_array_equal(q[:25], before[:25])
-    assert ev.beta[25:].min() >= (1 + EXACT_MARGIN) / (1 - EXACT_MARGIN) * (1 - 1e-6)
+    assert ev.beta[25:].min() >= guaranteed_ratio() * (1 - 1e-6)
     assert ev.beta[25:].min() < 1.5  # it does pass a nearly round ellipse: that is how the axis turns
 
 
-def test_exact_axis_refinement_refuses_perpendicular_3d(tmp_path):
-    """Across the motion in 3-D the major axis may be anywhere in a plane: no single axis to hold."""
-    from gcss_cli.trajectory import refine_exact
+def test_exact_axis_refinement_refuses_perpendicular_3d(tmp_path, monkeypatch):
+    """Across the motion in 3-D the major axis may be anywhere in a plane: no single axis to
+    hold, so the refinement refuses before it solves anything; along the motion it solves."""
+    from gcss_cli import trajectory
 
-    path = write_task(tmp_path, "insertion_3d", **{"stiffness.mode": "perpendicular", "trajectory.samples": 10,
-                                                  "simulate": None})
-    _, _, res = load_and_resolve(path)
-    base = track(res)
-    assert refine_exact(res, res.kj if res.kj is not None else np.full(res.arm.n, 100.0), base.q, 0, 9,
-                        np.ones(10, dtype=bool)) is None
+    calls = []
+    monkeypatch.setattr(trajectory, "_stretch_slsqp", lambda *a, **k: calls.append(a) or None)
+    for mode in ("perpendicular", "along"):
+        path = write_task(tmp_path, "insertion_3d", mode, **{"stiffness.mode": mode, "trajectory.samples": 10,
+                                                             "stiffness.joint": [100.0] * 7,
+                                                             "stiffness.joint_bounds": None, "simulate": None})
+        _, _, res = load_and_resolve(path)
+        assert trajectory.refine_exact(res, res.kj, track(res).q, 0, 9, np.ones(10, dtype=bool)) is None
+        assert len(calls) == (mode == "along")
 
 
 def test_sharpest_turn_is_taken_next_to_the_misses_only():
@@ -379,7 +384,6 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
     import yaml
 
     from gcss_cli.reachable import closest_exact_pair
-    from gcss_cli.trajectory import EXACT_MARGIN
 
     task = tmp_path / "spike.yaml"
     task.write_text(yaml.safe_dump(SPIKE_TASK))
@@ -387,7 +391,7 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
     base = track(res)
     gaps = {}
     for k in (10, 35):
-        gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k], EXACT_MARGIN)
+        gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k])
         for i, q in ((k, qa), (k + 1, qb)):
             prob = problem_at(res, i, res.kj)
             assert np.abs(prob.constraint(q)).max() < 1e-6
