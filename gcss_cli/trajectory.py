@@ -43,7 +43,7 @@ from .kinematics import free_joints
 from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
-from .reachable import waypoint_bound
+from .reachable import PAIR_STARTS, closest_exact_pair, sharpest_turn, waypoint_bound
 from .sampled import sampled_path
 from .resolve import Resolved
 
@@ -359,6 +359,113 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac, (ineq, ineq_jac), maxiter=EXACT_MAXITER, pose=pose)
 
 
+EXACT_STEP_MAXITER = 100
+QUICK_PAIR_STARTS = 10  # the corner tried before the sampling: fewer starts, one step
+
+
+def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
+                q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
+    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
+    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions`, margin
+    kept), within one step bound of q_prev at waypoint `prev` when given; None where SLSQP
+    finds none."""
+    from scipy.optimize import minimize
+
+    frame = ellipse.axis_frame(res.desired[i], res.mode)
+    if frame is None:
+        return None
+    prob = problem_at(res, i, kj)
+    lo, hi = waypoint_bounds(res, i, q_prev, prev)
+    lim = step_limit(res, i if prev is not None else max(i, 1), prev)
+    w = np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+
+    def fun(x):
+        r = x - target
+        return 0.5 * float(r @ (w * r)), w * r
+
+    def eq(x):
+        return np.r_[prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]]
+
+    def eq_jac(x):
+        return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
+
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": lambda x: prob.exact_axis(x, frame, grad=False)[1],
+             "jac": lambda x: prob.exact_axis(x, frame)[3]}]
+    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
+                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+    x = np.clip(x, lo, hi)
+    if np.abs(eq(x)).max() > res.task.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
+        return None
+    return x
+
+
+def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.ndarray, exact: np.ndarray,
+                 target: np.ndarray, target_err: np.ndarray, free: np.ndarray):
+    """A full-length track through a pair (qa at waypoint k, qb at k+1, within one step
+    bound) that holds the axis exactly across a corner, grown outward from it back onto the
+    trajectory `target` (N,n; its axis errors target_err [deg]): at each waypoint marked
+    `exact`, the configuration nearest the target's that holds the axis exactly
+    (`_exact_step`), until the target is one step away where it meets the axis
+    (≤ EXACT_BOUND_DEG), and the target from there on. Where a step fails or the waypoint
+    alone cannot hold the axis, swept on under the step bounds. Free joints follow the target."""
+    n_wp = res.path.n
+    q = target.copy()
+    q[k], q[k + 1] = qa, qb
+
+    def held(i: int, how: str) -> WaypointResult:
+        return WaypointResult(q=q[i], success=True, message=f"{EXACT_HOW} ({how})", iterations=0,
+                              constraint_violation=float(np.abs(problem_at(res, i, kj).constraint(q[i])).max()),
+                              time_s=0.0)
+
+    results = {i: held(i, "a corner pair") for i in (k, k + 1)}
+    for order, prev in ((list(range(k + 2, n_wp)), k + 1), (list(range(k - 1, -1, -1)), k)):
+        before = None
+        grown = 0
+        for i in order:
+            if target_err[i] <= EXACT_BOUND_DEG and np.all(np.abs(target[i] - q[prev]) <= step_limit(res, i, prev)):
+                rest = [j for j in order if (j - i) * (i - prev) >= 0]  # i and beyond
+                q[rest] = target[rest]
+                results.update({j: held(j, "back on its track") for j in rest})
+                grown = len(order)
+                break
+            x = None
+            if exact[i]:
+                start = q[prev] if before is None else 2.0 * q[prev] - before
+                x = _exact_step(res, kj, i, start, target[i], q[prev], prev)
+            if x is None:
+                break
+            q[i] = x
+            results[i] = held(i, "grown from a corner")
+            before, prev = q[prev], i
+            grown += 1
+        rest = order[grown:]
+        if rest:
+            sweep(res, kj, rest, q[prev], q, results, q[prev], prev)
+    q[:, free] = target[:, free]
+    return q, results
+
+
+def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray, bound: np.ndarray,
+                   exact: np.ndarray, free: np.ndarray, starts: int = PAIR_STARTS, spread: int = 1) -> list:
+    """Tracks through the sharpest corner next to the misses of trajectory q (N,n), err (N,)
+    [deg], where each waypoint alone meets the axis (`reachable.sharpest_turn`): from the
+    closest pair holding it exactly at neighbouring waypoints there
+    (`reachable.closest_exact_pair`, `starts` starts), when that pair is within one step
+    bound; over the steps up to `spread` waypoints before and after the turn's."""
+    turn = sharpest_turn(res.desired, err, bound, res.task.verify.max_axis_error_deg)
+    if turn is None:
+        return []
+    found = []
+    for k in range(max(0, turn.waypoint - spread), min(res.path.n - 1, turn.waypoint + spread + 1)):
+        if not (exact[k] and exact[k + 1]) or _exact_step(res, kj, k, q[k], q[k]) is None:
+            continue  # a pair is searched for only where the waypoint alone holds the axis exactly
+        pair = closest_exact_pair(res, kj, k, q[k], starts=starts)
+        if pair is not None and pair[0] <= 1.0:
+            found.append(_exact_track(res, kj, k, pair[1], pair[2], exact, q, err, free))
+    return found
+
+
 def _connect(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs: list, a: int, b: int) -> None:
     """Transition and bridge tracks from track a onto track b where b becomes better
     (`_crossings`), appended to the lists (joint angles, solver results, axis errors)."""
@@ -470,6 +577,14 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         e_first = evaluate(res, first.q, kj).axis_error_deg
     if e_first.max() <= limit:
         return first
+    n_wp = res.path.n
+    free = free_joints(res.arm, res.pose_idx)
+    # a corner first (cheap, before any sampling): a track through the closest pair that holds
+    # the axis exactly there, grown outward; when it meets the threshold everywhere, it is the result
+    for q, results in _corner_tracks(res, kj, first.q, e_first, np.zeros(n_wp), np.ones(n_wp, dtype=bool), free,
+                                     starts=QUICK_PAIR_STARTS, spread=0):
+        if evaluate(res, q, kj).axis_error_deg.max() <= limit:
+            return Optimized(q=q, waypoints=[results[i] for i in range(n_wp)])
 
     def heard(stage: str):
         return None if progress is None else (lambda i, n: progress(stage, i, n))
@@ -481,8 +596,6 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
                            seeds=sampled.best_q if sampled is not None else None,
                            seed_errors=sampled.best_error_deg if sampled is not None else None)
     gap = e_first - bound.best_axis_error_deg
-    n_wp = res.path.n
-    free = free_joints(res.arm, res.pose_idx)
     track_q = [first.q]
     track_res = [{i: w for i, w in enumerate(first.waypoints)}]
     for a in _anchors(gap, ANCHORS):
@@ -531,9 +644,20 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         qs, errs = np.stack(track_q), np.stack(errs)
         choice = _link(res, errs, qs)
         err = errs[choice, np.arange(n_wp)]
+    exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
+    # where it still misses next to a corner: tracks through the closest exact pair there
+    corner = _corner_tracks(res, kj, qs[choice, np.arange(n_wp)], err, bound.best_axis_error_deg, exact, free)
+    if corner:
+        errs = list(errs)
+        for q, results in corner:
+            track_q.append(q)
+            track_res.append(results)
+            errs.append(evaluate(res, q, kj).axis_error_deg)
+        qs, errs = np.stack(track_q), np.stack(errs)
+        choice = _link(res, errs, qs)
+        err = errs[choice, np.arange(n_wp)]
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
-    exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
     # each stretch first with the axis held exactly where the bound is 0 (it can turn through
     # a nearly round ellipse at a corner), then with the surrogate summed where it still
     # misses; long stretches in consecutive pieces

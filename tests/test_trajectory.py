@@ -400,3 +400,70 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
         assert gap == pytest.approx((np.abs(qa - qb)[:6] / lim[:6]).max())  # joint 7 moves nothing held: left out
         gaps[k] = gap
     assert gaps[10] < 1.0 < gaps[35]
+
+
+# A timed Panda polyline (position held, 1.05 s) whose desired axis turns by 53° from
+# waypoint 30 to 31: `tracks` misses from the corner on, though each waypoint alone meets it
+CORNER_TASK = {
+    "name": "corner", "robot": {"name": "panda"},
+    "trajectory": {"type": "polyline", "points": [[0.4998, -0.1995, 0.3507], [0.4348, -0.1187, 0.315],
+                                                  [0.5235, -0.0734, 0.2798]],
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 1.051},
+    "constraints": {"pose": ["x", "y", "z"]},
+    "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
+                  "joint": [1200.0, 942.91, 1200.0, 1200.0, 20.0, 1200.0, 891.518]},
+    "verify": {"max_axis_error_deg": 1.0}}
+
+
+def test_corner_track_holds_the_axis_through_the_corner_and_rejoins_its_target(tmp_path):
+    """From the closest pair holding the axis exactly across CORNER_TASK's corner, the track
+    grown outward holds the axis at every waypoint (ellipse no rounder than the margin), every
+    step within v_max·Δt and the pose held; where the target meets the axis one step away it
+    is the target, so the ellipse is elongated again away from the corner."""
+    import yaml
+
+    from gcss_cli.ellipse import guaranteed_ratio
+    from gcss_cli.kinematics import free_joints
+    from gcss_cli.optimize import tracks
+    from gcss_cli.reachable import closest_exact_pair
+    from gcss_cli.trajectory import _exact_track
+
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(CORNER_TASK))
+    _, _, res = load_and_resolve(task)
+    target = tracks(res, res.kj, track(res).q[0], multistart=True).q
+    e_target = evaluate(res, target, res.kj).axis_error_deg
+    assert e_target[35:].min() > 10.0 and e_target[:25].max() < 1e-3  # misses after the corner only
+    gap, qa, qb = closest_exact_pair(res, res.kj, 30, target[30])
+    assert gap <= 1.0
+    q, results = _exact_track(res, res.kj, 30, qa, qb, np.ones(res.path.n, dtype=bool), target, e_target,
+                              free_joints(res.arm, res.pose_idx))
+    ev = evaluate(res, q, res.kj)
+    assert ev.axis_error_deg.max() < 0.01
+    assert _step_ratio(res, q) <= 1.0 + 1e-9
+    assert ev.held_position_error_m.max() < 1e-6
+    assert ev.ratio.min() >= guaranteed_ratio() * (1 - 1e-6)
+    assert ev.ratio[30:32].max() < 1.5 and ev.ratio[:10].min() > 1.5  # round at the corner, elongated before it
+    back = [i for i, w in results.items() if "back on its track" in w.message]
+    assert back and max(back) < 30
+    np.testing.assert_array_equal(q[:max(back) + 1], target[:max(back) + 1])
+
+
+def test_dp_meets_the_axis_through_a_corner_that_tracks_miss(tmp_path):
+    """dp on CORNER_TASK: `tracks` misses by up to ~89° after the corner; dp tries the corner
+    first and meets 1° at every waypoint within v_max·Δt, recomputed from its joint angles."""
+    import yaml
+
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(CORNER_TASK))
+    _, _, res = load_and_resolve(task)
+    base = track(res)
+    res.task.solver.strategy = "tracks"
+    e_tracks = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
+    res.task.solver.strategy = "dp"
+    d = optimize(res, res.kj, base.q[0])
+    ev = evaluate(res, d.q, res.kj)
+    assert e_tracks.max() > 45.0
+    assert ev.axis_error_deg.max() <= 1.0 and _step_ratio(res, d.q) <= 1.0 + 1e-9
+    assert ev.held_position_error_m.max() < 1e-6
+    assert any("grown from a corner" in w.message for w in d.waypoints)
