@@ -2,7 +2,12 @@
 
 Per-waypoint SLSQP warm-started from the previous waypoint is greedy: it can drift
 into a poor null-space branch, or lag where the velocity bounds bind. When the
-`tracks` result misses the axis threshold somewhere, this stage
+`tracks` result misses the axis threshold somewhere, this stage first tries the
+sharpest corner of the desired axis next to the misses, before any sampling: a track
+through the closest pair of configurations that hold the axis exactly at the corner's
+two waypoints (`reachable.closest_exact_pair`), grown outward waypoint by waypoint
+holding the axis exactly within the step bounds, back onto the `tracks` result
+(`_exact_track`). When that meets the threshold everywhere it is the result; else it
 
 1. computes what each waypoint alone can reach (multi-start, `reachable.py`);
 2. starts full-length tracks from the best single-waypoint solutions at a few
@@ -22,7 +27,9 @@ into a poor null-space branch, or lag where the velocity bounds bind. When the
    switch between tracks is allowed only where the joint step stays within the step
    bound — so the result is still continuous and executable; where the link still
    misses at waypoints that alone meet the threshold, tracks from there (with
-   transitions onto and off the linked ones) join a second link;
+   transitions onto and off the linked ones) join a second link; where it still
+   misses next to a corner, the corner tracks (above) join a third, now from the
+   linked result and searched over the steps into, across and out of the corner;
 6. where the result still misses the threshold although the waypoints alone could
    meet it (typically where the velocity bounds bind: a greedy sweep cannot look
    ahead), optimises that stretch of the path as a whole — all its configurations at
@@ -43,7 +50,7 @@ from .kinematics import free_joints
 from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
-from .reachable import PAIR_STARTS, closest_exact_pair, sharpest_turn, waypoint_bound
+from .reachable import closest_exact_pair, sharpest_turn, waypoint_bound
 from .sampled import sampled_path
 from .resolve import Resolved
 
@@ -360,7 +367,6 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
 
 
 EXACT_STEP_MAXITER = 100
-QUICK_PAIR_STARTS = 10  # the corner tried before the sampling: fewer starts, one step
 
 
 def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
@@ -447,22 +453,28 @@ def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
 
 
 def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray, bound: np.ndarray,
-                   exact: np.ndarray, free: np.ndarray, starts: int = PAIR_STARTS, spread: int = 1) -> list:
+                   exact: np.ndarray, free: np.ndarray, spread: int = 1, progress=None) -> list:
     """Tracks through the sharpest corner next to the misses of trajectory q (N,n), err (N,)
     [deg], where each waypoint alone meets the axis (`reachable.sharpest_turn`): from the
     closest pair holding it exactly at neighbouring waypoints there
-    (`reachable.closest_exact_pair`, `starts` starts), when that pair is within one step
-    bound; over the steps up to `spread` waypoints before and after the turn's."""
+    (`reachable.closest_exact_pair`), when that pair is within one step bound; over the
+    steps up to `spread` waypoints before and after the turn's. `progress(done, total)`
+    hears of each pair searched for."""
     turn = sharpest_turn(res.desired, err, bound, res.task.verify.max_axis_error_deg)
     if turn is None:
         return []
+    steps = range(max(0, turn.waypoint - spread), min(res.path.n - 1, turn.waypoint + spread + 1))
     found = []
-    for k in range(max(0, turn.waypoint - spread), min(res.path.n - 1, turn.waypoint + spread + 1)):
+    for done, k in enumerate(steps):
         if not (exact[k] and exact[k + 1]) or _exact_step(res, kj, k, q[k], q[k]) is None:
             continue  # a pair is searched for only where the waypoint alone holds the axis exactly
-        pair = closest_exact_pair(res, kj, k, q[k], starts=starts)
+        if progress is not None:
+            progress(done, len(steps))
+        pair = closest_exact_pair(res, kj, k, q[k])
         if pair is not None and pair[0] <= 1.0:
             found.append(_exact_track(res, kj, k, pair[1], pair[2], exact, q, err, free))
+        if progress is not None:
+            progress(done + 1, len(steps))
     return found
 
 
@@ -560,6 +572,7 @@ def _follow(res: Resolved, kj: np.ndarray, guide: np.ndarray, optimise: bool):
     return q, results
 
 
+CORNER_STAGE = "dp: a track through the corner"
 SAMPLE_STAGE = "dp: sampling each waypoint's null space"
 REPAIR_STAGE = "dp repair (bound, tracks, transitions)"
 REFINE_STAGE = "dp: refining stretches as a whole"
@@ -568,9 +581,9 @@ EXACT_HOW = "the axis held exactly"
 
 def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Optimized:
     """Return `first` when it meets the axis threshold, else the DP-linked best of several
-    tracks. `progress(stage, done, total)` hears of the sampled waypoints (SAMPLE_STAGE),
-    of each track pair looked at (REPAIR_STAGE) and of each stretch refined as a whole
-    (REFINE_STAGE)."""
+    tracks. `progress(stage, done, total)` hears of the pairs searched for at a corner
+    (CORNER_STAGE), of the sampled waypoints (SAMPLE_STAGE), of each track pair looked at
+    (REPAIR_STAGE) and of each stretch refined as a whole (REFINE_STAGE)."""
     limit = res.task.verify.max_axis_error_deg
     e_first = np.array([w.axis_error_deg for w in first.waypoints])
     if not np.all(np.isfinite(e_first)):
@@ -579,15 +592,16 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         return first
     n_wp = res.path.n
     free = free_joints(res.arm, res.pose_idx)
-    # a corner first (cheap, before any sampling): a track through the closest pair that holds
-    # the axis exactly there, grown outward; when it meets the threshold everywhere, it is the result
-    for q, results in _corner_tracks(res, kj, first.q, e_first, np.zeros(n_wp), np.ones(n_wp, dtype=bool), free,
-                                     starts=QUICK_PAIR_STARTS, spread=0):
-        if evaluate(res, q, kj).axis_error_deg.max() <= limit:
-            return Optimized(q=q, waypoints=[results[i] for i in range(n_wp)])
 
     def heard(stage: str):
         return None if progress is None else (lambda i, n: progress(stage, i, n))
+
+    # a corner first (cheap, before any sampling): a track through the closest pair that holds
+    # the axis exactly there, grown outward; when it meets the threshold everywhere, it is the result
+    for q, results in _corner_tracks(res, kj, first.q, e_first, np.zeros(n_wp), np.ones(n_wp, dtype=bool), free,
+                                     spread=0, progress=heard(CORNER_STAGE)):
+        if evaluate(res, q, kj).axis_error_deg.max() <= limit:
+            return Optimized(q=q, waypoints=[results[i] for i in range(n_wp)])
 
     pairs_heard = heard(REPAIR_STAGE)
     sampled = sampled_path(res, kj, first.q, progress=heard(SAMPLE_STAGE))
@@ -646,7 +660,8 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         err = errs[choice, np.arange(n_wp)]
     exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
     # where it still misses next to a corner: tracks through the closest exact pair there
-    corner = _corner_tracks(res, kj, qs[choice, np.arange(n_wp)], err, bound.best_axis_error_deg, exact, free)
+    corner = _corner_tracks(res, kj, qs[choice, np.arange(n_wp)], err, bound.best_axis_error_deg, exact, free,
+                            progress=heard(CORNER_STAGE))
     if corner:
         errs = list(errs)
         for q, results in corner:

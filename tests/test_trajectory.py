@@ -40,12 +40,12 @@ def test_dp_repairs_where_the_velocity_bound_binds(ur5):
     heard = []
     d = optimize(res, kj, base.q[0], progress=lambda stage, i, n: heard.append((stage, i, n)))
     e_dp = evaluate(res, d.q, kj).axis_error_deg
-    from gcss_cli.trajectory import REFINE_STAGE, REPAIR_STAGE, SAMPLE_STAGE
+    from gcss_cli.trajectory import CORNER_STAGE, REFINE_STAGE, REPAIR_STAGE, SAMPLE_STAGE
 
     stages = [h[0] for h in heard]
     # the sweep, then the repair this task needs, and the stretch refinement where it still misses
-    assert {"optimize", SAMPLE_STAGE, REPAIR_STAGE} <= set(stages) <= {"optimize", SAMPLE_STAGE, REPAIR_STAGE,
-                                                                        REFINE_STAGE}
+    assert {"optimize", SAMPLE_STAGE, REPAIR_STAGE} <= set(stages) <= {"optimize", CORNER_STAGE, SAMPLE_STAGE,
+                                                                        REPAIR_STAGE, REFINE_STAGE}
     assert stages.index(SAMPLE_STAGE) < stages.index(REPAIR_STAGE)
     refine = [(i, n) for stage, i, n in heard if stage == REFINE_STAGE]
     assert not refine or (stages.index(REPAIR_STAGE) < stages.index(REFINE_STAGE) and refine[-1][0] == refine[-1][1])
@@ -460,9 +460,13 @@ def test_dp_meets_the_axis_through_a_corner_that_tracks_miss(tmp_path):
     base = track(res)
     res.task.solver.strategy = "tracks"
     e_tracks = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
+    from gcss_cli.trajectory import CORNER_STAGE, SAMPLE_STAGE
+
     res.task.solver.strategy = "dp"
-    d = optimize(res, res.kj, base.q[0])
+    heard = []
+    d = optimize(res, res.kj, base.q[0], progress=lambda stage, i, n: heard.append((stage, i, n)))
     ev = evaluate(res, d.q, res.kj)
+    assert (CORNER_STAGE, 1, 1) in heard and all(h[0] != SAMPLE_STAGE for h in heard)  # met before any sampling
     assert e_tracks.max() > 45.0
     assert ev.axis_error_deg.max() <= 1.0 and _step_ratio(res, d.q) <= 1.0 + 1e-9
     assert ev.held_position_error_m.max() < 1e-6
