@@ -429,7 +429,8 @@ def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
         before = None
         grown = 0
         for i in order:
-            if target_err[i] <= EXACT_BOUND_DEG and np.all(np.abs(target[i] - q[prev]) <= step_limit(res, i, prev)):
+            reach = (np.abs(target[i] - q[prev]) <= step_limit(res, i, prev)) | free  # free joints follow the target
+            if target_err[i] <= EXACT_BOUND_DEG and np.all(reach):
                 rest = [j for j in order if (j - i) * (i - prev) >= 0]  # i and beyond
                 q[rest] = target[rest]
                 results.update({j: held(j, "back on its track") for j in rest})
