@@ -130,7 +130,8 @@ def optimize(
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
-                                       r.resolved.task.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn)
+                                       r.resolved.task.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
+                                       r.corner_room)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
                   f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
@@ -170,6 +171,14 @@ def optimize(
                       f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
                       f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
                       f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
+            room = r.corner_room
+            if room is not None:
+                setting, needed, now = room
+                what = ("the path's duration (trajectory.duration, or the CSV's times)" if setting == "duration_s"
+                        else "solver.jump_threshold_rad")
+                unit = "s" if setting == "duration_s" else "rad"
+                out.print(f"that pair fits within one step bound from {what} of {needed:.3g} {unit} on (now "
+                          f"{now:.3g} {unit}); the steps into and out of the corner may need more")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

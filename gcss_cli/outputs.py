@@ -114,10 +114,11 @@ def metrics(ev, q: np.ndarray) -> dict:
 
 
 def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float,
-                      jumps=None, turn=None) -> dict:
+                      jumps=None, turn=None, room=None) -> dict:
     """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task;
     with `jumps` (`reachable.branch_jumps`), where the bound's configurations are not one
-    executable path; with `turn` (`reachable.sharpest_turn`), the corner next to the misses."""
+    executable path; with `turn` (`reachable.sharpest_turn`), the corner next to the misses,
+    and with `room` (`reachable.room_for_exact_pair`), what its closest exact pair needs."""
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
     out = {
@@ -140,6 +141,8 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
                                                  "missed_waypoints_near": turn.missed,
                                                  "closest_exact_pair_step_bounds": turn.pair_step_bounds,
                                                  "closest_exact_pair_from_waypoint": turn.pair_waypoint}
+        if room is not None:  # e.g. closest_exact_pair_needs_duration_s: the least that brings it within a step
+            out["sharpest_axis_turn_near_misses"][f"closest_exact_pair_needs_{room[0]}"] = room[1]
     return out
 
 
@@ -172,7 +175,7 @@ def report_dict(run, task_dict: dict) -> dict:
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
                                              run.resolved.task.verify.max_axis_error_deg, run.bound_jumps,
-                                             run.axis_turn)
+                                             run.axis_turn, run.corner_room)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

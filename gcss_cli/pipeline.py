@@ -59,6 +59,14 @@ class Run:
         return corner_near_misses(self.resolved, self.kj, self.optimized.q, self.verification.evaluation.axis_error_deg,
                                   bound)
 
+    @property
+    def corner_room(self):
+        """What would bring that corner's closest exact pair within one step bound
+        (`reachable.room_for_exact_pair`), or None."""
+        from .reachable import room_for_exact_pair
+
+        return None if self.axis_turn is None else room_for_exact_pair(self.resolved, self.axis_turn)
+
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
     task, raw = load_task(task_file)
     try:

@@ -231,6 +231,21 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn)
                     pair_waypoint=widest[1])
 
 
+def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, float] | None:
+    """What would bring the closest exact pair found at the corner (`exact_pair_gap`) within
+    one step bound: the step bound scales with the path's duration when timed (every Δt
+    with it) and is the jump threshold when not, so either times the pair's gap.
+    (setting, that value, the task's); None when the pair is within a step or unknown. A
+    closer pair may need less; the steps into and out of the corner may need more."""
+    if turn.pair_step_bounds is None or turn.pair_step_bounds <= 1.0:
+        return None
+    if res.path.timed:
+        now = float(res.path.t[-1] - res.path.t[0])
+        return "duration_s", now * turn.pair_step_bounds, now
+    now = res.task.solver.jump_threshold_rad
+    return "jump_threshold_rad", now * turn.pair_step_bounds, now
+
+
 def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
                        bound_deg: np.ndarray) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at

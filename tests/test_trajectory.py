@@ -374,6 +374,10 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     k = turn["closest_exact_pair_from_waypoint"]
     assert abs(k - i) <= 1 and turn["closest_exact_pair_step_bounds"] > 1.0
     assert f"at waypoints {k} and {k + 1}" in text and "no executable trajectory holds the axis exactly" in text
+    # the step bound grows with the duration: the pair fits within one step at gap × the duration
+    needed = turn["closest_exact_pair_needs_duration_s"]
+    assert needed == pytest.approx(turn["closest_exact_pair_step_bounds"] * SPIKE_TASK["trajectory"]["duration"])
+    assert f"of {needed:.3g} s on (now {SPIKE_TASK['trajectory']['duration']:.3g} s)" in text
 
 
 def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path):
@@ -389,7 +393,7 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
     task.write_text(yaml.safe_dump(SPIKE_TASK))
     _, _, res = load_and_resolve(task)
     base = track(res)
-    gaps = {}
+    gaps, pairs = {}, {}
     for k in (10, 35):
         gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k])
         for i, q in ((k, qa), (k + 1, qb)):
@@ -399,7 +403,16 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
         lim = step_limit(res, k + 1)
         assert gap == pytest.approx((np.abs(qa - qb)[:6] / lim[:6]).max())  # joint 7 moves nothing held: left out
         gaps[k] = gap
+        pairs[k] = (gap, qa, qb)
     assert gaps[10] < 1.0 < gaps[35]
+    # the same path over a duration stretched by that gap (and 2 %): the step bound grows with
+    # it, and the pair found at 35 fits within one step (what `room_for_exact_pair` tells the user)
+    slow = dict(SPIKE_TASK, trajectory=dict(SPIKE_TASK["trajectory"],
+                                            duration=SPIKE_TASK["trajectory"]["duration"] * gaps[35] * 1.02))
+    task.write_text(yaml.safe_dump(slow))
+    _, _, res_slow = load_and_resolve(task)
+    _, qa, qb = pairs[35]
+    assert (np.abs(qa - qb)[:6] / step_limit(res_slow, 36)[:6]).max() == pytest.approx(1 / 1.02)
 
 
 # A timed Panda polyline (position held, 1.05 s) whose desired axis turns by 53° from
