@@ -97,7 +97,8 @@ def main() -> None:
             met += e.max() <= 1.0
             timings.append(t)
         corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
-        turn = corner_near_misses(res, kj, d.q, e, bound)  # the report's corner check
+        seeds = [base.q] + ([d.bound_q] if d.bound_q is not None else [])
+        turn = corner_near_misses(res, kj, d.q, e, bound, seeds)  # the report's corner check
         pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
         dense = ""
         if args.dense:

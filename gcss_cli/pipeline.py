@@ -56,8 +56,11 @@ class Run:
         bound = self.optimized.bound_deg
         if bound is None:
             return None
+        # the pair is searched around the trajectory, the baseline IK (Eq. 13 chose Kj for
+        # configurations near it) and the per-waypoint bound's configurations
+        seeds = [self.baseline.q] + ([self.optimized.bound_q] if self.optimized.bound_q is not None else [])
         return corner_near_misses(self.resolved, self.kj, self.optimized.q, self.verification.evaluation.axis_error_deg,
-                                  bound)
+                                  bound, seeds)
 
     @property
     def corner_room(self):

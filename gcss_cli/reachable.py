@@ -145,14 +145,15 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
-PAIR_STARTS = 30  # multi-start of the closest exact pair: half near the trajectory, half farther
+PAIR_STARTS = 100  # multi-start of the closest exact pair: half near the trajectory, half farther
+PAIR_MAXITER = 100  # SLSQP iterations a start (the found pairs are the same as with 300; fewer on starts that do not converge)
 
 
 def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, starts: int = PAIR_STARTS,
                        seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
     (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
-    from around `q_near` (n,): their distance as the largest joint step over its step bound
+    from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits: their distance as the largest joint step over its step bound
     (v_max·Δt, or the jump threshold), and the two configurations. Above 1, no executable
     trajectory holds the axis exactly at both (as far as the starts find). None when the
     mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
@@ -198,12 +199,25 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     lo = np.r_[arm.lower, arm.lower, 0.0]
     hi = np.r_[arm.upper, arm.upper, np.inf]
     rng = np.random.default_rng(seed)
+    near = np.atleast_2d(q_near)
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
     best = None
     for s in range(starts):
-        q0 = q_near if s == 0 else q_near + rng.normal(0.0, 0.3 if s < starts // 2 else 1.0, n)
+        # a third each: around the given configurations (each once as it is), farther from
+        # them, and anywhere within the joint limits (the exact-axis set has several branches)
+        centre = near[s % len(near)]
+        if s < len(near):
+            q0 = centre
+        elif s < starts // 3:
+            q0 = centre + rng.normal(0.0, 0.3, n)
+        elif s < 2 * starts // 3:
+            q0 = centre + rng.normal(0.0, 1.0, n)
+        else:
+            q0 = rng.uniform(lo_f, hi_f)
         x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
         x = minimize(lambda x: (x[-1], np.r_[np.zeros(2 * n), 1.0]), x0, jac=True, method="SLSQP",
-                     bounds=list(zip(lo, hi)), options={"maxiter": 300},
+                     bounds=list(zip(lo, hi)), options={"maxiter": PAIR_MAXITER},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
         if np.abs(eq(x)).max() > res.task.solver.ctol or ineq(x).min() < -1e-9:
@@ -215,14 +229,16 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     return best
 
 
-def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn) -> AxisTurn:
+def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
+                   seeds: list[np.ndarray] = ()) -> AxisTurn:
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
-    trajectory q (N,n). Above 1: no executable trajectory holds the axis exactly through
-    the corner. Unchanged where no pair is found or the mode has no single axis."""
+    trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK).
+    Above 1: no executable trajectory holds the axis exactly through the corner.
+    Unchanged where no pair is found or the mode has no single axis."""
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
-        found = closest_exact_pair(res, kj, k, q[k])
+        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
         if found is not None and (widest is None or found[0] > widest[0]):
             widest = (found[0], k)
     if widest is None:
@@ -247,8 +263,9 @@ def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, floa
 
 
 def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
-                       bound_deg: np.ndarray) -> AxisTurn | None:
+                       bound_deg: np.ndarray, seeds: list[np.ndarray] = ()) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
-    the task's threshold, with `exact_pair_gap` there; None when there is no such corner."""
+    the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
+    when there is no such corner."""
     turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.task.verify.max_axis_error_deg)
-    return None if turn is None else exact_pair_gap(res, kj, q, turn)
+    return None if turn is None else exact_pair_gap(res, kj, q, turn, seeds)

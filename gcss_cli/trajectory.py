@@ -454,13 +454,13 @@ def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
 
 
 def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray, bound: np.ndarray,
-                   exact: np.ndarray, free: np.ndarray, spread: int = 1, progress=None) -> list:
+                   exact: np.ndarray, free: np.ndarray, spread: int = 1, progress=None, seeds=()) -> list:
     """Tracks through the sharpest corner next to the misses of trajectory q (N,n), err (N,)
     [deg], where each waypoint alone meets the axis (`reachable.sharpest_turn`): from the
     closest pair holding it exactly at neighbouring waypoints there
     (`reachable.closest_exact_pair`), when that pair is within one step bound; over the
-    steps up to `spread` waypoints before and after the turn's. `progress(done, total)`
-    hears of each pair searched for."""
+    steps up to `spread` waypoints before and after the turn's, searched around q and the
+    trajectories `seeds` (N,n). `progress(done, total)` hears of each pair searched for."""
     turn = sharpest_turn(res.desired, err, bound, res.task.verify.max_axis_error_deg)
     if turn is None:
         return []
@@ -471,7 +471,7 @@ def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray
             continue  # a pair is searched for only where the waypoint alone holds the axis exactly
         if progress is not None:
             progress(done, len(steps))
-        pair = closest_exact_pair(res, kj, k, q[k])
+        pair = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
         if pair is not None and pair[0] <= 1.0:
             found.append(_exact_track(res, kj, k, pair[1], pair[2], exact, q, err, free))
         if progress is not None:
@@ -662,7 +662,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
     # where it still misses next to a corner: tracks through the closest exact pair there
     corner = _corner_tracks(res, kj, qs[choice, np.arange(n_wp)], err, bound.best_axis_error_deg, exact, free,
-                            progress=heard(CORNER_STAGE))
+                            progress=heard(CORNER_STAGE), seeds=[bound.q, first.q])
     if corner:
         errs = list(errs)
         for q, results in corner:

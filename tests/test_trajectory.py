@@ -332,31 +332,32 @@ def test_sharpest_turn_is_taken_next_to_the_misses_only():
     assert 3.0 < CORNER_DEG and sharpest_turn(desired, err, bound, 1.0) is None
 
 
-# A timed Panda polyline whose second leg nearly reverses the first: at the corner the
-# path's central-difference tangent, and so the desired axis, turns by 19° for one waypoint
-SPIKE_TASK = {
-    "name": "spike", "robot": {"name": "panda"},
-    "trajectory": {"type": "polyline", "points": [[0.4942, -0.0145, 0.2944], [0.4838, -0.1572, 0.3884],
-                                                  [0.4825, -0.0494, 0.4097]],
-                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 2.177},
-    "constraints": {"pose": ["x", "y", "z"]},
+# A timed Panda polyline, gripper down (5 components held), with a gentle corner: the
+# desired axis turns by 10.9° from waypoint 19 to 20, faster than the joints can turn it
+GENTLE_CORNER_TASK = {
+    "name": "gentle-corner", "robot": {"name": "panda"},
+    "trajectory": {"type": "polyline", "points": [[0.4517, 0.0512, 0.3548], [0.4029, 0.0004, 0.322],
+                                                  [0.3454, -0.1411, 0.2776]],
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 1.681},
+    "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
     "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
-                  "joint": [296.5, 100.2, 28.9, 368.3, 26.4, 540.1, 20.6]},
+                  "joint": [1200.0, 66.299, 405.321, 1200.0, 20.0, 1200.0, 62.205]},
     "verify": {"max_axis_error_deg": 1.0}}
 
 
 def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     """Each waypoint alone reaches the axis, but a velocity-bound trajectory cannot turn it by
-    19° and back within two waypoints: the report names the corner, recomputable from the
-    desired axes in result.npz, and hints at a rounder corner or a longer duration."""
+    10.9° within one waypoint: the report names the corner, recomputable from the desired
+    axes in result.npz, and hints at a rounder corner or a longer duration."""
     import json
 
     import yaml
 
+    from gcss_cli.reachable import CORNER_DEG
     from tests.conftest import invoke
 
-    task = tmp_path / "spike.yaml"
-    task.write_text(yaml.safe_dump(SPIKE_TASK))
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(GENTLE_CORNER_TASK))
     out = tmp_path / "out"
     r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
     assert r.exit_code == 1
@@ -367,7 +368,7 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     i = turn["from_waypoint"]
     d = z["desired_axis"]
     assert np.rad2deg(np.arccos(abs(d[i] @ d[i + 1]))) == pytest.approx(turn["turn_deg"], abs=1e-9)
-    assert turn["turn_deg"] > 15.0 and f"{turn['turn_deg']:.3g}°" in text
+    assert turn["turn_deg"] > CORNER_DEG and f"{turn['turn_deg']:.3g}°" in text
     missed = np.flatnonzero((z["axis_error_deg"] > 1.0) & (z["bound_axis_error_deg"] <= 1.0))
     assert missed.size and np.all(np.abs(missed - i) <= 10)
     # the closest exact-axis configurations there are more than one step bound apart
@@ -376,25 +377,25 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     assert f"at waypoints {k} and {k + 1}" in text and "no executable trajectory holds the axis exactly" in text
     # the step bound grows with the duration: the pair fits within one step at gap × the duration
     needed = turn["closest_exact_pair_needs_duration_s"]
-    assert needed == pytest.approx(turn["closest_exact_pair_step_bounds"] * SPIKE_TASK["trajectory"]["duration"])
-    assert f"of {needed:.3g} s on (now {SPIKE_TASK['trajectory']['duration']:.3g} s)" in text
+    assert needed == pytest.approx(turn["closest_exact_pair_step_bounds"] * GENTLE_CORNER_TASK["trajectory"]["duration"])
+    assert f"of {needed:.3g} s on (now {GENTLE_CORNER_TASK['trajectory']['duration']:.3g} s)" in text
 
 
 def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path):
-    """On SPIKE_TASK's path: at the near-reversal the closest configurations holding the axis
-    exactly at two neighbouring waypoints are more than a step bound apart; on the straight
-    leg they are within one. Both configurations hold the pose and the axis; the gap is
-    their largest joint step over its bound."""
+    """On GENTLE_CORNER_TASK's path: at the corner the closest configurations holding the
+    axis exactly at two neighbouring waypoints are more than a step bound apart; on the
+    straight leg they are within one. Both configurations hold the pose and the axis; the
+    gap is their largest joint step over its bound."""
     import yaml
 
     from gcss_cli.reachable import closest_exact_pair
 
-    task = tmp_path / "spike.yaml"
-    task.write_text(yaml.safe_dump(SPIKE_TASK))
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(GENTLE_CORNER_TASK))
     _, _, res = load_and_resolve(task)
     base = track(res)
     gaps, pairs = {}, {}
-    for k in (10, 35):
+    for k in (10, 19):
         gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k])
         for i, q in ((k, qa), (k + 1, qb)):
             prob = problem_at(res, i, res.kj)
@@ -404,15 +405,16 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
         assert gap == pytest.approx((np.abs(qa - qb)[:6] / lim[:6]).max())  # joint 7 moves nothing held: left out
         gaps[k] = gap
         pairs[k] = (gap, qa, qb)
-    assert gaps[10] < 1.0 < gaps[35]
+    assert gaps[10] < 1.0 < gaps[19]
     # the same path over a duration stretched by that gap (and 2 %): the step bound grows with
-    # it, and the pair found at 35 fits within one step (what `room_for_exact_pair` tells the user)
-    slow = dict(SPIKE_TASK, trajectory=dict(SPIKE_TASK["trajectory"],
-                                            duration=SPIKE_TASK["trajectory"]["duration"] * gaps[35] * 1.02))
+    # it, and the pair found at 19 fits within one step (what `room_for_exact_pair` tells the user)
+    slow = dict(GENTLE_CORNER_TASK, trajectory=dict(GENTLE_CORNER_TASK["trajectory"],
+                                                    duration=GENTLE_CORNER_TASK["trajectory"]["duration"] * gaps[19]
+                                                    * 1.02))
     task.write_text(yaml.safe_dump(slow))
     _, _, res_slow = load_and_resolve(task)
-    _, qa, qb = pairs[35]
-    assert (np.abs(qa - qb)[:6] / step_limit(res_slow, 36)[:6]).max() == pytest.approx(1 / 1.02)
+    _, qa, qb = pairs[19]
+    assert (np.abs(qa - qb)[:6] / step_limit(res_slow, 20)[:6]).max() == pytest.approx(1 / 1.02)
 
 
 # A timed Panda polyline (position held, 1.05 s) whose desired axis turns by 53° from
