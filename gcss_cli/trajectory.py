@@ -406,6 +406,57 @@ def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target
     return x
 
 
+def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.ndarray,
+                 target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pair (qa at waypoint k, qb at k+1) moved as near the trajectory `target` (N,n) as
+    it can go while it still holds the pose and the axis exactly at both and stays within
+    one step bound of itself (SLSQP from the pair, joints scaled by their step bounds):
+    the closest pair may lie far from the trajectory, and a track grown from it then takes
+    long to get back. The pair unchanged where SLSQP ends outside those conditions."""
+    from scipy.optimize import minimize
+
+    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
+    n = res.arm.n
+    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+    lim = step_limit(res, k + 1)
+    w = np.tile(np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2, 2)
+    goal = target[k:k + 2].ravel()
+    finite = np.isfinite(lim)
+    d = np.zeros((n, 2 * n))
+    d[:, :n], d[:, n:] = np.eye(n), -np.eye(n)
+    d = d[finite]
+
+    def fun(x):
+        r = x - goal
+        return 0.5 * float(r @ (w * r)), w * r
+
+    def eq(x):
+        return np.concatenate([np.r_[p.constraint(x[j * n:(j + 1) * n]), p.exact_axis(x[j * n:(j + 1) * n], f, grad=False)[0]]
+                               for j, (p, f) in enumerate(zip(probs, frames))])
+
+    def eq_jac(x):
+        return stack_blocks([np.vstack([p.constraint_jac(x[j * n:(j + 1) * n]), p.exact_axis(x[j * n:(j + 1) * n], f)[2]])
+                             for j, (p, f) in enumerate(zip(probs, frames))], n)
+
+    def ineq(x):
+        margins = [p.exact_axis(x[j * n:(j + 1) * n], f, grad=False)[1] for j, (p, f) in enumerate(zip(probs, frames))]
+        return np.concatenate(margins + [lim[finite] - d @ x, lim[finite] + d @ x])
+
+    def ineq_jac(x):
+        margins = stack_blocks([p.exact_axis(x[j * n:(j + 1) * n], f)[3] for j, (p, f) in enumerate(zip(probs, frames))],
+                               n)
+        return np.vstack([margins, -d, d])
+
+    x = minimize(fun, np.r_[qa, qb], jac=True, method="SLSQP", bounds=list(zip(np.tile(res.arm.lower, 2),
+                                                                                 np.tile(res.arm.upper, 2))),
+                 constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
+                              {"type": "ineq", "fun": ineq, "jac": ineq_jac}],
+                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+    if np.abs(eq(x)).max() > res.task.solver.ctol or ineq(x).min() < -1e-9:
+        return qa, qb
+    return x[:n], x[n:]
+
+
 def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.ndarray, exact: np.ndarray,
                  target: np.ndarray, target_err: np.ndarray, free: np.ndarray):
     """A full-length track through a pair (qa at waypoint k, qb at k+1, within one step
@@ -473,7 +524,8 @@ def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray
             progress(done, len(steps))
         pair = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
         if pair is not None and pair[0] <= 1.0:
-            found.append(_exact_track(res, kj, k, pair[1], pair[2], exact, q, err, free))
+            qa, qb = _pair_toward(res, kj, k, pair[1], pair[2], q)
+            found.append(_exact_track(res, kj, k, qa, qb, exact, q, err, free))
         if progress is not None:
             progress(done + 1, len(steps))
     return found

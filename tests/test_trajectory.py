@@ -431,8 +431,8 @@ CORNER_TASK = {
 
 
 def test_corner_track_holds_the_axis_through_the_corner_and_rejoins_its_target(tmp_path):
-    """From the closest pair holding the axis exactly across CORNER_TASK's corner, the track
-    grown outward holds the axis at every waypoint (ellipse no rounder than the margin), every
+    """From the closest pair holding the axis exactly across CORNER_TASK's corner, moved
+    towards the target trajectory, the track grown outward holds the axis at every waypoint (ellipse no rounder than the margin), every
     step within v_max·Δt and the pose held; where the target meets the axis one step away it
     is the target, so the ellipse is elongated again away from the corner."""
     import yaml
@@ -441,7 +441,7 @@ def test_corner_track_holds_the_axis_through_the_corner_and_rejoins_its_target(t
     from gcss_cli.kinematics import free_joints
     from gcss_cli.optimize import tracks
     from gcss_cli.reachable import closest_exact_pair
-    from gcss_cli.trajectory import _exact_track
+    from gcss_cli.trajectory import _exact_track, _pair_toward
 
     task = tmp_path / "corner.yaml"
     task.write_text(yaml.safe_dump(CORNER_TASK))
@@ -451,6 +451,13 @@ def test_corner_track_holds_the_axis_through_the_corner_and_rejoins_its_target(t
     assert e_target[35:].min() > 10.0 and e_target[:25].max() < 1e-3  # misses after the corner only
     gap, qa, qb = closest_exact_pair(res, res.kj, 30, target[30])
     assert gap <= 1.0
+    # moved towards the target, still exact at both waypoints and within one step of itself
+    far = np.abs(np.r_[qa, qb] - target[30:32].ravel()).max()
+    qa, qb = _pair_toward(res, res.kj, 30, qa, qb, target)
+    assert np.abs(np.r_[qa, qb] - target[30:32].ravel()).max() < far
+    assert np.all(np.abs(qa - qb) <= step_limit(res, 31) * (1 + 1e-9))
+    for i, qi in ((30, qa), (31, qb)):
+        assert problem_at(res, i, res.kj).axis_error_deg(qi) < 0.01
     q, results = _exact_track(res, res.kj, 30, qa, qb, np.ones(res.path.n, dtype=bool), target, e_target,
                               free_joints(res.arm, res.pose_idx))
     ev = evaluate(res, q, res.kj)
