@@ -149,6 +149,38 @@ PAIR_STARTS = 100  # multi-start of the closest exact pair: half near the trajec
 PAIR_MAXITER = 100  # SLSQP iterations a start (the found pairs are the same as with 300; fewer on starts that do not converge)
 
 
+def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
+    """The pose and the major axis held exactly (`ellipse.exact_axis_conditions`) at waypoints
+    k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
+    margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
+    in 3-D)."""
+    from . import ellipse
+
+    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
+    if any(f is None for f in frames):
+        return None
+    n = res.arm.n
+    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+
+    def each(x):
+        return zip(probs, frames, (x[:n], x[n:2 * n]))
+
+    def eq(x):
+        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, grad=False)[0]] for p, f, q in each(x)])
+
+    def eq_jac(x):
+        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]]) for p, f, q in each(x)], n,
+                            width=width)
+
+    def margins(x):
+        return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
+
+    def margins_jac(x):
+        return stack_blocks([p.exact_axis(q, f)[3] for p, f, q in each(x)], n, width=width)
+
+    return eq, eq_jac, margins, margins_jac
+
+
 def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, starts: int = PAIR_STARTS,
                        seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
@@ -159,42 +191,29 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
     from scipy.optimize import minimize
 
-    from . import ellipse
-
-    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
-    if any(f is None for f in frames):
-        return None
     arm, n = res.arm, res.arm.n
-    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+    held = pair_conditions(res, kj, k, 2 * n + 1)
+    if held is None:
+        return None
+    eq, eq_jac, margins, margins_jac = held
     # joints without a velocity limit, or that move nothing that counts (`free_joints`), are left out
     scale = np.where(free_joints(arm, res.pose_idx), np.inf, step_limit(res, k + 1))
 
     def parts(x):
         return x[:n], x[n:2 * n]
 
-    def eq(x):  # the pose and the axis at both waypoints
-        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, grad=False)[0]]
-                               for p, f, q in zip(probs, frames, parts(x))])
-
-    def eq_jac(x):
-        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]])
-                             for p, f, q in zip(probs, frames, parts(x))], n, width=2 * n + 1)
-
     # x = (q_k, q_k+1, t): minimise t with |q_k − q_k+1| ≤ t · step bound, per joint
     d = np.zeros((n, 2 * n + 1))
     d[:, :n], d[:, n:2 * n] = np.diag(1 / scale), -np.diag(1 / scale)
 
     def ineq(x):
-        margins = [p.exact_axis(q, f, grad=False)[1] for p, f, q in zip(probs, frames, parts(x))]
-        return np.concatenate(margins + [x[-1] - d @ x, x[-1] + d @ x])
+        return np.concatenate([margins(x), x[-1] - d @ x, x[-1] + d @ x])
 
     t_col = np.zeros((n, 2 * n + 1))
     t_col[:, -1] = 1.0
 
     def ineq_jac(x):
-        margins = stack_blocks([p.exact_axis(q, f)[3] for p, f, q in zip(probs, frames, parts(x))], n,
-                               width=2 * n + 1)
-        return np.vstack([margins, t_col - d, t_col + d])
+        return np.vstack([margins_jac(x), t_col - d, t_col + d])
 
     lo = np.r_[arm.lower, arm.lower, 0.0]
     hi = np.r_[arm.upper, arm.upper, np.inf]

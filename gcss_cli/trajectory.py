@@ -50,7 +50,7 @@ from .kinematics import free_joints
 from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
-from .reachable import closest_exact_pair, sharpest_turn, waypoint_bound
+from .reachable import closest_exact_pair, pair_conditions, sharpest_turn, waypoint_bound
 from .sampled import sampled_path
 from .resolve import Resolved
 
@@ -415,9 +415,8 @@ def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
     long to get back. The pair unchanged where SLSQP ends outside those conditions."""
     from scipy.optimize import minimize
 
-    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
     n = res.arm.n
-    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+    eq, eq_jac, margins, margins_jac = pair_conditions(res, kj, k, 2 * n)
     lim = step_limit(res, k + 1)
     w = np.tile(np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2, 2)
     goal = target[k:k + 2].ravel()
@@ -430,22 +429,11 @@ def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
         r = x - goal
         return 0.5 * float(r @ (w * r)), w * r
 
-    def eq(x):
-        return np.concatenate([np.r_[p.constraint(x[j * n:(j + 1) * n]), p.exact_axis(x[j * n:(j + 1) * n], f, grad=False)[0]]
-                               for j, (p, f) in enumerate(zip(probs, frames))])
-
-    def eq_jac(x):
-        return stack_blocks([np.vstack([p.constraint_jac(x[j * n:(j + 1) * n]), p.exact_axis(x[j * n:(j + 1) * n], f)[2]])
-                             for j, (p, f) in enumerate(zip(probs, frames))], n)
-
     def ineq(x):
-        margins = [p.exact_axis(x[j * n:(j + 1) * n], f, grad=False)[1] for j, (p, f) in enumerate(zip(probs, frames))]
-        return np.concatenate(margins + [lim[finite] - d @ x, lim[finite] + d @ x])
+        return np.concatenate([margins(x), lim[finite] - d @ x, lim[finite] + d @ x])
 
     def ineq_jac(x):
-        margins = stack_blocks([p.exact_axis(x[j * n:(j + 1) * n], f)[3] for j, (p, f) in enumerate(zip(probs, frames))],
-                               n)
-        return np.vstack([margins, -d, d])
+        return np.vstack([margins_jac(x), -d, d])
 
     x = minimize(fun, np.r_[qa, qb], jac=True, method="SLSQP", bounds=list(zip(np.tile(res.arm.lower, 2),
                                                                                  np.tile(res.arm.upper, 2))),
