@@ -157,12 +157,12 @@ def optimize(
                   "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
     turn = r.axis_turn if miss else None
     if turn is not None:
-        room = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
+        more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
         out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
                   f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
                   f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
                   f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
-                  f"an arc) or {room} gives it room")
+                  f"an arc) or {more} gives it room")
         if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
             from .ellipse import guaranteed_ratio
 
@@ -171,9 +171,8 @@ def optimize(
                       f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
                       f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
                       f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
-            room = r.corner_room
-            if room is not None:
-                setting, needed, now = room
+            if r.corner_room is not None:
+                setting, needed, now = r.corner_room
                 what = ("the path's duration (trajectory.duration, or the CSV's times)" if setting == "duration_s"
                         else "solver.jump_threshold_rad")
                 unit = "s" if setting == "duration_s" else "rad"

@@ -145,8 +145,10 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
-PAIR_STARTS = 100  # multi-start of the closest exact pair: half near the trajectory, half farther
-PAIR_MAXITER = 100  # SLSQP iterations a start (the found pairs are the same as with 300; fewer on starts that do not converge)
+PAIR_STARTS = 100  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
+# SLSQP iterations a start: on the near-reversal of the README the pairs found are the same
+# as with 300, and starts that do not converge stop sooner
+PAIR_MAXITER = 100
 
 
 def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
@@ -185,8 +187,9 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
                        seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
     (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
-    from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits: their distance as the largest joint step over its step bound
-    (v_max·Δt, or the jump threshold), and the two configurations. Above 1, no executable
+    from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits:
+    their distance as the largest joint step over its step bound (v_max·Δt, or the jump
+    threshold), and the two configurations. Above 1, no executable
     trajectory holds the axis exactly at both (as far as the starts find). None when the
     mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
     from scipy.optimize import minimize

@@ -97,6 +97,22 @@ def _link(res: Resolved, errs: np.ndarray, qs: np.ndarray) -> np.ndarray:
     return path
 
 
+def _add_track(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs: list, q: np.ndarray,
+               results: dict) -> None:
+    """Append a track (joint angles, solver results) and its axis errors to the lists."""
+    track_q.append(q)
+    track_res.append(results)
+    errs.append(evaluate(res, q, kj).axis_error_deg)
+
+
+def _relink(res: Resolved, track_q: list, errs: list):
+    """`_link` over all tracks: (qs (T,N,n), their errors (T,N), track chosen per waypoint,
+    the linked result's axis errors (N,))."""
+    qs, e = np.stack(track_q), np.stack(errs)
+    choice = _link(res, e, qs)
+    return qs, e, choice, e[choice, np.arange(len(choice))]
+
+
 class _TowardProblem:
     """Null-space steering: min ‖q − q_target‖² with the waypoint's pose held."""
 
@@ -369,6 +385,12 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
 EXACT_STEP_MAXITER = 100
 
 
+def _step_weights(lim: np.ndarray) -> np.ndarray:
+    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
+    distance in step bounds."""
+    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+
+
 def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
                 q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
     """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
@@ -382,8 +404,7 @@ def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target
         return None
     prob = problem_at(res, i, kj)
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
-    lim = step_limit(res, i if prev is not None else max(i, 1), prev)
-    w = np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+    w = _step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
 
     def fun(x):
         r = x - target
@@ -418,7 +439,7 @@ def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
     n = res.arm.n
     eq, eq_jac, margins, margins_jac = pair_conditions(res, kj, k, 2 * n)
     lim = step_limit(res, k + 1)
-    w = np.tile(np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2, 2)
+    w = np.tile(_step_weights(lim), 2)
     goal = target[k:k + 2].ravel()
     finite = np.isfinite(lim)
     d = np.zeros((n, 2 * n))
@@ -671,47 +692,31 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
             pairs_heard(done, len(pairs))
         _connect(res, kj, track_q, track_res, errs, a, b)
     for q, results in guided:
-        track_q.append(q)
-        track_res.append(results)
-        errs.append(evaluate(res, q, kj).axis_error_deg)
+        _add_track(res, kj, track_q, track_res, errs, q, results)
     if pairs_heard is not None:
         pairs_heard(len(pairs), len(pairs))
-    qs = np.stack(track_q)
-    errs = np.stack(errs)
-    choice = _link(res, errs, qs)
-    err = errs[choice, np.arange(n_wp)]
+    qs, e_all, choice, err = _relink(res, track_q, errs)
     # where the link still misses although the waypoint alone meets the threshold: tracks
     # from there too (the first anchors sat where the first result was worst), linked again
     missed = np.where((err > limit) & (bound.best_axis_error_deg <= limit), err - bound.best_axis_error_deg, 0.0)
     again = _anchors(missed, ANCHORS)
     if again:
-        errs = list(errs)
         linked = sorted(set(choice.tolist()))
         for a in again:
-            q, results = _anchor_track(res, kj, bound.q[a], a, first.q, free)
-            track_q.append(q)
-            track_res.append(results)
-            errs.append(evaluate(res, q, kj).axis_error_deg)
+            _add_track(res, kj, track_q, track_res, errs, *_anchor_track(res, kj, bound.q[a], a, first.q, free))
             t = len(track_q) - 1
             for u in linked:  # onto and off the tracks the link uses
                 _connect(res, kj, track_q, track_res, errs, u, t)
                 _connect(res, kj, track_q, track_res, errs, t, u)
-        qs, errs = np.stack(track_q), np.stack(errs)
-        choice = _link(res, errs, qs)
-        err = errs[choice, np.arange(n_wp)]
+        qs, e_all, choice, err = _relink(res, track_q, errs)
     exact = bound.best_axis_error_deg <= EXACT_BOUND_DEG
     # where it still misses next to a corner: tracks through the closest exact pair there
     corner = _corner_tracks(res, kj, qs[choice, np.arange(n_wp)], err, bound.best_axis_error_deg, exact, free,
                             progress=heard(CORNER_STAGE), seeds=[bound.q, first.q])
     if corner:
-        errs = list(errs)
         for q, results in corner:
-            track_q.append(q)
-            track_res.append(results)
-            errs.append(evaluate(res, q, kj).axis_error_deg)
-        qs, errs = np.stack(track_q), np.stack(errs)
-        choice = _link(res, errs, qs)
-        err = errs[choice, np.arange(n_wp)]
+            _add_track(res, kj, track_q, track_res, errs, q, results)
+        qs, e_all, choice, err = _relink(res, track_q, errs)
     q = qs[choice, np.arange(n_wp)]
     waypoints = [track_res[choice[i]][i] for i in range(n_wp)]
     # each stretch first with the axis held exactly where the bound is 0 (it can turn through
@@ -744,7 +749,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         refine_heard(len(plan), len(plan))
     out = Optimized(q=q, waypoints=waypoints)
     # every track's waypoint is a solution found for that waypoint too: the bound is the best of all
-    found_e = np.concatenate([bound.best_axis_error_deg[None], errs, err[None]])
+    found_e = np.concatenate([bound.best_axis_error_deg[None], e_all, err[None]])
     found_q = np.concatenate([bound.q[None], qs, q[None]])
     best = np.argmin(found_e, axis=0)
     out.bound_deg = found_e[best, np.arange(n_wp)]
