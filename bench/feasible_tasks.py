@@ -37,6 +37,7 @@ from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
 from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.path import _circle_basis
 from gcss_cli.reachable import corner_near_misses
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
@@ -49,22 +50,53 @@ def turn_deg(pts) -> float:
     return float(np.rad2deg(np.arccos(np.clip(u @ v / (np.linalg.norm(u) * np.linalg.norm(v)), -1.0, 1.0))))
 
 
+def _arc(pts) -> tuple[dict, float]:
+    """The circle arc from pts[0] through pts[1] to pts[2]: its trajectory fields and length [m]."""
+    a, b, c = (np.asarray(p, dtype=float) for p in pts)
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal)
+    # circumcentre: equidistant from a, b, c, in their plane
+    m = np.array([b - a, c - a, normal])
+    centre = np.linalg.solve(m, [0.5 * (b @ b - a @ a), 0.5 * (c @ c - a @ a), normal @ a])
+    radius = float(np.linalg.norm(a - centre))
+    u = (a - centre) / radius
+    v = np.cross(normal, u)
+
+    def angle(p):
+        return float(np.arctan2((p - centre) @ v, (p - centre) @ u)) % (2 * np.pi)
+
+    sweep = angle(c)  # counter-clockwise about the normal, so through b (b's angle is below c's)
+    e1, e2 = _circle_basis(normal)  # the start angle is measured in gcss's own circle basis
+    start = float(np.rad2deg(np.arctan2((a - centre) @ e2, (a - centre) @ e1)))
+    return {"type": "circle", "center": [float(round(x, 5)) for x in centre], "radius": round(radius, 5),
+            "normal": [float(round(x, 5)) for x in normal], "start_angle_deg": round(start, 4),
+            "sweep_deg": round(float(np.rad2deg(sweep)), 4)}, radius * sweep
+
+
 def random_task(rng, robot: str, mode: str, space: str, pose: list[str], name: str, timed: bool,
-                max_turn_deg: float = 180.0) -> dict:
+                max_turn_deg: float = 180.0, shape: str = "polyline", eq13_waypoints: int = 3) -> dict:
     c = np.array(CENTRE.get(robot, CENTRE["panda"]))
     while True:  # redrawn until the corner is no sharper than max_turn_deg (always true by default)
         pts = [c + rng.uniform([-0.12, -0.2, -0.1], [0.12, 0.2, 0.1]) for _ in range(3)]
         if turn_deg(pts) <= max_turn_deg:
             break
-    length = sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(2))
+    if shape == "line":
+        traj = {"type": "line", "start": [float(round(v, 4)) for v in pts[0]],
+                "end": [float(round(v, 4)) for v in pts[2]]}
+        length = float(np.linalg.norm(pts[2] - pts[0]))
+    elif shape == "arc":
+        traj, length = _arc(pts)
+    else:
+        traj = {"type": "polyline", "points": [[float(round(v, 4)) for v in p] for p in pts]}
+        length = sum(np.linalg.norm(pts[i + 1] - pts[i]) for i in range(2))
     duration = float(round(length / rng.uniform(0.1, 0.25), 3))  # drawn either way: same tasks untimed
-    traj = {"type": "polyline", "points": [[float(round(v, 4)) for v in p] for p in pts],
-            "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60}
+    traj.update({"orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60})
     if timed:
         traj["duration"] = duration
     return {"name": name, "robot": {"name": robot}, "trajectory": traj, "constraints": {"pose": pose},
             "stiffness": {"mode": mode, "alpha": 5 if space == "xyz" else 10, "space": space,
                           "joint_bounds": [20, 1200]},
+            "solver": {"initial_stiffness_waypoints": eq13_waypoints},
             "verify": {"max_axis_error_deg": 1.0}}
 
 
@@ -74,6 +106,11 @@ def main() -> None:
     ap.add_argument("--max-turn-deg", type=float, default=180.0,
                     help="only polylines whose corner turns by at most this [deg] (default: any)")
     ap.add_argument("--dense", action="store_true", help="also run dp with about 3× denser null-space sampling")
+    ap.add_argument("--shape", default="polyline", choices=["polyline", "line", "arc"],
+                    help="the path through the 3 random points: a polyline (a corner at the middle one), the line "
+                         "from the first to the last, or the circle arc through all three (smooth)")
+    ap.add_argument("--eq13-waypoints", type=int, default=3,
+                    help="waypoints the initial-stiffness stage (Eq. 13) chooses Kj for (solver.initial_stiffness_waypoints)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     feasible, met, timings = 0, 0, []
@@ -82,7 +119,9 @@ def main() -> None:
           f"closest exact pair at the corner [step bounds] |{extra}")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
     tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
-                         timed=not args.untimed, max_turn_deg=args.max_turn_deg) for k in range(args.count))
+                         timed=not args.untimed, max_turn_deg=args.max_turn_deg, shape=args.shape,
+                         eq13_waypoints=args.eq13_waypoints)
+             for k in range(args.count))
     for k, res in resolved_tasks(tasks):
         base = track(res)
         kj = choose_stiffness(res, base.q).kj
@@ -96,7 +135,7 @@ def main() -> None:
             feasible += 1
             met += e.max() <= 1.0
             timings.append(t)
-        corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float))
+        corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float)) if args.shape == "polyline" else 0.0
         seeds = [base.q] + ([d.bound_q] if d.bound_q is not None else [])
         turn = corner_near_misses(res, kj, d.q, e, bound, seeds)  # the report's corner check
         pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
