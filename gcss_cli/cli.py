@@ -131,7 +131,7 @@ def optimize(
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
                                        r.resolved.task.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
-                                       r.corner_room)
+                                       r.corner_room, r.exact_branch, r.exact_branch_room)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
                   f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
@@ -178,6 +178,31 @@ def optimize(
                 unit = "s" if setting == "duration_s" else "rad"
                 out.print(f"that pair fits within one step bound from {what} of {needed:.3g} {unit} on (now "
                           f"{now:.3g} {unit}); the steps into and out of the corner may need more")
+    branch = r.exact_branch if miss else None
+    if branch is not None:
+        span = f"from waypoint {branch.start} to {branch.end}"
+        step = f"({branch.joint}, waypoint {branch.waypoint} to {branch.waypoint + 1})"
+        isolated = branch.set_dims == 0
+        what = ("the configurations that hold the axis exactly" if isolated else
+                "a track through the configurations that hold the axis exactly (each the nearest to the one before)")
+        if branch.times_bound > 1.0:
+            out.print(f"hint: away from any corner, {what} {span} "
+                      f"{'move' if isolated else 'moves'} up to {branch.times_bound:.3g}× the step bound {step}: the "
+                      f"path is faster there than the joints may follow {'them' if isolated else 'it'}, "
+                      + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
+                         f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
+            if r.exact_branch_room is not None:
+                setting, needed, now = r.exact_branch_room
+                where = ("a trajectory.duration (or the CSV's times)" if setting == "duration_s"
+                         else "a solver.jump_threshold_rad")
+                unit = "s" if setting == "duration_s" else "rad"
+                out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from {where} of "
+                          f"{needed:.3g} {unit} on (now {now:.3g} {unit})"
+                          + ("" if isolated else "; a slower track may need less"))
+        else:
+            out.print(f"{what} {span} {'stay' if isolated else 'stays'} within the step bounds "
+                      f"(at most {branch.times_bound:.3g}× {step}): the trajectory reaches "
+                      f"{'them' if isolated else 'it'} too late")
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")

@@ -114,11 +114,13 @@ def metrics(ev, q: np.ndarray) -> dict:
 
 
 def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float,
-                      jumps=None, turn=None, room=None) -> dict:
+                      jumps=None, turn=None, room=None, branch=None, branch_room=None) -> dict:
     """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task;
     with `jumps` (`reachable.branch_jumps`), where the bound's configurations are not one
     executable path; with `turn` (`reachable.sharpest_turn`), the corner next to the misses,
-    and with `room` (`reachable.room_for_exact_pair`), what its closest exact pair needs."""
+    and with `room` (`reachable.room_for_exact_pair`), what its closest exact pair needs;
+    with `branch` (`reachable.exact_branch_speed`), how fast the exact-axis configurations
+    move over misses away from corners, and with `branch_room`, what that needs."""
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
     out = {
@@ -143,6 +145,13 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
                                                  "closest_exact_pair_from_waypoint": turn.pair_waypoint}
         if room is not None:  # e.g. closest_exact_pair_needs_duration_s: the least that brings it within a step
             out["sharpest_axis_turn_near_misses"][f"closest_exact_pair_needs_{room[0]}"] = room[1]
+    if branch is not None:
+        out["exact_axis_branch_over_misses"] = {"from_waypoint": branch.start, "to_waypoint": branch.end,
+                                                "times_step_bound": branch.times_bound,
+                                                "largest_step_from_waypoint": branch.waypoint, "joint": branch.joint,
+                                                "exact_axis_set_dims": branch.set_dims}
+        if branch_room is not None:  # e.g. needs_duration_s: the least that brings its steps within the bound
+            out["exact_axis_branch_over_misses"][f"needs_{branch_room[0]}"] = branch_room[1]
     return out
 
 
@@ -175,7 +184,8 @@ def report_dict(run, task_dict: dict) -> dict:
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
                                              run.resolved.task.verify.max_axis_error_deg, run.bound_jumps,
-                                             run.axis_turn, run.corner_room)
+                                             run.axis_turn, run.corner_room, run.exact_branch,
+                                             run.exact_branch_room)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

@@ -70,6 +70,26 @@ class Run:
 
         return None if self.axis_turn is None else room_for_exact_pair(self.resolved, self.axis_turn)
 
+    @cached_property
+    def exact_branch(self):
+        """Where misses that each waypoint alone can hold exactly have no corner to explain
+        them: how fast the exact-axis configurations move over them
+        (`reachable.exact_branch_speed`), or None."""
+        from .reachable import exact_branch_speed
+
+        bound = self.optimized.bound_deg
+        if bound is None or self.axis_turn is not None:
+            return None
+        return exact_branch_speed(self.resolved, self.kj, self.optimized.q,
+                                  self.verification.evaluation.axis_error_deg, bound)
+
+    @property
+    def exact_branch_room(self):
+        """What brings that branch within the step bounds (`reachable.room_for_steps`), or None."""
+        from .reachable import room_for_steps
+
+        return None if self.exact_branch is None else room_for_steps(self.resolved, self.exact_branch.times_bound)
+
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
     task, raw = load_task(task_file)
     try:

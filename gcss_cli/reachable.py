@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import ellipse
 from .kinematics import free_joints
-from .optimize import problem_at, solve_waypoint, step_limit, step_ratios
+from .optimize import problem_at, solve_waypoint, step_limit, step_ratios, waypoint_bounds
 from .problem import project_to_pose, stack_blocks
 from .resolve import Resolved
 
@@ -145,6 +146,51 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
+EXACT_STEP_MAXITER = 100
+
+
+def step_weights(lim: np.ndarray) -> np.ndarray:
+    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
+    distance in step bounds."""
+    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+
+
+def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
+               q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
+    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
+    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions`, margin
+    kept), within one step bound of q_prev at waypoint `prev` when given; None where SLSQP
+    finds none."""
+    from scipy.optimize import minimize
+
+    frame = ellipse.axis_frame(res.desired[i], res.mode)
+    if frame is None:
+        return None
+    prob = problem_at(res, i, kj)
+    lo, hi = waypoint_bounds(res, i, q_prev, prev)
+    w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
+
+    def fun(x):
+        r = x - target
+        return 0.5 * float(r @ (w * r)), w * r
+
+    def eq(x):
+        return np.r_[prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]]
+
+    def eq_jac(x):
+        return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
+
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": lambda x: prob.exact_axis(x, frame, grad=False)[1],
+             "jac": lambda x: prob.exact_axis(x, frame)[3]}]
+    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
+                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+    x = np.clip(x, lo, hi)
+    if np.abs(eq(x)).max() > res.task.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
+        return None
+    return x
+
+
 PAIR_STARTS = 100  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
 # SLSQP iterations a start: on the near-reversal of the README the pairs found are the same
 # as with 300, and starts that do not converge stop sooner
@@ -156,8 +202,6 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
     k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
     margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
     in 3-D)."""
-    from . import ellipse
-
     frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
     if any(f is None for f in frames):
         return None
@@ -269,19 +313,101 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
                     pair_waypoint=widest[1])
 
 
-def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, float] | None:
-    """What would bring the closest exact pair found at the corner (`exact_pair_gap`) within
-    one step bound: the step bound scales with the path's duration when timed (every Δt
-    with it) and is the jump threshold when not, so either times the pair's gap.
-    (setting, that value, the task's); None when the pair is within a step or unknown. A
-    closer pair may need less; the steps into and out of the corner may need more."""
-    if turn.pair_step_bounds is None or turn.pair_step_bounds <= 1.0:
+def room_for_steps(res: Resolved, times_bound: float | None) -> tuple[str, float, float] | None:
+    """What brings steps of `times_bound` × the step bound within one: the step bound scales
+    with the path's duration when timed (every Δt with it) and is the jump threshold when
+    not, so either times that factor. (setting, that value, the task's); None when the
+    steps are within the bound already or unknown."""
+    if times_bound is None or times_bound <= 1.0:
         return None
     if res.path.timed:
         now = float(res.path.t[-1] - res.path.t[0])
-        return "duration_s", now * turn.pair_step_bounds, now
+        return "duration_s", now * times_bound, now
     now = res.task.solver.jump_threshold_rad
-    return "jump_threshold_rad", now * turn.pair_step_bounds, now
+    return "jump_threshold_rad", now * times_bound, now
+
+
+def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, float] | None:
+    """What would bring the closest exact pair found at the corner (`exact_pair_gap`) within
+    one step bound (`room_for_steps`). A closer pair may need less; the steps into and out
+    of the corner may need more."""
+    return room_for_steps(res, turn.pair_step_bounds)
+
+
+EXACT_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
+
+
+@dataclass
+class ExactBranch:
+    """An exact-axis track over the misses: how fast the configurations that hold the axis
+    exactly move there."""
+
+    start: int  # the track starts at this waypoint (next to the misses)…
+    end: int  # …and holds the axis exactly up to this one
+    times_bound: float  # its largest joint step over the step bound (v_max·Δt, or the jump threshold)
+    waypoint: int  # that step is from this waypoint to the next
+    joint: str
+    q: np.ndarray  # (end − start + 1, n) the track [rad]
+    set_dims: int  # the exact-axis configurations' dimension at a waypoint: 0 = isolated points (one per branch)
+
+
+def _exact_track_untimed(res: Resolved, kj: np.ndarray, q_start: np.ndarray, order: list[int]) -> np.ndarray | None:
+    """From q_start at order[0], the configurations that hold the axis exactly at order[1:],
+    each the one nearest the previous (joints scaled by their step bounds, no step bound
+    kept): where the exact-axis configurations are isolated points per waypoint (a Panda
+    with 5 pose components held and rz free), this follows its branch. None where a step
+    finds none."""
+    track = [q_start]
+    for i in order[1:]:
+        start = track[-1] if len(track) < 2 else 2.0 * track[-1] - track[-2]  # extrapolated along the branch
+        x = exact_step(res, kj, i, start, track[-1])
+        if x is None:
+            return None
+        track.append(x)
+    return np.array(track)
+
+
+def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
+                       bound_deg: np.ndarray) -> ExactBranch | None:
+    """How fast the axis, held exactly, makes the joints move over the first run of misses
+    of trajectory q (N,n) that each waypoint alone can hold exactly: from the trajectory's
+    configuration just before the run (or just after it, backward, when the run starts the
+    path), projected onto the exact-axis set, then the exact-axis configuration nearest the
+    previous one at every waypoint through the run (`_exact_track_untimed`). Its largest
+    step over the step bound, when above 1, says that this track is faster than the joints
+    may move (from a duration that many times longer on, it fits). Where the exact-axis
+    configurations are isolated points at each waypoint (`set_dims` 0), the track is their
+    branch, and a slower one would have to be another branch; where they form a set of
+    higher dimension, a slower track through it may exist. None when there is no such run,
+    the mode has no single axis, or the track is lost on the way."""
+    limit = res.task.verify.max_axis_error_deg
+    missed = (axis_error_deg > limit) & (bound_deg <= EXACT_DEG)
+    if not missed.any():
+        return None
+    a = int(np.argmax(missed))
+    b = a + int(np.argmin(missed[a:])) - 1 if not missed[a:].all() else len(missed) - 1
+    if a > 0:
+        order = list(range(a - 1, b + 1))
+    elif b + 1 < res.path.n:
+        order = list(range(b + 1, a - 1, -1))
+    else:
+        return None  # every waypoint misses: no configuration of the trajectory to start from
+    first = exact_step(res, kj, order[0], q[order[0]], q[order[0]])
+    track = None if first is None else _exact_track_untimed(res, kj, first, order)
+    if track is None:
+        return None
+    if order[0] > order[-1]:  # backward: as a path in waypoint order
+        order, track = order[::-1], track[::-1]
+    full = q.copy()
+    full[order] = track
+    ratio = step_ratios(res, full)[order[0]:order[-1]]
+    free = free_joints(res.arm, res.pose_idx)
+    ratio[:, free] = 0.0
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    # joints that count, less the held pose components and the exact-axis conditions (m − 1)
+    dims = int((~free).sum()) - len(res.pose_idx) - (res.desired.shape[1] - 1)
+    return ExactBranch(start=order[0], end=order[-1], times_bound=float(ratio[k, j]), waypoint=order[0] + int(k),
+                       joint=res.arm.joint_names[j], q=track, set_dims=max(dims, 0))
 
 
 def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,

@@ -50,7 +50,8 @@ from .kinematics import free_joints
 from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
-from .reachable import closest_exact_pair, pair_conditions, sharpest_turn, waypoint_bound
+from .reachable import (EXACT_STEP_MAXITER, closest_exact_pair, exact_step, pair_conditions, sharpest_turn,
+                        step_weights, waypoint_bound)
 from .sampled import sampled_path
 from .resolve import Resolved
 
@@ -382,51 +383,6 @@ def refine_exact(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int, e
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac, (ineq, ineq_jac), maxiter=EXACT_MAXITER, pose=pose)
 
 
-EXACT_STEP_MAXITER = 100
-
-
-def _step_weights(lim: np.ndarray) -> np.ndarray:
-    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
-    distance in step bounds."""
-    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
-
-
-def _exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
-                q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
-    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
-    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions`, margin
-    kept), within one step bound of q_prev at waypoint `prev` when given; None where SLSQP
-    finds none."""
-    from scipy.optimize import minimize
-
-    frame = ellipse.axis_frame(res.desired[i], res.mode)
-    if frame is None:
-        return None
-    prob = problem_at(res, i, kj)
-    lo, hi = waypoint_bounds(res, i, q_prev, prev)
-    w = _step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
-
-    def fun(x):
-        r = x - target
-        return 0.5 * float(r @ (w * r)), w * r
-
-    def eq(x):
-        return np.r_[prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]]
-
-    def eq_jac(x):
-        return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
-
-    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
-            {"type": "ineq", "fun": lambda x: prob.exact_axis(x, frame, grad=False)[1],
-             "jac": lambda x: prob.exact_axis(x, frame)[3]}]
-    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
-                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
-    x = np.clip(x, lo, hi)
-    if np.abs(eq(x)).max() > res.task.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
-        return None
-    return x
-
-
 def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.ndarray,
                  target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The pair (qa at waypoint k, qb at k+1) moved as near the trajectory `target` (N,n) as
@@ -439,7 +395,7 @@ def _pair_toward(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
     n = res.arm.n
     eq, eq_jac, margins, margins_jac = pair_conditions(res, kj, k, 2 * n)
     lim = step_limit(res, k + 1)
-    w = np.tile(_step_weights(lim), 2)
+    w = np.tile(step_weights(lim), 2)
     goal = target[k:k + 2].ravel()
     finite = np.isfinite(lim)
     d = np.zeros((n, 2 * n))
@@ -472,7 +428,7 @@ def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
     bound) that holds the axis exactly across a corner, grown outward from it back onto the
     trajectory `target` (N,n; its axis errors target_err [deg]): at each waypoint marked
     `exact`, the configuration nearest the target's that holds the axis exactly
-    (`_exact_step`), until the target is one step away where it meets the axis
+    (`reachable.exact_step`), until the target is one step away where it meets the axis
     (≤ EXACT_BOUND_DEG), and the target from there on. Where a step fails or the waypoint
     alone cannot hold the axis, swept on under the step bounds. Free joints follow the target."""
     n_wp = res.path.n
@@ -499,7 +455,7 @@ def _exact_track(res: Resolved, kj: np.ndarray, k: int, qa: np.ndarray, qb: np.n
             x = None
             if exact[i]:
                 start = q[prev] if before is None else 2.0 * q[prev] - before
-                x = _exact_step(res, kj, i, start, target[i], q[prev], prev)
+                x = exact_step(res, kj, i, start, target[i], q[prev], prev)
             if x is None:
                 break
             q[i] = x
@@ -527,7 +483,7 @@ def _corner_tracks(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray
     steps = range(max(0, turn.waypoint - spread), min(res.path.n - 1, turn.waypoint + spread + 1))
     found = []
     for done, k in enumerate(steps):
-        if not (exact[k] and exact[k + 1]) or _exact_step(res, kj, k, q[k], q[k]) is None:
+        if not (exact[k] and exact[k + 1]) or exact_step(res, kj, k, q[k], q[k]) is None:
             continue  # a pair is searched for only where the waypoint alone holds the axis exactly
         if progress is not None:
             progress(done, len(steps))

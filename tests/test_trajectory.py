@@ -7,7 +7,7 @@ import pytest
 
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate, joint_steps
-from gcss_cli.optimize import greedy, optimize, problem_at, step_limit
+from gcss_cli.optimize import greedy, optimize, problem_at, step_limit, step_ratios
 from gcss_cli.pipeline import load_and_resolve
 from gcss_cli.problem import project_to_pose
 from gcss_cli.trajectory import _link
@@ -493,3 +493,68 @@ def test_dp_meets_the_axis_through_a_corner_that_tracks_miss(tmp_path):
     assert ev.axis_error_deg.max() <= 1.0 and _step_ratio(res, d.q) <= 1.0 + 1e-9
     assert ev.held_position_error_m.max() < 1e-6
     assert any("grown from a corner" in w.message for w in d.waypoints)
+
+
+# A timed Panda line, gripper down (5 components held), 0.25 m/s: each waypoint alone holds
+# the axis exactly, but near the end the configurations that do move faster than the joints
+# may (no corner: the desired axis is the same all along)
+FAST_LINE_TASK = {
+    "name": "fast-line", "robot": {"name": "panda"},
+    "trajectory": {"type": "line", "start": [0.5232, 0.1232, 0.3531], "end": [0.428, -0.1819, 0.2598],
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 1.332},
+    "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
+    "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
+                  "joint": [1076.374, 388.428, 612.936, 1200.0, 20.15, 1199.797, 21.842]},
+    "verify": {"max_axis_error_deg": 1.0}}
+
+
+def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_path, runner):
+    """Where the trajectory misses without a corner to explain it, the report follows the
+    configurations that hold the axis exactly over the misses: they hold the pose and the
+    axis, their largest step over v_max·Δt is recomputable, and stretched by that factor
+    the path's duration brings every step of theirs within the bound; `gcss optimize`
+    then passes, as the hint promises."""
+    import json
+
+    import yaml
+
+    from gcss_cli.reachable import exact_branch_speed
+    from tests.conftest import invoke
+
+    task = tmp_path / "line.yaml"
+    task.write_text(yaml.safe_dump(FAST_LINE_TASK))
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    text = " ".join(r.stdout.split())
+    rep = json.loads((out / "report.json").read_text())["reachable"]
+    assert "sharpest_axis_turn_near_misses" not in rep
+    branch = rep["exact_axis_branch_over_misses"]
+    z = np.load(out / "result.npz")
+    missed = np.flatnonzero(z["axis_error_deg"] > 1.0)
+    assert branch["from_waypoint"] == missed[0] - 1 and branch["to_waypoint"] == missed[-1]
+    assert branch["times_step_bound"] > 1.0 and f"move up to {branch['times_step_bound']:.3g}× the step bound" in text
+    # TCP on joint 7's axis, rz free: 6 joints that count, 5 held components, 1 axis condition
+    assert branch["exact_axis_set_dims"] == 0 and "isolated points at each waypoint" in text
+    duration = FAST_LINE_TASK["trajectory"]["duration"]
+    assert branch["needs_duration_s"] == pytest.approx(branch["times_step_bound"] * duration)
+    assert f"of {branch['needs_duration_s']:.3g} s on (now {duration:.3g} s)" in text
+
+    _, _, res = load_and_resolve(task)
+    found = exact_branch_speed(res, res.kj, z["q"], z["axis_error_deg"], z["bound_axis_error_deg"])
+    a, b = found.start, found.end
+    for i, q in zip(range(a, b + 1), found.q):
+        prob = problem_at(res, i, res.kj)
+        assert np.abs(prob.constraint(q)).max() < 1e-6 and prob.axis_error_deg(q) < 1e-3
+    ratio = np.abs(np.diff(found.q, axis=0))[:, :6] / np.stack([step_limit(res, i)[:6] for i in range(a + 1, b + 1)])
+    assert ratio.max() == pytest.approx(branch["times_step_bound"])  # joint 7 moves nothing held: left out
+
+    slow = dict(FAST_LINE_TASK, trajectory=dict(FAST_LINE_TASK["trajectory"],
+                                                duration=round(branch["needs_duration_s"] * 1.02, 3)))
+    task.write_text(yaml.safe_dump(slow))
+    _, _, res_slow = load_and_resolve(task)
+    slow_ratio = ratio * step_limit(res, a + 1)[:6] / step_limit(res_slow, a + 1)[:6]
+    assert slow_ratio.max() <= 1.0
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "slow", "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout
+
