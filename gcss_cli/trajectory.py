@@ -597,6 +597,39 @@ REFINE_STAGE = "dp: refining stretches as a whole"
 EXACT_HOW = "the axis held exactly"
 
 
+def _if_better(res: Resolved, kj: np.ndarray, refined: np.ndarray, err: np.ndarray, a: int, b: int):
+    """(refined, its axis errors, a, b) when it costs less than err (`dp_cost` summed), else None."""
+    limit = res.task.verify.max_axis_error_deg
+    e_new = evaluate(res, refined, kj).axis_error_deg
+    return (refined, e_new, a, b) if dp_cost(e_new, limit).sum() < dp_cost(err, limit).sum() else None
+
+
+def _refine_exact_widening(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray, a: int, b: int,
+                           exact: np.ndarray):
+    """`refine_exact` on q[a..b]; where that finds nothing better, on the stretch widened by
+    SEGMENT_PAD waypoints on each side, and again, while it stays within EXACT_MAX: where the
+    velocity bounds bind, the trajectory has to start moving towards the exact-axis
+    configurations earlier than the misses show (a fast arc misses only at its last 7
+    waypoints, and only a stretch from 18 before them finds the exact trajectory). Each
+    improvement is kept and widened on from while the stretch still misses.
+    (q, axis errors, first, last waypoint refined: the widest improved stretch) or None."""
+    n_wp, limit = res.path.n, res.task.verify.max_axis_error_deg
+    lo_i, hi_i = a, b
+    best = None
+    while hi_i - lo_i + 1 <= EXACT_MAX:
+        refined = refine_exact(res, kj, q, lo_i, hi_i, exact)
+        better = None if refined is None else _if_better(res, kj, refined, err, lo_i, hi_i)
+        if better is not None:  # kept, and widened on from it while the stretch still misses
+            best = better
+            q, err = better[0], better[1]
+            if err[a:b + 1].max() <= limit:
+                break
+        if lo_i == 0 and hi_i == n_wp - 1:
+            break
+        lo_i, hi_i = max(0, lo_i - SEGMENT_PAD), min(n_wp - 1, hi_i + SEGMENT_PAD)
+    return best
+
+
 def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Optimized:
     """Return `first` when it meets the axis threshold, else the DP-linked best of several
     tracks. `progress(stage, done, total)` hears of the pairs searched for at a corner
@@ -688,14 +721,14 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
             refine_heard(done, len(plan))
         if err[lo_i:hi_i + 1].max() <= limit:
             continue
-        refined = (refine_exact(res, kj, q, lo_i, hi_i, exact) if how == EXACT_HOW
-                   else refine_segment(res, kj, q, lo_i, hi_i))
-        if refined is None:
+        if how == EXACT_HOW:
+            better = _refine_exact_widening(res, kj, q, err, lo_i, hi_i, exact)
+        else:
+            refined = refine_segment(res, kj, q, lo_i, hi_i)
+            better = None if refined is None else _if_better(res, kj, refined, err, lo_i, hi_i)
+        if better is None:
             continue
-        e_new = evaluate(res, refined, kj).axis_error_deg
-        if dp_cost(e_new, limit).sum() >= dp_cost(err, limit).sum():
-            continue
-        q, err = refined, e_new
+        q, err, lo_i, hi_i = better
         for i in range(lo_i, hi_i + 1):
             w = waypoints[i]
             waypoints[i] = WaypointResult(

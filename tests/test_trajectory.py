@@ -558,3 +558,35 @@ def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_
     r = invoke(runner, "optimize", task, "-o", tmp_path / "slow", "--no-plots", "--no-recording")
     assert r.exit_code == 0, r.stdout
 
+
+# A fast Panda arc (position held, 0.14 m/s round 19 cm of a 7 cm radius): each waypoint
+# alone holds the axis exactly; the velocity bounds bind over its last 20 waypoints
+FAST_ARC_TASK = {
+    "name": "fast-arc", "robot": {"name": "panda"},
+    "trajectory": {"type": "circle", "center": [0.50636, -0.13543, 0.31532], "radius": 0.07349,
+                   "normal": [-0.10626, -0.47189, -0.87523], "start_angle_deg": 95.1481, "sweep_deg": 188.4149,
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 2.2},
+    "constraints": {"pose": ["x", "y", "z"]},
+    "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
+                  "joint": [515.331, 96.615, 1017.481, 350.162, 385.019, 20.069, 363.391]},
+    "verify": {"max_axis_error_deg": 1.0}}
+
+
+def test_dp_widens_an_exact_axis_stretch_until_it_meets_the_axis(tmp_path):
+    """On FAST_ARC_TASK the linked tracks miss over the last waypoints only; the exact-axis
+    stretch around those misses finds nothing, and one widened backwards does: the
+    trajectory has to start towards the exact-axis configurations earlier. dp meets the
+    axis everywhere, holds the pose, and keeps every step within v_max·Δt."""
+    import yaml
+
+    task = tmp_path / "arc.yaml"
+    task.write_text(yaml.safe_dump(FAST_ARC_TASK))
+    _, _, res = load_and_resolve(task)
+    stages = []
+    d = optimize(res, res.kj, track(res).q[0], progress=lambda stage, i, n: stages.append(stage))
+    ev = evaluate(res, d.q, res.kj)
+    assert ev.axis_error_deg.max() <= 1.0
+    assert ev.position_error.max() < 1e-6
+    assert step_ratios(res, d.q).max() <= 1.0 + 1e-9
+    refined = [i for i, w in enumerate(d.waypoints) if w.message.startswith("refined with its stretch (the axis held")]
+    assert refined and refined[0] < res.path.n - 20  # more than the stretch the misses alone would give
