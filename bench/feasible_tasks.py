@@ -15,13 +15,18 @@ axis turns within one waypoint), no executable trajectory meets it there. `--unt
 runs the same paths without durations, to show what the velocity limits cost.
 
 Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot panda]
-[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180] [--dense]`
+[--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180] [--dense]
+[--shape polyline|line|arc] [--eq13-waypoints 3]`
 (10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
 much (the corner column: 0° is straight on), to tell corners apart from the rest.
 Where dp misses next to the corner although each waypoint alone meets the axis, the last
 column is the report's corner check (`reachable.corner_near_misses`): how far apart, in step
 bounds, the closest configurations that hold the axis exactly at two neighbouring
-waypoints are. Above 1, no executable trajectory holds it exactly there.
+waypoints are. Above 1, no executable trajectory holds it exactly there. Where no corner
+explains the misses, it is the report's exact-axis branch check instead
+(`reachable.exact_branch_speed`, marked "branch"): the largest step, in step bounds, of
+the configurations that hold the axis exactly over the misses, each the nearest to the one
+before.
 `--dense` runs dp a second time with about 3× denser null-space sampling
 (`hard_tasks.DENSE`): where the two agree, a miss is not the sampling's.
 """
@@ -38,7 +43,7 @@ from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
 from gcss_cli.optimize import optimize, step_ratios
 from gcss_cli.path import _circle_basis
-from gcss_cli.reachable import corner_near_misses
+from gcss_cli.reachable import corner_near_misses, exact_branch_speed
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis
@@ -116,7 +121,7 @@ def main() -> None:
     feasible, met, timings = 0, 0, []
     extra = " dp, denser sampling: max [deg] |" if args.dense else ""
     print(f"| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound | "
-          f"closest exact pair at the corner [step bounds] |{extra}")
+          f"closest exact pair at the corner, or exact-axis branch [step bounds] |{extra}")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
     tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
                          timed=not args.untimed, max_turn_deg=args.max_turn_deg, shape=args.shape,
@@ -139,6 +144,9 @@ def main() -> None:
         seeds = [base.q] + ([d.bound_q] if d.bound_q is not None else [])
         turn = corner_near_misses(res, kj, d.q, e, bound, seeds)  # the report's corner check
         pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
+        if turn is None and e.max() > 1.0:  # the report's check where no corner explains the misses
+            branch = exact_branch_speed(res, kj, d.q, e, bound)
+            pair = "" if branch is None else f"branch {branch.times_bound:.2f}"
         dense = ""
         if args.dense:
             res.kj = kj  # dense_dp runs with the task's Kj
