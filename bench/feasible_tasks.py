@@ -1,7 +1,8 @@
 """Random timed tasks with Kj by Eq. 13 (issue 5): where each waypoint alone reaches the
 axis, does `dp` meet it along the whole path within the velocity limits?
 
-Each task is a timed 3-point polyline (gripper down, 60 waypoints, 0.10–0.25 m/s) with
+Each task is a timed path through 3 random points (gripper down, 60 waypoints, 0.10–0.25
+m/s; a polyline with its corner at the middle point unless `--shape` says otherwise) with
 `stiffness.joint_bounds: [20, 1200]`, so the initial-stiffness stage chooses Kj for the
 first, middle and last waypoints. Per task: the per-waypoint bound that dp reports (each
 waypoint alone), dp's largest and mean axis error, its time and its largest joint step
