@@ -155,59 +155,75 @@ def optimize(
     if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
         out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); a longer "
                   "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
-    turn = r.axis_turn if miss else None
-    if turn is not None:
-        more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
-        out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
-                  f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
-                  f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
-                  f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
-                  f"an arc) or {more} gives it room")
-        if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
-            from .ellipse import guaranteed_ratio
-
-            k = turn.pair_waypoint
-            out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
-                      f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
-                      f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
-                      f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
-            if r.corner_room is not None:
-                setting, needed, now = r.corner_room
-                what = ("the path's duration (trajectory.duration, or the CSV's times)" if setting == "duration_s"
-                        else "solver.jump_threshold_rad")
-                unit = "s" if setting == "duration_s" else "rad"
-                out.print(f"that pair fits within one step bound from {what} of {needed:.3g} {unit} on (now "
-                          f"{now:.3g} {unit}); the steps into and out of the corner may need more")
-    branch = r.exact_branch if miss else None
-    if branch is not None:
-        span = f"from waypoint {branch.start} to {branch.end}"
-        step = f"({branch.joint}, waypoint {branch.waypoint} to {branch.waypoint + 1})"
-        isolated = branch.set_dims == 0
-        what = ("the configurations that hold the axis exactly" if isolated else
-                "a track through the configurations that hold the axis exactly (each the nearest to the one before)")
-        if branch.times_bound > 1.0:
-            out.print(f"hint: away from any corner, {what} {span} "
-                      f"{'move' if isolated else 'moves'} up to {branch.times_bound:.3g}× the step bound {step}: the "
-                      f"path is faster there than the joints may follow {'them' if isolated else 'it'}, "
-                      + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
-                         f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
-            if r.exact_branch_room is not None:
-                setting, needed, now = r.exact_branch_room
-                where = ("a trajectory.duration (or the CSV's times)" if setting == "duration_s"
-                         else "a solver.jump_threshold_rad")
-                unit = "s" if setting == "duration_s" else "rad"
-                out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from {where} of "
-                          f"{needed:.3g} {unit} on (now {now:.3g} {unit})"
-                          + ("" if isolated else "; a slower track may need less"))
-        else:
-            out.print(f"{what} {span} {'stay' if isolated else 'stays'} within the step bounds "
-                      f"(at most {branch.times_bound:.3g}× {step}): the trajectory reaches "
-                      f"{'them' if isolated else 'it'} too late")
+    if miss:
+        _corner_hints(out, r)
+        _exact_branch_hints(out, r)
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
+
+
+def _needs(room) -> tuple[str, str]:
+    """(the setting's name for the user, its unit) of a `reachable.room_for_steps` result."""
+    return (("trajectory.duration (or the CSV's times)", "s") if room[0] == "duration_s"
+            else ("solver.jump_threshold_rad", "rad"))
+
+
+def _corner_hints(out, r) -> None:
+    """The corner next to misses that each waypoint alone meets, and what its closest exact
+    pair needs (`Run.axis_turn`, `Run.corner_room`)."""
+    turn = r.axis_turn
+    if turn is None:
+        return
+    more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
+    out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
+              f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
+              f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
+              f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
+              f"an arc) or {more} gives it room")
+    if turn.pair_step_bounds is None or turn.pair_step_bounds <= 1.0:
+        return
+    from .ellipse import guaranteed_ratio
+
+    k = turn.pair_waypoint
+    out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
+              f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
+              f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
+              f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
+    if r.corner_room is not None:
+        what, unit = _needs(r.corner_room)
+        out.print(f"that pair fits within one step bound from a {what} of {r.corner_room[1]:.3g} {unit} "
+                  f"on (now {r.corner_room[2]:.3g} {unit}); the steps into and out of the corner may need more")
+
+
+def _exact_branch_hints(out, r) -> None:
+    """How fast the exact-axis configurations move over misses that no corner explains, and
+    what fits them (`Run.exact_branch`, `Run.exact_branch_room`)."""
+    branch = r.exact_branch
+    if branch is None:
+        return
+    span = f"from waypoint {branch.start} to {branch.end}"
+    step = f"({branch.joint}, waypoint {branch.waypoint} to {branch.waypoint + 1})"
+    isolated = branch.set_dims == 0
+    what = ("the configurations that hold the axis exactly" if isolated else
+            "a track through the configurations that hold the axis exactly (each the nearest to the one before)")
+    if branch.times_bound <= 1.0:
+        out.print(f"{what} {span} {'stay' if isolated else 'stays'} within the step bounds "
+                  f"(at most {branch.times_bound:.3g}× {step}): the trajectory reaches {'them' if isolated else 'it'} "
+                  f"too late")
+        return
+    out.print(f"hint: away from any corner, {what} {span} {'move' if isolated else 'moves'} up to "
+              f"{branch.times_bound:.3g}× the step bound {step}: the path is faster there than the joints may follow "
+              f"{'them' if isolated else 'it'}, "
+              + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
+                 f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
+    if r.exact_branch_room is not None:
+        what, unit = _needs(r.exact_branch_room)
+        out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a {what} of "
+                  f"{r.exact_branch_room[1]:.3g} {unit} on (now {r.exact_branch_room[2]:.3g} {unit})"
+                  + ("" if isolated else "; a slower track may need less"))
 
 
 def _progress(quiet: bool):
