@@ -1,0 +1,188 @@
+"""An independent bound for *executable* trajectories on the bolt path across the motion.
+
+The per-waypoint bound (`bench/bound_check.py`) ignores continuity. This script asks what
+any trajectory within the velocity limits (timed) or the jump threshold (untimed) can
+reach on average, with Pinocchio alone (none of gcss's code beyond reading the task):
+
+- The task: `tasks/bolt_pulling.yaml` with `stiffness.mode: perpendicular` (the paper's
+  Kj, made for `along`). The TCP lies on joint 7's axis and rz is free, so each waypoint's
+  self-motion (the 5 held components) is a curve in joints 1–6.
+- Each curve is sampled densely: joint 1 on a grid with Newton on joints 2–6 from random
+  seeds (new branches), the previous waypoint's samples carried over by Newton on joints
+  1–6, and every sample walked both ways along the curve's tangent and projected back,
+  until neighbours are a fraction of the step bound apart. Samples inside the joint limits.
+- Dynamic programming over all samples finds the least mean axis error of a path whose
+  every step (joints 1–6) is within `--slack` × the step bound (v_max·Δt from the URDF,
+  or the 0.5 rad jump threshold with `--untimed`). A slack above 1 makes it optimistic:
+  the samples are discrete, and a continuous trajectory could pass between them.
+
+It prints that mean next to the per-waypoint minimum over the same samples (what
+continuity costs) and the mean that `gcss optimize` reaches (strategy dp).
+
+Run: `.venv/bin/python bench/continuous_bound.py [--untimed] [--slack 1.05] [--grid 800]`
+(a few minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from scipy.spatial import cKDTree
+
+from bound_check import ROOT, panda  # bench/ is the script's folder
+
+JOINTS = slice(0, 6)  # joint 7 moves neither the held pose nor J_v
+CELL = 0.15  # samples thinned to one per cell of this fraction of the step bound
+WALK = 0.4  # tangent walk [step bounds] when densifying
+
+
+def newton(model, data, fid, q, p, rd, free):
+    """Newton on the joints `free` for the five held components (x, y, z, rx, ry); the
+    configuration on the pose (inside the limits), or None."""
+    import pinocchio as pin
+
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    q = q.copy()
+    for _ in range(30):
+        pin.framesForwardKinematics(model, data, q)
+        m = data.oMf[fid]
+        f = np.r_[m.translation - p, pin.log3(rd.T @ m.rotation)[:2]]
+        if np.abs(f).max() < 1e-10:
+            break
+        j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        jr = pin.Jlog3(rd.T @ m.rotation) @ (m.rotation.T @ j[3:])
+        a = np.r_[j[:3], jr[:2]][:, free]
+        q[free] += np.clip(np.linalg.lstsq(a, -f, rcond=None)[0], -0.3, 0.3)
+    pin.framesForwardKinematics(model, data, q)
+    m = data.oMf[fid]
+    f = np.r_[m.translation - p, pin.log3(rd.T @ m.rotation)[:2]]
+    if np.abs(f).max() > 1e-8 or np.any(q < lo) or np.any(q > hi):
+        return None
+    return q
+
+
+def tangent(model, data, fid, q, rd):
+    """The unit tangent of the self-motion curve in joints 1–6 at q."""
+    import pinocchio as pin
+
+    pin.framesForwardKinematics(model, data, q)
+    m = data.oMf[fid]
+    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+    jr = pin.Jlog3(rd.T @ m.rotation) @ (m.rotation.T @ j[3:])
+    return np.linalg.svd(np.r_[j[:3], jr[:2]][:, JOINTS])[2][-1]
+
+
+def axis_error(model, data, fid, q, kj):
+    """Axis error [deg] across the motion (world y) in the xy plane, from Eq. 2 and 8."""
+    import pinocchio as pin
+
+    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:2]
+    _, v = np.linalg.eigh(j @ np.diag(1.0 / kj) @ j.T)
+    return 90.0 - np.degrees(np.arcsin(min(1.0, abs(v[0, 0]))))  # the stiffness's major axis v[:, 0] against y
+
+
+def thin(qs, step):
+    cells = np.floor(qs[:, JOINTS] / (CELL * step[JOINTS]))
+    _, first = np.unique(cells, axis=0, return_index=True)
+    return qs[np.sort(first)]
+
+
+def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
+    """Dense samples (M, 7) of the self-motion curve at pose (p, rd)."""
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    found = [q for q in (newton(model, data, fid, c, p, rd, JOINTS) for c in carried) if q is not None]
+    for j1 in np.linspace(lo[0], hi[0], grid):
+        seed = np.r_[j1, rng.uniform(lo[1:6], hi[1:6]), q7]
+        q = newton(model, data, fid, seed, p, rd, slice(1, 6))
+        if q is not None:
+            found.append(q)
+    qs = thin(np.array(found), step)
+    frontier = qs
+    for _ in range(60):  # walk along the curve from the newest samples until no new cell is reached
+        new = []
+        for q in frontier:
+            t = tangent(model, data, fid, q, rd)
+            t = t / np.abs(t / step[JOINTS]).max()  # one step bound on the largest joint
+            for sign in (1.0, -1.0):
+                walked = q.copy()
+                walked[JOINTS] += sign * WALK * t
+                walked = newton(model, data, fid, walked, p, rd, JOINTS)
+                if walked is not None:
+                    new.append(walked)
+        if not new:
+            break
+        cells = {tuple(c) for c in np.floor(qs[:, JOINTS] / (CELL * step[JOINTS]))}
+        fresh = thin(np.array(new), step)
+        fresh = fresh[[tuple(c) not in cells for c in np.floor(fresh[:, JOINTS] / (CELL * step[JOINTS]))]]
+        if not len(fresh):
+            break
+        qs, frontier = np.vstack([qs, fresh]), fresh
+    return qs
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--untimed", action="store_true", help="steps within the 0.5 rad jump threshold instead")
+    ap.add_argument("--slack", type=float, default=1.0, help="steps allowed up to this × the step bound")
+    ap.add_argument("--grid", type=int, default=800, help="joint-1 grid for new branches, each waypoint")
+    args = ap.parse_args()
+    from gcss_cli.optimize import optimize
+    from gcss_cli.baseline import track
+    from gcss_cli.evaluate import evaluate
+    from gcss_cli.pipeline import load_and_resolve
+
+    data = yaml.safe_load((ROOT / "tasks/bolt_pulling.yaml").read_text())
+    data["stiffness"]["mode"] = "perpendicular"
+    data.pop("simulate", None)
+    if args.untimed:
+        del data["trajectory"]["duration"]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bolt_perpendicular.yaml"
+        path.write_text(yaml.safe_dump(data))
+        _, _, res = load_and_resolve(path)
+    model, pdata, fid = panda()
+    kj = np.asarray(data["stiffness"]["joint"], dtype=float)
+    n_wp = res.path.n
+    if args.untimed:
+        step = np.full(7, 0.5)
+    else:
+        step = model.velocityLimit * (res.path.t[1] - res.path.t[0])  # uniform Δt
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    q7 = float(np.asarray(data["robot"]["q0"])[6])
+    samples, errors = [], []
+    carried = np.empty((0, 7))
+    for i in range(n_wp):
+        qs = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
+                          args.grid if i % 10 == 0 else args.grid // 10, rng)
+        samples.append(qs)
+        errors.append(np.array([axis_error(model, pdata, fid, q, kj) for q in qs]))
+        carried = qs
+    # dp: least summed error with every step (joints 1–6) within slack × the step bound
+    cost = errors[0].copy()
+    lim = args.slack * step[JOINTS]
+    for i in range(1, n_wp):
+        pairs = cKDTree(samples[i - 1][:, JOINTS] / lim).sparse_distance_matrix(
+            cKDTree(samples[i][:, JOINTS] / lim), 1.0, p=np.inf, output_type="coo_matrix")
+        best = np.full(len(samples[i]), np.inf)
+        np.minimum.at(best, pairs.col, cost[pairs.row])
+        cost = best + errors[i]
+    t_bound = time.perf_counter() - t0
+    per_waypoint = np.mean([e.min() for e in errors])
+    base = track(res)
+    dp = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
+    print(f"| {'untimed, 0.5 rad' if args.untimed else 'timed, v_max·Δt'} | {args.slack:g} | "
+          f"{np.mean([len(s) for s in samples]):.0f} | {per_waypoint:.2f} | {cost.min() / n_wp:.2f} | "
+          f"{dp.mean():.2f} | {t_bound:.0f} |")
+
+
+if __name__ == "__main__":
+    print("| steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
+          "best executable path, mean [deg] | gcss dp mean [deg] | sampling and dp [s] |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    main()
