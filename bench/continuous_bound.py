@@ -1,11 +1,12 @@
-"""An independent bound for *executable* trajectories on the bolt path across the motion.
+"""An independent bound for *executable* trajectories on infeasible Panda tasks across the motion.
 
 The per-waypoint bound (`bench/bound_check.py`) ignores continuity. This script asks what
 any trajectory within the velocity limits (timed) or the jump threshold (untimed) can
 reach on average, with Pinocchio alone (none of gcss's code beyond reading the task):
 
 - The task: `tasks/bolt_pulling.yaml` with `stiffness.mode: perpendicular` (the paper's
-  Kj, made for `along`). The TCP lies on joint 7's axis and rz is free, so each waypoint's
+  Kj, made for `along`), or `--task FILE`, a Panda task in a plane with x, y, z, rx, ry
+  held. The TCP lies on joint 7's axis and rz is free, so each waypoint's
   self-motion (the 5 held components) is a curve in joints 1–6.
 - Each curve is sampled densely: joint 1 on a grid with Newton on joints 2–6 from random
   seeds (new branches), the previous waypoint's samples carried over by Newton on joints
@@ -17,10 +18,12 @@ reach on average, with Pinocchio alone (none of gcss's code beyond reading the t
   the samples are discrete, and a continuous trajectory could pass between them.
 
 It prints that mean next to the per-waypoint minimum over the same samples (what
-continuity costs) and the mean that `gcss optimize` reaches (strategy dp).
+continuity costs) and the mean that `gcss optimize` reaches (strategy dp). `--hard COUNT`
+runs it on the first COUNT random tasks of `make bench-hard` (`bench/hard_tasks.py`, seed
+1: timed Panda polylines, gripper down, random Kj) instead of the bolt path.
 
-Run: `.venv/bin/python bench/continuous_bound.py [--untimed] [--slack 1.05] [--grid 800]`
-(a few minutes).
+Run: `.venv/bin/python bench/continuous_bound.py [--untimed] [--slack 1.05] [--grid 800]
+[--task FILE] [--hard 20]` (about 1 min a task).
 """
 
 from __future__ import annotations
@@ -77,13 +80,15 @@ def tangent(model, data, fid, q, rd):
     return np.linalg.svd(np.r_[j[:3], jr[:2]][:, JOINTS])[2][-1]
 
 
-def axis_error(model, data, fid, q, kj):
-    """Axis error [deg] across the motion (world y) in the xy plane, from Eq. 2 and 8."""
+def axis_error(model, data, fid, q, kj, rows, desired, mode):
+    """Axis error [deg] in the plane of world axes `rows` (e.g. [0, 1] for xy) against the
+    desired direction `desired` (2,), from Eq. 2 and 8: θ along, 90° − θ across."""
     import pinocchio as pin
 
-    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:2]
-    _, v = np.linalg.eigh(j @ np.diag(1.0 / kj) @ j.T)
-    return 90.0 - np.degrees(np.arcsin(min(1.0, abs(v[0, 0]))))  # the stiffness's major axis v[:, 0] against y
+    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[rows]
+    _, v = np.linalg.eigh(j @ np.diag(1.0 / kj) @ j.T)  # v[:, 0]: the stiffness's major axis
+    theta = np.degrees(np.arccos(min(1.0, abs(float(v[:, 0] @ desired)))))
+    return theta if mode == "along" else 90.0 - theta
 
 
 def thin(qs, step):
@@ -125,19 +130,79 @@ def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
     return qs
 
 
+def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.785, seed: int = 0):
+    """(per-waypoint minimum over the samples, mean [deg]; the best executable path's mean
+    [deg]; samples per waypoint) for a Panda task with x, y, z, rx, ry held in a plane
+    (`res` gives the path, the desired axes and the step bounds)."""
+    model, pdata, fid = panda()
+    n_wp = res.path.n
+    rows = np.argmax(res.sel, axis=1)
+    rng = np.random.default_rng(seed)
+    samples, errors = [], []
+    carried = np.empty((0, 7))
+    for i in range(n_wp):
+        step = (model.velocityLimit * (res.path.t[max(i, 1)] - res.path.t[max(i, 1) - 1]) if res.path.timed
+                else np.full(7, res.task.solver.jump_threshold_rad))
+        qs = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
+                          grid if i % 10 == 0 else grid // 10, rng)
+        samples.append(qs)
+        errors.append(np.array([axis_error(model, pdata, fid, q, kj, rows, res.desired[i], res.mode) for q in qs]))
+        carried = qs
+    # dp: least summed error with every step (joints 1–6) within slack × the step bound
+    cost = errors[0].copy()
+    for i in range(1, n_wp):
+        lim = slack * (model.velocityLimit[JOINTS] * (res.path.t[i] - res.path.t[i - 1]) if res.path.timed
+                       else np.full(6, res.task.solver.jump_threshold_rad))
+        pairs = cKDTree(samples[i - 1][:, JOINTS] / lim).sparse_distance_matrix(
+            cKDTree(samples[i][:, JOINTS] / lim), 1.0, p=np.inf, output_type="coo_matrix")
+        best = np.full(len(samples[i]), np.inf)
+        np.minimum.at(best, pairs.col, cost[pairs.row])
+        cost = best + errors[i]
+    return (float(np.mean([e.min() for e in errors])), float(cost.min() / n_wp),
+            float(np.mean([len(s) for s in samples])))
+
+
+def dp_mean(res) -> float:
+    """gcss's dp mean axis error [deg] on the task."""
+    from gcss_cli.baseline import track
+    from gcss_cli.evaluate import evaluate
+    from gcss_cli.optimize import optimize
+
+    res.task.solver.strategy = "dp"
+    return float(evaluate(res, optimize(res, res.kj, track(res).q[0]).q, res.kj).axis_error_deg.mean())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--untimed", action="store_true", help="steps within the 0.5 rad jump threshold instead")
     ap.add_argument("--slack", type=float, default=1.0, help="steps allowed up to this × the step bound")
     ap.add_argument("--grid", type=int, default=800, help="joint-1 grid for new branches, each waypoint")
+    ap.add_argument("--task", type=Path, help="a Panda task file (x, y, z, rx, ry held, a plane) instead of the bolt path")
+    ap.add_argument("--hard", type=int, default=0, metavar="COUNT",
+                    help="instead of the bolt path, the first COUNT random tasks of bench/hard_tasks.py (seed 1)")
     args = ap.parse_args()
-    from gcss_cli.optimize import optimize
-    from gcss_cli.baseline import track
-    from gcss_cli.evaluate import evaluate
     from gcss_cli.pipeline import load_and_resolve
 
-    data = yaml.safe_load((ROOT / "tasks/bolt_pulling.yaml").read_text())
-    data["stiffness"]["mode"] = "perpendicular"
+    print("| task | steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
+          "best executable path, mean [deg] | gcss dp mean [deg] | sampling and dp [s] |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    steps = "untimed, jump threshold" if args.untimed else "timed, v_max·Δt"
+    if args.hard:
+        from hard_tasks import random_task, resolved_tasks
+
+        rng = np.random.default_rng(1)
+        tasks = (random_task(rng, "panda", "perpendicular", "xy", f"random-{k}", timed=not args.untimed)
+                 for k in range(args.hard))
+        for k, res in resolved_tasks(tasks):
+            t0 = time.perf_counter()
+            per, best, count = best_executable(res, res.kj, args.slack, args.grid)
+            t = time.perf_counter() - t0
+            print(f"| {k} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {dp_mean(res):.2f} | "
+                  f"{t:.0f} |", flush=True)
+        return
+    data = yaml.safe_load(((args.task or ROOT / "tasks/bolt_pulling.yaml")).read_text())
+    if args.task is None:
+        data["stiffness"]["mode"] = "perpendicular"
     data.pop("simulate", None)
     if args.untimed:
         del data["trajectory"]["duration"]
@@ -145,44 +210,11 @@ def main() -> None:
         path = Path(tmp) / "bolt_perpendicular.yaml"
         path.write_text(yaml.safe_dump(data))
         _, _, res = load_and_resolve(path)
-    model, pdata, fid = panda()
-    kj = np.asarray(data["stiffness"]["joint"], dtype=float)
-    n_wp = res.path.n
-    if args.untimed:
-        step = np.full(7, 0.5)
-    else:
-        step = model.velocityLimit * (res.path.t[1] - res.path.t[0])  # uniform Δt
-    rng = np.random.default_rng(0)
     t0 = time.perf_counter()
-    q7 = float(np.asarray(data["robot"]["q0"])[6])
-    samples, errors = [], []
-    carried = np.empty((0, 7))
-    for i in range(n_wp):
-        qs = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
-                          args.grid if i % 10 == 0 else args.grid // 10, rng)
-        samples.append(qs)
-        errors.append(np.array([axis_error(model, pdata, fid, q, kj) for q in qs]))
-        carried = qs
-    # dp: least summed error with every step (joints 1–6) within slack × the step bound
-    cost = errors[0].copy()
-    lim = args.slack * step[JOINTS]
-    for i in range(1, n_wp):
-        pairs = cKDTree(samples[i - 1][:, JOINTS] / lim).sparse_distance_matrix(
-            cKDTree(samples[i][:, JOINTS] / lim), 1.0, p=np.inf, output_type="coo_matrix")
-        best = np.full(len(samples[i]), np.inf)
-        np.minimum.at(best, pairs.col, cost[pairs.row])
-        cost = best + errors[i]
-    t_bound = time.perf_counter() - t0
-    per_waypoint = np.mean([e.min() for e in errors])
-    base = track(res)
-    dp = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
-    print(f"| {'untimed, 0.5 rad' if args.untimed else 'timed, v_max·Δt'} | {args.slack:g} | "
-          f"{np.mean([len(s) for s in samples]):.0f} | {per_waypoint:.2f} | {cost.min() / n_wp:.2f} | "
-          f"{dp.mean():.2f} | {t_bound:.0f} |")
+    per, best, count = best_executable(res, res.kj, args.slack, args.grid)
+    t = time.perf_counter() - t0
+    print(f"| {args.task.stem if args.task else 'bolt'} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {dp_mean(res):.2f} | {t:.0f} |")
 
 
 if __name__ == "__main__":
-    print("| steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
-          "best executable path, mean [deg] | gcss dp mean [deg] | sampling and dp [s] |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     main()
