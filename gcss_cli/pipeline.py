@@ -90,6 +90,7 @@ class Run:
 
         return None if self.exact_branch is None else room_for_steps(self.resolved, self.exact_branch.times_bound)
 
+
 def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
     task, raw = load_task(task_file)
     try:

@@ -146,6 +146,7 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
+EXACT_BOUND_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
 EXACT_STEP_MAXITER = 100
 
 
@@ -334,9 +335,6 @@ def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, floa
     return room_for_steps(res, turn.pair_step_bounds)
 
 
-EXACT_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
-
-
 @dataclass
 class ExactBranch:
     """An exact-axis track over the misses: how fast the configurations that hold the axis
@@ -381,7 +379,7 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     higher dimension, a slower track through it may exist. None when there is no such run,
     the mode has no single axis, or the track is lost on the way."""
     limit = res.task.verify.max_axis_error_deg
-    missed = (axis_error_deg > limit) & (bound_deg <= EXACT_DEG)
+    missed = (axis_error_deg > limit) & (bound_deg <= EXACT_BOUND_DEG)
     if not missed.any():
         return None
     a = int(np.argmax(missed))

@@ -50,8 +50,8 @@ from .kinematics import free_joints
 from .problem import stack_blocks
 from .optimize import (MOTION_WEIGHT_DEG_PER_RAD, Optimized, WaypointResult, dp_cost, problem_at, solve_waypoint,
                        step_limit, sweep, waypoint_bounds)
-from .reachable import (EXACT_STEP_MAXITER, closest_exact_pair, exact_step, pair_conditions, sharpest_turn,
-                        step_weights, waypoint_bound)
+from .reachable import (EXACT_BOUND_DEG, EXACT_STEP_MAXITER, closest_exact_pair, exact_step, pair_conditions,
+                        sharpest_turn, step_weights, waypoint_bound)
 from .sampled import sampled_path
 from .resolve import Resolved
 
@@ -325,7 +325,6 @@ def refine_segment(res: Resolved, kj: np.ndarray, q: np.ndarray, a: int, b: int)
     return _stretch_slsqp(res, q, a, b, fun, eq, eq_jac)
 
 
-EXACT_BOUND_DEG = 1e-3  # waypoints whose bound is below this get the exact-axis conditions
 # the exact-axis stretches are shorter and capped lower than the surrogate's: where no such
 # trajectory exists, SLSQP keeps iterating on an inconsistent subproblem whose cost grows
 # with the cube of the stretch's variables
