@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import yaml
 from scipy.spatial import cKDTree
 
@@ -44,47 +45,40 @@ CELL = 0.15  # samples thinned to one per cell of this fraction of the step boun
 WALK = 0.4  # tangent walk [step bounds] when densifying
 
 
-def newton(model, data, fid, q, p, rd, free):
-    """Newton on the joints `free` for the five held components (x, y, z, rx, ry); the
-    configuration on the pose (inside the limits), or None."""
-    import pinocchio as pin
-
-    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    q = q.copy()
-    for _ in range(30):
-        pin.framesForwardKinematics(model, data, q)
-        m = data.oMf[fid]
-        f = np.r_[m.translation - p, pin.log3(rd.T @ m.rotation)[:2]]
-        if np.abs(f).max() < 1e-10:
-            break
-        j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-        jr = pin.Jlog3(rd.T @ m.rotation) @ (m.rotation.T @ j[3:])
-        a = np.r_[j[:3], jr[:2]][:, free]
-        q[free] += np.clip(np.linalg.lstsq(a, -f, rcond=None)[0], -0.3, 0.3)
+def pose_error(model, data, fid, q, p, rd):
+    """The five held components' residual (x, y, z, rx, ry) at q and its Jacobian (5, 7)."""
     pin.framesForwardKinematics(model, data, q)
     m = data.oMf[fid]
     f = np.r_[m.translation - p, pin.log3(rd.T @ m.rotation)[:2]]
+    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+    jr = pin.Jlog3(rd.T @ m.rotation) @ (m.rotation.T @ j[3:])  # d log3(Rd^T R) / dq
+    return f, np.r_[j[:3], jr[:2]]
+
+
+def newton(model, data, fid, q, p, rd, free):
+    """Newton on the joints `free` for the five held components; the configuration on the
+    pose (inside the limits), or None."""
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    q = q.copy()
+    for _ in range(30):
+        f, a = pose_error(model, data, fid, q, p, rd)
+        if np.abs(f).max() < 1e-10:
+            break
+        q[free] += np.clip(np.linalg.lstsq(a[:, free], -f, rcond=None)[0], -0.3, 0.3)
+    f, _ = pose_error(model, data, fid, q, p, rd)
     if np.abs(f).max() > 1e-8 or np.any(q < lo) or np.any(q > hi):
         return None
     return q
 
 
-def tangent(model, data, fid, q, rd):
+def tangent(model, data, fid, q, p, rd):
     """The unit tangent of the self-motion curve in joints 1–6 at q."""
-    import pinocchio as pin
-
-    pin.framesForwardKinematics(model, data, q)
-    m = data.oMf[fid]
-    j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
-    jr = pin.Jlog3(rd.T @ m.rotation) @ (m.rotation.T @ j[3:])
-    return np.linalg.svd(np.r_[j[:3], jr[:2]][:, JOINTS])[2][-1]
+    return np.linalg.svd(pose_error(model, data, fid, q, p, rd)[1][:, JOINTS])[2][-1]
 
 
 def axis_error(model, data, fid, q, kj, rows, desired, mode):
     """Axis error [deg] in the plane of world axes `rows` (e.g. [0, 1] for xy) against the
     desired direction `desired` (2,), from Eq. 2 and 8: θ along, 90° − θ across."""
-    import pinocchio as pin
-
     j = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[rows]
     _, v = np.linalg.eigh(j @ np.diag(1.0 / kj) @ j.T)  # v[:, 0]: the stiffness's major axis
     theta = np.degrees(np.arccos(min(1.0, abs(float(v[:, 0] @ desired)))))
@@ -92,6 +86,7 @@ def axis_error(model, data, fid, q, kj, rows, desired, mode):
 
 
 def thin(qs, step):
+    """One sample per cell of CELL × the step bound (joints 1–6), the first in each."""
     cells = np.floor(qs[:, JOINTS] / (CELL * step[JOINTS]))
     _, first = np.unique(cells, axis=0, return_index=True)
     return qs[np.sort(first)]
@@ -111,7 +106,7 @@ def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
     for _ in range(60):  # walk along the curve from the newest samples until no new cell is reached
         new = []
         for q in frontier:
-            t = tangent(model, data, fid, q, rd)
+            t = tangent(model, data, fid, q, p, rd)
             t = t / np.abs(t / step[JOINTS]).max()  # one step bound on the largest joint
             for sign in (1.0, -1.0):
                 walked = q.copy()

@@ -609,11 +609,13 @@ REFINE_STAGE = "dp: refining stretches as a whole"
 EXACT_HOW = "the axis held exactly"
 
 
-def _if_better(res: Resolved, kj: np.ndarray, refined: np.ndarray, err: np.ndarray, a: int, b: int):
-    """(refined, its axis errors, a, b) when it costs less than err (`dp_cost` summed), else None."""
+def _if_better(res: Resolved, kj: np.ndarray, refined: np.ndarray | None, err: np.ndarray):
+    """(refined, its axis errors) when it costs less than err (`dp_cost` summed), else None."""
+    if refined is None:
+        return None
     limit = res.task.verify.max_axis_error_deg
     e_new = evaluate(res, refined, kj).axis_error_deg
-    return (refined, e_new, a, b) if dp_cost(e_new, limit).sum() < dp_cost(err, limit).sum() else None
+    return (refined, e_new) if dp_cost(e_new, limit).sum() < dp_cost(err, limit).sum() else None
 
 
 def _refine_exact_widening(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np.ndarray, a: int, b: int,
@@ -629,11 +631,10 @@ def _refine_exact_widening(res: Resolved, kj: np.ndarray, q: np.ndarray, err: np
     lo_i, hi_i = a, b
     best = None
     while hi_i - lo_i + 1 <= EXACT_MAX:
-        refined = refine_exact(res, kj, q, lo_i, hi_i, exact)
-        better = None if refined is None else _if_better(res, kj, refined, err, lo_i, hi_i)
+        better = _if_better(res, kj, refine_exact(res, kj, q, lo_i, hi_i, exact), err)
         if better is not None:  # kept, and widened on from it while the stretch still misses
-            best = better
-            q, err = better[0], better[1]
+            q, err = better
+            best = (q, err, lo_i, hi_i)
             if err[a:b + 1].max() <= limit:
                 break
         if lo_i == 0 and hi_i == n_wp - 1:
@@ -736,8 +737,8 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
         if how == EXACT_HOW:
             better = _refine_exact_widening(res, kj, q, err, lo_i, hi_i, exact)
         else:
-            refined = refine_segment(res, kj, q, lo_i, hi_i)
-            better = None if refined is None else _if_better(res, kj, refined, err, lo_i, hi_i)
+            better = _if_better(res, kj, refine_segment(res, kj, q, lo_i, hi_i), err)
+            better = None if better is None else (*better, lo_i, hi_i)
         if better is None:
             continue
         q, err, lo_i, hi_i = better
