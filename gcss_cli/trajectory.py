@@ -98,25 +98,12 @@ def _link(res: Resolved, errs: np.ndarray, qs: np.ndarray) -> np.ndarray:
     return path
 
 
-OFF_POSE_DEG = 1e3  # what a track's waypoint that does not hold the pose counts: above any axis error
-
-
-def _track_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """A track's axis errors [deg], OFF_POSE_DEG where it does not hold the pose within
-    verify's thresholds (a sweep that found no configuration there): so the link never
-    takes such a waypoint where another track holds the pose, and the bound never counts it."""
-    ev = evaluate(res, q, kj)
-    v = res.task.verify
-    off = (ev.held_position_error_m > v.max_position_error_m) | (ev.held_rotation_error_rad > v.max_orientation_error_rad)
-    return np.where(off, OFF_POSE_DEG, ev.axis_error_deg)
-
-
 def _add_track(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs: list, q: np.ndarray,
                results: dict) -> None:
-    """Append a track (joint angles, solver results) and its axis errors (`_track_errors`) to the lists."""
+    """Append a track (joint angles, solver results) and its axis errors to the lists."""
     track_q.append(q)
     track_res.append(results)
-    errs.append(_track_errors(res, q, kj))
+    errs.append(evaluate(res, q, kj).axis_error_deg)
 
 
 def _relink(res: Resolved, track_q: list, errs: list):
@@ -520,7 +507,7 @@ def _connect(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs
             found = _transition(res, kj, track_q[a], track_q[b], start)
             if found is None:
                 continue
-            e = _track_errors(res, found[0], kj)
+            e = evaluate(res, found[0], kj).axis_error_deg
             if best is None or e.sum() < best[1].sum():
                 best = (found, e)
         if best is not None:
@@ -547,7 +534,7 @@ def _connect(res: Resolved, kj: np.ndarray, track_q: list, track_res: list, errs
                 j = min(n_wp - 1, i + span)
                 found = _bridge(res, kj, track_q[a], track_q[b], via, c, i, j) if j > i + 1 else None
                 if found is not None:
-                    bridges.append((found, i, j, _track_errors(res, found[0], kj)))
+                    bridges.append((found, i, j, evaluate(res, found[0], kj).axis_error_deg))
         if bridges:
             (q, bridged), i, j, e = min(bridges, key=lambda bq: bq[3].sum())
             results = {k: track_res[a][k] for k in range(i + 1)}
@@ -664,7 +651,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
     # the axis exactly there, grown outward; when it meets the threshold everywhere, it is the result
     for q, results in _corner_tracks(res, kj, first.q, e_first, np.zeros(n_wp), np.ones(n_wp, dtype=bool), free,
                                      spread=0, progress=heard(CORNER_STAGE)):
-        if _track_errors(res, q, kj).max() <= limit:
+        if evaluate(res, q, kj).axis_error_deg.max() <= limit:
             return Optimized(q=q, waypoints=[results[i] for i in range(n_wp)])
 
     pairs_heard = heard(REPAIR_STAGE)
@@ -685,7 +672,7 @@ def repair(res: Resolved, kj: np.ndarray, first: Optimized, progress=None) -> Op
             if all(np.abs(track_q[t] - track_q[u]).max() > 1e-3 for u in range(t))]
     track_q = [track_q[t] for t in kept]
     track_res = [track_res[t] for t in kept]
-    errs = [_track_errors(res, q, kj) for q in track_q]
+    errs = [evaluate(res, q, kj).axis_error_deg for q in track_q]
     base_tracks = len(track_q)
     pairs = [(a, b) for a in range(base_tracks) for b in range(base_tracks) if a != b]
     # transitions between every two tracks, where one becomes better than the other

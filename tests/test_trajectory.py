@@ -75,28 +75,6 @@ def test_link_switches_only_within_the_step_bound(ur5):
     assert choice[0] == 1 and np.all(choice == 1)  # the zero-error track is feasible throughout
 
 
-def test_link_never_takes_a_waypoint_off_the_pose_where_another_track_holds_it(ur5):
-    """A track that left the pose at one waypoint (a sweep that found no configuration
-    there) counts OFF_POSE_DEG there, whatever its axis error: the link stays on the track
-    that holds the pose at that waypoint, though the other is better everywhere else."""
-    from gcss_cli.trajectory import OFF_POSE_DEG, _track_errors
-
-    res, base = ur5
-    kj = res.kj
-    k = res.path.n // 2
-    off = base.q.copy()
-    off[k, 0] += 0.01  # 1 cm or so off the path at waypoint k, within a step of its neighbours
-    held = evaluate(res, base.q, kj)
-    e_held, e_off = _track_errors(res, base.q, kj), _track_errors(res, off, kj)
-    assert held.held_position_error_m.max() <= res.task.verify.max_position_error_m
-    np.testing.assert_array_equal(e_held, held.axis_error_deg)
-    assert e_off[k] == OFF_POSE_DEG and np.delete(e_off, k).tolist() == np.delete(held.axis_error_deg, k).tolist()
-    # track 1 is better by 1° everywhere but at k, where it is off the pose
-    errs = np.stack([e_held + 1.0, np.where(np.arange(res.path.n) == k, e_off, e_held)])
-    choice = _link(res, errs, np.stack([base.q, off]))
-    assert choice[k] == 0 and np.count_nonzero(choice == 1) > res.path.n // 2
-
-
 def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
     import json
 
