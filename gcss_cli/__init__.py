@@ -6,3 +6,9 @@ the paper's.
 """
 
 __version__ = "0.1.0"
+
+from .errors import GcssError  # noqa: E402
+from .outputs import write_run  # noqa: E402
+from .pipeline import Run, run as optimize_task  # noqa: E402
+
+__all__ = ["GcssError", "Run", "optimize_task", "write_run", "__version__"]

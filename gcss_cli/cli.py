@@ -100,21 +100,8 @@ def optimize(
         r = run(task, progress=progress_cb)
     finally:
         finish()
-    t0 = time.perf_counter()
-    with outputs.staged_folder(folder, overwrite=not no_overwrite) as tmp:
-        task_dict = outputs.write_core(r, tmp)
-        arrays = outputs.result_arrays(r)
-        if not no_recording:
-            from .recording import write_recording
-
-            write_recording(arrays, tmp / "recording.rrd")
-        if not no_plots:
-            from .plots import write_plots
-
-            write_plots(arrays, tmp / "plots")
-        r.timings_s["write"] = time.perf_counter() - t0
-        r.timings_s["total"] = time.perf_counter() - t_start
-        outputs.write_json(tmp / "report.json", outputs.report_dict(r, task_dict))
+    outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
+                      t_start=t_start)
     ev = r.verification.evaluation
     if not quiet:
         out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "

@@ -304,6 +304,32 @@ def write_core(run, folder: Path) -> dict:
     return task_dict
 
 
+def write_run(run, folder: Path, *, overwrite: bool = True, plots: bool = True, recording: bool = True,
+              t_start: float | None = None) -> Path:
+    """Write every output of a `pipeline.Run` into `folder`, which is replaced whole only
+    when complete. `t_start` (perf_counter) makes timings_s.total include the caller's
+    time before the run (imports, the schema check). Returns the folder."""
+    import time
+
+    t0 = time.perf_counter()
+    with staged_folder(folder, overwrite=overwrite) as tmp:
+        task_dict = write_core(run, tmp)
+        arrays = result_arrays(run)
+        if recording:
+            from .recording import write_recording
+
+            write_recording(arrays, tmp / "recording.rrd")
+        if plots:
+            from .plots import write_plots
+
+            write_plots(arrays, tmp / "plots")
+        run.timings_s["write"] = time.perf_counter() - t0
+        if t_start is not None:
+            run.timings_s["total"] = time.perf_counter() - t_start
+        write_json(tmp / "report.json", report_dict(run, task_dict))
+    return Path(folder)
+
+
 def write_json(path: Path, data: dict) -> None:
     """Write JSON atomically (temp file + rename in the same folder)."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")

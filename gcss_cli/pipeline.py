@@ -6,7 +6,7 @@ import time
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Union
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from .evaluate import Evaluation, evaluate
 from .initial_stiffness import InitialStiffness, choose_stiffness
 from .optimize import Optimized, optimize
 from .resolve import Resolved, resolve, with_file
-from .task import Task, load_task
+from .task import Task, load_task, task_from_dict
 from .verify import Verification, verify
 
 
@@ -35,7 +35,32 @@ class Run:
 
     @property
     def passed(self) -> bool:
+        """Every check of verify passed."""
         return self.verification.passed
+
+    @property
+    def t(self) -> np.ndarray:
+        """(N,) waypoint times [s] (0 when the path is untimed)."""
+        return self.resolved.path.t
+
+    @property
+    def q(self) -> np.ndarray:
+        """(N, n) optimised joint configurations [rad]."""
+        return self.optimized.q
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.resolved.arm.joint_names)
+
+    @property
+    def axis_error_deg(self) -> np.ndarray:
+        """(N,) axis error of the optimised trajectory [deg], recomputed by verify."""
+        return self.verification.evaluation.axis_error_deg
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(N,) β = min(λmax/λmin, α) of the optimised trajectory (Eq. 11)."""
+        return self.verification.evaluation.beta
 
     @cached_property
     def bound_jumps(self):
@@ -91,21 +116,36 @@ class Run:
         return None if self.exact_branch is None else room_for_steps(self.resolved, self.exact_branch.times_bound)
 
 
-def load_and_resolve(task_file: Path) -> tuple[Task, dict, Resolved]:
-    task, raw = load_task(task_file)
+TaskSource = Union[str, Path, dict, Task]
+
+
+def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
+    """Load a task (a YAML file's path, a mapping as read from YAML, or a `Task`) and
+    resolve it against the robot. Relative paths in a mapping or `Task` (URDF, CSV)
+    resolve against `base_dir` (default: the working directory)."""
+    if isinstance(source, (str, Path)):
+        task_file = Path(source)
+        task, raw = load_task(task_file)
+    else:
+        if isinstance(source, Task):
+            task, raw = source, source.model_dump(exclude_none=True)
+        else:
+            task, raw = task_from_dict(source, "task"), source
+        task_file = Path(base_dir or ".") / f"{task.name or 'task'}.yaml"
     try:
         return task, raw, resolve(task, task_file)
     except GcssError as e:
         raise with_file(e, task_file) from None
 
 
-def run(task_file: Path, progress: Callable[[str, int, int], None] | None = None) -> Run:
-    """Run every stage on a task file. Raises `GcssError` for bad input (exit 2)."""
+def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = None,
+        base_dir: str | Path | None = None) -> Run:
+    """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2)."""
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
     t0 = time.perf_counter()
-    task, _, res = load_and_resolve(task_file)
+    task, _, res = load_and_resolve(source, base_dir)
     timings["resolve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

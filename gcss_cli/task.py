@@ -453,8 +453,15 @@ def load_task(path: str | Path) -> tuple[Task, dict]:
     bad_keys = [k for k in raw if not isinstance(k, str)]
     if bad_keys:
         raise TaskError(f"section names must be text; found key {_found(bad_keys[0])}", file=file)
+    return task_from_dict(raw, file), raw
+
+
+def task_from_dict(raw: dict, file: str = "") -> Task:
+    """Validate a task given as a mapping (as read from YAML). Raises `TaskError` listing
+    every problem; `file` names the source in the messages."""
+    if not isinstance(raw, dict):
+        raise TaskError(f"the task is {_found(raw)}; expected a mapping", file=file)
     try:
-        task = Task.model_validate(raw)
+        return Task.model_validate(raw)
     except ValidationError as e:
         raise TaskError(problems_from_validation(e, raw, file)) from e
-    return task, raw
