@@ -37,7 +37,7 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
     unreachable = []
     # Waypoints outside the arm's reach ball cannot be held: no IK needed to know (fast refusal).
     too_far = np.zeros(path.n, dtype=bool)
-    ball = reach(arm) if all(c in res.task.constraints.pose for c in ("x", "y", "z")) else None
+    ball = reach(arm) if all(c in res.held for c in ("x", "y", "z")) else None
     if ball is not None:
         dist = np.linalg.norm(path.position - ball[0], axis=1)
         too_far = dist > ball[1] * (1 + 1e-9) + 1e-9
@@ -95,5 +95,5 @@ def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float
                          f"(pose residual {err:.3g})")
     more = f"; … and {len(unreachable) - 3} more" if len(unreachable) > 3 else ""
     return (f"{len(unreachable)} of {path.n} waypoints cannot be reached from q0 with the held pose components "
-            f"{', '.join(res.task.constraints.pose)}: waypoint(s) {_ranges(idx)}. " + "; ".join(lines) + more
+            f"{', '.join(res.held)}: waypoint(s) {_ranges(idx)}. " + "; ".join(lines) + more
             + ". Move the path closer to the robot, or hold fewer pose components (constraints.pose)")

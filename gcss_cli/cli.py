@@ -105,11 +105,11 @@ def optimize(
     ev = r.verification.evaluation
     if not quiet:
         out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "
-                                   f"{r.resolved.task.stiffness.space}, α={r.resolved.alpha:g}, {r.resolved.path.n} waypoints",
+                                   f"{r.resolved.space}, α={r.resolved.alpha:g}, {r.resolved.path.n} waypoints",
                                    r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj))
         out.print(checks_table(r.verification.checks))
         out.print(timings_line(r.timings_s))
-    miss = shortfall(ev, r.resolved.task.verify.max_axis_error_deg)
+    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg)
     if r.passed:
         out.print(f"[green]PASS[/]: outputs in {folder}")
         raise typer.Exit(0)
@@ -117,7 +117,7 @@ def optimize(
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
-                                       r.resolved.task.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
+                                       r.resolved.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
                                        r.corner_room, r.exact_branch, r.exact_branch_room)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
@@ -134,7 +134,7 @@ def optimize(
                       f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
                       f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
                       f"trajectory pays for switching between them")
-    v = r.resolved.task.verify
+    v = r.resolved.verify
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
     if lost:
         out.print(lost)
@@ -145,7 +145,7 @@ def optimize(
     if miss:
         _corner_hints(out, r)
         _exact_branch_hints(out, r)
-    if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
+    if r.resolved.kj is not None and r.resolved.kj_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")
     out.print(f"outputs in {folder}")

@@ -167,7 +167,7 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
        A start with θ = 0 and β = α at every waypoint ends the search (nothing ranks higher).
     """
     t0 = time.perf_counter()
-    s = res.task.solver
+    s = res.solver
     n = res.arm.n
     idx = eq13_waypoints(res.path.n, s.initial_stiffness_waypoints)
     q_held = q_baseline[idx]

@@ -1,4 +1,4 @@
-"""Stage 4 — optimise (Eq. 7–12): per-waypoint SLSQP in the null space of the pose.
+"""The per-waypoint problem (Eq. 7–12) and the sweep along the path.
 
 For each waypoint: minimise the surrogate of Eq. 9/10 over q subject to the held pose
 components (Eq. 12), with bounds = joint limits ∩ q_prev ± step, where step is
@@ -9,9 +9,7 @@ otherwise. Warm-started from the previous waypoint's optimum.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Callable
-
+from dataclasses import dataclass, field
 import numpy as np
 
 from .problem import WaypointProblem, project_to_pose
@@ -37,7 +35,9 @@ class Optimized:
     waypoints: list[WaypointResult]
     bound_deg: np.ndarray | None = None  # (N,) best axis error each waypoint alone reaches, when computed
     bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
-    multistart: bool = True  # `tracks` compared several first-waypoint optima
+    chosen: str = "sweep"  # the stage of the method whose trajectory is the result
+    stages: list[dict] = field(default_factory=list)  # what each stage of the method produced
+    budget_ended: bool = False  # solver.time_limit_s stopped the search
 
     @property
     def iterations(self) -> np.ndarray:
@@ -59,7 +59,7 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
     j = i - 1 if j is None else j
     if res.path.timed:
         return res.arm.velocity_limit * abs(res.path.t[i] - res.path.t[j])
-    return np.full(res.arm.n, res.task.solver.jump_threshold_rad)
+    return np.full(res.arm.n, res.solver.jump_threshold_rad)
 
 
 EXCESS_WEIGHT = 10.0  # dp cost per degree above the task's threshold, on top of the degree itself
@@ -143,35 +143,12 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
     return w
 
 
-def start_candidates(res: Resolved, kj: np.ndarray, q_start: np.ndarray, count: int, seed: int = 0) -> list[np.ndarray]:
-    """Optima of the first waypoint from `count` null-space seeds around q_start, best first, distinct."""
-    s = res.task.solver
-    prob = problem_at(res, 0, kj)
-    arm = res.arm
-    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
-    rng = np.random.default_rng(seed)
-    found = []
-    for j in range(count):
-        seed_q = q_start if j == 0 else np.clip(q_start + 0.5 * (1 + j // 8) * rng.standard_normal(arm.n), lo_f, hi_f)
-        seed_q = project_to_pose(prob, seed_q, arm.lower, arm.upper, steps=20)
-        w = solve_waypoint(prob, seed_q, arm.lower, arm.upper, s)
-        if w.constraint_violation <= s.ctol:
-            found.append((prob.axis_error_deg(w.q), float(np.linalg.norm(w.q - q_start)), w.q))
-    found.sort(key=lambda c: (round(c[0], 6), c[1]))
-    distinct: list[np.ndarray] = []
-    for _, _, q in found:
-        if all(np.abs(q - d).max() > 1e-3 for d in distinct):
-            distinct.append(q)
-    return distinct or [q_start]
-
-
 def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.ndarray,
           results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
           progress=None) -> None:
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
     each bounded by the step limit from the previous one; fills out_q and results."""
-    s = res.task.solver
+    s = res.solver
     q_before = None
     exact = False  # the previous waypoint met the axis exactly
     done = 0
@@ -196,15 +173,6 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
             progress(done, len(order))
 
 
-# "tracks": how many first-waypoint optima are followed, and for how long before the
-# worse ones are dropped (a track within this margin of the best is a tie → less motion).
-TRACK_SEEDS = 8
-TRACKS = 4
-TRIAL_FRACTION = 0.1
-TRIAL_MAX = 25  # waypoints: the start branch shows within a few dozen waypoints
-TIE_DEG = 0.01
-
-
 def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimized:
     return Optimized(q=q, waypoints=[results[i] for i in range(len(q))])
 
@@ -216,51 +184,3 @@ def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) ->
     results: dict[int, WaypointResult] = {}
     sweep(res, kj, range(res.path.n), q_start, q, results, progress=progress)
     return _as_optimized(q, results)
-
-
-def tracks(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None, multistart: bool = False) -> Optimized:
-    """Greedy sweeps over the first 10 % of the path (≤ 25 waypoints): from q_start (the IK
-    solution: no reconfiguration before the task), and when that misses the axis by more
-    than TIE_DEG somewhere, from several optima of the first waypoint instead
-    (multi-start; always with `multistart`). The lowest mean axis error (ties: least joint
-    motion) continues."""
-    n_wp = res.path.n
-    trial_end = min(n_wp, max(2, min(TRIAL_MAX, int(np.ceil(TRIAL_FRACTION * n_wp)))))
-
-    def trial(q_first: np.ndarray):
-        tq = np.zeros((n_wp, res.arm.n))
-        tr: dict[int, WaypointResult] = {}
-        sweep(res, kj, range(trial_end), q_first, tq, tr)
-        err = np.array([tr[i].axis_error_deg for i in range(trial_end)])
-        motion = float(np.abs(np.diff(tq[:trial_end], axis=0)).sum())
-        return err.mean(), motion, tq, tr, err.max()
-
-    trials = [] if multistart else [trial(q_start)]
-    multistart = multistart or trials[0][4] > TIE_DEG
-    if multistart:  # the candidates include the optimum from q_start itself
-        trials = [trial(q) for q in start_candidates(res, kj, q_start, TRACK_SEEDS)[:TRACKS]]
-    best_err = min(t[0] for t in trials)
-    _, _, q, results, _ = min((t for t in trials if t[0] <= best_err + TIE_DEG), key=lambda t: t[1])
-    step = (lambda i, n: progress(trial_end + i, n_wp)) if progress else None
-    sweep(res, kj, range(trial_end, n_wp), q[trial_end - 1], q, results, q[trial_end - 1], trial_end - 1, step)
-    out = _as_optimized(q, results)
-    out.multistart = multistart
-    return out
-
-
-def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray,
-             progress: Callable[[str, int, int], None] | None = None) -> Optimized:
-    """Per-waypoint optimisation along the path, by `solver.strategy` (see README).
-    `progress(stage, done, total)` hears of the sweep ("optimize") and of a dp repair."""
-    strategy = res.task.solver.strategy
-    step = (lambda i, n: progress("optimize", i, n)) if progress else None
-    if strategy == "greedy":
-        return greedy(res, kj, q_start, step)
-    first = tracks(res, kj, q_start, step)
-    if strategy == "tracks":
-        return first
-    from .trajectory import repair
-
-    if not first.multistart and max(w.axis_error_deg for w in first.waypoints) > res.task.verify.max_axis_error_deg:
-        first = tracks(res, kj, q_start, multistart=True)  # a hard task: repair from the multi-start pick
-    return repair(res, kj, first, progress)

@@ -46,9 +46,9 @@ def task_as_run(run) -> dict:
     """The task with every default filled in; re-running it reproduces the result
     (Kj chosen by the initial-stiffness stage is written as `stiffness.joint`)."""
     res = run.resolved
-    t = res.task.model_dump(mode="json", exclude_none=True)
+    t = run.task.model_dump(mode="json", exclude_none=True)
     arm = res.arm
-    t["name"] = res.task.name or res.task_file.stem
+    t["name"] = run.task.name or res.task_file.stem
     robot = t["robot"]
     if "urdf" in robot:
         robot["urdf"] = str((res.task_file.parent / robot["urdf"]).resolve())
@@ -100,8 +100,8 @@ def result_arrays(run) -> dict[str, np.ndarray]:
                     else np.full((res.path.n, res.arm.n), np.nan)),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
         "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
-        "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.task.stiffness.space),
-        "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.task.verify.max_axis_error_deg),
+        "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.space),
+        "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.verify.max_axis_error_deg),
         "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
         "urdf": np.array(str(res.arm.urdf_path)),
     }
@@ -165,8 +165,8 @@ def report_dict(run, task_dict: dict) -> dict:
         "passed": run.passed,
         "timings_s": {k: float(v) for k, v in run.timings_s.items()},
         "solver": {
-            "method": run.resolved.task.solver.method,
-            "strategy": run.resolved.task.solver.strategy,
+            "method": run.resolved.solver.method,
+            "strategy": run.resolved.solver.strategy,
             "waypoints": len(opt.waypoints),
             "iterations_total": int(opt.iterations.sum()),
             "iterations_mean": float(opt.iterations.mean()),
@@ -183,7 +183,7 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
-                                             run.resolved.task.verify.max_axis_error_deg, run.bound_jumps,
+                                             run.resolved.verify.max_axis_error_deg, run.bound_jumps,
                                              run.axis_turn, run.corner_room, run.exact_branch,
                                              run.exact_branch_room)
     if run.initial is not None:

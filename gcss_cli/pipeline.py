@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 from typing import Callable, Union
 
@@ -14,7 +13,9 @@ from .baseline import Baseline, track
 from .errors import GcssError
 from .evaluate import Evaluation, evaluate
 from .initial_stiffness import InitialStiffness, choose_stiffness
-from .optimize import Optimized, optimize
+from .diagnose import Diagnosis, diagnose
+from .method import optimize
+from .optimize import Optimized
 from .resolve import Resolved, resolve, with_file
 from .task import Task, load_task, task_from_dict
 from .verify import Verification, verify
@@ -24,6 +25,7 @@ from .verify import Verification, verify
 class Run:
     """Every stage's typed result, and the seconds each took."""
 
+    task: Task
     resolved: Resolved
     baseline: Baseline
     baseline_eval: Evaluation
@@ -31,6 +33,7 @@ class Run:
     kj: np.ndarray
     optimized: Optimized
     verification: Verification
+    diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
     timings_s: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -62,58 +65,25 @@ class Run:
         """(N,) β = min(λmax/λmin, α) of the optimised trajectory (Eq. 11)."""
         return self.verification.evaluation.beta
 
-    @cached_property
+    @property
     def bound_jumps(self):
-        """Where the bound's configurations are not one executable path
-        (`reachable.branch_jumps`), or None when the run has none."""
-        from .reachable import branch_jumps
+        return self.diagnosis.bound_jumps if self.diagnosis else None
 
-        q = self.optimized.bound_q
-        return branch_jumps(self.resolved, q) if q is not None and len(q) > 1 else None
-
-    @cached_property
+    @property
     def axis_turn(self):
-        """The sharpest turn of the desired axis next to waypoints the trajectory misses
-        although each alone meets the threshold, with how far apart the closest exact-axis
-        configurations are there (`reachable.corner_near_misses`), or None."""
-        from .reachable import corner_near_misses
-
-        bound = self.optimized.bound_deg
-        if bound is None:
-            return None
-        # the pair is searched around the trajectory, the baseline IK (Eq. 13 chose Kj for
-        # configurations near it) and the per-waypoint bound's configurations
-        seeds = [self.baseline.q] + ([self.optimized.bound_q] if self.optimized.bound_q is not None else [])
-        return corner_near_misses(self.resolved, self.kj, self.optimized.q, self.verification.evaluation.axis_error_deg,
-                                  bound, seeds)
+        return self.diagnosis.axis_turn if self.diagnosis else None
 
     @property
     def corner_room(self):
-        """What would bring that corner's closest exact pair within one step bound
-        (`reachable.room_for_exact_pair`), or None."""
-        from .reachable import room_for_exact_pair
+        return self.diagnosis.corner_room if self.diagnosis else None
 
-        return None if self.axis_turn is None else room_for_exact_pair(self.resolved, self.axis_turn)
-
-    @cached_property
+    @property
     def exact_branch(self):
-        """Where misses that each waypoint alone can hold exactly have no corner to explain
-        them: how fast the exact-axis configurations move over them
-        (`reachable.exact_branch_speed`), or None."""
-        from .reachable import exact_branch_speed
-
-        bound = self.optimized.bound_deg
-        if bound is None or self.axis_turn is not None:
-            return None
-        return exact_branch_speed(self.resolved, self.kj, self.optimized.q,
-                                  self.verification.evaluation.axis_error_deg, bound)
+        return self.diagnosis.exact_branch if self.diagnosis else None
 
     @property
     def exact_branch_room(self):
-        """What brings that branch within the step bounds (`reachable.room_for_steps`), or None."""
-        from .reachable import room_for_steps
-
-        return None if self.exact_branch is None else room_for_steps(self.resolved, self.exact_branch.times_bound)
+        return self.diagnosis.exact_branch_room if self.diagnosis else None
 
 
 TaskSource = Union[str, Path, dict, Task]
@@ -162,7 +132,7 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     timings["initial_stiffness"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    opt = optimize(res, kj, base.q[0], progress=progress)
+    opt = optimize(res, kj, base.q[0], baseline_q=base.q, progress=progress)
     timings["optimize"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -170,18 +140,16 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
 
-    axis_ok = all(c.passed for c in ver.checks if c.name == "axis_error_deg")
-    if not axis_ok and opt.bound_deg is None:
-        # What each waypoint alone can reach: tells the robot/Kj limit from the trajectory's.
-        from .reachable import waypoint_bound
-
+    diagnosis = None
+    if not all(c.passed for c in ver.checks if c.name == "axis_error_deg"):
         t0 = time.perf_counter()
-        found = waypoint_bound(res, kj, [opt.q, base.q], starts=4)
-        opt.bound_deg, opt.bound_q = found.best_axis_error_deg, found.q
-        timings["reachable"] = time.perf_counter() - t0
+        if progress:
+            progress("diagnose", 0, 1)
+        diagnosis = diagnose(res, kj, opt, ver.evaluation.axis_error_deg, base.q)
+        timings["diagnose"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
-    return Run(resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, timings_s=timings)
+    return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
+               verification=ver, diagnosis=diagnosis, timings_s=timings)
 
 
 def _worst_row(recorded: np.ndarray, ev: Evaluation) -> int:

@@ -39,7 +39,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     `seed_errors` (N,) [deg], when given, is below the best found so far. Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
-    arm, s = res.arm, res.task.solver
+    arm, s = res.arm, res.solver
     rng = np.random.default_rng(seed)
     lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
     hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
@@ -187,7 +187,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
                  options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
     x = np.clip(x, lo, hi)
-    if np.abs(eq(x)).max() > res.task.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
+    if np.abs(eq(x)).max() > res.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
         return None
     return x
 
@@ -287,7 +287,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
                      bounds=list(zip(lo, hi)), options={"maxiter": PAIR_MAXITER},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
-        if np.abs(eq(x)).max() > res.task.solver.ctol or ineq(x).min() < -1e-9:
+        if np.abs(eq(x)).max() > res.solver.ctol or ineq(x).min() < -1e-9:
             continue
         qa, qb = parts(x)
         gap = float(np.max(np.abs(qa - qb) / scale))
@@ -324,7 +324,7 @@ def room_for_steps(res: Resolved, times_bound: float | None) -> tuple[str, float
     if res.path.timed:
         now = float(res.path.t[-1] - res.path.t[0])
         return "duration_s", now * times_bound, now
-    now = res.task.solver.jump_threshold_rad
+    now = res.solver.jump_threshold_rad
     return "jump_threshold_rad", now * times_bound, now
 
 
@@ -378,7 +378,7 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     branch, and a slower one would have to be another branch; where they form a set of
     higher dimension, a slower track through it may exist. None when there is no such run,
     the mode has no single axis, or the track is lost on the way."""
-    limit = res.task.verify.max_axis_error_deg
+    limit = res.verify.max_axis_error_deg
     missed = (axis_error_deg > limit) & (bound_deg <= EXACT_BOUND_DEG)
     if not missed.any():
         return None
@@ -413,5 +413,5 @@ def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
     when there is no such corner."""
-    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.task.verify.max_axis_error_deg)
+    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg)
     return None if turn is None else exact_pair_gap(res, kj, q, turn, seeds)

@@ -20,12 +20,36 @@ MIN_PROJECTED_TANGENT = 1e-6
 KJ_RANGE = (1e-6, 1e12)
 
 
+@dataclass(frozen=True)
+class SolverSettings:
+    """The solver options of a task (see `task.Solver` for their meaning and units)."""
+
+    ftol: float = 1e-10
+    ctol: float = 1e-6
+    maxiter: int = 200
+    method: str = "gn-sqp"
+    strategy: str = "global"
+    initial_stiffness_waypoints: int = 3
+    initial_stiffness_starts: int = 4
+    jump_threshold_rad: float = 0.5
+    time_limit_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """What verify checks: largest axis error [deg], position [m] and orientation [rad] errors."""
+
+    max_axis_error_deg: float = 1.0
+    max_position_error_m: float = 1e-4
+    max_orientation_error_rad: float = 1e-3
+
+
 @dataclass
 class Resolved:
-    """Everything the later stages need, checked against the robot."""
+    """Everything the later stages need, checked against the robot: arrays and small
+    settings, no schema inside."""
 
-    task: Task
-    task_file: Path
+    task_file: Path  # where the task came from (for messages)
     arm: Arm
     path: SampledPath
     sel: np.ndarray  # (m,3) rows of S
@@ -33,14 +57,12 @@ class Resolved:
     pose_idx: np.ndarray  # held pose components (indices into x,y,z,rx,ry,rz)
     kj: np.ndarray | None  # (n,) fixed joint stiffness [N·m/rad], or None
     kj_bounds: np.ndarray | None  # (n,2) [N·m/rad], or None
-
-    @property
-    def mode(self) -> str:
-        return self.task.stiffness.mode
-
-    @property
-    def alpha(self) -> float:
-        return self.task.stiffness.alpha
+    mode: str  # along | perpendicular
+    alpha: float  # Eq. 11
+    space: str  # xy | xz | yz | xyz
+    held: tuple[str, ...]  # held pose components, by name (x, y, z, rx, ry, rz)
+    solver: SolverSettings
+    verify: Thresholds
 
     @property
     def desired_world(self) -> np.ndarray:
@@ -113,8 +135,9 @@ def resolve(task: Task, task_file: Path) -> Resolved:
             field="stiffness.space", file=task_file)
     desired = proj / norm[:, None]
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
-    return Resolved(task=task, task_file=task_file, arm=arm, path=path, sel=sel, desired=desired,
-                    pose_idx=pose_idx, kj=kj, kj_bounds=bounds)
+    return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
+                    kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
+                    solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()))
 
 
 def with_file(err: GcssError, file: Path) -> GcssError:

@@ -214,8 +214,11 @@ class Solver(Strict):
     ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
     maxiter: Int = Field(200, ge=1)
     method: Literal["gn-sqp", "slsqp"] = Field("gn-sqp", description="gn-sqp: gcss's Gauss–Newton SQP; slsqp: scipy's (the paper's)")
-    strategy: Literal["dp", "tracks", "greedy"] = Field(
-        "dp", description="greedy: the paper's sweep; tracks: multi-start first waypoint; dp: tracks, repaired by DP where short")
+    strategy: Literal["global", "greedy"] = Field(
+        "global", description="greedy: the paper's per-waypoint sweep; global: the sweep, and where it misses, a "
+                              "global search over each waypoint's self-motion manifold refined as one whole-path problem")
+    time_limit_s: Float | None = Field(None, gt=0, description="s; when set, the search returns the best executable "
+                                                               "trajectory found by then")
     initial_stiffness_waypoints: Int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
     initial_stiffness_starts: Int = Field(4, ge=1)
     jump_threshold_rad: Float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")

@@ -45,7 +45,7 @@ def _worst(values: np.ndarray) -> tuple[float, int]:
 
 def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     """Recompute from q (N,n) and kj (n,) and check the task's `verify` thresholds."""
-    v = res.task.verify
+    v = res.verify
     ev = evaluate(res, q, kj)
     checks = []
     if not np.all(np.isfinite(q)):
@@ -73,7 +73,7 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
         ratio = step_ratios(res, q)
         val = float(ratio.max())
         wp, jn = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-        what = "velocity limit" if res.path.timed else f"jump threshold {res.task.solver.jump_threshold_rad} rad"
+        what = "velocity limit" if res.path.timed else f"jump threshold {res.solver.jump_threshold_rad} rad"
         checks.append(Check("joint_step_ratio", val <= 1.0 + STEP_TOL, val, 1.0,
                             f"largest step {steps.max():.4g} rad; worst {arm.joint_names[jn]} between waypoints "
                             f"{wp} and {wp + 1}, relative to the {what}"))

@@ -16,12 +16,14 @@ The result guides two tracks (`trajectory.py`).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import ellipse
-from .kinematics import free_joints, kinematics
+from . import batch, ellipse
+from .batch import BatchKinematics
+from .kinematics import free_joints
 from .optimize import MOTION_WEIGHT_DEG_PER_RAD, dp_cost, step_limit
 from .resolve import Resolved
 
@@ -48,48 +50,18 @@ class SampledPath:
     best_error_deg: np.ndarray  # (N,) its axis error
 
 
-def _log3(rel: np.ndarray) -> np.ndarray:
-    """Batched rotation logarithm (M,3,3) → (M,3) [rad], as pin.log3 away from θ = π."""
-    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    vee = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], 1)
-    sin = np.sin(theta)
-    scale = np.where(sin > 1e-9, theta / np.maximum(sin, 1e-300), 1.0)
-    return vee * scale[:, None]
-
-
-def _jlog3(r: np.ndarray) -> np.ndarray:
-    """Batched Jacobian of log3 (M,3) → (M,3,3), as pin.Jlog3 (right Jacobian inverse)."""
-    theta = np.linalg.norm(r, axis=1)
-    k = np.zeros((len(r), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
-    small = theta < 1e-4
-    t = np.where(small, 1.0, theta)
-    coef = np.where(small, 1.0 / 12.0, 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
-    return np.eye(3) + 0.5 * k + coef[:, None, None] * (k @ k)
-
-
-def _measure(res: Resolved, qs: np.ndarray, waypoints: tuple[int, ...]):
-    """Per sample one kinematics call; then, batched, for each of the waypoints' pose
-    targets the residual (T,M,k) as in `kinematics.pose_residual`; its Jacobian (M,k,n)
-    at the first target (used for the next one too: a Gauss–Newton step one waypoint
-    ahead); and J_S (M,m,n)."""
-    arm, rows = res.arm, np.argmax(res.sel, axis=1)
-    m = len(qs)
-    pos, rot = np.empty((m, 3)), np.empty((m, 3, 3))
-    jac = np.empty((m, 6, arm.n))
-    for s, q in enumerate(qs):
-        kin = kinematics(arm, q)
-        pos[s], rot[s], jac[s, :3], jac[s, 3:] = kin.position, kin.rotation, kin.jv, kin.jw
-    local_w = rot.transpose(0, 2, 1) @ jac[:, 3:]  # joint axes in end-effector axes
-    h = np.empty((len(waypoints), m, len(res.pose_idx)))
+def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray, waypoints: tuple[int, ...]):
+    """For every sample (M,n): the pose residual against each of the waypoints' targets
+    (T,M,k), its Jacobian (M,k,n) at the first target (used for the next one too: a
+    Gauss–Newton step one waypoint ahead), and J_S (M,m,n)."""
+    b = kin(qs)
+    path = res.path
+    h = np.empty((len(waypoints), len(qs), len(res.pose_idx)))
+    a = None
     for t, i in enumerate(waypoints):
-        log = _log3(res.path.rotation[i].T @ rot)
-        h[t] = np.concatenate([pos - res.path.position[i], log], axis=1)[:, res.pose_idx]
-        if t == 0:  # the Jacobian at the first target (the others are one waypoint away)
-            a = np.concatenate([jac[:, :3], _jlog3(log) @ local_w], axis=1)[:, res.pose_idx]
-    return h, a, jac[:, rows]
+        h[t], a_t = batch.pose_residual(b, path.position[i], path.rotation[i], res.pose_idx, jacobian=t == 0)
+        a = a_t if t == 0 else a
+    return h, a, b.jv[:, batch.select_rows(res.sel)]
 
 
 def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -117,7 +89,7 @@ def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarra
     return qs
 
 
-def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
+def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
              rounds: int) -> np.ndarray:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways, and project
@@ -125,7 +97,7 @@ def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.
     the manifold as fast as the step bound allows."""
     arm = res.arm
     for _ in range(rounds):
-        _, a, _ = _measure(res, qs, (i,))
+        _, a, _ = _measure(res, kin, qs, (i,))
         ak = a[:, :, keep] * scale[keep]  # in step-bound units
         _, _, vt = np.linalg.svd(ak, full_matrices=True)
         null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
@@ -137,7 +109,7 @@ def _densify(res: Resolved, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.
         step[:, keep] = t * scale[keep]
         new = np.clip(np.vstack([qs + step, qs - step]), arm.lower, arm.upper)
         for _ in range(PROJECT_STEPS):
-            hn, an, _ = _measure(res, new, (i,))
+            hn, an, _ = _measure(res, kin, new, (i,))
             new = _newton(new, hn[0], an, arm.lower, arm.upper)
         qs = _thin(np.vstack([qs, new]), scale, keep, rng)
     return qs
@@ -148,8 +120,8 @@ def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
     return np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
 
 
-def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 0,
-                 progress=None) -> SampledPath | None:
+def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, deadline: float | None = None,
+           seed: int = 0) -> SampledPath | None:
     """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
     motion term) with every step within STEP_MARGIN of the step bound. Paths longer than
     MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
@@ -157,6 +129,7 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
     which the samples ignore. None when some sampled waypoint has no sample on its pose.
     `progress(done, total)` hears of each sampled waypoint."""
     arm, n_wp = res.arm, res.path.n
+    kin = BatchKinematics(arm)
     rng = np.random.default_rng(seed)
     keep = ~free_joints(arm, res.pose_idx)
     lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
@@ -167,21 +140,23 @@ def sampled_path(res: Resolved, kj: np.ndarray, q_free: np.ndarray, seed: int = 
     samples, errors = [], []
     carried = np.empty((0, arm.n))
     for k, i in enumerate(at):
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
         scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
         fresh = FIRST_SEEDS if k == 0 else FRESH if k % FRESH_EVERY == 0 else 0
         if fresh:
             seeds = rng.uniform(lo_f, hi_f, size=(fresh, arm.n))
             for _ in range(SEED_STEPS):
-                h, a, _ = _measure(res, seeds, (i,))
+                h, a, _ = _measure(res, kin, seeds, (i,))
                 seeds = _newton(seeds, h[0], a, arm.lower, arm.upper)
-            carried = _densify(res, i, np.vstack([carried, seeds]), scale, keep, rng,
+            carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
                                DENSIFY_FIRST if k == 0 else DENSIFY)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
-        h, a, js = _measure(res, carried, ahead)
+        h, a, js = _measure(res, kin, carried, ahead)
         off = np.linalg.norm(h[0], axis=1) >= ON_POSE
         if off.any():  # one more step for those the carry left off the pose (fast paths)
             carried[off] = _newton(carried[off], h[0][off], a[off], arm.lower, arm.upper)
-            h[:, off], a[off], js[off] = _measure(res, carried[off], ahead)
+            h[:, off], a[off], js[off] = _measure(res, kin, carried[off], ahead)
         on = np.linalg.norm(h[0], axis=1) < ON_POSE
         if not on.any():
             return None
@@ -214,7 +189,7 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
 
     count = len(samples)
-    limit = res.task.verify.max_axis_error_deg
+    limit = res.verify.max_axis_error_deg
     cost = dp_cost(errors[0], limit)
     backs = []
     for i in range(1, count):
