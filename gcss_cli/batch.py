@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .kinematics import cross
+
+__all__ = ["Batch", "BatchKinematics", "axis_fit", "cross", "linear_jacobian_derivative", "pose_residual"]
 from .robots import Arm
 
 

@@ -9,9 +9,12 @@ refined as one whole-path problem.
    self-motion manifold, linked by dynamic programming into the trajectory of least
    total axis error whose every step is within its bound. It picks the branch of the
    null space, and the switches between branches, that a local method cannot see.
-3. **Whole-path problem** (`wholepath.solve`): all configurations at once, from the best
-   trajectory found so far: the axis error summed over the path (then β), the pose held
-   at every waypoint, every step within its bound.
+3. **Sweep along it**: the per-waypoint solves again, each started from the global
+   search's configuration, so they converge on the branch it chose (where each waypoint
+   can meet the axis, to the solver's precision).
+4. **Whole-path problem** (`wholepath.solve`), where the best so far still misses: all
+   configurations at once: the axis error summed over the path (then β), the pose held at
+   every waypoint, every step within its bound.
 
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
 global search and the whole-path solution — holds the pose and keeps its steps within
@@ -143,6 +146,7 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
 
 
 GLOBAL_STAGE = "global search"
+GUIDED_STAGE = "sweep along the global search"
 NLP_STAGE = "whole-path problem"
 
 
@@ -171,7 +175,12 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
             s.add(GLOBAL_STAGE, sampled.q, t0)
         else:
             s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path"))
-    if s.candidates and not s.out_of_time():
+    if sampled is not None and not s.out_of_time():
+        t0 = time.perf_counter()
+        guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
+                        guide=sampled.q)
+        s.add(GUIDED_STAGE, guided.q, t0)
+    if s.candidates and s.best().error_deg.max() > res.verify.max_axis_error_deg and not s.out_of_time():
         t0 = time.perf_counter()
         if progress:
             progress(NLP_STAGE, 0, 1)

@@ -145,9 +145,11 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
 
 def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.ndarray,
           results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
-          progress=None) -> None:
+          progress=None, guide: np.ndarray | None = None) -> None:
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
-    each bounded by the step limit from the previous one; fills out_q and results."""
+    each bounded by the step limit from the previous one; fills out_q and results. Each
+    solve starts from the previous solution extrapolated along the path, or from
+    `guide[i]` (N,n) when given (a trajectory whose branch the sweep should follow)."""
     s = res.solver
     q_before = None
     exact = False  # the previous waypoint met the axis exactly
@@ -156,7 +158,9 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
         prob = problem_at(res, i, kj)
         lo, hi = waypoint_bounds(res, i, q_prev, prev_index)
         start = q_first if q_prev is None else q_prev
-        if q_before is not None:
+        if guide is not None:
+            start = guide[i]
+        elif q_before is not None:
             start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
         start = np.clip(start, lo, hi)
         if s.method == "slsqp":  # gn-sqp restores feasibility itself
@@ -177,10 +181,12 @@ def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimize
     return Optimized(q=q, waypoints=[results[i] for i in range(len(q))])
 
 
-def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None) -> Optimized:
+def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None,
+           guide: np.ndarray | None = None) -> Optimized:
     """The paper's scheme: from the IK solution of the first waypoint, each waypoint
-    warm-started from the previous optimum."""
+    warm-started from the previous optimum (or from `guide`, see `sweep`)."""
     q = np.zeros((res.path.n, res.arm.n))
     results: dict[int, WaypointResult] = {}
-    sweep(res, kj, range(res.path.n), q_start, q, results, progress=progress)
+    sweep(res, kj, range(res.path.n), q_start if guide is None else guide[0], q, results, progress=progress,
+          guide=guide)
     return _as_optimized(q, results)

@@ -80,57 +80,90 @@ def _split(p: PathNLP, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, kj
 
 
-def objective_and_gradient(p: PathNLP, x: np.ndarray) -> tuple[float, np.ndarray]:
-    """Σ_k sin²(axis error_k) + BETA_WEIGHT · Σ_k (α − β_k)/(α − 1), and its gradient."""
+def axis_residuals(p: PathNLP, x: np.ndarray):
+    """Per waypoint the axis residual r_k (N,m) with ‖r_k‖² = sin²(axis error_k) —
+    r = (I − uuᵀ)d along, (u·d)u perpendicular, u the major stiffness axis — its Jacobian
+    (N,m,p) in the waypoint's own variables (q_k, then Kj_k when scheduled), λmax/λmin (N,)
+    and its gradient (N,p). Eigenvector derivative ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi)."""
     q, kj = _split(p, x)
     b = p.kin(q)
     js = b.jv[:, p.rows]
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]  # (N, m, n, n)
-    fit, dfit, ratio, dratio, dfit_k, dratio_k = axis_terms(js, djs, kj, p.desired, p.mode, p.scheduled)
-    capped = ratio < p.alpha
-    beta = np.where(capped, ratio, p.alpha)
-    scale = BETA_WEIGHT / (p.alpha - 1.0)
-    value = float(fit.sum() + scale * (p.alpha - beta).sum())
-    grad_q = dfit - scale * capped[:, None] * dratio
-    if not p.scheduled:
-        return value, grad_q.ravel()
-    grad_k = dfit_k - scale * capped[:, None] * dratio_k
-    return value, np.concatenate([grad_q.ravel(), grad_k.ravel()])
-
-
-def axis_terms(js, djs, kj, d, mode, with_kj: bool):
-    """The fit term sin²(axis error) and λmax/λmin with their gradients in q (N,n), and in
-    Kj (N,n) when `with_kj` (else None): ∂C/∂k_i = −J_i J_iᵀ / k_i²."""
-    fit, dfit, ratio = batch.axis_fit(js, djs, kj, d, mode)
     jk = js / kj[:, None, :]
     c = jk @ js.transpose(0, 2, 1)
-    sigma, v = np.linalg.eigh(c)
     t = np.einsum("manp,mbn->mabp", djs, jk)
-    dc = t + t.transpose(0, 2, 1, 3)
-    dsig = np.einsum("mai,mabp,mbi->mip", v, dc, v)  # ∂σ_i = v_iᵀ ∂C v_i
-    s0, sl = sigma[:, :1], sigma[:, -1:]
-    dratio = (dsig[:, -1] * s0 - sl * dsig[:, 0]) / (s0 * s0)
-    if not with_kj:
-        return fit, dfit, ratio, dratio, None, None
-    # Kj: ∂C/∂k_i = −J_i J_iᵀ/k_i², J_i the i-th column of J_S
-    dck = -np.einsum("mai,mbi->mabi", js, js) / (kj * kj)[:, None, None, :]
-    _, dfit_k, _ = _fit_from_dc(v, sigma, d, mode, dck)
-    dsig_k = np.einsum("mai,mabp,mbi->mip", v, dck, v)
-    dratio_k = (dsig_k[:, -1] * s0 - sl * dsig_k[:, 0]) / (s0 * s0)
-    return fit, dfit, ratio, dratio, dfit_k, dratio_k
-
-
-def _fit_from_dc(v, sigma, d, mode, dc):
-    """The fit term's gradient from ∂C (M,m,m,p), as in `batch.axis_fit`."""
-    u = v[:, :, 0]
+    dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q (N, m, m, n)
+    if p.scheduled:  # ∂C/∂k_i = −J_i J_iᵀ / k_i², J_i the i-th column of J_S
+        dc = np.concatenate([dc, -np.einsum("mai,mbi->mabi", js, js) / (kj * kj)[:, None, None, :]], axis=3)
+    sigma, v = np.linalg.eigh(c)
+    top = np.maximum(sigma[:, -1:], 1e-280)
+    sigma = np.maximum(sigma, 1e-12 * top)
+    u, d = v[:, :, 0], p.desired
     ud = np.einsum("ma,ma->m", u, d)
-    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)
+    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)  # v_iᵀ ∂C u
     gap = sigma[:, :1] - sigma[:, 1:]
     floor = 1e-9 * sigma[:, -1:]
     gap = np.where(np.abs(gap) < floor, -floor, gap)
-    coef = np.einsum("mai,ma->mi", v[:, :, 1:], d) / gap
-    dud = np.einsum("mi,mip->mp", coef, proj[:, 1:])
-    return None, (-2.0 if mode == "along" else 2.0) * ud[:, None] * dud, None
+    du = np.einsum("mai,mip->map", v[:, :, 1:], proj[:, 1:] / gap[:, :, None])  # (N, m, p)
+    dud = np.einsum("map,ma->mp", du, d)
+    drud = dud[:, None, :] * u[:, :, None] + ud[:, None, None] * du  # ∂((u·d)u)
+    if p.mode == "along":
+        r, jr = d - ud[:, None] * u, -drud
+    else:
+        r, jr = ud[:, None] * u, drud
+    ratio = sigma[:, -1] / sigma[:, 0]
+    dsig = np.einsum("mai,mabp,mbi->mip", v, dc, v)
+    dratio = (dsig[:, -1] * sigma[:, :1] - sigma[:, -1:] * dsig[:, 0]) / (sigma[:, :1] ** 2)
+    return r, jr, ratio, dratio
+
+
+def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None) -> tuple[float, np.ndarray]:
+    """Σ_k sin²(axis error_k) + BETA_WEIGHT · Σ_k (α − β_k)/(α − 1), and its gradient."""
+    r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
+    capped = ratio < p.alpha
+    beta = np.where(capped, ratio, p.alpha)
+    scale = BETA_WEIGHT / (p.alpha - 1.0)
+    value = float(np.einsum("ma,ma->", r, r) + scale * (p.alpha - beta).sum())
+    grad = 2.0 * np.einsum("map,ma->mp", jr, r) - scale * capped[:, None] * dratio  # (N, p)
+    n = p.kin.n
+    if not p.scheduled:
+        return value, grad.ravel()
+    return value, np.concatenate([grad[:, :n].ravel(), grad[:, n:].ravel()])
+
+
+def pose_curvature(p: PathNLP, x: np.ndarray) -> np.ndarray:
+    """Second derivatives of the held pose residuals in q, (N,k,n,n). Position: ∂²p/∂q_j∂q_l
+    (`batch.linear_jacobian_derivative`). Rotation, r = log3(R_dᵀR) with ∂r/∂q_l = J(r) v_l,
+    J = Jlog3 and v_l = Rᵀω_l the joint axes in the end effector's frame:
+    ∂²r/∂q_j∂q_l = (∂J/∂r · J v_j) v_l − [j > l] J (v_j × v_l); ∂J/∂r by central differences
+    of the closed-form J (3×3, to ~1e-10)."""
+    q, _ = _split(p, x)
+    b = p.kin(q)
+    nw, n = len(q), p.kin.n
+    out = np.zeros((nw, 6, n, n))
+    if np.any(p.pose_idx < 3):
+        out[:, :3] = batch.linear_jacobian_derivative(b).transpose(0, 1, 3, 2)
+    if np.any(p.pose_idx >= 3):
+        r = batch.log3(np.swapaxes(p.rotation, -1, -2) @ b.rotation)
+        jl = batch.jlog3(r)
+        eps = 1e-5
+        dj = np.stack([(batch.jlog3(r + eps * e) - batch.jlog3(r - eps * e)) / (2 * eps) for e in np.eye(3)], 1)
+        v = b.rotation.transpose(0, 2, 1) @ b.jw  # (N, 3, n)
+        dr = jl @ v  # ∂r/∂q (N, 3, n)
+        first = np.einsum("mcab,mcj,mbl->majl", dj, dr, v)
+        cross = batch.cross(v.transpose(0, 2, 1)[:, :, None, :], v.transpose(0, 2, 1)[:, None, :, :])  # v_j × v_l
+        later = np.tril(np.ones((n, n), dtype=bool), -1)[None, :, :, None]  # j > l
+        second = -np.einsum("mab,mjlb->majl", jl, np.where(later, cross, 0.0))
+        h = first + second
+        out[:, 3:] = 0.5 * (h + h.transpose(0, 1, 3, 2))
+    return out[:, p.pose_idx]
+
+
+def _variables(p: PathNLP) -> np.ndarray:
+    """(N, p) indices into x of each waypoint's own variables (q_k, then Kj_k)."""
+    n, nw = p.kin.n, p.n_wp
+    idx = np.arange(nw)[:, None] * n + np.arange(n)[None, :]
+    return np.concatenate([idx, idx + nw * n], axis=1) if p.scheduled else idx
 
 
 def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
@@ -156,11 +189,32 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
 
     cache: dict = {}
 
+    def terms(x):
+        key = x.tobytes()
+        if cache.get("r_key") != key:
+            cache["r_key"], cache["r"] = key, axis_residuals(p, x)
+        return cache["r"]
+
     def obj(x):
-        key = ("f", x.tobytes())
+        key = x.tobytes()
         if cache.get("f_key") != key:
-            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x)
+            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x))
         return cache["f"]
+
+    # The Lagrangian's Hessian, block-diagonal over the waypoints: the objective's Gauss–Newton
+    # part 2 Σ_k J_r,kᵀ J_r,k, and the pose constraints' curvature (`pose_curvature`) weighted
+    # by their multipliers. Upper triangle, as casadi takes it.
+    var = _variables(p)
+    a_idx, b_idx = np.triu_indices(var.shape[1])
+    h_rows, h_cols = var[:, a_idx].ravel(), var[:, b_idx].ravel()
+    h_order = np.lexsort((h_rows, h_cols))
+    hess_sparsity = ca.Sparsity.triplet(nx, nx, h_rows.tolist(), h_cols.tolist())
+
+    def hessian(x, lam_f, lam_g):
+        jr = terms(x)[1]
+        blocks = 2.0 * lam_f * np.einsum("map,maq->mpq", jr, jr)
+        blocks[:, :n, :n] += np.einsum("mk,mkab->mab", lam_g[: nw * k].reshape(nw, k), pose_curvature(p, x))
+        return blocks[:, a_idx, b_idx].ravel()[h_order]
 
     def cons(x):
         key = ("h", x.tobytes())
@@ -204,9 +258,9 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append(p.kj_rate.ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0], nw))
         ubx.append(np.tile(p.kj_bounds[:, 1], nw))
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA,
-            "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": max_iter, "ipopt.tol": TOL,
-            "ipopt.constr_viol_tol": CONSTRAINT_TOL}
+    hess_fun = _HessianCallback(nx, n_g, hess_sparsity, hessian)
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA, "hess_lag": hess_fun,
+            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL}
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
@@ -259,6 +313,40 @@ def _difference_matrix(nw: int, n: int):
     r = np.arange((nw - 1) * n)
     values = np.r_[-np.ones(len(r)), np.ones(len(r))]
     return coo_matrix((values, (np.r_[r, r], np.r_[r, r + n])), shape=((nw - 1) * n, nw * n))
+
+
+def _HessianCallback(nx: int, n_g: int, sparsity, fn):
+    """casadi's hess_lag(x, p, lam_f, lam_g) evaluated by numpy: fn(x, lam_f, lam_g) → values."""
+    import casadi as ca
+
+    class Hess(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("gn_hessian", {})
+
+        def get_n_in(self):
+            return 4
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ("x", "p", "lam_f", "lam_g")[i]
+
+        def get_name_out(self, i):
+            return "hess_gamma_x_x"
+
+        def get_sparsity_in(self, i):
+            return (ca.Sparsity.dense(nx, 1), ca.Sparsity(0, 1), ca.Sparsity.dense(1, 1),
+                    ca.Sparsity.dense(n_g, 1))[i]
+
+        def get_sparsity_out(self, i):
+            return sparsity
+
+        def eval(self, arg):
+            return [ca.DM(sparsity, fn(np.array(arg[0]).ravel(), float(arg[2]), np.array(arg[3]).ravel()))]
+
+    return Hess()
 
 
 def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
