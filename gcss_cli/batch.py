@@ -74,17 +74,17 @@ class BatchKinematics:
         axes = {}
         for i, (parent, r_pl, p_pl, kind, axis, k, k2, iv) in enumerate(self._joints, start=1):
             rp, pp = rot[parent], pos[parent]
-            r = rp @ r_pl
+            r = _times(rp, r_pl)
             p = pp + rp @ p_pl
             angle = q[:, iv]
-            if kind == "R":  # Rodrigues: exp(θ[a]×) = I + sin θ K + (1 − cos θ) K²
-                r = r @ (np.eye(3) + np.sin(angle)[:, None, None] * k + (1.0 - np.cos(angle))[:, None, None] * k2)
+            if kind == "R":  # Rodrigues: r·exp(θ[a]×) = r + sin θ (r K) + (1 − cos θ) (r K²)
+                r = r + np.sin(angle)[:, None, None] * _times(r, k) + (1.0 - np.cos(angle))[:, None, None] * _times(r, k2)
             else:
                 p = p + r @ axis * angle[:, None]
             rot[i], pos[i] = r, p
             axes[i] = r @ axis  # the joint's axis in the world (unchanged by its own motion)
         fp = self._frame_parent
-        r_ee = rot[fp] @ self._frame_R
+        r_ee = _times(rot[fp], self._frame_R)
         p_ee = pos[fp] + rot[fp] @ self._frame_p
         jv = np.zeros((m, 3, self.n))
         jw = np.zeros((m, 3, self.n))
@@ -96,6 +96,11 @@ class BatchKinematics:
             else:
                 jv[:, :, iv] = axes[i]
         return Batch(position=p_ee, rotation=r_ee, jv=jv, jw=jw)
+
+
+def _times(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """r (M,3,3) @ c (3,3) as one (3M×3)·(3×3) product (a batched matmul of 3×3s is slower)."""
+    return (np.ascontiguousarray(r).reshape(-1, 3) @ c).reshape(r.shape)
 
 
 def linear_jacobian_derivative(b: Batch) -> np.ndarray:
