@@ -11,11 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import PathError
+from .errors import PathError, index_ranges
 from .ik import solve_ik
 from .kinematics import kinematics
 from .resolve import Resolved
-from .robots import reach
+from .robots import beyond_reach
 
 REACH_TOL = 1e-8  # [m, rad] residual below which a waypoint counts as reached
 RESTARTS = 8
@@ -36,14 +36,12 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
     rng = np.random.default_rng(seed)
     unreachable = []
     # Waypoints outside the arm's reach ball cannot be held: no IK needed to know (fast refusal).
-    too_far = np.zeros(path.n, dtype=bool)
-    ball = reach(arm) if all(c in res.task.constraints.pose for c in ("x", "y", "z")) else None
-    if ball is not None:
-        dist = np.linalg.norm(path.position - ball[0], axis=1)
-        too_far = dist > ball[1] * (1 + 1e-9) + 1e-9
+    too_far, beyond, ball = np.zeros(path.n, dtype=bool), np.zeros(path.n), None
+    if all(c in res.task.constraints.pose for c in ("x", "y", "z")):
+        too_far, beyond, ball = beyond_reach(arm, path.position)
     for i in range(path.n):
         if too_far[i]:
-            unreachable.append((i, float(dist[i] - ball[1]), float("nan")))
+            unreachable.append((i, float(beyond[i]), float("nan")))
             q[i], resid[i] = q_prev, np.inf
             continue
         qi, ok, err = solve_ik(arm, q_prev, path.position[i], path.rotation[i], res.pose_idx)
@@ -68,18 +66,6 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
     return Baseline(q=q, residual=resid)
 
 
-def _ranges(idx: list[int]) -> str:
-    """[0, 1, 2, 5, 7, 8] → '0–2, 5, 7–8'."""
-    out, start = [], None
-    for k, i in enumerate(idx):
-        if start is None:
-            start = i
-        if k + 1 == len(idx) or idx[k + 1] != i + 1:
-            out.append(f"{start}" if start == i else f"{start}–{i}")
-            start = None
-    return ", ".join(out)
-
-
 def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float]], ball) -> str:
     """Which waypoints, where, and how far the arm stays from them."""
     path = res.path
@@ -95,5 +81,5 @@ def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float
                          f"(pose residual {err:.3g})")
     more = f"; … and {len(unreachable) - 3} more" if len(unreachable) > 3 else ""
     return (f"{len(unreachable)} of {path.n} waypoints cannot be reached from q0 with the held pose components "
-            f"{', '.join(res.task.constraints.pose)}: waypoint(s) {_ranges(idx)}. " + "; ".join(lines) + more
+            f"{', '.join(res.task.constraints.pose)}: waypoint(s) {index_ranges(idx)}. " + "; ".join(lines) + more
             + ". Move the path closer to the robot, or hold fewer pose components (constraints.pose)")

@@ -86,7 +86,7 @@ def optimize(
     from . import outputs
     from .pipeline import run
     from .summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
-    from .task import load_task
+    from .preflight import load_task
 
     out = console()
     t_start = time.perf_counter()
@@ -111,9 +111,12 @@ def optimize(
         out.print(timings_line(r.timings_s))
     miss = shortfall(ev, r.resolved.task.verify.max_axis_error_deg)
     if r.passed:
-        out.print(f"[green]PASS[/]: outputs in {folder}")
+        out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
         raise typer.Exit(0)
     failed = ", ".join(c.name for c in r.verification.checks if not c.passed)
+    if quiet:  # one line, however long: the verdict, the shortfall and where the outputs are
+        out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)
+        raise typer.Exit(1)
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
@@ -265,13 +268,35 @@ def verify(
 @app.command()
 @handles_errors
 def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
-    """Check the task file against the schema and the robot (joints, frame, path); run nothing."""
+    """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
+    waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation."""
+    import numpy as np
+
+    from .baseline import track
+    from .kinematics import kinematics
     from .pipeline import load_and_resolve
+    from .robots import reach
     from .summary import console
 
     t, _, res = load_and_resolve(task)
-    console().print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
-                    f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+    track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
+    out = console()
+    out.print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
+              f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+    at_q0 = kinematics(res.arm, res.arm.q0).position
+    dist = np.linalg.norm(res.path.position - at_q0, axis=1)
+    far = int(np.argmax(dist))
+    out.print(f"end effector at q0: {_metres(at_q0)} m; the path starts {dist[0]:.3g} m from it and is at most "
+              f"{dist[far]:.3g} m from it (waypoint {far})")
+    ball = reach(res.arm)
+    arm_reach = "" if ball is None else f"the arm reaches at most {ball[1]:.3g} m from {_metres(ball[0])} m; "
+    out.print(f"{arm_reach}IK from q0 reaches all {res.path.n} waypoints with the held pose components "
+              f"{', '.join(t.constraints.pose)}")
+
+
+def _metres(p) -> str:
+    """A point [m] at mm resolution, without '-0'."""
+    return "[" + ", ".join(f"{round(float(v), 3) + 0.0:g}" for v in p) + "]"
 
 
 _PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis", "axis_error_deg", "beta",

@@ -35,6 +35,8 @@ class GcssError(Exception):
 class TaskError(GcssError):
     """The task file is missing, unreadable or does not follow the schema."""
 
+    raw: dict | None = None  # the mapping that failed the schema, so its valid sections can still be checked
+
 
 class RobotError(GcssError):
     """The robot, its frame or its joints do not match the task."""
@@ -46,6 +48,19 @@ class PathError(GcssError):
 
 class OutputError(GcssError):
     """An output folder cannot be written or read back."""
+
+
+def index_ranges(idx) -> str:
+    """Waypoint indices for a message: [0, 1, 2, 5, 7, 8] → '0–2, 5, 7–8'."""
+    idx = [int(i) for i in idx]
+    out, start = [], None
+    for k, i in enumerate(idx):
+        if start is None:
+            start = i
+        if k + 1 == len(idx) or idx[k + 1] != i + 1:
+            out.append(f"{start}" if start == i else f"{start}–{i}")
+            start = None
+    return ", ".join(out)
 
 
 def did_you_mean(word: str, options: list[str] | tuple[str, ...], n: int = 3) -> str:

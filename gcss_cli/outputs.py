@@ -11,6 +11,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import shutil
 import tempfile
 from contextlib import contextmanager
@@ -63,6 +64,9 @@ def task_as_run(run) -> dict:
             traj.setdefault("start", [float(v) for v in res.path.position[0]])
         traj.setdefault("orientation", {"quat_xyzw": [float(v) for v in res.path.quat_xyzw[0]]})
     t["stiffness"]["joint"] = [float(v) for v in run.kj]
+    # a task may give only one of joint and joint_bounds: the bounds Kj was chosen within
+    # stay in result.npz (`kj_bounds`) and in task.yaml's header comment
+    t["stiffness"].pop("joint_bounds", None)
     t.pop("output", None)
     return t
 
@@ -98,6 +102,7 @@ def result_arrays(run) -> dict[str, np.ndarray]:
                                  else np.full(res.path.n, np.nan)),
         "bound_q": (run.optimized.bound_q if run.optimized.bound_q is not None
                     else np.full((res.path.n, res.arm.n), np.nan)),
+        "kj_bounds": res.kj_bounds if res.kj_bounds is not None else np.full((res.arm.n, 2), np.nan),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
         "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
         "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.task.stiffness.space),
@@ -195,6 +200,31 @@ def report_dict(run, task_dict: dict) -> dict:
 
 # A folder holding one of these files was written by gcss and may be replaced whole.
 OUTPUT_MARKERS = ("task.yaml", "joints.csv", "report.json")
+# Every name `gcss optimize` and `gcss simulate` write into an output folder (and plots/);
+# anything else there is the user's, and gcss never deletes it.
+WRITTEN_FILES = frozenset({"task.yaml", "joints.csv", "stiffness.csv", "result.npz", "report.json", "recording.rrd",
+                           "simulation.json", "simulation.npz", "simulation.rrd"})
+WRITTEN_PLOTS = re.compile(r"(axis_error|joints|ellipses_top|simulation_[a-z_]+)\.png")
+# a file being written atomically (`.NAME.tmp-…`) next to its final name
+PARTIAL = re.compile(r"\.(.+)\.tmp-.*")
+
+
+def _written_by_gcss(name: str, pattern) -> bool:
+    partial = PARTIAL.fullmatch(name)
+    name = partial.group(1) if partial else name
+    return name in WRITTEN_FILES if pattern is None else bool(pattern.fullmatch(name))
+
+
+def files_not_written_by_gcss(folder: Path) -> list[str]:
+    """Paths (relative to `folder`) of entries that no gcss command writes there."""
+    out = []
+    for p in sorted(Path(folder).iterdir()):
+        if p.name == "plots" and p.is_dir():
+            out += [f"plots/{q.name}" for q in sorted(p.iterdir())
+                    if not (q.is_file() and _written_by_gcss(q.name, WRITTEN_PLOTS))]
+        elif not (p.is_file() and _written_by_gcss(p.name, None)):
+            out.append(p.name + ("/" if p.is_dir() else ""))
+    return out
 
 
 def check_target(target: Path, overwrite: bool = True) -> None:
@@ -220,6 +250,14 @@ def check_target(target: Path, overwrite: bool = True) -> None:
             raise OutputError(f"refusing to replace {target}: it exists, is not empty and holds no gcss output "
                               f"({', '.join(OUTPUT_MARKERS)}); give another folder with -o or remove it",
                               field="output")
+        try:
+            foreign = files_not_written_by_gcss(target)
+        except OSError as e:
+            raise OutputError(f"cannot read the output folder {target}: {e}", field="output") from e
+        if foreign:
+            shown = ", ".join(foreign[:10]) + (f" and {len(foreign) - 10} more" if len(foreign) > 10 else "")
+            raise OutputError(f"refusing to replace {target}: it holds files gcss did not write ({shown}), which a "
+                              "rerun would delete; move them out or give another folder with -o", field="output")
 
 
 @contextmanager
@@ -252,7 +290,9 @@ def staged_folder(target: Path, overwrite: bool = True):
     check_target(target, overwrite)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        remove_abandoned_staging(target)
+        # the pid in the name tells a later run whether a process still owns the folder
+        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
     except OSError as e:
         raise OutputError(f"cannot create the output folder {target}: {e}", field="output") from e
     try:
@@ -287,13 +327,53 @@ def staged_folder(target: Path, overwrite: bool = True):
             shutil.rmtree(old, ignore_errors=True)
 
 
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
+
+
+def remove_abandoned_staging(target: Path) -> list[Path]:
+    """Remove the staging folders `.NAME.tmp-PID-*` (and `.NAME.old-PID`) next to `target`
+    that a killed run left behind, i.e. whose process no longer runs; return them.
+
+    A `.NAME.old-PID` is the earlier result moved aside during the swap: it is kept when
+    `target` is missing, as it may then be the only copy."""
+    target = Path(target)
+    staging = re.compile(re.escape(f".{target.name}.") + r"(tmp|old)-(\d+)(-.*)?")
+    removed = []
+    try:
+        siblings = list(target.parent.iterdir())
+    except OSError:
+        return removed
+    for p in siblings:
+        m = staging.fullmatch(p.name)
+        if m is None or not p.is_dir() or _alive(int(m.group(2))):
+            continue
+        if m.group(1) == "old" and not target.exists():
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
+
+
 def write_core(run, folder: Path) -> dict:
     """task.yaml, joints.csv, stiffness.csv, result.npz (report.json comes last)."""
     res, ev = run.resolved, run.verification.evaluation
     task_dict = task_as_run(run)
+    bounds = res.kj_bounds
+    chosen = ("" if bounds is None else
+              "# stiffness.joint was chosen by the initial-stiffness stage (Eq. 13) within the task's joint_bounds "
+              + json.dumps(bounds.tolist()) + " N·m/rad.\n")
     (folder / "task.yaml").write_text(
         "# The task as run by gcss, defaults filled in. `gcss optimize` on this file reproduces the result.\n"
-        + yaml.safe_dump(task_dict, sort_keys=False), encoding="utf-8")
+        + chosen + yaml.safe_dump(task_dict, sort_keys=False), encoding="utf-8")
     t = res.path.t[:, None]
     (folder / "joints.csv").write_text(_csv_text(["t", *res.arm.joint_names], np.hstack([t, run.optimized.q])),
                                        encoding="utf-8")
@@ -338,7 +418,8 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
-    """joints.csv → (t (N,), q (N,n)); `OutputError` naming the row/column on any defect."""
+    """joints.csv → (t (N,), q (N,n)); `OutputError` naming the line (from 1, the header is
+    line 1), its waypoint (from 0) and the column on any defect."""
     if not path.exists():
         raise OutputError("file not found", file=path)
     try:
@@ -354,23 +435,25 @@ def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tup
     data = []
     for r, row in enumerate(rows[1:], start=2):
         if len(row) != len(expected):
-            raise OutputError(f"row {r} has {len(row)} columns, expected {len(expected)} (truncated?)", file=path)
+            raise OutputError(f"line {r} (waypoint {r - 2}) has {len(row)} columns, expected {len(expected)} "
+                              "(truncated?)", file=path)
         try:
             vals = [float(c) for c in row]
         except ValueError:
-            raise OutputError(f"row {r}: not a number", file=path) from None
+            raise OutputError(f"line {r} (waypoint {r - 2}): not a number", file=path) from None
         bad = [expected[k] for k, v in enumerate(vals) if not np.isfinite(v)]
         if bad:
-            raise OutputError(f"row {r}, column '{bad[0]}': not finite", file=path)
+            raise OutputError(f"line {r} (waypoint {r - 2}), column '{bad[0]}': not finite", file=path)
         data.append(vals)
     if len(data) != n_waypoints:
-        raise OutputError(f"has {len(data)} rows; the task has {n_waypoints} waypoints (truncated?)", file=path)
+        raise OutputError(f"has {len(data)} waypoint lines; the task has {n_waypoints} waypoints (truncated?)",
+                          file=path)
     a = np.array(data)
     return a[:, 0], a[:, 1:]
 
 
 def read_stiffness_csv(path: Path) -> np.ndarray | None:
-    """stiffness.csv as an array, or None when absent; `OutputError` naming the row when malformed."""
+    """stiffness.csv as an array, or None when absent; `OutputError` naming the line when malformed."""
     if not path.exists():
         return None
     try:
@@ -386,12 +469,12 @@ def read_stiffness_csv(path: Path) -> np.ndarray | None:
     data = []
     for r, row in enumerate(rows[1:], start=2):
         if len(row) != len(STIFFNESS_HEADER):
-            raise OutputError(f"row {r} has {len(row)} columns, expected {len(STIFFNESS_HEADER)} (truncated?)",
-                              file=path)
+            raise OutputError(f"line {r} (waypoint {r - 2}) has {len(row)} columns, expected "
+                              f"{len(STIFFNESS_HEADER)} (truncated?)", file=path)
         try:
             data.append([float(c) for c in row])
         except ValueError:
-            raise OutputError(f"row {r}: not a number", file=path) from None
+            raise OutputError(f"line {r} (waypoint {r - 2}): not a number", file=path) from None
     return np.array(data, dtype=float).reshape(-1, len(STIFFNESS_HEADER))
 
 

@@ -73,7 +73,8 @@ def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """t, positions and optional quaternions of a waypoint CSV; `PathError` naming the row/column."""
+    """t, positions and optional quaternions of a waypoint CSV; `PathError` naming the line and
+    column. Lines count from 1 as in an editor (the header is line 1); waypoints from 0."""
     field = "trajectory.file"
     if not path.exists():
         raise PathError(f"CSV file not found: {path}", field=field)
@@ -115,31 +116,34 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
                 v = float(cell)
             except ValueError:
                 what = "missing" if i >= len(row) else f"not a number ({cell!r})"
-                raise PathError(f"{path}: row {r}, column '{c}': {what}", field=field) from None
+                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': {what}",
+                                field=field) from None
             if not np.isfinite(v):
-                raise PathError(f"{path}: row {r}, column '{c}': must be finite ({cell!r})", field=field)
+                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': must be finite ({cell!r})",
+                                field=field)
             vals.append(v)
         data.append(vals)
         lines.append(r)
     if len(data) < 2:
-        raise PathError(f"{path}: needs at least 2 waypoint rows, found {len(data)}", field=field)
+        raise PathError(f"{path}: needs at least 2 waypoint lines, found {len(data)}", field=field)
     a = np.array(data)
     t = a[:, 0]
     back = np.flatnonzero(np.diff(t) <= 0)
     if back.size:
         k = int(back[0])
-        raise PathError(f"{path}: row {lines[k + 1]}, column 't': times must increase "
-                        f"({t[k + 1]:g} after {t[k]:g} in row {lines[k]})", field=field)
+        raise PathError(f"{path}: line {lines[k + 1]} (waypoint {k + 1}), column 't': times must increase "
+                        f"({t[k + 1]:g} after {t[k]:g} on line {lines[k]})", field=field)
     step = np.linalg.norm(np.diff(a[:, 1:4], axis=0), axis=1)
     rep = np.flatnonzero(step < MIN_STEP_M)
     if rep.size:
-        shown = ", ".join(f"{lines[k + 1]}" for k in rep[:8]) + (" …" if rep.size > 8 else "")
-        raise PathError(f"{path}: row(s) {shown} repeat the previous row's x,y,z (no tangent there); "
+        shown = ", ".join(f"{lines[k + 1]} (waypoint {k + 1})" for k in rep[:8]) + (" …" if rep.size > 8 else "")
+        raise PathError(f"{path}: line(s) {shown} repeat the previous line's x,y,z (no tangent there); "
                         f"consecutive points must differ by ≥ {MIN_STEP_M} m", field=field)
     quat = a[:, 4:8] if has_q else None
     if quat is not None and np.any(np.linalg.norm(quat, axis=1) < 1e-9):
         k = int(np.flatnonzero(np.linalg.norm(quat, axis=1) < 1e-9)[0])
-        raise PathError(f"{path}: row {lines[k]}, columns 'qx,qy,qz,qw': zero quaternion", field=field)
+        raise PathError(f"{path}: line {lines[k]} (waypoint {k}), columns 'qx,qy,qz,qw': zero quaternion",
+                        field=field)
     return t, a[:, 1:4], quat
 
 

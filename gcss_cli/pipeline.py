@@ -16,7 +16,8 @@ from .evaluate import Evaluation, evaluate
 from .initial_stiffness import InitialStiffness, choose_stiffness
 from .optimize import Optimized, optimize
 from .resolve import Resolved, resolve, with_file
-from .task import Task, load_task, task_from_dict
+from .preflight import load_task, task_from_dict
+from .task import Task
 from .verify import Verification, verify
 
 
@@ -130,7 +131,7 @@ def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> 
         if isinstance(source, Task):
             task, raw = source, source.model_dump(exclude_none=True)
         else:
-            task, raw = task_from_dict(source, "task"), source
+            task, raw = task_from_dict(source, "task", base_dir), source
         task_file = Path(base_dir or ".") / f"{task.name or 'task'}.yaml"
     try:
         return task, raw, resolve(task, task_file)
@@ -184,9 +185,10 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
                verification=ver, timings_s=timings)
 
 
-def _worst_row(recorded: np.ndarray, ev: Evaluation) -> int:
+def _worst_row(recorded: np.ndarray, ev: Evaluation) -> str:
     d = np.maximum(np.abs(recorded[:, 1] - ev.axis_error_deg), np.abs(recorded[:, 3] - ev.beta))
-    return int(np.argmax(d)) + 2  # CSV line number (header is line 1)
+    k = int(np.argmax(d))
+    return f"line {k + 2} (waypoint {k})"  # CSV lines from 1 (the header is line 1), waypoints from 0
 
 
 @dataclass
@@ -239,7 +241,8 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     if not np.allclose(t, res.path.t, rtol=0, atol=1e-9):
         k = int(np.argmax(np.abs(t - res.path.t)))
         ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
-                                f"joints.csv t at row {k + 2} differs from the task's waypoint time"))
+                                f"joints.csv t on line {k + 2} (waypoint {k}) differs from the task's waypoint "
+                                "time"))
     recorded = read_stiffness_csv(folder / "stiffness.csv")
     if recorded is not None:
         ev = ver.evaluation
@@ -252,7 +255,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
                        float(np.abs(recorded[:, 3] - ev.beta).max()))
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
                                     "stiffness.csv axis error and β vs. recomputed from joints.csv"
-                                    + ("" if diff <= 1e-6 else f" (worst row {_worst_row(recorded, ev)})")))
+                                    + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
     report, problem = read_report_json(folder / "report.json")
     if problem:
         ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,

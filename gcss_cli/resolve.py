@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from . import ellipse
-from .errors import GcssError, PathError, Problem, RobotError
+from .errors import GcssError, PathError, Problem, RobotError, index_ranges
 from .kinematics import POSE_INDEX, kinematics
 from .path import SampledPath, sample_path
-from .robots import Arm, load_arm
+from .robots import Arm, beyond_reach, load_arm
 from .task import Task
 
 # A tangent whose projection onto S is shorter than this has no direction in S.
@@ -63,10 +63,9 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     lo_k, hi_k = KJ_RANGE
     if st.joint is not None:
         kj = np.asarray(st.joint, dtype=float)
-        if kj.shape != (n,):
-            problems.append(Problem(
-                f"has {kj.size} values; '{arm.name}' has {n} actuated joints ({', '.join(arm.joint_names)})",
-                field="stiffness.joint"))
+        wrong_count = joint_count_problem(st.joint, arm, "stiffness.joint")
+        if wrong_count is not None:
+            problems.append(wrong_count)
         for k, v in enumerate(kj):
             if not lo_k <= v <= hi_k:
                 problems.append(Problem(f"{v:g} N·m/rad is outside the supported range {lo_k:g} … {hi_k:g}",
@@ -87,14 +86,9 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                 problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
                                         field="stiffness.joint_bounds"))
                 bounds = None
-            elif kj is not None and kj.shape == (n,):
-                out = [k for k in range(n) if not bounds[k, 0] * (1 - 1e-9) <= kj[k] <= bounds[k, 1] * (1 + 1e-9)]
-                if out:
-                    problems.append(Problem(
-                        "outside joint_bounds for joint(s) " + ", ".join(arm.joint_names[k] for k in out),
-                        field="stiffness.joint"))
     if problems:
-        raise RobotError([Problem(p.reason, p.field, str(task_file)) for p in problems])
+        problems += reach_problems(arm, task.trajectory, task.constraints.pose, base)  # one report for all
+        raise RobotError([Problem(p.reason, p.field, p.file or str(task_file)) for p in problems])
     k0 = kinematics(arm, arm.q0)
     path = sample_path(task.trajectory, k0.position, k0.rotation, base)
     if not (np.all(np.isfinite(path.position)) and np.all(np.isfinite(path.rotation))
@@ -115,6 +109,35 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
     return Resolved(task=task, task_file=task_file, arm=arm, path=path, sel=sel, desired=desired,
                     pose_idx=pose_idx, kj=kj, kj_bounds=bounds)
+
+
+def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:
+    """A per-joint list whose length is not the arm's number of actuated joints, or None."""
+    if len(values) == arm.n:
+        return None
+    return Problem(f"has {len(values)} values; '{arm.name}' has {arm.n} actuated joints "
+                   f"({', '.join(arm.joint_names)})", field=field)
+
+
+def reach_problems(arm: Arm, trajectory, pose: list[str], base: Path) -> list[Problem]:
+    """The path's waypoints that lie beyond the arm's reach (`robots.beyond_reach`, no IK),
+    for a report that collects every problem of a file; the path's own problem (e.g. a bad
+    CSV) when it cannot be sampled; [] when the position is not held."""
+    if not {"x", "y", "z"} <= set(pose):
+        return []
+    k0 = kinematics(arm, arm.q0)
+    try:
+        path = sample_path(trajectory, k0.position, k0.rotation, base)
+    except GcssError as e:
+        return list(e.problems)
+    far, beyond, ball = beyond_reach(arm, path.position)
+    if ball is None or not far.any():
+        return []
+    idx = np.flatnonzero(far)
+    centre = [round(float(v), 3) for v in ball[0]]
+    return [Problem(f"{idx.size} of {path.n} waypoints lie beyond the arm's reach: waypoint(s) {index_ranges(idx)}, "
+                    f"up to {beyond.max():.3g} m beyond (the end effector stays within {ball[1]:.3g} m of {centre})",
+                    field="trajectory")]
 
 
 def with_file(err: GcssError, file: Path) -> GcssError:

@@ -253,6 +253,17 @@ def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
     return origins[0], radius
 
 
+def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float] | None]:
+    """Which of `positions` (N,3) [m] lie outside the ball of `reach(arm)`: (mask (N,),
+    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal."""
+    ball = reach(arm)
+    n = len(positions)
+    if ball is None:
+        return np.zeros(n, dtype=bool), np.zeros(n), None
+    beyond = np.linalg.norm(np.asarray(positions) - ball[0], axis=1) - ball[1]
+    return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
+
+
 def q0_problems(arm: Arm, q0) -> list[Problem]:
     """A start configuration's length, finiteness and joint limits, checked against the arm."""
     q0 = np.asarray(q0, dtype=float)

@@ -109,6 +109,9 @@ def uniform_bounds(inp: SimInputs) -> tuple[np.ndarray, np.ndarray]:
     if inp.task.stiffness.joint_bounds is not None:
         pairs = np.array(inp.task.stiffness.bound_pairs(n), float)
         return pairs[:, 0].copy(), pairs[:, 1].copy()
+    chosen_within = inp.arrays.get("kj_bounds")  # task.yaml keeps the chosen Kj, result.npz its bounds
+    if chosen_within is not None and chosen_within.shape == (n, 2) and np.all(np.isfinite(chosen_within)):
+        return chosen_within[:, 0].copy(), chosen_within[:, 1].copy()
     return np.full(n, DEFAULT_UNIFORM[0]), np.full(n, DEFAULT_UNIFORM[1])
 
 

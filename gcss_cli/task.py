@@ -192,6 +192,10 @@ class Stiffness(Strict):
     def _joint_or_bounds(self):
         if self.joint is None and self.joint_bounds is None:
             raise ValueError("give 'joint' (fixed Kj) or 'joint_bounds' (Kj chosen by the initial-stiffness stage)")
+        if self.joint is not None and self.joint_bounds is not None:
+            # one would silently win over the other: refused like every other ambiguity
+            raise ValueError("stiffness.joint (a fixed Kj) and stiffness.joint_bounds (Kj chosen within them by "
+                             "the initial-stiffness stage, Eq. 13) are both given; keep one of them")
         return self
 
     def bound_pairs(self, n: int) -> list[tuple[float, float]]:
@@ -464,4 +468,6 @@ def task_from_dict(raw: dict, file: str = "") -> Task:
     try:
         return Task.model_validate(raw)
     except ValidationError as e:
-        raise TaskError(problems_from_validation(e, raw, file)) from e
+        err = TaskError(problems_from_validation(e, raw, file))
+        err.raw = raw
+        raise err from e

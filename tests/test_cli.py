@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 
 from gcss_cli.cli import VELOCITY_BINDS
 from tests.conftest import TASKS, invoke, write_task
@@ -158,3 +159,64 @@ def test_pose_shortfall_names_the_waypoints_that_lose_the_pose():
     ev.held_position_error_m = np.zeros(6)
     ev.held_rotation_error_rad = np.zeros(6)
     assert pose_shortfall(ev, 1e-4, 1e-3) == ""
+
+
+def test_validate_runs_the_reach_check(tmp_path, runner):
+    """`validate` finds what `optimize` would: a line whose far end IK cannot reach (exit 2)."""
+    from tests.test_task_errors import base_task
+
+    data = base_task()
+    data["trajectory"].update(end=[0.95, 0.0, 0.3], samples=10)
+    path = tmp_path / "far.yaml"
+    path.write_text(yaml.safe_dump(data))
+    r = invoke(runner, "validate", path)
+    assert r.exit_code == 2, r.stdout + r.stderr
+    text = " ".join(r.stderr.split())
+    assert "trajectory: 3 of 10 waypoints cannot be reached" in text and "waypoint(s) 7–9" in text, text
+
+
+def test_validate_prints_where_the_end_effector_is_at_q0(tmp_path, runner):
+    """The printed q0 position and the path's distances, recomputed with plain Pinocchio."""
+    import re
+
+    import pinocchio as pin
+
+    from gcss_cli.robots import load_arm
+
+    r = invoke(runner, "validate", TASKS / "bolt_pulling.yaml")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    text = " ".join(r.stdout.split())
+    found = re.search(r"end effector at q0: \[([^\]]*)\] m; the path starts ([0-9.]+) m from it and is at most "
+                      r"([0-9.]+) m from it \(waypoint (\d+)\)", text)
+    assert found, text
+    arm = load_arm("panda")
+    model, data = arm.model, arm.model.createData()
+    q0 = np.array(yaml.safe_load((TASKS / "bolt_pulling.yaml").read_text())["robot"]["q0"])
+    pin.framesForwardKinematics(model, data, q0)
+    at_q0 = data.oMf[model.getFrameId("panda_hand_tcp")].translation
+    np.testing.assert_allclose([float(v) for v in found.group(1).split(",")], at_q0, atol=6e-4)
+    start, end = np.array([0.45, -0.20, 0.30]), np.array([0.45, 0.20, 0.30])
+    assert abs(float(found.group(2)) - np.linalg.norm(start - at_q0)) < 6e-4
+    far = max(np.linalg.norm(start - at_q0), np.linalg.norm(end - at_q0))
+    assert abs(float(found.group(3)) - far) < 6e-4
+    assert "IK from q0 reaches all 100 waypoints" in text
+
+
+def test_quiet_prints_one_line(tmp_path, runner):
+    from tests.test_task_errors import base_task
+
+    data = base_task()
+    data["solver"] = {"strategy": "greedy"}
+    ok = tmp_path / "ok.yaml"
+    ok.write_text(yaml.safe_dump(data))
+    r = invoke(runner, "optimize", ok, "-o", tmp_path / "ok", "--no-plots", "--no-recording", "-q")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert len(r.stdout.strip().splitlines()) == 1 and r.stdout.startswith("PASS")
+    data["stiffness"]["mode"] = "perpendicular"  # with the along Kj: infeasible
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    r = invoke(runner, "optimize", bad, "-o", tmp_path / "bad", "--no-plots", "--no-recording", "-q")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("FAIL") and "axis error above" in lines[0], r.stdout
+    assert str(tmp_path / "bad") in lines[0]

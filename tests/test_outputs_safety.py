@@ -113,15 +113,57 @@ def test_bad_input_keeps_previous(previous, runner):
 
 
 def test_rerun_replaces_the_folder_whole(previous, runner):
+    """What gcss wrote there (an older `gcss simulate`'s files too) is replaced whole."""
     task, out, before = previous
-    (out / "stale.txt").write_text("from an older run")
+    (out / "simulation.json").write_text("{}")  # an older `gcss simulate` of the earlier result
+    (out / "plots").mkdir()
+    (out / "plots" / "simulation_tracking.png").write_bytes(b"png")
+    (out / ".report.json.tmp-123").write_text("")  # a killed atomic write
     write(task.parent, samples=7)
     r = optimize(runner, task, out)
     assert r.exit_code in (0, 1), r.stdout + r.stderr
-    assert not (out / "stale.txt").exists()
+    assert not (out / "simulation.json").exists() and not (out / "plots").exists()
     assert all((out / f).exists() for f in FILES)
     assert len((out / "joints.csv").read_text().splitlines()) == 8
     assert leftovers(out.parent) == []
+
+
+def test_files_gcss_did_not_write_are_never_deleted(previous, runner):
+    """A user's notes in an earlier output folder: the rerun refuses (exit 2), names them, keeps everything."""
+    task, out, _ = previous
+    (out / "notes.txt").write_text("my notes")
+    (out / "plots").mkdir()
+    (out / "plots" / "sketch.png").write_bytes(b"mine")
+    before = snapshot(out)
+    r = optimize(runner, task, out)
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "notes.txt" in r.stderr and "plots/sketch.png" in r.stderr and "did not write" in r.stderr
+    assert snapshot(out) == before
+
+
+def test_staging_folder_of_a_killed_run_is_removed_by_the_next_run(tmp_path, runner):
+    """`kill -9` while the outputs are staged leaves `.out.tmp-PID-*`; the next run into `out`
+    removes it once that process is gone, and leaves one that a live process owns."""
+    out = tmp_path / "out"
+    script = ("import sys, time; from pathlib import Path; from gcss_cli.outputs import staged_folder\n"
+              "with staged_folder(Path(sys.argv[1])) as tmp:\n"
+              "    (tmp / 'joints.csv').write_bytes(b'x' * 100000)\n"
+              "    print(tmp, flush=True)\n"
+              "    time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script, str(out)], stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    staged = Path(proc.stdout.readline().strip())
+    proc.kill()  # SIGKILL: no cleanup runs
+    proc.wait(timeout=30)
+    proc.stdout.close()
+    assert staged.is_dir() and staged.name.startswith(f".out.tmp-{proc.pid}-")
+    live = tmp_path / f".out.tmp-{os.getpid()}-inuse"  # owned by a running process: this one
+    live.mkdir()
+    r = optimize(runner, write(tmp_path), out)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert not staged.exists()
+    assert live.is_dir()
+    assert sorted(leftovers(tmp_path)) == [live.name]
 
 
 def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
@@ -259,6 +301,17 @@ def damage(out: Path, how: str) -> str:
         (out / "result.npz").write_bytes(text[:100])
         return "result.npz"
     raise ValueError(how)
+
+
+def test_joints_csv_error_counts_lines_and_waypoints_like_the_other_messages(previous, runner):
+    """Lines from 1 (the header is line 1), waypoints from 0, in every message."""
+    _, out, _ = previous
+    lines = (out / "joints.csv").read_text().splitlines()
+    lines[4] = lines[4].replace(",", ",x", 1)  # waypoint 3
+    (out / "joints.csv").write_text("\n".join(lines) + "\n")
+    r = invoke(runner, "verify", out)
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "line 5 (waypoint 3)" in r.stderr
 
 
 @pytest.mark.parametrize("how", ["missing joints", "truncated joints", "joints rows cut", "empty joints",

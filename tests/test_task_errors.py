@@ -250,9 +250,9 @@ ROBOT_CASES = {
     "per-joint bounds count": (
         lambda d: (d["stiffness"].pop("joint"), d["stiffness"].__setitem__("joint_bounds", [[1, 2], [3, 4]])),
         ["stiffness.joint_bounds", "has 2 pairs", "7"]),
-    "joint stiffness outside its bounds": (
+    "joint stiffness and its bounds both given": (
         lambda d: d["stiffness"].__setitem__("joint_bounds", [30, 1200]),
-        ["stiffness.joint", "outside joint_bounds", "panda_joint2"]),
+        ["stiffness.joint", "stiffness.joint_bounds", "both given", "keep one"]),
     "urdf missing": (lambda d: d.__setitem__("robot", {"urdf": "nope.urdf"}), ["robot.urdf", "not found", "nope.urdf"]),
     "zero-length line": (lambda d: d["trajectory"].__setitem__("end", [0.45, -0.05, 0.3]),
                          ["trajectory.end", "zero length"]),
@@ -314,16 +314,16 @@ def test_csv_missing_file(tmp_path, runner):
 
 
 CSV_CASES = {
-    "not a number": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45,abc,0.3\n", ["row 3", "column 'y'", "'abc'"]),
-    "short row": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45\n", ["row 3", "column 'y'", "missing"]),
-    "nan cell": ("t,x,y,z\n0,0.45,0,nan\n1,0.45,0.1,0.3\n", ["row 2", "column 'z'", "finite"]),
+    "not a number": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45,abc,0.3\n", ["line 3 (waypoint 1)", "column 'y'", "'abc'"]),
+    "short row": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45\n", ["line 3 (waypoint 1)", "column 'y'", "missing"]),
+    "nan cell": ("t,x,y,z\n0,0.45,0,nan\n1,0.45,0.1,0.3\n", ["line 2 (waypoint 0)", "column 'z'", "finite"]),
     "no header": ("0,0.45,0,0.3\n1,0.45,0.1,0.3\n", ["header lacks", "t, x, y, z"]),
-    "times go back": ("t,x,y,z\n0,0.45,0,0.3\n\n1,0.45,0.05,0.3\n0.5,0.45,0.1,0.3\n", ["row 5", "column 't'",
+    "times go back": ("t,x,y,z\n0,0.45,0,0.3\n\n1,0.45,0.05,0.3\n0.5,0.45,0.1,0.3\n", ["line 5 (waypoint 2)", "column 't'",
                                                                                        "increase"]),
-    "repeated point": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45,0,0.3\n2,0.45,0.1,0.3\n", ["row(s) 3", "repeat"]),
+    "repeated point": ("t,x,y,z\n0,0.45,0,0.3\n1,0.45,0,0.3\n2,0.45,0.1,0.3\n", ["line(s) 3 (waypoint 1)", "repeat"]),
     "partial quaternion": ("t,x,y,z,qx,qy\n0,0.45,0,0.3,0,0\n1,0.45,0.1,0.3,0,0\n", ["qx, qy", "qz, qw"]),
     "zero quaternion": ("t,x,y,z,qx,qy,qz,qw\n0,0.45,0,0.3,1,0,0,0\n1,0.45,0.1,0.3,0,0,0,0\n",
-                        ["row 3", "zero quaternion"]),
+                        ["line 3 (waypoint 1)", "zero quaternion"]),
     "empty": ("", ["empty"]),
     "one row": ("t,x,y,z\n0,0.45,0,0.3\n", ["at least 2"]),
 }
@@ -358,3 +358,67 @@ def test_partially_reachable_line(tmp_path, runner):
     assert "waypoint(s) 0" not in err  # the first waypoints are reachable
     assert "–9" in err  # … the far end is not
     assert "closest IK solution is" in err
+
+
+# --- every problem of a file in one report: schema, robot, frame, joints, reach ----------------------------
+
+def test_joint_and_joint_bounds_together_are_refused_before_computing(tmp_path, runner):
+    path = write(tmp_path, mutate(lambda d: d["stiffness"].__setitem__("joint_bounds", [20, 1200])))
+    err = run_bad(runner, path, "stiffness.joint", "stiffness.joint_bounds", "both given", command="optimize")
+    assert "Kj" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_schema_typos_and_a_misspelt_robot_in_one_report(tmp_path, runner):
+    """Three schema typos and a robot-name typo: all four in the first report."""
+    def change(d):
+        d["robot"]["name"] = "pandaa"
+        d["trajectory"]["samples"] = "x"
+        d["stiffness"]["alpha"] = -1
+        d["constrains"] = d.pop("constraints")
+
+    err = run_bad(runner, write(tmp_path, mutate(change)), "trajectory.samples", "stiffness.alpha", "constrains",
+                  "robot.name", "unknown robot 'pandaa'", "did you mean 'panda'")
+    assert err.count(str(tmp_path.name)) >= 4  # one line per problem, each naming the file
+
+
+def test_schema_typo_with_wrong_frame(tmp_path, runner):
+    def change(d):
+        d["robot"]["end_effector"] = "panda_hnd"
+        d["stiffness"]["mode"] = "alng"
+
+    run_bad(runner, write(tmp_path, mutate(change)), "stiffness.mode", "did you mean 'along'",
+            "robot.end_effector", "unknown frame 'panda_hnd'")
+
+
+def test_schema_typo_joint_count_and_unreachable_path_in_one_report(tmp_path, runner):
+    def change(d):
+        d["stiffness"]["mode"] = "alng"
+        d["stiffness"]["joint"] = [1200, 20, 1200]
+        d["trajectory"]["start"] = [2.45, -0.05, 0.3]
+        d["trajectory"]["end"] = [2.45, 0.05, 0.3]
+
+    run_bad(runner, write(tmp_path, mutate(change)), "stiffness.mode", "stiffness.joint", "has 3 values",
+            "trajectory", "6 of 6 waypoints lie beyond the arm's reach", "waypoint(s) 0–5")
+
+
+def test_wrong_q0_and_unreachable_path_in_one_report(tmp_path, runner):
+    """The schema passes; the robot checks and the reach check report together."""
+    def change(d):
+        d["robot"]["q0"] = [0, 0, 0]
+        d["trajectory"]["start"] = [2.45, -0.05, 0.3]
+        d["trajectory"]["end"] = [2.45, 0.05, 0.3]
+
+    run_bad(runner, write(tmp_path, mutate(change)), "robot.q0", "has 3 values", "trajectory",
+            "beyond the arm's reach")
+
+
+def test_dict_task_reports_every_problem_too():
+    """The Python API: a mapping with a schema typo and a misspelt robot gets both problems."""
+    from gcss_cli import GcssError, optimize_task
+
+    data = mutate(lambda d: (d["robot"].__setitem__("name", "pandaa"), d["stiffness"].__setitem__("alpha", 0)))
+    with pytest.raises(GcssError) as e:
+        optimize_task(data)
+    fields = {p.field for p in e.value.problems}
+    assert {"robot.name", "stiffness.alpha"} <= fields
