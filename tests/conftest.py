@@ -14,6 +14,10 @@ TASKS = ROOT / "tasks"
 def write_task(folder: Path, base: str, name: str | None = None, **changes) -> Path:
     """Copy tasks/<base>.yaml into `folder`, with dotted-key changes ("trajectory.samples": 20)."""
     data = yaml.safe_load((TASKS / f"{base}.yaml").read_text())
+    # files named relative to the task (a URDF, a CSV path) stay where the copy finds them
+    for section, key in (("robot", "urdf"), ("trajectory", "file")):
+        if key in data.get(section, {}):
+            data[section][key] = str(TASKS / data[section][key])
     for key, value in changes.items():
         node = data
         *parents, last = key.split(".")
