@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "need $(PY) on PATH (or make PY=python3)"; exit 2; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet -e ".[test,dev]"
 	touch $(STAMP)
 
 install: $(STAMP)  ## .venv with gcss installed (.venv/bin/gcss)
@@ -28,6 +28,10 @@ bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 
 bench-hard: $(STAMP)  ## random hard tasks: dp against the per-waypoint bound (a few minutes)
 	$(BIN)/python bench/hard_tasks.py --count 20 --seed 1
+
+lint: $(STAMP)  ## ruff (its default rules) on the code, tests and scripts; mypy on the public API
+	$(BIN)/ruff check gcss_cli tests bench $(wildcard scripts)
+	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -36,9 +36,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import yaml
-from scipy.spatial import cKDTree
-
 from bound_check import ROOT, panda  # bench/ is the script's folder
+from scipy.spatial import cKDTree
 
 JOINTS = slice(0, 6)  # joint 7 moves neither the held pose nor J_v
 CELL = 0.15  # samples thinned to one per cell of this fraction of the step bound

@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from gcss_cli.baseline import track
+from gcss_cli.errors import GcssError
 from gcss_cli.evaluate import evaluate
 from gcss_cli.optimize import optimize, step_ratios
 from gcss_cli.pipeline import load_and_resolve
@@ -91,7 +92,7 @@ def resolved_tasks(tasks):
             path.write_text(yaml.safe_dump(task))
             try:
                 _, _, res = load_and_resolve(path)
-            except Exception as e:
+            except GcssError as e:
                 print(f"| {k} | skipped: {str(e).splitlines()[0][:80]} |||||")
                 continue
             yield k, res

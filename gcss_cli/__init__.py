@@ -7,8 +7,9 @@ the paper's.
 
 __version__ = "0.1.0"
 
-from .errors import GcssError  # noqa: E402
-from .outputs import write_run  # noqa: E402
-from .pipeline import Run, run as optimize_task  # noqa: E402
+from .errors import GcssError
+from .outputs import write_run
+from .pipeline import Run
+from .pipeline import run as optimize_task
 
-__all__ = ["GcssError", "Run", "optimize_task", "write_run", "__version__"]
+__all__ = ["GcssError", "Run", "__version__", "optimize_task", "write_run"]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -70,7 +70,7 @@ def handles_errors(fn):
 @handles_errors
 def optimize(
     task: Annotated[Path, typer.Argument(help="task YAML file")],
-    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
     no_overwrite: Annotated[bool, typer.Option("--no-overwrite", help="refuse to run when the output folder exists")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
@@ -85,8 +85,8 @@ def optimize(
 
     from . import outputs
     from .pipeline import run
-    from .summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
     from .preflight import load_task
+    from .summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
 
     out = console()
     t_start = time.perf_counter()
@@ -242,7 +242,7 @@ def _progress(quiet: bool):
 @handles_errors
 def verify(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
-    task: Annotated[Optional[Path], typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
+    task: Annotated[Path | None, typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
 ):
     """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json.
 
@@ -394,13 +394,13 @@ def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scen
 @handles_errors
 def simulate(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
-    disturbance: Annotated[Optional[list[str]], typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
-    slot_angle: Annotated[Optional[float], typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
+    disturbance: Annotated[list[str] | None, typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
+    slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
     no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,
-    force_limit: Annotated[Optional[float], typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
-    scenario: Annotated[Optional[list[str]], typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
-    probe_force: Annotated[Optional[float], typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
-    probe_waypoints: Annotated[Optional[int], typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
+    force_limit: Annotated[float | None, typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
+    scenario: Annotated[list[str] | None, typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
+    probe_force: Annotated[float | None, typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
+    probe_waypoints: Annotated[int | None, typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
     no_probe: Annotated[bool, typer.Option("--no-probe", help="skip the static deflection probe")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/simulation_*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/simulation.rrd")] = False,

@@ -1,4 +1,4 @@
-"""The stiffness ellipse/ellipsoid and the GCSS objective (paper Eq. 2–11, SPEC §1).
+"""The stiffness ellipse/ellipsoid and the GCSS objective (paper Eq. 2–11; docs/method.md).
 
 Pure numpy, no robot: inputs are the task-space Jacobian `J_S` (m×n, m = 2 or 3),
 the joint stiffness `kj` (n,) [N·m/rad] and the desired major axis `d` (m,).

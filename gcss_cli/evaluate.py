@@ -1,4 +1,4 @@
-"""Per-waypoint stiffness and pose figures of a joint trajectory (SPEC §1).
+"""Per-waypoint stiffness and pose figures of a joint trajectory (definitions: docs/method.md).
 
 The one place where reported numbers are computed from their definitions (Eq. 2–11),
 used alike for the baseline, the optimised result and `verify`.

@@ -64,7 +64,7 @@ def _subset(res: Resolved, idx: np.ndarray) -> Resolved:
     return replace(res, path=path, desired=res.desired[idx])
 
 
-def _slsqp(stacked: "StackedProblem", x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> tuple:
+def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> tuple:
     """scipy SLSQP on the stacked problem: g = ‖r‖², ∇g = 2 Jᵣᵀ r (analytic).
     Returns (Kj, q (k×n), success, iterations, constraint violation)."""
     from scipy.optimize import minimize

@@ -1,4 +1,4 @@
-"""Writers and readers of the output folder (SPEC §5), apart from the math.
+"""Writers and readers of the output folder (docs/outputs.md), apart from the math.
 
 A run is written into a temporary sibling folder and renamed into place only when
 complete, so an earlier output folder is never half-overwritten.
@@ -29,9 +29,8 @@ STIFFNESS_HEADER = ["t", "axis_error_deg", "theta_deg", "beta", "lambda_max", "l
 
 
 def dependency_versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
     import platform
+    from importlib.metadata import PackageNotFoundError, version
 
     out = {"python": platform.python_version()}
     for name in ("numpy", "scipy", "pin", "example-robot-data", "example-robot-data-loaders", "pydantic", "pyyaml",
@@ -85,7 +84,7 @@ def _csv_text(header: list[str], rows: np.ndarray) -> str:
 
 
 def result_arrays(run) -> dict[str, np.ndarray]:
-    """Contents of result.npz (SPEC §5, plus what the plots and simulation need)."""
+    """Contents of result.npz (docs/outputs.md, plus what the plots and simulation need)."""
     res, ev, bev = run.resolved, run.verification.evaluation, run.baseline_eval
     return {
         "t": res.path.t, "q": run.optimized.q, "joint_names": np.array(res.arm.joint_names), "kj": run.kj,
@@ -513,10 +512,10 @@ def read_report_json(path: Path) -> tuple[dict, str]:
         return {}, ""
     try:
         rep = json.loads(path.read_text(encoding="utf-8"))
-        if not isinstance(rep, dict):
-            raise ValueError("not a JSON object")
     except (OSError, ValueError) as e:
         return {}, str(e)
+    if not isinstance(rep, dict):
+        return {}, "not a JSON object"
     return rep, ""
 
 

@@ -1,4 +1,4 @@
-"""Sample the task's end-effector path into N waypoints (SPEC §2, stage 1)."""
+"""Sample the task's end-effector path into N waypoints (stage 1, resolve)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def orientation_matrix(o: Orientation) -> np.ndarray:
 
 
 def tangents(position: np.ndarray) -> np.ndarray:
-    """Unit tangents: central differences inside, one-sided at the ends (SPEC §1)."""
+    """Unit tangents: central differences inside, one-sided at the ends."""
     if len(position) < 2:
         raise PathError("a path needs at least 2 waypoints", field="trajectory")
     step = np.linalg.norm(np.diff(position, axis=0), axis=1)

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Callable, Union
 
 import numpy as np
 
@@ -15,8 +15,8 @@ from .errors import GcssError
 from .evaluate import Evaluation, evaluate
 from .initial_stiffness import InitialStiffness, choose_stiffness
 from .optimize import Optimized, optimize
-from .resolve import Resolved, resolve, with_file
 from .preflight import load_task, task_from_dict
+from .resolve import Resolved, resolve, with_file
 from .task import Task
 from .verify import Verification, verify
 
@@ -117,7 +117,7 @@ class Run:
         return None if self.exact_branch is None else room_for_steps(self.resolved, self.exact_branch.times_bound)
 
 
-TaskSource = Union[str, Path, dict, Task]
+TaskSource = str | Path | dict | Task
 
 
 def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
@@ -146,7 +146,7 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     t_all = time.perf_counter()
 
     t0 = time.perf_counter()
-    task, _, res = load_and_resolve(source, base_dir)
+    _, _, res = load_and_resolve(source, base_dir)
     timings["resolve"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -219,7 +219,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     task_file = task_file or folder / "task.yaml"
     if not Path(task_file).exists():
         raise OutputError("file not found (pass --task TASK.yaml)", file=task_file)
-    task, _, res = load_and_resolve(Path(task_file))
+    _, _, res = load_and_resolve(Path(task_file))
     if res.kj is None:
         raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
                           field="stiffness.joint")

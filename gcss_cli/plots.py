@@ -210,7 +210,8 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
             d2 = d2 / np.linalg.norm(d2) * 0.8 * scale if np.linalg.norm(d2) > 1e-9 else np.zeros(2)
             base = c2 + side
             ax.annotate("", xy=(base[0] + d2[0], base[1] + d2[1]), xytext=(base[0] - d2[0], base[1] - d2[1]),
-                        zorder=4, arrowprops=dict(arrowstyle="-|>", color=DESIRED_COLOR, lw=1.4, mutation_scale=11))
+                        zorder=4, arrowprops={"arrowstyle": "-|>", "color": DESIRED_COLOR, "lw": 1.4,
+                                                       "mutation_scale": 11})
         ax.set_xlim(mid[0] - half_span[0], mid[0] + half_span[0])
         ax.set_ylim(mid[1] - half_span[1], mid[1] + half_span[1])
         ax.set_aspect("equal", adjustable="box")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,7 +120,7 @@ def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:
                    f"({', '.join(arm.joint_names)})", field=field)
 
 
-def reach_problems(arm: Arm, trajectory, pose: list[str], base: Path) -> list[Problem]:
+def reach_problems(arm: Arm, trajectory, pose: Sequence[str], base: Path) -> list[Problem]:
     """The path's waypoints that lie beyond the arm's reach (`robots.beyond_reach`, no IK),
     for a report that collects every problem of a file; the path's own problem (e.g. a bad
     CSV) when it cannot be sampled; [] when the position is not held."""

@@ -1,4 +1,4 @@
-"""Load an arm as a Pinocchio model with its gripper locked (SPEC §1).
+"""Load an arm as a Pinocchio model with its gripper locked.
 
 Joint values in gcss are *angles* (one per actuated joint, rad or m), also for
 continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` maps.
@@ -6,6 +6,7 @@ continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` m
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,7 +129,7 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
             pin.loadReferenceConfigurations(model, srdf, False)
             configs = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
             ref = configs.get(loader.ref_posture, next(iter(configs.values()), None))
-        except Exception:  # a broken SRDF only costs the default posture
+        except Exception:  # noqa: BLE001 - any broken SRDF only costs the default posture
             ref = None
     del erd
     return model, urdf_path, name, ref
@@ -249,7 +250,7 @@ def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
     pin.framesForwardKinematics(model, data, arm.to_pin(arm.q0))
     origins = [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
     origins.append(np.array(data.oMf[arm.frame_id].translation))
-    radius = float(sum(np.linalg.norm(b - a) for a, b in zip(origins[:-1], origins[1:])))
+    radius = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(origins)))
     return origins[0], radius
 
 

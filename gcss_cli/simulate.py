@@ -51,7 +51,7 @@ class SimulatorMissing(GcssError):
 
 def require_mujoco():
     try:
-        import mujoco  # noqa: F401
+        import mujoco
     except ImportError as e:
         raise SimulatorMissing(f"the simulator needs MuJoCo, which is not installed ({e}); "
                                "install it with: pip install gcss[sim]") from None
@@ -361,8 +361,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     t_end = t_wp[-1]
     total = t_end + sim.hold
     dt = sim.timestep
-    steps = int(round(total / dt))
-    every = max(1, int(round(RECORD_DT / dt)))
+    steps = round(total / dt)
+    every = max(1, round(RECORD_DT / dt))
     ctl = _Controller(sm, kj, sim.damping_ratio)
     _reset(sm, q_wp[0])
     d = sm.data
@@ -488,9 +488,8 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     dsim = np.full((n_wp, 3), np.nan)
     settle = np.full(n_wp, np.nan)
     ctl = _Controller(sm, kj, sim.damping_ratio)
-    max_steps = int(round(pr.max_settle / sim.timestep))
+    max_steps = round(pr.max_settle / sim.timestep)
     check = 50  # steps between settle checks
-    d = sm.data
     import mujoco
 
     flags = sm.model.opt.disableflags

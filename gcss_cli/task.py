@@ -1,4 +1,4 @@
-"""The task file: a pydantic schema validated once at the edge (SPEC §3).
+"""The task file: a pydantic schema validated once at the edge (reference: docs/task-file.md).
 
 `load_task(path)` reads YAML, validates it, and turns every problem into a
 `TaskError` naming the file, the field path as written in YAML and the reason.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
@@ -113,7 +113,7 @@ class CsvPath(Strict):
     orientation: Orientation | None = None
 
 
-Trajectory = Annotated[Union[LinePath, PolylinePath, CirclePath, CsvPath], Field(discriminator="type")]
+Trajectory = Annotated[LinePath | PolylinePath | CirclePath | CsvPath, Field(discriminator="type")]
 
 
 class Robot(Strict):
@@ -174,9 +174,9 @@ class Stiffness(Strict):
                 raise _bad(shape, at, pair)
             vals = []
             for j, x in enumerate(pair):
+                if isinstance(x, bool):
+                    raise _bad("expected a number", f"{at}[{j}]", x)
                 try:
-                    if isinstance(x, bool):
-                        raise ValueError
                     f = float(x)
                 except (TypeError, ValueError):
                     raise _bad("expected a number", f"{at}[{j}]", x) from None
@@ -240,7 +240,7 @@ class Task(Strict):
     solver: Solver = Solver()
     verify: Verify = Verify()
     output: str | None = None
-    simulate: "Simulate | None" = None
+    simulate: Simulate | None = None
 
     @field_validator("name")
     @classmethod
@@ -394,7 +394,7 @@ def _yaml_loader():
     import yaml
 
     class Loader(yaml.SafeLoader):
-        duplicates: list[str] = []
+        duplicates: ClassVar[list[str]] = []
 
     Loader.duplicates = []
 
@@ -438,7 +438,7 @@ def load_task(path: str | Path) -> tuple[Task, dict]:
         raise TaskError(f"cannot read: {e}", file=file) from e
     loader = _yaml_loader()
     try:
-        raw = yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
+        raw = yaml.load(text, Loader=loader)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""

@@ -1,5 +1,5 @@
 """Stage 5 — verify: recompute every figure from the joint trajectory alone and check
-it against the task's thresholds (SPEC §2). Used after optimise and by `gcss verify`."""
+it against the task's thresholds. Used after optimise and by `gcss verify`."""
 
 from __future__ import annotations
 

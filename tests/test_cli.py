@@ -17,7 +17,7 @@ EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
 
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_every_example_task_runs_and_verifies(tmp_path, runner, name):
-    task = write_task(tmp_path, name, **{"simulate": None})  # as shipped
+    task = write_task(tmp_path, name, simulate=None)  # as shipped
     out = tmp_path / "out"
     r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
     assert r.exit_code == 0, r.stdout + r.stderr
@@ -58,7 +58,7 @@ def test_bolt_pulling_numbers_recomputed_independently(tmp_path, runner):
         err = pin.log3(rot_d.T @ data.oMf[fid].rotation)
         assert np.abs(err[:2]).max() < 1e-6
         j = pin.computeFrameJacobian(model, data, qp, fid, pin.LOCAL_WORLD_ALIGNED)[:2, :7]
-        w, v = np.linalg.eigh(j @ np.diag(1 / kj) @ j.T)
+        _, v = np.linalg.eigh(j @ np.diag(1 / kj) @ j.T)
         major = v[:, 0]
         assert np.degrees(np.arcsin(min(1.0, abs(major[0])))) < 0.1  # angle to the y axis
     base = np.load(out / "result.npz")["baseline_axis_error_deg"]

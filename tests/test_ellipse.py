@@ -142,7 +142,7 @@ def test_exact_axis_conditions_gradient_against_finite_differences(mode, m):
     d = rng.standard_normal(m)
     a, b = ellipse.axis_frame(d / np.linalg.norm(d), mode)
     x0 = 0.1 * rng.standard_normal(p)
-    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(js0 + djs @ x0, djs, kj, a, b, 0.02)
+    _, _, d_eq, d_ineq = ellipse.exact_axis_conditions(js0 + djs @ x0, djs, kj, a, b, 0.02)
     eps = 1e-6
     for k in range(p):
         e = np.zeros(p)

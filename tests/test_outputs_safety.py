@@ -55,7 +55,7 @@ def previous(tmp_path, runner):
 # --- interrupted runs keep the previous result -------------------------------------------------------------
 
 def test_keyboard_interrupt_while_optimising(previous, runner, monkeypatch):
-    import gcss_cli.pipeline as pipeline
+    from gcss_cli import pipeline
 
     task, out, before = previous
 
@@ -71,7 +71,7 @@ def test_keyboard_interrupt_while_optimising(previous, runner, monkeypatch):
 
 
 def test_keyboard_interrupt_while_writing(previous, runner, monkeypatch):
-    import gcss_cli.outputs as outputs
+    from gcss_cli import outputs
 
     task, out, before = previous
     real = outputs.write_core
@@ -89,7 +89,7 @@ def test_keyboard_interrupt_while_writing(previous, runner, monkeypatch):
 
 
 def test_disk_error_while_writing_is_exit_2_and_keeps_previous(previous, runner, monkeypatch):
-    import gcss_cli.outputs as outputs
+    from gcss_cli import outputs
 
     task, out, before = previous
 
@@ -114,7 +114,7 @@ def test_bad_input_keeps_previous(previous, runner):
 
 def test_rerun_replaces_the_folder_whole(previous, runner):
     """What gcss wrote there (an older `gcss simulate`'s files too) is replaced whole."""
-    task, out, before = previous
+    task, out, _ = previous
     (out / "simulation.json").write_text("{}")  # an older `gcss simulate` of the earlier result
     (out / "plots").mkdir()
     (out / "plots" / "simulation_tracking.png").write_bytes(b"png")
@@ -209,11 +209,10 @@ def test_staged_folder_swap_defers_sigint(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)  # between moving the old folder away and the new one in
         real_rename(a, b)
 
-    with pytest.raises(KeyboardInterrupt):
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(outputs.os, "rename", rename)
-            with outputs.staged_folder(target) as tmp:
-                (tmp / "task.yaml").write_text("new")
+    with pytest.raises(KeyboardInterrupt), pytest.MonkeyPatch.context() as mp:
+        mp.setattr(outputs.os, "rename", rename)
+        with outputs.staged_folder(target) as tmp:
+            (tmp / "task.yaml").write_text("new")
     assert (target / "task.yaml").read_text() == "new"
     assert leftovers(tmp_path) == []
 
@@ -221,7 +220,7 @@ def test_staged_folder_swap_defers_sigint(tmp_path):
 # --- --no-overwrite and folders that must not be replaced ---------------------------------------------------
 
 def test_no_overwrite_refuses_before_computing(previous, runner, monkeypatch):
-    import gcss_cli.pipeline as pipeline
+    from gcss_cli import pipeline
 
     task, out, before = previous
 

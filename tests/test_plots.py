@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+
 from tests.conftest import write_task
 
 PNGS = ("axis_error.png", "joints.png", "ellipses_top.png")
@@ -101,6 +102,6 @@ def test_help_imports_neither_matplotlib_nor_rerun():
     code = ("import sys\nfrom typer.testing import CliRunner\nfrom gcss_cli.cli import app\n"
             "r = CliRunner().invoke(app, ['--help'], prog_name='gcss')\nassert r.exit_code == 0\n"
             "print(sorted(m for m in ('matplotlib', 'rerun') if m in sys.modules))")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[]"

@@ -16,7 +16,7 @@ from tests.conftest import invoke
 from tests.test_task_errors import PANDA_KJ, flat
 
 CENTER = (0.45, 0.0, 0.3)  # reachable by the Panda with the tool pointing down
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow], "derandomize": True}
 
 
 # --- valid tasks ---------------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+
 from tests.conftest import write_task
 
 RERUN_EXE = Path(sys.executable).with_name("rerun")
@@ -75,7 +76,7 @@ def column(entities, entity: str, component: str) -> np.ndarray:
 def test_rerun_verifies_the_file(run_dir):
     assert RERUN_EXE.is_file()
     res = subprocess.run([str(RERUN_EXE), "rrd", "verify", str(run_dir / "recording.rrd")], capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr[-2000:]
 
 

@@ -61,7 +61,7 @@ def test_sample_link_finds_the_cheapest_path_within_the_step_bound(tmp_path):
     keep = np.ones(n, dtype=bool)
     keep[-1] = False
     lim = STEP_MARGIN * res.task.solver.jump_threshold_rad  # 0.475 rad
-    at = lambda *xs: np.array([[x] + [0.0] * (n - 1) for x in xs])  # noqa: E731 — samples on joint 1
+    at = lambda *xs: np.array([[x] + [0.0] * (n - 1) for x in xs])  # samples on joint 1
     samples = [at(0.0, 1.0), at(0.45, 0.6), at(0.2, 0.9)]
     errors = [np.array([0.0, 5.0]), np.array([1.0, 1.0]), np.array([30.0, 0.0])]
     limits = [np.full(n, res.task.solver.jump_threshold_rad)] * 2

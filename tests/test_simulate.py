@@ -11,9 +11,9 @@ import yaml
 
 pytest.importorskip("mujoco")
 
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from gcss_cli.cli import app  # noqa: E402
+from gcss_cli.cli import app
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -172,7 +172,7 @@ def test_bounded_qp_step_matches_brute_force_active_sets():
         h = np.zeros(c)
         dq = _bounded_step(h_mat, rhs, a, h, q, lo, hi)
 
-        def model(d):
+        def model(d, h_mat=h_mat, rhs=rhs):
             return 0.5 * d @ h_mat @ d - rhs @ d
 
         best = np.inf
