@@ -33,3 +33,19 @@ def test_readme_links_and_size():
     for target in re.findall(r"\]\(([^)#]+)\)", README):
         if not target.startswith("http"):
             assert (ROOT / target).exists(), target
+
+
+def test_readme_task_file_is_valid(tmp_path, runner):
+    """The README's task file passes `gcss validate`, and it is the bolt example's own task."""
+    import yaml
+
+    from tests.conftest import TASKS, invoke
+
+    text = re.findall(r"```yaml\n(.*?)```", README, flags=re.DOTALL)[0]
+    path = tmp_path / "readme_task.yaml"
+    path.write_text(text)
+    r = invoke(runner, "validate", path)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    shown, shipped = yaml.safe_load(text), yaml.safe_load((TASKS / "bolt_pulling.yaml").read_text())
+    for section in ("trajectory", "constraints", "stiffness"):
+        assert shown[section] == shipped[section], section
