@@ -9,7 +9,7 @@ from __future__ import annotations
 import functools
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -70,7 +70,7 @@ def handles_errors(fn):
 @handles_errors
 def optimize(
     task: Annotated[Path, typer.Argument(help="task YAML file")],
-    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
     no_overwrite: Annotated[bool, typer.Option("--no-overwrite", help="refuse to run when the output folder exists")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
@@ -85,8 +85,8 @@ def optimize(
 
     from . import outputs
     from .pipeline import run
+    from .preflight import load_task
     from .summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
-    from .task import load_task
 
     out = console()
     t_start = time.perf_counter()
@@ -111,9 +111,12 @@ def optimize(
         out.print(timings_line(r.timings_s))
     miss = shortfall(ev, r.resolved.verify.max_axis_error_deg)
     if r.passed:
-        out.print(f"[green]PASS[/]: outputs in {folder}")
+        out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
         raise typer.Exit(0)
     failed = ", ".join(c.name for c in r.verification.checks if not c.passed)
+    if quiet:  # one line, however long: the verdict, the shortfall and where the outputs are
+        out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)
+        raise typer.Exit(1)
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
     if r.optimized.bound_deg is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
@@ -239,7 +242,7 @@ def _progress(quiet: bool):
 @handles_errors
 def verify(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
-    task: Annotated[Optional[Path], typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
+    task: Annotated[Path | None, typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
 ):
     """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json.
 
@@ -265,13 +268,35 @@ def verify(
 @app.command()
 @handles_errors
 def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
-    """Check the task file against the schema and the robot (joints, frame, path); run nothing."""
+    """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
+    waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation."""
+    import numpy as np
+
+    from .baseline import track
+    from .kinematics import kinematics
     from .pipeline import load_and_resolve
+    from .robots import reach
     from .summary import console
 
     t, _, res = load_and_resolve(task)
-    console().print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
-                    f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+    track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
+    out = console()
+    out.print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
+              f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+    at_q0 = kinematics(res.arm, res.arm.q0).position
+    dist = np.linalg.norm(res.path.position - at_q0, axis=1)
+    far = int(np.argmax(dist))
+    out.print(f"end effector at q0: {_metres(at_q0)} m; the path starts {dist[0]:.3g} m from it and is at most "
+              f"{dist[far]:.3g} m from it (waypoint {far})")
+    ball = reach(res.arm)
+    arm_reach = "" if ball is None else f"the arm reaches at most {ball[1]:.3g} m from {_metres(ball[0])} m; "
+    out.print(f"{arm_reach}IK from q0 reaches all {res.path.n} waypoints with the held pose components "
+              f"{', '.join(t.constraints.pose)}")
+
+
+def _metres(p) -> str:
+    """A point [m] at mm resolution, without '-0'."""
+    return "[" + ", ".join(f"{round(float(v), 3) + 0.0:g}" for v in p) + "]"
 
 
 _PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis", "axis_error_deg", "beta",
@@ -369,13 +394,13 @@ def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scen
 @handles_errors
 def simulate(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
-    disturbance: Annotated[Optional[list[str]], typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
-    slot_angle: Annotated[Optional[float], typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
+    disturbance: Annotated[list[str] | None, typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
+    slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
     no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,
-    force_limit: Annotated[Optional[float], typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
-    scenario: Annotated[Optional[list[str]], typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
-    probe_force: Annotated[Optional[float], typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
-    probe_waypoints: Annotated[Optional[int], typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
+    force_limit: Annotated[float | None, typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
+    scenario: Annotated[list[str] | None, typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
+    probe_force: Annotated[float | None, typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
+    probe_waypoints: Annotated[int | None, typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
     no_probe: Annotated[bool, typer.Option("--no-probe", help="skip the static deflection probe")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/simulation_*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/simulation.rrd")] = False,

@@ -1,4 +1,4 @@
-"""Load an arm as a Pinocchio model with its gripper locked (SPEC §1).
+"""Load an arm as a Pinocchio model with its gripper locked.
 
 Joint values in gcss are *angles* (one per actuated joint, rad or m), also for
 continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` maps.
@@ -6,6 +6,7 @@ continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` m
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -128,7 +129,7 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
             pin.loadReferenceConfigurations(model, srdf, False)
             configs = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
             ref = configs.get(loader.ref_posture, next(iter(configs.values()), None))
-        except Exception:  # a broken SRDF only costs the default posture
+        except Exception:  # noqa: BLE001 - any broken SRDF only costs the default posture
             ref = None
     del erd
     return model, urdf_path, name, ref
@@ -249,8 +250,19 @@ def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
     pin.framesForwardKinematics(model, data, arm.to_pin(arm.q0))
     origins = [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
     origins.append(np.array(data.oMf[arm.frame_id].translation))
-    radius = float(sum(np.linalg.norm(b - a) for a, b in zip(origins[:-1], origins[1:])))
+    radius = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(origins)))
     return origins[0], radius
+
+
+def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float] | None]:
+    """Which of `positions` (N,3) [m] lie outside the ball of `reach(arm)`: (mask (N,),
+    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal."""
+    ball = reach(arm)
+    n = len(positions)
+    if ball is None:
+        return np.zeros(n, dtype=bool), np.zeros(n), None
+    beyond = np.linalg.norm(np.asarray(positions) - ball[0], axis=1) - ball[1]
+    return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
 
 
 def q0_problems(arm: Arm, q0) -> list[Problem]:

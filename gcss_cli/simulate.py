@@ -51,7 +51,7 @@ class SimulatorMissing(GcssError):
 
 def require_mujoco():
     try:
-        import mujoco  # noqa: F401
+        import mujoco
     except ImportError as e:
         raise SimulatorMissing(f"the simulator needs MuJoCo, which is not installed ({e}); "
                                "install it with: pip install gcss[sim]") from None
@@ -109,6 +109,9 @@ def uniform_bounds(inp: SimInputs) -> tuple[np.ndarray, np.ndarray]:
     if inp.task.stiffness.joint_bounds is not None:
         pairs = np.array(inp.task.stiffness.bound_pairs(n), float)
         return pairs[:, 0].copy(), pairs[:, 1].copy()
+    chosen_within = inp.arrays.get("kj_bounds")  # task.yaml keeps the chosen Kj, result.npz its bounds
+    if chosen_within is not None and chosen_within.shape == (n, 2) and np.all(np.isfinite(chosen_within)):
+        return chosen_within[:, 0].copy(), chosen_within[:, 1].copy()
     return np.full(n, DEFAULT_UNIFORM[0]), np.full(n, DEFAULT_UNIFORM[1])
 
 
@@ -358,8 +361,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     t_end = t_wp[-1]
     total = t_end + sim.hold
     dt = sim.timestep
-    steps = int(round(total / dt))
-    every = max(1, int(round(RECORD_DT / dt)))
+    steps = round(total / dt)
+    every = max(1, round(RECORD_DT / dt))
     ctl = _Controller(sm, kj, sim.damping_ratio)
     _reset(sm, q_wp[0])
     d = sm.data
@@ -485,9 +488,8 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     dsim = np.full((n_wp, 3), np.nan)
     settle = np.full(n_wp, np.nan)
     ctl = _Controller(sm, kj, sim.damping_ratio)
-    max_steps = int(round(pr.max_settle / sim.timestep))
+    max_steps = round(pr.max_settle / sim.timestep)
     check = 50  # steps between settle checks
-    d = sm.data
     import mujoco
 
     flags = sm.model.opt.disableflags
