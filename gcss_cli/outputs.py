@@ -63,6 +63,8 @@ def task_as_run(run) -> dict:
             traj.setdefault("start", [float(v) for v in res.path.position[0]])
         traj.setdefault("orientation", {"quat_xyzw": [float(v) for v in res.path.quat_xyzw[0]]})
     t["stiffness"]["joint"] = [float(v) for v in run.kj]
+    if getattr(run, "controller", None) is not None:  # the default limits, spelt out
+        t["controller"]["acceleration_limit"] = [float(v) for v in run.controller.settings.acceleration_limit]
     t.pop("output", None)
     return t
 
@@ -104,7 +106,17 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.task.verify.max_axis_error_deg),
         "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
         "urdf": np.array(str(res.arm.urdf_path)),
+        **_controller_arrays(run),
     }
+
+
+def _controller_arrays(run) -> dict[str, np.ndarray]:
+    """controller_* arrays of result.npz when the run has a controller stage, else none."""
+    if getattr(run, "controller", None) is None:
+        return {}
+    from .controller import npz_arrays
+
+    return npz_arrays(run.controller)
 
 
 def metrics(ev, q: np.ndarray) -> dict:
@@ -181,6 +193,8 @@ def report_dict(run, task_dict: dict) -> dict:
                     "optimized": metrics(run.verification.evaluation, opt.q)},
         "checks": [c.as_dict() for c in run.verification.checks],
     }
+    if getattr(run, "controller", None) is not None:
+        rep["controller"] = run.controller.summary()
     if opt.bound_deg is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
                                              run.resolved.task.verify.max_axis_error_deg, run.bound_jumps,
@@ -300,6 +314,11 @@ def write_core(run, folder: Path) -> dict:
     rows = np.hstack([t, ev.axis_error_deg[:, None], ev.theta_deg[:, None], ev.beta[:, None],
                       ev.lambda_max[:, None], ev.lambda_min[:, None], ev.major_axis, res.desired_world])
     (folder / "stiffness.csv").write_text(_csv_text(STIFFNESS_HEADER, rows), encoding="utf-8")
+    if getattr(run, "controller", None) is not None:
+        from .controller import csv_header, csv_rows
+
+        (folder / "controller.csv").write_text(_csv_text(csv_header(res.arm.joint_names), csv_rows(run.controller)),
+                                               encoding="utf-8")
     np.savez(folder / "result.npz", **result_arrays(run))
     return task_dict
 

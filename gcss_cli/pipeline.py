@@ -32,6 +32,7 @@ class Run:
     optimized: Optimized
     verification: Verification
     timings_s: dict[str, float] = field(default_factory=dict)
+    controller: object = None  # controller.ControllerResult when the task has a `controller:` section
 
     @property
     def passed(self) -> bool:
@@ -179,9 +180,17 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         found = waypoint_bound(res, kj, [opt.q, base.q], starts=4)
         opt.bound_deg, opt.bound_q = found.best_axis_error_deg, found.q
         timings["reachable"] = time.perf_counter() - t0
+    ctl = None
+    if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
+        from .controller import run_controller
+
+        t0 = time.perf_counter()
+        ctl = run_controller(res, opt.q, kj)
+        ver.checks += ctl.checks
+        timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, timings_s=timings)
+               verification=ver, timings_s=timings, controller=ctl)
 
 
 def _worst_row(recorded: np.ndarray, ev: Evaluation) -> int:
@@ -253,6 +262,10 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
                                     "stiffness.csv axis error and β vs. recomputed from joints.csv"
                                     + ("" if diff <= 1e-6 else f" (worst row {_worst_row(recorded, ev)})")))
+    if task.controller is not None:
+        from .controller import verify_csv
+
+        ver.checks += verify_csv(res, q, res.kj, folder / "controller.csv")
     report, problem = read_report_json(folder / "report.json")
     if problem:
         ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,

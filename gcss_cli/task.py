@@ -227,6 +227,22 @@ class Verify(Strict):
     max_orientation_error_rad: Float = Field(1e-3, gt=0)
 
 
+class Controller(Strict):
+    """The controller-rate trajectory (`controller.csv`); every key optional.
+
+    rate_hz 1000: the Panda's (libfranka) and ros2_control's usual joint-impedance rate.
+    acceleration_limit [rad/s²] per joint: default the vendor's where published (Panda:
+    libfranka kMaxJointAcceleration); velocity limits are the URDF's."""
+
+    rate_hz: Float = Field(1000.0, gt=0, le=100_000, description="Hz, controller sample rate")
+    acceleration_limit: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = Field(
+        None, description="rad/s² per joint; default the vendor's (Panda: libfranka)")
+    velocity_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the URDF velocity limits used")
+    acceleration_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the acceleration limits used")
+    approach: bool = Field(True, description="start with a rest-to-rest move from robot.q0 to the first waypoint")
+    rest_to_rest: bool = Field(True, description="zero velocity at both ends of the path")
+
+
 class Task(Strict):
     name: str | None = None
     robot: Robot
@@ -237,6 +253,7 @@ class Task(Strict):
     verify: Verify = Verify()
     output: str | None = None
     simulate: "Simulate | None" = None
+    controller: Controller | None = None
 
     @field_validator("name")
     @classmethod
