@@ -319,6 +319,22 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
     out.print(f"opened {rrd} in the Rerun viewer")
 
 
+@app.command()
+@handles_errors
+def export(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize` (with a controller: section)")],
+    ros2: Annotated[Path, typer.Option("--ros2", help="write the controller-rate trajectory to this .mcap file")],
+):
+    """Export DIR/controller.csv as ROS 2 messages in an MCAP file: one trajectory_msgs/JointTrajectory on
+    /joint_trajectory (what ros2_control's joint_trajectory_controller takes) and a sensor_msgs/JointState
+    per sample on /joint_states."""
+    from .export_ros2 import export_folder
+    from .summary import console
+
+    path = export_folder(folder, ros2)
+    console().print(f"wrote {path}")
+
+
 def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scenario, probe_force, probe_waypoints,
                        no_probe):
     """The task's `simulate:` section with the command-line overrides, validated by the same schema."""

@@ -42,9 +42,10 @@ RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
 # a suggested duration gets this much extra over the one that meets the limits exactly, so the
 # rest-to-rest ramps have acceleration left
 DURATION_SLACK = 1.05
-# the joint spline's error between waypoints falls with the 4th power of their spacing
-# (cubic interpolation of a smooth curve)
-SPLINE_ORDER = 4
+# the pose error between waypoints is taken to fall with the square of their spacing: the spline
+# alone would give the 4th power (cubic interpolation of a smooth curve), but the optimised
+# waypoints themselves change with the density
+SPLINE_ORDER = 2
 
 # Vendor-published per-joint acceleration limits [rad/s²], by example-robot-data name.
 # panda: libfranka include/franka/rate_limiting.h, kMaxJointAcceleration (Franka Emika).
@@ -339,11 +340,23 @@ def _where(s: Samples, m: int) -> str:
     return f"t = {s.t[m]:.3f} s ({PHASE_NAMES[int(s.phase[m])]}, between waypoints {k} and {k + 1})"
 
 
+def timing_need(t: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
+    """How many times longer the task's timing must be for the joint spline through the
+    waypoints q (N, n) [rad] at times t [s] to stay within v_max and a_max (≤ 1: it fits).
+    Stretching every time by c divides velocities by c and accelerations by c²."""
+    t = np.asarray(t, float) - float(t[0])
+    spline = CubicSpline(t, q, bc_type="not-a-knot")
+    tt = np.linspace(0.0, t[-1], max(2001, 20 * len(t)))
+    v_ratio = float((np.abs(spline(tt, 1)) / v_max).max())
+    a_ratio = float((np.abs(spline(tt, 2)) / a_max).max())
+    return max(v_ratio, math.sqrt(a_ratio))
+
+
 def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
-                 task_duration: float | None = None) -> list[Check]:
-    """|q̇| ≤ v_max and |q̈| ≤ a_max at every sample. For a timed path (`task_duration` [s]),
-    a failure on the path names the trajectory.duration that fits: velocities scale with
-    1/duration and accelerations with 1/duration² (the waypoints keep their relative times)."""
+                 task_duration: float | None = None, need: float | None = None) -> list[Check]:
+    """|q̇| ≤ v_max and |q̈| ≤ a_max at every sample. For a timed path of `task_duration` [s]
+    whose spline needs `need` times more time (`timing_need`), a failure names the
+    trajectory.duration that fits, with DURATION_SLACK left for the ramps from/to rest."""
     out = []
     for name, value, limit, unit, power in (("controller_velocity", s.qd, settings.v_max, "rad/s", 1),
                                             ("controller_acceleration", s.qdd, settings.a_max, "rad/s²", 2)):
@@ -357,22 +370,21 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
             over = ratio > 1.0 + RATIO_TOL
             samples = int(over.any(axis=1).sum())
             detail += f"; {samples} samples over"
-            on_path = ratio[s.phase != APPROACH]
-            if task_duration is not None and on_path.size:
-                need = float(on_path.max()) ** (1.0 / power)
-                if need > 1.0:
-                    fits = math.ceil(task_duration * need * DURATION_SLACK * 100) / 100
-                    detail += (f"; the task's timing needs {need:.3g}× more time: a trajectory.duration "
-                               f"(or the CSV's times stretched) of {fits:g} s fits (now {task_duration:g} s)")
+            if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
+                fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
+                detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a trajectory.duration "
+                           f"(or the CSV's times stretched) of {fits:g} s fits (now {task_duration:g} s)")
         out.append(Check(name, ok, worst, 1.0, detail))
     return out
 
 
 def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np.ndarray,
-                max_position_m: float, max_rotation_rad: float, n_waypoints: int) -> list[Check]:
+                max_position_m: float, max_rotation_rad: float, q_waypoints: np.ndarray) -> list[Check]:
     """The held pose between waypoints (samples off the approach) within the verify
-    thresholds. A failure names the stretch of waypoint intervals and the waypoint count
-    that should hold it, from the 4th-power fall of spline error with spacing."""
+    thresholds. A failure names the stretches of waypoint intervals, the largest joint step
+    there and an estimate of the waypoint count that holds it (error ∝ spacing²)."""
+    n_waypoints = len(q_waypoints)
+    steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
     on = s.phase != APPROACH
     out = []
     for name, err, limit, unit in (("controller_position_error_m", position_error_m, max_position_m, "m"),
@@ -386,13 +398,12 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
         if not ok:
             bad = np.unique(np.minimum(np.floor(s.waypoint[on & (err > limit)]).astype(int), n_waypoints - 2))
             runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
-            first = runs[0]
-            samples_needed = int(math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER))) + 1
-            detail += (f"; not held from waypoint {first[0]} to {first[-1] + 1}"
-                       + (f" and in {len(runs) - 1} more stretch(es)" if len(runs) > 1 else "")
-                       + f" ({bad.size} of {n_waypoints - 1} intervals); about {samples_needed} waypoints "
-                       f"(trajectory.samples) should hold it (now {n_waypoints}; the spline's error falls "
-                       f"with the 4th power of the spacing)")
+            spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+            guess = int(math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER))) + 1
+            detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
+                       f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
+                       f"(trajectory.samples, about {guess} if the error falls with the square of the spacing; "
+                       f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
         out.append(Check(name, ok, worst, limit, detail))
     return out
 
@@ -499,9 +510,11 @@ def run_controller(res, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
         raise GcssError(str(e), field="controller") from None
     perr, rerr, axis = evaluate_samples(res, s, kj)
     v = res.task.verify
+    timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
-                          float(res.path.t[-1] - res.path.t[0]) if res.path.timed else None)
-    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, len(q))
+                          float(res.path.t[-1] - res.path.t[0]) if timed else None,
+                          timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
+    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
     return ControllerResult(settings, s, perr, rerr, axis, checks)
 
 
