@@ -79,14 +79,20 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
 def read_mcap(path: str | Path) -> dict[str, np.ndarray]:
     """An export read back: joint_names, and from /joint_trajectory t [s], q, qd, qdd; from
     /joint_states states_t [s], states_q, states_qd."""
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     traj, states = None, []
-    for m in read_ros2_messages(str(path)):
-        if m.channel.topic == TRAJECTORY_TOPIC:
-            traj = m.ros_msg
-        elif m.channel.topic == STATES_TOPIC:
-            states.append(m.ros_msg)
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=True):
+                if channel.topic == TRAJECTORY_TOPIC:
+                    traj = msg
+                elif channel.topic == STATES_TOPIC:
+                    states.append(msg)
+    except OSError as e:
+        raise OutputError(f"cannot read: {e}", file=path) from e
     if traj is None:
         raise OutputError(f"no {TRAJECTORY_TOPIC} message", file=path)
 

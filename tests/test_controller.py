@@ -1,0 +1,241 @@
+"""The controller stage: controller.csv recomputed independently (finite differences of q,
+Pinocchio forward kinematics), limits, the between-waypoint pose check, the duration that
+fits, `gcss verify` on it and the ROS 2 export read back."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from tests.conftest import invoke, write_task
+
+# libfranka include/franka/rate_limiting.h, kMaxJointAcceleration [rad/s²]; typed here, not imported
+PANDA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+BOLT_START, BOLT_END = np.array([0.45, -0.20, 0.30]), np.array([0.45, 0.20, 0.30])
+
+
+def _bolt(tmp_path, name, timed: bool, samples: int = 20, **changes):
+    """The bolt example, small: `samples` waypoints, the greedy sweep (its quality is not
+    tested here, so the axis threshold is loose), and `controller: {}` (every default)."""
+    return write_task(tmp_path, "bolt_pulling", name, **{
+        "simulate": None, "trajectory.samples": samples, "trajectory.duration": 6.0 if timed else None,
+        "solver.strategy": "greedy", "verify.max_axis_error_deg": 90, "controller": {}, **changes})
+
+
+def _read(path):
+    rows = list(csv.reader(path.read_text().splitlines()))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def _columns(header, data, prefix):
+    return data[:, [k for k, h in enumerate(header) if h.startswith(prefix)]]
+
+
+@pytest.mark.parametrize("timed", [False, True], ids=["untimed", "timed"])
+def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
+    """1 kHz; q̇ and q̈ are the derivatives of q (finite differences); every |q̇|, |q̈| within the
+    URDF velocity and libfranka acceleration limits; it starts at q0 and ends at the last
+    waypoint at rest, passes through every waypoint of joints.csv, and the end effector stays
+    on the bolt line, pointing down, between waypoints (Pinocchio FK, verify's thresholds)."""
+    import pinocchio as pin
+
+    from gcss_cli.robots import load_arm
+
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", timed), "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    header, d = _read(out / "controller.csv")
+    t, phase = d[:, 0], d[:, 1]
+    q, qd, qdd = _columns(header, d, "q_"), _columns(header, d, "qd_"), _columns(header, d, "qdd_")
+    assert q.shape[1] == qd.shape[1] == qdd.shape[1] == 7
+    assert np.allclose(np.diff(t), 1e-3, rtol=0, atol=1e-12)
+
+    # derivatives, by the trapezoid rule over each 1 ms step: q̇ integrates to q everywhere (q is
+    # C¹; the rule's error is ≤ dt²/8 times an acceleration step), q̈ to q̇ away from the steps
+    # of the time-optimal profile (there, within one step's jump)
+    dt = 1e-3
+    res_q = np.abs(np.diff(q, axis=0) - 0.5 * dt * (qd[1:] + qd[:-1])).max(axis=1)
+    assert res_q.max() < 1e-5
+    res_qd = np.abs(np.diff(qd, axis=0) - 0.5 * dt * (qdd[1:] + qdd[:-1])).max(axis=1)
+    assert np.mean(res_qd < 1e-5) > 0.9
+    assert res_qd.max() <= dt * 2 * np.abs(qdd).max()
+
+    arm = load_arm("panda")
+    assert np.all(np.abs(qd) <= arm.velocity_limit * (1 + 1e-6))
+    assert np.all(np.abs(qdd) <= PANDA_ACCELERATION * (1 + 1e-6))
+
+    rep = json.loads((out / "report.json").read_text())
+    q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+    _, joints = _read(out / "joints.csv")
+    wp = joints[:, 1:]
+    assert np.allclose(q[0], q0, atol=1e-12) and np.abs(qd[0]).max() < 1e-9
+    assert np.allclose(q[-1], wp[-1], atol=1e-9) and np.abs(qd[-1]).max() < 1e-6
+    assert phase[0] == 0 and phase[-1] != 0  # approach first, marked
+    # through every waypoint: the sample nearest each waypoint's time is as far from it as its
+    # velocity and the acceleration limit allow over that time (at most half a period)
+    for k, tk in enumerate(rep["controller"]["waypoint_times_s"]):
+        m = int(np.argmin(np.abs(t - tk)))
+        h = abs(t[m] - tk)
+        assert h <= 0.5e-3 + 1e-12
+        assert np.all(np.abs(q[m] - wp[k]) <= np.abs(qd[m]) * h + 0.5 * PANDA_ACCELERATION * h**2 + 1e-9)
+    if timed:  # the task's 6 s between the first and last waypoint, plus the ramps from/to rest
+        times = rep["controller"]["waypoint_times_s"]
+        assert times[-1] - times[0] >= 6.0
+
+    model, data = arm.model, arm.model.createData()
+    fid = model.getFrameId("panda_hand_tcp")
+    line = (BOLT_END - BOLT_START) / np.linalg.norm(BOLT_END - BOLT_START)
+    worst_off, worst_tilt = 0.0, 0.0
+    for m in np.flatnonzero(phase != 0)[::5]:
+        pin.framesForwardKinematics(model, data, arm.to_pin(q[m]))
+        oMf = data.oMf[fid]
+        rel = oMf.translation - BOLT_START
+        worst_off = max(worst_off, float(np.linalg.norm(rel - rel.dot(line) * line)))
+        worst_tilt = max(worst_tilt, float(np.arccos(np.clip(-oMf.rotation[2, 2], -1, 1))))
+    assert worst_off <= 1e-4  # verify.max_position_error_m
+    assert worst_tilt <= 1e-3 * np.sqrt(2)  # rx and ry each within verify.max_orientation_error_rad
+    checks = {c["name"]: c for c in rep["checks"]}
+    assert checks["controller_position_error_m"]["value"] >= worst_off - 1e-12
+
+    v = invoke(runner, "verify", out)
+    assert v.exit_code == 0, v.stdout + v.stderr
+
+
+def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runner):
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
+               "--no-recording")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    rep = json.loads((out / "report.json").read_text())
+    check = next(c for c in rep["checks"] if c["name"] == "controller_position_error_m")
+    assert not check["passed"] and check["value"] > check["limit"]
+    assert "not held between waypoints" in check["detail"] and "trajectory.samples" in check["detail"]
+    # the waypoints themselves hold the pose: the failure is between them
+    assert next(c for c in rep["checks"] if c["name"] == "position_error_m")["passed"]
+    header, d = _read(out / "controller.csv")
+    err = d[:, header.index("position_error_m")]
+    assert err[d[:, 1] != 0].max() == pytest.approx(check["value"])
+
+
+UR5_CIRCLE = """
+name: ur5-circle
+robot: {{name: ur5}}
+trajectory: {{type: circle, center: [0.45, 0.10, 0.30], radius: 0.05, normal: [0, 0, 1], samples: 20,
+             duration: {duration}}}
+constraints: {{pose: [x, y, z, rx, ry, rz]}}
+stiffness: {{mode: perpendicular, alpha: 5, space: xy, joint: [500, 500, 500, 500, 500, 500]}}
+solver: {{strategy: greedy}}
+verify: {{max_axis_error_deg: 90}}
+controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], approach: false}}
+"""
+
+
+def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path, runner):
+    """A full 5 cm circle in 1 s: the UR5 (6 components held, so the waypoints are the IK's)
+    needs more than 4 rad/s²; the named duration passes."""
+    import re
+
+    task = tmp_path / "fast.yaml"
+    task.write_text(UR5_CIRCLE.format(duration=1.0))
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "fast", "--no-plots", "--no-recording")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "fast" / "report.json").read_text())
+    check = next(c for c in rep["checks"] if c["name"] == "controller_acceleration")
+    assert not check["passed"] and check["value"] > 1
+    fits = float(re.search(r"trajectory\.duration \(or the CSV's times stretched\) of ([0-9.]+) s fits",
+                           check["detail"]).group(1))
+    assert fits > 1.0
+    task.write_text(UR5_CIRCLE.format(duration=fits))
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "fits", "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    header, d = _read(tmp_path / "fits" / "controller.csv")
+    assert np.abs(_columns(header, d, "qdd_")).max() <= 4 * (1 + 1e-6)
+
+
+def test_ros2_export_reads_back_equal_to_controller_csv(tmp_path, runner):
+    from gcss_cli.export_ros2 import read_mcap
+
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", True, samples=10), "-o", out, "--no-plots",
+               "--no-recording")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    e = invoke(runner, "export", out, "--ros2", tmp_path / "bolt.mcap")
+    assert e.exit_code == 0, e.stdout + e.stderr
+    back = read_mcap(tmp_path / "bolt.mcap")
+    header, d = _read(out / "controller.csv")
+    assert back["joint_names"] == [f"panda_joint{k}" for k in range(1, 8)]
+    assert np.array_equal(back["q"], _columns(header, d, "q_"))
+    assert np.array_equal(back["qd"], _columns(header, d, "qd_"))
+    assert np.array_equal(back["qdd"], _columns(header, d, "qdd_"))
+    assert np.array_equal(back["states_q"], _columns(header, d, "q_"))
+    assert np.array_equal(back["states_qd"], _columns(header, d, "qd_"))
+    assert np.abs(back["t"] - d[:, 0]).max() <= 1e-9  # ROS times are whole nanoseconds
+    assert np.abs(back["states_t"] - d[:, 0]).max() <= 1e-9
+
+
+def test_verify_notices_an_edited_controller_csv(tmp_path, runner):
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", False, samples=10), "-o", out, "--no-plots",
+               "--no-recording")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    lines = (out / "controller.csv").read_text().splitlines()
+    cells = lines[100].split(",")
+    cells[3] = repr(float(cells[3]) + 1e-3)
+    lines[100] = ",".join(cells)
+    (out / "controller.csv").write_text("\n".join(lines) + "\n")
+    v = invoke(runner, "verify", out)
+    assert v.exit_code == 1
+    rep = json.loads((out / "report.json").read_text())
+    check = next(c for c in rep["checks"] if c["name"] == "controller_csv_matches")
+    assert not check["passed"] and "row 101" in check["detail"] and "q_panda_joint1" in check["detail"]
+
+
+def test_export_without_a_controller_stage_names_the_file(tmp_path, runner):
+    out = tmp_path / "out"
+    task = write_task(tmp_path, "bolt_pulling", "plain", **{"simulate": None, "trajectory.samples": 10,
+                                                            "solver.strategy": "greedy"})
+    invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    e = invoke(runner, "export", out, "--ros2", tmp_path / "x.mcap")
+    assert e.exit_code == 2
+    assert "controller.csv" in e.stderr and "controller:" in e.stderr
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"controller": {"acceleration_limit": [1, 2, 3]}}, "controller.acceleration_limit"),
+    ({"controller": {"velocity_scale": 1.5}}, "controller.velocity_scale"),
+    ({"controller": {"rate": 500}}, "controller.rate"),
+])
+def test_bad_controller_settings_name_the_field(tmp_path, runner, change, field):
+    task = write_task(tmp_path, "bolt_pulling", "bad", **{"simulate": None, "trajectory.samples": 5,
+                                                          "solver.strategy": "greedy", **change})
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert field in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_arm_without_published_accelerations_asks_for_them(tmp_path, runner):
+    task = write_task(tmp_path, "ur5_wiping", "ur5", **{"trajectory.samples": 5, "controller": {}})
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "controller.acceleration_limit" in r.stderr and "shoulder_pan_joint" in r.stderr
+
+
+def test_approach_is_time_optimal_trapezoid():
+    """Rest to rest along a straight joint line: some joint reaches its velocity or its
+    acceleration limit, none exceeds either, and the time is the closed-form minimum."""
+    from gcss_cli.controller import approach
+
+    q0, q1 = np.zeros(3), np.array([1.0, -0.5, 0.2])
+    v, a = np.array([1.0, 1.0, 1.0]), np.array([2.0, 4.0, 4.0])
+    seg = approach(q0, q1, v, a)
+    tau = np.linspace(0, seg.duration, 2001)
+    q, qd, qdd, _, phase = seg.evaluate(tau)
+    assert np.allclose(q[0], q0) and np.allclose(q[-1], q1)
+    assert np.all(np.abs(qd) <= v + 1e-12) and np.all(np.abs(qdd) <= a + 1e-12)
+    # joint 0 binds: 1 rad at ≤ 1 rad/s, ≤ 2 rad/s² → 0.5 s up, 0.5 s down, 0.5 s coasting
+    assert seg.duration == pytest.approx(1.5)
+    assert np.all(phase == 0)
