@@ -404,6 +404,7 @@ def simulate(
     Exit 0 when done, 1 when the probe disagrees with C·F beyond its tolerance, 2 on bad input or
     when MuJoCo is missing (pip install gcss[sim]).
     """
+    import numpy as np
     from rich.table import Table
 
     from . import simulate as sim_mod
@@ -422,17 +423,25 @@ def simulate(
              + (f", slot rotated {slot['angle_deg']:g}°" if slot else "")
              + (f", {len(inp.sim.disturbances)} force disturbance(s)" if inp.sim.disturbances else "")
              + (f", force limit {inp.sim.force_limit:g} N" if inp.sim.force_limit else ""))
-    tab = Table(title=title)
+    filt = inp.sim.force_filter
+    peak_col = f"peak force, {1e3 * filt:g} ms low-pass [N]" if filt > 0 else "peak force [N]"
+    tab = Table(title=title, caption=f"errors in path axes against the reference at the same instant, while on "
+                f"the path ({rep.get('reference', 'the waypoints')}); the force limit is checked on the "
+                f"{'low-passed' if filt > 0 else 'raw'} force; end distance: end effector to the path's last point "
+                f"after the {inp.sim.hold:g} s hold; end reached: within {1e3 * inp.sim.end_tolerance:g} mm "
+                "and not stopped", caption_justify="left")
     for col in ("scenario", "along max [mm]", "along rms [mm]", "across max [mm]", "lateral max [mm]",
-                "peak force [N]", "limit exceeded", "end reached", "final dist [mm]"):
+                peak_col, "force limit hit at [s]", "end reached", "end distance [mm]"):
         tab.add_column(col, justify="left" if col == "scenario" else "right")
     for name, s in rep["scenarios"].items():
-        exceeded = f"[red]yes @ {s['stopped_at_s']:.2f} s[/]" if s["force_limit_exceeded"] else "no"
+        exceeded = f"[red]{s['stopped_at_s']:.2f}[/]" if s["force_limit_exceeded"] else "no"
         tab.add_row(name, f"{1e3 * s['max_along_error_m']:.2f}", f"{1e3 * s['rms_along_error_m']:.2f}",
                     f"{1e3 * s['max_across_error_m']:.2f}", f"{1e3 * s['max_lateral_error_m']:.2f}",
                     f"{s['peak_force_N']:.2f}", exceeded,
                     "[green]yes[/]" if s["reached_end"] else "[red]no[/]", f"{1e3 * s['final_distance_to_end_m']:.2f}")
     out.print(tab)
+    for line in sim_mod.verdicts(rep["scenarios"]):
+        out.print(line)
     pr = rep["probe"]
     ok = True
     if pr is not None:
@@ -442,6 +451,20 @@ def simulate(
                   f"{pr['waypoints_probed']}/{pr['waypoints']} waypoints): MuJoCo deflection vs C·F {verdict}, "
                   f"max relative error {100 * pr['max_relative_error']:.2f}% (waypoint {pr['worst_waypoint']}, "
                   f"tolerance {100 * pr['tolerance']:g}%), mean {100 * pr['mean_relative_error']:.2f}%")
+        fr = max(pr.get("urdf_joint_friction_set_aside_Nm", [0.0]), default=0.0)
+        dm = max(pr.get("urdf_joint_damping_set_aside_Nms_per_rad", [0.0]), default=0.0)
+        aside = ([f"friction (up to {fr:g} N·m)"] if fr > 0 else []) + ([f"damping (up to {dm:g} N·m·s/rad)"]
+                                                                        if dm > 0 else [])
+        if aside:
+            out.print(f"the probe sets the URDF's joint {' and '.join(aside)} aside: C·F has neither; the "
+                      "scenarios keep them")
+        unsettled = pr.get("unsettled_waypoint_indices", [])
+        if unsettled:
+            from .summary import _spans
+
+            out.print(f"[red]{len(unsettled)} of {pr['waypoints_probed']} probed waypoints never settled[/] within "
+                      f"simulate.probe.max_settle = {inp.sim.probe.max_settle:g} s (waypoints "
+                      f"{_spans(np.array(unsettled))}): their deflection is not static, so C·F does not apply there")
     out.print("wrote " + ", ".join(str(f) for f in files))
     raise typer.Exit(0 if ok else 1)
 

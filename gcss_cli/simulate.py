@@ -348,13 +348,37 @@ class ScenarioResult:
     error_path: np.ndarray  # (T,3) along, lateral, normal [m]
     stopped_at: float | None
     summary: dict
+    force_filtered: np.ndarray | None = None  # what the force limit is checked on [N, world]
 
 
-def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: np.ndarray) -> ScenarioResult:
+@dataclass
+class Played:
+    """A controller-rate trajectory to play (controller.Samples' arrays): t (M,) [s], q (M,n)
+    [rad], the fractional waypoint index (M,) and the phase (M,) (0: approach from q0)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    waypoint: np.ndarray
+    phase: np.ndarray
+
+
+def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: np.ndarray,
+                 played: Played | None = None) -> ScenarioResult:
+    """One scenario: the joint-impedance controller tracks `played` (the controller-rate
+    trajectory) or, without one, the waypoints q_wp linearly in time."""
     sim, a = inp.sim, inp.arrays
-    t_wp = trajectory_times(a, sim)
     pos = np.asarray(a["position"], float)
     tan = np.asarray(a["tangent"], float)
+    if played is not None:
+        # reference = the played samples; the path target at each sample's waypoint index
+        t_wp, q_wp = played.t, played.q
+        idx = np.arange(len(pos), dtype=float)
+        pos = np.stack([np.interp(played.waypoint, idx, pos[:, j]) for j in range(3)], axis=1)
+        tan = np.stack([np.interp(played.waypoint, idx, tan[:, j]) for j in range(3)], axis=1)
+        approach_end = float(played.t[played.phase == 0].max()) if (played.phase == 0).any() else -1.0
+    else:
+        t_wp = trajectory_times(a, sim)
+        approach_end = -1.0
     t_end = t_wp[-1]
     total = t_end + sim.hold
     dt = sim.timestep
@@ -379,7 +403,7 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         on = (t_all >= dist.start) & ((t_all < dist.end) if dist.end is not None else True)
         fv = np.asarray(dist.force, float)
         f_app_all[on] += np.einsum("tij,i->tj", frame_all[on], fv) if dist.frame == "path" else fv
-    rec_t, rec_p, rec_r, rec_f, rec_c, rec_e = [], [], [], [], [], []
+    rec_t, rec_p, rec_r, rec_f, rec_c, rec_e, rec_ff = [], [], [], [], [], [], []
     stopped_at = None
     frozen = None
     f_contact = np.zeros(3)
@@ -410,6 +434,7 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
             rec_f.append(f_contact + f_app)
             rec_c.append(f_contact.copy())
             rec_e.append(frame @ (p - ref))
+            rec_ff.append(f_filt.copy())
         if k == steps:
             break
         if sim.force_limit is not None and stopped_at is None and fmag > sim.force_limit:
@@ -427,7 +452,7 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     force = np.array(rec_f)
     final = ee[-1]
     end_dist = float(np.linalg.norm(final - pos[-1]))
-    moving = time_a <= t_end + 1e-12
+    moving = (time_a <= t_end + 1e-12) & (time_a > approach_end)  # on the path (not the approach from q0)
     across = np.linalg.norm(err[:, 1:], axis=1)
     summary = {
         "kj": [float(v) for v in kj],
@@ -445,9 +470,10 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         "stopped_at_s": stopped_at,
         "final_distance_to_end_m": end_dist,
         "reached_end": bool(end_dist <= sim.end_tolerance and stopped_at is None),
+        "approach_s": max(approach_end, 0.0),
     }
     return ScenarioResult(name, np.asarray(kj, float), time_a, ee, np.array(rec_r), force, np.array(rec_c), err,
-                          stopped_at, summary)
+                          stopped_at, summary, np.array(rec_ff))
 
 
 # ----------------------------------------------------------------------------- probe
@@ -492,11 +518,22 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
 
     flags = sm.model.opt.disableflags
     sm.model.opt.disableflags = flags | mujoco.mjtDisableBit.mjDSBL_CONTACT  # free space: no slot
+    # the URDF's joint friction (MuJoCo frictionloss) holds a deflection short of C·F, which has
+    # none; its damping only slows settling: both set aside for the probe, kept in the scenarios
+    friction = sm.model.dof_frictionloss[sm.dof].copy()
+    damping = sm.model.dof_damping[sm.dof].copy()
+    sm.model.dof_frictionloss[sm.dof] = 0.0
+    sm.model.dof_damping[sm.dof] = 0.0
     try:
         _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim)
     finally:
         sm.model.opt.disableflags = flags
-    return _probe_result(pr, forces, dsim, lin, settle, n_wp)
+        sm.model.dof_frictionloss[sm.dof] = friction
+        sm.model.dof_damping[sm.dof] = damping
+    result = _probe_result(pr, forces, dsim, lin, settle, n_wp)
+    result.summary["urdf_joint_friction_set_aside_Nm"] = friction.tolist()
+    result.summary["urdf_joint_damping_set_aside_Nms_per_rad"] = damping.tolist()
+    return result
 
 
 def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim):
@@ -535,6 +572,7 @@ def _probe_result(pr, forces, dsim, lin, settle, n_wp) -> ProbeResult:
         "passed": bool(np.nanmax(rel) <= pr.tolerance),
         "max_settle_s": float(np.nanmax(settle)),
         "unsettled_waypoints": int(np.sum(settle[probed] >= pr.max_settle - 1e-9)),
+        "unsettled_waypoint_indices": [int(i) for i in np.flatnonzero(probed & (settle >= pr.max_settle - 1e-9))],
         "mean_deflection_sim_m": float(np.nanmean(np.linalg.norm(dsim, axis=1))),
     }
     return ProbeResult(forces, dsim, lin, probed, rel, settle, summary)
@@ -558,11 +596,13 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
     lo, hi = uniform_bounds(inp)
     q_opt, q_base = np.asarray(a["q"], float), np.asarray(a["baseline_q"], float)
     setups = {"gcss": (q_opt, kj), "baseline": (q_base, kj), "compliant": (q_opt, lo), "stiff": (q_opt, hi)}
+    played = played_trajectories(inp)
     results = []
     for name in inp.sim.scenarios:
         if progress:
             progress(f"scenario {name}")
-        results.append(run_scenario(sm, inp, name, *setups[name]))
+        results.append(run_scenario(sm, inp, name, *setups[name],
+                                    played=None if played is None else played[name == "baseline"]))
     t1 = time.perf_counter()
     pr = None
     if inp.sim.probe.enabled:
@@ -570,9 +610,12 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
             progress("static probe")
         pr = probe(sm, inp)
     t2 = time.perf_counter()
-    t_wp = trajectory_times(a, inp.sim)
+    t_wp = trajectory_times(a, inp.sim) if played is None else played[0].t
     report = {
         "settings": inp.sim.model_dump(mode="json"),
+        "reference": ("the controller-rate trajectory from the first waypoint (controller.csv without the "
+                      "approach from q0; the baseline's by the same rules)"
+                      if played is not None else "the waypoints, linear in time"),
         "trajectory_duration_s": float(t_wp[-1]),
         "trajectory_timed": bool(a["timed"]),
         "controller": "tau = Kj (q_ref - q) - D qdot + qfrc_bias; D_i = 2 zeta sqrt(Kj_i M_ii)",
@@ -583,6 +626,57 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
         "timings_s": {"scenarios": t1 - t0, "probe": t2 - t1},
     }
     return Simulation(results, pr, report)
+
+
+def verdicts(scenarios: dict) -> list[str]:
+    """One line per comparison of gcss with another scenario: the along-path error (what the
+    stiffness along the motion is for), the peak force the limit sees, and whether each
+    reached the end; 'better' only when gcss is no worse on all three."""
+    g = scenarios.get("gcss")
+    if g is None:
+        return []
+    lines = []
+    for name, o in scenarios.items():
+        if name == "gcss":
+            continue
+        along = (g["max_along_error_m"], o["max_along_error_m"])
+        force = (g["peak_force_N"], o["peak_force_N"])
+        end = (g["reached_end"], o["reached_end"])
+        no_worse = along[0] <= along[1] and force[0] <= force[1] and end[0] >= end[1]
+        no_better = along[0] >= along[1] and force[0] >= force[1] and end[0] <= end[1]
+        word = ("[green]gcss better[/]" if no_worse and not no_better else
+                "[red]gcss worse[/]" if no_better and not no_worse else "alike" if no_worse else "mixed")
+        lines.append(f"verdict gcss vs {name}: {word} — along-path error max {1e3 * along[0]:.2f} vs "
+                     f"{1e3 * along[1]:.2f} mm, peak force {force[0]:.2f} vs {force[1]:.2f} N, end reached "
+                     f"{'yes' if end[0] else 'no'} vs {'yes' if end[1] else 'no'}")
+    return lines
+
+
+def played_trajectories(inp: SimInputs) -> tuple[Played, Played] | None:
+    """(optimised, baseline) controller-rate trajectories when the run has a controller stage:
+    the optimised one as in result.npz (= controller.csv), the baseline IK's planned by the same
+    settings and limits; None without a controller stage."""
+    a, c = inp.arrays, inp.task.controller
+    if c is None or "controller_t" not in a:
+        return None
+    from .controller import ControllerSettings, plan
+
+    opt = Played(np.asarray(a["controller_t"], float), np.asarray(a["controller_q"], float),
+                 np.asarray(a["controller_waypoint"], float), np.asarray(a["controller_phase"], int))
+    settings = ControllerSettings(rate_hz=c.rate_hz, velocity_limit=np.asarray(a["controller_velocity_limit"], float),
+                                  acceleration_limit=np.asarray(a["controller_acceleration_limit"], float),
+                                  approach=False, rest_to_rest=c.rest_to_rest)
+    b = plan(np.asarray(a["t"], float), np.asarray(a["baseline_q"], float), bool(a["timed"]), inp.arm.q0, settings)
+    return _path_only(opt), Played(b.t, b.q, b.waypoint, b.phase)
+
+
+def _path_only(p: Played) -> Played:
+    """The played trajectory from its first path sample on, times from 0 there: the approach
+    from q0 is not simulated (it would cross the slot's walls to reach the path's start); the
+    arm starts at rest at the first waypoint, as the approach leaves it."""
+    on = np.flatnonzero(p.phase != 0)
+    k = int(on[0]) if on.size else 0
+    return Played(p.t[k:] - p.t[k], p.q[k:], p.waypoint[k:], p.phase[k:])
 
 
 def _atomic(path: Path, write) -> None:
@@ -604,6 +698,8 @@ def simulation_arrays(s: Simulation) -> dict[str, np.ndarray]:
         out.update({f"{p}_time": r.time, f"{p}_ee_position": r.ee, f"{p}_reference": r.reference,
                     f"{p}_force": r.force, f"{p}_contact_force": r.contact_force, f"{p}_error_path": r.error_path,
                     f"{p}_kj": r.kj})
+        if r.force_filtered is not None:
+            out[f"{p}_force_filtered"] = r.force_filtered
     if s.probe is not None:
         out.update({"probe_force": s.probe.force, "probe_deflection_sim": s.probe.deflection_sim,
                     "probe_deflection_linear": s.probe.deflection_linear, "probe_probed": s.probe.probed,
@@ -638,13 +734,17 @@ def write_plots(s: Simulation, plot_dir: Path) -> list[Path]:
     for r in s.scenarios:
         ax[0].plot(r.time, 1e3 * r.error_path[:, 0], label=r.name)
         ax[1].plot(r.time, 1e3 * r.error_path[:, 1], label=r.name)
-        ax[2].plot(r.time, np.linalg.norm(r.force, axis=1), label=r.name)
+        line, = ax[2].plot(r.time, np.linalg.norm(r.force_filtered if r.force_filtered is not None else r.force,
+                                                  axis=1), label=r.name)
+        ax[2].plot(r.time, np.linalg.norm(r.force, axis=1), color=line.get_color(), lw=0.5, alpha=0.35)
     lim = s.report["settings"].get("force_limit")
     if lim:
-        ax[2].axhline(lim, color="k", ls="--", lw=0.8, label="force limit")
+        ax[2].axhline(lim, color="k", ls="--", lw=0.8, label="force limit (on the low-passed force)")
     ax[0].set_ylabel("along-path error [mm]")
     ax[1].set_ylabel("lateral error [mm]")
-    ax[2].set_ylabel("|interaction force| [N]")
+    filt = s.report["settings"].get("force_filter", 0)
+    ax[2].set_ylabel(f"|interaction force| [N]\n{1e3 * filt:g} ms low-pass (thin: raw)" if filt else
+                     "|interaction force| [N]")
     ax[2].set_xlabel("time [s]")
     ax[0].legend(fontsize=8)
     ax[2].legend(fontsize=8)
