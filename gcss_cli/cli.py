@@ -148,6 +148,11 @@ def optimize(
     if r.resolved.kj is not None and r.resolved.task.stiffness.joint_bounds is None and miss:
         out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
                   "initial-stiffness stage (Eq. 13) choose one for this task")
+    from rich.markup import escape
+
+    for c in r.verification.checks:  # the controller's failures say where and what fits
+        if c.name.startswith("controller_") and not c.passed:
+            out.print(f"{c.name}: {escape(c.detail)}")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
 

@@ -429,6 +429,8 @@ class ControllerResult:
                 "rest_to_rest": st.rest_to_rest, "waypoint_times_s": s.waypoint_times.tolist(),
                 "max_velocity_ratio": float((np.abs(s.qd) / st.v_max).max()),
                 "max_acceleration_ratio": float((np.abs(s.qdd) / st.a_max).max()),
+                "path_max_velocity_ratio": float((np.abs(s.qd[on]) / st.v_max).max()) if on.any() else 0.0,
+                "path_max_acceleration_ratio": float((np.abs(s.qdd[on]) / st.a_max).max()) if on.any() else 0.0,
                 "path_position_error_m_max": float(self.position_error_m[on].max()) if on.any() else 0.0,
                 "path_orientation_error_rad_max": float(self.rotation_error_rad[on].max()) if on.any() else 0.0,
                 "path_axis_error_deg_max": float(self.axis_error_deg[on].max()) if on.any() else 0.0,
