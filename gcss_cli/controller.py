@@ -274,11 +274,11 @@ class Samples:
 
 
 def sample(segments: list[Segment], rate_hz: float) -> Samples:
-    """Concatenate segments and sample them every 1/rate_hz [s]; the last sample is at or just
-    after the end (held there when at rest)."""
+    """Concatenate segments and sample them every 1/rate_hz [s]. The last sample is at or less
+    than one period after the end, where each segment holds its end state."""
     dt = 1.0 / rate_hz
     total = sum(s.duration for s in segments)
-    k = np.arange(int(math.ceil(total * rate_hz - 1e-9)) + 1)
+    k = np.arange(math.ceil(total * rate_hz - 1e-9) + 1)
     t = k * dt
     parts = []
     start = 0.0
@@ -293,11 +293,8 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
             wp_times = start + seg.waypoint_times
         start = end
     q, qd, qdd, u, phase = (np.concatenate(p) for p in zip(*parts))
-    beyond = t > total  # the final sample, up to one period after the end: held at the end
-    qd[beyond] = np.where(np.abs(qd[beyond]) < 1e-12, 0.0, qd[beyond])
-    approach_s = segments[0].duration if segments[0].method in ("trapezoid", "none") and len(segments) > 1 else 0.0
     return Samples(t=t, q=q, qd=qd, qdd=qdd, phase=phase.astype(int), waypoint=u, waypoint_times=wp_times,
-                   approach_s=approach_s, method=segments[-1].method)
+                   approach_s=0.0, method=segments[-1].method)
 
 
 def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
@@ -311,7 +308,9 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
         segments.append(timed_path(t_wp, q_wp, a, settings.rest_to_rest))
     else:
         segments.append(untimed_path(q_wp, v, a))
-    return sample(segments, settings.rate_hz)
+    out = sample(segments, settings.rate_hz)
+    out.approach_s = segments[0].duration if settings.approach else 0.0
+    return out
 
 
 def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
@@ -399,7 +398,7 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
             bad = np.unique(np.minimum(np.floor(s.waypoint[on & (err > limit)]).astype(int), n_waypoints - 2))
             runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
             spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
-            guess = int(math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER))) + 1
+            guess = math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER)) + 1
             detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
                        f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
                        f"(trajectory.samples, about {guess} if the error falls with the square of the spacing; "
@@ -422,7 +421,7 @@ class ControllerResult:
     def summary(self) -> dict:
         s, st = self.samples, self.settings
         on = s.phase != APPROACH
-        return {"rate_hz": st.rate_hz, "samples": int(len(s.t)), "duration_s": float(s.t[-1]),
+        return {"rate_hz": st.rate_hz, "samples": len(s.t), "duration_s": float(s.t[-1]),
                 "approach_s": float(s.approach_s), "timing": s.method,
                 "velocity_limit_rad_s": st.v_max.tolist(), "acceleration_limit_rad_s2": st.a_max.tolist(),
                 "velocity_scale": st.velocity_scale, "acceleration_scale": st.acceleration_scale,

@@ -38,7 +38,7 @@ JOINT_STATE_MSGDEF = ("std_msgs/Header header\nstring[] name\nfloat64[] position
 
 def _stamp(t_s: float) -> dict:
     """[s] → {sec, nanosec}, rounded to the nanosecond."""
-    ns = int(round(float(t_s) * 1e9))
+    ns = round(float(t_s) * 1e9)
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
@@ -64,7 +64,7 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
                             {"header": {"stamp": _stamp(0.0), "frame_id": ""}, "joint_names": names,
                              "points": points}, log_time=0, publish_time=0)
             for k in range(len(t)):
-                ns = int(round(float(t[k]) * 1e9))
+                ns = round(float(t[k]) * 1e9)
                 w.write_message(STATES_TOPIC, state_schema,
                                 {"header": {"stamp": _stamp(t[k]), "frame_id": ""}, "name": names,
                                  "position": q[k].tolist(), "velocity": qd[k].tolist(), "effort": []},
