@@ -23,6 +23,7 @@ Pure functions on arrays (no task schema inside the math):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -85,7 +86,7 @@ class Segment:
     and the phase code (M,)."""
 
     duration: float
-    evaluate: object
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, ...]]
     waypoint_times: np.ndarray | None = None  # (N,) local time of each waypoint [s], path segments only
     method: str = ""
 
@@ -293,6 +294,8 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
             wp_times = start + seg.waypoint_times
         start = end
     q, qd, qdd, u, phase = (np.concatenate(p) for p in zip(*parts))
+    if wp_times is None:
+        raise ValueError("sample() needs a path segment (one with waypoint times)")
     return Samples(t=t, q=q, qd=qd, qdd=qdd, phase=phase.astype(int), waypoint=u, waypoint_times=wp_times,
                    approach_s=0.0, method=segments[-1].method)
 
@@ -364,7 +367,7 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
         worst = float(ratio[m, j])
         ok = worst <= 1.0 + RATIO_TOL
         detail = (f"largest |{'q̇' if power == 1 else 'q̈'}|/limit: {joint_names[j]} {abs(value[m, j]):.4g} {unit} "
-                  f"against {limit[j]:.4g} at {_where(s, m)}")
+                  f"against {limit[j]:.4g} at {_where(s, int(m))}")
         if not ok:
             over = ratio > 1.0 + RATIO_TOL
             samples = int(over.any(axis=1).sum())

@@ -15,6 +15,7 @@ Times are whole nanoseconds (ROS's resolution); joint values are float64 as in c
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -76,7 +77,7 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
     return path
 
 
-def read_mcap(path: str | Path) -> dict[str, np.ndarray]:
+def read_mcap(path: str | Path) -> dict[str, Any]:
     """An export read back: joint_names, and from /joint_trajectory t [s], q, qd, qdd; from
     /joint_states states_t [s], states_q, states_qd."""
     from mcap.reader import make_reader
