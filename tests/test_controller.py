@@ -239,3 +239,52 @@ def test_approach_is_time_optimal_trapezoid():
     # joint 0 binds: 1 rad at ≤ 1 rad/s, ≤ 2 rad/s² → 0.5 s up, 0.5 s down, 0.5 s coasting
     assert seg.duration == pytest.approx(1.5)
     assert np.all(phase == 0)
+
+
+def test_simulate_plays_the_controller_trajectory(tmp_path, runner):
+    """With a controller stage, the simulated reference is controller.csv from the first path
+    sample on (the approach is not simulated), its end the path's end; one verdict line per
+    comparison; the force limit's plot input (the low-passed force) is stored."""
+    pytest.importorskip("mujoco")
+    out = tmp_path / "out"
+    task = _bolt(tmp_path, "bolt", True, samples=10, simulate={"hold": 0.2, "slot": {"angle_deg": 7},
+                                                               "force_limit": 20, "probe": {"waypoints": 2}})
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    s = invoke(runner, "simulate", out, "-s", "gcss", "-s", "stiff", "--no-plots", "--no-recording")
+    assert s.exit_code == 0, s.stdout + s.stderr
+    header, d = _read(out / "controller.csv")
+    on_path = d[d[:, 1] != 0]
+    rep = json.loads((out / "simulation.json").read_text())
+    assert rep["trajectory_duration_s"] == pytest.approx(on_path[-1, 0] - on_path[0, 0], abs=1e-9)
+    assert "controller-rate" in rep["reference"]
+    z = np.load(out / "simulation.npz")
+    assert np.allclose(z["gcss_reference"][0], BOLT_START, atol=1e-9)  # starts on the path, not at q0
+    assert z["gcss_force_filtered"].shape == z["gcss_force"].shape
+    assert s.stdout.count("verdict gcss vs") == 1 and "verdict gcss vs stiff" in s.stdout
+
+
+def test_probe_sets_urdf_friction_aside_and_says_so(tmp_path, runner):
+    """The Z1's URDF declares joint friction 1–2 N·m: C·F has none, so the probe sets it aside
+    (and the console says so) and then agrees with C·F."""
+    pytest.importorskip("mujoco")
+    task = tmp_path / "z1.yaml"
+    task.write_text("""
+name: z1-line
+robot: {name: z1}
+trajectory: {type: line, offset: [0, 0.1, 0], samples: 10, duration: 2.0}
+constraints: {pose: [x, y, z]}
+stiffness: {mode: along, alpha: 5, space: xy, joint: [100, 100, 100, 100, 100, 100]}
+solver: {strategy: greedy}
+verify: {max_axis_error_deg: 90}
+simulate: {hold: 0.2, probe: {waypoints: 3}, scenarios: [gcss]}
+""")
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    s = invoke(runner, "simulate", out, "--no-plots", "--no-recording")
+    assert s.exit_code == 0, s.stdout + s.stderr
+    probe = json.loads((out / "simulation.json").read_text())["probe"]
+    assert probe["passed"] and probe["unsettled_waypoint_indices"] == []
+    assert max(probe["urdf_joint_friction_set_aside_Nm"]) == pytest.approx(2.0)
+    assert "friction (up to 2 N·m)" in s.stdout and "aside" in s.stdout
