@@ -420,6 +420,7 @@ class ControllerResult:
     rotation_error_rad: np.ndarray  # (M,) held rotation components, max |.| [rad]
     axis_error_deg: np.ndarray  # (M,) [deg] against the desired axis at that point of the path
     checks: list[Check]
+    max_position_error_m: float = math.nan  # verify's threshold the pose between waypoints is checked on
 
     def summary(self) -> dict:
         s, st = self.samples, self.settings
@@ -519,7 +520,7 @@ def run_controller(res, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
                           timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
-    return ControllerResult(settings, s, perr, rerr, axis, checks)
+    return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m)
 
 
 CSV_FIXED = ["t", "phase", "waypoint"]
@@ -549,7 +550,8 @@ def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
             "controller_position_error_m": r.position_error_m,
             "controller_orientation_error_rad": r.rotation_error_rad,
             "controller_axis_error_deg": r.axis_error_deg,
-            "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max}
+            "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max,
+            "controller_max_position_error_m": np.array(r.max_position_error_m)}
 
 
 def read_csv(path, joint_names: list[str]) -> np.ndarray:
@@ -603,3 +605,38 @@ def verify_csv(res, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
                              "controller.csv vs. recomputed from joints.csv" + (
                                  "" if worst <= 1e-9 else
                                  f" (worst row {row + 2}, column {csv_header(list(res.arm.joint_names))[col]})"))]
+
+
+def plot_samples(plt, arrays: dict, path):
+    """plots/controller.png: per joint |q̇|/limit and |q̈|/limit, and the held position error
+    between waypoints against verify's threshold, over the controller-rate samples."""
+    t = arrays["controller_t"]
+    names = [str(j) for j in arrays["joint_names"]]
+    phase = arrays["controller_phase"]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for j, name in enumerate(names):
+        ax[0].plot(t, np.abs(arrays["controller_qd"][:, j]) / arrays["controller_velocity_limit"][j], lw=1,
+                   label=name)
+        ax[1].plot(t, np.abs(arrays["controller_qdd"][:, j]) / arrays["controller_acceleration_limit"][j], lw=1)
+    for a in ax[:2]:
+        a.axhline(1.0, color="k", ls="--", lw=0.8)
+    ax[0].set_ylabel("|q̇| / velocity limit")
+    ax[1].set_ylabel("|q̈| / acceleration limit")
+    err = np.where(phase != APPROACH, arrays["controller_position_error_m"], np.nan)
+    ax[2].plot(t, 1e3 * err, color="C0", lw=1)
+    if np.isfinite(arrays.get("controller_max_position_error_m", np.nan)):
+        ax[2].axhline(1e3 * float(arrays["controller_max_position_error_m"]), color="r", ls="--", lw=0.8,
+                      label="verify.max_position_error_m")
+        ax[2].legend(fontsize=8)
+    ax[2].set_ylabel("held position error [mm]\n(between waypoints)")
+    ax[2].set_xlabel("time [s]")
+    if (phase == APPROACH).any():
+        end = float(t[phase == APPROACH].max())
+        for a in ax:
+            a.axvspan(0.0, end, color="0.9", lw=0)
+        ax[0].text(0.5 * end, 1.02, "approach from q0", ha="center", va="bottom", fontsize=8)
+    ax[0].legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

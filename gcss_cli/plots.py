@@ -247,6 +247,11 @@ def write_plots(arrays: dict, folder: Path) -> list[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     with plt.rc_context({"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False}):
-        return [_plot_axis_error(plt, arrays, folder / "axis_error.png"),
-                _plot_joints(plt, arrays, folder / "joints.png"),
-                _plot_ellipses(plt, arrays, folder / "ellipses_top.png")]
+        files = [_plot_axis_error(plt, arrays, folder / "axis_error.png"),
+                 _plot_joints(plt, arrays, folder / "joints.png"),
+                 _plot_ellipses(plt, arrays, folder / "ellipses_top.png")]
+        if "controller_t" in arrays:  # a run with a controller stage
+            from .controller import plot_samples
+
+            files.append(plot_samples(plt, arrays, folder / "controller.png"))
+        return files
