@@ -118,6 +118,8 @@ def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runne
     header, d = _read(out / "controller.csv")
     err = d[:, header.index("position_error_m")]
     assert err[d[:, 1] != 0].max() == pytest.approx(check["value"])
+    p = invoke(runner, "plot", out)
+    assert p.exit_code == 0 and (out / "plots" / "controller.png").is_file()
 
 
 UR5_CIRCLE = """
