@@ -36,6 +36,7 @@ class Run:
     verification: Verification
     diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
     timings_s: dict[str, float] = field(default_factory=dict)
+    controller: object = None  # controller.ControllerResult when the task has a `controller:` section
 
     @property
     def passed(self) -> bool:
@@ -148,9 +149,17 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
             progress("diagnose", 0, 1)
         diagnosis = diagnose(res, kj, opt, ver.evaluation.axis_error_deg, base.q)
         timings["diagnose"] = time.perf_counter() - t0
+    ctl = None
+    if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
+        from .controller import run_controller
+
+        t0 = time.perf_counter()
+        ctl = run_controller(res, task, opt.q, kj)
+        ver.checks += ctl.checks
+        timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, diagnosis=diagnosis, timings_s=timings)
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl)
 
 
 def _worst_row(recorded: np.ndarray, ev: Evaluation) -> str:
@@ -187,7 +196,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     task_file = task_file or folder / "task.yaml"
     if not Path(task_file).exists():
         raise OutputError("file not found (pass --task TASK.yaml)", file=task_file)
-    _, _, res = load_and_resolve(Path(task_file))
+    task, _, res = load_and_resolve(Path(task_file))
     if res.kj is None:
         raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
                           field="stiffness.joint")
@@ -224,6 +233,10 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
                                     "stiffness.csv axis error and β vs. recomputed from joints.csv"
                                     + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
+    if task.controller is not None:
+        from .controller import verify_csv
+
+        ver.checks += verify_csv(res, task, q, res.kj, folder / "controller.csv")
     report, problem = read_report_json(folder / "report.json")
     if problem:
         ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
