@@ -151,6 +151,20 @@ def pose_residual(b: Batch, target_p: np.ndarray, target_R: np.ndarray, idx: np.
     return h, a
 
 
+def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray, target_R: np.ndarray,
+                      idx: np.ndarray, lower: np.ndarray, upper: np.ndarray, steps: int = 4,
+                      tol: float = 1e-12) -> np.ndarray:
+    """Minimum-norm Gauss–Newton steps on the held pose for every configuration (M,n) at once,
+    each against its own target ((M,3), (M,3,3)) or one shared target, clipped to the limits."""
+    for _ in range(steps):
+        h, a = pose_residual(kin(q), target_p, target_R, idx)
+        if np.abs(h).max(initial=0.0) < tol:
+            break
+        aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
+        q = np.clip(q - (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0], lower, upper)
+    return q
+
+
 def axis_fit(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str):
     """sin² of the axis error for M configurations: 1 − (u·d)² (along) or (u·d)² (perpendicular),
     u the major stiffness axis (least compliance of C = J_S Kj⁻¹ J_Sᵀ), with its gradient

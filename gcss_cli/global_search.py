@@ -29,8 +29,8 @@ from .resolve import Resolved
 
 SAMPLES = 2500  # largest candidate set per waypoint
 CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound (per joint)
-FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
-FRESH_EVERY = 10
+FRESH = 500  # random seeds added every FRESH_EVERY waypoints…
+FRESH_EVERY = 3
 FIRST_SEEDS = 1500  # …and at the first waypoint
 SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
 DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
@@ -115,18 +115,6 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
     return qs
 
 
-def _onto_pose(res: Resolved, kin: BatchKinematics, q: np.ndarray, steps: int = 4) -> np.ndarray:
-    """Gauss–Newton steps on every waypoint's own pose (samples hold it to ON_POSE, the
-    solver tolerance is tighter); the moves are far below the step margin left."""
-    path = res.path
-    for _ in range(steps):
-        h, a = batch.pose_residual(kin(q), path.position, path.rotation, res.pose_idx)
-        if np.abs(h).max(initial=0.0) < 1e-12:
-            break
-        q = _newton(q, h, a, res.arm.lower, res.arm.upper)
-    return q
-
-
 def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
     """Largest joint change between waypoints j < i: the sum of the step bounds in between [rad]."""
     return np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
@@ -190,7 +178,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
     best_err = np.array([errors[k][best_k[k]] for k in nearest])
     q[:, ~keep] = q_free[:, ~keep]
     best_q[:, ~keep] = q_free[:, ~keep]
-    q = _onto_pose(res, kin, q)
+    q = batch.project_onto_pose(kin, q, res.path.position, res.path.rotation, res.pose_idx, arm.lower, arm.upper)
     return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err)
 
 

@@ -32,10 +32,10 @@ from typing import Callable
 import numpy as np
 
 from . import batch, wholepath
-from .optimize import Optimized, dp_cost, greedy, problem_at, step_limit
+from .optimize import Optimized, dp_cost, greedy, problem_at, step_limit, step_ratios
 from .resolve import Resolved
+from .verify import LIMIT_TOL, STEP_TOL
 
-STEP_SLACK = 1e-9  # relative: a step this far above its bound is rounding, not a violation
 
 
 @dataclass
@@ -128,11 +128,11 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     worst = float(np.abs(h).max(initial=0.0))
     if worst > res.solver.ctol:
         return False, f"pose residual {worst:.2g} at waypoint {int(np.abs(h).max(axis=1).argmax())}"
-    over = np.abs(np.diff(q, axis=0)) - step_bounds(res) * (1 + STEP_SLACK)
-    if over.size and over.max() > 1e-12:
-        return False, f"a joint step exceeds its bound by {over.max():.2g} rad"
+    ratio = step_ratios(res, q)
+    if ratio.size and ratio.max() > 1.0 + STEP_TOL:
+        return False, f"a joint step is {ratio.max():.6g}× its bound"
     lo, hi = res.arm.lower, res.arm.upper
-    if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
+    if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
         return False, "outside the joint limits"
     return True, ""
 
@@ -188,7 +188,10 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         sol = wholepath.solve(path_nlp(res, kj), start.q, time_limit_s=s.left_s())
         if sol.status == "Maximum_WallTime_Exceeded":
             s.budget_ended = True
-        s.add(NLP_STAGE, sol.q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
+        # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
+        q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
+                                    res.pose_idx, res.arm.lower, res.arm.upper)
+        s.add(NLP_STAGE, q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
         if progress:
             progress(NLP_STAGE, 1, 1)
     out = _result(s, sweep)

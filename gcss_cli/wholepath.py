@@ -12,7 +12,10 @@ equal. The β-divided objective of Eq. 9/10 is not used here: summed over a path
 rewards elongation even where the axis is wrong.
 
 Derivatives are exact (batched kinematics and the eigenvector derivative of the
-compliance); the constraint Jacobian is block-banded; the Hessian is IPOPT's L-BFGS.
+compliance); the constraint Jacobian is block-banded; the Hessian is IPOPT's L-BFGS
+(measured: a Gauss–Newton Hessian with the pose constraints' exact curvature converged
+no faster and, where ellipses pass through round, failed from starts L-BFGS recovers
+from).
 """
 
 from __future__ import annotations
@@ -24,12 +27,13 @@ import numpy as np
 
 from . import batch
 
-# β's weight relative to the axis-error term: with sin²θ ≈ θ² near the optimum, trading axis
-# error for β moves θ by about this much [rad] at most (1e-4 rad = 0.006°): β is second.
+# β's weight relative to the axis-error term (sin²θ ≈ θ²): trading axis error for β moves θ
+# by about √BETA_WEIGHT·(its share of the gradient) — hundredths of a degree: β is second.
 BETA_WEIGHT = 1e-4
 EXTRA: dict = {}
-MAX_ITER = 300  # IPOPT iterations; converged solves here take 12-150
+MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
+ACCEPTABLE_TOL = 1e-5  # IPOPT stops after 5 iterations below this: the axis error no longer moves
 CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
 
 
@@ -117,53 +121,27 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
     return r, jr, ratio, dratio
 
 
+def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """β's term as residuals s_k (N,) with Jacobians (N,p): s = √w (1/ρ − 1/α)/(1 − 1/α) where
+    ρ = λmax/λmin < α, else 0 — 1 for a round ellipse, 0 from α on (Eq. 11: β = min(ρ, α)),
+    continuously differentiable, unlike the min itself."""
+    scale = np.sqrt(BETA_WEIGHT) / (1.0 - 1.0 / p.alpha)
+    short = ratio < p.alpha
+    s = np.where(short, scale * (1.0 / ratio - 1.0 / p.alpha), 0.0)
+    ds = np.where(short[:, None], -scale / (ratio * ratio)[:, None] * dratio, 0.0)
+    return s, ds
+
+
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None) -> tuple[float, np.ndarray]:
-    """Σ_k sin²(axis error_k) + BETA_WEIGHT · Σ_k (α − β_k)/(α − 1), and its gradient."""
+    """Σ_k sin²(axis error_k) + Σ_k s_k² (β's term, `beta_residuals`), and its gradient."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
-    capped = ratio < p.alpha
-    beta = np.where(capped, ratio, p.alpha)
-    scale = BETA_WEIGHT / (p.alpha - 1.0)
-    value = float(np.einsum("ma,ma->", r, r) + scale * (p.alpha - beta).sum())
-    grad = 2.0 * np.einsum("map,ma->mp", jr, r) - scale * capped[:, None] * dratio  # (N, p)
+    s, ds = beta_residuals(p, ratio, dratio)
+    value = float(np.einsum("ma,ma->", r, r) + s @ s)
+    grad = 2.0 * (np.einsum("map,ma->mp", jr, r) + s[:, None] * ds)  # (N, p)
     n = p.kin.n
     if not p.scheduled:
         return value, grad.ravel()
     return value, np.concatenate([grad[:, :n].ravel(), grad[:, n:].ravel()])
-
-
-def pose_curvature(p: PathNLP, x: np.ndarray) -> np.ndarray:
-    """Second derivatives of the held pose residuals in q, (N,k,n,n). Position: ∂²p/∂q_j∂q_l
-    (`batch.linear_jacobian_derivative`). Rotation, r = log3(R_dᵀR) with ∂r/∂q_l = J(r) v_l,
-    J = Jlog3 and v_l = Rᵀω_l the joint axes in the end effector's frame:
-    ∂²r/∂q_j∂q_l = (∂J/∂r · J v_j) v_l − [j > l] J (v_j × v_l); ∂J/∂r by central differences
-    of the closed-form J (3×3, to ~1e-10)."""
-    q, _ = _split(p, x)
-    b = p.kin(q)
-    nw, n = len(q), p.kin.n
-    out = np.zeros((nw, 6, n, n))
-    if np.any(p.pose_idx < 3):
-        out[:, :3] = batch.linear_jacobian_derivative(b).transpose(0, 1, 3, 2)
-    if np.any(p.pose_idx >= 3):
-        r = batch.log3(np.swapaxes(p.rotation, -1, -2) @ b.rotation)
-        jl = batch.jlog3(r)
-        eps = 1e-5
-        dj = np.stack([(batch.jlog3(r + eps * e) - batch.jlog3(r - eps * e)) / (2 * eps) for e in np.eye(3)], 1)
-        v = b.rotation.transpose(0, 2, 1) @ b.jw  # (N, 3, n)
-        dr = jl @ v  # ∂r/∂q (N, 3, n)
-        first = np.einsum("mcab,mcj,mbl->majl", dj, dr, v)
-        cross = batch.cross(v.transpose(0, 2, 1)[:, :, None, :], v.transpose(0, 2, 1)[:, None, :, :])  # v_j × v_l
-        later = np.tril(np.ones((n, n), dtype=bool), -1)[None, :, :, None]  # j > l
-        second = -np.einsum("mab,mjlb->majl", jl, np.where(later, cross, 0.0))
-        h = first + second
-        out[:, 3:] = 0.5 * (h + h.transpose(0, 1, 3, 2))
-    return out[:, p.pose_idx]
-
-
-def _variables(p: PathNLP) -> np.ndarray:
-    """(N, p) indices into x of each waypoint's own variables (q_k, then Kj_k)."""
-    n, nw = p.kin.n, p.n_wp
-    idx = np.arange(nw)[:, None] * n + np.arange(n)[None, :]
-    return np.concatenate([idx, idx + nw * n], axis=1) if p.scheduled else idx
 
 
 def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
@@ -200,21 +178,6 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         if cache.get("f_key") != key:
             cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x))
         return cache["f"]
-
-    # The Lagrangian's Hessian, block-diagonal over the waypoints: the objective's Gauss–Newton
-    # part 2 Σ_k J_r,kᵀ J_r,k, and the pose constraints' curvature (`pose_curvature`) weighted
-    # by their multipliers. Upper triangle, as casadi takes it.
-    var = _variables(p)
-    a_idx, b_idx = np.triu_indices(var.shape[1])
-    h_rows, h_cols = var[:, a_idx].ravel(), var[:, b_idx].ravel()
-    h_order = np.lexsort((h_rows, h_cols))
-    hess_sparsity = ca.Sparsity.triplet(nx, nx, h_rows.tolist(), h_cols.tolist())
-
-    def hessian(x, lam_f, lam_g):
-        jr = terms(x)[1]
-        blocks = 2.0 * lam_f * np.einsum("map,maq->mpq", jr, jr)
-        blocks[:, :n, :n] += np.einsum("mk,mkab->mab", lam_g[: nw * k].reshape(nw, k), pose_curvature(p, x))
-        return blocks[:, a_idx, b_idx].ravel()[h_order]
 
     def cons(x):
         key = ("h", x.tobytes())
@@ -258,9 +221,11 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append(p.kj_rate.ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0], nw))
         ubx.append(np.tile(p.kj_bounds[:, 1], nw))
-    hess_fun = _HessianCallback(nx, n_g, hess_sparsity, hessian)
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA, "hess_lag": hess_fun,
-            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA,
+            "ipopt.hessian_approximation": "limited-memory",
+            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
+            "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
+            "ipopt.acceptable_constr_viol_tol": CONSTRAINT_TOL}
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
@@ -313,40 +278,6 @@ def _difference_matrix(nw: int, n: int):
     r = np.arange((nw - 1) * n)
     values = np.r_[-np.ones(len(r)), np.ones(len(r))]
     return coo_matrix((values, (np.r_[r, r], np.r_[r, r + n])), shape=((nw - 1) * n, nw * n))
-
-
-def _HessianCallback(nx: int, n_g: int, sparsity, fn):
-    """casadi's hess_lag(x, p, lam_f, lam_g) evaluated by numpy: fn(x, lam_f, lam_g) → values."""
-    import casadi as ca
-
-    class Hess(ca.Callback):
-        def __init__(self):
-            ca.Callback.__init__(self)
-            self.construct("gn_hessian", {})
-
-        def get_n_in(self):
-            return 4
-
-        def get_n_out(self):
-            return 1
-
-        def get_name_in(self, i):
-            return ("x", "p", "lam_f", "lam_g")[i]
-
-        def get_name_out(self, i):
-            return "hess_gamma_x_x"
-
-        def get_sparsity_in(self, i):
-            return (ca.Sparsity.dense(nx, 1), ca.Sparsity(0, 1), ca.Sparsity.dense(1, 1),
-                    ca.Sparsity.dense(n_g, 1))[i]
-
-        def get_sparsity_out(self, i):
-            return sparsity
-
-        def eval(self, arg):
-            return [ca.DM(sparsity, fn(np.array(arg[0]).ravel(), float(arg[2]), np.array(arg[3]).ravel()))]
-
-    return Hess()
 
 
 def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
