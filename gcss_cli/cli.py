@@ -113,6 +113,9 @@ def optimize(
     if r.passed:
         out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
         raise typer.Exit(0)
+    if r.optimized.budget_ended:
+        out.print(f"the time budget (solver.time_limit_s = {r.resolved.solver.time_limit_s:g} s) ended the search: "
+                  f"the best executable trajectory found by then is the result ({r.optimized.chosen})")
     failed = ", ".join(c.name for c in r.verification.checks if not c.passed)
     if quiet:  # one line, however long: the verdict, the shortfall and where the outputs are
         out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)

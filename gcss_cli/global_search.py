@@ -29,8 +29,8 @@ from .resolve import Resolved
 
 SAMPLES = 2500  # largest candidate set per waypoint
 CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound (per joint)
-FRESH = 500  # random seeds added every FRESH_EVERY waypoints…
-FRESH_EVERY = 3
+FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
+FRESH_EVERY = 10
 FIRST_SEEDS = 1500  # …and at the first waypoint
 SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
 DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
@@ -80,7 +80,9 @@ def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np
 
 
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
-    """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES."""
+    """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
+    (a random subset: measured against coarser cells, which lost the UR5 arc's and the
+    Kinova circle's branches)."""
     cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
     _, first = np.unique(cells, axis=0, return_index=True)
     qs = qs[np.sort(first)]

@@ -180,11 +180,15 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
-    if s.candidates and s.best().error_deg.max() > res.verify.max_axis_error_deg and not s.out_of_time():
+    # The whole-path problem is local: it is started from the best candidate and from the sweep
+    # (a different basin: the global search may have picked a branch the sweep's is better than)
+    starts = [] if not s.candidates else [s.best()] + [c for c in s.candidates[:1] if c is not s.best()]
+    for start in starts:
+        if s.best().error_deg.max() <= res.verify.max_axis_error_deg or s.out_of_time():
+            break
         t0 = time.perf_counter()
         if progress:
             progress(NLP_STAGE, 0, 1)
-        start = s.best()
         sol = wholepath.solve(path_nlp(res, kj), start.q, time_limit_s=s.left_s())
         if sol.status == "Maximum_WallTime_Exceeded":
             s.budget_ended = True

@@ -188,6 +188,9 @@ def report_dict(run, task_dict: dict) -> dict:
             "iterations_mean": float(opt.iterations.mean()),
             "iterations_per_waypoint": opt.iterations.tolist(),
             "failures": len(opt.failures),
+            "chosen": opt.chosen,  # the stage of the trajectory method whose trajectory is the result
+            "stages": opt.stages,
+            "time_budget_ended_search": opt.budget_ended,
             "failed_waypoints": [{"waypoint": i, "message": opt.waypoints[i].message,
                                   "constraint_violation": opt.waypoints[i].constraint_violation}
                                  for i in opt.failures[:50]],

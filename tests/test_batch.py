@@ -1,0 +1,97 @@
+"""Batched kinematics (batch.py) against Pinocchio, one configuration at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from gcss_cli import batch, ellipse
+from gcss_cli.kinematics import (free_joints, kinematics, linear_jacobian_derivative, pose_residual,
+                                 pose_residual_jacobian)
+from gcss_cli.robots import load_arm
+
+
+def _arm(name):
+    return load_arm(name=name, urdf=None, end_effector=None, locked_joints=None, q0=None, problems=[])
+
+
+@pytest.mark.parametrize("name", ["panda", "ur10", "kinova"])  # kinova: continuous joints (nq ≠ nv)
+def test_batched_kinematics_match_pinocchio(name):
+    arm = _arm(name)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-3, 3, (12, arm.n))
+    b = batch.BatchKinematics(arm)(q)
+    target_p, target_R = np.array([0.3, 0.1, 0.4]), pin.exp3(np.array([0.1, 0.2, 0.3]))
+    idx = np.arange(6)
+    h, a = batch.pose_residual(b, target_p, target_R, idx)
+    djv = batch.linear_jacobian_derivative(b)
+    for s in range(len(q)):
+        k = kinematics(arm, q[s])
+        np.testing.assert_allclose(b.position[s], k.position, atol=1e-12)
+        np.testing.assert_allclose(b.rotation[s], k.rotation, atol=1e-12)
+        np.testing.assert_allclose(b.jv[s], k.jv, atol=1e-12)
+        np.testing.assert_allclose(b.jw[s], k.jw, atol=1e-12)
+        np.testing.assert_allclose(h[s], pose_residual(k, target_p, target_R, idx), atol=1e-10)
+        np.testing.assert_allclose(a[s], pose_residual_jacobian(k, target_R, idx), atol=1e-9)
+        np.testing.assert_allclose(djv[s], linear_jacobian_derivative(k), atol=1e-12)
+
+
+def test_batched_log3_and_its_jacobian_match_pinocchio():
+    rng = np.random.default_rng(3)
+    rots = np.array([pin.exp3(rng.normal(size=3) * scale) for scale in (1e-7, 1e-3, 0.3, 1.0, 2.5)])
+    logs = batch.log3(rots)
+    np.testing.assert_allclose(logs, [pin.log3(r) for r in rots], atol=1e-12)
+    np.testing.assert_allclose(batch.jlog3(logs), [pin.Jlog3(r) for r in rots], atol=1e-9)
+
+
+def test_projection_onto_the_pose_reaches_each_target():
+    arm = _arm("panda")
+    kin = batch.BatchKinematics(arm)
+    rng = np.random.default_rng(1)
+    q_true = np.array(arm.q0) + 0.2 * rng.standard_normal((8, arm.n))
+    b = kin(q_true)
+    q = batch.project_onto_pose(kin, q_true + 0.01 * rng.standard_normal(q_true.shape), b.position, b.rotation,
+                                np.arange(5), arm.lower, arm.upper, steps=8)
+    h, _ = batch.pose_residual(kin(q), b.position, b.rotation, np.arange(5), jacobian=False)
+    assert np.abs(h).max() < 1e-10
+
+
+@pytest.mark.parametrize("mode", ["along", "perpendicular"])
+@pytest.mark.parametrize("space", ["xy", "xyz"])
+def test_axis_fit_is_sin2_of_the_axis_error_and_its_gradient_matches_finite_differences(mode, space):
+    arm = _arm("panda")
+    kin = batch.BatchKinematics(arm)
+    rows = batch.select_rows(ellipse.selection(space))
+    kj = np.array([1200, 20, 1200, 20, 250, 20, 20.0])
+    rng = np.random.default_rng(2)
+    q = np.array(arm.q0) + 0.3 * rng.standard_normal((5, arm.n))
+    d = rng.standard_normal((5, len(rows)))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    b = kin(q)
+    fit, grad, _ = batch.axis_fit(b.jv[:, rows], batch.linear_jacobian_derivative(b)[:, rows], kj, d, mode)
+    for s in range(len(q)):
+        e = ellipse.decompose(ellipse.compliance(b.jv[s, rows], kj))
+        err = ellipse.axis_error(ellipse.axis_angle(e.major, d[s]), mode)
+        assert fit[s] == pytest.approx(np.sin(err) ** 2, abs=1e-12)
+    eps = 1e-6
+    for j in range(arm.n):
+        dq = np.zeros(arm.n)
+        dq[j] = eps
+        fp = batch.axis_fit(kin(q + dq).jv[:, rows], None, kj, d, mode)[0]
+        fm = batch.axis_fit(kin(q - dq).jv[:, rows], None, kj, d, mode)[0]
+        np.testing.assert_allclose(grad[:, j], (fp - fm) / (2 * eps), atol=1e-6)
+
+
+def test_free_joints_move_neither_the_pose_nor_the_stiffness():
+    arm = _arm("panda")
+    assert free_joints(arm, np.arange(5)).tolist() == [False] * 6 + [True]  # rz free: the flange joint
+    assert not free_joints(arm, np.arange(6)).any()  # rz held: none
+    q = np.array([0.3, -0.4, 0.2, -2.0, 0.5, 1.8, 0.1])
+    moved = q.copy()
+    moved[6] += 1.3
+    k0, k1 = kinematics(arm, q), kinematics(arm, moved)
+    assert np.abs(pose_residual(k1, k0.position, k0.rotation, np.arange(5))).max() < 1e-12
+    assert abs(pose_residual(k1, k0.position, k0.rotation, np.arange(6))[5]) > 1.0  # only rz changes
+    kj = np.array([1200, 20, 1200, 20, 250, 20, 20.0])
+    np.testing.assert_allclose(ellipse.compliance(k1.jv[:2], kj), ellipse.compliance(k0.jv[:2], kj), atol=1e-15)

@@ -1,0 +1,97 @@
+"""The trajectory method (method.py, global_search.py): properties of what each stage returns."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from gcss_cli import method
+from gcss_cli.baseline import track
+from gcss_cli.global_search import search
+from gcss_cli.optimize import greedy
+from gcss_cli.pipeline import load_and_resolve, run
+from tests.cases import CORNER_TASK
+from tests.conftest import invoke, write_task
+
+UR5_KJ = [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]  # the UR5 arc's optimum outruns the wrist around waypoints 11-17
+
+
+@pytest.fixture(scope="module")
+def ur5(tmp_path_factory):
+    path = write_task(tmp_path_factory.mktemp("ur5"), "ur5_wiping", **{
+        "stiffness.joint": UR5_KJ, "stiffness.joint_bounds": None, "solver": None})
+    _, _, res = load_and_resolve(path)
+    return res, track(res)
+
+
+def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur5):
+    res, base = ur5
+    sweep = greedy(res, res.kj, base.q[0])
+    found = search(res, res.kj, sweep.q)
+    ok, why = method.executable(res, found.q)
+    assert ok, why
+    e_sweep = method.axis_errors(res, sweep.q, res.kj)
+    e_found = method.axis_errors(res, found.q, res.kj)
+    assert e_found.mean() < e_sweep.mean() - 1.0  # the sweep's branch misses by 18° on average here
+    # its per-waypoint best samples hold the pose too, and are no worse than the path through them
+    assert np.all(found.best_error_deg <= e_found + 1e-6)
+
+
+def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
+    res, base = ur5
+    out = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
+    e = method.axis_errors(res, out.q, res.kj)
+    assert e.max() <= res.verify.max_axis_error_deg
+    assert method.executable(res, out.q)[0]
+    sweep = next(s for s in out.stages if s["stage"] == "sweep")
+    assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
+
+
+def test_result_is_never_worse_than_any_executable_stage(tmp_path):
+    """The bolt path across the motion, untimed: every stage's trajectory that holds the pose
+    and the step bounds is a candidate, and the result has the least cost of them."""
+    task = write_task(tmp_path, "bolt_pulling", **{"stiffness.mode": "perpendicular", "trajectory.samples": 30,
+                                                   "trajectory.duration": None, "simulate": None})
+    r = run(task)
+    kept = [s for s in r.optimized.stages if "not kept" not in s.get("note", "")]
+    assert r.axis_error_deg.mean() <= min(s["mean_axis_error_deg"] for s in kept) + 1e-9
+    base = next(s for s in r.optimized.stages if s["stage"] == "baseline IK")
+    assert r.axis_error_deg.mean() <= base["mean_axis_error_deg"] + 1e-9
+    checks = {c.name: c for c in r.verification.checks}
+    assert checks["joint_step_ratio"].passed and checks["position_error_m"].passed
+
+
+def test_corner_task_is_met_through_the_whole_path_problem(tmp_path):
+    """A timed polyline whose desired axis turns by 53° in one waypoint: the per-waypoint
+    sweeps miss from the corner on; the whole-path problem turns the axis in time."""
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(CORNER_TASK))
+    r = run(task)
+    assert r.passed, [c for c in r.verification.checks if not c.passed]
+    assert r.optimized.chosen == method.NLP_STAGE
+
+
+def test_a_time_budget_returns_an_executable_trajectory_and_says_so(tmp_path, runner):
+    task = write_task(tmp_path, "bolt_pulling", **{"stiffness.mode": "perpendicular", "trajectory.samples": 40,
+                                                   "solver.time_limit_s": 0.01, "simulate": None})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["solver"]["time_budget_ended_search"] is True
+    assert "time budget" in " ".join(r.stdout.split())
+    checks = {c["name"]: c for c in rep["checks"]}
+    assert checks["joint_step_ratio"]["passed"] and checks["position_error_m"]["passed"]
+
+
+def test_greedy_strategy_is_the_sweep_alone(ur5):
+    res, base = ur5
+    from dataclasses import replace
+
+    greedy_res = replace(res, solver=replace(res.solver, strategy="greedy"))
+    out = method.optimize(greedy_res, res.kj, base.q[0], baseline_q=base.q)
+    assert [s["stage"] for s in out.stages] == ["sweep"]
+    np.testing.assert_array_equal(out.q, greedy(res, res.kj, base.q[0]).q)

@@ -1,0 +1,73 @@
+"""The whole-path problem (wholepath.py): derivatives, and first-order optimality at IPOPT's solution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcss_cli import method, wholepath
+from gcss_cli.baseline import track
+from gcss_cli.pipeline import load_and_resolve
+from tests.conftest import write_task
+
+
+@pytest.fixture(scope="module")
+def hard(tmp_path_factory):
+    """The bolt path across the motion with the along Kj, untimed: infeasible per waypoint,
+    so the solution has nonzero multipliers (a real KKT point, not a zero residual)."""
+    path = write_task(tmp_path_factory.mktemp("hard"), "bolt_pulling", **{
+        "stiffness.mode": "perpendicular", "trajectory.samples": 12, "trajectory.duration": None, "simulate": None})
+    _, _, res = load_and_resolve(path)
+    return res, track(res)
+
+
+def _fd_gradient(p, x, idx, eps=1e-6):
+    out = []
+    for i in idx:
+        xp, xm = x.copy(), x.copy()
+        xp[i] += eps
+        xm[i] -= eps
+        out.append((wholepath.objective_and_gradient(p, xp)[0] - wholepath.objective_and_gradient(p, xm)[0]) / (2 * eps))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", ["along", "perpendicular"])
+def test_objective_gradient_matches_finite_differences(hard, mode):
+    res, base = hard
+    p = method.path_nlp(res, res.kj)
+    p.mode = mode
+    x = base.q.ravel() + 0.05 * np.random.default_rng(0).standard_normal(base.q.size)
+    _, g = wholepath.objective_and_gradient(p, x)
+    idx = np.random.default_rng(1).choice(len(x), 25, replace=False)
+    np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx), atol=1e-6)
+
+
+def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(hard):
+    res, base = hard
+    p = method.path_nlp(res, res.kj)
+    n = res.arm.n
+    p.kj_bounds = np.tile([20.0, 1200.0], (n, 1))
+    p.kj_rate = np.full((res.path.n - 1, n), 50.0)
+    rng = np.random.default_rng(2)
+    kj = np.broadcast_to(res.kj, base.q.shape) * rng.uniform(0.7, 1.3, base.q.shape)
+    x = np.concatenate([base.q.ravel(), kj.ravel()])
+    _, g = wholepath.objective_and_gradient(p, x)
+    idx = np.r_[rng.choice(base.q.size, 8, replace=False), base.q.size + rng.choice(base.q.size, 12, replace=False)]
+    np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx, eps=1e-4), rtol=1e-4, atol=1e-8)
+
+
+def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
+    res, base = hard
+    p = method.path_nlp(res, res.kj)
+    sol = wholepath.solve(p, base.q)
+    assert sol.converged, sol.status
+    assert sol.constraint_violation < 1e-8
+    # ∇f + J_gᵀλ_g + λ_x ≈ 0, recomputed from the problem's own derivatives and IPOPT's multipliers
+    start_gradient = np.abs(wholepath.objective_and_gradient(p, base.q.ravel())[1]).max()
+    assert sol.stationarity < 1e-4 * start_gradient
+    steps = np.abs(np.diff(sol.q, axis=0))
+    assert np.all(steps <= p.step * (1 + 1e-6))
+    ok, why = method.executable(res, sol.q)
+    assert ok, why
+    f_start = wholepath.objective_and_gradient(p, base.q.ravel())[0]
+    assert wholepath.objective_and_gradient(p, sol.q.ravel())[0] < f_start
