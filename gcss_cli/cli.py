@@ -95,13 +95,17 @@ def optimize(
     # task `output` and -o are both relative to the working directory
     folder = output or (Path(spec.output) if spec.output else Path("out") / name)
     outputs.check_target(folder, overwrite=not no_overwrite)
-    progress_cb, finish = _progress(quiet)
-    try:
-        r = run(task, progress=progress_cb)
-    finally:
-        finish()
-    outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
-                      t_start=t_start)
+    from .writers import Writers
+
+    # forked now: the workers import matplotlib and rerun while the task is solved
+    with Writers(plots=not no_plots, recording=not no_recording, quiet=quiet) as writers:
+        progress_cb, finish = _progress(quiet)
+        try:
+            r = run(task, progress=progress_cb)
+        finally:
+            finish()
+        outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
+                          t_start=t_start, quiet=quiet, warn=_warn, writers=writers)
     ev = r.verification.evaluation
     if not quiet:
         out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "
@@ -150,6 +154,15 @@ def optimize(
                   "initial-stiffness stage (Eq. 13) choose one for this task")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
+
+
+def _warn(text: str) -> None:
+    """A warning on stderr, also with -q (it says an output is incomplete)."""
+    from rich.markup import escape
+
+    from .summary import console
+
+    console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}")
 
 
 def _needs(room) -> tuple[str, str]:
@@ -310,7 +323,10 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
     exe = str(exe) if exe.is_file() else shutil.which("rerun")
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or exe is None:
         why = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if exe else "the `rerun` viewer executable was not found"
-        out.print(f"{why}; open the recording on a machine with a display with:\n  rerun {rrd}")
+        # the viewer ships with rerun-sdk in gcss's environment, which need not be on PATH
+        command = f"{exe} {rrd}" if exe else f"{sys.executable} -m rerun {rrd}"
+        out.print(f"{why}; open the recording on a machine with a display with:\n  {command}\n"
+                  f"(`rerun {rrd}` where rerun-sdk 0.41 is installed)", soft_wrap=True)
         raise typer.Exit(0)
     try:
         subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL, start_new_session=True)

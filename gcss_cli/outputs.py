@@ -52,6 +52,8 @@ def task_as_run(run) -> dict:
     robot = t["robot"]
     if "urdf" in robot:
         robot["urdf"] = str((res.task_file.parent / robot["urdf"]).resolve())
+    if "package_dirs" in robot:
+        robot["package_dirs"] = package_dirs(res)
     robot["end_effector"] = arm.frame_name
     robot["locked_joints"] = list(arm.locked_joints)  # the defaults per robot, spelt out
     robot["q0"] = [float(v) for v in arm.q0]
@@ -80,6 +82,11 @@ def _csv_text(header: list[str], rows: np.ndarray) -> str:
     return buf.getvalue()
 
 
+def package_dirs(res) -> list[str]:
+    """The task's `robot.package_dirs` as absolute folders (given relative to the task file)."""
+    return [str((res.task_file.parent / Path(d).expanduser()).resolve()) for d in (res.task.robot.package_dirs or [])]
+
+
 def result_arrays(run) -> dict[str, np.ndarray]:
     """Contents of result.npz (SPEC §5, plus what the plots and simulation need)."""
     res, ev, bev = run.resolved, run.verification.evaluation, run.baseline_eval
@@ -104,6 +111,8 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.task.verify.max_axis_error_deg),
         "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
         "urdf": np.array(str(res.arm.urdf_path)),
+        "name": np.array(res.task.name or res.task_file.stem),
+        "package_dirs": np.array(package_dirs(res), dtype=str),
     }
 
 
@@ -304,29 +313,60 @@ def write_core(run, folder: Path) -> dict:
     return task_dict
 
 
+def _mesh_warning(lookup) -> str:
+    shown = ", ".join(lookup.missing[:3]) + (f" and {len(lookup.missing) - 3} more" if len(lookup.missing) > 3 else "")
+    return (f"{len(lookup.missing)} of the robot's {lookup.found + len(lookup.missing)} visual meshes were not "
+            f"found ({shown}): the recording shows the robot without them. Give the folder that holds their "
+            "package in robot.package_dirs (or ROS_PACKAGE_PATH)")
+
+
 def write_run(run, folder: Path, *, overwrite: bool = True, plots: bool = True, recording: bool = True,
-              t_start: float | None = None) -> Path:
+              t_start: float | None = None, quiet: bool = False, warn=None, writers=None) -> Path:
     """Write every output of a `pipeline.Run` into `folder`, which is replaced whole only
     when complete. `t_start` (perf_counter) makes timings_s.total include the caller's
-    time before the run (imports, the schema check). Returns the folder."""
+    time before the run (imports, the schema check). The PNGs and the recording are written
+    side by side in worker processes (`writers.Writers`; pass ones started before the solve
+    so that their imports overlap it). `quiet` silences Rerun's own messages; `warn(text)`
+    gets our warnings (missing meshes; default `warnings.warn`), which report.json also
+    lists under `recording`. Returns the folder."""
     import time
+    import warnings
+
+    from .writers import Writers
 
     t0 = time.perf_counter()
-    with staged_folder(folder, overwrite=overwrite) as tmp:
-        task_dict = write_core(run, tmp)
-        arrays = result_arrays(run)
-        if recording:
-            from .recording import write_recording
+    own = writers is None
+    writers = Writers(plots=plots, recording=recording, quiet=quiet) if own else writers
+    ok = False
+    try:
+        with staged_folder(folder, overwrite=overwrite) as tmp:
+            arrays = result_arrays(run)
+            jobs = []
+            if plots:
+                jobs.append(writers.plots(arrays, tmp / "plots"))
+            lookup = None
+            if recording:
+                from .robots import find_meshes
 
-            write_recording(arrays, tmp / "recording.rrd")
-        if plots:
-            from .plots import write_plots
-
-            write_plots(arrays, tmp / "plots")
-        run.timings_s["write"] = time.perf_counter() - t0
-        if t_start is not None:
-            run.timings_s["total"] = time.perf_counter() - t_start
-        write_json(tmp / "report.json", report_dict(run, task_dict))
+                jobs.append(writers.recording(arrays, tmp / "recording.rrd",
+                                              [c.as_dict() for c in run.verification.checks]))
+                lookup = find_meshes(Path(str(arrays["urdf"])), [str(d) for d in arrays["package_dirs"]])
+                if lookup.missing:
+                    (warn or (lambda text: warnings.warn(text, stacklevel=3)))(_mesh_warning(lookup))
+            task_dict = write_core(run, tmp)
+            for job in jobs:
+                job.result()
+            run.timings_s["write"] = time.perf_counter() - t0
+            if t_start is not None:
+                run.timings_s["total"] = time.perf_counter() - t_start
+            rep = report_dict(run, task_dict)
+            if lookup is not None:
+                rep["recording"] = {"meshes_found": lookup.found, "meshes_missing": lookup.missing}
+            write_json(tmp / "report.json", rep)
+        ok = True
+    finally:
+        if own:
+            writers.close(abort=not ok)
     return Path(folder)
 
 

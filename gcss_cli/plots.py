@@ -85,10 +85,17 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     axb.legend(loc="best", fontsize=9)
     if np.isfinite(alpha):
         axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
-    fig.tight_layout()
+    _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:
+    """Fixed margins in inches: tight_layout measures every text (more than half of a plot's cost)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, hspace=hspace,
+                        wspace=wspace)
 
 
 def _plot_joints(plt, arrays, path: Path) -> Path:
@@ -126,7 +133,7 @@ def _plot_joints(plt, arrays, path: Path) -> Path:
             ax.xaxis.set_tick_params(labelbottom=True)
     axes[0][0].legend(loc="best", fontsize=8)
     fig.suptitle(f"Joint angles along the path: baseline IK vs optimised\n{_title(arrays)}", fontsize=11)
-    fig.tight_layout()
+    _margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.75, hspace=0.3, wspace=0.32)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -231,14 +238,37 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     shadow = ", ellipsoids shown as their shadow on xy" if space == "xyz" else ""
     fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}\n"
                  f"(drawn normalised: major half-axis {scale * 100:.2g} cm, others ∝ λᵢ/λmax)", fontsize=11)
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    _margins(fig, left=0.75, right=0.25, bottom=1.2, top=1.3, wspace=0.15)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
 
 
-def write_plots(arrays: dict, folder: Path) -> list[Path]:
-    """Write axis_error.png, joints.png and ellipses_top.png into `folder`; return their paths."""
+def warm_up() -> None:
+    """Import matplotlib and draw a small figure once (fonts, log scale, PNG encoder load on
+    first use), so a worker process that calls this early draws the real plots at full speed."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch, Polygon  # noqa: F401
+
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.set_yscale("log")
+    ax.plot([0, 1], [1e-3, 1.0], label="x [°]")
+    ax.legend()
+    fig.savefig(io.BytesIO(), format="png", dpi=30)
+    plt.close(fig)
+
+
+def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path]:
+    """Write axis_error.png, joints.png and ellipses_top.png into `folder`; return their paths.
+    `parallel` draws two of them in forked child processes (where fork exists), for a worker
+    that has imported matplotlib already (`warm_up`): the imports are shared, the drawing split."""
+    import os
+
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -246,7 +276,31 @@ def write_plots(arrays: dict, folder: Path) -> list[Path]:
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    with plt.rc_context({"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False}):
-        return [_plot_axis_error(plt, arrays, folder / "axis_error.png"),
-                _plot_joints(plt, arrays, folder / "joints.png"),
-                _plot_ellipses(plt, arrays, folder / "ellipses_top.png")]
+    jobs = [(_plot_axis_error, folder / "axis_error.png"), (_plot_joints, folder / "joints.png"),
+            (_plot_ellipses, folder / "ellipses_top.png")]
+    style = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False}
+    children = []
+    if parallel and hasattr(os, "fork"):
+        for draw, path in jobs[1:]:
+            pid = os.fork()
+            if pid == 0:  # the child draws one plot and leaves without running the parent's exit handlers
+                code = 1
+                try:
+                    with plt.rc_context(style):
+                        draw(plt, arrays, path)
+                    code = 0
+                except BaseException:
+                    import traceback
+
+                    traceback.print_exc()
+                finally:
+                    os._exit(code)
+            children.append((pid, path))
+        jobs = jobs[:1]
+    with plt.rc_context(style):
+        for draw, path in jobs:
+            draw(plt, arrays, path)
+    failed = [path.name for pid, path in children if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise RuntimeError(f"drawing {', '.join(failed)} failed (see the traceback above)")
+    return [folder / "axis_error.png", folder / "joints.png", folder / "ellipses_top.png"]

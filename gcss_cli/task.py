@@ -124,6 +124,9 @@ class Robot(Strict):
     end_effector: str | None = None
     locked_joints: list[str] | None = None
     q0: list[Float] | None = Field(None, description="rad, one per actuated joint")
+    package_dirs: list[str] | None = Field(
+        None, description="folders holding the packages of the URDF's `package://` meshes (relative to the task "
+                          "file); searched before ROS_PACKAGE_PATH and the URDF's own folders")
 
     @model_validator(mode="after")
     def _name_or_urdf(self):

@@ -16,7 +16,8 @@ PNGS = ("axis_error.png", "joints.png", "ellipses_top.png")
 
 
 def small_task(folder: Path, samples: int = 20) -> Path:
-    return write_task(folder, "bolt_pulling", "bolt_small", **{"trajectory.samples": samples, "output": None})
+    return write_task(folder, "bolt_pulling", "bolt_small",
+                      **{"trajectory.samples": samples, "output": None, "solver.strategy": "greedy"})
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +78,27 @@ def test_other_stiffness_planes(run_dir, tmp_path, space):
     assert [f.name for f in files] == list(PNGS)
     for f in files:
         check_png(f)
+
+
+def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, tmp_path):
+    """`parallel=True` (the worker's way: two plots in forked children) gives the same images
+    as drawing them one after the other; a child's failure is raised naming its file."""
+    from PIL import Image
+
+    from gcss_cli.plots import write_plots
+
+    with np.load(run_dir / "result.npz") as d:
+        arrays = {k: d[k] for k in d.files}
+    serial = write_plots(arrays, tmp_path / "serial")
+    parallel = write_plots(arrays, tmp_path / "parallel", parallel=True)
+    for a, b in zip(serial, parallel, strict=True):
+        assert a.name == b.name
+        with Image.open(a) as ia, Image.open(b) as ib:
+            assert ia.size == ib.size
+            assert np.abs(np.asarray(ia, dtype=int) - np.asarray(ib, dtype=int)).max() == 0, a.name
+    del arrays["joint_names"]  # only joints.png needs them
+    with pytest.raises(RuntimeError, match="joints.png"):
+        write_plots(arrays, tmp_path / "broken", parallel=True)
 
 
 def test_plot_missing_result_exits_2(tmp_path):
