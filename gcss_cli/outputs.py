@@ -339,7 +339,7 @@ def write_run(run, folder: Path, *, overwrite: bool = True, plots: bool = True, 
     writers = Writers(plots=plots, recording=recording, quiet=quiet) if own else writers
     ok = False
     try:
-        with staged_folder(folder, overwrite=overwrite) as tmp:
+        with staged_folder(folder, overwrite=overwrite) as tmp, writers.stopped_on_error():
             arrays = result_arrays(run)
             jobs = []
             if plots:

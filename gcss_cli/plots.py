@@ -263,6 +263,19 @@ def warm_up() -> None:
     plt.close(fig)
 
 
+def _die_with_parent() -> None:
+    """Linux: a forked drawing child gets SIGKILL when its parent ends (a stopped worker)."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path]:
     """Write axis_error.png, joints.png and ellipses_top.png into `folder`; return their paths.
     `parallel` draws two of them in forked child processes (where fork exists), for a worker
@@ -286,6 +299,7 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
             if pid == 0:  # the child draws one plot and leaves without running the parent's exit handlers
                 code = 1
                 try:
+                    _die_with_parent()
                     with plt.rc_context(style):
                         draw(plt, arrays, path)
                     code = 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing
 from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -19,6 +20,7 @@ def _ignore_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them with SIGTERM, silently
 
 
 def _preload_plots() -> None:
@@ -92,6 +94,15 @@ class Writers:
                     proc.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
         self._pools.clear()
+
+    @contextmanager
+    def stopped_on_error(self):
+        """Kill the workers at once when the block fails, before its temporary folder goes."""
+        try:
+            yield
+        except BaseException:
+            self.close(abort=True)
+            raise
 
     def __enter__(self) -> Writers:
         return self
