@@ -145,7 +145,7 @@ def camera(position: np.ndarray, space: str, distance_scale: float = 1.0) -> dic
     along = (hi - lo) * [1.0, 1.0, 0.0]
     if np.linalg.norm(along) > 1e-6 and len(p) > 1:  # principal horizontal direction of the path
         c = p[:, :2] - p[:, :2].mean(axis=0)
-        w, v = np.linalg.eigh(c.T @ c)
+        _, v = np.linalg.eigh(c.T @ c)
         a = np.array([*v[:, -1], 0.0])
         across = np.array([-a[1], a[0], 0.0])
         across = across if across @ outward >= 0 else -across
@@ -338,16 +338,15 @@ def legend_text(arrays, checks=None) -> str:
     scale = ellipse_scale(arrays["position"])
     lines = [
         f"## {recording_name(arrays)}",
-        f"{_scalar(arrays, 'robot', '')}, mode {_scalar(arrays, 'mode', '')}, space {_scalar(arrays, 'space', '')}, "
-        f"α = {float(_scalar(arrays, 'alpha', float('nan'))):g}, {len(np.asarray(arrays['q']))} waypoints",
+        (f"{_scalar(arrays, 'robot', '')}, mode {_scalar(arrays, 'mode', '')}, space {_scalar(arrays, 'space', '')}, "
+         f"α = {float(_scalar(arrays, 'alpha', float('nan'))):g}, {len(np.asarray(arrays['q']))} waypoints"),
         "",
-        "**Ellipse colour** = axis error: green ≤ threshold "
-        f"{threshold:g}°, yellow just above, red at ≥ {red_at:g}°.",
+        f"**Ellipse colour** = axis error: green ≤ threshold {threshold:g}°, yellow just above, red at ≥ {red_at:g}°.",
         "**Blue thin line**: " + ("the motion direction (major axis wanted across it)." if perpendicular
                                   else "the desired axis."),
         "**White line**: the ellipse's major axis.",
-        f"**Ellipse size** is normalised: major half-axis {scale * 100:.3g} cm, the others ∝ λᵢ/λmax "
-        f"(at least {MIN_RATIO:g} × it); magnitudes in the λ plot.",
+        (f"**Ellipse size** is normalised: major half-axis {scale * 100:.3g} cm, the others ∝ λᵢ/λmax "
+         f"(at least {MIN_RATIO:g} × it); magnitudes in the λ plot."),
         "**Grey ghost**: the baseline IK robot.",
         "",
         "| axis error | mean | max | ≤ threshold |", "|---|---|---|---|",

@@ -322,7 +322,7 @@ def find_meshes(urdf: Path, package_dirs=()) -> MeshLookup:
                 package_path.append(str(hit))
             ok = hit is not None
         else:
-            path = Path(name[len("file://"):] if name.startswith("file://") else name)
+            path = Path(name.removeprefix("file://"))
             ok = (path if path.is_absolute() else urdf.parent / path).is_file()
         found += ok
         if not ok:

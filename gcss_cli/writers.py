@@ -54,7 +54,7 @@ def _done(fn, *args) -> Future:
     f: Future = Future()
     try:
         f.set_result(fn(*args))
-    except Exception as e:  # re-raised by .result(), as from a worker
+    except Exception as e:  # noqa: BLE001 (re-raised by .result(), as from a worker)
         f.set_exception(e)
     return f
 
@@ -104,7 +104,7 @@ class Writers:
             self.close(abort=True)
             raise
 
-    def __enter__(self) -> Writers:
+    def __enter__(self):
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -239,11 +239,11 @@ def test_view_without_display_prints_a_command_that_exists(run_dir, monkeypatch)
 def test_meshes_are_logged_once(chunks, arrays):
     """Every visual mesh of the URDF once (the baseline is a ghost of capsules, no collision
     meshes), and the ghost's last capsule ends on the baseline's end effector."""
+    import xml.etree.ElementTree as ET
+
     from scipy.spatial.transform import Rotation
 
     from gcss_cli.robots import find_meshes
-
-    import xml.etree.ElementTree as ET
 
     blobs = defaultdict(list)  # sha256 → entities
     for c in chunks:
@@ -344,7 +344,7 @@ def test_axis_error_is_logged_on_a_log_scale(chunks, arrays):
         np.testing.assert_allclose(10 ** logged, np.maximum(arrays[key], LOG_FLOOR_DEG), rtol=1e-9)
     threshold = column(ents, "/series/axis_error_log10/threshold", "Scalars:scalars")
     np.testing.assert_allclose(10 ** threshold, float(arrays["max_axis_error_deg"]), rtol=1e-9)
-    assert arrays["baseline_axis_error_deg"].max() > 1.0 > 1e-3 > arrays["axis_error_deg"].max()  # decades apart
+    assert arrays["baseline_axis_error_deg"].max() > 1.0 and arrays["axis_error_deg"].max() < 1e-3  # decades apart
 
 
 def test_panels_state_the_numbers(chunks, arrays):
@@ -429,7 +429,7 @@ def test_missing_meshes_warn_and_are_reported_and_q_silences_rerun(own_package, 
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
     out = tmp_path / "out"
     res = subprocess.run([sys.executable, "-m", "gcss_cli.cli", "optimize", str(task), "-o", str(out), "-q",
-                          "--no-plots"], capture_output=True, text=True, timeout=300, env=env)
+                          "--no-plots"], check=False, capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode in (0, 1), res.stderr
     err = " ".join(res.stderr.split())
     assert "10 of the robot's 10 visual meshes were not found" in err and "robot.package_dirs" in err, err

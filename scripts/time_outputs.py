@@ -1,0 +1,60 @@
+"""What the outputs cost: `gcss optimize` on a 1000-waypoint planar path with all outputs
+(plots, recording) against the same command with `--no-plots --no-recording`, run
+alternately in one session (not run by CI).
+
+    python scripts/time_outputs.py [--reps 5] [--gcss .venv/bin/gcss]
+
+The task is tasks/bolt_pulling.yaml with 1000 samples over 60 s and `solver.strategy:
+greedy` (the optimiser's own cost is not what is measured). Prints each pair's wall times
+and the ratio of the medians and of the minima (the least disturbed figure on a shared
+machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--gcss", default=str(Path(sys.executable).with_name("gcss")))
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        task = yaml.safe_load((ROOT / "tasks" / "bolt_pulling.yaml").read_text())
+        task["name"] = "bolt-1000"
+        task["trajectory"].update(samples=1000, duration=60.0)
+        task.setdefault("solver", {})["strategy"] = "greedy"
+        task.pop("output", None)
+        path = Path(tmp) / "bolt_1000.yaml"
+        path.write_text(yaml.safe_dump(task, sort_keys=False))
+        times: dict[str, list[float]] = {"none": [], "all": []}
+        for rep in range(args.reps):
+            for kind, extra in (("none", ["--no-plots", "--no-recording"]), ("all", [])):
+                t0 = time.perf_counter()
+                res = subprocess.run([args.gcss, "optimize", str(path), "-o", str(Path(tmp) / kind), "-q", *extra],
+                                     check=False, capture_output=True, text=True)
+                times[kind].append(time.perf_counter() - t0)
+                if res.returncode not in (0, 1):
+                    print(res.stderr, file=sys.stderr)
+                    return 2
+            print(f"pair {rep + 1}: no outputs {times['none'][-1]:.2f} s, all outputs {times['all'][-1]:.2f} s")
+        med = {k: statistics.median(v) for k, v in times.items()}
+        low = {k: min(v) for k, v in times.items()}
+        print(f"median: no outputs {med['none']:.2f} s, all {med['all']:.2f} s, ratio {med['all'] / med['none']:.2f}")
+        print(f"minimum: no outputs {low['none']:.2f} s, all {low['all']:.2f} s, ratio {low['all'] / low['none']:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
