@@ -325,8 +325,8 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
         why = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if exe else "the `rerun` viewer executable was not found"
         # the viewer ships with rerun-sdk in gcss's environment, which need not be on PATH
         command = f"{exe} {rrd}" if exe else f"{sys.executable} -m rerun {rrd}"
-        out.print(f"{why}; open the recording on a machine with a display with:\n  {command}\n"
-                  f"(`rerun {rrd}` where rerun-sdk 0.41 is installed)", soft_wrap=True)
+        out.print(f"{why}; with a display, open the recording with:\n  {command}\n"
+                  f"(on another machine: `rerun {rrd}` where rerun-sdk 0.41 is installed)", soft_wrap=True)
         raise typer.Exit(0)
     try:
         subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL, start_new_session=True)
