@@ -42,7 +42,8 @@ from hard_tasks import dense_dp, resolved_tasks, task_arguments  # bench/ is the
 from gcss_cli.baseline import track
 from gcss_cli.evaluate import evaluate
 from gcss_cli.initial_stiffness import choose_stiffness
-from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.method import optimize
+from gcss_cli.optimize import step_ratios
 from gcss_cli.path import _circle_basis
 from gcss_cli.reachable import corner_near_misses, exact_branch_speed
 

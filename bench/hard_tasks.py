@@ -31,7 +31,8 @@ import yaml
 from gcss_cli.baseline import track
 from gcss_cli.errors import GcssError
 from gcss_cli.evaluate import evaluate
-from gcss_cli.optimize import optimize, step_ratios
+from gcss_cli.method import optimize
+from gcss_cli.optimize import step_ratios
 from gcss_cli.pipeline import load_and_resolve
 
 DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× sampled.py's own
