@@ -32,6 +32,7 @@ bench-hard: $(STAMP)  ## random hard tasks: dp against the per-waypoint bound (a
 lint: $(STAMP)  ## ruff (its default rules) on the code, tests and scripts; mypy on the public API
 	$(BIN)/ruff check gcss_cli tests bench $(wildcard scripts)
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

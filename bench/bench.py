@@ -18,11 +18,11 @@ import numpy as np
 import yaml
 from scipy.optimize import minimize
 
-from gcss_cli.baseline import track
-from gcss_cli.ellipse import surrogate_and_gradient
-from gcss_cli.evaluate import evaluate
-from gcss_cli.optimize import optimize, problem_at, step_ratios, waypoint_bounds
-from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.sweep import optimize, problem_at, step_ratios, waypoint_bounds
+from gcss_cli.model.ellipse import surrogate_and_gradient
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,7 +89,7 @@ def run_case(label, path, rows):
 
 def yardstick_eq13(res, q_base):
     """Straightforward Eq. 13: Kj and q at first/middle/last together, FD gradient, one start."""
-    from gcss_cli.initial_stiffness import eq13_objective, eq13_waypoints
+    from gcss_cli.core.initial_stiffness import eq13_objective, eq13_waypoints
 
     idx = eq13_waypoints(res.path.n, 3)
     n = res.arm.n
@@ -120,7 +120,7 @@ def yardstick_eq13(res, q_base):
 
 
 def initial_stiffness_case(label, path, rows):
-    from gcss_cli.initial_stiffness import choose_stiffness
+    from gcss_cli.core.initial_stiffness import choose_stiffness
 
     _, _, res = load_and_resolve(path)
     base = track(res)
@@ -141,8 +141,8 @@ def initial_stiffness_case(label, path, rows):
 def strategy_case(label, path, rows):
     """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout), and
     the per-waypoint bound (each waypoint alone, multi-start) the report shows next to them."""
-    from gcss_cli.initial_stiffness import choose_stiffness
-    from gcss_cli.reachable import waypoint_bound
+    from gcss_cli.core.initial_stiffness import choose_stiffness
+    from gcss_cli.diagnose.reachable import waypoint_bound
 
     _, _, res = load_and_resolve(path)
     base = track(res)

@@ -78,9 +78,9 @@ def main() -> None:
     args = ap.parse_args()
     import tempfile
 
-    from gcss_cli.baseline import track
-    from gcss_cli.optimize import optimize
-    from gcss_cli.pipeline import load_and_resolve
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.core.baseline import track
+    from gcss_cli.core.sweep import optimize
 
     data = yaml.safe_load((ROOT / "tasks/bolt_pulling.yaml").read_text())
     data["stiffness"]["mode"] = "perpendicular"

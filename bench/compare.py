@@ -33,7 +33,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-CLI = "import sys; from gcss_cli.cli import main; sys.argv[0] = 'gcss'; main()"
+CLI = "import sys; from gcss_cli.cli.app import main; sys.argv[0] = 'gcss'; main()"
 
 
 def _example(base: str, samples: int | None = None, **changes) -> dict:
@@ -111,7 +111,7 @@ def run(tree: Path, task: dict, folder: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-c", CLI, "optimize", str(task_path), "-o", str(out), "--no-plots",
-                        "--no-recording", "-q"], env=env, capture_output=True, text=True, cwd=folder)
+                        "--no-recording", "-q"], env=env, capture_output=True, text=True, cwd=folder, check=False)
     wall = time.perf_counter() - t0
     if p.returncode not in (0, 1):
         return {"error": (p.stderr or p.stdout).strip().splitlines()[-1:], "wall_s": wall}

@@ -158,9 +158,9 @@ def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.
 
 def dp_mean(res) -> float:
     """gcss's dp mean axis error [deg] on the task."""
-    from gcss_cli.baseline import track
-    from gcss_cli.evaluate import evaluate
-    from gcss_cli.optimize import optimize
+    from gcss_cli.core.baseline import track
+    from gcss_cli.core.evaluate import evaluate
+    from gcss_cli.core.sweep import optimize
 
     res.task.solver.strategy = "dp"
     return float(evaluate(res, optimize(res, res.kj, track(res).q[0]).q, res.kj).axis_error_deg.mean())
@@ -175,7 +175,7 @@ def main() -> None:
     ap.add_argument("--hard", type=int, default=0, metavar="COUNT",
                     help="instead of the bolt path, the first COUNT random tasks of bench/hard_tasks.py (seed 1)")
     args = ap.parse_args()
-    from gcss_cli.pipeline import load_and_resolve
+    from gcss_cli.api.pipeline import load_and_resolve
 
     print("| task | steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
           "best executable path, mean [deg] | gcss dp mean [deg] | sampling and dp [s] |")

@@ -39,13 +39,13 @@ import time
 import numpy as np
 from hard_tasks import dense_dp, resolved_tasks, task_arguments  # bench/ is the script's folder
 
-from gcss_cli.baseline import track
-from gcss_cli.evaluate import evaluate
-from gcss_cli.initial_stiffness import choose_stiffness
-from gcss_cli.method import optimize
-from gcss_cli.optimize import step_ratios
-from gcss_cli.path import _circle_basis
-from gcss_cli.reachable import corner_near_misses, exact_branch_speed
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.initial_stiffness import choose_stiffness
+from gcss_cli.core.sweep import step_ratios
+from gcss_cli.diagnose.reachable import corner_near_misses, exact_branch_speed
+from gcss_cli.strategy.method import optimize
+from gcss_cli.task.path import _circle_basis
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 FEASIBLE_DEG = 0.01  # a bound below this at every waypoint: each waypoint alone reaches the axis

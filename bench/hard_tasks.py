@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcss_cli.baseline import track
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.sweep import step_ratios
 from gcss_cli.errors import GcssError
-from gcss_cli.evaluate import evaluate
-from gcss_cli.method import optimize
-from gcss_cli.optimize import step_ratios
-from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.strategy.method import optimize
 
 DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× sampled.py's own
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box

@@ -30,7 +30,7 @@ def task_file(folder: Path, n: int) -> Path:
 
 
 def main(sizes: tuple[int, ...]) -> None:
-    from gcss_cli.pipeline import run
+    from gcss_cli.api.pipeline import run
 
     gcss = str(Path(sys.executable).with_name("gcss"))
     print("| waypoints | peak RSS of `gcss optimize` [MB] | pipeline peak allocation (tracemalloc) [MB] |")

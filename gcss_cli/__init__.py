@@ -7,9 +7,9 @@ the paper's.
 
 __version__ = "0.1.0"
 
-from .errors import GcssError
-from .outputs import write_run
-from .pipeline import Run
-from .pipeline import run as optimize_task
+from gcss_cli.api.pipeline import Run
+from gcss_cli.api.pipeline import run as optimize_task
+from gcss_cli.errors import GcssError
+from gcss_cli.output.files import write_run
 
 __all__ = ["GcssError", "Run", "__version__", "optimize_task", "write_run"]

@@ -40,6 +40,6 @@ def runner():
 
 
 def invoke(runner, *args):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     return runner.invoke(app, [str(a) for a in args], prog_name="gcss")

@@ -6,10 +6,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from gcss_cli import batch, ellipse
-from gcss_cli.kinematics import (free_joints, kinematics, linear_jacobian_derivative, pose_residual,
-                                 pose_residual_jacobian)
-from gcss_cli.robots import load_arm
+from gcss_cli.model import batch, ellipse
+from gcss_cli.model.kinematics import (
+    free_joints,
+    kinematics,
+    linear_jacobian_derivative,
+    pose_residual,
+    pose_residual_jacobian,
+)
+from gcss_cli.model.robots import load_arm
 
 
 def _arm(name):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcss_cli.cli import VELOCITY_BINDS
+from gcss_cli.cli.app import VELOCITY_BINDS
 from tests.conftest import TASKS, invoke, write_task
 
 EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
@@ -37,7 +37,7 @@ def test_bolt_pulling_numbers_recomputed_independently(tmp_path, runner):
     """< 0.1° over the whole path, pose to 1e-6, baseline tens of degrees — from joints.csv alone."""
     import pinocchio as pin
 
-    from gcss_cli.robots import load_arm
+    from gcss_cli.model.robots import load_arm
 
     out = tmp_path / "bolt"
     r = invoke(runner, "optimize", TASKS / "bolt_pulling.yaml", "-o", out, "--no-plots", "--no-recording")
@@ -134,7 +134,7 @@ def test_reachable_summary_counts_what_limits_each_waypoint():
     the trajectory; a robot-limited waypoint far above its own bound counts for both."""
     import numpy as np
 
-    from gcss_cli.outputs import reachable_summary
+    from gcss_cli.output.files import reachable_summary
 
     err = np.array([0.5, 5.0, 30.0, 3.0, 12.0])
     bound = np.array([0.0, 0.2, 10.0, 2.5, 11.5])
@@ -148,8 +148,8 @@ def test_reachable_summary_counts_what_limits_each_waypoint():
 def test_pose_shortfall_names_the_waypoints_that_lose_the_pose():
     import numpy as np
 
-    from gcss_cli.evaluate import Evaluation
-    from gcss_cli.summary import pose_shortfall
+    from gcss_cli.cli.summary import pose_shortfall
+    from gcss_cli.core.evaluate import Evaluation
 
     ev = Evaluation.__new__(Evaluation)
     ev.held_position_error_m = np.array([0.0, 2e-4, 3e-4, 0.0, 0.0, 5e-2])
@@ -181,7 +181,7 @@ def test_validate_prints_where_the_end_effector_is_at_q0(tmp_path, runner):
 
     import pinocchio as pin
 
-    from gcss_cli.robots import load_arm
+    from gcss_cli.model.robots import load_arm
 
     r = invoke(runner, "validate", TASKS / "bolt_pulling.yaml")
     assert r.exit_code == 0, r.stdout + r.stderr

@@ -42,7 +42,7 @@ def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     on the bolt line, pointing down, between waypoints (Pinocchio FK, verify's thresholds)."""
     import pinocchio as pin
 
-    from gcss_cli.robots import load_arm
+    from gcss_cli.model.robots import load_arm
 
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", timed), "-o", out, "--no-plots", "--no-recording")
@@ -229,7 +229,7 @@ def test_an_arm_without_published_accelerations_asks_for_them(tmp_path, runner):
 def test_approach_is_time_optimal_trapezoid():
     """Rest to rest along a straight joint line: some joint reaches its velocity or its
     acceleration limit, none exceeds either, and the time is the closed-form minimum."""
-    from gcss_cli.controller import approach
+    from gcss_cli.control.controller import approach
 
     q0, q1 = np.zeros(3), np.array([1.0, -0.5, 0.2])
     v, a = np.array([1.0, 1.0, 1.0]), np.array([2.0, 4.0, 4.0])
@@ -255,7 +255,7 @@ def test_simulate_plays_the_controller_trajectory(tmp_path, runner):
     assert r.exit_code in (0, 1), r.stdout + r.stderr
     s = invoke(runner, "simulate", out, "-s", "gcss", "-s", "stiff", "--no-plots", "--no-recording")
     assert s.exit_code == 0, s.stdout + s.stderr
-    header, d = _read(out / "controller.csv")
+    _, d = _read(out / "controller.csv")
     on_path = d[d[:, 1] != 0]
     rep = json.loads((out / "simulation.json").read_text())
     assert rep["trajectory_duration_s"] == pytest.approx(on_path[-1, 0] - on_path[0, 0], abs=1e-9)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcss_cli import ellipse
+from gcss_cli.model import ellipse
 
 
 def planar_2r_jacobian(q1: float, q2: float, l1: float, l2: float) -> np.ndarray:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcss_cli.kinematics import kinematics, linear_jacobian_derivative, pose_residual, pose_residual_jacobian
-from gcss_cli.robots import load_arm
+from gcss_cli.model.kinematics import kinematics, linear_jacobian_derivative, pose_residual, pose_residual_jacobian
+from gcss_cli.model.robots import load_arm
 from tests.test_ellipse import planar_2r_jacobian
 
 URDF_2R = """<?xml version="1.0"?>

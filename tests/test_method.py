@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import yaml
 
-from gcss_cli import method
-from gcss_cli.baseline import track
-from gcss_cli.global_search import search
-from gcss_cli.optimize import greedy
-from gcss_cli.pipeline import load_and_resolve, run
+from gcss_cli.api.pipeline import load_and_resolve, run
+from gcss_cli.core.baseline import track
+from gcss_cli.core.sweep import greedy
+from gcss_cli.strategy import method
+from gcss_cli.strategy.global_search import search
 from tests.cases import CORNER_TASK
 from tests.conftest import invoke, write_task
 

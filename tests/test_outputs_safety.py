@@ -55,7 +55,7 @@ def previous(tmp_path, runner):
 # --- interrupted runs keep the previous result -------------------------------------------------------------
 
 def test_keyboard_interrupt_while_optimising(previous, runner, monkeypatch):
-    from gcss_cli import pipeline
+    from gcss_cli.api import pipeline
 
     task, out, before = previous
 
@@ -71,7 +71,7 @@ def test_keyboard_interrupt_while_optimising(previous, runner, monkeypatch):
 
 
 def test_keyboard_interrupt_while_writing(previous, runner, monkeypatch):
-    from gcss_cli import outputs
+    from gcss_cli.output import files as outputs
 
     task, out, before = previous
     real = outputs.write_core
@@ -89,7 +89,7 @@ def test_keyboard_interrupt_while_writing(previous, runner, monkeypatch):
 
 
 def test_disk_error_while_writing_is_exit_2_and_keeps_previous(previous, runner, monkeypatch):
-    from gcss_cli import outputs
+    from gcss_cli.output import files as outputs
 
     task, out, before = previous
 
@@ -145,7 +145,7 @@ def test_staging_folder_of_a_killed_run_is_removed_by_the_next_run(tmp_path, run
     """`kill -9` while the outputs are staged leaves `.out.tmp-PID-*`; the next run into `out`
     removes it once that process is gone, and leaves one that a live process owns."""
     out = tmp_path / "out"
-    script = ("import sys, time; from pathlib import Path; from gcss_cli.outputs import staged_folder\n"
+    script = ("import sys, time; from pathlib import Path; from gcss_cli.output.files import staged_folder\n"
               "with staged_folder(Path(sys.argv[1])) as tmp:\n"
               "    (tmp / 'joints.csv').write_bytes(b'x' * 100000)\n"
               "    print(tmp, flush=True)\n"
@@ -195,7 +195,7 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
 
 def test_staged_folder_swap_defers_sigint(tmp_path):
     """A SIGINT arriving during the rename pair is delivered after it: the target is never missing."""
-    from gcss_cli import outputs
+    from gcss_cli.output import files as outputs
 
     target = tmp_path / "out"
     target.mkdir()
@@ -220,7 +220,7 @@ def test_staged_folder_swap_defers_sigint(tmp_path):
 # --- --no-overwrite and folders that must not be replaced ---------------------------------------------------
 
 def test_no_overwrite_refuses_before_computing(previous, runner, monkeypatch):
-    from gcss_cli import pipeline
+    from gcss_cli.api import pipeline
 
     task, out, before = previous
 
@@ -417,9 +417,9 @@ def test_task_as_run_reproduces(previous, runner, tmp_path):
 
 def test_stretched_arm_gives_finite_numbers(tmp_path):
     """Near-singular configurations (arm stretched up / forward): every reported figure stays finite."""
-    from gcss_cli import ellipse
-    from gcss_cli.evaluate import evaluate
-    from gcss_cli.pipeline import load_and_resolve
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.core.evaluate import evaluate
+    from gcss_cli.model import ellipse
 
     _, _, res = load_and_resolve(write(tmp_path))
     q = np.tile(res.arm.q0, (res.path.n, 1))

@@ -23,7 +23,7 @@ def small_task(folder: Path, samples: int = 20) -> Path:
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> Path:
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     tmp = tmp_path_factory.mktemp("plots")
     out = tmp / "out"
@@ -51,7 +51,7 @@ def test_optimize_writes_the_plots(run_dir):
 
 
 def test_gcss_plot_regenerates_them(run_dir):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     shutil.rmtree(run_dir / "plots")
     res = CliRunner().invoke(app, ["plot", str(run_dir)], prog_name="gcss")
@@ -63,7 +63,7 @@ def test_gcss_plot_regenerates_them(run_dir):
 @pytest.mark.parametrize("space", ["xz", "yz", "xyz"])
 def test_other_stiffness_planes(run_dir, tmp_path, space):
     """The ellipse plot picks the stiffness plane; 3-D ellipsoids are drawn as their shadow."""
-    from gcss_cli.plots import write_plots
+    from gcss_cli.output.plots import write_plots
 
     with np.load(run_dir / "result.npz") as d:
         arrays = {k: d[k] for k in d.files}
@@ -86,7 +86,7 @@ def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, 
     as drawing them one after the other; a child's failure is raised naming its file."""
     from PIL import Image
 
-    from gcss_cli.plots import write_plots
+    from gcss_cli.output.plots import write_plots
 
     with np.load(run_dir / "result.npz") as d:
         arrays = {k: d[k] for k in d.files}
@@ -103,7 +103,7 @@ def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, 
 
 
 def test_plot_missing_result_exits_2(tmp_path):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     res = CliRunner().invoke(app, ["plot", str(tmp_path)], prog_name="gcss")
     assert res.exit_code == 2
@@ -111,7 +111,7 @@ def test_plot_missing_result_exits_2(tmp_path):
 
 
 def test_plot_corrupt_result_exits_2(tmp_path):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     (tmp_path / "result.npz").write_bytes(b"PK\x03\x04 truncated")
     res = CliRunner().invoke(app, ["plot", str(tmp_path)], prog_name="gcss")
@@ -121,7 +121,7 @@ def test_plot_corrupt_result_exits_2(tmp_path):
 
 
 def test_help_imports_neither_matplotlib_nor_rerun():
-    code = ("import sys\nfrom typer.testing import CliRunner\nfrom gcss_cli.cli import app\n"
+    code = ("import sys\nfrom typer.testing import CliRunner\nfrom gcss_cli.cli.app import app\n"
             "r = CliRunner().invoke(app, ['--help'], prog_name='gcss')\nassert r.exit_code == 0\n"
             "print(sorted(m for m in ('matplotlib', 'rerun') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)

@@ -29,7 +29,7 @@ def small_task(folder: Path, samples: int = 20) -> Path:
 def run_dir(tmp_path_factory) -> Path:
     import rerun as rr
 
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     rr.set_strict_mode(True)
     tmp = tmp_path_factory.mktemp("rec")
@@ -110,7 +110,7 @@ def test_axis_error_series_equal_result_npz(chunks, arrays):
 def test_ellipsoids_equal_result_npz(chunks, arrays):
     from scipy.spatial.transform import Rotation
 
-    from gcss_cli.recording import FLAT_M, MIN_RATIO
+    from gcss_cli.output.recording import FLAT_M, MIN_RATIO
 
     ents = by_entity(chunks)
     major = 0.25 * np.linalg.norm(np.ptp(arrays["position"], axis=0))  # the documented scale, inside its clip
@@ -207,7 +207,7 @@ def test_1000_waypoints_log_in_bulk(arrays, tmp_path):
     import rerun as rr
     from rerun.chunk import RrdReader
 
-    from gcss_cli.recording import write_recording
+    from gcss_cli.output.recording import write_recording
 
     rr.set_strict_mode(True)
     n = 1000
@@ -225,7 +225,7 @@ def test_1000_waypoints_log_in_bulk(arrays, tmp_path):
 
 
 def test_view_without_display_prints_a_command_that_exists(run_dir, monkeypatch):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -244,7 +244,7 @@ def test_meshes_are_logged_once(chunks, arrays):
 
     from scipy.spatial.transform import Rotation
 
-    from gcss_cli.robots import find_meshes
+    from gcss_cli.model.robots import find_meshes
 
     blobs = defaultdict(list)  # sha256 → entities
     for c in chunks:
@@ -323,7 +323,7 @@ def recording_name(rrd: Path) -> str:
 def test_recording_is_named_after_the_task(run_dir, tmp_path):
     """The task's `name`, else its file stem: two open recordings can be told apart."""
     assert recording_name(run_dir / "recording.rrd") == "bolt-pulling"
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     task = write_task(tmp_path, "bolt_pulling", "my_bolt_run",
                       **{"trajectory.samples": 4, "output": None, "solver.strategy": "greedy"})
@@ -337,7 +337,7 @@ def test_recording_is_named_after_the_task(run_dir, tmp_path):
 
 
 def test_axis_error_is_logged_on_a_log_scale(chunks, arrays):
-    from gcss_cli.recording import LOG_FLOOR_DEG
+    from gcss_cli.output.recording import LOG_FLOOR_DEG
 
     ents = by_entity(chunks)
     for name, key in (("optimized", "axis_error_deg"), ("baseline", "baseline_axis_error_deg")):
@@ -362,7 +362,7 @@ def test_panels_state_the_numbers(chunks, arrays):
 
 
 def test_view_missing_recording_exits_2(tmp_path):
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     res = CliRunner().invoke(app, ["view", str(tmp_path)], prog_name="gcss")
     assert res.exit_code == 2
@@ -389,7 +389,7 @@ def own_package(tmp_path_factory) -> Path:
 
 
 def test_package_meshes_are_found_from_the_urdf_dirs_or_ros_package_path(own_package, monkeypatch):
-    from gcss_cli.robots import find_meshes
+    from gcss_cli.model.robots import find_meshes
 
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
     inside = find_meshes(own_package / "ws" / "my_pkg" / "urdf" / "panda.urdf")
@@ -429,7 +429,7 @@ def test_missing_meshes_warn_and_are_reported_and_q_silences_rerun(own_package, 
     env = {k: v for k, v in os.environ.items() if k not in ("ROS_PACKAGE_PATH", "RUST_LOG")}
     env["PYTHONPATH"] = str(Path(__file__).resolve().parents[1])
     out = tmp_path / "out"
-    res = subprocess.run([sys.executable, "-m", "gcss_cli.cli", "optimize", str(task), "-o", str(out), "-q",
+    res = subprocess.run([sys.executable, "-m", "gcss_cli.cli.app", "optimize", str(task), "-o", str(out), "-q",
                           "--no-plots"], check=False, capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode in (0, 1), res.stderr
     err = " ".join(res.stderr.split())
@@ -444,7 +444,7 @@ def test_missing_meshes_warn_and_are_reported_and_q_silences_rerun(own_package, 
 def test_package_dirs_resolve_the_meshes(own_package, tmp_path):
     import json
 
-    from gcss_cli.cli import app
+    from gcss_cli.cli.app import app
 
     task = own_robot_task(own_package, "elsewhere/panda.urdf", package_dirs=["ws"])  # relative to the task file
     out = tmp_path / "out"

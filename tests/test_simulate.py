@@ -13,7 +13,7 @@ pytest.importorskip("mujoco")
 
 from typer.testing import CliRunner
 
-from gcss_cli.cli import app
+from gcss_cli.cli.app import app
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -67,8 +67,8 @@ def test_probe_matches_independent_linear_prediction(simulated):
     """C·F recomputed from joints.csv with Pinocchio, independent of the code under test."""
     import pinocchio as pin
 
-    from gcss_cli.outputs import read_joints_csv
-    from gcss_cli.robots import load_arm
+    from gcss_cli.model.robots import load_arm
+    from gcss_cli.output.files import read_joints_csv
 
     out, _ = simulated
     z = np.load(out / "simulation.npz")

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcss_cli.baseline import track
-from gcss_cli.evaluate import evaluate
-from gcss_cli.initial_stiffness import choose_stiffness, eq13_waypoints
-from gcss_cli.kinematics import kinematics, pose_residual
-from gcss_cli.optimize import optimize
-from gcss_cli.pipeline import load_and_resolve
-from gcss_cli.verify import verify
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.initial_stiffness import choose_stiffness, eq13_waypoints
+from gcss_cli.core.sweep import optimize
+from gcss_cli.core.verify import verify
+from gcss_cli.model.kinematics import kinematics, pose_residual
 from tests.conftest import write_task
 
 
@@ -43,8 +43,8 @@ def test_optimise_reaches_the_paper_figure_and_keeps_the_pose(bolt):
 
 
 def test_gn_sqp_and_scipy_slsqp_agree_on_a_waypoint(bolt):
-    from gcss_cli.optimize import problem_at, solve_slsqp
-    from gcss_cli.sqp import solve_gn_sqp
+    from gcss_cli.core.sqp import solve_gn_sqp
+    from gcss_cli.core.sweep import problem_at, solve_slsqp
 
     res, base = bolt
     for i in (5, 15, 25):
@@ -78,8 +78,8 @@ def test_initial_stiffness_lands_in_the_paper_pattern(bolt):
 
 def test_eq13_stacked_residual_jacobian_against_finite_differences(bolt):
     """∂r/∂(log Kj, q_1..q_k) of the stacked Eq. 13 problem, on the real Panda."""
-    from gcss_cli.initial_stiffness import StackedProblem
-    from gcss_cli.optimize import problem_at
+    from gcss_cli.core.initial_stiffness import StackedProblem
+    from gcss_cli.core.sweep import problem_at
 
     res, base = bolt
     idx = eq13_waypoints(res.path.n, 3)
@@ -109,7 +109,7 @@ def test_eq13_stacked_residual_jacobian_against_finite_differences(bolt):
 
 
 def test_eq13_held_objective_vectorised_matches_the_exact_evaluation(bolt):
-    from gcss_cli.initial_stiffness import eq13_objective, held_objective
+    from gcss_cli.core.initial_stiffness import eq13_objective, held_objective
 
     res, base = bolt
     idx = eq13_waypoints(res.path.n, 3)

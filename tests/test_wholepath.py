@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcss_cli import method, wholepath
-from gcss_cli.baseline import track
-from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.baseline import track
+from gcss_cli.strategy import method, wholepath
 from tests.conftest import write_task
 
 

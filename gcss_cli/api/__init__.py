@@ -1,0 +1,1 @@
+"""The pipeline of stages on a task: what `import gcss_cli` offers."""

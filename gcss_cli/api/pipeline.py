@@ -1,0 +1,162 @@
+"""The thin pipeline: resolve → baseline → initial stiffness → optimise → verify."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcss_cli.api.preflight import load_task, task_from_dict
+from gcss_cli.api.resolve import Resolved, resolve, with_file
+from gcss_cli.core.baseline import Baseline, track
+from gcss_cli.core.evaluate import Evaluation, evaluate
+from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
+from gcss_cli.core.sweep import Optimized
+from gcss_cli.core.verify import Verification, verify
+from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
+from gcss_cli.errors import GcssError
+from gcss_cli.strategy.method import optimize
+from gcss_cli.task.schema import Task
+
+
+@dataclass
+class Run:
+    """Every stage's typed result, and the seconds each took."""
+
+    task: Task
+    resolved: Resolved
+    baseline: Baseline
+    baseline_eval: Evaluation
+    initial: InitialStiffness | None
+    kj: np.ndarray
+    optimized: Optimized
+    verification: Verification
+    diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
+    timings_s: dict[str, float] = field(default_factory=dict)
+    controller: object = None  # controller.ControllerResult when the task has a `controller:` section
+
+    @property
+    def passed(self) -> bool:
+        """Every check of verify passed."""
+        return self.verification.passed
+
+    @property
+    def t(self) -> np.ndarray:
+        """(N,) waypoint times [s] (0 when the path is untimed)."""
+        return self.resolved.path.t
+
+    @property
+    def q(self) -> np.ndarray:
+        """(N, n) optimised joint configurations [rad]."""
+        return self.optimized.q
+
+    @property
+    def joint_names(self) -> list[str]:
+        return list(self.resolved.arm.joint_names)
+
+    @property
+    def axis_error_deg(self) -> np.ndarray:
+        """(N,) axis error of the optimised trajectory [deg], recomputed by verify."""
+        return self.verification.evaluation.axis_error_deg
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(N,) β = min(λmax/λmin, α) of the optimised trajectory (Eq. 11)."""
+        return self.verification.evaluation.beta
+
+    @property
+    def bound_jumps(self):
+        return self.diagnosis.bound_jumps if self.diagnosis else None
+
+    @property
+    def axis_turn(self):
+        return self.diagnosis.axis_turn if self.diagnosis else None
+
+    @property
+    def corner_room(self):
+        return self.diagnosis.corner_room if self.diagnosis else None
+
+    @property
+    def exact_branch(self):
+        return self.diagnosis.exact_branch if self.diagnosis else None
+
+    @property
+    def exact_branch_room(self):
+        return self.diagnosis.exact_branch_room if self.diagnosis else None
+
+
+TaskSource = str | Path | dict | Task
+
+
+def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
+    """Load a task (a YAML file's path, a mapping as read from YAML, or a `Task`) and
+    resolve it against the robot. Relative paths in a mapping or `Task` (URDF, CSV)
+    resolve against `base_dir` (default: the working directory)."""
+    if isinstance(source, (str, Path)):
+        task_file = Path(source)
+        task, raw = load_task(task_file)
+    else:
+        if isinstance(source, Task):
+            task, raw = source, source.model_dump(exclude_none=True)
+        else:
+            task, raw = task_from_dict(source, "task", base_dir), source
+        task_file = Path(base_dir or ".") / f"{task.name or 'task'}.yaml"
+    try:
+        return task, raw, resolve(task, task_file)
+    except GcssError as e:
+        raise with_file(e, task_file) from None
+
+
+def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = None,
+        base_dir: str | Path | None = None) -> Run:
+    """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2)."""
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    t0 = time.perf_counter()
+    task, _, res = load_and_resolve(source, base_dir)
+    timings["resolve"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    base = track(res)
+    timings["baseline"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    initial = None
+    if res.kj is not None:
+        kj = res.kj
+    else:
+        initial = choose_stiffness(res, base.q)
+        kj = initial.kj
+    timings["initial_stiffness"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    opt = optimize(res, kj, base.q[0], baseline_q=base.q, progress=progress)
+    timings["optimize"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    ver = verify(res, opt.q, kj)
+    base_eval = evaluate(res, base.q, kj)
+    timings["verify"] = time.perf_counter() - t0
+
+    diagnosis = None
+    if not all(c.passed for c in ver.checks if c.name == "axis_error_deg"):
+        t0 = time.perf_counter()
+        if progress:
+            progress("diagnose", 0, 1)
+        diagnosis = diagnose(res, kj, opt, ver.evaluation.axis_error_deg, base.q)
+        timings["diagnose"] = time.perf_counter() - t0
+    ctl = None
+    if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
+        from gcss_cli.control.controller import run_controller
+
+        t0 = time.perf_counter()
+        ctl = run_controller(res, task, opt.q, kj)
+        ver.checks += ctl.checks
+        timings["controller"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl)

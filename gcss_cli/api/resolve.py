@@ -1,0 +1,123 @@
+"""Stage 1 — resolve: load the robot, sample the path, derive the desired axes."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from gcss_cli.core.setting import Resolved, SolverSettings, Thresholds
+from gcss_cli.errors import GcssError, PathError, Problem, RobotError, index_ranges
+from gcss_cli.model import ellipse
+from gcss_cli.model.kinematics import POSE_INDEX, kinematics
+from gcss_cli.model.robots import Arm, beyond_reach, load_arm
+from gcss_cli.task.path import sample_path
+from gcss_cli.task.schema import Task
+
+# A tangent whose projection onto S is shorter than this has no direction in S.
+MIN_PROJECTED_TANGENT = 1e-6
+# Joint stiffness [N·m/rad] outside this range makes the compliance under/overflow.
+KJ_RANGE = (1e-6, 1e12)
+
+
+def resolve(task: Task, task_file: Path) -> Resolved:
+    """Load the arm and sample the path; raise `GcssError` naming the field on mismatch."""
+    base = task_file.parent
+    r = task.robot
+    urdf = None
+    if r.urdf is not None:
+        urdf = Path(r.urdf) if Path(r.urdf).is_absolute() else (base / r.urdf)
+    problems: list[Problem] = []
+    arm = load_arm(name=r.name, urdf=urdf, end_effector=r.end_effector, locked_joints=r.locked_joints, q0=r.q0,
+                   problems=problems)
+    n = arm.n
+    st = task.stiffness
+    kj = None
+    lo_k, hi_k = KJ_RANGE
+    if st.joint is not None:
+        kj = np.asarray(st.joint, dtype=float)
+        wrong_count = joint_count_problem(st.joint, arm, "stiffness.joint")
+        if wrong_count is not None:
+            problems.append(wrong_count)
+        for k, v in enumerate(kj):
+            if not lo_k <= v <= hi_k:
+                problems.append(Problem(f"{v:g} N·m/rad is outside the supported range {lo_k:g} … {hi_k:g}",
+                                        field=f"stiffness.joint[{k}]"))
+    bounds = None
+    if st.joint_bounds is not None:
+        try:
+            bounds = np.asarray(st.bound_pairs(n), dtype=float)
+        except ValueError as e:
+            problems.append(Problem(str(e), field="stiffness.joint_bounds"))
+        else:
+            if bounds.shape != (n, 2):
+                problems.append(Problem(
+                    f"has {len(bounds)} pairs; give one pair or {n} (one per joint of '{arm.name}')",
+                    field="stiffness.joint_bounds"))
+                bounds = None
+            elif not np.all((bounds >= lo_k) & (bounds <= hi_k)):
+                problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
+                                        field="stiffness.joint_bounds"))
+                bounds = None
+    if problems:
+        problems += reach_problems(arm, task.trajectory, task.constraints.pose, base)  # one report for all
+        raise RobotError([Problem(p.reason, p.field, p.file or str(task_file)) for p in problems])
+    k0 = kinematics(arm, arm.q0)
+    path = sample_path(task.trajectory, k0.position, k0.rotation, base)
+    if not (np.all(np.isfinite(path.position)) and np.all(np.isfinite(path.rotation))
+            and np.all(np.isfinite(path.tangent)) and np.all(np.isfinite(path.t))):
+        raise PathError("the sampled path is not finite (overflow in the path's numbers?)", field="trajectory",
+                        file=task_file)
+    sel = ellipse.selection(st.space)
+    proj = path.tangent @ sel.T
+    norm = np.linalg.norm(proj, axis=1)
+    flat = np.flatnonzero(norm < MIN_PROJECTED_TANGENT)
+    if flat.size:
+        raise PathError(
+            f"the path tangent has no component in stiffness space '{st.space}' at waypoint(s) "
+            f"{', '.join(map(str, flat[:8]))}{' …' if flat.size > 8 else ''}: no desired axis there; "
+            "choose a space that contains the motion (e.g. xyz)",
+            field="stiffness.space", file=task_file)
+    desired = proj / norm[:, None]
+    pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
+    return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
+                    kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
+                    solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()))
+
+
+def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:
+    """A per-joint list whose length is not the arm's number of actuated joints, or None."""
+    if len(values) == arm.n:
+        return None
+    return Problem(f"has {len(values)} values; '{arm.name}' has {arm.n} actuated joints "
+                   f"({', '.join(arm.joint_names)})", field=field)
+
+
+def reach_problems(arm: Arm, trajectory, pose: Sequence[str], base: Path) -> list[Problem]:
+    """The path's waypoints that lie beyond the arm's reach (`robots.beyond_reach`, no IK),
+    for a report that collects every problem of a file; the path's own problem (e.g. a bad
+    CSV) when it cannot be sampled; [] when the position is not held."""
+    if not {"x", "y", "z"} <= set(pose):
+        return []
+    k0 = kinematics(arm, arm.q0)
+    try:
+        path = sample_path(trajectory, k0.position, k0.rotation, base)
+    except GcssError as e:
+        return list(e.problems)
+    far, beyond, ball = beyond_reach(arm, path.position)
+    if ball is None or not far.any():
+        return []
+    idx = np.flatnonzero(far)
+    centre = [round(float(v), 3) for v in ball[0]]
+    return [Problem(f"{idx.size} of {path.n} waypoints lie beyond the arm's reach: waypoint(s) {index_ranges(idx)}, "
+                    f"up to {beyond.max():.3g} m beyond (the end effector stays within {ball[1]:.3g} m of {centre})",
+                    field="trajectory")]
+
+
+def with_file(err: GcssError, file: Path) -> GcssError:
+    """Fill in the task file on problems raised without one."""
+    for p in err.problems:
+        p.file = p.file or str(file)
+    err.args = ("\n".join(str(p) for p in err.problems),)
+    return err

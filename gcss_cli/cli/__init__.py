@@ -1,0 +1,1 @@
+"""The command line: translates arguments to API calls and results to text and exit codes."""

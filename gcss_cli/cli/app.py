@@ -1,0 +1,527 @@
+"""The command line: translates arguments to pipeline calls and results to exit codes.
+
+Exit codes: 0 all checks pass, 1 a check fails (outputs are still written),
+2 bad input (one message naming file, field and reason; nothing written).
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from gcss_cli.errors import GcssError
+
+# a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
+VELOCITY_BINDS = 0.95
+
+app = typer.Typer(
+    name="gcss",
+    help="Geometric Cartesian stiffness shaping (Knežević et al. 2024): find joint configurations along an "
+         "end-effector path so the major axis of the Cartesian stiffness ellipse points along (or across) "
+         "the motion.\n\nExit codes: 0 checks pass, 1 a check fails, 2 bad input.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    from rich.markup import escape
+
+    from gcss_cli.cli.summary import console
+
+    console(stderr=True).print(f"[bold red]error[/]: {escape(message)}")
+    raise typer.Exit(code)
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: temporary folders are removed
+
+
+def handles_errors(fn):
+    """Turn gcss errors into one message and exit 2; Ctrl-C (and SIGTERM) into exit 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        import signal
+        import threading
+
+        previous = None
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGTERM, _terminate)
+        try:
+            return fn(*args, **kwargs)
+        except GcssError as e:
+            _fail(str(e), e.exit_code)
+        except KeyboardInterrupt:
+            _fail("interrupted; earlier outputs were left as they were", 130)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+
+    return wrapper
+
+
+@app.command()
+@handles_errors
+def optimize(
+    task: Annotated[Path, typer.Argument(help="task YAML file")],
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
+    no_overwrite: Annotated[bool, typer.Option("--no-overwrite", help="refuse to run when the output folder exists")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,
+    no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
+    quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only the verdict line")] = False,
+):
+    """Run every stage (resolve, baseline IK, initial stiffness, optimise, verify) and write the outputs.
+
+    Writes task.yaml, joints.csv, stiffness.csv, result.npz, report.json, recording.rrd and plots/ into the
+    output folder, which is replaced whole only when complete.
+    """
+    import time
+
+    from gcss_cli.api.pipeline import run
+    from gcss_cli.api.preflight import load_task
+    from gcss_cli.cli.summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
+    from gcss_cli.output import files as outputs
+
+    out = console()
+    t_start = time.perf_counter()
+    spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
+    name = spec.name or task.stem
+    # task `output` and -o are both relative to the working directory
+    folder = output or (Path(spec.output) if spec.output else Path("out") / name)
+    outputs.check_target(folder, overwrite=not no_overwrite)
+    from gcss_cli.output.writers import Writers
+
+    # forked now: the workers import matplotlib and rerun while the task is solved
+    with Writers(plots=not no_plots, recording=not no_recording, quiet=quiet) as writers:
+        progress_cb, finish = _progress(quiet)
+        try:
+            r = run(task, progress=progress_cb)
+        finally:
+            finish()
+        outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
+                          t_start=t_start, quiet=quiet, warn=_warn, writers=writers)
+    ev = r.verification.evaluation
+    if not quiet:
+        out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "
+                                   f"{r.resolved.space}, α={r.resolved.alpha:g}, {r.resolved.path.n} waypoints",
+                                   r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj))
+        out.print(checks_table(r.verification.checks))
+        out.print(timings_line(r.timings_s))
+    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg)
+    if r.passed:
+        out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
+        raise typer.Exit(0)
+    if r.optimized.budget_ended:
+        out.print(f"the time budget (solver.time_limit_s = {r.resolved.solver.time_limit_s:g} s) ended the search: "
+                  f"the best executable trajectory found by then is the result ({r.optimized.chosen})")
+    failed = ", ".join(c.name for c in r.verification.checks if not c.passed)
+    if quiet:  # one line, however long: the verdict, the shortfall and where the outputs are
+        out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)
+        raise typer.Exit(1)
+    out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
+    if r.optimized.bound_deg is not None and miss:
+        rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
+                                       r.resolved.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
+                                       r.corner_room, r.exact_branch, r.exact_branch_room)
+        out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
+                  f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
+                  f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
+                  f"({rs['waypoints_robot_limited_and_above_bound']} of them also by the trajectory, more than the "
+                  f"threshold above their bound), {rs['waypoints_limited_by_trajectory']} by the trajectory alone "
+                  f"(continuity, velocity limits)")
+        if rs.get("bound_steps_above_step_bound"):
+            big = rs["bound_largest_step"]
+            count = rs["bound_steps_above_step_bound"]
+            out.print(f"the best configurations found per waypoint are not one executable path: "
+                      f"{count} {'step' if count == 1 else 'steps'} between them "
+                      f"{'exceeds' if count == 1 else 'exceed'} the step bound, the largest "
+                      f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
+                      f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
+                      f"trajectory pays for switching between them")
+    v = r.resolved.verify
+    lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
+    if lost:
+        out.print(lost)
+    steps = next((c for c in r.verification.checks if c.name == "joint_step_ratio"), None)
+    if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
+        out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); a longer "
+                  "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
+    if miss:
+        _corner_hints(out, r)
+        _exact_branch_hints(out, r)
+    if r.resolved.kj is not None and r.resolved.kj_bounds is None and miss:
+        out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
+                  "initial-stiffness stage (Eq. 13) choose one for this task")
+    from rich.markup import escape
+
+    for c in r.verification.checks:  # the controller's failures say where and what fits
+        if c.name.startswith("controller_") and not c.passed:
+            out.print(f"{c.name}: {escape(c.detail)}")
+    out.print(f"outputs in {folder}")
+    raise typer.Exit(1)
+
+
+def _warn(text: str) -> None:
+    """A warning on stderr, also with -q (it says an output is incomplete)."""
+    from rich.markup import escape
+
+    from gcss_cli.cli.summary import console
+
+    console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}")
+
+
+def _needs(room) -> tuple[str, str]:
+    """(the setting's name for the user, its unit) of a `reachable.room_for_steps` result."""
+    return (("trajectory.duration (or the CSV's times)", "s") if room[0] == "duration_s"
+            else ("solver.jump_threshold_rad", "rad"))
+
+
+def _corner_hints(out, r) -> None:
+    """The corner next to misses that each waypoint alone meets, and what its closest exact
+    pair needs (`Run.axis_turn`, `Run.corner_room`)."""
+    turn = r.axis_turn
+    if turn is None:
+        return
+    more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
+    out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
+              f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
+              f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
+              f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
+              f"an arc) or {more} gives it room")
+    if turn.pair_step_bounds is None or turn.pair_step_bounds <= 1.0:
+        return
+    from gcss_cli.model.ellipse import guaranteed_ratio
+
+    k = turn.pair_waypoint
+    out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
+              f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
+              f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
+              f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
+    if r.corner_room is not None:
+        what, unit = _needs(r.corner_room)
+        out.print(f"that pair fits within one step bound from a {what} of {r.corner_room[1]:.3g} {unit} "
+                  f"on (now {r.corner_room[2]:.3g} {unit}); the steps into and out of the corner may need more")
+
+
+def _exact_branch_hints(out, r) -> None:
+    """How fast the exact-axis configurations move over misses that no corner explains, and
+    what fits them (`Run.exact_branch`, `Run.exact_branch_room`)."""
+    branch = r.exact_branch
+    if branch is None:
+        return
+    span = f"from waypoint {branch.start} to {branch.end}"
+    step = f"({branch.joint}, waypoint {branch.waypoint} to {branch.waypoint + 1})"
+    isolated = branch.set_dims == 0
+    what = ("the configurations that hold the axis exactly" if isolated else
+            "a track through the configurations that hold the axis exactly (each the nearest to the one before)")
+    if branch.times_bound <= 1.0:
+        out.print(f"{what} {span} {'stay' if isolated else 'stays'} within the step bounds "
+                  f"(at most {branch.times_bound:.3g}× {step}): the trajectory reaches {'them' if isolated else 'it'} "
+                  f"too late")
+        return
+    out.print(f"hint: away from any corner, {what} {span} {'move' if isolated else 'moves'} up to "
+              f"{branch.times_bound:.3g}× the step bound {step}: the path is faster there than the joints may follow "
+              f"{'them' if isolated else 'it'}, "
+              + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
+                 f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
+    if r.exact_branch_room is not None:
+        what, unit = _needs(r.exact_branch_room)
+        out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a {what} of "
+                  f"{r.exact_branch_room[1]:.3g} {unit} on (now {r.exact_branch_room[2]:.3g} {unit})"
+                  + ("" if isolated else "; a slower track may need less"))
+
+
+def _progress(quiet: bool):
+    """A progress bar on stderr for long runs in a terminal; silent otherwise."""
+    if quiet or not sys.stderr.isatty():
+        return None, lambda: None
+    from rich.console import Console
+    from rich.progress import Progress
+
+    bar = Progress(transient=True, console=Console(stderr=True))
+    state = {}
+
+    def cb(stage: str, i: int, n: int):
+        if stage == "optimize" and n < 200:  # short sweeps end before a bar is worth it
+            return
+        if not state:
+            bar.start()
+        if stage not in state:  # one bar per stage: the sweep, then a dp repair on a hard task
+            state[stage] = bar.add_task(stage, total=n)
+        bar.update(state[stage], completed=i, total=n)
+
+    return cb, bar.stop
+
+
+@app.command()
+@handles_errors
+def verify(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    task: Annotated[Path | None, typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
+):
+    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json.
+
+    Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable.
+    """
+    from gcss_cli.cli.summary import checks_table, comparison_table, console
+    from gcss_cli.output import files as outputs
+    from gcss_cli.output.folder import verify_folder
+
+    fv = verify_folder(folder, task)
+    out = console()
+    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None,
+                               fv.verification.evaluation, fv.q, fv.kj))
+    out.print(checks_table(fv.verification.checks))
+    outputs.write_verification(folder / "report.json", fv)
+    if fv.verification.passed:
+        out.print("[green]PASS[/]")
+        raise typer.Exit(0)
+    out.print("[red]FAIL[/]: " + ", ".join(c.name for c in fv.verification.checks if not c.passed))
+    raise typer.Exit(1)
+
+
+@app.command()
+@handles_errors
+def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
+    """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
+    waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation."""
+    import numpy as np
+
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.cli.summary import console
+    from gcss_cli.core.baseline import track
+    from gcss_cli.model.kinematics import kinematics
+    from gcss_cli.model.robots import reach
+
+    t, _, res = load_and_resolve(task)
+    track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
+    out = console()
+    out.print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
+              f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
+    at_q0 = kinematics(res.arm, res.arm.q0).position
+    dist = np.linalg.norm(res.path.position - at_q0, axis=1)
+    far = int(np.argmax(dist))
+    out.print(f"end effector at q0: {_metres(at_q0)} m; the path starts {dist[0]:.3g} m from it and is at most "
+              f"{dist[far]:.3g} m from it (waypoint {far})")
+    ball = reach(res.arm)
+    arm_reach = "" if ball is None else f"the arm reaches at most {ball[1]:.3g} m from {_metres(ball[0])} m; "
+    out.print(f"{arm_reach}IK from q0 reaches all {res.path.n} waypoints with the held pose components "
+              f"{', '.join(t.constraints.pose)}")
+
+
+def _metres(p) -> str:
+    """A point [m] at mm resolution, without '-0'."""
+    return "[" + ", ".join(f"{round(float(v), 3) + 0.0:g}" for v in p) + "]"
+
+
+_PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis", "axis_error_deg", "beta",
+              "ellipse_axes", "ellipse_stiffness")
+
+
+@app.command()
+@handles_errors
+def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
+    """Redraw DIR/plots/*.png (axis error, joint angles, stiffness ellipses) from DIR/result.npz."""
+    from gcss_cli.cli.summary import console
+    from gcss_cli.output.files import load_result
+    from gcss_cli.output.plots import write_plots
+
+    arrays = load_result(folder, _PLOT_KEYS)
+    files = write_plots(arrays, folder / "plots")
+    console().print("wrote " + ", ".join(str(f) for f in files))
+
+
+@app.command()
+@handles_errors
+def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
+    """Open DIR/recording.rrd in the Rerun viewer (without a display: print how to open it)."""
+    import os
+    import shutil
+    import subprocess
+
+    from gcss_cli.cli.summary import console
+    from gcss_cli.errors import OutputError
+
+    rrd = folder / "recording.rrd"
+    if not rrd.is_file():
+        raise OutputError("file not found (run `gcss optimize` without --no-recording first)", file=rrd)
+    out = console()
+    exe = Path(sys.executable).with_name("rerun")
+    exe = str(exe) if exe.is_file() else shutil.which("rerun")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or exe is None:
+        why = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if exe else "the `rerun` viewer executable was not found"
+        # the viewer ships with rerun-sdk in gcss's environment, which need not be on PATH
+        command = f"{exe} {rrd}" if exe else f"{sys.executable} -m rerun {rrd}"
+        out.print(f"{why}; with a display, open the recording with:\n  {command}\n"
+                  f"(on another machine: `rerun {rrd}` where rerun-sdk 0.41 is installed)", soft_wrap=True)
+        raise typer.Exit(0)
+    try:
+        subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL, start_new_session=True)
+    except OSError as e:
+        raise OutputError(f"cannot start the Rerun viewer {exe}: {e}; open it with: rerun {rrd}", file=rrd) from e
+    out.print(f"opened {rrd} in the Rerun viewer")
+
+
+@app.command()
+@handles_errors
+def export(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize` (with a controller: section)")],
+    ros2: Annotated[Path, typer.Option("--ros2", help="write the controller-rate trajectory to this .mcap file")],
+):
+    """Export DIR/controller.csv as ROS 2 messages in an MCAP file: one trajectory_msgs/JointTrajectory on
+    /joint_trajectory (what ros2_control's joint_trajectory_controller takes) and a sensor_msgs/JointState
+    per sample on /joint_states."""
+    from gcss_cli.cli.summary import console
+
+    from .export_ros2 import export_folder
+
+    path = export_folder(folder, ros2)
+    console().print(f"wrote {path}")
+
+
+def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scenario, probe_force, probe_waypoints,
+                       no_probe):
+    """The task's `simulate:` section with the command-line overrides, validated by the same schema."""
+    import yaml
+    from pydantic import ValidationError
+
+    from gcss_cli.errors import TaskError
+    from gcss_cli.task.simulate import Simulate
+
+    d = base.model_dump(mode="python")
+    if disturbance:
+        items = []
+        for k, text in enumerate(disturbance):
+            try:
+                v = yaml.safe_load(text)
+            except yaml.YAMLError as e:
+                raise TaskError(f"not a YAML mapping: {e}", field=f"--disturbance[{k}]") from None
+            if not isinstance(v, dict):
+                raise TaskError("expected a mapping such as '{force: [-10, 0, 0], frame: path, start: 1}'",
+                                field=f"--disturbance[{k}]")
+            items.append(v)
+        d["disturbances"] = items
+    if no_slot:
+        d["slot"] = None
+    elif slot_angle is not None:
+        d["slot"] = {**(d["slot"] or {}), "angle_deg": slot_angle}
+    if force_limit is not None:
+        d["force_limit"] = force_limit
+    if scenario:
+        d["scenarios"] = list(scenario)
+    if probe_force is not None:
+        d["probe"]["force"] = probe_force
+    if probe_waypoints is not None:
+        d["probe"]["waypoints"] = probe_waypoints
+    if no_probe:
+        d["probe"]["enabled"] = False
+    try:
+        return Simulate.model_validate(d)
+    except ValidationError as e:
+        msgs = []
+        for err in e.errors(include_url=False):
+            loc = ".".join(str(p) for p in err["loc"])
+            msgs.append(f"simulate.{loc} (from the command line): {err['msg'].removeprefix('Value error, ')}")
+        raise TaskError("; ".join(msgs)) from None
+
+
+@app.command()
+@handles_errors
+def simulate(
+    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    disturbance: Annotated[list[str] | None, typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
+    slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
+    no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,
+    force_limit: Annotated[float | None, typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
+    scenario: Annotated[list[str] | None, typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
+    probe_force: Annotated[float | None, typer.Option("--probe-force", help="static probe force per axis [N] (default 2)")] = None,
+    probe_waypoints: Annotated[int | None, typer.Option("--probe-waypoints", help="probe this many waypoints evenly spread (default all)")] = None,
+    no_probe: Annotated[bool, typer.Option("--no-probe", help="skip the static deflection probe")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/simulation_*.png")] = False,
+    no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/simulation.rrd")] = False,
+):
+    """Run the result in MuJoCo: GCSS vs baseline IK vs uniform compliant/stiff joints, under the task's
+    `simulate:` disturbances (EE forces, a rotated rigid slot with a force limit), plus a static probe of
+    the EE deflection against the linear prediction C·F = J Kj⁻¹ Jᵀ F.
+
+    Writes DIR/simulation.json, DIR/simulation.npz, DIR/plots/simulation_*.png and DIR/simulation.rrd.
+    Exit 0 when done, 1 when the probe disagrees with C·F beyond its tolerance, 2 on bad input or
+    when MuJoCo is missing (pip install gcss[sim]).
+    """
+    import numpy as np
+    from rich.table import Table
+
+    from gcss_cli.cli.summary import console
+    from gcss_cli.sim import simulate as sim_mod
+
+    inp = sim_mod.load_inputs(folder)
+    sim_mod.require_mujoco()
+    inp.sim = _simulate_settings(inp.sim, disturbance, slot_angle, no_slot, force_limit, scenario, probe_force,
+                                 probe_waypoints, no_probe)
+    result = sim_mod.simulate(inp)
+    files = sim_mod.write_outputs(result, folder, plots=not no_plots, recording=not no_recording)
+    out = console()
+    rep = result.report
+    slot = rep.get("slot")
+    title = (f"simulate {folder}: {rep['trajectory_duration_s']:g} s trajectory"
+             + (f", slot rotated {slot['angle_deg']:g}°" if slot else "")
+             + (f", {len(inp.sim.disturbances)} force disturbance(s)" if inp.sim.disturbances else "")
+             + (f", force limit {inp.sim.force_limit:g} N" if inp.sim.force_limit else ""))
+    filt = inp.sim.force_filter
+    peak_col = f"peak force, {1e3 * filt:g} ms low-pass [N]" if filt > 0 else "peak force [N]"
+    tab = Table(title=title, caption=f"errors in path axes against the reference at the same instant, while on "
+                f"the path ({rep.get('reference', 'the waypoints')}); the force limit is checked on the "
+                f"{'low-passed' if filt > 0 else 'raw'} force; end distance: end effector to the path's last point "
+                f"after the {inp.sim.hold:g} s hold; end reached: within {1e3 * inp.sim.end_tolerance:g} mm "
+                "and not stopped", caption_justify="left")
+    for col in ("scenario", "along max [mm]", "along rms [mm]", "across max [mm]", "lateral max [mm]",
+                peak_col, "force limit hit at [s]", "end reached", "end distance [mm]"):
+        tab.add_column(col, justify="left" if col == "scenario" else "right")
+    for name, s in rep["scenarios"].items():
+        exceeded = f"[red]{s['stopped_at_s']:.2f}[/]" if s["force_limit_exceeded"] else "no"
+        tab.add_row(name, f"{1e3 * s['max_along_error_m']:.2f}", f"{1e3 * s['rms_along_error_m']:.2f}",
+                    f"{1e3 * s['max_across_error_m']:.2f}", f"{1e3 * s['max_lateral_error_m']:.2f}",
+                    f"{s['peak_force_N']:.2f}", exceeded,
+                    "[green]yes[/]" if s["reached_end"] else "[red]no[/]", f"{1e3 * s['final_distance_to_end_m']:.2f}")
+    out.print(tab)
+    for line in sim_mod.verdicts(rep["scenarios"]):
+        out.print(line)
+    pr = rep["probe"]
+    ok = True
+    if pr is not None:
+        ok = pr["passed"]
+        verdict = "[green]agrees[/]" if ok else "[red]DISAGREES[/]"
+        out.print(f"static probe ({pr['force_per_axis_N']:g} N along + {pr['force_per_axis_N']:g} N across, "
+                  f"{pr['waypoints_probed']}/{pr['waypoints']} waypoints): MuJoCo deflection vs C·F {verdict}, "
+                  f"max relative error {100 * pr['max_relative_error']:.2f}% (waypoint {pr['worst_waypoint']}, "
+                  f"tolerance {100 * pr['tolerance']:g}%), mean {100 * pr['mean_relative_error']:.2f}%")
+        fr = max(pr.get("urdf_joint_friction_set_aside_Nm", [0.0]), default=0.0)
+        dm = max(pr.get("urdf_joint_damping_set_aside_Nms_per_rad", [0.0]), default=0.0)
+        aside = ([f"friction (up to {fr:g} N·m)"] if fr > 0 else []) + ([f"damping (up to {dm:g} N·m·s/rad)"]
+                                                                        if dm > 0 else [])
+        if aside:
+            out.print(f"the probe sets the URDF's joint {' and '.join(aside)} aside: C·F has neither; the "
+                      "scenarios keep them")
+        unsettled = pr.get("unsettled_waypoint_indices", [])
+        if unsettled:
+            from gcss_cli.cli.summary import _spans
+
+            out.print(f"[red]{len(unsettled)} of {pr['waypoints_probed']} probed waypoints never settled[/] within "
+                      f"simulate.probe.max_settle = {inp.sim.probe.max_settle:g} s (waypoints "
+                      f"{_spans(np.array(unsettled))}): their deflection is not static, so C·F does not apply there")
+    out.print("wrote " + ", ".join(str(f) for f in files))
+    raise typer.Exit(0 if ok else 1)
+
+
+def main() -> None:
+    app(prog_name="gcss")
+
+
+if __name__ == "__main__":
+    main()

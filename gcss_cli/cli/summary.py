@@ -1,0 +1,89 @@
+"""Human-readable summaries (rich tables) of a run or a verification."""
+
+from __future__ import annotations
+
+import numpy as np
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from gcss_cli.core.evaluate import Evaluation, joint_steps
+
+
+def _fmt(v: float, unit: str = "") -> str:
+    if not np.isfinite(v):
+        return str(v)
+    a = abs(v)
+    s = f"{v:.3e}" if (a != 0 and (a < 1e-3 or a >= 1e5)) else f"{v:.4g}"
+    return s + unit
+
+
+def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluation, opt_q, kj) -> Table:
+    tab = Table(title=title, title_justify="left")
+    tab.add_column("metric")
+    if base is not None:
+        tab.add_column("baseline IK", justify="right")
+    tab.add_column("optimised", justify="right")
+    rows = [
+        ("axis error max [deg]", lambda e, q: e.axis_error_deg.max()),
+        ("axis error mean [deg]", lambda e, q: e.axis_error_deg.mean()),
+        ("axis error p95 [deg]", lambda e, q: np.percentile(e.axis_error_deg, 95)),
+        ("β min (Eq. 11)", lambda e, q: e.beta.min()),
+        ("β mean", lambda e, q: e.beta.mean()),
+        ("position error max [m]", lambda e, q: e.held_position_error_m.max()),
+        ("orientation error max [rad]", lambda e, q: e.held_rotation_error_rad.max()),
+        ("largest joint step [rad]", lambda e, q: joint_steps(q).max() if len(q) > 1 else 0.0),
+    ]
+    for name, fn in rows:
+        cells = [_fmt(float(fn(base, base_q)))] if base is not None else []
+        tab.add_row(escape(name), *cells, _fmt(float(fn(opt, opt_q))))
+    tab.caption = escape("Kj [N·m/rad] = diag(") + ", ".join(f"{k:.4g}" for k in kj) + ")"
+    return tab
+
+
+def checks_table(checks) -> Table:
+    tab = Table(title="checks (verify)", title_justify="left")
+    for c in ("check", "result", "value", "limit", "detail"):
+        tab.add_column(c, justify="right" if c in ("value", "limit") else "left")
+    for c in checks:
+        tab.add_row(c.name, "[green]pass[/]" if c.passed else "[red]FAIL[/]", _fmt(c.value), _fmt(c.limit),
+                    escape(c.detail))
+    return tab
+
+
+def _spans(idx: np.ndarray) -> str:
+    """Waypoint indices as ranges: '3–7, 12'."""
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    shown = ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs[:6])
+    return shown + (" …" if len(runs) > 6 else "")
+
+
+def pose_shortfall(ev: Evaluation, max_position_m: float, max_orientation_rad: float) -> str:
+    """Where the held pose is lost ('' when it is held everywhere)."""
+    lost = np.flatnonzero((ev.held_position_error_m > max_position_m)
+                          | (ev.held_rotation_error_rad > max_orientation_rad))
+    if lost.size == 0:
+        return ""
+    return (f"the pose is not held at {lost.size} waypoints ({_spans(lost)}): worst position error "
+            f"{ev.held_position_error_m.max():.3g} m, orientation {ev.held_rotation_error_rad.max():.3g} rad "
+            f"(the solver found no configuration there within the joint limits and the step bound)")
+
+
+def shortfall(ev: Evaluation, limit_deg: float) -> str:
+    """Where and by how much the axis-error threshold is missed ('' when it is met)."""
+    bad = np.flatnonzero(ev.axis_error_deg > limit_deg)
+    if bad.size == 0:
+        return ""
+    worst = int(np.argmax(ev.axis_error_deg))
+    spans = _spans(bad)
+    return (f"axis error above {limit_deg:g}° at {bad.size} of {len(ev.axis_error_deg)} waypoints ({spans}); "
+            f"worst {ev.axis_error_deg[worst]:.3g}° at waypoint {worst}, {ev.axis_error_deg[worst] - limit_deg:.3g}° over; "
+            f"mean {ev.axis_error_deg.mean():.3g}°")
+
+
+def timings_line(timings: dict) -> str:
+    return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
+
+
+def console(stderr: bool = False) -> Console:
+    return Console(stderr=stderr, highlight=False, soft_wrap=False, width=120)

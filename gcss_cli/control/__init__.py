@@ -1,0 +1,1 @@
+"""Controller-rate trajectories from the optimised waypoints."""

@@ -1,0 +1,642 @@
+"""Stage 6 — controller: the optimised waypoints as a trajectory a joint controller can play.
+
+Pure functions on arrays (no task schema inside the math):
+
+- `approach`: a rest-to-rest move from q0 to the first waypoint along the straight joint-space
+  line, time-optimal under the velocity and acceleration limits (trapezoidal profile).
+- `untimed_path`: a C² cubic spline through the waypoints (parameter: the waypoint index),
+  timed by toppra (time-optimal path parametrisation, rest to rest).
+- `timed_path`: a C² cubic spline through the waypoints at the task's times; with
+  `rest_to_rest`, the path parameter ramps up from rest at the start and down to rest at the
+  end with the acceleration that the limits leave free (the geometry is kept, the timing is
+  slower there than the task's, and the samples say so in `phase`).
+- `sample`: everything at the controller rate: t, q, q̇, q̈, the phase and the fractional
+  waypoint index (where on the task's path the sample is).
+- `path_targets`: the task's pose and desired axis at a fractional waypoint index (position
+  interpolated linearly, rotation by slerp, axis linearly then normalised, between waypoints).
+- `limit_checks`, `pose_checks`: verify-style checks on the samples, naming where they fail
+  and what would fix it (the duration that fits, the waypoint density that holds the pose).
+
+`run_controller(res, task, q, kj)` is the adapter the pipeline calls.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
+
+from gcss_cli.core.verify import Check
+
+# phase codes of a sample (controller.csv column `phase`)
+APPROACH, PATH, RAMP = 0, 1, 2
+PHASE_NAMES = {APPROACH: "approach from q0", PATH: "path", RAMP: "path, ramping from/to rest"}
+# toppra enforces its limits at grid points; planning slightly inside them keeps the samples
+# between grid points inside too (checked at every sample, not assumed)
+PLAN_MARGIN = 0.98
+GRID_PER_WAYPOINT = 8  # toppra grid points per waypoint interval
+RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
+# a suggested duration gets this much extra over the one that meets the limits exactly, so the
+# rest-to-rest ramps have acceleration left
+DURATION_SLACK = 1.05
+# the pose error between waypoints is taken to fall with the square of their spacing: the spline
+# alone would give the 4th power (cubic interpolation of a smooth curve), but the optimised
+# waypoints themselves change with the density
+SPLINE_ORDER = 2
+
+# Vendor-published per-joint acceleration limits [rad/s²], by example-robot-data name.
+# panda: libfranka include/franka/rate_limiting.h, kMaxJointAcceleration (Franka Emika).
+ACCELERATION_LIMITS = {"panda": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """What the controller stage needs; limits per joint.
+
+    velocity_limit [rad/s] and acceleration_limit [rad/s²] are the arm's; the scales in (0, 1]
+    multiply them for planning and checking."""
+
+    rate_hz: float
+    velocity_limit: np.ndarray
+    acceleration_limit: np.ndarray
+    velocity_scale: float = 1.0
+    acceleration_scale: float = 1.0
+    approach: bool = True
+    rest_to_rest: bool = True
+
+    @property
+    def v_max(self) -> np.ndarray:
+        """(n,) velocity limit used [rad/s]."""
+        return self.velocity_scale * np.asarray(self.velocity_limit, dtype=float)
+
+    @property
+    def a_max(self) -> np.ndarray:
+        """(n,) acceleration limit used [rad/s²]."""
+        return self.acceleration_scale * np.asarray(self.acceleration_limit, dtype=float)
+
+
+@dataclass
+class Segment:
+    """A piece of motion: `evaluate(tau)` at local times tau ∈ [0, duration] [s] gives
+    q [rad], q̇ [rad/s], q̈ [rad/s²] (each (M, n)), the fractional waypoint index (M,)
+    and the phase code (M,)."""
+
+    duration: float
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, ...]]
+    waypoint_times: np.ndarray | None = None  # (N,) local time of each waypoint [s], path segments only
+    method: str = ""
+
+
+def approach(q_from: np.ndarray, q_to: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment:
+    """Rest-to-rest straight joint-space move q_from → q_to [rad], time-optimal within the
+    limits: the path parameter s ∈ [0, 1] follows a trapezoid (or triangle) profile with
+    ṡ ≤ min_j v_j/|Δq_j| and s̈ ≤ min_j a_j/|Δq_j|."""
+    dq = np.asarray(q_to, float) - np.asarray(q_from, float)
+    span = np.abs(dq)
+    moving = span > 0
+    if not moving.any():
+        return Segment(0.0, lambda tau: _hold(q_to, tau, 0.0, APPROACH), method="none")
+    sd_max = float(np.min(v_max[moving] / span[moving]))
+    sdd_max = float(np.min(a_max[moving] / span[moving]))
+    t_acc = sd_max / sdd_max
+    if sdd_max * t_acc**2 >= 1.0:  # never reaches sd_max: triangle
+        t_acc = math.sqrt(1.0 / sdd_max)
+        t_coast = 0.0
+        sd_peak = sdd_max * t_acc
+    else:
+        sd_peak = sd_max
+        t_coast = (1.0 - sdd_max * t_acc**2) / sd_max
+    total = 2 * t_acc + t_coast
+
+    def evaluate(tau):
+        tau = np.clip(np.asarray(tau, float), 0.0, total)
+        s = np.empty_like(tau)
+        sd = np.empty_like(tau)
+        sdd = np.empty_like(tau)
+        a = tau < t_acc
+        c = (tau >= t_acc) & (tau < t_acc + t_coast)
+        d = ~(a | c)
+        s[a], sd[a], sdd[a] = 0.5 * sdd_max * tau[a] ** 2, sdd_max * tau[a], sdd_max
+        s_acc = 0.5 * sdd_max * t_acc**2
+        s[c], sd[c], sdd[c] = s_acc + sd_peak * (tau[c] - t_acc), sd_peak, 0.0
+        r = total - tau[d]
+        s[d], sd[d], sdd[d] = 1.0 - 0.5 * sdd_max * r**2, sdd_max * r, -sdd_max
+        q = q_from + s[:, None] * dq
+        return q, sd[:, None] * dq, sdd[:, None] * dq, np.zeros(len(tau)), np.full(len(tau), APPROACH)
+
+    return Segment(total, evaluate, method="trapezoid")
+
+
+def _hold(q, tau, u, phase):
+    tau = np.atleast_1d(np.asarray(tau, float))
+    m, n = len(tau), len(q)
+    return (np.tile(np.asarray(q, float), (m, 1)), np.zeros((m, n)), np.zeros((m, n)), np.full(m, float(u)),
+            np.full(m, phase))
+
+
+def untimed_path(q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment:
+    """Time-optimal, rest-to-rest timing of the C² joint spline through the waypoints q (N, n)
+    [rad] under |q̇| ≤ v_max, |q̈| ≤ a_max (toppra). The spline's parameter is the waypoint index."""
+    import toppra
+    import toppra.algorithm as talgo
+    import toppra.constraint as tcon
+
+    toppra.setup_logging("WARNING")
+    n_wp = len(q)
+    idx = np.arange(n_wp, dtype=float)
+    spline = CubicSpline(idx, q, bc_type="not-a-knot")
+    path = toppra.SplineInterpolator(idx, q)
+    grid = np.linspace(0.0, n_wp - 1.0, GRID_PER_WAYPOINT * (n_wp - 1) + 1)
+    v, a = PLAN_MARGIN * v_max, PLAN_MARGIN * a_max
+    constraints = [tcon.JointVelocityConstraint(np.c_[-v, v]),
+                   tcon.JointAccelerationConstraint(np.c_[-a, a],
+                                                    discretization_scheme=tcon.DiscretizationType.Interpolation)]
+    inst = talgo.TOPPRA(constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    inst.compute_parameterization(0.0, 0.0)
+    data = inst.problem_data
+    if data.return_code != talgo.ParameterizationReturnCode.Ok or data.sd_vec is None:
+        raise ControllerFailure(f"toppra found no timing within the limits ({data.return_code.value})")
+    sd = np.maximum(np.asarray(data.sd_vec, float).ravel(), 0.0)
+    ds = np.diff(grid)
+    sdd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2 * ds)
+    dt = 2 * ds / (sd[1:] + sd[:-1])
+    t_grid = np.concatenate([[0.0], np.cumsum(dt)])
+    d1, d2 = spline.derivative(1), spline.derivative(2)
+
+    def evaluate(tau):
+        tau = np.clip(np.asarray(tau, float), 0.0, t_grid[-1])
+        i = np.clip(np.searchsorted(t_grid, tau, side="right") - 1, 0, len(dt) - 1)
+        h = tau - t_grid[i]
+        s = np.minimum(grid[i] + sd[i] * h + 0.5 * sdd[i] * h**2, n_wp - 1.0)
+        s_dot = sd[i] + sdd[i] * h
+        s_ddot = sdd[i]
+        qs, q1, q2 = spline(s), d1(s), d2(s)
+        return (qs, q1 * s_dot[:, None], q2 * s_dot[:, None] ** 2 + q1 * s_ddot[:, None], s,
+                np.full(len(tau), PATH))
+
+    return Segment(float(t_grid[-1]), evaluate, waypoint_times=t_grid[::GRID_PER_WAYPOINT].copy(), method="toppra")
+
+
+def timed_path(t: np.ndarray, q: np.ndarray, a_max: np.ndarray, rest_to_rest: bool = True) -> Segment:
+    """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
+
+    With `rest_to_rest`, the path parameter (the task's time) starts and ends at rest: it
+    accelerates at a constant rate over a ramp whose acceleration fits what the limits leave
+    after the spline's own q̈ (|q'| s̈ + |q''| ≤ a_max, q' and q'' the derivatives in task time)."""
+    t = np.asarray(t, float) - float(t[0])
+    n_wp = len(t)
+    spline = CubicSpline(t, q, bc_type="not-a-knot")
+    d1, d2 = spline.derivative(1), spline.derivative(2)
+    duration = float(t[-1])
+    idx = np.arange(n_wp, dtype=float)
+
+    def waypoint_index(s):
+        return np.interp(s, t, idx)
+
+    ramp_in = ramp_out = 0.0  # path-parameter acceleration of each ramp [1/s]; 0: no ramp
+    if rest_to_rest:
+        ramp_in = _ramp_rate(d1, d2, a_max, duration, start=True)
+        ramp_out = _ramp_rate(d1, d2, a_max, duration, start=False)
+    s_in = 0.5 / ramp_in if ramp_in else 0.0  # path parameter covered by each ramp [s of task time]
+    s_out = 0.5 / ramp_out if ramp_out else 0.0
+    t_in = 1.0 / ramp_in if ramp_in else 0.0  # wall time of each ramp [s]
+    t_out = 1.0 / ramp_out if ramp_out else 0.0
+    cruise = duration - s_in - s_out
+    total = t_in + cruise + t_out
+
+    def evaluate(tau):
+        tau = np.clip(np.asarray(tau, float), 0.0, total)
+        s = tau - t_in + s_in
+        sd = np.ones_like(tau)
+        sdd = np.zeros_like(tau)
+        phase = np.full(len(tau), PATH)
+        a = tau < t_in
+        s[a], sd[a], sdd[a], phase[a] = 0.5 * ramp_in * tau[a] ** 2, ramp_in * tau[a], ramp_in, RAMP
+        d = tau > t_in + cruise
+        r = total - tau[d]
+        s[d], sd[d], sdd[d], phase[d] = duration - 0.5 * ramp_out * r**2, ramp_out * r, -ramp_out, RAMP
+        s = np.clip(s, 0.0, duration)
+        q1 = d1(s)
+        return spline(s), q1 * sd[:, None], d2(s) * sd[:, None] ** 2 + q1 * sdd[:, None], waypoint_index(s), phase
+
+    wp_times = np.interp(t, [0.0, s_in, duration - s_out, duration], [0.0, t_in, t_in + cruise, total]) \
+        if rest_to_rest else t.copy()
+    if rest_to_rest:  # exact inverse of the quadratic ramps
+        lo, hi = t < s_in, t > duration - s_out
+        wp_times[lo] = np.sqrt(2 * t[lo] / ramp_in)
+        wp_times[hi] = total - np.sqrt(2 * (duration - t[hi]) / ramp_out)
+    return Segment(total, evaluate, waypoint_times=wp_times, method="cubic spline at the task's times"
+                   + (", ramps from/to rest" if rest_to_rest else ""))
+
+
+def _ramp_rate(d1, d2, a_max: np.ndarray, duration: float, start: bool) -> float:
+    """Largest constant path acceleration s̈ [1/s] for a ramp from rest to ṡ = 1 (start) or
+    from ṡ = 1 to rest (end) with |q'| s̈ + |q''| ≤ a_max over the path it covers (ṡ ≤ 1
+    there, so |q''| ṡ² ≤ |q''|). 0 when the spline is at rest at that end."""
+    s = np.linspace(0.0, duration, 2001)
+    q1 = np.abs(d1(s if start else duration - s))
+    q2 = np.abs(d2(s if start else duration - s))
+    if float(q1.max(initial=0.0)) == 0.0:
+        return 0.0
+    left = np.maximum(a_max - q2, 0.05 * a_max)  # the check reports it when the spline alone is over
+    with np.errstate(divide="ignore"):
+        rate_at = np.where(q1 > 0, left / q1, np.inf).min(axis=1)
+    # the ramp covers s ∈ [0, 1/(2 rate)]: the largest rate is 1/(2 s) at the smallest s whose
+    # stretch [0, s] allows it; past half the path, the ramps would meet (the check reports it)
+    best = np.minimum.accumulate(rate_at)
+    half = s <= 0.5 * duration
+    fits = half & (best >= 0.5 / np.maximum(s, 1e-300))
+    return float(0.5 / s[int(np.argmax(fits))]) if fits.any() else 1.0 / duration
+
+
+class ControllerFailure(Exception):
+    """The timing could not be computed (e.g. toppra found no feasible parametrisation)."""
+
+
+@dataclass
+class Samples:
+    """The trajectory at the controller rate: t (M,) [s], q (M,n) [rad], qd (M,n) [rad/s],
+    qdd (M,n) [rad/s²], phase (M,) codes, waypoint (M,) fractional waypoint index, and each
+    waypoint's time (N,) [s]."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    phase: np.ndarray
+    waypoint: np.ndarray
+    waypoint_times: np.ndarray
+    approach_s: float
+    method: str
+
+
+def sample(segments: list[Segment], rate_hz: float) -> Samples:
+    """Concatenate segments and sample them every 1/rate_hz [s]. The last sample is at or less
+    than one period after the end, where each segment holds its end state."""
+    dt = 1.0 / rate_hz
+    total = sum(s.duration for s in segments)
+    k = np.arange(math.ceil(total * rate_hz - 1e-9) + 1)
+    t = k * dt
+    parts = []
+    start = 0.0
+    wp_times = None
+    for i, seg in enumerate(segments):
+        end = start + seg.duration
+        last = i == len(segments) - 1
+        sel = (t >= start) & ((t < end) | last)
+        if sel.any():
+            parts.append(seg.evaluate(t[sel] - start))
+        if seg.waypoint_times is not None:
+            wp_times = start + seg.waypoint_times
+        start = end
+    q, qd, qdd, u, phase = (np.concatenate(p) for p in zip(*parts))
+    if wp_times is None:
+        raise ValueError("sample() needs a path segment (one with waypoint times)")
+    return Samples(t=t, q=q, qd=qd, qdd=qdd, phase=phase.astype(int), waypoint=u, waypoint_times=wp_times,
+                   approach_s=0.0, method=segments[-1].method)
+
+
+def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
+    """The whole controller trajectory of waypoints q_wp (N, n) [rad] (times t_wp [s] when
+    `timed`): an approach from q0 [rad] when settings.approach, then the path."""
+    v, a = settings.v_max, settings.a_max
+    segments = []
+    if settings.approach:
+        segments.append(approach(q0, q_wp[0], v, a))
+    if timed:
+        segments.append(timed_path(t_wp, q_wp, a, settings.rest_to_rest))
+    else:
+        segments.append(untimed_path(q_wp, v, a))
+    out = sample(segments, settings.rate_hz)
+    out.approach_s = segments[0].duration if settings.approach else 0.0
+    return out
+
+
+def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
+    """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
+    between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
+    (its sign aligned with the earlier waypoint's: an axis has no sign)."""
+    n_wp = len(position)
+    k = np.clip(np.floor(u).astype(int), 0, max(n_wp - 2, 0))
+    f = (u - k)[:, None]
+    k1 = np.minimum(k + 1, n_wp - 1)
+    pos = (1 - f) * position[k] + f * position[k1]
+    r0 = Rotation.from_matrix(rotation[k])
+    rel = (r0.inv() * Rotation.from_matrix(rotation[k1])).as_rotvec()
+    rot = (r0 * Rotation.from_rotvec(f * rel)).as_matrix()
+    a1 = axis[k1] * np.sign(np.sum(axis[k] * axis[k1], axis=1, keepdims=True) + 1e-300)
+    ax = (1 - f) * axis[k] + f * a1
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    return pos, rot, ax
+
+
+def _where(s: Samples, m: int) -> str:
+    """'t = 1.234 s (path, between waypoints 3 and 4)' for sample m."""
+    if s.phase[m] == APPROACH:
+        return f"t = {s.t[m]:.3f} s ({PHASE_NAMES[APPROACH]})"
+    k = int(min(np.floor(s.waypoint[m]), len(s.waypoint_times) - 2))
+    return f"t = {s.t[m]:.3f} s ({PHASE_NAMES[int(s.phase[m])]}, between waypoints {k} and {k + 1})"
+
+
+def timing_need(t: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
+    """How many times longer the task's timing must be for the joint spline through the
+    waypoints q (N, n) [rad] at times t [s] to stay within v_max and a_max (≤ 1: it fits).
+    Stretching every time by c divides velocities by c and accelerations by c²."""
+    t = np.asarray(t, float) - float(t[0])
+    spline = CubicSpline(t, q, bc_type="not-a-knot")
+    tt = np.linspace(0.0, t[-1], max(2001, 20 * len(t)))
+    v_ratio = float((np.abs(spline(tt, 1)) / v_max).max())
+    a_ratio = float((np.abs(spline(tt, 2)) / a_max).max())
+    return max(v_ratio, math.sqrt(a_ratio))
+
+
+def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
+                 task_duration: float | None = None, need: float | None = None) -> list[Check]:
+    """|q̇| ≤ v_max and |q̈| ≤ a_max at every sample. For a timed path of `task_duration` [s]
+    whose spline needs `need` times more time (`timing_need`), a failure names the
+    trajectory.duration that fits, with DURATION_SLACK left for the ramps from/to rest."""
+    out = []
+    for name, value, limit, unit, power in (("controller_velocity", s.qd, settings.v_max, "rad/s", 1),
+                                            ("controller_acceleration", s.qdd, settings.a_max, "rad/s²", 2)):
+        ratio = np.abs(value) / limit
+        m, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        worst = float(ratio[m, j])
+        ok = worst <= 1.0 + RATIO_TOL
+        detail = (f"largest |{'q̇' if power == 1 else 'q̈'}|/limit: {joint_names[j]} {abs(value[m, j]):.4g} {unit} "
+                  f"against {limit[j]:.4g} at {_where(s, int(m))}")
+        if not ok:
+            over = ratio > 1.0 + RATIO_TOL
+            samples = int(over.any(axis=1).sum())
+            detail += f"; {samples} samples over"
+            if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
+                fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
+                detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a trajectory.duration "
+                           f"(or the CSV's times stretched) of {fits:g} s fits (now {task_duration:g} s)")
+        out.append(Check(name, ok, worst, 1.0, detail))
+    return out
+
+
+def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np.ndarray,
+                max_position_m: float, max_rotation_rad: float, q_waypoints: np.ndarray) -> list[Check]:
+    """The held pose between waypoints (samples off the approach) within the verify
+    thresholds. A failure names the stretches of waypoint intervals, the largest joint step
+    there and an estimate of the waypoint count that holds it (error ∝ spacing²)."""
+    n_waypoints = len(q_waypoints)
+    steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
+    on = s.phase != APPROACH
+    out = []
+    for name, err, limit, unit in (("controller_position_error_m", position_error_m, max_position_m, "m"),
+                                   ("controller_orientation_error_rad", rotation_error_rad, max_rotation_rad,
+                                    "rad")):
+        e = np.where(on, err, 0.0)
+        m = int(np.argmax(e))
+        worst = float(e[m])
+        ok = worst <= limit
+        detail = f"worst {worst:.3g} {unit} at {_where(s, m)}" if on.any() else "no path samples"
+        if not ok:
+            bad = np.unique(np.minimum(np.floor(s.waypoint[on & (err > limit)]).astype(int), n_waypoints - 2))
+            runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
+            spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+            guess = math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER)) + 1
+            detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
+                       f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
+                       f"(trajectory.samples, about {guess} if the error falls with the square of the spacing; "
+                       f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
+        out.append(Check(name, ok, worst, limit, detail))
+    return out
+
+
+@dataclass
+class ControllerResult:
+    """The controller-rate trajectory, what the task asks of it at every sample, and its checks."""
+
+    settings: ControllerSettings
+    samples: Samples
+    position_error_m: np.ndarray  # (M,) held position components, norm [m]
+    rotation_error_rad: np.ndarray  # (M,) held rotation components, max |.| [rad]
+    axis_error_deg: np.ndarray  # (M,) [deg] against the desired axis at that point of the path
+    checks: list[Check]
+    max_position_error_m: float = math.nan  # verify's threshold the pose between waypoints is checked on
+
+    def summary(self) -> dict:
+        s, st = self.samples, self.settings
+        on = s.phase != APPROACH
+        return {"rate_hz": st.rate_hz, "samples": len(s.t), "duration_s": float(s.t[-1]),
+                "approach_s": float(s.approach_s), "timing": s.method,
+                "velocity_limit_rad_s": st.v_max.tolist(), "acceleration_limit_rad_s2": st.a_max.tolist(),
+                "velocity_scale": st.velocity_scale, "acceleration_scale": st.acceleration_scale,
+                "rest_to_rest": st.rest_to_rest, "waypoint_times_s": s.waypoint_times.tolist(),
+                "max_velocity_ratio": float((np.abs(s.qd) / st.v_max).max()),
+                "max_acceleration_ratio": float((np.abs(s.qdd) / st.a_max).max()),
+                "path_max_velocity_ratio": float((np.abs(s.qd[on]) / st.v_max).max()) if on.any() else 0.0,
+                "path_max_acceleration_ratio": float((np.abs(s.qdd[on]) / st.a_max).max()) if on.any() else 0.0,
+                "path_position_error_m_max": float(self.position_error_m[on].max()) if on.any() else 0.0,
+                "path_orientation_error_rad_max": float(self.rotation_error_rad[on].max()) if on.any() else 0.0,
+                "path_axis_error_deg_max": float(self.axis_error_deg[on].max()) if on.any() else 0.0,
+                "path_axis_error_deg_mean": float(self.axis_error_deg[on].mean()) if on.any() else 0.0}
+
+
+def settings_for(res, task) -> ControllerSettings:
+    """ControllerSettings from a resolved task's `controller:` section and its arm."""
+    c = task.controller
+    return ControllerSettings(rate_hz=c.rate_hz, velocity_limit=np.asarray(res.arm.velocity_limit, float),
+                              acceleration_limit=np.asarray(acceleration_limit(res, task), float),
+                              velocity_scale=c.velocity_scale, acceleration_scale=c.acceleration_scale,
+                              approach=c.approach, rest_to_rest=c.rest_to_rest)
+
+
+def acceleration_limit(res, task) -> list[float]:
+    """The task's controller.acceleration_limit, else the vendor's for the arm; `TaskError`
+    naming the field when neither exists or the count is wrong."""
+    from gcss_cli.errors import TaskError
+
+    c, arm = task.controller, res.arm
+    given = c.acceleration_limit
+    if given is None:
+        given = ACCELERATION_LIMITS.get(task.robot.name or "")
+        if given is None:
+            raise TaskError(f"no vendor-published acceleration limits are known for '{arm.name}'; give one value "
+                            f"per joint [rad/s²] ({', '.join(arm.joint_names)}), e.g. from the arm's datasheet "
+                            "or its controller configuration", field="controller.acceleration_limit")
+    if len(given) != arm.n:
+        raise TaskError(f"has {len(given)} values; '{arm.name}' has {arm.n} actuated joints "
+                        f"({', '.join(arm.joint_names)})", field="controller.acceleration_limit")
+    return list(given)
+
+
+FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
+
+
+def fine_path(res, task):
+    """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
+    resampled by the path's own definition, so a target between waypoints lies on the path
+    (not on the chord); a CSV path is its own waypoints (G = 1)."""
+    from gcss_cli.model.kinematics import kinematics
+    from gcss_cli.task.path import sample_path
+
+    spec, n_wp = task.trajectory, res.path.n
+    if spec.type == "csv" or n_wp < 2:
+        return res.path, 1
+    g = max(1, min(FINE_PER_WAYPOINT, 2_000_000 // n_wp))
+    full = spec.type == "circle" and abs(spec.sweep_deg) >= 360.0  # sampled without its repeated end point
+    k0 = kinematics(res.arm, res.arm.q0)
+    fine = sample_path(spec.model_copy(update={"samples": g * n_wp if full else g * (n_wp - 1) + 1}),
+                       k0.position, k0.rotation, res.task_file.parent)
+    return fine, g
+
+
+def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
+    """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
+    by forward kinematics (the verify stage's `evaluate`) against the path's target there."""
+    from gcss_cli.core.evaluate import evaluate
+    from gcss_cli.task.path import SampledPath
+
+    fine, g = fine_path(res, task)
+    pos, rot, _ = path_targets(s.waypoint * g, fine.position, fine.rotation, np.ones((len(fine.position), 1)))
+    _, _, axis = path_targets(s.waypoint, res.path.position, res.path.rotation, res.desired)
+    dense = SampledPath(t=s.t, position=pos, rotation=rot, tangent=np.zeros_like(pos), timed=True)
+    ev = evaluate(replace(res, path=dense, desired=axis), s.q, kj)
+    return ev.held_position_error_m, ev.held_rotation_error_rad, ev.axis_error_deg
+
+
+def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
+    """The controller stage on a resolved task with a `controller:` section and the optimised
+    waypoints q (N, n) [rad]."""
+    from gcss_cli.errors import GcssError
+
+    settings = settings_for(res, task)
+    try:
+        s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings)
+    except ControllerFailure as e:
+        raise GcssError(str(e), field="controller") from None
+    perr, rerr, axis = evaluate_samples(res, task, s, kj)
+    v = res.verify
+    timed = res.path.timed
+    checks = limit_checks(s, settings, list(res.arm.joint_names),
+                          float(res.path.t[-1] - res.path.t[0]) if timed else None,
+                          timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
+    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
+    return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m)
+
+
+CSV_FIXED = ["t", "phase", "waypoint"]
+CSV_TAIL = ["position_error_m", "orientation_error_rad", "axis_error_deg"]
+
+
+def csv_header(joint_names: list[str]) -> list[str]:
+    """controller.csv's columns: t [s], phase (0 approach, 1 path, 2 ramp), waypoint
+    (fractional index), q_<joint> [rad], qd_<joint> [rad/s], qdd_<joint> [rad/s²], and the
+    held position [m], orientation [rad] and axis [deg] errors."""
+    return (CSV_FIXED + [f"q_{j}" for j in joint_names] + [f"qd_{j}" for j in joint_names]
+            + [f"qdd_{j}" for j in joint_names] + CSV_TAIL)
+
+
+def csv_rows(r: ControllerResult) -> np.ndarray:
+    s = r.samples
+    return np.hstack([s.t[:, None], s.phase[:, None], s.waypoint[:, None], s.q, s.qd, s.qdd,
+                      r.position_error_m[:, None], r.rotation_error_rad[:, None], r.axis_error_deg[:, None]])
+
+
+def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
+    """The controller's arrays for result.npz, under controller_* keys."""
+    s = r.samples
+    return {"controller_t": s.t, "controller_q": s.q, "controller_qd": s.qd, "controller_qdd": s.qdd,
+            "controller_phase": s.phase, "controller_waypoint": s.waypoint,
+            "controller_waypoint_times": s.waypoint_times,
+            "controller_position_error_m": r.position_error_m,
+            "controller_orientation_error_rad": r.rotation_error_rad,
+            "controller_axis_error_deg": r.axis_error_deg,
+            "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max,
+            "controller_max_position_error_m": np.array(r.max_position_error_m)}
+
+
+def read_csv(path, joint_names: list[str]) -> np.ndarray:
+    """controller.csv → (M, columns) array; `OutputError` naming the file and what is wrong."""
+    import csv
+    from pathlib import Path
+
+    from gcss_cli.errors import OutputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise OutputError("file not found (add a `controller:` section to the task and run `gcss optimize`)",
+                          file=path)
+    try:
+        rows = list(csv.reader(path.read_text(encoding="utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise OutputError(f"cannot read: {e}", file=path) from e
+    expected = csv_header(joint_names)
+    if not rows or [h.strip() for h in rows[0]] != expected:
+        raise OutputError(f"header is not {','.join(expected)}", file=path, field="header")
+    try:
+        data = np.array([[float(c) for c in row] for row in rows[1:]], dtype=float)
+    except ValueError:
+        raise OutputError("a value is not a number", file=path) from None
+    if data.ndim != 2 or data.shape[1] != len(expected) or len(data) < 2:
+        raise OutputError(f"expected at least 2 rows of {len(expected)} columns (truncated?)", file=path)
+    return data
+
+
+def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
+    """`gcss verify`: the controller stage recomputed from the waypoints q (joints.csv), its
+    checks, and whether controller.csv equals the recomputation."""
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        return [Check("controller_csv_matches", False, 1.0, 0.0, f"{path} is missing; the task has a controller: "
+                      "section")]
+    r = run_controller(res, task, q, kj)
+    recorded = read_csv(path, list(res.arm.joint_names))
+    expected = csv_rows(r)
+    if recorded.shape != expected.shape:
+        return r.checks + [Check("controller_csv_matches", False, float(len(recorded)), float(len(expected)),
+                                 f"controller.csv has {len(recorded)} rows; recomputed from joints.csv: "
+                                 f"{len(expected)}")]
+    scale = np.maximum(1.0, np.abs(expected))
+    diff = np.abs(recorded - expected) / scale
+    worst = float(diff.max())
+    row, col = np.unravel_index(int(np.argmax(diff)), diff.shape)
+    return r.checks + [Check("controller_csv_matches", worst <= 1e-9, worst, 1e-9,
+                             "controller.csv vs. recomputed from joints.csv" + (
+                                 "" if worst <= 1e-9 else
+                                 f" (worst row {row + 2}, column {csv_header(list(res.arm.joint_names))[col]})"))]
+
+
+def plot_samples(plt, arrays: dict, path):
+    """plots/controller.png: per joint |q̇|/limit and |q̈|/limit, and the held position error
+    between waypoints against verify's threshold, over the controller-rate samples."""
+    t = arrays["controller_t"]
+    names = [str(j) for j in arrays["joint_names"]]
+    phase = arrays["controller_phase"]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for j, name in enumerate(names):
+        ax[0].plot(t, np.abs(arrays["controller_qd"][:, j]) / arrays["controller_velocity_limit"][j], lw=1,
+                   label=name)
+        ax[1].plot(t, np.abs(arrays["controller_qdd"][:, j]) / arrays["controller_acceleration_limit"][j], lw=1)
+    for a in ax[:2]:
+        a.axhline(1.0, color="k", ls="--", lw=0.8)
+    ax[0].set_ylabel("|q̇| / velocity limit")
+    ax[1].set_ylabel("|q̈| / acceleration limit")
+    err = np.where(phase != APPROACH, arrays["controller_position_error_m"], np.nan)
+    ax[2].plot(t, 1e3 * err, color="C0", lw=1)
+    if np.isfinite(arrays.get("controller_max_position_error_m", np.nan)):
+        ax[2].axhline(1e3 * float(arrays["controller_max_position_error_m"]), color="r", ls="--", lw=0.8,
+                      label="verify.max_position_error_m")
+        ax[2].legend(fontsize=8)
+    ax[2].set_ylabel("held position error [mm]\n(between waypoints)")
+    ax[2].set_xlabel("time [s]")
+    if (phase == APPROACH).any():
+        end = float(t[phase == APPROACH].max())
+        for a in ax:
+            a.axvspan(0.0, end, color="0.9", lw=0)
+        ax[0].text(0.5 * end, 1.02, "approach from q0", ha="center", va="bottom", fontsize=8)
+    ax[0].legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,95 @@
+"""Per-waypoint stiffness and pose figures of a joint trajectory (definitions: docs/method.md).
+
+The one place where reported numbers are computed from their definitions (Eq. 2–11),
+used alike for the baseline, the optimised result and `verify`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.core.setting import Resolved
+from gcss_cli.model import ellipse
+from gcss_cli.model.kinematics import kinematics, pose_errors
+
+
+@dataclass
+class Evaluation:
+    """Figures of a joint trajectory, one row per waypoint."""
+
+    theta_deg: np.ndarray  # (N,) Eq. 8
+    axis_error_deg: np.ndarray  # (N,) θ (along) or 90° − θ (perpendicular)
+    beta: np.ndarray  # (N,) Eq. 11
+    ratio: np.ndarray  # (N,) λmax/λmin
+    lambda_max: np.ndarray  # (N,) [N/m]
+    lambda_min: np.ndarray  # (N,) [N/m]
+    objective: np.ndarray  # (N,) Eq. 9/10
+    major_axis: np.ndarray  # (N,3) world, unit
+    axes: np.ndarray  # (N,3,m) all ellipse axes, world, unit columns (major first)
+    stiffness: np.ndarray  # (N,m) stiffness eigenvalues [N/m], major first
+    position_error: np.ndarray  # (N,3) [m] world (all components, held or not)
+    rotation_error: np.ndarray  # (N,3) [rad] log3(R_dᵀR)
+    held_position_error_m: np.ndarray  # (N,) norm over held x,y,z
+    held_rotation_error_rad: np.ndarray  # (N,) max |.| over held rx,ry,rz
+    ee_position: np.ndarray  # (N,3) [m]
+    singular: np.ndarray  # (N,) bool: compliance numerically singular
+
+    def summary(self) -> dict:
+        e = self.axis_error_deg
+        return {
+            "axis_error_deg": {"max": float(e.max()), "mean": float(e.mean()), "p95": float(np.percentile(e, 95))},
+            "beta": {"min": float(self.beta.min()), "mean": float(self.beta.mean())},
+            "position_error_m_max": float(self.held_position_error_m.max()),
+            "orientation_error_rad_max": float(self.held_rotation_error_rad.max()),
+            "singular_waypoints": [int(i) for i in np.flatnonzero(self.singular)],
+        }
+
+
+def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
+    """Recompute every figure from joint angles q (N,n) and stiffness kj (n,)."""
+    n_wp = len(q)
+    m = res.sel.shape[0]
+    out = {k: np.zeros(n_wp) for k in ("theta", "beta", "ratio", "lmax", "lmin", "f")}
+    major = np.zeros((n_wp, 3))
+    axes = np.zeros((n_wp, 3, m))
+    stiff = np.zeros((n_wp, m))
+    perr = np.zeros((n_wp, 3))
+    rerr = np.zeros((n_wp, 3))
+    eep = np.zeros((n_wp, 3))
+    singular = np.zeros(n_wp, dtype=bool)
+    held = res.pose_idx
+    for i in range(n_wp):
+        k = kinematics(res.arm, q[i])
+        e = ellipse.decompose(ellipse.compliance(res.sel @ k.jv, kj))
+        th = ellipse.axis_angle(e.major, res.desired[i])
+        out["theta"][i] = th
+        out["ratio"][i] = e.ratio
+        out["beta"][i] = ellipse.beta(e.ratio, res.alpha)
+        out["lmax"][i], out["lmin"][i] = e.lambda_max, e.lambda_min
+        out["f"][i] = ellipse.objective(th, out["beta"][i], res.mode)
+        major[i] = res.sel.T @ e.major
+        axes[i] = res.sel.T @ e.vectors
+        stiff[i] = 1.0 / e.sigma
+        singular[i] = e.singular
+        perr[i], rerr[i] = pose_errors(k, res.path.position[i], res.path.rotation[i])
+        eep[i] = k.position
+    pos_held = held[held < 3]
+    rot_held = held[held >= 3] - 3
+    theta_deg = np.rad2deg(out["theta"])
+    return Evaluation(
+        theta_deg=theta_deg,
+        axis_error_deg=theta_deg if res.mode == "along" else 90.0 - theta_deg,
+        beta=out["beta"], ratio=out["ratio"], lambda_max=out["lmax"], lambda_min=out["lmin"],
+        objective=out["f"], major_axis=major, axes=axes, stiffness=stiff,
+        position_error=perr, rotation_error=rerr,
+        held_position_error_m=np.linalg.norm(perr[:, pos_held], axis=1) if pos_held.size else np.zeros(n_wp),
+        held_rotation_error_rad=np.abs(rerr[:, rot_held]).max(axis=1) if rot_held.size else np.zeros(n_wp),
+        ee_position=eep, singular=singular,
+    )
+
+
+def joint_steps(q: np.ndarray) -> np.ndarray:
+    """|q_{i+1} − q_i| per joint, (N−1, n) [rad]."""
+    return np.abs(np.diff(q, axis=0))

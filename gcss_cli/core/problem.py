@@ -1,0 +1,130 @@
+"""One waypoint's optimisation problem (Eq. 7–12): objective, pose constraints and
+their analytic derivatives at joint angles q, with the kinematics cached per q."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.model import ellipse
+from gcss_cli.model.kinematics import Kin, kinematics, linear_jacobian_derivative, pose_residual, pose_residual_jacobian
+from gcss_cli.model.robots import Arm
+
+
+@dataclass
+class WaypointResult:
+    """Outcome of one waypoint's solve (a value, not a print)."""
+
+    q: np.ndarray
+    success: bool
+    message: str
+    iterations: int
+    constraint_violation: float
+    time_s: float
+    axis_error_deg: float = float("nan")  # at q, by its definition (filled by `sweep`)
+
+
+class WaypointProblem:
+    """min g(q) s.t. h(q) = 0 at one waypoint; g is the smooth surrogate of Eq. 9/10."""
+
+    def __init__(self, arm: Arm, sel: np.ndarray, kj: np.ndarray, mode: str, alpha: float,
+                 target_p: np.ndarray, target_R: np.ndarray, desired: np.ndarray, pose_idx: np.ndarray):
+        self.arm, self.sel, self.kj, self.mode, self.alpha = arm, sel, kj, mode, alpha
+        self._rows = np.argmax(sel, axis=1)  # S picks rows of J_v: index them instead of multiplying
+        self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
+        self._q: np.ndarray | None = None
+        self._key = b""
+        self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
+        self._kin: Kin | None = None
+        self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
+        self._g = 0.0
+        self._grad = None
+
+    def kin(self, q: np.ndarray) -> Kin:
+        key = np.asarray(q, dtype=float).tobytes()  # cheaper than array_equal on 7 floats
+        if key != self._key:
+            self._key, self._q = key, np.array(q, dtype=float)
+            self._kin = kinematics(self.arm, self._q)
+            self._grad_kj = None
+        return self._kin
+
+    def js(self, q: np.ndarray) -> np.ndarray:
+        """Task-space Jacobian J_S = S·J_v (m×n) [m/rad]."""
+        return self.kin(q).jv[self._rows]
+
+    def value_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        k = self.kin(q)
+        if self._grad_kj is not self.kj:
+            self._g, self._grad = ellipse.surrogate_and_gradient(
+                k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode, self.alpha
+            )
+            self._grad_kj = self.kj
+        return self._g, self._grad
+
+    def value(self, q: np.ndarray) -> float:
+        return self.value_and_grad(q)[0]
+
+    def grad(self, q: np.ndarray) -> np.ndarray:
+        return self.value_and_grad(q)[1]
+
+    def constraint(self, q: np.ndarray) -> np.ndarray:
+        k = self.kin(q)
+        if self._h_of is not k:  # solvers ask for h at the same q several times
+            self._h, self._h_of = pose_residual(k, self.target_p, self.target_R, self.pose_idx), k
+        return self._h
+
+    def constraint_jac(self, q: np.ndarray) -> np.ndarray:
+        return pose_residual_jacobian(self.kin(q), self.target_R, self.pose_idx)
+
+    def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
+        k = self.kin(q)
+        return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
+                                             self.alpha)
+
+    def residual_value(self, q: np.ndarray) -> np.ndarray:
+        """r alone, without its derivative (cheaper: no ∂J/∂q)."""
+        k = self.kin(q)
+        return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
+                                             self.alpha)[0]
+
+    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True):
+        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`."""
+        k = self.kin(q)
+        return ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj, *frame)
+
+    def _djs(self, k: Kin) -> np.ndarray:
+        """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
+        return linear_jacobian_derivative(k)[self._rows]
+
+    def axis_error_deg(self, q: np.ndarray) -> float:
+        """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
+        e = ellipse.decompose(ellipse.compliance(self.js(q), self.kj))
+        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, self.desired), self.mode)))
+
+
+def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,
+                    tol: float = 1e-12) -> np.ndarray:
+    """Minimum-norm Newton steps on the pose constraints h(q) = 0 alone, clipped to [lo, hi]:
+    a feasible point in the same null-space branch, without objective derivatives.
+    `prob` is anything with `constraint` and `constraint_jac`."""
+    for _ in range(steps):
+        h = prob.constraint(q)
+        if h.size == 0 or np.abs(h).max() <= tol:
+            break
+        a = prob.constraint_jac(q)
+        q = np.clip(q - a.T @ np.linalg.solve(a @ a.T + 1e-14 * np.eye(len(h)), h), lo, hi)
+    return q
+
+
+def stack_blocks(parts: list[np.ndarray], n: int, at: list[int] | None = None, width: int | None = None) -> np.ndarray:
+    """Per-waypoint Jacobians (rows_j, n) stacked row-wise, each in its waypoint's n columns:
+    block at[j] (default j) of a matrix `width` columns wide (default len(parts)·n)."""
+    at = list(range(len(parts))) if at is None else at
+    out = np.zeros((sum(len(p) for p in parts), len(parts) * n if width is None else width))
+    r = 0
+    for j, p in zip(at, parts):
+        out[r:r + len(p), j * n:(j + 1) * n] = p
+        r += len(p)
+    return out

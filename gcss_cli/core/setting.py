@@ -1,0 +1,60 @@
+"""What the solvers need to know of a task: arrays and small typed settings, no schema."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcss_cli.model.robots import Arm
+from gcss_cli.task.path import SampledPath
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """The solver options of a task (see `task.Solver` for their meaning and units)."""
+
+    ftol: float = 1e-10
+    ctol: float = 1e-6
+    maxiter: int = 200
+    method: str = "gn-sqp"
+    strategy: str = "global"
+    initial_stiffness_waypoints: int = 3
+    initial_stiffness_starts: int = 4
+    jump_threshold_rad: float = 0.5
+    time_limit_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """What verify checks: largest axis error [deg], position [m] and orientation [rad] errors."""
+
+    max_axis_error_deg: float = 1.0
+    max_position_error_m: float = 1e-4
+    max_orientation_error_rad: float = 1e-3
+
+
+@dataclass
+class Resolved:
+    """Everything the later stages need, checked against the robot: arrays and small
+    settings, no schema inside."""
+
+    task_file: Path  # where the task came from (for messages)
+    arm: Arm
+    path: SampledPath
+    sel: np.ndarray  # (m,3) rows of S
+    desired: np.ndarray  # (N,m) unit desired major axis, S coordinates
+    pose_idx: np.ndarray  # held pose components (indices into x,y,z,rx,ry,rz)
+    kj: np.ndarray | None  # (n,) fixed joint stiffness [N·m/rad], or None
+    kj_bounds: np.ndarray | None  # (n,2) [N·m/rad], or None
+    mode: str  # along | perpendicular
+    alpha: float  # Eq. 11
+    space: str  # xy | xz | yz | xyz
+    held: tuple[str, ...]  # held pose components, by name (x, y, z, rx, ry, rz)
+    solver: SolverSettings
+    verify: Thresholds
+
+    @property
+    def desired_world(self) -> np.ndarray:
+        return self.desired @ self.sel

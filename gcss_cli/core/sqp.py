@@ -1,0 +1,177 @@
+"""A small Gauss–Newton SQP solver for one waypoint (n ≤ ~9 variables, ≤ 6 equality
+constraints, bounds) — the default `solver.method: gn-sqp`.
+
+Each iteration solves the equality-constrained least-squares step
+
+    min ½‖r + R·dq‖² + ½μ‖dq‖²   s.t.   h + A·dq = 0,   lo ≤ q + dq ≤ hi
+
+by its KKT system, with bounds handled by fixing violated variables at their bound
+(a few active-set passes). Each trial point is projected back onto h = 0 and accepted
+when the objective does not rise; a rejected one raises the Levenberg damping μ
+(Levenberg–Marquardt on the constraint manifold).
+For a reachable axis (zero residual) Gauss–Newton converges quadratically, so a
+warm-started waypoint needs one to three iterations. scipy's SLSQP (the paper's
+solver) stays available as `solver.method: slsqp`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from gcss_cli.core.problem import WaypointProblem, WaypointResult, project_to_pose
+
+# ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
+# far below any axis-error threshold (the reported θ is always recomputed exactly).
+F_SMALL = 1e-14
+# Stop when the Gauss–Newton model predicts a relative decrease below this.
+PREDICTED_TOL = 1e-9
+LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the initial (gradient-like steps)
+# On a stretch where the axis is met exactly (zero residual), a warm start this close to
+# its pose is not projected first: the SQP step restores the pose on the way.
+ZERO_RESIDUAL_START_TOL = 1e-5
+MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
+
+
+def _hmax(h: np.ndarray) -> float:
+    """Largest constraint violation (0 without constraints)."""
+    return float(np.abs(h).max()) if h.size else 0.0
+
+
+def _solve_kkt(hmat: np.ndarray, g: np.ndarray, a: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[[H, Aᵀ], [A, 0]]·[dq, λ] = [g, −h] → (dq, λ) (least squares if singular)."""
+    n, c = len(g), len(h)
+    kkt = np.zeros((n + c, n + c))
+    kkt[:n, :n] = hmat
+    kkt[:n, n:] = a.T
+    kkt[n:, :n] = a
+    rhs = np.concatenate([g, -h])
+    try:
+        if n < c:
+            raise np.linalg.LinAlgError  # more constraints than free variables
+        x = np.linalg.solve(kkt, rhs)
+    except np.linalg.LinAlgError:
+        x = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    return x[:n], x[n:]
+
+
+def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, free: np.ndarray,
+              fixed_dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The equality-constrained LS step over the free variables (the others held at fixed_dq)."""
+    if free.all():  # the common case: no bound active
+        return _solve_kkt(rr, rhs, a, h)
+    dq = fixed_dq.copy()
+    f = np.flatnonzero(free)
+    if not f.size:
+        return dq, np.linalg.lstsq(a.T, rhs - rr @ dq, rcond=None)[0] if len(h) else np.zeros(0)
+    fixed = ~free
+    dq[f], lam = _solve_kkt(rr[np.ix_(f, f)], rhs[f] - rr[np.ix_(f, fixed)] @ fixed_dq[fixed], a[:, f],
+                            h + a[:, fixed] @ fixed_dq[fixed])
+    return dq, lam
+
+
+def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
+    """The step of the bound-constrained QP, by a primal active set from dq = 0: move
+    towards the equality-constrained step until a bound blocks, fix that variable there;
+    release a fixed one whose multiplier says the model would rather move it inside."""
+    dq, _ = _solve_kkt(rr, rhs, a, h)
+    if np.all(q + dq >= lo) and np.all(q + dq <= hi):
+        return dq  # the common case: no bound in the way, the equality-constrained step is the QP's
+    n = len(q)
+    # start with the variables at a bound that the descent direction pushes outwards fixed
+    free = ~(((q <= lo) & (rhs < 0)) | ((q >= hi) & (rhs > 0)))
+    dq = np.zeros(n)
+    scale = 1e-14 * (1.0 + np.abs(rhs).max())
+    for _ in range(3 * n + 3):
+        target, lam = _kkt_step(rr, rhs, a, h, free, dq)
+        p = target - dq
+        # ratio test: the largest fraction of p that keeps every free variable in bounds
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(p < 0, (lo - q - dq) / p, np.where(p > 0, (hi - q - dq) / p, np.inf))
+        room = np.where(free, np.maximum(room, 0.0), np.inf)
+        i = int(np.argmin(room))
+        if room[i] < 1.0:
+            dq = dq + room[i] * p
+            dq[i] = (lo[i] if p[i] < 0 else hi[i]) - q[i]
+            free[i] = False
+            continue
+        dq = target
+        if free.all():
+            break
+        # ∂(model Lagrangian)/∂dq on the fixed variables: < 0 at a lower bound (> 0 at an
+        # upper one) means the model decreases by moving that variable inside
+        grad = rr @ dq - rhs + (a.T @ lam if lam.size else 0.0)
+        at_lo = q + dq <= lo + 1e-15
+        wrong = np.where(~free, np.where(at_lo, -grad, grad), -np.inf)
+        i = int(np.argmax(wrong))
+        if wrong[i] <= scale:
+            break
+        free[i] = True
+    return dq
+
+
+def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10, start_tol: float | None = None):
+    """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
+    first projected onto the pose to within `start_tol` (default ctol)."""
+    t0 = time.perf_counter()
+    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
+                        tol=ctol if start_tol is None else start_tol)
+    r, jr = prob.residual(q)
+    h = prob.constraint(q)
+    f = float(r @ r)
+    message = "iteration limit"
+    success = False
+    it = 0
+    mu = MU
+    hmax0 = _hmax(h)
+    if f < F_SMALL and hmax0 <= ctol:  # warm start already optimal
+        return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
+                              time_s=time.perf_counter() - t0)
+    lazy = hasattr(prob, "residual_value")  # trial points: r first, ∂r only if the solve goes on
+    for it in range(1, maxiter + 1):
+        if jr is None:
+            jr = prob.residual(q)[1]
+        a = prob.constraint_jac(q)
+        jtj = jr.T @ jr
+        scale = 1.0 + np.trace(jtj)
+        rhs = -jr.T @ r
+        # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
+        # damping (shorter, more gradient-like step), an accepted one lowers it.
+        accepted = stationary = False
+        for trial in range(LM_TRIALS):
+            rr = jtj.copy()
+            rr.flat[::len(rr) + 1] += mu * scale  # the diagonal
+            dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
+            lin = r + jr @ dq
+            if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
+                stationary = True  # the model at the current damping promises nothing more
+                break
+            q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
+            r_try, jr_try = (prob.residual_value(q_try), None) if lazy else prob.residual(q_try)
+            h_try = prob.constraint(q_try)
+            f_try = float(r_try @ r_try)
+            feasible = _hmax(h_try) <= max(ctol, _hmax(h))
+            if feasible and f_try <= f:
+                accepted = True
+                mu = max(MU, mu * 0.1)
+                break
+            mu *= 100.0
+        if not accepted:
+            if stationary:
+                message, success = "converged", _hmax(h) <= ctol
+                break
+            message = "no descent"
+            success = _hmax(h) <= ctol
+            break
+        moved = float(np.abs(q_try - q).max())
+        improvement = f - f_try
+        q, r, jr, h, f = q_try, r_try, jr_try, h_try, f_try
+        hmax = _hmax(h)
+        if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
+            message, success = "converged", True
+            break
+    viol = _hmax(h)
+    return WaypointResult(q=q, success=success, message=message, iterations=it, constraint_violation=viol,
+                          time_s=time.perf_counter() - t0)

@@ -1,0 +1,83 @@
+"""Stage 5 — verify: recompute every figure from the joint trajectory alone and check
+it against the task's thresholds. Used after optimise and by `gcss verify`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.core.evaluate import Evaluation, evaluate, joint_steps
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.sweep import step_ratios
+
+LIMIT_TOL = 1e-9  # [rad] slack on joint limits for round-off
+STEP_TOL = 1e-6  # relative slack on the velocity bound
+
+
+@dataclass
+class Check:
+    name: str
+    passed: bool
+    value: float
+    limit: float
+    detail: str = ""
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "passed": self.passed, "value": self.value, "limit": self.limit,
+                "detail": self.detail}
+
+
+@dataclass
+class Verification:
+    checks: list[Check]
+    evaluation: Evaluation
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+
+def _worst(values: np.ndarray) -> tuple[float, int]:
+    i = int(np.argmax(values))
+    return float(values[i]), i
+
+
+def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
+    """Recompute from q (N,n) and kj (n,) and check the task's `verify` thresholds."""
+    v = res.verify
+    ev = evaluate(res, q, kj)
+    checks = []
+    if not np.all(np.isfinite(q)):
+        bad = np.argwhere(~np.isfinite(q))[0]
+        checks.append(Check("finite_joints", False, float("nan"), 0.0, f"waypoint {bad[0]}, joint {bad[1]} not finite"))
+        return Verification(checks, ev)
+    val, i = _worst(ev.axis_error_deg)
+    checks.append(Check("axis_error_deg", val <= v.max_axis_error_deg, val, v.max_axis_error_deg,
+                        f"worst at waypoint {i}"))
+    val, i = _worst(ev.held_position_error_m)
+    checks.append(Check("position_error_m", val <= v.max_position_error_m, val, v.max_position_error_m,
+                        f"worst at waypoint {i}"))
+    val, i = _worst(ev.held_rotation_error_rad)
+    checks.append(Check("orientation_error_rad", val <= v.max_orientation_error_rad, val,
+                        v.max_orientation_error_rad, f"worst at waypoint {i}"))
+    arm = res.arm
+    over = np.maximum(arm.lower - q, q - arm.upper)
+    over = np.where(np.isfinite(over), over, -np.inf)
+    val = float(over.max())
+    wp, jn = np.unravel_index(int(np.argmax(over)), over.shape)
+    checks.append(Check("joint_limits_rad", val <= LIMIT_TOL, max(val, 0.0), 0.0,
+                        f"{arm.joint_names[jn]} at waypoint {wp}" if val > LIMIT_TOL else "all inside"))
+    if len(q) > 1:
+        steps = joint_steps(q)
+        ratio = step_ratios(res, q)
+        val = float(ratio.max())
+        wp, jn = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        what = "velocity limit" if res.path.timed else f"jump threshold {res.solver.jump_threshold_rad} rad"
+        checks.append(Check("joint_step_ratio", val <= 1.0 + STEP_TOL, val, 1.0,
+                            f"largest step {steps.max():.4g} rad; worst {arm.joint_names[jn]} between waypoints "
+                            f"{wp} and {wp + 1}, relative to the {what}"))
+    sing = np.flatnonzero(ev.singular)
+    checks.append(Check("singular_waypoints", sing.size == 0, float(sing.size), 0.0,
+                        ", ".join(map(str, sing[:10])) if sing.size else "none"))
+    return Verification(checks, ev)

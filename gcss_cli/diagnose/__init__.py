@@ -1,0 +1,1 @@
+"""Why a trajectory misses the axis threshold, and what would help."""

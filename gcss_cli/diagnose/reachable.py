@@ -1,0 +1,417 @@
+"""What each waypoint alone can reach: a multi-start bound on the axis error.
+
+Shown next to the trajectory's axis error when a task fails, so the user sees
+whether the limit is the robot and Kj (the bound itself is high) or the trajectory
+(continuity and velocity limits keep it above a low bound).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.core.problem import project_to_pose, stack_blocks
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.sweep import problem_at, solve_waypoint, step_limit, step_ratios, waypoint_bounds
+from gcss_cli.model import ellipse
+from gcss_cli.model.kinematics import free_joints
+
+
+@dataclass
+class WaypointBound:
+    best_axis_error_deg: np.ndarray  # (N,) lowest axis error found for each waypoint alone
+    q: np.ndarray  # (N,n) where it was found
+
+
+RANDOM_EVERY = 4  # random restarts at every 4th waypoint (and the ends); continuation links the rest
+
+
+def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
+                   seed: int = 0, seeds: np.ndarray | None = None,
+                   seed_errors: np.ndarray | None = None) -> WaypointBound:
+    """Per waypoint, within the joint limits only (no step bounds): the best of the given
+    trajectories' q_i, `starts` random null-space seeds (at every RANDOM_EVERY-th waypoint
+    and the ends), and continuation — a forward pass seeded by the previous waypoint's best
+    and a backward pass seeded by the next one's, so a good solution found anywhere
+    spreads along its branch. `seeds` (N,n), when given, are one more start per waypoint
+    (e.g. the best of the sampled manifold, `sampled.py`), tried where their axis error
+    `seed_errors` (N,) [deg], when given, is below the best found so far. Every start counts
+    once it holds the pose, not only the optimum reached from it: the optimum minimises
+    θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
+    arm, s = res.arm, res.solver
+    rng = np.random.default_rng(seed)
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    n_wp = res.path.n
+    best = np.full(n_wp, np.inf)
+    best_q = np.zeros((n_wp, arm.n))
+    probs = [problem_at(res, i, kj) for i in range(n_wp)]
+
+    def keep_if_better(i: int, q: np.ndarray) -> None:
+        if np.abs(probs[i].constraint(q)).max() <= s.ctol:
+            e = probs[i].axis_error_deg(q)
+            if e < best[i]:
+                best[i], best_q[i] = e, q
+
+    def consider(i: int, q0: np.ndarray) -> None:
+        prob = probs[i]
+        q0 = project_to_pose(prob, np.clip(q0, arm.lower, arm.upper), arm.lower, arm.upper, steps=20)
+        # the start itself holds the pose too: the solver's optimum trades the axis against
+        # β (Eq. 9/10), so a start can have the lower axis error (a sampled manifold point)
+        keep_if_better(i, q0)
+        keep_if_better(i, solve_waypoint(prob, q0, arm.lower, arm.upper, s).q)
+
+    for i in range(n_wp):
+        for g in guesses:  # the given trajectories count as found: never above them
+            keep_if_better(i, g[i])
+    for i in range(n_wp):
+        if best[i] < 1e-6:
+            continue
+        if seeds is not None and (seed_errors is None or seed_errors[i] < best[i]):
+            consider(i, seeds[i])
+        if i > 0 and np.isfinite(best[i - 1]):
+            consider(i, best_q[i - 1])
+        if i % RANDOM_EVERY == 0 or i == n_wp - 1:
+            anchor = guesses[0][i] if guesses else best_q[i]
+            for k in range(starts):
+                if best[i] < 1e-6:
+                    break
+                consider(i, rng.uniform(lo_f, hi_f) if k % 2 else
+                         np.clip(anchor + 0.7 * rng.standard_normal(arm.n), lo_f, hi_f))
+    for i in range(n_wp - 2, -1, -1):
+        if best[i] > best[i + 1] + 1e-9 and np.isfinite(best[i + 1]):
+            consider(i, best_q[i + 1])
+    return WaypointBound(best_axis_error_deg=best, q=best_q)
+
+
+@dataclass
+class BranchJumps:
+    """Where the per-waypoint best configurations are not one executable path."""
+
+    count: int  # steps between consecutive best configurations above the step bound
+    waypoint: int  # the largest is from this waypoint to the next
+    joint: str
+    step_rad: float
+    times_bound: float  # the largest step over its bound
+
+
+def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
+    """Steps between consecutive per-waypoint best configurations, against the step bound
+    (v_max·Δt when timed, the jump threshold when not), joints that move neither the
+    position nor a held rotation left out. Many large ones: the bound lies on branches
+    a continuous trajectory cannot follow, so the trajectory stays above it."""
+    ratio = step_ratios(res, bound_q)
+    ratio[:, free_joints(res.arm, res.pose_idx)] = 0.0
+    i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    return BranchJumps(count=int((ratio.max(axis=1) > 1.0).sum()), waypoint=int(i), joint=res.arm.joint_names[j],
+                       step_rad=float(abs(bound_q[i + 1, j] - bound_q[i, j])), times_bound=float(ratio[i, j]))
+
+
+CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner
+NEAR_CORNER = 10  # waypoints: a miss this close to a corner is put down to it
+
+
+@dataclass
+class AxisTurn:
+    """A sharp turn of the desired axis next to waypoints the trajectory misses."""
+
+    waypoint: int  # the desired axis turns from this waypoint to the next
+    turn_deg: float
+    missed: int  # waypoints within NEAR_CORNER of it that miss although each alone meets the threshold
+    # filled in by `exact_pair_gap`: the widest of the closest exact pairs at the corner
+    # (`closest_exact_pair`), as the largest joint step over its bound, and where
+    pair_step_bounds: float | None = None
+    pair_waypoint: int | None = None
+
+
+def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
+                  limit_deg: float) -> AxisTurn | None:
+    """The sharpest turn of the desired axis (N,m; sign irrelevant) between neighbouring
+    waypoints within NEAR_CORNER of a waypoint that the trajectory misses although it alone
+    meets the threshold; None when there is no such miss or no turn above CORNER_DEG there.
+    The axis turns only as fast as the joints let it, so a corner of the path is where a
+    timed trajectory misses first."""
+    missed = np.flatnonzero((axis_error_deg > limit_deg) & (bound_deg <= limit_deg))
+    if missed.size == 0 or len(desired) < 2:
+        return None
+    turn = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(desired[1:] * desired[:-1], axis=1)), 0.0, 1.0)))
+    near = np.zeros(len(turn), dtype=bool)
+    for i in missed:
+        near[max(0, i - NEAR_CORNER):i + NEAR_CORNER] = True
+    k = int(np.argmax(np.where(near, turn, -1.0)))
+    if turn[k] <= CORNER_DEG:
+        return None
+    close = int(np.sum(np.abs(missed - k - 0.5) <= NEAR_CORNER))
+    return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
+
+
+EXACT_BOUND_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
+EXACT_STEP_MAXITER = 100
+
+
+def step_weights(lim: np.ndarray) -> np.ndarray:
+    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
+    distance in step bounds."""
+    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+
+
+def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
+               q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
+    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
+    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions`, margin
+    kept), within one step bound of q_prev at waypoint `prev` when given; None where SLSQP
+    finds none."""
+    from scipy.optimize import minimize
+
+    frame = ellipse.axis_frame(res.desired[i], res.mode)
+    if frame is None:
+        return None
+    prob = problem_at(res, i, kj)
+    lo, hi = waypoint_bounds(res, i, q_prev, prev)
+    w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
+
+    def fun(x):
+        r = x - target
+        return 0.5 * float(r @ (w * r)), w * r
+
+    def eq(x):
+        return np.r_[prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]]
+
+    def eq_jac(x):
+        return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
+
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": lambda x: prob.exact_axis(x, frame, grad=False)[1],
+             "jac": lambda x: prob.exact_axis(x, frame)[3]}]
+    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
+                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+    x = np.clip(x, lo, hi)
+    if np.abs(eq(x)).max() > res.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
+        return None
+    return x
+
+
+PAIR_STARTS = 100  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
+# SLSQP iterations a start: on the near-reversal of the README the pairs found are the same
+# as with 300, and starts that do not converge stop sooner
+PAIR_MAXITER = 100
+
+
+def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
+    """The pose and the major axis held exactly (`ellipse.exact_axis_conditions`) at waypoints
+    k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
+    margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
+    in 3-D)."""
+    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
+    if any(f is None for f in frames):
+        return None
+    n = res.arm.n
+    probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+
+    def each(x):
+        return zip(probs, frames, (x[:n], x[n:2 * n]))
+
+    def eq(x):
+        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, grad=False)[0]] for p, f, q in each(x)])
+
+    def eq_jac(x):
+        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]]) for p, f, q in each(x)], n,
+                            width=width)
+
+    def margins(x):
+        return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
+
+    def margins_jac(x):
+        return stack_blocks([p.exact_axis(q, f)[3] for p, f, q in each(x)], n, width=width)
+
+    return eq, eq_jac, margins, margins_jac
+
+
+def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, starts: int = PAIR_STARTS,
+                       seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
+    """The closest two configurations that hold the pose and the major axis exactly
+    (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
+    from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits:
+    their distance as the largest joint step over its step bound (v_max·Δt, or the jump
+    threshold), and the two configurations. Above 1, no executable
+    trajectory holds the axis exactly at both (as far as the starts find). None when the
+    mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
+    from scipy.optimize import minimize
+
+    arm, n = res.arm, res.arm.n
+    held = pair_conditions(res, kj, k, 2 * n + 1)
+    if held is None:
+        return None
+    eq, eq_jac, margins, margins_jac = held
+    # joints without a velocity limit, or that move nothing that counts (`free_joints`), are left out
+    scale = np.where(free_joints(arm, res.pose_idx), np.inf, step_limit(res, k + 1))
+
+    def parts(x):
+        return x[:n], x[n:2 * n]
+
+    # x = (q_k, q_k+1, t): minimise t with |q_k − q_k+1| ≤ t · step bound, per joint
+    d = np.zeros((n, 2 * n + 1))
+    d[:, :n], d[:, n:2 * n] = np.diag(1 / scale), -np.diag(1 / scale)
+
+    def ineq(x):
+        return np.concatenate([margins(x), x[-1] - d @ x, x[-1] + d @ x])
+
+    t_col = np.zeros((n, 2 * n + 1))
+    t_col[:, -1] = 1.0
+
+    def ineq_jac(x):
+        return np.vstack([margins_jac(x), t_col - d, t_col + d])
+
+    lo = np.r_[arm.lower, arm.lower, 0.0]
+    hi = np.r_[arm.upper, arm.upper, np.inf]
+    rng = np.random.default_rng(seed)
+    near = np.atleast_2d(q_near)
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    best = None
+    for s in range(starts):
+        # a third each: around the given configurations (each once as it is), farther from
+        # them, and anywhere within the joint limits (the exact-axis set has several branches)
+        centre = near[s % len(near)]
+        if s < len(near):
+            q0 = centre
+        elif s < starts // 3:
+            q0 = centre + rng.normal(0.0, 0.3, n)
+        elif s < 2 * starts // 3:
+            q0 = centre + rng.normal(0.0, 1.0, n)
+        else:
+            q0 = rng.uniform(lo_f, hi_f)
+        x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
+        x = minimize(lambda x: (x[-1], np.r_[np.zeros(2 * n), 1.0]), x0, jac=True, method="SLSQP",
+                     bounds=list(zip(lo, hi)), options={"maxiter": PAIR_MAXITER},
+                     constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
+                                  {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
+        if np.abs(eq(x)).max() > res.solver.ctol or ineq(x).min() < -1e-9:
+            continue
+        qa, qb = parts(x)
+        gap = float(np.max(np.abs(qa - qb) / scale))
+        if best is None or gap < best[0]:
+            best = (gap, qa.copy(), qb.copy())
+    return best
+
+
+def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
+                   seeds: list[np.ndarray] = ()) -> AxisTurn:
+    """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
+    across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
+    trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK).
+    Above 1: no executable trajectory holds the axis exactly through the corner.
+    Unchanged where no pair is found or the mode has no single axis."""
+    widest = None
+    for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
+        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
+        if found is not None and (widest is None or found[0] > widest[0]):
+            widest = (found[0], k)
+    if widest is None:
+        return turn
+    return AxisTurn(waypoint=turn.waypoint, turn_deg=turn.turn_deg, missed=turn.missed, pair_step_bounds=widest[0],
+                    pair_waypoint=widest[1])
+
+
+def room_for_steps(res: Resolved, times_bound: float | None) -> tuple[str, float, float] | None:
+    """What brings steps of `times_bound` × the step bound within one: the step bound scales
+    with the path's duration when timed (every Δt with it) and is the jump threshold when
+    not, so either times that factor. (setting, that value, the task's); None when the
+    steps are within the bound already or unknown."""
+    if times_bound is None or times_bound <= 1.0:
+        return None
+    if res.path.timed:
+        now = float(res.path.t[-1] - res.path.t[0])
+        return "duration_s", now * times_bound, now
+    now = res.solver.jump_threshold_rad
+    return "jump_threshold_rad", now * times_bound, now
+
+
+def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, float] | None:
+    """What would bring the closest exact pair found at the corner (`exact_pair_gap`) within
+    one step bound (`room_for_steps`). A closer pair may need less; the steps into and out
+    of the corner may need more."""
+    return room_for_steps(res, turn.pair_step_bounds)
+
+
+@dataclass
+class ExactBranch:
+    """An exact-axis track over the misses: how fast the configurations that hold the axis
+    exactly move there."""
+
+    start: int  # the track starts at this waypoint (next to the misses)…
+    end: int  # …and holds the axis exactly up to this one
+    times_bound: float  # its largest joint step over the step bound (v_max·Δt, or the jump threshold)
+    waypoint: int  # that step is from this waypoint to the next
+    joint: str
+    q: np.ndarray  # (end − start + 1, n) the track [rad]
+    set_dims: int  # the exact-axis configurations' dimension at a waypoint: 0 = isolated points (one per branch)
+
+
+def _exact_track_untimed(res: Resolved, kj: np.ndarray, q_start: np.ndarray, order: list[int]) -> np.ndarray | None:
+    """From q_start at order[0], the configurations that hold the axis exactly at order[1:],
+    each the one nearest the previous (joints scaled by their step bounds, no step bound
+    kept): where the exact-axis configurations are isolated points per waypoint (a Panda
+    with 5 pose components held and rz free), this follows its branch. None where a step
+    finds none."""
+    track = [q_start]
+    for i in order[1:]:
+        start = track[-1] if len(track) < 2 else 2.0 * track[-1] - track[-2]  # extrapolated along the branch
+        x = exact_step(res, kj, i, start, track[-1])
+        if x is None:
+            return None
+        track.append(x)
+    return np.array(track)
+
+
+def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
+                       bound_deg: np.ndarray) -> ExactBranch | None:
+    """How fast the axis, held exactly, makes the joints move over the first run of misses
+    of trajectory q (N,n) that each waypoint alone can hold exactly: from the trajectory's
+    configuration just before the run (or just after it, backward, when the run starts the
+    path), projected onto the exact-axis set, then the exact-axis configuration nearest the
+    previous one at every waypoint through the run (`_exact_track_untimed`). Its largest
+    step over the step bound, when above 1, says that this track is faster than the joints
+    may move (from a duration that many times longer on, it fits). Where the exact-axis
+    configurations are isolated points at each waypoint (`set_dims` 0), the track is their
+    branch, and a slower one would have to be another branch; where they form a set of
+    higher dimension, a slower track through it may exist. None when there is no such run,
+    the mode has no single axis, or the track is lost on the way."""
+    limit = res.verify.max_axis_error_deg
+    missed = (axis_error_deg > limit) & (bound_deg <= EXACT_BOUND_DEG)
+    if not missed.any():
+        return None
+    a = int(np.argmax(missed))
+    b = a + int(np.argmin(missed[a:])) - 1 if not missed[a:].all() else len(missed) - 1
+    if a > 0:
+        order = list(range(a - 1, b + 1))
+    elif b + 1 < res.path.n:
+        order = list(range(b + 1, a - 1, -1))
+    else:
+        return None  # every waypoint misses: no configuration of the trajectory to start from
+    first = exact_step(res, kj, order[0], q[order[0]], q[order[0]])
+    track = None if first is None else _exact_track_untimed(res, kj, first, order)
+    if track is None:
+        return None
+    if order[0] > order[-1]:  # backward: as a path in waypoint order
+        order, track = order[::-1], track[::-1]
+    full = q.copy()
+    full[order] = track
+    ratio = step_ratios(res, full)[order[0]:order[-1]]
+    free = free_joints(res.arm, res.pose_idx)
+    ratio[:, free] = 0.0
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    # joints that count, less the held pose components and the exact-axis conditions (m − 1)
+    dims = int((~free).sum()) - len(res.pose_idx) - (res.desired.shape[1] - 1)
+    return ExactBranch(start=order[0], end=order[-1], times_bound=float(ratio[k, j]), waypoint=order[0] + int(k),
+                       joint=res.arm.joint_names[j], q=track, set_dims=max(dims, 0))
+
+
+def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
+                       bound_deg: np.ndarray, seeds: list[np.ndarray] = ()) -> AxisTurn | None:
+    """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
+    the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
+    when there is no such corner."""
+    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg)
+    return None if turn is None else exact_pair_gap(res, kj, q, turn, seeds)

@@ -1,0 +1,201 @@
+"""Kinematics of many configurations at once, in numpy.
+
+Pinocchio evaluates one configuration per call; the global search and the whole-path
+problem need thousands at a time (every sample of every self-motion manifold, every
+waypoint of the path). This module walks the arm's kinematic tree once per call with
+every configuration in a batch dimension: the same placements, axes and frame as the
+Pinocchio model (tested against it), for revolute, continuous and prismatic joints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.model.kinematics import cross
+
+__all__ = ["Batch", "BatchKinematics", "axis_fit", "cross", "linear_jacobian_derivative", "pose_residual"]
+from gcss_cli.model.robots import Arm
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def _joint_axis(joint) -> tuple[str, np.ndarray]:
+    """('R' revolute or 'P' prismatic, unit axis in the joint frame) of a 1-DoF joint model."""
+    name = joint.shortname()
+    kind = "P" if name.startswith(("JointModelP", "JointModelPrismatic")) else "R"
+    if name[-1] in "XYZ" and "Unaligned" not in name:
+        return kind, np.eye(3)["XYZ".index(name[-1])]
+    axis = np.asarray(joint.extract().axis, dtype=float)
+    return kind, axis / np.linalg.norm(axis)
+
+
+@dataclass
+class Batch:
+    """Kinematics of M configurations: end-effector position (M,3) [m] and rotation
+    (M,3,3) in the world, linear and angular frame Jacobians (M,3,n), world-aligned."""
+
+    position: np.ndarray
+    rotation: np.ndarray
+    jv: np.ndarray
+    jw: np.ndarray
+
+
+class BatchKinematics:
+    """The end-effector frame's kinematics of `arm` for a batch of joint angles (M,n)."""
+
+    def __init__(self, arm: Arm):
+        model = arm.model
+        self.n = arm.n
+        self._joints = []  # (parent, placement rotation, translation, kind, axis, K, K², angle index)
+        for i in range(1, model.njoints):
+            kind, axis = _joint_axis(model.joints[i])
+            pl = model.jointPlacements[i]
+            k = _skew(axis)
+            self._joints.append((model.parents[i], np.array(pl.rotation), np.array(pl.translation), kind, axis,
+                                 k, k @ k, model.idx_vs[i]))
+        frame = model.frames[arm.frame_id]
+        self._frame_parent = frame.parentJoint
+        self._frame_R, self._frame_p = np.array(frame.placement.rotation), np.array(frame.placement.translation)
+        chain, j = [], self._frame_parent
+        while j > 0:
+            chain.append(j)
+            j = model.parents[j]
+        self._chain = chain[::-1]  # joints that move the frame, root first
+
+    def __call__(self, q: np.ndarray) -> Batch:
+        q = np.atleast_2d(q)
+        m = len(q)
+        rot = {0: np.broadcast_to(np.eye(3), (m, 3, 3))}
+        pos = {0: np.zeros((m, 3))}
+        axes = {}
+        for i, (parent, r_pl, p_pl, kind, axis, k, k2, iv) in enumerate(self._joints, start=1):
+            rp, pp = rot[parent], pos[parent]
+            r = _times(rp, r_pl)
+            p = pp + rp @ p_pl
+            angle = q[:, iv]
+            if kind == "R":  # Rodrigues: r·exp(θ[a]×) = r + sin θ (r K) + (1 − cos θ) (r K²)
+                r = r + np.sin(angle)[:, None, None] * _times(r, k) + (1.0 - np.cos(angle))[:, None, None] * _times(r, k2)
+            else:
+                p = p + r @ axis * angle[:, None]
+            rot[i], pos[i] = r, p
+            axes[i] = r @ axis  # the joint's axis in the world (unchanged by its own motion)
+        fp = self._frame_parent
+        r_ee = _times(rot[fp], self._frame_R)
+        p_ee = pos[fp] + rot[fp] @ self._frame_p
+        jv = np.zeros((m, 3, self.n))
+        jw = np.zeros((m, 3, self.n))
+        for i in self._chain:
+            iv = self._joints[i - 1][7]
+            if self._joints[i - 1][3] == "R":
+                jv[:, :, iv] = cross(axes[i], p_ee - pos[i])
+                jw[:, :, iv] = axes[i]
+            else:
+                jv[:, :, iv] = axes[i]
+        return Batch(position=p_ee, rotation=r_ee, jv=jv, jw=jw)
+
+
+def _times(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """r (M,3,3) @ c (3,3) as one (3M×3)·(3×3) product (a batched matmul of 3×3s is slower)."""
+    return (np.ascontiguousarray(r).reshape(-1, 3) @ c).reshape(r.shape)
+
+
+def linear_jacobian_derivative(b: Batch) -> np.ndarray:
+    """∂J_v/∂q (M,3,n,n): [..., k, j] = ∂(column k)/∂q_j, as `kinematics.linear_jacobian_derivative`
+    for each configuration: ∂J_v,k/∂q_j = ω_min(j,k) × J_v,max(j,k)."""
+    w = b.jw.transpose(0, 2, 1)  # (M, n, 3)
+    jv = b.jv.transpose(0, 2, 1)
+    c = cross(w[:, :, None, :], jv[:, None, :, :])  # c[:, a, b] = ω_a × J_v,b
+    n = w.shape[1]
+    lower = np.tril(np.ones((n, n), dtype=bool))[None, :, :, None]
+    h = np.where(lower, c.transpose(0, 2, 1, 3), c)  # [k, j]; j ≤ k: ω_j × J_v,k
+    return h.transpose(0, 3, 1, 2)
+
+
+def log3(rel: np.ndarray) -> np.ndarray:
+    """Rotation logarithm (M,3,3) → (M,3) [rad], as pin.log3 (away from a half turn)."""
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    vee = 0.5 * np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]], 1)
+    sin = np.sin(theta)
+    scale = np.where(sin > 1e-9, theta / np.maximum(sin, 1e-300), 1.0)
+    return vee * scale[:, None]
+
+
+def jlog3(r: np.ndarray) -> np.ndarray:
+    """Jacobian of log3 (M,3) → (M,3,3), as pin.Jlog3."""
+    theta = np.linalg.norm(r, axis=1)
+    k = np.zeros((len(r), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -r[:, 2], r[:, 1], -r[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = r[:, 2], -r[:, 1], r[:, 0]
+    small = theta < 1e-4
+    t = np.where(small, 1.0, theta)
+    coef = np.where(small, 1.0 / 12.0, 1.0 / t**2 - (1.0 + np.cos(t)) / (2.0 * t * np.sin(t)))
+    return np.eye(3) + 0.5 * k + coef[:, None, None] * (k @ k)
+
+
+def pose_residual(b: Batch, target_p: np.ndarray, target_R: np.ndarray, idx: np.ndarray,
+                  jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """The held pose components' residual (M,k) — position p − p_d [m] and log3(R_dᵀR) [rad]
+    about the target's own axes, as `kinematics.pose_residual` — and its Jacobian (M,k,n).
+    Targets are (3,), (3,3) or one per configuration (M,3), (M,3,3)."""
+    log = log3(np.swapaxes(target_R, -1, -2) @ b.rotation)
+    h = np.concatenate([b.position - target_p, log], axis=1)[:, idx]
+    if not jacobian:
+        return h, None
+    local_w = b.rotation.transpose(0, 2, 1) @ b.jw  # joint axes in end-effector axes
+    a = np.concatenate([b.jv, jlog3(log) @ local_w], axis=1)[:, idx]
+    return h, a
+
+
+def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray, target_R: np.ndarray,
+                      idx: np.ndarray, lower: np.ndarray, upper: np.ndarray, steps: int = 4,
+                      tol: float = 1e-12) -> np.ndarray:
+    """Minimum-norm Gauss–Newton steps on the held pose for every configuration (M,n) at once,
+    each against its own target ((M,3), (M,3,3)) or one shared target, clipped to the limits."""
+    for _ in range(steps):
+        h, a = pose_residual(kin(q), target_p, target_R, idx)
+        if np.abs(h).max(initial=0.0) < tol:
+            break
+        aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
+        q = np.clip(q - (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0], lower, upper)
+    return q
+
+
+def axis_fit(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str):
+    """sin² of the axis error for M configurations: 1 − (u·d)² (along) or (u·d)² (perpendicular),
+    u the major stiffness axis (least compliance of C = J_S Kj⁻¹ J_Sᵀ), with its gradient
+    (M,p) when djs (M,m,n,p) = ∂J_S/∂x is given, and λmax/λmin (M,).
+
+    js (M,m,n) [m/rad]; kj (n,) or (M,n) [N·m/rad]; d (M,m) unit desired axes. Smooth where the
+    ellipse is not round: ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi)."""
+    kj = np.broadcast_to(kj, js.shape[::2]) if np.ndim(kj) == 1 else kj
+    jk = js / kj[:, None, :]
+    c = jk @ js.transpose(0, 2, 1)
+    sigma, v = np.linalg.eigh(c)
+    top = np.maximum(sigma[:, -1], 1e-280)
+    sigma = np.maximum(sigma, (top * 1e-12)[:, None])
+    u = v[:, :, 0]
+    ud = np.einsum("ma,ma->m", u, d)
+    fit = 1.0 - ud * ud if mode == "along" else ud * ud
+    ratio = sigma[:, -1] / sigma[:, 0]
+    if djs is None:
+        return fit, None, ratio
+    t = np.einsum("manp,mbn->mabp", djs, jk)  # ∂J K⁻¹ Jᵀ
+    dc = t + t.transpose(0, 2, 1, 3)
+    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)  # v_iᵀ ∂C u
+    gap = sigma[:, :1] - sigma[:, 1:]
+    floor = 1e-9 * sigma[:, -1:]
+    gap = np.where(np.abs(gap) < floor, -floor, gap)
+    coef = np.einsum("mai,ma->mi", v[:, :, 1:], d) / gap
+    dud = np.einsum("mi,mip->mp", coef, proj[:, 1:])
+    grad = (-2.0 if mode == "along" else 2.0) * ud[:, None] * dud
+    return fit, grad, ratio
+
+
+def select_rows(sel: np.ndarray) -> np.ndarray:
+    """Rows of J_v that the stiffness space S (m×3 rows of the identity) picks."""
+    return np.argmax(sel, axis=1)

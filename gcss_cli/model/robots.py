@@ -1,0 +1,342 @@
+"""Load an arm as a Pinocchio model with its gripper locked.
+
+Joint values in gcss are *angles* (one per actuated joint, rad or m), also for
+continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` maps.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from gcss_cli.errors import Problem, RobotError, did_you_mean
+
+# Defaults per example-robot-data arm: end-effector frame, locked gripper joints and a
+# non-singular start configuration q0 (rad, actuated joints only).
+KNOWN_ARMS: dict[str, dict] = {
+    "panda": {
+        "end_effector": "panda_hand_tcp",
+        "locked_joints": ["panda_finger_joint1", "panda_finger_joint2"],
+        "q0": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # SRDF "default"
+    },
+    "ur5": {"end_effector": "tool0", "locked_joints": [], "q0": [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]},
+    "ur10": {"end_effector": "tool0", "locked_joints": [], "q0": [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]},
+    "xarm7": {"end_effector": "link_eef", "locked_joints": [], "q0": [0.0, -0.3, 0.0, 0.9, 0.0, 1.2, 0.0]},
+    "talos_arm": {
+        "end_effector": "gripper_left_base_link",
+        "locked_joints": ["gripper_left_joint"],
+        "q0": [0.4, 0.3, -0.5, -1.2, 0.0, 0.0],
+    },
+    "z1": {"end_effector": "gripperStator", "locked_joints": ["jointGripper"], "q0": [0.0, 1.2, -1.0, -0.2, 0.0, 0.0]},
+    "kinova": {"end_effector": "j2s6s200_end_effector", "locked_joints": [], "q0": [0.0, 3.6, 1.5, 0.5, 2.5, 0.0]},
+}
+
+
+@dataclass
+class Arm:
+    """A fixed-base arm reduced to its `n` actuated 1-DoF joints."""
+
+    model: pin.Model
+    data: pin.Data
+    name: str
+    urdf_path: Path
+    frame_id: int
+    frame_name: str
+    joint_names: list[str]
+    lower: np.ndarray  # rad; -inf for continuous joints
+    upper: np.ndarray
+    velocity_limit: np.ndarray  # rad/s
+    q0: np.ndarray
+    locked_joints: list[str] = field(default_factory=list)  # joints of the URDF held fixed
+    # continuous joints: (angle index, pin q index); plain joints: (angle index, pin q index)
+    _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+    _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+
+    @property
+    def n(self) -> int:
+        return len(self.joint_names)
+
+    def to_pin(self, q: np.ndarray) -> np.ndarray:
+        """Joint angles (n,) → Pinocchio configuration (nq,)."""
+        out = np.empty(self.model.nq)
+        ia, iq = self._plain
+        out[iq] = q[ia]
+        ca, cq = self._circle
+        out[cq] = np.cos(q[ca])
+        out[cq + 1] = np.sin(q[ca])
+        return out
+
+    def from_pin(self, qp: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration (nq,) → joint angles (n,)."""
+        out = np.empty(self.n)
+        ia, iq = self._plain
+        out[ia] = qp[iq]
+        ca, cq = self._circle
+        out[ca] = np.arctan2(qp[cq + 1], qp[cq])
+        return out
+
+
+def _erd_names() -> list[str]:
+    import example_robot_data as erd
+
+    return sorted(erd.ROBOTS) if hasattr(erd, "ROBOTS") else sorted(KNOWN_ARMS)
+
+
+def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Path, str, np.ndarray | None]:
+    if urdf is not None:
+        if not urdf.exists():
+            raise RobotError(f"URDF file not found: {urdf}", field="robot.urdf")
+        try:
+            model = pin.buildModelFromUrdf(str(urdf))
+        except Exception as e:  # Pinocchio raises plain RuntimeError/ValueError
+            raise RobotError(f"cannot parse URDF {urdf}: {e}", field="robot.urdf") from e
+        return model, urdf, model.name or urdf.stem, None
+    from os.path import join
+
+    import example_robot_data as erd
+    from example_robot_data.robots_loader import ROBOTS, getModelPath
+
+    names = _erd_names()
+    if name not in names:
+        arms = ", ".join(sorted(KNOWN_ARMS))
+        raise RobotError(
+            f"unknown robot '{name}'{did_you_mean(name, names)}; arms with defaults: {arms}; "
+            f"any example-robot-data name works ({len(names)} available), or give robot.urdf",
+            field="robot.name",
+        )
+    loader = ROBOTS[name]
+    if not loader.urdf_filename or loader.free_flyer:
+        raise RobotError(
+            f"'{name}' is not a fixed-base URDF arm in example-robot-data; give its URDF with robot.urdf",
+            field="robot.name",
+        )
+    # Only the kinematic model: building it from the URDF skips the meshes erd.load reads.
+    rel = join(loader.path, loader.urdf_subpath, loader.urdf_filename)
+    root = loader.model_path or getModelPath(rel)
+    urdf_path = Path(join(root, rel)).resolve()
+    try:
+        model = pin.buildModelFromUrdf(str(urdf_path))
+    except Exception as e:
+        raise RobotError(f"example-robot-data cannot load '{name}': {e}", field="robot.name") from e
+    ref = None
+    if loader.srdf_filename:
+        srdf = join(root, loader.path, loader.srdf_subpath, loader.srdf_filename)
+        try:
+            pin.loadReferenceConfigurations(model, srdf, False)
+            configs = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
+            ref = configs.get(loader.ref_posture, next(iter(configs.values()), None))
+        except Exception:  # noqa: BLE001 - any broken SRDF only costs the default posture
+            ref = None
+    del erd
+    return model, urdf_path, name, ref
+
+
+def _frame_id(model: pin.Model, name: str) -> int:
+    """Frame index by name; a link name shared with its fixed joint picks the link."""
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    bodies = [i for i in ids if model.frames[i].type in (pin.FrameType.BODY, pin.FrameType.OP_FRAME)]
+    return (bodies or ids)[0]
+
+
+def load_arm(
+    name: str | None = None,
+    urdf: Path | None = None,
+    end_effector: str | None = None,
+    locked_joints: list[str] | None = None,
+    q0: list[float] | None = None,
+    problems: list[Problem] | None = None,
+) -> Arm:
+    """Load, lock the gripper joints and check the end-effector frame and q0.
+
+    With a `problems` list, a bad q0 is appended to it (and the default q0 kept) instead
+    of raised, so the caller can report it together with its own findings.
+    """
+    model, urdf_path, label, ref = _load_full_model(name, urdf)
+    defaults = KNOWN_ARMS.get(name or "", {})
+    joint_names_all = [model.names[i] for i in range(1, model.njoints)]
+    if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
+        raise RobotError(
+            f"'{label}' has a floating base; gcss needs a fixed-base arm (build it from its URDF with robot.urdf)",
+            field="robot.name",
+        )
+    locked = locked_joints if locked_joints is not None else defaults.get("locked_joints", [])
+    for j in locked:
+        if j not in joint_names_all:
+            raise RobotError(
+                f"unknown joint '{j}'{did_you_mean(j, joint_names_all)}; joints: {', '.join(joint_names_all)}",
+                field="robot.locked_joints",
+            )
+    q_ref = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
+    if locked:
+        model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked], q_ref)
+    joint_names = [model.names[i] for i in range(1, model.njoints)]
+    plain_a, plain_q, circ_a, circ_q = [], [], [], []
+    for k, jid in enumerate(range(1, model.njoints)):
+        j = model.joints[jid]
+        if j.nv != 1 or j.nq not in (1, 2):
+            raise RobotError(
+                f"joint '{joint_names[k]}' ({j.shortname()}) is not a 1-DoF joint; lock it with robot.locked_joints",
+                field="robot.locked_joints",
+            )
+        if j.idx_v != k:
+            raise RobotError("joint velocity indices are not in chain order", field="robot")
+        (plain_a if j.nq == 1 else circ_a).append(k)
+        (plain_q if j.nq == 1 else circ_q).append(j.idx_q)
+    n = len(joint_names)
+    if n < 2:
+        raise RobotError(f"'{label}' has {n} actuated joint(s); need at least 2", field="robot")
+    frame = end_effector or defaults.get("end_effector") or model.frames[len(model.frames) - 1].name
+    frames = list(dict.fromkeys(f.name for f in model.frames))
+    if frame not in frames:
+        raise RobotError(
+            f"unknown frame '{frame}'{did_you_mean(frame, frames)}; frames of '{label}': {', '.join(frames[1:])}",
+            field="robot.end_effector",
+        )
+    lower = np.full(n, -np.inf)
+    upper = np.full(n, np.inf)
+    for k, (a, iq) in enumerate(zip(plain_a, plain_q)):
+        lower[a], upper[a] = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+    bad = ~(np.isfinite(lower) & np.isfinite(upper)) | (lower >= upper) | (np.abs(lower) > 1e6)
+    lower[bad], upper[bad] = -np.inf, np.inf
+    vel = np.asarray(model.velocityLimit, dtype=float).copy()
+    vel[~np.isfinite(vel) | (vel <= 0)] = np.inf
+    arm = Arm(
+        model=model,
+        data=model.createData(),
+        name=label,
+        urdf_path=urdf_path,
+        frame_id=_frame_id(model, frame),
+        frame_name=frame,
+        joint_names=joint_names,
+        lower=lower,
+        upper=upper,
+        velocity_limit=vel,
+        q0=np.zeros(n),
+        locked_joints=list(locked),
+        _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
+        _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
+    )
+    default = defaults.get("q0")
+    if default is None or len(default) != n:
+        qn = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
+        default = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
+    arm.q0 = np.clip(np.asarray(default, dtype=float), lower, upper)
+    if q0 is not None:
+        found = q0_problems(arm, q0)
+        if found and problems is None:
+            raise RobotError(found)
+        if found:
+            problems.extend(found)
+        else:
+            arm.q0 = np.asarray(q0, dtype=float)
+    return arm
+
+
+def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
+    """(centre, radius) [m] of a ball the end-effector frame never leaves, or None.
+
+    For revolute joints the distance between consecutive joint origins is fixed, so the
+    frame stays within Σ link lengths of the first joint's origin (which the base fixes).
+    Prismatic joints change lengths: no bound then.
+    """
+    model, data = arm.model, arm.model.createData()
+    if any(model.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic"))
+           for j in range(1, model.njoints)):
+        return None
+    pin.framesForwardKinematics(model, data, arm.to_pin(arm.q0))
+    origins = [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
+    origins.append(np.array(data.oMf[arm.frame_id].translation))
+    radius = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(origins)))
+    return origins[0], radius
+
+
+def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float] | None]:
+    """Which of `positions` (N,3) [m] lie outside the ball of `reach(arm)`: (mask (N,),
+    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal."""
+    ball = reach(arm)
+    n = len(positions)
+    if ball is None:
+        return np.zeros(n, dtype=bool), np.zeros(n), None
+    beyond = np.linalg.norm(np.asarray(positions) - ball[0], axis=1) - ball[1]
+    return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
+
+
+def q0_problems(arm: Arm, q0) -> list[Problem]:
+    """A start configuration's length, finiteness and joint limits, checked against the arm."""
+    q0 = np.asarray(q0, dtype=float)
+    if q0.shape != (arm.n,):
+        return [Problem(f"has {q0.size} values; '{arm.name}' has {arm.n} actuated joints "
+                        f"({', '.join(arm.joint_names)})", field="robot.q0")]
+    out = []
+    for k in range(arm.n):
+        if not np.isfinite(q0[k]):
+            out.append(Problem(f"{arm.joint_names[k]}: must be finite, found {q0[k]}", field=f"robot.q0[{k}]"))
+        elif not (arm.lower[k] - 1e-9 <= q0[k] <= arm.upper[k] + 1e-9):
+            out.append(Problem(f"{arm.joint_names[k]}={q0[k]:.4g} rad is outside the joint limits "
+                               f"[{arm.lower[k]:.4g}, {arm.upper[k]:.4g}]", field=f"robot.q0[{k}]"))
+    return out
+
+
+@dataclass(frozen=True)
+class MeshLookup:
+    """Where the visual meshes of a URDF are (`find_meshes`)."""
+
+    package_path: list[str]  # folders that hold the meshes' packages, for ROS_PACKAGE_PATH
+    found: int  # visual meshes found on disk
+    missing: list[str]  # mesh file names, as written in the URDF, found nowhere
+
+
+def default_package_dirs() -> list[Path]:
+    """Folders searched for `package://` meshes after `robot.package_dirs`: the entries of
+    ROS_PACKAGE_PATH, then example-robot-data's share folder."""
+    import os
+    import sysconfig
+
+    dirs = [Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+    try:
+        dirs.append(Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share")
+    except KeyError:
+        pass
+    return dirs
+
+
+def find_meshes(urdf: Path, package_dirs=()) -> MeshLookup:
+    """Look up the visual meshes of `urdf` on disk.
+
+    `package://PKG/REST` is `DIR/PKG/REST` for DIR among `package_dirs`, ROS_PACKAGE_PATH,
+    example-robot-data's share folder and the URDF's own ancestor folders (a DIR named PKG
+    itself is the package: `DIR/REST`); `file://` and plain paths are taken relative to the
+    URDF's folder. An unreadable URDF has no meshes here (loading it reports the error).
+    """
+    import xml.etree.ElementTree as ET
+
+    urdf = Path(urdf).resolve()
+    try:
+        names = [m.get("filename", "") for m in ET.parse(urdf).getroot().iterfind(".//visual/geometry/mesh")]
+    except (OSError, ET.ParseError):
+        return MeshLookup([], 0, [])
+    search = [Path(d).expanduser().resolve() for d in package_dirs] + default_package_dirs() + list(urdf.parents)
+    package_path: list[str] = []
+    missing: list[str] = []
+    found = 0
+    for name in dict.fromkeys(names):
+        if name.startswith("package://"):
+            pkg, _, rest = name[len("package://"):].partition("/")
+            hit = next((d for d in search if (d / pkg / rest).is_file()), None)
+            if hit is None:  # a folder named like the package is the package
+                pkg_dir = next((d for d in search if d.name == pkg and (d / rest).is_file()), None)
+                hit = pkg_dir.parent if pkg_dir is not None else None
+            if hit is not None and str(hit) not in package_path:
+                package_path.append(str(hit))
+            ok = hit is not None
+        else:
+            path = Path(name.removeprefix("file://"))
+            ok = (path if path.is_absolute() else urdf.parent / path).is_file()
+        found += ok
+        if not ok:
+            missing.append(name)
+    return MeshLookup(package_path, found, missing)

@@ -1,0 +1,103 @@
+"""`gcss verify DIR`: recompute an output folder from its joints.csv and its task."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.evaluate import Evaluation
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.verify import Verification, verify
+
+
+def _worst_row(recorded: np.ndarray, ev: Evaluation) -> str:
+    d = np.maximum(np.abs(recorded[:, 1] - ev.axis_error_deg), np.abs(recorded[:, 3] - ev.beta))
+    k = int(np.argmax(d))
+    return f"line {k + 2} (waypoint {k})"  # CSV lines from 1 (the header is line 1), waypoints from 0
+
+
+@dataclass
+class FolderVerification:
+    """`gcss verify DIR`: the recomputation from joints.csv and the task."""
+
+    resolved: Resolved
+    q: np.ndarray
+    kj: np.ndarray
+    verification: Verification
+    time_s: float
+    report: dict = field(default_factory=dict)  # DIR/report.json as found ({} when absent or unreadable)
+
+
+def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerification:
+    """Recompute from `folder/joints.csv` and the task (default `folder/task.yaml`).
+
+    Raises `OutputError`/`GcssError` when a file is missing or unreadable (exit 2).
+    """
+    from gcss_cli.core.verify import Check
+    from gcss_cli.errors import OutputError
+    from gcss_cli.output.files import (
+        OUTPUT_MARKERS,
+        read_joints_csv,
+        read_report_json,
+        read_result_npz,
+        read_stiffness_csv,
+    )
+
+    t0 = time.perf_counter()
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError("output folder not found", file=folder)
+    task_file = task_file or folder / "task.yaml"
+    if not Path(task_file).exists():
+        raise OutputError("file not found (pass --task TASK.yaml)", file=task_file)
+    task, _, res = load_and_resolve(Path(task_file))
+    if res.kj is None:
+        raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
+                          field="stiffness.joint")
+    t, q = read_joints_csv(folder / "joints.csv", res.arm.joint_names, res.path.n)
+    result = read_result_npz(folder / "result.npz")
+    ver = verify(res, q, res.kj)
+    # an output folder of `gcss optimize` holds these too: a missing one is reported by name
+    if any((folder / m).exists() for m in OUTPUT_MARKERS if m != "joints.csv"):
+        absent = [f for f in ("task.yaml", "stiffness.csv", "result.npz") if not (folder / f).exists()]
+        ver.checks.append(Check("outputs_complete", not absent, float(len(absent)), 0.0,
+                                f"missing in {folder}: {', '.join(absent)}" if absent else "all present"))
+    if result is not None:
+        rq = result.get("q")
+        same = rq is not None and rq.shape == q.shape and bool(np.array_equal(rq, q))
+        diff = float(np.abs(rq - q).max()) if same is False and rq is not None and rq.shape == q.shape else 0.0
+        ver.checks.append(Check("result_npz_matches", same, diff, 0.0,
+                                "result.npz q equals joints.csv" if same else
+                                "result.npz q differs from joints.csv (one of them was edited or is stale)"))
+    if not np.allclose(t, res.path.t, rtol=0, atol=1e-9):
+        k = int(np.argmax(np.abs(t - res.path.t)))
+        ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
+                                f"joints.csv t on line {k + 2} (waypoint {k}) differs from the task's waypoint "
+                                "time"))
+    recorded = read_stiffness_csv(folder / "stiffness.csv")
+    if recorded is not None:
+        ev = ver.evaluation
+        if recorded.shape != (res.path.n, 12):
+            ver.checks.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
+                                    f"stiffness.csv has {recorded.shape[0]} rows; the task has {res.path.n} "
+                                    "waypoints (truncated?)"))
+        else:
+            diff = max(float(np.abs(recorded[:, 1] - ev.axis_error_deg).max()),
+                       float(np.abs(recorded[:, 3] - ev.beta).max()))
+            ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
+                                    "stiffness.csv axis error and β vs. recomputed from joints.csv"
+                                    + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
+    if task.controller is not None:
+        from gcss_cli.control.controller import verify_csv
+
+        ver.checks += verify_csv(res, task, q, res.kj, folder / "controller.csv")
+    report, problem = read_report_json(folder / "report.json")
+    if problem:
+        ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
+                                f"report.json was unreadable ({problem}); rewritten with these checks"))
+    return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0,
+                              report=report)

@@ -1,0 +1,327 @@
+"""DIR/plots/*.png from the result arrays alone (the content of DIR/result.npz), so
+`gcss plot DIR` can redraw them.
+
+* `axis_error.png` – axis error of the baseline IK and of the optimised joints along the
+  path with the threshold `verify.max_axis_error_deg` (log scale when the values span
+  decades), and β (Eq. 11) below.
+* `joints.png` – joint angles along the path, baseline vs optimised, one panel per joint
+  (paper Fig. 4), with the joint limits when they are in view.
+* `ellipses_top.png` – the path in the stiffness plane (xy for space xy and xyz, x–z for
+  xz, y–z for yz) with the stiffness ellipses at ~12 waypoints, baseline and optimised
+  side by side, the desired direction as arrows (paper Fig. 3/6). The ellipses are
+  drawn like in the recording: normalised at each waypoint so the major half-axis has a
+  fixed length (here 45 % of the spacing of the drawn waypoints) and the others are
+  proportional to λᵢ/λmax; for space xyz the drawn outline is the ellipsoid's shadow on
+  the xy plane. Fill colour: the axis error (green within the threshold, then yellow →
+  red, as in the recording).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2), "xyz": (0, 1)}
+N_ELLIPSES = 12
+OPT_COLOR = "#1f9e4a"
+BASE_COLOR = "#7f7f7f"
+DESIRED_COLOR = "#3c8cff"
+
+
+def _s(arrays, key, default=None):
+    if key not in arrays:
+        return default
+    v = np.asarray(arrays[key])
+    return v.item() if v.ndim == 0 else v
+
+
+def _x_axis(arrays):
+    n = len(np.asarray(arrays["q"]))
+    if bool(_s(arrays, "timed", False)) and "t" in arrays:
+        return np.asarray(arrays["t"], dtype=float), "time [s]"
+    return np.arange(n), "waypoint"
+
+
+def _title(arrays) -> str:
+    parts = [str(_s(arrays, "robot", "")), f"{_s(arrays, 'mode', '')}", f"space {_s(arrays, 'space', '')}",
+             f"α={float(_s(arrays, 'alpha', float('nan'))):g}", f"{len(np.asarray(arrays['q']))} waypoints"]
+    return ", ".join(p for p in parts if p and p != "space ")
+
+
+def _plot_axis_error(plt, arrays, path: Path) -> Path:
+    x, xlabel = _x_axis(arrays)
+    thr = float(_s(arrays, "max_axis_error_deg", 0.0))
+    opt = np.asarray(arrays["axis_error_deg"], dtype=float)
+    base = np.asarray(arrays["baseline_axis_error_deg"], dtype=float) if "baseline_axis_error_deg" in arrays else None
+    fig, (ax, axb) = plt.subplots(2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    vals = np.concatenate([opt, base if base is not None else [], [thr] if thr > 0 else []])
+    pos = vals[np.isfinite(vals) & (vals > 0)]
+    floor = None
+    if pos.size and pos.max() / max(pos.min(), 1e-300) > 100:
+        floor = max(pos.min(), pos.max() * 1e-9, 1e-9)
+        ax.set_yscale("log")
+    clip = (lambda v: np.maximum(v, floor)) if floor else (lambda v: v)
+    if base is not None:
+        ax.plot(x, clip(base), color=BASE_COLOR, lw=1.8, ls="--", label=f"baseline IK (max {np.nanmax(base):.3g}°)")
+    ax.plot(x, clip(opt), color=OPT_COLOR, lw=2.2, label=f"optimised (max {np.nanmax(opt):.3g}°)")
+    if thr > 0:
+        ax.axhline(thr, color="#d62728", lw=1.2, ls=":", label=f"threshold {thr:g}°")
+    ax.set_ylabel("axis error [deg]" + (" (log)" if floor else ""))
+    ax.set_title(f"Major-axis error along the path\n{_title(arrays)}", fontsize=11)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    if floor:
+        ax.text(0.99, 0.01, f"values below {floor:.1g}° drawn at {floor:.1g}°", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="0.4")
+    alpha = float(_s(arrays, "alpha", float("nan")))
+    if "baseline_beta" in arrays:
+        axb.plot(x, np.asarray(arrays["baseline_beta"], dtype=float), color=BASE_COLOR, lw=1.8, ls="--",
+                 label="baseline IK")
+    axb.plot(x, np.asarray(arrays["beta"], dtype=float), color=OPT_COLOR, lw=2.2, label="optimised")
+    axb.set_ylabel("β (Eq. 11)")
+    axb.set_xlabel(xlabel)
+    axb.grid(True, alpha=0.3)
+    axb.legend(loc="best", fontsize=9)
+    if np.isfinite(alpha):
+        axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
+    _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:
+    """Fixed margins in inches: tight_layout measures every text (more than half of a plot's cost)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, hspace=hspace,
+                        wspace=wspace)
+
+
+def _plot_joints(plt, arrays, path: Path) -> Path:
+    x, xlabel = _x_axis(arrays)
+    q = np.asarray(arrays["q"], dtype=float)
+    qb = np.asarray(arrays["baseline_q"], dtype=float) if "baseline_q" in arrays else None
+    names = [str(j) for j in np.asarray(arrays["joint_names"])]
+    n = q.shape[1]
+    ncols = 2 if n > 4 else 1
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols + 0.6, 1.9 * nrows + 1.0), sharex=True,
+                             squeeze=False)
+    lower = np.asarray(arrays["lower"], dtype=float) if "lower" in arrays else None
+    upper = np.asarray(arrays["upper"], dtype=float) if "upper" in arrays else None
+    for k in range(nrows * ncols):
+        ax = axes[k // ncols][k % ncols]
+        if k >= n:
+            ax.set_visible(False)
+            continue
+        if qb is not None:
+            ax.plot(x, qb[:, k], color=BASE_COLOR, lw=1.6, ls="--", label="baseline IK")
+        ax.plot(x, q[:, k], color=OPT_COLOR, lw=2.0, label="optimised")
+        data = np.concatenate([q[:, k], qb[:, k] if qb is not None else []])
+        lo, hi = float(np.nanmin(data)), float(np.nanmax(data))
+        pad = max(0.1 * (hi - lo), 0.05)
+        ax.set_ylim(lo - pad, hi + pad)
+        for lim in (lower, upper):
+            if lim is not None and k < len(lim) and lo - pad < lim[k] < hi + pad:
+                ax.axhline(lim[k], color="#d62728", lw=1.0, ls=":")
+        ax.set_ylabel(f"{names[k]}\n[rad]", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=8)
+        if k // ncols == nrows - 1 or k + ncols >= n:
+            ax.set_xlabel(xlabel)
+            ax.xaxis.set_tick_params(labelbottom=True)
+    axes[0][0].legend(loc="best", fontsize=8)
+    fig.suptitle(f"Joint angles along the path: baseline IK vs optimised\n{_title(arrays)}", fontsize=11)
+    _margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.75, hspace=0.3, wspace=0.32)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _outline(center2, axes3, half, plane, n=72):
+    """Outline in the plane of the ellipsoid {c + A u, |u| ≤ 1}, A = axes · diag(half)."""
+    a = axes3 * half[None, :]
+    p = a[list(plane), :]
+    m = p @ p.T
+    w, v = np.linalg.eigh(m)
+    w = np.sqrt(np.maximum(w, 0.0))
+    t = np.linspace(0, 2 * np.pi, n)
+    pts = v @ (w[:, None] * np.vstack([np.cos(t), np.sin(t)]))
+    return center2[:, None] + pts
+
+
+def _plot_ellipses(plt, arrays, path: Path) -> Path:
+    from matplotlib.patches import Patch, Polygon
+
+    from gcss_cli.output.recording import error_colors
+
+    space = str(_s(arrays, "space", "xy"))
+    plane = PLANES.get(space, (0, 1))
+    labels = "xyz"
+    pos = np.asarray(arrays["position"], dtype=float)
+    ee = np.asarray(arrays.get("ee_position", pos), dtype=float)
+    desired = np.asarray(arrays["desired_axis"], dtype=float)
+    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
+    n = len(pos)
+    idx = np.unique(np.linspace(0, n - 1, min(N_ELLIPSES, n)).round().astype(int))
+    p2 = pos[:, plane]
+    seg = np.linalg.norm(np.diff(p2, axis=0), axis=1)
+    length = float(seg.sum()) if n > 1 else 0.0
+    extent = float(np.ptp(p2, axis=0).max()) if n > 1 else 0.0
+    scale = 0.45 * max(length, extent, 1e-3) / max(len(idx) - 1, 1) if len(idx) > 1 else 0.05
+    scale = min(scale, 0.25 * max(length, extent, 0.2))
+    thr = float(_s(arrays, "max_axis_error_deg", 0.0))
+    runs = []
+    if "baseline_ellipse_axes" in arrays:
+        runs.append(("baseline IK", pos, arrays["baseline_ellipse_axes"], arrays["baseline_ellipse_stiffness"],
+                     arrays["baseline_major_axis"], np.asarray(arrays["baseline_axis_error_deg"], dtype=float)))
+    runs.append(("optimised", ee, arrays["ellipse_axes"], arrays["ellipse_stiffness"], arrays["major_axis"],
+                 np.asarray(arrays["axis_error_deg"], dtype=float)))
+    lo = p2.min(axis=0) - 1.9 * scale
+    hi = p2.max(axis=0) + 1.9 * scale
+    span = hi - lo
+    half_span = 0.5 * np.maximum(span, 0.3 * span.max())
+    mid = 0.5 * (lo + hi)
+    aspect = float(half_span[1] / half_span[0])  # height / width of one panel
+    panel_h = 6.0
+    panel_w = float(np.clip(panel_h / aspect, 3.6, 8.0))
+    fig, axs = plt.subplots(1, len(runs), figsize=(max(panel_w * len(runs) + 1.2, 10.0), panel_h + 1.8), sharex=True,
+                            sharey=True, squeeze=False)
+    tangent = np.gradient(p2, axis=0) if n > 1 else np.array([[1.0, 0.0]])
+    for ax, (name, centers, ax3, lam, major, err) in zip(axs[0], runs, strict=True):
+        ax3 = np.asarray(ax3, dtype=float)
+        lam = np.abs(np.asarray(lam, dtype=float))
+        cols = error_colors(err, thr) / 255.0
+        ax.plot(p2[:, 0], p2[:, 1], color="0.6", lw=1.2, ls="--", zorder=1)
+        for i in idx:
+            m = ax3.shape[2]
+            half = np.zeros(3)
+            half[:m] = scale * lam[i] / max(lam[i].max(), 1e-300)
+            axes3 = np.zeros((3, 3))
+            axes3[:, :m] = ax3[i]
+            c2 = centers[i, list(plane)]
+            ol = _outline(c2, axes3, half, plane)
+            ax.add_patch(Polygon(ol.T, closed=True, facecolor=(*cols[i], 0.6), edgecolor=cols[i] * 0.75, lw=1.6,
+                                 zorder=2))
+            mj = np.asarray(major[i], dtype=float)
+            mj = mj * (1.0 if mj @ desired[i] >= 0 else -1.0)
+            mj2 = mj[list(plane)] * scale
+            ax.plot([c2[0] - mj2[0], c2[0] + mj2[0]], [c2[1] - mj2[1], c2[1] + mj2[1]], color="k", lw=0.8,
+                    zorder=3)
+            # desired direction: an arrow beside the ellipse (left of the path), not over it
+            tg = tangent[min(i, len(tangent) - 1)]
+            tg = tg / np.linalg.norm(tg) if np.linalg.norm(tg) > 1e-12 else np.array([1.0, 0.0])
+            side = np.array([-tg[1], tg[0]]) * 1.35 * scale
+            d2 = desired[i, list(plane)]
+            d2 = d2 / np.linalg.norm(d2) * 0.8 * scale if np.linalg.norm(d2) > 1e-9 else np.zeros(2)
+            base = c2 + side
+            ax.annotate("", xy=(base[0] + d2[0], base[1] + d2[1]), xytext=(base[0] - d2[0], base[1] - d2[1]),
+                        zorder=4, arrowprops={"arrowstyle": "-|>", "color": DESIRED_COLOR, "lw": 1.4,
+                                                       "mutation_scale": 11})
+        ax.set_xlim(mid[0] - half_span[0], mid[0] + half_span[0])
+        ax.set_ylim(mid[1] - half_span[1], mid[1] + half_span[1])
+        ax.set_aspect("equal", adjustable="box")
+        ax.set_xlabel(f"{labels[plane[0]]} [m]")
+        ax.set_ylabel(f"{labels[plane[1]]} [m]")
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{name}\naxis error max {np.nanmax(err):.3g}°, mean {np.nanmean(err):.3g}°", fontsize=10)
+    perpendicular = str(_s(arrays, "mode", "along")) == "perpendicular"
+    desired_label = "motion direction (major axis wanted across)" if perpendicular else "desired direction"
+    fig.legend(handles=[
+        plt.Line2D([], [], color="0.6", lw=1.2, ls="--", label="target path"),
+        Patch(facecolor=(0.16, 0.75, 0.27, 0.6), edgecolor="0.3", label=f"stiffness ellipse, axis error ≤ {thr:g}°"),
+        Patch(facecolor=(0.94, 0.78, 0.12, 0.6), edgecolor="0.3", label="… above (yellow → red)"),
+        plt.Line2D([], [], color="k", lw=0.8, label="major axis"),
+        plt.Line2D([], [], color=DESIRED_COLOR, lw=1.4, marker=">", label=desired_label),
+    ], loc="lower center", ncol=3, fontsize=8, framealpha=0.9)
+    view = "top view (xy)" if plane == (0, 1) else f"{labels[plane[0]]}–{labels[plane[1]]} plane"
+    shadow = ", ellipsoids shown as their shadow on xy" if space == "xyz" else ""
+    fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}\n"
+                 f"(drawn normalised: major half-axis {scale * 100:.2g} cm, others ∝ λᵢ/λmax)", fontsize=11)
+    _margins(fig, left=0.75, right=0.25, bottom=1.2, top=1.3, wspace=0.15)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def warm_up() -> None:
+    """Import matplotlib and draw a small figure once (fonts, log scale, PNG encoder load on
+    first use), so a worker process that calls this early draws the real plots at full speed."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch, Polygon  # noqa: F401
+
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.set_yscale("log")
+    ax.plot([0, 1], [1e-3, 1.0], label="x [°]")
+    ax.legend()
+    fig.savefig(io.BytesIO(), format="png", dpi=30)
+    plt.close(fig)
+
+
+def _die_with_parent() -> None:
+    """Linux: a forked drawing child gets SIGKILL when its parent ends (a stopped worker)."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
+def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path]:
+    """Write axis_error.png, joints.png and ellipses_top.png into `folder`; return their paths.
+    `parallel` draws two of them in forked child processes (where fork exists), for a worker
+    that has imported matplotlib already (`warm_up`): the imports are shared, the drawing split."""
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    jobs = [(_plot_axis_error, folder / "axis_error.png"), (_plot_joints, folder / "joints.png"),
+            (_plot_ellipses, folder / "ellipses_top.png")]
+    style = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False}
+    children = []
+    if parallel and hasattr(os, "fork"):
+        for draw, path in jobs[1:]:
+            pid = os.fork()
+            if pid == 0:  # the child draws one plot and leaves without running the parent's exit handlers
+                code = 1
+                try:
+                    _die_with_parent()
+                    with plt.rc_context(style):
+                        draw(plt, arrays, path)
+                    code = 0
+                except BaseException:  # noqa: BLE001 - a child reports any failure and exits
+                    import traceback
+
+                    traceback.print_exc()
+                finally:
+                    os._exit(code)
+            children.append((pid, path))
+        jobs = jobs[:1]
+    with plt.rc_context(style):
+        for draw, path in jobs:
+            draw(plt, arrays, path)
+    failed = [path.name for pid, path in children if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise RuntimeError(f"drawing {', '.join(failed)} failed (see the traceback above)")
+    files = [folder / "axis_error.png", folder / "joints.png", folder / "ellipses_top.png"]
+    if "controller_t" in arrays:  # a run with a controller stage
+        from gcss_cli.control.controller import plot_samples
+
+        with plt.rc_context(style):
+            files.append(plot_samples(plt, arrays, folder / "controller.png"))
+    return files

@@ -1,0 +1,111 @@
+"""The slow writers (DIR/plots/*.png with matplotlib, DIR/recording.rrd with Rerun) in
+worker processes forked when a command starts.
+
+Importing matplotlib and rerun takes about as long as solving a 1000-waypoint path; the
+workers do it while the parent solves, then draw the plots and write the recording side by
+side from the result arrays, so the outputs add little wall time after the solve. Where
+`fork` is not available (Windows, macOS' default is kept) the writers run in the calling
+process, one after the other.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
+from pathlib import Path
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them with SIGTERM, silently
+
+
+def _preload_plots() -> None:
+    _ignore_sigint()
+    from gcss_cli.output.plots import warm_up
+
+    warm_up()
+
+
+def _preload_recording(quiet: bool) -> None:
+    _ignore_sigint()
+    from gcss_cli.output.recording import _configure_quiet
+
+    _configure_quiet(quiet)  # before rerun starts logging
+    import rerun  # noqa: F401
+
+
+def _write_plots(arrays: dict, folder: Path) -> list[Path]:
+    from gcss_cli.output.plots import write_plots
+
+    return write_plots(arrays, folder, parallel=True)
+
+
+def _write_recording(arrays: dict, path: Path, checks, quiet: bool) -> Path:
+    from gcss_cli.output.recording import write_recording
+
+    return write_recording(arrays, path, checks=checks, quiet=quiet)
+
+
+def _done(fn, *args) -> Future:
+    f: Future = Future()
+    try:
+        f.set_result(fn(*args))
+    except Exception as e:  # noqa: BLE001 (re-raised by .result(), as from a worker)
+        f.set_exception(e)
+    return f
+
+
+class Writers:
+    """Worker processes for the plots and the recording; start them early, `close()` at the end."""
+
+    def __init__(self, plots: bool = True, recording: bool = True, quiet: bool = False):
+        self.quiet = quiet
+        self._pools: dict[str, ProcessPoolExecutor] = {}
+        if "fork" not in multiprocessing.get_all_start_methods():
+            return
+        ctx = multiprocessing.get_context("fork")
+        if plots:
+            self._pools["plots"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_plots)
+        if recording:
+            self._pools["recording"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_recording,
+                                                           initargs=(quiet,))
+        for pool in self._pools.values():
+            pool.submit(int)  # fork now, so the imports overlap the solve
+
+    def plots(self, arrays: dict, folder: Path) -> Future:
+        pool = self._pools.get("plots")
+        return pool.submit(_write_plots, arrays, folder) if pool else _done(_write_plots, arrays, folder)
+
+    def recording(self, arrays: dict, path: Path, checks=None) -> Future:
+        pool = self._pools.get("recording")
+        if pool:
+            return pool.submit(_write_recording, arrays, path, checks, self.quiet)
+        return _done(_write_recording, arrays, path, checks, self.quiet)
+
+    def close(self, abort: bool = False) -> None:
+        """Stop the workers; `abort` kills unfinished work (on an error or Ctrl-C)."""
+        for pool in self._pools.values():
+            if abort:
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+        self._pools.clear()
+
+    @contextmanager
+    def stopped_on_error(self):
+        """Kill the workers at once when the block fails, before its temporary folder goes."""
+        try:
+            yield
+        except BaseException:
+            self.close(abort=True)
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(abort=exc_type is not None)

@@ -1,0 +1,1 @@
+"""MuJoCo simulation of an output folder."""

@@ -1,0 +1,223 @@
+"""Dense null-space candidates for the dp strategy, linked over the whole path.
+
+Tracks started from a few anchors find the good branches, but the best *continuous*
+trajectory of a hard task often leaves one branch for another across configurations
+no optimum passes through (`bench/tasks/panda_polyline_infeasible.yaml`: tracks and
+transitions alone end 12° above what the samples find). Here each waypoint's
+self-motion manifold — the configurations that hold the pose — is covered by samples
+spaced well below the step bound, and dynamic programming over all of them picks the
+path of least total cost (`optimize.dp_cost`) whose every step is within the bound: a
+discretised global search, as in global redundancy resolution. Samples are carried from
+waypoint to waypoint by one Gauss–Newton step on the pose (they follow the path through
+their own null-space coordinates), thinned to one per cell of CELL step bounds, and
+topped up with fresh random seeds so branches that open up along the path are found.
+The result guides two tracks (`trajectory.py`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.sweep import MOTION_WEIGHT_DEG_PER_RAD, dp_cost, step_limit
+from gcss_cli.model import batch, ellipse
+from gcss_cli.model.batch import BatchKinematics
+from gcss_cli.model.kinematics import free_joints
+
+SAMPLES = 2500  # largest candidate set per waypoint
+CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound (per joint)
+FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
+FRESH_EVERY = 10
+FIRST_SEEDS = 1500  # …and at the first waypoint
+SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
+DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
+DENSIFY = 1  # …and where fresh seeds are added
+PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
+ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
+STEP_MARGIN = 0.99  # the dp's steps stay this far inside the bound: room to project onto the pose
+MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
+
+
+@dataclass
+class SampledPath:
+    q: np.ndarray  # (N,n) the dp's path [rad]: through samples at `waypoints`, straight in between
+    waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to MAX_SAMPLED_WAYPOINTS)
+    axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to ON_POSE)
+    best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone (the nearest sampled one)
+    best_error_deg: np.ndarray  # (N,) its axis error
+
+
+def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray, waypoints: tuple[int, ...]):
+    """For every sample (M,n): the pose residual against each of the waypoints' targets
+    (T,M,k), its Jacobian (M,k,n) at the first target (used for the next one too: a
+    Gauss–Newton step one waypoint ahead), and J_S (M,m,n)."""
+    b = kin(qs)
+    path = res.path
+    h = np.empty((len(waypoints), len(qs), len(res.pose_idx)))
+    a = None
+    for t, i in enumerate(waypoints):
+        h[t], a_t = batch.pose_residual(b, path.position[i], path.rotation[i], res.pose_idx, jacobian=t == 0)
+        a = a_t if t == 0 else a
+    return h, a, b.jv[:, batch.select_rows(res.sel)]
+
+
+def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """One minimum-norm Gauss–Newton step on the pose for every sample, clipped to the limits."""
+    aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
+    step = (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0]
+    return np.clip(qs - step, lo, hi)
+
+
+def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """Axis error [deg] of every sample (batched Eq. 8; θ or 90° − θ)."""
+    c = (js / kj) @ js.transpose(0, 2, 1)
+    _, v = np.linalg.eigh(c)
+    theta = np.arccos(np.clip(np.abs(v[:, :, 0] @ res.desired[i]), 0.0, 1.0))  # θ of ellipse.axis_angle
+    return np.rad2deg(ellipse.axis_error(theta, res.mode))
+
+
+def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
+    """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
+    (a random subset: measured against coarser cells, which lost the UR5 arc's and the
+    Kinova circle's branches)."""
+    cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
+    _, first = np.unique(cells, axis=0, return_index=True)
+    qs = qs[np.sort(first)]
+    if len(qs) > SAMPLES:
+        qs = qs[rng.choice(len(qs), SAMPLES, replace=False)]
+    return qs
+
+
+def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
+             rounds: int) -> np.ndarray:
+    """Walk every sample one step bound along a random direction of its manifold's tangent
+    (the null space of the held pose rows, free joints left out), both ways, and project
+    back onto the pose: fills the gaps between random seeds, so the dp can move along
+    the manifold as fast as the step bound allows."""
+    arm = res.arm
+    for _ in range(rounds):
+        _, a, _ = _measure(res, kin, qs, (i,))
+        ak = a[:, :, keep] * scale[keep]  # in step-bound units
+        _, _, vt = np.linalg.svd(ak, full_matrices=True)
+        null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
+        if null.shape[1] == 0:
+            return qs
+        t = np.einsum("md,mdk->mk", rng.standard_normal((len(qs), null.shape[1])), null)
+        t /= np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-12)  # one step bound on the largest joint
+        step = np.zeros_like(qs)
+        step[:, keep] = t * scale[keep]
+        new = np.clip(np.vstack([qs + step, qs - step]), arm.lower, arm.upper)
+        for _ in range(PROJECT_STEPS):
+            hn, an, _ = _measure(res, kin, new, (i,))
+            new = _newton(new, hn[0], an, arm.lower, arm.upper)
+        qs = _thin(np.vstack([qs, new]), scale, keep, rng)
+    return qs
+
+
+def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
+    """Largest joint change between waypoints j < i: the sum of the step bounds in between [rad]."""
+    return np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
+
+
+def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, deadline: float | None = None,
+           seed: int = 0) -> SampledPath | None:
+    """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
+    motion term) with every step within STEP_MARGIN of the step bound. Paths longer than
+    MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
+    them. `q_free` (N,n) gives the values of the free joints (`kinematics.free_joints`),
+    which the samples ignore. None when some sampled waypoint has no sample on its pose.
+    `progress(done, total)` hears of each sampled waypoint."""
+    arm, n_wp = res.arm, res.path.n
+    kin = BatchKinematics(arm)
+    rng = np.random.default_rng(seed)
+    keep = ~free_joints(arm, res.pose_idx)
+    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
+    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    stride = int(np.ceil(n_wp / MAX_SAMPLED_WAYPOINTS))
+    at = sorted(set(range(0, n_wp, stride)) | {n_wp - 1})
+    limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in itertools.pairwise(at))]
+    samples, errors = [], []
+    carried = np.empty((0, arm.n))
+    for k, i in enumerate(at):
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
+        scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
+        fresh = FIRST_SEEDS if k == 0 else FRESH if k % FRESH_EVERY == 0 else 0
+        if fresh:
+            seeds = rng.uniform(lo_f, hi_f, size=(fresh, arm.n))
+            for _ in range(SEED_STEPS):
+                h, a, _ = _measure(res, kin, seeds, (i,))
+                seeds = _newton(seeds, h[0], a, arm.lower, arm.upper)
+            carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
+                               DENSIFY_FIRST if k == 0 else DENSIFY)
+        ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
+        h, a, js = _measure(res, kin, carried, ahead)
+        off = np.linalg.norm(h[0], axis=1) >= ON_POSE
+        if off.any():  # one more step for those the carry left off the pose (fast paths)
+            carried[off] = _newton(carried[off], h[0][off], a[off], arm.lower, arm.upper)
+            h[:, off], a[off], js[off] = _measure(res, kin, carried[off], ahead)
+        on = np.linalg.norm(h[0], axis=1) < ON_POSE
+        if not on.any():
+            return None
+        samples.append(carried[on])
+        errors.append(_axis_error_deg(res, i, js[on], kj))
+        if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
+            carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
+        if progress is not None:
+            progress(k + 1, len(at))
+    linked = _link(res, samples, errors, keep, limits)
+    if linked is None:
+        return None
+    q_at, err_at = linked
+    q = np.stack([np.interp(np.arange(n_wp), at, q_at[:, j]) for j in range(arm.n)], axis=1)
+    nearest = np.searchsorted(at, np.arange(n_wp) - stride / 2)  # each waypoint's nearest sampled one
+    nearest = np.clip(nearest, 0, len(at) - 1)
+    best_k = [int(np.argmin(e)) for e in errors]
+    best_q = np.stack([samples[k][best_k[k]] for k in nearest])
+    best_err = np.array([errors[k][best_k[k]] for k in nearest])
+    q[:, ~keep] = q_free[:, ~keep]
+    best_q[:, ~keep] = q_free[:, ~keep]
+    q = batch.project_onto_pose(kin, q, res.path.position, res.path.rotation, res.pose_idx, arm.lower, arm.upper)
+    return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err)
+
+
+def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.ndarray, np.ndarray] | None:
+    """Least-cost path through the samples of consecutive sampled waypoints (lists of (M_k,n)
+    [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
+    waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad]. Returns
+    the path's samples (K,n) and their errors (K,), or None when no path exists."""
+    from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
+
+    count = len(samples)
+    limit = res.verify.max_axis_error_deg
+    cost = dp_cost(errors[0], limit)
+    backs = []
+    for i in range(1, count):
+        lim = STEP_MARGIN * limits[i - 1][keep]
+        za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
+        pairs = cKDTree(za).sparse_distance_matrix(cKDTree(zb), 1.0, p=np.inf, output_type="coo_matrix")
+        src, dst = pairs.row, pairs.col
+        move = MOTION_WEIGHT_DEG_PER_RAD * np.abs(samples[i - 1][src][:, keep] - samples[i][dst][:, keep]).sum(axis=1)
+        total = cost[src] + move
+        order = np.lexsort((total, dst))  # by destination, cheapest first
+        dst, src, total = dst[order], src[order], total[order]
+        first = np.r_[True, dst[1:] != dst[:-1]] if len(dst) else np.zeros(0, dtype=bool)
+        new = np.full(len(samples[i]), np.inf)
+        back = np.full(len(samples[i]), -1)
+        new[dst[first]], back[dst[first]] = total[first], src[first]
+        cost = new + dp_cost(errors[i], limit)
+        backs.append(back)
+        if not np.isfinite(cost).any():
+            return None
+    k = int(np.argmin(cost))
+    q = np.zeros((count, res.arm.n))
+    err = np.zeros(count)
+    for i in range(count - 1, -1, -1):
+        q[i], err[i] = samples[i][k], errors[i][k]
+        if i:
+            k = backs[i - 1][k]
+    return q, err

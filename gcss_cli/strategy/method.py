@@ -1,0 +1,223 @@
+"""The trajectory method: a per-waypoint sweep, and where it misses, a global search
+refined as one whole-path problem.
+
+1. **Sweep** (`optimize.greedy`, the paper's scheme): each waypoint's optimum, warm-
+   started from the previous one, within the step bounds. When it meets the axis
+   threshold everywhere, it is the result (most feasible tasks end here, in well under a
+   millisecond a waypoint).
+2. **Global search** (`global_search.search`): dense samples of every waypoint's
+   self-motion manifold, linked by dynamic programming into the trajectory of least
+   total axis error whose every step is within its bound. It picks the branch of the
+   null space, and the switches between branches, that a local method cannot see.
+3. **Sweep along it**: the per-waypoint solves again, each started from the global
+   search's configuration, so they converge on the branch it chose (where each waypoint
+   can meet the axis, to the solver's precision).
+4. **Whole-path problem** (`wholepath.solve`), where the best so far still misses: all
+   configurations at once: the axis error summed over the path (then β), the pose held at
+   every waypoint, every step within its bound.
+
+Every candidate — the sweep, the baseline IK trajectory when it is executable, the
+global search and the whole-path solution — holds the pose and keeps its steps within
+the bounds; the result is the one of least total cost (`optimize.dp_cost`), so it is
+never worse than any of them. An optional time budget stops the search early with the
+best candidate so far.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, step_limit, step_ratios
+from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
+from gcss_cli.model import batch
+from gcss_cli.strategy import wholepath
+
+
+@dataclass
+class Stage:
+    """What one stage of the method produced: its name, seconds and the axis error [deg]
+    of its trajectory (mean, max), or why it was skipped."""
+
+    name: str
+    time_s: float
+    mean_deg: float = float("nan")
+    max_deg: float = float("nan")
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"stage": self.name, "time_s": self.time_s, "mean_axis_error_deg": self.mean_deg,
+                "max_axis_error_deg": self.max_deg, **({"note": self.note} if self.note else {})}
+
+
+@dataclass
+class Candidate:
+    name: str
+    q: np.ndarray  # (N,n) [rad]
+    error_deg: np.ndarray  # (N,) axis error
+
+
+@dataclass
+class Search:
+    """The state of one run of the method: the candidates found and the clock."""
+
+    res: Resolved
+    kj: np.ndarray
+    deadline: float | None
+    progress: Callable[[str, int, int], None] | None
+    candidates: list[Candidate] = field(default_factory=list)
+    stages: list[Stage] = field(default_factory=list)
+    budget_ended: bool = False
+
+    def left_s(self) -> float | None:
+        return None if self.deadline is None else self.deadline - time.perf_counter()
+
+    def out_of_time(self) -> bool:
+        left = self.left_s()
+        if left is not None and left <= 0:
+            self.budget_ended = True
+            return True
+        return False
+
+    def cost(self, c: Candidate) -> float:
+        return float(dp_cost(c.error_deg, self.res.verify.max_axis_error_deg).sum())
+
+    def best(self) -> Candidate:
+        return min(self.candidates, key=self.cost)
+
+    def add(self, name: str, q: np.ndarray, t0: float, note: str = "") -> Candidate | None:
+        """Keep q as a candidate when it is executable (pose held, steps within bounds)."""
+        ok, why = executable(self.res, q)
+        err = axis_errors(self.res, q, self.kj)
+        self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
+                                 note or ("" if ok else f"not kept: {why}")))
+        if not ok:
+            return None
+        c = Candidate(name, q, err)
+        self.candidates.append(c)
+        return c
+
+
+def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """Axis error [deg] at every waypoint of q (N,n), by its definition (Eq. 8)."""
+    b = batch.BatchKinematics(res.arm)(q)
+    e = np.linalg.eigh((b.jv[:, _rows(res)] / kj) @ b.jv[:, _rows(res)].transpose(0, 2, 1))[1][:, :, 0]
+    theta = np.rad2deg(np.arccos(np.clip(np.abs(np.einsum("ma,ma->m", e, res.desired)), 0.0, 1.0)))
+    return theta if res.mode == "along" else 90.0 - theta
+
+
+def _rows(res: Resolved) -> np.ndarray:
+    return batch.select_rows(res.sel)
+
+
+def step_bounds(res: Resolved) -> np.ndarray:
+    """(N−1, n) largest joint step between consecutive waypoints [rad]: v_max·Δt when timed
+    (+inf for a joint the URDF gives no velocity limit), the jump threshold when not."""
+    return np.stack([step_limit(res, i) for i in range(1, res.path.n)]) if res.path.n > 1 else np.zeros((0, res.arm.n))
+
+
+def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
+    """Does q (N,n) hold the pose to the solver tolerance at every waypoint and keep every
+    step within its bound? (and if not, why)"""
+    b = batch.BatchKinematics(res.arm)(q)
+    h, _ = batch.pose_residual(b, res.path.position, res.path.rotation, res.pose_idx, jacobian=False)
+    worst = float(np.abs(h).max(initial=0.0))
+    if worst > res.solver.ctol:
+        return False, f"pose residual {worst:.2g} at waypoint {int(np.abs(h).max(axis=1).argmax())}"
+    ratio = step_ratios(res, q)
+    if ratio.size and ratio.max() > 1.0 + STEP_TOL:
+        return False, f"a joint step is {ratio.max():.6g}× its bound"
+    lo, hi = res.arm.lower, res.arm.upper
+    if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
+        return False, "outside the joint limits"
+    return True, ""
+
+
+def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
+    """The whole-path problem of a resolved task with joint stiffness kj (n,)."""
+    return wholepath.PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
+                             mode=res.mode, alpha=res.alpha, position=res.path.position,
+                             rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
+                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
+
+
+GLOBAL_STAGE = "global search"
+GUIDED_STAGE = "sweep along the global search"
+NLP_STAGE = "whole-path problem"
+
+
+def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
+             progress: Callable[[str, int, int], None] | None = None) -> Optimized:
+    """The trajectory of the task (see the module's docstring). `progress(stage, done,
+    total)` hears of every stage; `res.solver.time_limit_s` bounds the search."""
+    from gcss_cli.strategy.global_search import search as global_search
+
+    t_start = time.perf_counter()
+    limit_s = res.solver.time_limit_s
+    s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
+    sweep = greedy(res, kj, q_start, (lambda i, n: progress("sweep", i, n)) if progress else None)
+    first = s.add("sweep", sweep.q, t_start)
+    done = first is not None and first.error_deg.max() <= res.verify.max_axis_error_deg
+    if res.solver.strategy == "greedy" or done:
+        return _result(s, sweep)
+    if baseline_q is not None:
+        s.add("baseline IK", baseline_q, time.perf_counter(), note="")
+    sampled = None
+    if not s.out_of_time():
+        t0 = time.perf_counter()
+        sampled = global_search(res, kj, sweep.q, (lambda i, n: progress(GLOBAL_STAGE, i, n)) if progress else None,
+                                deadline=s.deadline)
+        if sampled is not None:
+            s.add(GLOBAL_STAGE, sampled.q, t0)
+        else:
+            s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path"))
+    if sampled is not None and not s.out_of_time():
+        t0 = time.perf_counter()
+        guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
+                        guide=sampled.q)
+        s.add(GUIDED_STAGE, guided.q, t0)
+    # The whole-path problem is local: it is started from the best candidate and from the sweep
+    # (a different basin: the global search may have picked a branch the sweep's is better than)
+    starts = [] if not s.candidates else [s.best()] + [c for c in s.candidates[:1] if c is not s.best()]
+    for start in starts:
+        if s.best().error_deg.max() <= res.verify.max_axis_error_deg or s.out_of_time():
+            break
+        t0 = time.perf_counter()
+        if progress:
+            progress(NLP_STAGE, 0, 1)
+        sol = wholepath.solve(path_nlp(res, kj), start.q, time_limit_s=s.left_s())
+        if sol.status == "Maximum_WallTime_Exceeded":
+            s.budget_ended = True
+        # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
+        q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
+                                    res.pose_idx, res.arm.lower, res.arm.upper)
+        s.add(NLP_STAGE, q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
+        if progress:
+            progress(NLP_STAGE, 1, 1)
+    out = _result(s, sweep)
+    if sampled is not None:
+        out.bound_deg, out.bound_q = sampled.best_error_deg, sampled.best_q
+    return out
+
+
+def _result(s: Search, sweep: Optimized) -> Optimized:
+    """The best candidate as the method's result, with the sweep's per-waypoint statistics."""
+    best = s.best() if s.candidates else Candidate("sweep", sweep.q, axis_errors(s.res, sweep.q, s.kj))
+    for i, w in enumerate(sweep.waypoints):
+        w.axis_error_deg = float(best.error_deg[i])
+    if best.name != "sweep":  # the per-waypoint solves' q are not the result's: their successes are the pose's
+        for i, w in enumerate(sweep.waypoints):
+            w.q = best.q[i]
+            w.success = True
+    out = Optimized(q=best.q, waypoints=sweep.waypoints)
+    out.chosen = best.name
+    out.stages = [st.as_dict() for st in s.stages]
+    out.budget_ended = s.budget_ended
+    return out
+
+
+__all__ = ["axis_errors", "executable", "optimize", "path_nlp", "problem_at", "step_bounds"]

@@ -1,0 +1,345 @@
+"""The whole path as one sparse nonlinear program, solved by IPOPT (through casadi).
+
+Variables: the configurations q_1..q_N [rad] (and, with a stiffness schedule, the joint
+stiffness Kj_1..Kj_N [N·m/rad]). Constraints: the held pose components at every waypoint
+(Eq. 12, equalities), the joint limits (bounds), every joint step within its bound
+|q_{k+1} − q_k| ≤ v_max·Δt (or the jump threshold when untimed; linear inequalities),
+and for a schedule its bounds and rate limit. Objective, in the paper's order of
+priority: the axis error first — Σ_k sin²(axis error_k), smooth where the axis error
+itself is not, with the same minimisers — then the ellipse's elongation β (Eq. 11) with
+a small weight, so β only decides between configurations whose axis errors are (nearly)
+equal. The β-divided objective of Eq. 9/10 is not used here: summed over a path it
+rewards elongation even where the axis is wrong.
+
+Derivatives are exact (batched kinematics and the eigenvector derivative of the
+compliance); the constraint Jacobian is block-banded; the Hessian is IPOPT's L-BFGS
+(measured: a Gauss–Newton Hessian with the pose constraints' exact curvature converged
+no faster and, where ellipses pass through round, failed from starts L-BFGS recovers
+from).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcss_cli.model import batch
+
+# β's weight relative to the axis-error term (sin²θ ≈ θ²): trading axis error for β moves θ
+# by about √BETA_WEIGHT·(its share of the gradient) — hundredths of a degree: β is second.
+BETA_WEIGHT = 1e-4
+EXTRA: dict = {}
+MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
+TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
+ACCEPTABLE_TOL = 1e-5  # IPOPT stops after 5 iterations below this: the axis error no longer moves
+CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
+
+
+@dataclass
+class PathNLP:
+    """The data of the whole-path problem: plain arrays, no task schema."""
+
+    kin: batch.BatchKinematics
+    rows: np.ndarray  # rows of J_v spanning the stiffness space S
+    kj: np.ndarray  # (n,) joint stiffness [N·m/rad]
+    mode: str  # along | perpendicular
+    alpha: float  # Eq. 11
+    position: np.ndarray  # (N,3) target positions [m]
+    rotation: np.ndarray  # (N,3,3) target rotations
+    desired: np.ndarray  # (N,m) unit desired axes in S
+    pose_idx: np.ndarray  # held pose components (indices into x, y, z, rx, ry, rz)
+    lower: np.ndarray  # (n,) joint limits [rad] (±inf for continuous joints)
+    upper: np.ndarray
+    step: np.ndarray  # (N−1, n) largest joint step between consecutive waypoints [rad]
+    kj_bounds: np.ndarray | None = None  # (n,2) [N·m/rad]: with `kj_rate`, Kj is scheduled
+    kj_rate: np.ndarray | None = None  # (N−1, n) largest change of Kj between waypoints [N·m/rad]
+
+    @property
+    def n_wp(self) -> int:
+        return len(self.position)
+
+    @property
+    def scheduled(self) -> bool:
+        return self.kj_rate is not None
+
+
+@dataclass
+class NLPResult:
+    q: np.ndarray  # (N,n) [rad]
+    kj: np.ndarray  # (N,n) [N·m/rad] (constant rows unless scheduled)
+    converged: bool
+    status: str  # IPOPT's return status
+    iterations: int
+    constraint_violation: float  # largest pose residual [m, rad]
+    stationarity: float  # ‖∇ Lagrangian‖∞ at the solution (first-order optimality)
+    time_s: float
+
+
+def _split(p: PathNLP, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    n, nw = p.kin.n, p.n_wp
+    q = x[: nw * n].reshape(nw, n)
+    kj = x[nw * n:].reshape(nw, n) if p.scheduled else np.broadcast_to(p.kj, (nw, n))
+    return q, kj
+
+
+def axis_residuals(p: PathNLP, x: np.ndarray):
+    """Per waypoint the axis residual r_k (N,m) with ‖r_k‖² = sin²(axis error_k) —
+    r = (I − uuᵀ)d along, (u·d)u perpendicular, u the major stiffness axis — its Jacobian
+    (N,m,p) in the waypoint's own variables (q_k, then Kj_k when scheduled), λmax/λmin (N,)
+    and its gradient (N,p). Eigenvector derivative ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi)."""
+    q, kj = _split(p, x)
+    b = p.kin(q)
+    js = b.jv[:, p.rows]
+    djs = batch.linear_jacobian_derivative(b)[:, p.rows]  # (N, m, n, n)
+    jk = js / kj[:, None, :]
+    c = jk @ js.transpose(0, 2, 1)
+    t = np.einsum("manp,mbn->mabp", djs, jk)
+    dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q (N, m, m, n)
+    if p.scheduled:  # ∂C/∂k_i = −J_i J_iᵀ / k_i², J_i the i-th column of J_S
+        dc = np.concatenate([dc, -np.einsum("mai,mbi->mabi", js, js) / (kj * kj)[:, None, None, :]], axis=3)
+    sigma, v = np.linalg.eigh(c)
+    top = np.maximum(sigma[:, -1:], 1e-280)
+    sigma = np.maximum(sigma, 1e-12 * top)
+    u, d = v[:, :, 0], p.desired
+    ud = np.einsum("ma,ma->m", u, d)
+    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)  # v_iᵀ ∂C u
+    gap = sigma[:, :1] - sigma[:, 1:]
+    floor = 1e-9 * sigma[:, -1:]
+    gap = np.where(np.abs(gap) < floor, -floor, gap)
+    du = np.einsum("mai,mip->map", v[:, :, 1:], proj[:, 1:] / gap[:, :, None])  # (N, m, p)
+    dud = np.einsum("map,ma->mp", du, d)
+    drud = dud[:, None, :] * u[:, :, None] + ud[:, None, None] * du  # ∂((u·d)u)
+    if p.mode == "along":
+        r, jr = d - ud[:, None] * u, -drud
+    else:
+        r, jr = ud[:, None] * u, drud
+    ratio = sigma[:, -1] / sigma[:, 0]
+    dsig = np.einsum("mai,mabp,mbi->mip", v, dc, v)
+    dratio = (dsig[:, -1] * sigma[:, :1] - sigma[:, -1:] * dsig[:, 0]) / (sigma[:, :1] ** 2)
+    return r, jr, ratio, dratio
+
+
+def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """β's term as residuals s_k (N,) with Jacobians (N,p): s = √w (1/ρ − 1/α)/(1 − 1/α) where
+    ρ = λmax/λmin < α, else 0 — 1 for a round ellipse, 0 from α on (Eq. 11: β = min(ρ, α)),
+    continuously differentiable, unlike the min itself."""
+    scale = np.sqrt(BETA_WEIGHT) / (1.0 - 1.0 / p.alpha)
+    short = ratio < p.alpha
+    s = np.where(short, scale * (1.0 / ratio - 1.0 / p.alpha), 0.0)
+    ds = np.where(short[:, None], -scale / (ratio * ratio)[:, None] * dratio, 0.0)
+    return s, ds
+
+
+def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None) -> tuple[float, np.ndarray]:
+    """Σ_k sin²(axis error_k) + Σ_k s_k² (β's term, `beta_residuals`), and its gradient."""
+    r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
+    s, ds = beta_residuals(p, ratio, dratio)
+    value = float(np.einsum("ma,ma->", r, r) + s @ s)
+    grad = 2.0 * (np.einsum("map,ma->mp", jr, r) + s[:, None] * ds)  # (N, p)
+    n = p.kin.n
+    if not p.scheduled:
+        return value, grad.ravel()
+    return value, np.concatenate([grad[:, :n].ravel(), grad[:, n:].ravel()])
+
+
+def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
+    """Stacked pose residuals (N·k,) and their Jacobian blocks (N,k,n)."""
+    q, _ = _split(p, x)
+    b = p.kin(q)
+    h, a = batch.pose_residual(b, p.position, p.rotation, p.pose_idx, jacobian)
+    return h.ravel(), a
+
+
+def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
+          time_limit_s: float | None = None) -> NLPResult:
+    """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled)."""
+    import casadi as ca
+
+    t0 = time.perf_counter()
+    n, nw, k = p.kin.n, p.n_wp, len(p.pose_idx)
+    nq = nw * n
+    nx = nq + (nq if p.scheduled else 0)
+    x0 = q_start.ravel().copy()
+    if p.scheduled:
+        x0 = np.concatenate([x0, np.broadcast_to(p.kj if kj_start is None else kj_start, (nw, n)).ravel()])
+
+    cache: dict = {}
+
+    def terms(x):
+        key = x.tobytes()
+        if cache.get("r_key") != key:
+            cache["r_key"], cache["r"] = key, axis_residuals(p, x)
+        return cache["r"]
+
+    def obj(x):
+        key = x.tobytes()
+        if cache.get("f_key") != key:
+            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x))
+        return cache["f"]
+
+    def cons(x):
+        key = ("h", x.tobytes())
+        if cache.get("h_key") != key:
+            cache["h_key"], cache["h"] = key, pose_constraints(p, x)
+        return cache["h"]
+
+    # g = (pose residuals (N·k), joint steps ((N−1)·n)[, Kj steps]): one callback with its
+    # sparse Jacobian, so casadi differentiates nothing itself
+    diff = _difference_matrix(nw, n)
+    blocks = [_pose_pattern(nw, k, n), (diff.row + nw * k, diff.col, diff.data)]
+    if p.scheduled:
+        blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nq, diff.data))
+    rows = np.concatenate([b[0] for b in blocks])
+    cols = np.concatenate([b[1] for b in blocks])
+    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
+    jac_sparsity = ca.Sparsity.triplet(n_g, nx, rows.tolist(), cols.tolist())
+    order = np.lexsort((rows, cols))  # casadi stores column-major
+    constant = np.concatenate([b[2] for b in blocks[1:]])
+
+    def g_value(x):
+        h, _ = cons(x)
+        d = [np.diff(x[:nq].reshape(nw, n), axis=0).ravel()]
+        if p.scheduled:
+            d.append(np.diff(x[nq:].reshape(nw, n), axis=0).ravel())
+        return np.concatenate([h] + d)
+
+    def g_jacobian(x):
+        return np.concatenate([cons(x)[1].ravel(), constant])[order]
+
+    f_fun = _callback("f", nx, ca.Sparsity.dense(1, 1), lambda x: obj(x)[0],
+                      ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :])
+    g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian)
+    x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
+    lbg = [np.zeros(nw * k), -p.step.ravel()]
+    ubg = [np.zeros(nw * k), p.step.ravel()]
+    lbx = [np.tile(p.lower, nw)]
+    ubx = [np.tile(p.upper, nw)]
+    if p.scheduled:
+        lbg.append(-p.kj_rate.ravel())
+        ubg.append(p.kj_rate.ravel())
+        lbx.append(np.tile(p.kj_bounds[:, 0], nw))
+        ubx.append(np.tile(p.kj_bounds[:, 1], nw))
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA,
+            "ipopt.hessian_approximation": "limited-memory",
+            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
+            "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
+            "ipopt.acceptable_constr_viol_tol": CONSTRAINT_TOL}
+    if time_limit_s is not None:
+        opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
+    solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
+    lbx_a, ubx_a = np.concatenate(lbx), np.concatenate(ubx)
+    x0 = np.clip(x0, lbx_a, ubx_a)
+    sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    stats = solver.stats()
+    xs = np.array(sol["x"]).ravel()
+    q, kj = _split(p, xs)
+    h, a = pose_constraints(p, xs)
+    return NLPResult(q=q.copy(), kj=np.array(kj), converged=bool(stats["success"]),
+                     status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
+                     constraint_violation=float(np.abs(h).max(initial=0.0)),
+                     stationarity=stationarity(p, xs, a, np.array(sol["lam_g"]).ravel(),
+                                               np.array(sol["lam_x"]).ravel()),
+                     time_s=time.perf_counter() - t0)
+
+
+def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray) -> float:
+    """‖∇f + J_gᵀ λ_g + λ_x‖∞: the first-order optimality (KKT) residual at x, for the
+    multipliers of the constraints g = (pose residuals, joint steps[, Kj steps]) and of the
+    bounds, computed here from the problem's own derivatives."""
+    n, nw, k = p.kin.n, p.n_wp, len(p.pose_idx)
+    grad = objective_and_gradient(p, x)[1].copy()
+    lam_h = lam_g[: nw * k].reshape(nw, k)
+    grad[: nw * n] += np.einsum("wkn,wk->wn", pose_jac, lam_h).ravel()
+    blocks = [(0, lam_g[nw * k: nw * k + (nw - 1) * n])]
+    if p.scheduled:
+        blocks.append((nw * n, lam_g[nw * k + (nw - 1) * n:]))
+    for start, lam in blocks:  # d_k = x_{k+1} − x_k: ∂/∂x_{k+1} = +λ_k, ∂/∂x_k = −λ_k
+        lam = lam.reshape(nw - 1, n)
+        part = np.zeros((nw, n))
+        part[1:] += lam
+        part[:-1] -= lam
+        grad[start: start + nw * n] += part.ravel()
+    return float(np.abs(grad + lam_x).max())
+
+
+def _pose_pattern(nw: int, k: int, n: int):
+    """(rows, cols, None) of the block-diagonal pose Jacobian: waypoint w's k rows × its n columns."""
+    rows = np.repeat(np.arange(nw * k), n)
+    cols = np.broadcast_to(np.arange(nw)[:, None, None] * n + np.arange(n)[None, None, :], (nw, k, n)).ravel()
+    return rows, cols, None
+
+
+def _difference_matrix(nw: int, n: int):
+    """D with (D x)_k = x_{k+1} − x_k for x the N stacked n-vectors (COO, (N−1)·n × N·n)."""
+    from scipy.sparse import coo_matrix
+
+    r = np.arange((nw - 1) * n)
+    values = np.r_[-np.ones(len(r)), np.ones(len(r))]
+    return coo_matrix((values, (np.r_[r, r], np.r_[r, r + n])), shape=((nw - 1) * n, nw * n))
+
+
+def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
+    """A casadi function of x (nx,) evaluated by numpy, with its Jacobian also by numpy."""
+    import casadi as ca
+
+    class Jac(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct(name + "_jac", {})
+
+        def get_n_in(self):
+            return 2
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nx, 1) if i == 0 else out_sparsity
+
+        def get_sparsity_out(self, i):
+            return jac_sparsity
+
+        def eval(self, arg):
+            values = np.asarray(jac_fn(np.array(arg[0]).ravel()), dtype=float)
+            if values.ndim == 2:  # dense
+                return [ca.DM(values)]
+            return [ca.DM(jac_sparsity, values)]
+
+    class Fun(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self._jacobians: list = []
+            self.construct(name, {"enable_fd": False})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(nx, 1)
+
+        def get_sparsity_out(self, i):
+            return out_sparsity
+
+        def eval(self, arg):
+            return [ca.DM(np.asarray(fn(np.array(arg[0]).ravel()), dtype=float).reshape(out_sparsity.shape))]
+
+        def has_jacobian(self):
+            return True
+
+        def has_jac_sparsity(self, oind, iind):
+            return True
+
+        def get_jac_sparsity(self, oind, iind, symmetric):
+            return jac_sparsity  # else casadi takes the Jacobian as dense
+
+        def get_jacobian(self, jname, inames, onames, opts):
+            jac = Jac()
+            self._jacobians.append(jac)  # casadi holds no Python reference: keep each alive with the function
+            return jac
+
+    return Fun()

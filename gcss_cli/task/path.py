@@ -1,0 +1,185 @@
+"""Sample the task's end-effector path into N waypoints (stage 1, resolve)."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from gcss_cli.errors import PathError
+from gcss_cli.task.schema import CirclePath, CsvPath, LinePath, Orientation, PolylinePath
+
+# Consecutive waypoints closer than this [m] have no tangent.
+MIN_STEP_M = 1e-9
+
+
+@dataclass
+class SampledPath:
+    """Waypoints of the path: targets, tangents and times."""
+
+    t: np.ndarray  # (N,) [s] when timed, else path parameter in [0, 1]
+    position: np.ndarray  # (N,3) [m] world
+    rotation: np.ndarray  # (N,3,3) world_R_target
+    tangent: np.ndarray  # (N,3) unit tangent, world
+    timed: bool
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def quat_xyzw(self) -> np.ndarray:
+        return Rotation.from_matrix(self.rotation).as_quat()
+
+
+def orientation_matrix(o: Orientation) -> np.ndarray:
+    if o.rpy_deg is not None:
+        return Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
+    return Rotation.from_quat(o.quat_xyzw).as_matrix()
+
+
+def tangents(position: np.ndarray) -> np.ndarray:
+    """Unit tangents: central differences inside, one-sided at the ends."""
+    if len(position) < 2:
+        raise PathError("a path needs at least 2 waypoints", field="trajectory")
+    step = np.linalg.norm(np.diff(position, axis=0), axis=1)
+    bad = np.flatnonzero(step < MIN_STEP_M)
+    if bad.size:
+        shown = ", ".join(f"{i}→{i + 1}" for i in bad[:8]) + (" …" if bad.size > 8 else "")
+        raise PathError(
+            f"waypoints repeat (no tangent) at {shown}: consecutive points must differ by ≥ {MIN_STEP_M} m",
+            field="trajectory",
+        )
+    d = np.empty_like(position)
+    d[1:-1] = position[2:] - position[:-2]
+    d[0] = position[1] - position[0]
+    d[-1] = position[-1] - position[-2]
+    norm = np.linalg.norm(d, axis=1)
+    # a path that turns back on itself: central difference vanishes → use the forward step
+    back = norm < MIN_STEP_M
+    d[back] = (np.roll(position, -1, axis=0) - position)[back]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nrm = normal / np.linalg.norm(normal)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(nrm[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - (ref @ nrm) * nrm
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(nrm, e1)
+
+
+def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """t, positions and optional quaternions of a waypoint CSV; `PathError` naming the line and
+    column. Lines count from 1 as in an editor (the header is line 1); waypoints from 0."""
+    field = "trajectory.file"
+    if not path.exists():
+        raise PathError(f"CSV file not found: {path}", field=field)
+    if path.is_dir():
+        raise PathError(f"{path} is a folder, expected a CSV file", field=field)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise PathError(f"cannot read {path}: {e}", field=field) from e
+    if not rows:
+        raise PathError(f"{path} is empty; expected a header t,x,y,z[,qx,qy,qz,qw]", field=field)
+    header = [h.strip() for h in rows[0]]
+    need = ["t", "x", "y", "z"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise PathError(f"{path}: header lacks column(s) {', '.join(missing)}; found {','.join(header)}; "
+                        "expected t,x,y,z[,qx,qy,qz,qw]", field=field)
+    dup = sorted({h for h in header if h and header.count(h) > 1})
+    if dup:
+        raise PathError(f"{path}: header repeats column(s) {', '.join(dup)}", field=field)
+    quat_cols = ["qx", "qy", "qz", "qw"]
+    some_q = [c for c in quat_cols if c in header]
+    if some_q and len(some_q) != 4:
+        raise PathError(f"{path}: header has {', '.join(some_q)} but not "
+                        f"{', '.join(c for c in quat_cols if c not in header)}; give all of qx,qy,qz,qw or none",
+                        field=field)
+    has_q = bool(some_q)
+    cols = need + (quat_cols if has_q else [])
+    index = [header.index(c) for c in cols]
+    data, lines = [], []
+    for r, row in enumerate(rows[1:], start=2):
+        if not any(cell.strip() for cell in row):
+            continue
+        vals = []
+        for c, i in zip(cols, index):
+            cell = row[i].strip() if i < len(row) else ""
+            try:
+                v = float(cell)
+            except ValueError:
+                what = "missing" if i >= len(row) else f"not a number ({cell!r})"
+                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': {what}",
+                                field=field) from None
+            if not np.isfinite(v):
+                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': must be finite ({cell!r})",
+                                field=field)
+            vals.append(v)
+        data.append(vals)
+        lines.append(r)
+    if len(data) < 2:
+        raise PathError(f"{path}: needs at least 2 waypoint lines, found {len(data)}", field=field)
+    a = np.array(data)
+    t = a[:, 0]
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0])
+        raise PathError(f"{path}: line {lines[k + 1]} (waypoint {k + 1}), column 't': times must increase "
+                        f"({t[k + 1]:g} after {t[k]:g} on line {lines[k]})", field=field)
+    step = np.linalg.norm(np.diff(a[:, 1:4], axis=0), axis=1)
+    rep = np.flatnonzero(step < MIN_STEP_M)
+    if rep.size:
+        shown = ", ".join(f"{lines[k + 1]} (waypoint {k + 1})" for k in rep[:8]) + (" …" if rep.size > 8 else "")
+        raise PathError(f"{path}: line(s) {shown} repeat the previous line's x,y,z (no tangent there); "
+                        f"consecutive points must differ by ≥ {MIN_STEP_M} m", field=field)
+    quat = a[:, 4:8] if has_q else None
+    if quat is not None and np.any(np.linalg.norm(quat, axis=1) < 1e-9):
+        k = int(np.flatnonzero(np.linalg.norm(quat, axis=1) < 1e-9)[0])
+        raise PathError(f"{path}: line {lines[k]} (waypoint {k}), columns 'qx,qy,qz,qw': zero quaternion",
+                        field=field)
+    return t, a[:, 1:4], quat
+
+
+def sample_path(spec, start_position: np.ndarray, start_rotation: np.ndarray, base_dir: Path) -> SampledPath:
+    """Waypoints of a trajectory spec. `start_*` (FK of q0) fill omitted start/orientation."""
+    rot = orientation_matrix(spec.orientation) if spec.orientation is not None else start_rotation
+    if isinstance(spec, CsvPath):
+        t, pos, quat = _read_csv((base_dir / spec.file) if not Path(spec.file).is_absolute() else Path(spec.file))
+        rots = Rotation.from_quat(quat).as_matrix() if quat is not None else np.repeat(rot[None], len(t), axis=0)
+        return SampledPath(t=t - t[0], position=pos, rotation=rots, tangent=tangents(pos), timed=True)
+    n = spec.samples
+    s = np.linspace(0.0, 1.0, n)
+    if isinstance(spec, LinePath):
+        p0 = np.array(spec.start, float) if spec.start is not None else start_position
+        p1 = np.array(spec.end, float) if spec.end is not None else p0 + np.array(spec.offset, float)
+        if np.linalg.norm(p1 - p0) < MIN_STEP_M * n:
+            raise PathError("line has zero length: start and end coincide", field="trajectory.end")
+        pos = p0 + s[:, None] * (p1 - p0)
+    elif isinstance(spec, PolylinePath):
+        pts = np.array(spec.points, float)
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        zero = np.flatnonzero(seg < MIN_STEP_M)
+        if zero.size:
+            raise PathError(f"points {zero[0]} and {zero[0] + 1} coincide", field=f"trajectory.points[{zero[0] + 1}]")
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        arc = s * cum[-1]
+        pos = np.stack([np.interp(arc, cum, pts[:, k]) for k in range(3)], axis=1)
+    elif isinstance(spec, CirclePath):
+        e1, e2 = _circle_basis(np.array(spec.normal, float))
+        ang = np.deg2rad(spec.start_angle_deg + s * spec.sweep_deg)
+        if abs(spec.sweep_deg) >= 360.0:
+            # a full circle would repeat its first point at the end
+            ang = np.deg2rad(spec.start_angle_deg) + np.sign(spec.sweep_deg) * np.linspace(0, 2 * np.pi, n, endpoint=False)
+        pos = np.array(spec.center, float) + spec.radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
+    else:  # pragma: no cover - the schema admits no other type
+        raise PathError(f"unknown trajectory type {type(spec).__name__}", field="trajectory.type")
+    t = s * spec.duration if spec.duration is not None else s
+    rots = np.repeat(rot[None], n, axis=0)
+    return SampledPath(t=t, position=pos, rotation=rots, tangent=tangents(pos), timed=spec.duration is not None)
