@@ -158,7 +158,7 @@ def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path
 
 
 def test_ros2_export_reads_back_equal_to_controller_csv(tmp_path, runner):
-    from gcss_cli.export_ros2 import read_mcap
+    from gcss_cli.output.export_ros2 import read_mcap
 
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", True, samples=10), "-o", out, "--no-plots",

@@ -9,9 +9,9 @@ from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
 from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.initial_stiffness import choose_stiffness, eq13_waypoints
-from gcss_cli.core.sweep import optimize
 from gcss_cli.core.verify import verify
 from gcss_cli.model.kinematics import kinematics, pose_residual
+from gcss_cli.strategy.method import optimize
 from tests.conftest import write_task
 
 
@@ -121,10 +121,10 @@ def test_eq13_held_objective_vectorised_matches_the_exact_evaluation(bolt):
 
 def test_eq13_gn_sqp_and_scipy_slsqp_both_reach_zero(bolt):
     """The default (Gauss–Newton) and the paper's SLSQP reach the same Eq. 13 optimum, 0."""
+    from dataclasses import replace
+
     res, base = bolt
-    res.kj_bounds = np.array([[20.0, 1200.0]] * res.arm.n)
-    for method in ("gn-sqp", "slsqp"):
-        res.task.solver.method = method
-        ini = choose_stiffness(res, base.q)
+    for method in ("gn-sqp", "slsqp"):  # copies: the module's fixture stays as it was
+        run = replace(res, kj_bounds=np.array([[20.0, 1200.0]] * res.arm.n), solver=replace(res.solver, method=method))
+        ini = choose_stiffness(run, base.q)
         assert ini.objective < 1e-6, (method, ini.objective)
-    res.task.solver.method = "gn-sqp"

@@ -379,7 +379,7 @@ def export(
     per sample on /joint_states."""
     from gcss_cli.cli.summary import console
 
-    from .export_ros2 import export_folder
+    from gcss_cli.output.export_ros2 import export_folder
 
     path = export_folder(folder, ros2)
     console().print(f"wrote {path}")
