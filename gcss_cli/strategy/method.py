@@ -145,15 +145,20 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
                              lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
 
 
+BASELINE_STAGE = "baseline IK"
 GLOBAL_STAGE = "global search"
 GUIDED_STAGE = "sweep along the global search"
 NLP_STAGE = "whole-path problem"
+SECOND_START = "whole-path problem from the sweep"  # its second start, when the best candidate is not the sweep
+STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, NLP_STAGE, SECOND_START)
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
-             progress: Callable[[str, int, int], None] | None = None) -> Optimized:
+             progress: Callable[[str, int, int], None] | None = None,
+             without: frozenset[str] = frozenset()) -> Optimized:
     """The trajectory of the task (see the module's docstring). `progress(stage, done,
-    total)` hears of every stage; `res.solver.time_limit_s` bounds the search."""
+    total)` hears of every stage; `res.solver.time_limit_s` bounds the search. `without`
+    names stages to leave out (STAGES; for ablation studies, bench/ablation.py)."""
     from gcss_cli.strategy.global_search import search as global_search
 
     t_start = time.perf_counter()
@@ -164,10 +169,10 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
     done = first is not None and first.error_deg.max() <= res.verify.max_axis_error_deg
     if res.solver.strategy == "greedy" or done:
         return _result(s, sweep)
-    if baseline_q is not None:
-        s.add("baseline IK", baseline_q, time.perf_counter(), note="")
+    if baseline_q is not None and BASELINE_STAGE not in without:
+        s.add(BASELINE_STAGE, baseline_q, time.perf_counter())
     sampled = None
-    if not s.out_of_time():
+    if GLOBAL_STAGE not in without and not s.out_of_time():
         t0 = time.perf_counter()
         sampled = global_search(res, kj, sweep.q, (lambda i, n: progress(GLOBAL_STAGE, i, n)) if progress else None,
                                 deadline=s.deadline)
@@ -175,14 +180,16 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
             s.add(GLOBAL_STAGE, sampled.q, t0)
         else:
             s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path"))
-    if sampled is not None and not s.out_of_time():
+    if sampled is not None and GUIDED_STAGE not in without and not s.out_of_time():
         t0 = time.perf_counter()
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
     # The whole-path problem is local: it is started from the best candidate and from the sweep
     # (a different basin: the global search may have picked a branch the sweep's is better than)
-    starts = [] if not s.candidates else [s.best()] + [c for c in s.candidates[:1] if c is not s.best()]
+    starts = [] if not s.candidates or NLP_STAGE in without else [s.best()]
+    if starts and SECOND_START not in without:
+        starts += [c for c in s.candidates if c.name == "sweep" and c is not s.best()]
     for start in starts:
         if s.best().error_deg.max() <= res.verify.max_axis_error_deg or s.out_of_time():
             break
