@@ -13,8 +13,10 @@ refined as one whole-path problem.
    search's configuration, so they converge on the branch it chose (where each waypoint
    can meet the axis, to the solver's precision).
 4. **Whole-path problem** (`wholepath.solve`), where the best so far still misses: all
-   configurations at once: the axis error summed over the path (then β), the pose held at
-   every waypoint, every step within its bound.
+   configurations at once, the pose held at every waypoint, every step within its bound.
+   Where each waypoint alone can hold the axis, first with the axis held exactly at every
+   waypoint (and β the objective); then, or where it cannot, minimising the axis error
+   summed over the path (then β), from the best candidate and from the sweep.
 
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
 global search and the whole-path solution — holds the pose and keeps its steps within
@@ -32,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, step_limit, step_ratios
+from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
 from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
-from gcss_cli.model import batch
+from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
 
 
@@ -148,9 +150,10 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
 BASELINE_STAGE = "baseline IK"
 GLOBAL_STAGE = "global search"
 GUIDED_STAGE = "sweep along the global search"
+EXACT_STAGE = "whole-path problem, axis held exactly"
 NLP_STAGE = "whole-path problem"
 SECOND_START = "whole-path problem from the sweep"  # its second start, when the best candidate is not the sweep
-STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, NLP_STAGE, SECOND_START)
+STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, EXACT_STAGE, NLP_STAGE, SECOND_START)
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
@@ -185,30 +188,60 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
+    limit = res.verify.max_axis_error_deg
+    frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
+    if sampled is not None:  # each waypoint's best sample, solved alone (joint limits only): what it can reach
+        sampled.best_q, sampled.best_error_deg = _alone(res, kj, sampled.best_q, sampled.best_error_deg)
+    # Where each waypoint alone can hold the axis (the global search's best samples say so),
+    # hold it exactly at all of them at once: smooth constraints even where the ellipse is
+    # round, so the axis can turn through a corner as fast as the joints allow
+    if (sampled is not None and EXACT_STAGE not in without and sampled.best_error_deg.max() <= limit
+            and all(f is not None for f in frames) and s.best().error_deg.max() > limit and not s.out_of_time()):
+        _whole_path(s, EXACT_STAGE, next(c for c in s.candidates if c.name == GLOBAL_STAGE)
+                    if any(c.name == GLOBAL_STAGE for c in s.candidates) else s.best(), frames)
     # The whole-path problem is local: it is started from the best candidate and from the sweep
     # (a different basin: the global search may have picked a branch the sweep's is better than)
     starts = [] if not s.candidates or NLP_STAGE in without else [s.best()]
     if starts and SECOND_START not in without:
         starts += [c for c in s.candidates if c.name == "sweep" and c is not s.best()]
     for start in starts:
-        if s.best().error_deg.max() <= res.verify.max_axis_error_deg or s.out_of_time():
+        if s.best().error_deg.max() <= limit or s.out_of_time():
             break
-        t0 = time.perf_counter()
-        if progress:
-            progress(NLP_STAGE, 0, 1)
-        sol = wholepath.solve(path_nlp(res, kj), start.q, time_limit_s=s.left_s())
-        if sol.status == "Maximum_WallTime_Exceeded":
-            s.budget_ended = True
-        # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
-        q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
-                                    res.pose_idx, res.arm.lower, res.arm.upper)
-        s.add(NLP_STAGE, q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
-        if progress:
-            progress(NLP_STAGE, 1, 1)
+        _whole_path(s, NLP_STAGE, start)
     out = _result(s, sweep)
     if sampled is not None:
         out.bound_deg, out.bound_q = sampled.best_error_deg, sampled.best_q
     return out
+
+
+def _alone(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each waypoint's optimum from q[i] within the joint limits alone, where it beats error_deg[i]."""
+    q, error_deg = q.copy(), error_deg.copy()
+    for i in range(len(q)):
+        prob = problem_at(res, i, kj)
+        w = solve_waypoint(prob, q[i], res.arm.lower, res.arm.upper, res.solver)
+        if w.constraint_violation <= res.solver.ctol:
+            e = prob.axis_error_deg(w.q)
+            if e < error_deg[i]:
+                q[i], error_deg[i] = w.q, e
+    return q, error_deg
+
+
+def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None = None) -> None:
+    """The whole-path problem from `start`; its solution, on the pose, joins the candidates."""
+    res = s.res
+    t0 = time.perf_counter()
+    if s.progress:
+        s.progress(name, 0, 1)
+    sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis)
+    if sol.status == "Maximum_WallTime_Exceeded":
+        s.budget_ended = True
+    # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
+    q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
+                                res.pose_idx, res.arm.lower, res.arm.upper)
+    s.add(name, q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
+    if s.progress:
+        s.progress(name, 1, 1)
 
 
 def _result(s: Search, sweep: Optimized) -> Optimized:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcss_cli.model import batch
+from gcss_cli.model import batch, ellipse
 
 # β's weight relative to the axis-error term (sin²θ ≈ θ²): trading axis error for β moves θ
 # by about √BETA_WEIGHT·(its share of the gradient) — hundredths of a degree: β is second.
@@ -132,12 +132,13 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
     return s, ds
 
 
-def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None) -> tuple[float, np.ndarray]:
-    """Σ_k sin²(axis error_k) + Σ_k s_k² (β's term, `beta_residuals`), and its gradient."""
+def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
+    """Σ_k sin²(axis error_k) + Σ_k s_k² (β's term, `beta_residuals`), and its gradient; β's
+    term alone with `axis` False (where constraints hold the axis exactly)."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
     s, ds = beta_residuals(p, ratio, dratio)
-    value = float(np.einsum("ma,ma->", r, r) + s @ s)
-    grad = 2.0 * (np.einsum("map,ma->mp", jr, r) + s[:, None] * ds)  # (N, p)
+    value = float(np.einsum("ma,ma->", r, r) * axis + s @ s)
+    grad = 2.0 * (np.einsum("map,ma->mp", jr, r) * axis + s[:, None] * ds)  # (N, p)
     n = p.kin.n
     if not p.scheduled:
         return value, grad.ravel()
@@ -152,9 +153,28 @@ def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
     return h.ravel(), a
 
 
+def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.ndarray, np.ndarray, int]:
+    """`ellipse.exact_axis_conditions` at every waypoint (frames[k] = `ellipse.axis_frame`):
+    values (N, e) — the m−1 equalities, then the inequalities (≥ 0) — their Jacobians (N, e, n),
+    and the number of equalities."""
+    q, kj = _split(p, x)
+    b = p.kin(q)
+    js = b.jv[:, p.rows]
+    djs = batch.linear_jacobian_derivative(b)[:, p.rows]
+    vals, jacs = [], []
+    for k, (a, basis) in enumerate(frames):
+        eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(js[k], djs[k], kj[k], a, basis)
+        vals.append(np.concatenate([eq, ineq]))
+        jacs.append(np.concatenate([d_eq, d_ineq]))
+    return np.array(vals), np.array(jacs), len(frames[0][0]) - 1
+
+
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
-          time_limit_s: float | None = None) -> NLPResult:
-    """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled)."""
+          time_limit_s: float | None = None, exact_axis: list | None = None) -> NLPResult:
+    """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
+    With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
+    exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
+    turn the axis through a corner) and β alone is the objective."""
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -176,14 +196,27 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     def obj(x):
         key = x.tobytes()
         if cache.get("f_key") != key:
-            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x))
+            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x), axis=exact_axis is None)
         return cache["f"]
 
-    def cons(x):
+    def cons(x):  # per waypoint: the pose residuals, then the exact-axis conditions when asked
         key = ("h", x.tobytes())
         if cache.get("h_key") != key:
-            cache["h_key"], cache["h"] = key, pose_constraints(p, x)
+            h, a = pose_constraints(p, x)
+            if exact_axis is not None:
+                e, de, _ = exact_axis_constraints(p, x, exact_axis)
+                h = np.concatenate([h.reshape(nw, len(p.pose_idx)), e], axis=1).ravel()
+                a = np.concatenate([a, de], axis=1)
+            cache["h_key"], cache["h"] = key, (h, a)
         return cache["h"]
+
+    per_wp_lb, per_wp_ub = np.zeros(k), np.zeros(k)
+    if exact_axis is not None:
+        e0, _, n_eq = exact_axis_constraints(p, x0, exact_axis)
+        n_in = e0.shape[1] - n_eq
+        per_wp_lb = np.r_[per_wp_lb, np.zeros(n_eq + n_in)]
+        per_wp_ub = np.r_[per_wp_ub, np.zeros(n_eq), np.full(n_in, np.inf)]
+        k = len(per_wp_lb)  # rows per waypoint from here on
 
     # g = (pose residuals (N·k), joint steps ((N−1)·n)[, Kj steps]): one callback with its
     # sparse Jacobian, so casadi differentiates nothing itself
@@ -212,8 +245,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
                       ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :])
     g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian)
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
-    lbg = [np.zeros(nw * k), -p.step.ravel()]
-    ubg = [np.zeros(nw * k), p.step.ravel()]
+    lbg = [np.tile(per_wp_lb, nw), -p.step.ravel()]
+    ubg = [np.tile(per_wp_ub, nw), p.step.ravel()]
     lbx = [np.tile(p.lower, nw)]
     ubx = [np.tile(p.upper, nw)]
     if p.scheduled:
@@ -235,21 +268,23 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
     q, kj = _split(p, xs)
-    h, a = pose_constraints(p, xs)
+    h, a = cons(xs)
+    pose = h.reshape(nw, k)[:, : len(p.pose_idx)]
     return NLPResult(q=q.copy(), kj=np.array(kj), converged=bool(stats["success"]),
                      status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
-                     constraint_violation=float(np.abs(h).max(initial=0.0)),
+                     constraint_violation=float(np.abs(pose).max(initial=0.0)),
                      stationarity=stationarity(p, xs, a, np.array(sol["lam_g"]).ravel(),
-                                               np.array(sol["lam_x"]).ravel()),
+                                               np.array(sol["lam_x"]).ravel(), axis=exact_axis is None),
                      time_s=time.perf_counter() - t0)
 
 
-def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray) -> float:
+def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray,
+                 axis: bool = True) -> float:
     """‖∇f + J_gᵀ λ_g + λ_x‖∞: the first-order optimality (KKT) residual at x, for the
     multipliers of the constraints g = (pose residuals, joint steps[, Kj steps]) and of the
     bounds, computed here from the problem's own derivatives."""
-    n, nw, k = p.kin.n, p.n_wp, len(p.pose_idx)
-    grad = objective_and_gradient(p, x)[1].copy()
+    n, nw, k = p.kin.n, p.n_wp, pose_jac.shape[1]  # k: nonlinear constraint rows per waypoint
+    grad = objective_and_gradient(p, x, axis=axis)[1].copy()
     lam_h = lam_g[: nw * k].reshape(nw, k)
     grad[: nw * n] += np.einsum("wkn,wk->wn", pose_jac, lam_h).ravel()
     blocks = [(0, lam_g[nw * k: nw * k + (nw - 1) * n])]
