@@ -95,3 +95,16 @@ def test_greedy_strategy_is_the_sweep_alone(ur5):
     out = method.optimize(greedy_res, res.kj, base.q[0], baseline_q=base.q)
     assert [s["stage"] for s in out.stages] == ["sweep"]
     np.testing.assert_array_equal(out.q, greedy(res, res.kj, base.q[0]).q)
+
+
+def test_a_smooth_curve_has_no_corner_and_a_polyline_kink_is_one():
+    from gcss_cli.diagnose.reachable import sharpest_turn
+
+    t = np.linspace(0, 2 * np.pi, 40)  # a coarse sine: the tangent turns by up to ~15° a step, smoothly
+    tangent = np.stack([np.ones_like(t), 1.2 * np.cos(t)], axis=1)
+    desired = tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
+    err, bound = np.full(40, 5.0), np.zeros(40)
+    assert sharpest_turn(desired, err, bound, 1.0) is None
+    kinked = np.r_[np.tile([1.0, 0.0], (20, 1)), np.tile([0.6, 0.8], (20, 1))]  # a 53° corner from 19 to 20
+    turn = sharpest_turn(kinked, err, bound, 1.0)
+    assert turn.waypoint == 19 and turn.turn_deg == pytest.approx(53.13, abs=0.01)

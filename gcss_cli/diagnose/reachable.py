@@ -108,7 +108,8 @@ def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
                        step_rad=float(abs(bound_q[i + 1, j] - bound_q[i, j])), times_bound=float(ratio[i, j]))
 
 
-CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner
+CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner…
+KINK = 3.0  # …when it is also this many times the mean turn of the steps around it (a smooth curve is none)
 NEAR_CORNER = 10  # waypoints: a miss this close to a corner is put down to it
 
 
@@ -139,9 +140,14 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     near = np.zeros(len(turn), dtype=bool)
     for i in missed:
         near[max(0, i - NEAR_CORNER):i + NEAR_CORNER] = True
-    k = int(np.argmax(np.where(near, turn, -1.0)))
-    if turn[k] <= CORNER_DEG:
+    # a corner is where the path's tangent turns at once: sharper than the steps around it
+    # (a sine or an arc sampled coarsely turns as much per step, but everywhere)
+    kernel = np.r_[np.ones(3), 0.0, np.ones(3)] / 6.0
+    around = np.convolve(np.pad(turn, 3, mode="edge"), kernel, mode="valid")
+    corner = (turn > CORNER_DEG) & (turn > KINK * around)
+    if not np.any(near & corner):
         return None
+    k = int(np.argmax(np.where(near & corner, turn, -1.0)))
     close = int(np.sum(np.abs(missed - k - 0.5) <= NEAR_CORNER))
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
@@ -192,7 +198,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     return x
 
 
-PAIR_STARTS = 100  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
+PAIR_STARTS = 30  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
 # SLSQP iterations a start: on the near-reversal of the README the pairs found are the same
 # as with 300, and starts that do not converge stop sooner
 PAIR_MAXITER = 100
@@ -367,11 +373,11 @@ def _exact_track_untimed(res: Resolved, kj: np.ndarray, q_start: np.ndarray, ord
 
 def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
                        bound_deg: np.ndarray) -> ExactBranch | None:
-    """How fast the axis, held exactly, makes the joints move over the first run of misses
-    of trajectory q (N,n) that each waypoint alone can hold exactly: from the trajectory's
-    configuration just before the run (or just after it, backward, when the run starts the
-    path), projected onto the exact-axis set, then the exact-axis configuration nearest the
-    previous one at every waypoint through the run (`_exact_track_untimed`). Its largest
+    """How fast the axis, held exactly, makes the joints move over the stretch from the first
+    to the last miss of trajectory q (N,n) that each waypoint alone can hold exactly: from
+    the trajectory's configuration just before it (or just after it, backward, when it starts
+    the path), projected onto the exact-axis set, then the exact-axis configuration nearest
+    the previous one at every waypoint through it (`_exact_track_untimed`). Its largest
     step over the step bound, when above 1, says that this track is faster than the joints
     may move (from a duration that many times longer on, it fits). Where the exact-axis
     configurations are isolated points at each waypoint (`set_dims` 0), the track is their
@@ -383,7 +389,7 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     if not missed.any():
         return None
     a = int(np.argmax(missed))
-    b = a + int(np.argmin(missed[a:])) - 1 if not missed[a:].all() else len(missed) - 1
+    b = len(missed) - 1 - int(np.argmax(missed[::-1]))  # the stretch from the first miss to the last
     if a > 0:
         order = list(range(a - 1, b + 1))
     elif b + 1 < res.path.n:

@@ -1,0 +1,208 @@
+"""Diagnostics of a missed axis (diagnose/): the per-waypoint bound, branch jumps, corners
+and exact-axis branches, each recomputable from the output folder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.sweep import problem_at, step_limit
+from tests.cases import FAST_LINE_TASK, GENTLE_CORNER_TASK
+from tests.conftest import write_task
+
+
+def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
+    import json
+
+    from tests.conftest import invoke
+
+    task = write_task(tmp_path, "bolt_pulling", "perp", **{"stiffness.mode": "perpendicular", "trajectory.samples": 15,
+                                                            "simulate": None})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    assert "each waypoint alone can reach" in r.stdout
+    rep = json.loads((out / "report.json").read_text())
+    bound = np.array(rep["reachable"]["per_waypoint_bound_deg"])
+    z = np.load(out / "result.npz")
+    np.testing.assert_allclose(z["bound_axis_error_deg"], bound)
+    # the bound's own errors are those of its configurations, recomputed
+    _, _, res = load_and_resolve(out / "task.yaml")
+    np.testing.assert_allclose(evaluate(res, z["bound_q"], z["kj"]).axis_error_deg, bound, atol=1e-6)
+
+
+def test_report_says_where_the_bound_is_not_one_executable_path(tmp_path, runner):
+    """Bolt path, perpendicular with the along Kj: the per-waypoint best configurations sit
+    on mirror branches (q1 of opposite sign), so the bound's configurations jump by many
+    step bounds in the middle; the report says where, recomputable from result.npz."""
+    import json
+
+    from tests.conftest import invoke
+
+    task = write_task(tmp_path, "bolt_pulling", "perp", **{"stiffness.mode": "perpendicular", "trajectory.samples": 30,
+                                                            "simulate": None})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    assert "not one executable path" in r.stdout
+    big = json.loads((out / "report.json").read_text())["reachable"]["bound_largest_step"]
+    z = np.load(out / "result.npz")
+    names = list(z["joint_names"])
+    i, j = big["from_waypoint"], names.index(big["joint"])
+    assert big["joint"] != "panda_joint7"  # the flange joint (rz free) moves nothing that counts
+    step = abs(z["bound_q"][i + 1, j] - z["bound_q"][i, j])
+    limit = z["velocity_limit"][j] * (z["t"][i + 1] - z["t"][i])
+    np.testing.assert_allclose(big["step_rad"], step)
+    np.testing.assert_allclose(big["times_step_bound"], step / limit)
+    assert big["times_step_bound"] > 5.0  # q1 swaps sign: far more than one waypoint's motion
+    # the bound's own errors are those of its configurations
+    _, _, res = load_and_resolve(out / "task.yaml")
+    np.testing.assert_allclose(evaluate(res, z["bound_q"], z["kj"]).axis_error_deg, z["bound_axis_error_deg"],
+                               atol=1e-6)
+
+
+def test_sharpest_turn_is_taken_next_to_the_misses_only():
+    from gcss_cli.diagnose.reachable import CORNER_DEG, NEAR_CORNER, sharpest_turn
+
+    ang = np.deg2rad(np.r_[np.zeros(20), np.full(20, 30.0), np.full(20, 33.0)])  # turns of 30° (19→20) and 3°
+    desired = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    desired[25] *= -1  # the sign of an axis is irrelevant: no turn there
+    bound = np.zeros(60)
+    err = np.zeros(60)
+    err[[18, 21, 22]] = 5.0  # misses the waypoints alone do not have
+    turn = sharpest_turn(desired, err, bound, 1.0)
+    assert turn.waypoint == 19 and turn.turn_deg == pytest.approx(30.0) and turn.missed == 3
+    bound[[18, 21, 22]] = 4.0  # now the waypoints alone miss too: the robot and Kj, not the corner
+    assert sharpest_turn(desired, err, bound, 1.0) is None
+    bound[:] = 0.0
+    err[:] = 0.0
+    err[19 + NEAR_CORNER + 2] = 5.0  # a miss too far from the corner to be put down to it
+    assert sharpest_turn(desired, err, bound, 1.0) is None
+    err[41] = 5.0  # next to the 3° turn: below CORNER_DEG
+    assert 3.0 < CORNER_DEG and sharpest_turn(desired, err, bound, 1.0) is None
+
+
+def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
+    """Each waypoint alone reaches the axis, but a velocity-bound trajectory cannot turn it by
+    10.9° within one waypoint: the report names the corner, recomputable from the desired
+    axes in result.npz, and hints at a rounder corner or a longer duration."""
+    import json
+
+    import yaml
+
+    from gcss_cli.diagnose.reachable import CORNER_DEG
+    from tests.conftest import invoke
+
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(GENTLE_CORNER_TASK))
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    text = " ".join(r.stdout.split())
+    assert "a corner of the path" in text and "a longer trajectory.duration gives it room" in text
+    turn = json.loads((out / "report.json").read_text())["reachable"]["sharpest_axis_turn_near_misses"]
+    z = np.load(out / "result.npz")
+    i = turn["from_waypoint"]
+    d = z["desired_axis"]
+    assert np.rad2deg(np.arccos(abs(d[i] @ d[i + 1]))) == pytest.approx(turn["turn_deg"], abs=1e-9)
+    assert turn["turn_deg"] > CORNER_DEG and f"{turn['turn_deg']:.3g}°" in text
+    missed = np.flatnonzero((z["axis_error_deg"] > 1.0) & (z["bound_axis_error_deg"] <= 1.0))
+    assert missed.size and np.all(np.abs(missed - i) <= 10)
+    # the closest exact-axis configurations there are more than one step bound apart
+    k = turn["closest_exact_pair_from_waypoint"]
+    assert abs(k - i) <= 1 and turn["closest_exact_pair_step_bounds"] > 1.0
+    assert f"at waypoints {k} and {k + 1}" in text and "no executable trajectory holds the axis exactly" in text
+    # the step bound grows with the duration: the pair fits within one step at gap × the duration
+    needed = turn["closest_exact_pair_needs_duration_s"]
+    assert needed == pytest.approx(turn["closest_exact_pair_step_bounds"] * GENTLE_CORNER_TASK["trajectory"]["duration"])
+    assert f"of {needed:.3g} s on (now {GENTLE_CORNER_TASK['trajectory']['duration']:.3g} s)" in text
+
+
+def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path):
+    """On GENTLE_CORNER_TASK's path: at the corner the closest configurations holding the
+    axis exactly at two neighbouring waypoints are more than a step bound apart; on the
+    straight leg they are within one. Both configurations hold the pose and the axis; the
+    gap is their largest joint step over its bound."""
+    import yaml
+
+    from gcss_cli.diagnose.reachable import closest_exact_pair
+
+    task = tmp_path / "corner.yaml"
+    task.write_text(yaml.safe_dump(GENTLE_CORNER_TASK))
+    _, _, res = load_and_resolve(task)
+    base = track(res)
+    gaps, pairs = {}, {}
+    for k in (10, 19):
+        gap, qa, qb = closest_exact_pair(res, res.kj, k, base.q[k])
+        for i, q in ((k, qa), (k + 1, qb)):
+            prob = problem_at(res, i, res.kj)
+            assert np.abs(prob.constraint(q)).max() < 1e-6
+            assert prob.axis_error_deg(q) < 0.01
+        lim = step_limit(res, k + 1)
+        assert gap == pytest.approx((np.abs(qa - qb)[:6] / lim[:6]).max())  # joint 7 moves nothing held: left out
+        gaps[k] = gap
+        pairs[k] = (gap, qa, qb)
+    assert gaps[10] < 1.0 < gaps[19]
+    # the same path over a duration stretched by that gap (and 2 %): the step bound grows with
+    # it, and the pair found at 19 fits within one step (what `room_for_exact_pair` tells the user)
+    slow = dict(GENTLE_CORNER_TASK, trajectory=dict(GENTLE_CORNER_TASK["trajectory"],
+                                                    duration=GENTLE_CORNER_TASK["trajectory"]["duration"] * gaps[19]
+                                                    * 1.02))
+    task.write_text(yaml.safe_dump(slow))
+    _, _, res_slow = load_and_resolve(task)
+    _, qa, qb = pairs[19]
+    assert (np.abs(qa - qb)[:6] / step_limit(res_slow, 20)[:6]).max() == pytest.approx(1 / 1.02)
+
+
+def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_path, runner):
+    """Where the trajectory misses without a corner to explain it, the report follows the
+    configurations that hold the axis exactly over the misses: they hold the pose and the
+    axis, their largest step over v_max·Δt is recomputable, and stretched by that factor
+    the path's duration brings every step of theirs within the bound; `gcss optimize`
+    then passes, as the hint promises."""
+    import json
+
+    import yaml
+
+    from gcss_cli.diagnose.reachable import exact_branch_speed
+    from tests.conftest import invoke
+
+    task = tmp_path / "line.yaml"
+    task.write_text(yaml.safe_dump(FAST_LINE_TASK))
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    text = " ".join(r.stdout.split())
+    rep = json.loads((out / "report.json").read_text())["reachable"]
+    assert "sharpest_axis_turn_near_misses" not in rep
+    branch = rep["exact_axis_branch_over_misses"]
+    z = np.load(out / "result.npz")
+    missed = np.flatnonzero(z["axis_error_deg"] > 1.0)
+    assert branch["from_waypoint"] == missed[0] - 1 and branch["to_waypoint"] == missed[-1]
+    assert branch["times_step_bound"] > 1.0 and f"move up to {branch['times_step_bound']:.3g}× the step bound" in text
+    # TCP on joint 7's axis, rz free: 6 joints that count, 5 held components, 1 axis condition
+    assert branch["exact_axis_set_dims"] == 0 and "isolated points at each waypoint" in text
+    duration = FAST_LINE_TASK["trajectory"]["duration"]
+    assert branch["needs_duration_s"] == pytest.approx(branch["times_step_bound"] * duration)
+    assert f"of {branch['needs_duration_s']:.3g} s on (now {duration:.3g} s)" in text
+
+    _, _, res = load_and_resolve(task)
+    found = exact_branch_speed(res, res.kj, z["q"], z["axis_error_deg"], z["bound_axis_error_deg"])
+    a, b = found.start, found.end
+    for i, q in zip(range(a, b + 1), found.q):
+        prob = problem_at(res, i, res.kj)
+        assert np.abs(prob.constraint(q)).max() < 1e-6 and prob.axis_error_deg(q) < 1e-3
+    ratio = np.abs(np.diff(found.q, axis=0))[:, :6] / np.stack([step_limit(res, i)[:6] for i in range(a + 1, b + 1)])
+    assert ratio.max() == pytest.approx(branch["times_step_bound"])  # joint 7 moves nothing held: left out
+
+    slow = dict(FAST_LINE_TASK, trajectory=dict(FAST_LINE_TASK["trajectory"],
+                                                duration=round(branch["needs_duration_s"] * 1.02, 3)))
+    task.write_text(yaml.safe_dump(slow))
+    _, _, res_slow = load_and_resolve(task)
+    slow_ratio = ratio * step_limit(res, a + 1)[:6] / step_limit(res_slow, a + 1)[:6]
+    assert slow_ratio.max() <= 1.0
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "slow", "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout
