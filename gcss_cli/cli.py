@@ -430,6 +430,77 @@ def simulate(
     raise typer.Exit(0 if ok else 1)
 
 
+@app.command()
+@handles_errors
+def place(
+    task: Annotated[Path, typer.Argument(help="task YAML file with a placement: section")],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="study folder (default: out/<name>-placement)")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", min=1, help="local Dask worker processes (default: the machine's cores)")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="keep the rows of DIR/placements.csv and solve only the rest")] = False,
+):
+    """A placement study: solve the task with its path moved over the grid of its placement: section
+    (offsets, rotations about the vertical, stiffness settings), on Dask.
+
+    Writes DIR/placements.csv (one row per placement, streamed), DIR/placements.png (heat map),
+    DIR/study.json and DIR/best/ (the best placement's usual output folder; its task.yaml is the moved task).
+    Exit 0 when some placement meets every check, 1 when none does, 2 on bad input.
+    """
+    from rich.markup import escape
+
+    from .place import run_study
+    from .summary import console
+    from .task import load_task
+
+    if workers is not None and scheduler:
+        _fail("give --workers (a local cluster) or --scheduler (an existing one), not both")
+    spec, _ = load_task(task)
+    folder = output or Path("out") / f"{spec.name or task.stem}-placement"
+    out = console()
+    bar, state = None, {}
+    if sys.stderr.isatty():
+        from rich.console import Console
+        from rich.progress import Progress
+
+        bar = Progress(transient=True, console=Console(stderr=True))
+
+    def progress(done: int, total: int, row) -> None:
+        if bar is None:
+            return
+        if not state:
+            bar.start()
+            state["id"] = bar.add_task("placements", total=total)
+        state["passed"] = state.get("passed", 0) + int(row is not None and row.passed)
+        bar.update(state["id"], completed=done, description=f"placements ({state['passed']} meet)")
+
+    try:
+        study = run_study(task, folder, workers=workers, scheduler=scheduler, resume=resume, progress=progress)
+    finally:
+        if bar is not None:
+            bar.stop()
+    n, reach, ok = len(study.rows), len(study.reachable), study.passed
+    out.print(f"{n} placements{f' ({study.resumed} resumed)' if study.resumed else ''}: {reach} reachable, "
+              f"{len(ok)} meet every check (max axis error ≤ {study.threshold_deg:g}°); {study.seconds:.1f} s")
+
+    def where(r) -> str:
+        x, y, z = r.offset
+        return (f"placement {r.index} (offset [{x:g}, {y:g}, {z:g}] m, rotated {r.rotation_deg:g}°"
+                + (f", {escape(r.setting)}" if r.setting else "") + ")")
+
+    if 0 < len(ok) <= 10:
+        out.print("meet: " + "; ".join(where(r) for r in ok))
+    b = study.best
+    if b is None:
+        out.print("[red]no placement is reachable[/]")
+    else:
+        out.print(f"best: {where(b)}: max axis error {b.axis_error_max_deg:.3g}°, mean {b.axis_error_mean_deg:.3g}°"
+                  + (f" → {study.best_folder}" if study.best_folder else ""))
+        if study.best_reproduced is False:
+            out.print("[red]warning[/]: solving the best placement again gave other axis errors than its row")
+    out.print(f"outputs in {folder}: placements.csv, placements.png, study.json" + (", best/" if study.best_folder else ""))
+    raise typer.Exit(0 if ok else 1)
+
+
 def main() -> None:
     app(prog_name="gcss")
 

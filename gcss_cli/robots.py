@@ -6,7 +6,7 @@ continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` m
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -141,6 +141,21 @@ def _frame_id(model: pin.Model, name: str) -> int:
     return (bodies or ids)[0]
 
 
+# Arms loaded in this process by robot spec, once `cache_arms()` turned the cache on (a
+# placement study's worker solves many tasks for one robot); None: every call loads afresh.
+_arm_cache: dict | None = None
+
+
+def cache_arms() -> None:
+    """Keep each arm `load_arm` loads in this process from now on, keyed by its robot spec
+    (name, URDF path and modification time, end effector, locked joints). The Pinocchio
+    model and data are shared between the arms it returns, so one process must not use
+    two of them at once (one thread per process)."""
+    global _arm_cache
+    if _arm_cache is None:
+        _arm_cache = {}
+
+
 def load_arm(
     name: str | None = None,
     urdf: Path | None = None,
@@ -154,6 +169,31 @@ def load_arm(
     With a `problems` list, a bad q0 is appended to it (and the default q0 kept) instead
     of raised, so the caller can report it together with its own findings.
     """
+    key = None
+    if _arm_cache is not None:
+        stamp = urdf.stat().st_mtime_ns if urdf is not None and urdf.is_file() else None
+        key = (name, str(urdf), stamp, end_effector, None if locked_joints is None else tuple(locked_joints))
+    if key in (_arm_cache or {}):
+        arm = replace(_arm_cache[key])
+    else:
+        arm = _build_arm(name, urdf, end_effector, locked_joints)
+        if key is not None:
+            _arm_cache[key] = replace(arm)
+    arm.q0 = arm.q0.copy()
+    if q0 is not None:
+        found = q0_problems(arm, q0)
+        if found and problems is None:
+            raise RobotError(found)
+        if found:
+            problems.extend(found)
+        else:
+            arm.q0 = np.asarray(q0, dtype=float)
+    return arm
+
+
+def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
+               locked_joints: list[str] | None) -> Arm:
+    """The arm with its default q0 (see `load_arm`)."""
     model, urdf_path, label, ref = _load_full_model(name, urdf)
     defaults = KNOWN_ARMS.get(name or "", {})
     joint_names_all = [model.names[i] for i in range(1, model.njoints)]
@@ -224,14 +264,6 @@ def load_arm(
         qn = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
         default = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
     arm.q0 = np.clip(np.asarray(default, dtype=float), lower, upper)
-    if q0 is not None:
-        found = q0_problems(arm, q0)
-        if found and problems is None:
-            raise RobotError(found)
-        if found:
-            problems.extend(found)
-        else:
-            arm.q0 = np.asarray(q0, dtype=float)
     return arm
 
 
