@@ -1,0 +1,253 @@
+"""gcss place: moved tasks, the grid, and studies on a local cluster and on a separate
+Dask scheduler and worker (killed mid-way and resumed)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from gcss_cli.errors import TaskError
+from gcss_cli.pipeline import load_and_resolve
+from gcss_cli.place import COLUMNS, grid, moved_task
+from gcss_cli.task import task_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+KJ_PAPER = [1200, 20, 1200, 20, 250, 20, 20]
+
+
+def small_task(placement: dict, trajectory: dict | None = None) -> dict:
+    """A 12-waypoint perpendicular bolt-like task, greedy (the optimiser's quality is not tested here)."""
+    return {
+        "name": "small",
+        "robot": {"name": "panda", "q0": [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785]},
+        "trajectory": trajectory or {"type": "line", "start": [0.45, -0.1, 0.3], "end": [0.45, 0.1, 0.3],
+                                     "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 12, "duration": 3.0},
+        "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
+        "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy", "joint": KJ_PAPER},
+        "solver": {"strategy": "greedy"},
+        "verify": {"max_axis_error_deg": 0.1},
+        "placement": placement,
+    }
+
+
+def resolved_of(d: dict, tmp_path: Path):
+    return load_and_resolve(d, base_dir=tmp_path)[2]
+
+
+@pytest.mark.parametrize("trajectory", [
+    None,
+    {"type": "polyline", "points": [[0.4, -0.1, 0.3], [0.5, 0.0, 0.35], [0.45, 0.1, 0.3]], "samples": 9},
+    # a tilted circle: its angle 0 follows the plane's basis, which does not turn with the normal
+    {"type": "circle", "center": [0.45, 0.0, 0.35], "radius": 0.05, "normal": [0.3, 0.2, 1.0],
+     "start_angle_deg": 20, "sweep_deg": 120, "samples": 9, "orientation": {"rpy_deg": [170, 10, 5]}},
+    # no orientation and no start: both come from q0's pose and must move with the path
+    {"type": "line", "offset": [0.0, 0.1, 0.0], "samples": 5},
+])
+def test_moved_path_is_the_path_moved_rigidly(trajectory, tmp_path):
+    pivot = [0.4, 0.05, 0.0]
+    d = small_task({"x": [0.05], "y": [-0.02], "z": [0.01], "rotation_deg": [0, 35], "pivot": pivot}, trajectory)
+    res = resolved_of(d, tmp_path)
+    (still, turned) = grid(res.task.placement)
+    rz = Rotation.from_euler("z", 35, degrees=True).as_matrix()
+    offset = np.array([0.05, -0.02, 0.01])
+    moved = resolved_of(moved_task(res, turned), tmp_path)
+    want = np.asarray(pivot) + (res.path.position - pivot) @ rz.T + offset
+    np.testing.assert_allclose(moved.path.position, want, atol=1e-12)
+    np.testing.assert_allclose(moved.path.rotation, rz @ res.path.rotation, atol=1e-12)
+    np.testing.assert_allclose(moved.desired_world, res.desired_world @ rz.T, atol=1e-9)
+    shifted = resolved_of(moved_task(res, still), tmp_path)
+    np.testing.assert_allclose(shifted.path.position, res.path.position + offset, atol=1e-12)
+    np.testing.assert_array_equal(shifted.path.rotation, res.path.rotation)
+
+
+def test_the_original_placement_keeps_every_number(tmp_path):
+    d = small_task({"x": [-0.1, 0.0]})
+    res = resolved_of(d, tmp_path)
+    original = next(p for p in grid(res.task.placement) if p.is_original)
+    m = moved_task(res, original)
+    assert m["trajectory"] == task_from_dict(d).model_dump(mode="json", exclude_none=True)["trajectory"]
+    assert "placement" not in m
+
+
+def test_grid_order_and_ranges():
+    d = small_task({"x": {"min": -0.1, "max": 0.1, "step": 0.05}, "y": [0, 0.2], "rotation_deg": [0, 30],
+                    "settings": [{"name": "stiff", "joint": [500] * 7}, {"alpha": 5}]})
+    places = grid(task_from_dict(d).placement)
+    assert len(places) == 5 * 2 * 2 * 2
+    assert [p.index for p in places] == list(range(40))
+    assert [p.offset[0] for p in places[:5]] == [-0.1, -0.05, 0.0, 0.05, 0.1]  # max included, no 0.1000…02
+    assert places[5].offset[1] == 0.2 and places[10].rotation_deg == 30.0
+    assert {p.setting_name for p in places[:20]} == {"stiff"} and places[20].setting_name == "setting 1"
+
+
+def test_settings_replace_the_stiffness_keys(tmp_path):
+    d = small_task({"settings": [{"joint_bounds": [10, 2000]}, {"mode": "along", "joint": [300] * 7}]})
+    d["stiffness"]["joint_bounds"] = [1, 5000]
+    res = resolved_of(d, tmp_path)
+    a, b = (moved_task(res, p)["stiffness"] for p in grid(res.task.placement))
+    assert a["joint_bounds"] == [10, 2000] and "joint" not in a  # Eq. 13 chooses Kj within the new bounds
+    assert b["joint"] == [300] * 7 and b["mode"] == "along" and "joint_bounds" not in b
+
+
+@pytest.mark.parametrize("placement, field", [
+    ({"x": {"min": 0, "max": 0.1}}, "placement.x"),
+    ({"y": {"min": 0.2, "max": 0.1, "step": 0.05}}, "placement.y"),
+    ({"z": {"values": [0.0], "step": 0.1}}, "placement.z"),
+    ({"rotation_deg": [0, "a"]}, "placement.rotation_deg.values[1]"),
+    ({"settings": [{"alpha": 0.5}]}, "placement.settings[0].alpha"),
+    ({"settings": [{"joint_bounds": [5, 1]}]}, "placement.settings[0].joint_bounds"),
+    ({"pivto": [0, 0, 0]}, "placement.pivto"),
+])
+def test_bad_placement_sections_name_the_field(placement, field):
+    with pytest.raises(TaskError) as e:
+        task_from_dict(small_task(placement), "t.yaml")
+    assert any(p.field == field for p in e.value.problems), str(e.value)
+
+
+# --- through the command line ------------------------------------------------------------------
+
+def gcss(*args, cwd: Path, wait: bool = True):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    cmd = [sys.executable, "-m", "gcss_cli.cli", *map(str, args)]
+    if not wait:
+        return subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+
+
+def rows_of(folder: Path) -> list[list[str]]:
+    """placements.csv without its timing column (the only one that may differ between runs)."""
+    with (folder / "placements.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == COLUMNS
+    return [r[:-1] for r in rows[1:]]
+
+
+def test_setting_that_does_not_fit_the_robot_is_bad_input(tmp_path):
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(small_task({"settings": [{"joint": [100, 100, 100]}]})))
+    r = gcss("place", "t.yaml", "-o", "study", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert "placement.settings[0]" in r.stderr and "stiffness.joint" in r.stderr
+    assert not (tmp_path / "study").exists()
+
+
+def test_resume_refuses_rows_of_another_study(tmp_path):
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(small_task({"x": [0.0, 0.1]})))
+    (tmp_path / "study").mkdir()
+    (tmp_path / "study" / "study.json").write_text(json.dumps({"study_sha256": "an earlier grid"}))
+    (tmp_path / "study" / "placements.csv").write_text(",".join(COLUMNS) + "\n")
+    r = gcss("place", "t.yaml", "-o", "study", "--resume", cwd=tmp_path)
+    assert r.returncode == 2 and "belongs to another study" in r.stderr, r.stderr
+
+
+STUDY = {"x": [0.0, 0.1, 1.0], "rotation_deg": [0, 60, 90]}  # x = 1 m is beyond the Panda's reach
+
+
+@pytest.fixture(scope="module")
+def local_study(tmp_path_factory):
+    """The study on a LocalCluster of 2 workers: the rows the other runs must reproduce."""
+    tmp = tmp_path_factory.mktemp("place")
+    (tmp / "t.yaml").write_text(yaml.safe_dump(small_task(STUDY)))
+    r = gcss("place", "t.yaml", "-o", "local", "--workers", "2", cwd=tmp)
+    assert r.returncode in (0, 1), r.stderr
+    return tmp, r
+
+
+def test_local_study_rows_best_folder_and_heat_map(local_study):
+    tmp, r = local_study
+    rows = rows_of(tmp / "local")
+    col = {c: k for k, c in enumerate(COLUMNS)}
+    assert [int(row[0]) for row in rows] == list(range(9))
+    far = [row for row in rows if float(row[col["x_m"]]) == 1.0]
+    assert len(far) == 3 and all(row[col["reachable"]] == "false" and "cannot be reached" in row[col["note"]]
+                                 for row in far)
+    near = [row for row in rows if row[col["reachable"]] == "true"]
+    assert len(near) == 6
+    study = json.loads((tmp / "local" / "study.json").read_text())
+    best = study["best"]
+    assert r.returncode == (0 if any(row[col["passed"]] == "true" for row in rows) else 1)
+    assert best["axis_error_max_deg"] == min(float(row[col["axis_error_max_deg"]]) for row in near
+                                             if row[col["passed"]] == rows[best["index"]][col["passed"]])
+    # the best folder: verify recomputes the row's error from joints.csv, and its task.yaml reproduces it
+    recorded = np.loadtxt(tmp / "local" / "best" / "stiffness.csv", delimiter=",", skiprows=1)
+    assert recorded[:, 1].max() == pytest.approx(best["axis_error_max_deg"], abs=1e-9)
+    v = gcss("verify", "local/best", cwd=tmp)
+    assert v.returncode == (0 if best["passed"] else 1), v.stdout
+    again = gcss("optimize", "local/best/task.yaml", "-o", "again", "--no-plots", "--no-recording", cwd=tmp)
+    assert again.returncode == (0 if best["passed"] else 1), again.stderr
+    assert (tmp / "again" / "joints.csv").read_bytes() == (tmp / "local" / "best" / "joints.csv").read_bytes()
+    moved = yaml.safe_load((tmp / "local" / "best" / "task.yaml").read_text())
+    x, _, _ = (float(rows[best["index"]][col[c]]) for c in ("x_m", "y_m", "z_m"))
+    rot = float(rows[best["index"]][col["rotation_deg"]])
+    if rot == 0.0:
+        assert moved["trajectory"]["start"][0] == pytest.approx(0.45 + x, abs=1e-12)
+    png = (tmp / "local" / "placements.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A Dask scheduler and one worker as separate processes on the loopback interface."""
+    tmp = tmp_path_factory.mktemp("cluster")
+    dask = Path(sys.executable).with_name("dask")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    info = tmp / "scheduler.json"
+    sched = subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                              "--scheduler-file", info], env=env, cwd=tmp, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not info.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+                                   "--host", "127.0.0.1"], env=env, cwd=tmp, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        yield address
+    finally:
+        for p in (worker, sched):
+            if p is not None:
+                p.terminate()
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+
+def test_scheduler_study_gives_the_local_rows(local_study, cluster):
+    tmp, _ = local_study
+    r = gcss("place", "t.yaml", "-o", "remote", "--scheduler", cluster, cwd=tmp)
+    assert r.returncode in (0, 1), r.stderr
+    assert rows_of(tmp / "remote") == rows_of(tmp / "local")
+    assert (tmp / "remote" / "best" / "joints.csv").read_bytes() == (tmp / "local" / "best" / "joints.csv").read_bytes()
+
+
+def test_killed_study_resumes_to_the_same_rows(local_study, cluster):
+    tmp, _ = local_study
+    p = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, cwd=tmp, wait=False)
+    csv_file = tmp / "killed" / "placements.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if csv_file.exists() and len(csv_file.read_text().splitlines()) >= 2:  # header + a row
+            break
+        time.sleep(0.02)
+    assert p.poll() is None, "the study ended before it could be killed"
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    kept = sum(len(row) == len(COLUMNS) - 1 for row in rows_of(tmp / "killed"))  # complete rows
+    assert 1 <= kept < 9
+    r = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, "--resume", cwd=tmp)
+    assert r.returncode in (0, 1), r.stderr
+    assert f"({kept} resumed)" in r.stdout, r.stdout
+    assert rows_of(tmp / "killed") == rows_of(tmp / "local")
