@@ -361,10 +361,16 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
     digest = _study_hash(tasks)
     resumed = _prepare_folder(folder, digest, resume)
     folder.mkdir(parents=True, exist_ok=True)
-    csv_path = folder / CSV_NAME
-    rows = _read_rows(csv_path, len(placements)) if resumed else []
     from . import outputs
 
+    if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
+        (folder / HEATMAP_NAME).unlink(missing_ok=True)
+        if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
+            import shutil
+
+            shutil.rmtree(folder / BEST_NAME)
+    csv_path = folder / CSV_NAME
+    rows = _read_rows(csv_path, len(placements)) if resumed else []
     outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
                                              "placements": len(placements), "columns": COLUMNS})
     _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
@@ -451,7 +457,7 @@ def write_heatmap(study: Study, path: Path) -> Path:
         panels.setdefault((p.setting_name, p.offset[2], p.rotation_deg), []).append(p)
     keys = list(panels)
     rots = sorted({k[2] for k in keys})
-    rows_of = sorted({(k[0], k[1]) for k in keys}, key=lambda k: keys.index(next(q for q in keys if q[:2] == k)))
+    rows_of = list(dict.fromkeys(k[:2] for k in keys))  # (setting, z) in grid order
     errors = [r.axis_error_max_deg for r in study.rows if r.reachable]
     norm = Normalize(vmin=0.0, vmax=max(errors) if errors else 1.0)
     cmap = matplotlib.colormaps["viridis"]

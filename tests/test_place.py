@@ -115,6 +115,28 @@ def test_bad_placement_sections_name_the_field(placement, field):
     assert any(p.field == field for p in e.value.problems), str(e.value)
 
 
+def test_a_worker_loads_an_arm_once_and_keeps_each_tasks_q0(monkeypatch, tmp_path):
+    from gcss_cli import robots
+
+    monkeypatch.setattr(robots, "_arm_cache", None)
+    fresh = robots.load_arm("panda")
+    assert robots.load_arm("panda").model is not fresh.model  # off by default: every call loads
+    robots.cache_arms()
+    first = robots.load_arm("panda", q0=[0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+    second = robots.load_arm("panda")
+    assert second.model is first.model
+    np.testing.assert_array_equal(second.q0, fresh.q0)  # the default q0, not the previous task's
+    np.testing.assert_array_equal(first.q0, [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+    assert robots.load_arm("panda", end_effector="panda_hand").model is not first.model  # another spec
+    urdf = tmp_path / "arm.urdf"
+    urdf.write_text(fresh.urdf_path.read_text())
+    one = robots.load_arm(urdf=urdf, locked_joints=["panda_finger_joint1", "panda_finger_joint2"])
+    urdf.write_text(urdf.read_text().replace('name="panda"', 'name="panda2"', 1))
+    os.utime(urdf, ns=(time.time_ns() + 10**9,) * 2)
+    two = robots.load_arm(urdf=urdf, locked_joints=["panda_finger_joint1", "panda_finger_joint2"])
+    assert two.model is not one.model and two.name == "panda2"  # an edited URDF is loaded again
+
+
 # --- through the command line ------------------------------------------------------------------
 
 def gcss(*args, cwd: Path, wait: bool = True):
@@ -251,3 +273,16 @@ def test_killed_study_resumes_to_the_same_rows(local_study, cluster):
     assert r.returncode in (0, 1), r.stderr
     assert f"({kept} resumed)" in r.stdout, r.stdout
     assert rows_of(tmp / "killed") == rows_of(tmp / "local")
+
+
+def test_example_study_is_valid_and_holds_its_own_placement(tmp_path):
+    """tasks/placement/*.yaml: checked against the schema and the robot; the full studies
+    take minutes (docs/placement.md gives their commands)."""
+    examples = sorted((ROOT / "tasks" / "placement").glob("*.yaml"))
+    assert examples
+    for path in examples:
+        task, _, res = load_and_resolve(path)
+        places = grid(task.placement)
+        assert len(places) >= 100 and sum(p.is_original for p in places) == len(task.placement.settings or [None])
+        for p in places[:3] + places[-3:]:
+            resolved_of(moved_task(res, p), tmp_path)

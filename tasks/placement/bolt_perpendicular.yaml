@@ -3,6 +3,8 @@
 # ellipse's major axis ACROSS the motion and the paper's Kj, tuned for the along task.
 # At the task's own placement no trajectory gets close (the paper's limitation); the study
 # moves the path over 100 placements and reports which of them meet the threshold.
+# It lives in tasks/placement/: at its own placement `gcss optimize` fails on purpose, and
+# every tasks/*.yaml is expected to pass.
 name: bolt-perpendicular
 robot:
   name: panda
