@@ -340,7 +340,7 @@ def _client(workers: int | None, scheduler: str | None):
 
     if scheduler:
         try:
-            return Client(scheduler, timeout="20s"), None
+            return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError, ValueError) as e:
             raise GcssError(f"cannot connect to the Dask scheduler at {scheduler}: {e}", field="--scheduler") from None
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
@@ -360,31 +360,31 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
     task, placements, tasks = _study_tasks(task_file)
     digest = _study_hash(tasks)
     resumed = _prepare_folder(folder, digest, resume)
-    folder.mkdir(parents=True, exist_ok=True)
-    from . import outputs
-
-    if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
-        (folder / HEATMAP_NAME).unlink(missing_ok=True)
-        if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
-            import shutil
-
-            shutil.rmtree(folder / BEST_NAME)
     csv_path = folder / CSV_NAME
     rows = _read_rows(csv_path, len(placements)) if resumed else []
-    outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
-                                             "placements": len(placements), "columns": COLUMNS})
-    _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
     done = {r.index for r in rows}
     todo = [i for i in range(len(placements)) if i not in done]
     total = len(placements)
-    if progress is not None:
-        progress(len(rows), total, None)
-    if todo:
-        base_dir = str(task_file.parent.resolve())
-        client, cluster = _client(workers, scheduler)
-        try:
+    from . import outputs
+
+    client, cluster = _client(workers, scheduler) if todo else (None, None)  # a bad address: nothing written
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
+            (folder / HEATMAP_NAME).unlink(missing_ok=True)
+            if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
+                import shutil
+
+                shutil.rmtree(folder / BEST_NAME)
+        outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
+                                                 "placements": total, "columns": COLUMNS})
+        _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
+        if progress is not None:
+            progress(len(rows), total, None)
+        if todo:
             from dask.distributed import as_completed
 
+            base_dir = str(task_file.parent.resolve())
             futures = client.map(solve_placement, [placements[i] for i in todo], [tasks[i] for i in todo],
                                  [base_dir] * len(todo),
                                  key=[f"gcss-place-{digest[:12]}-{i}" for i in todo], pure=False)
@@ -397,10 +397,11 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
                     rows.append(row)
                     if progress is not None:
                         progress(len(rows), total, row)
-        finally:
+    finally:
+        if client is not None:
             client.close()
-            if cluster is not None:
-                cluster.close()
+        if cluster is not None:
+            cluster.close()
     rows.sort(key=lambda r: r.index)
     _write_csv(csv_path, rows)
     study = Study(folder=folder, placements=placements, rows=rows, best=best_of(rows), best_folder=None,
