@@ -208,11 +208,13 @@ def test_local_study_rows_best_folder_and_heat_map(local_study):
     again = gcss("optimize", "local/best/task.yaml", "-o", "again", "--no-plots", "--no-recording", cwd=tmp)
     assert again.returncode == (0 if best["passed"] else 1), again.stderr
     assert (tmp / "again" / "joints.csv").read_bytes() == (tmp / "local" / "best" / "joints.csv").read_bytes()
-    moved = yaml.safe_load((tmp / "local" / "best" / "task.yaml").read_text())
-    x, _, _ = (float(rows[best["index"]][col[c]]) for c in ("x_m", "y_m", "z_m"))
-    rot = float(rows[best["index"]][col["rotation_deg"]])
-    if rot == 0.0:
-        assert moved["trajectory"]["start"][0] == pytest.approx(0.45 + x, abs=1e-12)
+    # its task.yaml is the path moved by the row's offset and rotation (about the line's middle)
+    moved = yaml.safe_load((tmp / "local" / "best" / "task.yaml").read_text())["trajectory"]
+    offset = np.array([float(rows[best["index"]][col[c]]) for c in ("x_m", "y_m", "z_m")])
+    rz = Rotation.from_euler("z", float(rows[best["index"]][col["rotation_deg"]]), degrees=True).as_matrix()
+    middle = np.array([0.45, 0.0, 0.3])
+    for key, point in (("start", [0.45, -0.1, 0.3]), ("end", [0.45, 0.1, 0.3])):
+        np.testing.assert_allclose(moved[key], middle + rz @ (np.array(point) - middle) + offset, atol=1e-12)
     png = (tmp / "local" / "placements.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
