@@ -260,7 +260,7 @@ class GridAxis(Strict):
         """The axis' values, in the unit of the field that holds it."""
         if self.values is not None:
             return [float(v) for v in self.values]
-        count = int(math.floor((self.max - self.min) / self.step + 1e-9)) + 1
+        count = math.floor((self.max - self.min) / self.step + 1e-9) + 1
         # rounded so that 0.1 + 2·0.05 reads 0.2 in placements.csv and task.yaml; + 0.0 turns -0.0 into 0.0
         return [round(self.min + k * self.step, 12) + 0.0 for k in range(count)]
 

@@ -144,7 +144,7 @@ def gcss(*args, cwd: Path, wait: bool = True):
     cmd = [sys.executable, "-m", "gcss_cli.cli", *map(str, args)]
     if not wait:
         return subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    return subprocess.run(cmd, check=False, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
 
 
 def rows_of(folder: Path) -> list[list[str]]:
