@@ -1,0 +1,1 @@
+"""Studies of many solves: where to place the workpiece (Dask)."""
