@@ -7,9 +7,11 @@ the paper's.
 
 __version__ = "0.1.0"
 
-from gcss_cli.api.pipeline import Run
+from gcss_cli.api.pipeline import Run, load_and_resolve, verify_trajectory
 from gcss_cli.api.pipeline import run as optimize_task
-from gcss_cli.errors import GcssError
+from gcss_cli.errors import GcssError, OutputError, PathError, RobotError, TaskError
 from gcss_cli.output.files import write_run
+from gcss_cli.task.schema import Task, task_from_dict
 
-__all__ = ["GcssError", "Run", "__version__", "optimize_task", "write_run"]
+__all__ = ["GcssError", "OutputError", "PathError", "RobotError", "Run", "Task", "TaskError", "__version__",
+           "load_and_resolve", "optimize_task", "task_from_dict", "verify_trajectory", "write_run"]

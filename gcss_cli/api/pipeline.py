@@ -116,15 +116,20 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
-    t0 = time.perf_counter()
+    def stage(name: str) -> float:
+        if progress:
+            progress(name, 0, 1)
+        return time.perf_counter()
+
+    t0 = stage("resolve")
     task, _, res = load_and_resolve(source, base_dir)
     timings["resolve"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
+    t0 = stage("baseline IK")
     base = track(res)
     timings["baseline"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
+    t0 = stage("initial stiffness (Eq. 13)") if res.kj is None else time.perf_counter()
     initial = None
     if res.kj is not None:
         kj = res.kj
@@ -137,26 +142,45 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     opt = optimize(res, kj, base.q[0], baseline_q=base.q, progress=progress)
     timings["optimize"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
+    t0 = stage("verify")
     ver = verify(res, opt.q, kj)
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
 
     diagnosis = None
     if not all(c.passed for c in ver.checks if c.name == "axis_error_deg"):
-        t0 = time.perf_counter()
-        if progress:
-            progress("diagnose", 0, 1)
+        t0 = stage("diagnose")
         diagnosis = diagnose(res, kj, opt, ver.evaluation.axis_error_deg, base.q)
         timings["diagnose"] = time.perf_counter() - t0
     ctl = None
     if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
         from gcss_cli.control.controller import run_controller
 
-        t0 = time.perf_counter()
+        t0 = stage("controller")
         ctl = run_controller(res, task, opt.q, kj)
         ver.checks += ctl.checks
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl)
+
+
+def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None = None,
+                      base_dir: str | Path | None = None) -> Verification:
+    """Recompute every figure of a joint trajectory q (N, n) [rad] on a task (a file, a
+    mapping or a `Task`) with joint stiffness kj (n,) [N·m/rad] (default the task's
+    `stiffness.joint`), and check the task's `verify` thresholds, the joint limits and the
+    step bounds: what `gcss verify` does, without files. Raises `GcssError` for bad input."""
+    from gcss_cli.errors import GcssError
+
+    _, _, res = load_and_resolve(source, base_dir)
+    q = np.asarray(q, dtype=float)
+    kj = res.kj if kj is None else np.asarray(kj, dtype=float)
+    if kj is None:
+        raise GcssError("give kj: the task has no stiffness.joint", field="stiffness.joint")
+    if q.shape != (res.path.n, res.arm.n):
+        raise GcssError(f"q has shape {q.shape}; the task has {res.path.n} waypoints and {res.arm.n} joints "
+                        f"({', '.join(res.arm.joint_names)})", field="q")
+    if kj.shape != (res.arm.n,):
+        raise GcssError(f"kj has {kj.size} values; the arm has {res.arm.n} joints", field="kj")
+    return verify(res, q, kj)

@@ -238,9 +238,12 @@ def _exact_branch_hints(out, r) -> None:
 
 
 def _progress(quiet: bool):
-    """A progress bar on stderr for long runs in a terminal; silent otherwise."""
-    if quiet or not sys.stderr.isatty():
+    """Progress on stderr: a bar per stage in a terminal; elsewhere (a CI log, a pipe) a line
+    when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time."""
+    if quiet:
         return None, lambda: None
+    if not sys.stderr.isatty():
+        return _progress_lines()
     from rich.console import Console
     from rich.progress import Progress
 
@@ -248,15 +251,39 @@ def _progress(quiet: bool):
     state = {}
 
     def cb(stage: str, i: int, n: int):
-        if stage == "optimize" and n < 200:  # short sweeps end before a bar is worth it
+        if n <= 1 or (stage == "sweep" and n < 200):  # one-step stages and short sweeps: no bar worth it
             return
         if not state:
             bar.start()
-        if stage not in state:  # one bar per stage: the sweep, then a dp repair on a hard task
+        if stage not in state:  # one bar per stage: the sweep, the global search, ...
             state[stage] = bar.add_task(stage, total=n)
         bar.update(state[stage], completed=i, total=n)
 
     return cb, bar.stop
+
+
+LOG_EVERY_S = 10.0
+
+
+def _progress_lines():
+    import time
+
+    t0 = time.perf_counter()
+    state = {"stage": None, "said": t0}
+
+    def say(text: str) -> None:
+        print(f"gcss [{time.perf_counter() - t0:7.1f} s] {text}", file=sys.stderr, flush=True)
+
+    def cb(stage: str, i: int, n: int):
+        now = time.perf_counter()
+        if stage != state["stage"]:
+            state["stage"], state["said"] = stage, now
+            say(f"{stage}" + (f": {n} waypoints" if n > 1 else ""))
+        elif n > 1 and now - state["said"] >= LOG_EVERY_S:
+            state["said"] = now
+            say(f"{stage}: {i} of {n} waypoints done, {n - i} left")
+
+    return cb, lambda: say("done") if state["stage"] else None
 
 
 @app.command()

@@ -30,7 +30,6 @@ from gcss_cli.model import batch, ellipse
 # β's weight relative to the axis-error term (sin²θ ≈ θ²): trading axis error for β moves θ
 # by about √BETA_WEIGHT·(its share of the gradient) — hundredths of a degree: β is second.
 BETA_WEIGHT = 1e-4
-EXTRA: dict = {}
 MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
 ACCEPTABLE_TOL = 1e-5  # IPOPT stops after 5 iterations below this: the axis error no longer moves
@@ -254,7 +253,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append(p.kj_rate.ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0], nw))
         ubx.append(np.tile(p.kj_bounds[:, 1], nw))
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA,
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
