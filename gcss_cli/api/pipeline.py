@@ -19,6 +19,7 @@ from gcss_cli.core.verify import Verification, verify
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
 from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
+from gcss_cli.strategy.schedule import Scheduled, schedule
 from gcss_cli.task.schema import Task
 
 
@@ -37,6 +38,15 @@ class Run:
     diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
     timings_s: dict[str, float] = field(default_factory=dict)
     controller: object = None  # controller.ControllerResult when the task has a `controller:` section
+    schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
+
+    @property
+    def kj_path(self) -> np.ndarray:
+        """(N, n) joint stiffness at every waypoint [N·m/rad]: the schedule's when it was
+        kept, else the constant Kj on every row."""
+        if self.schedule is not None:
+            return self.schedule.kj
+        return np.tile(self.kj, (self.resolved.path.n, 1))
 
     @property
     def passed(self) -> bool:
@@ -137,8 +147,24 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     opt = optimize(res, kj, base.q[0], baseline_q=base.q, progress=progress)
     timings["optimize"] = time.perf_counter() - t0
 
+    sched = None
+    if res.scheduled:  # Kj per waypoint, from the constant-Kj result (strategy/schedule.py)
+        t0 = time.perf_counter()
+        if progress:
+            progress("schedule", 0, 1)
+        sched = schedule(res, kj, opt)
+        if sched.kept:
+            opt.q, opt.chosen = sched.q, f"{opt.chosen} + schedule"
+            for i, w in enumerate(opt.waypoints):
+                w.q, w.axis_error_deg = sched.q[i], float(sched.axis_error_deg[i])
+        opt.stages.append({"stage": "schedule", "time_s": sched.time_s,
+                           "mean_axis_error_deg": float(sched.axis_error_deg.mean()),
+                           "max_axis_error_deg": float(sched.axis_error_deg.max()), "note": sched.note})
+        timings["schedule"] = time.perf_counter() - t0
+    kj_used = kj if sched is None else sched.kj
+
     t0 = time.perf_counter()
-    ver = verify(res, opt.q, kj)
+    ver = verify(res, opt.q, kj_used)
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
 
@@ -159,4 +185,4 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl)
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched)

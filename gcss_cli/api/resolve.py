@@ -60,6 +60,14 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                 problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
                                         field="stiffness.joint_bounds"))
                 bounds = None
+    kj_rate = None
+    if st.schedule is not None:
+        rate = st.schedule.rate_limit
+        kj_rate = np.full(n, float(rate)) if isinstance(rate, (int, float)) else np.asarray(rate, dtype=float)
+        wrong_count = None if isinstance(rate, (int, float)) else joint_count_problem(rate, arm,
+                                                                                      "stiffness.schedule.rate_limit")
+        if wrong_count is not None:
+            problems.append(wrong_count)
     if problems:
         problems += reach_problems(arm, task.trajectory, task.constraints.pose, base)  # one report for all
         raise RobotError([Problem(p.reason, p.field, p.file or str(task_file)) for p in problems])
@@ -83,7 +91,8 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
-                    solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()))
+                    solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
+                    kj_rate=kj_rate)
 
 
 def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:

@@ -47,9 +47,17 @@ class Evaluation:
         }
 
 
+def kj_per_waypoint(kj: np.ndarray, n_wp: int) -> np.ndarray:
+    """Joint stiffness (N,n) [N·m/rad] from a constant kj (n,) or a schedule (N,n)."""
+    kj = np.asarray(kj, dtype=float)
+    return np.broadcast_to(kj, (n_wp, kj.shape[-1])) if kj.ndim == 1 else kj
+
+
 def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
-    """Recompute every figure from joint angles q (N,n) and stiffness kj (n,)."""
+    """Recompute every figure from joint angles q (N,n) and stiffness kj [N·m/rad], constant
+    (n,) or one row per waypoint (N,n)."""
     n_wp = len(q)
+    kj = kj_per_waypoint(kj, n_wp)
     m = res.sel.shape[0]
     out = {k: np.zeros(n_wp) for k in ("theta", "beta", "ratio", "lmax", "lmin", "f")}
     major = np.zeros((n_wp, 3))
@@ -62,7 +70,7 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
     held = res.pose_idx
     for i in range(n_wp):
         k = kinematics(res.arm, q[i])
-        e = ellipse.decompose(ellipse.compliance(res.sel @ k.jv, kj))
+        e = ellipse.decompose(ellipse.compliance(res.sel @ k.jv, kj[i]))
         th = ellipse.axis_angle(e.major, res.desired[i])
         out["theta"][i] = th
         out["ratio"][i] = e.ratio

@@ -54,6 +54,19 @@ class Resolved:
     held: tuple[str, ...]  # held pose components, by name (x, y, z, rx, ry, rz)
     solver: SolverSettings
     verify: Thresholds
+    # (n,) largest change of Kj: [N·m/rad/s] when the path is timed, [N·m/rad per waypoint]
+    # when not; None: Kj is constant along the path
+    kj_rate: np.ndarray | None = None
+
+    @property
+    def scheduled(self) -> bool:
+        return self.kj_rate is not None
+
+    def kj_steps(self) -> np.ndarray:
+        """(N−1, n) largest change of Kj between consecutive waypoints [N·m/rad]."""
+        assert self.kj_rate is not None
+        dt = np.diff(self.path.t) if self.path.timed else np.ones(self.path.n - 1)
+        return dt[:, None] * self.kj_rate[None, :]
 
     @property
     def desired_world(self) -> np.ndarray:

@@ -7,12 +7,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcss_cli.core.evaluate import Evaluation, evaluate, joint_steps
+from gcss_cli.core.evaluate import Evaluation, evaluate, joint_steps, kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import step_ratios
 
 LIMIT_TOL = 1e-9  # [rad] slack on joint limits for round-off
 STEP_TOL = 1e-6  # relative slack on the velocity bound
+KJ_TOL = 1e-6  # relative slack on the joint stiffness bounds and rate limit
 
 
 @dataclass
@@ -44,7 +45,9 @@ def _worst(values: np.ndarray) -> tuple[float, int]:
 
 
 def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
-    """Recompute from q (N,n) and kj (n,) and check the task's `verify` thresholds."""
+    """Recompute from q (N,n) and kj [N·m/rad] ((n,) constant, or (N,n) per waypoint) and
+    check the task's `verify` thresholds; with a stiffness schedule, also Kj's bounds and
+    rate limit."""
     v = res.verify
     ev = evaluate(res, q, kj)
     checks = []
@@ -77,7 +80,35 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
         checks.append(Check("joint_step_ratio", val <= 1.0 + STEP_TOL, val, 1.0,
                             f"largest step {steps.max():.4g} rad; worst {arm.joint_names[jn]} between waypoints "
                             f"{wp} and {wp + 1}, relative to the {what}"))
+    if res.scheduled:
+        checks += schedule_checks(res, kj_per_waypoint(kj, len(q)))
     sing = np.flatnonzero(ev.singular)
     checks.append(Check("singular_waypoints", sing.size == 0, float(sing.size), 0.0,
                         ", ".join(map(str, sing[:10])) if sing.size else "none"))
     return Verification(checks, ev)
+
+
+def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
+    """Kj (N,n) [N·m/rad] within the task's joint_bounds at every waypoint, and each joint's
+    change between waypoints within the schedule's rate limit (relative slack KJ_TOL)."""
+    names = res.arm.joint_names
+    out = []
+    if res.kj_bounds is not None:
+        lo, hi = res.kj_bounds[:, 0], res.kj_bounds[:, 1]
+        over = np.maximum(lo - kj, kj - hi) / hi  # relative to the upper bound
+        wp, jn = np.unravel_index(int(np.argmax(over)), over.shape)
+        val = float(over.max())
+        out.append(Check("kj_bounds", val <= KJ_TOL, max(val, 0.0), 0.0,
+                         f"{names[jn]} at waypoint {wp}: {kj[wp, jn]:.6g} N·m/rad, bounds "
+                         f"[{lo[jn]:g}, {hi[jn]:g}]" if val > KJ_TOL else "all within the bounds"))
+    if len(kj) > 1:
+        step, bound = np.abs(np.diff(kj, axis=0)), res.kj_steps()
+        scale = np.maximum(bound, KJ_TOL * (1.0 if res.kj_bounds is None else res.kj_bounds[:, 1]))
+        ratio = step / scale  # a zero rate limit: any change beyond round-off fails
+        wp, jn = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        val = float(ratio.max())
+        unit = "N·m/rad/s" if res.path.timed else "N·m/rad per waypoint"
+        out.append(Check("kj_rate_ratio", val <= 1.0 + KJ_TOL, val, 1.0,
+                         f"largest change {step[wp, jn]:.4g} N·m/rad of {names[jn]} between waypoints {wp} and "
+                         f"{wp + 1}, relative to the rate limit {res.kj_rate[jn]:g} {unit}"))
+    return out

@@ -55,6 +55,9 @@ class PathNLP:
     step: np.ndarray  # (N−1, n) largest joint step between consecutive waypoints [rad]
     kj_bounds: np.ndarray | None = None  # (n,2) [N·m/rad]: with `kj_rate`, Kj is scheduled
     kj_rate: np.ndarray | None = None  # (N−1, n) largest change of Kj between waypoints [N·m/rad]
+    # (n,) [N·m/rad]: the scheduled variables are Kj / kj_scale, of order one like q [rad]
+    # (unscaled, IPOPT's L-BFGS steps in Kj are far too short); None: 1
+    kj_scale: np.ndarray | None = None
 
     @property
     def n_wp(self) -> int:
@@ -80,8 +83,12 @@ class NLPResult:
 def _split(p: PathNLP, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n, nw = p.kin.n, p.n_wp
     q = x[: nw * n].reshape(nw, n)
-    kj = x[nw * n:].reshape(nw, n) if p.scheduled else np.broadcast_to(p.kj, (nw, n))
+    kj = x[nw * n:].reshape(nw, n) * _kj_scale(p) if p.scheduled else np.broadcast_to(p.kj, (nw, n))
     return q, kj
+
+
+def _kj_scale(p: PathNLP) -> np.ndarray:
+    return np.ones(p.kin.n) if p.kj_scale is None else np.asarray(p.kj_scale, float)
 
 
 def axis_residuals(p: PathNLP, x: np.ndarray):
@@ -98,7 +105,8 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
     t = np.einsum("manp,mbn->mabp", djs, jk)
     dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q (N, m, m, n)
     if p.scheduled:  # ∂C/∂k_i = −J_i J_iᵀ / k_i², J_i the i-th column of J_S
-        dc = np.concatenate([dc, -np.einsum("mai,mbi->mabi", js, js) / (kj * kj)[:, None, None, :]], axis=3)
+        dc = np.concatenate([dc, -np.einsum("mai,mbi->mabi", js, js) * (_kj_scale(p) / (kj * kj))[:, None, None, :]],
+                            axis=3)
     sigma, v = np.linalg.eigh(c)
     top = np.maximum(sigma[:, -1:], 1e-280)
     sigma = np.maximum(sigma, 1e-12 * top)
@@ -163,7 +171,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     nx = nq + (nq if p.scheduled else 0)
     x0 = q_start.ravel().copy()
     if p.scheduled:
-        x0 = np.concatenate([x0, np.broadcast_to(p.kj if kj_start is None else kj_start, (nw, n)).ravel()])
+        kj0 = np.broadcast_to(p.kj if kj_start is None else kj_start, (nw, n)) / _kj_scale(p)
+        x0 = np.concatenate([x0, kj0.ravel()])
 
     cache: dict = {}
 
@@ -217,10 +226,10 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     lbx = [np.tile(p.lower, nw)]
     ubx = [np.tile(p.upper, nw)]
     if p.scheduled:
-        lbg.append(-p.kj_rate.ravel())
-        ubg.append(p.kj_rate.ravel())
-        lbx.append(np.tile(p.kj_bounds[:, 0], nw))
-        ubx.append(np.tile(p.kj_bounds[:, 1], nw))
+        lbg.append(-(p.kj_rate / _kj_scale(p)).ravel())
+        ubg.append((p.kj_rate / _kj_scale(p)).ravel())
+        lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
+        ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", **EXTRA,
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,

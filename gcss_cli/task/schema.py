@@ -148,6 +148,15 @@ class Constraints(Strict):
         return [c for c in POSE_COMPONENTS if c in v]
 
 
+class Schedule(Strict):
+    """Joint stiffness chosen at every waypoint within `joint_bounds` (variable-stiffness
+    actuators, joint-impedance control), changing at most `rate_limit` per joint."""
+
+    rate_limit: Annotated[Float, Field(ge=0)] | Annotated[list[Annotated[Float, Field(ge=0)]], Field(min_length=1)] = (
+        Field(description="largest change of each joint's stiffness: N·m/rad per second when the path is timed, "
+                          "per waypoint when it is not; one value, or one per joint"))
+
+
 class Stiffness(Strict):
     """Eq. 9–11: mode, α and joint stiffness Kj [N·m/rad]."""
 
@@ -156,6 +165,7 @@ class Stiffness(Strict):
     space: Literal["xy", "xz", "yz", "xyz"] = "xyz"
     joint: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = None
     joint_bounds: list[float] | list[list[float]] | None = None
+    schedule: Schedule | None = None
 
     @field_validator("joint_bounds", mode="before")
     @classmethod
@@ -199,6 +209,9 @@ class Stiffness(Strict):
             # one would silently win over the other: refused like every other ambiguity
             raise ValueError("stiffness.joint (a fixed Kj) and stiffness.joint_bounds (Kj chosen within them by "
                              "the initial-stiffness stage, Eq. 13) are both given; keep one of them")
+        if self.schedule is not None and self.joint_bounds is None:
+            raise ValueError("stiffness.schedule chooses Kj at every waypoint within stiffness.joint_bounds: "
+                             "give joint_bounds (instead of joint)")
         return self
 
     def bound_pairs(self, n: int) -> list[tuple[float, float]]:
