@@ -110,7 +110,7 @@ def optimize(
     if not quiet:
         out.print(comparison_table(f"{name}: {r.resolved.arm.name}, {r.resolved.mode}, space "
                                    f"{r.resolved.space}, α={r.resolved.alpha:g}, {r.resolved.path.n} waypoints",
-                                   r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj))
+                                   r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj_path))
         out.print(checks_table(r.verification.checks))
         out.print(timings_line(r.timings_s))
     miss = shortfall(ev, r.resolved.verify.max_axis_error_deg)

@@ -37,7 +37,13 @@ def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluatio
     for name, fn in rows:
         cells = [_fmt(float(fn(base, base_q)))] if base is not None else []
         tab.add_row(escape(name), *cells, _fmt(float(fn(opt, opt_q))))
-    tab.caption = escape("Kj [N·m/rad] = diag(") + ", ".join(f"{k:.4g}" for k in kj) + ")"
+    kj = np.asarray(kj, dtype=float)
+    if kj.ndim == 2 and np.ptp(kj, axis=0).max() > 0:  # a schedule: each joint's range along the path
+        tab.caption = escape("Kj [N·m/rad] scheduled, per joint: ") + ", ".join(
+            f"{lo:.4g}–{hi:.4g}" for lo, hi in zip(kj.min(axis=0), kj.max(axis=0)))
+    else:
+        kj = kj if kj.ndim == 1 else kj[0]
+        tab.caption = escape("Kj [N·m/rad] = diag(") + ", ".join(f"{k:.4g}" for k in kj) + ")"
     return tab
 
 

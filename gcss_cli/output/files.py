@@ -26,6 +26,12 @@ from gcss_cli.errors import OutputError
 
 STIFFNESS_HEADER = ["t", "axis_error_deg", "theta_deg", "beta", "lambda_max", "lambda_min", "major_x", "major_y",
                     "major_z", "desired_x", "desired_y", "desired_z"]
+KJ_COLUMN = "kj_"  # then one column per joint, kj_<joint name> [N·m/rad]: the joint stiffness at the waypoint
+
+
+def stiffness_header(joint_names) -> list[str]:
+    """stiffness.csv's header: STIFFNESS_HEADER, then Kj of every joint (kj_<joint name>)."""
+    return STIFFNESS_HEADER + [KJ_COLUMN + name for name in joint_names]
 
 
 def dependency_versions() -> dict[str, str]:
@@ -64,10 +70,13 @@ def task_as_run(run) -> dict:
         if traj["type"] == "line":
             traj.setdefault("start", [float(v) for v in res.path.position[0]])
         traj.setdefault("orientation", {"quat_xyzw": [float(v) for v in res.path.quat_xyzw[0]]})
-    t["stiffness"]["joint"] = [float(v) for v in run.kj]
-    # a task may give only one of joint and joint_bounds: the bounds Kj was chosen within
-    # stay in result.npz (`kj_bounds`) and in task.yaml's header comment
-    t["stiffness"].pop("joint_bounds", None)
+    # with a schedule, Kj per waypoint is in stiffness.csv and result.npz, and the bounds and
+    # rate limit stay for verify to check it (re-running repeats Eq. 13 within the bounds)
+    if not run.resolved.scheduled:
+        t["stiffness"]["joint"] = [float(v) for v in run.kj]
+        # a task may give only one of joint and joint_bounds: the bounds Kj was chosen within
+        # stay in result.npz (`kj_bounds`) and in task.yaml's header comment
+        t["stiffness"].pop("joint_bounds", None)
     if getattr(run, "controller", None) is not None:  # the default limits, spelt out
         t["controller"]["acceleration_limit"] = [float(v) for v in run.controller.settings.acceleration_limit]
     t.pop("output", None)
@@ -98,6 +107,8 @@ def result_arrays(run) -> dict[str, np.ndarray]:
     res, ev, bev = run.resolved, run.verification.evaluation, run.baseline_eval
     return {
         "t": res.path.t, "q": run.optimized.q, "joint_names": np.array(res.arm.joint_names), "kj": run.kj,
+        "kj_path": run.kj_path,  # (N,n) Kj at every waypoint [N·m/rad]: the schedule's, or kj on every row
+        "kj_rate": res.kj_rate if res.kj_rate is not None else np.full(res.arm.n, np.nan),
         "position": res.path.position, "quat_xyzw": res.path.quat_xyzw, "tangent": res.path.tangent,
         "desired_axis": res.desired_world, "major_axis": ev.major_axis, "theta_deg": ev.theta_deg,
         "axis_error_deg": ev.axis_error_deg, "beta": ev.beta, "lambda_max": ev.lambda_max,
@@ -206,6 +217,7 @@ def report_dict(run, task_dict: dict) -> dict:
                                  for i in opt.failures[:50]],
         },
         "kj": [float(v) for v in run.kj],
+        **({"kj_schedule": run.schedule.as_dict()} if getattr(run, "schedule", None) is not None else {}),
         "metrics": {"baseline": metrics(run.baseline_eval, run.baseline.q),
                     "optimized": metrics(run.verification.evaluation, opt.q)},
         "checks": [c.as_dict() for c in run.verification.checks],
@@ -394,7 +406,7 @@ def write_core(run, folder: Path) -> dict:
     res, ev = run.resolved, run.verification.evaluation
     task_dict = task_as_run(run)
     bounds = res.kj_bounds
-    chosen = ("" if bounds is None else
+    chosen = ("" if bounds is None or res.scheduled else
               "# stiffness.joint was chosen by the initial-stiffness stage (Eq. 13) within the task's joint_bounds "
               + json.dumps(bounds.tolist()) + " N·m/rad.\n")
     (folder / "task.yaml").write_text(
@@ -404,8 +416,8 @@ def write_core(run, folder: Path) -> dict:
     (folder / "joints.csv").write_text(_csv_text(["t", *res.arm.joint_names], np.hstack([t, run.optimized.q])),
                                        encoding="utf-8")
     rows = np.hstack([t, ev.axis_error_deg[:, None], ev.theta_deg[:, None], ev.beta[:, None],
-                      ev.lambda_max[:, None], ev.lambda_min[:, None], ev.major_axis, res.desired_world])
-    (folder / "stiffness.csv").write_text(_csv_text(STIFFNESS_HEADER, rows), encoding="utf-8")
+                      ev.lambda_max[:, None], ev.lambda_min[:, None], ev.major_axis, res.desired_world, run.kj_path])
+    (folder / "stiffness.csv").write_text(_csv_text(stiffness_header(res.arm.joint_names), rows), encoding="utf-8")
     if getattr(run, "controller", None) is not None:
         from gcss_cli.control.controller import csv_header, csv_rows
 
@@ -525,19 +537,20 @@ def read_stiffness_csv(path: Path) -> np.ndarray | None:
     if not rows or not any(c.strip() for c in rows[0]):
         raise OutputError(f"empty file; expected the header {','.join(STIFFNESS_HEADER)}", file=path)
     header = [h.strip() for h in rows[0]]
-    if header != STIFFNESS_HEADER:
-        raise OutputError(f"header is {','.join(header)}; expected {','.join(STIFFNESS_HEADER)}", file=path,
-                          field="header")
+    if header[:len(STIFFNESS_HEADER)] != STIFFNESS_HEADER or not all(h.startswith(KJ_COLUMN)
+                                                                     for h in header[len(STIFFNESS_HEADER):]):
+        raise OutputError(f"header is {','.join(header)}; expected {','.join(STIFFNESS_HEADER)},"
+                          f"{KJ_COLUMN}<joint>,...", file=path, field="header")
     data = []
     for r, row in enumerate(rows[1:], start=2):
-        if len(row) != len(STIFFNESS_HEADER):
+        if len(row) != len(header):
             raise OutputError(f"line {r} (waypoint {r - 2}) has {len(row)} columns, expected "
-                              f"{len(STIFFNESS_HEADER)} (truncated?)", file=path)
+                              f"{len(header)} (truncated?)", file=path)
         try:
             data.append([float(c) for c in row])
         except ValueError:
             raise OutputError(f"line {r} (waypoint {r - 2}): not a number", file=path) from None
-    return np.array(data, dtype=float).reshape(-1, len(STIFFNESS_HEADER))
+    return np.array(data, dtype=float).reshape(-1, len(header))
 
 
 def read_result_npz(path: Path) -> dict[str, np.ndarray] | None:

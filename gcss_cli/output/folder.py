@@ -41,10 +41,12 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     from gcss_cli.errors import OutputError
     from gcss_cli.output.files import (
         OUTPUT_MARKERS,
+        STIFFNESS_HEADER,
         read_joints_csv,
         read_report_json,
         read_result_npz,
         read_stiffness_csv,
+        stiffness_header,
     )
 
     t0 = time.perf_counter()
@@ -55,12 +57,22 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     if not Path(task_file).exists():
         raise OutputError("file not found (pass --task TASK.yaml)", file=task_file)
     task, _, res = load_and_resolve(Path(task_file))
-    if res.kj is None:
+    t, q = read_joints_csv(folder / "joints.csv", res.arm.joint_names, res.path.n)
+    recorded = read_stiffness_csv(folder / "stiffness.csv")
+    n_cols = len(stiffness_header(res.arm.joint_names))
+    if res.scheduled:  # Kj per waypoint, as run, from stiffness.csv
+        if recorded is None or recorded.shape != (res.path.n, n_cols):
+            raise OutputError(f"verify needs Kj at every waypoint of the schedule: {res.path.n} rows with the "
+                              f"columns {','.join(stiffness_header(res.arm.joint_names)[len(STIFFNESS_HEADER):])}",
+                              file=folder / "stiffness.csv")
+        kj = recorded[:, len(STIFFNESS_HEADER):]
+    elif res.kj is None:
         raise OutputError("stiffness.joint is missing: verify needs the Kj that was run", file=task_file,
                           field="stiffness.joint")
-    t, q = read_joints_csv(folder / "joints.csv", res.arm.joint_names, res.path.n)
+    else:
+        kj = res.kj
     result = read_result_npz(folder / "result.npz")
-    ver = verify(res, q, res.kj)
+    ver = verify(res, q, kj)
     # an output folder of `gcss optimize` holds these too: a missing one is reported by name
     if any((folder / m).exists() for m in OUTPUT_MARKERS if m != "joints.csv"):
         absent = [f for f in ("task.yaml", "stiffness.csv", "result.npz") if not (folder / f).exists()]
@@ -78,26 +90,26 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
                                 f"joints.csv t on line {k + 2} (waypoint {k}) differs from the task's waypoint "
                                 "time"))
-    recorded = read_stiffness_csv(folder / "stiffness.csv")
     if recorded is not None:
         ev = ver.evaluation
-        if recorded.shape != (res.path.n, 12):
+        if recorded.shape != (res.path.n, n_cols):
             ver.checks.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
-                                    f"stiffness.csv has {recorded.shape[0]} rows; the task has {res.path.n} "
-                                    "waypoints (truncated?)"))
+                                    f"stiffness.csv has {recorded.shape[0]} rows of {recorded.shape[1]} columns; "
+                                    f"the task has {res.path.n} waypoints and {res.arm.n} joints (truncated?)"))
         else:
             diff = max(float(np.abs(recorded[:, 1] - ev.axis_error_deg).max()),
-                       float(np.abs(recorded[:, 3] - ev.beta).max()))
+                       float(np.abs(recorded[:, 3] - ev.beta).max()),
+                       float(np.abs(recorded[:, len(STIFFNESS_HEADER):] / kj - 1.0).max()))  # the task's Kj (constant), relative
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
-                                    "stiffness.csv axis error and β vs. recomputed from joints.csv"
+                                    "stiffness.csv axis error, β and Kj vs. recomputed from joints.csv and the task"
                                     + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
     if task.controller is not None:
         from gcss_cli.control.controller import verify_csv
 
-        ver.checks += verify_csv(res, task, q, res.kj, folder / "controller.csv")
+        ver.checks += verify_csv(res, task, q, kj, folder / "controller.csv")
     report, problem = read_report_json(folder / "report.json")
     if problem:
         ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
                                 f"report.json was unreadable ({problem}); rewritten with these checks"))
-    return FolderVerification(resolved=res, q=q, kj=res.kj, verification=ver, time_s=time.perf_counter() - t0,
+    return FolderVerification(resolved=res, q=q, kj=kj, verification=ver, time_s=time.perf_counter() - t0,
                               report=report)
