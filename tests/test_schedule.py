@@ -1,0 +1,133 @@
+"""The joint stiffness schedule (stiffness.schedule): Kj per waypoint, jointly with q."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from gcss_cli.api.pipeline import run
+from gcss_cli.core.sweep import dp_cost
+from gcss_cli.errors import GcssError
+from gcss_cli.output.files import write_run
+from tests.conftest import TASKS, write_task
+
+EXAMPLE = "planar_3r_arc_schedule"
+
+
+def _read_csv(path):
+    rows = list(csv.reader(path.read_text().splitlines()))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def _axis_errors_by_pinocchio(urdf: str, frame: str, q: np.ndarray, kj: np.ndarray):
+    """Axis error [deg] in the xy plane, from the URDF by Pinocchio alone: C = J_xy Kj⁻¹ J_xyᵀ,
+    the major stiffness axis its least compliant eigenvector, the desired axis the path's
+    tangent through the end effector's positions (central differences, one-sided at the ends)."""
+    import pinocchio as pin
+
+    model = pin.buildModelFromUrdf(urdf)
+    data = model.createData()
+    fid = model.getFrameId(frame)
+    majors, positions = [], []
+    for qi, ki in zip(q, kj):
+        pin.forwardKinematics(model, data, qi)
+        pin.updateFramePlacements(model, data)
+        j = pin.computeFrameJacobian(model, data, qi, fid, pin.LOCAL_WORLD_ALIGNED)[:2]
+        majors.append(np.linalg.eigh(j @ np.diag(1.0 / ki) @ j.T)[1][:, 0])
+        positions.append(data.oMf[fid].translation[:2].copy())
+    tangent = np.gradient(np.array(positions), axis=0, edge_order=1)
+    tangent /= np.linalg.norm(tangent, axis=1)[:, None]
+    cos = np.abs(np.einsum("ma,ma->m", np.array(majors), tangent))
+    return np.rad2deg(np.arccos(np.minimum(cos, 1.0)))
+
+
+def test_example_no_constant_kj_serves_the_arc_and_the_schedule_does(tmp_path):
+    import yaml
+
+    task = yaml.safe_load((TASKS / f"{EXAMPLE}.yaml").read_text())
+    limit = task["verify"]["max_axis_error_deg"]
+    constant = run(write_task(tmp_path, EXAMPLE, "constant", **{"stiffness.schedule": None}))
+    assert constant.axis_error_deg.max() > limit + 5.0  # Eq. 13 and the trajectory method miss by > 5°
+
+    scheduled = run(write_task(tmp_path, EXAMPLE))
+    out = tmp_path / "out"
+    write_run(scheduled, out, plots=False, recording=False, quiet=True)
+    header, stiff = _read_csv(out / "stiffness.csv")
+    _, joints = _read_csv(out / "joints.csv")
+    t, q = joints[:, 0], joints[:, 1:]
+    kj = stiff[:, [header.index(f"kj_{n}") for n in scheduled.joint_names]]
+    assert np.ptp(kj, axis=0).max() > 50.0  # Kj does change along the path [N·m/rad]
+    lo, hi = task["stiffness"]["joint_bounds"]
+    assert kj.min() >= lo * (1 - 1e-9) and kj.max() <= hi * (1 + 1e-9)
+    rate = task["stiffness"]["schedule"]["rate_limit"]  # [N·m/rad/s]
+    assert np.all(np.abs(np.diff(kj, axis=0)) <= rate * np.diff(t)[:, None] * (1 + 1e-6))
+    err = _axis_errors_by_pinocchio(str(TASKS / task["robot"]["urdf"]), task["robot"]["end_effector"], q, kj)
+    assert err.max() <= limit
+    assert np.allclose(err, stiff[:, header.index("axis_error_deg")], atol=1e-6)
+    assert scheduled.passed, [c for c in scheduled.verification.checks if not c.passed]
+
+
+# small tasks of every kind: 2-D and 3-D, timed and untimed, along and perpendicular
+SMALL = [
+    ("planar_3r_urdf", {"trajectory.samples": 12}),
+    ("planar_3r_urdf", {"trajectory.samples": 12, "trajectory.duration": None, "stiffness.mode": "perpendicular"}),
+    ("cutting_perpendicular", {"trajectory.samples": 12, "solver.strategy": "greedy"}),
+    ("insertion_3d", {"trajectory.samples": 12, "trajectory.duration": None, "solver.strategy": "greedy"}),
+]
+
+
+def _with_schedule(tmp_path, base, changes, rate):
+    changes = dict(changes)
+    if base == "cutting_perpendicular":  # a fixed Kj in the example: bounds for the schedule
+        changes.update({"stiffness.joint": None, "stiffness.joint_bounds": [20, 1200]})
+    return write_task(tmp_path, base, **changes, **{"stiffness.schedule": None if rate is None else
+                                                    {"rate_limit": rate}})
+
+
+@pytest.mark.parametrize("base,changes", SMALL, ids=[f"{b}-{i}" for i, (b, _) in enumerate(SMALL)])
+def test_the_schedule_is_nowhere_worse_than_constant_kj(tmp_path, base, changes):
+    constant = run(_with_schedule(tmp_path, base, changes, None))
+    scheduled = run(_with_schedule(tmp_path, base, changes, 100.0))
+    limit = constant.resolved.verify.max_axis_error_deg
+    a, b = constant.axis_error_deg, scheduled.axis_error_deg
+    # at no waypoint above both the constant Kj's error and the threshold; total cost not higher
+    assert np.all(b <= np.maximum(a, limit) + 1e-6), np.c_[a, b]
+    assert dp_cost(b, limit).sum() <= dp_cost(a, limit).sum() + 1e-9
+    assert all(c.passed for c in scheduled.verification.checks if c.name.startswith("kj_"))
+
+
+def test_rate_limit_zero_gives_the_constant_kj_result(tmp_path):
+    changes = {"trajectory.samples": 15, "solver.strategy": "greedy"}
+    constant = run(write_task(tmp_path, EXAMPLE, "constant", **changes, **{"stiffness.schedule": None}))
+    frozen = run(write_task(tmp_path, EXAMPLE, "frozen", **changes, **{"stiffness.schedule.rate_limit": 0}))
+    assert np.array_equal(frozen.q, constant.q)
+    assert np.array_equal(frozen.kj_path, np.tile(constant.kj, (len(constant.q), 1)))
+    assert np.array_equal(frozen.axis_error_deg, constant.axis_error_deg)
+
+
+def test_verify_dir_catches_an_edited_kj_and_a_too_fast_change(tmp_path):
+    from gcss_cli.output.folder import verify_folder
+
+    r = run(write_task(tmp_path, EXAMPLE, **{"trajectory.samples": 12, "solver.strategy": "greedy"}))
+    out = tmp_path / "out"
+    write_run(r, out, plots=False, recording=False, quiet=True)
+    assert verify_folder(out).verification.passed
+    header, stiff = _read_csv(out / "stiffness.csv")
+    col = header.index(f"kj_{r.joint_names[0]}")
+    lines = (out / "stiffness.csv").read_text().splitlines()
+    cells = lines[5].split(",")
+    cells[col] = repr(float(stiff[3, col]) + 150.0)  # waypoint 4: 150 N·m/rad above waypoint 3, a step of
+    # 2 s / 11 allows 400 N·m/rad/s · 0.18 s = 73 N·m/rad
+    lines[5] = ",".join(cells)
+    (out / "stiffness.csv").write_text("\n".join(lines) + "\n")
+    failed = {c.name for c in verify_folder(out).verification.checks if not c.passed}
+    assert "kj_rate_ratio" in failed and "stiffness_csv_matches" in failed
+
+
+def test_schedule_without_bounds_and_a_rate_per_joint_of_the_wrong_length_name_the_field(tmp_path):
+    with pytest.raises(GcssError, match="joint_bounds"):
+        run(write_task(tmp_path, EXAMPLE, **{"stiffness.joint_bounds": None, "stiffness.joint": [50, 50, 50]}))
+    with pytest.raises(GcssError, match=r"stiffness\.schedule\.rate_limit"):
+        run(write_task(tmp_path, EXAMPLE, **{"stiffness.schedule.rate_limit": [1, 2]}))
