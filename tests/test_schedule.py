@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 
 import numpy as np
 import pytest
 
-from gcss_cli.api.pipeline import run
+from gcss_cli.api.pipeline import load_and_resolve, run
+from gcss_cli.core.baseline import track
+from gcss_cli.core.evaluate import evaluate
+from gcss_cli.core.initial_stiffness import choose_stiffness
 from gcss_cli.core.sweep import dp_cost
 from gcss_cli.errors import GcssError
 from gcss_cli.output.files import write_run
+from gcss_cli.strategy.method import optimize
+from tests.cases import CORNER_TASK
 from tests.conftest import TASKS, write_task
 
 EXAMPLE = "planar_3r_arc_schedule"
@@ -48,8 +54,8 @@ def test_example_no_constant_kj_serves_the_arc_and_the_schedule_does(tmp_path):
 
     task = yaml.safe_load((TASKS / f"{EXAMPLE}.yaml").read_text())
     limit = task["verify"]["max_axis_error_deg"]
-    constant = run(write_task(tmp_path, EXAMPLE, "constant", **{"stiffness.schedule": None}))
-    assert constant.axis_error_deg.max() > limit + 5.0  # Eq. 13 and the trajectory method miss by > 5°
+    constant = _constant_kj_axis_errors(write_task(tmp_path, EXAMPLE, "constant", **{"stiffness.schedule": None}))
+    assert constant.max() > limit + 5.0  # Eq. 13 and the trajectory method miss by > 5°
 
     scheduled = run(write_task(tmp_path, EXAMPLE))
     out = tmp_path / "out"
@@ -69,33 +75,69 @@ def test_example_no_constant_kj_serves_the_arc_and_the_schedule_does(tmp_path):
     assert scheduled.passed, [c for c in scheduled.verification.checks if not c.passed]
 
 
-# small tasks of every kind: 2-D and 3-D, timed and untimed, along and perpendicular
-SMALL = [
-    ("planar_3r_urdf", {"trajectory.samples": 12}),
-    ("planar_3r_urdf", {"trajectory.samples": 12, "trajectory.duration": None, "stiffness.mode": "perpendicular"}),
-    ("cutting_perpendicular", {"trajectory.samples": 12, "solver.strategy": "greedy"}),
-    ("insertion_3d", {"trajectory.samples": 12, "trajectory.duration": None, "solver.strategy": "greedy"}),
-]
+# small tasks of every kind (2-D and 3-D, timed and untimed), each with Kj bounds; all but
+# the last miss the threshold with constant Kj
+def _panda_corner():
+    t = copy.deepcopy(CORNER_TASK)  # timed, 2-D, perpendicular
+    t["stiffness"].pop("joint")
+    t["stiffness"]["joint_bounds"] = [20, 1200]
+    t["trajectory"]["samples"] = 20
+    t["solver"] = {"strategy": "greedy"}
+    return t
+
+
+PLANAR_CORNER = {  # timed, 2-D: heading held, no null space; the polyline turns by 125°
+    "name": "planar-corner", "robot": {"urdf": str(TASKS / "robots/planar_3r.urdf"), "end_effector": "tool"},
+    "trajectory": {"type": "polyline", "points": [[0.40, -0.10, 0.10], [0.40, 0.05, 0.10], [0.30, 0.12, 0.10]],
+                   "orientation": {"rpy_deg": [0, 0, 70]}, "samples": 20, "duration": 3.0},
+    "constraints": {"pose": ["x", "y", "rz"]},
+    "stiffness": {"mode": "along", "alpha": 5, "space": "xy", "joint_bounds": [10, 300]}}
+
+SMALL = {
+    "planar-untimed": ("planar_3r_urdf", {"trajectory.samples": 12, "trajectory.duration": None,
+                                          "stiffness.mode": "perpendicular"}),
+    "planar-corner-timed": (PLANAR_CORNER, {}),
+    "panda-corner-timed": (_panda_corner(), {}),
+    "panda-3d-untimed": ("insertion_3d", {"trajectory.samples": 12, "trajectory.duration": None,
+                                          "solver.strategy": "greedy", "verify.max_axis_error_deg": 0.1}),
+    "panda-line-met": ("cutting_perpendicular", {"trajectory.samples": 12, "solver.strategy": "greedy",
+                                                 "stiffness.joint": None, "stiffness.joint_bounds": [20, 1200]}),
+}
 
 
 def _with_schedule(tmp_path, base, changes, rate):
-    changes = dict(changes)
-    if base == "cutting_perpendicular":  # a fixed Kj in the example: bounds for the schedule
-        changes.update({"stiffness.joint": None, "stiffness.joint_bounds": [20, 1200]})
+    if isinstance(base, dict):
+        task = copy.deepcopy(base)
+        task["stiffness"]["schedule"] = {"rate_limit": rate}
+        if rate is None:
+            task["stiffness"].pop("schedule")
+        return task
     return write_task(tmp_path, base, **changes, **{"stiffness.schedule": None if rate is None else
                                                     {"rate_limit": rate}})
 
 
-@pytest.mark.parametrize("base,changes", SMALL, ids=[f"{b}-{i}" for i, (b, _) in enumerate(SMALL)])
-def test_the_schedule_is_nowhere_worse_than_constant_kj(tmp_path, base, changes):
-    constant = run(_with_schedule(tmp_path, base, changes, None))
+def _constant_kj_axis_errors(task) -> np.ndarray:
+    """The stages without the schedule (and without the diagnosis a miss triggers in `run`):
+    baseline, Eq. 13 within the bounds, the trajectory method, evaluated."""
+    res = load_and_resolve(task)[2]
+    base = track(res)
+    kj = choose_stiffness(res, base.q).kj
+    return evaluate(res, optimize(res, kj, base.q[0], baseline_q=base.q).q, kj).axis_error_deg
+
+
+@pytest.mark.parametrize("case", SMALL)
+def test_the_schedule_is_nowhere_worse_than_constant_kj(tmp_path, case):
+    base, changes = SMALL[case]
+    a = _constant_kj_axis_errors(_with_schedule(tmp_path, base, changes, None))
     scheduled = run(_with_schedule(tmp_path, base, changes, 100.0))
-    limit = constant.resolved.verify.max_axis_error_deg
-    a, b = constant.axis_error_deg, scheduled.axis_error_deg
+    limit = scheduled.resolved.verify.max_axis_error_deg
+    b = scheduled.axis_error_deg
     # at no waypoint above both the constant Kj's error and the threshold; total cost not higher
     assert np.all(b <= np.maximum(a, limit) + 1e-6), np.c_[a, b]
     assert dp_cost(b, limit).sum() <= dp_cost(a, limit).sum() + 1e-9
     assert all(c.passed for c in scheduled.verification.checks if c.name.startswith("kj_"))
+    if a.max() > limit:  # where constant Kj misses, these small tasks' schedules meet the threshold
+        assert scheduled.schedule.kept and b.max() <= limit, scheduled.schedule.note
 
 
 def test_rate_limit_zero_gives_the_constant_kj_result(tmp_path):

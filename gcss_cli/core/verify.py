@@ -101,7 +101,7 @@ def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
         out.append(Check("kj_bounds", val <= KJ_TOL, max(val, 0.0), 0.0,
                          f"{names[jn]} at waypoint {wp}: {kj[wp, jn]:.6g} N·m/rad, bounds "
                          f"[{lo[jn]:g}, {hi[jn]:g}]" if val > KJ_TOL else "all within the bounds"))
-    if len(kj) > 1:
+    if len(kj) > 1 and res.kj_rate is not None:
         step, bound = np.abs(np.diff(kj, axis=0)), res.kj_steps()
         scale = np.maximum(bound, KJ_TOL * (1.0 if res.kj_bounds is None else res.kj_bounds[:, 1]))
         ratio = step / scale  # a zero rate limit: any change beyond round-off fails

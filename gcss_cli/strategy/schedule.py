@@ -6,9 +6,11 @@ is the start: the whole-path problem (`wholepath.solve`) is solved again with Kj
 as variables, within the task's `joint_bounds` and each joint's change between waypoints
 within the schedule's rate limit, keeping every constraint of the constant case (pose
 held, joint limits, joint steps) and the objective's priorities (axis error first, β
-second); Kj enters Eq. 2 per waypoint.
+second); Kj enters Eq. 2 per waypoint. The problem is local: it is solved with the Kj
+variables scaled in turn by two scales (`kj_scales`) until it meets the threshold.
 
-The schedule replaces the constant result only when it is better: its total cost
+It is sought only where the constant result misses the axis threshold somewhere. The
+schedule replaces the constant result only when it is better: its total cost
 (`sweep.dp_cost`, which counts misses of the threshold first) is lower, and at no
 waypoint is its axis error above both the constant result's and the threshold. Otherwise,
 and with a rate limit of zero, the result is the constant one.
@@ -28,6 +30,10 @@ from gcss_cli.model import batch
 from gcss_cli.strategy import wholepath
 from gcss_cli.strategy.method import executable, path_nlp
 
+# IPOPT moves a start on a bound this far inside (default 1e-2 of the range): the constant
+# Kj of Eq. 13 lies on its bounds for most joints, and pushed 1% inside, the start's axis
+# error is lost before the schedule improves on it
+START_OPTIONS = {"ipopt.bound_push": 1e-9, "ipopt.bound_frac": 1e-9}
 # [deg] round-off allowed when comparing the schedule's axis error with the constant one's
 NOT_WORSE_TOL_DEG = 1e-6
 
@@ -80,32 +86,64 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     steps = res.kj_steps()
     if n_wp < 2 or not np.any(steps > 0):
         return constant("rate limit zero: Kj stays constant")
+    if constant_err.max() <= res.verify.max_axis_error_deg:
+        # a schedule is for where one Kj cannot serve the whole path; below the threshold it
+        # would trade axis error for β (the objective's second term), which the result refuses
+        return constant("constant Kj meets the axis threshold everywhere")
+    limit = res.verify.max_axis_error_deg
+    constant_cost = dp_cost(constant_err, limit).sum()
+    best: Scheduled | None = None
+    notes, iterations = [], 0
+    for scale in kj_scales(res.kj_bounds):
+        if best is not None and best.axis_error_deg.max() <= limit:
+            break
+        found = _solve(res, kj, optimized.q, constant_kj, steps, scale)
+        if isinstance(found, str):
+            notes.append(found)
+            continue
+        q, k, sol = found
+        iterations += sol.iterations
+        err = axis_errors(res, q, k)
+        cost = dp_cost(err, limit).sum()
+        worse = err > np.maximum(constant_err, limit) + NOT_WORSE_TOL_DEG
+        if cost >= constant_cost:
+            notes.append(f"total cost {cost:.6g} ≥ {constant_cost:.6g} of constant Kj")
+        elif worse.any():
+            notes.append("axis error above the constant Kj's at waypoint(s) "
+                         + ", ".join(map(str, np.flatnonzero(worse)[:8])))
+        elif best is None or cost < dp_cost(best.axis_error_deg, limit).sum():
+            best = Scheduled(q, k, True, f"max axis error {constant_err.max():.3g}° → {err.max():.3g}°", err,
+                             constant_err, status=sol.status)
+    if best is None:
+        return constant("schedule not kept: " + "; ".join(notes), iterations=iterations)
+    best.iterations, best.time_s = iterations, time.perf_counter() - t0
+    return best
+
+
+def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
+    """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, in turn until
+    it meets the threshold: the bounds' geometric mean, then the upper bound. The problem is
+    local, and where L-BFGS's steps go depends on the scaling (measured: neither scaling
+    alone served every small task of tests/test_schedule.py)."""
+    return [np.sqrt(bounds[:, 0] * bounds[:, 1]), bounds[:, 1].copy()]
+
+
+def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps: np.ndarray, scale: np.ndarray):
+    """(q, Kj, IPOPT's result) of the whole-path problem with Kj variables scaled by `scale`,
+    projected onto the pose and checked executable, or why not (str)."""
+    assert res.kj_bounds is not None
     p = path_nlp(res, kj)
-    p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, res.kj_bounds[:, 1]
-    sol = wholepath.solve(p, optimized.q, kj_start=constant_kj)
-    kin = batch.BatchKinematics(res.arm)
+    p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
+    sol = wholepath.solve(p, q0, kj_start=kj0, options=START_OPTIONS)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
-    q = batch.project_onto_pose(kin, sol.q, res.path.position, res.path.rotation, res.pose_idx,
-                                res.arm.lower, res.arm.upper)
+    q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
+                                res.pose_idx, res.arm.lower, res.arm.upper)
     k = np.clip(sol.kj, res.kj_bounds[:, 0], res.kj_bounds[:, 1])
-    solved = {"status": sol.status, "iterations": sol.iterations}
     ok, why = executable(res, q)
     if not ok:
-        return constant(f"schedule not kept: {why}", **solved)
-    change = np.abs(np.diff(k, axis=0))
-    if np.any(change > steps * (1.0 + 1e-6) + 1e-9 * res.kj_bounds[:, 1]):
-        return constant("schedule not kept: Kj changes faster than the rate limit", **solved)
-    err = axis_errors(res, q, k)
-    limit = res.verify.max_axis_error_deg
-    cost, constant_cost = dp_cost(err, limit).sum(), dp_cost(constant_err, limit).sum()
-    worse = err > np.maximum(constant_err, limit) + NOT_WORSE_TOL_DEG
-    if cost >= constant_cost:
-        return constant(f"schedule not kept: total cost {cost:.6g} ≥ {constant_cost:.6g} of constant Kj", **solved)
-    if worse.any():
-        return constant(f"schedule not kept: axis error above the constant Kj's at waypoint(s) "
-                        f"{', '.join(map(str, np.flatnonzero(worse)[:8]))}", **solved)
-    return Scheduled(q, k, True, f"max axis error {constant_err.max():.3g}° → {err.max():.3g}°", err, constant_err,
-                     time_s=time.perf_counter() - t0, **solved)
-
+        return why
+    if np.any(np.abs(np.diff(k, axis=0)) > steps * (1.0 + 1e-6) + 1e-9 * res.kj_bounds[:, 1]):
+        return "Kj changes faster than the rate limit"
+    return q, k, sol
 
 __all__ = ["Scheduled", "axis_errors", "schedule"]

@@ -161,8 +161,9 @@ def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
 
 
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
-          time_limit_s: float | None = None) -> NLPResult:
-    """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled)."""
+          time_limit_s: float | None = None, options: dict | None = None) -> NLPResult:
+    """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled);
+    `options` are IPOPT's ("ipopt.bound_push": …), over the defaults here."""
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -235,6 +236,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
             "ipopt.acceptable_constr_viol_tol": CONSTRAINT_TOL}
+    opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
