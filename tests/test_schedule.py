@@ -173,3 +173,40 @@ def test_schedule_without_bounds_and_a_rate_per_joint_of_the_wrong_length_name_t
         run(write_task(tmp_path, EXAMPLE, **{"stiffness.joint_bounds": None, "stiffness.joint": [50, 50, 50]}))
     with pytest.raises(GcssError, match=r"stiffness\.schedule\.rate_limit"):
         run(write_task(tmp_path, EXAMPLE, **{"stiffness.schedule.rate_limit": [1, 2]}))
+
+
+def test_plots_recording_and_simulation_use_the_schedule(tmp_path):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    from gcss_cli.sim.simulate import linear_deflection, load_inputs, simulate
+
+    rr.set_strict_mode(True)
+    r = run(write_task(tmp_path, EXAMPLE, **{"trajectory.samples": 12, "solver.strategy": "greedy",
+                                             "simulate": {"scenarios": ["gcss"], "probe": {"waypoints": 4}}}))
+    assert r.schedule.kept, r.schedule.note
+    out = tmp_path / "out"
+    write_run(r, out, quiet=True)
+    assert (out / "plots" / "axis_error.png").stat().st_size > 0
+    header, stiff = _read_csv(out / "stiffness.csv")
+    series = {}
+    for c in RrdReader(out / "recording.rrd").stream().to_chunks():
+        name = str(c.entity_path)
+        if name.startswith("/series/kj/") and not c.is_static:
+            b = c.to_record_batch()
+            values = dict(zip(b.column("waypoint").to_pylist(), (v[0] for v in b.column("Scalars:scalars").to_pylist())))
+            series[name.rsplit("/", 1)[1]] = np.array([values[k] for k in sorted(values)])
+    assert sorted(series) == sorted(r.joint_names)
+    for name in r.joint_names:
+        np.testing.assert_allclose(series[name], stiff[:, header.index(f"kj_{name}")], rtol=1e-12)
+
+    inp = load_inputs(out)
+    sim = simulate(inp)
+    gcss = sim.scenarios[0]
+    np.testing.assert_array_equal(gcss.kj, r.kj_path)  # the joint impedance follows the schedule
+    p = sim.probe
+    assert p.summary["passed"], p.summary  # MuJoCo's deflection = C·F with each waypoint's own Kj
+    probed = np.flatnonzero(p.probed)
+    with_constant = np.array([linear_deflection(inp.arm, r.q[i], r.kj, p.force[i]) for i in probed])
+    gap = np.linalg.norm(p.deflection_sim[probed] - with_constant, axis=1) / np.linalg.norm(with_constant, axis=1)
+    assert gap.max() > 2 * p.summary["tolerance"]  # and not with the constant Kj

@@ -3,7 +3,8 @@
 
 * `axis_error.png` – axis error of the baseline IK and of the optimised joints along the
   path with the threshold `verify.max_axis_error_deg` (log scale when the values span
-  decades), and β (Eq. 11) below.
+  decades), and β (Eq. 11) below; with a stiffness schedule, Kj of every joint along the
+  path (and its bounds) in a third panel.
 * `joints.png` – joint angles along the path, baseline vs optimised, one panel per joint
   (paper Fig. 4), with the joint limits when they are in view.
 * `ellipses_top.png` – the path in the stiffness plane (xy for space xy and xyz, x–z for
@@ -54,7 +55,13 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     thr = float(_s(arrays, "max_axis_error_deg", 0.0))
     opt = np.asarray(arrays["axis_error_deg"], dtype=float)
     base = np.asarray(arrays["baseline_axis_error_deg"], dtype=float) if "baseline_axis_error_deg" in arrays else None
-    fig, (ax, axb) = plt.subplots(2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    kj = np.asarray(arrays["kj_path"], dtype=float) if "kj_path" in arrays else None
+    scheduled = kj is not None and kj.ndim == 2 and float(np.ptp(kj, axis=0).max()) > 0
+    if scheduled:
+        fig, (ax, axb, axk) = plt.subplots(3, 1, figsize=(9, 8.6), sharex=True,
+                                           gridspec_kw={"height_ratios": [2, 1, 1.4]})
+    else:
+        fig, (ax, axb) = plt.subplots(2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
     vals = np.concatenate([opt, base if base is not None else [], [thr] if thr > 0 else []])
     pos = vals[np.isfinite(vals) & (vals > 0)]
     floor = None
@@ -80,15 +87,35 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
                  label="baseline IK")
     axb.plot(x, np.asarray(arrays["beta"], dtype=float), color=OPT_COLOR, lw=2.2, label="optimised")
     axb.set_ylabel("β (Eq. 11)")
-    axb.set_xlabel(xlabel)
+    if not scheduled:
+        axb.set_xlabel(xlabel)
     axb.grid(True, alpha=0.3)
     axb.legend(loc="best", fontsize=9)
     if np.isfinite(alpha):
         axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
+    if scheduled:
+        _plot_kj_schedule(axk, x, kj, arrays)
+        axk.set_xlabel(xlabel)
     _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
+    """Kj [N·m/rad] of every joint along the path, one series per joint, with the bounds."""
+    names = [str(n) for n in np.asarray(arrays.get("joint_names", [f"joint {j + 1}" for j in range(kj.shape[1])]))]
+    for j in range(kj.shape[1]):
+        ax.plot(x, kj[:, j], lw=1.6, label=names[j] if j < len(names) else f"joint {j + 1}")
+    bounds = np.asarray(arrays["kj_bounds"], dtype=float) if "kj_bounds" in arrays else None
+    if bounds is not None and np.all(np.isfinite(bounds)):
+        for v in np.unique(bounds):
+            ax.axhline(v, color="0.5", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_ylabel("Kj [N·m/rad] (log)")
+    ax.set_title("joint stiffness schedule (dotted: bounds)", fontsize=9)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
 
 
 def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:

@@ -24,7 +24,8 @@ What is in it (entity paths):
 * time series: `series/axis_error_log10/{optimized,baseline,threshold}` (log₁₀ of the
   axis error in degrees: the view that is shown), `series/axis_error/…` [deg] (the same,
   linear), `series/beta/…`, `series/lambda/{max,min}/…` [N/m],
-  `series/joints/{optimized,baseline}/<joint>` [rad].
+  `series/joints/{optimized,baseline}/<joint>` [rad]; with a stiffness schedule,
+  `series/kj/<joint>` [N·m/rad], in a view beside the axis error.
 
 Timelines: `waypoint` (sequence, 0…N−1) and, for timed paths, `time` (duration, s), which
 the time panel then starts on, so the series' x axis is in seconds.
@@ -268,6 +269,14 @@ def _series_style(rec, rr, path, name, color, width=2.0):
     rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
 
 
+def kj_schedule(arrays) -> np.ndarray | None:
+    """(N,n) Kj per waypoint [N·m/rad] when it changes along the path (a schedule), else None."""
+    if "kj_path" not in arrays:
+        return None
+    kj = np.asarray(arrays["kj_path"], dtype=float)
+    return kj if kj.ndim == 2 and len(kj) and float(np.ptp(kj, axis=0).max()) > 0 else None
+
+
 def recording_name(arrays) -> str:
     """The task's `name` (or its file stem), so several open recordings can be told apart."""
     name = str(_scalar(arrays, "name", "") or "")
@@ -310,9 +319,11 @@ def blueprint(arrays, eye: dict | None = None):
         rrb.Vertical(rrb.TextDocumentView(name="legend", origin="/info/legend"),
                      rrb.TextDocumentView(name="current waypoint", origin="/info/waypoint"), row_shares=[7, 3]),
         column_shares=[4, 4, 2])
+    schedule = [series("Kj schedule [N·m/rad]", "/series/kj", ["kj_path"])] if kj_schedule(arrays) is not None else []
     bottom = rrb.Horizontal(
         series(f"axis error: log₁₀(deg); −1 = 0.1°, threshold {threshold:g}°", "/series/axis_error_log10",
                ["axis_error_deg", "baseline_axis_error_deg", "max_axis_error_deg"], floor=LOG_FLOOR_DEG),
+        *schedule,
         series("β (Eq. 11)", "/series/beta", ["beta", "baseline_beta"]),
         series("λmax, λmin [N/m]", "/series/lambda",
                ["lambda_max", "baseline_lambda_max", "lambda_min", "baseline_lambda_min"]),
@@ -502,6 +513,10 @@ def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, 
                 if key in arrays:
                     _series_style(rec, rr, f"series/lambda/{which}/{name}", f"λ{which} {label}", color)
                     _scalars(rec, rr, f"series/lambda/{which}/{name}", arrays[key], idx)
+        kj = kj_schedule(arrays)
+        for k, jn in enumerate(joint_names if kj is not None else []):
+            _series_style(rec, rr, f"series/kj/{jn}", f"Kj {jn}", list(JOINT_PALETTE[k % len(JOINT_PALETTE)]))
+            _scalars(rec, rr, f"series/kj/{jn}", kj[:, k], idx)
         for run_name, key in (("optimized", "q"), ("baseline", "baseline_q")):
             if key not in arrays:
                 continue

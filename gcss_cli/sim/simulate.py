@@ -100,6 +100,15 @@ def load_inputs(folder: Path) -> SimInputs:
     return SimInputs(folder, arrays, task, task.simulate or Simulate(), arm)
 
 
+def scheduled_kj(arrays) -> np.ndarray:
+    """(N,n) joint stiffness at every waypoint [N·m/rad]: result.npz's `kj_path` (a
+    stiffness schedule, or the constant Kj on every row), else `kj` on every row."""
+    q = np.asarray(arrays["q"], float)
+    if "kj_path" in arrays and np.shape(arrays["kj_path"]) == q.shape:
+        return np.asarray(arrays["kj_path"], float)
+    return np.tile(np.asarray(arrays["kj"], float), (len(q), 1))
+
+
 def uniform_bounds(inp: SimInputs) -> tuple[np.ndarray, np.ndarray]:
     """Per-joint (compliant, stiff) Kj: simulate.uniform_stiffness, else stiffness.joint_bounds, else 20/1200."""
     n = inp.arm.n
@@ -368,8 +377,12 @@ class Played:
 def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: np.ndarray,
                  played: Played | None = None) -> ScenarioResult:
     """One scenario: the joint-impedance controller tracks `played` (the controller-rate
-    trajectory) or, without one, the waypoints q_wp linearly in time."""
+    trajectory) or, without one, the waypoints q_wp linearly in time, with joint stiffness
+    kj [N·m/rad]: constant (n,) or a schedule (N,n), one row per waypoint, interpolated
+    between waypoints like the reference."""
     sim, a = inp.sim, inp.arrays
+    kj = np.asarray(kj, float)
+    kj_wp = kj if kj.ndim == 2 else None
     pos = np.asarray(a["position"], float)
     tan = np.asarray(a["tangent"], float)
     if played is not None:
@@ -379,6 +392,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         pos = np.stack([np.interp(played.waypoint, idx, pos[:, j]) for j in range(3)], axis=1)
         tan = np.stack([np.interp(played.waypoint, idx, tan[:, j]) for j in range(3)], axis=1)
         approach_end = float(played.t[played.phase == 0].max()) if (played.phase == 0).any() else -1.0
+        if kj_wp is not None:  # the schedule at the played samples' (fractional) waypoint
+            kj_wp = np.stack([np.interp(played.waypoint, idx, kj_wp[:, j]) for j in range(kj_wp.shape[1])], axis=1)
     else:
         t_wp = trajectory_times(a, sim)
         approach_end = -1.0
@@ -387,7 +402,7 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     dt = sim.timestep
     steps = round(total / dt)
     every = max(1, round(RECORD_DT / dt))
-    ctl = _Controller(sm, kj, sim.damping_ratio)
+    ctl = _Controller(sm, kj if kj_wp is None else kj_wp[0], sim.damping_ratio)
     _reset(sm, q_wp[0])
     d = sm.data
     # everything that depends only on time, precomputed (the reference freezes on a stop)
@@ -401,6 +416,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         return qr, rf, path_frames(tg)
 
     q_ref_all, ref_all, frame_all = at(np.minimum(t_all, t_end))
+    kj_all = None if kj_wp is None else np.stack(
+        [np.interp(np.minimum(t_all, t_end), t_wp, kj_wp[:, j]) for j in range(kj_wp.shape[1])], axis=1)
     f_app_all = np.zeros((steps + 1, 3))
     for dist in sim.disturbances:
         on = (t_all >= dist.start) & ((t_all < dist.end) if dist.end is not None else True)
@@ -445,6 +462,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
             qr, rf, fr = at(min(t, t_end))
             frozen = (qr[0], rf[0], fr[0])
             q_ref = frozen[0]
+        if kj_all is not None and frozen is None:
+            ctl.kj = kj_all[k]
         ctl.step(q_ref, f_app if has_force else None)
         if k % 100 == 0 and not np.all(np.isfinite(d.qpos)):
             raise OutputError(f"scenario {name}: the simulation diverged at t={t:.3f} s (try a smaller simulate.timestep)",
@@ -458,7 +477,9 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     moving = (time_a <= t_end + 1e-12) & (time_a > approach_end)  # on the path (not the approach from q0)
     across = np.linalg.norm(err[:, 1:], axis=1)
     summary = {
-        "kj": [float(v) for v in kj],
+        "kj": [float(v) for v in (kj if kj.ndim == 1 else kj.mean(axis=0))],
+        **({"kj_scheduled": True, "kj_min": kj.min(axis=0).tolist(), "kj_max": kj.max(axis=0).tolist()}
+           if kj.ndim == 2 else {}),
         "max_along_error_m": float(np.abs(err[moving, 0]).max()),
         "rms_along_error_m": float(np.sqrt(np.mean(err[moving, 0] ** 2))),
         "max_across_error_m": float(across[moving].max()),
@@ -475,7 +496,7 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         "reached_end": bool(end_dist <= sim.end_tolerance and stopped_at is None),
         "approach_s": max(approach_end, 0.0),
     }
-    return ScenarioResult(name, np.asarray(kj, float), time_a, ee, np.array(rec_r), force, np.array(rec_c), err,
+    return ScenarioResult(name, kj, time_a, ee, np.array(rec_r), force, np.array(rec_c), err,
                           stopped_at, summary, np.array(rec_ff))
 
 
@@ -504,16 +525,16 @@ def linear_deflection(arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray) -> np.n
 def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     a, pr, sim = inp.arrays, inp.sim.probe, inp.sim
     q_wp = np.asarray(a["q"], float)
-    kj = np.asarray(a["kj"], float)
+    kj = scheduled_kj(a)
     n_wp = len(q_wp)
     frames = path_frames(np.asarray(a["tangent"], float))
     forces = pr.force * (frames[:, 0] + frames[:, 1])
-    lin = np.array([linear_deflection(inp.arm, q_wp[i], kj, forces[i]) for i in range(n_wp)])
+    lin = np.array([linear_deflection(inp.arm, q_wp[i], kj[i], forces[i]) for i in range(n_wp)])
     which = np.arange(n_wp) if pr.waypoints is None or pr.waypoints >= n_wp else \
         np.unique(np.round(np.linspace(0, n_wp - 1, pr.waypoints)).astype(int))
     dsim = np.full((n_wp, 3), np.nan)
     settle = np.full(n_wp, np.nan)
-    ctl = _Controller(sm, kj, sim.damping_ratio)
+    ctl = _Controller(sm, kj[0], sim.damping_ratio)
     max_steps = round(pr.max_settle / sim.timestep)
     check = 50  # steps between settle checks
     import mujoco
@@ -527,7 +548,7 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     sm.model.dof_frictionloss[sm.dof] = 0.0
     sm.model.dof_damping[sm.dof] = 0.0
     try:
-        _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim)
+        _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj)
     finally:
         sm.model.opt.disableflags = flags
         sm.model.dof_frictionloss[sm.dof] = friction
@@ -538,9 +559,10 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     return result
 
 
-def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim):
+def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj):
     d = sm.data
     for i in which:
+        ctl.kj = kj[i]
         p0 = ee_position(sm, q_wp[i])
         _reset(sm, q_wp[i])
         prev = p0.copy()
@@ -597,7 +619,9 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
     kj = np.asarray(a["kj"], float)
     lo, hi = uniform_bounds(inp)
     q_opt, q_base = np.asarray(a["q"], float), np.asarray(a["baseline_q"], float)
-    setups = {"gcss": (q_opt, kj), "baseline": (q_base, kj), "compliant": (q_opt, lo), "stiff": (q_opt, hi)}
+    kj_gcss = scheduled_kj(a)  # the schedule where the task has one, else kj on every row
+    kj_gcss = kj_gcss if np.ptp(kj_gcss, axis=0).max() > 0 else kj
+    setups = {"gcss": (q_opt, kj_gcss), "baseline": (q_base, kj), "compliant": (q_opt, lo), "stiff": (q_opt, hi)}
     played = played_trajectories(inp)
     results = []
     for name in inp.sim.scenarios:
