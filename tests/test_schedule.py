@@ -210,3 +210,20 @@ def test_plots_recording_and_simulation_use_the_schedule(tmp_path):
     with_constant = np.array([linear_deflection(inp.arm, r.q[i], r.kj, p.force[i]) for i in probed])
     gap = np.linalg.norm(p.deflection_sim[probed] - with_constant, axis=1) / np.linalg.norm(with_constant, axis=1)
     assert gap.max() > 2 * p.summary["tolerance"]  # and not with the constant Kj
+
+
+def test_the_controller_rate_trajectory_uses_kj_between_waypoints(tmp_path):
+    from gcss_cli.output.folder import verify_folder
+
+    r = run(write_task(tmp_path, EXAMPLE, **{"trajectory.samples": 12, "solver.strategy": "greedy",
+                                             "controller": {"rate_hz": 200, "acceleration_limit": [20, 20, 20]}}))
+    assert r.schedule.kept, r.schedule.note
+    out = tmp_path / "out"
+    write_run(r, out, plots=False, recording=False, quiet=True)
+    with np.load(out / "result.npz") as a:
+        kj, wp = a["controller_kj"], a["controller_waypoint"]
+        on_waypoint = np.isclose(wp, np.round(wp), atol=1e-12)
+        np.testing.assert_allclose(kj[on_waypoint], a["kj_path"][np.round(wp[on_waypoint]).astype(int)], rtol=1e-12)
+        lo, hi = a["kj_path"].min(axis=0), a["kj_path"].max(axis=0)
+        assert np.all((kj >= lo - 1e-9) & (kj <= hi + 1e-9))
+    assert verify_folder(out).verification.passed

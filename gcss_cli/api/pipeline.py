@@ -180,7 +180,7 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         from gcss_cli.control.controller import run_controller
 
         t0 = time.perf_counter()
-        ctl = run_controller(res, task, opt.q, kj)
+        ctl = run_controller(res, task, opt.q, kj_used)
         ver.checks += ctl.checks
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all

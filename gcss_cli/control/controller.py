@@ -421,6 +421,7 @@ class ControllerResult:
     axis_error_deg: np.ndarray  # (M,) [deg] against the desired axis at that point of the path
     checks: list[Check]
     max_position_error_m: float = math.nan  # verify's threshold the pose between waypoints is checked on
+    kj: np.ndarray | None = None  # (M, n) Kj at every sample [N·m/rad], with a stiffness schedule
 
     def summary(self) -> dict:
         s, st = self.samples, self.settings
@@ -489,9 +490,20 @@ def fine_path(res, task):
     return fine, g
 
 
+def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
+    """Kj [N·m/rad] at every sample: constant (n,) as given; a schedule (N, n), one row per
+    waypoint, interpolated at each sample's fractional waypoint index → (M, n)."""
+    kj = np.asarray(kj, float)
+    if kj.ndim == 1:
+        return kj
+    idx = np.arange(len(kj), dtype=float)
+    return np.stack([np.interp(s.waypoint, idx, kj[:, j]) for j in range(kj.shape[1])], axis=1)
+
+
 def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
-    by forward kinematics (the verify stage's `evaluate`) against the path's target there."""
+    by forward kinematics (the verify stage's `evaluate`) against the path's target there;
+    kj (n,) or a schedule (N, n) (`sample_kj`)."""
     from gcss_cli.core.evaluate import evaluate
     from gcss_cli.task.path import SampledPath
 
@@ -499,7 +511,7 @@ def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     pos, rot, _ = path_targets(s.waypoint * g, fine.position, fine.rotation, np.ones((len(fine.position), 1)))
     _, _, axis = path_targets(s.waypoint, res.path.position, res.path.rotation, res.desired)
     dense = SampledPath(t=s.t, position=pos, rotation=rot, tangent=np.zeros_like(pos), timed=True)
-    ev = evaluate(replace(res, path=dense, desired=axis), s.q, kj)
+    ev = evaluate(replace(res, path=dense, desired=axis), s.q, sample_kj(s, kj))
     return ev.held_position_error_m, ev.held_rotation_error_rad, ev.axis_error_deg
 
 
@@ -520,7 +532,8 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
                           timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
-    return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m)
+    kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None
+    return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m, kj_samples)
 
 
 CSV_FIXED = ["t", "phase", "waypoint"]
@@ -551,7 +564,8 @@ def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
             "controller_orientation_error_rad": r.rotation_error_rad,
             "controller_axis_error_deg": r.axis_error_deg,
             "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max,
-            "controller_max_position_error_m": np.array(r.max_position_error_m)}
+            "controller_max_position_error_m": np.array(r.max_position_error_m),
+            **({"controller_kj": r.kj} if r.kj is not None else {})}
 
 
 def read_csv(path, joint_names: list[str]) -> np.ndarray:
