@@ -56,6 +56,27 @@ def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(h
     np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx, eps=1e-4), rtol=1e-4, atol=1e-8)
 
 
+def test_scaled_stiffness_variables_give_the_same_objective_and_a_scaled_gradient(hard):
+    """x holds Kj / kj_scale: the same Kj gives the same objective, and ∂f/∂(Kj/s) = s ∂f/∂Kj."""
+    res, base = hard
+    n = res.arm.n
+    p = method.path_nlp(res, res.kj)
+    p.kj_bounds = np.tile([20.0, 1200.0], (n, 1))
+    p.kj_rate = np.full((res.path.n - 1, n), 50.0)
+    rng = np.random.default_rng(3)
+    kj = np.broadcast_to(res.kj, base.q.shape) * rng.uniform(0.7, 1.3, base.q.shape)
+    f, g = wholepath.objective_and_gradient(p, np.concatenate([base.q.ravel(), kj.ravel()]))
+    p.kj_scale = np.sqrt(20.0 * 1200.0) * rng.uniform(0.5, 2.0, n)
+    xs = np.concatenate([base.q.ravel(), (kj / p.kj_scale).ravel()])
+    fs, gs = wholepath.objective_and_gradient(p, xs)
+    assert fs == pytest.approx(f, rel=1e-12)
+    nq = base.q.size
+    np.testing.assert_allclose(gs[:nq], g[:nq], rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(gs[nq:], (g[nq:].reshape(-1, n) * p.kj_scale).ravel(), rtol=1e-9, atol=1e-14)
+    idx = nq + rng.choice(nq, 10, replace=False)
+    np.testing.assert_allclose(gs[idx], _fd_gradient(p, xs, idx, eps=1e-6), rtol=1e-4, atol=1e-8)
+
+
 def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
     res, base = hard
     p = method.path_nlp(res, res.kj)
