@@ -7,7 +7,7 @@ as variables, within the task's `joint_bounds` and each joint's change between w
 within the schedule's rate limit, keeping every constraint of the constant case (pose
 held, joint limits, joint steps) and the objective's priorities (axis error first, β
 second); Kj enters Eq. 2 per waypoint. The problem is local: it is solved with the Kj
-variables scaled in turn by two scales (`kj_scales`) until it meets the threshold.
+variables scaled by each of two scales (`kj_scales`), and the better result is kept.
 
 It is sought only where the constant result misses the axis threshold somewhere. The
 schedule replaces the constant result only when it is better: its total cost
@@ -95,8 +95,6 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     best: Scheduled | None = None
     notes, iterations = [], 0
     for scale in kj_scales(res.kj_bounds):
-        if best is not None and best.axis_error_deg.max() <= limit:
-            break
         found = _solve(res, kj, optimized.q, constant_kj, steps, scale)
         if isinstance(found, str):
             notes.append(found)
@@ -121,10 +119,10 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
 
 
 def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
-    """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, in turn until
-    it meets the threshold: the bounds' geometric mean, then the upper bound. The problem is
-    local, and where L-BFGS's steps go depends on the scaling (measured: neither scaling
-    alone served every small task of tests/test_schedule.py)."""
+    """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, each from the
+    constant-Kj result (the best is kept): the bounds' geometric mean and the upper bound.
+    The problem is local, and where L-BFGS's steps go depends on the scaling (measured:
+    neither scaling alone served every small task of tests/test_schedule.py)."""
     return [np.sqrt(bounds[:, 0] * bounds[:, 1]), bounds[:, 1].copy()]
 
 
