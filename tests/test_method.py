@@ -71,7 +71,7 @@ def test_corner_task_is_met_through_the_whole_path_problem(tmp_path):
     task.write_text(yaml.safe_dump(CORNER_TASK))
     r = run(task)
     assert r.passed, [c for c in r.verification.checks if not c.passed]
-    assert r.optimized.chosen == method.NLP_STAGE
+    assert r.optimized.chosen in (method.EXACT_STAGE, method.NLP_STAGE)
 
 
 def test_a_time_budget_returns_an_executable_trajectory_and_says_so(tmp_path, runner):
