@@ -161,19 +161,38 @@ def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
 
 
 def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.ndarray, np.ndarray, int]:
-    """`ellipse.exact_axis_conditions` at every waypoint (frames[k] = `ellipse.axis_frame`):
-    values (N, e) — the m−1 equalities, then the inequalities (≥ 0) — their Jacobians (N, e, n),
-    and the number of equalities."""
+    """`ellipse.exact_axis_conditions` at every waypoint at once (frames[k] = `ellipse.axis_frame`
+    of its desired axis): values (N, e) — the m−1 equalities Bᵀ(C/tr C)a, then the inequalities
+    (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities."""
     q, kj = _split(p, x)
     b = p.kin(q)
     js = b.jv[:, p.rows]
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]
-    vals, jacs = [], []
-    for k, (a, basis) in enumerate(frames):
-        eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(js[k], djs[k], kj[k], a, basis)
-        vals.append(np.concatenate([eq, ineq]))
-        jacs.append(np.concatenate([d_eq, d_ineq]))
-    return np.array(vals), np.array(jacs), len(frames[0][0]) - 1
+    a = np.array([f[0] for f in frames])  # (N, m)
+    basis = np.array([f[1] for f in frames])  # (N, m−1, m)
+    margin = ellipse.EXACT_MARGIN
+    jk = js / kj[:, None, :]
+    c = jk @ js.transpose(0, 2, 1)
+    tr = np.trace(c, axis1=1, axis2=2)
+    cn = c / tr[:, None, None]
+    eq = np.einsum("mka,mab,mb->mk", basis, cn, a)
+    aca = np.einsum("ma,mab,mb->m", a, cn, a)
+    t = np.einsum("manp,mbn->mabp", djs, jk)
+    dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q
+    dcn = (dc - cn[..., None] * np.einsum("maap->mp", dc)[:, None, None, :]) / tr[:, None, None, None]
+    d_eq = np.einsum("mka,mabp,mb->mkp", basis, dcn, a)
+    d_aca = np.einsum("ma,mabp,mb->mp", a, dcn, a)
+    if a.shape[1] == 2:
+        ineq = (np.einsum("ma,mab,mb->m", basis[:, 0], cn, basis[:, 0]) - aca - margin)[:, None]
+        d_ineq = (np.einsum("ma,mabp,mb->mp", basis[:, 0], dcn, basis[:, 0]) - d_aca)[:, None]
+    else:  # the trace and determinant of M = BᵀCB/tr C − (aᵀCa/tr C + margin)·I
+        mm = np.einsum("mka,mab,mlb->mkl", basis, cn, basis) - (aca + margin)[:, None, None] * np.eye(2)
+        dm = np.einsum("mka,mabp,mlb->mklp", basis, dcn, basis) - d_aca[:, None, None, :] * np.eye(2)[:, :, None]
+        ineq = np.stack([mm[:, 0, 0] + mm[:, 1, 1], np.linalg.det(mm)], axis=1)
+        d_det = (dm[:, 0, 0] * mm[:, 1, 1, None] + mm[:, 0, 0, None] * dm[:, 1, 1]
+                 - dm[:, 0, 1] * mm[:, 1, 0, None] - mm[:, 0, 1, None] * dm[:, 1, 0])
+        d_ineq = np.stack([dm[:, 0, 0] + dm[:, 1, 1], d_det], axis=1)
+    return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
