@@ -5,6 +5,9 @@ Stiffness Shaping", J. Intell. Robot. Syst. 2024. Equation numbers in docstrings
 the paper's.
 """
 
+import time as _time
+
+IMPORTED_AT = _time.perf_counter()  # the CLI's timings_s.total counts from here: the package's imports too
 __version__ = "0.1.0"
 
 from gcss_cli.api.pipeline import Run, load_and_resolve, verify_trajectory

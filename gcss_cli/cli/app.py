@@ -89,7 +89,9 @@ def optimize(
     from gcss_cli.output import files as outputs
 
     out = console()
-    t_start = time.perf_counter()
+    from gcss_cli import IMPORTED_AT
+
+    t_start = IMPORTED_AT  # timings_s.total: from the package's import on
     spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
     name = spec.name or task.stem
     # task `output` and -o are both relative to the working directory
