@@ -81,7 +81,6 @@ def optimize(
     Writes task.yaml, joints.csv, stiffness.csv, result.npz, report.json, recording.rrd and plots/ into the
     output folder, which is replaced whole only when complete.
     """
-    import time
 
     from gcss_cli.api.pipeline import run
     from gcss_cli.api.preflight import load_task
