@@ -33,7 +33,15 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-CLI = "import sys; from gcss_cli.cli.app import main; sys.argv[0] = 'gcss'; main()"
+# the command line of either layout (gcss_cli.cli.app now, gcss_cli.cli before the layered package)
+CLI = ("import sys
+try:
+    from gcss_cli.cli.app import main
+except ModuleNotFoundError:
+"
+       "    from gcss_cli.cli import main
+sys.argv[0] = 'gcss'
+main()")
 
 
 def _example(base: str, samples: int | None = None, **changes) -> dict:
