@@ -34,14 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
 # the command line of either layout (gcss_cli.cli.app now, gcss_cli.cli before the layered package)
-CLI = ("import sys
-try:
-    from gcss_cli.cli.app import main
-except ModuleNotFoundError:
-"
-       "    from gcss_cli.cli import main
-sys.argv[0] = 'gcss'
-main()")
+CLI = ("import sys\ntry:\n    from gcss_cli.cli.app import main\nexcept ModuleNotFoundError:\n"
+       "    from gcss_cli.cli import main\nsys.argv[0] = 'gcss'\nmain()")
 
 
 def _example(base: str, samples: int | None = None, **changes) -> dict:
