@@ -9,7 +9,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -177,13 +176,18 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
     data["trajectory"].update(samples=20000, start=[0.45, -0.15, 0.3], end=[0.45, 0.15, 0.3])
     long.write_text(yaml.safe_dump(data))
     exe = Path(sys.executable).with_name("gcss")
-    proc = subprocess.Popen([str(exe), "optimize", str(long), "-o", str(out), "--no-plots", "--no-recording", "-q"],
+    proc = subprocess.Popen([str(exe), "optimize", str(long), "-o", str(out), "--no-plots", "--no-recording"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # past the imports, inside the stages
+    seen = ""
+    while "sweep" not in seen:  # off a terminal the stages are logged on stderr: wait until the sweep runs
+        line = proc.stderr.readline()
+        assert line, f"the run ended before its sweep: {seen}"
+        seen += line
     assert proc.poll() is None, "the run finished before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
+        err = seen + err
     except subprocess.TimeoutExpired:
         proc.kill()
         raise
