@@ -3,7 +3,12 @@
 The yardstick (kept here, not in the package) is the plain version of the method:
 smooth surrogate objective, finite-difference objective gradient, analytic constraint
 Jacobian, warm-started scipy SLSQP per waypoint. Prints ms per waypoint, iterations
-and the axis error reached. Run with `make bench`; no test asserts a time.
+and the axis error reached, for the examples (feasible: the sweep alone meets the axis)
+and for hard tasks, where the `global` strategy (the default: sweep, global search,
+whole-path problem) is set against the `greedy` one (the sweep alone) and the
+per-waypoint bound of the diagnose stage (each waypoint alone). Run with `make bench`
+(`python bench/bench.py [N ...]`, default N = 100 1000 for the examples); no test asserts
+a time.
 """
 
 from __future__ import annotations
@@ -16,12 +21,13 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from method_runs import run_method, with_solver  # bench/ is the script's folder
 from scipy.optimize import minimize
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
 from gcss_cli.core.evaluate import evaluate
-from gcss_cli.core.sweep import optimize, problem_at, step_ratios, waypoint_bounds
+from gcss_cli.core.sweep import problem_at, waypoint_bounds
 from gcss_cli.model.ellipse import surrogate_and_gradient
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,7 +55,9 @@ def yardstick(res, kj, q_start):
     return q, np.array(its)
 
 
-def task_file(folder: Path, base: str, samples: int, **changes) -> Path:
+def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **changes) -> Path:
+    """The example `tasks/{base}.yaml` with `samples` waypoints and `changes` ("section.key":
+    value; None removes the key), written to `folder/{stem}.yaml` (default `{base}_{samples}`)."""
     data = yaml.safe_load((ROOT / "tasks" / f"{base}.yaml").read_text())
     data["trajectory"]["samples"] = samples
     data.pop("simulate", None)
@@ -63,7 +71,7 @@ def task_file(folder: Path, base: str, samples: int, **changes) -> Path:
             data[sec].pop("joint", None)
         if v is None:
             data[sec].pop(key)
-    path = folder / f"{base}_{samples}.yaml"
+    path = folder / f"{stem or f'{base}_{samples}'}.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
 
@@ -76,14 +84,11 @@ def run_case(label, path, rows):
     qy, its_y = yardstick(res, kj, base.q[0])
     t_y = time.perf_counter() - t0
     ey = evaluate(res, qy, kj).axis_error_deg
-    for method, strategy in (("gn-sqp", "dp"), ("gn-sqp", "tracks"), ("gn-sqp", "greedy"), ("slsqp", "greedy")):
-        res.task.solver.method, res.task.solver.strategy = method, strategy
-        t0 = time.perf_counter()
-        opt = optimize(res, kj, base.q[0])
-        t = time.perf_counter() - t0
-        e = evaluate(res, opt.q, kj).axis_error_deg
-        rows.append((label, f"gcss {method}/{strategy}", 1e3 * t / res.path.n, opt.iterations.mean(), e.max(),
-                     e.mean(), t_y / t))
+    for method, strategy in (("gn-sqp", "global"), ("gn-sqp", "greedy"), ("slsqp", "greedy")):
+        r = run_method(res, kj, base.q, method=method, strategy=strategy)
+        its = r.opt.iterations.mean() if r.opt.chosen == "sweep" else float("nan")  # the sweep's, see strategy_case
+        rows.append((label, f"gcss {method}/{strategy}", r.ms_per_waypoint, its,
+                     r.axis_error_deg.max(), r.axis_error_deg.mean(), t_y / r.seconds))
     rows.append((label, "yardstick FD-SLSQP", 1e3 * t_y / res.path.n, its_y.mean(), ey.max(), ey.mean(), 1.0))
 
 
@@ -128,9 +133,8 @@ def initial_stiffness_case(label, path, rows):
     _, f_y = yardstick_eq13(res, base.q)
     t_y = time.perf_counter() - t0
     for method in ("gn-sqp", "slsqp"):
-        res.task.solver.method = method
         t0 = time.perf_counter()
-        ini = choose_stiffness(res, base.q)
+        ini = choose_stiffness(with_solver(res, method=method), base.q)
         t = time.perf_counter() - t0
         rows.append((label, f"gcss initial stiffness ({method})", 1e3 * t, float("nan"), ini.objective,
                      float("nan"), t_y / t, float("nan")))
@@ -139,27 +143,49 @@ def initial_stiffness_case(label, path, rows):
 
 
 def strategy_case(label, path, rows):
-    """Issue-5 rows: time and axis error per strategy on a hard task (gn-sqp throughout), and
-    the per-waypoint bound (each waypoint alone, multi-start) the report shows next to them."""
+    """A hard task: time and axis error of the greedy and the global strategy (gn-sqp
+    throughout; the global row names the stage whose trajectory is the result), and the
+    per-waypoint bound (each waypoint alone, multi-start) that the diagnose stage reports
+    next to them, with the diagnose stage's own time."""
     from gcss_cli.core.initial_stiffness import choose_stiffness
-    from gcss_cli.diagnose.reachable import waypoint_bound
+    from gcss_cli.diagnose.diagnosis import diagnose
 
     _, _, res = load_and_resolve(path)
     base = track(res)
     kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj  # bounds: Eq. 13 first
-    found = []
-    for strategy in ("greedy", "tracks", "dp"):
-        res.task.solver.strategy = strategy
-        t0 = time.perf_counter()
-        opt = optimize(res, kj, base.q[0])
-        t = time.perf_counter() - t0
-        e = evaluate(res, opt.q, kj).axis_error_deg
-        rows.append((label, f"strategy {strategy}", 1e3 * t / res.path.n, opt.iterations.mean(), e.max(), e.mean(),
-                     float("nan"), float(step_ratios(res, opt.q).max())))
-        found.append(opt.q)
-    bound = waypoint_bound(res, kj, found + [base.q], starts=8).best_axis_error_deg
-    rows.append((label, "per-waypoint bound (multi-start)", float("nan"), float("nan"), bound.max(), bound.mean(),
-                 float("nan"), float("nan")))
+    for strategy in ("greedy", "global"):
+        r = run_method(res, kj, base.q, strategy=strategy)
+        name = f"strategy {strategy}" + (f" (result: {r.opt.chosen})" if strategy == "global" else "")
+        # the per-waypoint iterations are the sweep's: the result's only when the sweep is the result
+        its = r.opt.iterations.mean() if r.opt.chosen == "sweep" else float("nan")
+        rows.append((label, name, r.ms_per_waypoint, its, r.axis_error_deg.max(),
+                     r.axis_error_deg.mean(), float("nan"), r.largest_step))
+    t0 = time.perf_counter()
+    bound = diagnose(res, kj, r.opt, r.axis_error_deg, base.q).bound_deg
+    t = time.perf_counter() - t0
+    rows.append((label, "per-waypoint bound (diagnose stage)", 1e3 * t / res.path.n, float("nan"), bound.max(),
+                 bound.mean(), float("nan"), float("nan")))
+
+
+def hard_tasks(folder: Path) -> list[tuple[str, Path]]:
+    """(label, task file) of the hard rows: the velocity bound binds, or the Kj leaves no
+    configuration on the axis (the diagnose stage's bound tells how far). Task files are
+    written into `folder` where they are variants of the examples."""
+    return [
+        ("UR5 arc, timed, perpendicular, N=60", task_file(folder, "ur5_wiping", 60, "ur5_arc_perpendicular", **{
+            "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]})),
+        ("bolt path, perpendicular with the along Kj (infeasible), N=100",
+         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular", **{"stiffness.mode": "perpendicular"})),
+        ("the same, untimed (jump threshold 0.5 rad), N=100",
+         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular_untimed",
+                   **{"stiffness.mode": "perpendicular", "trajectory.duration": None})),
+        ("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml"),
+        ("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml"),
+        ("Panda polyline, timed, perpendicular, infeasible Kj, N=60", ROOT / "bench/tasks/panda_polyline_infeasible.yaml"),
+        ("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml"),
+        ("Panda polyline, 106° corner, timed, perpendicular, position held, N=60",
+         ROOT / "bench/tasks/panda_polyline_corner.yaml"),
+    ]
 
 
 def main(sizes=(100, 1000)):
@@ -176,23 +202,8 @@ def main(sizes=(100, 1000)):
         initial_stiffness_case("Eq. 13, cutting perpendicular, N=100", task_file(tmp, "cutting_perpendicular", 100),
                                rows)
         initial_stiffness_case("Eq. 13, 3-D insertion, N=100", task_file(tmp, "insertion_3d", 100), rows)
-        # hard tasks (issue 5): the velocity bound binds on the UR5 arc; perpendicular with the
-        # along Kj on the bolt path is infeasible (the report's bound tells how far)
-        strategy_case("UR5 arc, timed, perpendicular, N=60", task_file(tmp, "ur5_wiping", 60, **{
-            "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]}), rows)
-        strategy_case("bolt path, perpendicular with the along Kj (infeasible), N=100",
-                      task_file(tmp, "bolt_pulling", 100, **{"stiffness.mode": "perpendicular"}), rows)
-        strategy_case("the same, untimed (jump threshold 0.5 rad), N=100",
-                      task_file(tmp, "bolt_pulling", 100, **{"stiffness.mode": "perpendicular",
-                                                             "trajectory.duration": None}), rows)
-        strategy_case("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml",
-                      rows)
-        strategy_case("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml", rows)
-        strategy_case("Panda polyline, timed, perpendicular, infeasible Kj, N=60",
-                      ROOT / "bench/tasks/panda_polyline_infeasible.yaml", rows)
-        strategy_case("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml", rows)
-        strategy_case("Panda polyline, 106° corner, timed, perpendicular, position held, N=60",
-                      ROOT / "bench/tasks/panda_polyline_corner.yaml", rows)
+        for label, path in hard_tasks(tmp):
+            strategy_case(label, path, rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
     print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")
     print("| task | solver | ms/waypoint | iterations/waypoint | axis error max [deg] | mean [deg] | speed-up vs yardstick / joint step |")

@@ -6,9 +6,9 @@ the held pose nor J_v: each waypoint's self-motion is a curve in joints 1–6. T
 sweeps it with Pinocchio alone (none of gcss's code): joint 1 on a grid over its range,
 Newton on joints 2–6 for the five held components from random seeds, every solution
 inside the joint limits kept, and the axis error computed from Eq. 2 and 8 directly. It
-prints that minimum next to the bound `gcss optimize` reports (strategy dp: the best of
-multi-start, the sampled self-motion manifold and every track, each waypoint alone) at
-y = −0.2, −0.1, 0, 0.1 and 0.2 m.
+prints that minimum next to the bound `gcss optimize` reports (its diagnose stage: the best
+of multi-start and the global search's samples of the self-motion manifold, each waypoint
+alone) at y = −0.2, −0.1, 0, 0.1 and 0.2 m.
 
 Run: `.venv/bin/python bench/bound_check.py [--grid 400] [--seeds 12]` (about 1 min).
 """
@@ -78,9 +78,11 @@ def main() -> None:
     args = ap.parse_args()
     import tempfile
 
+    from hard_tasks import waypoint_bound  # bench/ is the script's folder
+    from method_runs import run_method
+
     from gcss_cli.api.pipeline import load_and_resolve
     from gcss_cli.core.baseline import track
-    from gcss_cli.core.sweep import optimize
 
     data = yaml.safe_load((ROOT / "tasks/bolt_pulling.yaml").read_text())
     data["stiffness"]["mode"] = "perpendicular"
@@ -91,8 +93,7 @@ def main() -> None:
         path.write_text(yaml.safe_dump(data))
         _, _, res = load_and_resolve(path)
     base = track(res)
-    res.task.solver.strategy = "dp"
-    bound = optimize(res, res.kj, base.q[0]).bound_deg
+    bound, _ = waypoint_bound(res, res.kj, run_method(res, res.kj, base.q), base.q)
     model, pdata, fid = panda()
     rng = np.random.default_rng(0)
     print("| waypoint | y [m] | gcss bound [deg] | independent sweep [deg] | λmax/λmin there |")

@@ -18,7 +18,7 @@ reach on average, with Pinocchio alone (none of gcss's code beyond reading the t
   the samples are discrete, and a continuous trajectory could pass between them.
 
 It prints that mean next to the per-waypoint minimum over the same samples (what
-continuity costs) and the mean that `gcss optimize` reaches (strategy dp). `--hard COUNT`
+continuity costs) and the mean that `gcss optimize` reaches (the default strategy, global). `--hard COUNT`
 runs it on the first COUNT random tasks of `make bench-hard` (`bench/hard_tasks.py`, seed
 1: timed Panda polylines, gripper down, random Kj) instead of the bolt path.
 
@@ -136,7 +136,7 @@ def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.
     carried = np.empty((0, 7))
     for i in range(n_wp):
         step = (model.velocityLimit * (res.path.t[max(i, 1)] - res.path.t[max(i, 1) - 1]) if res.path.timed
-                else np.full(7, res.task.solver.jump_threshold_rad))
+                else np.full(7, res.solver.jump_threshold_rad))
         qs = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
                           grid if i % 10 == 0 else grid // 10, rng)
         samples.append(qs)
@@ -146,7 +146,7 @@ def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.
     cost = errors[0].copy()
     for i in range(1, n_wp):
         lim = slack * (model.velocityLimit[JOINTS] * (res.path.t[i] - res.path.t[i - 1]) if res.path.timed
-                       else np.full(6, res.task.solver.jump_threshold_rad))
+                       else np.full(6, res.solver.jump_threshold_rad))
         pairs = cKDTree(samples[i - 1][:, JOINTS] / lim).sparse_distance_matrix(
             cKDTree(samples[i][:, JOINTS] / lim), 1.0, p=np.inf, output_type="coo_matrix")
         best = np.full(len(samples[i]), np.inf)
@@ -156,14 +156,13 @@ def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.
             float(np.mean([len(s) for s in samples])))
 
 
-def dp_mean(res) -> float:
-    """gcss's dp mean axis error [deg] on the task."""
-    from gcss_cli.core.baseline import track
-    from gcss_cli.core.evaluate import evaluate
-    from gcss_cli.core.sweep import optimize
+def gcss_mean(res) -> float:
+    """The mean axis error [deg] that gcss's trajectory method (strategy global) reaches on the task."""
+    from method_runs import run_method
 
-    res.task.solver.strategy = "dp"
-    return float(evaluate(res, optimize(res, res.kj, track(res).q[0]).q, res.kj).axis_error_deg.mean())
+    from gcss_cli.core.baseline import track
+
+    return float(run_method(res, res.kj, track(res).q, strategy="global").axis_error_deg.mean())
 
 
 def main() -> None:
@@ -178,7 +177,7 @@ def main() -> None:
     from gcss_cli.api.pipeline import load_and_resolve
 
     print("| task | steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
-          "best executable path, mean [deg] | gcss dp mean [deg] | sampling and dp [s] |")
+          "best executable path, mean [deg] | gcss mean [deg] | sampling and dp [s] |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     steps = "untimed, jump threshold" if args.untimed else "timed, v_max·Δt"
     if args.hard:
@@ -191,7 +190,7 @@ def main() -> None:
             t0 = time.perf_counter()
             per, best, count = best_executable(res, res.kj, args.slack, args.grid)
             t = time.perf_counter() - t0
-            print(f"| {k} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {dp_mean(res):.2f} | "
+            print(f"| {k} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | "
                   f"{t:.0f} |", flush=True)
         return
     data = yaml.safe_load(((args.task or ROOT / "tasks/bolt_pulling.yaml")).read_text())
@@ -207,7 +206,7 @@ def main() -> None:
     t0 = time.perf_counter()
     per, best, count = best_executable(res, res.kj, args.slack, args.grid)
     t = time.perf_counter() - t0
-    print(f"| {args.task.stem if args.task else 'bolt'} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {dp_mean(res):.2f} | {t:.0f} |")
+    print(f"| {args.task.stem if args.task else 'bolt'} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | {t:.0f} |")
 
 
 if __name__ == "__main__":

@@ -1,14 +1,15 @@
-"""Random timed tasks with Kj by Eq. 13 (issue 5): where each waypoint alone reaches the
-axis, does `dp` meet it along the whole path within the velocity limits?
+"""Random timed tasks with Kj by Eq. 13: where each waypoint alone reaches the axis, does
+the trajectory method meet it along the whole path within the velocity limits?
 
 Each task is a timed path through 3 random points (gripper down, 60 waypoints, 0.10–0.25
 m/s; a polyline with its corner at the middle point unless `--shape` says otherwise) with
 `stiffness.joint_bounds: [20, 1200]`, so the initial-stiffness stage chooses Kj for the
-first, middle and last waypoints. Per task: the per-waypoint bound that dp reports (each
-waypoint alone), dp's largest and mean axis error, its time and its largest joint step
-against v_max·Δt. The summary counts the tasks whose bound is below 0.01° everywhere
-("feasible per waypoint") and how many of them dp meets to 1° at every waypoint. The same
-seed gives the same tasks.
+first, middle and last waypoints. Per task: the per-waypoint bound that the diagnose stage
+reports (each waypoint alone; the trajectory's own error where it passes), the largest and
+mean axis error of the greedy and of the global strategy, the global one's time and its
+largest joint step against v_max·Δt. The summary counts the tasks whose bound is below
+0.01° everywhere ("feasible per waypoint") and how many of them each strategy meets to 1°
+at every waypoint. The same seed gives the same tasks.
 
 A task can be feasible per waypoint and still not continuously: where the configurations
 that meet the axis move faster than the joints may (at a polyline's corner the desired
@@ -18,33 +19,28 @@ runs the same paths without durations, to show what the velocity limits cost.
 Run: `.venv/bin/python bench/feasible_tasks.py [--count 10] [--seed 5] [--robot panda]
 [--mode perpendicular] [--space xy] [--pose x,y,z,rx,ry] [--untimed] [--max-turn-deg 180] [--dense]
 [--shape polyline|line|arc] [--eq13-waypoints 3]`
-(10–120 s a task). `--max-turn-deg` redraws a task until its corner turns by at most that
+`--max-turn-deg` redraws a task until its corner turns by at most that
 much (the corner column: 0° is straight on), to tell corners apart from the rest.
-Where dp misses next to the corner although each waypoint alone meets the axis, the last
-column is the report's corner check (`reachable.corner_near_misses`): how far apart, in step
+Where the method misses next to the corner although each waypoint alone meets the axis,
+the last column is the report's corner check (`reachable.corner_near_misses`): how far apart, in step
 bounds, the closest configurations that hold the axis exactly at two neighbouring
 waypoints are. Above 1, no executable trajectory holds it exactly there. Where no corner
 explains the misses, it is the report's exact-axis branch check instead
 (`reachable.exact_branch_speed`, marked "branch"): the largest step, in step bounds, of
 the configurations that hold the axis exactly over the misses, each the nearest to the one
 before.
-`--dense` runs dp a second time with about 3× denser null-space sampling
-(`hard_tasks.DENSE`): where the two agree, a miss is not the sampling's.
+`--dense` runs the method a second time with about 3× denser null-space sampling in the
+global search (`hard_tasks.DENSE`): where the two agree, a miss is not the sampling's.
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-from hard_tasks import dense_dp, resolved_tasks, task_arguments  # bench/ is the script's folder
+from hard_tasks import dense_global, resolved_tasks, task_arguments, waypoint_bound  # bench/ is the script's folder
+from method_runs import run_method
 
 from gcss_cli.core.baseline import track
-from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.initial_stiffness import choose_stiffness
-from gcss_cli.core.sweep import step_ratios
-from gcss_cli.diagnose.reachable import corner_near_misses, exact_branch_speed
-from gcss_cli.strategy.method import optimize
 from gcss_cli.task.path import _circle_basis
 
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
@@ -112,7 +108,7 @@ def main() -> None:
     ap.add_argument("--pose", default="x,y,z,rx,ry", help="held pose components, comma-separated")
     ap.add_argument("--max-turn-deg", type=float, default=180.0,
                     help="only polylines whose corner turns by at most this [deg] (default: any)")
-    ap.add_argument("--dense", action="store_true", help="also run dp with about 3× denser null-space sampling")
+    ap.add_argument("--dense", action="store_true", help="also run the method with about 3× denser null-space sampling")
     ap.add_argument("--shape", default="polyline", choices=["polyline", "line", "arc"],
                     help="the path through the 3 random points: a polyline (a corner at the middle one), the line "
                          "from the first to the last, or the circle arc through all three (smooth)")
@@ -120,43 +116,44 @@ def main() -> None:
                     help="waypoints the initial-stiffness stage (Eq. 13) chooses Kj for (solver.initial_stiffness_waypoints)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    feasible, met, timings = 0, 0, []
-    extra = " dp, denser sampling: max [deg] |" if args.dense else ""
-    print(f"| task | corner [deg] | bound max [deg] | dp max [deg] | dp mean [deg] | dp [s] | largest step / bound | "
+    feasible, met, met_greedy, timings = 0, 0, 0, []
+    extra = " global, denser sampling: max [deg] |" if args.dense else ""
+    print(f"| task | corner [deg] | bound max [deg] | greedy max [deg] | greedy mean [deg] | global max [deg] | "
+          f"global mean [deg] | global [s] | result from | largest step / bound | "
           f"closest exact pair at the corner, or exact-axis branch [step bounds] |{extra}")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
-    tasks = (random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |" + (" ---: |" if args.dense else ""))
+    tasks = [random_task(rng, args.robot, args.mode, args.space, args.pose.split(","), f"random-{k}",
                          timed=not args.untimed, max_turn_deg=args.max_turn_deg, shape=args.shape,
                          eq13_waypoints=args.eq13_waypoints)
-             for k in range(args.count))
+             for k in range(args.count)]
     for k, res in resolved_tasks(tasks):
         base = track(res)
         kj = choose_stiffness(res, base.q).kj
-        res.task.solver.strategy = "dp"
-        t0 = time.perf_counter()
-        d = optimize(res, kj, base.q[0])
-        t = time.perf_counter() - t0
-        e = evaluate(res, d.q, kj).axis_error_deg
-        bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+        greedy = run_method(res, kj, base.q, strategy="greedy").axis_error_deg
+        r = run_method(res, kj, base.q, strategy="global")
+        e = r.axis_error_deg
+        bound, d = waypoint_bound(res, kj, r, base.q)
+        limit = res.verify.max_axis_error_deg  # 1°, as random_task sets it
         if bound.max() < FEASIBLE_DEG:
             feasible += 1
-            met += e.max() <= 1.0
-            timings.append(t)
-        corner = turn_deg(np.asarray(res.task.trajectory.points, dtype=float)) if args.shape == "polyline" else 0.0
-        seeds = [base.q] + ([d.bound_q] if d.bound_q is not None else [])
-        turn = corner_near_misses(res, kj, d.q, e, bound, seeds)  # the report's corner check
-        pair = "" if turn is None or turn.pair_step_bounds is None else f"{turn.pair_step_bounds:.2f}"
-        if turn is None and e.max() > 1.0:  # the report's check where no corner explains the misses
-            branch = exact_branch_speed(res, kj, d.q, e, bound)
-            pair = "" if branch is None else f"branch {branch.times_bound:.2f}"
+            met += e.max() <= limit
+            met_greedy += greedy.max() <= limit
+            timings.append(r.seconds)
+        corner = turn_deg(np.asarray(tasks[k]["trajectory"]["points"], dtype=float)) if args.shape == "polyline" else 0.0
+        # the report's checks (diagnose stage): where no corner explains the misses, the exact-axis branch
+        pair = ""
+        if d is not None and d.axis_turn is not None and d.axis_turn.pair_step_bounds is not None:
+            pair = f"{d.axis_turn.pair_step_bounds:.2f}"
+        elif d is not None and d.exact_branch is not None:
+            pair = f"branch {d.exact_branch.times_bound:.2f}"
         dense = ""
         if args.dense:
-            res.kj = kj  # dense_dp runs with the task's Kj
-            dense = f" {dense_dp(res, base.q[0]).max():.3g} |"
-        print(f"| {k} | {corner:.0f} | {bound.max():.3g} | {e.max():.3g} | {e.mean():.3g} | {t:.1f} | "
-              f"{step_ratios(res, d.q).max():.3f} | {pair} |{dense}", flush=True)
-    print(f"\n{feasible} of {args.count} tasks feasible per waypoint; dp meets 1° at every waypoint on {met} of them"
-          + (f"; dp {np.mean(timings):.1f} s a task on those" if timings else ""))
+            dense = f" {dense_global(res, kj, base.q).max():.3g} |"
+        print(f"| {k} | {corner:.0f} | {bound.max():.3g} | {greedy.max():.3g} | {greedy.mean():.3g} | {e.max():.3g} | "
+              f"{e.mean():.3g} | {r.seconds:.1f} | {r.opt.chosen} | {r.largest_step:.3f} | {pair} |{dense}", flush=True)
+    print(f"\n{feasible} of {args.count} tasks feasible per waypoint; global meets 1° "
+          f"at every waypoint on {met} of them, greedy on {met_greedy}"
+          + (f"; global {np.mean(timings):.1f} s a task on those" if timings else ""))
 
 
 if __name__ == "__main__":

@@ -1,41 +1,42 @@
-"""Random hard tasks (issue 5): how close `dp` gets to the per-waypoint bound.
+"""Random hard tasks: how close the trajectory method (strategy `global`) gets to the
+per-waypoint bound.
 
 Each task is a timed 3-point polyline (gripper down, 5 pose components held, 60
 waypoints, 0.15–0.35 m/s so the joint velocity bounds bind) with a random Kj
 (log-uniform in 20..1200 N·m/rad), `perpendicular` in `xy` on the Panda by default.
 Most such tasks are infeasible: no Kj-independent configuration puts the major axis across
-the motion everywhere. Per task: greedy and dp mean axis error, the per-waypoint bound
-that dp reports (multi-start, samples and tracks: each waypoint alone), the gap, and
-whether every step is within the URDF velocity limits. The same seed gives the same tasks.
+the motion everywhere. Per task: the greedy and the global strategy's mean axis error, the
+per-waypoint bound that the diagnose stage reports (multi-start and the global search's
+samples: each waypoint alone), the gap, the method's time, the stage whose trajectory is
+the result, and whether every step is within the URDF velocity limits. The same seed
+gives the same tasks.
 
 Run: `.venv/bin/python bench/hard_tasks.py [--count 20] [--seed 1] [--robot panda]
-[--mode perpendicular] [--space xy] [--dense] [--untimed]` (about 10 s a task on 2 cores).
+[--mode perpendicular] [--space xy] [--dense] [--untimed]`.
 
-`--dense` runs dp a second time with the null-space sampling about 3× denser (seeds,
-samples kept, finer thinning cell; about 6× slower). When the two dp columns agree, the
-gap to the bound is not the sampling's: the task's velocity limits and branches leave no
-continuous trajectory much closer to it. `--untimed` drops the durations (the same paths and
-Kj; steps then only within the jump threshold): what the velocity limits cost.
+`--dense` runs the method a second time with the global search's null-space sampling about
+3× denser (seeds, samples kept, finer thinning cell). When the two columns agree, the gap
+to the bound is not the sampling's: the task's velocity limits and branches leave no
+continuous trajectory much closer to it. `--untimed` drops the durations (the same paths
+and Kj; steps then only within the jump threshold): what the velocity limits cost.
 """
 
 from __future__ import annotations
 
 import argparse
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import yaml
+from method_runs import run_method  # bench/ is the script's folder
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.core.evaluate import evaluate
-from gcss_cli.core.sweep import step_ratios
+from gcss_cli.diagnose.diagnosis import diagnose
 from gcss_cli.errors import GcssError
-from gcss_cli.strategy.method import optimize
 
-DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× sampled.py's own
+DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× global_search.py's own
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 
 
@@ -58,18 +59,34 @@ def random_task(rng, robot: str, mode: str, space: str, name: str, timed: bool =
     return task
 
 
-def dense_dp(res, q_start) -> np.ndarray:
-    """dp's axis error [deg] per waypoint with DENSE sampling constants (restored after)."""
-    from gcss_cli import sampled
+def dense_global(res, kj, baseline_q) -> np.ndarray:
+    """The method's axis error [deg] per waypoint with the global search's sampling
+    constants set to DENSE (restored after)."""
+    from gcss_cli.strategy import global_search
 
-    saved = {name: getattr(sampled, name) for name in DENSE}
+    saved = {name: getattr(global_search, name) for name in DENSE}
     try:
         for name, value in DENSE.items():
-            setattr(sampled, name, value)
-        return evaluate(res, optimize(res, res.kj, q_start).q, res.kj).axis_error_deg
+            setattr(global_search, name, value)
+        return run_method(res, kj, baseline_q).axis_error_deg
     finally:
         for name, value in saved.items():
-            setattr(sampled, name, value)
+            setattr(global_search, name, value)
+
+
+def diagnosis(res, kj, run, baseline_q):
+    """The diagnose stage's findings for the method's result `run` (a `MethodRun`), as the
+    pipeline runs it: only when the axis check fails (else None)."""
+    if run.axis_error_deg.max() <= res.verify.max_axis_error_deg:
+        return None
+    return diagnose(res, kj, run.opt, run.axis_error_deg, baseline_q)
+
+
+def waypoint_bound(res, kj, run, baseline_q):
+    """(per-waypoint bound [deg] (N,), the diagnosis or None): the diagnose stage's bound,
+    or where the trajectory passes, its own error (it meets the threshold)."""
+    d = diagnosis(res, kj, run, baseline_q)
+    return (run.axis_error_deg if d is None else d.bound_deg), d
 
 
 def task_arguments(description: str, count: int, seed: int) -> argparse.ArgumentParser:
@@ -101,44 +118,41 @@ def resolved_tasks(tasks):
 
 def main() -> None:
     ap = task_arguments(__doc__.splitlines()[0], count=20, seed=1)
-    ap.add_argument("--dense", action="store_true", help="also run dp with about 3× denser null-space sampling")
+    ap.add_argument("--dense", action="store_true", help="also run the method with about 3× denser null-space sampling")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    gaps, within, timings, steps, dense_change = [], 0, [], [], []
-    extra = " dp, denser sampling [deg] |" if args.dense else ""
-    print(f"| task | greedy mean [deg] | dp mean [deg] | bound mean [deg] | dp − bound [deg] | dp [s] | largest step / bound |{extra}")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |" + (" ---: |" if args.dense else ""))
+    gaps, within, timings, steps, dense_change, passes = [], 0, [], [], [], 0
+    extra = " global, denser sampling [deg] |" if args.dense else ""
+    print(f"| task | greedy mean [deg] | global mean [deg] | bound mean [deg] | global − bound [deg] | global [s] | "
+          f"result from | largest step / bound |{extra}")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | --- | ---: |" + (" ---: |" if args.dense else ""))
     tasks = (random_task(rng, args.robot, args.mode, args.space, f"random-{k}", timed=not args.untimed)
              for k in range(args.count))
     for k, res in resolved_tasks(tasks):
         base = track(res)
-        res.task.solver.strategy = "greedy"
-        e_greedy = evaluate(res, optimize(res, res.kj, base.q[0]).q, res.kj).axis_error_deg
-        res.task.solver.strategy = "dp"
-        t0 = time.perf_counter()
-        d = optimize(res, res.kj, base.q[0])
-        t = time.perf_counter() - t0
-        e = evaluate(res, d.q, res.kj).axis_error_deg
-        bound = d.bound_deg if d.bound_deg is not None else e  # dp returns early only when the task passes
+        e_greedy = run_method(res, res.kj, base.q, strategy="greedy").axis_error_deg
+        r = run_method(res, res.kj, base.q, strategy="global")
+        e = r.axis_error_deg
+        bound, _ = waypoint_bound(res, res.kj, r, base.q)
         gap = float(e.mean() - bound.mean())
-        step = float(step_ratios(res, d.q).max())
         gaps.append(gap)
         within += gap <= 2.0
-        timings.append(t)
-        steps.append(step)
+        passes += e.max() <= res.verify.max_axis_error_deg
+        timings.append(r.seconds)
+        steps.append(r.largest_step)
         cell = ""
         if args.dense:
-            e_dense = dense_dp(res, base.q[0])
+            e_dense = dense_global(res, res.kj, base.q)
             dense_change.append(float(e_dense.mean() - e.mean()))
             cell = f" {e_dense.mean():.2f} |"
-        print(f"| {k} | {e_greedy.mean():.2f} | {e.mean():.2f} | {bound.mean():.2f} | {gap:.2f} | {t:.1f} | {step:.3f} |{cell}",
-              flush=True)
-    print(f"\n{len(gaps)} tasks: dp within 2° of the bound on {within}; mean gap {np.mean(gaps):.2f}°, "
-          f"median {np.median(gaps):.2f}°; dp {np.mean(timings):.1f} s a task; largest step {max(steps):.3f} × its bound")
+        print(f"| {k} | {e_greedy.mean():.2f} | {e.mean():.2f} | {bound.mean():.2f} | {gap:.2f} | {r.seconds:.1f} | "
+              f"{r.opt.chosen} | {r.largest_step:.3f} |{cell}", flush=True)
+    print(f"\n{len(gaps)} tasks: global within 2° of the bound on {within}, passes on {passes}; mean gap "
+          f"{np.mean(gaps):.2f}°, median {np.median(gaps):.2f}°; global {np.mean(timings):.1f} s a task; "
+          f"largest step {max(steps):.3f} × its bound")
     if dense_change:
-        print(f"denser sampling changes the dp mean by {min(dense_change):+.2f}° to {max(dense_change):+.2f}° "
+        print(f"denser sampling changes the global mean by {min(dense_change):+.2f}° to {max(dense_change):+.2f}° "
               f"(mean {np.mean(dense_change):+.2f}°)")
-
 
 if __name__ == "__main__":
     main()
