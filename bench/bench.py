@@ -20,8 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
-from method_runs import run_method, with_solver  # bench/ is the script's folder
+from method_runs import hard_rows, run_method, task_file, with_solver  # bench/ is the script's folder
 from scipy.optimize import minimize
 
 from gcss_cli.api.pipeline import load_and_resolve
@@ -29,8 +28,6 @@ from gcss_cli.core.baseline import track
 from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.sweep import problem_at, waypoint_bounds
 from gcss_cli.model.ellipse import surrogate_and_gradient
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def value_only(prob, q):
@@ -53,27 +50,6 @@ def yardstick(res, kj, q_start):
         q[i] = q_prev = np.clip(r.x, lo, hi)
         its.append(r.nit)
     return q, np.array(its)
-
-
-def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **changes) -> Path:
-    """The example `tasks/{base}.yaml` with `samples` waypoints and `changes` ("section.key":
-    value; None removes the key), written to `folder/{stem}.yaml` (default `{base}_{samples}`)."""
-    data = yaml.safe_load((ROOT / "tasks" / f"{base}.yaml").read_text())
-    data["trajectory"]["samples"] = samples
-    data.pop("simulate", None)
-    data.pop("solver", None)
-    for k, v in changes.items():
-        sec, key = k.split(".")
-        data.setdefault(sec, {})[key] = v
-        if key == "joint":
-            data[sec].pop("joint_bounds", None)
-        if key == "joint_bounds":
-            data[sec].pop("joint", None)
-        if v is None:
-            data[sec].pop(key)
-    path = folder / f"{stem or f'{base}_{samples}'}.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
 
 
 def run_case(label, path, rows):
@@ -167,27 +143,6 @@ def strategy_case(label, path, rows):
                  bound.mean(), float("nan"), float("nan")))
 
 
-def hard_tasks(folder: Path) -> list[tuple[str, Path]]:
-    """(label, task file) of the hard rows: the velocity bound binds, or the Kj leaves no
-    configuration on the axis (the diagnose stage's bound tells how far). Task files are
-    written into `folder` where they are variants of the examples."""
-    return [
-        ("UR5 arc, timed, perpendicular, N=60", task_file(folder, "ur5_wiping", 60, "ur5_arc_perpendicular", **{
-            "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]})),
-        ("bolt path, perpendicular with the along Kj (infeasible), N=100",
-         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular", **{"stiffness.mode": "perpendicular"})),
-        ("the same, untimed (jump threshold 0.5 rad), N=100",
-         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular_untimed",
-                   **{"stiffness.mode": "perpendicular", "trajectory.duration": None})),
-        ("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml"),
-        ("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml"),
-        ("Panda polyline, timed, perpendicular, infeasible Kj, N=60", ROOT / "bench/tasks/panda_polyline_infeasible.yaml"),
-        ("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml"),
-        ("Panda polyline, 106° corner, timed, perpendicular, position held, N=60",
-         ROOT / "bench/tasks/panda_polyline_corner.yaml"),
-    ]
-
-
 def main(sizes=(100, 1000)):
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,7 +157,7 @@ def main(sizes=(100, 1000)):
         initial_stiffness_case("Eq. 13, cutting perpendicular, N=100", task_file(tmp, "cutting_perpendicular", 100),
                                rows)
         initial_stiffness_case("Eq. 13, 3-D insertion, N=100", task_file(tmp, "insertion_3d", 100), rows)
-        for label, path in hard_tasks(tmp):
+        for label, path in hard_rows(tmp):
             strategy_case(label, path, rows)
     print(f"machine: {platform.machine()}, {platform.processor() or platform.system()}, Python {sys.version.split()[0]}")
     print("Eq. 13 rows: the time column is the stage's total [ms] and the error column the Eq. 13 objective.")

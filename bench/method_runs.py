@@ -1,5 +1,5 @@
-"""What the bench scripts share: a resolved task with other solver settings, and one timed
-run of the trajectory method on it.
+"""What the bench scripts share: a resolved task with other solver settings, one timed run
+of the trajectory method on it, and the task files of `make bench`'s hard rows.
 
 The scripts import this from their own folder (`bench/` is on `sys.path` when a script in
 it runs).
@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
+import yaml
 
-from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, step_ratios
+from gcss_cli.core.verify import verify
 from gcss_cli.strategy.method import optimize
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def with_solver(res: Resolved, **changes) -> Resolved:
@@ -26,13 +30,14 @@ def with_solver(res: Resolved, **changes) -> Resolved:
 
 @dataclass
 class MethodRun:
-    """One run of the trajectory method: its result, the seconds it took and the axis error
-    [deg] of its trajectory, recomputed by `evaluate`."""
+    """One run of the trajectory method: its result, the seconds it took, the axis error
+    [deg] of its trajectory and whether it passes every check, recomputed by `verify`."""
 
     opt: Optimized
     seconds: float
     axis_error_deg: np.ndarray  # (N,)
     largest_step: float  # largest joint step over its bound (≤ 1 when executable)
+    passed: bool  # every check of verify (axis, pose, steps, limits)
 
     @property
     def ms_per_waypoint(self) -> float:
@@ -49,6 +54,48 @@ def run_method(res: Resolved, kj: np.ndarray, baseline_q: np.ndarray, without: f
     t0 = time.perf_counter()
     opt = optimize(res, kj, baseline_q[0], baseline_q=baseline_q, without=without)
     seconds = time.perf_counter() - t0
-    e = evaluate(res, opt.q, kj).axis_error_deg
+    ver = verify(res, opt.q, kj)
     ratios = step_ratios(res, opt.q) if len(opt.q) > 1 else np.zeros(1)
-    return MethodRun(opt, seconds, e, float(ratios.max()))
+    return MethodRun(opt, seconds, ver.evaluation.axis_error_deg, float(ratios.max()), ver.passed)
+
+
+def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **changes) -> Path:
+    """The example `tasks/{base}.yaml` with `samples` waypoints and `changes` ("section.key":
+    value; None removes the key), written to `folder/{stem}.yaml` (default `{base}_{samples}`)."""
+    data = yaml.safe_load((ROOT / "tasks" / f"{base}.yaml").read_text())
+    data["trajectory"]["samples"] = samples
+    data.pop("simulate", None)
+    data.pop("solver", None)
+    for k, v in changes.items():
+        sec, key = k.split(".")
+        data.setdefault(sec, {})[key] = v
+        if key == "joint":
+            data[sec].pop("joint_bounds", None)
+        if key == "joint_bounds":
+            data[sec].pop("joint", None)
+        if v is None:
+            data[sec].pop(key)
+    path = folder / f"{stem or f'{base}_{samples}'}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def hard_rows(folder: Path) -> list[tuple[str, Path]]:
+    """(label, task file) of the hard rows: the velocity bound binds, or the Kj leaves no
+    configuration on the axis (the diagnose stage's bound tells how far). Task files are
+    written into `folder` where they are variants of the examples."""
+    return [
+        ("UR5 arc, timed, perpendicular, N=60", task_file(folder, "ur5_wiping", 60, "ur5_arc_perpendicular", **{
+            "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]})),
+        ("bolt path, perpendicular with the along Kj (infeasible), N=100",
+         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular", **{"stiffness.mode": "perpendicular"})),
+        ("the same, untimed (jump threshold 0.5 rad), N=100",
+         task_file(folder, "bolt_pulling", 100, "bolt_perpendicular_untimed",
+                   **{"stiffness.mode": "perpendicular", "trajectory.duration": None})),
+        ("Panda tilted arc, timed, perpendicular, N=60", ROOT / "bench/tasks/panda_circle_perpendicular.yaml"),
+        ("xArm7 3-D polyline, timed, along, N=60", ROOT / "bench/tasks/xarm7_polyline_3d.yaml"),
+        ("Panda polyline, timed, perpendicular, infeasible Kj, N=60", ROOT / "bench/tasks/panda_polyline_infeasible.yaml"),
+        ("xArm7 3-D lift, timed, along, Kj by Eq. 13, N=60", ROOT / "bench/tasks/xarm7_lift_3d.yaml"),
+        ("Panda polyline, 106° corner, timed, perpendicular, position held, N=60",
+         ROOT / "bench/tasks/panda_polyline_corner.yaml"),
+    ]
