@@ -26,7 +26,7 @@ bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 	$(BIN)/python bench/bench.py
 	$(BIN)/python bench/memory.py
 
-bench-hard: $(STAMP)  ## random hard tasks: dp against the per-waypoint bound (a few minutes)
+bench-hard: $(STAMP)  ## random hard tasks: the global strategy against greedy and the per-waypoint bound (several minutes)
 	$(BIN)/python bench/hard_tasks.py --count 20 --seed 1
 
 lint: $(STAMP)  ## ruff (its default rules) on the code, tests and scripts; mypy on the public API

@@ -7,10 +7,11 @@ wrote (`bench/tasks/{kinova_circle,ur10_line,panda_csv}.yaml`) and `--hard COUNT
 tasks of `make bench-hard` (`hard_tasks.random_task`, `--seed`). Per task and variant: the
 mean and largest axis error [deg], whether verify passes, the method's milliseconds per
 waypoint and the stage whose trajectory is the result. A task whose sweep meets the
-threshold runs no later stage (the method returns there), so it gets one row.
+threshold runs no later stage (the method returns there), so it gets one row. A second
+table gives the same runs one row per task (the change in mean axis error per variant).
 
 A stage *pays* when some task gets worse without it by more than PAYS_DEG in mean axis
-error, or passes with it and fails without it. The second table says, per variant, on how
+error, or passes with it and fails without it. The last table says, per variant, on how
 many tasks that happens.
 
 Run: `.venv/bin/python bench/ablation.py [--hard COUNT] [--seed 1] [--no-bench] [--no-users]`
@@ -99,7 +100,24 @@ def main() -> None:
                 print(f"| {label} | {name}{note} | {r.axis_error_deg.mean():.2f} | {r.axis_error_deg.max():.2f} | "
                       f"{'yes' if r.passed else 'no'} | {r.ms_per_waypoint:.1f} | {r.opt.chosen} | "
                       f"{'' if name == ALL else f'{delta:+.2f}'} |", flush=True)
+    by_task(rows)
     summary(rows)
+
+
+def by_task(rows: list[Row]) -> None:
+    """The same runs, one row per task: the method's mean and largest axis error with all
+    stages, and what each variant changes in the mean ("fails": it no longer passes)."""
+    names = [GREEDY] + [f"without {s}" for s in STAGES]
+    print("\n| task | all stages: mean [deg] | max [deg] | passes | " + " | ".join(f"{n}: Δ mean [deg]" for n in names)
+          + " |")
+    print("| --- | ---: | ---: | --- |" + " ---: |" * len(names))
+    for task in dict.fromkeys(r.task for r in rows):
+        mine = {r.variant: r for r in rows if r.task == task}
+        full = mine[ALL].run
+        cells = [("" if n not in mine else f"{mine[n].delta_deg:+.2f}" + (" (fails)" if mine[n].crossed else ""))
+                 for n in names]
+        print(f"| {task} | {full.axis_error_deg.mean():.2f} | {full.axis_error_deg.max():.2f} | "
+              f"{'yes' if full.passed else 'no'} | " + " | ".join(cells) + " |")
 
 
 def summary(rows: list[Row]) -> None:
