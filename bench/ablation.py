@@ -3,8 +3,9 @@
 For every stage in `method.STAGES` the method runs without it (`optimize(..., without=
 {stage})`) next to the method with all of them and the sweep alone (strategy greedy), on
 each task of the set: the hard rows of `make bench` (`bench.py`), three tasks a new user
-wrote (`bench/tasks/{kinova_circle,ur10_line,panda_csv}.yaml`) and `--hard COUNT` random
-tasks of `make bench-hard` (`hard_tasks.random_task`, `--seed`). Per task and variant: the
+wrote (`bench/tasks/{kinova_circle,ur10_line,panda_csv}.yaml`), `--hard COUNT` random
+tasks of `make bench-hard` (`hard_tasks.random_task`, `--seed`) and `--feasible COUNT` of
+`bench/feasible_tasks.py` (its defaults: seed 5, Kj by Eq. 13). Per task and variant: the
 mean and largest axis error [deg], whether verify passes, the method's milliseconds per
 waypoint and the stage whose trajectory is the result. A task whose sweep meets the
 threshold runs no later stage (the method returns there), so it gets one row. A second
@@ -14,7 +15,8 @@ A stage *pays* when some task gets worse without it by more than PAYS_DEG in mea
 error, or passes with it and fails without it. The last table says, per variant, on how
 many tasks that happens.
 
-Run: `.venv/bin/python bench/ablation.py [--hard COUNT] [--seed 1] [--no-bench] [--no-users]`
+Run: `.venv/bin/python bench/ablation.py [--hard COUNT] [--seed 1] [--feasible COUNT] [--no-bench]
+[--no-users]`
 (a few seconds per task and variant).
 """
 
@@ -36,6 +38,7 @@ from gcss_cli.strategy.method import STAGES
 
 PAYS_DEG = 0.1  # a stage pays when leaving it out costs some task more than this in mean axis error [deg]
 USER_TASKS = ("kinova_circle", "ur10_line", "panda_csv")
+FEASIBLE_SEED = 5  # bench/feasible_tasks.py's default
 ALL = "all stages"
 GREEDY = "sweep only (strategy greedy)"
 
@@ -72,6 +75,13 @@ def task_set(folder: Path, args) -> list[tuple[str, object]]:
     rng = np.random.default_rng(args.seed)
     tasks = (random_task(rng, "panda", "perpendicular", "xy", f"random-{k}") for k in range(args.hard))
     out += [(f"make bench-hard task {k} (seed {args.seed})", res) for k, res in resolved_tasks(tasks)]
+    if args.feasible:
+        import feasible_tasks
+
+        rng = np.random.default_rng(FEASIBLE_SEED)
+        tasks = (feasible_tasks.random_task(rng, "panda", "perpendicular", "xy", ["x", "y", "z", "rx", "ry"],
+                                            f"feasible-{k}", timed=True) for k in range(args.feasible))
+        out += [(f"feasible_tasks.py task {k} (seed {FEASIBLE_SEED})", res) for k, res in resolved_tasks(tasks)]
     return out
 
 
@@ -79,6 +89,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hard", type=int, default=0, metavar="COUNT", help="random tasks of make bench-hard to add")
     ap.add_argument("--seed", type=int, default=1, help="the random tasks' seed (make bench-hard: 1)")
+    ap.add_argument("--feasible", type=int, default=0, metavar="COUNT",
+                    help="random tasks of bench/feasible_tasks.py (seed 5) to add")
     ap.add_argument("--no-bench", action="store_true", help="leave out the hard rows of make bench")
     ap.add_argument("--no-users", action="store_true", help="leave out the three new-user tasks")
     args = ap.parse_args()
