@@ -16,7 +16,7 @@ refined as one whole-path problem.
    configurations at once, the pose held at every waypoint, every step within its bound.
    Where each waypoint alone can hold the axis, first with the axis held exactly at every
    waypoint (and β the objective); then, or where it cannot, minimising the axis error
-   summed over the path (then β), from the best candidate and from the sweep.
+   summed over the path (then β), from the best candidate.
 
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
 global search and the whole-path solution — holds the pose and keeps its steps within
@@ -152,8 +152,7 @@ GLOBAL_STAGE = "global search"
 GUIDED_STAGE = "sweep along the global search"
 EXACT_STAGE = "whole-path problem, axis held exactly"
 NLP_STAGE = "whole-path problem"
-SECOND_START = "whole-path problem from the sweep"  # its second start, when the best candidate is not the sweep
-STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, EXACT_STAGE, NLP_STAGE, SECOND_START)
+STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, EXACT_STAGE, NLP_STAGE)
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
@@ -199,15 +198,8 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
             and all(f is not None for f in frames) and s.best().error_deg.max() > limit and not s.out_of_time()):
         _whole_path(s, EXACT_STAGE, next(c for c in s.candidates if c.name == GLOBAL_STAGE)
                     if any(c.name == GLOBAL_STAGE for c in s.candidates) else s.best(), frames)
-    # The whole-path problem is local: it is started from the best candidate and from the sweep
-    # (a different basin: the global search may have picked a branch the sweep's is better than)
-    starts = [] if not s.candidates or NLP_STAGE in without else [s.best()]
-    if starts and SECOND_START not in without:
-        starts += [c for c in s.candidates if c.name == "sweep" and c is not s.best()]
-    for start in starts:
-        if s.best().error_deg.max() <= limit or s.out_of_time():
-            break
-        _whole_path(s, NLP_STAGE, start)
+    if s.candidates and NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
+        _whole_path(s, NLP_STAGE, s.best())
     out = _result(s, sweep)
     if sampled is not None:
         out.bound_deg, out.bound_q = sampled.best_error_deg, sampled.best_q
