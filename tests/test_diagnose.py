@@ -11,7 +11,7 @@ from gcss_cli.core.baseline import track
 from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.sweep import problem_at, step_limit
 from tests.cases import FAST_LINE_TASK, GENTLE_CORNER_TASK
-from tests.conftest import write_task
+from tests.conftest import ROOT, write_task
 
 
 def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
@@ -206,3 +206,22 @@ def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_
     assert slow_ratio.max() <= 1.0
     r = invoke(runner, "optimize", task, "-o", tmp_path / "slow", "--no-plots", "--no-recording")
     assert r.exit_code == 0, r.stdout
+
+
+def test_a_continuous_joints_whole_turn_is_no_jump():
+    """Kinova's continuous joints: the same configuration a turn further is the same pose,
+    so the bound's configurations that differ by 2π there do not count as a jump."""
+    from gcss_cli.diagnose.reachable import branch_jumps
+
+    _, _, res = load_and_resolve(ROOT / "bench" / "tasks" / "kinova_circle.yaml")
+    base = track(res)
+    continuous = np.flatnonzero(~np.isfinite(res.arm.lower))
+    assert continuous.size
+    turned = base.q.copy()
+    turned[40:, continuous[0]] += 2 * np.pi  # the same poses from waypoint 40 on
+    same = branch_jumps(res, base.q)
+    jumped = branch_jumps(res, turned)
+    assert jumped.count == same.count and jumped.times_bound == pytest.approx(same.times_bound)
+    real = base.q.copy()
+    real[40:, continuous[0]] += 1.0  # not a whole turn: a real jump of the joint
+    assert branch_jumps(res, real).times_bound > 1.0

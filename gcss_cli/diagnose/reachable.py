@@ -100,12 +100,25 @@ def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
     """Steps between consecutive per-waypoint best configurations, against the step bound
     (v_max·Δt when timed, the jump threshold when not), joints that move neither the
     position nor a held rotation left out. Many large ones: the bound lies on branches
-    a continuous trajectory cannot follow, so the trajectory stays above it."""
-    ratio = step_ratios(res, bound_q)
+    a continuous trajectory cannot follow, so the trajectory stays above it. A continuous
+    (unbounded) joint's step is taken modulo one turn: a configuration and the same one a
+    turn further are the same pose, not a jump."""
+    q = unwrapped(res, bound_q)
+    ratio = step_ratios(res, q)
     ratio[:, free_joints(res.arm, res.pose_idx)] = 0.0
     i, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
     return BranchJumps(count=int((ratio.max(axis=1) > 1.0).sum()), waypoint=int(i), joint=res.arm.joint_names[j],
-                       step_rad=float(abs(bound_q[i + 1, j] - bound_q[i, j])), times_bound=float(ratio[i, j]))
+                       step_rad=float(abs(q[i + 1, j] - q[i, j])), times_bound=float(ratio[i, j]))
+
+
+def unwrapped(res: Resolved, q: np.ndarray) -> np.ndarray:
+    """q (N,n) with each continuous joint's values shifted by whole turns so that no step of
+    it exceeds half a turn (np.unwrap); bounded joints unchanged."""
+    out = np.array(q, dtype=float)
+    continuous = ~np.isfinite(res.arm.lower) & ~np.isfinite(res.arm.upper)
+    if continuous.any():
+        out[:, continuous] = np.unwrap(out[:, continuous], axis=0)
+    return out
 
 
 CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner…
