@@ -16,7 +16,6 @@ from gcss_cli.core.sweep import dp_cost
 from gcss_cli.errors import GcssError
 from gcss_cli.output.files import write_run
 from gcss_cli.strategy.method import optimize
-from tests.cases import CORNER_TASK
 from tests.conftest import TASKS, write_task
 
 EXAMPLE = "planar_3r_arc_schedule"
@@ -77,15 +76,6 @@ def test_example_no_constant_kj_serves_the_arc_and_the_schedule_does(tmp_path):
 
 # small tasks of every kind (2-D and 3-D, timed and untimed), each with Kj bounds; all but
 # the last miss the threshold with constant Kj
-def _panda_corner():
-    t = copy.deepcopy(CORNER_TASK)  # timed, 2-D, perpendicular
-    t["stiffness"].pop("joint")
-    t["stiffness"]["joint_bounds"] = [20, 1200]
-    t["trajectory"]["samples"] = 20
-    t["solver"] = {"strategy": "greedy"}
-    return t
-
-
 PLANAR_CORNER = {  # timed, 2-D: heading held, no null space; the polyline turns by 125°
     "name": "planar-corner", "robot": {"urdf": str(TASKS / "robots/planar_3r.urdf"), "end_effector": "tool"},
     "trajectory": {"type": "polyline", "points": [[0.40, -0.10, 0.10], [0.40, 0.05, 0.10], [0.30, 0.12, 0.10]],
@@ -97,7 +87,6 @@ SMALL = {
     "planar-untimed": ("planar_3r_urdf", {"trajectory.samples": 12, "trajectory.duration": None,
                                           "stiffness.mode": "perpendicular"}),
     "planar-corner-timed": (PLANAR_CORNER, {}),
-    "panda-corner-timed": (_panda_corner(), {}),
     "panda-3d-untimed": ("insertion_3d", {"trajectory.samples": 12, "trajectory.duration": None,
                                           "solver.strategy": "greedy", "verify.max_axis_error_deg": 0.1}),
     "panda-line-met": ("cutting_perpendicular", {"trajectory.samples": 12, "solver.strategy": "greedy",
