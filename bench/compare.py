@@ -12,7 +12,7 @@ compare: the hard ones and the examples), `users` (a Kinova circle, a timed UR10
 Panda on a CSV path), `hard` (the random tasks of `make bench-hard`), `feasible` (those of
 `bench/feasible_tasks.py`, default and `--pose x,y,z`).
 
-Run: `.venv/bin/python bench/compare.py --against REV [--set bench] [--set users] ...
+Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set users] ...
 [--count 20]`; `--only-new` skips the revision (this checkout alone).
 """
 
@@ -130,7 +130,8 @@ def run(tree: Path, task: dict, folder: Path) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--against", default=None, help="git revision to compare with (e.g. a tag or commit)")
+    ap.add_argument("--against", default=None,
+                    help="git revision to compare with; `dp`: the last one with the earlier dp strategy")
     ap.add_argument("--only-new", action="store_true", help="run this checkout alone")
     ap.add_argument("--set", action="append", dest="sets", default=None)
     ap.add_argument("--count", type=int, default=20, help="tasks in the random sets")
@@ -142,6 +143,10 @@ def main() -> None:
         tmp = Path(tmp)
         old_tree = None
         if a.against and not a.only_new:
+            if a.against == "dp":  # the parent of the commit that deleted the dp strategy's module
+                gone = subprocess.run(["git", "-C", str(ROOT), "log", "--diff-filter=D", "--format=%H", "-1", "--",
+                                       "gcss_cli/trajectory.py"], check=True, capture_output=True, text=True)
+                a.against = gone.stdout.strip() + "^"
             old_tree = tmp / "old"
             subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(old_tree), a.against],
                            check=True)
