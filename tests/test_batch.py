@@ -62,32 +62,6 @@ def test_projection_onto_the_pose_reaches_each_target():
     assert np.abs(h).max() < 1e-10
 
 
-@pytest.mark.parametrize("mode", ["along", "perpendicular"])
-@pytest.mark.parametrize("space", ["xy", "xyz"])
-def test_axis_fit_is_sin2_of_the_axis_error_and_its_gradient_matches_finite_differences(mode, space):
-    arm = _arm("panda")
-    kin = batch.BatchKinematics(arm)
-    rows = batch.select_rows(ellipse.selection(space))
-    kj = np.array([1200, 20, 1200, 20, 250, 20, 20.0])
-    rng = np.random.default_rng(2)
-    q = np.array(arm.q0) + 0.3 * rng.standard_normal((5, arm.n))
-    d = rng.standard_normal((5, len(rows)))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    b = kin(q)
-    fit, grad, _ = batch.axis_fit(b.jv[:, rows], batch.linear_jacobian_derivative(b)[:, rows], kj, d, mode)
-    for s in range(len(q)):
-        e = ellipse.decompose(ellipse.compliance(b.jv[s, rows], kj))
-        err = ellipse.axis_error(ellipse.axis_angle(e.major, d[s]), mode)
-        assert fit[s] == pytest.approx(np.sin(err) ** 2, abs=1e-12)
-    eps = 1e-6
-    for j in range(arm.n):
-        dq = np.zeros(arm.n)
-        dq[j] = eps
-        fp = batch.axis_fit(kin(q + dq).jv[:, rows], None, kj, d, mode)[0]
-        fm = batch.axis_fit(kin(q - dq).jv[:, rows], None, kj, d, mode)[0]
-        np.testing.assert_allclose(grad[:, j], (fp - fm) / (2 * eps), atol=1e-6)
-
-
 def test_free_joints_move_neither_the_pose_nor_the_stiffness():
     arm = _arm("panda")
     assert free_joints(arm, np.arange(5)).tolist() == [False] * 6 + [True]  # rz free: the flange joint

@@ -42,6 +42,24 @@ def test_objective_gradient_matches_finite_differences(hard, mode):
     np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx), atol=1e-6)
 
 
+@pytest.mark.parametrize("mode", ["along", "perpendicular"])
+@pytest.mark.parametrize("space", ["xy", "xyz"])
+def test_axis_residual_is_the_sine_of_the_axis_error(hard, mode, space):
+    """‖r_k‖² = sin²(axis error_k), the axis error by its definition (Eq. 8) from `ellipse`."""
+    from dataclasses import replace
+
+    from gcss_cli.model import ellipse
+
+    res, base = hard
+    rng = np.random.default_rng(5)
+    d = rng.standard_normal((res.path.n, len(ellipse.AXES[space])))
+    res = replace(res, sel=ellipse.selection(space), mode=mode, desired=d / np.linalg.norm(d, axis=1, keepdims=True))
+    p = method.path_nlp(res, res.kj)
+    r = wholepath.axis_residuals(p, base.q.ravel())[0]
+    want = np.sin(np.deg2rad(method.axis_errors(res, base.q, res.kj))) ** 2
+    np.testing.assert_allclose(np.sum(r * r, axis=1), want, atol=1e-12)
+
+
 def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(hard):
     res, base = hard
     p = method.path_nlp(res, res.kj)

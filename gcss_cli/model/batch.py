@@ -15,7 +15,7 @@ import numpy as np
 
 from gcss_cli.model.kinematics import cross
 
-__all__ = ["Batch", "BatchKinematics", "axis_fit", "cross", "linear_jacobian_derivative", "pose_residual"]
+__all__ = ["Batch", "BatchKinematics", "cross", "linear_jacobian_derivative", "pose_residual", "project_onto_pose"]
 from gcss_cli.model.robots import Arm
 
 
@@ -163,37 +163,6 @@ def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray,
         aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
         q = np.clip(q - (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0], lower, upper)
     return q
-
-
-def axis_fit(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str):
-    """sin² of the axis error for M configurations: 1 − (u·d)² (along) or (u·d)² (perpendicular),
-    u the major stiffness axis (least compliance of C = J_S Kj⁻¹ J_Sᵀ), with its gradient
-    (M,p) when djs (M,m,n,p) = ∂J_S/∂x is given, and λmax/λmin (M,).
-
-    js (M,m,n) [m/rad]; kj (n,) or (M,n) [N·m/rad]; d (M,m) unit desired axes. Smooth where the
-    ellipse is not round: ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi)."""
-    kj = np.broadcast_to(kj, js.shape[::2]) if np.ndim(kj) == 1 else kj
-    jk = js / kj[:, None, :]
-    c = jk @ js.transpose(0, 2, 1)
-    sigma, v = np.linalg.eigh(c)
-    top = np.maximum(sigma[:, -1], 1e-280)
-    sigma = np.maximum(sigma, (top * 1e-12)[:, None])
-    u = v[:, :, 0]
-    ud = np.einsum("ma,ma->m", u, d)
-    fit = 1.0 - ud * ud if mode == "along" else ud * ud
-    ratio = sigma[:, -1] / sigma[:, 0]
-    if djs is None:
-        return fit, None, ratio
-    t = np.einsum("manp,mbn->mabp", djs, jk)  # ∂J K⁻¹ Jᵀ
-    dc = t + t.transpose(0, 2, 1, 3)
-    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)  # v_iᵀ ∂C u
-    gap = sigma[:, :1] - sigma[:, 1:]
-    floor = 1e-9 * sigma[:, -1:]
-    gap = np.where(np.abs(gap) < floor, -floor, gap)
-    coef = np.einsum("mai,ma->mi", v[:, :, 1:], d) / gap
-    dud = np.einsum("mi,mip->mp", coef, proj[:, 1:])
-    grad = (-2.0 if mode == "along" else 2.0) * ud[:, None] * dud
-    return fit, grad, ratio
 
 
 def select_rows(sel: np.ndarray) -> np.ndarray:

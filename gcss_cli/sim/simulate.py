@@ -148,13 +148,6 @@ def trajectory_times(arrays: dict, sim: Simulate) -> np.ndarray:
 # ----------------------------------------------------------------------------- model
 
 
-def _package_root(urdf: Path) -> Path | None:
-    for p in urdf.resolve().parents:
-        if p.name == "share":
-            return p
-    return None
-
-
 def _mujoco_urdf_text(urdf: Path, joint_names: list[str], armature: float) -> str:
     root = ET.fromstring(urdf.read_text(encoding="utf-8"))
     for link in root.findall("link"):
