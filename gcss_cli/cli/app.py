@@ -52,7 +52,10 @@ def handles_errors(fn):
 
         previous = None
         if threading.current_thread() is threading.main_thread():
-            previous = signal.signal(signal.SIGTERM, _terminate)
+            # SIGINT too: a process started in the background by a shell inherits it ignored,
+            # and then Python raises no KeyboardInterrupt for a SIGINT sent to it
+            previous = (signal.signal(signal.SIGTERM, _terminate),
+                        signal.signal(signal.SIGINT, signal.default_int_handler))
         try:
             return fn(*args, **kwargs)
         except GcssError as e:
@@ -61,7 +64,8 @@ def handles_errors(fn):
             _fail("interrupted; earlier outputs were left as they were", 130)
         finally:
             if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+                signal.signal(signal.SIGTERM, previous[0])
+                signal.signal(signal.SIGINT, previous[1])
 
     return wrapper
 
