@@ -182,7 +182,7 @@ def _warn(text: str) -> None:
 
 
 def _needs(room) -> tuple[str, str]:
-    """(the setting's name for the user, its unit) of a `reachable.room_for_steps` result."""
+    """(the setting's name for the user, its unit) of a `diagnose.reachable.room_for_steps` result."""
     return (("trajectory.duration (or the CSV's times)", "s") if room[0] == "duration_s"
             else ("solver.jump_threshold_rad", "rad"))
 

@@ -50,12 +50,12 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
     return np.full(res.arm.n, res.solver.jump_threshold_rad)
 
 
-EXCESS_WEIGHT = 10.0  # dp cost per degree above the task's threshold, on top of the degree itself
-MOTION_WEIGHT_DEG_PER_RAD = 0.1  # dp tie-break: 0.1° of axis error per rad of joint motion
+EXCESS_WEIGHT = 10.0  # cost per degree above the task's threshold, on top of the degree itself
+MOTION_WEIGHT_DEG_PER_RAD = 0.1  # the global search's tie-break: 0.1° of axis error per rad of joint motion
 
 
 def dp_cost(axis_error_deg: np.ndarray, limit_deg: float) -> np.ndarray:
-    """What a waypoint's axis error costs in the dp strategies [deg]: the error, plus
+    """What a waypoint's axis error costs in the trajectory method [deg]: the error, plus
     EXCESS_WEIGHT times its excess over the threshold, so a path that meets the threshold
     everywhere beats one that is better on average but misses it somewhere; where
     every path misses, it still minimises the mean."""

@@ -35,7 +35,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     and the ends), and continuation — a forward pass seeded by the previous waypoint's best
     and a backward pass seeded by the next one's, so a good solution found anywhere
     spreads along its branch. `seeds` (N,n), when given, are one more start per waypoint
-    (e.g. the best of the sampled manifold, `sampled.py`), tried where their axis error
+    (e.g. the best of the sampled manifold, `strategy.global_search`), tried where their axis error
     `seed_errors` (N,) [deg], when given, is below the best found so far. Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""

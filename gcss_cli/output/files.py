@@ -153,10 +153,10 @@ def metrics(ev, q: np.ndarray) -> dict:
 def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float,
                       jumps=None, turn=None, room=None, branch=None, branch_room=None) -> dict:
     """Trajectory vs the per-waypoint multi-start bound, and which of the two limits the task;
-    with `jumps` (`reachable.branch_jumps`), where the bound's configurations are not one
-    executable path; with `turn` (`reachable.sharpest_turn`), the corner next to the misses,
-    and with `room` (`reachable.room_for_exact_pair`), what its closest exact pair needs;
-    with `branch` (`reachable.exact_branch_speed`), how fast the exact-axis configurations
+    with `jumps` (`diagnose.reachable.branch_jumps`), where the bound's configurations are not one
+    executable path; with `turn` (`diagnose.reachable.sharpest_turn`), the corner next to the misses,
+    and with `room` (`diagnose.reachable.room_for_exact_pair`), what its closest exact pair needs;
+    with `branch` (`diagnose.reachable.exact_branch_speed`), how fast the exact-axis configurations
     move over misses away from corners, and with `branch_room`, what that needs."""
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)

@@ -1,17 +1,17 @@
-"""Dense null-space candidates for the dp strategy, linked over the whole path.
+"""The global search of the trajectory method: dense samples of every waypoint's
+self-motion manifold, linked over the whole path.
 
-Tracks started from a few anchors find the good branches, but the best *continuous*
-trajectory of a hard task often leaves one branch for another across configurations
-no optimum passes through (`bench/tasks/panda_polyline_infeasible.yaml`: tracks and
-transitions alone end 12° above what the samples find). Here each waypoint's
-self-motion manifold — the configurations that hold the pose — is covered by samples
-spaced well below the step bound, and dynamic programming over all of them picks the
-path of least total cost (`optimize.dp_cost`) whose every step is within the bound: a
-discretised global search, as in global redundancy resolution. Samples are carried from
-waypoint to waypoint by one Gauss–Newton step on the pose (they follow the path through
-their own null-space coordinates), thinned to one per cell of CELL step bounds, and
-topped up with fresh random seeds so branches that open up along the path are found.
-The result guides two tracks (`trajectory.py`).
+A local method started from one configuration follows one branch of the null space; the
+best *continuous* trajectory of a hard task often leaves one branch for another across
+configurations no local optimum passes through. Here each waypoint's self-motion
+manifold — the configurations that hold the pose — is covered by samples spaced well
+below the step bound, and dynamic programming over all of them picks the path of least
+total cost (`core.sweep.dp_cost`) whose every step is within the bound: a discretised
+global search, as in global redundancy resolution. Samples are carried from waypoint to
+waypoint by one Gauss–Newton step on the pose (they follow the path through their own
+null-space coordinates), thinned to one per cell of CELL step bounds, and topped up with
+fresh random seeds so branches that open up along the path are found. All kinematics are
+batched (`model.batch`).
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
 DENSIFY = 1  # …and where fresh seeds are added
 PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
-STEP_MARGIN = 0.99  # the dp's steps stay this far inside the bound: room to project onto the pose
+STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
 MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
 
 @dataclass
 class SampledPath:
-    q: np.ndarray  # (N,n) the dp's path [rad]: through samples at `waypoints`, straight in between
+    q: np.ndarray  # (N,n) the linked path [rad]: through samples at `waypoints`, straight in between
     waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to MAX_SAMPLED_WAYPOINTS)
     axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to ON_POSE)
     best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone (the nearest sampled one)
@@ -96,7 +96,7 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
              rounds: int) -> np.ndarray:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways, and project
-    back onto the pose: fills the gaps between random seeds, so the dp can move along
+    back onto the pose: fills the gaps between random seeds, so the linking can move along
     the manifold as fast as the step bound allows."""
     arm = res.arm
     for _ in range(rounds):

@@ -1,7 +1,7 @@
 """The trajectory method: a per-waypoint sweep, and where it misses, a global search
 refined as one whole-path problem.
 
-1. **Sweep** (`optimize.greedy`, the paper's scheme): each waypoint's optimum, warm-
+1. **Sweep** (`core.sweep.greedy`, the paper's scheme): each waypoint's optimum, warm-
    started from the previous one, within the step bounds. When it meets the axis
    threshold everywhere, it is the result (most feasible tasks end here, in well under a
    millisecond a waypoint).
@@ -20,7 +20,7 @@ refined as one whole-path problem.
 
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
 global search and the whole-path solution — holds the pose and keeps its steps within
-the bounds; the result is the one of least total cost (`optimize.dp_cost`), so it is
+the bounds; the result is the one of least total cost (`core.sweep.dp_cost`), so it is
 never worse than any of them. An optional time budget stops the search early with the
 best candidate so far.
 """
@@ -252,4 +252,4 @@ def _result(s: Search, sweep: Optimized) -> Optimized:
     return out
 
 
-__all__ = ["axis_errors", "executable", "optimize", "path_nlp", "problem_at", "step_bounds"]
+__all__ = ["STAGES", "axis_errors", "executable", "optimize", "path_nlp", "step_bounds"]
