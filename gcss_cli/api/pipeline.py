@@ -77,26 +77,6 @@ class Run:
         """(N,) β = min(λmax/λmin, α) of the optimised trajectory (Eq. 11)."""
         return self.verification.evaluation.beta
 
-    @property
-    def bound_jumps(self):
-        return self.diagnosis.bound_jumps if self.diagnosis else None
-
-    @property
-    def axis_turn(self):
-        return self.diagnosis.axis_turn if self.diagnosis else None
-
-    @property
-    def corner_room(self):
-        return self.diagnosis.corner_room if self.diagnosis else None
-
-    @property
-    def exact_branch(self):
-        return self.diagnosis.exact_branch if self.diagnosis else None
-
-    @property
-    def exact_branch_room(self):
-        return self.diagnosis.exact_branch_room if self.diagnosis else None
-
 
 TaskSource = str | Path | dict | Task
 

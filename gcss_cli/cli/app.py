@@ -130,10 +130,11 @@ def optimize(
         out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)
         raise typer.Exit(1)
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
-    if r.optimized.bound_deg is not None and miss:
-        rs = outputs.reachable_summary(ev.axis_error_deg, r.optimized.bound_deg,
-                                       r.resolved.verify.max_axis_error_deg, r.bound_jumps, r.axis_turn,
-                                       r.corner_room, r.exact_branch, r.exact_branch_room)
+    d = r.diagnosis
+    if d is not None and miss:
+        rs = outputs.reachable_summary(ev.axis_error_deg, d.bound_deg, r.resolved.verify.max_axis_error_deg,
+                                       d.bound_jumps, d.axis_turn, d.corner_room, d.exact_branch,
+                                       d.exact_branch_room)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
                   f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
                   f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
@@ -189,8 +190,10 @@ def _needs(room) -> tuple[str, str]:
 
 def _corner_hints(out, r) -> None:
     """The corner next to misses that each waypoint alone meets, and what its closest exact
-    pair needs (`Run.axis_turn`, `Run.corner_room`)."""
-    turn = r.axis_turn
+    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`)."""
+    if r.diagnosis is None:
+        return
+    turn, room = r.diagnosis.axis_turn, r.diagnosis.corner_room
     if turn is None:
         return
     more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
@@ -208,16 +211,18 @@ def _corner_hints(out, r) -> None:
               f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
               f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
               f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
-    if r.corner_room is not None:
-        what, unit = _needs(r.corner_room)
-        out.print(f"that pair fits within one step bound from a {what} of {r.corner_room[1]:.3g} {unit} "
-                  f"on (now {r.corner_room[2]:.3g} {unit}); the steps into and out of the corner may need more")
+    if room is not None:
+        what, unit = _needs(room)
+        out.print(f"that pair fits within one step bound from a {what} of {room[1]:.3g} {unit} "
+                  f"on (now {room[2]:.3g} {unit}); the steps into and out of the corner may need more")
 
 
 def _exact_branch_hints(out, r) -> None:
     """How fast the exact-axis configurations move over misses that no corner explains, and
-    what fits them (`Run.exact_branch`, `Run.exact_branch_room`)."""
-    branch = r.exact_branch
+    what fits them (`Diagnosis.exact_branch`, `Diagnosis.exact_branch_room`)."""
+    if r.diagnosis is None:
+        return
+    branch, room = r.diagnosis.exact_branch, r.diagnosis.exact_branch_room
     if branch is None:
         return
     span = f"from waypoint {branch.start} to {branch.end}"
@@ -235,10 +240,10 @@ def _exact_branch_hints(out, r) -> None:
               f"{'them' if isolated else 'it'}, "
               + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
                  f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
-    if r.exact_branch_room is not None:
-        what, unit = _needs(r.exact_branch_room)
+    if room is not None:
+        what, unit = _needs(room)
         out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a {what} of "
-                  f"{r.exact_branch_room[1]:.3g} {unit} on (now {r.exact_branch_room[2]:.3g} {unit})"
+                  f"{room[1]:.3g} {unit} on (now {room[2]:.3g} {unit})"
                   + ("" if isolated else "; a slower track may need less"))
 
 

@@ -21,7 +21,9 @@ from gcss_cli.core.setting import Resolved
 class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
-    bound_deg: np.ndarray | None = None  # (N,) best axis error each waypoint alone reaches, when computed
+    # the global search's estimate of what each waypoint alone reaches (its best samples,
+    # solved alone), when it ran: seeds for the diagnose stage's per-waypoint bound
+    bound_deg: np.ndarray | None = None  # (N,) [deg]
     bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
     chosen: str = "sweep"  # the stage of the method whose trajectory is the result
     stages: list[dict] = field(default_factory=list)  # what each stage of the method produced

@@ -118,9 +118,9 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "baseline_theta_deg": bev.theta_deg, "baseline_beta": bev.beta, "baseline_major_axis": bev.major_axis,
         "baseline_ellipse_axes": bev.axes, "baseline_ellipse_stiffness": bev.stiffness,
         "baseline_lambda_max": bev.lambda_max, "baseline_lambda_min": bev.lambda_min,
-        "bound_axis_error_deg": (run.optimized.bound_deg if run.optimized.bound_deg is not None
+        "bound_axis_error_deg": (run.diagnosis.bound_deg if run.diagnosis is not None
                                  else np.full(res.path.n, np.nan)),
-        "bound_q": (run.optimized.bound_q if run.optimized.bound_q is not None
+        "bound_q": (run.diagnosis.bound_q if run.diagnosis is not None
                     else np.full((res.path.n, res.arm.n), np.nan)),
         "kj_bounds": res.kj_bounds if res.kj_bounds is not None else np.full((res.arm.n, 2), np.nan),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
@@ -224,11 +224,11 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if getattr(run, "controller", None) is not None:
         rep["controller"] = run.controller.summary()
-    if opt.bound_deg is not None:
-        rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, opt.bound_deg,
-                                             run.resolved.verify.max_axis_error_deg, run.bound_jumps,
-                                             run.axis_turn, run.corner_room, run.exact_branch,
-                                             run.exact_branch_room)
+    d = run.diagnosis
+    if d is not None:
+        rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, d.bound_deg,
+                                             run.resolved.verify.max_axis_error_deg, d.bound_jumps, d.axis_turn,
+                                             d.corner_room, d.exact_branch, d.exact_branch_room)
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

@@ -213,8 +213,8 @@ def solve_placement(placement: Placement, task: dict, base_dir: str) -> Placemen
     row.reachable, row.passed = True, bool(run.passed)
     row.axis_error_max_deg, row.axis_error_mean_deg = float(err.max()), float(err.mean())
     row.beta_mean = float(run.beta.mean())
-    bound = run.optimized.bound_deg
-    if bound is not None:
+    if run.diagnosis is not None:  # the per-waypoint bound, computed where a placement misses the axis
+        bound = run.diagnosis.bound_deg
         row.bound_max_deg, row.bound_mean_deg = float(np.max(bound)), float(np.mean(bound))
     row.failed_checks = " ".join(c.name for c in run.verification.checks if not c.passed)
     return row
