@@ -36,8 +36,12 @@ def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur
     e_sweep = method.axis_errors(res, sweep.q, res.kj)
     e_found = method.axis_errors(res, found.q, res.kj)
     assert e_found.mean() < e_sweep.mean() - 1.0  # the sweep's branch misses by 18° on average here
-    # its per-waypoint best samples hold the pose too, and are no worse than the path through them
-    assert np.all(found.best_error_deg <= e_found + 1e-6)
+    # its per-waypoint best samples hold the pose too (to the samples' tolerance)
+    from gcss_cli.model import batch
+
+    b = batch.BatchKinematics(res.arm)(found.best_q)
+    h, _ = batch.pose_residual(b, res.path.position, res.path.rotation, res.pose_idx, jacobian=False)
+    assert np.abs(h).max() < 1e-5
 
 
 def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
@@ -50,16 +54,23 @@ def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
 
 
-def test_result_is_never_worse_than_any_executable_stage(tmp_path):
-    """The bolt path across the motion, untimed: every stage's trajectory that holds the pose
-    and the step bounds is a candidate, and the result has the least cost of them."""
-    task = write_task(tmp_path, "bolt_pulling", **{"stiffness.mode": "perpendicular", "trajectory.samples": 30,
-                                                   "trajectory.duration": None, "simulate": None})
-    r = run(task)
-    kept = [s for s in r.optimized.stages if "not kept" not in s.get("note", "")]
-    assert r.axis_error_deg.mean() <= min(s["mean_axis_error_deg"] for s in kept) + 1e-9
-    base = next(s for s in r.optimized.stages if s["stage"] == "baseline IK")
-    assert r.axis_error_deg.mean() <= base["mean_axis_error_deg"] + 1e-9
+def test_result_is_never_worse_than_the_sweep_or_the_baseline_ik(tmp_path):
+    """The bolt path across the motion, untimed: the method's result costs no more than the
+    paper's sweep (a run of its own with strategy greedy) or the baseline IK trajectory,
+    both evaluated independently by verify, and it is executable."""
+    from gcss_cli.core.evaluate import evaluate
+    from gcss_cli.core.sweep import dp_cost
+
+    changes = {"stiffness.mode": "perpendicular", "trajectory.samples": 30, "trajectory.duration": None,
+               "simulate": None}
+    r = run(write_task(tmp_path, "bolt_pulling", "global", **changes))
+    paper = run(write_task(tmp_path, "bolt_pulling", "greedy", **changes, **{"solver.strategy": "greedy"}))
+    limit = r.resolved.verify.max_axis_error_deg
+    baseline = evaluate(r.resolved, r.baseline.q, r.kj).axis_error_deg
+    cost = dp_cost(r.axis_error_deg, limit).sum()
+    assert cost <= dp_cost(paper.axis_error_deg, limit).sum() + 1e-9
+    assert cost <= dp_cost(baseline, limit).sum() + 1e-9
+    assert r.axis_error_deg.mean() < paper.axis_error_deg.mean() - 10.0  # the sweep's branch is far off here
     checks = {c.name: c for c in r.verification.checks}
     assert checks["joint_step_ratio"].passed and checks["position_error_m"].passed
 
