@@ -38,23 +38,6 @@ CLI = ("import sys\ntry:\n    from gcss_cli.cli.app import main\nexcept ModuleNo
        "    from gcss_cli.cli import main\nsys.argv[0] = 'gcss'\nmain()")
 
 
-def _example(base: str, samples: int | None = None, **changes) -> dict:
-    data = yaml.safe_load((ROOT / "tasks" / f"{base}.yaml").read_text())
-    if samples is not None:
-        data["trajectory"]["samples"] = samples
-    data.pop("simulate", None)
-    data.pop("solver", None)
-    for k, v in changes.items():
-        sec, key = k.split(".")
-        if key == "joint":
-            data[sec].pop("joint_bounds", None)
-        if v is None:
-            data[sec].pop(key, None)
-        else:
-            data.setdefault(sec, {})[key] = v
-    return data
-
-
 def _file(path: str) -> dict:
     data = yaml.safe_load((ROOT / path).read_text())
     traj = data["trajectory"]
@@ -64,16 +47,18 @@ def _file(path: str) -> dict:
 
 
 def task_set(name: str, count: int) -> list[tuple[str, dict]]:
+    from method_runs import example_task
+
     if name == "bench":
         return [
-            ("bolt along (example), N=100", _example("bolt_pulling")),
-            ("3-D insertion (example), N=100", _example("insertion_3d", 100, **{
+            ("bolt along (example), N=100", example_task("bolt_pulling")),
+            ("3-D insertion (example), N=100", example_task("insertion_3d", 100, **{
                 "stiffness.joint": [1200.0, 1200.0, 20.0, 259.0, 134.5, 20.0, 30.8]})),
-            ("UR5 arc, timed, perpendicular, N=60", _example("ur5_wiping", 60, **{
+            ("UR5 arc, timed, perpendicular, N=60", example_task("ur5_wiping", 60, **{
                 "stiffness.joint": [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]})),
-            ("bolt perpendicular, paper's Kj, timed, N=100", _example("bolt_pulling", 100, **{
+            ("bolt perpendicular, paper's Kj, timed, N=100", example_task("bolt_pulling", 100, **{
                 "stiffness.mode": "perpendicular"})),
-            ("bolt perpendicular, paper's Kj, untimed, N=100", _example("bolt_pulling", 100, **{
+            ("bolt perpendicular, paper's Kj, untimed, N=100", example_task("bolt_pulling", 100, **{
                 "stiffness.mode": "perpendicular", "trajectory.duration": None})),
             ("Panda tilted arc, timed, perpendicular, N=60", _file("bench/tasks/panda_circle_perpendicular.yaml")),
             ("xArm7 3-D polyline, timed, along, N=60", _file("bench/tasks/xarm7_polyline_3d.yaml")),

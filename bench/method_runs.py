@@ -59,11 +59,13 @@ def run_method(res: Resolved, kj: np.ndarray, baseline_q: np.ndarray, without: f
     return MethodRun(opt, seconds, ver.evaluation.axis_error_deg, float(ratios.max()), ver.passed)
 
 
-def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **changes) -> Path:
-    """The example `tasks/{base}.yaml` with `samples` waypoints and `changes` ("section.key":
-    value; None removes the key), written to `folder/{stem}.yaml` (default `{base}_{samples}`)."""
+def example_task(base: str, samples: int | None = None, **changes) -> dict:
+    """The example `tasks/{base}.yaml` without its simulate: and solver: sections, with
+    `samples` waypoints (default the example's) and `changes` ("section.key": value; None
+    removes the key; giving `joint` or `joint_bounds` drops the other)."""
     data = yaml.safe_load((ROOT / "tasks" / f"{base}.yaml").read_text())
-    data["trajectory"]["samples"] = samples
+    if samples is not None:
+        data["trajectory"]["samples"] = samples
     data.pop("simulate", None)
     data.pop("solver", None)
     for k, v in changes.items():
@@ -75,8 +77,14 @@ def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **
             data[sec].pop("joint", None)
         if v is None:
             data[sec].pop(key)
+    return data
+
+
+def task_file(folder: Path, base: str, samples: int, stem: str | None = None, **changes) -> Path:
+    """`example_task(base, samples, **changes)` written to `folder/{stem}.yaml` (default
+    `{base}_{samples}`)."""
     path = folder / f"{stem or f'{base}_{samples}'}.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path.write_text(yaml.safe_dump(example_task(base, samples, **changes)))
     return path
 
 
