@@ -10,11 +10,35 @@ import time as _time
 IMPORTED_AT = _time.perf_counter()  # the CLI's timings_s.total counts from here: the package's imports too
 __version__ = "0.1.0"
 
-from gcss_cli.api.pipeline import Run, load_and_resolve, verify_trajectory
-from gcss_cli.api.pipeline import run as optimize_task
+from typing import TYPE_CHECKING
+
 from gcss_cli.errors import GcssError, OutputError, PathError, RobotError, TaskError
-from gcss_cli.output.files import write_run
-from gcss_cli.task.schema import Task, task_from_dict
+
+# The rest of the API is imported on first use (PEP 562): `gcss --help` and `import
+# gcss_cli` need not load Pinocchio, scipy and the pipeline (half a second).
+_LAZY = {"Run": "gcss_cli.api.pipeline", "load_and_resolve": "gcss_cli.api.pipeline",
+         "verify_trajectory": "gcss_cli.api.pipeline", "optimize_task": ("gcss_cli.api.pipeline", "run"),
+         "write_run": "gcss_cli.output.files", "Task": "gcss_cli.task.schema",
+         "task_from_dict": "gcss_cli.task.schema"}
+
+if TYPE_CHECKING:
+    from gcss_cli.api.pipeline import Run, load_and_resolve, verify_trajectory
+    from gcss_cli.api.pipeline import run as optimize_task
+    from gcss_cli.output.files import write_run
+    from gcss_cli.task.schema import Task, task_from_dict
+
+
+def __getattr__(name: str):
+    import importlib
+
+    where = _LAZY.get(name)
+    if where is None:
+        raise AttributeError(f"module 'gcss_cli' has no attribute {name!r}")
+    module, attr = where if isinstance(where, tuple) else (where, name)
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
 
 __all__ = ["GcssError", "OutputError", "PathError", "RobotError", "Run", "Task", "TaskError", "__version__",
            "load_and_resolve", "optimize_task", "task_from_dict", "verify_trajectory", "write_run"]
