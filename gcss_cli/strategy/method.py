@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
 from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
@@ -105,9 +106,11 @@ class Search:
 
 
 def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """Axis error [deg] at every waypoint of q (N,n), by its definition (Eq. 8)."""
-    b = batch.BatchKinematics(res.arm)(q)
-    e = np.linalg.eigh((b.jv[:, _rows(res)] / kj) @ b.jv[:, _rows(res)].transpose(0, 2, 1))[1][:, :, 0]
+    """Axis error [deg] at every waypoint of q (N,n) with Kj (n,) or (N,n) [N·m/rad], by its
+    definition (Eq. 8), batched."""
+    js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
+    k = kj_per_waypoint(kj, len(q))
+    e = np.linalg.eigh((js / k[:, None, :]) @ js.transpose(0, 2, 1))[1][:, :, 0]
     theta = np.rad2deg(np.arccos(np.clip(np.abs(np.einsum("ma,ma->m", e, res.desired)), 0.0, 1.0)))
     return theta if res.mode == "along" else 90.0 - theta
 

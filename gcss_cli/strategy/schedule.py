@@ -28,7 +28,7 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost
 from gcss_cli.model import batch
 from gcss_cli.strategy import wholepath
-from gcss_cli.strategy.method import executable, path_nlp
+from gcss_cli.strategy.method import axis_errors, executable, path_nlp
 
 # IPOPT moves a start on a bound this far inside (default 1e-2 of the range): the constant
 # Kj of Eq. 13 lies on its bounds for most joints, and pushed 1% inside, the start's axis
@@ -56,16 +56,6 @@ class Scheduled:
         return {"kept": self.kept, "note": self.note, "status": self.status, "iterations": self.iterations,
                 "time_s": self.time_s, "max_axis_error_deg": float(self.axis_error_deg.max()),
                 "constant_max_axis_error_deg": float(self.constant_axis_error_deg.max())}
-
-
-def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """Axis error [deg] at every waypoint of q (N,n) with Kj (n,) or (N,n) [N·m/rad] (Eq. 8)."""
-    rows = batch.select_rows(res.sel)
-    js = batch.BatchKinematics(res.arm)(q).jv[:, rows]
-    k = kj_per_waypoint(kj, len(q))
-    e = np.linalg.eigh((js / k[:, None, :]) @ js.transpose(0, 2, 1))[1][:, :, 0]
-    theta = np.rad2deg(np.arccos(np.clip(np.abs(np.einsum("ma,ma->m", e, res.desired)), 0.0, 1.0)))
-    return theta if res.mode == "along" else 90.0 - theta
 
 
 def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
@@ -144,4 +134,4 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
         return "Kj changes faster than the rate limit"
     return q, k, sol
 
-__all__ = ["Scheduled", "axis_errors", "schedule"]
+__all__ = ["Scheduled", "schedule"]
