@@ -7,12 +7,16 @@ alternately in one session (not run by CI).
 The task is tasks/bolt_pulling.yaml with 1000 samples over 60 s and `solver.strategy:
 greedy` (the optimiser's own cost is not what is measured). Prints each pair's wall times
 and the ratio of the medians and of the minima (the least disturbed figure on a shared
-machine).
+machine), and the CPU time (user + system, the writer processes included) of each kind:
+on C cores no run can take less wall time than its CPU time / C, which bounds the ratio
+any scheduling of the writers can reach.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -39,12 +43,16 @@ def main() -> int:
         path = Path(tmp) / "bolt_1000.yaml"
         path.write_text(yaml.safe_dump(task, sort_keys=False))
         times: dict[str, list[float]] = {"none": [], "all": []}
+        cpu: dict[str, list[float]] = {"none": [], "all": []}
         for rep in range(args.reps):
             for kind, extra in (("none", ["--no-plots", "--no-recording"]), ("all", [])):
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
                 t0 = time.perf_counter()
                 res = subprocess.run([args.gcss, "optimize", str(path), "-o", str(Path(tmp) / kind), "-q", *extra],
                                      check=False, capture_output=True, text=True)
                 times[kind].append(time.perf_counter() - t0)
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu[kind].append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
                 if res.returncode not in (0, 1):
                     print(res.stderr, file=sys.stderr)
                     return 2
@@ -53,6 +61,11 @@ def main() -> int:
         low = {k: min(v) for k, v in times.items()}
         print(f"median: no outputs {med['none']:.2f} s, all {med['all']:.2f} s, ratio {med['all'] / med['none']:.2f}")
         print(f"minimum: no outputs {low['none']:.2f} s, all {low['all']:.2f} s, ratio {low['all'] / low['none']:.2f}")
+        cores = len(os.sched_getaffinity(0))
+        c = {k: statistics.median(v) for k, v in cpu.items()}
+        print(f"CPU time (median): no outputs {c['none']:.2f} s, all {c['all']:.2f} s; on {cores} cores the "
+              f"all-outputs run takes at least {c['all'] / cores:.2f} s: ratio ≥ {c['all'] / cores / med['none']:.2f} "
+              "against the median no-output run")
     return 0
 
 

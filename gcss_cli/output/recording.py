@@ -395,6 +395,18 @@ def waypoint_texts(arrays) -> list[str]:
     return out
 
 
+def warm_up() -> None:
+    """Import what writing a recording needs (Rerun with its URDF loader, Pinocchio, SciPy's
+    rotations: a quarter of a second), so a worker that calls this early writes at full speed."""
+    import pinocchio  # noqa: F401
+    import rerun
+    import rerun.blueprint
+    import rerun.urdf  # noqa: F401
+    from scipy.spatial.transform import Rotation  # noqa: F401
+
+    from gcss_cli.model import robots  # noqa: F401
+
+
 def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, quiet: bool = False) -> Path:
     """Write the Rerun recording of a run to `path` (see the module docstring for content,
     scale and colours). `checks` (`Check.as_dict()`s) go into the legend panel; `quiet`

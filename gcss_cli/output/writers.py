@@ -15,27 +15,32 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
+WORKER_NICENESS = 5  # the writers' priority below the solve's (a niceness increment)
 
-def _ignore_sigint() -> None:
+
+def _worker_start() -> None:
+    import os
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them with SIGTERM, silently
+    # The solve is the critical path: the imports that overlap it take the spare core, not its
+    os.nice(WORKER_NICENESS)
 
 
 def _preload_plots() -> None:
-    _ignore_sigint()
+    _worker_start()
     from gcss_cli.output.plots import warm_up
 
     warm_up()
 
 
 def _preload_recording(quiet: bool) -> None:
-    _ignore_sigint()
-    from gcss_cli.output.recording import _configure_quiet
+    _worker_start()
+    from gcss_cli.output.recording import _configure_quiet, warm_up
 
     _configure_quiet(quiet)  # before rerun starts logging
-    import rerun  # noqa: F401
+    warm_up()
 
 
 def _write_plots(arrays: dict, folder: Path) -> list[Path]:
