@@ -42,6 +42,10 @@ from scipy.spatial import cKDTree
 JOINTS = slice(0, 6)  # joint 7 moves neither the held pose nor J_v
 CELL = 0.15  # samples thinned to one per cell of this fraction of the step bound
 WALK = 0.4  # tangent walk [step bounds] when densifying
+WALK_ROUNDS = 60  # walks from the newest samples, at most
+# Where the walk closed, a point of the curve is at most COVER step bounds (largest joint)
+# from a sample: neighbours along it are at most WALK + CELL apart
+COVER = (WALK + CELL) / 2
 
 
 def pose_error(model, data, fid, q, p, rd):
@@ -92,7 +96,8 @@ def thin(qs, step):
 
 
 def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
-    """Dense samples (M, 7) of the self-motion curve at pose (p, rd)."""
+    """Dense samples (M, 7) of the self-motion curve at pose (p, rd), and whether the walk
+    along it closed (every sample's walk both ways ended in a cell that has a sample)."""
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     found = [q for q in (newton(model, data, fid, c, p, rd, JOINTS) for c in carried) if q is not None]
     for j1 in np.linspace(lo[0], hi[0], grid):
@@ -102,7 +107,8 @@ def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
             found.append(q)
     qs = thin(np.array(found), step)
     frontier = qs
-    for _ in range(60):  # walk along the curve from the newest samples until no new cell is reached
+    closed = False
+    for _ in range(WALK_ROUNDS):  # walk along the curve from the newest samples until no new cell is reached
         new = []
         for q in frontier:
             t = tangent(model, data, fid, q, p, rd)
@@ -114,33 +120,54 @@ def sample_curve(model, data, fid, p, rd, q7, carried, step, grid, rng):
                 if walked is not None:
                     new.append(walked)
         if not new:
+            closed = True
             break
         cells = {tuple(c) for c in np.floor(qs[:, JOINTS] / (CELL * step[JOINTS]))}
         fresh = thin(np.array(new), step)
         fresh = fresh[[tuple(c) not in cells for c in np.floor(fresh[:, JOINTS] / (CELL * step[JOINTS]))]]
         if not len(fresh):
+            closed = True
             break
         qs, frontier = np.vstack([qs, fresh]), fresh
-    return qs
+    return qs, closed
 
 
-def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.785, seed: int = 0):
+def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.785, seed: int = 0,
+                    lower: bool = False):
     """(per-waypoint minimum over the samples, mean [deg]; the best executable path's mean
-    [deg]; samples per waypoint) for a Panda task with x, y, z, rx, ry held in a plane
-    (`res` gives the path, the desired axes and the step bounds)."""
+    [deg]; samples per waypoint; whether every waypoint's walk closed) for a Panda task
+    with x, y, z, rx, ry held in a plane (`res` gives the path, the desired axes and the
+    step bounds).
+
+    With `lower`, a lower bound instead of the best path through the samples: any
+    executable trajectory's configuration at a waypoint is within COVER step bounds of a
+    sample (where the walk closed and every branch was found), so its steps map to steps
+    between samples within (1 + 2·COVER) step bounds, and its axis error is at least the
+    least error of the samples within 2·COVER of that sample (the two samples either side
+    of it along the curve are, and the error between two neighbours that close lies
+    between theirs unless it has an extremum there). The DP over those errors and steps
+    cannot be above the mean of any executable trajectory."""
     model, pdata, fid = panda()
     n_wp = res.path.n
     rows = np.argmax(res.sel, axis=1)
     rng = np.random.default_rng(seed)
     samples, errors = [], []
     carried = np.empty((0, 7))
+    all_closed = True
+    if lower:
+        slack = max(slack, 1.0 + 2.0 * COVER)
     for i in range(n_wp):
         step = (model.velocityLimit * (res.path.t[max(i, 1)] - res.path.t[max(i, 1) - 1]) if res.path.timed
                 else np.full(7, res.solver.jump_threshold_rad))
-        qs = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
-                          grid if i % 10 == 0 else grid // 10, rng)
+        qs, closed = sample_curve(model, pdata, fid, res.path.position[i], res.path.rotation[i], q7, carried, step,
+                                  grid if i % 10 == 0 else grid // 10, rng)
+        all_closed &= closed
         samples.append(qs)
-        errors.append(np.array([axis_error(model, pdata, fid, q, kj, rows, res.desired[i], res.mode) for q in qs]))
+        err = np.array([axis_error(model, pdata, fid, q, kj, rows, res.desired[i], res.mode) for q in qs])
+        if lower:  # the least error within 2·COVER step bounds: what a point between samples can have
+            tree = cKDTree(qs[:, JOINTS] / step[JOINTS])
+            err = np.array([err[nb].min() for nb in tree.query_ball_point(tree.data, 2 * COVER, p=np.inf)])
+        errors.append(err)
         carried = qs
     # dp: least summed error with every step (joints 1–6) within slack × the step bound
     cost = errors[0].copy()
@@ -153,7 +180,7 @@ def best_executable(res, kj: np.ndarray, slack: float, grid: int, q7: float = 0.
         np.minimum.at(best, pairs.col, cost[pairs.row])
         cost = best + errors[i]
     return (float(np.mean([e.min() for e in errors])), float(cost.min() / n_wp),
-            float(np.mean([len(s) for s in samples])))
+            float(np.mean([len(s) for s in samples])), all_closed)
 
 
 def gcss_mean(res) -> float:
@@ -170,15 +197,19 @@ def main() -> None:
     ap.add_argument("--untimed", action="store_true", help="steps within the 0.5 rad jump threshold instead")
     ap.add_argument("--slack", type=float, default=1.0, help="steps allowed up to this × the step bound")
     ap.add_argument("--grid", type=int, default=800, help="joint-1 grid for new branches, each waypoint")
+    ap.add_argument("--lower", action="store_true",
+                    help="a lower bound on any executable trajectory's mean instead (see best_executable)")
     ap.add_argument("--task", type=Path, help="a Panda task file (x, y, z, rx, ry held, a plane) instead of the bolt path")
     ap.add_argument("--hard", type=int, default=0, metavar="COUNT",
                     help="instead of the bolt path, the first COUNT random tasks of bench/hard_tasks.py (seed 1)")
     args = ap.parse_args()
     from gcss_cli.api.pipeline import load_and_resolve
 
-    print("| task | steps within | slack | samples per waypoint | per-waypoint minimum, mean [deg] | "
-          "best executable path, mean [deg] | gcss mean [deg] | sampling and dp [s] |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    path_column = "lower bound on any executable path" if args.lower else "best executable path"
+    print("| task | steps within | slack | samples per waypoint | walks closed | per-waypoint minimum, mean [deg] | "
+          f"{path_column}, mean [deg] | gcss mean [deg] | sampling and dp [s] |")
+    print("| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: |")
+    slack = max(args.slack, 1.0 + 2.0 * COVER) if args.lower else args.slack
     steps = "untimed, jump threshold" if args.untimed else "timed, v_max·Δt"
     if args.hard:
         from hard_tasks import random_task, resolved_tasks
@@ -188,9 +219,9 @@ def main() -> None:
                  for k in range(args.hard))
         for k, res in resolved_tasks(tasks):
             t0 = time.perf_counter()
-            per, best, count = best_executable(res, res.kj, args.slack, args.grid)
+            per, best, count, closed = best_executable(res, res.kj, args.slack, args.grid, lower=args.lower)
             t = time.perf_counter() - t0
-            print(f"| {k} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | "
+            print(f"| {k} | {steps} | {slack:g} | {count:.0f} | {'yes' if closed else 'no'} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | "
                   f"{t:.0f} |", flush=True)
         return
     data = yaml.safe_load(((args.task or ROOT / "tasks/bolt_pulling.yaml")).read_text())
@@ -204,9 +235,10 @@ def main() -> None:
         path.write_text(yaml.safe_dump(data))
         _, _, res = load_and_resolve(path)
     t0 = time.perf_counter()
-    per, best, count = best_executable(res, res.kj, args.slack, args.grid)
+    per, best, count, closed = best_executable(res, res.kj, args.slack, args.grid, lower=args.lower)
     t = time.perf_counter() - t0
-    print(f"| {args.task.stem if args.task else 'bolt'} | {steps} | {args.slack:g} | {count:.0f} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | {t:.0f} |")
+    print(f"| {args.task.stem if args.task else 'bolt'} | {steps} | {slack:g} | {count:.0f} | "
+          f"{'yes' if closed else 'no'} | {per:.2f} | {best:.2f} | {gcss_mean(res):.2f} | {t:.0f} |")
 
 
 if __name__ == "__main__":
