@@ -54,6 +54,25 @@ def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
 
 
+def test_searches_side_by_side_give_what_they_give_one_after_the_other(ur5, monkeypatch):
+    """Two global searches (seeds 0 and 1): forked beside each other, or in this process one
+    after the other (one core), the same stages and the same trajectory; each search's
+    stages say which search they belong to."""
+    from dataclasses import replace
+
+    res, base = ur5
+    res = replace(res, solver=replace(res.solver, searches=2))
+    monkeypatch.setattr(method, "_cores", lambda: 2)
+    forked = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
+    monkeypatch.setattr(method, "_cores", lambda: 1)
+    alone = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
+    np.testing.assert_array_equal(forked.q, alone.q)
+    assert (forked.chosen, forked.chosen_search) == (alone.chosen, alone.chosen_search)
+    assert [{k: v for k, v in s.items() if k != "time_s"} for s in forked.stages] == \
+        [{k: v for k, v in s.items() if k != "time_s"} for s in alone.stages]
+    assert {s.get("search") for s in forked.stages if s["stage"] == method.GLOBAL_STAGE} == {1, 2}
+
+
 def test_result_is_never_worse_than_the_sweep_or_the_baseline_ik(tmp_path):
     """The bolt path across the motion, untimed: the method's result costs no more than the
     paper's sweep (a run of its own with strategy greedy) or the baseline IK trajectory,

@@ -24,6 +24,8 @@ class SolverSettings:
     initial_stiffness_starts: int = 4
     jump_threshold_rad: float = 0.5
     time_limit_s: float | None = None
+    searches: int = 2
+    seed: int = 0
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ class Optimized:
     bound_deg: np.ndarray | None = None  # (N,) [deg]
     bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
     chosen: str = "sweep"  # the stage of the method whose trajectory is the result
+    chosen_search: int | None = None  # and the global search it belongs to (1, 2, …), if any
     stages: list[dict] = field(default_factory=list)  # what each stage of the method produced
     budget_ended: bool = False  # solver.time_limit_s stopped the search
 

@@ -210,6 +210,7 @@ def report_dict(run, task_dict: dict) -> dict:
             "iterations_per_waypoint": opt.iterations.tolist(),
             "failures": len(opt.failures),
             "chosen": opt.chosen,  # the stage of the trajectory method whose trajectory is the result
+            **({"chosen_search": opt.chosen_search} if opt.chosen_search is not None else {}),
             "stages": opt.stages,
             "time_budget_ended_search": opt.budget_ended,
             "failed_waypoints": [{"waypoint": i, "message": opt.waypoints[i].message,

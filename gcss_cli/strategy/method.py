@@ -18,8 +18,12 @@ refined as one whole-path problem.
    waypoint (and β the objective); then, or where it cannot, minimising the axis error
    summed over the path (then β), from the best candidate.
 
+Steps 2–4 run `res.solver.searches` times from different random seeds (the global
+search is randomised, and on hard tasks which branch it starts the refinements on
+decides the result), side by side in forked processes where there are cores.
+
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
-global search and the whole-path solution — holds the pose and keeps its steps within
+global searches and their refinements — holds the pose and keeps its steps within
 the bounds; the result is the one of least total cost (`core.sweep.dp_cost`), so it is
 never worse than any of them. An optional time budget stops the search early with the
 best candidate so far.
@@ -27,9 +31,12 @@ best candidate so far.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -51,10 +58,12 @@ class Stage:
     mean_deg: float = float("nan")
     max_deg: float = float("nan")
     note: str = ""
+    search: int | None = None  # which of the global searches (1, 2, …) the stage belongs to
 
     def as_dict(self) -> dict:
-        return {"stage": self.name, "time_s": self.time_s, "mean_axis_error_deg": self.mean_deg,
-                "max_axis_error_deg": self.max_deg, **({"note": self.note} if self.note else {})}
+        return {"stage": self.name, **({"search": self.search} if self.search is not None else {}),
+                "time_s": self.time_s, "mean_axis_error_deg": self.mean_deg, "max_axis_error_deg": self.max_deg,
+                **({"note": self.note} if self.note else {})}
 
 
 @dataclass
@@ -62,6 +71,11 @@ class Candidate:
     name: str
     q: np.ndarray  # (N,n) [rad]
     error_deg: np.ndarray  # (N,) axis error
+    search: int | None = None  # the global search it comes from (1, 2, …)
+
+    @property
+    def label(self) -> str:
+        return self.name if self.search is None else f"{self.name} (search {self.search})"
 
 
 @dataclass
@@ -75,6 +89,7 @@ class Search:
     candidates: list[Candidate] = field(default_factory=list)
     stages: list[Stage] = field(default_factory=list)
     budget_ended: bool = False
+    search: int | None = None  # the global search whose stages are being added (1, 2, …)
 
     def left_s(self) -> float | None:
         return None if self.deadline is None else self.deadline - time.perf_counter()
@@ -97,10 +112,10 @@ class Search:
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
-                                 note or ("" if ok else f"not kept: {why}")))
+                                 note or ("" if ok else f"not kept: {why}"), self.search))
         if not ok:
             return None
-        c = Candidate(name, q, err)
+        c = Candidate(name, q, err, self.search)
         self.candidates.append(c)
         return c
 
@@ -164,8 +179,6 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
     """The trajectory of the task (see the module's docstring). `progress(stage, done,
     total)` hears of every stage; `res.solver.time_limit_s` bounds the search. `without`
     names stages to leave out (STAGES; for ablation studies, bench/ablation.py)."""
-    from gcss_cli.strategy.global_search import search as global_search
-
     t_start = time.perf_counter()
     limit_s = res.solver.time_limit_s
     s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
@@ -176,37 +189,105 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         return _result(s, sweep)
     if baseline_q is not None and BASELINE_STAGE not in without:
         s.add(BASELINE_STAGE, baseline_q, time.perf_counter())
-    sampled = None
+    bound = _searches(s, sweep, without)
+    out = _result(s, sweep)
+    if bound is not None:
+        out.bound_deg, out.bound_q = bound
+    return out
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+_FORKED: tuple | None = None  # what a forked search starts from (inherited by fork, not pickled)
+
+
+def _search_alone(base: Search, sweep: Optimized, seed: int, without: frozenset[str], progress=None):
+    """One search on a copy of `base` (the sweep's and the baseline's candidates only, so
+    every search sees the same start wherever it runs): (its candidates, its stages, its
+    bound estimate, whether the budget ended it)."""
+    s = replace(base, candidates=list(base.candidates), stages=[], progress=progress,
+                search=seed - base.res.solver.seed + 1)
+    bound = _search(s, sweep, seed, without)
+    return s.candidates[len(base.candidates):], s.stages, bound, s.budget_ended
+
+
+def _search_forked(seed: int):
+    base, sweep, without = _FORKED
+    return _search_alone(base, sweep, seed, without)
+
+
+def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Every search of `res.solver.searches` (seeds `solver.seed`, +1, …), each with its refinements
+    from the same start; their candidates join `s`. The searches after the first run in
+    forked processes beside it, as many at once as there are cores beyond this one; with
+    one core, no fork or in a daemonic worker process, one after the other (the same
+    result either way). Returns the
+    per-waypoint bound estimate (error [deg] (N,), configurations (N,n)): the least over
+    the searches."""
+    global _FORKED
+    seeds = range(s.res.solver.seed, s.res.solver.seed + s.res.solver.searches)
+    side = min(len(seeds) - 1, _cores() - 1)
+    # a daemonic process (a Dask or multiprocessing worker) may not start processes of its own
+    if side > 0 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
+        _FORKED = (s, sweep, without)
+        try:
+            with ProcessPoolExecutor(side, mp_context=multiprocessing.get_context("fork")) as pool:
+                jobs = [pool.submit(_search_forked, seed) for seed in seeds[1:]]
+                results = [_search_alone(s, sweep, seeds[0], without, s.progress)] + [job.result() for job in jobs]
+        finally:
+            _FORKED = None
+    else:
+        results = [_search_alone(s, sweep, seed, without, s.progress if seed == seeds[0] else None) for seed in seeds]
+    for candidates, stages, _, ended in results:
+        s.candidates += candidates
+        s.stages += stages
+        s.budget_ended |= ended
+    bounds = [r[2] for r in results if r[2] is not None]
+    if not bounds:
+        return None
+    err = np.stack([b[0] for b in bounds])
+    pick = np.argmin(err, axis=0)
+    return err[pick, np.arange(err.shape[1])], np.stack([bounds[k][1][i] for i, k in enumerate(pick)])
+
+
+def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
+    """One global search (random seed `seed`) and the stages that refine it; their
+    candidates join `s`. Returns the search's per-waypoint bound estimate (error [deg]
+    (N,), configurations (N,n)), None when it found no linked path."""
+    from gcss_cli.strategy.global_search import search as global_search
+
+    res, kj, progress = s.res, s.kj, s.progress
+    sampled = found = None
     if GLOBAL_STAGE not in without and not s.out_of_time():
         t0 = time.perf_counter()
         sampled = global_search(res, kj, sweep.q, (lambda i, n: progress(GLOBAL_STAGE, i, n)) if progress else None,
-                                deadline=s.deadline)
+                                deadline=s.deadline, seed=seed)
         if sampled is not None:
-            s.add(GLOBAL_STAGE, sampled.q, t0)
+            found = s.add(GLOBAL_STAGE, sampled.q, t0)
         else:
-            s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path"))
+            s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path", search=s.search))
     if sampled is not None and GUIDED_STAGE not in without and not s.out_of_time():
         t0 = time.perf_counter()
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
+    if sampled is None:
+        return None
     limit = res.verify.max_axis_error_deg
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
-    if sampled is not None:  # each waypoint's best sample, solved alone (joint limits only): what it can reach
-        sampled.best_q, sampled.best_error_deg = _alone(res, kj, sampled.best_q, sampled.best_error_deg)
+    # each waypoint's best sample, solved alone (joint limits only): what it can reach
+    best_q, best_error = _alone(res, kj, sampled.best_q, sampled.best_error_deg)
     # Where each waypoint alone can hold the axis (the global search's best samples say so),
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
-    if (sampled is not None and EXACT_STAGE not in without and sampled.best_error_deg.max() <= limit
-            and all(f is not None for f in frames) and s.best().error_deg.max() > limit and not s.out_of_time()):
-        _whole_path(s, EXACT_STAGE, next(c for c in s.candidates if c.name == GLOBAL_STAGE)
-                    if any(c.name == GLOBAL_STAGE for c in s.candidates) else s.best(), frames)
-    if s.candidates and NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
+    if (EXACT_STAGE not in without and best_error.max() <= limit and all(f is not None for f in frames)
+            and s.best().error_deg.max() > limit and not s.out_of_time()):
+        _whole_path(s, EXACT_STAGE, found or s.best(), frames)
+    if NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
         _whole_path(s, NLP_STAGE, s.best())
-    out = _result(s, sweep)
-    if sampled is not None:
-        out.bound_deg, out.bound_q = sampled.best_error_deg, sampled.best_q
-    return out
+    return best_error, best_q
 
 
 def _alone(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -234,7 +315,7 @@ def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None 
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)
-    s.add(name, q, t0, note=f"from {start.name}: {sol.status}, {sol.iterations} iterations")
+    s.add(name, q, t0, note=f"from {start.label}: {sol.status}, {sol.iterations} iterations")
     if s.progress:
         s.progress(name, 1, 1)
 
@@ -249,7 +330,7 @@ def _result(s: Search, sweep: Optimized) -> Optimized:
             w.q = best.q[i]
             w.success = True
     out = Optimized(q=best.q, waypoints=sweep.waypoints)
-    out.chosen = best.name
+    out.chosen, out.chosen_search = best.name, best.search
     out.stages = [st.as_dict() for st in s.stages]
     out.budget_ended = s.budget_ended
     return out

@@ -239,6 +239,10 @@ class Solver(Strict):
                               "global search over each waypoint's self-motion manifold refined as one whole-path problem")
     time_limit_s: Float | None = Field(None, gt=0, description="s; when set, the search returns the best executable "
                                                                "trajectory found by then")
+    searches: Int = Field(2, ge=1, le=16, description="independent global searches (random seeds seed, seed + 1, "
+                                                      "…), side by side in processes where there are cores; the best "
+                                                      "result is kept")
+    seed: Int = Field(0, ge=0, description="the first global search's random seed")
     initial_stiffness_waypoints: Int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
     initial_stiffness_starts: Int = Field(4, ge=1)
     jump_threshold_rad: Float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")
