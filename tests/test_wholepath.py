@@ -60,6 +60,19 @@ def test_axis_residual_is_the_sine_of_the_axis_error(hard, mode, space):
     np.testing.assert_allclose(np.sum(r * r, axis=1), want, atol=1e-12)
 
 
+def test_axis_term_is_the_smoothed_sine_of_each_axis_error(hard):
+    """The objective's axis term is Σ √(sin²(axis error_k) + AXIS_SMOOTHING²), the errors by
+    their definition (Eq. 8)."""
+    res, base = hard
+    p = method.path_nlp(res, res.kj)
+    x = base.q.ravel()
+    f_all, _ = wholepath.objective_and_gradient(p, x)
+    f_beta, _ = wholepath.objective_and_gradient(p, x, axis=False)
+    e = np.deg2rad(method.axis_errors(res, base.q, res.kj))
+    np.testing.assert_allclose(f_all - f_beta, np.sqrt(np.sin(e) ** 2 + wholepath.AXIS_SMOOTHING ** 2).sum(),
+                               rtol=1e-10)
+
+
 def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(hard):
     res, base = hard
     p = method.path_nlp(res, res.kj)

@@ -5,10 +5,11 @@ stiffness Kj_1..Kj_N [N·m/rad]). Constraints: the held pose components at every
 (Eq. 12, equalities), the joint limits (bounds), every joint step within its bound
 |q_{k+1} − q_k| ≤ v_max·Δt (or the jump threshold when untimed; linear inequalities),
 and for a schedule its bounds and rate limit. Objective, in the paper's order of
-priority: the axis error first — Σ_k sin²(axis error_k), smooth where the axis error
-itself is not, with the same minimisers — then the ellipse's elongation β (Eq. 11) with
-a small weight, so β only decides between configurations whose axis errors are (nearly)
-equal. The β-divided objective of Eq. 9/10 is not used here: summed over a path it
+priority: the axis error first — Σ_k |sin(axis error_k)|, smoothed where the error
+vanishes, ≈ the summed error itself and smooth where it is not — then the ellipse's
+elongation β (Eq. 11) with a small weight, so β only decides between configurations
+whose axis errors are (nearly) equal. (Σ sin² would weigh a waypoint by its error: on
+hard tasks it trades small errors for large ones and ends with a larger mean.) The β-divided objective of Eq. 9/10 is not used here: summed over a path it
 rewards elongation even where the axis is wrong.
 
 Derivatives are exact (batched kinematics and the eigenvector derivative of the
@@ -27,9 +28,12 @@ import numpy as np
 
 from gcss_cli.model import batch, ellipse
 
-# β's weight relative to the axis-error term (sin²θ ≈ θ²): trading axis error for β moves θ
-# by about √BETA_WEIGHT·(its share of the gradient) — hundredths of a degree: β is second.
+# β's term is at most BETA_WEIGHT a waypoint, against |sin θ| ≈ θ [rad] for the axis: β can
+# buy at most 1e-4 rad (0.006°) of axis error at a waypoint, so it comes second.
 BETA_WEIGHT = 1e-4
+# |sin θ| smoothed as √(sin²θ + s²): quadratic below s (0.6° here), so the objective is
+# differentiable where the axis is met, and ≈ |sin θ| above it
+AXIS_SMOOTHING = 0.01
 MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
 ACCEPTABLE_TOL = 1e-5  # IPOPT stops after 5 iterations below this: the axis error no longer moves
@@ -140,12 +144,14 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
 
 
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
-    """Σ_k sin²(axis error_k) + Σ_k s_k² (β's term, `beta_residuals`), and its gradient; β's
-    term alone with `axis` False (where constraints hold the axis exactly)."""
+    """Σ_k √(sin²(axis error_k) + AXIS_SMOOTHING²) + Σ_k s_k² (β's term, `beta_residuals`),
+    and its gradient; β's term alone with `axis` False (where constraints hold the axis
+    exactly)."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
     s, ds = beta_residuals(p, ratio, dratio)
-    value = float(np.einsum("ma,ma->", r, r) * axis + s @ s)
-    grad = 2.0 * (np.einsum("map,ma->mp", jr, r) * axis + s[:, None] * ds)  # (N, p)
+    root = np.sqrt(np.einsum("ma,ma->m", r, r) + AXIS_SMOOTHING**2)
+    value = float(root.sum() * axis + s @ s)
+    grad = np.einsum("map,ma->mp", jr, r) / root[:, None] * axis + 2.0 * s[:, None] * ds  # (N, p)
     n = p.kin.n
     if not p.scheduled:
         return value, grad.ravel()
