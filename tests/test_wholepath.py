@@ -32,10 +32,11 @@ def _fd_gradient(p, x, idx, eps=1e-6):
 
 
 @pytest.mark.parametrize("mode", ["along", "perpendicular"])
-def test_objective_gradient_matches_finite_differences(hard, mode):
+@pytest.mark.parametrize("axis_term", ["abs", "squared"])
+def test_objective_gradient_matches_finite_differences(hard, mode, axis_term):
     res, base = hard
     p = method.path_nlp(res, res.kj)
-    p.mode = mode
+    p.mode, p.axis_term = mode, axis_term
     x = base.q.ravel() + 0.05 * np.random.default_rng(0).standard_normal(base.q.size)
     _, g = wholepath.objective_and_gradient(p, x)
     idx = np.random.default_rng(1).choice(len(x), 25, replace=False)

@@ -122,6 +122,7 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     assert res.kj_bounds is not None
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
+    p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (wholepath.PathNLP)
     sol = wholepath.solve(p, q0, kj_start=kj0, options=START_OPTIONS)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,

@@ -61,6 +61,10 @@ class PathNLP:
     # (n,) [N·m/rad]: the scheduled variables are Kj / kj_scale, of order one like q [rad]
     # (unscaled, IPOPT's L-BFGS steps in Kj are far too short); None: 1
     kj_scale: np.ndarray | None = None
+    # the axis term: "abs", Σ √(sin² + AXIS_SMOOTHING²) (≈ the summed error), or "squared",
+    # Σ sin² (better conditioned: with Kj variables L-BFGS converges on it, on "abs" it did
+    # not within MAX_ITER on tasks/planar_3r_arc_schedule.yaml: 6.2° against 0.03°)
+    axis_term: str = "abs"
 
     @property
     def n_wp(self) -> int:
@@ -144,14 +148,19 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
 
 
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
-    """Σ_k √(sin²(axis error_k) + AXIS_SMOOTHING²) + Σ_k s_k² (β's term, `beta_residuals`),
-    and its gradient; β's term alone with `axis` False (where constraints hold the axis
+    """Σ_k √(sin²(axis error_k) + AXIS_SMOOTHING²) (Σ_k sin²(axis error_k) with
+    `p.axis_term` "squared") + Σ_k s_k² (β's term, `beta_residuals`), and its gradient; β's term alone with `axis` False (where constraints hold the axis
     exactly)."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
     s, ds = beta_residuals(p, ratio, dratio)
-    root = np.sqrt(np.einsum("ma,ma->m", r, r) + AXIS_SMOOTHING**2)
-    value = float(root.sum() * axis + s @ s)
-    grad = np.einsum("map,ma->mp", jr, r) / root[:, None] * axis + 2.0 * s[:, None] * ds  # (N, p)
+    rr = np.einsum("ma,ma->m", r, r)
+    if p.axis_term == "squared":
+        value = float(rr.sum() * axis + s @ s)
+        grad = 2.0 * (np.einsum("map,ma->mp", jr, r) * axis + s[:, None] * ds)  # (N, p)
+    else:
+        root = np.sqrt(rr + AXIS_SMOOTHING**2)
+        value = float(root.sum() * axis + s @ s)
+        grad = np.einsum("map,ma->mp", jr, r) / root[:, None] * axis + 2.0 * s[:, None] * ds
     n = p.kin.n
     if not p.scheduled:
         return value, grad.ravel()
