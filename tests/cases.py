@@ -1,4 +1,7 @@
-"""Hard tasks shared by the strategy and diagnostics tests (plain task mappings)."""
+"""Hard tasks shared by the strategy and diagnostics tests (plain task mappings).
+
+They run one global search (`solver.searches: 1`): what they test does not depend on how
+many run, and each further search costs as much again (tests/test_method.py tests two)."""
 
 
 # A timed Panda polyline, gripper down (5 components held), with a gentle corner: the
@@ -11,7 +14,7 @@ GENTLE_CORNER_TASK = {
     "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
     "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
                   "joint": [1200.0, 66.299, 405.321, 1200.0, 20.0, 1200.0, 62.205]},
-    "verify": {"max_axis_error_deg": 1.0}}
+    "verify": {"max_axis_error_deg": 1.0}, "solver": {"searches": 1}}
 
 
 # A timed Panda polyline (position held, 1.05 s) whose desired axis turns by 53° from
@@ -24,7 +27,7 @@ CORNER_TASK = {
     "constraints": {"pose": ["x", "y", "z"]},
     "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
                   "joint": [1200.0, 942.91, 1200.0, 1200.0, 20.0, 1200.0, 891.518]},
-    "verify": {"max_axis_error_deg": 1.0}}
+    "verify": {"max_axis_error_deg": 1.0}, "solver": {"searches": 1}}
 
 
 # A timed Panda line, gripper down (5 components held), 0.25 m/s: each waypoint alone holds
@@ -37,7 +40,7 @@ FAST_LINE_TASK = {
     "constraints": {"pose": ["x", "y", "z", "rx", "ry"]},
     "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
                   "joint": [1076.374, 388.428, 612.936, 1200.0, 20.15, 1199.797, 21.842]},
-    "verify": {"max_axis_error_deg": 1.0}}
+    "verify": {"max_axis_error_deg": 1.0}, "solver": {"searches": 1}}
 
 
 # A fast Panda arc (position held, 0.14 m/s round 19 cm of a 7 cm radius): each waypoint
@@ -50,4 +53,4 @@ FAST_ARC_TASK = {
     "constraints": {"pose": ["x", "y", "z"]},
     "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy",
                   "joint": [515.331, 96.615, 1017.481, 350.162, 385.019, 20.069, 363.391]},
-    "verify": {"max_axis_error_deg": 1.0}}
+    "verify": {"max_axis_error_deg": 1.0}, "solver": {"searches": 1}}

@@ -12,7 +12,10 @@ TASKS = ROOT / "tasks"
 
 
 def write_task(folder: Path, base: str, name: str | None = None, **changes) -> Path:
-    """Copy tasks/<base>.yaml into `folder`, with dotted-key changes ("trajectory.samples": 20)."""
+    """Copy tasks/<base>.yaml into `folder`, with dotted-key changes ("trajectory.samples": 20).
+    The copy runs one global search unless the changes say how many (`solver.searches`):
+    the tests that use it do not depend on how many run, and each costs as much again
+    (the example files themselves run as they are, two, in tests/test_cli.py)."""
     data = yaml.safe_load((TASKS / f"{base}.yaml").read_text())
     # files named relative to the task (a URDF, a CSV path) stay where the copy finds them
     for section, key in (("robot", "urdf"), ("trajectory", "file")):
@@ -27,6 +30,8 @@ def write_task(folder: Path, base: str, name: str | None = None, **changes) -> P
             node.pop(last, None)
         else:
             node[last] = value
+    if isinstance(data.get("solver", {}), dict):
+        data.setdefault("solver", {}).setdefault("searches", 1)
     path = folder / f"{name or base}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path

@@ -54,14 +54,14 @@ def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
 
 
-def test_searches_side_by_side_give_what_they_give_one_after_the_other(ur5, monkeypatch):
+def test_searches_side_by_side_give_what_they_give_one_after_the_other(tmp_path, monkeypatch):
     """Two global searches (seeds 0 and 1): forked beside each other, or in this process one
     after the other (one core), the same stages and the same trajectory; each search's
     stages say which search they belong to."""
-    from dataclasses import replace
-
-    res, base = ur5
-    res = replace(res, solver=replace(res.solver, searches=2))
+    path = write_task(tmp_path, "ur5_wiping", **{"stiffness.joint": UR5_KJ, "stiffness.joint_bounds": None,
+                                                 "solver": {"searches": 2}, "trajectory.samples": 24})
+    _, _, res = load_and_resolve(path)
+    base = track(res)
     monkeypatch.setattr(method, "_cores", lambda: 2)
     forked = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
     monkeypatch.setattr(method, "_cores", lambda: 1)

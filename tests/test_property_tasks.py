@@ -55,6 +55,8 @@ def valid_tasks(draw) -> dict:
     }
     if draw(st.booleans()):
         task["solver"] = {"maxiter": draw(st.integers(20, 200))}
+    # one global search: what is tested does not depend on how many run (tests/cases.py)
+    task.setdefault("solver", {})["searches"] = 1
     if draw(st.booleans()):
         task["verify"] = {"max_axis_error_deg": draw(st.floats(0.5, 10))}
     return task
