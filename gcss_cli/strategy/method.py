@@ -203,43 +203,43 @@ def _cores() -> int:
 _FORKED: tuple | None = None  # what a forked search starts from (inherited by fork, not pickled)
 
 
-def _search_alone(base: Search, sweep: Optimized, seed: int, without: frozenset[str], progress=None):
-    """One search on a copy of `base` (the sweep's and the baseline's candidates only, so
-    every search sees the same start wherever it runs): (its candidates, its stages, its
-    bound estimate, whether the budget ended it)."""
-    s = replace(base, candidates=list(base.candidates), stages=[], progress=progress,
-                search=seed - base.res.solver.seed + 1)
-    bound = _search(s, sweep, seed, without)
+def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset[str], progress=None):
+    """Search `index` (0, 1, …; random seed `solver.seed` + index) on a copy of `base` (the
+    sweep's and the baseline's candidates only, so every search sees the same start
+    wherever it runs): (its candidates, its stages, its bound estimate, whether the budget
+    ended it)."""
+    s = replace(base, candidates=list(base.candidates), stages=[], progress=progress, search=index + 1)
+    bound = _search(s, sweep, base.res.solver.seed + index, without)
     return s.candidates[len(base.candidates):], s.stages, bound, s.budget_ended
 
 
-def _search_forked(seed: int):
+def _search_forked(index: int):
     base, sweep, without = _FORKED
-    return _search_alone(base, sweep, seed, without)
+    return _search_alone(base, sweep, index, without)
 
 
 def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
-    """Every search of `res.solver.searches` (seeds `solver.seed`, +1, …), each with its refinements
-    from the same start; their candidates join `s`. The searches after the first run in
-    forked processes beside it, as many at once as there are cores beyond this one; with
-    one core, no fork or in a daemonic worker process, one after the other (the same
-    result either way). Returns the
-    per-waypoint bound estimate (error [deg] (N,), configurations (N,n)): the least over
-    the searches."""
+    """Every search of `res.solver.searches`, each with its refinements from the same
+    start; their candidates join `s`. The searches after the first run in forked processes
+    beside it, as many at once as there are cores beyond this one; with one core, no fork
+    or in a daemonic worker process, one after the other (the same result either way).
+    Returns the per-waypoint bound estimate (error [deg] (N,), configurations (N,n)): the
+    least over the searches."""
     global _FORKED
-    seeds = range(s.res.solver.seed, s.res.solver.seed + s.res.solver.searches)
-    side = min(len(seeds) - 1, _cores() - 1)
+    count = s.res.solver.searches
+    side = min(count - 1, _cores() - 1)
     # a daemonic process (a Dask or multiprocessing worker) may not start processes of its own
     if side > 0 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
         _FORKED = (s, sweep, without)
         try:
             with ProcessPoolExecutor(side, mp_context=multiprocessing.get_context("fork")) as pool:
-                jobs = [pool.submit(_search_forked, seed) for seed in seeds[1:]]
-                results = [_search_alone(s, sweep, seeds[0], without, s.progress)] + [job.result() for job in jobs]
+                jobs = [pool.submit(_search_forked, index) for index in range(1, count)]
+                results = [_search_alone(s, sweep, 0, without, s.progress)] + [job.result() for job in jobs]
         finally:
             _FORKED = None
     else:
-        results = [_search_alone(s, sweep, seed, without, s.progress if seed == seeds[0] else None) for seed in seeds]
+        results = [_search_alone(s, sweep, index, without, s.progress if index == 0 else None)
+                   for index in range(count)]
     for candidates, stages, _, ended in results:
         s.candidates += candidates
         s.stages += stages
