@@ -68,6 +68,7 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     if pos.size and pos.max() / max(pos.min(), 1e-300) > 100:
         floor = max(pos.min(), pos.max() * 1e-9, 1e-9)
         ax.set_yscale("log")
+        _few_ticks(ax.yaxis, log=True)
     clip = (lambda v: np.maximum(v, floor)) if floor else (lambda v: v)
     if base is not None:
         ax.plot(x, clip(base), color=BASE_COLOR, lw=1.8, ls="--", label=f"baseline IK (max {np.nanmax(base):.3g}°)")
@@ -97,8 +98,7 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
         _plot_kj_schedule(axk, x, kj, arrays)
         axk.set_xlabel(xlabel)
     _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(plt, fig, path)
     return path
 
 
@@ -116,6 +116,22 @@ def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
     ax.set_title("joint stiffness schedule (dotted: bounds)", fontsize=9)
     ax.grid(True, which="major", alpha=0.3)
     ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
+
+
+def save(plt, fig, path: Path, dpi: int = 120) -> None:
+    """Write `fig` as PNG and close it. zlib level 1: a tenth of the encoding time of the
+    default level for files about 10 % larger."""
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
+    plt.close(fig)
+
+
+def _few_ticks(axis, log: bool = False) -> None:
+    """At most ~5 labelled ticks and no minor ones: every tick is a set of artists that costs
+    about a millisecond to create and draw."""
+    from matplotlib.ticker import LogLocator, MaxNLocator, NullLocator
+
+    axis.set_major_locator(LogLocator(numticks=6) if log else MaxNLocator(nbins=4))
+    axis.set_minor_locator(NullLocator())
 
 
 def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:
@@ -149,6 +165,7 @@ def _plot_joints(plt, arrays, path: Path) -> Path:
         lo, hi = float(np.nanmin(data)), float(np.nanmax(data))
         pad = max(0.1 * (hi - lo), 0.05)
         ax.set_ylim(lo - pad, hi + pad)
+        _few_ticks(ax.yaxis)
         for lim in (lower, upper):
             if lim is not None and k < len(lim) and lo - pad < lim[k] < hi + pad:
                 ax.axhline(lim[k], color="#d62728", lw=1.0, ls=":")
@@ -158,11 +175,11 @@ def _plot_joints(plt, arrays, path: Path) -> Path:
         if k // ncols == nrows - 1 or k + ncols >= n:
             ax.set_xlabel(xlabel)
             ax.xaxis.set_tick_params(labelbottom=True)
+    _few_ticks(axes[0][0].xaxis)  # shared by every panel
     axes[0][0].legend(loc="best", fontsize=8)
     fig.suptitle(f"Joint angles along the path: baseline IK vs optimised\n{_title(arrays)}", fontsize=11)
     _margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.75, hspace=0.3, wspace=0.32)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(plt, fig, path)
     return path
 
 
@@ -267,8 +284,7 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}\n"
                  f"(drawn normalised: major half-axis {scale * 100:.2g} cm, others ∝ λᵢ/λmax)", fontsize=11)
     _margins(fig, left=0.75, right=0.25, bottom=1.2, top=1.3, wspace=0.15)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(plt, fig, path)
     return path
 
 
@@ -319,7 +335,8 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(_plot_axis_error, folder / "axis_error.png"), (_plot_joints, folder / "joints.png"),
             (_plot_ellipses, folder / "ellipses_top.png")]
-    style = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False}
+    # a fixed title height: placing titles automatically measures every tick label (half a draw)
+    style = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False, "axes.titley": 1.0}
     children = []
     if parallel and hasattr(os, "fork"):
         for draw, path in jobs[1:]:
