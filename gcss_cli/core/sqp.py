@@ -32,6 +32,11 @@ LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the init
 # its pose is not projected first: the SQP step restores the pose on the way.
 ZERO_RESIDUAL_START_TOL = 1e-5
 MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
+# Stop when STALL_ITERATIONS iterations together lowered ‖r‖² by less than STALL_TOL of it:
+# far from a zero residual Gauss–Newton converges linearly, and on the Kinova circle's sweep
+# four waypoints spent 700 iterations to move their axis error by 0.1°
+STALL_ITERATIONS = 10
+STALL_TOL = 1e-3
 
 
 def _hmax(h: np.ndarray) -> float:
@@ -130,6 +135,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
     lazy = hasattr(prob, "residual_value")  # trial points: r first, ∂r only if the solve goes on
+    f_window = f  # ‖r‖² STALL_ITERATIONS iterations ago
     for it in range(1, maxiter + 1):
         if jr is None:
             jr = prob.residual(q)[1]
@@ -172,6 +178,11 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
             message, success = "converged", True
             break
+        if it % STALL_ITERATIONS == 0:
+            if hmax <= ctol and f_window - f < STALL_TOL * f:
+                message, success = "stalled", True
+                break
+            f_window = f
     viol = _hmax(h)
     return WaypointResult(q=q, success=success, message=message, iterations=it, constraint_violation=viol,
                           time_s=time.perf_counter() - t0)

@@ -39,6 +39,7 @@ DENSIFY = 1  # …and where fresh seeds are added
 PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
 STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
+LEAF = 32  # k-d tree leaf size for the linking's pair search: 0.7× the time of scipy's 16 (Kinova circle)
 MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
 
@@ -78,6 +79,20 @@ def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np
     _, v = np.linalg.eigh(c)
     theta = np.arccos(np.clip(np.abs(v[:, :, 0] @ res.desired[i]), 0.0, 1.0))  # θ of ellipse.axis_angle
     return np.rad2deg(ellipse.axis_error(theta, res.mode))
+
+
+def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
+    """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it."""
+    seeds = seeds.copy()
+    todo = np.arange(len(seeds))
+    for _ in range(SEED_STEPS):
+        h, a, _ = _measure(res, kin, seeds[todo], (i,))
+        off = np.linalg.norm(h[0], axis=1) >= ON_POSE
+        if not off.any():
+            break
+        todo, h, a = todo[off], h[0][off], a[off]
+        seeds[todo] = _newton(seeds[todo], h, a, res.arm.lower, res.arm.upper)
+    return seeds
 
 
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
@@ -148,10 +163,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
         scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
         fresh = FIRST_SEEDS if k == 0 else FRESH if k % FRESH_EVERY == 0 else 0
         if fresh:
-            seeds = rng.uniform(lo_f, hi_f, size=(fresh, arm.n))
-            for _ in range(SEED_STEPS):
-                h, a, _ = _measure(res, kin, seeds, (i,))
-                seeds = _newton(seeds, h[0], a, arm.lower, arm.upper)
+            seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)))
             carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
                                DENSIFY_FIRST if k == 0 else DENSIFY)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
@@ -199,7 +211,8 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
     for i in range(1, count):
         lim = STEP_MARGIN * limits[i - 1][keep]
         za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
-        pairs = cKDTree(za).sparse_distance_matrix(cKDTree(zb), 1.0, p=np.inf, output_type="coo_matrix")
+        pairs = cKDTree(za, leafsize=LEAF).sparse_distance_matrix(cKDTree(zb, leafsize=LEAF), 1.0, p=np.inf,
+                                                                  output_type="coo_matrix")
         src, dst = pairs.row, pairs.col
         move = MOTION_WEIGHT_DEG_PER_RAD * np.abs(samples[i - 1][src][:, keep] - samples[i][dst][:, keep]).sum(axis=1)
         total = cost[src] + move

@@ -111,8 +111,9 @@ class Search:
         """Keep q as a candidate when it is executable (pose held, steps within bounds)."""
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
+        why = "" if ok else f"not kept: {why}"
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
-                                 note or ("" if ok else f"not kept: {why}"), self.search))
+                                 "; ".join(t for t in (note, why) if t), self.search))
         if not ok:
             return None
         c = Candidate(name, q, err, self.search)
@@ -268,11 +269,6 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
             found = s.add(GLOBAL_STAGE, sampled.q, t0)
         else:
             s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path", search=s.search))
-    if sampled is not None and GUIDED_STAGE not in without and not s.out_of_time():
-        t0 = time.perf_counter()
-        guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
-                        guide=sampled.q)
-        s.add(GUIDED_STAGE, guided.q, t0)
     if sampled is None:
         return None
     limit = res.verify.max_axis_error_deg
@@ -282,9 +278,19 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # Where each waypoint alone can hold the axis (the global search's best samples say so),
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
+    exact = None
     if (EXACT_STAGE not in without and best_error.max() <= limit and all(f is not None for f in frames)
             and s.best().error_deg.max() > limit and not s.out_of_time()):
-        _whole_path(s, EXACT_STAGE, found or s.best(), frames)
+        exact = _whole_path(s, EXACT_STAGE, found or s.best(), frames)
+    # The per-waypoint solves from the global search's configurations: they polish a path that
+    # meets the threshold and give the whole-path problem a start on the search's branch. Not
+    # where the axis is already held exactly: there they only run to their iteration limit
+    if (GUIDED_STAGE not in without and (exact is None or exact.error_deg.max() > limit)
+            and not s.out_of_time()):
+        t0 = time.perf_counter()
+        guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
+                        guide=sampled.q)
+        s.add(GUIDED_STAGE, guided.q, t0)
     if NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
         _whole_path(s, NLP_STAGE, s.best())
     return best_error, best_q
@@ -303,8 +309,9 @@ def _alone(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) 
     return q, error_deg
 
 
-def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None = None) -> None:
-    """The whole-path problem from `start`; its solution, on the pose, joins the candidates."""
+def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None = None) -> Candidate | None:
+    """The whole-path problem from `start`; its solution, on the pose, joins the candidates
+    (and is returned; None when it is not executable)."""
     res = s.res
     t0 = time.perf_counter()
     if s.progress:
@@ -315,9 +322,10 @@ def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None 
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)
-    s.add(name, q, t0, note=f"from {start.label}: {sol.status}, {sol.iterations} iterations")
+    c = s.add(name, q, t0, note=f"from {start.label}: {sol.status}, {sol.iterations} iterations")
     if s.progress:
         s.progress(name, 1, 1)
+    return c
 
 
 def _result(s: Search, sweep: Optimized) -> Optimized:
