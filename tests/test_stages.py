@@ -55,6 +55,26 @@ def test_gn_sqp_and_scipy_slsqp_agree_on_a_waypoint(bolt):
         assert prob.value(a.q) <= prob.value(b.q) + 1e-9
 
 
+def test_gn_sqp_stopped_at_a_stall_is_as_good_as_slsqp_run_to_convergence(tmp_path):
+    """Across the motion with the along Kj no waypoint can meet the axis (a large residual,
+    where Gauss–Newton converges linearly): stopping once ten iterations gain < 0.1 % must
+    still end within 0.1 % of the objective scipy's SLSQP reaches in up to 500 iterations."""
+    from gcss_cli.core.sqp import solve_gn_sqp
+    from gcss_cli.core.sweep import problem_at, solve_slsqp
+
+    path = write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 30, "stiffness.mode": "perpendicular"})
+    _, _, res = load_and_resolve(path)
+    base = track(res)
+    for i in range(0, 30, 3):
+        prob = problem_at(res, i, res.kj)
+        a = solve_gn_sqp(prob, base.q[i], res.arm.lower, res.arm.upper, tol=1e-8, maxiter=200)
+        b = solve_slsqp(prob, base.q[i], res.arm.lower, res.arm.upper, 1e-12, 500)
+        assert a.constraint_violation < 1e-9 and a.iterations < 200
+        assert prob.axis_error_deg(a.q) > 45.0  # the large-residual case this is about
+        assert prob.value(a.q) <= prob.value(b.q) * (1 + 1e-3), i
+        assert abs(prob.axis_error_deg(a.q) - prob.axis_error_deg(b.q)) < 0.05, i
+
+
 def test_verify_catches_a_moved_joint(bolt):
     res, base = bolt
     q = base.q.copy()

@@ -9,16 +9,16 @@ refined as one whole-path problem.
    self-motion manifold, linked by dynamic programming into the trajectory of least
    total axis error whose every step is within its bound. It picks the branch of the
    null space, and the switches between branches, that a local method cannot see.
-3. **Sweep along it**: the per-waypoint solves again, each started from the global
-   search's configuration, so they converge on the branch it chose (where each waypoint
-   can meet the axis, to the solver's precision).
-4. **Whole-path problem** (`wholepath.solve`), where the best so far still misses: all
-   configurations at once, the pose held at every waypoint, every step within its bound.
-   Where each waypoint alone can hold the axis, first with the axis held exactly at every
-   waypoint (and β the objective); then, or where it cannot, minimising the axis error
+3. **Whole-path problem with the axis held exactly** (`wholepath.solve`), where each
+   waypoint alone can hold the axis: all configurations at once, the pose held and the
+   axis held exactly at every waypoint, every step within its bound, β the objective.
+4. **Sweep along it**, unless step 3 met the threshold: the per-waypoint solves again,
+   each started from the global search's configuration, so they converge on the branch
+   it chose (they polish a search that meets the threshold, and start step 5 there).
+5. **Whole-path problem**, where the best so far still misses: minimising the axis error
    summed over the path (then β), from the best candidate.
 
-Steps 2–4 run `res.solver.searches` times from different random seeds (the global
+Steps 2–5 run `res.solver.searches` times from different random seeds (the global
 search is randomised, and on hard tasks which branch it starts the refinements on
 decides the result), side by side in forked processes where there are cores.
 
