@@ -155,13 +155,24 @@ def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray,
                       idx: np.ndarray, lower: np.ndarray, upper: np.ndarray, steps: int = 4,
                       tol: float = 1e-12) -> np.ndarray:
     """Minimum-norm Gauss–Newton steps on the held pose for every configuration (M,n) at once,
-    each against its own target ((M,3), (M,3,3)) or one shared target, clipped to the limits."""
+    each against its own target ((M,3), (M,3,3)) or one shared target, within the limits: a
+    joint the step would push through its limit is held there and the step taken by the
+    others (clipping alone converges only linearly at a limit)."""
+
+    def step(a, h):
+        aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
+        return (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0]
+
     for _ in range(steps):
         h, a = pose_residual(kin(q), target_p, target_R, idx)
         if np.abs(h).max(initial=0.0) < tol:
             break
-        aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
-        q = np.clip(q - (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0], lower, upper)
+        dq = step(a, h)
+        blocked = ((q - dq < lower) & (q <= lower + 1e-12)) | ((q - dq > upper) & (q >= upper - 1e-12))
+        if blocked.any():
+            rows = blocked.any(axis=1)
+            dq[rows] = step(a[rows] * ~blocked[rows][:, None, :], h[rows])
+        q = np.clip(q - dq, lower, upper)
     return q
 
 

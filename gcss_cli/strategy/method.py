@@ -282,11 +282,14 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     if (EXACT_STAGE not in without and best_error.max() <= limit and all(f is not None for f in frames)
             and s.best().error_deg.max() > limit and not s.out_of_time()):
         exact = _whole_path(s, EXACT_STAGE, found or s.best(), frames)
-    # The per-waypoint solves from the global search's configurations: they polish a path that
-    # meets the threshold and give the whole-path problem a start on the search's branch. Not
-    # where the axis is already held exactly: there they only run to their iteration limit
-    if (GUIDED_STAGE not in without and (exact is None or exact.error_deg.max() > limit)
-            and not s.out_of_time()):
+    # The per-waypoint solves from the global search's configurations, where each waypoint
+    # can meet the axis: they polish a path that meets the threshold and give the whole-path
+    # problem a start on the search's branch. Not where the axis is already held exactly
+    # (they would only run to their iteration limit), nor where some waypoint cannot meet it
+    # (there Eq. 9/10's division by β trades axis error for elongation: on the bolt path
+    # across the motion they end 10° above the search they started from)
+    if (GUIDED_STAGE not in without and best_error.max() <= limit
+            and (exact is None or exact.error_deg.max() > limit) and not s.out_of_time()):
         t0 = time.perf_counter()
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
