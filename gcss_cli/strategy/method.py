@@ -13,9 +13,9 @@ refined as one whole-path problem.
    waypoint alone can hold the axis: all configurations at once, the pose held and the
    axis held exactly at every waypoint, every step within its bound, β the objective.
 4. **Sweep along it**, where every waypoint can meet the axis and step 3 did not meet
-   the threshold: the per-waypoint solves again,
-   each started from the global search's configuration, so they converge on the branch
-   it chose (they polish a search that meets the threshold, and start step 5 there).
+   the threshold: the per-waypoint solves again, each started from the global search's
+   configuration, so they converge on the branch it chose (they polish a search that
+   meets the threshold, and start step 5 there).
 5. **Whole-path problem**, where the best so far still misses: minimising the axis error
    summed over the path (then β), from the best candidate.
 
