@@ -62,6 +62,25 @@ def test_projection_onto_the_pose_reaches_each_target():
     assert np.abs(h).max() < 1e-10
 
 
+def test_projection_onto_the_pose_converges_with_a_joint_held_at_its_limit():
+    """Targets reached with joint 2 at its lower limit, starts perturbed beside them: where
+    the minimum-norm step would push joint 2 through its limit, clipping it alone converges
+    only linearly; holding it there and stepping with the others reaches the pose in 4 steps."""
+    arm = _arm("panda")
+    kin = batch.BatchKinematics(arm)
+    rng = np.random.default_rng(2)
+    q_true = np.array(arm.q0) + 0.2 * rng.standard_normal((16, arm.n))
+    q_true[:, 1] = arm.lower[1]
+    b = kin(q_true)
+    idx = np.arange(5)
+    start = q_true + 0.02 * rng.standard_normal(q_true.shape)
+    start[:, 1] = arm.lower[1]
+    q = batch.project_onto_pose(kin, start, b.position, b.rotation, idx, arm.lower, arm.upper, steps=4)
+    h, _ = batch.pose_residual(kin(q), b.position, b.rotation, idx, jacobian=False)
+    assert np.abs(h).max() < 1e-10
+    assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+
+
 def test_free_joints_move_neither_the_pose_nor_the_stiffness():
     arm = _arm("panda")
     assert free_joints(arm, np.arange(5)).tolist() == [False] * 6 + [True]  # rz free: the flange joint

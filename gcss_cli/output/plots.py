@@ -119,8 +119,8 @@ def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
 
 
 def save(plt, fig, path: Path, dpi: int = 120) -> None:
-    """Write `fig` as PNG and close it. zlib level 1: a tenth of the encoding time of the
-    default level for files about 10 % larger."""
+    """Write `fig` as PNG and close it. zlib level 1: three quarters of the encoding time of
+    the default level 6, for a file 12 % larger (the joints plot of a 1000-waypoint path)."""
     fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
