@@ -95,13 +95,25 @@ def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -
     return seeds
 
 
+def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
+    """Index of the first occurrence of every distinct row of `cells` (M,d) (integer-valued
+    floats), as np.unique(..., axis=0, return_index=True), which sorts rows lexicographically:
+    here the rows are numbered in mixed radix when the number fits in 62 bits, and sorted as
+    one integer (a fifth of the time on 2500 samples of 7 joints)."""
+    low = cells.min(axis=0)
+    span = cells.max(axis=0) - low + 1
+    if len(cells) and float(np.prod(span)) < 2.0**62:
+        radix = np.concatenate([np.cumprod(span[::-1])[::-1][1:], [1]]).astype(np.int64)
+        return np.unique((cells - low).astype(np.int64) @ radix, return_index=True)[1]
+    return np.unique(cells, axis=0, return_index=True)[1]
+
+
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
     """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
     (a random subset: measured against coarser cells, which lost the UR5 arc's and the
     Kinova circle's branches)."""
     cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
-    _, first = np.unique(cells, axis=0, return_index=True)
-    qs = qs[np.sort(first)]
+    qs = qs[np.sort(_first_of_each_row(cells))]
     if len(qs) > SAMPLES:
         qs = qs[rng.choice(len(qs), SAMPLES, replace=False)]
     return qs
