@@ -112,9 +112,9 @@ class Search:
         """Keep q as a candidate when it is executable (pose held, steps within bounds)."""
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
-        why = "" if ok else f"not kept: {why}"
+        dropped = "" if ok else f"not kept: {why}"
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
-                                 "; ".join(t for t in (note, why) if t), self.search))
+                                 "; ".join(t for t in (note, dropped) if t), self.search))
         if not ok:
             return None
         c = Candidate(name, q, err, self.search)
@@ -276,11 +276,12 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
     # each waypoint's best sample, solved alone (joint limits only): what it can reach
     best_q, best_error = _alone(res, kj, sampled.best_q, sampled.best_error_deg)
+    each_can_meet = bool(best_error.max() <= limit)
     # Where each waypoint alone can hold the axis (the global search's best samples say so),
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
     exact = None
-    if (EXACT_STAGE not in without and best_error.max() <= limit and all(f is not None for f in frames)
+    if (EXACT_STAGE not in without and each_can_meet and all(f is not None for f in frames)
             and s.best().error_deg.max() > limit and not s.out_of_time()):
         exact = _whole_path(s, EXACT_STAGE, found or s.best(), frames)
     # The per-waypoint solves from the global search's configurations, where each waypoint
@@ -289,7 +290,7 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # (they would only run to their iteration limit), nor where some waypoint cannot meet it
     # (there Eq. 9/10's division by β trades axis error for elongation: on the bolt path
     # across the motion they end 10° above the search they started from)
-    if (GUIDED_STAGE not in without and best_error.max() <= limit
+    if (GUIDED_STAGE not in without and each_can_meet
             and (exact is None or exact.error_deg.max() > limit) and not s.out_of_time()):
         t0 = time.perf_counter()
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,

@@ -9,8 +9,9 @@ priority: the axis error first — Σ_k |sin(axis error_k)|, smoothed where the 
 vanishes, ≈ the summed error itself and smooth where it is not — then the ellipse's
 elongation β (Eq. 11) with a small weight, so β only decides between configurations
 whose axis errors are (nearly) equal. (Σ sin² would weigh a waypoint by its error: on
-hard tasks it trades small errors for large ones and ends with a larger mean.) The β-divided objective of Eq. 9/10 is not used here: summed over a path it
-rewards elongation even where the axis is wrong.
+hard tasks it trades small errors for large ones and ends with a larger mean.) The
+β-divided objective of Eq. 9/10 is not used here: summed over a path it rewards
+elongation even where the axis is wrong.
 
 Derivatives are exact (batched kinematics and the eigenvector derivative of the
 compliance); the constraint Jacobian is block-banded; the Hessian is IPOPT's L-BFGS
@@ -149,8 +150,8 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
 
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
     """Σ_k √(sin²(axis error_k) + AXIS_SMOOTHING²) (Σ_k sin²(axis error_k) with
-    `p.axis_term` "squared") + Σ_k s_k² (β's term, `beta_residuals`), and its gradient; β's term alone with `axis` False (where constraints hold the axis
-    exactly)."""
+    `p.axis_term` "squared") + Σ_k s_k² (β's term, `beta_residuals`), and its gradient;
+    β's term alone with `axis` False (where constraints hold the axis exactly)."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
     s, ds = beta_residuals(p, ratio, dratio)
     rr = np.einsum("ma,ma->m", r, r)
