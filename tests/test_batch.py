@@ -93,3 +93,40 @@ def test_free_joints_move_neither_the_pose_nor_the_stiffness():
     assert abs(pose_residual(k1, k0.position, k0.rotation, np.arange(6))[5]) > 1.0  # only rz changes
     kj = np.array([1200, 20, 1200, 20, 250, 20, 20.0])
     np.testing.assert_allclose(ellipse.compliance(k1.jv[:2], kj), ellipse.compliance(k0.jv[:2], kj), atol=1e-15)
+
+
+MIXED_URDF = """<?xml version="1.0"?>
+<robot name="mixed">
+  <link name="base"/><link name="a"/><link name="b"/><link name="c"/><link name="d"/><link name="tool"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/>
+    <origin xyz="0 0 0.2" rpy="0.1 -0.2 0.3"/><axis xyz="0.3 -0.5 0.8"/>
+    <limit lower="-3" upper="3" velocity="2" effort="10"/></joint>
+  <joint name="j2" type="prismatic"><parent link="a"/><child link="b"/>
+    <origin xyz="0.1 0.05 0" rpy="0 0.4 0"/><axis xyz="0.6 0 -0.8"/>
+    <limit lower="-0.5" upper="0.5" velocity="1" effort="10"/></joint>
+  <joint name="j3" type="revolute"><parent link="b"/><child link="c"/>
+    <origin xyz="0 0.2 0.1" rpy="-0.7 0 1.1"/><axis xyz="0 -1 0"/>
+    <limit lower="-3" upper="3" velocity="2" effort="10"/></joint>
+  <joint name="j4" type="continuous"><parent link="c"/><child link="d"/>
+    <origin xyz="0.15 0 0" rpy="0.2 0.3 -0.4"/><axis xyz="1 0 0"/>
+    <limit velocity="2" effort="10"/></joint>
+  <joint name="tool_joint" type="fixed"><parent link="d"/><child link="tool"/>
+    <origin xyz="0.05 0.02 0.1" rpy="0.5 0 0.2"/></joint>
+</robot>
+"""
+
+
+def test_batched_kinematics_match_pinocchio_for_any_joint_axis(tmp_path):
+    # unaligned, negative and axis-aligned revolute axes, a prismatic joint along a tilted axis,
+    # a continuous joint and rotated placements: the frames turned onto z must not show
+    urdf = tmp_path / "mixed.urdf"
+    urdf.write_text(MIXED_URDF)
+    arm = load_arm(urdf=urdf, end_effector="tool", locked_joints=[], problems=[])
+    q = np.random.default_rng(1).uniform(-0.5, 0.5, (8, arm.n)) * np.array([6.0, 1.0, 6.0, 6.0])[: arm.n]
+    b = batch.BatchKinematics(arm)(q)
+    for s in range(len(q)):
+        k = kinematics(arm, q[s])
+        np.testing.assert_allclose(b.position[s], k.position, atol=1e-12)
+        np.testing.assert_allclose(b.rotation[s], k.rotation, atol=1e-12)
+        np.testing.assert_allclose(b.jv[s], k.jv, atol=1e-12)
+        np.testing.assert_allclose(b.jw[s], k.jw, atol=1e-12)

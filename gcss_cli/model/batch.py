@@ -19,10 +19,6 @@ __all__ = ["Batch", "BatchKinematics", "cross", "linear_jacobian_derivative", "p
 from gcss_cli.model.robots import Arm
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
 def _joint_axis(joint) -> tuple[str, np.ndarray]:
     """('R' revolute or 'P' prismatic, unit axis in the joint frame) of a 1-DoF joint model."""
     name = joint.shortname()
@@ -45,21 +41,31 @@ class Batch:
 
 
 class BatchKinematics:
-    """The end-effector frame's kinematics of `arm` for a batch of joint angles (M,n)."""
+    """The end-effector frame's kinematics of `arm` for a batch of joint angles (M,n).
+
+    Every joint frame is re-expressed so that its axis is its z axis (the turn A that
+    takes z onto the axis is folded into the joint's placement, Aᵀ into its children's):
+    a revolute joint is then a rotation about z, which mixes two columns of the frame
+    instead of a Rodrigues product, and a joint's world axis is its frame's third column.
+    """
 
     def __init__(self, arm: Arm):
         model = arm.model
         self.n = arm.n
-        self._joints = []  # (parent, placement rotation, translation, kind, axis, K, K², angle index)
+        unturn = {0: np.eye(3)}  # Aᵀ of each joint: its frame's axes from the model's
+        self._joints = []  # (parent, placement rotation · A, translation, kind, angle index)
         for i in range(1, model.njoints):
             kind, axis = _joint_axis(model.joints[i])
             pl = model.jointPlacements[i]
-            k = _skew(axis)
-            self._joints.append((model.parents[i], np.array(pl.rotation), np.array(pl.translation), kind, axis,
-                                 k, k @ k, model.idx_vs[i]))
+            parent = model.parents[i]
+            turn = _turn_onto(axis)
+            self._joints.append((parent, unturn[parent] @ np.array(pl.rotation) @ turn,
+                                 unturn[parent] @ np.array(pl.translation), kind, model.idx_vs[i]))
+            unturn[i] = turn.T
         frame = model.frames[arm.frame_id]
         self._frame_parent = frame.parentJoint
-        self._frame_R, self._frame_p = np.array(frame.placement.rotation), np.array(frame.placement.translation)
+        self._frame_R = unturn[self._frame_parent] @ np.array(frame.placement.rotation)
+        self._frame_p = unturn[self._frame_parent] @ np.array(frame.placement.translation)
         chain, j = [], self._frame_parent
         while j > 0:
             chain.append(j)
@@ -71,31 +77,46 @@ class BatchKinematics:
         m = len(q)
         rot = {0: np.broadcast_to(np.eye(3), (m, 3, 3))}
         pos = {0: np.zeros((m, 3))}
-        axes = {}
-        for i, (parent, r_pl, p_pl, kind, axis, k, k2, iv) in enumerate(self._joints, start=1):
-            rp, pp = rot[parent], pos[parent]
+        cos, sin = np.cos(q), np.sin(q)
+        for i, (parent, r_pl, p_pl, kind, iv) in enumerate(self._joints, start=1):
+            rp = rot[parent]
             r = _times(rp, r_pl)
-            p = pp + rp @ p_pl
-            angle = q[:, iv]
-            if kind == "R":  # Rodrigues: r·exp(θ[a]×) = r + sin θ (r K) + (1 − cos θ) (r K²)
-                r = r + np.sin(angle)[:, None, None] * _times(r, k) + (1.0 - np.cos(angle))[:, None, None] * _times(r, k2)
+            p = pos[parent] + _apply(rp, p_pl)
+            if kind == "R":  # r · Rz(θ): the x and y columns turn by θ, z (the axis) stays
+                c, s = cos[:, iv, None], sin[:, iv, None]
+                x, y = r[:, :, 0].copy(), r[:, :, 1].copy()
+                r[:, :, 0] = c * x + s * y
+                r[:, :, 1] = c * y - s * x
             else:
-                p = p + r @ axis * angle[:, None]
+                p = p + r[:, :, 2] * q[:, iv, None]
             rot[i], pos[i] = r, p
-            axes[i] = r @ axis  # the joint's axis in the world (unchanged by its own motion)
         fp = self._frame_parent
         r_ee = _times(rot[fp], self._frame_R)
-        p_ee = pos[fp] + rot[fp] @ self._frame_p
+        p_ee = pos[fp] + _apply(rot[fp], self._frame_p)
         jv = np.zeros((m, 3, self.n))
         jw = np.zeros((m, 3, self.n))
         for i in self._chain:
-            iv = self._joints[i - 1][7]
-            if self._joints[i - 1][3] == "R":
-                jv[:, :, iv] = cross(axes[i], p_ee - pos[i])
-                jw[:, :, iv] = axes[i]
+            _, _, _, kind, iv = self._joints[i - 1]
+            axis = rot[i][:, :, 2]  # the joint's axis in the world
+            if kind == "R":
+                jv[:, :, iv] = cross(axis, p_ee - pos[i])
+                jw[:, :, iv] = axis
             else:
-                jv[:, :, iv] = axes[i]
+                jv[:, :, iv] = axis
         return Batch(position=p_ee, rotation=r_ee, jv=jv, jw=jw)
+
+
+def _turn_onto(axis: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit vector `axis` (A e_z = axis)."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, axis)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(axis, x), axis], axis=1)
+
+
+def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r (M,3,3) @ v (3,) as one (3M×3)·(3,) product (a broadcast matmul costs ~10× more)."""
+    return (np.ascontiguousarray(r).reshape(-1, 3) @ v).reshape(r.shape[:-1])
 
 
 def _times(r: np.ndarray, c: np.ndarray) -> np.ndarray:
