@@ -9,9 +9,10 @@ below the step bound, and dynamic programming over all of them picks the path of
 total cost (`core.sweep.dp_cost`) whose every step is within the bound: a discretised
 global search, as in global redundancy resolution. Samples are carried from waypoint to
 waypoint by one Gauss–Newton step on the pose (they follow the path through their own
-null-space coordinates), thinned to one per cell of CELL step bounds, and topped up with
-fresh random seeds so branches that open up along the path are found. All kinematics are
-batched (`model.batch`).
+null-space coordinates), thinned to one per cell of CELL step bounds, walked one step
+bound along their manifold every few waypoints so the carry does not bunch them up, and
+topped up with fresh random seeds so branches that open up along the path are found.
+All kinematics are batched (`model.batch`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ FIRST_SEEDS = 1500  # …and at the first waypoint
 SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
 DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
 DENSIFY = 1  # …and where fresh seeds are added
+SPREAD_EVERY = 2  # elsewhere, a walk one way every this many waypoints, while below half of SAMPLES
 PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
 STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
@@ -120,11 +122,11 @@ def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarra
 
 
 def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
-             rounds: int) -> np.ndarray:
+             rounds: int, both_ways: bool = True) -> np.ndarray:
     """Walk every sample one step bound along a random direction of its manifold's tangent
-    (the null space of the held pose rows, free joints left out), both ways, and project
-    back onto the pose: fills the gaps between random seeds, so the linking can move along
-    the manifold as fast as the step bound allows."""
+    (the null space of the held pose rows, free joints left out), both ways or one, and
+    project back onto the pose: fills the gaps between random seeds, so the linking can
+    move along the manifold as fast as the step bound allows."""
     arm = res.arm
     for _ in range(rounds):
         _, a, _ = _measure(res, kin, qs, (i,))
@@ -137,7 +139,7 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
         t /= np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-12)  # one step bound on the largest joint
         step = np.zeros_like(qs)
         step[:, keep] = t * scale[keep]
-        new = np.clip(np.vstack([qs + step, qs - step]), arm.lower, arm.upper)
+        new = np.clip(np.vstack([qs + step, qs - step]) if both_ways else qs + step, arm.lower, arm.upper)
         for _ in range(PROJECT_STEPS):
             hn, an, _ = _measure(res, kin, new, (i,))
             new = _newton(new, hn[0], an, arm.lower, arm.upper)
@@ -178,6 +180,13 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
             seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)))
             carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
                                DENSIFY_FIRST if k == 0 else DENSIFY)
+        elif k % SPREAD_EVERY == 0 and 2 * len(carried) <= SAMPLES:
+            # the carry pulls samples together (each takes the least-norm step onto the next
+            # pose) and the thinning merges them: on the Panda CSV path a 1-D manifold keeps
+            # a third of its samples over ten waypoints, and without this walk half of ten
+            # seeds lose the better branch (search mean 14.4-15.5 deg against 9.8-11.4);
+            # with it all ten keep it (8.9-10.4 deg)
+            carried = _densify(res, kin, i, carried, scale, keep, rng, 1, both_ways=False)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, kin, carried, ahead)
         off = np.linalg.norm(h[0], axis=1) >= ON_POSE
