@@ -37,8 +37,15 @@ BETA_WEIGHT = 1e-4
 AXIS_SMOOTHING = 0.01
 MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
-ACCEPTABLE_TOL = 1e-5  # IPOPT stops after 5 iterations below this: the axis error no longer moves
 CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
+# IPOPT also stops once, for 5 iterations in a row, the objective changes by less than
+# ACCEPTABLE_OBJ_CHANGE (relative) with the scaled KKT error below ACCEPTABLE_TOL and the
+# constraints held to ACCEPTABLE_CONSTRAINT_TOL: the axis error no longer moves. Near a
+# solution L-BFGS brings the dual infeasibility down slowly; on the tilted arc it took 60-130
+# more iterations to move the objective by 1e-6 of itself (1e-5 deg of mean axis error).
+ACCEPTABLE_TOL = 1e-3
+ACCEPTABLE_OBJ_CHANGE = 1e-6
+ACCEPTABLE_CONSTRAINT_TOL = 1e-9
 
 
 @dataclass
@@ -303,7 +310,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
-            "ipopt.acceptable_constr_viol_tol": CONSTRAINT_TOL}
+            "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
+            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL}
     opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
