@@ -21,8 +21,8 @@ from gcss_cli.core.setting import Resolved
 class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
-    # the global search's estimate of what each waypoint alone reaches (its best samples,
-    # solved alone), when it ran: seeds for the diagnose stage's per-waypoint bound
+    # the global search's best sample at each waypoint, when it ran: seeds for the
+    # diagnose stage's per-waypoint bound (each solved alone there)
     bound_deg: np.ndarray | None = None  # (N,) [deg]
     bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
     chosen: str = "sweep"  # the stage of the method whose trajectory is the result

@@ -28,15 +28,13 @@ RANDOM_EVERY = 4  # random restarts at every 4th waypoint (and the ends); contin
 
 
 def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
-                   seed: int = 0, seeds: np.ndarray | None = None,
-                   seed_errors: np.ndarray | None = None) -> WaypointBound:
+                   seed: int = 0, seeds: np.ndarray | None = None) -> WaypointBound:
     """Per waypoint, within the joint limits only (no step bounds): the best of the given
     trajectories' q_i, `starts` random null-space seeds (at every RANDOM_EVERY-th waypoint
     and the ends), and continuation — a forward pass seeded by the previous waypoint's best
     and a backward pass seeded by the next one's, so a good solution found anywhere
     spreads along its branch. `seeds` (N,n), when given, are one more start per waypoint
-    (e.g. the best of the sampled manifold, `strategy.global_search`), tried where their axis error
-    `seed_errors` (N,) [deg], when given, is below the best found so far. Every start counts
+    (e.g. the best of the sampled manifold, `strategy.global_search`). Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
     arm, s = res.arm, res.solver
@@ -68,7 +66,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     for i in range(n_wp):
         if best[i] < 1e-6:
             continue
-        if seeds is not None and (seed_errors is None or seed_errors[i] < best[i]):
+        if seeds is not None:
             consider(i, seeds[i])
         if i > 0 and np.isfinite(best[i - 1]):
             consider(i, best_q[i - 1])

@@ -208,7 +208,7 @@ _FORKED: tuple | None = None  # what a forked search starts from (inherited by f
 def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset[str], progress=None):
     """Search `index` (0, 1, …; random seed `solver.seed` + index) on a copy of `base` (the
     sweep's and the baseline's candidates only, so every search sees the same start
-    wherever it runs): (its candidates, its stages, its bound estimate, whether the budget
+    wherever it runs): (its candidates, its stages, its best samples, whether the budget
     ended it)."""
     s = replace(base, candidates=list(base.candidates), stages=[], progress=progress, search=index + 1)
     bound = _search(s, sweep, base.res.solver.seed + index, without)
@@ -225,8 +225,8 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.
     start; their candidates join `s`. The searches after the first run in forked processes
     beside it, as many at once as there are cores beyond this one; with one core, no fork
     or in a daemonic worker process, one after the other (the same result either way).
-    Returns the per-waypoint bound estimate (error [deg] (N,), configurations (N,n)): the
-    least over the searches."""
+    Returns each waypoint's best sample (error [deg] (N,), configuration (N,n)) over the
+    searches."""
     global _FORKED
     count = s.res.solver.searches
     side = min(count - 1, _cores() - 1)
@@ -256,8 +256,8 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.
 
 def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
     """One global search (random seed `seed`) and the stages that refine it; their
-    candidates join `s`. Returns the search's per-waypoint bound estimate (error [deg]
-    (N,), configurations (N,n)), None when it found no linked path."""
+    candidates join `s`. Returns each waypoint's best sample (error [deg] (N,),
+    configuration (N,n)), None when it found no linked path."""
     from gcss_cli.strategy.global_search import search as global_search
 
     res, kj, progress = s.res, s.kj, s.progress
@@ -274,9 +274,7 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         return None
     limit = res.verify.max_axis_error_deg
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
-    # each waypoint's best sample, solved alone (joint limits only): what it can reach
-    best_q, best_error = _alone(res, kj, sampled.best_q, sampled.best_error_deg)
-    each_can_meet = bool(best_error.max() <= limit)
+    each_can_meet = _each_can_meet(res, kj, sampled.best_q, sampled.best_error_deg)
     # Where each waypoint alone can hold the axis (the global search's best samples say so),
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
@@ -298,20 +296,23 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         s.add(GUIDED_STAGE, guided.q, t0)
     if NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
         _whole_path(s, NLP_STAGE, s.best())
-    return best_error, best_q
+    return sampled.best_error_deg, sampled.best_q
 
 
-def _alone(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each waypoint's optimum from q[i] within the joint limits alone, where it beats error_deg[i]."""
-    q, error_deg = q.copy(), error_deg.copy()
-    for i in range(len(q)):
-        prob = problem_at(res, i, kj)
+def _each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> bool:
+    """Can every waypoint alone (joint limits only) meet the axis threshold? Where its best
+    sample q[i] (error_deg[i] [deg]) does not, the waypoint's optimum from it is tried,
+    the worst first; the first that still misses answers no (on an infeasible task, after
+    one solve instead of one per waypoint)."""
+    limit = res.verify.max_axis_error_deg
+    for i in np.argsort(-error_deg):
+        if error_deg[i] <= limit:
+            return True
+        prob = problem_at(res, int(i), kj)
         w = solve_waypoint(prob, q[i], res.arm.lower, res.arm.upper, res.solver)
-        if w.constraint_violation <= res.solver.ctol:
-            e = prob.axis_error_deg(w.q)
-            if e < error_deg[i]:
-                q[i], error_deg[i] = w.q, e
-    return q, error_deg
+        if w.constraint_violation > res.solver.ctol or prob.axis_error_deg(w.q) > limit:
+            return False
+    return True
 
 
 def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None = None) -> Candidate | None:
