@@ -21,6 +21,16 @@ def _arm(name):
     return load_arm(name=name, urdf=None, end_effector=None, locked_joints=None, q0=None, problems=[])
 
 
+def _assert_frames_match_pinocchio(arm, q, b):
+    """The batch's end-effector pose and frame Jacobians equal Pinocchio's, configuration by configuration."""
+    for s in range(len(q)):
+        k = kinematics(arm, q[s])
+        np.testing.assert_allclose(b.position[s], k.position, atol=1e-12)
+        np.testing.assert_allclose(b.rotation[s], k.rotation, atol=1e-12)
+        np.testing.assert_allclose(b.jv[s], k.jv, atol=1e-12)
+        np.testing.assert_allclose(b.jw[s], k.jw, atol=1e-12)
+
+
 @pytest.mark.parametrize("name", ["panda", "ur10", "kinova"])  # kinova: continuous joints (nq ≠ nv)
 def test_batched_kinematics_match_pinocchio(name):
     arm = _arm(name)
@@ -31,12 +41,9 @@ def test_batched_kinematics_match_pinocchio(name):
     idx = np.arange(6)
     h, a = batch.pose_residual(b, target_p, target_R, idx)
     djv = batch.linear_jacobian_derivative(b)
+    _assert_frames_match_pinocchio(arm, q, b)
     for s in range(len(q)):
         k = kinematics(arm, q[s])
-        np.testing.assert_allclose(b.position[s], k.position, atol=1e-12)
-        np.testing.assert_allclose(b.rotation[s], k.rotation, atol=1e-12)
-        np.testing.assert_allclose(b.jv[s], k.jv, atol=1e-12)
-        np.testing.assert_allclose(b.jw[s], k.jw, atol=1e-12)
         np.testing.assert_allclose(h[s], pose_residual(k, target_p, target_R, idx), atol=1e-10)
         np.testing.assert_allclose(a[s], pose_residual_jacobian(k, target_R, idx), atol=1e-9)
         np.testing.assert_allclose(djv[s], linear_jacobian_derivative(k), atol=1e-12)
@@ -123,10 +130,4 @@ def test_batched_kinematics_match_pinocchio_for_any_joint_axis(tmp_path):
     urdf.write_text(MIXED_URDF)
     arm = load_arm(urdf=urdf, end_effector="tool", locked_joints=[], problems=[])
     q = np.random.default_rng(1).uniform(-0.5, 0.5, (8, arm.n)) * np.array([6.0, 1.0, 6.0, 6.0])[: arm.n]
-    b = batch.BatchKinematics(arm)(q)
-    for s in range(len(q)):
-        k = kinematics(arm, q[s])
-        np.testing.assert_allclose(b.position[s], k.position, atol=1e-12)
-        np.testing.assert_allclose(b.rotation[s], k.rotation, atol=1e-12)
-        np.testing.assert_allclose(b.jv[s], k.jv, atol=1e-12)
-        np.testing.assert_allclose(b.jw[s], k.jw, atol=1e-12)
+    _assert_frames_match_pinocchio(arm, q, batch.BatchKinematics(arm)(q))
