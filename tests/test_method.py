@@ -14,7 +14,7 @@ from gcss_cli.core.sweep import greedy
 from gcss_cli.strategy import method
 from gcss_cli.strategy.global_search import search
 from tests.cases import CORNER_TASK
-from tests.conftest import invoke, write_task
+from tests.conftest import ROOT, invoke, write_task
 
 UR5_KJ = [684.5, 990.1, 998.8, 853.5, 20.0, 51.5]  # the UR5 arc's optimum outruns the wrist around waypoints 11-17
 
@@ -138,3 +138,17 @@ def test_a_smooth_curve_has_no_corner_and_a_polyline_kink_is_one():
     kinked = np.r_[np.tile([1.0, 0.0], (20, 1)), np.tile([0.6, 0.8], (20, 1))]  # a 53° corner from 19 to 20
     turn = sharpest_turn(kinked, err, bound, 1.0)
     assert turn.waypoint == 19 and turn.turn_deg == pytest.approx(53.13, abs=0.01)
+
+
+def test_the_global_search_keeps_the_better_branch_whatever_its_seed():
+    # The Panda CSV path of bench/tasks: each waypoint's self-motion manifold is a curve.
+    # Carried from pose to pose the samples bunch up, and before they were walked along
+    # the curve the search lost the better branch from seeds 0 and 2 (11.6° and 12.6° mean
+    # after refinement, against 7.8°)
+    folder = ROOT / "bench" / "tasks"
+    data = yaml.safe_load((folder / "panda_csv.yaml").read_text())
+    means = []
+    for seed in (0, 2):
+        data["solver"] = {"searches": 1, "seed": seed}
+        means.append(float(run(data, base_dir=folder).axis_error_deg.mean()))
+    assert max(means) < 9.0, means
