@@ -21,10 +21,9 @@ from gcss_cli.core.setting import Resolved
 class Optimized:
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
-    # the global search's best sample at each waypoint, when it ran: seeds for the
-    # diagnose stage's per-waypoint bound (each solved alone there)
-    bound_deg: np.ndarray | None = None  # (N,) [deg]
-    bound_q: np.ndarray | None = None  # (N,n) where each was found [rad]
+    # the global searches' lowest-error sample at each waypoint [rad], when they ran: seeds
+    # for the diagnose stage's per-waypoint bound (each solved alone there)
+    sampled_q: np.ndarray | None = None  # (N,n)
     chosen: str = "sweep"  # the stage of the method whose trajectory is the result
     chosen_search: int | None = None  # and the global search it belongs to (1, 2, …), if any
     stages: list[dict] = field(default_factory=list)  # what each stage of the method produced

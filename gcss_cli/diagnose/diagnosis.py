@@ -44,8 +44,8 @@ def diagnose(res: Resolved, kj: np.ndarray, opt: Optimized, axis_error_deg: np.n
              baseline_q: np.ndarray) -> Diagnosis:
     """Everything the report says about a missed axis (see the module's docstring). The
     bound is searched from the trajectory, the baseline IK and the global search's best
-    samples (`opt.bound_q`), each solved alone."""
-    found = waypoint_bound(res, kj, [opt.q, baseline_q], starts=4, seeds=opt.bound_q)
+    samples (`opt.sampled_q`), each solved alone."""
+    found = waypoint_bound(res, kj, [opt.q, baseline_q], starts=4, seeds=opt.sampled_q)
     jumps = branch_jumps(res, found.q) if len(found.q) > 1 else None
     turn = corner_near_misses(res, kj, opt.q, axis_error_deg, found.best_axis_error_deg, [baseline_q, found.q])
     corner_room = None if turn is None else room_for_exact_pair(res, turn)

@@ -191,10 +191,9 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         return _result(s, sweep)
     if baseline_q is not None and BASELINE_STAGE not in without:
         s.add(BASELINE_STAGE, baseline_q, time.perf_counter())
-    bound = _searches(s, sweep, without)
+    sampled_q = _searches(s, sweep, without)
     out = _result(s, sweep)
-    if bound is not None:
-        out.bound_deg, out.bound_q = bound
+    out.sampled_q = sampled_q
     return out
 
 
@@ -211,8 +210,8 @@ def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset
     wherever it runs): (its candidates, its stages, its best samples, whether the budget
     ended it)."""
     s = replace(base, candidates=list(base.candidates), stages=[], progress=progress, search=index + 1)
-    bound = _search(s, sweep, base.res.solver.seed + index, without)
-    return s.candidates[len(base.candidates):], s.stages, bound, s.budget_ended
+    best = _search(s, sweep, base.res.solver.seed + index, without)
+    return s.candidates[len(base.candidates):], s.stages, best, s.budget_ended
 
 
 def _search_forked(index: int):
@@ -220,13 +219,13 @@ def _search_forked(index: int):
     return _search_alone(base, sweep, index, without)
 
 
-def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
+def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> np.ndarray | None:
     """Every search of `res.solver.searches`, each with its refinements from the same
     start; their candidates join `s`. The searches after the first run in forked processes
     beside it, as many at once as there are cores beyond this one; with one core, no fork
     or in a daemonic worker process, one after the other (the same result either way).
-    Returns each waypoint's best sample (error [deg] (N,), configuration (N,n)) over the
-    searches."""
+    Returns each waypoint's lowest-error sample over the searches (N,n) [rad], None when
+    none found a linked path."""
     global _FORKED
     count = s.res.solver.searches
     side = min(count - 1, _cores() - 1)
@@ -246,12 +245,11 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> tuple[np.
         s.candidates += candidates
         s.stages += stages
         s.budget_ended |= ended
-    bounds = [r[2] for r in results if r[2] is not None]
-    if not bounds:
+    found = [r[2] for r in results if r[2] is not None]
+    if not found:
         return None
-    err = np.stack([b[0] for b in bounds])
-    pick = np.argmin(err, axis=0)
-    return err[pick, np.arange(err.shape[1])], np.stack([bounds[k][1][i] for i, k in enumerate(pick)])
+    pick = np.argmin(np.stack([error for error, _ in found]), axis=0)  # per waypoint, the search of least error
+    return np.stack([found[k][1][i] for i, k in enumerate(pick)])
 
 
 def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
