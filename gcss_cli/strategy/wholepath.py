@@ -41,8 +41,9 @@ CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below ver
 # IPOPT also stops once, for 5 iterations in a row, the objective changes by less than
 # ACCEPTABLE_OBJ_CHANGE (relative) with the scaled KKT error below ACCEPTABLE_TOL and the
 # constraints held to ACCEPTABLE_CONSTRAINT_TOL: the axis error no longer moves. Near a
-# solution L-BFGS brings the dual infeasibility down slowly; on the tilted arc it took 60-130
-# more iterations to move the objective by 1e-6 of itself (1e-5 deg of mean axis error).
+# solution L-BFGS brings the dual infeasibility down slowly: on the tilted arc of bench/tasks
+# the two solves took 104 and 193 iterations where 40 and 83 reach the same mean axis error
+# to 2e-4 deg.
 ACCEPTABLE_TOL = 1e-3
 ACCEPTABLE_OBJ_CHANGE = 1e-6
 ACCEPTABLE_CONSTRAINT_TOL = 1e-9
