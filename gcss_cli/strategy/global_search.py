@@ -182,10 +182,10 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
                                DENSIFY_FIRST if k == 0 else DENSIFY)
         elif k % SPREAD_EVERY == 0 and 2 * len(carried) <= SAMPLES:
             # the carry pulls samples together (each takes the least-norm step onto the next
-            # pose) and the thinning merges them: on the Panda CSV path a 1-D manifold keeps
-            # a third of its samples over ten waypoints, and without this walk half of ten
-            # seeds lose the better branch (search mean 14.4-15.5 deg against 9.8-11.4);
-            # with it all ten keep it (8.9-10.4 deg)
+            # pose) and the thinning merges them: on the Panda CSV path of bench/tasks a 1-D
+            # manifold keeps a third of its samples over ten waypoints, and without this walk
+            # seeds 0 and 2 lost the better branch (11.6 and 12.6 deg mean against 7.8,
+            # bench/seeds.py); with it every seed keeps it
             carried = _densify(res, kin, i, carried, scale, keep, rng, 1, both_ways=False)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, kin, carried, ahead)
