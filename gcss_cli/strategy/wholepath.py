@@ -38,6 +38,11 @@ AXIS_SMOOTHING = 0.01
 MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
 CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
+# The joint steps are held this fraction inside their bounds: where IPOPT stops at its
+# iteration limit a little off the pose, the projection onto the pose afterwards moves a
+# step by a few 1e-6 of its bound (on the 106° corner from seed 3 that lost an exact-axis
+# solution at 1.000001-1.000005× the bound)
+STEP_ROOM = 1e-5
 # IPOPT also stops once, for 5 iterations in a row, the objective changes by less than
 # ACCEPTABLE_OBJ_CHANGE (relative) with the scaled KKT error below ACCEPTABLE_TOL and the
 # constraints held to ACCEPTABLE_CONSTRAINT_TOL: the axis error no longer moves. Near a
@@ -298,8 +303,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
                       ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :])
     g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian)
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
-    lbg = [np.tile(per_wp_lb, nw), -p.step.ravel()]
-    ubg = [np.tile(per_wp_ub, nw), p.step.ravel()]
+    lbg = [np.tile(per_wp_lb, nw), -(1.0 - STEP_ROOM) * p.step.ravel()]
+    ubg = [np.tile(per_wp_ub, nw), (1.0 - STEP_ROOM) * p.step.ravel()]
     lbx = [np.tile(p.lower, nw)]
     ubx = [np.tile(p.upper, nw)]
     if p.scheduled:
