@@ -102,9 +102,11 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
     floats), as np.unique(..., axis=0, return_index=True), which sorts rows lexicographically:
     here the rows are numbered in mixed radix when the number fits in 62 bits, and sorted as
     one integer (a fifth of the time on 2500 samples of 7 joints)."""
+    if not len(cells):
+        return np.zeros(0, dtype=int)
     low = cells.min(axis=0)
     span = cells.max(axis=0) - low + 1
-    if len(cells) and float(np.prod(span)) < 2.0**62:
+    if float(np.prod(span)) < 2.0**62:
         radix = np.concatenate([np.cumprod(span[::-1])[::-1][1:], [1]]).astype(np.int64)
         return np.unique((cells - low).astype(np.int64) @ radix, return_index=True)[1]
     return np.unique(cells, axis=0, return_index=True)[1]

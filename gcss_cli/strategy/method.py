@@ -272,7 +272,9 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         return None
     limit = res.verify.max_axis_error_deg
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
-    each_can_meet = _each_can_meet(res, kj, sampled.best_q, sampled.best_error_deg)
+    # read only by the two stages below: not worth its solves where neither can run
+    each_can_meet = (bool({EXACT_STAGE, GUIDED_STAGE} - without) and not s.out_of_time()
+                     and _each_can_meet(res, kj, sampled.best_q, sampled.best_error_deg))
     # Where each waypoint alone can hold the axis (the global search's best samples say so),
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
