@@ -32,7 +32,7 @@ def _fd_gradient(p, x, idx, eps=1e-6):
 
 
 @pytest.mark.parametrize("mode", ["along", "perpendicular"])
-@pytest.mark.parametrize("axis_term", ["abs", "squared"])
+@pytest.mark.parametrize("axis_term", ["angle", "squared"])
 def test_objective_gradient_matches_finite_differences(hard, mode, axis_term):
     res, base = hard
     p = method.path_nlp(res, res.kj)
@@ -61,8 +61,8 @@ def test_axis_residual_is_the_sine_of_the_axis_error(hard, mode, space):
     np.testing.assert_allclose(np.sum(r * r, axis=1), want, atol=1e-12)
 
 
-def test_axis_term_is_the_smoothed_sine_of_each_axis_error(hard):
-    """The objective's axis term is Σ √(sin²(axis error_k) + AXIS_SMOOTHING²), the errors by
+def test_axis_term_is_the_smoothed_sum_of_the_axis_errors(hard):
+    """The objective's axis term is Σ √(e_k² + AXIS_SMOOTHING²), the errors e_k [rad] by
     their definition (Eq. 8)."""
     res, base = hard
     p = method.path_nlp(res, res.kj)
@@ -70,7 +70,7 @@ def test_axis_term_is_the_smoothed_sine_of_each_axis_error(hard):
     f_all, _ = wholepath.objective_and_gradient(p, x)
     f_beta, _ = wholepath.objective_and_gradient(p, x, axis=False)
     e = np.deg2rad(method.axis_errors(res, base.q, res.kj))
-    np.testing.assert_allclose(f_all - f_beta, np.sqrt(np.sin(e) ** 2 + wholepath.AXIS_SMOOTHING ** 2).sum(),
+    np.testing.assert_allclose(f_all - f_beta, np.sqrt(e ** 2 + wholepath.AXIS_SMOOTHING ** 2).sum(),
                                rtol=1e-10)
 
 

@@ -5,11 +5,13 @@ stiffness Kj_1..Kj_N [N·m/rad]). Constraints: the held pose components at every
 (Eq. 12, equalities), the joint limits (bounds), every joint step within its bound
 |q_{k+1} − q_k| ≤ v_max·Δt (or the jump threshold when untimed; linear inequalities),
 and for a schedule its bounds and rate limit. Objective, in the paper's order of
-priority: the axis error first — Σ_k |sin(axis error_k)|, smoothed where the error
-vanishes, ≈ the summed error itself and smooth where it is not — then the ellipse's
-elongation β (Eq. 11) with a small weight, so β only decides between configurations
-whose axis errors are (nearly) equal. (Σ sin² would weigh a waypoint by its error: on
-hard tasks it trades small errors for large ones and ends with a larger mean.) The
+priority: the axis error first — Σ_k e_k, the summed axis error [rad] itself (what the
+mean reports and what the global search minimises), smoothed where it vanishes — then the
+ellipse's elongation β (Eq. 11) with a small weight, so β only decides between
+configurations whose axis errors are (nearly) equal. (Σ sin² e would weigh a waypoint by
+its error and trade small errors for large ones; Σ |sin e| flattens towards 90°, so it
+gives up waypoints already far off: on one feasible task of bench/feasible_tasks.py it
+ended at 37.5° mean from a start at 36.8°, where Σ e ends at 36.3°.) The
 β-divided objective of Eq. 9/10 is not used here: summed over a path it rewards
 elongation even where the axis is wrong.
 
@@ -32,8 +34,8 @@ from gcss_cli.model import batch, ellipse
 # β's term is at most BETA_WEIGHT a waypoint, against |sin θ| ≈ θ [rad] for the axis: β can
 # buy at most 1e-4 rad (0.006°) of axis error at a waypoint, so it comes second.
 BETA_WEIGHT = 1e-4
-# |sin θ| smoothed as √(sin²θ + s²): quadratic below s (0.6° here), so the objective is
-# differentiable where the axis is met, and ≈ |sin θ| above it
+# the axis error e [rad] smoothed as √(e² + s²): quadratic below s (0.6° here), so the
+# objective is differentiable where the axis is met, and ≈ e above it
 AXIS_SMOOTHING = 0.01
 MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
@@ -52,6 +54,13 @@ STEP_ROOM = 1e-5
 ACCEPTABLE_TOL = 1e-3
 ACCEPTABLE_OBJ_CHANGE = 1e-6
 ACCEPTABLE_CONSTRAINT_TOL = 1e-9
+# The barrier parameter μ is held at most this. The start is a global search's path, its
+# steps often at their bounds, and with L-BFGS IPOPT updates μ adaptively, from μ = 1 here:
+# the barrier then pushes every step towards the middle of its bound and the path off the
+# branch the search chose (on feasible 5 comp 7 of bench/feasible_tasks.py, from 16.6° mean
+# to 31.8°; capped, to 16.4°). The monotone rule from a small μ keeps the start as well
+# but takes up to 5× the iterations on the hard rows of bench/tasks.
+MU_MAX = 1e-4
 
 
 @dataclass
@@ -75,10 +84,11 @@ class PathNLP:
     # (n,) [N·m/rad]: the scheduled variables are Kj / kj_scale, of order one like q [rad]
     # (unscaled, IPOPT's L-BFGS steps in Kj are far too short); None: 1
     kj_scale: np.ndarray | None = None
-    # the axis term: "abs", Σ √(sin² + AXIS_SMOOTHING²) (≈ the summed error), or "squared",
-    # Σ sin² (better conditioned: with Kj variables L-BFGS converges on it, on "abs" it did
-    # not within MAX_ITER on tasks/planar_3r_arc_schedule.yaml: 6.2° against 0.03°)
-    axis_term: str = "abs"
+    # the axis term: "angle", Σ √(e² + AXIS_SMOOTHING²) (the summed error e [rad]), or
+    # "squared", Σ sin² e (better conditioned: with Kj variables L-BFGS converges on it, on
+    # the smoothed |sin e| it did not within MAX_ITER on tasks/planar_3r_arc_schedule.yaml:
+    # 6.2° against 0.03°)
+    axis_term: str = "angle"
 
     @property
     def n_wp(self) -> int:
@@ -162,7 +172,7 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
 
 
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
-    """Σ_k √(sin²(axis error_k) + AXIS_SMOOTHING²) (Σ_k sin²(axis error_k) with
+    """Σ_k √(e_k² + AXIS_SMOOTHING²), e_k the axis error [rad] (Σ_k sin² e_k with
     `p.axis_term` "squared") + Σ_k s_k² (β's term, `beta_residuals`), and its gradient;
     β's term alone with `axis` False (where constraints hold the axis exactly)."""
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
@@ -172,9 +182,16 @@ def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = T
         value = float(rr.sum() * axis + s @ s)
         grad = 2.0 * (np.einsum("map,ma->mp", jr, r) * axis + s[:, None] * ds)  # (N, p)
     else:
-        root = np.sqrt(rr + AXIS_SMOOTHING**2)
+        sin_e = np.sqrt(np.minimum(rr, 1.0))  # ‖r‖ = sin e
+        cos_e = np.sqrt(np.maximum(1.0 - rr, 0.0))
+        e = np.arctan2(sin_e, cos_e)
+        root = np.sqrt(e * e + AXIS_SMOOTHING**2)
+        # ∂e = r·∂r / (sin e cos e), with e / sin e → 1 as e → 0; as e → 90° (its maximum)
+        # r·∂r vanishes with cos e, and the floor only keeps 0/0 finite
+        e_over_sin = np.where(sin_e > 1e-8, e / np.maximum(sin_e, 1e-300), 1.0)
+        factor = e_over_sin / (np.maximum(cos_e, 1e-9) * root)
         value = float(root.sum() * axis + s @ s)
-        grad = np.einsum("map,ma->mp", jr, r) / root[:, None] * axis + 2.0 * s[:, None] * ds
+        grad = np.einsum("map,ma->mp", jr, r) * factor[:, None] * axis + 2.0 * s[:, None] * ds
     n = p.kin.n
     if not p.scheduled:
         return value, grad.ravel()
@@ -317,7 +334,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
             "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
-            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL}
+            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL, "ipopt.mu_max": MU_MAX}
     opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
