@@ -41,7 +41,10 @@ SPREAD_EVERY = 2  # elsewhere, a walk one way every this many waypoints, while b
 PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
 ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
 STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
-LEAF = 32  # k-d tree leaf size for the linking's pair search: 0.7× the time of scipy's 16 (Kinova circle)
+# the linking joins each sample to the cheapest of its NEIGHBOURS nearest samples at the
+# waypoint before that are within the step bound (a k-nearest graph, as in a PRM): one
+# vectorised k-d tree query instead of every pair within the bound
+NEIGHBOURS = 16
 MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
 
@@ -233,18 +236,18 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
     backs = []
     for i in range(1, count):
         lim = STEP_MARGIN * limits[i - 1][keep]
-        za, zb = samples[i - 1][:, keep] / lim, samples[i][:, keep] / lim
-        pairs = cKDTree(za, leafsize=LEAF).sparse_distance_matrix(cKDTree(zb, leafsize=LEAF), 1.0, p=np.inf,
-                                                                  output_type="coo_matrix")
-        src, dst = pairs.row, pairs.col
-        move = MOTION_WEIGHT_DEG_PER_RAD * np.abs(samples[i - 1][src][:, keep] - samples[i][dst][:, keep]).sum(axis=1)
-        total = cost[src] + move
-        order = np.lexsort((total, dst))  # by destination, cheapest first
-        dst, src, total = dst[order], src[order], total[order]
-        first = np.r_[True, dst[1:] != dst[:-1]] if len(dst) else np.zeros(0, dtype=bool)
-        new = np.full(len(samples[i]), np.inf)
-        back = np.full(len(samples[i]), -1)
-        new[dst[first]], back[dst[first]] = total[first], src[first]
+        before, here = samples[i - 1][:, keep], samples[i][:, keep]
+        k = min(NEIGHBOURS, len(before))
+        dist, src = cKDTree(before / lim).query(here / lim, k=k, distance_upper_bound=1.0, p=np.inf)
+        dist, src = dist.reshape(len(here), k), src.reshape(len(here), k)  # k = 1 drops the axis
+        within = np.isfinite(dist)
+        src = np.where(within, src, 0)  # the query marks "none within the bound" by len(before)
+        move = MOTION_WEIGHT_DEG_PER_RAD * np.abs(before[src] - here[:, None, :]).sum(axis=2)
+        total = np.where(within, cost[src] + move, np.inf)
+        pick = np.argmin(total, axis=1)
+        rows = np.arange(len(here))
+        new = total[rows, pick]
+        back = np.where(np.isfinite(new), src[rows, pick], -1)
         cost = new + dp_cost(errors[i], limit)
         backs.append(back)
         if not np.isfinite(cost).any():
