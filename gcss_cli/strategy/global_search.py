@@ -87,17 +87,19 @@ def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np
 
 
 def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
-    """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it."""
+    """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it;
+    returns those that reached it (about a third of uniform random seeds on the Panda: the
+    others, kept, filled most of the first waypoint's set after its walks)."""
     seeds = seeds.copy()
     todo = np.arange(len(seeds))
-    for _ in range(SEED_STEPS):
+    for step in range(SEED_STEPS + 1):
         h, a, _ = _measure(res, kin, seeds[todo], (i,))
         off = np.linalg.norm(h[0], axis=1) >= ON_POSE
-        if not off.any():
+        if not off.any() or step == SEED_STEPS:
             break
         todo, h, a = todo[off], h[0][off], a[off]
         seeds[todo] = _newton(seeds[todo], h, a, res.arm.lower, res.arm.upper)
-    return seeds
+    return np.delete(seeds, todo[off], axis=0)
 
 
 def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
