@@ -31,7 +31,7 @@ import numpy as np
 
 from gcss_cli.model import batch, ellipse
 
-# β's term is at most BETA_WEIGHT a waypoint, against |sin θ| ≈ θ [rad] for the axis: β can
+# β's term is at most BETA_WEIGHT a waypoint, against the axis error e [rad] itself: β can
 # buy at most 1e-4 rad (0.006°) of axis error at a waypoint, so it comes second.
 BETA_WEIGHT = 1e-4
 # the axis error e [rad] smoothed as √(e² + s²): quadratic below s (0.6° here), so the
