@@ -54,13 +54,6 @@ STEP_ROOM = 1e-5
 ACCEPTABLE_TOL = 1e-3
 ACCEPTABLE_OBJ_CHANGE = 1e-6
 ACCEPTABLE_CONSTRAINT_TOL = 1e-9
-# The barrier parameter μ is held at most this. The start is a global search's path, its
-# steps often at their bounds, and with L-BFGS IPOPT updates μ adaptively, from μ = 1 here:
-# the barrier then pushes every step towards the middle of its bound and the path off the
-# branch the search chose (on feasible 5 comp 7 of bench/feasible_tasks.py, from 16.6° mean
-# to 31.8°; capped, to 16.4°). The monotone rule from a small μ keeps the start as well
-# but takes up to 5× the iterations on the hard rows of bench/tasks.
-MU_MAX = 1e-4
 
 
 @dataclass
@@ -334,7 +327,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
             "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
-            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL, "ipopt.mu_max": MU_MAX}
+            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL}
     opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
