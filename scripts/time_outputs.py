@@ -9,7 +9,9 @@ greedy` (the optimiser's own cost is not what is measured). Prints each pair's w
 and the ratio of the medians and of the minima (the least disturbed figure on a shared
 machine), and the CPU time (user + system, the writer processes included) of each kind:
 on C cores no run can take less wall time than its CPU time / C, which bounds the ratio
-any scheduling of the writers can reach.
+any scheduling of the writers can reach. `--timeline` also prints, for each run, when
+each output file was last written [s from the command's start]: how long the writers take
+after the solve (joints.csv is written right after it).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--gcss", default=str(Path(sys.executable).with_name("gcss")))
+    ap.add_argument("--timeline", action="store_true", help="when each output file was written, per run")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         task = yaml.safe_load((ROOT / "tasks" / "bolt_pulling.yaml").read_text())
@@ -47,6 +50,7 @@ def main() -> int:
         for rep in range(args.reps):
             for kind, extra in (("none", ["--no-plots", "--no-recording"]), ("all", [])):
                 before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                start = time.time()
                 t0 = time.perf_counter()
                 res = subprocess.run([args.gcss, "optimize", str(path), "-o", str(Path(tmp) / kind), "-q", *extra],
                                      check=False, capture_output=True, text=True)
@@ -56,6 +60,12 @@ def main() -> int:
                 if res.returncode not in (0, 1):
                     print(res.stderr, file=sys.stderr)
                     return 2
+                if args.timeline:
+                    out = Path(tmp) / kind
+                    written = sorted((f.stat().st_mtime - start, f.relative_to(out).as_posix())
+                                     for f in out.rglob("*") if f.is_file())
+                    print(f"  {kind}: " + ", ".join(f"{name} {t:.2f}" for t, name in written)
+                          + f"; exit {times[kind][-1]:.2f}")
             print(f"pair {rep + 1}: no outputs {times['none'][-1]:.2f} s, all outputs {times['all'][-1]:.2f} s")
         med = {k: statistics.median(v) for k, v in times.items()}
         low = {k: min(v) for k, v in times.items()}
