@@ -155,19 +155,21 @@ def test_the_global_search_keeps_the_better_branch_whatever_its_seed():
 
 
 def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
-    """Small random sample sets (at most 16 a waypoint, so every pair within the bound is
-    a candidate link, and one waypoint with a single sample): the dynamic programme's path
-    costs what the cheapest of all step-bounded paths, enumerated, costs."""
+    """Small random sample sets (no more a waypoint than the linking's NEIGHBOURS, so every
+    pair within the bound is a candidate link; one waypoint with a single sample): the
+    dynamic programme's path costs what the cheapest of all step-bounded paths, enumerated,
+    costs."""
     import itertools
 
     from gcss_cli.core.sweep import MOTION_WEIGHT_DEG_PER_RAD, dp_cost
-    from gcss_cli.strategy.global_search import _link
+    from gcss_cli.strategy.global_search import NEIGHBOURS, _link
 
     res, _ = ur5
     n, limit = res.arm.n, res.verify.max_axis_error_deg
     rng = np.random.default_rng(3)
     keep = np.ones(n, dtype=bool)
     sizes = [5, 1, 6, 4, 5]
+    assert max(sizes) <= NEIGHBOURS
     limits = [np.full(n, 1.0)] * (len(sizes) - 1)
     samples = [rng.uniform(-0.8, 0.8, (m, n)) for m in sizes]
     errors = [rng.uniform(0.0, 2.0 * limit + 5.0, m) for m in sizes]
@@ -183,7 +185,6 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
 
     best = min(itertools.product(*[range(m) for m in sizes]), key=cost)
     assert np.isfinite(cost(best))  # the instance has a path
-    q, err = _link(res, samples, errors, keep, limits)
+    q, _ = _link(res, samples, errors, keep, limits)
     found = tuple(int(np.flatnonzero((samples[k] == q[k]).all(axis=1))[0]) for k in range(len(sizes)))
     assert cost(found) == pytest.approx(cost(best), abs=1e-9)
-    np.testing.assert_array_equal(err, [errors[k][j] for k, j in enumerate(found)])

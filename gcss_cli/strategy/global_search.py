@@ -5,8 +5,9 @@ A local method started from one configuration follows one branch of the null spa
 best *continuous* trajectory of a hard task often leaves one branch for another across
 configurations no local optimum passes through. Here each waypoint's self-motion
 manifold — the configurations that hold the pose — is covered by samples spaced well
-below the step bound, and dynamic programming over all of them picks the path of least
-total cost (`core.sweep.dp_cost`) whose every step is within the bound: a discretised
+below the step bound, and dynamic programming over them picks the path of least total
+cost (`core.sweep.dp_cost`) whose every step is within the bound, each sample linked from
+its NEIGHBOURS nearest predecessors within it (a k-nearest graph): a discretised
 global search, as in global redundancy resolution. Samples are carried from waypoint to
 waypoint by one Gauss–Newton step on the pose (they follow the path through their own
 null-space coordinates), thinned to one per cell of CELL step bounds, walked one step
@@ -43,7 +44,10 @@ ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding 
 STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
 # the linking joins each sample to the cheapest of its NEIGHBOURS nearest samples at the
 # waypoint before that are within the step bound (a k-nearest graph, as in a PRM): one
-# vectorised k-d tree query instead of every pair within the bound
+# vectorised k-d tree query, 1.5-2 ms instead of 5-12 for every pair within the bound on
+# 2500 samples. On a manifold of more than one dimension more samples than that lie
+# within the bound, so the path is least-cost over this graph, not over every pair: on
+# the 74 tasks of bench/compare.py's four sets, two results moved, by ≤ 0.016 deg
 NEIGHBOURS = 16
 MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
 
@@ -88,8 +92,8 @@ def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np
 
 def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
     """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it;
-    returns those that reached it (about a third of uniform random seeds on the Panda: the
-    others, kept, filled most of the first waypoint's set after its walks)."""
+    returns those that reached it (walked and thinned with the others, the rest would only
+    take up room in the sample set)."""
     seeds = seeds.copy()
     todo = np.arange(len(seeds))
     for step in range(SEED_STEPS + 1):
@@ -228,8 +232,9 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
 def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.ndarray, np.ndarray] | None:
     """Least-cost path through the samples of consecutive sampled waypoints (lists of (M_k,n)
     [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
-    waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad]. Returns
-    the path's samples (K,n) and their errors (K,), or None when no path exists."""
+    waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad] and from
+    one of the sample's NEIGHBOURS nearest at k−1. Returns the path's samples (K,n) and
+    their errors (K,), or None when no path exists."""
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
 
     count = len(samples)

@@ -7,7 +7,8 @@ refined as one whole-path problem.
    millisecond a waypoint).
 2. **Global search** (`global_search.search`): dense samples of every waypoint's
    self-motion manifold, linked by dynamic programming into the trajectory of least
-   total axis error whose every step is within its bound. It picks the branch of the
+   total axis error whose every step is within its bound (over each sample's nearest
+   predecessors). It picks the branch of the
    null space, and the switches between branches, that a local method cannot see.
 3. **Whole-path problem with the axis held exactly** (`wholepath.solve`), where each
    waypoint alone can hold the axis: all configurations at once, the pose held and the
@@ -169,11 +170,13 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
 
 # IPOPT's barrier parameter μ is held at most 1e-4 in the refinements. Their start is a
 # global search's path, its steps often at their bounds, and with L-BFGS IPOPT updates μ
-# adaptively, from μ = 1 on these paths: the barrier then pushes every step towards the
-# middle of its bound and the path off the branch the search chose (on feasible 5 comp 7
-# of bench/feasible_tasks.py, from 16.6° mean to 31.8°; capped, to 16.4°). The monotone
-# rule from a small μ keeps the start as well but takes up to 5× the iterations on the
-# hard rows of bench/tasks.
+# adaptively (its default there; `mu_max` bounds that rule), from μ = 1 on these paths:
+# the barrier then pushes every step towards the middle of its bound and the path off the
+# branch the search chose (on feasible 5 comp 7 of bench/feasible_tasks.py both searches'
+# problems ended above the search they started from, which stayed the result at 16.57°
+# mean; capped, the result is 16.44°, bench/compare.py --only-new --set feasible). The
+# monotone rule from a small μ keeps the start as well but takes up to 5× the iterations
+# on the hard rows of bench/tasks.
 REFINE_OPTIONS = {"ipopt.mu_max": 1e-4}
 
 BASELINE_STAGE = "baseline IK"

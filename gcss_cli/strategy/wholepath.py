@@ -10,8 +10,8 @@ mean reports and what the global search minimises), smoothed where it vanishes �
 ellipse's elongation β (Eq. 11) with a small weight, so β only decides between
 configurations whose axis errors are (nearly) equal. (Σ sin² e would weigh a waypoint by
 its error and trade small errors for large ones; Σ |sin e| flattens towards 90°, so it
-gives up waypoints already far off: on one feasible task of bench/feasible_tasks.py it
-ended at 37.5° mean from a start at 36.8°, where Σ e ends at 36.3°.) The
+gives up waypoints already far off: on feasible 5 comp 3 of bench/feasible_tasks.py it
+ended at 37.5° mean from the global search's 36.8°, where Σ e ends at 36.3°.) The
 β-divided objective of Eq. 9/10 is not used here: summed over a path it rewards
 elongation even where the axis is wrong.
 
@@ -176,12 +176,13 @@ def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = T
         grad = 2.0 * (np.einsum("map,ma->mp", jr, r) * axis + s[:, None] * ds)  # (N, p)
     else:
         sin_e = np.sqrt(np.minimum(rr, 1.0))  # ‖r‖ = sin e
-        cos_e = np.sqrt(np.maximum(1.0 - rr, 0.0))
+        # ‖d − r‖ = cos e in both modes (r ⟂ d − r), exact near 90° where √(1 − ‖r‖²) cancels
+        cos_e = np.linalg.norm(p.desired - r, axis=1)
         e = np.arctan2(sin_e, cos_e)
         root = np.sqrt(e * e + AXIS_SMOOTHING**2)
-        # ∂e = r·∂r / (sin e cos e), with e / sin e → 1 as e → 0; as e → 90° (its maximum)
-        # r·∂r vanishes with cos e, and the floor only keeps 0/0 finite
-        e_over_sin = np.where(sin_e > 1e-8, e / np.maximum(sin_e, 1e-300), 1.0)
+        # ∂e = r·∂r / (sin e cos e), with e / sin e → 1 as e → 0; as e → 90° (its maximum,
+        # a kink) r·∂r vanishes with cos e, and the floor only keeps 0/0 finite
+        e_over_sin = np.where(sin_e > 1e-8, e / np.maximum(sin_e, 1e-300), 1.0)  # (max: no 0/0 warning)
         factor = e_over_sin / (np.maximum(cos_e, 1e-9) * root)
         value = float(root.sum() * axis + s @ s)
         grad = np.einsum("map,ma->mp", jr, r) * factor[:, None] * axis + 2.0 * s[:, None] * ds
