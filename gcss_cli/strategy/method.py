@@ -168,17 +168,6 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
                              lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
 
 
-# IPOPT's barrier parameter μ is held at most 1e-4 in the refinements. Their start is a
-# global search's path, its steps often at their bounds, and with L-BFGS IPOPT updates μ
-# adaptively (its default there; `mu_max` bounds that rule), from μ = 1 on these paths:
-# the barrier then pushes every step towards the middle of its bound and the path off the
-# branch the search chose (on feasible 5 comp 7 of bench/feasible_tasks.py both searches'
-# problems ended above the search they started from, which stayed the result at 16.57°
-# mean; capped, the result is 16.44°, bench/compare.py --only-new --set feasible). The
-# monotone rule from a small μ keeps the start as well but takes up to 5× the iterations
-# on the hard rows of bench/tasks.
-REFINE_OPTIONS = {"ipopt.mu_max": 1e-4}
-
 BASELINE_STAGE = "baseline IK"
 GLOBAL_STAGE = "global search"
 GUIDED_STAGE = "sweep along the global search"
@@ -334,8 +323,7 @@ def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None 
     t0 = time.perf_counter()
     if s.progress:
         s.progress(name, 0, 1)
-    sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis,
-                          options=REFINE_OPTIONS)
+    sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis)
     if sol.status == "Maximum_WallTime_Exceeded":
         s.budget_ended = True
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly

@@ -30,10 +30,6 @@ from gcss_cli.model import batch
 from gcss_cli.strategy import wholepath
 from gcss_cli.strategy.method import axis_errors, executable, path_nlp
 
-# IPOPT moves a start on a bound this far inside (default 1e-2 of the range): the constant
-# Kj of Eq. 13 lies on its bounds for most joints, and pushed 1% inside, the start's axis
-# error is lost before the schedule improves on it
-START_OPTIONS = {"ipopt.bound_push": 1e-9, "ipopt.bound_frac": 1e-9}
 # [deg] round-off allowed when comparing the schedule's axis error with the constant one's
 NOT_WORSE_TOL_DEG = 1e-6
 
@@ -123,7 +119,7 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
     p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (wholepath.PathNLP)
-    sol = wholepath.solve(p, q0, kj_start=kj0, options=START_OPTIONS)
+    sol = wholepath.solve(p, q0, kj_start=kj0)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)

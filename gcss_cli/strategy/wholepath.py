@@ -54,6 +54,14 @@ STEP_ROOM = 1e-5
 ACCEPTABLE_TOL = 1e-3
 ACCEPTABLE_OBJ_CHANGE = 1e-6
 ACCEPTABLE_CONSTRAINT_TOL = 1e-9
+# The start is kept where it is. By default IPOPT moves it into the interior of every
+# bound, by 1e-2 of the bound's magnitude (at least 1e-2) or of its range, and the slacks
+# of the inequalities likewise: a joint step bound is 0.01-0.5 rad, so the push takes most
+# of it, and a start with its steps at their bounds (a global search's path) or on its
+# bounds (the constant Kj of Eq. 13) is moved off before the solve begins (on the UR5
+# arc of tests/test_method.py the problem from a path within 0.04° of the threshold
+# ended at 4.1° mean, held in place at 0.018°).
+KEEP_START = 1e-8
 
 
 @dataclass
@@ -328,7 +336,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
             "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
             "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
-            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL}
+            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL,
+            **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
     opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
