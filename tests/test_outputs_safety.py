@@ -99,6 +99,7 @@ def test_disk_error_while_writing_is_exit_2_and_keeps_previous(previous, runner,
     r = optimize(runner, task, out)
     assert r.exit_code == 2, r.stdout + r.stderr
     assert "No space left" in r.stderr and "nothing was replaced" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1  # however long the path, not wrapped: it can be copied
     assert snapshot(out) == before
     assert leftovers(out.parent) == []
 

@@ -34,7 +34,8 @@ def _fail(message: str, code: int = 2) -> None:
 
     from gcss_cli.cli.summary import console
 
-    console(stderr=True).print(f"[bold red]error[/]: {escape(message)}")
+    # one line however long (the terminal wraps it): a path broken by a newline cannot be copied
+    console(stderr=True).print(f"[bold red]error[/]: {escape(message)}", soft_wrap=True)
     raise typer.Exit(code)
 
 
@@ -179,7 +180,7 @@ def _warn(text: str) -> None:
 
     from gcss_cli.cli.summary import console
 
-    console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}")
+    console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}", soft_wrap=True)
 
 
 def _needs(room) -> tuple[str, str]:
