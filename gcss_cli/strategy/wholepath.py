@@ -54,13 +54,13 @@ STEP_ROOM = 1e-5
 ACCEPTABLE_TOL = 1e-3
 ACCEPTABLE_OBJ_CHANGE = 1e-6
 ACCEPTABLE_CONSTRAINT_TOL = 1e-9
-# The start is kept where it is. By default IPOPT moves it into the interior of every
-# bound, by 1e-2 of the bound's magnitude (at least 1e-2) or of its range, and the slacks
-# of the inequalities likewise: a joint step bound is 0.01-0.5 rad, so the push takes most
-# of it, and a start with its steps at their bounds (a global search's path) or on its
-# bounds (the constant Kj of Eq. 13) is moved off before the solve begins (on the UR5
-# arc of tests/test_method.py the problem from a path within 0.04° of the threshold
-# ended at 4.1° mean, held in place at 0.018°).
+# The start is kept where it is. By default IPOPT moves a start lying on or near a bound
+# inside it, by min(1e-2·max(1, |bound|), 1e-2·(upper − lower)) — for a joint at its limit
+# 0.01-0.06 rad, against step bounds of 0.01-0.5 rad — and the slacks of the step
+# inequalities by 2 % of their bound. A global search's path has joints at their limits, and the constant
+# Kj of Eq. 13 lies on its bounds. On the UR5 arc of tests/test_method.py (one search) the
+# problem from a path at 0.017° mean ended at 4.1° mean; with its start kept, at 0.018°
+# (with only the slacks kept, at 4.9°).
 KEEP_START = 1e-8
 
 
@@ -250,7 +250,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
     exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
     turn the axis through a corner) and β alone is the objective. `options` are IPOPT's
-    ("ipopt.bound_push": …), over the defaults here."""
+    ("ipopt.max_iter": …), over the defaults here."""
     import casadi as ca
 
     t0 = time.perf_counter()
