@@ -57,10 +57,10 @@ ACCEPTABLE_CONSTRAINT_TOL = 1e-9
 # The start is kept where it is. By default IPOPT moves a start lying on or near a bound
 # inside it, by min(1e-2·max(1, |bound|), 1e-2·(upper − lower)) — for a joint at its limit
 # 0.01-0.06 rad, against step bounds of 0.01-0.5 rad — and the slacks of the step
-# inequalities by 2 % of their bound. A global search's path has joints at their limits, and the constant
-# Kj of Eq. 13 lies on its bounds. On the UR5 arc of tests/test_method.py (one search) the
-# problem from a path at 0.017° mean ended at 4.1° mean; with its start kept, at 0.018°
-# (with only the slacks kept, at 4.9°).
+# inequalities by 2 % of their bound. A global search's path has joints at their limits,
+# and the constant Kj of Eq. 13 lies on its bounds. On the UR5 arc of tests/test_method.py
+# (one search) the problem from a path at 0.017° mean ended at 4.1° mean; with its start
+# kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
 KEEP_START = 1e-8
 
 
