@@ -162,7 +162,7 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
     import itertools
 
     from gcss_cli.core.sweep import MOTION_WEIGHT_DEG_PER_RAD, dp_cost
-    from gcss_cli.strategy.global_search import NEIGHBOURS, _link
+    from gcss_cli.strategy.global_search import NEIGHBOURS, STEP_MARGIN, _link
 
     res, _ = ur5
     n, limit = res.arm.n, res.verify.max_axis_error_deg
@@ -178,7 +178,7 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
         c = sum(dp_cost(errors[k][j:j + 1], limit)[0] for k, j in enumerate(path))
         for k in range(1, len(path)):
             step = np.abs(samples[k][path[k]] - samples[k - 1][path[k - 1]])
-            if np.any(step > 0.99 * limits[k - 1]):
+            if np.any(step > STEP_MARGIN * limits[k - 1]):
                 return np.inf
             c += MOTION_WEIGHT_DEG_PER_RAD * step.sum()
         return c

@@ -244,13 +244,11 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.
 
 
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
-          time_limit_s: float | None = None, exact_axis: list | None = None,
-          options: dict | None = None) -> NLPResult:
+          time_limit_s: float | None = None, exact_axis: list | None = None) -> NLPResult:
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
     With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
     exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
-    turn the axis through a corner) and β alone is the objective. `options` are IPOPT's
-    ("ipopt.max_iter": …), over the defaults here."""
+    turn the axis through a corner) and β alone is the objective."""
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -338,7 +336,6 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
             "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL,
             **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
-    opts.update(options or {})
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
