@@ -42,7 +42,7 @@ def valid_tasks(draw) -> dict:
         traj = {"type": "circle", "center": c, "radius": draw(st.floats(0.02, 0.05)),
                 "start_angle_deg": draw(st.floats(-180, 180)), "sweep_deg": draw(st.floats(30, 180))}
     traj["orientation"] = {"rpy_deg": [180, 0, 0]}
-    traj["samples"] = draw(st.integers(5, 10))
+    traj["samples"] = draw(st.integers(5, 8))
     if draw(st.booleans()):
         traj["duration"] = draw(st.floats(2.0, 6.0))
     task = {

@@ -104,6 +104,13 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     return best
 
 
+# IPOPT iterations of the scheduled problem (the trajectory method's problem may take
+# wholepath.MAX_ITER). Measured: with 400, tasks/planar_3r_arc_schedule.yaml ends at 0.008° mean,
+# 0.06° max (0.042°, 0.95° with 200) and the 125° planar corner of tests/test_schedule.py at 0.016°
+# mean (0.020°), at 1.7-2.2× the time; the small schedule tasks of the test suite run to the limit
+ITERATIONS = 200
+
+
 def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
     """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, each from the
     constant-Kj result (the best is kept): the bounds' geometric mean and the upper bound.
@@ -119,7 +126,7 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
     p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (wholepath.PathNLP)
-    sol = wholepath.solve(p, q0, kj_start=kj0)
+    sol = wholepath.solve(p, q0, kj_start=kj0, max_iter=ITERATIONS)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)

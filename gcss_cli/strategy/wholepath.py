@@ -37,7 +37,11 @@ BETA_WEIGHT = 1e-4
 # the axis error e [rad] smoothed as √(e² + s²): quadratic below s (0.6° here), so the
 # objective is differentiable where the axis is met, and ≈ e above it
 AXIS_SMOOTHING = 0.01
-MAX_ITER = 200  # IPOPT iterations; converged solves here take 12-150
+# IPOPT iterations. Converged solves here take 12-150; on hard 10 of `make bench-hard` the
+# whole-path problem needs 357 (44.56° mean, where 200 stop it at 44.77°). Of the 74 tasks of
+# bench/compare.py's four sets no other mean moved by more than 0.04°; the five whose
+# solves reach 200 take 1.5-1.7× as long (the hard rows of `make bench` stop below 60)
+MAX_ITER = 400
 TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
 CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
 # The joint steps are held this fraction inside their bounds: where IPOPT stops at its
