@@ -13,7 +13,7 @@ Panda on a CSV path), `hard` (the random tasks of `make bench-hard`), `feasible`
 `bench/feasible_tasks.py`, default and `--pose x,y,z`).
 
 Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set users] ...
-[--count 20]`; `--only-new` skips the revision (this checkout alone).
+[--count 20] [--task LABEL]`; `--only-new` skips the revision (this checkout alone).
 """
 
 from __future__ import annotations
@@ -121,8 +121,11 @@ def main() -> None:
     ap.add_argument("--set", action="append", dest="sets", default=None)
     ap.add_argument("--count", type=int, default=20, help="tasks in the random sets")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--task", action="append", dest="labels", default=None,
+                    help="only the task with this label (repeatable)")
     a = ap.parse_args()
-    tasks = [t for s in (a.sets or ["bench", "users"]) for t in task_set(s, a.count)]
+    tasks = [t for s in (a.sets or ["bench", "users"]) for t in task_set(s, a.count)
+             if a.labels is None or t[0] in a.labels]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
