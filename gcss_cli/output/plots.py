@@ -196,7 +196,8 @@ def _outline(center2, axes3, half, plane, n=72):
 
 
 def _plot_ellipses(plt, arrays, path: Path) -> Path:
-    from matplotlib.patches import Patch, Polygon
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.patches import Patch
 
     from gcss_cli.output.recording import error_colors
 
@@ -233,11 +234,14 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     fig, axs = plt.subplots(1, len(runs), figsize=(max(panel_w * len(runs) + 1.2, 10.0), panel_h + 1.8), sharex=True,
                             sharey=True, squeeze=False)
     tangent = np.gradient(p2, axis=0) if n > 1 else np.array([[1.0, 0.0]])
+    # one collection per kind and panel, not an artist per ellipse: a patch added alone has
+    # its limits computed segment by segment, and each artist costs its own draw
     for ax, (name, centers, ax3, lam, major, err) in zip(axs[0], runs, strict=True):
         ax3 = np.asarray(ax3, dtype=float)
         lam = np.abs(np.asarray(lam, dtype=float))
         cols = error_colors(err, thr) / 255.0
         ax.plot(p2[:, 0], p2[:, 1], color="0.6", lw=1.2, ls="--", zorder=1)
+        outlines, axis_lines, arrow_base, arrow_dir = [], [], [], []
         for i in idx:
             m = ax3.shape[2]
             half = np.zeros(3)
@@ -245,24 +249,26 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
             axes3 = np.zeros((3, 3))
             axes3[:, :m] = ax3[i]
             c2 = centers[i, list(plane)]
-            ol = _outline(c2, axes3, half, plane)
-            ax.add_patch(Polygon(ol.T, closed=True, facecolor=(*cols[i], 0.6), edgecolor=cols[i] * 0.75, lw=1.6,
-                                 zorder=2))
+            outlines.append(_outline(c2, axes3, half, plane).T)
             mj = np.asarray(major[i], dtype=float)
             mj = mj * (1.0 if mj @ desired[i] >= 0 else -1.0)
             mj2 = mj[list(plane)] * scale
-            ax.plot([c2[0] - mj2[0], c2[0] + mj2[0]], [c2[1] - mj2[1], c2[1] + mj2[1]], color="k", lw=0.8,
-                    zorder=3)
+            axis_lines.append([c2 - mj2, c2 + mj2])
             # desired direction: an arrow beside the ellipse (left of the path), not over it
             tg = tangent[min(i, len(tangent) - 1)]
             tg = tg / np.linalg.norm(tg) if np.linalg.norm(tg) > 1e-12 else np.array([1.0, 0.0])
             side = np.array([-tg[1], tg[0]]) * 1.35 * scale
             d2 = desired[i, list(plane)]
             d2 = d2 / np.linalg.norm(d2) * 0.8 * scale if np.linalg.norm(d2) > 1e-9 else np.zeros(2)
-            base = c2 + side
-            ax.annotate("", xy=(base[0] + d2[0], base[1] + d2[1]), xytext=(base[0] - d2[0], base[1] - d2[1]),
-                        zorder=4, arrowprops={"arrowstyle": "-|>", "color": DESIRED_COLOR, "lw": 1.4,
-                                                       "mutation_scale": 11})
+            arrow_base.append(c2 + side - d2)
+            arrow_dir.append(2.0 * d2)
+        ax.add_collection(PolyCollection(outlines, facecolors=np.c_[cols[idx], np.full(len(idx), 0.6)],
+                                         edgecolors=cols[idx] * 0.75, linewidths=1.6, zorder=2), autolim=False)
+        ax.add_collection(LineCollection(axis_lines, colors="k", linewidths=0.8, zorder=3), autolim=False)
+        arrow_base, arrow_dir = np.array(arrow_base), np.array(arrow_dir)
+        ax.quiver(arrow_base[:, 0], arrow_base[:, 1], arrow_dir[:, 0], arrow_dir[:, 1], angles="xy",
+                  scale_units="xy", scale=1.0, color=DESIRED_COLOR, units="dots", width=2.4, headwidth=4.0,
+                  headlength=5.0, headaxislength=4.5, zorder=4)
         ax.set_xlim(mid[0] - half_span[0], mid[0] + half_span[0])
         ax.set_ylim(mid[1] - half_span[1], mid[1] + half_span[1])
         ax.set_aspect("equal", adjustable="box")
@@ -297,7 +303,8 @@ def warm_up() -> None:
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch, Polygon  # noqa: F401
+    from matplotlib.collections import LineCollection, PolyCollection  # noqa: F401
+    from matplotlib.patches import Patch  # noqa: F401
 
     fig, ax = plt.subplots(figsize=(2, 2))
     ax.set_yscale("log")
