@@ -48,3 +48,15 @@ def invoke(runner, *args):
     from gcss_cli.cli.app import app
 
     return runner.invoke(app, [str(a) for a in args], prog_name="gcss")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under `--dist loadgroup` (`make test`), the tests of a file that share a fixture
+    the file defines with a wider scope than a test (a study, a simulation) stay on one
+    worker, so it is built once; every other test goes to whichever worker is free."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        module = item.nodeid.split("::")[0]
+        if info is not None and any(d.scope != "function" and d.baseid == module
+                                    for defs in info.name2fixturedefs.values() for d in defs):
+            item.add_marker(pytest.mark.xdist_group(module))
