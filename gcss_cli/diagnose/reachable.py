@@ -225,22 +225,34 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
         return None
     n = res.arm.n
     probs = [problem_at(res, i, kj) for i in (k, k + 1)]
+    # SLSQP asks for the equalities and the margins at the same point, then for both
+    # Jacobians: each waypoint's conditions are computed once a point (with their
+    # derivatives once those are asked for; the values are the same either way)
+    last: list = [None, None]
+
+    def axis(j, q, grad):
+        key = q.tobytes()
+        hit = last[j]
+        if hit is None or hit[0] != key or (grad and hit[1][2] is None):
+            hit = (key, probs[j].exact_axis(q, frames[j], grad=grad))
+            last[j] = hit
+        return hit[1]
 
     def each(x):
-        return zip(probs, frames, (x[:n], x[n:2 * n]))
+        return enumerate(zip(probs, (x[:n], x[n:2 * n])))
 
     def eq(x):
-        return np.concatenate([np.r_[p.constraint(q), p.exact_axis(q, f, grad=False)[0]] for p, f, q in each(x)])
+        return np.concatenate([part for j, (p, q) in each(x) for part in (p.constraint(q), axis(j, q, False)[0])])
 
     def eq_jac(x):
-        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]]) for p, f, q in each(x)], n,
+        return stack_blocks([np.vstack([p.constraint_jac(q), axis(j, q, True)[2]]) for j, (p, q) in each(x)], n,
                             width=width)
 
     def margins(x):
-        return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
+        return np.concatenate([axis(j, q, False)[1] for j, (_, q) in each(x)])
 
     def margins_jac(x):
-        return stack_blocks([p.exact_axis(q, f)[3] for p, f, q in each(x)], n, width=width)
+        return stack_blocks([axis(j, q, True)[3] for j, (_, q) in each(x)], n, width=width)
 
     return eq, eq_jac, margins, margins_jac
 
@@ -276,6 +288,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
 
     t_col = np.zeros((n, 2 * n + 1))
     t_col[:, -1] = 1.0
+    t_grad = t_col[0]  # ∂t/∂x
 
     def ineq_jac(x):
         return np.vstack([margins_jac(x), t_col - d, t_col + d])
@@ -300,7 +313,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
         else:
             q0 = rng.uniform(lo_f, hi_f)
         x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
-        x = minimize(lambda x: (x[-1], np.r_[np.zeros(2 * n), 1.0]), x0, jac=True, method="SLSQP",
+        x = minimize(lambda x: (x[-1], t_grad.copy()), x0, jac=True, method="SLSQP",
                      bounds=list(zip(lo, hi)), options={"maxiter": PAIR_MAXITER},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
