@@ -193,7 +193,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
         return 0.5 * float(r @ (w * r)), w * r
 
     def eq(x):
-        return np.r_[prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]]
+        return np.concatenate([prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]])
 
     def eq_jac(x):
         return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
@@ -225,34 +225,23 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
         return None
     n = res.arm.n
     probs = [problem_at(res, i, kj) for i in (k, k + 1)]
-    # SLSQP asks for the equalities and the margins at the same point, then for both
-    # Jacobians: each waypoint's conditions are computed once a point (with their
-    # derivatives once those are asked for; the values are the same either way)
-    last: list = [None, None]
-
-    def axis(j, q, grad):
-        key = q.tobytes()
-        hit = last[j]
-        if hit is None or hit[0] != key or (grad and hit[1][2] is None):
-            hit = (key, probs[j].exact_axis(q, frames[j], grad=grad))
-            last[j] = hit
-        return hit[1]
 
     def each(x):
-        return enumerate(zip(probs, (x[:n], x[n:2 * n])))
+        return zip(probs, frames, (x[:n], x[n:2 * n]))
 
     def eq(x):
-        return np.concatenate([part for j, (p, q) in each(x) for part in (p.constraint(q), axis(j, q, False)[0])])
+        return np.concatenate([part for p, f, q in each(x)
+                               for part in (p.constraint(q), p.exact_axis(q, f, grad=False)[0])])
 
     def eq_jac(x):
-        return stack_blocks([np.vstack([p.constraint_jac(q), axis(j, q, True)[2]]) for j, (p, q) in each(x)], n,
+        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]]) for p, f, q in each(x)], n,
                             width=width)
 
     def margins(x):
-        return np.concatenate([axis(j, q, False)[1] for j, (_, q) in each(x)])
+        return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
 
     def margins_jac(x):
-        return stack_blocks([axis(j, q, True)[3] for j, (_, q) in each(x)], n, width=width)
+        return stack_blocks([p.exact_axis(q, f)[3] for p, f, q in each(x)], n, width=width)
 
     return eq, eq_jac, margins, margins_jac
 

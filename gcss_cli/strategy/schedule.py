@@ -105,10 +105,10 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
 
 
 # IPOPT iterations of the scheduled problem (the trajectory method's problem may take
-# wholepath.MAX_ITER). Measured: with 400, tasks/planar_3r_arc_schedule.yaml ends at 0.008° mean,
-# 0.06° max (0.042°, 0.95° with 200) and the 125° planar corner of tests/test_schedule.py at 0.016°
-# mean (0.020°), at 1.7-2.2× the time. Kept at 200 for now: the test suite's schedule tasks
-# run to the limit, and with 400 tests/test_schedule.py took 49 s instead of 33
+# wholepath.MAX_ITER). Measured with `gcss optimize tasks/planar_3r_arc_schedule.yaml`: with 400
+# it ends at 0.008° mean, 0.06° max (0.042°, 0.95° with 200), at 1.7× the time. Kept at 200:
+# the test suite's schedule tasks run to the limit, and with 400 tests/test_schedule.py took
+# 49 s instead of 33
 ITERATIONS = 200
 
 
