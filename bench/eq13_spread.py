@@ -10,11 +10,9 @@ with the Kj chosen (not run by CI).
 from __future__ import annotations
 
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -35,10 +33,7 @@ def main() -> int:
     if task is None:
         print(f"no task labelled {label!r}", file=sys.stderr)
         return 2
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "task.yaml"
-        path.write_text(yaml.safe_dump(task))
-        _, _, res = load_and_resolve(path)
+    _, _, res = load_and_resolve(task)
     if res.kj_bounds is None:
         print(f"{label} gives its own Kj: Eq. 13 does not run", file=sys.stderr)
         return 2
