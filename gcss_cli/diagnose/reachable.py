@@ -30,11 +30,13 @@ RANDOM_EVERY = 4  # random restarts at every 4th waypoint (and the ends); contin
 def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
                    seed: int = 0, seeds: np.ndarray | None = None) -> WaypointBound:
     """Per waypoint, within the joint limits only (no step bounds): the best of the given
-    trajectories' q_i, `starts` random null-space seeds (at every RANDOM_EVERY-th waypoint
-    and the ends), and continuation — a forward pass seeded by the previous waypoint's best
-    and a backward pass seeded by the next one's, so a good solution found anywhere
-    spreads along its branch. `seeds` (N,n), when given, are one more start per waypoint
-    (e.g. the best of the sampled manifold, `strategy.global_search`). Every start counts
+    trajectories' q_i, one start per waypoint from `seeds` (N,n) — the best of the sampled
+    self-motion manifold (`strategy.global_search`) — or, where none are given, `starts`
+    random null-space seeds (at every RANDOM_EVERY-th waypoint and the ends), and
+    continuation — a forward pass seeded by the previous waypoint's best and a backward
+    pass seeded by the next one's, so a good solution found anywhere spreads along its
+    branch. The manifold is sampled far more densely than a few random seeds: after it,
+    they found nothing better on the hard benchmark tasks. Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
     arm, s = res.arm, res.solver
@@ -70,7 +72,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
             consider(i, seeds[i])
         if i > 0 and np.isfinite(best[i - 1]):
             consider(i, best_q[i - 1])
-        if i % RANDOM_EVERY == 0 or i == n_wp - 1:
+        if seeds is None and (i % RANDOM_EVERY == 0 or i == n_wp - 1):
             anchor = guesses[0][i] if guesses else best_q[i]
             for k in range(starts):
                 if best[i] < 1e-6:
@@ -315,15 +317,19 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     return best
 
 
-def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
+def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn, bound_deg: np.ndarray,
                    seeds: list[np.ndarray] = ()) -> AxisTurn:
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
-    trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK).
+    trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK),
+    at the steps whose two waypoints each hold the axis exactly on their own (per-waypoint
+    bound `bound_deg` (N,) at most EXACT_BOUND_DEG): elsewhere there is no pair to find.
     Above 1: no executable trajectory holds the axis exactly through the corner.
     Unchanged where no pair is found or the mode has no single axis."""
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
+        if max(bound_deg[k], bound_deg[k + 1]) > EXACT_BOUND_DEG:
+            continue
         found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
         if found is not None and (widest is None or found[0] > widest[0]):
             widest = (found[0], k)
@@ -433,4 +439,4 @@ def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
     when there is no such corner."""
     turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg)
-    return None if turn is None else exact_pair_gap(res, kj, q, turn, seeds)
+    return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds)
