@@ -294,26 +294,27 @@ class _Controller:
         self.mj = mujoco
         self.sm, self.kj, self.zeta = sm, np.asarray(kj, float), zeta
         self.jacp = np.zeros((3, sm.model.nv))
-        m = sm.model
+        m, d = sm.model, sm.data
         # diagonal of the mass matrix: last entry of each row of MuJoCo's sparse lower triangle
         self.madr = (m.M_rowadr + m.M_rownnz - 1)[sm.dof] if hasattr(m, "M_rowadr") else m.dof_Madr[sm.dof]
-        self.mname = "M" if hasattr(m, "M_rowadr") else "qM"
+        # views of MuJoCo's buffers, taken once: the step runs tens of thousands of times a
+        # scenario, and each attribute lookup on the bindings costs as much as the arithmetic
+        self._mass = getattr(d, "M" if hasattr(m, "M_rowadr") else "qM")
+        self._qpos, self._qvel, self._bias, self._applied = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied
 
     def step(self, q_ref: np.ndarray, f_ext: np.ndarray | None) -> None:
         mj, sm = self.mj, self.sm
         m, d = sm.model, sm.data
         mj.mj_step1(m, d)
-        q = d.qpos[sm.qadr]
-        qd = d.qvel[sm.dof]
-        mii = getattr(d, self.mname)[self.madr]
-        damp = 2.0 * self.zeta * np.sqrt(self.kj * mii)
-        tau = np.zeros(m.nv)
-        tau[sm.dof] = self.kj * (q_ref - q) - damp * qd
-        tau += d.qfrc_bias
+        q = self._qpos[sm.qadr]
+        qd = self._qvel[sm.dof]
+        damp = 2.0 * self.zeta * np.sqrt(self.kj * self._mass[self.madr])
+        tau = self._applied  # written in place: MuJoCo reads it in mj_step2
+        tau[:] = self._bias
+        tau[sm.dof] += self.kj * (q_ref - q) - damp * qd
         if f_ext is not None:
             mj.mj_jacSite(m, d, self.jacp, None, sm.site)
             tau += self.jacp.T @ f_ext
-        d.qfrc_applied[:] = tau
         mj.mj_step2(m, d)
 
     def contact_force(self) -> np.ndarray:
