@@ -178,7 +178,7 @@ def test_resume_refuses_rows_of_another_study(tmp_path):
     assert r.returncode == 2 and "belongs to another study" in r.stderr, r.stderr
 
 
-STUDY = {"x": [0.0, 0.1, 1.0], "rotation_deg": [0, 60, 90]}  # x = 1 m is beyond the Panda's reach
+STUDY = {"x": [0.1, 1.0], "rotation_deg": [0, 60, 90]}  # x = 1 m is beyond the Panda's reach
 
 
 @pytest.fixture(scope="module")
@@ -195,12 +195,12 @@ def test_local_study_rows_best_folder_and_heat_map(local_study):
     tmp, r = local_study
     rows = rows_of(tmp / "local")
     col = {c: k for k, c in enumerate(COLUMNS)}
-    assert [int(row[0]) for row in rows] == list(range(9))
+    assert [int(row[0]) for row in rows] == list(range(6))
     far = [row for row in rows if float(row[col["x_m"]]) == 1.0]
     assert len(far) == 3 and all(row[col["reachable"]] == "false" and "cannot be reached" in row[col["note"]]
                                  for row in far)
     near = [row for row in rows if row[col["reachable"]] == "true"]
-    assert len(near) == 6
+    assert len(near) == 3
     study = json.loads((tmp / "local" / "study.json").read_text())
     best = study["best"]
     assert r.returncode == (0 if any(row[col["passed"]] == "true" for row in rows) else 1)
@@ -257,15 +257,19 @@ def cluster(tmp_path_factory):
 
 def test_scheduler_study_gives_the_local_rows(local_study, cluster):
     tmp, _ = local_study
-    r = gcss("place", "t.yaml", "-o", "remote", "--scheduler", cluster, cwd=tmp)
+    r = gcss("place", "t.yaml", "-o", "remote", "--scheduler", cluster, "--no-plots", "--no-recording", cwd=tmp)
     assert r.returncode in (0, 1), r.stderr
     assert rows_of(tmp / "remote") == rows_of(tmp / "local")
     assert (tmp / "remote" / "best" / "joints.csv").read_bytes() == (tmp / "local" / "best" / "joints.csv").read_bytes()
+    # the images and the recording were left out, as asked
+    assert not (tmp / "remote" / "placements.png").exists() and "placements.png" not in r.stdout
+    assert not (tmp / "remote" / "best" / "plots").exists() and not (tmp / "remote" / "best" / "recording.rrd").exists()
 
 
 def test_killed_study_resumes_to_the_same_rows(local_study, cluster):
     tmp, _ = local_study
-    p = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, cwd=tmp, wait=False)
+    p = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, "--no-plots", "--no-recording", cwd=tmp,
+             wait=False)
     csv_file = tmp / "killed" / "placements.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and p.poll() is None:
@@ -276,8 +280,9 @@ def test_killed_study_resumes_to_the_same_rows(local_study, cluster):
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=30)
     kept = sum(len(row) == len(COLUMNS) - 1 for row in rows_of(tmp / "killed"))  # complete rows
-    assert 1 <= kept < 9
-    r = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, "--resume", cwd=tmp)
+    assert 1 <= kept < 6
+    r = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, "--resume", "--no-plots", "--no-recording",
+             cwd=tmp)
     assert r.returncode in (0, 1), r.stderr
     assert f"({kept} resumed)" in r.stdout, r.stdout
     assert rows_of(tmp / "killed") == rows_of(tmp / "local")

@@ -564,6 +564,8 @@ def place(
     workers: Annotated[int | None, typer.Option("--workers", min=1, help="local Dask worker processes (default: the machine's cores)")] = None,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="keep the rows of DIR/placements.csv and solve only the rest")] = False,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/placements.png and DIR/best/plots/*.png")] = False,
+    no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/best/recording.rrd")] = False,
 ):
     """A placement study: solve the task with its path moved over the grid of its placement: section
     (offsets, rotations about the vertical, stiffness settings), on Dask.
@@ -600,7 +602,8 @@ def place(
         bar.update(state["id"], completed=done, description=f"placements ({state['passed']} meet)")
 
     try:
-        study = run_study(task, folder, workers=workers, scheduler=scheduler, resume=resume, progress=progress)
+        study = run_study(task, folder, workers=workers, scheduler=scheduler, resume=resume, plots=not no_plots,
+                          recording=not no_recording, progress=progress)
     finally:
         if bar is not None:
             bar.stop()
@@ -623,7 +626,8 @@ def place(
                   + (f" → {study.best_folder}" if study.best_folder else ""))
         if study.best_reproduced is False:
             out.print("[red]warning[/]: solving the best placement again gave other axis errors than its row")
-    out.print(f"outputs in {folder}: placements.csv, placements.png, study.json" + (", best/" if study.best_folder else ""))
+    out.print(f"outputs in {folder}: placements.csv, " + ("" if no_plots else "placements.png, ") + "study.json"
+              + (", best/" if study.best_folder else ""))
     raise typer.Exit(0 if ok else 1)
 
 

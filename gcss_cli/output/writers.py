@@ -81,15 +81,17 @@ class Writers:
         for pool in self._pools.values():
             pool.submit(int)  # fork now, so the imports overlap the solve
 
+    def submit(self, worker: str, fn, *args) -> Future:
+        """fn(*args) in the "plots" or the "recording" worker (in this process, at once, where
+        there is none); fn and args must pickle."""
+        pool = self._pools.get(worker)
+        return pool.submit(fn, *args) if pool else _done(fn, *args)
+
     def plots(self, arrays: dict, folder: Path) -> Future:
-        pool = self._pools.get("plots")
-        return pool.submit(_write_plots, arrays, folder) if pool else _done(_write_plots, arrays, folder)
+        return self.submit("plots", _write_plots, arrays, folder)
 
     def recording(self, arrays: dict, path: Path, checks=None) -> Future:
-        pool = self._pools.get("recording")
-        if pool:
-            return pool.submit(_write_recording, arrays, path, checks, self.quiet)
-        return _done(_write_recording, arrays, path, checks, self.quiet)
+        return self.submit("recording", _write_recording, arrays, path, checks, self.quiet)
 
     def close(self, abort: bool = False) -> None:
         """Stop the workers; `abort` kills unfinished work (on an error or Ctrl-C)."""

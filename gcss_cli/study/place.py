@@ -349,24 +349,38 @@ def _client(workers: int | None, scheduler: str | None):
 
 
 def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-              resume: bool = False, best: bool = True,
+              resume: bool = False, best: bool = True, plots: bool = True, recording: bool = True,
               progress: Callable[[int, int, PlacementResult | None], None] | None = None) -> Study:
     """Solve every placement of the task's `placement:` section on Dask and write
-    `folder/placements.csv`, `folder/placements.png`, `folder/study.json` and, with `best`,
-    the best placement's output folder `folder/best/`. `progress(done, total, row)` is
-    called as rows arrive (row None for the rows resumed). Raises `GcssError` for bad input."""
+    `folder/placements.csv`, `folder/placements.png` (with `plots`), `folder/study.json` and,
+    with `best`, the best placement's output folder `folder/best/` (its PNGs with `plots`,
+    its recording with `recording`). `progress(done, total, row)` is
+    called as rows arrive (row None for the rows resumed). Raises `GcssError` for bad input.
+    The heat map and the best folder's plots and recording are drawn in writer processes
+    started before the study (`output.writers`), so their imports overlap it."""
+    from gcss_cli.output.writers import Writers
+
     t0 = time.perf_counter()
     task_file, folder = Path(task_file), Path(folder)
     task, placements, tasks = _study_tasks(task_file)
     digest = _study_hash(tasks)
     resumed = _prepare_folder(folder, digest, resume)
+    rows = _read_rows(folder / CSV_NAME, len(placements)) if resumed else []
+    # forked before the Dask client starts its threads (a fork copies only the calling thread)
+    writers = Writers(plots=plots, recording=best and recording)
+    with writers:
+        return _run_study(task_file, folder, workers, scheduler, best, progress, t0, task, placements, tasks,
+                          digest, resumed, rows, writers, plots, recording)
+
+
+def _run_study(task_file, folder, workers, scheduler, best, progress, t0, task, placements, tasks, digest, resumed,
+               rows, writers, plots, recording) -> Study:
+    from gcss_cli.output import files as outputs
+
     csv_path = folder / CSV_NAME
-    rows = _read_rows(csv_path, len(placements)) if resumed else []
     done = {r.index for r in rows}
     todo = [i for i in range(len(placements)) if i not in done]
     total = len(placements)
-    from gcss_cli.output import files as outputs
-
     client, cluster = _client(workers, scheduler) if todo else (None, None)  # a bad address: nothing written
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -407,6 +421,7 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
     study = Study(folder=folder, placements=placements, rows=rows, best=best_of(rows), best_folder=None,
                   best_reproduced=None, resumed=len(done), seconds=0.0,
                   threshold_deg=task.verify.max_axis_error_deg, files=[csv_path])
+    heatmap = writers.submit("plots", write_heatmap, study, folder / HEATMAP_NAME) if plots else None
     if best and study.best is not None:
         from gcss_cli import optimize_task
 
@@ -414,9 +429,11 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
         run = optimize_task(tasks[b.index], base_dir=task_file.parent)
         study.best_reproduced = (float(run.axis_error_deg.max()) == b.axis_error_max_deg
                                  and float(run.axis_error_deg.mean()) == b.axis_error_mean_deg)
-        study.best_folder = outputs.write_run(run, folder / BEST_NAME)
+        study.best_folder = outputs.write_run(run, folder / BEST_NAME, plots=plots, recording=recording,
+                                              writers=writers)
         study.files.append(study.best_folder)
-    study.files.append(write_heatmap(study, folder / HEATMAP_NAME))
+    if heatmap is not None:  # drawn while the best placement was solved again
+        study.files.append(heatmap.result())
     study.seconds = time.perf_counter() - t0
     outputs.write_json(folder / STUDY_NAME, {
         "study_sha256": digest, "task": str(task_file), "placements": total, "columns": COLUMNS,
