@@ -178,7 +178,7 @@ def test_resume_refuses_rows_of_another_study(tmp_path):
     assert r.returncode == 2 and "belongs to another study" in r.stderr, r.stderr
 
 
-STUDY = {"x": [0.1, 1.0], "rotation_deg": [0, 60, 90]}  # x = 1 m is beyond the Panda's reach
+STUDY = {"x": [0.0, 1.0], "rotation_deg": [0, 60, 90]}  # x = 1 m is beyond the Panda's reach
 
 
 @pytest.fixture(scope="module")

@@ -570,7 +570,7 @@ def place(
     """A placement study: solve the task with its path moved over the grid of its placement: section
     (offsets, rotations about the vertical, stiffness settings), on Dask.
 
-    Writes DIR/placements.csv (one row per placement, streamed), DIR/placements.png (heat map),
+    Writes DIR/placements.csv (one row per placement, streamed), DIR/placements.png (heat map; not with --no-plots),
     DIR/study.json and DIR/best/ (the best placement's usual output folder; its task.yaml is the moved task).
     Exit 0 when some placement meets every check, 1 when none does, 2 on bad input.
     """

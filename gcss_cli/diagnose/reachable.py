@@ -322,8 +322,8 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
     trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK),
-    at the steps whose two waypoints each hold the axis exactly on their own (per-waypoint
-    bound `bound_deg` (N,) at most EXACT_BOUND_DEG): elsewhere there is no pair to find.
+    at the steps whose two waypoints the per-waypoint search found to hold the axis exactly
+    on their own (`bound_deg` (N,) at most EXACT_BOUND_DEG): a pair needs both.
     Above 1: no executable trajectory holds the axis exactly through the corner.
     Unchanged where no pair is found or the mode has no single axis."""
     widest = None

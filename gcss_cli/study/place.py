@@ -24,7 +24,7 @@ import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -367,92 +367,87 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
     resumed = _prepare_folder(folder, digest, resume)
     rows = _read_rows(folder / CSV_NAME, len(placements)) if resumed else []
     # forked before the Dask client starts its threads (a fork copies only the calling thread)
-    writers = Writers(plots=plots, recording=best and recording)
-    with writers:
-        return _run_study(task_file, folder, workers, scheduler, best, progress, t0, task, placements, tasks,
-                          digest, resumed, rows, writers, plots, recording)
+    with Writers(plots=plots, recording=best and recording) as writers:
+        from gcss_cli.output import files as outputs
+
+        csv_path = folder / CSV_NAME
+        done = {r.index for r in rows}
+        todo = [i for i in range(len(placements)) if i not in done]
+        total = len(placements)
+        client, cluster = _client(workers, scheduler) if todo else (None, None)  # a bad address: nothing written
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
+                (folder / HEATMAP_NAME).unlink(missing_ok=True)
+                if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
+                    import shutil
+
+                    shutil.rmtree(folder / BEST_NAME)
+            outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
+                                                     "placements": total, "columns": COLUMNS})
+            _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
+            if progress is not None:
+                progress(len(rows), total, None)
+            if todo:
+                from dask.distributed import as_completed
+
+                base_dir = str(task_file.parent.resolve())
+                futures = client.map(solve_placement, [placements[i] for i in todo], [tasks[i] for i in todo],
+                                     [base_dir] * len(todo),
+                                     key=[f"gcss-place-{digest[:12]}-{i}" for i in todo], pure=False)
+                with csv_path.open("a", newline="", encoding="utf-8") as fh:
+                    writer = csv.writer(fh, lineterminator="\n")
+                    for fut in as_completed(futures):
+                        row = fut.result()
+                        writer.writerow(row.cells())
+                        fh.flush()  # streamed: an interrupted study keeps every row it finished
+                        rows.append(row)
+                        if progress is not None:
+                            progress(len(rows), total, row)
+        finally:
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
+        rows.sort(key=lambda r: r.index)
+        _write_csv(csv_path, rows)
+        study = Study(folder=folder, placements=placements, rows=rows, best=best_of(rows), best_folder=None,
+                      best_reproduced=None, resumed=len(done), seconds=0.0,
+                      threshold_deg=task.verify.max_axis_error_deg, files=[csv_path])
+        # a copy: the arguments are pickled to the worker while this thread goes on filling `study`
+        heatmap = (writers.submit("plots", write_heatmap, replace(study, files=[]), folder / HEATMAP_NAME)
+                   if plots else None)
+        if best and study.best is not None:
+            from gcss_cli import optimize_task
+
+            b = study.best
+            run = optimize_task(tasks[b.index], base_dir=task_file.parent)
+            study.best_reproduced = (float(run.axis_error_deg.max()) == b.axis_error_max_deg
+                                     and float(run.axis_error_deg.mean()) == b.axis_error_mean_deg)
+            study.best_folder = outputs.write_run(run, folder / BEST_NAME, plots=plots, recording=recording,
+                                                  writers=writers)
+            study.files.append(study.best_folder)
+        if heatmap is not None:  # drawn while the best placement was solved again
+            study.files.append(heatmap.result())
+        study.seconds = time.perf_counter() - t0
+        outputs.write_json(folder / STUDY_NAME, {
+            "study_sha256": digest, "task": str(task_file), "placements": total, "columns": COLUMNS,
+            "reachable": len(study.reachable), "passed": len(study.passed),
+            "max_axis_error_deg": study.threshold_deg,
+            "best": None if study.best is None else {"index": study.best.index, "passed": study.best.passed,
+                                                     "axis_error_max_deg": study.best.axis_error_max_deg,
+                                                     "folder": BEST_NAME if study.best_folder else None,
+                                                     "reproduced": study.best_reproduced},
+            "resumed_rows": study.resumed, "seconds": study.seconds})
+        study.files.append(folder / STUDY_NAME)
+        return study
 
 
-def _run_study(task_file, folder, workers, scheduler, best, progress, t0, task, placements, tasks, digest, resumed,
-               rows, writers, plots, recording) -> Study:
-    from gcss_cli.output import files as outputs
-
-    csv_path = folder / CSV_NAME
-    done = {r.index for r in rows}
-    todo = [i for i in range(len(placements)) if i not in done]
-    total = len(placements)
-    client, cluster = _client(workers, scheduler) if todo else (None, None)  # a bad address: nothing written
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
-            (folder / HEATMAP_NAME).unlink(missing_ok=True)
-            if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
-                import shutil
-
-                shutil.rmtree(folder / BEST_NAME)
-        outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
-                                                 "placements": total, "columns": COLUMNS})
-        _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
-        if progress is not None:
-            progress(len(rows), total, None)
-        if todo:
-            from dask.distributed import as_completed
-
-            base_dir = str(task_file.parent.resolve())
-            futures = client.map(solve_placement, [placements[i] for i in todo], [tasks[i] for i in todo],
-                                 [base_dir] * len(todo),
-                                 key=[f"gcss-place-{digest[:12]}-{i}" for i in todo], pure=False)
-            with csv_path.open("a", newline="", encoding="utf-8") as fh:
-                writer = csv.writer(fh, lineterminator="\n")
-                for fut in as_completed(futures):
-                    row = fut.result()
-                    writer.writerow(row.cells())
-                    fh.flush()  # streamed: an interrupted study keeps every row it finished
-                    rows.append(row)
-                    if progress is not None:
-                        progress(len(rows), total, row)
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-    rows.sort(key=lambda r: r.index)
-    _write_csv(csv_path, rows)
-    study = Study(folder=folder, placements=placements, rows=rows, best=best_of(rows), best_folder=None,
-                  best_reproduced=None, resumed=len(done), seconds=0.0,
-                  threshold_deg=task.verify.max_axis_error_deg, files=[csv_path])
-    heatmap = writers.submit("plots", write_heatmap, study, folder / HEATMAP_NAME) if plots else None
-    if best and study.best is not None:
-        from gcss_cli import optimize_task
-
-        b = study.best
-        run = optimize_task(tasks[b.index], base_dir=task_file.parent)
-        study.best_reproduced = (float(run.axis_error_deg.max()) == b.axis_error_max_deg
-                                 and float(run.axis_error_deg.mean()) == b.axis_error_mean_deg)
-        study.best_folder = outputs.write_run(run, folder / BEST_NAME, plots=plots, recording=recording,
-                                              writers=writers)
-        study.files.append(study.best_folder)
-    if heatmap is not None:  # drawn while the best placement was solved again
-        study.files.append(heatmap.result())
-    study.seconds = time.perf_counter() - t0
-    outputs.write_json(folder / STUDY_NAME, {
-        "study_sha256": digest, "task": str(task_file), "placements": total, "columns": COLUMNS,
-        "reachable": len(study.reachable), "passed": len(study.passed),
-        "max_axis_error_deg": study.threshold_deg,
-        "best": None if study.best is None else {"index": study.best.index, "passed": study.best.passed,
-                                                 "axis_error_max_deg": study.best.axis_error_max_deg,
-                                                 "folder": BEST_NAME if study.best_folder else None,
-                                                 "reproduced": study.best_reproduced},
-        "resumed_rows": study.resumed, "seconds": study.seconds})
-    study.files.append(folder / STUDY_NAME)
-    return study
-
-
-def _edges(values: list[float]) -> np.ndarray:
-    """Cell edges [m] around sorted grid offsets (a single offset gets a 0.1 m cell)."""
+def _edges(values: list[float], single: float = 0.1) -> np.ndarray:
+    """Cell edges [m] around sorted grid offsets (a single offset gets a cell `single` wide)."""
     v = np.array(sorted(values), float)
     if len(v) == 1:
-        return np.array([v[0] - 0.05, v[0] + 0.05])
+        return np.array([v[0] - single / 2, v[0] + single / 2])
     mid = (v[1:] + v[:-1]) / 2
     return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
 
@@ -482,7 +477,9 @@ def write_heatmap(study: Study, path: Path) -> Path:
     ncol, nrow = len(rots), len(rows_of)
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol + 1.2, 3.0 * nrow + 0.8), squeeze=False,
                              constrained_layout=True)
+    # an axis with a single offset gets square cells (the panels keep x and y to scale)
     xe, ye = _edges(xs), _edges(ys)
+    xe, ye = _edges(xs, float(np.diff(ye).mean()) if len(ys) > 1 else 0.1), _edges(ys, float(np.diff(xe).mean()))
     for (name, z, rot), members in panels.items():
         ax = axes[rows_of.index((name, z)), rots.index(rot)]
         grid_err = np.full((len(ys), len(xs)), np.nan)
@@ -520,6 +517,8 @@ def write_heatmap(study: Study, path: Path) -> Path:
     fig.suptitle(f"{len(study.rows)} placements: {reach} reachable, {passed} meet max axis error ≤ "
                  f"{study.threshold_deg:g}°\n○ meets, × unreachable, ★ best, red frame: the task's own placement",
                  fontsize=10)
-    fig.savefig(path, dpi=110)
+    part = path.with_name(path.stem + ".part.png")  # whole or absent: the writer may be stopped mid-way
+    fig.savefig(part, dpi=110)
     plt.close(fig)
+    os.replace(part, path)
     return path
