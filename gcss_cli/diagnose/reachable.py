@@ -36,7 +36,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     continuation — a forward pass seeded by the previous waypoint's best and a backward
     pass seeded by the next one's, so a good solution found anywhere spreads along its
     branch. The manifold is sampled far more densely than a few random seeds: after it,
-    they found nothing better on the hard benchmark tasks. Every start counts
+    they change no bound of `make bench` or `make bench-hard`. Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
     arm, s = res.arm, res.solver
