@@ -180,8 +180,8 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
     proc = subprocess.Popen([str(exe), "optimize", str(long), "-o", str(out), "--no-plots", "--no-recording"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen = ""
-    # off a terminal the stages are logged on stderr: interrupt once the baseline IK runs (about
-    # 6 s for these 20000 waypoints)
+    # off a terminal the stages are logged on stderr: interrupt once the baseline IK runs (it
+    # takes seconds for these 20000 waypoints)
     while "baseline IK" not in seen:
         line = proc.stderr.readline()
         assert line, f"the run ended before its baseline IK: {seen}"

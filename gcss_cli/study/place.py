@@ -378,7 +378,8 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
         try:
             folder.mkdir(parents=True, exist_ok=True)
             if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
-                (folder / HEATMAP_NAME).unlink(missing_ok=True)
+                for stale in (folder / HEATMAP_NAME, _heatmap_part(folder / HEATMAP_NAME)):
+                    stale.unlink(missing_ok=True)
                 if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
                     import shutil
 
@@ -443,6 +444,15 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
         return study
 
 
+def _spacing(values: list[float]) -> float:
+    """Mean step [m] between sorted grid offsets; 0.1 m for a single one."""
+    return float(np.diff(sorted(values)).mean()) if len(values) > 1 else 0.1
+
+
+def _heatmap_part(path: Path) -> Path:
+    return path.with_name(path.stem + ".part.png")  # written first, then renamed: whole or absent
+
+
 def _edges(values: list[float], single: float = 0.1) -> np.ndarray:
     """Cell edges [m] around sorted grid offsets (a single offset gets a cell `single` wide)."""
     v = np.array(sorted(values), float)
@@ -477,9 +487,8 @@ def write_heatmap(study: Study, path: Path) -> Path:
     ncol, nrow = len(rots), len(rows_of)
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol + 1.2, 3.0 * nrow + 0.8), squeeze=False,
                              constrained_layout=True)
-    # an axis with a single offset gets square cells (the panels keep x and y to scale)
-    xe, ye = _edges(xs), _edges(ys)
-    xe, ye = _edges(xs, float(np.diff(ye).mean()) if len(ys) > 1 else 0.1), _edges(ys, float(np.diff(xe).mean()))
+    # an axis with a single offset gets cells as wide as the other axis' (the panels keep x and y to scale)
+    xe, ye = _edges(xs, _spacing(ys)), _edges(ys, _spacing(xs))
     for (name, z, rot), members in panels.items():
         ax = axes[rows_of.index((name, z)), rots.index(rot)]
         grid_err = np.full((len(ys), len(xs)), np.nan)
@@ -517,7 +526,7 @@ def write_heatmap(study: Study, path: Path) -> Path:
     fig.suptitle(f"{len(study.rows)} placements: {reach} reachable, {passed} meet max axis error ≤ "
                  f"{study.threshold_deg:g}°\n○ meets, × unreachable, ★ best, red frame: the task's own placement",
                  fontsize=10)
-    part = path.with_name(path.stem + ".part.png")  # whole or absent: the writer may be stopped mid-way
+    part = _heatmap_part(path)  # the writer may be stopped mid-way
     fig.savefig(part, dpi=110)
     plt.close(fig)
     os.replace(part, path)
