@@ -212,9 +212,9 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
 
 
 PAIR_STARTS = 30  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
-# SLSQP iterations a start: on the near-reversal of the README the pairs found are the same
-# as with 300, and starts that do not converge stop sooner
-PAIR_MAXITER = 100
+# SLSQP iterations a start: the starts that find a pair converge within it, and those that
+# do not stop sooner (`bench/pair_maxiter.py`: the same pairs as with 100 on every task it runs)
+PAIR_MAXITER = 40
 
 
 def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
