@@ -102,6 +102,36 @@ def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, 
         write_plots(arrays, tmp_path / "broken", parallel=True)
 
 
+def _same_images(a_files, b_files) -> None:
+    from PIL import Image
+
+    for a, b in zip(a_files, b_files, strict=True):
+        assert a.name == b.name
+        with Image.open(a) as ia, Image.open(b) as ib:
+            assert ia.size == ib.size, a.name
+            assert np.array_equal(np.asarray(ia), np.asarray(ib)), a.name
+
+
+def test_figures_prepared_from_the_task_draw_the_same_images(run_dir, tmp_path):
+    """`prepare` (the writer's way while the task is solved) makes the figures from the task's
+    keys alone; the plots drawn into them are the images drawn without it, and figures
+    prepared for another task (another path, more joints) are not used for this one."""
+    from gcss_cli.output import plots
+
+    with np.load(run_dir / "result.npz") as d:
+        arrays = {k: d[k] for k in d.files}
+    fresh = plots.write_plots(arrays, tmp_path / "fresh")
+    task_keys = ("t", "joint_names", "position", "desired_axis", "lower", "upper", "timed", "mode", "space",
+                 "alpha", "max_axis_error_deg", "robot")
+    plots.prepare({k: arrays[k] for k in task_keys})
+    _same_images(fresh, plots.write_plots(arrays, tmp_path / "prepared"))
+    other = {k: arrays[k] for k in task_keys}
+    other["position"] = arrays["position"] * np.array([3.0, 1.0, 1.0])
+    other["joint_names"] = np.array([*arrays["joint_names"], "extra"])
+    plots.prepare(other)
+    _same_images(fresh, plots.write_plots(arrays, tmp_path / "other"))
+
+
 def test_plot_missing_result_exits_2(tmp_path):
     from gcss_cli.cli.app import app
 

@@ -101,8 +101,10 @@ def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> 
 
 
 def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = None,
-        base_dir: str | Path | None = None) -> Run:
-    """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2)."""
+        base_dir: str | Path | None = None, on_resolved: Callable[[Resolved], None] | None = None) -> Run:
+    """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2).
+    `on_resolved(resolved)` is called once the task is resolved, before any stage computes
+    (to start work that needs the task but not its result)."""
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -114,6 +116,8 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     t0 = stage("resolve")
     task, _, res = load_and_resolve(source, base_dir)
     timings["resolve"] = time.perf_counter() - t0
+    if on_resolved:
+        on_resolved(res)
 
     t0 = stage("baseline IK")
     base = track(res)

@@ -7,11 +7,17 @@ Exit codes: 0 all checks pass, 1 a check fails (outputs are still written),
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
+
+# One BLAS thread, set before NumPy loads (a user's own setting wins): the solve's matrices
+# are a few rows (6×7, 7×7), so more threads do not make it faster, and between calls they
+# spin on the core that the output writers import and draw on (docs/recording.md).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from gcss_cli.errors import GcssError
 
@@ -87,27 +93,38 @@ def optimize(
     output folder, which is replaced whole only when complete.
     """
 
-    from gcss_cli.api.pipeline import run
-    from gcss_cli.api.preflight import load_task
-    from gcss_cli.cli.summary import checks_table, comparison_table, console, pose_shortfall, shortfall, timings_line
-    from gcss_cli.output import files as outputs
-
-    out = console()
-    from gcss_cli import IMPORTED_AT
-
-    t_start = IMPORTED_AT  # timings_s.total: from the package's import on
-    spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
-    name = spec.name or task.stem
-    # task `output` and -o are both relative to the working directory
-    folder = output or (Path(spec.output) if spec.output else Path("out") / name)
-    outputs.check_target(folder, overwrite=not no_overwrite)
     from gcss_cli.output.writers import Writers
 
-    # forked now: the workers import matplotlib and rerun while the task is solved
-    with Writers(plots=not no_plots, recording=not no_recording, quiet=quiet) as writers:
+    # The plots worker forks first, and imports matplotlib on the other core while this process
+    # imports the solver (nothing of which it needs) and solves; the recording worker forks once
+    # the solver is imported, so it shares Pinocchio and SciPy.
+    with Writers(plots=not no_plots, recording=False, quiet=quiet) as writers:
+        from gcss_cli.api.pipeline import run
+        from gcss_cli.api.preflight import load_task
+        from gcss_cli.cli.summary import (
+            checks_table,
+            comparison_table,
+            console,
+            pose_shortfall,
+            shortfall,
+            timings_line,
+        )
+        from gcss_cli.output import files as outputs
+
+        out = console()
+        from gcss_cli import IMPORTED_AT
+
+        t_start = IMPORTED_AT  # timings_s.total: from the package's import on
+        spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
+        name = spec.name or task.stem
+        # task `output` and -o are both relative to the working directory
+        folder = output or (Path(spec.output) if spec.output else Path("out") / name)
+        outputs.check_target(folder, overwrite=not no_overwrite)
+        writers.start(recording=not no_recording)
         progress_cb, finish = _progress(quiet)
         try:
-            r = run(task, progress=progress_cb)
+            r = run(task, progress=progress_cb,
+                    on_resolved=lambda res: writers.prepare(outputs.task_arrays(res), res.scheduled))
         finally:
             finish()
         outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,

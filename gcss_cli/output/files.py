@@ -102,15 +102,30 @@ def package_dirs(run) -> list[str]:
     return [str((base / Path(d).expanduser()).resolve()) for d in (run.task.robot.package_dirs or [])]
 
 
+def task_arrays(res) -> dict[str, np.ndarray]:
+    """The keys of result.npz that a resolved task fixes before it is solved (the path, the
+    arm, the settings): what the writers can prepare from while the task is solved."""
+    return {
+        "t": res.path.t, "joint_names": np.array(res.arm.joint_names),
+        "kj_rate": res.kj_rate if res.kj_rate is not None else np.full(res.arm.n, np.nan),
+        "position": res.path.position, "quat_xyzw": res.path.quat_xyzw, "tangent": res.path.tangent,
+        "desired_axis": res.desired_world,
+        "kj_bounds": res.kj_bounds if res.kj_bounds is not None else np.full((res.arm.n, 2), np.nan),
+        "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
+        "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.space),
+        "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.verify.max_axis_error_deg),
+        "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
+        "urdf": np.array(str(res.arm.urdf_path)),
+    }
+
+
 def result_arrays(run) -> dict[str, np.ndarray]:
     """Contents of result.npz (docs/outputs.md, plus what the plots and simulation need)."""
     res, ev, bev = run.resolved, run.verification.evaluation, run.baseline_eval
     return {
-        "t": res.path.t, "q": run.optimized.q, "joint_names": np.array(res.arm.joint_names), "kj": run.kj,
+        **task_arrays(res), "q": run.optimized.q, "kj": run.kj,
         "kj_path": run.kj_path,  # (N,n) Kj at every waypoint [N·m/rad]: the schedule's, or kj on every row
-        "kj_rate": res.kj_rate if res.kj_rate is not None else np.full(res.arm.n, np.nan),
-        "position": res.path.position, "quat_xyzw": res.path.quat_xyzw, "tangent": res.path.tangent,
-        "desired_axis": res.desired_world, "major_axis": ev.major_axis, "theta_deg": ev.theta_deg,
+        "major_axis": ev.major_axis, "theta_deg": ev.theta_deg,
         "axis_error_deg": ev.axis_error_deg, "beta": ev.beta, "lambda_max": ev.lambda_max,
         "lambda_min": ev.lambda_min, "ellipse_axes": ev.axes, "ellipse_stiffness": ev.stiffness,
         "ee_position": ev.ee_position, "position_error": ev.position_error, "rotation_error": ev.rotation_error,
@@ -122,13 +137,7 @@ def result_arrays(run) -> dict[str, np.ndarray]:
                                  else np.full(res.path.n, np.nan)),
         "bound_q": (run.diagnosis.bound_q if run.diagnosis is not None
                     else np.full((res.path.n, res.arm.n), np.nan)),
-        "kj_bounds": res.kj_bounds if res.kj_bounds is not None else np.full((res.arm.n, 2), np.nan),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
-        "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
-        "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.space),
-        "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.verify.max_axis_error_deg),
-        "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
-        "urdf": np.array(str(res.arm.urdf_path)),
         **_controller_arrays(run),
         "name": np.array(run.task.name or res.task_file.stem),
         "package_dirs": np.array(package_dirs(run), dtype=str),

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,6 +29,8 @@ N_ELLIPSES = 12
 OPT_COLOR = "#1f9e4a"
 BASE_COLOR = "#7f7f7f"
 DESIRED_COLOR = "#3c8cff"
+# a fixed title height: placing titles automatically measures every tick label (half a draw)
+STYLE = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False, "axes.titley": 1.0}
 
 
 def _s(arrays, key, default=None):
@@ -57,11 +60,8 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     base = np.asarray(arrays["baseline_axis_error_deg"], dtype=float) if "baseline_axis_error_deg" in arrays else None
     kj = np.asarray(arrays["kj_path"], dtype=float) if "kj_path" in arrays else None
     scheduled = kj is not None and kj.ndim == 2 and float(np.ptp(kj, axis=0).max()) > 0
-    if scheduled:
-        fig, (ax, axb, axk) = plt.subplots(3, 1, figsize=(9, 8.6), sharex=True,
-                                           gridspec_kw={"height_ratios": [2, 1, 1.4]})
-    else:
-        fig, (ax, axb) = plt.subplots(2, 1, figsize=(9, 6.2), sharex=True, gridspec_kw={"height_ratios": [2, 1]})
+    fig, axes = _subplots(plt, _axis_error_spec(scheduled))
+    ax, axb, axk = (*axes, None) if len(axes) == 2 else axes
     vals = np.concatenate([opt, base if base is not None else [], [thr] if thr > 0 else []])
     pos = vals[np.isfinite(vals) & (vals > 0)]
     floor = None
@@ -100,6 +100,14 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
     save(plt, fig, path)
     return path
+
+
+def _axis_error_spec(scheduled: bool) -> dict:
+    """plt.subplots arguments of axis_error.png: a third panel for a stiffness schedule."""
+    if scheduled:
+        return {"nrows": 3, "ncols": 1, "figsize": (9, 8.6), "sharex": True,
+                "gridspec_kw": {"height_ratios": [2, 1, 1.4]}}
+    return {"nrows": 2, "ncols": 1, "figsize": (9, 6.2), "sharex": True, "gridspec_kw": {"height_ratios": [2, 1]}}
 
 
 def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
@@ -141,16 +149,23 @@ def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:
                         wspace=wspace)
 
 
+def _joints_spec(n_joints: int) -> dict:
+    """plt.subplots arguments of joints.png: one panel per joint, two columns beyond four joints."""
+    ncols = 2 if n_joints > 4 else 1
+    nrows = int(np.ceil(n_joints / ncols))
+    return {"nrows": nrows, "ncols": ncols, "figsize": (5.2 * ncols + 0.6, 1.9 * nrows + 1.0), "sharex": True,
+            "squeeze": False}
+
+
 def _plot_joints(plt, arrays, path: Path) -> Path:
     x, xlabel = _x_axis(arrays)
     q = np.asarray(arrays["q"], dtype=float)
     qb = np.asarray(arrays["baseline_q"], dtype=float) if "baseline_q" in arrays else None
     names = [str(j) for j in np.asarray(arrays["joint_names"])]
     n = q.shape[1]
-    ncols = 2 if n > 4 else 1
-    nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols + 0.6, 1.9 * nrows + 1.0), sharex=True,
-                             squeeze=False)
+    spec = _joints_spec(n)
+    nrows, ncols = spec["nrows"], spec["ncols"]
+    fig, axes = _subplots(plt, spec)
     lower = np.asarray(arrays["lower"], dtype=float) if "lower" in arrays else None
     upper = np.asarray(arrays["upper"], dtype=float) if "upper" in arrays else None
     for k in range(nrows * ncols):
@@ -195,19 +210,20 @@ def _outline(center2, axes3, half, plane, n=72):
     return center2[:, None] + pts
 
 
-def _plot_ellipses(plt, arrays, path: Path) -> Path:
-    from matplotlib.collections import LineCollection, PolyCollection
-    from matplotlib.patches import Patch
+class EllipsesFrame(NamedTuple):
+    """What ellipses_top.png takes from the target path alone."""
 
-    from gcss_cli.output.recording import error_colors
+    plane: tuple[int, int]  # the drawn coordinates (0 x, 1 y, 2 z)
+    idx: np.ndarray  # the waypoints whose ellipses are drawn
+    scale: float  # drawn major half-axis [m]
+    mid: np.ndarray  # centre of every panel [m]
+    half_span: np.ndarray  # half width and half height of every panel [m]
+    spec: dict  # plt.subplots arguments
 
-    space = str(_s(arrays, "space", "xy"))
+
+def _ellipses_frame(pos: np.ndarray, space: str, n_runs: int) -> EllipsesFrame:
+    """The frame of ellipses_top.png for target path `pos` (N, 3) [m] and `n_runs` panels side by side."""
     plane = PLANES.get(space, (0, 1))
-    labels = "xyz"
-    pos = np.asarray(arrays["position"], dtype=float)
-    ee = np.asarray(arrays.get("ee_position", pos), dtype=float)
-    desired = np.asarray(arrays["desired_axis"], dtype=float)
-    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
     n = len(pos)
     idx = np.unique(np.linspace(0, n - 1, min(N_ELLIPSES, n)).round().astype(int))
     p2 = pos[:, plane]
@@ -216,6 +232,28 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     extent = float(np.ptp(p2, axis=0).max()) if n > 1 else 0.0
     scale = 0.45 * max(length, extent, 1e-3) / max(len(idx) - 1, 1) if len(idx) > 1 else 0.05
     scale = min(scale, 0.25 * max(length, extent, 0.2))
+    lo = p2.min(axis=0) - 1.9 * scale
+    hi = p2.max(axis=0) + 1.9 * scale
+    span = hi - lo
+    half_span = 0.5 * np.maximum(span, 0.3 * span.max())
+    aspect = float(half_span[1] / half_span[0])  # height / width of one panel
+    panel_h = 6.0
+    panel_w = float(np.clip(panel_h / aspect, 3.6, 8.0))
+    spec = {"nrows": 1, "ncols": n_runs, "figsize": (max(panel_w * n_runs + 1.2, 10.0), panel_h + 1.8),
+            "sharex": True, "sharey": True, "squeeze": False}
+    return EllipsesFrame(plane, idx, scale, 0.5 * (lo + hi), half_span, spec)
+
+
+def _plot_ellipses(plt, arrays, path: Path) -> Path:
+    from matplotlib.collections import LineCollection, PolyCollection
+    from matplotlib.patches import Patch
+
+    from gcss_cli.output.recording import error_colors
+
+    pos = np.asarray(arrays["position"], dtype=float)
+    ee = np.asarray(arrays.get("ee_position", pos), dtype=float)
+    desired = np.asarray(arrays["desired_axis"], dtype=float)
+    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
     thr = float(_s(arrays, "max_axis_error_deg", 0.0))
     runs = []
     if "baseline_ellipse_axes" in arrays:
@@ -223,16 +261,12 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
                      arrays["baseline_major_axis"], np.asarray(arrays["baseline_axis_error_deg"], dtype=float)))
     runs.append(("optimised", ee, arrays["ellipse_axes"], arrays["ellipse_stiffness"], arrays["major_axis"],
                  np.asarray(arrays["axis_error_deg"], dtype=float)))
-    lo = p2.min(axis=0) - 1.9 * scale
-    hi = p2.max(axis=0) + 1.9 * scale
-    span = hi - lo
-    half_span = 0.5 * np.maximum(span, 0.3 * span.max())
-    mid = 0.5 * (lo + hi)
-    aspect = float(half_span[1] / half_span[0])  # height / width of one panel
-    panel_h = 6.0
-    panel_w = float(np.clip(panel_h / aspect, 3.6, 8.0))
-    fig, axs = plt.subplots(1, len(runs), figsize=(max(panel_w * len(runs) + 1.2, 10.0), panel_h + 1.8), sharex=True,
-                            sharey=True, squeeze=False)
+    space = str(_s(arrays, "space", "xy"))
+    plane, idx, scale, mid, half_span, spec = _ellipses_frame(pos, space, len(runs))
+    labels = "xyz"
+    n = len(pos)
+    p2 = pos[:, plane]
+    fig, axs = _subplots(plt, spec)
     tangent = np.gradient(p2, axis=0) if n > 1 else np.array([[1.0, 0.0]])
     # one collection per kind and panel, not an artist per ellipse: a patch added alone has
     # its limits computed segment by segment, and each artist costs its own draw
@@ -294,9 +328,44 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     return path
 
 
+_skeletons: dict[str, list] = {}  # empty figures made by `prepare`, by their plt.subplots arguments
+
+
+def _subplots(plt, spec: dict):
+    """plt.subplots(**spec): the empty figure `prepare` made for these arguments, else a new one."""
+    ready = _skeletons.get(repr(spec))
+    return ready.pop() if ready else plt.subplots(**spec)
+
+
+def prepare(arrays: dict, scheduled: bool = False, n_runs: int = 2) -> None:
+    """Make and draw once the empty figures of the plots of a task, from what is known before
+    it is solved (`arrays` holds the task's keys of result.npz: joint_names, position, space),
+    for a stiffness schedule or not and with `n_runs` ellipse panels. Creating the axes and
+    their ticks is about 40 % of drawing a plot; a process that calls this while the task is
+    solved draws the plots in what is left once the result is there. The PNGs are the same
+    as without it. Figures an earlier call made and no plot took are closed."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    for fig, _ in (made for ready in _skeletons.values() for made in ready):  # an earlier task's, unused
+        plt.close(fig)
+    _skeletons.clear()
+    pos = np.asarray(arrays["position"], dtype=float)
+    specs = [_axis_error_spec(scheduled), _joints_spec(len(np.asarray(arrays["joint_names"]))),
+             _ellipses_frame(pos, str(_s(arrays, "space", "xy")), n_runs).spec]
+    with plt.rc_context(STYLE):
+        for spec in specs:
+            fig, axes = plt.subplots(**spec)
+            fig.canvas.draw()  # the ticks and their labels are made at the first draw
+            _skeletons.setdefault(repr(spec), []).append((fig, axes))
+
+
 def warm_up() -> None:
-    """Import matplotlib and draw a small figure once (fonts, log scale, PNG encoder load on
-    first use), so a worker process that calls this early draws the real plots at full speed."""
+    """Import matplotlib and draw a small figure once (fonts, log scale, legend, PNG encoder
+    load on first use), so a worker process that calls this early draws the real plots at
+    full speed, and so does every process it forks."""
     import io
 
     import matplotlib
@@ -342,8 +411,6 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
     folder.mkdir(parents=True, exist_ok=True)
     jobs = [(_plot_axis_error, folder / "axis_error.png"), (_plot_joints, folder / "joints.png"),
             (_plot_ellipses, folder / "ellipses_top.png")]
-    # a fixed title height: placing titles automatically measures every tick label (half a draw)
-    style = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False, "axes.titley": 1.0}
     children = []
     if parallel and hasattr(os, "fork"):
         for draw, path in jobs[1:]:
@@ -352,7 +419,7 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
                 code = 1
                 try:
                     _die_with_parent()
-                    with plt.rc_context(style):
+                    with plt.rc_context(STYLE):
                         draw(plt, arrays, path)
                     code = 0
                 except BaseException:  # noqa: BLE001 - a child reports any failure and exits
@@ -363,7 +430,7 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
                     os._exit(code)
             children.append((pid, path))
         jobs = jobs[:1]
-    with plt.rc_context(style):
+    with plt.rc_context(STYLE):
         for draw, path in jobs:
             draw(plt, arrays, path)
     failed = [path.name for pid, path in children if os.waitpid(pid, 0)[1] != 0]
@@ -373,6 +440,6 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
     if "controller_t" in arrays:  # a run with a controller stage
         from gcss_cli.control.controller import plot_samples
 
-        with plt.rc_context(style):
+        with plt.rc_context(STYLE):
             files.append(plot_samples(plt, arrays, folder / "controller.png"))
     return files

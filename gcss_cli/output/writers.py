@@ -43,6 +43,12 @@ def _preload_recording(quiet: bool) -> None:
     warm_up()
 
 
+def _prepare_plots(arrays: dict, scheduled: bool) -> None:
+    from gcss_cli.output.plots import prepare
+
+    prepare(arrays, scheduled=scheduled)
+
+
 def _write_plots(arrays: dict, folder: Path) -> list[Path]:
     from gcss_cli.output.plots import write_plots
 
@@ -70,15 +76,24 @@ class Writers:
     def __init__(self, plots: bool = True, recording: bool = True, quiet: bool = False):
         self.quiet = quiet
         self._pools: dict[str, ProcessPoolExecutor] = {}
+        self.start(plots=plots, recording=recording)
+
+    def start(self, plots: bool = False, recording: bool = False) -> None:
+        """Fork the named workers that are not running yet; each imports its library at once.
+        A worker forked after this process has imported what it needs (NumPy, Pinocchio) shares
+        those imports; one forked before imports them again, on the other core."""
         if "fork" not in multiprocessing.get_all_start_methods():
             return
         ctx = multiprocessing.get_context("fork")
-        if plots:
+        started = []
+        if plots and "plots" not in self._pools:
             self._pools["plots"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_plots)
-        if recording:
+            started.append(self._pools["plots"])
+        if recording and "recording" not in self._pools:
             self._pools["recording"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_recording,
-                                                           initargs=(quiet,))
-        for pool in self._pools.values():
+                                                           initargs=(self.quiet,))
+            started.append(self._pools["recording"])
+        for pool in started:
             pool.submit(int)  # fork now, so the imports overlap the solve
 
     def submit(self, worker: str, fn, *args) -> Future:
@@ -86,6 +101,12 @@ class Writers:
         there is none); fn and args must pickle."""
         pool = self._pools.get(worker)
         return pool.submit(fn, *args) if pool else _done(fn, *args)
+
+    def prepare(self, arrays: dict, scheduled: bool = False) -> None:
+        """Have the plots worker make the empty figures from a task's arrays (`files.task_arrays`)
+        while the task is solved (`plots.prepare`); nothing where there is no worker."""
+        if "plots" in self._pools:
+            self._pools["plots"].submit(_prepare_plots, arrays, scheduled)
 
     def plots(self, arrays: dict, folder: Path) -> Future:
         return self.submit("plots", _write_plots, arrays, folder)
