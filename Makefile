@@ -20,7 +20,7 @@ demo: $(STAMP)  ## run the bolt-pulling example; outputs in out/bolt-pulling
 	@echo "outputs: out/bolt-pulling (open the recording with: $(BIN)/rerun out/bolt-pulling/recording.rrd)"
 
 test: $(STAMP)  ## run the test suite, on every core (pytest-xdist; tests sharing a module fixture on one worker)
-	$(BIN)/python -m pytest tests -n auto --dist loadgroup
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest tests -n auto --dist loadgroup
 
 bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 	$(BIN)/python bench/bench.py

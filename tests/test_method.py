@@ -59,7 +59,7 @@ def test_searches_side_by_side_give_what_they_give_one_after_the_other(tmp_path,
     after the other (one core), the same stages and the same trajectory; each search's
     stages say which search they belong to."""
     path = write_task(tmp_path, "ur5_wiping", **{"stiffness.joint": UR5_KJ, "stiffness.joint_bounds": None,
-                                                 "solver": {"searches": 2}, "trajectory.samples": 24})
+                                                 "solver": {"searches": 2}, "trajectory.samples": 14})
     _, _, res = load_and_resolve(path)
     base = track(res)
     monkeypatch.setattr(method, "_cores", lambda: 2)

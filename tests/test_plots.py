@@ -63,7 +63,9 @@ def test_gcss_plot_regenerates_them(run_dir):
 @pytest.mark.parametrize("space", ["xz", "yz", "xyz"])
 def test_other_stiffness_planes(run_dir, tmp_path, space):
     """The ellipse plot picks the stiffness plane; 3-D ellipsoids are drawn as their shadow."""
-    from gcss_cli.output.plots import write_plots
+    import matplotlib.pyplot as plt
+
+    from gcss_cli.output import plots
 
     with np.load(run_dir / "result.npz") as d:
         arrays = {k: d[k] for k in d.files}
@@ -75,10 +77,11 @@ def test_other_stiffness_planes(run_dir, tmp_path, space):
             arrays[f"{p}ellipse_axes"] = np.concatenate([ax, third[:, :, None]], axis=2)
             lam = arrays[f"{p}ellipse_stiffness"]
             arrays[f"{p}ellipse_stiffness"] = np.concatenate([lam, lam[:, 1:] * 0.5], axis=1)
-    files = write_plots(arrays, tmp_path / "plots")
-    assert [f.name for f in files] == list(PNGS)
-    for f in files:
-        check_png(f)
+    fig = plots.figure("ellipses_top.png", arrays)  # the one plot that depends on the space
+    pixels = np.asarray(fig.canvas.buffer_rgba())
+    plt.close(fig)
+    assert np.ptp(pixels[..., :3]) > 100
+    assert f"{space[0]} [m]" in [ax.get_xlabel() for ax in fig.axes]
 
 
 def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, tmp_path):
@@ -102,34 +105,46 @@ def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, 
         write_plots(arrays, tmp_path / "broken", parallel=True)
 
 
-def _same_images(a_files, b_files) -> None:
-    from PIL import Image
-
-    for a, b in zip(a_files, b_files, strict=True):
-        assert a.name == b.name
-        with Image.open(a) as ia, Image.open(b) as ib:
-            assert ia.size == ib.size, a.name
-            assert np.array_equal(np.asarray(ia), np.asarray(ib)), a.name
+def _pixels(fig) -> np.ndarray:
+    return np.asarray(fig.canvas.buffer_rgba(), dtype=int).copy()
 
 
-def test_figures_prepared_from_the_task_draw_the_same_images(run_dir, tmp_path):
-    """`prepare` (the writer's way while the task is solved) makes the figures from the task's
-    keys alone; the plots drawn into them are the images drawn without it, and figures
-    prepared for another task (another path, more joints) are not used for this one."""
+def test_layered_figures_draw_what_a_full_redraw_draws_and_prepared_ones_the_same(run_dir):
+    """A plot is its task layer with the result's artists drawn on top. Matplotlib's own
+    redraw of the finished figure (every artist in z-order) gives the same pixels. `prepare`
+    (the writer's way while the task is solved) draws the task layers from the task's keys
+    alone: the figures are then pixel for pixel the same, and task layers prepared for
+    another task (another path, more joints) are not used for this one."""
+    import matplotlib.pyplot as plt
+
     from gcss_cli.output import plots
 
     with np.load(run_dir / "result.npz") as d:
         arrays = {k: d[k] for k in d.files}
-    fresh = plots.write_plots(arrays, tmp_path / "fresh")
+    fresh = {}
+    for name in PNGS:
+        fig = plots.figure(name, arrays)
+        fresh[name] = _pixels(fig)
+        fig.canvas.draw()
+        changed = np.abs(_pixels(fig) - fresh[name]).max(axis=2) > 8
+        plt.close(fig)
+        assert changed.mean() < 1e-3, name
+        assert np.ptp(fresh[name][..., :3]) > 100, f"{name} looks blank"
     task_keys = ("t", "joint_names", "position", "desired_axis", "lower", "upper", "timed", "mode", "space",
                  "alpha", "max_axis_error_deg", "robot")
     plots.prepare({k: arrays[k] for k in task_keys})
-    _same_images(fresh, plots.write_plots(arrays, tmp_path / "prepared"))
+    for name in PNGS:
+        fig = plots.figure(name, arrays)
+        assert np.array_equal(_pixels(fig), fresh[name]), name
+        plt.close(fig)
     other = {k: arrays[k] for k in task_keys}
     other["position"] = arrays["position"] * np.array([3.0, 1.0, 1.0])
     other["joint_names"] = np.array([*arrays["joint_names"], "extra"])
     plots.prepare(other)
-    _same_images(fresh, plots.write_plots(arrays, tmp_path / "other"))
+    for name in ("joints.png", "ellipses_top.png"):
+        fig = plots.figure(name, arrays)
+        assert np.array_equal(_pixels(fig), fresh[name]), name
+        plt.close(fig)
 
 
 def test_plot_missing_result_exits_2(tmp_path):

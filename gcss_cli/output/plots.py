@@ -29,6 +29,7 @@ N_ELLIPSES = 12
 OPT_COLOR = "#1f9e4a"
 BASE_COLOR = "#7f7f7f"
 DESIRED_COLOR = "#3c8cff"
+DPI = 120  # of the PNGs
 # a fixed title height: placing titles automatically measures every tick label (half a draw)
 STYLE = {"figure.facecolor": "white", "axes.spines.top": False, "axes.spines.right": False, "axes.titley": 1.0}
 
@@ -41,27 +42,67 @@ def _s(arrays, key, default=None):
 
 
 def _x_axis(arrays):
-    n = len(np.asarray(arrays["q"]))
+    n = len(np.asarray(arrays["position"]))
     if bool(_s(arrays, "timed", False)) and "t" in arrays:
         return np.asarray(arrays["t"], dtype=float), "time [s]"
     return np.arange(n), "waypoint"
 
 
+def _x_limits(ax, x: np.ndarray) -> None:
+    """The x range autoscaling would give the data (5 % margins), set before there is any."""
+    lo, hi = float(np.min(x)), float(np.max(x))
+    pad = 0.05 * (hi - lo) if hi > lo else 0.5
+    ax.set_xlim(lo - pad, hi + pad)
+
+
 def _title(arrays) -> str:
     parts = [str(_s(arrays, "robot", "")), f"{_s(arrays, 'mode', '')}", f"space {_s(arrays, 'space', '')}",
-             f"α={float(_s(arrays, 'alpha', float('nan'))):g}", f"{len(np.asarray(arrays['q']))} waypoints"]
+             f"α={float(_s(arrays, 'alpha', float('nan'))):g}", f"{len(np.asarray(arrays['position']))} waypoints"]
     return ", ".join(p for p in parts if p and p != "space ")
 
 
-def _plot_axis_error(plt, arrays, path: Path) -> Path:
+# Every plot is drawn in two layers. The task layer (`_*_task`) holds what the task fixes
+# before it is solved: the figure, its panels, titles, the x axes, the target path; it is
+# drawn first, and its y axes (which follow the data) are left out. The result layer
+# (`_*_result`) adds the curves, ellipses, y axes and legends and returns them in drawing
+# order; they are drawn on top of the task layer's pixels (matplotlib's blitting), and the
+# canvas is written as the PNG. `prepare` draws the task layers while the task is solved.
+
+def _axis_error_task(plt, arrays, scheduled: bool):
     x, xlabel = _x_axis(arrays)
+    if scheduled:
+        fig, axes = plt.subplots(3, 1, figsize=(9, 8.6), sharex=True, dpi=DPI,
+                                 gridspec_kw={"height_ratios": [2, 1, 1.4]})
+    else:
+        fig, axes = plt.subplots(2, 1, figsize=(9, 6.2), sharex=True, dpi=DPI, gridspec_kw={"height_ratios": [2, 1]})
+    ax, axb = axes[0], axes[1]
+    _x_limits(ax, x)
+    ax.set_title(f"Major-axis error along the path\n{_title(arrays)}", fontsize=11)
+    ax.grid(True, which="major", alpha=0.3)
+    axb.set_ylabel("β (Eq. 11)")
+    axb.grid(True, alpha=0.3)
+    alpha = float(_s(arrays, "alpha", float("nan")))
+    if np.isfinite(alpha):
+        axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
+    if scheduled:
+        axk = axes[2]
+        axk.set_yscale("log")
+        axk.set_ylabel("Kj [N·m/rad] (log)")
+        axk.set_title("joint stiffness schedule (dotted: bounds)", fontsize=9)
+        axk.grid(True, which="major", alpha=0.3)
+    axes[-1].set_xlabel(xlabel)
+    for a in axes:
+        _later(a)
+    _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
+    return fig, tuple(axes)
+
+
+def _axis_error_result(plt, parts, arrays) -> list:
+    ax, axb = parts[0], parts[1]
+    x, _ = _x_axis(arrays)
     thr = float(_s(arrays, "max_axis_error_deg", 0.0))
     opt = np.asarray(arrays["axis_error_deg"], dtype=float)
     base = np.asarray(arrays["baseline_axis_error_deg"], dtype=float) if "baseline_axis_error_deg" in arrays else None
-    kj = np.asarray(arrays["kj_path"], dtype=float) if "kj_path" in arrays else None
-    scheduled = kj is not None and kj.ndim == 2 and float(np.ptp(kj, axis=0).max()) > 0
-    fig, axes = _subplots(plt, _axis_error_spec(scheduled))
-    ax, axb, axk = (*axes, None) if len(axes) == 2 else axes
     vals = np.concatenate([opt, base if base is not None else [], [thr] if thr > 0 else []])
     pos = vals[np.isfinite(vals) & (vals > 0)]
     floor = None
@@ -76,42 +117,28 @@ def _plot_axis_error(plt, arrays, path: Path) -> Path:
     if thr > 0:
         ax.axhline(thr, color="#d62728", lw=1.2, ls=":", label=f"threshold {thr:g}°")
     ax.set_ylabel("axis error [deg]" + (" (log)" if floor else ""))
-    ax.set_title(f"Major-axis error along the path\n{_title(arrays)}", fontsize=11)
-    ax.grid(True, which="major", alpha=0.3)
-    ax.legend(loc="best", fontsize=9)
+    top = [ax.legend(loc="best", fontsize=9)]
     if floor:
-        ax.text(0.99, 0.01, f"values below {floor:.1g}° drawn at {floor:.1g}°", transform=ax.transAxes,
-                ha="right", va="bottom", fontsize=7, color="0.4")
-    alpha = float(_s(arrays, "alpha", float("nan")))
+        top.append(ax.text(0.99, 0.01, f"values below {floor:.1g}° drawn at {floor:.1g}°", transform=ax.transAxes,
+                           ha="right", va="bottom", fontsize=7, color="0.4"))
     if "baseline_beta" in arrays:
         axb.plot(x, np.asarray(arrays["baseline_beta"], dtype=float), color=BASE_COLOR, lw=1.8, ls="--",
                  label="baseline IK")
     axb.plot(x, np.asarray(arrays["beta"], dtype=float), color=OPT_COLOR, lw=2.2, label="optimised")
-    axb.set_ylabel("β (Eq. 11)")
-    if not scheduled:
-        axb.set_xlabel(xlabel)
-    axb.grid(True, alpha=0.3)
-    axb.legend(loc="best", fontsize=9)
-    if np.isfinite(alpha):
-        axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
-    if scheduled:
-        _plot_kj_schedule(axk, x, kj, arrays)
-        axk.set_xlabel(xlabel)
-    _margins(fig, left=0.8, right=0.25, bottom=0.6, top=0.75, hspace=0.35)
-    save(plt, fig, path)
-    return path
+    top.append(axb.legend(loc="best", fontsize=9))
+    if len(parts) == 3:
+        top.append(_plot_kj_schedule(parts[2], x, np.asarray(arrays["kj_path"], dtype=float), arrays))
+    return _on_top(parts, top)
 
 
-def _axis_error_spec(scheduled: bool) -> dict:
-    """plt.subplots arguments of axis_error.png: a third panel for a stiffness schedule."""
-    if scheduled:
-        return {"nrows": 3, "ncols": 1, "figsize": (9, 8.6), "sharex": True,
-                "gridspec_kw": {"height_ratios": [2, 1, 1.4]}}
-    return {"nrows": 2, "ncols": 1, "figsize": (9, 6.2), "sharex": True, "gridspec_kw": {"height_ratios": [2, 1]}}
+def _scheduled(arrays) -> bool:
+    """Whether Kj varies along the path (a stiffness schedule): axis_error.png gets its panel."""
+    kj = np.asarray(arrays["kj_path"], dtype=float) if "kj_path" in arrays else None
+    return kj is not None and kj.ndim == 2 and float(np.ptp(kj, axis=0).max()) > 0
 
 
-def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
-    """Kj [N·m/rad] of every joint along the path, one series per joint, with the bounds."""
+def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays):
+    """Kj [N·m/rad] of every joint along the path, one series per joint, with the bounds; returns the legend."""
     names = [str(n) for n in np.asarray(arrays.get("joint_names", [f"joint {j + 1}" for j in range(kj.shape[1])]))]
     for j in range(kj.shape[1]):
         ax.plot(x, kj[:, j], lw=1.6, label=names[j] if j < len(names) else f"joint {j + 1}")
@@ -119,18 +146,27 @@ def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays) -> None:
     if bounds is not None and np.all(np.isfinite(bounds)):
         for v in np.unique(bounds):
             ax.axhline(v, color="0.5", lw=0.8, ls=":")
-    ax.set_yscale("log")
-    ax.set_ylabel("Kj [N·m/rad] (log)")
-    ax.set_title("joint stiffness schedule (dotted: bounds)", fontsize=9)
-    ax.grid(True, which="major", alpha=0.3)
-    ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
+    return ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
 
 
-def save(plt, fig, path: Path, dpi: int = 120) -> None:
-    """Write `fig` as PNG and close it. zlib level 1: three quarters of the encoding time of
-    the default level 6, for a file 12 % larger (the joints plot of a 1000-waypoint path)."""
-    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
-    plt.close(fig)
+SPINES = ("left", "bottom")  # the frame lines STYLE keeps
+
+
+def _later(ax) -> None:
+    """A panel's y axis, which follows the data, is left out of its task layer and drawn with
+    the result, and so is its frame, which is drawn over the grid and the curves. The y
+    axis' tick artists are made now (creating them is a third of drawing an axis)."""
+    ax.yaxis.set_visible(False)
+    ax.yaxis.get_major_ticks(7)  # MaxNLocator(nbins=4) and LogLocator(numticks=6) place at most 7
+    for side in SPINES:
+        ax.spines[side].set_visible(False)
+
+
+def _on_top(panels, top: list) -> list:
+    """The result layer's artists of `panels` (left out by `_later`) in z-order: the y axes
+    (tick labels and grid), the curves, the frames, then `top` (legends, notes)."""
+    return [*(a.yaxis for a in panels), *(line for a in panels for line in a.lines),
+            *(a.spines[side] for a in panels for side in SPINES), *top]
 
 
 def _few_ticks(axis, log: bool = False) -> None:
@@ -149,30 +185,43 @@ def _margins(fig, left, right, bottom, top, hspace=0.3, wspace=0.3) -> None:
                         wspace=wspace)
 
 
-def _joints_spec(n_joints: int) -> dict:
-    """plt.subplots arguments of joints.png: one panel per joint, two columns beyond four joints."""
-    ncols = 2 if n_joints > 4 else 1
-    nrows = int(np.ceil(n_joints / ncols))
-    return {"nrows": nrows, "ncols": ncols, "figsize": (5.2 * ncols + 0.6, 1.9 * nrows + 1.0), "sharex": True,
-            "squeeze": False}
-
-
-def _plot_joints(plt, arrays, path: Path) -> Path:
+def _joints_task(plt, arrays):
     x, xlabel = _x_axis(arrays)
-    q = np.asarray(arrays["q"], dtype=float)
-    qb = np.asarray(arrays["baseline_q"], dtype=float) if "baseline_q" in arrays else None
     names = [str(j) for j in np.asarray(arrays["joint_names"])]
-    n = q.shape[1]
-    spec = _joints_spec(n)
-    nrows, ncols = spec["nrows"], spec["ncols"]
-    fig, axes = _subplots(plt, spec)
-    lower = np.asarray(arrays["lower"], dtype=float) if "lower" in arrays else None
-    upper = np.asarray(arrays["upper"], dtype=float) if "upper" in arrays else None
+    n = len(names)
+    ncols = 2 if n > 4 else 1
+    nrows = int(np.ceil(n / ncols))
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols + 0.6, 1.9 * nrows + 1.0), sharex=True,
+                             squeeze=False, dpi=DPI)
+    panels = []
     for k in range(nrows * ncols):
         ax = axes[k // ncols][k % ncols]
         if k >= n:
             ax.set_visible(False)
             continue
+        _few_ticks(ax.yaxis)
+        ax.set_ylabel(f"{names[k]}\n[rad]", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.tick_params(labelsize=8)
+        if k // ncols == nrows - 1 or k + ncols >= n:
+            ax.set_xlabel(xlabel)
+            ax.xaxis.set_tick_params(labelbottom=True)
+        _later(ax)
+        panels.append(ax)
+    _few_ticks(axes[0][0].xaxis)  # shared by every panel
+    _x_limits(axes[0][0], x)
+    fig.suptitle(f"Joint angles along the path: baseline IK vs optimised\n{_title(arrays)}", fontsize=11)
+    _margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.75, hspace=0.3, wspace=0.32)
+    return fig, tuple(panels)
+
+
+def _joints_result(plt, panels, arrays) -> list:
+    x, _ = _x_axis(arrays)
+    q = np.asarray(arrays["q"], dtype=float)
+    qb = np.asarray(arrays["baseline_q"], dtype=float) if "baseline_q" in arrays else None
+    lower = np.asarray(arrays["lower"], dtype=float) if "lower" in arrays else None
+    upper = np.asarray(arrays["upper"], dtype=float) if "upper" in arrays else None
+    for k, ax in enumerate(panels):
         if qb is not None:
             ax.plot(x, qb[:, k], color=BASE_COLOR, lw=1.6, ls="--", label="baseline IK")
         ax.plot(x, q[:, k], color=OPT_COLOR, lw=2.0, label="optimised")
@@ -180,22 +229,10 @@ def _plot_joints(plt, arrays, path: Path) -> Path:
         lo, hi = float(np.nanmin(data)), float(np.nanmax(data))
         pad = max(0.1 * (hi - lo), 0.05)
         ax.set_ylim(lo - pad, hi + pad)
-        _few_ticks(ax.yaxis)
         for lim in (lower, upper):
             if lim is not None and k < len(lim) and lo - pad < lim[k] < hi + pad:
                 ax.axhline(lim[k], color="#d62728", lw=1.0, ls=":")
-        ax.set_ylabel(f"{names[k]}\n[rad]", fontsize=8)
-        ax.grid(True, alpha=0.3)
-        ax.tick_params(labelsize=8)
-        if k // ncols == nrows - 1 or k + ncols >= n:
-            ax.set_xlabel(xlabel)
-            ax.xaxis.set_tick_params(labelbottom=True)
-    _few_ticks(axes[0][0].xaxis)  # shared by every panel
-    axes[0][0].legend(loc="best", fontsize=8)
-    fig.suptitle(f"Joint angles along the path: baseline IK vs optimised\n{_title(arrays)}", fontsize=11)
-    _margins(fig, left=0.75, right=0.2, bottom=0.55, top=0.75, hspace=0.3, wspace=0.32)
-    save(plt, fig, path)
-    return path
+    return _on_top(panels, [panels[0].legend(loc="best", fontsize=8)])
 
 
 def _outline(center2, axes3, half, plane, n=72):
@@ -218,11 +255,10 @@ class EllipsesFrame(NamedTuple):
     scale: float  # drawn major half-axis [m]
     mid: np.ndarray  # centre of every panel [m]
     half_span: np.ndarray  # half width and half height of every panel [m]
-    spec: dict  # plt.subplots arguments
 
 
-def _ellipses_frame(pos: np.ndarray, space: str, n_runs: int) -> EllipsesFrame:
-    """The frame of ellipses_top.png for target path `pos` (N, 3) [m] and `n_runs` panels side by side."""
+def _ellipses_frame(pos: np.ndarray, space: str) -> EllipsesFrame:
+    """The frame of ellipses_top.png for target path `pos` (N, 3) [m]."""
     plane = PLANES.get(space, (0, 1))
     n = len(pos)
     idx = np.unique(np.linspace(0, n - 1, min(N_ELLIPSES, n)).round().astype(int))
@@ -236,80 +272,53 @@ def _ellipses_frame(pos: np.ndarray, space: str, n_runs: int) -> EllipsesFrame:
     hi = p2.max(axis=0) + 1.9 * scale
     span = hi - lo
     half_span = 0.5 * np.maximum(span, 0.3 * span.max())
+    return EllipsesFrame(plane, idx, scale, 0.5 * (lo + hi), half_span)
+
+
+def _ellipses_task(plt, arrays, n_runs: int):
+    from matplotlib.patches import Patch
+
+    pos = np.asarray(arrays["position"], dtype=float)
+    desired = np.asarray(arrays["desired_axis"], dtype=float)
+    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
+    space = str(_s(arrays, "space", "xy"))
+    thr = float(_s(arrays, "max_axis_error_deg", 0.0))
+    frame = _ellipses_frame(pos, space)
+    plane, idx, scale, mid, half_span = frame
+    labels = "xyz"
     aspect = float(half_span[1] / half_span[0])  # height / width of one panel
     panel_h = 6.0
     panel_w = float(np.clip(panel_h / aspect, 3.6, 8.0))
-    spec = {"nrows": 1, "ncols": n_runs, "figsize": (max(panel_w * n_runs + 1.2, 10.0), panel_h + 1.8),
-            "sharex": True, "sharey": True, "squeeze": False}
-    return EllipsesFrame(plane, idx, scale, 0.5 * (lo + hi), half_span, spec)
-
-
-def _plot_ellipses(plt, arrays, path: Path) -> Path:
-    from matplotlib.collections import LineCollection, PolyCollection
-    from matplotlib.patches import Patch
-
-    from gcss_cli.output.recording import error_colors
-
-    pos = np.asarray(arrays["position"], dtype=float)
-    ee = np.asarray(arrays.get("ee_position", pos), dtype=float)
-    desired = np.asarray(arrays["desired_axis"], dtype=float)
-    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
-    thr = float(_s(arrays, "max_axis_error_deg", 0.0))
-    runs = []
-    if "baseline_ellipse_axes" in arrays:
-        runs.append(("baseline IK", pos, arrays["baseline_ellipse_axes"], arrays["baseline_ellipse_stiffness"],
-                     arrays["baseline_major_axis"], np.asarray(arrays["baseline_axis_error_deg"], dtype=float)))
-    runs.append(("optimised", ee, arrays["ellipse_axes"], arrays["ellipse_stiffness"], arrays["major_axis"],
-                 np.asarray(arrays["axis_error_deg"], dtype=float)))
-    space = str(_s(arrays, "space", "xy"))
-    plane, idx, scale, mid, half_span, spec = _ellipses_frame(pos, space, len(runs))
-    labels = "xyz"
-    n = len(pos)
+    fig, axs = plt.subplots(1, n_runs, figsize=(max(panel_w * n_runs + 1.2, 10.0), panel_h + 1.8), sharex=True,
+                            sharey=True, squeeze=False, dpi=DPI)
     p2 = pos[:, plane]
-    fig, axs = _subplots(plt, spec)
+    n = len(pos)
     tangent = np.gradient(p2, axis=0) if n > 1 else np.array([[1.0, 0.0]])
-    # one collection per kind and panel, not an artist per ellipse: a patch added alone has
-    # its limits computed segment by segment, and each artist costs its own draw
-    for ax, (name, centers, ax3, lam, major, err) in zip(axs[0], runs, strict=True):
-        ax3 = np.asarray(ax3, dtype=float)
-        lam = np.abs(np.asarray(lam, dtype=float))
-        cols = error_colors(err, thr) / 255.0
+    # the desired direction at each drawn waypoint: an arrow beside it (left of the path), not over the ellipse
+    arrow_base, arrow_dir = [], []
+    for i in idx:
+        tg = tangent[min(i, len(tangent) - 1)]
+        tg = tg / np.linalg.norm(tg) if np.linalg.norm(tg) > 1e-12 else np.array([1.0, 0.0])
+        side = np.array([-tg[1], tg[0]]) * 1.35 * scale
+        d2 = desired[i, list(plane)]
+        d2 = d2 / np.linalg.norm(d2) * 0.8 * scale if np.linalg.norm(d2) > 1e-9 else np.zeros(2)
+        arrow_base.append(p2[i] + side - d2)
+        arrow_dir.append(2.0 * d2)
+    arrow_base, arrow_dir = np.array(arrow_base), np.array(arrow_dir)
+    panels = []
+    for ax in axs[0]:
         ax.plot(p2[:, 0], p2[:, 1], color="0.6", lw=1.2, ls="--", zorder=1)
-        outlines, axis_lines, arrow_base, arrow_dir = [], [], [], []
-        for i in idx:
-            m = ax3.shape[2]
-            half = np.zeros(3)
-            half[:m] = scale * lam[i] / max(lam[i].max(), 1e-300)
-            axes3 = np.zeros((3, 3))
-            axes3[:, :m] = ax3[i]
-            c2 = centers[i, list(plane)]
-            outlines.append(_outline(c2, axes3, half, plane).T)
-            mj = np.asarray(major[i], dtype=float)
-            mj = mj * (1.0 if mj @ desired[i] >= 0 else -1.0)
-            mj2 = mj[list(plane)] * scale
-            axis_lines.append([c2 - mj2, c2 + mj2])
-            # desired direction: an arrow beside the ellipse (left of the path), not over it
-            tg = tangent[min(i, len(tangent) - 1)]
-            tg = tg / np.linalg.norm(tg) if np.linalg.norm(tg) > 1e-12 else np.array([1.0, 0.0])
-            side = np.array([-tg[1], tg[0]]) * 1.35 * scale
-            d2 = desired[i, list(plane)]
-            d2 = d2 / np.linalg.norm(d2) * 0.8 * scale if np.linalg.norm(d2) > 1e-9 else np.zeros(2)
-            arrow_base.append(c2 + side - d2)
-            arrow_dir.append(2.0 * d2)
-        ax.add_collection(PolyCollection(outlines, facecolors=np.c_[cols[idx], np.full(len(idx), 0.6)],
-                                         edgecolors=cols[idx] * 0.75, linewidths=1.6, zorder=2), autolim=False)
-        ax.add_collection(LineCollection(axis_lines, colors="k", linewidths=0.8, zorder=3), autolim=False)
-        arrow_base, arrow_dir = np.array(arrow_base), np.array(arrow_dir)
-        ax.quiver(arrow_base[:, 0], arrow_base[:, 1], arrow_dir[:, 0], arrow_dir[:, 1], angles="xy",
-                  scale_units="xy", scale=1.0, color=DESIRED_COLOR, units="dots", width=2.4, headwidth=4.0,
-                  headlength=5.0, headaxislength=4.5, zorder=4)
+        arrows = ax.quiver(arrow_base[:, 0], arrow_base[:, 1], arrow_dir[:, 0], arrow_dir[:, 1], angles="xy",
+                           scale_units="xy", scale=1.0, color=DESIRED_COLOR, units="dots", width=2.4, headwidth=4.0,
+                           headlength=5.0, headaxislength=4.5, zorder=4)
+        arrows.set_visible(False)  # above the ellipses: drawn with them
         ax.set_xlim(mid[0] - half_span[0], mid[0] + half_span[0])
         ax.set_ylim(mid[1] - half_span[1], mid[1] + half_span[1])
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"{labels[plane[0]]} [m]")
         ax.set_ylabel(f"{labels[plane[1]]} [m]")
         ax.grid(True, alpha=0.3)
-        ax.set_title(f"{name}\naxis error max {np.nanmax(err):.3g}°, mean {np.nanmean(err):.3g}°", fontsize=10)
+        panels.append((ax, arrows))
     perpendicular = str(_s(arrays, "mode", "along")) == "perpendicular"
     desired_label = "motion direction (major axis wanted across)" if perpendicular else "desired direction"
     fig.legend(handles=[
@@ -324,42 +333,158 @@ def _plot_ellipses(plt, arrays, path: Path) -> Path:
     fig.suptitle(f"Stiffness ellipses along the path, {view}{shadow}\n{_title(arrays)}\n"
                  f"(drawn normalised: major half-axis {scale * 100:.2g} cm, others ∝ λᵢ/λmax)", fontsize=11)
     _margins(fig, left=0.75, right=0.25, bottom=1.2, top=1.3, wspace=0.15)
-    save(plt, fig, path)
-    return path
+    return fig, (frame, tuple(panels))
 
 
-_skeletons: dict[str, list] = {}  # empty figures made by `prepare`, by their plt.subplots arguments
+def _ellipse_runs(arrays) -> list[tuple]:
+    """(title, centres, axes, stiffness, major axis, axis error) of the drawn runs: baseline, optimised."""
+    pos = np.asarray(arrays["position"], dtype=float)
+    runs = []
+    if "baseline_ellipse_axes" in arrays:
+        runs.append(("baseline IK", pos, arrays["baseline_ellipse_axes"], arrays["baseline_ellipse_stiffness"],
+                     arrays["baseline_major_axis"], np.asarray(arrays["baseline_axis_error_deg"], dtype=float)))
+    runs.append(("optimised", np.asarray(arrays.get("ee_position", pos), dtype=float), arrays["ellipse_axes"],
+                 arrays["ellipse_stiffness"], arrays["major_axis"], np.asarray(arrays["axis_error_deg"], dtype=float)))
+    return runs
 
 
-def _subplots(plt, spec: dict):
-    """plt.subplots(**spec): the empty figure `prepare` made for these arguments, else a new one."""
-    ready = _skeletons.get(repr(spec))
-    return ready.pop() if ready else plt.subplots(**spec)
+def _ellipses_result(plt, parts, arrays) -> list:
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    from gcss_cli.output.recording import error_colors
+
+    (plane, idx, scale, _, _), panels = parts
+    desired = np.asarray(arrays["desired_axis"], dtype=float)
+    thr = float(_s(arrays, "max_axis_error_deg", 0.0))
+    drawn = []
+    # one collection per kind and panel, not an artist per ellipse: a patch added alone has
+    # its limits computed segment by segment, and each artist costs its own draw
+    for (ax, arrows), (name, centers, ax3, lam, major, err) in zip(panels, _ellipse_runs(arrays), strict=True):
+        ax3 = np.asarray(ax3, dtype=float)
+        lam = np.abs(np.asarray(lam, dtype=float))
+        cols = error_colors(err, thr) / 255.0
+        outlines, axis_lines = [], []
+        for i in idx:
+            m = ax3.shape[2]
+            half = np.zeros(3)
+            half[:m] = scale * lam[i] / max(lam[i].max(), 1e-300)
+            axes3 = np.zeros((3, 3))
+            axes3[:, :m] = ax3[i]
+            c2 = centers[i, list(plane)]
+            outlines.append(_outline(c2, axes3, half, plane).T)
+            mj = np.asarray(major[i], dtype=float)
+            mj = mj * (1.0 if mj @ desired[i] >= 0 else -1.0)
+            mj2 = mj[list(plane)] * scale
+            axis_lines.append([c2 - mj2, c2 + mj2])
+        fills = ax.add_collection(PolyCollection(outlines, facecolors=np.c_[cols[idx], np.full(len(idx), 0.6)],
+                                                 edgecolors=cols[idx] * 0.75, linewidths=1.6, zorder=2), autolim=False)
+        lines = ax.add_collection(LineCollection(axis_lines, colors="k", linewidths=0.8, zorder=3), autolim=False)
+        title = ax.set_title(f"{name}\naxis error max {np.nanmax(err):.3g}°, mean {np.nanmean(err):.3g}°",
+                             fontsize=10)
+        drawn += [fills, lines, arrows, title]
+    return drawn
 
 
-def prepare(arrays: dict, scheduled: bool = False, n_runs: int = 2) -> None:
-    """Make and draw once the empty figures of the plots of a task, from what is known before
-    it is solved (`arrays` holds the task's keys of result.npz: joint_names, position, space),
-    for a stiffness schedule or not and with `n_runs` ellipse panels. Creating the axes and
-    their ticks is about 40 % of drawing a plot; a process that calls this while the task is
-    solved draws the plots in what is left once the result is there. The PNGs are the same
-    as without it. Figures an earlier call made and no plot took are closed."""
+_LAYERS = {  # file name: (task layer, result layer)
+    "axis_error.png": (_axis_error_task, _axis_error_result),
+    "joints.png": (_joints_task, _joints_result),
+    "ellipses_top.png": (_ellipses_task, _ellipses_result),
+}
+
+
+class _TaskLayer(NamedTuple):
+    fig: object
+    parts: tuple  # what the result layer draws into (the panels, the ellipses' frame)
+    drawn_from: dict  # the arrays and settings it was drawn from
+
+
+_prepared: dict[str, _TaskLayer] = {}  # task layers drawn by `prepare`, by file name
+
+
+def _settings(name: str, arrays) -> dict:
+    """What a task layer takes from the result besides the task: a schedule's panel, the number of ellipse panels."""
+    if name == "axis_error.png":
+        return {"scheduled": _scheduled(arrays)}
+    if name == "ellipses_top.png":
+        return {"n_runs": len(_ellipse_runs(arrays))}
+    return {}
+
+
+def _draw_task_layer(plt, name: str, arrays, settings: dict) -> _TaskLayer:
+    fig, parts = _LAYERS[name][0](plt, arrays, **settings)
+    fig.canvas.draw()
+    return _TaskLayer(fig, parts, {"settings": settings, "arrays": {k: np.asarray(v) for k, v in arrays.items()}})
+
+
+def _drawn_from(layer: _TaskLayer, arrays, settings: dict) -> bool:
+    """Whether `layer` was drawn from these settings and from arrays equal to these (every key it had)."""
+    if layer.drawn_from["settings"] != settings:
+        return False
+    for key, value in layer.drawn_from["arrays"].items():
+        if key not in arrays:
+            return False
+        other = np.asarray(arrays[key])
+        numeric = value.dtype.kind in "fc" and other.dtype.kind in "fc"  # NaN marks "not set" there
+        if other.shape != value.shape or not np.array_equal(other, value, equal_nan=numeric):
+            return False
+    return True
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    for fig, _ in (made for ready in _skeletons.values() for made in ready):  # an earlier task's, unused
-        plt.close(fig)
-    _skeletons.clear()
-    pos = np.asarray(arrays["position"], dtype=float)
-    specs = [_axis_error_spec(scheduled), _joints_spec(len(np.asarray(arrays["joint_names"]))),
-             _ellipses_frame(pos, str(_s(arrays, "space", "xy")), n_runs).spec]
+    return plt
+
+
+def figure(name: str, arrays: dict):
+    """The matplotlib Figure of plot `name` (axis_error.png, joints.png or ellipses_top.png)
+    for the result `arrays` (the content of result.npz), drawn on its Agg canvas: its task
+    layer (the one `prepare` drew when it is for this task, else a new one), then the
+    result layer on top. Close it with `matplotlib.pyplot.close`."""
+    plt = _pyplot()
     with plt.rc_context(STYLE):
-        for spec in specs:
-            fig, axes = plt.subplots(**spec)
-            fig.canvas.draw()  # the ticks and their labels are made at the first draw
-            _skeletons.setdefault(repr(spec), []).append((fig, axes))
+        settings = _settings(name, arrays)
+        layer = _prepared.pop(name, None)
+        if layer is None or not _drawn_from(layer, arrays, settings):
+            if layer is not None:
+                plt.close(layer.fig)
+            layer = _draw_task_layer(plt, name, arrays, settings)
+        for artist in _LAYERS[name][1](plt, layer.parts, arrays):
+            artist.set_visible(True)
+            layer.fig.draw_artist(artist)
+    return layer.fig
+
+
+def _write(name: str, arrays: dict, path: Path) -> Path:
+    import matplotlib.image
+
+    fig = figure(name, arrays)
+    # what savefig writes, from the canvas as drawn (zlib level 1: three quarters of the
+    # encoding time of the default level 6, for a file 12 % larger)
+    matplotlib.image.imsave(path, np.asarray(fig.canvas.buffer_rgba()), format="png", dpi=DPI,
+                            pil_kwargs={"compress_level": 1})
+    _pyplot().close(fig)
+    return path
+
+
+def prepare(arrays: dict, scheduled: bool = False, n_runs: int = 2) -> None:
+    """Draw the task layers of the plots from what is known before the task is solved
+    (`arrays` holds the task's keys of result.npz: position, desired_axis, joint_names, t,
+    …), for a stiffness schedule or not and with `n_runs` ellipse panels (baseline and
+    optimised). A process that calls this while the task is solved then draws only the
+    result layers once the result is there; a plot whose task layer was drawn from other
+    arrays draws its own. Task layers an earlier call drew and no plot took are closed."""
+    plt = _pyplot()
+    for layer in _prepared.values():
+        plt.close(layer.fig)
+    _prepared.clear()
+    settings = {"axis_error.png": {"scheduled": scheduled}, "joints.png": {}, "ellipses_top.png": {"n_runs": n_runs}}
+    with plt.rc_context(STYLE):
+        for name, setting in settings.items():
+            _prepared[name] = _draw_task_layer(plt, name, arrays, setting)
 
 
 def warm_up() -> None:
@@ -402,25 +527,19 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
     that has imported matplotlib already (`warm_up`): the imports are shared, the drawing split."""
     import os
 
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    jobs = [(_plot_axis_error, folder / "axis_error.png"), (_plot_joints, folder / "joints.png"),
-            (_plot_ellipses, folder / "ellipses_top.png")]
+    jobs = list(_LAYERS)
     children = []
     if parallel and hasattr(os, "fork"):
-        for draw, path in jobs[1:]:
+        for name in jobs[1:]:
             pid = os.fork()
             if pid == 0:  # the child draws one plot and leaves without running the parent's exit handlers
                 code = 1
                 try:
                     _die_with_parent()
-                    with plt.rc_context(STYLE):
-                        draw(plt, arrays, path)
+                    _write(name, arrays, folder / name)
                     code = 0
                 except BaseException:  # noqa: BLE001 - a child reports any failure and exits
                     import traceback
@@ -428,15 +547,14 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
                     traceback.print_exc()
                 finally:
                     os._exit(code)
-            children.append((pid, path))
+            children.append((pid, name))
         jobs = jobs[:1]
-    with plt.rc_context(STYLE):
-        for draw, path in jobs:
-            draw(plt, arrays, path)
-    failed = [path.name for pid, path in children if os.waitpid(pid, 0)[1] != 0]
+    for name in jobs:
+        _write(name, arrays, folder / name)
+    failed = [name for pid, name in children if os.waitpid(pid, 0)[1] != 0]
     if failed:
         raise RuntimeError(f"drawing {', '.join(failed)} failed (see the traceback above)")
-    files = [folder / "axis_error.png", folder / "joints.png", folder / "ellipses_top.png"]
+    files = [folder / name for name in _LAYERS]
     if "controller_t" in arrays:  # a run with a controller stage
         from gcss_cli.control.controller import plot_samples
 
