@@ -2,10 +2,11 @@
 (plots, recording) against the same command with `--no-plots --no-recording`, run
 alternately in one session (not run by CI).
 
-    python scripts/time_outputs.py [--reps 5] [--gcss .venv/bin/gcss]
+    python scripts/time_outputs.py [--reps 5] [--gcss .venv/bin/gcss] [--task tasks/bolt_pulling.yaml]
 
-The task is tasks/bolt_pulling.yaml with 1000 samples over 60 s and `solver.strategy:
-greedy` (the optimiser's own cost is not what is measured). Prints each pair's wall times
+The task (default tasks/bolt_pulling.yaml) is run with 1000 samples (`--samples`), over 60 s
+when it is timed, and with `solver.strategy: greedy` (the optimiser's own cost is not what
+is measured). Prints each pair's wall times
 and the ratio of the medians and of the minima (the least disturbed figure on a shared
 machine), and the CPU time (user + system, the writer processes included) of each kind:
 on C cores no run can take less wall time than its CPU time / C, which bounds the ratio
@@ -36,14 +37,21 @@ def main() -> int:
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--gcss", default=str(Path(sys.executable).with_name("gcss")))
     ap.add_argument("--timeline", action="store_true", help="when each output file was written, per run")
+    ap.add_argument("--task", type=Path, default=ROOT / "tasks" / "bolt_pulling.yaml")
+    ap.add_argument("--samples", type=int, default=1000)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        task = yaml.safe_load((ROOT / "tasks" / "bolt_pulling.yaml").read_text())
-        task["name"] = "bolt-1000"
-        task["trajectory"].update(samples=1000, duration=60.0)
+        source = args.task.resolve()
+        task = yaml.safe_load(source.read_text())
+        task["name"] = f"{source.stem}-{args.samples}"
+        task["trajectory"]["samples"] = args.samples
+        if task["trajectory"].get("duration"):
+            task["trajectory"]["duration"] = 60.0
         task.setdefault("solver", {})["strategy"] = "greedy"
         task.pop("output", None)
-        path = Path(tmp) / "bolt_1000.yaml"
+        if "urdf" in task.get("robot", {}):  # relative to the task file, which is copied away from it
+            task["robot"]["urdf"] = str((source.parent / task["robot"]["urdf"]).resolve())
+        path = Path(tmp) / source.name
         path.write_text(yaml.safe_dump(task, sort_keys=False))
         times: dict[str, list[float]] = {"none": [], "all": []}
         cpu: dict[str, list[float]] = {"none": [], "all": []}
