@@ -15,6 +15,12 @@
   proportional to λᵢ/λmax; for space xyz the drawn outline is the ellipsoid's shadow on
   the xy plane. Fill colour: the axis error (green within the threshold, then yellow →
   red, as in the recording).
+
+Each plot is drawn in two layers: what the task fixes (the task layer: frame, titles, x
+axes, target path), then what the result adds on top of it (curves, ellipses, y axes,
+legends). `prepare` draws the task layers from the task alone, so that a process that
+calls it while the task is solved has only the result layers left to draw; `figure`
+returns a finished figure and `write_plots` writes the PNGs.
 """
 
 from __future__ import annotations
