@@ -120,6 +120,10 @@ def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runne
     assert err[d[:, 1] != 0].max() == pytest.approx(check["value"])
     p = invoke(runner, "plot", out)
     assert p.exit_code == 0 and (out / "plots" / "controller.png").is_file()
+    # controller.csv and plots/controller.png are gcss's own: a rerun replaces the folder
+    again = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
+                   "--no-recording")
+    assert again.exit_code == 1, again.stdout + again.stderr
 
 
 UR5_CIRCLE = """

@@ -224,6 +224,30 @@ def test_staged_folder_swap_defers_sigint(tmp_path):
     assert leftovers(tmp_path) == []
 
 
+ABORT_WHILE_A_JOB_IS_SENT = """
+import time
+import numpy as np
+from gcss_cli.output.writers import Writers
+writers = Writers(plots=True, recording=False)
+writers.start(recording=True)  # forked after the plots worker, as in gcss optimize
+# more than a pipe holds, sent while the plots worker is still importing matplotlib
+writers.prepare({"position": np.zeros((100_000, 3)), "joint_names": np.array(["j1"])})
+time.sleep(0.05)
+t0 = time.perf_counter()
+writers.close(abort=True)
+print(f"closed in {time.perf_counter() - t0:.2f} s")
+"""
+
+
+def test_aborting_the_writers_while_a_job_is_sent_to_them_ends_at_once(tmp_path):
+    """Ctrl-C while a large job is still being written to a worker that is importing: every
+    worker is killed before any pool is shut down, so closing does not wait for the job."""
+    res = subprocess.run([sys.executable, "-c", ABORT_WHILE_A_JOB_IS_SENT], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert float(res.stdout.split()[2]) < 5.0, res.stdout
+
+
 # --- --no-overwrite and folders that must not be replaced ---------------------------------------------------
 
 def test_no_overwrite_refuses_before_computing(previous, runner, monkeypatch):

@@ -175,6 +175,22 @@ def test_plots_recording_and_simulation_use_the_schedule(tmp_path):
     out = tmp_path / "out"
     write_run(r, out, quiet=True)
     assert (out / "plots" / "axis_error.png").stat().st_size > 0
+    import matplotlib.pyplot as plt
+
+    from gcss_cli.output import plots
+
+    with np.load(out / "result.npz") as d:
+        arrays = {k: d[k] for k in d.files}
+    bounds = r.resolved.kj_bounds
+    # a schedule that stays just inside its bounds (log Kj mapped onto 1.13·lower … 0.9·upper):
+    # autoscaling the data alone would leave each bound within 2 % of the panel's frame
+    log_kj = np.log10(arrays["kj_path"])
+    a, b = np.log10(1.13 * bounds.min()), np.log10(0.9 * bounds.max())
+    arrays["kj_path"] = 10 ** (a + (log_kj - log_kj.min()) / np.ptp(log_kj) * (b - a))
+    fig = plots.figure("axis_error.png", arrays)
+    lo, hi = np.log10(fig.axes[2].get_ylim())  # its panel (log scale): the bounds in view, off the frame
+    plt.close(fig)
+    assert np.log10(bounds.min()) - lo > 0.02 * (hi - lo) and hi - np.log10(bounds.max()) > 0.02 * (hi - lo)
     header, stiff = _read_csv(out / "stiffness.csv")
     series = {}
     for c in RrdReader(out / "recording.rrd").stream().to_chunks():

@@ -30,11 +30,9 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
 from gcss_cli.core.verify import Check
 
-# phase codes of a sample (controller.csv column `phase`)
-APPROACH, PATH, RAMP = 0, 1, 2
-PHASE_NAMES = {APPROACH: "approach from q0", PATH: "path", RAMP: "path, ramping from/to rest"}
 # toppra enforces its limits at grid points; planning slightly inside them keeps the samples
 # between grid points inside too (checked at every sample, not assumed)
 PLAN_MARGIN = 0.98
@@ -619,38 +617,3 @@ def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
                              "controller.csv vs. recomputed from joints.csv" + (
                                  "" if worst <= 1e-9 else
                                  f" (worst row {row + 2}, column {csv_header(list(res.arm.joint_names))[col]})"))]
-
-
-def plot_samples(plt, arrays: dict, path):
-    """plots/controller.png: per joint |q̇|/limit and |q̈|/limit, and the held position error
-    between waypoints against verify's threshold, over the controller-rate samples."""
-    t = arrays["controller_t"]
-    names = [str(j) for j in arrays["joint_names"]]
-    phase = arrays["controller_phase"]
-    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
-    for j, name in enumerate(names):
-        ax[0].plot(t, np.abs(arrays["controller_qd"][:, j]) / arrays["controller_velocity_limit"][j], lw=1,
-                   label=name)
-        ax[1].plot(t, np.abs(arrays["controller_qdd"][:, j]) / arrays["controller_acceleration_limit"][j], lw=1)
-    for a in ax[:2]:
-        a.axhline(1.0, color="k", ls="--", lw=0.8)
-    ax[0].set_ylabel("|q̇| / velocity limit")
-    ax[1].set_ylabel("|q̈| / acceleration limit")
-    err = np.where(phase != APPROACH, arrays["controller_position_error_m"], np.nan)
-    ax[2].plot(t, 1e3 * err, color="C0", lw=1)
-    if np.isfinite(arrays.get("controller_max_position_error_m", np.nan)):
-        ax[2].axhline(1e3 * float(arrays["controller_max_position_error_m"]), color="r", ls="--", lw=0.8,
-                      label="verify.max_position_error_m")
-        ax[2].legend(fontsize=8)
-    ax[2].set_ylabel("held position error [mm]\n(between waypoints)")
-    ax[2].set_xlabel("time [s]")
-    if (phase == APPROACH).any():
-        end = float(t[phase == APPROACH].max())
-        for a in ax:
-            a.axvspan(0.0, end, color="0.9", lw=0)
-        ax[0].text(0.5 * end, 1.02, "approach from q0", ha="center", va="bottom", fontsize=8)
-    ax[0].legend(fontsize=7, ncol=4)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path

@@ -251,8 +251,8 @@ OUTPUT_MARKERS = ("task.yaml", "joints.csv", "report.json")
 # Every name `gcss optimize` and `gcss simulate` write into an output folder (and plots/);
 # anything else there is the user's, and gcss never deletes it.
 WRITTEN_FILES = frozenset({"task.yaml", "joints.csv", "stiffness.csv", "result.npz", "report.json", "recording.rrd",
-                           "simulation.json", "simulation.npz", "simulation.rrd"})
-WRITTEN_PLOTS = re.compile(r"(axis_error|joints|ellipses_top|simulation_[a-z_]+)\.png")
+                           "controller.csv", "simulation.json", "simulation.npz", "simulation.rrd"})
+WRITTEN_PLOTS = re.compile(r"(axis_error|joints|ellipses_top|controller|simulation_[a-z_]+)\.png")
 # a file being written atomically (`.NAME.tmp-…`) next to its final name
 PARTIAL = re.compile(r"\.(.+)\.tmp-.*")
 

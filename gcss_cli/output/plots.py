@@ -15,6 +15,9 @@
   proportional to λᵢ/λmax; for space xyz the drawn outline is the ellipsoid's shadow on
   the xy plane. Fill colour: the axis error (green within the threshold, then yellow →
   red, as in the recording).
+* `controller.png` (a task with a controller stage) – per joint |q̇| and |q̈| against
+  their limits and the held position error between waypoints, over the controller-rate
+  samples.
 
 Each plot is drawn in two layers: what the task fixes (the task layer: frame, titles, x
 axes, target path), then what the result adds on top of it (curves, ellipses, y axes,
@@ -92,7 +95,6 @@ def _axis_error_task(plt, arrays, scheduled: bool):
         axb.set_title(f"anisotropy β of the stiffness ellipse (wanted λmax/λmin = α = {alpha:g})", fontsize=9)
     if scheduled:
         axk = axes[2]
-        axk.set_yscale("log")
         axk.set_ylabel("Kj [N·m/rad] (log)")
         axk.set_title("joint stiffness schedule (dotted: bounds)", fontsize=9)
         axk.grid(True, which="major", alpha=0.3)
@@ -152,6 +154,7 @@ def _plot_kj_schedule(ax, x, kj: np.ndarray, arrays):
     if bounds is not None and np.all(np.isfinite(bounds)):
         for v in np.unique(bounds):
             ax.axhline(v, color="0.5", lw=0.8, ls=":")
+    ax.set_yscale("log")  # after the bounds, which widen the limits only on a linear axis
     return ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
 
 
@@ -391,10 +394,12 @@ def _ellipses_result(plt, parts, arrays) -> list:
     return drawn
 
 
-_LAYERS = {  # file name: (task layer, result layer)
-    "axis_error.png": (_axis_error_task, _axis_error_result),
-    "joints.png": (_joints_task, _joints_result),
-    "ellipses_top.png": (_ellipses_task, _ellipses_result),
+# what the titles and the x axis read
+_TITLE_KEYS = ("position", "timed", "t", "robot", "mode", "space", "alpha")
+_LAYERS = {  # file name: (task layer, result layer, the keys of the arrays the task layer reads)
+    "axis_error.png": (_axis_error_task, _axis_error_result, _TITLE_KEYS),
+    "joints.png": (_joints_task, _joints_result, (*_TITLE_KEYS, "joint_names")),
+    "ellipses_top.png": (_ellipses_task, _ellipses_result, (*_TITLE_KEYS, "desired_axis", "max_axis_error_deg")),
 }
 
 
@@ -416,20 +421,28 @@ def _settings(name: str, arrays) -> dict:
     return {}
 
 
+def _read_by(name: str, arrays) -> dict:
+    """Copies of the arrays the task layer of `name` reads (None for a key `arrays` lacks)."""
+    return {k: np.array(arrays[k]) if k in arrays else None for k in _LAYERS[name][2]}
+
+
 def _draw_task_layer(plt, name: str, arrays, settings: dict) -> _TaskLayer:
     fig, parts = _LAYERS[name][0](plt, arrays, **settings)
     fig.canvas.draw()
-    return _TaskLayer(fig, parts, {"settings": settings, "arrays": {k: np.asarray(v) for k, v in arrays.items()}})
+    return _TaskLayer(fig, parts, {"settings": settings, "arrays": _read_by(name, arrays)})
 
 
-def _drawn_from(layer: _TaskLayer, arrays, settings: dict) -> bool:
-    """Whether `layer` was drawn from these settings and from arrays equal to these (every key it had)."""
+def _drawn_from(name: str, layer: _TaskLayer, arrays, settings: dict) -> bool:
+    """Whether `layer` was drawn from these settings and, for every key its task layer reads,
+    from an array equal to this one (or from none where `arrays` has none)."""
     if layer.drawn_from["settings"] != settings:
         return False
-    for key, value in layer.drawn_from["arrays"].items():
-        if key not in arrays:
-            return False
-        other = np.asarray(arrays[key])
+    for key, other in _read_by(name, arrays).items():
+        value = layer.drawn_from["arrays"][key]
+        if value is None or other is None:
+            if value is not other:
+                return False
+            continue
         numeric = value.dtype.kind in "fc" and other.dtype.kind in "fc"  # NaN marks "not set" there
         if other.shape != value.shape or not np.array_equal(other, value, equal_nan=numeric):
             return False
@@ -454,7 +467,7 @@ def figure(name: str, arrays: dict):
     with plt.rc_context(STYLE):
         settings = _settings(name, arrays)
         layer = _prepared.pop(name, None)
-        if layer is None or not _drawn_from(layer, arrays, settings):
+        if layer is None or not _drawn_from(name, layer, arrays, settings):
             if layer is not None:
                 plt.close(layer.fig)
             layer = _draw_task_layer(plt, name, arrays, settings)
@@ -514,6 +527,43 @@ def warm_up() -> None:
     plt.close(fig)
 
 
+def _plot_controller(plt, arrays: dict, path: Path) -> Path:
+    """plots/controller.png: per joint |q̇|/limit and |q̈|/limit, and the held position error
+    between waypoints against verify's threshold, over the controller-rate samples."""
+    from gcss_cli.control.phases import APPROACH
+
+    t = arrays["controller_t"]
+    names = [str(j) for j in arrays["joint_names"]]
+    phase = arrays["controller_phase"]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for j, name in enumerate(names):
+        ax[0].plot(t, np.abs(arrays["controller_qd"][:, j]) / arrays["controller_velocity_limit"][j], lw=1,
+                   label=name)
+        ax[1].plot(t, np.abs(arrays["controller_qdd"][:, j]) / arrays["controller_acceleration_limit"][j], lw=1)
+    for a in ax[:2]:
+        a.axhline(1.0, color="k", ls="--", lw=0.8)
+    ax[0].set_ylabel("|q̇| / velocity limit")
+    ax[1].set_ylabel("|q̈| / acceleration limit")
+    err = np.where(phase != APPROACH, arrays["controller_position_error_m"], np.nan)
+    ax[2].plot(t, 1e3 * err, color="C0", lw=1)
+    if np.isfinite(arrays.get("controller_max_position_error_m", np.nan)):
+        ax[2].axhline(1e3 * float(arrays["controller_max_position_error_m"]), color="r", ls="--", lw=0.8,
+                      label="verify.max_position_error_m")
+        ax[2].legend(fontsize=8)
+    ax[2].set_ylabel("held position error [mm]\n(between waypoints)")
+    ax[2].set_xlabel("time [s]")
+    if (phase == APPROACH).any():
+        end = float(t[phase == APPROACH].max())
+        for a in ax:
+            a.axvspan(0.0, end, color="0.9", lw=0)
+        ax[0].text(0.5 * end, 1.02, "approach from q0", ha="center", va="bottom", fontsize=8)
+    ax[0].legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _die_with_parent() -> None:
     """Linux: a forked drawing child gets SIGKILL when its parent ends (a stopped worker)."""
     import ctypes
@@ -554,6 +604,9 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
                 finally:
                     os._exit(code)
             children.append((pid, name))
+            layer = _prepared.pop(name, None)  # the child draws into its own copy
+            if layer is not None:
+                plt.close(layer.fig)
         jobs = jobs[:1]
     for name in jobs:
         _write(name, arrays, folder / name)
@@ -562,8 +615,6 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
         raise RuntimeError(f"drawing {', '.join(failed)} failed (see the traceback above)")
     files = [folder / name for name in _LAYERS]
     if "controller_t" in arrays:  # a run with a controller stage
-        from gcss_cli.control.controller import plot_samples
-
         with plt.rc_context(STYLE):
-            files.append(plot_samples(plt, arrays, folder / "controller.png"))
+            files.append(_plot_controller(plt, arrays, folder / "controller.png"))
     return files

@@ -116,10 +116,14 @@ class Writers:
 
     def close(self, abort: bool = False) -> None:
         """Stop the workers; `abort` kills unfinished work (on an error or Ctrl-C)."""
-        for pool in self._pools.values():
-            if abort:
+        if abort:
+            # every worker first: a worker forked later holds the read end of an earlier
+            # one's job pipe, so a job still being written to a killed worker (one that was
+            # importing) blocks its pool's shutdown until the later worker is gone too
+            for pool in self._pools.values():
                 for proc in list(getattr(pool, "_processes", {}).values()):
                     proc.terminate()
+        for pool in self._pools.values():
             pool.shutdown(wait=True, cancel_futures=True)
         self._pools.clear()
 
