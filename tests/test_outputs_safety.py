@@ -242,8 +242,8 @@ print(f"closed in {time.perf_counter() - t0:.2f} s")
 def test_aborting_the_writers_while_a_job_is_sent_to_them_ends_at_once(tmp_path):
     """Ctrl-C while a large job is still being written to a worker that is importing: every
     worker is killed before any pool is shut down, so closing does not wait for the job."""
-    res = subprocess.run([sys.executable, "-c", ABORT_WHILE_A_JOB_IS_SENT], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=60)
+    res = subprocess.run([sys.executable, "-c", ABORT_WHILE_A_JOB_IS_SENT], check=False, cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert float(res.stdout.split()[2]) < 5.0, res.stdout
 
