@@ -110,41 +110,38 @@ def _pixels(fig) -> np.ndarray:
 
 
 def test_layered_figures_draw_what_a_full_redraw_draws_and_prepared_ones_the_same(run_dir):
-    """A plot is its task layer with the result's artists drawn on top. Matplotlib's own
-    redraw of the finished figure (every artist in z-order) gives the same pixels. `prepare`
-    (the writer's way while the task is solved) draws the task layers from the task's keys
-    alone: the figures are then pixel for pixel the same, and task layers prepared for
-    another task (another path, more joints) are not used for this one."""
+    """A plot is its task layer with the result's artists drawn on top. `prepare` (the
+    writer's way while the task is solved) draws the task layers from the task's keys
+    alone; layers prepared for another task (another path, more joints) are not used for
+    this one, and the figures drawn into this task's prepared layers are pixel for pixel
+    those drawn into new ones. Matplotlib's own redraw of a finished figure (every artist
+    in z-order) gives the same pixels."""
     import matplotlib.pyplot as plt
 
     from gcss_cli.output import plots
 
     with np.load(run_dir / "result.npz") as d:
         arrays = {k: d[k] for k in d.files}
-    fresh = {}
-    for name in PNGS:
-        fig = plots.figure(name, arrays)
-        fresh[name] = _pixels(fig)
-        fig.canvas.draw()
-        changed = np.abs(_pixels(fig) - fresh[name]).max(axis=2) > 8
-        plt.close(fig)
-        assert changed.mean() < 1e-3, name
-        assert np.ptp(fresh[name][..., :3]) > 100, f"{name} looks blank"
     task_keys = ("t", "joint_names", "position", "desired_axis", "lower", "upper", "timed", "mode", "space",
                  "alpha", "max_axis_error_deg", "robot")
-    plots.prepare({k: arrays[k] for k in task_keys})
-    for name in PNGS:
-        fig = plots.figure(name, arrays)
-        assert np.array_equal(_pixels(fig), fresh[name]), name
-        plt.close(fig)
     other = {k: arrays[k] for k in task_keys}
     other["position"] = arrays["position"] * np.array([3.0, 1.0, 1.0])
     other["joint_names"] = np.array([*arrays["joint_names"], "extra"])
     plots.prepare(other)
-    for name in ("joints.png", "ellipses_top.png"):
+    fresh = {}
+    for name in PNGS:
+        fig = plots.figure(name, arrays)
+        fresh[name] = _pixels(fig)
+        plt.close(fig)
+        assert np.ptp(fresh[name][..., :3]) > 100, f"{name} looks blank"
+    plots.prepare({k: arrays[k] for k in task_keys})
+    for name in PNGS:
         fig = plots.figure(name, arrays)
         assert np.array_equal(_pixels(fig), fresh[name]), name
+        fig.canvas.draw()
+        changed = np.abs(_pixels(fig) - fresh[name]).max(axis=2) > 8
         plt.close(fig)
+        assert changed.mean() < 1e-3, name
 
 
 def test_plot_missing_result_exits_2(tmp_path):
