@@ -504,27 +504,23 @@ def prepare(arrays: dict, scheduled: bool = False, n_runs: int = 2) -> None:
     with plt.rc_context(STYLE):
         for name, setting in settings.items():
             _prepared[name] = _draw_task_layer(plt, name, arrays, setting)
+    # what only the result layers use, loaded on first use: the parser of the log axes' tick
+    # labels (mathtext, a third of the axis error plot's result layer) and the PNG encoder
+    from matplotlib import mathtext
+    from PIL import PngImagePlugin  # noqa: F401
+
+    mathtext.MathTextParser("agg").parse(r"$\mathdefault{10^{-1}}$", dpi=DPI)
 
 
 def warm_up() -> None:
-    """Import matplotlib and draw a small figure once (fonts, log scale, legend, PNG encoder
-    load on first use), so a worker process that calls this early draws the real plots at
-    full speed, and so does every process it forks."""
-    import io
-
+    """Import matplotlib with its Agg backend, so that a worker process that calls this early
+    draws without importing (`prepare` then loads what the first drawing loads)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot
     from matplotlib.collections import LineCollection, PolyCollection  # noqa: F401
     from matplotlib.patches import Patch  # noqa: F401
-
-    fig, ax = plt.subplots(figsize=(2, 2))
-    ax.set_yscale("log")
-    ax.plot([0, 1], [1e-3, 1.0], label="x [°]")
-    ax.legend()
-    fig.savefig(io.BytesIO(), format="png", dpi=30)
-    plt.close(fig)
 
 
 def _plot_controller(plt, arrays: dict, path: Path) -> Path:

@@ -2,10 +2,12 @@
 worker processes forked when a command starts.
 
 Importing matplotlib and rerun takes about as long as solving a 1000-waypoint path; the
-workers do it while the parent solves, then draw the plots and write the recording side by
-side from the result arrays, so the outputs add little wall time after the solve. Where
-`fork` is not available (Windows, macOS' default is kept) the writers run in the calling
-process, one after the other.
+workers do it while the parent solves. Once the task is resolved, the plots worker also
+draws what the task alone fixes of each plot (`prepare`: the task layers). After the solve
+the workers draw the rest of the plots and write the recording side by side from the
+result arrays, so the outputs add little wall time. Where `fork` is not available
+(Windows, macOS' default is kept) the writers run in the calling process, one after the
+other.
 """
 
 from __future__ import annotations
@@ -103,8 +105,9 @@ class Writers:
         return pool.submit(fn, *args) if pool else _done(fn, *args)
 
     def prepare(self, arrays: dict, scheduled: bool = False) -> None:
-        """Have the plots worker make the empty figures from a task's arrays (`files.task_arrays`)
-        while the task is solved (`plots.prepare`); nothing where there is no worker."""
+        """Have the plots worker draw the plots' task layers from a task's arrays
+        (`files.task_arrays`) while the task is solved (`plots.prepare`); nothing where there
+        is no worker."""
         if "plots" in self._pools:
             self._pools["plots"].submit(_prepare_plots, arrays, scheduled)
 
