@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -198,6 +199,26 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
     assert "interrupted" in err and "Traceback" not in err
     assert snapshot(out) == before
     assert leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("delay_s", [0.3, 0.375, 0.45, 0.6, 0.8])
+def test_sigint_during_start_up_is_one_line(tmp_path, delay_s):
+    """Ctrl-C while the command still imports (the solver's libraries, the workers forking):
+    exit 130 with the one line, not the warnings of a library imported a second time."""
+    exe = Path(sys.executable).with_name("gcss")
+    proc = subprocess.Popen([str(exe), "optimize", str(write(tmp_path)), "-o", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    if proc.returncode in (0, 1):  # this machine was done before the signal came
+        return
+    lines = [line for line in out.splitlines() if not line.startswith("gcss [")]  # the stage log
+    assert proc.returncode == 130 and lines == ["error: interrupted; earlier outputs were left as they were"], out
 
 
 def test_staged_folder_swap_defers_sigint(tmp_path):

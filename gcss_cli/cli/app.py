@@ -38,7 +38,7 @@ app = typer.Typer(
 def _fail(message: str, code: int = 2) -> None:
     from rich.markup import escape
 
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
 
     # one line however long (the terminal wraps it): a path broken by a newline cannot be copied
     console(stderr=True).print(f"[bold red]error[/]: {escape(message)}", soft_wrap=True)
@@ -101,14 +101,8 @@ def optimize(
     with Writers(plots=not no_plots, recording=False, quiet=quiet) as writers:
         from gcss_cli.api.pipeline import run
         from gcss_cli.api.preflight import load_task
-        from gcss_cli.cli.summary import (
-            checks_table,
-            comparison_table,
-            console,
-            pose_shortfall,
-            shortfall,
-            timings_line,
-        )
+        from gcss_cli.cli.summary import checks_table, comparison_table, pose_shortfall, shortfall, timings_line
+        from gcss_cli.cli.terminal import console
         from gcss_cli.output import files as outputs
 
         out = console()
@@ -195,7 +189,7 @@ def _warn(text: str) -> None:
     """A warning on stderr, also with -q (it says an output is incomplete)."""
     from rich.markup import escape
 
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
 
     console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}", soft_wrap=True)
 
@@ -324,7 +318,8 @@ def verify(
 
     Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable.
     """
-    from gcss_cli.cli.summary import checks_table, comparison_table, console
+    from gcss_cli.cli.summary import checks_table, comparison_table
+    from gcss_cli.cli.terminal import console
     from gcss_cli.output import files as outputs
     from gcss_cli.output.folder import verify_folder
 
@@ -349,7 +344,7 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
     import numpy as np
 
     from gcss_cli.api.pipeline import load_and_resolve
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.core.baseline import track
     from gcss_cli.model.kinematics import kinematics
     from gcss_cli.model.robots import reach
@@ -383,7 +378,7 @@ _PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis",
 @handles_errors
 def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]):
     """Redraw DIR/plots/*.png (axis error, joint angles, stiffness ellipses) from DIR/result.npz."""
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.output.files import load_result
     from gcss_cli.output.plots import write_plots
 
@@ -400,7 +395,7 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
     import shutil
     import subprocess
 
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.errors import OutputError
 
     rrd = folder / "recording.rrd"
@@ -432,7 +427,7 @@ def export(
     """Export DIR/controller.csv as ROS 2 messages in an MCAP file: one trajectory_msgs/JointTrajectory on
     /joint_trajectory (what ros2_control's joint_trajectory_controller takes) and a sensor_msgs/JointState
     per sample on /joint_states."""
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.output.export_ros2 import export_folder
 
     path = export_folder(folder, ros2)
@@ -511,7 +506,7 @@ def simulate(
     import numpy as np
     from rich.table import Table
 
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.sim import simulate as sim_mod
 
     inp = sim_mod.load_inputs(folder)
@@ -593,7 +588,7 @@ def place(
     """
     from rich.markup import escape
 
-    from gcss_cli.cli.summary import console
+    from gcss_cli.cli.terminal import console
     from gcss_cli.study.place import run_study
     from gcss_cli.task.schema import load_task
 

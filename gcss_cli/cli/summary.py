@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
@@ -91,5 +90,3 @@ def timings_line(timings: dict) -> str:
     return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
 
 
-def console(stderr: bool = False) -> Console:
-    return Console(stderr=stderr, highlight=False, soft_wrap=False, width=120)
