@@ -204,7 +204,8 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
 @pytest.mark.parametrize("delay_s", [0.3, 0.375, 0.45, 0.6, 0.8])
 def test_sigint_during_start_up_is_one_line(tmp_path, delay_s):
     """Ctrl-C while the command still imports (the solver's libraries, the workers forking):
-    exit 130 with the one line, not the warnings of a library imported a second time."""
+    exit 130 with the one line, not the warnings or the traceback of a library imported a
+    second time."""
     exe = Path(sys.executable).with_name("gcss")
     proc = subprocess.Popen([str(exe), "optimize", str(write(tmp_path)), "-o", str(tmp_path / "out")],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
@@ -218,7 +219,9 @@ def test_sigint_during_start_up_is_one_line(tmp_path, delay_s):
     if proc.returncode in (0, 1):  # this machine was done before the signal came
         return
     lines = [line for line in out.splitlines() if not line.startswith("gcss [")]  # the stage log
-    assert proc.returncode == 130 and lines == ["error: interrupted; earlier outputs were left as they were"], out
+    assert proc.returncode in (130, -signal.SIGINT), out
+    # nothing at all where the signal came before the command's own handler (Python's start-up)
+    assert lines in ([], ["error: interrupted; earlier outputs were left as they were"]), out
 
 
 def test_staged_folder_swap_defers_sigint(tmp_path):
