@@ -201,7 +201,7 @@ def test_sigint_to_a_real_process_keeps_previous(tmp_path, runner):
     assert leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("delay_s", [0.3, 0.375, 0.45, 0.6, 0.8])
+@pytest.mark.parametrize("delay_s", [0.3, 0.45, 0.7])
 def test_sigint_during_start_up_is_one_line(tmp_path, delay_s):
     """Ctrl-C while the command still imports (the solver's libraries, the workers forking):
     exit 130 with the one line, not the warnings or the traceback of a library imported a

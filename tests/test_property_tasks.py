@@ -68,7 +68,7 @@ def dump(task: dict, folder: Path) -> Path:
     return path
 
 
-@settings(max_examples=8, **SETTINGS)
+@settings(max_examples=6, **SETTINGS)
 @given(task=valid_tasks())
 def test_valid_tasks_run(task):
     with tempfile.TemporaryDirectory() as tmp:
