@@ -112,8 +112,8 @@ def _pixels(fig) -> np.ndarray:
 def test_layered_figures_draw_what_a_full_redraw_draws_and_prepared_ones_the_same(run_dir):
     """A plot is its task layer with the result's artists drawn on top. `prepare` (the
     writer's way while the task is solved) draws the task layers from the task's keys
-    alone; layers prepared for another task (another path, more joints) are not used for
-    this one, and the figures drawn into this task's prepared layers are pixel for pixel
+    alone; layers prepared for another task (another path, more joints, no robot name) are
+    not used for this one, and the figures drawn into this task's prepared layers are pixel for pixel
     those drawn into new ones. Matplotlib's own redraw of a finished figure (every artist
     in z-order) gives the same pixels."""
     import matplotlib.pyplot as plt
@@ -134,6 +134,10 @@ def test_layered_figures_draw_what_a_full_redraw_draws_and_prepared_ones_the_sam
         fresh[name] = _pixels(fig)
         plt.close(fig)
         assert np.ptp(fresh[name][..., :3]) > 100, f"{name} looks blank"
+    plots.prepare({k: arrays[k] for k in task_keys if k != "robot"})  # a layer titled without the robot
+    fig = plots.figure("axis_error.png", arrays)
+    assert np.array_equal(_pixels(fig), fresh["axis_error.png"])
+    plt.close(fig)
     plots.prepare({k: arrays[k] for k in task_keys})
     for name in PNGS:
         fig = plots.figure(name, arrays)
