@@ -70,12 +70,10 @@ def _title(arrays) -> str:
     return ", ".join(p for p in parts if p and p != "space ")
 
 
-# Every plot is drawn in two layers. The task layer (`_*_task`) holds what the task fixes
-# before it is solved: the figure, its panels, titles, the x axes, the target path; it is
-# drawn first, and its y axes (which follow the data) are left out. The result layer
-# (`_*_result`) adds the curves, ellipses, y axes and legends and returns them in drawing
-# order; they are drawn on top of the task layer's pixels (matplotlib's blitting), and the
-# canvas is written as the PNG. `prepare` draws the task layers while the task is solved.
+# The two layers of a plot (see the module docstring): `_*_task(plt, arrays, **settings)`
+# makes the figure and returns it with its parts, hiding what the result layer draws;
+# `_*_result(plt, parts, arrays)` adds the result's artists and returns them in z-order,
+# each drawn with draw_artist on the task layer's pixels (matplotlib's blitting).
 
 def _axis_error_task(plt, arrays, scheduled: bool):
     x, xlabel = _x_axis(arrays)
@@ -412,13 +410,15 @@ class _TaskLayer(NamedTuple):
 _prepared: dict[str, _TaskLayer] = {}  # task layers drawn by `prepare`, by file name
 
 
+def _layer_settings(scheduled: bool, n_runs: int) -> dict[str, dict]:
+    """What each task layer takes besides the task's arrays: whether a stiffness schedule
+    gets its panel, how many ellipse panels there are."""
+    return {"axis_error.png": {"scheduled": scheduled}, "joints.png": {}, "ellipses_top.png": {"n_runs": n_runs}}
+
+
 def _settings(name: str, arrays) -> dict:
-    """What a task layer takes from the result besides the task: a schedule's panel, the number of ellipse panels."""
-    if name == "axis_error.png":
-        return {"scheduled": _scheduled(arrays)}
-    if name == "ellipses_top.png":
-        return {"n_runs": len(_ellipse_runs(arrays))}
-    return {}
+    """The settings of the task layer of `name` for the result `arrays`."""
+    return _layer_settings(_scheduled(arrays), len(_ellipse_runs(arrays)))[name]
 
 
 def _read_by(name: str, arrays) -> dict:
@@ -500,9 +500,8 @@ def prepare(arrays: dict, scheduled: bool = False, n_runs: int = 2) -> None:
     for layer in _prepared.values():
         plt.close(layer.fig)
     _prepared.clear()
-    settings = {"axis_error.png": {"scheduled": scheduled}, "joints.png": {}, "ellipses_top.png": {"n_runs": n_runs}}
     with plt.rc_context(STYLE):
-        for name, setting in settings.items():
+        for name, setting in _layer_settings(scheduled, n_runs).items():
             _prepared[name] = _draw_task_layer(plt, name, arrays, setting)
     # what only the result layers use, loaded on first use: the parser of the log axes' tick
     # labels (mathtext, a third of the axis error plot's result layer) and the PNG encoder
