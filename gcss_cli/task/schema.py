@@ -32,9 +32,10 @@ POSE_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 
 
 class Strict(BaseModel):
-    """Base for every section: unknown keys are errors, NaN/inf refused."""
+    """Base for every section: unknown keys are errors, NaN/inf refused, and no type is
+    converted into another (`alpha: "10"`, text where a number belongs, is an error)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 class Orientation(Strict):
@@ -187,12 +188,9 @@ class Stiffness(Strict):
                 raise _bad(shape, at, pair)
             vals = []
             for j, x in enumerate(pair):
-                if isinstance(x, bool):
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
                     raise _bad("expected a number", f"{at}[{j}]", x)
-                try:
-                    f = float(x)
-                except (TypeError, ValueError):
-                    raise _bad("expected a number", f"{at}[{j}]", x) from None
+                f = float(x)
                 if not math.isfinite(f) or f <= 0:
                     raise _bad("a stiffness bound must be finite and > 0", f"{at}[{j}]", x)
                 vals.append(f)
@@ -506,6 +504,9 @@ def problems_from_validation(err: ValidationError, raw: dict, file: str) -> list
     return problems
 
 
+EXPONENT_FLOAT = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+
+
 def _yaml_loader():
     """A SafeLoader that records duplicate mapping keys (PyYAML keeps the last one silently)."""
     import yaml
@@ -533,6 +534,9 @@ def _yaml_loader():
         return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
     Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct_mapping)
+    # YAML 1.1 (PyYAML) reads a float only with a dot: `1e-8` would be text, which the strict
+    # schema refuses; YAML 1.2 and every other reader take it as a number
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", EXPONENT_FLOAT, list("-+.0123456789"))
     return Loader
 
 

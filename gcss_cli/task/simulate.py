@@ -16,7 +16,7 @@ SCENARIOS = ("gcss", "baseline", "compliant", "stiff")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)  # as task.schema.Strict
 
 
 class ForceDisturbance(_Strict):
