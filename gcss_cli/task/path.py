@@ -9,11 +9,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from gcss_cli.errors import PathError
+from gcss_cli.errors import PathError, Problem
 from gcss_cli.task.schema import CirclePath, CsvPath, LinePath, Orientation, PolylinePath
 
 # Consecutive waypoints closer than this [m] have no tangent.
 MIN_STEP_M = 1e-9
+# A CSV path's bad cells listed in one error, at most (the rest are counted).
+CSV_PROBLEMS_SHOWN = 20
 
 
 @dataclass
@@ -105,7 +107,7 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     has_q = bool(some_q)
     cols = need + (quat_cols if has_q else [])
     index = [header.index(c) for c in cols]
-    data, lines = [], []
+    data, lines, bad = [], [], []
     for r, row in enumerate(rows[1:], start=2):
         if not any(cell.strip() for cell in row):
             continue
@@ -115,15 +117,18 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
             try:
                 v = float(cell)
             except ValueError:
-                what = "missing" if i >= len(row) else f"not a number ({cell!r})"
-                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': {what}",
-                                field=field) from None
+                what = "missing" if i >= len(row) else ("empty" if not cell else f"not a number ({cell!r})")
+                bad.append(f"{path}: line {r} (waypoint {len(data)}), column '{c}': {what}")
+                v = 0.0
             if not np.isfinite(v):
-                raise PathError(f"{path}: line {r} (waypoint {len(data)}), column '{c}': must be finite ({cell!r})",
-                                field=field)
+                bad.append(f"{path}: line {r} (waypoint {len(data)}), column '{c}': must be finite ({cell!r})")
             vals.append(v)
         data.append(vals)
         lines.append(r)
+    if bad:  # every bad cell at once, in the file's order
+        shown = bad[:CSV_PROBLEMS_SHOWN] + ([f"{path}: and {len(bad) - CSV_PROBLEMS_SHOWN} more bad cells"]
+                                            if len(bad) > CSV_PROBLEMS_SHOWN else [])
+        raise PathError([Problem(text, field=field) for text in shown])
     if len(data) < 2:
         raise PathError(f"{path}: needs at least 2 waypoint lines, found {len(data)}", field=field)
     a = np.array(data)
