@@ -297,6 +297,10 @@ def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
 
 
+# q0 values outside their limits by more than this factor, which lie within them read as degrees, get "degrees?"
+DEGREES_FAR = 2.0
+
+
 def q0_problems(arm: Arm, q0) -> list[Problem]:
     """A start configuration's length, finiteness and joint limits, checked against the arm."""
     q0 = np.asarray(q0, dtype=float)
@@ -304,13 +308,27 @@ def q0_problems(arm: Arm, q0) -> list[Problem]:
         return [Problem(f"has {q0.size} values; '{arm.name}' has {arm.n} actuated joints "
                         f"({', '.join(arm.joint_names)})", field="robot.q0")]
     out = []
+    outside = []
     for k in range(arm.n):
         if not np.isfinite(q0[k]):
             out.append(Problem(f"{arm.joint_names[k]}: must be finite, found {q0[k]}", field=f"robot.q0[{k}]"))
-        elif not (arm.lower[k] - 1e-9 <= q0[k] <= arm.upper[k] + 1e-9):
+        elif not _within(arm, q0)[k]:
+            outside.append(k)
             out.append(Problem(f"{arm.joint_names[k]}={q0[k]:.4g} rad is outside the joint limits "
                                f"[{arm.lower[k]:.4g}, {arm.upper[k]:.4g}]", field=f"robot.q0[{k}]"))
+    far = all(abs(q0[k]) > DEGREES_FAR * max(abs(arm.lower[k]), abs(arm.upper[k])) for k in outside)
+    if outside and far and len(out) == len(outside) and _within(arm, np.deg2rad(q0)).all():
+        # read as degrees, every value lies within the limits: one problem, not one per joint
+        shown = ", ".join(arm.joint_names[k] for k in outside)
+        return [Problem(f"degrees? {len(outside)} of {arm.n} values are outside the joint limits [rad] "
+                        f"({shown}); q0 × π/180 = [{', '.join(f'{v:.4g}' for v in np.deg2rad(q0))}] lies within "
+                        "them: q0 is in radians", field="robot.q0")]
     return out
+
+
+def _within(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """(n,) whether each joint of q [rad] lies within the arm's limits (1e-9 slack for round-off)."""
+    return (arm.lower - 1e-9 <= q) & (q <= arm.upper + 1e-9)
 
 
 @dataclass(frozen=True)
