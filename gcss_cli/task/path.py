@@ -37,6 +37,31 @@ class SampledPath:
         return Rotation.from_matrix(self.rotation).as_quat()
 
 
+@dataclass(frozen=True)
+class PathKeys:
+    """What a message names to give a path more (or fewer) waypoints or more time, in keys its
+    type takes: a CSV path has neither `trajectory.samples` nor `trajectory.duration`."""
+
+    samples: str  # the setting that sets the number of waypoints
+    duration: str  # the setting that sets the path's duration [s]
+    more_samples: str
+    fewer_samples: str
+    more_time: str
+
+
+def path_keys(spec) -> PathKeys:
+    """`PathKeys` of a trajectory section (`task.schema.Trajectory`)."""
+    if isinstance(spec, CsvPath):
+        return PathKeys(samples="the CSV file's lines (trajectory.file)",
+                        duration="duration of the CSV file's t column (trajectory.file)",
+                        more_samples="more lines in the CSV file (trajectory.file)",
+                        fewer_samples="fewer lines in the CSV file (trajectory.file)",
+                        more_time="later times in the CSV file's t column (trajectory.file)")
+    return PathKeys(samples="trajectory.samples", duration="trajectory.duration",
+                    more_samples="more trajectory.samples", fewer_samples="fewer trajectory.samples",
+                    more_time="a longer trajectory.duration")
+
+
 def orientation_matrix(o: Orientation) -> np.ndarray:
     if o.rpy_deg is not None:
         return Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
