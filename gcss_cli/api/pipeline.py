@@ -95,9 +95,14 @@ def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> 
             task, raw = task_from_dict(source, "task", base_dir), source
         task_file = Path(base_dir or ".") / f"{task.name or 'task'}.yaml"
     try:
-        return task, raw, resolve(task, task_file)
+        res = resolve(task, task_file)
+        if task.controller is not None:  # its limits, before any stage computes
+            from gcss_cli.control.controller import check_limits
+
+            check_limits(res, task)
     except GcssError as e:
         raise with_file(e, task_file) from None
+    return task, raw, res
 
 
 def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = None,

@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 
 from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
 from gcss_cli.core.verify import Check
+from gcss_cli.task.path import PathKeys, path_keys
 
 # toppra enforces its limits at grid points; planning slightly inside them keeps the samples
 # between grid points inside too (checked at every sample, not assumed)
@@ -353,10 +354,13 @@ def timing_need(t: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarr
 
 
 def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
-                 task_duration: float | None = None, need: float | None = None) -> list[Check]:
+                 task_duration: float | None = None, need: float | None = None,
+                 keys: PathKeys | None = None) -> list[Check]:
     """|q̇| ≤ v_max and |q̈| ≤ a_max at every sample. For a timed path of `task_duration` [s]
     whose spline needs `need` times more time (`timing_need`), a failure names the
-    trajectory.duration that fits, with DURATION_SLACK left for the ramps from/to rest."""
+    duration that fits (`keys.duration`, default a line's), with DURATION_SLACK left for the
+    ramps from/to rest."""
+    duration_key = (keys or path_keys(None)).duration
     out = []
     for name, value, limit, unit, power in (("controller_velocity", s.qd, settings.v_max, "rad/s", 1),
                                             ("controller_acceleration", s.qdd, settings.a_max, "rad/s²", 2)):
@@ -372,17 +376,20 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
             detail += f"; {samples} samples over"
             if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
                 fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
-                detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a trajectory.duration "
-                           f"(or the CSV's times stretched) of {fits:g} s fits (now {task_duration:g} s)")
+                detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} "
+                           f"of {fits:g} s fits (now {task_duration:g} s)")
         out.append(Check(name, ok, worst, 1.0, detail))
     return out
 
 
 def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np.ndarray,
-                max_position_m: float, max_rotation_rad: float, q_waypoints: np.ndarray) -> list[Check]:
+                max_position_m: float, max_rotation_rad: float, q_waypoints: np.ndarray,
+                keys: PathKeys | None = None) -> list[Check]:
     """The held pose between waypoints (samples off the approach) within the verify
     thresholds. A failure names the stretches of waypoint intervals, the largest joint step
-    there and an estimate of the waypoint count that holds it (error ∝ spacing²)."""
+    there and an estimate of the waypoint count that holds it (error ∝ spacing²), in
+    `keys.samples` (default a line's)."""
+    samples_key = (keys or path_keys(None)).samples
     n_waypoints = len(q_waypoints)
     steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
     on = s.phase != APPROACH
@@ -402,7 +409,7 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
             guess = math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER)) + 1
             detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
                        f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
-                       f"(trajectory.samples, about {guess} if the error falls with the square of the spacing; "
+                       f"({samples_key}, about {guess} if the error falls with the square of the spacing; "
                        f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
         out.append(Check(name, ok, worst, limit, detail))
     return out
@@ -446,6 +453,12 @@ def settings_for(res, task) -> ControllerSettings:
                               acceleration_limit=np.asarray(acceleration_limit(res, task), float),
                               velocity_scale=c.velocity_scale, acceleration_scale=c.acceleration_scale,
                               approach=c.approach, rest_to_rest=c.rest_to_rest)
+
+
+def check_limits(res, task) -> None:
+    """Raise `TaskError` naming the field when a limit the controller stage needs is not
+    known for this arm (the checks of `settings_for`): run before any stage computes."""
+    settings_for(res, task)
 
 
 def acceleration_limit(res, task) -> list[float]:
@@ -528,8 +541,10 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
-    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
+                          timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None,
+                          keys=path_keys(task.trajectory))
+    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
+                          keys=path_keys(task.trajectory))
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None
     return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m, kj_samples)
 
