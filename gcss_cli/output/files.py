@@ -306,6 +306,21 @@ def check_target(target: Path, overwrite: bool = True) -> None:
             shown = ", ".join(foreign[:10]) + (f" and {len(foreign) - 10} more" if len(foreign) > 10 else "")
             raise OutputError(f"refusing to replace {target}: it holds files gcss did not write ({shown}), which a "
                               "rerun would delete; move them out or give another folder with -o", field="output")
+    _check_writable(target)
+
+
+def _check_writable(target: Path) -> None:
+    """`OutputError` unless a folder can be created next to `target` (where the outputs are
+    staged), tried for real (permissions, a read-only mount, a file in the way) and undone."""
+    parent = target.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent  # the folders that are missing would be created in it
+    try:
+        probe = tempfile.mkdtemp(prefix=f".{target.name}.probe-{os.getpid()}-", dir=parent)
+        os.rmdir(probe)
+    except OSError as e:
+        raise OutputError(f"cannot write the output folder {target}: {e.strerror or e} in {parent}; give a "
+                          "writable folder with -o", field="output") from e
 
 
 @contextmanager
