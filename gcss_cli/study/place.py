@@ -122,6 +122,35 @@ def grid(placement) -> list[Placement]:
     return out
 
 
+def grid_size(placement) -> str:
+    """'36 placements (x 3 × y 3 × rotation_deg 2 × settings 2)': how many the grid gives and
+    from which axes (those with one value left out), for a message before the study starts."""
+    axes = [(k, len(getattr(placement, k).grid())) for k in ("x", "y", "z", "rotation_deg")]
+    axes.append(("settings", len(placement.settings or [None])))
+    count = math.prod(n for _, n in axes)
+    shown = " × ".join(f"{k} {n}" for k, n in axes if n > 1)
+    return f"{count} placement{'' if count == 1 else 's'}" + (f" ({shown})" if shown else "")
+
+
+def beyond_reach_placements(task, resolved) -> list[int]:
+    """Indices of the placements whose moved path leaves the arm's reach (`robots.beyond_reach`,
+    no IK): the check `gcss validate` makes of a `placement:` section."""
+    from pydantic import TypeAdapter
+
+    from gcss_cli.api.resolve import reach_problems
+    from gcss_cli.task.schema import Trajectory
+
+    if task.trajectory.type == "csv":
+        return []  # refused by `moved_task` (exit 2) before any placement is solved
+    adapter = TypeAdapter(Trajectory)
+    out = []
+    for p in grid(task.placement):
+        moved = adapter.validate_python(moved_task(task, resolved, p)["trajectory"])
+        if reach_problems(resolved.arm, moved, task.constraints.pose, resolved.task_file.parent):
+            out.append(p.index)
+    return out
+
+
 def _rz(deg: float) -> np.ndarray:
     return Rotation.from_euler("z", deg, degrees=True).as_matrix()
 
