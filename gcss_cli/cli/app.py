@@ -86,6 +86,7 @@ def optimize(
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
     quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only the verdict line")] = False,
+    yes: Annotated[bool, typer.Option("--yes", help="go ahead with a task estimated to take minutes or gigabytes")] = False,
 ):
     """Run every stage (resolve, baseline IK, initial stiffness, optimise, verify) and write the outputs.
 
@@ -111,14 +112,18 @@ def optimize(
         t_start = IMPORTED_AT  # timings_s.total: from the package's import on
         spec, _ = load_task(task)  # cheap: the schema, so that the output folder is checked before computing
         name = spec.name or task.stem
-        # task `output` and -o are both relative to the working directory
-        folder = output or (Path(spec.output) if spec.output else Path("out") / name)
+        folder = output or _default_folder(spec, task)
         outputs.check_target(folder, overwrite=not no_overwrite)
         writers.start(recording=not no_recording)
         progress_cb, finish = _progress(quiet)
+        def resolved(res) -> None:  # before any stage computes
+            from gcss_cli.api.size import check_size
+
+            check_size(res, spec.trajectory, yes)
+            writers.prepare(outputs.task_arrays(res), res.scheduled)
+
         try:
-            r = run(task, progress=progress_cb,
-                    on_resolved=lambda res: writers.prepare(outputs.task_arrays(res), res.scheduled))
+            r = run(task, progress=progress_cb, on_resolved=resolved)
         finally:
             finish()
         outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
@@ -168,14 +173,13 @@ def optimize(
         out.print(lost)
     steps = next((c for c in r.verification.checks if c.name == "joint_step_ratio"), None)
     if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
-        out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); a longer "
-                  "trajectory.duration leaves the trajectory more room to reconfigure between waypoints")
+        out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); "
+                  f"{_keys(r).more_time} leaves the trajectory more room to reconfigure between waypoints")
     if miss:
         _corner_hints(out, r)
         _exact_branch_hints(out, r)
     if r.resolved.kj is not None and r.resolved.kj_bounds is None and miss:
-        out.print("hint: Kj was fixed; give stiffness.joint_bounds instead of stiffness.joint to let the "
-                  "initial-stiffness stage (Eq. 13) choose one for this task")
+        out.print(KJ_HINT)
     from rich.markup import escape
 
     for c in r.verification.checks:  # the controller's failures say where and what fits
@@ -183,6 +187,18 @@ def optimize(
             out.print(f"{c.name}: {escape(c.detail)}")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
+
+
+# Eq. 13 is not the axis error along the path: its Kj can make that worse (a fixed Kj's mean
+# per-waypoint bound 26.9° became 44° on one task), so the hint promises nothing
+KJ_HINT = ("hint: Kj was fixed; stiffness.joint_bounds instead of stiffness.joint lets the initial-stiffness stage "
+           "(Eq. 13) choose one. Eq. 13 shapes the ellipse at a few waypoints (solver.initial_stiffness_waypoints), "
+           "not the axis error along the path, so the result may be better or worse: compare the two runs")
+
+
+def _default_folder(spec, task: Path) -> Path:
+    """The task's `output`, else out/<name>; both relative to the working directory, as -o is."""
+    return Path(spec.output) if spec.output else Path("out") / (spec.name or task.stem)
 
 
 def _warn(text: str) -> None:
@@ -194,10 +210,16 @@ def _warn(text: str) -> None:
     console(stderr=True).print(f"[yellow]warning[/]: {escape(text)}", soft_wrap=True)
 
 
-def _needs(room) -> tuple[str, str]:
+def _keys(r):
+    """The path's keys for a hint (`task.path.path_keys`): each valid for its type."""
+    from gcss_cli.task.path import path_keys
+
+    return path_keys(r.task.trajectory)
+
+
+def _needs(room, r) -> tuple[str, str]:
     """(the setting's name for the user, its unit) of a `diagnose.reachable.room_for_steps` result."""
-    return (("trajectory.duration (or the CSV's times)", "s") if room[0] == "duration_s"
-            else ("solver.jump_threshold_rad", "rad"))
+    return ((_keys(r).duration, "s") if room[0] == "duration_s" else ("solver.jump_threshold_rad", "rad"))
 
 
 def _corner_hints(out, r) -> None:
@@ -208,7 +230,7 @@ def _corner_hints(out, r) -> None:
     turn, room = r.diagnosis.axis_turn, r.diagnosis.corner_room
     if turn is None:
         return
-    more = ("a longer trajectory.duration" if r.resolved.path.timed else "more trajectory.samples")
+    more = _keys(r).more_time if r.resolved.path.timed else _keys(r).more_samples
     out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
               f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
               f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
@@ -224,7 +246,7 @@ def _corner_hints(out, r) -> None:
               f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
               f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
     if room is not None:
-        what, unit = _needs(room)
+        what, unit = _needs(room, r)
         out.print(f"that pair fits within one step bound from a {what} of {room[1]:.3g} {unit} "
                   f"on (now {room[2]:.3g} {unit}); the steps into and out of the corner may need more")
 
@@ -253,7 +275,7 @@ def _exact_branch_hints(out, r) -> None:
               + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
                  f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
     if room is not None:
-        what, unit = _needs(room)
+        what, unit = _needs(room, r)
         out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a {what} of "
                   f"{room[1]:.3g} {unit} on (now {room[2]:.3g} {unit})"
                   + ("" if isolated else "; a slower track may need less"))
@@ -344,12 +366,18 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
     import numpy as np
 
     from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.api.resolve import with_file
     from gcss_cli.cli.terminal import console
     from gcss_cli.core.baseline import track
     from gcss_cli.model.kinematics import kinematics
     from gcss_cli.model.robots import reach
+    from gcss_cli.output.files import check_target
 
-    t, _, res = load_and_resolve(task)
+    t, _, res = load_and_resolve(task)  # with the controller's limits
+    try:
+        check_target(_default_folder(t, task))  # what `optimize` checks of its folder before computing
+    except GcssError as e:
+        raise with_file(e, task) from None
     track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
     out = console()
     out.print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
@@ -363,6 +391,13 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
     arm_reach = "" if ball is None else f"the arm reaches at most {ball[1]:.3g} m from {_metres(ball[0])} m; "
     out.print(f"{arm_reach}IK from q0 reaches all {res.path.n} waypoints with the held pose components "
               f"{', '.join(t.constraints.pose)}")
+    if t.placement is not None:  # `gcss place`: how many placements, and which leave the reach
+        from gcss_cli.errors import index_ranges
+        from gcss_cli.study.place import beyond_reach_placements, grid_size
+
+        far = beyond_reach_placements(t, res)
+        out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(far)} move the path beyond the arm's reach "
+                                                             f"(placements {index_ranges(far)})" if far else ""))
 
 
 def _metres(p) -> str:
@@ -597,6 +632,10 @@ def place(
     spec, _ = load_task(task)
     folder = output or Path("out") / f"{spec.name or task.stem}-placement"
     out = console()
+    if spec.placement is not None:  # said before the study starts: a grid larger than meant is seen at once
+        from gcss_cli.study.place import grid_size
+
+        out.print(f"{grid_size(spec.placement)} to solve")
     bar, state = None, {}
     if sys.stderr.isatty():
         from rich.console import Console
