@@ -6,6 +6,7 @@ continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` m
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -102,10 +103,9 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
 
     names = _erd_names()
     if name not in names:
-        arms = ", ".join(sorted(KNOWN_ARMS))
         raise RobotError(
-            f"unknown robot '{name}'{did_you_mean(name, names)}; arms with defaults: {arms}; "
-            f"any example-robot-data name works ({len(names)} available), or give robot.urdf",
+            f"unknown robot '{name}'{did_you_mean(name, names)}; the arms of example-robot-data: "
+            f"{', '.join(a.name for a in arms())} (`gcss robots` lists their joints), or give robot.urdf",
             field="robot.name",
         )
     loader = ROBOTS[name]
@@ -145,6 +145,44 @@ def _frame_id(model: pin.Model, name: str) -> int:
 # Arms loaded in this process by robot spec, once `cache_arms()` turned the cache on (a
 # placement study's worker solves many tasks for one robot); None: every call loads afresh.
 _arm_cache: dict | None = None
+
+
+@dataclass(frozen=True)
+class ArmInfo:
+    """One arm of example-robot-data as gcss loads it by name (`arms`)."""
+
+    name: str
+    joint_names: tuple[str, ...]
+    end_effector: str
+    velocity_limit: tuple[float, ...]  # rad/s, the URDF's
+
+
+# a robot is listed as an arm when all its actuated joints lie on one chain to the end
+# effector and they are at least this many (a full pose needs six)
+ARM_MIN_JOINTS = 6
+
+
+@functools.cache
+def arms() -> tuple[ArmInfo, ...]:
+    """The fixed-base example-robot-data robots that load as a serial arm of at least
+    ARM_MIN_JOINTS joints with gcss's defaults (hands, humanoids, mobile bases left out),
+    by name."""
+    from example_robot_data.robots_loader import ROBOTS
+
+    out = []
+    for name in sorted(ROBOTS):
+        loader = ROBOTS[name]
+        if not loader.urdf_filename or loader.free_flyer:
+            continue
+        try:
+            arm = _build_arm(name, None, None, None)
+        except Exception:  # noqa: BLE001, S112 - a robot that does not load is not an arm gcss can use
+            continue
+        chain = arm.model.supports[arm.model.frames[arm.frame_id].parentJoint]
+        if arm.n >= ARM_MIN_JOINTS and len(chain) - 1 == arm.n:
+            out.append(ArmInfo(name, tuple(arm.joint_names), arm.frame_name,
+                               tuple(float(v) for v in arm.velocity_limit)))
+    return tuple(out)
 
 
 def cache_arms() -> None:
