@@ -35,6 +35,25 @@ app = typer.Typer(
 )
 
 
+def _flags_without_type() -> None:
+    """Help without `<bool>` after a flag (`--no-plots`, `--help`): a flag takes no value.
+    Typer 0.29 prints the type of every option, flags included; only the flags' is dropped."""
+    from typer.core import TyperOption
+
+    shown = TyperOption.display_type_rich
+    if getattr(shown, "gcss_flags_untyped", False):
+        return
+
+    def display_type_rich(self, ctx):
+        return None if self.is_flag and self.metavar is None else shown(self, ctx)
+
+    display_type_rich.gcss_flags_untyped = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_flags_without_type()
+
+
 def _fail(message: str, code: int = 2) -> None:
     from rich.markup import escape
 
@@ -520,7 +539,7 @@ def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scen
 def simulate(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
     disturbance: Annotated[list[str] | None, typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
-    slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle [deg] about its start")] = None,
+    slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle \\[deg] about its start")] = None,
     no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,
     force_limit: Annotated[float | None, typer.Option("--force-limit", help="interaction force [N] above which the robot stops")] = None,
     scenario: Annotated[list[str] | None, typer.Option("-s", "--scenario", help="gcss, baseline, compliant or stiff; repeatable (default all)")] = None,
@@ -539,6 +558,7 @@ def simulate(
     when MuJoCo is missing (pip install gcss[sim]).
     """
     import numpy as np
+    from rich.markup import escape
     from rich.table import Table
 
     from gcss_cli.cli.terminal import console
@@ -566,7 +586,7 @@ def simulate(
                 "and not stopped", caption_justify="left")
     for col in ("scenario", "along max [mm]", "along rms [mm]", "across max [mm]", "lateral max [mm]",
                 peak_col, "force limit hit at [s]", "end reached", "end distance [mm]"):
-        tab.add_column(col, justify="left" if col == "scenario" else "right")
+        tab.add_column(escape(col), justify="left" if col == "scenario" else "right")  # "[mm]" is not markup
     for name, s in rep["scenarios"].items():
         exceeded = f"[red]{s['stopped_at_s']:.2f}[/]" if s["force_limit_exceeded"] else "no"
         tab.add_row(name, f"{1e3 * s['max_along_error_m']:.2f}", f"{1e3 * s['rms_along_error_m']:.2f}",
@@ -680,6 +700,27 @@ def place(
     out.print(f"outputs in {folder}: placements.csv, " + ("" if no_plots else "placements.png, ") + "study.json"
               + (", best/" if study.best_folder else ""))
     raise typer.Exit(0 if ok else 1)
+
+
+@app.command()
+@handles_errors
+def robots():
+    """List the arms gcss loads by robot.name: example-robot-data's fixed-base serial arms, with their
+    joints, end-effector frame and URDF velocity limits. Any other arm: give its URDF (robot.urdf)."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from gcss_cli.cli.terminal import console
+    from gcss_cli.model.robots import arms
+
+    tab = Table(title="arms by robot.name (example-robot-data)", caption="end effector and joints: gcss's defaults "
+                "(robot.end_effector, robot.locked_joints change them); velocity limits: the URDF's", caption_justify="left")
+    for col in ("name", "joints", "end effector", "velocity limits [rad/s]"):
+        tab.add_column(escape(col))  # rich would read "[rad/s]" as markup and drop it
+    for a in arms():
+        tab.add_row(a.name, f"{len(a.joint_names)}: {', '.join(a.joint_names)}", a.end_effector,
+                    ", ".join("none" if v == float("inf") else f"{v:.4g}" for v in a.velocity_limit))
+    console().print(tab)
 
 
 def main() -> None:
