@@ -36,7 +36,7 @@ def schema_keys(model: type[BaseModel] = Task, prefix: str = "", seen: set | Non
 
 
 def documented_words(section: str | None = None) -> set[str]:
-    """Every identifier written in a code span or a code block of the reference: of its
+    r"""Every identifier written in a code span or a code block of the reference: of its
     `## \`section\`` part when a section is given (up to the next `## ` heading)."""
     text = DOC.read_text(encoding="utf-8")
     if section is not None:
@@ -45,8 +45,8 @@ def documented_words(section: str | None = None) -> set[str]:
             return set()
         end = text.find("\n## ", start + 1)
         text = text[start:] if end < 0 else text[start:end]
-    blocks = re.findall(r"^```[^\n]*\n(.*?)^```", text, flags=re.M | re.S)
-    text = re.sub(r"^```[^\n]*\n.*?^```", "", text, flags=re.M | re.S)
+    blocks = re.findall(r"^```[^\n]*\n(.*?)^```", text, flags=re.MULTILINE | re.DOTALL)
+    text = re.sub(r"^```[^\n]*\n.*?^```", "", text, flags=re.MULTILINE | re.DOTALL)
     spans = blocks + re.findall(r"`([^`]+)`", text)
     return {w for s in spans for w in re.findall(r"[A-Za-z_][A-Za-z0-9_]*", s)}
 
@@ -62,7 +62,7 @@ def test_every_key_of_the_schema_is_in_the_reference():
         if key.rsplit(".", 1)[-1] not in words[section]:
             missing.append(key)
     assert missing == [], (f"keys without a mention in their section of {DOC.name} (write each in `backticks` "
-                           f"under `## \`section\``): {missing}")
+                           rf"under `## \`section\``): {missing}")
 
 
 def test_every_section_has_its_heading():

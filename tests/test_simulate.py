@@ -63,6 +63,14 @@ def test_simulate_runs_and_writes_outputs(simulated):
     assert z["probe_force"].shape == (20, 3)
 
 
+def test_the_table_gives_its_units(simulated):
+    """Each column's unit is in its header (rich reads "[mm]" as markup unless escaped)."""
+    _, r = simulated
+    text = "".join(r.output.split())
+    for unit in ("[mm]", "[N]", "[s]"):
+        assert unit in text, r.output
+
+
 def test_probe_matches_independent_linear_prediction(simulated):
     """C·F recomputed from joints.csv with Pinocchio, independent of the code under test."""
     import pinocchio as pin
