@@ -151,7 +151,7 @@ def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path
     rep = json.loads((tmp_path / "fast" / "report.json").read_text())
     check = next(c for c in rep["checks"] if c["name"] == "controller_acceleration")
     assert not check["passed"] and check["value"] > 1
-    fits = float(re.search(r"trajectory\.duration \(or the CSV's times stretched\) of ([0-9.]+) s fits",
+    fits = float(re.search(r"trajectory\.duration of ([0-9.]+) s fits",
                            check["detail"]).group(1))
     assert fits > 1.0
     task.write_text(UR5_CIRCLE.format(duration=fits))
