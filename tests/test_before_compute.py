@@ -227,3 +227,26 @@ def test_the_joint_bounds_hint_promises_nothing():
     from gcss_cli.cli.app import KJ_HINT
 
     assert "stiffness.joint_bounds" in KJ_HINT and "better or worse" in KJ_HINT
+
+
+def test_validate_notes_a_large_task(runner, tmp_path):
+    data = base_task()
+    data["trajectory"]["samples"] = 200_000
+    r = invoke(runner, "validate", write(tmp_path, data))
+    assert r.exit_code == 0, r.stderr
+    assert "large:200000waypoints" in flat(r.stdout) and "--yes" in r.stdout
+
+
+def test_command_line_disturbances_read_numbers_as_the_task_file_does():
+    import pytest
+
+    from gcss_cli.cli.app import _simulate_settings
+    from gcss_cli.errors import TaskError
+    from gcss_cli.task.simulate import Simulate
+
+    def settings(text: str) -> Simulate:
+        return _simulate_settings(Simulate(), [text], None, False, None, None, None, None, False)
+
+    assert settings("{force: [1e1, 0, -2.5E-1]}").disturbances[0].force == [10.0, 0.0, -0.25]
+    with pytest.raises(TaskError, match=r"simulate\.disturbances\.0\.force\.0"):
+        settings("{force: ['10', 0, 0]}")

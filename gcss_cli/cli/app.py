@@ -417,6 +417,11 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
         far = beyond_reach_placements(t, res)
         out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(far)} move the path beyond the arm's reach "
                                                              f"(placements {index_ranges(far)})" if far else ""))
+    from gcss_cli.api.size import size_estimate
+
+    size = size_estimate(res)  # `optimize`'s size guard, said here as a note
+    if size.large and t.solver.time_limit_s is None:
+        out.print(f"large: {size.text()}; `gcss optimize` goes ahead only with --yes or a solver.time_limit_s")
 
 
 def _metres(p) -> str:
@@ -495,6 +500,7 @@ def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scen
     from pydantic import ValidationError
 
     from gcss_cli.errors import TaskError
+    from gcss_cli.task.schema import read_yaml
     from gcss_cli.task.simulate import Simulate
 
     d = base.model_dump(mode="python")
@@ -502,7 +508,7 @@ def _simulate_settings(base, disturbance, slot_angle, no_slot, force_limit, scen
         items = []
         for k, text in enumerate(disturbance):
             try:
-                v = yaml.safe_load(text)
+                v = read_yaml(text)  # as a task file is read: 1e1 is a number
             except yaml.YAMLError as e:
                 raise TaskError(f"not a YAML mapping: {e}", field=f"--disturbance[{k}]") from None
             if not isinstance(v, dict):

@@ -540,6 +540,14 @@ def _yaml_loader():
     return Loader
 
 
+def read_yaml(text: str):
+    """YAML text as the task loader reads it (`1e-8` a number); `yaml.YAMLError` when it is
+    not YAML. Duplicate keys are not reported here (`load_task` does)."""
+    import yaml
+
+    return yaml.load(text, Loader=_yaml_loader())
+
+
 def load_task(path: str | Path) -> tuple[Task, dict]:
     """Read and validate a task file. Returns the task and the raw mapping.
 
