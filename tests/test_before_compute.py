@@ -250,3 +250,24 @@ def test_command_line_disturbances_read_numbers_as_the_task_file_does():
     assert settings("{force: [1e1, 0, -2.5E-1]}").disturbances[0].force == [10.0, 0.0, -0.25]
     with pytest.raises(TaskError, match=r"simulate\.disturbances\.0\.force\.0"):
         settings("{force: ['10', 0, 0]}")
+
+
+def test_strict_scalars_lax_containers():
+    """A value of another kind is refused in every section (flags too); the Python API may
+    still give tuples, NumPy arrays and NumPy numbers."""
+    import pytest
+
+    from gcss_cli.errors import TaskError
+    from gcss_cli.task.schema import task_from_dict
+
+    for section, key, value in (("controller", "approach", "no"), ("simulate", "hold", "1"),
+                                ("solver", "maxiter", "20")):
+        data = base_task()
+        data[section] = {key: value}
+        with pytest.raises(TaskError, match=rf"{section}\.{key}: expected"):
+            task_from_dict(data)
+    data = base_task()
+    data["trajectory"].update(start=(0.45, -0.05, 0.3), samples=np.int64(6))
+    data["stiffness"].update(joint=np.array(data["stiffness"]["joint"], float), alpha=np.float64(10))
+    task = task_from_dict(data)
+    assert task.trajectory.samples == 6 and task.stiffness.alpha == 10 and task.trajectory.start == [0.45, -0.05, 0.3]

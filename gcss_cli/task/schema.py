@@ -11,31 +11,22 @@ import re
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 from gcss_cli.errors import Problem, TaskError, did_you_mean
 from gcss_cli.task.simulate import Simulate
+from gcss_cli.task.types import Bool, Float, Int
 
-
-def _not_bool(v):
-    # pydantic's lax mode reads `true` as 1: a boolean where a number belongs is a typo
-    if isinstance(v, bool):
-        raise PydanticCustomError("bool_not_number", "expected a number, found a boolean")
-    return v
-
-
-Float = Annotated[float, BeforeValidator(_not_bool)]
-Int = Annotated[int, BeforeValidator(_not_bool)]
 Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
 POSE_COMPONENTS = ("x", "y", "z", "rx", "ry", "rz")
 
 
 class Strict(BaseModel):
-    """Base for every section: unknown keys are errors, NaN/inf refused, and no type is
-    converted into another (`alpha: "10"`, text where a number belongs, is an error)."""
+    """Base for every section: unknown keys are errors, NaN/inf refused; the scalar types
+    (`task.types`) refuse a value of another kind (`alpha: "10"`)."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class Orientation(Strict):
@@ -264,8 +255,8 @@ class Controller(Strict):
         None, description="rad/s² per joint; default the vendor's (Panda: libfranka)")
     velocity_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the URDF velocity limits used")
     acceleration_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the acceleration limits used")
-    approach: bool = Field(True, description="start with a rest-to-rest move from robot.q0 to the first waypoint")
-    rest_to_rest: bool = Field(True, description="zero velocity at both ends of the path")
+    approach: Bool = Field(True, description="start with a rest-to-rest move from robot.q0 to the first waypoint")
+    rest_to_rest: Bool = Field(True, description="zero velocity at both ends of the path")
 
 
 class GridAxis(Strict):
@@ -410,10 +401,12 @@ def _message(e: dict) -> str:
         return "required key is missing"
     if t == "gcss":
         return str(ctx["reason"])
-    if t in ("bool_not_number", "float_parsing", "float_type"):
+    if t in ("bool_not_number", "str_not_number", "float_parsing", "float_type"):
         return "expected a number" + found
-    if t in ("int_parsing", "int_type", "int_from_float"):
+    if t in ("int_parsing", "int_type", "int_from_float", "not_whole_number"):
         return "expected a whole number" + found
+    if t == "bool_type":
+        return "expected true or false" + found
     if t == "finite_number":
         return "must be a finite number (not .nan or .inf)" + found
     if t in _BOUND_WORDS:

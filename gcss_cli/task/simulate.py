@@ -11,12 +11,14 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+from gcss_cli.task.types import Bool, Float, Int
+
+Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
 SCENARIOS = ("gcss", "baseline", "compliant", "stiff")
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)  # as task.schema.Strict
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class ForceDisturbance(_Strict):
@@ -24,8 +26,8 @@ class ForceDisturbance(_Strict):
 
     force: Vec3
     frame: Literal["path", "world"] = "path"
-    start: float = Field(0.0, ge=0, description="s from the start of the motion")
-    end: float | None = Field(None, gt=0, description="s; none = until the end of the run")
+    start: Float = Field(0.0, ge=0, description="s from the start of the motion")
+    end: Float | None = Field(None, gt=0, description="s; none = until the end of the run")
 
     @model_validator(mode="after")
     def _order(self):
@@ -38,39 +40,39 @@ class Slot(_Strict):
     """A rigid slot (two boxes) along the path from its start, rotated about the start by
     `angle_deg` about the path normal — the paper's rotated aluminium profile."""
 
-    angle_deg: float = Field(0.0, ge=-45, le=45)
-    length: float | None = Field(None, gt=0, description="m; default 2/3 of the path length (then free space)")
-    clearance: float = Field(0.001, ge=0, description="m, each side of the bolt")
-    bolt_radius: float = Field(0.004, gt=0, description="m, sphere carried at the end-effector frame")
-    friction: float = Field(0.3, ge=0, description="sliding friction coefficient bolt/slot")
-    wall_thickness: float = Field(0.01, gt=0)
-    wall_height: float = Field(0.2, gt=0, description="m, tall enough that the bolt cannot leave over the top")
+    angle_deg: Float = Field(0.0, ge=-45, le=45)
+    length: Float | None = Field(None, gt=0, description="m; default 2/3 of the path length (then free space)")
+    clearance: Float = Field(0.001, ge=0, description="m, each side of the bolt")
+    bolt_radius: Float = Field(0.004, gt=0, description="m, sphere carried at the end-effector frame")
+    friction: Float = Field(0.3, ge=0, description="sliding friction coefficient bolt/slot")
+    wall_thickness: Float = Field(0.01, gt=0)
+    wall_height: Float = Field(0.2, gt=0, description="m, tall enough that the bolt cannot leave over the top")
 
 
 class Probe(_Strict):
     """Static deflection probe: hold each waypoint, push with `force` N along and `force` N
     across the path, settle, compare with the linear prediction C·F."""
 
-    force: float = Field(2.0, gt=0, description="N per axis (along and lateral)")
-    waypoints: int | None = Field(None, ge=2, description="probe this many waypoints evenly spread; none = all")
-    tolerance: float = Field(0.10, gt=0, description="relative |d_sim − C·F| / |C·F| allowed")
-    max_settle: float = Field(5.0, gt=0, description="s of simulated time per waypoint at most")
-    enabled: bool = True
+    force: Float = Field(2.0, gt=0, description="N per axis (along and lateral)")
+    waypoints: Int | None = Field(None, ge=2, description="probe this many waypoints evenly spread; none = all")
+    tolerance: Float = Field(0.10, gt=0, description="relative |d_sim − C·F| / |C·F| allowed")
+    max_settle: Float = Field(5.0, gt=0, description="s of simulated time per waypoint at most")
+    enabled: Bool = True
 
 
 class Simulate(_Strict):
     """MuJoCo scenarios for `gcss simulate DIR`."""
 
-    duration: float | None = Field(None, gt=0, description="s for untimed results; default 1 s per 100 waypoints")
-    hold: float = Field(1.0, ge=0, description="s simulated after the trajectory end (reference held)")
-    timestep: float = Field(0.001, gt=0, le=0.01)
-    damping_ratio: float = Field(0.7, gt=0, description="D_i = 2 ζ sqrt(Kj_i M_ii)")
-    armature: float = Field(0.1, ge=0, description="kg·m² reflected rotor inertia added per joint")
-    end_tolerance: float = Field(0.005, gt=0, description="m: final EE within this of the path end = reached")
-    force_limit: float | None = Field(None, gt=0, description="N: interaction force above it stops the robot")
-    force_filter: float = Field(0.01, ge=0, description="s: first-order low-pass of the force the limit sees "
+    duration: Float | None = Field(None, gt=0, description="s for untimed results; default 1 s per 100 waypoints")
+    hold: Float = Field(1.0, ge=0, description="s simulated after the trajectory end (reference held)")
+    timestep: Float = Field(0.001, gt=0, le=0.01)
+    damping_ratio: Float = Field(0.7, gt=0, description="D_i = 2 ζ sqrt(Kj_i M_ii)")
+    armature: Float = Field(0.1, ge=0, description="kg·m² reflected rotor inertia added per joint")
+    end_tolerance: Float = Field(0.005, gt=0, description="m: final EE within this of the path end = reached")
+    force_limit: Float | None = Field(None, gt=0, description="N: interaction force above it stops the robot")
+    force_filter: Float = Field(0.01, ge=0, description="s: first-order low-pass of the force the limit sees "
                                 "(a robot's external-force estimate is filtered; 0 = raw)")
-    uniform_stiffness: Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)] | None = None
+    uniform_stiffness: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=2, max_length=2)] | None = None
     scenarios: list[Literal["gcss", "baseline", "compliant", "stiff"]] = list(SCENARIOS)
     disturbances: list[ForceDisturbance] = []
     slot: Slot | None = None

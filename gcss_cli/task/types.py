@@ -1,0 +1,36 @@
+"""The scalar types of the task schema: a value of another kind than the key takes is an error.
+
+pydantic's lax mode would read `alpha: "10"` as 10 and `true` as 1, and `approach: "no"`
+as False; a typo of that kind must not pass for a number or a flag. Containers stay lax
+(a tuple or a NumPy array where a list belongs, as the Python API is given them), and so
+do numbers of NumPy types.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import BeforeValidator
+from pydantic import Strict as StrictMode
+from pydantic_core import PydanticCustomError
+
+
+def _a_number(v):
+    """Refuse booleans and text where a number belongs."""
+    if isinstance(v, bool):
+        raise PydanticCustomError("bool_not_number", "expected a number, found a boolean")
+    if isinstance(v, (str, bytes)):
+        raise PydanticCustomError("str_not_number", "expected a number, found text")
+    return v
+
+
+def _a_whole_number(v):
+    """Refuse booleans and text where a whole number belongs."""
+    if isinstance(v, (bool, str, bytes)):
+        raise PydanticCustomError("not_whole_number", "expected a whole number")
+    return v
+
+
+Float = Annotated[float, BeforeValidator(_a_number)]
+Int = Annotated[int, BeforeValidator(_a_whole_number)]
+Bool = Annotated[bool, StrictMode()]  # only true or false
