@@ -135,6 +135,7 @@ def optimize(
         outputs.check_target(folder, overwrite=not no_overwrite)
         writers.start(recording=not no_recording)
         progress_cb, finish = _progress(quiet)
+
         def resolved(res) -> None:  # before any stage computes
             from gcss_cli.api.size import check_size
 
