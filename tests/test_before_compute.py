@@ -185,14 +185,17 @@ def corner_hint_text(trajectory) -> str:
 
     from rich.console import Console
 
-    from gcss_cli.cli.app import _corner_hints
+    from gcss_cli.cli.app import _corner_hints, _exact_branch_hints
 
     turn = SimpleNamespace(turn_deg=90.0, waypoint=10, missed=3, pair_step_bounds=2.5, pair_waypoint=10)
+    branch = SimpleNamespace(start=20, end=30, waypoint=25, joint="panda_joint4", times_bound=2.0, set_dims=0)
+    room = ("duration_s", 12.0, 6.0)
     r = SimpleNamespace(task=SimpleNamespace(trajectory=trajectory), resolved=SimpleNamespace(
-        path=SimpleNamespace(timed=True)), diagnosis=SimpleNamespace(axis_turn=turn,
-                                                                    corner_room=("duration_s", 12.0, 6.0)))
+        path=SimpleNamespace(timed=True)), diagnosis=SimpleNamespace(axis_turn=turn, corner_room=room,
+                                                                    exact_branch=branch, exact_branch_room=room))
     out = Console(record=True, width=400)
     _corner_hints(out, r)
+    _exact_branch_hints(out, r)
     return out.export_text()
 
 
@@ -203,7 +206,7 @@ def test_path_hints_name_keys_the_path_takes():
     line = LinePath(type="line", start=[0, 0, 0], end=[1, 0, 0], samples=10, duration=2.0)
     for trajectory, expected in ((csv, "CSV file"), (line, "trajectory.duration")):
         text = corner_hint_text(trajectory)
-        assert expected in text, text
+        assert expected in text and "that branch fits" in text, text
         assert named_keys_invalid(text, trajectory) == [], text
 
 
