@@ -238,6 +238,7 @@ def test_validate_notes_a_large_task(runner, tmp_path):
     r = invoke(runner, "validate", write(tmp_path, data))
     assert r.exit_code == 0, r.stderr
     assert "large:200000waypoints" in flat(r.stdout) and "--yes" in r.stdout
+    assert "IKfromq0wasnotrun" in flat(r.stdout)
 
 
 def test_command_line_disturbances_read_numbers_as_the_task_file_does():

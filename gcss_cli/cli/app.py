@@ -398,7 +398,19 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
         check_target(_default_folder(t, task))  # what `optimize` checks of its folder before computing
     except GcssError as e:
         raise with_file(e, task) from None
-    track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
+    from gcss_cli.api.size import size_estimate
+
+    size = size_estimate(res)  # `optimize`'s size guard
+    large = size.large and t.solver.time_limit_s is None
+    if not large:
+        track(res)  # the reach check of `optimize`: exit 2 naming the waypoints IK cannot reach
+    else:  # the IK over every waypoint is the baseline stage, part of the time a large task takes
+        from gcss_cli.api.resolve import reach_problems
+        from gcss_cli.errors import PathError
+
+        far_away = reach_problems(res.arm, t.trajectory, t.constraints.pose, task.parent)
+        if far_away:
+            raise with_file(PathError(far_away), task)
     out = console()
     out.print(f"[green]valid[/]: {task} — {res.arm.name} ({res.arm.n} joints, end effector "
               f"{res.arm.frame_name}), {res.path.n} waypoints, {res.mode}, space {t.stiffness.space}")
@@ -410,7 +422,9 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
     ball = reach(res.arm)
     arm_reach = "" if ball is None else f"the arm reaches at most {ball[1]:.3g} m from {_metres(ball[0])} m; "
     out.print(f"{arm_reach}IK from q0 reaches all {res.path.n} waypoints with the held pose components "
-              f"{', '.join(t.constraints.pose)}")
+              f"{', '.join(t.constraints.pose)}" if not large else
+              f"{arm_reach}every waypoint lies within it; IK from q0 was not run (on a large task it is the "
+              "baseline stage of `gcss optimize`)")
     if t.placement is not None:  # `gcss place`: how many placements, and which leave the reach
         from gcss_cli.errors import index_ranges
         from gcss_cli.study.place import beyond_reach_placements, grid_size
@@ -418,10 +432,7 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
         far = beyond_reach_placements(t, res)
         out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(far)} move the path beyond the arm's reach "
                                                              f"(placements {index_ranges(far)})" if far else ""))
-    from gcss_cli.api.size import size_estimate
-
-    size = size_estimate(res)  # `optimize`'s size guard, said here as a note
-    if size.large and t.solver.time_limit_s is None:
+    if large:
         out.print(f"large: {size.text()}; `gcss optimize` goes ahead only with --yes or a solver.time_limit_s")
 
 
