@@ -11,6 +11,7 @@ import numpy as np
 
 from gcss_cli.api.preflight import load_task, task_from_dict
 from gcss_cli.api.resolve import Resolved, resolve, with_file
+from gcss_cli.core.active import ActiveResult, ActiveSettings, active_stage, passive_axis_check, with_active_checks
 from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
@@ -39,6 +40,7 @@ class Run:
     timings_s: dict[str, float] = field(default_factory=dict)
     controller: object = None  # controller.ControllerResult when the task has a `controller:` section
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
+    active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
 
     @property
     def kj_path(self) -> np.ndarray:
@@ -155,6 +157,12 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
 
+    act = None
+    if task.stiffness.active is not None:  # the least active stiffness that completes the shape (core/active.py)
+        t0 = stage("active stiffness")
+        act = run_active(res, task, ver, opt.q, kj_used, base.q, kj)
+        timings["active"] = time.perf_counter() - t0
+
     diagnosis = None
     if not all(c.passed for c in ver.checks if c.name == "axis_error_deg"):
         t0 = stage("diagnose")
@@ -170,7 +178,18 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched)
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act)
+
+
+def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,
+               baseline_kj: np.ndarray) -> ActiveResult:
+    """The active-stiffness stage on the optimised q and the baseline IK; its checks replace
+    verify's `axis_error_deg` (the total's now) and join the others."""
+    assert task.stiffness.active is not None
+    settings = ActiveSettings.of(task.stiffness.active)
+    act = active_stage(res, q, kj, baseline_q, baseline_kj, settings, passive_axis_check(ver.checks))
+    ver.checks = with_active_checks(ver.checks, act.checks)
+    return act
 
 
 def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None = None,

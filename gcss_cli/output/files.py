@@ -23,6 +23,9 @@ import yaml
 from gcss_cli import __version__
 from gcss_cli.core.evaluate import joint_steps
 from gcss_cli.errors import OutputError
+from gcss_cli.output.active import HEADER as ACTIVE_HEADER
+from gcss_cli.output.active import csv_rows as active_csv_rows
+from gcss_cli.output.active import npz_arrays as active_npz_arrays
 
 STIFFNESS_HEADER = ["t", "axis_error_deg", "theta_deg", "beta", "lambda_max", "lambda_min", "major_x", "major_y",
                     "major_z", "desired_x", "desired_y", "desired_z"]
@@ -138,7 +141,7 @@ def result_arrays(run) -> dict[str, np.ndarray]:
         "bound_q": (run.diagnosis.bound_q if run.diagnosis is not None
                     else np.full((res.path.n, res.arm.n), np.nan)),
         "iterations": run.optimized.iterations, "success": np.array([w.success for w in run.optimized.waypoints]),
-        **_controller_arrays(run),
+        **_controller_arrays(run), **active_npz_arrays(run),
         "name": np.array(run.task.name or res.task_file.stem),
         "package_dirs": np.array(package_dirs(run), dtype=str),
     }
@@ -234,6 +237,8 @@ def report_dict(run, task_dict: dict) -> dict:
     }
     if getattr(run, "controller", None) is not None:
         rep["controller"] = run.controller.summary()
+    if getattr(run, "active", None) is not None:
+        rep["active"] = run.active.summary()
     d = run.diagnosis
     if d is not None:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, d.bound_deg,
@@ -251,7 +256,7 @@ OUTPUT_MARKERS = ("task.yaml", "joints.csv", "report.json")
 # Every name `gcss optimize` and `gcss simulate` write into an output folder (and plots/);
 # anything else there is the user's, and gcss never deletes it.
 WRITTEN_FILES = frozenset({"task.yaml", "joints.csv", "stiffness.csv", "result.npz", "report.json", "recording.rrd",
-                           "controller.csv", "simulation.json", "simulation.npz", "simulation.rrd"})
+                           "controller.csv", "active_stiffness.csv", "simulation.json", "simulation.npz", "simulation.rrd"})
 WRITTEN_PLOTS = re.compile(r"(axis_error|joints|ellipses_top|controller|simulation_[a-z_]+)\.png")
 # a file being written atomically (`.NAME.tmp-…`) next to its final name
 PARTIAL = re.compile(r"\.(.+)\.tmp-.*")
@@ -433,6 +438,8 @@ def write_core(run, folder: Path) -> dict:
 
         (folder / "controller.csv").write_text(_csv_text(csv_header(res.arm.joint_names), csv_rows(run.controller)),
                                                encoding="utf-8")
+    if getattr(run, "active", None) is not None:
+        (folder / "active_stiffness.csv").write_text(_csv_text(ACTIVE_HEADER, active_csv_rows(run)), encoding="utf-8")
     np.savez(folder / "result.npz", **result_arrays(run))
     return task_dict
 

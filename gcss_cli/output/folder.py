@@ -103,6 +103,12 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
             ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
                                     "stiffness.csv axis error, β and Kj vs. recomputed from joints.csv and the task"
                                     + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
+    if task.stiffness.active is not None:
+        from gcss_cli.core.active import ActiveSettings
+        from gcss_cli.output.active import verify_checks
+
+        ver.checks = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj, ver,
+                                   folder / "active_stiffness.csv")
     if task.controller is not None:
         from gcss_cli.control.controller import verify_csv
 

@@ -157,8 +157,25 @@ class Schedule(Strict):
                           "per waypoint when it is not; one value, or one per joint"))
 
 
+class Active(Strict):
+    """The active stiffness a controller adds where the passive shaping falls short
+    (docs/method.md, "Active stiffness"): at every waypoint the least positive semi-definite
+    Cartesian stiffness that puts the total's major axis on the task's with λmax/λmin ≥
+    `min_ratio` (default α); zero where the passive stiffness meets both alone."""
+
+    kind: Literal["cartesian"] = Field(
+        "cartesian", description="cartesian: a stiffness [N/m] on the end-effector position in the stiffness space, "
+                                 "as a Cartesian impedance controller adds it (its joint-space image is in result.npz)")
+    max_eigenvalue: Float | None = Field(None, gt=0, description="N/m; the largest active stiffness the controller "
+                                                                 "may add in any direction, per waypoint")
+    min_ratio: Float | None = Field(None, ge=1, description="λmax/λmin the total must reach where the active part "
+                                                            "is needed; default α. 1: the major axis alone")
+    ratio_margin: Float = Field(1e-9, ge=0, le=0.1, description="relative margin on α the active part leaves, so that "
+                                                                "round-off never puts a ratio below α")
+
+
 class Stiffness(Strict):
-    """Eq. 9–11: mode, α and joint stiffness Kj [N·m/rad]."""
+    """Eq. 9–11: mode, α and joint stiffness Kj [N·m/rad]; optionally an active part."""
 
     mode: Literal["along", "perpendicular"]
     alpha: Float = Field(gt=1, description="maximal axis ratio λmax/λmin (Eq. 11)")
@@ -166,6 +183,7 @@ class Stiffness(Strict):
     joint: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = None
     joint_bounds: list[float] | list[list[float]] | None = None
     schedule: Schedule | None = None
+    active: Active | None = None
 
     @field_validator("joint_bounds", mode="before")
     @classmethod
