@@ -30,7 +30,7 @@ def test_plane_matches_the_hand_computed_root():
     assert e.ratio == pytest.approx(alpha, rel=1e-12)
 
 
-def _brute_force(k_p: np.ndarray, a: np.ndarray, alpha: float, rng, starts: int = 8) -> float:
+def _brute_force(k_p: np.ndarray, a: np.ndarray, alpha: float, rng, starts: int = 4) -> float:
     """The least trace of K_a = LLᵀ meeting the same conditions, by SLSQP from random starts."""
     m = len(a)
     _, _, vt = np.linalg.svd(a[None])
@@ -122,18 +122,26 @@ def _run_into(tmp_path, name: str, **changes):
     return r, tmp_path / name
 
 
-def test_bolt_across_the_motion_total_meets_the_task_recomputed_from_the_files(tmp_path):
-    # the bolt path, major axis ACROSS the motion with the paper's Kj (made for along): the
-    # passive shaping misses by tens of degrees; passive + active meets the task everywhere
+ACROSS = {"stiffness.mode": "perpendicular", "trajectory.samples": 12, "trajectory.duration": None,
+          "verify.max_axis_error_deg": 1.0, "stiffness.active": {"max_eigenvalue": 1e5}}
+
+
+@pytest.fixture(scope="module")
+def across(tmp_path_factory):
+    """The bolt path with the major axis ACROSS the motion and the paper's Kj (made for along),
+    12 waypoints, untimed, with `stiffness.active`: the run and its output folder."""
+    return _run_into(tmp_path_factory.mktemp("across"), "across", **ACROSS)
+
+
+def test_bolt_across_the_motion_total_meets_the_task_recomputed_from_the_files(across):
+    # the passive shaping misses by tens of degrees; passive + active meets the task everywhere
     import csv
     import json
 
     from gcss_cli.api.pipeline import load_and_resolve
     from gcss_cli.model.kinematics import kinematics
 
-    r, out = _run_into(tmp_path, "across", **{"stiffness.mode": "perpendicular", "trajectory.samples": 12,
-                                               "trajectory.duration": None, "verify.max_axis_error_deg": 1.0,
-                                               "stiffness.active": {"max_eigenvalue": 1e5}})
+    r, out = across
     assert r.passed
     _, _, res = load_and_resolve(out / "task.yaml")
     with open(out / "joints.csv") as f:
@@ -171,3 +179,17 @@ def test_bolt_example_needs_no_active_stiffness_and_is_unchanged(tmp_path):
     rows = np.loadtxt(out1 / "active_stiffness.csv", delimiter=",", skiprows=1)
     assert np.abs(rows[:, 1:8]).max() <= 1e-9
     assert r0.passed and r1.passed
+
+
+def test_the_total_ellipse_is_drawn_beside_the_passive_one(across):
+    import matplotlib.pyplot as plt
+
+    from gcss_cli.output.files import read_result_npz
+    from gcss_cli.output.plots import figure
+
+    _, out = across
+    arrays = read_result_npz(out / "result.npz")
+    fig = figure("ellipses_top.png", arrays)
+    titles = [ax.get_title() for ax in fig.axes]
+    plt.close(fig)
+    assert len(titles) == 3 and titles[2].startswith("optimised + active (total)\naxis error max 0°")

@@ -344,14 +344,20 @@ def _ellipses_task(plt, arrays, n_runs: int):
 
 
 def _ellipse_runs(arrays) -> list[tuple]:
-    """(title, centres, axes, stiffness, major axis, axis error) of the drawn runs: baseline, optimised."""
+    """(title, centres, axes, stiffness, major axis, axis error) of the drawn runs: baseline,
+    optimised, and with an active stiffness the optimised trajectory's total."""
     pos = np.asarray(arrays["position"], dtype=float)
     runs = []
     if "baseline_ellipse_axes" in arrays:
         runs.append(("baseline IK", pos, arrays["baseline_ellipse_axes"], arrays["baseline_ellipse_stiffness"],
                      arrays["baseline_major_axis"], np.asarray(arrays["baseline_axis_error_deg"], dtype=float)))
-    runs.append(("optimised", np.asarray(arrays.get("ee_position", pos), dtype=float), arrays["ellipse_axes"],
-                 arrays["ellipse_stiffness"], arrays["major_axis"], np.asarray(arrays["axis_error_deg"], dtype=float)))
+    ee = np.asarray(arrays.get("ee_position", pos), dtype=float)
+    runs.append(("optimised", ee, arrays["ellipse_axes"], arrays["ellipse_stiffness"], arrays["major_axis"],
+                 np.asarray(arrays["axis_error_deg"], dtype=float)))
+    if "active_total_ellipse_axes" in arrays:  # the total (passive + active) beside the passive one
+        axes = np.asarray(arrays["active_total_ellipse_axes"], dtype=float)
+        runs.append(("optimised + active (total)", ee, axes, arrays["active_total_ellipse_stiffness"], axes[:, :, 0],
+                     np.asarray(arrays["active_total_axis_error_deg"], dtype=float)))
     return runs
 
 

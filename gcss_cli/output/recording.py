@@ -19,6 +19,8 @@ What is in it (entity paths):
   effector, coloured by the axis error; `…/stiffness/major_axis` – a shorter thick white
   line along its major axis through the centre, labelled at the end away from the
   desired line's label.
+* `optimized/total_stiffness/…` – with an active stiffness (`stiffness.active`), the
+  total (passive + active) ellipse at the same place, as a wireframe over the passive one.
 * `info/legend` – a text panel: what the colours and shapes mean, the task's metrics and
   the checks; `info/waypoint` – the numbers of the current waypoint (temporal).
 * time series: `series/axis_error_log10/{optimized,baseline,threshold}` (log₁₀ of the
@@ -407,6 +409,32 @@ def warm_up() -> None:
     from gcss_cli.model import robots  # noqa: F401
 
 
+
+def _log_ellipses(rec, rr, arrays, entity: str, centers: np.ndarray, idx, scale: float, threshold: float,
+                  keys: tuple, desired: np.ndarray, label_side: np.ndarray, fill: str = "solid",
+                  label: str = "major axis") -> None:
+    """One run's ellipses (coloured by axis error) and major axes under `entity`; keys: the
+    arrays' (axes, stiffness, major axis or None for the axes' first column, axis error)."""
+    k_axes, k_stiff, k_major, k_err = keys
+    half, quat = ellipsoid_geometry(arrays[k_axes], arrays[k_stiff], scale)
+    colors = error_colors(arrays[k_err], threshold)
+    rec.send_columns(f"{entity}/ellipse", indexes=idx,
+                     columns=rr.Ellipsoids3D.columns(centers=centers, half_sizes=half, quaternions=quat,
+                                                     colors=colors))
+    rec.log(f"{entity}/ellipse", rr.Ellipsoids3D.from_fields(fill_mode=fill), static=True)
+    major = np.asarray(arrays[k_axes], dtype=float)[:, :, 0] if k_major is None else np.asarray(arrays[k_major],
+                                                                                                dtype=float)
+    major = major * np.where(np.sum(major * desired, axis=1)[:, None] * label_side > 0, -1.0, 1.0)
+    tip = MAJOR_LEN * scale * major
+    rec.send_columns(f"{entity}/major_axis", indexes=idx,
+                     columns=rr.LineStrips3D.columns(strips=np.stack([centers - tip, centers + tip], axis=1)))
+    rec.log(f"{entity}/major_axis", rr.LineStrips3D.from_fields(radii=0.004, colors=[MAJOR_COLOR]), static=True)
+    rec.send_columns(f"{entity}/major_label", indexes=idx,
+                     columns=rr.Points3D.columns(positions=centers + (MAJOR_LEN + LABEL_GAP) * scale * major))
+    rec.log(f"{entity}/major_label", rr.Points3D.from_fields(
+        radii=0.0005, colors=[MAJOR_COLOR], labels=[label], show_labels=True), static=True)
+
+
 def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, quiet: bool = False) -> Path:
     """Write the Rerun recording of a run to `path` (see the module docstring for content,
     scale and colours). `checks` (`Check.as_dict()`s) go into the legend panel; `quiet`
@@ -475,23 +503,13 @@ def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, 
             runs.append(("baseline", position, "baseline_ellipse_axes", "baseline_ellipse_stiffness",
                          "baseline_major_axis", "baseline_axis_error_deg"))
         for prefix, centers, k_axes, k_stiff, k_major, k_err in runs:
-            half, quat = ellipsoid_geometry(arrays[k_axes], arrays[k_stiff], scale)
-            colors = error_colors(arrays[k_err], threshold)
-            rec.send_columns(f"{prefix}/stiffness/ellipse", indexes=idx,
-                             columns=rr.Ellipsoids3D.columns(centers=centers, half_sizes=half, quaternions=quat,
-                                                             colors=colors))
-            rec.log(f"{prefix}/stiffness/ellipse", rr.Ellipsoids3D.from_fields(fill_mode="solid"), static=True)
-            major = np.asarray(arrays[k_major], dtype=float)
-            major = major * np.where(np.sum(major * desired, axis=1)[:, None] * label_side > 0, -1.0, 1.0)
-            tip = MAJOR_LEN * scale * major
-            rec.send_columns(f"{prefix}/stiffness/major_axis", indexes=idx,
-                             columns=rr.LineStrips3D.columns(strips=np.stack([centers - tip, centers + tip], axis=1)))
-            rec.log(f"{prefix}/stiffness/major_axis", rr.LineStrips3D.from_fields(radii=0.004, colors=[MAJOR_COLOR]),
-                    static=True)
-            rec.send_columns(f"{prefix}/stiffness/major_label", indexes=idx,
-                             columns=rr.Points3D.columns(positions=centers + (MAJOR_LEN + LABEL_GAP) * scale * major))
-            rec.log(f"{prefix}/stiffness/major_label", rr.Points3D.from_fields(
-                radii=0.0005, colors=[MAJOR_COLOR], labels=["major axis"], show_labels=True), static=True)
+            _log_ellipses(rec, rr, arrays, f"{prefix}/stiffness", centers, idx, scale, threshold,
+                          (k_axes, k_stiff, k_major, k_err), desired, label_side)
+        if "active_total_ellipse_axes" in arrays:  # the total (passive + active): a wireframe over the passive
+            _log_ellipses(rec, rr, arrays, "optimized/total_stiffness", ee, idx, scale, threshold,
+                          ("active_total_ellipse_axes", "active_total_ellipse_stiffness", None,
+                           "active_total_axis_error_deg"), desired, label_side, fill="MajorWireframe",
+                          label="major axis (total)")
 
         # text panels
         rec.log("info/legend", rr.TextDocument(legend_text(arrays, checks), media_type="text/markdown"), static=True)
