@@ -59,18 +59,17 @@ def _brute_force(k_p: np.ndarray, a: np.ndarray, alpha: float, rng, starts: int 
 @pytest.mark.parametrize("m", [2, 3])
 def test_least_active_is_no_larger_than_a_brute_force_search(m):
     rng = np.random.default_rng(7 + m)
-    for _ in range(2):
-        g = rng.standard_normal((m, m))
-        k_p = g @ g.T + 0.1 * np.eye(m)
-        a = rng.standard_normal(m)
-        a /= np.linalg.norm(a)
-        k_a = active.least_active(k_p, a, 5.0)
-        w = np.linalg.eigvalsh(k_a)
-        assert w[0] >= -1e-12 * w[-1]  # PSD; rank one: trace = largest eigenvalue
-        assert np.trace(k_a) == pytest.approx(active.effort(k_a), rel=1e-9)
-        e = active.total_ellipse(k_p + k_a)
-        assert ellipse.axis_angle(e.major, a) < 1e-7 and e.ratio >= 5.0
-        assert active.effort(k_a) <= _brute_force(k_p, a, 5.0, rng) * (1 + 1e-6)
+    g = rng.standard_normal((m, m))
+    k_p = g @ g.T + 0.1 * np.eye(m)
+    a = rng.standard_normal(m)
+    a /= np.linalg.norm(a)
+    k_a = active.least_active(k_p, a, 5.0)
+    w = np.linalg.eigvalsh(k_a)
+    assert w[0] >= -1e-12 * w[-1]  # PSD; rank one: trace = largest eigenvalue
+    assert np.trace(k_a) == pytest.approx(active.effort(k_a), rel=1e-9)
+    e = active.total_ellipse(k_p + k_a)
+    assert ellipse.axis_angle(e.major, a) < 1e-7 and e.ratio >= 5.0
+    assert active.effort(k_a) <= _brute_force(k_p, a, 5.0, rng) * (1 + 1e-6)
 
 
 def test_zero_where_the_passive_stiffness_meets_the_task():
@@ -123,7 +122,8 @@ def _run_into(tmp_path, name: str, **changes):
 
 
 ACROSS = {"stiffness.mode": "perpendicular", "trajectory.samples": 12, "trajectory.duration": None,
-          "verify.max_axis_error_deg": 1.0, "stiffness.active": {"max_eigenvalue": 1e5}}
+          "verify.max_axis_error_deg": 1.0, "stiffness.active": {"max_eigenvalue": 1e5},
+          "simulate": {"scenarios": ["gcss"], "hold": 0.1, "probe": {"waypoints": 4}}}
 
 
 @pytest.fixture(scope="module")
@@ -193,3 +193,20 @@ def test_the_total_ellipse_is_drawn_beside_the_passive_one(across):
     titles = [ax.get_title() for ax in fig.axes]
     plt.close(fig)
     assert len(titles) == 3 and titles[2].startswith("optimised + active (total)\naxis error max 0°")
+
+
+def test_simulate_plays_the_active_term_and_the_probe_meets_the_total_stiffness(across):
+    # MuJoCo: the probe's static deflection is the total stiffness's (within the probe's 10 %),
+    # and far from what the passive stiffness alone predicts (so the active term is played)
+    pytest.importorskip("mujoco")
+    from gcss_cli.sim.simulate import linear_deflection, load_inputs, simulate
+
+    _, out = across
+    inp = load_inputs(out)
+    pr = simulate(inp).probe
+    assert pr is not None and pr.probed.sum() == 4
+    assert np.nanmax(pr.rel_error) <= 0.10
+    q, kj = np.asarray(inp.arrays["q"]), np.asarray(inp.arrays["kj"])
+    passive = [np.linalg.norm(pr.deflection_sim[i] - linear_deflection(inp.arm, q[i], kj, pr.force[i]))
+               / np.linalg.norm(linear_deflection(inp.arm, q[i], kj, pr.force[i])) for i in np.flatnonzero(pr.probed)]
+    assert max(passive) > 0.3

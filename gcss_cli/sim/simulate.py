@@ -23,6 +23,12 @@ stiff (optimised q, uniform Kj at the lower/upper stiffness bound).
 
 Probe: at each waypoint hold q_ref, push the end effector with F = f·(along + lateral),
 settle, and compare the deflection with C·F, C = J_v Kj⁻¹ J_vᵀ (Pinocchio).
+
+Active stiffness (a task with `stiffness.active`): the gcss and baseline scenarios add a
+Cartesian spring τ += J_vᵀ K_a (p_ref − p) towards the path's position, K_a the active
+stiffness their trajectory needs (result.npz `active_k_world`, `baseline_active_k_world`,
+interpolated like the reference), and damp Kj + diag(J_vᵀ K_a J_v); the probe adds it too
+and expects the total stiffness's deflection, C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ.
 """
 
 from __future__ import annotations
@@ -301,17 +307,29 @@ class _Controller:
         # scenario, and each attribute lookup on the bindings costs as much as the arithmetic
         self._mass = getattr(d, "M" if hasattr(m, "M_rowadr") else "qM")
         self._qpos, self._qvel, self._bias, self._applied = d.qpos, d.qvel, d.qfrc_bias, d.qfrc_applied
+        # an active Cartesian stiffness on the end-effector position (world, [N/m]), or None
+        self.k_active: np.ndarray | None = None
 
-    def step(self, q_ref: np.ndarray, f_ext: np.ndarray | None) -> None:
+    def step(self, q_ref: np.ndarray, f_ext: np.ndarray | None, p_ref: np.ndarray | None = None) -> None:
+        """One step towards q_ref [rad]; with `k_active`, also the Cartesian spring
+        J_vᵀ K_a (p_ref − p) towards p_ref [m, world], its joint image's diagonal joining Kj
+        in the damping."""
         mj, sm = self.mj, self.sm
         m, d = sm.model, sm.data
         mj.mj_step1(m, d)
         q = self._qpos[sm.qadr]
         qd = self._qvel[sm.dof]
-        damp = 2.0 * self.zeta * np.sqrt(self.kj * self._mass[self.madr])
+        k_damp = self.kj
+        if self.k_active is not None:
+            mj.mj_jacSite(m, d, self.jacp, None, sm.site)
+            jd = self.jacp[:, sm.dof]
+            k_damp = self.kj + np.einsum("ij,ik,kj->j", jd, self.k_active, jd)
+        damp = 2.0 * self.zeta * np.sqrt(k_damp * self._mass[self.madr])
         tau = self._applied  # written in place: MuJoCo reads it in mj_step2
         tau[:] = self._bias
         tau[sm.dof] += self.kj * (q_ref - q) - damp * qd
+        if self.k_active is not None and p_ref is not None:
+            tau += self.jacp.T @ (self.k_active @ (p_ref - d.site_xpos[sm.site]))
         if f_ext is not None:
             mj.mj_jacSite(m, d, self.jacp, None, sm.site)
             tau += self.jacp.T @ f_ext
@@ -369,14 +387,16 @@ class Played:
 
 
 def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: np.ndarray,
-                 played: Played | None = None) -> ScenarioResult:
+                 played: Played | None = None, k_active: np.ndarray | None = None) -> ScenarioResult:
     """One scenario: the joint-impedance controller tracks `played` (the controller-rate
     trajectory) or, without one, the waypoints q_wp linearly in time, with joint stiffness
     kj [N·m/rad]: constant (n,) or a schedule (N,n), one row per waypoint, interpolated
-    between waypoints like the reference."""
+    between waypoints like the reference; with `k_active` (N,3,3) [N/m, world], an active
+    Cartesian stiffness towards the path's position, interpolated the same way."""
     sim, a = inp.sim, inp.arrays
     kj = np.asarray(kj, float)
     kj_wp = kj if kj.ndim == 2 else None
+    ka_wp = None if k_active is None else np.asarray(k_active, float).reshape(len(k_active), 9)
     pos = np.asarray(a["position"], float)
     tan = np.asarray(a["tangent"], float)
     if played is not None:
@@ -388,6 +408,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
         approach_end = float(played.t[played.phase == 0].max()) if (played.phase == 0).any() else -1.0
         if kj_wp is not None:  # the schedule at the played samples' (fractional) waypoint
             kj_wp = np.stack([np.interp(played.waypoint, idx, kj_wp[:, j]) for j in range(kj_wp.shape[1])], axis=1)
+        if ka_wp is not None:
+            ka_wp = np.stack([np.interp(played.waypoint, idx, ka_wp[:, j]) for j in range(9)], axis=1)
     else:
         t_wp = trajectory_times(a, sim)
         approach_end = -1.0
@@ -412,6 +434,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     q_ref_all, ref_all, frame_all = at(np.minimum(t_all, t_end))
     kj_all = None if kj_wp is None else np.stack(
         [np.interp(np.minimum(t_all, t_end), t_wp, kj_wp[:, j]) for j in range(kj_wp.shape[1])], axis=1)
+    ka_all = None if ka_wp is None else np.stack(
+        [np.interp(np.minimum(t_all, t_end), t_wp, ka_wp[:, j]) for j in range(9)], axis=1).reshape(-1, 3, 3)
     f_app_all = np.zeros((steps + 1, 3))
     for dist in sim.disturbances:
         on = (t_all >= dist.start) & ((t_all < dist.end) if dist.end is not None else True)
@@ -458,7 +482,9 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
             q_ref = frozen[0]
         if kj_all is not None and frozen is None:
             ctl.kj = kj_all[k]
-        ctl.step(q_ref, f_app if has_force else None)
+        if ka_all is not None and frozen is None:
+            ctl.k_active = ka_all[k]
+        ctl.step(q_ref, f_app if has_force else None, ref)
         if k % 100 == 0 and not np.all(np.isfinite(d.qpos)):
             raise OutputError(f"scenario {name}: the simulation diverged at t={t:.3f} s (try a smaller simulate.timestep)",
                               field="simulate.timestep")
@@ -508,12 +534,23 @@ class ProbeResult:
     summary: dict
 
 
-def linear_deflection(arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """C·F with C = J_v Kj⁻¹ J_vᵀ (world-aligned linear Jacobian)."""
+def linear_deflection(arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray,
+                      k_active: np.ndarray | None = None) -> np.ndarray:
+    """C·F [m] with C = J_v Kj⁻¹ J_vᵀ (world-aligned linear Jacobian); with an active Cartesian
+    stiffness K_a (3×3, world) [N/m], the total's: C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ."""
     from gcss_cli.model.kinematics import kinematics
 
     jv = kinematics(arm, q).jv
-    return jv @ ((jv.T @ f) / kj)
+    if k_active is None:
+        return jv @ ((jv.T @ f) / kj)
+    return jv @ np.linalg.solve(np.diag(kj) + jv.T @ k_active @ jv, jv.T @ f)
+
+
+def active_world(arrays, key: str = "active_k_world") -> np.ndarray | None:
+    """(N,3,3) active Cartesian stiffness per waypoint [N/m, world] from result.npz
+    (`active_k_world` for the optimised q, `baseline_active_k_world` for the baseline), or None."""
+    k = arrays.get(key)
+    return None if k is None else np.asarray(k, float)
 
 
 def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
@@ -523,7 +560,9 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     n_wp = len(q_wp)
     frames = path_frames(np.asarray(a["tangent"], float))
     forces = pr.force * (frames[:, 0] + frames[:, 1])
-    lin = np.array([linear_deflection(inp.arm, q_wp[i], kj[i], forces[i]) for i in range(n_wp)])
+    k_act = active_world(a)
+    lin = np.array([linear_deflection(inp.arm, q_wp[i], kj[i], forces[i], None if k_act is None else k_act[i])
+                    for i in range(n_wp)])
     which = np.arange(n_wp) if pr.waypoints is None or pr.waypoints >= n_wp else \
         np.unique(np.round(np.linspace(0, n_wp - 1, pr.waypoints)).astype(int))
     dsim = np.full((n_wp, 3), np.nan)
@@ -542,28 +581,31 @@ def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     sm.model.dof_frictionloss[sm.dof] = 0.0
     sm.model.dof_damping[sm.dof] = 0.0
     try:
-        _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj)
+        _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj, k_act)
     finally:
         sm.model.opt.disableflags = flags
         sm.model.dof_frictionloss[sm.dof] = friction
         sm.model.dof_damping[sm.dof] = damping
     result = _probe_result(pr, forces, dsim, lin, settle, n_wp)
     result.summary["urdf_joint_friction_set_aside_Nm"] = friction.tolist()
+    if k_act is not None:
+        result.summary["prediction"] = "total stiffness: C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ (stiffness.active)"
     result.summary["urdf_joint_damping_set_aside_Nms_per_rad"] = damping.tolist()
     return result
 
 
-def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj):
+def _probe_loop(sm, which, q_wp, forces, lin, ctl, max_steps, check, dsim, settle, sim, kj, k_act=None):
     d = sm.data
     for i in which:
         ctl.kj = kj[i]
+        ctl.k_active = None if k_act is None else k_act[i]
         p0 = ee_position(sm, q_wp[i])
         _reset(sm, q_wp[i])
         prev = p0.copy()
         k = 0
         while k < max_steps:
             for _ in range(check):
-                ctl.step(q_wp[i], forces[i])
+                ctl.step(q_wp[i], forces[i], p0)
             k += check
             p = d.site_xpos[sm.site]
             scale = max(np.linalg.norm(lin[i]), 1e-9)
@@ -616,13 +658,16 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
     kj_gcss = scheduled_kj(a)  # the schedule where the task has one, else kj on every row
     kj_gcss = kj_gcss if np.ptp(kj_gcss, axis=0).max() > 0 else kj
     setups = {"gcss": (q_opt, kj_gcss), "baseline": (q_base, kj), "compliant": (q_opt, lo), "stiff": (q_opt, hi)}
+    # with stiffness.active, gcss and the baseline each play the active part their own q needs
+    active = {"gcss": active_world(a), "baseline": active_world(a, "baseline_active_k_world")}
     played = played_trajectories(inp)
     results = []
     for name in inp.sim.scenarios:
         if progress:
             progress(f"scenario {name}")
         results.append(run_scenario(sm, inp, name, *setups[name],
-                                    played=None if played is None else played[name == "baseline"]))
+                                    played=None if played is None else played[name == "baseline"],
+                                    k_active=active.get(name)))
     t1 = time.perf_counter()
     pr = None
     if inp.sim.probe.enabled:
@@ -638,7 +683,9 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
                       if played is not None else "the waypoints, linear in time"),
         "trajectory_duration_s": float(t_wp[-1]),
         "trajectory_timed": bool(a["timed"]),
-        "controller": "tau = Kj (q_ref - q) - D qdot + qfrc_bias; D_i = 2 zeta sqrt(Kj_i M_ii)",
+        "controller": "tau = Kj (q_ref - q) - D qdot + qfrc_bias; D_i = 2 zeta sqrt(Kj_i M_ii)" + (
+            "; gcss and baseline add J_v^T K_a (p_ref - p), K_a their active stiffness, and D uses "
+            "Kj + diag(J_v^T K_a J_v)" if active["gcss"] is not None else ""),
         "path_axes": "along = tangent, lateral = normalise(z x along), normal = along x lateral",
         "slot": sm.slot_info,
         "scenarios": {r.name: r.summary for r in results},
