@@ -69,7 +69,8 @@ def test_least_active_is_no_larger_than_a_brute_force_search(m):
     assert np.trace(k_a) == pytest.approx(active.effort(k_a), rel=1e-9)
     e = active.total_ellipse(k_p + k_a)
     assert ellipse.axis_angle(e.major, a) < 1e-7 and e.ratio >= 5.0
-    assert active.effort(k_a) <= _brute_force(k_p, a, 5.0, rng) * (1 + 1e-6)
+    brute = _brute_force(k_p, a, 5.0, rng)
+    assert np.isfinite(brute) and active.effort(k_a) <= brute * (1 + 1e-6)
 
 
 def test_zero_where_the_passive_stiffness_meets_the_task():
@@ -210,3 +211,29 @@ def test_simulate_plays_the_active_term_and_the_probe_meets_the_total_stiffness(
     passive = [np.linalg.norm(pr.deflection_sim[i] - linear_deflection(inp.arm, q[i], kj, pr.force[i]))
                / np.linalg.norm(linear_deflection(inp.arm, q[i], kj, pr.force[i])) for i in np.flatnonzero(pr.probed)]
     assert max(passive) > 0.3
+
+
+def test_controller_csv_carries_the_active_stiffness(tmp_path):
+    # the bolt example with a controller: section and `active: {}` (ratio ≥ α, which its passive
+    # shaping misses in places): controller.csv's ka_* columns are active_stiffness.csv's
+    # matrices at each sample's fractional waypoint, and `gcss verify` recomputes them
+    from gcss_cli.api.pipeline import run
+    from gcss_cli.output.files import write_run
+    from gcss_cli.output.folder import verify_folder
+    from tests.conftest import write_task
+
+    task = write_task(tmp_path, "bolt_pulling_controller", **{"trajectory.samples": 20, "stiffness.active": {},
+                                                               "controller.rate_hz": 100})
+    write_run(run(task), tmp_path / "out", plots=False, recording=False)
+    with open(tmp_path / "out" / "controller.csv") as f:
+        header = f.readline().strip().split(",")
+    samples = np.loadtxt(tmp_path / "out" / "controller.csv", delimiter=",", skiprows=1)
+    wp = np.loadtxt(tmp_path / "out" / "active_stiffness.csv", delimiter=",", skiprows=1)
+    assert header[-6:] == ["ka_xx", "ka_xy", "ka_xz", "ka_yy", "ka_yz", "ka_zz"]
+    assert np.abs(wp[:, 1:7]).max() > 0
+    at = samples[:, header.index("waypoint")]
+    for col in range(6):
+        expected = np.interp(at, np.arange(len(wp)), wp[:, 1 + col])
+        np.testing.assert_allclose(samples[:, len(header) - 6 + col], expected, rtol=1e-12, atol=1e-9)
+    checks = {c.name: c for c in verify_folder(tmp_path / "out").verification.checks}
+    assert checks["controller_csv_matches"].passed and checks["active_stiffness_csv_matches"].passed

@@ -170,10 +170,12 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["diagnose"] = time.perf_counter() - t0
     ctl = None
     if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
-        from gcss_cli.control.controller import run_controller
+        from gcss_cli.control.controller import run_controller, sample_active
 
         t0 = stage("controller")
         ctl = run_controller(res, task, opt.q, kj_used)
+        if act is not None:  # what the controller adds, at every sample
+            ctl.active = sample_active(ctl.samples, act.optimized.k_world)
         ver.checks += ctl.checks
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all

@@ -420,6 +420,7 @@ class ControllerResult:
     checks: list[Check]
     max_position_error_m: float = math.nan  # verify's threshold the pose between waypoints is checked on
     kj: np.ndarray | None = None  # (M, n) Kj at every sample [N·m/rad], with a stiffness schedule
+    active: np.ndarray | None = None  # (M, 3, 3) active Cartesian stiffness [N/m, world], with stiffness.active
 
     def summary(self) -> dict:
         s, st = self.samples, self.settings
@@ -498,6 +499,12 @@ def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(s.waypoint, idx, kj[:, j]) for j in range(kj.shape[1])], axis=1)
 
 
+def sample_active(s: Samples, k_world: np.ndarray) -> np.ndarray:
+    """The active Cartesian stiffness (N, 3, 3) [N/m, world], one per waypoint, at every sample's
+    fractional waypoint index → (M, 3, 3) (a convex combination of PSD matrices: PSD)."""
+    return sample_kj(s, np.asarray(k_world, float).reshape(len(k_world), 9)).reshape(-1, 3, 3)
+
+
 def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
     by forward kinematics (the verify stage's `evaluate`) against the path's target there;
@@ -536,20 +543,26 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
 
 CSV_FIXED = ["t", "phase", "waypoint"]
 CSV_TAIL = ["position_error_m", "orientation_error_rad", "axis_error_deg"]
+# with stiffness.active: the upper triangle of the active Cartesian stiffness [N/m, world]
+ACTIVE_ENTRIES = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+CSV_ACTIVE = [f"ka_{'xyz'[i]}{'xyz'[j]}" for i, j in ACTIVE_ENTRIES]
 
 
-def csv_header(joint_names: list[str]) -> list[str]:
+def csv_header(joint_names: list[str], active: bool = False) -> list[str]:
     """controller.csv's columns: t [s], phase (0 approach, 1 path, 2 ramp), waypoint
     (fractional index), q_<joint> [rad], qd_<joint> [rad/s], qdd_<joint> [rad/s²], and the
-    held position [m], orientation [rad] and axis [deg] errors."""
+    held position [m], orientation [rad] and axis [deg] errors; with `active`, then the active
+    Cartesian stiffness's upper triangle ka_xx … ka_zz [N/m, world]."""
     return (CSV_FIXED + [f"q_{j}" for j in joint_names] + [f"qd_{j}" for j in joint_names]
-            + [f"qdd_{j}" for j in joint_names] + CSV_TAIL)
+            + [f"qdd_{j}" for j in joint_names] + CSV_TAIL + (CSV_ACTIVE if active else []))
 
 
 def csv_rows(r: ControllerResult) -> np.ndarray:
     s = r.samples
+    active = [] if r.active is None else [np.stack([r.active[:, i, j] for i, j in ACTIVE_ENTRIES], axis=1)]
     return np.hstack([s.t[:, None], s.phase[:, None], s.waypoint[:, None], s.q, s.qd, s.qdd,
-                      r.position_error_m[:, None], r.rotation_error_rad[:, None], r.axis_error_deg[:, None]])
+                      r.position_error_m[:, None], r.rotation_error_rad[:, None], r.axis_error_deg[:, None],
+                      *active])
 
 
 def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
@@ -563,7 +576,8 @@ def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
             "controller_axis_error_deg": r.axis_error_deg,
             "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max,
             "controller_max_position_error_m": np.array(r.max_position_error_m),
-            **({"controller_kj": r.kj} if r.kj is not None else {})}
+            **({"controller_kj": r.kj} if r.kj is not None else {}),
+            **({"controller_active_k_world": r.active} if r.active is not None else {})}
 
 
 def read_csv(path, joint_names: list[str]) -> np.ndarray:
@@ -582,6 +596,8 @@ def read_csv(path, joint_names: list[str]) -> np.ndarray:
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise OutputError(f"cannot read: {e}", file=path) from e
     expected = csv_header(joint_names)
+    if rows and [h.strip() for h in rows[0]] == csv_header(joint_names, active=True):
+        expected = csv_header(joint_names, active=True)  # with the active stiffness's columns
     if not rows or [h.strip() for h in rows[0]] != expected:
         raise OutputError(f"header is not {','.join(expected)}", file=path, field="header")
     try:
@@ -593,9 +609,10 @@ def read_csv(path, joint_names: list[str]) -> np.ndarray:
     return data
 
 
-def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
+def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path, k_active: np.ndarray | None = None) -> list[Check]:
     """`gcss verify`: the controller stage recomputed from the waypoints q (joints.csv), its
-    checks, and whether controller.csv equals the recomputation."""
+    checks, and whether controller.csv equals the recomputation (with the active stiffness
+    k_active (N, 3, 3) [N/m, world] per waypoint, when the task has one)."""
     from pathlib import Path
 
     path = Path(path)
@@ -603,6 +620,8 @@ def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
         return [Check("controller_csv_matches", False, 1.0, 0.0, f"{path} is missing; the task has a controller: "
                       "section")]
     r = run_controller(res, task, q, kj)
+    if k_active is not None:
+        r.active = sample_active(r.samples, k_active)
     recorded = read_csv(path, list(res.arm.joint_names))
     expected = csv_rows(r)
     if recorded.shape != expected.shape:
@@ -616,4 +635,5 @@ def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path) -> list[Check]:
     return r.checks + [Check("controller_csv_matches", worst <= 1e-9, worst, 1e-9,
                              "controller.csv vs. recomputed from joints.csv" + (
                                  "" if worst <= 1e-9 else
-                                 f" (worst row {row + 2}, column {csv_header(list(res.arm.joint_names))[col]})"))]
+                                 f" (worst row {row + 2}, column "
+                                 f"{csv_header(list(res.arm.joint_names), r.active is not None)[col]})"))]

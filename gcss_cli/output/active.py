@@ -48,10 +48,12 @@ def npz_arrays(run: Any) -> dict[str, np.ndarray]:
             "baseline_active_effort": act.baseline.effort, "baseline_active_k_world": act.baseline.k_world}
 
 
-def verify_checks(res: Any, settings: Any, q: np.ndarray, kj: np.ndarray, ver: Any, path: Path) -> list[Any]:
+def verify_checks(res: Any, settings: Any, q: np.ndarray, kj: np.ndarray, ver: Any,
+                  path: Path) -> tuple[list[Any], np.ndarray]:
     """`gcss verify` of an active task: verify's checks with the total's (recomputed from
     q (N,n) [rad] and kj [N·m/rad]), and whether active_stiffness.csv holds the same active
-    stiffness (relative to the largest effort, ≤ CSV_TOL)."""
+    stiffness (relative to the largest effort, ≤ CSV_TOL); and the recomputed active
+    stiffness (N,3,3) [N/m, world]."""
     from gcss_cli.core.active import along, checks, passive_axis_check, with_active_checks
     from gcss_cli.core.verify import Check
 
@@ -62,9 +64,9 @@ def verify_checks(res: Any, settings: Any, q: np.ndarray, kj: np.ndarray, ver: A
         rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     if rows is None or rows.shape != (res.path.n, len(HEADER)):
         return out + [Check("active_stiffness_csv_matches", False, float("nan"), CSV_TOL,
-                            f"{path.name} missing or not {res.path.n} rows of {len(HEADER)} columns")]
+                            f"{path.name} missing or not {res.path.n} rows of {len(HEADER)} columns")], act.k_world
     scale = max(float(act.effort.max()), 1.0)
     diff = float(np.abs(read_csv_matrices(rows) - act.k_world).max()) / scale
     return out + [Check("active_stiffness_csv_matches", diff <= CSV_TOL, diff, CSV_TOL,
                         f"{path.name} vs. recomputed from joints.csv, Kj and the task (relative to the largest "
-                        "effort)")]
+                        "effort)")], act.k_world

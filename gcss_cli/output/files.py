@@ -436,8 +436,8 @@ def write_core(run, folder: Path) -> dict:
     if getattr(run, "controller", None) is not None:
         from gcss_cli.control.controller import csv_header, csv_rows
 
-        (folder / "controller.csv").write_text(_csv_text(csv_header(res.arm.joint_names), csv_rows(run.controller)),
-                                               encoding="utf-8")
+        header = csv_header(res.arm.joint_names, active=run.controller.active is not None)
+        (folder / "controller.csv").write_text(_csv_text(header, csv_rows(run.controller)), encoding="utf-8")
     if getattr(run, "active", None) is not None:
         (folder / "active_stiffness.csv").write_text(_csv_text(ACTIVE_HEADER, active_csv_rows(run)), encoding="utf-8")
     np.savez(folder / "result.npz", **result_arrays(run))

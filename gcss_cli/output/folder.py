@@ -73,6 +73,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         kj = res.kj
     result = read_result_npz(folder / "result.npz")
     ver = verify(res, q, kj)
+    k_active = None
     # an output folder of `gcss optimize` holds these too: a missing one is reported by name
     if any((folder / m).exists() for m in OUTPUT_MARKERS if m != "joints.csv"):
         absent = [f for f in ("task.yaml", "stiffness.csv", "result.npz") if not (folder / f).exists()]
@@ -107,12 +108,12 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         from gcss_cli.core.active import ActiveSettings
         from gcss_cli.output.active import verify_checks
 
-        ver.checks = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj, ver,
-                                   folder / "active_stiffness.csv")
+        ver.checks, k_active = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj, ver,
+                                             folder / "active_stiffness.csv")
     if task.controller is not None:
         from gcss_cli.control.controller import verify_csv
 
-        ver.checks += verify_csv(res, task, q, kj, folder / "controller.csv")
+        ver.checks += verify_csv(res, task, q, kj, folder / "controller.csv", k_active)
     report, problem = read_report_json(folder / "report.json")
     if problem:
         ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
