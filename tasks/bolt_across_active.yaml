@@ -1,6 +1,6 @@
 # The bolt path of tasks/bolt_pulling.yaml with the major axis ACROSS the motion, the paper's
 # Kj (made for `along`) and no duration: the null space and this Kj alone cannot turn the
-# ellipse (the passive shaping misses by about 27° on average). `stiffness.active` asks for
+# ellipse (the passive shaping misses by about 30° on average). `stiffness.active` asks for
 # the least Cartesian stiffness a Cartesian impedance controller would add at each waypoint
 # so that the total (passive + active) has its major axis across the motion with
 # λmax/λmin ≥ α (docs/method.md, "Active stiffness"); report.json compares the effort along
@@ -15,7 +15,7 @@ trajectory:
   start: [0.45, -0.20, 0.30]           # m, world
   end: [0.45, 0.20, 0.30]
   orientation: {rpy_deg: [180, 0, 0]}  # gripper pointing down
-  samples: 100
+  samples: 30                          # 100 in tasks/bolt_pulling.yaml; 30 keeps the example quick
 constraints:
   pose: [x, y, z, rx, ry]
 stiffness:

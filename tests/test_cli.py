@@ -30,7 +30,9 @@ def test_every_example_task_runs_and_verifies(tmp_path, runner, name):
     assert v.exit_code == 0, v.stdout + v.stderr
     res = np.load(out / "result.npz")
     assert res["q"].shape == (len(res["t"]), len(res["joint_names"]))
-    assert res["axis_error_deg"].max() <= rep["checks"][0]["limit"]
+    # with stiffness.active the task is met by the total stiffness (passive + active)
+    err = res["active_total_axis_error_deg"] if "active_total_axis_error_deg" in res else res["axis_error_deg"]
+    assert err.max() <= rep["checks"][0]["limit"]
 
 
 def test_bolt_pulling_numbers_recomputed_independently(tmp_path, runner):

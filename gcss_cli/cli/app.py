@@ -101,7 +101,14 @@ def optimize(
     with Writers(plots=not no_plots, recording=False, quiet=quiet) as writers:
         from gcss_cli.api.pipeline import run
         from gcss_cli.api.preflight import load_task
-        from gcss_cli.cli.summary import checks_table, comparison_table, pose_shortfall, shortfall, timings_line
+        from gcss_cli.cli.summary import (
+            active_line,
+            checks_table,
+            comparison_table,
+            pose_shortfall,
+            shortfall,
+            timings_line,
+        )
         from gcss_cli.cli.terminal import console
         from gcss_cli.output import files as outputs
 
@@ -130,7 +137,10 @@ def optimize(
                                    r.baseline_eval, r.baseline.q, ev, r.optimized.q, r.kj_path))
         out.print(checks_table(r.verification.checks))
         out.print(timings_line(r.timings_s))
-    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg)
+        if r.active is not None:
+            out.print(active_line(r.active.summary()))
+    # with an active stiffness the axis check is the total's; the passive shortfall is not a miss
+    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg) if r.active is None else ""
     if r.passed:
         out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
         raise typer.Exit(0)

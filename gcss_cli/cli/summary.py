@@ -90,3 +90,13 @@ def timings_line(timings: dict) -> str:
     return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
 
 
+
+
+def active_line(summary: dict) -> str:
+    """One line on the active stiffness (report.json's `active`): the effort along the
+    optimised trajectory and the baseline IK, and what the null-space shaping saves."""
+    o, b, saving = summary["optimized"], summary["baseline"], summary["mean_effort_saving"]
+    saved = "" if saving is None else f"; the null-space shaping saves {100 * saving:.1f} % of it"
+    return (f"active stiffness (largest eigenvalue) along the optimised trajectory: mean "
+            f"{o['effort_mean_N_per_m']:.4g} N/m, max {o['effort_max_N_per_m']:.4g} N/m, zero at "
+            f"{o['zero_waypoints']} waypoints; along the baseline IK: mean {b['effort_mean_N_per_m']:.4g} N/m{saved}")
