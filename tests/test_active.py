@@ -237,3 +237,16 @@ def test_controller_csv_carries_the_active_stiffness(tmp_path):
         np.testing.assert_allclose(samples[:, len(header) - 6 + col], expected, rtol=1e-12, atol=1e-9)
     checks = {c.name: c for c in verify_folder(tmp_path / "out").verification.checks}
     assert checks["controller_csv_matches"].passed and checks["active_stiffness_csv_matches"].passed
+
+
+def test_verify_trajectory_checks_the_total_with_an_active_section(across):
+    import yaml
+
+    from gcss_cli.api.pipeline import verify_trajectory
+
+    r, out = across
+    task = yaml.safe_load((out / "task.yaml").read_text())
+    with_active = {c.name: c.passed for c in verify_trajectory(task, r.q).checks}
+    assert with_active["axis_error_deg"] and with_active["active_total_ratio"] and with_active["active_psd"]
+    del task["stiffness"]["active"]
+    assert not {c.name: c.passed for c in verify_trajectory(task, r.q).checks}["axis_error_deg"]

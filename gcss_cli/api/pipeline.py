@@ -11,7 +11,15 @@ import numpy as np
 
 from gcss_cli.api.preflight import load_task, task_from_dict
 from gcss_cli.api.resolve import Resolved, resolve, with_file
-from gcss_cli.core.active import ActiveResult, ActiveSettings, active_stage, passive_axis_check, with_active_checks
+from gcss_cli.core.active import (
+    ActiveResult,
+    ActiveSettings,
+    active_stage,
+    along,
+    checks,
+    passive_axis_check,
+    with_active_checks,
+)
 from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
@@ -199,10 +207,11 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
     """Recompute every figure of a joint trajectory q (N, n) [rad] on a task (a file, a
     mapping or a `Task`) with joint stiffness kj (n,) [N·m/rad] (default the task's
     `stiffness.joint`), and check the task's `verify` thresholds, the joint limits and the
-    step bounds: what `gcss verify` does, without files. Raises `GcssError` for bad input."""
+    step bounds (with `stiffness.active`, on the total stiffness): what `gcss verify` does,
+    without files. Raises `GcssError` for bad input."""
     from gcss_cli.errors import GcssError
 
-    _, _, res = load_and_resolve(source, base_dir)
+    task, _, res = load_and_resolve(source, base_dir)
     q = np.asarray(q, dtype=float)
     kj = res.kj if kj is None else np.asarray(kj, dtype=float)
     if kj is None:
@@ -212,4 +221,9 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
                         f"({', '.join(res.arm.joint_names)})", field="q")
     if kj.shape != (res.arm.n,):
         raise GcssError(f"kj has {kj.size} values; the arm has {res.arm.n} joints", field="kj")
-    return verify(res, q, kj)
+    ver = verify(res, q, kj)
+    if task.stiffness.active is not None:
+        settings = ActiveSettings.of(task.stiffness.active)
+        act = along(res, q, kj, settings)
+        ver.checks = with_active_checks(ver.checks, checks(res, act, settings, passive_axis_check(ver.checks)))
+    return ver
