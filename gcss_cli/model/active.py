@@ -32,6 +32,8 @@ from gcss_cli.model import ellipse
 RATIO_MARGIN = 1e-9
 # Relative width to which the 3-D root is bisected (on the side that meets the ratio).
 ROOT_RTOL = 1e-13
+# Below this coupling ‖Bᵀ K_p a‖ (relative to aᵀ K_p a) `a` already is an eigenvector of K_p.
+EIGENVECTOR_TOL = 1e-15
 
 
 def passive_stiffness(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
@@ -63,17 +65,18 @@ def target_axis(k_p: np.ndarray, d: np.ndarray, mode: str) -> np.ndarray:
     frame = ellipse.axis_frame(d, mode)
     if frame is not None:
         return np.asarray(frame[0], dtype=float)
-    _, _, vt = np.linalg.svd(d[None])
-    plane = vt[1:]  # (2, 3) orthonormal rows spanning the plane normal to d
+    plane = _complement(d)  # (2, 3) orthonormal rows spanning the plane normal to d
     _, vec = np.linalg.eigh(plane @ k_p @ plane.T)
     a: np.ndarray = plane.T @ vec[:, -1]
     return a / float(np.linalg.norm(a))
 
 
 def _complement(a: np.ndarray) -> np.ndarray:
-    """Orthonormal rows B ((m−1)×m) spanning the directions normal to the unit vector a."""
-    _, _, vt = np.linalg.svd(a[None])
-    return vt[1:]
+    """Orthonormal rows B ((m−1)×m) spanning the directions normal to the unit vector a
+    (the kernel's frame of an axis held `along` a)."""
+    frame = ellipse.axis_frame(a, "along")
+    assert frame is not None
+    return np.asarray(frame[1], dtype=float)
 
 
 def least_active(k_p: np.ndarray, a: np.ndarray, alpha: float, margin: float = RATIO_MARGIN,
@@ -92,7 +95,7 @@ def least_active(k_p: np.ndarray, a: np.ndarray, alpha: float, margin: float = R
     s = b @ k_p @ b.T  # (m−1, m−1)
     al = alpha * (1.0 + margin)
     rn = float(np.linalg.norm(r))
-    if rn <= 1e-15 * max(p, 1.0):  # already an eigenvector: only the ratio may need stiffness along a
+    if rn <= EIGENVECTOR_TOL * max(p, 1.0):  # already an eigenvector: only the ratio may need stiffness along a
         x = max(0.0, al * float(np.linalg.eigvalsh(s)[-1]) - p)
         return x * np.outer(a, a)
 
