@@ -250,3 +250,30 @@ def test_verify_trajectory_checks_the_total_with_an_active_section(across):
     assert with_active["axis_error_deg"] and with_active["active_total_ratio"] and with_active["active_psd"]
     del task["stiffness"]["active"]
     assert not {c.name: c.passed for c in verify_trajectory(task, r.q).checks}["axis_error_deg"]
+
+
+def test_a_bound_below_the_need_fails_and_says_where(across):
+    import yaml
+
+    from gcss_cli.api.pipeline import verify_trajectory
+
+    r, out = across
+    task = yaml.safe_load((out / "task.yaml").read_text())
+    need = float(r.active.optimized.effort.max())
+    task["stiffness"]["active"]["max_eigenvalue"] = 0.5 * need
+    bound = {c.name: c for c in verify_trajectory(task, r.q).checks}["active_bound"]
+    over = int((r.active.optimized.effort > 0.5 * need).sum())
+    assert not bound.passed and bound.value == pytest.approx(need)
+    assert f"{over} waypoints need more than the bound" in bound.detail
+
+
+@pytest.mark.parametrize("section, expected", [
+    ({"max_eigenvalue": 0}, ["stiffness.active.max_eigenvalue", "must be > 0; found 0"]),
+    ({"kind": "joint"}, ["stiffness.active.kind", "cartesian"]),
+    ({"min_ratio": 0.5}, ["stiffness.active.min_ratio"]),
+    ({"max_eigen": 10}, ["stiffness.active.max_eigen", "did you mean 'max_eigenvalue'"]),
+])
+def test_bad_active_section_exits_2_naming_the_field(tmp_path, runner, section, expected):
+    from tests.test_task_errors import mutate, run_bad, write
+
+    run_bad(runner, write(tmp_path, mutate(lambda d: d["stiffness"].__setitem__("active", section))), *expected)

@@ -188,8 +188,8 @@ def optimize(
                   "initial-stiffness stage (Eq. 13) choose one for this task")
     from rich.markup import escape
 
-    for c in r.verification.checks:  # the controller's failures say where and what fits
-        if c.name.startswith("controller_") and not c.passed:
+    for c in r.verification.checks:  # the controller's and the active part's failures say where and what fits
+        if c.name.startswith(("controller_", "active_")) and not c.passed:
             out.print(f"{c.name}: {escape(c.detail)}")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
