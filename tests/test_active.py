@@ -265,6 +265,9 @@ def test_a_bound_below_the_need_fails_and_says_where(across):
     over = int((r.active.optimized.effort > 0.5 * need).sum())
     assert not bound.passed and bound.value == pytest.approx(need)
     assert f"{over} waypoints need more than the bound" in bound.detail
+    hinted = float(bound.detail.split("max_eigenvalue ≥ ")[1].split(" N/m")[0])  # following the hint passes
+    task["stiffness"]["active"]["max_eigenvalue"] = hinted
+    assert {c.name: c for c in verify_trajectory(task, r.q).checks}["active_bound"].passed
 
 
 @pytest.mark.parametrize("section, expected", [

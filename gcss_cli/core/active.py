@@ -9,6 +9,7 @@ null-space shaping buys), and checks the total independently of how it was found
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -111,7 +112,8 @@ def checks(res: Resolved, act: ActiveAlong, settings: ActiveSettings, passive_ax
         over = np.flatnonzero(act.effort > bound * (1 + PSD_TOL))
         out.append(Check("active_bound", over.size == 0, float(act.effort[i]), bound,
                          f"largest active eigenvalue [N/m] at waypoint {i}" + (
-                             f"; {over.size} waypoints need more than the bound, the first {int(over[0])}"
+                             f"; {over.size} waypoints need more than the bound, the first {int(over[0])}: "
+                             f"stiffness.active.max_eigenvalue ≥ {math.ceil(act.effort[i])} N/m admits them"
                              if over.size else "")))
     return out
 
