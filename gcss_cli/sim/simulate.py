@@ -27,8 +27,9 @@ settle, and compare the deflection with C·F, C = J_v Kj⁻¹ J_vᵀ (Pinocchio)
 Active stiffness (a task with `stiffness.active`): the gcss and baseline scenarios add a
 Cartesian spring τ += J_vᵀ K_a (p_ref − p) towards the path's position, K_a the active
 stiffness their trajectory needs (result.npz `active_k_world`, `baseline_active_k_world`,
-interpolated like the reference), and damp Kj + diag(J_vᵀ K_a J_v); the probe adds it too
-and expects the total stiffness's deflection, C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ.
+interpolated like the reference) with a Cartesian damper D_c = 2ζ Σᵢ sqrt(kᵢ mᵢ) uᵢuᵢᵀ
+over its eigenpairs (mᵢ the arm's effective mass along uᵢ); the probe adds it too and
+expects the total stiffness's deflection, C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ.
 """
 
 from __future__ import annotations
@@ -311,29 +312,36 @@ class _Controller:
         self.k_active: np.ndarray | None = None
 
     def step(self, q_ref: np.ndarray, f_ext: np.ndarray | None, p_ref: np.ndarray | None = None) -> None:
-        """One step towards q_ref [rad]; with `k_active`, also the Cartesian spring
-        J_vᵀ K_a (p_ref − p) towards p_ref [m, world], its joint image's diagonal joining Kj
-        in the damping."""
+        """One step towards q_ref [rad]; with `k_active`, also the Cartesian spring and damper
+        J_vᵀ (K_a (p_ref − p) − D_c ṗ) towards p_ref [m, world] (`_cartesian_damping`)."""
         mj, sm = self.mj, self.sm
         m, d = sm.model, sm.data
         mj.mj_step1(m, d)
         q = self._qpos[sm.qadr]
         qd = self._qvel[sm.dof]
-        k_damp = self.kj
-        if self.k_active is not None:
-            mj.mj_jacSite(m, d, self.jacp, None, sm.site)
-            jd = self.jacp[:, sm.dof]
-            k_damp = self.kj + np.einsum("ij,ik,kj->j", jd, self.k_active, jd)
-        damp = 2.0 * self.zeta * np.sqrt(k_damp * self._mass[self.madr])
+        damp = 2.0 * self.zeta * np.sqrt(self.kj * self._mass[self.madr])
         tau = self._applied  # written in place: MuJoCo reads it in mj_step2
         tau[:] = self._bias
         tau[sm.dof] += self.kj * (q_ref - q) - damp * qd
         if self.k_active is not None and p_ref is not None:
-            tau += self.jacp.T @ (self.k_active @ (p_ref - d.site_xpos[sm.site]))
+            mj.mj_jacSite(m, d, self.jacp, None, sm.site)
+            force = self.k_active @ (p_ref - d.site_xpos[sm.site]) - self._cartesian_damping() @ (self.jacp @ d.qvel)
+            tau += self.jacp.T @ force
         if f_ext is not None:
             mj.mj_jacSite(m, d, self.jacp, None, sm.site)
             tau += self.jacp.T @ f_ext
         mj.mj_step2(m, d)
+
+    def _cartesian_damping(self) -> np.ndarray:
+        """D_c = 2ζ Σᵢ sqrt(kᵢ mᵢ) uᵢuᵢᵀ [N·s/m] over the eigenpairs (kᵢ, uᵢ) of the active
+        stiffness, mᵢ = 1/(uᵢᵀ J M⁻¹ Jᵀ uᵢ) the arm's effective mass along uᵢ (after mj_step1)."""
+        m, d = self.sm.model, self.sm.data
+        jm = np.empty_like(self.jacp)
+        self.mj.mj_solveM(m, d, jm, self.jacp)  # rows of J M⁻¹
+        lam_inv = jm @ self.jacp.T
+        k, u = np.linalg.eigh(self.k_active)
+        mass = 1.0 / np.maximum(np.einsum("ji,jk,ki->i", u, lam_inv, u), 1e-12)
+        return (u * (2.0 * self.zeta * np.sqrt(np.maximum(k, 0.0) * mass))) @ u.T
 
     def contact_force(self) -> np.ndarray:
         """World force of the slot on the bolt [N]."""
@@ -684,8 +692,9 @@ def simulate(inp: SimInputs, progress=None) -> Simulation:
         "trajectory_duration_s": float(t_wp[-1]),
         "trajectory_timed": bool(a["timed"]),
         "controller": "tau = Kj (q_ref - q) - D qdot + qfrc_bias; D_i = 2 zeta sqrt(Kj_i M_ii)" + (
-            "; gcss and baseline add J_v^T K_a (p_ref - p), K_a their active stiffness, and D uses "
-            "Kj + diag(J_v^T K_a J_v)" if active["gcss"] is not None else ""),
+            "; gcss and baseline add J_v^T (K_a (p_ref - p) - D_c J_v qdot), K_a their active stiffness, "
+            "D_c = 2 zeta sum_i sqrt(k_i m_i) u_i u_i^T over its eigenpairs, m_i the effective mass along u_i"
+            if active["gcss"] is not None else ""),
         "path_axes": "along = tangent, lateral = normalise(z x along), normal = along x lateral",
         "slot": sm.slot_info,
         "scenarios": {r.name: r.summary for r in results},
