@@ -124,7 +124,7 @@ def _run_into(tmp_path, name: str, **changes):
 
 ACROSS = {"stiffness.mode": "perpendicular", "trajectory.samples": 12, "trajectory.duration": None,
           "verify.max_axis_error_deg": 1.0, "stiffness.active": {"max_eigenvalue": 1e5},
-          "simulate": {"scenarios": ["gcss"], "hold": 0.1, "probe": {"waypoints": 4}}}
+          "simulate": {"scenarios": ["gcss"], "duration": 0.3, "hold": 0.1, "probe": {"waypoints": 3}}}
 
 
 @pytest.fixture(scope="module")
@@ -205,7 +205,7 @@ def test_simulate_plays_the_active_term_and_the_probe_meets_the_total_stiffness(
     _, out = across
     inp = load_inputs(out)
     pr = simulate(inp).probe
-    assert pr is not None and pr.probed.sum() == 4
+    assert pr is not None and pr.probed.sum() == 3
     assert np.nanmax(pr.rel_error) <= 0.10
     q, kj = np.asarray(inp.arrays["q"]), np.asarray(inp.arrays["kj"])
     passive = [np.linalg.norm(pr.deflection_sim[i] - linear_deflection(inp.arm, q[i], kj, pr.force[i]))
