@@ -11,6 +11,15 @@ import numpy as np
 
 from gcss_cli.api.preflight import load_task, task_from_dict
 from gcss_cli.api.resolve import Resolved, resolve, with_file
+from gcss_cli.core.active import (
+    ActiveResult,
+    ActiveSettings,
+    active_stage,
+    along,
+    checks,
+    passive_axis_check,
+    with_active_checks,
+)
 from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
@@ -39,6 +48,7 @@ class Run:
     timings_s: dict[str, float] = field(default_factory=dict)
     controller: object = None  # controller.ControllerResult when the task has a `controller:` section
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
+    active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
 
     @property
     def kj_path(self) -> np.ndarray:
@@ -160,6 +170,12 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     base_eval = evaluate(res, base.q, kj)
     timings["verify"] = time.perf_counter() - t0
 
+    act = None
+    if task.stiffness.active is not None:  # the least active stiffness that completes the shape (core/active.py)
+        t0 = stage("active stiffness")
+        act = run_active(res, task, ver, opt.q, kj_used, base.q, kj)
+        timings["active"] = time.perf_counter() - t0
+
     diagnosis = None
     if not all(c.passed for c in ver.checks if c.name == "axis_error_deg"):
         t0 = stage("diagnose")
@@ -167,15 +183,28 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["diagnose"] = time.perf_counter() - t0
     ctl = None
     if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
-        from gcss_cli.control.controller import run_controller
+        from gcss_cli.control.controller import run_controller, sample_active
 
         t0 = stage("controller")
         ctl = run_controller(res, task, opt.q, kj_used)
+        if act is not None:  # what the controller adds, at every sample
+            ctl.active = sample_active(ctl.samples, act.optimized.k_world)
         ver.checks += ctl.checks
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched)
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act)
+
+
+def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,
+               baseline_kj: np.ndarray) -> ActiveResult:
+    """The active-stiffness stage on the optimised q and the baseline IK; its checks replace
+    verify's `axis_error_deg` (the total's now) and join the others."""
+    assert task.stiffness.active is not None
+    settings = ActiveSettings.of(task.stiffness.active)
+    act = active_stage(res, q, kj, baseline_q, baseline_kj, settings, passive_axis_check(ver.checks))
+    ver.checks = with_active_checks(ver.checks, act.checks)
+    return act
 
 
 def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None = None,
@@ -183,10 +212,11 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
     """Recompute every figure of a joint trajectory q (N, n) [rad] on a task (a file, a
     mapping or a `Task`) with joint stiffness kj (n,) [N·m/rad] (default the task's
     `stiffness.joint`), and check the task's `verify` thresholds, the joint limits and the
-    step bounds: what `gcss verify` does, without files. Raises `GcssError` for bad input."""
+    step bounds (with `stiffness.active`, on the total stiffness): what `gcss verify` does,
+    without files. Raises `GcssError` for bad input."""
     from gcss_cli.errors import GcssError
 
-    _, _, res = load_and_resolve(source, base_dir)
+    task, _, res = load_and_resolve(source, base_dir)
     q = np.asarray(q, dtype=float)
     kj = res.kj if kj is None else np.asarray(kj, dtype=float)
     if kj is None:
@@ -196,4 +226,9 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
                         f"({', '.join(res.arm.joint_names)})", field="q")
     if kj.shape != (res.arm.n,):
         raise GcssError(f"kj has {kj.size} values; the arm has {res.arm.n} joints", field="kj")
-    return verify(res, q, kj)
+    ver = verify(res, q, kj)
+    if task.stiffness.active is not None:
+        settings = ActiveSettings.of(task.stiffness.active)
+        act = along(res, q, kj, settings)
+        ver.checks = with_active_checks(ver.checks, checks(res, act, settings, passive_axis_check(ver.checks)))
+    return ver
