@@ -79,9 +79,12 @@ def test_zero_where_the_passive_stiffness_meets_the_task():
     k_p = rot @ np.diag([20.0, 1.0]) @ rot.T  # ratio 20, major axis 0.05° off d
     js = np.linalg.cholesky(np.linalg.inv(k_p))  # J_S J_Sᵀ = K_p⁻¹: with Kj = 1 its stiffness is K_p
     assert np.array_equal(active.waypoint_active(js, np.ones(2), d, "along", 10.0, np.deg2rad(0.1)), np.zeros((2, 2)))
-    # the same waypoint with a threshold below its 0.05°, or α above its ratio, needs some
-    assert active.effort(active.waypoint_active(js, np.ones(2), d, "along", 10.0, np.deg2rad(0.01))) > 0
-    assert active.effort(active.waypoint_active(js, np.ones(2), d, "along", 30.0, np.deg2rad(0.1))) > 0
+    # α above its ratio asks nothing where the axis is met (the passive result passes as it is) ...
+    assert np.array_equal(active.waypoint_active(js, np.ones(2), d, "along", 30.0, np.deg2rad(0.1)), np.zeros((2, 2)))
+    # ... a threshold below its 0.05° does, and the total then reaches α too
+    k_a = active.waypoint_active(js, np.ones(2), d, "along", 30.0, np.deg2rad(0.01))
+    e = active.total_ellipse(k_p + k_a)
+    assert active.effort(k_a) > 0 and e.ratio >= 30.0 and ellipse.axis_angle(e.major, d) < 1e-7
 
 
 def test_perpendicular_in_3d_puts_the_axis_in_the_normal_plane():
@@ -170,10 +173,10 @@ def test_bolt_across_the_motion_total_meets_the_task_recomputed_from_the_files(a
 
 
 def test_bolt_example_needs_no_active_stiffness_and_is_unchanged(tmp_path):
-    # the bolt example meets its axis alone: with `min_ratio: 1` (the axis alone) the active part
-    # is zero everywhere and joints.csv is the one without `active:`
+    # the bolt example meets its axis alone: with the section's defaults the active part is zero
+    # everywhere and joints.csv is the one without `active:`
     r0, out0 = _run_into(tmp_path, "plain")
-    r1, out1 = _run_into(tmp_path, "active", **{"stiffness.active": {"min_ratio": 1}})
+    r1, out1 = _run_into(tmp_path, "active", **{"stiffness.active": {}})
     assert (out0 / "joints.csv").read_bytes() == (out1 / "joints.csv").read_bytes()
     assert (out0 / "stiffness.csv").read_bytes() == (out1 / "stiffness.csv").read_bytes()
     assert not (out0 / "active_stiffness.csv").exists()
@@ -214,8 +217,8 @@ def test_simulate_plays_the_active_term_and_the_probe_meets_the_total_stiffness(
 
 
 def test_controller_csv_carries_the_active_stiffness(tmp_path):
-    # the bolt example with a controller: section and `active: {}` (ratio ≥ α, which its passive
-    # shaping misses in places): controller.csv's ka_* columns are active_stiffness.csv's
+    # the bolt controller example across the motion with `active: {}` (its passive shaping misses
+    # the axis there): controller.csv's ka_* columns are active_stiffness.csv's
     # matrices at each sample's fractional waypoint, and `gcss verify` recomputes them
     from gcss_cli.api.pipeline import run
     from gcss_cli.output.files import write_run
@@ -223,6 +226,8 @@ def test_controller_csv_carries_the_active_stiffness(tmp_path):
     from tests.conftest import write_task
 
     task = write_task(tmp_path, "bolt_pulling_controller", **{"trajectory.samples": 20, "stiffness.active": {},
+                                                               "stiffness.mode": "perpendicular",
+                                                               "verify.max_axis_error_deg": 1.0,
                                                                "controller.rate_hz": 100})
     write_run(run(task), tmp_path / "out", plots=False, recording=False)
     with open(tmp_path / "out" / "controller.csv") as f:

@@ -90,18 +90,24 @@ def along(res: Resolved, q: np.ndarray, kj: np.ndarray, settings: ActiveSettings
 
 def checks(res: Resolved, act: ActiveAlong, settings: ActiveSettings, passive_axis: Check | None) -> list[Check]:
     """The total's axis error (replacing the passive `axis_error_deg` check, whose worst value
-    the detail keeps), its ratio λmax/λmin ≥ the settings' ratio, the active part PSD and
-    within its bound."""
+    the detail keeps), its ratio λmax/λmin ≥ the settings' ratio where the active part acts,
+    the active part PSD and within its bound."""
     out = []
     i = int(np.argmax(act.total_axis_error_deg))
     val, lim = float(act.total_axis_error_deg[i]), res.verify.max_axis_error_deg
     passive = "" if passive_axis is None else f"; the passive stiffness alone: worst {passive_axis.value:.4g}°"
     out.append(Check("axis_error_deg", val <= lim, val, lim,
                      f"total stiffness (passive + active), worst at waypoint {i}{passive}"))
-    i = int(np.argmin(act.total_ratio))
     ratio = settings.ratio(res.alpha)
-    out.append(Check("active_total_ratio", bool(act.total_ratio[i] >= ratio), float(act.total_ratio[i]),
-                     ratio, f"smallest λmax/λmin of the total at waypoint {i}"))
+    acting = np.flatnonzero(act.effort > 0.0)  # the ratio is asked of the total only where the active part acts
+    if acting.size:
+        i = int(acting[np.argmin(act.total_ratio[acting])])
+        out.append(Check("active_total_ratio", bool(act.total_ratio[i] >= ratio), float(act.total_ratio[i]),
+                         ratio, f"smallest λmax/λmin of the total where the active part acts, at waypoint {i}"))
+    else:
+        out.append(Check("active_total_ratio", True, float(act.total_ratio.min()), ratio,
+                         "the active part acts at no waypoint (the passive axis meets the threshold everywhere); "
+                         "the value is the passive ratio's smallest"))
     low = np.array([np.linalg.eigvalsh(k)[0] for k in act.k_space])
     i = int(np.argmin(low - (-PSD_TOL * np.maximum(act.effort, 1.0))))
     out.append(Check("active_psd", bool(np.all(low >= -PSD_TOL * np.maximum(act.effort, 1.0))), float(low[i]), 0.0,

@@ -153,7 +153,8 @@ class Active(Strict):
     """The active stiffness a controller adds where the passive shaping falls short
     (docs/method.md, "Active stiffness"): at every waypoint the least positive semi-definite
     Cartesian stiffness that puts the total's major axis on the task's with λmax/λmin ≥
-    `min_ratio` (default α); zero where the passive stiffness meets both alone."""
+    `min_ratio` (default α) where the passive major axis misses the axis threshold; zero where
+    it meets the threshold alone (as the passive result is verified)."""
 
     kind: Literal["cartesian"] = Field(
         "cartesian", description="cartesian: a stiffness [N/m] on the end-effector position in the stiffness space, "
