@@ -62,6 +62,7 @@ class BatchKinematics:
             self._joints.append((parent, unturn[parent] @ np.array(pl.rotation) @ turn,
                                  unturn[parent] @ np.array(pl.translation), kind, model.idx_vs[i]))
             unturn[i] = turn.T
+        self._unturn = unturn
         frame = model.frames[arm.frame_id]
         self._frame_parent = frame.parentJoint
         self._frame_R = unturn[self._frame_parent] @ np.array(frame.placement.rotation)
@@ -74,6 +75,34 @@ class BatchKinematics:
 
     def __call__(self, q: np.ndarray) -> Batch:
         q = np.atleast_2d(q)
+        m = len(q)
+        rot, pos = self._walk(q)
+        fp = self._frame_parent
+        r_ee = _times(rot[fp], self._frame_R)
+        p_ee = pos[fp] + _apply(rot[fp], self._frame_p)
+        jv = np.zeros((m, 3, self.n))
+        jw = np.zeros((m, 3, self.n))
+        for i in self._chain:
+            _, _, _, kind, iv = self._joints[i - 1]
+            axis = rot[i][:, :, 2]  # the joint's axis in the world
+            if kind == "R":
+                jv[:, :, iv] = cross(axis, p_ee - pos[i])
+                jw[:, :, iv] = axis
+            else:
+                jv[:, :, iv] = axis
+        return Batch(position=p_ee, rotation=r_ee, jv=jv, jw=jw)
+
+    def joint_placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every joint frame in the world for joint angles q (M,n) [rad]: rotations
+        (M, njoints, 3, 3) and origins (M, njoints, 3) [m], as Pinocchio's `data.oMi`
+        (index 0 is the world)."""
+        q = np.atleast_2d(q)
+        rot, pos = self._walk(q)
+        r = np.stack([_times(rot[i], self._unturn[i]) for i in range(len(self._joints) + 1)], axis=1)
+        return r, np.stack([pos[i] for i in range(len(self._joints) + 1)], axis=1)
+
+    def _walk(self, q: np.ndarray) -> tuple[dict, dict]:
+        """Each joint's (turned) frame rotation (M,3,3) and origin (M,3), by joint index."""
         m = len(q)
         rot = {0: np.broadcast_to(np.eye(3), (m, 3, 3))}
         pos = {0: np.zeros((m, 3))}
@@ -90,20 +119,7 @@ class BatchKinematics:
             else:
                 p = p + r[:, :, 2] * q[:, iv, None]
             rot[i], pos[i] = r, p
-        fp = self._frame_parent
-        r_ee = _times(rot[fp], self._frame_R)
-        p_ee = pos[fp] + _apply(rot[fp], self._frame_p)
-        jv = np.zeros((m, 3, self.n))
-        jw = np.zeros((m, 3, self.n))
-        for i in self._chain:
-            _, _, _, kind, iv = self._joints[i - 1]
-            axis = rot[i][:, :, 2]  # the joint's axis in the world
-            if kind == "R":
-                jv[:, :, iv] = cross(axis, p_ee - pos[i])
-                jw[:, :, iv] = axis
-            else:
-                jv[:, :, iv] = axis
-        return Batch(position=p_ee, rotation=r_ee, jv=jv, jw=jw)
+        return rot, pos
 
 
 def _turn_onto(axis: np.ndarray) -> np.ndarray:

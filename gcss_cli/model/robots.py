@@ -52,6 +52,9 @@ class Arm:
     velocity_limit: np.ndarray  # rad/s
     q0: np.ndarray
     locked_joints: list[str] = field(default_factory=list)  # joints of the URDF held fixed
+    # the full URDF model's configuration the locked joints are held at (None: neutral)
+    reference: np.ndarray | None = None
+    srdf_path: Path | None = None  # example-robot-data's SRDF of the arm, when it ships one
     # continuous joints: (angle index, pin q index); plain joints: (angle index, pin q index)
     _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
     _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
@@ -86,7 +89,8 @@ def _erd_names() -> list[str]:
     return sorted(erd.ROBOTS) if hasattr(erd, "ROBOTS") else sorted(KNOWN_ARMS)
 
 
-def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Path, str, np.ndarray | None]:
+def _load_full_model(name: str | None,
+                     urdf: Path | None) -> tuple[pin.Model, Path, str, np.ndarray | None, Path | None]:
     if urdf is not None:
         if not urdf.exists():
             raise RobotError(f"URDF file not found: {urdf}", field="robot.urdf")
@@ -94,7 +98,7 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
             model = pin.buildModelFromUrdf(str(urdf))
         except Exception as e:  # Pinocchio raises plain RuntimeError/ValueError
             raise RobotError(f"cannot parse URDF {urdf}: {e}", field="robot.urdf") from e
-        return model, urdf, model.name or urdf.stem, None
+        return model, urdf, model.name or urdf.stem, None, None
     from os.path import join
 
     import example_robot_data as erd
@@ -123,8 +127,10 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
     except Exception as e:
         raise RobotError(f"example-robot-data cannot load '{name}': {e}", field="robot.name") from e
     ref = None
+    srdf_path = None
     if loader.srdf_filename:
         srdf = join(root, loader.path, loader.srdf_subpath, loader.srdf_filename)
+        srdf_path = Path(srdf) if Path(srdf).is_file() else None
         try:
             pin.loadReferenceConfigurations(model, srdf, False)
             configs = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
@@ -132,7 +138,7 @@ def _load_full_model(name: str | None, urdf: Path | None) -> tuple[pin.Model, Pa
         except Exception:  # noqa: BLE001 - any broken SRDF only costs the default posture
             ref = None
     del erd
-    return model, urdf_path, name, ref
+    return model, urdf_path, name, ref, srdf_path
 
 
 def _frame_id(model: pin.Model, name: str) -> int:
@@ -195,7 +201,7 @@ def load_arm(
 def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
                locked_joints: list[str] | None) -> Arm:
     """The arm with its default q0 (see `load_arm`)."""
-    model, urdf_path, label, ref = _load_full_model(name, urdf)
+    model, urdf_path, label, ref, srdf_path = _load_full_model(name, urdf)
     defaults = KNOWN_ARMS.get(name or "", {})
     joint_names_all = [model.names[i] for i in range(1, model.njoints)]
     if model.njoints > 1 and model.joints[1].shortname() == "JointModelFreeFlyer":
@@ -210,6 +216,7 @@ def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
                 f"unknown joint '{j}'{did_you_mean(j, joint_names_all)}; joints: {', '.join(joint_names_all)}",
                 field="robot.locked_joints",
             )
+    model_nq = model.nq
     q_ref = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
     if locked:
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked], q_ref)
@@ -257,6 +264,8 @@ def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
         velocity_limit=vel,
         q0=np.zeros(n),
         locked_joints=list(locked),
+        reference=None if ref is None or len(ref) != model_nq else np.asarray(ref, dtype=float),
+        srdf_path=srdf_path,
         _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
         _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
     )

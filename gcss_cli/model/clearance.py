@@ -1,0 +1,354 @@
+"""Clearance: signed distances between the arm's collision geometry, the scene around it
+and the arm's own links, with their derivatives in the joint angles.
+
+The arm's collision geometry is its URDF's (Pinocchio's `GeometryModel`), each mesh taken
+as its convex hull, so coal's GJK/EPA returns a signed distance (negative inside) and the
+hull is never smaller than the mesh; the obstacles are coal shapes fixed in the world; the
+mounting plane is a half-space. The pairs checked:
+
+- every obstacle with every geometry that moves;
+- the mounting plane with the geometries moved by the second joint on (the base and the
+  first link stand on it whatever the joints do);
+- the arm's own geometries on different joints, less the pairs its SRDF disables.
+
+Cost: a bounding sphere per geometry is the broad phase; coal computes a pair's distance
+only where the spheres come within the distance asked for. A pair's signed distance d,
+with witness points p1, p2 and the normal n from the first to the second, has the
+derivative ∂d/∂q = nᵀ(J(p2) − J(p1)), J(p) = J_v − [p − o]× J_ω the velocity Jacobian of
+the point p fixed to its link (o the link's joint origin, world-aligned axes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from gcss_cli.model.batch import BatchKinematics
+from gcss_cli.model.robots import Arm, default_package_dirs
+
+MOUNTING_PLANE = "mounting plane"
+# Joints below this index do not move a geometry relative to the mounting plane (0: the
+# base; 1: the first joint turns the first link about the base's own axis).
+PLANE_FIRST_JOINT = 2
+# GJK's and EPA's tolerance [m]: coal's default 1e-6 makes the distance noisy at that level,
+# which a finite-difference check of its derivative sees; the cost is a few iterations more
+DISTANCE_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A fixed shape of the scene, in the world.
+
+    Attributes:
+        name: how reports name it.
+        shape: plane | box | cylinder | sphere | mesh.
+        size: box: full edge lengths (x, y, z) [m]; cylinder: (radius, length) [m], its axis
+            the local z; sphere: (radius,) [m]; plane: ().
+        position: its centre [m] (a plane: a point on it).
+        rotation: (3,3) its axes in the world (a plane: the third column is its normal,
+            pointing to the side the arm is on).
+        mesh: a mesh file (shape mesh; its convex hull is used), scaled by `size` when given.
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...] = ()
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    mesh: Path | None = None
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """A convex collision shape on a joint (0: fixed in the world)."""
+
+    name: str
+    joint: int
+    rotation: np.ndarray  # (3,3) in its joint's frame
+    translation: np.ndarray  # (3,) [m]
+    shape: coal.CollisionGeometry
+    centre: np.ndarray  # bounding sphere centre in its joint's frame [m]
+    radius: float  # [m]; inf for the plane
+    points: np.ndarray | None = None  # hull vertices in its joint's frame (M,3) [m], when a mesh
+    normal: np.ndarray | None = None  # the plane's unit normal (world)
+    offset: float = 0.0  # the plane: n·x = offset [m]
+
+
+@dataclass(frozen=True)
+class Distance:
+    """One pair's signed distance [m], witness points p1, p2 (world) and normal (1 → 2)."""
+
+    pair: int
+    distance: float
+    p1: np.ndarray
+    p2: np.ndarray
+    normal: np.ndarray
+
+
+def _convex(shape: coal.CollisionGeometry) -> tuple[coal.CollisionGeometry, np.ndarray | None]:
+    """A mesh's convex hull (and its vertices); a primitive as it is."""
+    if isinstance(shape, coal.BVHModelBase):
+        shape.buildConvexRepresentation(False)
+        hull = shape.convex
+        return hull, np.array([hull.points(i) for i in range(hull.num_points)])
+    return shape, None
+
+
+def _sphere(shape: coal.CollisionGeometry, rotation: np.ndarray, translation: np.ndarray,
+            points: np.ndarray | None) -> tuple[np.ndarray, float]:
+    """A sphere around the shape, in its joint's frame: (centre, radius) [m]."""
+    if points is not None:
+        world = points @ rotation.T + translation
+        centre = 0.5 * (world.min(axis=0) + world.max(axis=0))
+        return centre, float(np.linalg.norm(world - centre, axis=1).max())
+    shape.computeLocalAABB()
+    box = shape.aabb_local
+    lo, hi = np.array(box.min_), np.array(box.max_)
+    return rotation @ (0.5 * (lo + hi)) + translation, float(0.5 * np.linalg.norm(hi - lo))
+
+
+def _obstacle_shape(o: Obstacle) -> coal.CollisionGeometry:
+    if o.shape == "box":
+        return coal.Box(*o.size)
+    if o.shape == "cylinder":
+        return coal.Cylinder(o.size[0], o.size[1])
+    if o.shape == "sphere":
+        return coal.Sphere(o.size[0])
+    if o.shape == "mesh":
+        loader = coal.MeshLoader()
+        scale = np.array(o.size if o.size else (1.0, 1.0, 1.0), dtype=float)
+        return loader.load(str(o.mesh), scale)
+    raise ValueError(f"unknown obstacle shape '{o.shape}'")
+
+
+def _obstacle(o: Obstacle) -> Geometry:
+    rot = np.asarray(o.rotation, dtype=float)
+    pos = np.asarray(o.position, dtype=float)
+    if o.shape == "plane":
+        normal = rot[:, 2] / np.linalg.norm(rot[:, 2])
+        offset = float(normal @ pos)
+        # coal's half-space n·x ≤ offset is the solid: the side away from the arm
+        return Geometry(o.name, 0, np.eye(3), np.zeros(3), coal.Halfspace(normal, offset), np.zeros(3),
+                        float("inf"), normal=normal, offset=offset)
+    shape, points = _convex(_obstacle_shape(o))
+    centre, radius = _sphere(shape, rot, pos, points)
+    return Geometry(o.name, 0, rot, pos, shape, centre, radius, points=points)
+
+
+def _arm_geometries(arm: Arm, package_dirs) -> list[Geometry]:
+    """The arm's collision shapes from its URDF, on the joints of `arm.model` (the locked
+    joints' shapes ride on their parents, at the arm's reference configuration)."""
+    full = pin.buildModelFromUrdf(str(arm.urdf_path))
+    dirs = [str(d) for d in package_dirs] + [str(d) for d in default_package_dirs()]
+    geom = pin.buildGeomFromUrdf(full, str(arm.urdf_path), pin.COLLISION, package_dirs=dirs)
+    if arm.locked_joints:
+        ref = arm.reference if arm.reference is not None else pin.neutral(full)
+        _, geom = pin.buildReducedModel(full, geom, [full.getJointId(j) for j in arm.locked_joints], ref)
+    out = []
+    for g in geom.geometryObjects:
+        shape, points = _convex(g.geometry)
+        if points is not None and len(points) == 0:
+            continue
+        rot, trans = np.array(g.placement.rotation), np.array(g.placement.translation)
+        centre, radius = _sphere(shape, rot, trans, points)
+        link = arm.model.frames[g.parentFrame].name if g.parentFrame < len(arm.model.frames) else g.name
+        out.append(Geometry(link, int(g.parentJoint), rot, trans, shape, centre, radius,
+                            points=None if points is None else points @ rot.T + trans))
+    return out
+
+
+def disabled_pairs(srdf: Path) -> set[frozenset[str]]:
+    """The link pairs an SRDF's `disable_collisions` elements name."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(srdf).getroot()
+    return {frozenset((e.get("link1", ""), e.get("link2", ""))) for e in root.iter("disable_collisions")}
+
+
+class Clearance:
+    """The arm's clearance to a scene and to itself (see the module's docstring).
+
+    Args:
+        arm: the arm (its URDF's collision geometry is loaded).
+        obstacles: the scene's fixed shapes, the mounting plane among them.
+        margin: the least distance every pair must keep [m].
+        srdf: an SRDF whose `disable_collisions` pairs are left out; None: no self-collision pairs.
+        package_dirs: folders searched for the URDF's `package://` meshes first.
+        plane_names: obstacles that are mounting surfaces (paired from PLANE_FIRST_JOINT on).
+    """
+
+    def __init__(self, arm: Arm, obstacles: list[Obstacle], margin: float, srdf: Path | None = None,
+                 package_dirs=(), plane_names: tuple[str, ...] = (MOUNTING_PLANE,)):
+        self.arm, self.margin = arm, float(margin)
+        self.links = _arm_geometries(arm, package_dirs)
+        self.obstacles = [_obstacle(o) for o in obstacles]
+        self.geometries = self.links + self.obstacles
+        pairs: list[tuple[int, int]] = []
+        off = set() if srdf is None else disabled_pairs(srdf)
+        parents = list(arm.model.parents)
+        if srdf is not None:
+            for a in range(len(self.links)):
+                for b in range(a + 1, len(self.links)):
+                    la, lb = self.links[a], self.links[b]
+                    adjacent = la.joint == lb.joint or parents[la.joint] == lb.joint or parents[lb.joint] == la.joint
+                    if not adjacent and frozenset((la.name, lb.name)) not in off:
+                        pairs.append((a, b))
+        for k, o in enumerate(self.obstacles):
+            first = PLANE_FIRST_JOINT if o.name in plane_names else 1
+            pairs += [(a, len(self.links) + k) for a, g in enumerate(self.links) if g.joint >= first]
+        self.pairs = pairs
+        self.names = [f"{self.geometries[a].name}–{self.geometries[b].name}" for a, b in pairs]
+        self._a = np.array([a for a, _ in pairs], dtype=int)
+        self._b = np.array([b for _, b in pairs], dtype=int)
+        self._plane = np.array([self.geometries[b].normal is not None for _, b in pairs], dtype=bool)
+        self._joint = np.array([g.joint for g in self.geometries], dtype=int)
+        self._centre = np.array([g.centre for g in self.geometries]).reshape(-1, 3)
+        self._radius = np.array([g.radius if g.normal is None else 0.0 for g in self.geometries])
+        self._normal = np.array([self.geometries[b].normal if p else np.zeros(3) for (_, b), p in
+                                 zip(pairs, self._plane)]).reshape(-1, 3)
+        self._offset = np.array([self.geometries[b].offset for _, b in pairs])
+        self._data = arm.model.createData()
+        self._kin = BatchKinematics(arm)
+        self._request = coal.DistanceRequest()
+        self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
+
+    @property
+    def active(self) -> bool:
+        """Whether any pair is checked."""
+        return bool(self.pairs)
+
+    def _frames(self, q: np.ndarray, jacobians: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Every joint frame in the world at joint angles q (n,): (J,3,3), (J,3) [m]; with
+        `jacobians`, the joint Jacobians are computed too (for `_point_jacobian`)."""
+        qp = self.arm.to_pin(np.asarray(q, dtype=float))
+        if jacobians:
+            pin.computeJointJacobians(self.arm.model, self._data, qp)
+        else:
+            pin.forwardKinematics(self.arm.model, self._data, qp)
+        oMi = self._data.oMi
+        return np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
+
+    def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
+        (M,J,3,3), (M,J,3) (joint 0: the world, the identity)."""
+        j = self._joint
+        centres = np.einsum("mgab,gb->mga", rot[:, j], self._centre) + pos[:, j]
+        a, b, plane = self._a, self._b, self._plane
+        out = np.linalg.norm(centres[:, a] - centres[:, b], axis=2) - self._radius[a] - self._radius[b]
+        if plane.any():
+            out[:, plane] = (np.einsum("mpa,pa->mp", centres[:, a[plane]], self._normal[plane])
+                             - self._offset[plane] - self._radius[a[plane]])
+        return out
+
+    def _transform(self, rot: np.ndarray, pos: np.ndarray, i: int) -> coal.Transform3s:
+        g = self.geometries[i]
+        if g.joint == 0:
+            return coal.Transform3s(g.rotation, g.translation)
+        r = rot[g.joint]
+        return coal.Transform3s(r @ g.rotation, r @ g.translation + pos[g.joint])
+
+    def _distance(self, rot: np.ndarray, pos: np.ndarray, k: int) -> Distance:
+        """Pair k's signed distance for joint frames (J,3,3), (J,3)."""
+        a, b = self.pairs[k]
+        r = coal.DistanceResult()
+        coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
+                      self._transform(rot, pos, b), self._request, r)
+        return Distance(k, float(r.min_distance), np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2()),
+                        np.array(r.normal))
+
+    def distances(self, q: np.ndarray, within: float) -> list[Distance]:
+        """Signed distances [m] at joint angles q (n,) of the pairs whose bounding spheres
+        come within `within` [m] of each other (the others are farther than that)."""
+        rot, pos = self._frames(q)
+        lb = self._bounds(rot[None], pos[None])[0]
+        return [self._distance(rot, pos, int(k)) for k in np.flatnonzero(lb < within)]
+
+    def least(self, q: np.ndarray) -> Distance | None:
+        """The pair of least signed distance at q (n,) (exact: a pair is skipped only when
+        its bounding spheres are farther apart than the least distance found); None
+        without pairs."""
+        if not self.pairs:
+            return None
+        rot, pos = self._frames(q)
+        lb = self._bounds(rot[None], pos[None])[0]
+        best: Distance | None = None
+        for k in np.argsort(lb):
+            if best is not None and lb[k] >= best.distance:
+                break
+            d = self._distance(rot, pos, int(k))
+            if best is None or d.distance < best.distance:
+                best = d
+        return best
+
+    def rows(self, q: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The constraints d − margin ≥ 0 of the pairs closer than margin + `within` [m]
+        at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,)."""
+        values, grads, which = [], [], []
+        if self.pairs:
+            rot, pos = self._frames(q, jacobians=True)
+            lb = self._bounds(rot[None], pos[None])[0]
+            for k in np.flatnonzero(lb < self.margin + within):
+                d = self._distance(rot, pos, int(k))
+                if d.distance >= self.margin + within:
+                    continue
+                a, b = self.pairs[int(k)]
+                g = (self._point_jacobian(pos, self.geometries[b].joint, d.p2)
+                     - self._point_jacobian(pos, self.geometries[a].joint, d.p1))
+                values.append(d.distance - self.margin)
+                grads.append(d.normal @ g)
+                which.append(int(k))
+        return np.array(values), np.array(grads).reshape(-1, self.arm.n), np.array(which, dtype=int)
+
+    def _point_jacobian(self, pos: np.ndarray, joint: int, p: np.ndarray) -> np.ndarray:
+        """Velocity Jacobian (3,n) [m/rad] of the world point p fixed to `joint`'s link."""
+        if joint == 0:
+            return np.zeros((3, self.arm.n))
+        j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        return j[:3] - np.cross(p - pos[joint], j[3:].T).T
+
+    def least_along(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The least signed distance [m] at every configuration of qs (M,n) and its pair
+        (M,) (−1 without pairs)."""
+        dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
+        for i, q in enumerate(qs):
+            d = self.least(q)
+            if d is not None:
+                dist[i], pair[i] = d.distance, d.pair
+        return dist, pair
+
+    def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """Which configurations of qs (M,n) keep every pair at least margin − tol apart
+        (M,) bool: the bounding spheres batched, the mounting plane against the hulls'
+        vertices, coal only for the other pairs whose spheres come that close."""
+        m = len(qs)
+        ok = np.ones(m, dtype=bool)
+        if not self.pairs or not m:
+            return ok
+        rot, pos = self._kin.joint_placements(qs)
+        limit = self.margin - tol
+        bounds = self._bounds(rot, pos)
+        for k, (a, b) in enumerate(self.pairs):
+            ga, gb = self.geometries[a], self.geometries[b]
+            lb = bounds[:, k]
+            close = np.flatnonzero(ok & (lb < limit))
+            if not close.size:
+                continue
+            if gb.normal is not None and ga.points is not None:  # a hull's distance to a plane: its lowest vertex
+                world = np.einsum("mab,vb->mva", rot[close, ga.joint], ga.points) + pos[close, ga.joint][:, None]
+                ok[close] = (world @ gb.normal).min(axis=1) - gb.offset >= limit
+                continue
+            for i in close:
+                ok[i] = self._pair_distance(rot[i], pos[i], a, b) >= limit
+        return ok
+
+    def _pair_distance(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> float:
+        """Signed distance of geometries a and b [m] for joint frames (J,3,3), (J,3)."""
+        return float(coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
+                                   self._transform(rot, pos, b), self._request, coal.DistanceResult()))
+
+
+__all__ = ["MOUNTING_PLANE", "Clearance", "Distance", "Obstacle", "disabled_pairs"]
