@@ -6,13 +6,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from gcss_cli.core.setting import Resolved, SolverSettings, Thresholds
 from gcss_cli.errors import GcssError, PathError, Problem, RobotError, index_ranges
 from gcss_cli.model import ellipse
+from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
 from gcss_cli.model.kinematics import POSE_INDEX, kinematics
 from gcss_cli.model.robots import Arm, beyond_reach, load_arm
 from gcss_cli.task.path import sample_path
+from gcss_cli.task.scene import MountingPlane
 from gcss_cli.task.schema import Task
 
 # A tangent whose projection onto S is shorter than this has no direction in S.
@@ -89,10 +92,60 @@ def resolve(task: Task, task_file: Path) -> Resolved:
             field="stiffness.space", file=task_file)
     desired = proj / norm[:, None]
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
+    clearance = scene_clearance(task, arm, task_file)
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
                     solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
-                    kj_rate=kj_rate)
+                    kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation)
+
+
+def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | None:
+    """The task's `scene:` as the arm's `Clearance` (None when no pair is checked); a
+    missing file raises `GcssError` naming its field."""
+    sc, base = task.scene, task_file.parent
+    problems: list[Problem] = []
+
+    def local(name: str, field: str) -> Path:
+        path = Path(name) if Path(name).is_absolute() else base / name
+        if not path.is_file():
+            problems.append(Problem(f"file not found: {path}", field=field, file=str(task_file)))
+        return path
+
+    obstacles = []
+    if sc.mounting_plane is not False:
+        plane = MountingPlane() if sc.mounting_plane is True else sc.mounting_plane
+        obstacles.append(Obstacle(MOUNTING_PLANE, "plane", position=tuple(plane.point),
+                                  rotation=_frame_with_z(np.asarray(plane.normal, dtype=float))))
+    for k, o in enumerate(sc.obstacles):
+        rot = Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
+        size: tuple[float, ...] = ()
+        mesh = None
+        if o.box is not None:
+            size = tuple(o.box)
+        elif o.cylinder is not None:
+            size = (o.cylinder.radius, o.cylinder.length)
+        elif o.sphere is not None:
+            size = (o.sphere.radius,)
+        elif o.mesh is not None:
+            mesh, size = local(o.mesh.file, f"scene.obstacles[{k}].mesh.file"), tuple(o.mesh.scale)
+        obstacles.append(Obstacle(o.name or f"obstacle {k}", o.shape, size, tuple(o.position), rot, mesh))
+    srdf = None
+    if sc.self_collision:
+        srdf = local(sc.srdf, "scene.srdf") if sc.srdf is not None else arm.srdf_path
+    if problems:
+        raise GcssError(problems)
+    dirs = [Path(d) if Path(d).is_absolute() else base / d for d in (task.robot.package_dirs or [])]
+    clearance = Clearance(arm, obstacles, sc.margin, srdf=srdf, package_dirs=dirs)
+    return clearance if clearance.active else None
+
+
+def _frame_with_z(normal: np.ndarray) -> np.ndarray:
+    """A rotation whose third column is the unit `normal`."""
+    z = normal / np.linalg.norm(normal)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcss_cli.model import ellipse
+from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.kinematics import Kin, kinematics, linear_jacobian_derivative, pose_residual, pose_residual_jacobian
 from gcss_cli.model.robots import Arm
 
@@ -29,8 +30,12 @@ class WaypointProblem:
     """min g(q) s.t. h(q) = 0 at one waypoint; g is the smooth surrogate of Eq. 9/10."""
 
     def __init__(self, arm: Arm, sel: np.ndarray, kj: np.ndarray, mode: str, alpha: float,
-                 target_p: np.ndarray, target_R: np.ndarray, desired: np.ndarray, pose_idx: np.ndarray):
+                 target_p: np.ndarray, target_R: np.ndarray, desired: np.ndarray, pose_idx: np.ndarray,
+                 clearance: Clearance | None = None, activation: float = 0.05):
         self.arm, self.sel, self.kj, self.mode, self.alpha = arm, sel, kj, mode, alpha
+        # the scene's pairs closer than margin + activation [m] are inequality constraints
+        self.clearance, self.activation = clearance, activation
+        self._rows_of: tuple | None = None  # (q key, clearance rows) last computed
         self._rows = np.argmax(sel, axis=1)  # S picks rows of J_v: index them instead of multiplying
         self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
         self._q: np.ndarray | None = None
@@ -77,6 +82,26 @@ class WaypointProblem:
 
     def constraint_jac(self, q: np.ndarray) -> np.ndarray:
         return pose_residual_jacobian(self.kin(q), self.target_R, self.pose_idx)
+
+    def clearance_rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The clearance constraints c(q) ≥ 0 of the pairs closer than margin + activation:
+        c = d − margin (k,) [m] and ∂c/∂q (k,n) [m/rad]; none without a scene."""
+        if self.clearance is None:
+            return np.zeros(0), np.zeros((0, self.arm.n))
+        key = np.asarray(q, dtype=float).tobytes()
+        if self._rows_of is None or self._rows_of[0] != key:
+            c, g, _ = self.clearance.rows(q, self.activation)
+            self._rows_of = (key, (c, g))
+        return self._rows_of[1]
+
+    def clearance_gap(self, q: np.ndarray) -> float:
+        """min(d) − margin [m] over the pairs closer than margin + activation (activation
+        when none is; +inf without a scene)."""
+        if self.clearance is None:
+            return float("inf")
+        c = self.clearance
+        near = c.distances(q, c.margin + self.activation)
+        return min([d.distance - c.margin for d in near], default=self.activation)
 
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""

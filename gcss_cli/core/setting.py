@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.robots import Arm
 from gcss_cli.task.path import SampledPath
 
@@ -59,6 +60,9 @@ class Resolved:
     # (n,) largest change of Kj: [N·m/rad/s] when the path is timed, [N·m/rad per waypoint]
     # when not; None: Kj is constant along the path
     kj_rate: np.ndarray | None = None
+    # the scene's clearance (`model.clearance`); None: nothing checked (no pair to check)
+    clearance: Clearance | None = None
+    clearance_activation: float = 0.05  # [m] pairs within this of the margin enter the constraints
 
     @property
     def scheduled(self) -> bool:

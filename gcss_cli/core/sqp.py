@@ -37,6 +37,7 @@ MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regu
 # four waypoints spent 700 iterations to move their axis error by 0.1°
 STALL_ITERATIONS = 10
 STALL_TOL = 1e-3
+CLEAR_TOL = 1e-7  # [m] a clearance constraint counts as held to this
 
 
 def _hmax(h: np.ndarray) -> float:
@@ -116,6 +117,32 @@ def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
     return dq
 
 
+def _clear_step(rr, rhs, a, h, q, lo, hi, c: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The step of the QP with the clearance rows c + g·dq ≥ 0 as well (c (k,) [m], g (k,n)):
+    a working set of rows held as equalities, starting from those active or violated now;
+    a row the step would violate joins it, a row whose multiplier says the model would
+    rather leave it leaves (least squares on the free variables: H·dq − rhs = −Aᵀλ + G_Wᵀμ,
+    μ ≥ 0)."""
+    work = c <= 0.0
+    dq = np.zeros(len(q))
+    for _ in range(2 * len(c) + 2):
+        dq = _bounded_step(rr, rhs, np.vstack([a, g[work]]), np.concatenate([h, c[work]]), q, lo, hi)
+        lin = c + g @ dq
+        out = ~work & (lin < -CLEAR_TOL)
+        if out.any():
+            work[int(np.argmin(np.where(out, lin, np.inf)))] = True
+            continue
+        if not work.any():
+            break
+        free = (q + dq > lo + 1e-12) & (q + dq < hi - 1e-12)
+        m = np.vstack([-a, g[work]]).T[free]
+        mu = np.linalg.lstsq(m, (rr @ dq - rhs)[free], rcond=None)[0][len(h):]
+        if mu.min() >= -1e-12 * (1.0 + np.abs(rhs).max()):
+            break
+        work[np.flatnonzero(work)[int(np.argmin(mu))]] = False
+    return dq
+
+
 def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10, start_tol: float | None = None):
     """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
@@ -131,7 +158,9 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     it = 0
     mu = MU
     hmax0 = _hmax(h)
-    if f < F_SMALL and hmax0 <= ctol:  # warm start already optimal
+    clear = getattr(prob, "clearance", None) is not None
+    gap = prob.clearance_gap(q) if clear else np.inf  # least d − margin [m] of the pairs near the margin
+    if f < F_SMALL and hmax0 <= ctol and gap >= -CLEAR_TOL:  # warm start already optimal
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
     lazy = hasattr(prob, "residual_value")  # trial points: r first, ∂r only if the solve goes on
@@ -143,15 +172,17 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         jtj = jr.T @ jr
         scale = 1.0 + np.trace(jtj)
         rhs = -jr.T @ r
+        c, g = prob.clearance_rows(q) if clear else (None, None)
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
         accepted = stationary = False
         for trial in range(LM_TRIALS):
             rr = jtj.copy()
             rr.flat[::len(rr) + 1] += mu * scale  # the diagonal
-            dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
+            dq = _bounded_step(rr, rhs, a, h, q, lo, hi) if c is None or not c.size else _clear_step(
+                rr, rhs, a, h, q, lo, hi, c, g)
             lin = r + jr @ dq
-            if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f:
+            if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f and gap >= -CLEAR_TOL:
                 stationary = True  # the model at the current damping promises nothing more
                 break
             q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
@@ -159,7 +190,10 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             h_try = prob.constraint(q_try)
             f_try = float(r_try @ r_try)
             feasible = _hmax(h_try) <= max(ctol, _hmax(h))
-            if feasible and f_try <= f:
+            # clearance: never lost where it holds; where it does not, any step that gains it is taken
+            gap_try = prob.clearance_gap(q_try) if clear else np.inf
+            restores = gap < -CLEAR_TOL and gap_try > gap
+            if feasible and gap_try >= min(gap, 0.0) - CLEAR_TOL and (f_try <= f or restores):
                 accepted = True
                 mu = max(MU, mu * 0.1)
                 break
@@ -169,17 +203,17 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
                 message, success = "converged", _hmax(h) <= ctol
                 break
             message = "no descent"
-            success = _hmax(h) <= ctol
+            success = _hmax(h) <= ctol and gap >= -CLEAR_TOL
             break
         moved = float(np.abs(q_try - q).max())
         improvement = f - f_try
-        q, r, jr, h, f = q_try, r_try, jr_try, h_try, f_try
+        q, r, jr, h, f, gap = q_try, r_try, jr_try, h_try, f_try, gap_try
         hmax = _hmax(h)
-        if hmax <= ctol and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
+        if hmax <= ctol and gap >= -CLEAR_TOL and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
             message, success = "converged", True
             break
         if it % STALL_ITERATIONS == 0:
-            if hmax <= ctol and f_window - f < STALL_TOL * f:
+            if hmax <= ctol and gap >= -CLEAR_TOL and f_window - f < STALL_TOL * f:
                 message, success = "stalled", True
                 break
             f_window = f

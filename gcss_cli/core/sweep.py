@@ -41,7 +41,7 @@ class Optimized:
 def problem_at(res: Resolved, i: int, kj: np.ndarray) -> WaypointProblem:
     p = res.path
     return WaypointProblem(res.arm, res.sel, kj, res.mode, res.alpha, p.position[i], p.rotation[i],
-                           res.desired[i], res.pose_idx)
+                           res.desired[i], res.pose_idx, res.clearance, res.clearance_activation)
 
 
 def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
@@ -90,9 +90,19 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
 
     t0 = time.perf_counter()
     x0 = np.clip(q_init, lo, hi)
+    constraints = [{"type": "eq", "fun": prob.constraint, "jac": prob.constraint_jac}]
+    if prob.clearance is not None:  # the least clearance of the pairs near the margin, ≥ 0
+        def gap(q):
+            c, _ = prob.clearance_rows(q)
+            return np.array([c.min() if c.size else prob.activation])
+
+        def gap_jac(q):
+            c, g = prob.clearance_rows(q)
+            return g[[int(np.argmin(c))]] if c.size else np.zeros((1, len(q)))
+
+        constraints.append({"type": "ineq", "fun": gap, "jac": gap_jac})
     r = minimize(prob.value_and_grad, x0, jac=True, method="SLSQP", bounds=Bounds(lo, hi, keep_feasible=False),
-                 constraints=[{"type": "eq", "fun": prob.constraint, "jac": prob.constraint_jac}],
-                 options={"ftol": ftol, "maxiter": maxiter})
+                 constraints=constraints, options={"ftol": ftol, "maxiter": maxiter})
     q = np.clip(r.x, lo, hi)
     viol = float(np.abs(prob.constraint(q)).max())
     return WaypointResult(q=q, success=bool(r.success), message=str(r.message), iterations=int(r.nit),

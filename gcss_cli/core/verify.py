@@ -3,17 +3,20 @@ it against the task's thresholds. Used after optimise and by `gcss verify`."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from gcss_cli.core.evaluate import Evaluation, evaluate, joint_steps, kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import step_ratios
+from gcss_cli.errors import index_ranges
 
 LIMIT_TOL = 1e-9  # [rad] slack on joint limits for round-off
 STEP_TOL = 1e-6  # relative slack on the velocity bound
 KJ_TOL = 1e-6  # relative slack on the joint stiffness bounds and rate limit
+CLEAR_TOL = 1e-6  # [m] slack on the clearance margin for round-off
+BIND_TOL = 1e-4  # [m] a pair within this of the margin binds (its constraint is active)
 
 
 @dataclass
@@ -23,10 +26,11 @@ class Check:
     value: float
     limit: float
     detail: str = ""
+    extra: dict = field(default_factory=dict)  # more of the check's findings, for report.json
 
     def as_dict(self) -> dict:
         return {"name": self.name, "passed": self.passed, "value": self.value, "limit": self.limit,
-                "detail": self.detail}
+                "detail": self.detail, **self.extra}
 
 
 @dataclass
@@ -82,6 +86,8 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
                             f"{wp} and {wp + 1}, relative to the {what}"))
     if res.scheduled:
         checks += schedule_checks(res, kj_per_waypoint(kj, len(q)))
+    if res.clearance is not None:
+        checks.append(clearance_check(res, q))
     sing = np.flatnonzero(ev.singular)
     checks.append(Check("singular_waypoints", sing.size == 0, float(sing.size), 0.0,
                         ", ".join(map(str, sing[:10])) if sing.size else "none"))
@@ -112,3 +118,29 @@ def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
                          f"largest change {step[wp, jn]:.4g} N·m/rad of {names[jn]} between waypoints {wp} and "
                          f"{wp + 1}, relative to the rate limit {res.kj_rate[jn]:g} {unit}"))
     return out
+
+
+def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearance_m", where: str = "waypoint",
+                    index: np.ndarray | None = None) -> Check:
+    """The least signed distance [m] of the scene's pairs over the configurations q (M,n)
+    against the margin: the pair and the configuration (a `where`, numbered by `index`,
+    default 0…M−1) where it is least, and the pairs that bind (within BIND_TOL of the
+    margin or closer) with where they do."""
+    c = res.clearance
+    assert c is not None
+    dist, pair = c.least_along(q)
+    index = np.arange(len(q)) if index is None else index
+    i = int(np.argmin(dist))
+    close = np.flatnonzero(dist <= c.margin + BIND_TOL)
+    binding: dict[str, list[int]] = {}
+    for k in close:
+        binding.setdefault(c.names[pair[k]], []).append(int(index[k]))
+    closer = int((dist < c.margin - CLEAR_TOL).sum())
+    detail = f"least {dist[i]:.4g} m between {c.names[pair[i]]} at {where} {int(index[i])}"
+    if closer:
+        detail += f"; {closer} {where}(s) closer than the margin"
+    if binding:
+        detail += "; binds: " + "; ".join(f"{p} at {where}s {index_ranges(np.array(w))}" for p, w in binding.items())
+    return Check(name, bool(dist[i] >= c.margin - CLEAR_TOL), float(dist[i]), c.margin, detail,
+                 extra={"pair": c.names[pair[i]], where: int(index[i]),
+                        "binding": [{"pair": p, f"{where}s": w} for p, w in binding.items()]})

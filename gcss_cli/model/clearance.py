@@ -139,9 +139,24 @@ def _obstacle(o: Obstacle) -> Geometry:
     return Geometry(o.name, 0, rot, pos, shape, centre, radius, points=points)
 
 
+# The arms' collision shapes by (URDF path, its modification time, locked joints, reference
+# configuration, package folders): loading the meshes and their hulls costs 60-80 ms an arm.
+_GEOMETRIES: dict[tuple, list[Geometry]] = {}
+
+
 def _arm_geometries(arm: Arm, package_dirs) -> list[Geometry]:
     """The arm's collision shapes from its URDF, on the joints of `arm.model` (the locked
-    joints' shapes ride on their parents, at the arm's reference configuration)."""
+    joints' shapes ride on their parents, at the arm's reference configuration); shared
+    between calls for the same URDF (the shapes are never changed)."""
+    path = Path(arm.urdf_path)
+    key = (str(path), path.stat().st_mtime_ns if path.is_file() else None, tuple(arm.locked_joints),
+           None if arm.reference is None else arm.reference.tobytes(), tuple(str(d) for d in package_dirs))
+    if key not in _GEOMETRIES:
+        _GEOMETRIES[key] = _load_geometries(arm, package_dirs)
+    return _GEOMETRIES[key]
+
+
+def _load_geometries(arm: Arm, package_dirs) -> list[Geometry]:
     full = pin.buildModelFromUrdf(str(arm.urdf_path))
     dirs = [str(d) for d in package_dirs] + [str(d) for d in default_package_dirs()]
     geom = pin.buildGeomFromUrdf(full, str(arm.urdf_path), pin.COLLISION, package_dirs=dirs)
@@ -184,7 +199,7 @@ class Clearance:
     def __init__(self, arm: Arm, obstacles: list[Obstacle], margin: float, srdf: Path | None = None,
                  package_dirs=(), plane_names: tuple[str, ...] = (MOUNTING_PLANE,)):
         self.arm, self.margin = arm, float(margin)
-        self.links = _arm_geometries(arm, package_dirs)
+        self.links = list(_arm_geometries(arm, package_dirs))
         self.obstacles = [_obstacle(o) for o in obstacles]
         self.geometries = self.links + self.obstacles
         pairs: list[tuple[int, int]] = []

@@ -205,10 +205,15 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
             carried[off] = _newton(carried[off], h[0][off], a[off], arm.lower, arm.upper)
             h[:, off], a[off], js[off] = _measure(res, kin, carried[off], ahead)
         on = np.linalg.norm(h[0], axis=1) < ON_POSE
-        if not on.any():
+        # the linking sees only the samples clear of the scene; all are carried on (a sample
+        # in collision here can be clear further along the path)
+        linkable = on.copy()
+        if res.clearance is not None and on.any():
+            linkable[on] = res.clearance.clear(carried[on])
+        if not linkable.any():
             return None
-        samples.append(carried[on])
-        errors.append(_axis_error_deg(res, i, js[on], kj))
+        samples.append(carried[linkable])
+        errors.append(_axis_error_deg(res, i, js[linkable], kj))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
             carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
         if progress is not None:

@@ -45,7 +45,8 @@ import numpy as np
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
-from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
+from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
+from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
 
@@ -157,6 +158,10 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     lo, hi = res.arm.lower, res.arm.upper
     if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
         return False, "outside the joint limits"
+    if res.clearance is not None:
+        clear = res.clearance.clear(q, tol=CLEAR_TOL)
+        if not clear.all():
+            return False, f"closer than the clearance margin at waypoint(s) {index_ranges(np.flatnonzero(~clear))}"
     return True, ""
 
 

@@ -15,6 +15,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 from pydantic_core import PydanticCustomError
 
 from gcss_cli.errors import Problem, TaskError, did_you_mean
+from gcss_cli.task.scene import Scene
 from gcss_cli.task.simulate import Simulate
 
 
@@ -358,6 +359,7 @@ class Task(Strict):
     simulate: Simulate | None = None
     controller: Controller | None = None
     placement: Placement | None = None
+    scene: Scene = Scene()
 
     @field_validator("name")
     @classmethod
