@@ -162,6 +162,8 @@ def optimize(
                       f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
                       f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
                       f"trajectory pays for switching between them")
+    if miss:
+        _clearance_lines(out, r)
     v = r.resolved.verify
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
     if lost:
@@ -183,6 +185,25 @@ def optimize(
             out.print(f"{c.name}: {escape(c.detail)}")
     out.print(f"outputs in {folder}")
     raise typer.Exit(1)
+
+
+def _clearance_lines(out, r) -> None:
+    """Where the scene's clearance binds (a link at its margin from an obstacle or another
+    link) on a trajectory that misses the axis: the pair, its waypoints, the axis error there."""
+    from rich.markup import escape
+
+    from gcss_cli.errors import index_ranges
+
+    check = next((c for c in r.verification.checks if c.name == "collision_clearance_m"), None)
+    if check is None:
+        return
+    err, limit = r.verification.evaluation.axis_error_deg, r.resolved.verify.max_axis_error_deg
+    for b in check.extra.get("binding", []):
+        wp = b["waypoints"]
+        above = [i for i in wp if err[i] > limit]
+        out.print(escape(f"clearance binds: {b['pair']} at its margin {r.resolved.clearance.margin:g} m at waypoints "
+                         f"{index_ranges(wp)}; {len(above)} of them above the axis threshold "
+                         f"(up to {max(err[i] for i in wp):.3g}° there)"), soft_wrap=True)
 
 
 def _warn(text: str) -> None:

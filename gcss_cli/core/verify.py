@@ -121,14 +121,15 @@ def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
 
 
 def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearance_m", where: str = "waypoint",
-                    index: np.ndarray | None = None) -> Check:
+                    index: np.ndarray | None = None, exact_below: float = np.inf) -> Check:
     """The least signed distance [m] of the scene's pairs over the configurations q (M,n)
     against the margin: the pair and the configuration (a `where`, numbered by `index`,
     default 0…M−1) where it is least, and the pairs that bind (within BIND_TOL of the
-    margin or closer) with where they do."""
+    margin or closer) with where they do. Distances are exact where some pair comes
+    within `exact_below` [m] (`Clearance.least_along`)."""
     c = res.clearance
     assert c is not None
-    dist, pair = c.least_along(q)
+    dist, pair = c.least_along(q, exact_below)
     index = np.arange(len(q)) if index is None else index
     i = int(np.argmin(dist))
     close = np.flatnonzero(dist <= c.margin + BIND_TOL)

@@ -19,7 +19,7 @@ __all__ = ["Batch", "BatchKinematics", "cross", "linear_jacobian_derivative", "p
 from gcss_cli.model.robots import Arm
 
 
-def _joint_axis(joint) -> tuple[str, np.ndarray]:
+def joint_axis(joint) -> tuple[str, np.ndarray]:
     """('R' revolute or 'P' prismatic, unit axis in the joint frame) of a 1-DoF joint model."""
     name = joint.shortname()
     kind = "P" if name.startswith(("JointModelP", "JointModelPrismatic")) else "R"
@@ -55,7 +55,7 @@ class BatchKinematics:
         unturn = {0: np.eye(3)}  # Aᵀ of each joint: its frame's axes from the model's
         self._joints = []  # (parent, placement rotation · A, translation, kind, angle index)
         for i in range(1, model.njoints):
-            kind, axis = _joint_axis(model.joints[i])
+            kind, axis = joint_axis(model.joints[i])
             pl = model.jointPlacements[i]
             parent = model.parents[i]
             turn = _turn_onto(axis)

@@ -27,7 +27,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from gcss_cli.model.batch import BatchKinematics
+from gcss_cli.model.batch import BatchKinematics, joint_axis
 from gcss_cli.model.robots import Arm, default_package_dirs
 
 MOUNTING_PLANE = "mounting plane"
@@ -37,6 +37,7 @@ PLANE_FIRST_JOINT = 2
 # GJK's and EPA's tolerance [m]: coal's default 1e-6 makes the distance noisy at that level,
 # which a finite-difference check of its derivative sees; the cost is a few iterations more
 DISTANCE_TOL = 1e-9
+MAX_SPHERES = 6  # spheres of the broad phase a mesh's hull is held in, at most
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,7 @@ class Geometry:
     rotation: np.ndarray  # (3,3) in its joint's frame
     translation: np.ndarray  # (3,) [m]
     shape: coal.CollisionGeometry
-    centre: np.ndarray  # bounding sphere centre in its joint's frame [m]
-    radius: float  # [m]; inf for the plane
+    spheres: np.ndarray  # (S,4) spheres that together hold the shape: centre in its joint's frame, radius [m]
     points: np.ndarray | None = None  # hull vertices in its joint's frame (M,3) [m], when a mesh
     normal: np.ndarray | None = None  # the plane's unit normal (world)
     offset: float = 0.0  # the plane: n·x = offset [m]
@@ -98,17 +98,26 @@ def _convex(shape: coal.CollisionGeometry) -> tuple[coal.CollisionGeometry, np.n
     return shape, None
 
 
-def _sphere(shape: coal.CollisionGeometry, rotation: np.ndarray, translation: np.ndarray,
-            points: np.ndarray | None) -> tuple[np.ndarray, float]:
-    """A sphere around the shape, in its joint's frame: (centre, radius) [m]."""
-    if points is not None:
-        world = points @ rotation.T + translation
-        centre = 0.5 * (world.min(axis=0) + world.max(axis=0))
-        return centre, float(np.linalg.norm(world - centre, axis=1).max())
-    shape.computeLocalAABB()
-    box = shape.aabb_local
-    lo, hi = np.array(box.min_), np.array(box.max_)
-    return rotation @ (0.5 * (lo + hi)) + translation, float(0.5 * np.linalg.norm(hi - lo))
+def _spheres(shape: coal.CollisionGeometry, rotation: np.ndarray, translation: np.ndarray,
+             points: np.ndarray | None) -> np.ndarray:
+    """Spheres (S,4) (centre in the joint's frame, radius [m]) whose union holds the shape.
+    A hull lies in the cylinder around its vertices' principal axis that holds them all
+    (a cylinder is convex); that cylinder is cut into S pieces of about its diameter's
+    length, each inside one sphere. A primitive: the sphere around its bounding box."""
+    if points is None:
+        shape.computeLocalAABB()
+        box = shape.aabb_local
+        lo, hi = np.array(box.min_), np.array(box.max_)
+        return np.array([[*(rotation @ (0.5 * (lo + hi)) + translation), 0.5 * np.linalg.norm(hi - lo)]])
+    world = points @ rotation.T + translation
+    mean = world.mean(axis=0)
+    axis = np.linalg.svd(world - mean, full_matrices=False)[2][0]
+    t = (world - mean) @ axis
+    radius = float(np.linalg.norm(world - mean - np.outer(t, axis), axis=1).max())
+    count = int(np.clip(np.ceil((t.max() - t.min()) / max(2.0 * radius, 1e-9)), 1, MAX_SPHERES))
+    half = 0.5 * (t.max() - t.min()) / count
+    mids = t.min() + half * (2 * np.arange(count) + 1)
+    return np.column_stack([mean + np.outer(mids, axis), np.full(count, np.hypot(radius, half))])
 
 
 def _obstacle_shape(o: Obstacle) -> coal.CollisionGeometry:
@@ -132,11 +141,10 @@ def _obstacle(o: Obstacle) -> Geometry:
         normal = rot[:, 2] / np.linalg.norm(rot[:, 2])
         offset = float(normal @ pos)
         # coal's half-space n·x ≤ offset is the solid: the side away from the arm
-        return Geometry(o.name, 0, np.eye(3), np.zeros(3), coal.Halfspace(normal, offset), np.zeros(3),
-                        float("inf"), normal=normal, offset=offset)
+        return Geometry(o.name, 0, np.eye(3), np.zeros(3), coal.Halfspace(normal, offset), np.zeros((0, 4)),
+                        normal=normal, offset=offset)
     shape, points = _convex(_obstacle_shape(o))
-    centre, radius = _sphere(shape, rot, pos, points)
-    return Geometry(o.name, 0, rot, pos, shape, centre, radius, points=points)
+    return Geometry(o.name, 0, rot, pos, shape, _spheres(shape, rot, pos, points), points=points)
 
 
 # The arms' collision shapes by (URDF path, its modification time, locked joints, reference
@@ -169,9 +177,8 @@ def _load_geometries(arm: Arm, package_dirs) -> list[Geometry]:
         if points is not None and len(points) == 0:
             continue
         rot, trans = np.array(g.placement.rotation), np.array(g.placement.translation)
-        centre, radius = _sphere(shape, rot, trans, points)
         link = arm.model.frames[g.parentFrame].name if g.parentFrame < len(arm.model.frames) else g.name
-        out.append(Geometry(link, int(g.parentJoint), rot, trans, shape, centre, radius,
+        out.append(Geometry(link, int(g.parentJoint), rot, trans, shape, _spheres(shape, rot, trans, points),
                             points=None if points is None else points @ rot.T + trans))
     return out
 
@@ -220,12 +227,17 @@ class Clearance:
         self._a = np.array([a for a, _ in pairs], dtype=int)
         self._b = np.array([b for _, b in pairs], dtype=int)
         self._plane = np.array([self.geometries[b].normal is not None for _, b in pairs], dtype=bool)
+        self._broad_phase(pairs)
+        model = arm.model
+        self._chains: dict[int, list[tuple[int, str, np.ndarray, int]]] = {0: []}
+        for i in range(1, model.njoints):  # the joints that move joint i's link, with their axes
+            kind, axis = joint_axis(model.joints[i])
+            self._chains[i] = self._chains[model.parents[i]] + [(i, kind, axis, int(model.idx_vs[i]))]
+        self._joints = [c[-1] for i, c in self._chains.items() if i > 0]
+        self._moves = np.zeros((model.njoints, model.njoints), dtype=bool)  # [link's joint, moving joint]
+        for i, chain in self._chains.items():
+            self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
-        self._centre = np.array([g.centre for g in self.geometries]).reshape(-1, 3)
-        self._radius = np.array([g.radius if g.normal is None else 0.0 for g in self.geometries])
-        self._normal = np.array([self.geometries[b].normal if p else np.zeros(3) for (_, b), p in
-                                 zip(pairs, self._plane)]).reshape(-1, 3)
-        self._offset = np.array([self.geometries[b].offset for _, b in pairs])
         self._data = arm.model.createData()
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
@@ -236,28 +248,49 @@ class Clearance:
         """Whether any pair is checked."""
         return bool(self.pairs)
 
-    def _frames(self, q: np.ndarray, jacobians: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Every joint frame in the world at joint angles q (n,): (J,3,3), (J,3) [m]; with
-        `jacobians`, the joint Jacobians are computed too (for `_point_jacobian`)."""
-        qp = self.arm.to_pin(np.asarray(q, dtype=float))
-        if jacobians:
-            pin.computeJointJacobians(self.arm.model, self._data, qp)
-        else:
-            pin.forwardKinematics(self.arm.model, self._data, qp)
+    def _frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every joint frame in the world at joint angles q (n,): (J,3,3), (J,3) [m]."""
+        pin.forwardKinematics(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
         oMi = self._data.oMi
         return np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
+
+    def _broad_phase(self, pairs: list[tuple[int, int]]) -> None:
+        """The sphere pairs of every pair (a sphere against the plane: its row alone)."""
+        sph = [(i, row) for i, g in enumerate(self.geometries) for row in g.spheres]
+        self._sph_joint = np.array([self.geometries[i].joint for i, _ in sph], dtype=int)
+        self._sph_centre = np.array([row[:3] for _, row in sph]).reshape(-1, 3)
+        self._sph_radius = np.array([row[3] for _, row in sph])
+        owner = np.array([i for i, _ in sph], dtype=int)
+        sa, sb, seg = [], [], []
+        for a, b in pairs:
+            seg.append(len(sa))
+            ia = np.flatnonzero(owner == a)
+            ib = np.flatnonzero(owner == b) if self.geometries[b].normal is None else np.array([-1])
+            sa += np.repeat(ia, len(ib)).tolist()
+            sb += np.tile(ib, len(ia)).tolist()
+        self._sa, self._sb, self._seg = np.array(sa, dtype=int), np.array(sb, dtype=int), np.array(seg, dtype=int)
+        plane_of = np.array([b for a, b in pairs], dtype=int)[np.searchsorted(self._seg, np.arange(len(sa)),
+                                                                             side="right") - 1]
+        self._sph_plane = self._sb < 0
+        self._sph_normal = np.array([self.geometries[b].normal if self.geometries[b].normal is not None
+                                     else np.zeros(3) for b in plane_of]).reshape(-1, 3)
+        self._sph_offset = np.array([self.geometries[b].offset for b in plane_of])
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
         (M,J,3,3), (M,J,3) (joint 0: the world, the identity)."""
-        j = self._joint
-        centres = np.einsum("mgab,gb->mga", rot[:, j], self._centre) + pos[:, j]
-        a, b, plane = self._a, self._b, self._plane
-        out = np.linalg.norm(centres[:, a] - centres[:, b], axis=2) - self._radius[a] - self._radius[b]
-        if plane.any():
-            out[:, plane] = (np.einsum("mpa,pa->mp", centres[:, a[plane]], self._normal[plane])
-                             - self._offset[plane] - self._radius[a[plane]])
-        return out
+        if not self.pairs:
+            return np.zeros((len(rot), 0))
+        j = self._sph_joint
+        centres = (rot[:, j] @ self._sph_centre[:, :, None])[..., 0] + pos[:, j]  # (M, S, 3)
+        sa, sb, plane = self._sa, self._sb, self._sph_plane
+        gaps = np.empty((len(rot), len(sa)))
+        far = ~plane
+        gaps[:, far] = (np.linalg.norm(centres[:, sa[far]] - centres[:, sb[far]], axis=2)
+                        - self._sph_radius[sa[far]] - self._sph_radius[sb[far]])
+        gaps[:, plane] = ((centres[:, sa[plane]] * self._sph_normal[plane]).sum(axis=2) - self._sph_offset[plane]
+                          - self._sph_radius[sa[plane]])
+        return np.minimum.reduceat(gaps, self._seg, axis=1)
 
     def _transform(self, rot: np.ndarray, pos: np.ndarray, i: int) -> coal.Transform3s:
         g = self.geometries[i]
@@ -301,38 +334,76 @@ class Clearance:
 
     def rows(self, q: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constraints d − margin ≥ 0 of the pairs closer than margin + `within` [m]
-        at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,)."""
+        at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,).
+        One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches)."""
         values, grads, which = [], [], []
         if self.pairs:
-            rot, pos = self._frames(q, jacobians=True)
-            lb = self._bounds(rot[None], pos[None])[0]
-            for k in np.flatnonzero(lb < self.margin + within):
+            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
+            oMi = self._data.oMi
+            rot, pos = np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
+            for k in np.flatnonzero(self._bounds(rot[None], pos[None])[0] < self.margin + within):
                 d = self._distance(rot, pos, int(k))
                 if d.distance >= self.margin + within:
                     continue
                 a, b = self.pairs[int(k)]
-                g = (self._point_jacobian(pos, self.geometries[b].joint, d.p2)
-                     - self._point_jacobian(pos, self.geometries[a].joint, d.p1))
                 values.append(d.distance - self.margin)
-                grads.append(d.normal @ g)
+                grads.append(d.normal @ (self._point_jacobian(pos, self.geometries[b].joint, d.p2)
+                                         - self._point_jacobian(pos, self.geometries[a].joint, d.p1)))
                 which.append(int(k))
         return np.array(values), np.array(grads).reshape(-1, self.arm.n), np.array(which, dtype=int)
 
     def _point_jacobian(self, pos: np.ndarray, joint: int, p: np.ndarray) -> np.ndarray:
-        """Velocity Jacobian (3,n) [m/rad] of the world point p fixed to `joint`'s link."""
+        """Velocity Jacobian (3,n) [m/rad] of the world point p fixed to `joint`'s link
+        (after `pin.computeJointJacobians`): J_v − [p − o]× J_ω."""
         if joint == 0:
             return np.zeros((3, self.arm.n))
         j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
         return j[:3] - np.cross(p - pos[joint], j[3:].T).T
 
-    def least_along(self, qs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def rows_along(self, qs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`rows` for given pairs at many configurations: rows (R,2) of (configuration, pair)
+        of qs (M,n); values (R,) [m] and gradients (R,n) [m/rad] (frames and Jacobians batched)."""
+        values, grads = np.empty(len(rows)), np.zeros((len(rows), self.arm.n))
+        if not len(rows):
+            return values, grads
+        rot, pos = self._kin.joint_placements(qs)
+        at, pair = rows[:, 0], rows[:, 1]
+        p1, p2, normal = np.empty((len(rows), 3)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
+        for r, (i, k) in enumerate(rows):
+            d = self._distance(rot[i], pos[i], int(k))
+            values[r], p1[r], p2[r], normal[r] = d.distance - self.margin, d.p1, d.p2, d.normal
+        ja, jb = self._joint[self._a[pair]], self._joint[self._b[pair]]
+        for m, kind, axis, iv in self._joints:
+            w = rot[at, m] @ axis  # joint m's axis in the world (R,3)
+            for side, p, sign in ((jb, p2, 1.0), (ja, p1, -1.0)):
+                moved = self._moves[side, m]  # does joint m move that side's link?
+                if not moved.any():
+                    continue
+                col = np.cross(w[moved], p[moved] - pos[at[moved], m]) if kind == "R" else w[moved]
+                grads[moved, iv] += sign * (normal[moved] * col).sum(axis=1)
+        return values, grads
+
+    def least_along(self, qs: np.ndarray, exact_below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """The least signed distance [m] at every configuration of qs (M,n) and its pair
-        (M,) (−1 without pairs)."""
+        (M,) (−1 without pairs), exact wherever some pair's bounding spheres come within
+        `exact_below` [m]; elsewhere the spheres' bound (≥ exact_below) stands for it."""
         dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
-        for i, q in enumerate(qs):
-            d = self.least(q)
-            if d is not None:
-                dist[i], pair[i] = d.distance, d.pair
+        if not self.pairs or not len(qs):
+            return dist, pair
+        rot, pos = self._kin.joint_placements(qs)
+        bounds = self._bounds(rot, pos)
+        for i, lb in enumerate(bounds):
+            order = np.argsort(lb)
+            dist[i], pair[i] = lb[order[0]], order[0]
+            if lb[order[0]] >= exact_below:
+                continue
+            dist[i] = np.inf
+            for k in order:
+                if lb[k] >= dist[i]:
+                    break
+                d = self._distance(rot[i], pos[i], int(k)).distance
+                if d < dist[i]:
+                    dist[i], pair[i] = d, k
         return dist, pair
 
     def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
@@ -353,17 +424,31 @@ class Clearance:
             if not close.size:
                 continue
             if gb.normal is not None and ga.points is not None:  # a hull's distance to a plane: its lowest vertex
-                world = np.einsum("mab,vb->mva", rot[close, ga.joint], ga.points) + pos[close, ga.joint][:, None]
-                ok[close] = (world @ gb.normal).min(axis=1) - gb.offset >= limit
+                up = rot[close, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
+                low = (ga.points @ up.T).min(axis=0) + pos[close, ga.joint] @ gb.normal - gb.offset
+                ok[close] = low >= limit
                 continue
-            for i in close:
-                ok[i] = self._pair_distance(rot[i], pos[i], a, b) >= limit
+            ok[close] = self._pair_distances(rot[close], pos[close], a, b) >= limit
         return ok
 
-    def _pair_distance(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> float:
-        """Signed distance of geometries a and b [m] for joint frames (J,3,3), (J,3)."""
-        return float(coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
-                                   self._transform(rot, pos, b), self._request, coal.DistanceResult()))
+    def _pair_distances(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> np.ndarray:
+        """Signed distances (M,) [m] of geometries a and b for joint frames (M,J,3,3), (M,J,3):
+        b's placement relative to a's computed batched, one coal call a configuration."""
+        ra, ta = self._placed(rot, pos, a)
+        rb, tb = self._placed(rot, pos, b)
+        rel_r = ra.transpose(0, 2, 1) @ rb
+        rel_t = (ra.transpose(0, 2, 1) @ (tb - ta)[:, :, None])[:, :, 0]
+        sa, sb, req, here = self.geometries[a].shape, self.geometries[b].shape, self._request, coal.Transform3s()
+        return np.array([coal.distance(sa, here, sb, coal.Transform3s(r, t), req, coal.DistanceResult())
+                         for r, t in zip(rel_r, rel_t)])
+
+    def _placed(self, rot: np.ndarray, pos: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Geometry i's rotations (M,3,3) and positions (M,3) in the world."""
+        g = self.geometries[i]
+        if g.joint == 0:
+            return np.broadcast_to(g.rotation, (len(rot), 3, 3)), np.broadcast_to(g.translation, (len(rot), 3))
+        r = rot[:, g.joint]
+        return r @ g.rotation, r @ g.translation + pos[:, g.joint]
 
 
 __all__ = ["MOUNTING_PLANE", "Clearance", "Distance", "Obstacle", "disabled_pairs"]

@@ -170,7 +170,8 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
     return wholepath.PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
                              mode=res.mode, alpha=res.alpha, position=res.path.position,
                              rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
-                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
+                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
+                             clearance=res.clearance)
 
 
 BASELINE_STAGE = "baseline IK"

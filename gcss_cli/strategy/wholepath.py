@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcss_cli.model import batch, ellipse
+from gcss_cli.model.clearance import Clearance
 
 # β's term is at most BETA_WEIGHT a waypoint, against the axis error e [rad] itself: β can
 # buy at most 1e-4 rad (0.006°) of axis error at a waypoint, so it comes second.
@@ -66,6 +67,10 @@ ACCEPTABLE_CONSTRAINT_TOL = 1e-9
 # (one search) the problem from a path at 0.017° mean ended at 4.1° mean; with its start
 # kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
 KEEP_START = 1e-8
+# A pair of the scene enters the problem's clearance constraints at a waypoint where it is
+# closer than its margin + this [m] at the start (the whole path can move further than a
+# waypoint's solve, so wider than the per-waypoint activation distance)
+CLEARANCE_WITHIN = 0.1
 
 
 @dataclass
@@ -94,6 +99,7 @@ class PathNLP:
     # the smoothed |sin e| it did not within MAX_ITER on tasks/planar_3r_arc_schedule.yaml:
     # 6.2° against 0.03°)
     axis_term: str = "angle"
+    clearance: Clearance | None = None  # the scene's pairs (`model.clearance`); None: none checked
 
     @property
     def n_wp(self) -> int:
@@ -247,6 +253,23 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
+def clearance_pairs(p: PathNLP, q: np.ndarray) -> np.ndarray:
+    """The (waypoint, pair) rows (R,2) of the clearance constraints: the pairs closer than
+    margin + CLEARANCE_WITHIN at each waypoint of q (N,n)."""
+    if p.clearance is None:
+        return np.zeros((0, 2), dtype=int)
+    rows = [(w, k) for w in range(p.n_wp) for k in p.clearance.rows(q[w], CLEARANCE_WITHIN)[2]]
+    return np.array(rows, dtype=int).reshape(-1, 2)
+
+
+def clearance_constraints(p: PathNLP, x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """d − margin ≥ 0 of the (waypoint, pair) rows (R,2): values (R,) [m], gradients in
+    their waypoint's joints (R,n) [m/rad]."""
+    if p.clearance is None or not len(rows):
+        return np.zeros(0), np.zeros((0, p.kin.n))
+    return p.clearance.rows_along(_split(p, x)[0], rows)
+
+
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
           time_limit_s: float | None = None, exact_axis: list | None = None) -> NLPResult:
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
@@ -303,22 +326,32 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     blocks = [_pose_pattern(nw, k, n), (diff.row + nw * k, diff.col, diff.data)]
     if p.scheduled:
         blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nq, diff.data))
+    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
+    clear_rows = clearance_pairs(p, q_start)  # after the rows above: d − margin ≥ 0
+    blocks.append((n_g + np.repeat(np.arange(len(clear_rows)), n),
+                   (clear_rows[:, :1] * n + np.arange(n)).ravel(), None))
+    n_g += len(clear_rows)
     rows = np.concatenate([b[0] for b in blocks])
     cols = np.concatenate([b[1] for b in blocks])
-    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
     jac_sparsity = ca.Sparsity.triplet(n_g, nx, rows.tolist(), cols.tolist())
     order = np.lexsort((rows, cols))  # casadi stores column-major
-    constant = np.concatenate([b[2] for b in blocks[1:]])
+    constant = np.concatenate([b[2] for b in blocks[1:-1]])
+
+    def clear(x):
+        key = x.tobytes()
+        if cache.get("c_key") != key:
+            cache["c_key"], cache["c"] = key, clearance_constraints(p, x, clear_rows)
+        return cache["c"]
 
     def g_value(x):
         h, _ = cons(x)
         d = [np.diff(x[:nq].reshape(nw, n), axis=0).ravel()]
         if p.scheduled:
             d.append(np.diff(x[nq:].reshape(nw, n), axis=0).ravel())
-        return np.concatenate([h] + d)
+        return np.concatenate([h] + d + [clear(x)[0]])
 
     def g_jacobian(x):
-        return np.concatenate([cons(x)[1].ravel(), constant])[order]
+        return np.concatenate([cons(x)[1].ravel(), constant, clear(x)[1].ravel()])[order]
 
     f_fun = _callback("f", nx, ca.Sparsity.dense(1, 1), lambda x: obj(x)[0],
                       ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :])
@@ -333,6 +366,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append((p.kj_rate / _kj_scale(p)).ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
         ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
+    lbg.append(np.zeros(len(clear_rows)))
+    ubg.append(np.full(len(clear_rows), np.inf))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
@@ -351,11 +386,15 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     q, kj = _split(p, xs)
     h, a = cons(xs)
     pose = h.reshape(nw, k)[:, : len(p.pose_idx)]
+    lam_g = np.array(sol["lam_g"]).ravel()
+    lam_c = lam_g[len(lam_g) - len(clear_rows):]
+    clear_part = np.zeros(nx)  # J_cᵀ λ_c, the clearance rows' share of the stationarity
+    np.add.at(clear_part, (clear_rows[:, :1] * n + np.arange(n)).ravel(), (clear(xs)[1] * lam_c[:, None]).ravel())
     return NLPResult(q=q.copy(), kj=np.array(kj), converged=bool(stats["success"]),
                      status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
                      constraint_violation=float(np.abs(pose).max(initial=0.0)),
-                     stationarity=stationarity(p, xs, a, np.array(sol["lam_g"]).ravel(),
-                                               np.array(sol["lam_x"]).ravel(), axis=exact_axis is None),
+                     stationarity=stationarity(p, xs, a, lam_g, np.array(sol["lam_x"]).ravel() + clear_part,
+                                               axis=exact_axis is None),
                      time_s=time.perf_counter() - t0)
 
 
@@ -370,7 +409,7 @@ def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndar
     grad[: nw * n] += np.einsum("wkn,wk->wn", pose_jac, lam_h).ravel()
     blocks = [(0, lam_g[nw * k: nw * k + (nw - 1) * n])]
     if p.scheduled:
-        blocks.append((nw * n, lam_g[nw * k + (nw - 1) * n:]))
+        blocks.append((nw * n, lam_g[nw * k + (nw - 1) * n: nw * k + 2 * (nw - 1) * n]))
     for start, lam in blocks:  # d_k = x_{k+1} − x_k: ∂/∂x_{k+1} = +λ_k, ∂/∂x_k = −λ_k
         lam = lam.reshape(nw - 1, n)
         part = np.zeros((nw, n))
