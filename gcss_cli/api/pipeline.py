@@ -15,16 +15,12 @@ from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
 from gcss_cli.core.sweep import Optimized
-from gcss_cli.core.verify import Verification, clearance_check, verify
+from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
 from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import Scheduled, schedule
 from gcss_cli.task.schema import Task
-
-# At controller samples, clearances are computed exactly where a pair comes within this [m]
-# of the margin (elsewhere the bounding spheres show it clear): 6000 samples a 6 s path
-CONTROLLER_EXACT_WITHIN = 0.05
 
 
 @dataclass
@@ -173,7 +169,7 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         ver.checks += ctl.checks
         if res.clearance is not None:  # between the waypoints too, at every controller sample
             ver.checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
-                                              exact_below=res.clearance.margin + CONTROLLER_EXACT_WITHIN))
+                                              exact_below=res.clearance.margin + BIND_TOL))
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,

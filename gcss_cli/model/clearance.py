@@ -385,26 +385,25 @@ class Clearance:
 
     def least_along(self, qs: np.ndarray, exact_below: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
         """The least signed distance [m] at every configuration of qs (M,n) and its pair
-        (M,) (−1 without pairs), exact wherever some pair's bounding spheres come within
-        `exact_below` [m]; elsewhere the spheres' bound (≥ exact_below) stands for it."""
+        (M,) (−1 without pairs): exact where it is below `exact_below` [m] and where it is
+        the least of all (branch and bound over the bounding spheres); elsewhere a lower
+        bound of it (≥ exact_below)."""
         dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
         if not self.pairs or not len(qs):
             return dist, pair
         rot, pos = self._kin.joint_placements(qs)
-        bounds = self._bounds(rot, pos)
-        for i, lb in enumerate(bounds):
-            order = np.argsort(lb)
-            dist[i], pair[i] = lb[order[0]], order[0]
-            if lb[order[0]] >= exact_below:
-                continue
-            dist[i] = np.inf
-            for k in order:
-                if lb[k] >= dist[i]:
-                    break
-                d = self._distance(rot[i], pos[i], int(k)).distance
-                if d < dist[i]:
-                    dist[i], pair[i] = d, k
-        return dist, pair
+        values = self._bounds(rot, pos)  # a lower bound of each (configuration, pair), made exact below
+        flat = values.ravel().copy()
+        least = np.full(len(qs), np.inf)  # each configuration's least exact distance so far
+        for e in np.argsort(flat):  # entries in order of their bound: those that could be a least
+            if flat[e] >= exact_below and flat[e] >= least.min():
+                break
+            i, k = divmod(int(e), len(self.pairs))
+            if flat[e] >= least[i]:
+                continue  # configuration i's least is exact already
+            values[i, k] = self._distance(rot[i], pos[i], k).distance
+            least[i] = min(least[i], values[i, k])
+        return values.min(axis=1), values.argmin(axis=1)
 
     def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Which configurations of qs (M,n) keep every pair at least margin − tol apart
