@@ -31,6 +31,28 @@ def test_every_example_task_runs_and_verifies(tmp_path, runner, name):
     res = np.load(out / "result.npz")
     assert res["q"].shape == (len(res["t"]), len(res["joint_names"]))
     assert res["axis_error_deg"].max() <= rep["checks"][0]["limit"]
+    _clear_recomputed(task, out)
+
+
+def _clear_recomputed(task, out):
+    """No link closer than the scene's margin to the mounting plane or to another link
+    (the SRDF's pairs) at any waypoint, nor at every 10th controller sample, from the written
+    joints alone with the collision meshes as they are (tests/clearance_recompute.py)."""
+    from gcss_cli.api.pipeline import load_and_resolve
+    from tests.clearance_recompute import mesh_clearance
+
+    _, _, resolved = load_and_resolve(task)
+    if resolved.clearance is None:  # a URDF without collision geometry: nothing to check
+        return
+    arm, margin = resolved.arm, resolved.clearance.margin
+    q = np.array([r.split(",") for r in (out / "joints.csv").read_text().splitlines()[1:]], dtype=float)[:, 1:]
+    controller = out / "controller.csv"
+    if controller.exists():
+        rows = list(csv.reader(controller.read_text().splitlines()))
+        cols = [rows[0].index(f"q_{j}") for j in arm.joint_names]
+        q = np.vstack([q, np.array([[float(r[c]) for c in cols] for r in rows[1::10]])])
+    plane, pairs = mesh_clearance(arm, q, arm.srdf_path)
+    assert plane.min() >= margin - 1e-6 and pairs.min() >= margin - 1e-6
 
 
 def test_bolt_pulling_numbers_recomputed_independently(tmp_path, runner):

@@ -94,7 +94,7 @@ def _convex(shape: coal.CollisionGeometry) -> tuple[coal.CollisionGeometry, np.n
     if isinstance(shape, coal.BVHModelBase):
         shape.buildConvexRepresentation(False)
         hull = shape.convex
-        return hull, np.array([hull.points(i) for i in range(hull.num_points)])
+        return hull, np.array(hull.points(), dtype=float).reshape(-1, 3)
     return shape, None
 
 

@@ -1,7 +1,7 @@
-# The bolt pulling of tasks/bolt_pulling.yaml beside a fixture: a 10 cm block where the
-# unconstrained optimum swings the elbow at the start of the pull (through it by 4 cm).
-# With the block in the scene the elbow passes it at the clearance margin, and the
-# report names the pair that binds (panda_link4–fixture).
+# The bolt pulling of tasks/bolt_pulling.yaml beside a fixture: an 8 cm block where the
+# unconstrained optimum swings the elbow early in the pull (through the block). With the
+# block in the scene the elbow passes it at the clearance margin, and the report names
+# the pair that binds and what it costs in axis error.
 name: bolt-fixture
 robot:
   name: panda
@@ -24,7 +24,7 @@ scene:
   margin: 0.01                 # m
   obstacles:
     - name: fixture
-      box: [0.10, 0.10, 0.10]  # m, full edge lengths
-      position: [0.13, 0.22, 0.62]
+      box: [0.08, 0.08, 0.08]  # m, full edge lengths
+      position: [0.0, 0.25, 0.65]
 verify:
   max_axis_error_deg: 1.0

@@ -1,0 +1,118 @@
+"""Clearance (model/clearance.py, the `scene:` section): distances and their gradients, the
+constraints in the solvers, the checks and what the report says."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
+from gcss_cli.model.robots import load_arm
+from tests.clearance_recompute import mesh_clearance
+from tests.conftest import ROOT, invoke, write_task
+
+SCENES = ROOT / "tasks" / "clearance"
+
+
+@pytest.fixture(scope="module")
+def panda_scene():
+    arm = load_arm("panda")
+    box = Obstacle("fixture", "box", (0.08, 0.08, 0.08), (0.0, 0.25, 0.65))
+    return arm, Clearance(arm, [Obstacle(MOUNTING_PLANE, "plane"), box], 0.01, srdf=arm.srdf_path)
+
+
+def test_signed_distance_gradient_matches_finite_differences(panda_scene):
+    arm, c = panda_scene
+    q = np.array([0.3, 0.4, -0.2, -1.6, 0.3, 1.8, 0.5])
+    values, grads, pairs = c.rows(q, 10.0)  # every pair
+    assert len(pairs) == len(c.pairs)
+    batched, batched_grads = c.rows_along(q[None], np.column_stack([np.zeros_like(pairs), pairs]))
+    np.testing.assert_allclose(batched, values, atol=1e-12)
+    np.testing.assert_allclose(batched_grads, grads, atol=1e-10)
+    step = 1e-5
+    for j in range(arm.n):
+        dq = np.zeros(arm.n)
+        dq[j] = step
+        up = c.rows_along(np.stack([q + dq, q - dq]), np.array([[0, k] for k in pairs] + [[1, k] for k in pairs]))[0]
+        fd = (up[: len(pairs)] - up[len(pairs):]) / (2 * step)
+        np.testing.assert_allclose(fd, grads[:, j], atol=1e-6)
+
+
+def test_batched_clear_and_least_agree_with_each_configuration(panda_scene):
+    arm, c = panda_scene
+    rng = np.random.default_rng(3)
+    qs = np.clip(arm.q0 + 0.8 * rng.standard_normal((60, arm.n)), arm.lower, arm.upper)
+    exact = np.array([c.least(q).distance for q in qs])
+    assert (exact < c.margin).any() and (exact > c.margin).any()  # both kinds among them
+    np.testing.assert_array_equal(c.clear(qs), exact >= c.margin)
+    least, _ = c.least_along(qs)
+    np.testing.assert_allclose(least, exact, atol=1e-12)
+    # the plane alone: the hull's lowest vertex is its distance, as coal's half-space says
+    plane = Clearance(arm, [Obstacle(MOUNTING_PLANE, "plane")], 0.0)
+    d = np.array([min(x.distance for x in plane.distances(q, np.inf)) for q in qs])
+    np.testing.assert_array_equal(plane.clear(qs), d >= 0.0)
+
+
+def _joints(folder):
+    rows = (folder / "joints.csv").read_text().splitlines()
+    return np.array([r.split(",") for r in rows[1:]], dtype=float)[:, 1:]
+
+
+def test_bolt_joints_do_not_change_with_the_scene(tmp_path):
+    """The Panda stays clear on the bolt path: no clearance constraint is active, and the
+    solver takes the same steps as without any scene."""
+    from gcss_cli.api.pipeline import run
+
+    with_scene = run(write_task(tmp_path, "bolt_pulling", "scene", **{"trajectory.samples": 20}))
+    without = run(write_task(tmp_path, "bolt_pulling", "none", **{
+        "trajectory.samples": 20, "scene": {"mounting_plane": False, "self_collision": False}}))
+    assert with_scene.resolved.clearance is not None and without.resolved.clearance is None
+    np.testing.assert_array_equal(with_scene.q, without.q)
+
+
+def test_a_box_the_unconstrained_optimum_passes_through_is_cleared_and_named(tmp_path, runner):
+    out, free = tmp_path / "scene", tmp_path / "free"
+    task = write_task(tmp_path, "clearance/bolt_fixture", "fixture", **{"trajectory.samples": 20})
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code in (0, 1), r.stdout + r.stderr
+    check = next(c for c in json.loads((out / "report.json").read_text())["checks"]
+                 if c["name"] == "collision_clearance_m")
+    assert check["passed"] and check["value"] >= 0.01 - 1e-6
+    assert [b["pair"] for b in check["binding"]] == ["panda_link3–fixture"]
+    if r.exit_code == 1:  # a miss says which pair binds, where
+        assert "clearance binds: panda_link3–fixture" in " ".join(r.stdout.split())
+    # without the block in the scene the optimum passes through it
+    bare = write_task(tmp_path, "clearance/bolt_fixture", "bare", **{"trajectory.samples": 20, "scene.obstacles": []})
+    assert invoke(runner, "optimize", bare, "-o", free, "--no-plots", "--no-recording").exit_code == 0
+    arm = load_arm("panda")
+    block = Clearance(arm, [Obstacle("fixture", "box", (0.08, 0.08, 0.08), (0.0, 0.25, 0.65))], 0.0)
+    assert block.least_along(_joints(free))[0].min() < 0.0
+    assert block.least_along(_joints(out))[0].min() >= 0.01 - 1e-6
+
+
+@pytest.mark.parametrize("name, code", [("ur5_line_position", 0), ("ur5_line_five", 1)])
+def test_ur5_on_its_table_stays_clear_and_passes_or_misses_honestly(tmp_path, runner, name, code):
+    out = tmp_path / "out"
+    task = write_task(tmp_path, f"clearance/{name}", name, **{"trajectory.samples": 12})
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == code, r.stdout + r.stderr
+    arm = load_arm("ur5")
+    plane, pairs = mesh_clearance(arm, _joints(out), arm.srdf_path)
+    assert plane.min() >= 0.01 - 1e-6 and pairs.min() >= 0.01 - 1e-6
+    if code:
+        assert "axis error above" in r.stdout and "worst" in r.stdout
+
+
+def test_scene_errors_name_the_field(tmp_path, runner):
+    task = write_task(tmp_path, "bolt_pulling", "bad", **{"scene": {
+        "obstacles": [{"box": [0.1, 0.1, 0.1], "sphere": {"radius": 0.1}}, {"mesh": {"file": "nowhere.stl"}}]}})
+    r = invoke(runner, "validate", task)
+    assert r.exit_code == 2
+    text = " ".join(r.stderr.split()) + " ".join(r.stdout.split())
+    assert "scene.obstacles[0]" in text and "exactly one of 'box', 'cylinder', 'sphere' or 'mesh'" in text
+    task = write_task(tmp_path, "bolt_pulling", "missing", **{"scene": {"obstacles": [{"mesh": {"file": "no.stl"}}]}})
+    r = invoke(runner, "validate", task)
+    assert r.exit_code == 2
+    assert "scene.obstacles[0].mesh.file" in " ".join((r.stderr + r.stdout).split())
