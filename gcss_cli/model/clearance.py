@@ -369,9 +369,15 @@ class Clearance:
         rot, pos = self._kin.joint_placements(qs)
         at, pair = rows[:, 0], rows[:, 1]
         p1, p2, normal = np.empty((len(rows), 3)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
-        for r, (i, k) in enumerate(rows):
-            d = self._distance(rot[i], pos[i], int(k))
-            values[r], p1[r], p2[r], normal[r] = d.distance - self.margin, d.p1, d.p2, d.normal
+        ra, ta = self._placed_rows(rot, pos, at, self._a[pair])
+        rb, tb = self._placed_rows(rot, pos, at, self._b[pair])
+        for r, k in enumerate(pair):
+            a, b = self.pairs[int(k)]
+            res = coal.DistanceResult()
+            d = coal.distance(self.geometries[a].shape, coal.Transform3s(ra[r], ta[r]), self.geometries[b].shape,
+                              coal.Transform3s(rb[r], tb[r]), self._request, res)
+            values[r] = d - self.margin
+            p1[r], p2[r], normal[r] = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
         ja, jb = self._joint[self._a[pair]], self._joint[self._b[pair]]
         for m, kind, axis, iv in self._joints:
             w = rot[at, m] @ axis  # joint m's axis in the world (R,3)
@@ -440,6 +446,16 @@ class Clearance:
         sa, sb, req, here = self.geometries[a].shape, self.geometries[b].shape, self._request, coal.Transform3s()
         return np.array([coal.distance(sa, here, sb, coal.Transform3s(r, t), req, coal.DistanceResult())
                          for r, t in zip(rel_r, rel_t)])
+
+    def _placed_rows(self, rot: np.ndarray, pos: np.ndarray, at: np.ndarray,
+                     geometry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Geometries' rotations (R,3,3) and positions (R,3) in the world, row r being
+        geometry[r] at configuration at[r] of the frames (M,J,3,3), (M,J,3)."""
+        j = self._joint[geometry]
+        r = rot[at, j]
+        local_r = np.array([self.geometries[g].rotation for g in geometry])
+        local_t = np.array([self.geometries[g].translation for g in geometry])
+        return r @ local_r, (r @ local_t[:, :, None])[:, :, 0] + pos[at, j]
 
     def _placed(self, rot: np.ndarray, pos: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Geometry i's rotations (M,3,3) and positions (M,3) in the world."""

@@ -68,9 +68,10 @@ ACCEPTABLE_CONSTRAINT_TOL = 1e-9
 # kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
 KEEP_START = 1e-8
 # A pair of the scene enters the problem's clearance constraints at a waypoint where it is
-# closer than its margin + this [m] at the start (the whole path can move further than a
-# waypoint's solve, so wider than the per-waypoint activation distance)
-CLEARANCE_WITHIN = 0.1
+# closer than its margin + this [m] at the start; a solution that brings another pair
+# closer than the margin is not kept (`strategy.method.executable`). Each row costs a coal
+# distance per evaluation: 0.1 m gave 125 rows on the UR5 arc and 5× its solve time.
+CLEARANCE_WITHIN = 0.03
 
 
 @dataclass
