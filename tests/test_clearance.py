@@ -106,13 +106,30 @@ def test_ur5_on_its_table_stays_clear_and_passes_or_misses_honestly(tmp_path, ru
 
 
 def test_scene_errors_name_the_field(tmp_path, runner):
-    task = write_task(tmp_path, "bolt_pulling", "bad", **{"scene": {
-        "obstacles": [{"box": [0.1, 0.1, 0.1], "sphere": {"radius": 0.1}}, {"mesh": {"file": "nowhere.stl"}}]}})
+    task = write_task(tmp_path, "bolt_pulling", "bad", scene={
+        "obstacles": [{"box": [0.1, 0.1, 0.1], "sphere": {"radius": 0.1}}, {"mesh": {"file": "nowhere.stl"}}]})
     r = invoke(runner, "validate", task)
     assert r.exit_code == 2
     text = " ".join(r.stderr.split()) + " ".join(r.stdout.split())
     assert "scene.obstacles[0]" in text and "exactly one of 'box', 'cylinder', 'sphere' or 'mesh'" in text
-    task = write_task(tmp_path, "bolt_pulling", "missing", **{"scene": {"obstacles": [{"mesh": {"file": "no.stl"}}]}})
+    task = write_task(tmp_path, "bolt_pulling", "missing", scene={"obstacles": [{"mesh": {"file": "no.stl"}}]})
     r = invoke(runner, "validate", task)
     assert r.exit_code == 2
     assert "scene.obstacles[0].mesh.file" in " ".join((r.stderr + r.stdout).split())
+
+
+def test_the_recording_draws_the_obstacles(tmp_path):
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    import gcss_cli as gcss
+
+    rr.set_strict_mode(True)  # a malformed archetype raises instead of being dropped
+    task = write_task(tmp_path, "clearance/bolt_fixture", "fixture", **{
+        "trajectory.samples": 4, "solver.strategy": "greedy",
+        "scene.obstacles": [{"name": "fixture", "box": [0.08, 0.08, 0.08], "position": [0.0, 0.25, 0.65]},
+                            {"name": "post", "cylinder": {"radius": 0.03, "length": 0.2}, "position": [0.6, 0, 0.1]},
+                            {"name": "ball", "sphere": {"radius": 0.05}, "position": [0.6, 0.3, 0.1]}]})
+    gcss.write_run(gcss.optimize_task(task), tmp_path / "out", plots=False, recording=True)
+    entities = {str(c.entity_path) for c in RrdReader(tmp_path / "out" / "recording.rrd").stream().to_chunks()}
+    assert {f"/world/scene/{n}" for n in ("mounting_plane", "fixture", "post", "ball")} <= entities

@@ -20,6 +20,7 @@ the point p fixed to its link (o the link's joint origin, world-aligned axes).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,7 +59,7 @@ class Obstacle:
     name: str
     shape: str
     size: tuple[float, ...] = ()
-    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position: tuple[float, ...] = (0.0, 0.0, 0.0)
     rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
     mesh: Path | None = None
 
@@ -149,10 +150,10 @@ def _obstacle(o: Obstacle) -> Geometry:
 
 # The arms' collision shapes by (URDF path, its modification time, locked joints, reference
 # configuration, package folders): loading the meshes and their hulls costs 60-80 ms an arm.
-_GEOMETRIES: dict[tuple, list[Geometry]] = {}
+_GEOMETRIES: dict[tuple[object, ...], list[Geometry]] = {}
 
 
-def _arm_geometries(arm: Arm, package_dirs) -> list[Geometry]:
+def _arm_geometries(arm: Arm, package_dirs: Sequence[Path | str]) -> list[Geometry]:
     """The arm's collision shapes from its URDF, on the joints of `arm.model` (the locked
     joints' shapes ride on their parents, at the arm's reference configuration); shared
     between calls for the same URDF (the shapes are never changed)."""
@@ -164,7 +165,7 @@ def _arm_geometries(arm: Arm, package_dirs) -> list[Geometry]:
     return _GEOMETRIES[key]
 
 
-def _load_geometries(arm: Arm, package_dirs) -> list[Geometry]:
+def _load_geometries(arm: Arm, package_dirs: Sequence[Path | str]) -> list[Geometry]:
     full = pin.buildModelFromUrdf(str(arm.urdf_path))
     dirs = [str(d) for d in package_dirs] + [str(d) for d in default_package_dirs()]
     geom = pin.buildGeomFromUrdf(full, str(arm.urdf_path), pin.COLLISION, package_dirs=dirs)
@@ -204,8 +205,9 @@ class Clearance:
     """
 
     def __init__(self, arm: Arm, obstacles: list[Obstacle], margin: float, srdf: Path | None = None,
-                 package_dirs=(), plane_names: tuple[str, ...] = (MOUNTING_PLANE,)):
+                 package_dirs: Sequence[Path | str] = (), plane_names: tuple[str, ...] = (MOUNTING_PLANE,)) -> None:
         self.arm, self.margin = arm, float(margin)
+        self.scene = list(obstacles)
         self.links = list(_arm_geometries(arm, package_dirs))
         self.obstacles = [_obstacle(o) for o in obstacles]
         self.geometries = self.links + self.obstacles
@@ -243,6 +245,18 @@ class Clearance:
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
 
+    def scene_arrays(self) -> dict[str, np.ndarray]:
+        """The obstacles as arrays (for result.npz and the recording): names, shapes, sizes
+        (K,3) [m] (box: edge lengths; cylinder: radius, length, 0; sphere: radius, 0, 0; a
+        mesh: its scale), positions (K,3) [m], rotations (K,3,3), mesh files ("" if none)."""
+        size = [list(o.size)[:3] + [0.0] * (3 - len(o.size[:3])) for o in self.scene]
+        return {"obstacle_names": np.array([o.name for o in self.scene], dtype=str),
+                "obstacle_shapes": np.array([o.shape for o in self.scene], dtype=str),
+                "obstacle_sizes": np.array(size, dtype=float).reshape(-1, 3),
+                "obstacle_positions": np.array([o.position for o in self.scene], dtype=float).reshape(-1, 3),
+                "obstacle_rotations": np.array([o.rotation for o in self.scene], dtype=float).reshape(-1, 3, 3),
+                "obstacle_meshes": np.array([str(o.mesh or "") for o in self.scene], dtype=str)}
+
     @property
     def active(self) -> bool:
         """Whether any pair is checked."""
@@ -261,7 +275,9 @@ class Clearance:
         self._sph_centre = np.array([row[:3] for _, row in sph]).reshape(-1, 3)
         self._sph_radius = np.array([row[3] for _, row in sph])
         owner = np.array([i for i, _ in sph], dtype=int)
-        sa, sb, seg = [], [], []
+        sa: list[int] = []
+        sb: list[int] = []
+        seg: list[int] = []
         for a, b in pairs:
             seg.append(len(sa))
             ia = np.flatnonzero(owner == a)
@@ -358,7 +374,7 @@ class Clearance:
         if joint == 0:
             return np.zeros((3, self.arm.n))
         j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return j[:3] - np.cross(p - pos[joint], j[3:].T).T
+        return np.asarray(j[:3] - np.cross(p - pos[joint], j[3:].T).T)
 
     def rows_along(self, qs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`rows` for given pairs at many configurations: rows (R,2) of (configuration, pair)

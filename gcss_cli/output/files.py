@@ -116,6 +116,7 @@ def task_arrays(res) -> dict[str, np.ndarray]:
         "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.verify.max_axis_error_deg),
         "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),
         "urdf": np.array(str(res.arm.urdf_path)),
+        **(res.clearance.scene_arrays() if res.clearance is not None else {}),
     }
 
 

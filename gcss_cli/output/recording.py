@@ -261,6 +261,38 @@ def _log_ghost(rec, rr, starts, ends, indexes) -> None:
             static=True)
 
 
+SCENE_COLOR = [150, 150, 160, 110]  # obstacles: grey, see-through
+PLANE_HALF_SIZE = 1.0  # [m] the mounting plane is drawn as a square this far around its point
+
+
+def _log_scene(rec, rr, arrays) -> None:
+    """The task's obstacles (`scene:`), static, under world/scene/<name>."""
+    if "obstacle_names" not in arrays:
+        return
+    from scipy.spatial.transform import Rotation
+
+    for name, shape, size, pos, rot, mesh in zip(*(np.asarray(arrays[f"obstacle_{k}"]) for k in (
+            "names", "shapes", "sizes", "positions", "rotations", "meshes"))):
+        quat = Rotation.from_matrix(rot).as_quat()
+        path = f"world/scene/{str(name).replace(' ', '_')}"
+        if shape == "plane":
+            thin = 5e-4
+            rec.log(path, rr.Boxes3D(centers=[pos - rot[:, 2] * thin], half_sizes=[[PLANE_HALF_SIZE] * 2 + [thin]],
+                                     quaternions=[quat], colors=[SCENE_COLOR], fill_mode="solid"), static=True)
+        elif shape == "box":
+            rec.log(path, rr.Boxes3D(centers=[pos], half_sizes=[size / 2], quaternions=[quat], colors=[SCENE_COLOR],
+                                     fill_mode="solid"), static=True)
+        elif shape == "sphere":
+            rec.log(path, rr.Ellipsoids3D(centers=[pos], half_sizes=[[size[0]] * 3], colors=[SCENE_COLOR],
+                                          fill_mode="solid"), static=True)
+        elif shape == "cylinder":
+            rec.log(path, rr.Cylinders3D(lengths=[size[1]], radii=[size[0]], centers=[pos], quaternions=[quat],
+                                         colors=[SCENE_COLOR], fill_mode="solid"), static=True)
+        elif shape == "mesh" and Path(str(mesh)).is_file():
+            rec.log(path, rr.Transform3D(translation=pos, mat3x3=rot, scale=size), static=True)
+            rec.log(f"{path}/mesh", rr.Asset3D(path=str(mesh)), static=True)
+
+
 def _scalars(rec, rr, path, values, indexes):
     rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
@@ -446,6 +478,7 @@ def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, 
                                               np.asarray(arrays["baseline_q"], dtype=float))
                 _log_ghost(rec, rr, starts, ends, idx)
 
+        _log_scene(rec, rr, arrays)
         # path and current waypoint
         rec.log("world/path", rr.LineStrips3D([position], colors=[PATH_COLOR], radii=0.0008), static=True)
         rec.send_columns("world/target", indexes=idx, columns=rr.Points3D.columns(positions=position))

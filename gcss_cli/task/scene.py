@@ -9,7 +9,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_valida
 from pydantic_core import PydanticCustomError
 
 
-def _not_bool(v):
+def _not_bool(v: object) -> object:
     if isinstance(v, bool):
         raise PydanticCustomError("bool_not_number", "expected a number, found a boolean")
     return v
@@ -32,7 +32,7 @@ class MountingPlane(_Strict):
     normal: Vec3 = [0.0, 0.0, 1.0]
 
     @model_validator(mode="after")
-    def _normal(self):
+    def _normal(self) -> MountingPlane:
         if sum(v * v for v in self.normal) < 1e-12:
             raise ValueError("'normal' must not be the zero vector")
         return self
@@ -66,7 +66,7 @@ class Obstacle(_Strict):
     rpy_deg: Vec3 = [0.0, 0.0, 0.0]
 
     @model_validator(mode="after")
-    def _one_shape(self):
+    def _one_shape(self) -> Obstacle:
         given = [k for k in ("box", "cylinder", "sphere", "mesh") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("give exactly one of 'box', 'cylinder', 'sphere' or 'mesh'"
@@ -94,7 +94,7 @@ class Scene(_Strict):
                                                       "distance of the margin")
 
     @model_validator(mode="after")
-    def _unique_names(self):
+    def _unique_names(self) -> Scene:
         names = [o.name for o in self.obstacles if o.name is not None]
         twice = sorted({n for n in names if names.count(n) > 1})
         if twice:
