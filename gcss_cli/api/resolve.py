@@ -93,15 +93,19 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     desired = proj / norm[:, None]
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
     clearance = scene_clearance(task, arm, task_file)
+    unchecked = clearance if isinstance(clearance, str) else ""
+    clearance = None if isinstance(clearance, str) else clearance
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
                     solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
-                    kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation)
+                    kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation,
+                    clearance_unchecked=unchecked)
 
 
-def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | None:
-    """The task's `scene:` as the arm's `Clearance` (None when no pair is checked); a
-    missing file raises `GcssError` naming its field."""
+def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | str | None:
+    """The task's `scene:` as the arm's `Clearance` (None when no pair is checked; why not,
+    when the URDF's collision meshes cannot be loaded); a missing file of the task raises
+    `GcssError` naming its field."""
     sc, base = task.scene, task_file.parent
     problems: list[Problem] = []
 
@@ -135,7 +139,10 @@ def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | None:
     if problems:
         raise GcssError(problems)
     dirs = [Path(d) if Path(d).is_absolute() else base / d for d in (task.robot.package_dirs or [])]
-    clearance = Clearance(arm, obstacles, sc.margin, srdf=srdf, package_dirs=dirs)
+    try:
+        clearance = Clearance(arm, obstacles, sc.margin, srdf=srdf, package_dirs=dirs)
+    except ValueError as e:  # Pinocchio cannot find a collision mesh of the URDF
+        return f"the URDF's collision geometry could not be loaded ({e}); give robot.package_dirs"
     return clearance if clearance.active else None
 
 

@@ -63,6 +63,7 @@ class Resolved:
     # the scene's clearance (`model.clearance`); None: nothing checked (no pair to check)
     clearance: Clearance | None = None
     clearance_activation: float = 0.05  # [m] pairs within this of the margin enter the constraints
+    clearance_unchecked: str = ""  # why the scene could not be checked (its check fails then), or ""
 
     @property
     def scheduled(self) -> bool:

@@ -88,6 +88,8 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
         checks += schedule_checks(res, kj_per_waypoint(kj, len(q)))
     if res.clearance is not None:
         checks.append(clearance_check(res, q))
+    elif res.clearance_unchecked:
+        checks.append(Check("collision_clearance_m", False, float("nan"), 0.0, f"not checked: {res.clearance_unchecked}"))
     sing = np.flatnonzero(ev.singular)
     checks.append(Check("singular_waypoints", sing.size == 0, float(sing.size), 0.0,
                         ", ".join(map(str, sing[:10])) if sing.size else "none"))
