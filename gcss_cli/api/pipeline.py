@@ -24,7 +24,7 @@ from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
 from gcss_cli.core.sweep import Optimized
-from gcss_cli.core.verify import Verification, verify
+from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
 from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
@@ -190,6 +190,9 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         if act is not None:  # what the controller adds, at every sample
             ctl.active = sample_active(ctl.samples, act.optimized.k_world)
         ver.checks += ctl.checks
+        if res.clearance is not None:  # between the waypoints too, at every controller sample
+            ver.checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
+                                              exact_below=res.clearance.margin + BIND_TOL))
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,

@@ -45,7 +45,8 @@ import numpy as np
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
-from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
+from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
+from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
 
@@ -157,6 +158,10 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     lo, hi = res.arm.lower, res.arm.upper
     if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
         return False, "outside the joint limits"
+    if res.clearance is not None:
+        clear = res.clearance.clear(q, tol=CLEAR_TOL)
+        if not clear.all():
+            return False, f"closer than the clearance margin at waypoint(s) {index_ranges(np.flatnonzero(~clear))}"
     return True, ""
 
 
@@ -165,7 +170,8 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
     return wholepath.PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
                              mode=res.mode, alpha=res.alpha, position=res.path.position,
                              rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
-                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
+                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
+                             clearance=res.clearance)
 
 
 BASELINE_STAGE = "baseline IK"
