@@ -45,34 +45,26 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: temporary folders are removed
-
-
 def handles_errors(fn):
-    """Turn gcss errors into one message and exit 2; Ctrl-C (and SIGTERM) into exit 130."""
+    """Turn gcss errors into one message and exit 2; Ctrl-C into exit 130 and SIGTERM into exit
+    143 (128 + the signal's number, as a shell reports a process the signal ended), in any stage."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         import signal
-        import threading
 
-        previous = None
-        if threading.current_thread() is threading.main_thread():
-            # SIGINT too: a process started in the background by a shell inherits it ignored,
-            # and then Python raises no KeyboardInterrupt for a SIGINT sent to it
-            previous = (signal.signal(signal.SIGTERM, _terminate),
-                        signal.signal(signal.SIGINT, signal.default_int_handler))
-        try:
-            return fn(*args, **kwargs)
-        except GcssError as e:
-            _fail(str(e), e.exit_code)
-        except KeyboardInterrupt:
-            _fail("interrupted; earlier outputs were left as they were", 130)
-        finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous[0])
-                signal.signal(signal.SIGINT, previous[1])
+        from gcss_cli import host
+
+        # SIGINT too: a process started in the background by a shell inherits it ignored,
+        # and then Python raises no KeyboardInterrupt for a SIGINT sent to it
+        with host.interrupts_raise():
+            try:
+                return fn(*args, **kwargs)
+            except GcssError as e:
+                _fail(str(e), e.exit_code)
+            except KeyboardInterrupt as e:
+                how = "terminated (SIGTERM)" if getattr(e, "signum", None) == signal.SIGTERM else "interrupted"
+                _fail(f"{how}; earlier outputs were left as they were", getattr(e, "exit_code", 130))
 
     return wrapper
 
@@ -119,8 +111,10 @@ def optimize(
         try:
             r = run(task, progress=progress_cb,
                     on_resolved=lambda res: writers.prepare(outputs.task_arrays(res), res.scheduled))
-        finally:
-            finish()
+        except BaseException:
+            finish(False)
+            raise
+        finish(True)
         outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
                           t_start=t_start, quiet=quiet, warn=_warn, writers=writers)
     ev = r.verification.evaluation
@@ -261,9 +255,10 @@ def _exact_branch_hints(out, r) -> None:
 
 def _progress(quiet: bool):
     """Progress on stderr: a bar per stage in a terminal; elsewhere (a CI log, a pipe) a line
-    when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time."""
+    when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time.
+    Returns (the callback, finish(done)): `done` is False when the run failed or was interrupted."""
     if quiet:
-        return None, lambda: None
+        return None, lambda done: None
     if not sys.stderr.isatty():
         return _progress_lines()
     from rich.console import Console
@@ -281,7 +276,7 @@ def _progress(quiet: bool):
             state[stage] = bar.add_task(stage, total=n)
         bar.update(state[stage], completed=i, total=n)
 
-    return cb, bar.stop
+    return cb, lambda done: bar.stop()
 
 
 LOG_EVERY_S = 10.0
@@ -305,7 +300,11 @@ def _progress_lines():
             state["said"] = now
             say(f"{stage}: {i} of {n} waypoints done, {n - i} left")
 
-    return cb, lambda: say("done") if state["stage"] else None
+    def finish(done: bool) -> None:  # `done` only when the run ended: an error or interrupt says its own line
+        if done and state["stage"]:
+            say("done")
+
+    return cb, finish
 
 
 @app.command()

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcss_cli import __version__
+from gcss_cli import __version__, host
 from gcss_cli.core.evaluate import joint_steps
 from gcss_cli.errors import OutputError
 
@@ -309,30 +309,12 @@ def check_target(target: Path, overwrite: bool = True) -> None:
 
 
 @contextmanager
-def _sigint_deferred():
-    """Hold Ctrl-C for the few instructions of a folder swap, then deliver it."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got = []
-    previous = signal.signal(signal.SIGINT, lambda s, f: got.append(s))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if got:
-        raise KeyboardInterrupt
-
-
-@contextmanager
 def staged_folder(target: Path, overwrite: bool = True):
     """Yield a temporary sibling folder; on success it replaces `target` whole.
 
-    On any exception (or Ctrl-C) the temporary folder is removed and `target` is left
-    untouched; the swap itself cannot be interrupted half-way.
+    On any exception (or Ctrl-C, SIGTERM) the temporary folder is removed and `target` is
+    left untouched; the swap itself cannot be interrupted half-way. The folder gets the mode
+    of a plain `mkdir` (the user's umask).
     """
     target = Path(target)
     check_target(target, overwrite)
@@ -341,6 +323,7 @@ def staged_folder(target: Path, overwrite: bool = True):
         remove_abandoned_staging(target)
         # the pid in the name tells a later run whether a process still owns the folder
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
+        host.follow_umask(tmp, folder=True)  # mkdtemp's 0700 would make the outputs private once renamed
     except OSError as e:
         raise OutputError(f"cannot create the output folder {target}: {e}", field="output") from e
     try:
@@ -354,7 +337,7 @@ def staged_folder(target: Path, overwrite: bool = True):
         raise
     old = None
     try:
-        with _sigint_deferred():
+        with host.interrupts_deferred():
             if target.exists():
                 old = target.parent / f".{target.name}.old-{os.getpid()}"
                 shutil.rmtree(old, ignore_errors=True)

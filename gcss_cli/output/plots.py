@@ -33,6 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gcss_cli import host
+
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2), "xyz": (0, 1)}
 N_ELLIPSES = 12
 OPT_COLOR = "#1f9e4a"
@@ -559,19 +561,6 @@ def _plot_controller(plt, arrays: dict, path: Path) -> Path:
     return path
 
 
-def _die_with_parent() -> None:
-    """Linux: a forked drawing child gets SIGKILL when its parent ends (a stopped worker)."""
-    import ctypes
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-
-
 def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path]:
     """Write axis_error.png, joints.png and ellipses_top.png into `folder`; return their paths.
     `parallel` draws two of them in forked child processes (where fork exists), for a worker
@@ -584,12 +573,13 @@ def write_plots(arrays: dict, folder: Path, parallel: bool = False) -> list[Path
     jobs = list(_LAYERS)
     children = []
     if parallel and hasattr(os, "fork"):
+        parent = os.getpid()
         for name in jobs[1:]:
             pid = os.fork()
             if pid == 0:  # the child draws one plot and leaves without running the parent's exit handlers
                 code = 1
                 try:
-                    _die_with_parent()
+                    host.end_with_parent(parent)
                     _write(name, arrays, folder / name)
                     code = 0
                 except BaseException:  # noqa: BLE001 - a child reports any failure and exits

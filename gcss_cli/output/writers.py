@@ -12,20 +12,18 @@ other.
 
 from __future__ import annotations
 
-import multiprocessing
 from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
+
+from gcss_cli import host
 
 WORKER_NICENESS = 5  # the writers' priority below the solve's (a niceness increment)
 
 
 def _worker_start() -> None:
     import os
-    import signal
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the workers
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # and ends them with SIGTERM, silently
     # The solve is the critical path: the imports that overlap it take the spare core, not its
     os.nice(WORKER_NICENESS)
 
@@ -84,19 +82,13 @@ class Writers:
         """Fork the named workers that are not running yet; each imports its library at once.
         A worker forked after this process has imported what it needs (NumPy, Pinocchio) shares
         those imports; one forked before imports them again, on the other core."""
-        if "fork" not in multiprocessing.get_all_start_methods():
+        if not host.fork_available():
             return
-        ctx = multiprocessing.get_context("fork")
-        started = []
+        # forked now, so the imports overlap the solve; they end with this process (host.forked_pool)
         if plots and "plots" not in self._pools:
-            self._pools["plots"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_plots)
-            started.append(self._pools["plots"])
+            self._pools["plots"] = host.forked_pool(1, _preload_plots)
         if recording and "recording" not in self._pools:
-            self._pools["recording"] = ProcessPoolExecutor(1, mp_context=ctx, initializer=_preload_recording,
-                                                           initargs=(self.quiet,))
-            started.append(self._pools["recording"])
-        for pool in started:
-            pool.submit(int)  # fork now, so the imports overlap the solve
+            self._pools["recording"] = host.forked_pool(1, _preload_recording, (self.quiet,))
 
     def submit(self, worker: str, fn, *args) -> Future:
         """fn(*args) in the "plots" or the "recording" worker (in this process, at once, where

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcss_cli import host
 from gcss_cli.errors import GcssError, OutputError
 from gcss_cli.output.files import load_result
 from gcss_cli.task.simulate import Simulate
@@ -704,6 +705,7 @@ def _atomic(path: Path, write) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
+        host.follow_umask(Path(tmp), folder=False)  # mkstemp's 0600 would make the file private once renamed
         write(Path(tmp))
         os.replace(tmp, path)
     except BaseException:

@@ -37,11 +37,11 @@ import multiprocessing
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from gcss_cli import host
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
@@ -231,11 +231,12 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> np.ndarra
     count = s.res.solver.searches
     side = min(count - 1, _cores() - 1)
     # a daemonic process (a Dask or multiprocessing worker) may not start processes of its own
-    if side > 0 and "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon:
+    if side > 0 and host.fork_available() and not multiprocessing.current_process().daemon:
         _FORKED = (s, sweep, without)
         try:
-            with ProcessPoolExecutor(side, mp_context=multiprocessing.get_context("fork")) as pool:
-                jobs = [pool.submit(_search_forked, index) for index in range(1, count)]
+            # the forked searches end with this process, and at once when it is interrupted
+            with host.stopped_with(host.forked_pool(side, start=None)) as pool:
+                jobs = [host.submit_forking(pool, _search_forked, index) for index in range(1, count)]
                 results = [_search_alone(s, sweep, 0, without, s.progress)] + [job.result() for job in jobs]
         finally:
             _FORKED = None

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gcss_cli import host
 from gcss_cli.model import batch, ellipse
 
 # β's term is at most BETA_WEIGHT a waypoint, against the axis error e [rad] itself: β can
@@ -320,9 +321,10 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     def g_jacobian(x):
         return np.concatenate([cons(x)[1].ravel(), constant])[order]
 
+    raised: list[BaseException] = []  # what a callback raised: IPOPT only stops, CasADi keeps it from us
     f_fun = _callback("f", nx, ca.Sparsity.dense(1, 1), lambda x: obj(x)[0],
-                      ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :])
-    g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian)
+                      ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :], raised)
+    g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian, raised)
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
     lbg = [np.tile(per_wp_lb, nw), -(1.0 - STEP_ROOM) * p.step.ravel()]
     ubg = [np.tile(per_wp_ub, nw), (1.0 - STEP_ROOM) * p.step.ravel()]
@@ -342,10 +344,17 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
             **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
+    stop = _stop_on_interrupt(nx, n_g)  # IPOPT asks it after every iteration
+    opts["iteration_callback"] = stop
     solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
     lbx_a, ubx_a = np.concatenate(lbx), np.concatenate(ubx)
     x0 = np.clip(x0, lbx_a, ubx_a)
-    sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    # an interrupt (Ctrl-C, SIGTERM) is only recorded during the solve, which the iteration
+    # callback then stops, and raised after it: raised in a callback, CasADi would catch it
+    with host.interrupts_polled():
+        sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+    if raised:  # an error in a callback ends the run, not only the solve
+        raise raised[0]
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
     q, kj = _split(p, xs)
@@ -396,9 +405,53 @@ def _difference_matrix(nw: int, n: int):
     return coo_matrix((values, (np.r_[r, r], np.r_[r, r + n])), shape=((nw - 1) * n, nw * n))
 
 
-def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
-    """A casadi function of x (nx,) evaluated by numpy, with its Jacobian also by numpy."""
+def _stop_on_interrupt(nx: int, n_g: int):
+    """IPOPT's intermediate callback (CasADi's `iteration_callback`): stop the solve once an
+    interrupting signal was received (`host.received`)."""
     import casadi as ca
+
+    class Stop(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("gcss_stop", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "stop"
+
+        def get_sparsity_in(self, i):
+            size = {"x": nx, "lam_x": nx, "g": n_g, "lam_g": n_g, "f": 1}.get(ca.nlpsol_out(i), 0)
+            return ca.Sparsity.dense(size, 1) if size else ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            return [ca.DM(1.0 if host.received() is not None else 0.0)]
+
+    return Stop()
+
+
+def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn, raised: list[BaseException]):
+    """A casadi function of x (nx,) evaluated by numpy, with its Jacobian also by numpy.
+    Whatever an evaluation raises is appended to `raised` (CasADi catches it and only ends
+    the solve with "NonIpopt_Exception_Thrown"), for the caller to raise again."""
+    import casadi as ca
+
+    def kept(f):
+        def call(*args):
+            try:
+                return f(*args)
+            except BaseException as e:
+                raised.append(e)
+                raise
+
+        return call
 
     class Jac(ca.Callback):
         def __init__(self):
@@ -417,6 +470,7 @@ def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
         def get_sparsity_out(self, i):
             return jac_sparsity
 
+        @kept
         def eval(self, arg):
             values = np.asarray(jac_fn(np.array(arg[0]).ravel()), dtype=float)
             if values.ndim == 2:  # dense
@@ -441,6 +495,7 @@ def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn):
         def get_sparsity_out(self, i):
             return out_sparsity
 
+        @kept
         def eval(self, arg):
             return [ca.DM(np.asarray(fn(np.array(arg[0]).ravel()), dtype=float).reshape(out_sparsity.shape))]
 
