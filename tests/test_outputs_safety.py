@@ -224,6 +224,25 @@ def test_sigint_during_start_up_is_one_line(tmp_path, delay_s):
     assert lines in ([], ["error: interrupted; earlier outputs were left as they were"]), out
 
 
+def test_output_folder_follows_the_umask(tmp_path, runner):
+    """The folder, plots/ and every file (the plots and the recording, written by the
+    workers, included) get the mode of a plain mkdir and open: 0777 / 0666 less the umask
+    (here 027: 750 and 640; tests/test_simulate.py has 022 and simulate's files)."""
+    out = tmp_path / "out"
+    mask = 0o027
+    previous = os.umask(mask)
+    try:
+        r = invoke(runner, "optimize", write(tmp_path), "-o", out, "-q")
+    finally:
+        os.umask(previous)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    paths = [out, *out.rglob("*")]
+    assert out / "plots" / "axis_error.png" in paths and out / "recording.rrd" in paths
+    wrong = {str(p): oct(p.stat().st_mode & 0o777) for p in paths
+             if p.stat().st_mode & 0o777 != (0o777 if p.is_dir() else 0o666) & ~mask}
+    assert wrong == {}
+
+
 def test_staged_folder_swap_defers_sigint(tmp_path):
     """A SIGINT arriving during the rename pair is delivered after it: the target is never missing."""
     from gcss_cli.output import files as outputs

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +36,29 @@ def _small_bolt_task(folder: Path, **simulate) -> Path:
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
+    """An output folder and `gcss simulate` of it, both run with the umask 022."""
     tmp = tmp_path_factory.mktemp("sim")
     task = _small_bolt_task(tmp)
     out = tmp / "out"
-    r = _invoke("optimize", task, "-o", out, "-q", "--no-plots", "--no-recording")
-    assert r.exit_code == 0, r.output
-    r = _invoke("simulate", out)
+    mask = os.umask(0o022)
+    try:
+        r = _invoke("optimize", task, "-o", out, "-q", "--no-plots", "--no-recording")
+        assert r.exit_code == 0, r.output
+        r = _invoke("simulate", out)
+    finally:
+        os.umask(mask)
     return out, r
+
+
+def test_outputs_follow_the_umask(simulated):
+    """With the umask 022, the output folder and what simulate writes into it are readable by
+    all (755 folders, 644 files), as a plain mkdir and open make them."""
+    out, r = simulated
+    assert r.exit_code == 0, r.output
+    modes = {str(p.relative_to(out.parent)): stat.S_IMODE(p.stat().st_mode) for p in [out, *out.rglob("*")]}
+    assert "out/simulation.json" in modes and "out/plots" in modes
+    wrong = {p: oct(m) for p, m in modes.items() if m != (0o755 if (out.parent / p).is_dir() else 0o644)}
+    assert wrong == {}
 
 
 def test_simulate_runs_and_writes_outputs(simulated):
