@@ -478,10 +478,15 @@ def write_run(run, folder: Path, *, overwrite: bool = True, plots: bool = True, 
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Write JSON atomically (temp file + rename in the same folder)."""
+    """Write JSON atomically (temp file + rename in the same folder); the temp file goes
+    whatever fails."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -589,10 +594,18 @@ def read_report_json(path: Path) -> tuple[dict, str]:
 
 
 def write_verification(path: Path, fv) -> None:
-    """Update report.json with the checks and metrics of `gcss verify`, keeping the rest."""
+    """Update report.json with the checks and metrics of `gcss verify`, keeping the rest;
+    `OutputError` (exit 2) when it is read-only or cannot be written."""
     rep = dict(fv.report)
     rep["checks"] = [c.as_dict() for c in fv.verification.checks]
     rep["passed"] = fv.verification.passed
     rep.setdefault("metrics", {})["verified"] = metrics(fv.verification.evaluation, fv.q)
     rep.setdefault("timings_s", {})["verify"] = fv.time_s
-    write_json(path, rep)
+    # a report.json that no one may write was made read-only on purpose: it is not replaced
+    if path.exists() and not (path.stat().st_mode & 0o222 and os.access(path, os.W_OK)):
+        raise OutputError("read-only, so the checks were not recorded in it (make it writable to record them)",
+                          file=path)
+    try:
+        write_json(path, rep)
+    except OSError as e:
+        raise OutputError(f"cannot write: {e.strerror or e}; the checks were not recorded", file=path) from e
