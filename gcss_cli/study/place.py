@@ -348,6 +348,23 @@ def _client(workers: int | None, scheduler: str | None):
     return Client(cluster), cluster
 
 
+def _kill_workers(cluster) -> None:
+    """SIGKILL the worker processes of a LocalCluster (their unfinished placements are lost
+    anyway): its close then takes a fraction of a second, not the seconds a busy worker
+    keeps a graceful close waiting."""
+    import signal
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(nanny, "pid", None)
+        if hasattr(nanny, "close_gracefully"):
+            nanny.close_gracefully(reason="gcss-interrupted")  # a worker that exits now is not restarted
+        if pid:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+
 def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               resume: bool = False, best: bool = True, plots: bool = True, recording: bool = True,
               progress: Callable[[int, int, PlacementResult | None], None] | None = None) -> Study:
@@ -405,6 +422,10 @@ def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None 
                         rows.append(row)
                         if progress is not None:
                             progress(len(rows), total, row)
+        except BaseException:
+            if cluster is not None:  # an interrupt or a failure: no graceful close, which waits for busy workers
+                _kill_workers(cluster)
+            raise
         finally:
             if client is not None:
                 client.close()
