@@ -157,3 +157,48 @@ def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
         xm[3 * n + j] -= eps
         fd = (wholepath.exact_axis_constraints(p, xp, frames)[0][3] - wholepath.exact_axis_constraints(p, xm, frames)[0][3])
         np.testing.assert_allclose(jac[3][:, j], fd / (2 * eps), atol=1e-6)
+
+
+def _interrupt_at_evaluation(monkeypatch, k: int, action):
+    """Run `action()` at the k-th evaluation of the objective (inside IPOPT's callbacks)."""
+    real = wholepath.objective_and_gradient
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == k:
+            action()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(wholepath, "objective_and_gradient", counted)
+    return calls
+
+
+def test_ctrl_c_inside_ipopt_ends_the_solve_and_is_raised(hard, monkeypatch):
+    """Python's own Ctrl-C (a library caller's) raised in a callback: CasADi catches it and
+    IPOPT returns "NonIpopt_Exception_Thrown"; solve raises it again instead of returning."""
+    res, base = hard
+
+    def ctrl_c():
+        raise KeyboardInterrupt
+
+    calls = _interrupt_at_evaluation(monkeypatch, 3, ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        wholepath.solve(method.path_nlp(res, res.kj), base.q)
+    assert len(calls) == 3  # IPOPT stopped at the interrupted evaluation
+
+
+def test_sigterm_inside_ipopt_stops_it_at_its_next_iteration(hard, monkeypatch):
+    """Under gcss's handler (host.interrupts_raise) a signal during the solve is recorded,
+    IPOPT stops at its next iteration, and solve raises `Interrupted` with the signal."""
+    import os
+    import signal
+
+    from gcss_cli import host
+
+    res, base = hard
+    calls = _interrupt_at_evaluation(monkeypatch, 3, lambda: os.kill(os.getpid(), signal.SIGTERM))
+    with host.interrupts_raise(), pytest.raises(host.Interrupted) as e:
+        wholepath.solve(method.path_nlp(res, res.kj), base.q)
+    assert e.value.signum == signal.SIGTERM and e.value.exit_code == 143
+    assert len(calls) <= 5  # a solve runs to dozens of evaluations

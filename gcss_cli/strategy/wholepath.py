@@ -321,7 +321,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     def g_jacobian(x):
         return np.concatenate([cons(x)[1].ravel(), constant])[order]
 
-    raised: list[BaseException] = []  # what a callback raised: IPOPT only stops, CasADi keeps it from us
+    raised: list[BaseException] = []  # a Ctrl-C in a callback: IPOPT only stops, CasADi keeps it from us
     f_fun = _callback("f", nx, ca.Sparsity.dense(1, 1), lambda x: obj(x)[0],
                       ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :], raised)
     g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian, raised)
@@ -353,7 +353,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     # callback then stops, and raised after it: raised in a callback, CasADi would catch it
     with host.interrupts_polled():
         sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
-    if raised:  # an error in a callback ends the run, not only the solve
+    if raised:  # Python's own Ctrl-C (a library caller's, without the polled handler) ends the run too
         raise raised[0]
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
@@ -439,15 +439,16 @@ def _stop_on_interrupt(nx: int, n_g: int):
 
 def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn, raised: list[BaseException]):
     """A casadi function of x (nx,) evaluated by numpy, with its Jacobian also by numpy.
-    Whatever an evaluation raises is appended to `raised` (CasADi catches it and only ends
-    the solve with "NonIpopt_Exception_Thrown"), for the caller to raise again."""
+    A KeyboardInterrupt (or SystemExit) that an evaluation raises is appended to `raised`
+    (CasADi catches it and only ends the solve with "NonIpopt_Exception_Thrown"), for the
+    caller to raise again; an error ends the solve with that status, as before."""
     import casadi as ca
 
     def kept(f):
         def call(*args):
             try:
                 return f(*args)
-            except BaseException as e:
+            except (KeyboardInterrupt, SystemExit) as e:
                 raised.append(e)
                 raise
 
