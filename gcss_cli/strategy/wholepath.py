@@ -346,12 +346,13 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     stop = _stop_on_interrupt(nx, n_g)  # IPOPT asks it after every iteration
     opts["iteration_callback"] = stop
-    solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
     lbx_a, ubx_a = np.concatenate(lbx), np.concatenate(ubx)
     x0 = np.clip(x0, lbx_a, ubx_a)
-    # an interrupt (Ctrl-C, SIGTERM) is only recorded during the solve, which the iteration
-    # callback then stops, and raised after it: raised in a callback, CasADi would catch it
+    # an interrupt (Ctrl-C, SIGTERM) is only recorded while CasADi runs (building the solver
+    # calls back into Python too), the iteration callback stops IPOPT, and it is raised after:
+    # raised in a callback, CasADi would catch it or turn it into a RuntimeError
     with host.interrupts_polled():
+        solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
         sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     if raised:  # Python's own Ctrl-C (a library caller's, without the polled handler) ends the run too
         raise raised[0]
