@@ -64,34 +64,26 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: temporary folders are removed
-
-
 def handles_errors(fn):
-    """Turn gcss errors into one message and exit 2; Ctrl-C (and SIGTERM) into exit 130."""
+    """Turn gcss errors into one message and exit 2; Ctrl-C into exit 130 and SIGTERM into exit
+    143 (128 + the signal's number, as a shell reports a process the signal ended), in any stage."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         import signal
-        import threading
 
-        previous = None
-        if threading.current_thread() is threading.main_thread():
-            # SIGINT too: a process started in the background by a shell inherits it ignored,
-            # and then Python raises no KeyboardInterrupt for a SIGINT sent to it
-            previous = (signal.signal(signal.SIGTERM, _terminate),
-                        signal.signal(signal.SIGINT, signal.default_int_handler))
-        try:
-            return fn(*args, **kwargs)
-        except GcssError as e:
-            _fail(str(e), e.exit_code)
-        except KeyboardInterrupt:
-            _fail("interrupted; earlier outputs were left as they were", 130)
-        finally:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous[0])
-                signal.signal(signal.SIGINT, previous[1])
+        from gcss_cli import host
+
+        # SIGINT too: a process started in the background by a shell inherits it ignored,
+        # and then Python raises no KeyboardInterrupt for a SIGINT sent to it
+        with host.interrupts_raise():
+            try:
+                return fn(*args, **kwargs)
+            except GcssError as e:
+                _fail(str(e), e.exit_code)
+            except KeyboardInterrupt as e:
+                how = "terminated (SIGTERM)" if getattr(e, "signum", None) == signal.SIGTERM else "interrupted"
+                _fail(f"{how}; earlier outputs were left as they were", getattr(e, "exit_code", 130))
 
     return wrapper
 
@@ -151,8 +143,10 @@ def optimize(
 
         try:
             r = run(task, progress=progress_cb, on_resolved=resolved)
-        finally:
-            finish()
+        except BaseException:
+            finish(False)
+            raise
+        finish(True)
         outputs.write_run(r, folder, overwrite=not no_overwrite, plots=not no_plots, recording=not no_recording,
                           t_start=t_start, quiet=quiet, warn=_warn, writers=writers)
     ev = r.verification.evaluation
@@ -332,9 +326,10 @@ def _exact_branch_hints(out, r) -> None:
 
 def _progress(quiet: bool):
     """Progress on stderr: a bar per stage in a terminal; elsewhere (a CI log, a pipe) a line
-    when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time."""
+    when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time.
+    Returns (the callback, finish(done)): `done` is False when the run failed or was interrupted."""
     if quiet:
-        return None, lambda: None
+        return None, lambda done: None
     if not sys.stderr.isatty():
         return _progress_lines()
     from rich.console import Console
@@ -352,7 +347,7 @@ def _progress(quiet: bool):
             state[stage] = bar.add_task(stage, total=n)
         bar.update(state[stage], completed=i, total=n)
 
-    return cb, bar.stop
+    return cb, lambda done: bar.stop()
 
 
 LOG_EVERY_S = 10.0
@@ -376,35 +371,79 @@ def _progress_lines():
             state["said"] = now
             say(f"{stage}: {i} of {n} waypoints done, {n - i} left")
 
-    return cb, lambda: say("done") if state["stage"] else None
+    def finish(done: bool) -> None:  # `done` only when the run ended: an error or interrupt says its own line
+        if done and state["stage"]:
+            say("done")
+
+    return cb, finish
 
 
 @app.command()
 @handles_errors
 def verify(
-    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    folders: Annotated[list[Path], typer.Argument(help="output folders of `gcss optimize` (one or more)")],
     task: Annotated[Path | None, typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
+    quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only each folder's verdict line")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="print a JSON array on stdout instead of the tables: one object per folder (checks with their values and limits, metrics)")] = False,
+    junit: Annotated[Path | None, typer.Option("--junit", help="write a JUnit XML report to this file: one test case per check per folder")] = None,
 ):
-    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json.
+    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json,
+    for each folder given (more than one: then a summary line).
 
-    Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable.
+    Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable or report.json
+    cannot be written; over many folders, the worst of theirs.
     """
+    import json
+
+    from gcss_cli.cli.terminal import console
+    from gcss_cli.output import ci
+
+    out = console()
+    results = [_verify_folder(folder, task, out, tables=not (quiet or as_json), verdict=not as_json)
+               for folder in folders]
+    if junit is not None:
+        ci.write_junit(results, junit)
+    if as_json:
+        print(json.dumps([ci.as_json(r) for r in results], indent=2, allow_nan=False))
+    elif len(results) > 1:
+        out.print(ci.summary_line(results))
+    raise typer.Exit(ci.worst_exit_code(results))
+
+
+def _verify_folder(folder: Path, task: Path | None, out, tables: bool, verdict: bool):
+    """`gcss verify` of one folder as an `output.ci.FolderResult`: with `tables` its tables,
+    with `verdict` its verdict line, on stdout; an unreadable folder's error on stderr."""
+    from rich.markup import escape
+
     from gcss_cli.cli.summary import checks_table, comparison_table
     from gcss_cli.cli.terminal import console
+    from gcss_cli.output import ci
     from gcss_cli.output import files as outputs
     from gcss_cli.output.folder import verify_folder
 
-    fv = verify_folder(folder, task)
-    out = console()
-    out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None,
-                               fv.verification.evaluation, fv.q, fv.kj))
-    out.print(checks_table(fv.verification.checks))
-    outputs.write_verification(folder / "report.json", fv)
-    if fv.verification.passed:
-        out.print("[green]PASS[/]")
-        raise typer.Exit(0)
-    out.print("[red]FAIL[/]: " + ", ".join(c.name for c in fv.verification.checks if not c.passed))
-    raise typer.Exit(1)
+    err = console(stderr=True)
+    try:
+        fv = verify_folder(folder, task)
+    except GcssError as e:
+        err.print(f"[bold red]error[/]: {escape(str(e))}", soft_wrap=True)
+        return ci.FolderResult(folder, error=str(e))
+    result = ci.FolderResult(folder, fv.verification.checks, metrics=outputs.metrics(fv.verification.evaluation, fv.q))
+    if tables:
+        out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None,
+                                   fv.verification.evaluation, fv.q, fv.kj))
+        out.print(checks_table(fv.verification.checks))
+    try:
+        outputs.write_verification(folder / "report.json", fv)
+    except GcssError as e:  # the checks stand (in --json and --junit too); the folder is exit 2
+        err.print(f"[bold red]error[/]: {escape(str(e))}", soft_wrap=True)
+        result.error = str(e)
+        return result
+    if not verdict:
+        return result
+    failed = ", ".join(c.name for c in result.checks if not c.passed)
+    line = "[green]PASS[/]" if not failed else f"[red]FAIL[/] ({failed})"
+    out.print(f"{line}: {escape(str(folder))}", soft_wrap=True)
+    return result
 
 
 @app.command()

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gcss_cli import __version__
+from gcss_cli import __version__, host
 from gcss_cli.core.evaluate import joint_steps
 from gcss_cli.errors import OutputError
 from gcss_cli.output.active import HEADER as ACTIVE_HEADER
@@ -330,30 +330,12 @@ def _check_writable(target: Path) -> None:
 
 
 @contextmanager
-def _sigint_deferred():
-    """Hold Ctrl-C for the few instructions of a folder swap, then deliver it."""
-    import signal
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got = []
-    previous = signal.signal(signal.SIGINT, lambda s, f: got.append(s))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    if got:
-        raise KeyboardInterrupt
-
-
-@contextmanager
 def staged_folder(target: Path, overwrite: bool = True):
     """Yield a temporary sibling folder; on success it replaces `target` whole.
 
-    On any exception (or Ctrl-C) the temporary folder is removed and `target` is left
-    untouched; the swap itself cannot be interrupted half-way.
+    On any exception (or Ctrl-C, SIGTERM) the temporary folder is removed and `target` is
+    left untouched; the swap itself cannot be interrupted half-way. The folder gets the mode
+    of a plain `mkdir` (the user's umask).
     """
     target = Path(target)
     check_target(target, overwrite)
@@ -362,6 +344,7 @@ def staged_folder(target: Path, overwrite: bool = True):
         remove_abandoned_staging(target)
         # the pid in the name tells a later run whether a process still owns the folder
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
+        host.follow_umask(tmp, folder=True)  # mkdtemp's 0700 would make the outputs private once renamed
     except OSError as e:
         raise OutputError(f"cannot create the output folder {target}: {e}", field="output") from e
     try:
@@ -375,7 +358,7 @@ def staged_folder(target: Path, overwrite: bool = True):
         raise
     old = None
     try:
-        with _sigint_deferred():
+        with host.interrupts_deferred():
             if target.exists():
                 old = target.parent / f".{target.name}.old-{os.getpid()}"
                 shutil.rmtree(old, ignore_errors=True)
@@ -518,10 +501,15 @@ def write_run(run, folder: Path, *, overwrite: bool = True, plots: bool = True, 
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Write JSON atomically (temp file + rename in the same folder)."""
+    """Write JSON atomically (temp file + rename in the same folder); the temp file goes
+    whatever fails."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def read_joints_csv(path: Path, joint_names: list[str], n_waypoints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -629,10 +617,18 @@ def read_report_json(path: Path) -> tuple[dict, str]:
 
 
 def write_verification(path: Path, fv) -> None:
-    """Update report.json with the checks and metrics of `gcss verify`, keeping the rest."""
+    """Update report.json with the checks and metrics of `gcss verify`, keeping the rest;
+    `OutputError` (exit 2) when it is read-only or cannot be written."""
     rep = dict(fv.report)
     rep["checks"] = [c.as_dict() for c in fv.verification.checks]
     rep["passed"] = fv.verification.passed
     rep.setdefault("metrics", {})["verified"] = metrics(fv.verification.evaluation, fv.q)
     rep.setdefault("timings_s", {})["verify"] = fv.time_s
-    write_json(path, rep)
+    # a report.json that no one may write was made read-only on purpose: it is not replaced
+    if path.exists() and not (path.stat().st_mode & 0o222 and os.access(path, os.W_OK)):
+        raise OutputError("read-only, so the checks were not recorded in it (make it writable to record them)",
+                          file=path)
+    try:
+        write_json(path, rep)
+    except OSError as e:
+        raise OutputError(f"cannot write: {e.strerror or e}; the checks were not recorded", file=path) from e
