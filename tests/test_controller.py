@@ -135,7 +135,7 @@ constraints: {{pose: [x, y, z, rx, ry, rz]}}
 stiffness: {{mode: perpendicular, alpha: 5, space: xy, joint: [500, 500, 500, 500, 500, 500]}}
 solver: {{strategy: greedy}}
 verify: {{max_axis_error_deg: 90}}
-controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], approach: false}}
+controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], jerk_limit: [40, 40, 40, 40, 40, 40], approach: false}}
 """
 
 
@@ -224,26 +224,40 @@ def test_bad_controller_settings_name_the_field(tmp_path, runner, change, field)
 
 
 def test_an_arm_without_published_accelerations_asks_for_them(tmp_path, runner):
+    """`gcss validate` (nothing computed) names both limits the UR5 lacks, and the joints."""
     task = write_task(tmp_path, "ur5_wiping", "ur5", **{"trajectory.samples": 5, "controller": {}})
-    r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
+    r = invoke(runner, "validate", task)
     assert r.exit_code == 2, r.stdout + r.stderr
     assert "controller.acceleration_limit" in r.stderr and "shoulder_pan_joint" in r.stderr
+    assert "controller.jerk_limit" in r.stderr
+    r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
+    assert r.exit_code == 2 and "controller.jerk_limit" in r.stderr and not (tmp_path / "out").exists()
 
 
-def test_approach_is_time_optimal_trapezoid():
-    """Rest to rest along a straight joint line: some joint reaches its velocity or its
-    acceleration limit, none exceeds either, and the time is the closed-form minimum."""
-    from gcss_cli.control.controller import approach
+def test_approach_is_a_jerk_limited_rest_to_rest_move():
+    """Rest to rest along a straight joint line: q̇ = q̈ = 0 at both ends, every joint within its
+    velocity, acceleration and jerk limits (the derivatives recomputed by finite differences of q),
+    and no faster than the jerk-free trapezoid's closed-form minimum (1.5 s) nor much slower than
+    that minimum plus the two filters, at the planning margin."""
+    from gcss_cli.control.controller import PLAN_MARGIN, approach
+    from gcss_cli.control.timing import Limits
 
     q0, q1 = np.zeros(3), np.array([1.0, -0.5, 0.2])
-    v, a = np.array([1.0, 1.0, 1.0]), np.array([2.0, 4.0, 4.0])
-    seg = approach(q0, q1, v, a)
-    tau = np.linspace(0, seg.duration, 2001)
-    q, qd, qdd, _, phase = seg.evaluate(tau)
-    assert np.allclose(q[0], q0) and np.allclose(q[-1], q1)
-    assert np.all(np.abs(qd) <= v + 1e-12) and np.all(np.abs(qdd) <= a + 1e-12)
-    # joint 0 binds: 1 rad at ≤ 1 rad/s, ≤ 2 rad/s² → 0.5 s up, 0.5 s down, 0.5 s coasting
-    assert seg.duration == pytest.approx(1.5)
+    lim = Limits(np.array([1.0, 1.0, 1.0]), np.array([2.0, 4.0, 4.0]), np.array([40.0, 40.0, 40.0]))
+    seg = approach(q0, q1, lim, 1e-5)
+    h = 1e-4
+    tau = np.arange(0.0, seg.duration + h, h)
+    q, qd, qdd, qddd, _, phase = seg.evaluate(tau)
+    assert np.allclose(q[0], q0) and np.allclose(q[-1], q1, atol=1e-12)
+    assert np.abs(qd[[0, -1]]).max() < 1e-9 and np.abs(qdd[[0, -1]]).max() < 1e-6
+    ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)
+    v = np.diff(ext, axis=0) / h
+    a = np.diff(v, axis=0) / h
+    j = np.diff(a, axis=0) / h
+    assert np.all(np.abs(v) <= lim.v * 1.001) and np.all(np.abs(a) <= lim.a * 1.001)
+    assert np.all(np.abs(j) <= lim.j * 1.001)
+    assert np.abs(qd - np.gradient(q, h, axis=0)).max() < 1e-3  # q̇ is the derivative of q
+    assert 1.5 <= seg.duration <= (1.5 + 2 * 2.0 / 40.0) / PLAN_MARGIN + 1e-9  # two filters of width a/j
     assert np.all(phase == 0)
 
 

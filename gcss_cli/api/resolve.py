@@ -68,6 +68,10 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                                                                                       "stiffness.schedule.rate_limit")
         if wrong_count is not None:
             problems.append(wrong_count)
+    if task.controller is not None:  # the limits the controller needs, named before anything is computed
+        from gcss_cli.control.controller import limit_problems
+
+        problems += limit_problems(arm, task)
     if problems:
         problems += reach_problems(arm, task.trajectory, task.constraints.pose, base)  # one report for all
         raise RobotError([Problem(p.reason, p.field, p.file or str(task_file)) for p in problems])

@@ -31,11 +31,17 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
+from gcss_cli.control.timing import Clock, Geometry, Limits, fastest, motion, profile, ramped
 from gcss_cli.core.verify import Check
 
-# toppra enforces its limits at grid points; planning slightly inside them keeps the samples
-# between grid points inside too (checked at every sample, not assumed)
+# every clock is fitted to this fraction of each limit on a grid (`Limits.grid_step`) fine enough
+# that q̈ moves by at most GRID_SLACK·a between its points; the rest covers round-off
 PLAN_MARGIN = 0.98
+GRID_SLACK = 0.01
+# filter widths tried for a time-optimal clock, as multiples of min(a/j) (`_windows`)
+WINDOW_FACTORS = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
+# ramp filter widths tried for a timed path: RAMP_MIN_S [s], growing by RAMP_GROWTH
+RAMP_MIN_S, RAMP_GROWTH = 1e-3, 1.25
 GRID_PER_WAYPOINT = 8  # toppra grid points per waypoint interval
 RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
 # a suggested duration gets this much extra over the one that meets the limits exactly, so the
@@ -49,18 +55,22 @@ SPLINE_ORDER = 2
 # Vendor-published per-joint acceleration limits [rad/s²], by example-robot-data name.
 # panda: libfranka include/franka/rate_limiting.h, kMaxJointAcceleration (Franka Emika).
 ACCELERATION_LIMITS = {"panda": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
+# Vendor-published per-joint jerk limits [rad/s³]; panda: the same header, kMaxJointJerk.
+JERK_LIMITS = {"panda": (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)}
 
 
 @dataclass(frozen=True)
 class ControllerSettings:
     """What the controller stage needs; limits per joint.
 
-    velocity_limit [rad/s] and acceleration_limit [rad/s²] are the arm's; the scales in (0, 1]
-    multiply them for planning and checking."""
+    velocity_limit [rad/s], acceleration_limit [rad/s²] and jerk_limit [rad/s³] are the arm's;
+    the scales in (0, 1] multiply them for planning and checking (the jerk by
+    acceleration_scale: a slower arm changes its acceleration more slowly too)."""
 
     rate_hz: float
     velocity_limit: np.ndarray
     acceleration_limit: np.ndarray
+    jerk_limit: np.ndarray
     velocity_scale: float = 1.0
     acceleration_scale: float = 1.0
     approach: bool = True
@@ -76,12 +86,22 @@ class ControllerSettings:
         """(n,) acceleration limit used [rad/s²]."""
         return self.acceleration_scale * np.asarray(self.acceleration_limit, dtype=float)
 
+    @property
+    def j_max(self) -> np.ndarray:
+        """(n,) jerk limit used [rad/s³]."""
+        return self.acceleration_scale * np.asarray(self.jerk_limit, dtype=float)
+
+    @property
+    def limits(self) -> Limits:
+        """The three limits used, for the timing."""
+        return Limits(self.v_max, self.a_max, self.j_max)
+
 
 @dataclass
 class Segment:
     """A piece of motion: `evaluate(tau)` at local times tau ∈ [0, duration] [s] gives
-    q [rad], q̇ [rad/s], q̈ [rad/s²] (each (M, n)), the fractional waypoint index (M,)
-    and the phase code (M,)."""
+    q [rad], q̇ [rad/s], q̈ [rad/s²], q⃛ [rad/s³] (each (M, n)), the fractional waypoint index
+    (M,) and the phase code (M,)."""
 
     duration: float
     evaluate: Callable[[np.ndarray], tuple[np.ndarray, ...]]
@@ -89,56 +109,77 @@ class Segment:
     method: str = ""
 
 
-def approach(q_from: np.ndarray, q_to: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment:
-    """Rest-to-rest straight joint-space move q_from → q_to [rad], time-optimal within the
-    limits: the path parameter s ∈ [0, 1] follows a trapezoid (or triangle) profile with
-    ṡ ≤ min_j v_j/|Δq_j| and s̈ ≤ min_j a_j/|Δq_j|."""
+def _windows(limits: Limits) -> list[float]:
+    """Filter widths [s] tried for a time-optimal clock: multiples of the time the fastest-jerking
+    joint needs to build up its acceleration (a/j, where a trapezoid plus one filter is the
+    double-S profile)."""
+    base = float(np.min(limits.a / limits.j))
+    return [base * f for f in WINDOW_FACTORS]
+
+
+def _segment(clock: Clock, geometry: Geometry, phase_of: Callable[[np.ndarray], np.ndarray],
+             index_of: Callable[[np.ndarray], np.ndarray], waypoint_times: np.ndarray | None,
+             method: str) -> Segment:
+    def evaluate(tau: np.ndarray) -> tuple[np.ndarray, ...]:
+        tau = np.clip(np.asarray(tau, float), 0.0, clock.duration)
+        s, q, qd, qdd, qddd = motion(geometry, clock, tau)
+        return q, qd, qdd, qddd, index_of(s), phase_of(tau)
+
+    return Segment(clock.duration, evaluate, waypoint_times=waypoint_times, method=method)
+
+
+def approach(q_from: np.ndarray, q_to: np.ndarray, limits: Limits, step: float) -> Segment:
+    """Rest-to-rest straight joint-space move q_from → q_to [rad] within the limits: the path
+    parameter s ∈ [0, 1] follows the time-optimal trapezoid (ṡ ≤ min_j v_j/|Δq_j|,
+    s̈ ≤ min_j a_j/|Δq_j|) filtered to a jerk-limited clock (`timing`), on a grid of `step` [s]."""
     dq = np.asarray(q_to, float) - np.asarray(q_from, float)
     span = np.abs(dq)
     moving = span > 0
     if not moving.any():
         return Segment(0.0, lambda tau: _hold(q_to, tau, 0.0, APPROACH), method="none")
-    sd_max = float(np.min(v_max[moving] / span[moving]))
-    sdd_max = float(np.min(a_max[moving] / span[moving]))
+    sd_max = float(np.min(limits.v[moving] / span[moving]))
+    sdd_max = float(np.min(limits.a[moving] / span[moving]))
     t_acc = sd_max / sdd_max
     if sdd_max * t_acc**2 >= 1.0:  # never reaches sd_max: triangle
-        t_acc = math.sqrt(1.0 / sdd_max)
-        t_coast = 0.0
-        sd_peak = sdd_max * t_acc
+        t_acc, t_coast = math.sqrt(1.0 / sdd_max), 0.0
     else:
-        sd_peak = sd_max
         t_coast = (1.0 - sdd_max * t_acc**2) / sd_max
-    total = 2 * t_acc + t_coast
+    peak, s_acc = sdd_max * t_acc, 0.5 * sdd_max * t_acc**2
+    pieces = [(t_acc, [0.5 * sdd_max, 0.0, 0.0])] + ([(t_coast, [0.0, peak, s_acc])] if t_coast > 0 else []) \
+        + [(t_acc, [-0.5 * sdd_max, peak, s_acc + peak * t_coast])]
+    breaks = np.concatenate([[0.0], np.cumsum([h for h, _ in pieces])])
+    base = profile(breaks, np.array([c for _, c in pieces]).T, pad=1.0 + breaks[-1])
+    q_from = np.asarray(q_from, float)
 
-    def evaluate(tau):
-        tau = np.clip(np.asarray(tau, float), 0.0, total)
-        s = np.empty_like(tau)
-        sd = np.empty_like(tau)
-        sdd = np.empty_like(tau)
-        a = tau < t_acc
-        c = (tau >= t_acc) & (tau < t_acc + t_coast)
-        d = ~(a | c)
-        s[a], sd[a], sdd[a] = 0.5 * sdd_max * tau[a] ** 2, sdd_max * tau[a], sdd_max
-        s_acc = 0.5 * sdd_max * t_acc**2
-        s[c], sd[c], sdd[c] = s_acc + sd_peak * (tau[c] - t_acc), sd_peak, 0.0
-        r = total - tau[d]
-        s[d], sd[d], sdd[d] = 1.0 - 0.5 * sdd_max * r**2, sdd_max * r, -sdd_max
-        q = q_from + s[:, None] * dq
-        return q, sd[:, None] * dq, sdd[:, None] * dq, np.zeros(len(tau)), np.full(len(tau), APPROACH)
+    def geometry(s: np.ndarray) -> tuple[np.ndarray, ...]:
+        m = len(s)
+        return q_from + s[:, None] * dq, np.tile(dq, (m, 1)), np.zeros((m, len(dq))), np.zeros((m, len(dq)))
 
-    return Segment(total, evaluate, method="trapezoid")
+    clock = fastest(base, float(breaks[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
+    return _segment(clock, geometry, lambda tau: np.full(len(tau), APPROACH), lambda s: np.zeros(len(s)),
+                    None, "double-S (filtered trapezoid)")
 
 
 def _hold(q, tau, u, phase):
     tau = np.atleast_1d(np.asarray(tau, float))
     m, n = len(tau), len(q)
-    return (np.tile(np.asarray(q, float), (m, 1)), np.zeros((m, n)), np.zeros((m, n)), np.full(m, float(u)),
-            np.full(m, phase))
+    return (np.tile(np.asarray(q, float), (m, 1)), np.zeros((m, n)), np.zeros((m, n)), np.zeros((m, n)),
+            np.full(m, float(u)), np.full(m, phase))
 
 
-def untimed_path(q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment:
-    """Time-optimal, rest-to-rest timing of the C² joint spline through the waypoints q (N, n)
-    [rad] under |q̇| ≤ v_max, |q̈| ≤ a_max (toppra). The spline's parameter is the waypoint index."""
+def _spline_geometry(spline: CubicSpline, end: float) -> Geometry:
+    def geometry(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        s = np.clip(s, 0.0, end)
+        return spline(s), spline(s, 1), spline(s, 2), spline(s, 3)
+
+    return geometry
+
+
+def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
+    """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
+    the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
+    v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits on a
+    grid of `step` [s] (`timing`)."""
     import toppra
     import toppra.algorithm as talgo
     import toppra.constraint as tcon
@@ -146,10 +187,9 @@ def untimed_path(q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment
     toppra.setup_logging("WARNING")
     n_wp = len(q)
     idx = np.arange(n_wp, dtype=float)
-    spline = CubicSpline(idx, q, bc_type="not-a-knot")
     path = toppra.SplineInterpolator(idx, q)
     grid = np.linspace(0.0, n_wp - 1.0, GRID_PER_WAYPOINT * (n_wp - 1) + 1)
-    v, a = PLAN_MARGIN * v_max, PLAN_MARGIN * a_max
+    v, a = limits.v, limits.a
     constraints = [tcon.JointVelocityConstraint(np.c_[-v, v]),
                    tcon.JointAccelerationConstraint(np.c_[-a, a],
                                                     discretization_scheme=tcon.DiscretizationType.Interpolation)]
@@ -163,92 +203,39 @@ def untimed_path(q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> Segment
     sdd = (sd[1:] ** 2 - sd[:-1] ** 2) / (2 * ds)
     dt = 2 * ds / (sd[1:] + sd[:-1])
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
-    d1, d2 = spline.derivative(1), spline.derivative(2)
-
-    def evaluate(tau):
-        tau = np.clip(np.asarray(tau, float), 0.0, t_grid[-1])
-        i = np.clip(np.searchsorted(t_grid, tau, side="right") - 1, 0, len(dt) - 1)
-        h = tau - t_grid[i]
-        s = np.minimum(grid[i] + sd[i] * h + 0.5 * sdd[i] * h**2, n_wp - 1.0)
-        s_dot = sd[i] + sdd[i] * h
-        s_ddot = sdd[i]
-        qs, q1, q2 = spline(s), d1(s), d2(s)
-        return (qs, q1 * s_dot[:, None], q2 * s_dot[:, None] ** 2 + q1 * s_ddot[:, None], s,
-                np.full(len(tau), PATH))
-
-    return Segment(float(t_grid[-1]), evaluate, waypoint_times=t_grid[::GRID_PER_WAYPOINT].copy(), method="toppra")
+    base = profile(t_grid, np.vstack([0.5 * sdd, sd[:-1], grid[:-1]]), pad=1.0 + t_grid[-1])
+    geometry = _spline_geometry(CubicSpline(idx, q, bc_type="not-a-knot"), n_wp - 1.0)
+    clock = fastest(base, float(t_grid[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
+    return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: s,
+                    clock.time_of(idx, step), "toppra, jerk-limited (filtered)")
 
 
-def timed_path(t: np.ndarray, q: np.ndarray, a_max: np.ndarray, rest_to_rest: bool = True) -> Segment:
+def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True) -> Segment:
     """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
 
-    With `rest_to_rest`, the path parameter (the task's time) starts and ends at rest: it
-    accelerates at a constant rate over a ramp whose acceleration fits what the limits leave
-    after the spline's own q̈ (|q'| s̈ + |q''| ≤ a_max, q' and q'' the derivatives in task time)."""
+    With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
+    moving averages of width w (`timing.ramped`): ṡ rises from 0 to 1 over 2w with bounded s⃛,
+    w the smallest that keeps the ramps within the limits; between the ramps the task's timing
+    is kept."""
     t = np.asarray(t, float) - float(t[0])
     n_wp = len(t)
-    spline = CubicSpline(t, q, bc_type="not-a-knot")
-    d1, d2 = spline.derivative(1), spline.derivative(2)
     duration = float(t[-1])
-    idx = np.arange(n_wp, dtype=float)
-
-    def waypoint_index(s):
-        return np.interp(s, t, idx)
-
-    ramp_in = ramp_out = 0.0  # path-parameter acceleration of each ramp [1/s]; 0: no ramp
+    geometry = _spline_geometry(CubicSpline(t, q, bc_type="not-a-knot"), duration)
+    base = profile(np.array([0.0, duration]), np.array([[1.0], [0.0]]), pad=1.0 + duration)
     if rest_to_rest:
-        ramp_in = _ramp_rate(d1, d2, a_max, duration, start=True)
-        ramp_out = _ramp_rate(d1, d2, a_max, duration, start=False)
-    s_in = 0.5 / ramp_in if ramp_in else 0.0  # path parameter covered by each ramp [s of task time]
-    s_out = 0.5 / ramp_out if ramp_out else 0.0
-    t_in = 1.0 / ramp_in if ramp_in else 0.0  # wall time of each ramp [s]
-    t_out = 1.0 / ramp_out if ramp_out else 0.0
-    cruise = duration - s_in - s_out
-    total = t_in + cruise + t_out
+        windows = [RAMP_MIN_S * RAMP_GROWTH**k for k in range(200) if RAMP_MIN_S * RAMP_GROWTH**k <= duration]
+        clock = ramped(base, duration, geometry, limits, windows, step, PLAN_MARGIN)
+    else:
+        clock = Clock(base, duration, ())
+    ramp = sum(clock.windows)
 
-    def evaluate(tau):
-        tau = np.clip(np.asarray(tau, float), 0.0, total)
-        s = tau - t_in + s_in
-        sd = np.ones_like(tau)
-        sdd = np.zeros_like(tau)
-        phase = np.full(len(tau), PATH)
-        a = tau < t_in
-        s[a], sd[a], sdd[a], phase[a] = 0.5 * ramp_in * tau[a] ** 2, ramp_in * tau[a], ramp_in, RAMP
-        d = tau > t_in + cruise
-        r = total - tau[d]
-        s[d], sd[d], sdd[d], phase[d] = duration - 0.5 * ramp_out * r**2, ramp_out * r, -ramp_out, RAMP
-        s = np.clip(s, 0.0, duration)
-        q1 = d1(s)
-        return spline(s), q1 * sd[:, None], d2(s) * sd[:, None] ** 2 + q1 * sdd[:, None], waypoint_index(s), phase
+    def phase_of(tau: np.ndarray) -> np.ndarray:
+        on_ramp = (tau < ramp) | (tau > clock.duration - ramp) if ramp > 0 else np.zeros(len(tau), bool)
+        return np.where(on_ramp, RAMP, PATH)
 
-    wp_times = np.interp(t, [0.0, s_in, duration - s_out, duration], [0.0, t_in, t_in + cruise, total]) \
-        if rest_to_rest else t.copy()
-    if rest_to_rest:  # exact inverse of the quadratic ramps
-        lo, hi = t < s_in, t > duration - s_out
-        wp_times[lo] = np.sqrt(2 * t[lo] / ramp_in)
-        wp_times[hi] = total - np.sqrt(2 * (duration - t[hi]) / ramp_out)
-    return Segment(total, evaluate, waypoint_times=wp_times, method="cubic spline at the task's times"
-                   + (", ramps from/to rest" if rest_to_rest else ""))
-
-
-def _ramp_rate(d1, d2, a_max: np.ndarray, duration: float, start: bool) -> float:
-    """Largest constant path acceleration s̈ [1/s] for a ramp from rest to ṡ = 1 (start) or
-    from ṡ = 1 to rest (end) with |q'| s̈ + |q''| ≤ a_max over the path it covers (ṡ ≤ 1
-    there, so |q''| ṡ² ≤ |q''|). 0 when the spline is at rest at that end."""
-    s = np.linspace(0.0, duration, 2001)
-    q1 = np.abs(d1(s if start else duration - s))
-    q2 = np.abs(d2(s if start else duration - s))
-    if float(q1.max(initial=0.0)) == 0.0:
-        return 0.0
-    left = np.maximum(a_max - q2, 0.05 * a_max)  # the check reports it when the spline alone is over
-    with np.errstate(divide="ignore"):
-        rate_at = np.where(q1 > 0, left / q1, np.inf).min(axis=1)
-    # the ramp covers s ∈ [0, 1/(2 rate)]: the largest rate is 1/(2 s) at the smallest s whose
-    # stretch [0, s] allows it; past half the path, the ramps would meet (the check reports it)
-    best = np.minimum.accumulate(rate_at)
-    half = s <= 0.5 * duration
-    fits = half & (best >= 0.5 / np.maximum(s, 1e-300))
-    return float(0.5 / s[int(np.argmax(fits))]) if fits.any() else 1.0 / duration
+    idx = np.arange(n_wp, dtype=float)
+    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, idx), clock.time_of(t, step),
+                    "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""))
 
 
 class ControllerFailure(Exception):
@@ -258,13 +245,14 @@ class ControllerFailure(Exception):
 @dataclass
 class Samples:
     """The trajectory at the controller rate: t (M,) [s], q (M,n) [rad], qd (M,n) [rad/s],
-    qdd (M,n) [rad/s²], phase (M,) codes, waypoint (M,) fractional waypoint index, and each
-    waypoint's time (N,) [s]."""
+    qdd (M,n) [rad/s²], qddd (M,n) [rad/s³], phase (M,) codes, waypoint (M,) fractional
+    waypoint index, and each waypoint's time (N,) [s]."""
 
     t: np.ndarray
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
+    qddd: np.ndarray
     phase: np.ndarray
     waypoint: np.ndarray
     waypoint_times: np.ndarray
@@ -291,24 +279,25 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
         if seg.waypoint_times is not None:
             wp_times = start + seg.waypoint_times
         start = end
-    q, qd, qdd, u, phase = (np.concatenate(p) for p in zip(*parts))
+    q, qd, qdd, qddd, u, phase = (np.concatenate(p) for p in zip(*parts))
     if wp_times is None:
         raise ValueError("sample() needs a path segment (one with waypoint times)")
-    return Samples(t=t, q=q, qd=qd, qdd=qdd, phase=phase.astype(int), waypoint=u, waypoint_times=wp_times,
-                   approach_s=0.0, method=segments[-1].method)
+    return Samples(t=t, q=q, qd=qd, qdd=qdd, qddd=qddd, phase=phase.astype(int), waypoint=u,
+                   waypoint_times=wp_times, approach_s=0.0, method=segments[-1].method)
 
 
 def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
     """The whole controller trajectory of waypoints q_wp (N, n) [rad] (times t_wp [s] when
     `timed`): an approach from q0 [rad] when settings.approach, then the path."""
-    v, a = settings.v_max, settings.a_max
+    limits = settings.limits
+    step = limits.grid_step(settings.rate_hz, GRID_SLACK)
     segments = []
     if settings.approach:
-        segments.append(approach(q0, q_wp[0], v, a))
+        segments.append(approach(q0, q_wp[0], limits, step))
     if timed:
-        segments.append(timed_path(t_wp, q_wp, a, settings.rest_to_rest))
+        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest))
     else:
-        segments.append(untimed_path(q_wp, v, a))
+        segments.append(untimed_path(q_wp, limits, step))
     out = sample(segments, settings.rate_hz)
     out.approach_s = segments[0].duration if settings.approach else 0.0
     return out
@@ -340,31 +329,47 @@ def _where(s: Samples, m: int) -> str:
     return f"t = {s.t[m]:.3f} s ({PHASE_NAMES[int(s.phase[m])]}, between waypoints {k} and {k + 1})"
 
 
-def timing_need(t: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray) -> float:
+def timing_need(t: np.ndarray, q: np.ndarray, limits: Limits) -> float:
     """How many times longer the task's timing must be for the joint spline through the
-    waypoints q (N, n) [rad] at times t [s] to stay within v_max and a_max (≤ 1: it fits).
-    Stretching every time by c divides velocities by c and accelerations by c²."""
+    waypoints q (N, n) [rad] at times t [s] to stay within the limits (≤ 1: it fits).
+    Stretching every time by c divides velocities by c, accelerations by c², jerks by c³."""
     t = np.asarray(t, float) - float(t[0])
     spline = CubicSpline(t, q, bc_type="not-a-knot")
     tt = np.linspace(0.0, t[-1], max(2001, 20 * len(t)))
-    v_ratio = float((np.abs(spline(tt, 1)) / v_max).max())
-    a_ratio = float((np.abs(spline(tt, 2)) / a_max).max())
-    return max(v_ratio, math.sqrt(a_ratio))
+    ratios = [float((np.abs(spline(tt, d)) / lim).max()) for d, lim in ((1, limits.v), (2, limits.a), (3, limits.j))]
+    return max(ratios[0], math.sqrt(ratios[1]), math.cbrt(ratios[2]))
+
+
+def played_derivatives(q: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Velocity, acceleration and jerk the arm's controller sees: backward differences of the
+    commanded positions q (M, n) [rad] at the controller rate, with the rest state (the first
+    and the last row) held before and after → (M + 1, n), (M + 2, n), (M + 3, n)."""
+    ext = np.vstack([q[:1], q[:1], q[:1], q, q[-1:], q[-1:], q[-1:]])
+    v = np.diff(ext, axis=0) * rate_hz
+    a = np.diff(v, axis=0) * rate_hz
+    j = np.diff(a, axis=0) * rate_hz
+    return v[2:-2], a[1:-1], j
 
 
 def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
                  task_duration: float | None = None, need: float | None = None) -> list[Check]:
-    """|q̇| ≤ v_max and |q̈| ≤ a_max at every sample. For a timed path of `task_duration` [s]
-    whose spline needs `need` times more time (`timing_need`), a failure names the
-    trajectory.duration that fits, with DURATION_SLACK left for the ramps from/to rest."""
+    """|q̇| ≤ v_max, |q̈| ≤ a_max and |q⃛| ≤ j_max at every sample (the jerk also as the arm sees
+    it, `played_derivatives`). For a timed path of `task_duration` [s] whose spline needs `need`
+    times more time (`timing_need`), a failure names the trajectory.duration that fits, with
+    DURATION_SLACK left for the ramps from/to rest."""
     out = []
-    for name, value, limit, unit, power in (("controller_velocity", s.qd, settings.v_max, "rad/s", 1),
-                                            ("controller_acceleration", s.qdd, settings.a_max, "rad/s²", 2)):
+    fd_jerk = played_derivatives(s.q, settings.rate_hz)[2]
+    # the jerk at sample m: the analytic one there, or the largest third difference using q[m]
+    m_all = len(s.q)
+    jerk = np.max(np.abs(np.stack([s.qddd] + [fd_jerk[k:k + m_all] for k in range(4)])), axis=0)
+    for name, value, limit, unit, sym in (("controller_velocity", s.qd, settings.v_max, "rad/s", "q̇"),
+                                          ("controller_acceleration", s.qdd, settings.a_max, "rad/s²", "q̈"),
+                                          ("controller_jerk", jerk, settings.j_max, "rad/s³", "q⃛")):
         ratio = np.abs(value) / limit
         m, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         worst = float(ratio[m, j])
         ok = worst <= 1.0 + RATIO_TOL
-        detail = (f"largest |{'q̇' if power == 1 else 'q̈'}|/limit: {joint_names[j]} {abs(value[m, j]):.4g} {unit} "
+        detail = (f"largest |{sym}|/limit: {joint_names[j]} {abs(value[m, j]):.4g} {unit} "
                   f"against {limit[j]:.4g} at {_where(s, int(m))}")
         if not ok:
             over = ratio > 1.0 + RATIO_TOL
@@ -427,10 +432,12 @@ class ControllerResult:
         return {"rate_hz": st.rate_hz, "samples": len(s.t), "duration_s": float(s.t[-1]),
                 "approach_s": float(s.approach_s), "timing": s.method,
                 "velocity_limit_rad_s": st.v_max.tolist(), "acceleration_limit_rad_s2": st.a_max.tolist(),
+                "jerk_limit_rad_s3": st.j_max.tolist(),
                 "velocity_scale": st.velocity_scale, "acceleration_scale": st.acceleration_scale,
                 "rest_to_rest": st.rest_to_rest, "waypoint_times_s": s.waypoint_times.tolist(),
                 "max_velocity_ratio": float((np.abs(s.qd) / st.v_max).max()),
                 "max_acceleration_ratio": float((np.abs(s.qdd) / st.a_max).max()),
+                "max_jerk_ratio": float((np.abs(s.qddd) / st.j_max).max()),
                 "path_max_velocity_ratio": float((np.abs(s.qd[on]) / st.v_max).max()) if on.any() else 0.0,
                 "path_max_acceleration_ratio": float((np.abs(s.qdd[on]) / st.a_max).max()) if on.any() else 0.0,
                 "path_position_error_m_max": float(self.position_error_m[on].max()) if on.any() else 0.0,
@@ -443,27 +450,49 @@ def settings_for(res, task) -> ControllerSettings:
     """ControllerSettings from a resolved task's `controller:` section and its arm."""
     c = task.controller
     return ControllerSettings(rate_hz=c.rate_hz, velocity_limit=np.asarray(res.arm.velocity_limit, float),
-                              acceleration_limit=np.asarray(acceleration_limit(res, task), float),
+                              acceleration_limit=np.asarray(arm_limit(res.arm, task, "acceleration"), float),
+                              jerk_limit=np.asarray(arm_limit(res.arm, task, "jerk"), float),
                               velocity_scale=c.velocity_scale, acceleration_scale=c.acceleration_scale,
                               approach=c.approach, rest_to_rest=c.rest_to_rest)
 
 
 def acceleration_limit(res, task) -> list[float]:
-    """The task's controller.acceleration_limit, else the vendor's for the arm; `TaskError`
-    naming the field when neither exists or the count is wrong."""
+    """The acceleration limits [rad/s²] a task's controller uses (`arm_limit`)."""
+    return arm_limit(res.arm, task, "acceleration")
+
+
+def limit_problems(arm, task) -> list:
+    """The controller's acceleration and jerk limits that a task with a `controller:` section
+    lacks for its arm (no vendor default known) or gives with the wrong count, as `Problem`s
+    naming `controller.<kind>_limit`; [] without a controller section or when all is given."""
     from gcss_cli.errors import TaskError
 
-    c, arm = task.controller, res.arm
-    given = c.acceleration_limit
+    out = []
+    for kind in ("acceleration", "jerk") if task.controller is not None else ():
+        try:
+            arm_limit(arm, task, kind)
+        except TaskError as e:
+            out += list(e.problems)
+    return out
+
+
+def arm_limit(arm, task, kind: str) -> list[float]:
+    """The task's controller.<kind>_limit (kind "acceleration" [rad/s²] or "jerk" [rad/s³]),
+    else the vendor's for the arm; `TaskError` naming the field when neither exists or the
+    count is wrong."""
+    from gcss_cli.errors import TaskError
+
+    field, unit = f"controller.{kind}_limit", {"acceleration": "rad/s²", "jerk": "rad/s³"}[kind]
+    given = getattr(task.controller, f"{kind}_limit")
     if given is None:
-        given = ACCELERATION_LIMITS.get(task.robot.name or "")
+        given = {"acceleration": ACCELERATION_LIMITS, "jerk": JERK_LIMITS}[kind].get(task.robot.name or "")
         if given is None:
-            raise TaskError(f"no vendor-published acceleration limits are known for '{arm.name}'; give one value "
-                            f"per joint [rad/s²] ({', '.join(arm.joint_names)}), e.g. from the arm's datasheet "
-                            "or its controller configuration", field="controller.acceleration_limit")
+            raise TaskError(f"no vendor-published {kind} limits are known for '{arm.name}'; give one value "
+                            f"per joint [{unit}] ({', '.join(arm.joint_names)}), e.g. from the arm's datasheet "
+                            "or its controller configuration", field=field)
     if len(given) != arm.n:
         raise TaskError(f"has {len(given)} values; '{arm.name}' has {arm.n} actuated joints "
-                        f"({', '.join(arm.joint_names)})", field="controller.acceleration_limit")
+                        f"({', '.join(arm.joint_names)})", field=field)
     return list(given)
 
 
@@ -528,7 +557,7 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(res.path.t, q, settings.v_max, settings.a_max) if timed else None)
+                          timing_need(res.path.t, q, settings.limits) if timed else None)
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q)
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None
     return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m, kj_samples)
@@ -562,6 +591,7 @@ def npz_arrays(r: ControllerResult) -> dict[str, np.ndarray]:
             "controller_orientation_error_rad": r.rotation_error_rad,
             "controller_axis_error_deg": r.axis_error_deg,
             "controller_velocity_limit": r.settings.v_max, "controller_acceleration_limit": r.settings.a_max,
+            "controller_jerk_limit": r.settings.j_max,
             "controller_max_position_error_m": np.array(r.max_position_error_m),
             **({"controller_kj": r.kj} if r.kj is not None else {})}
 

@@ -79,6 +79,7 @@ def task_as_run(run) -> dict:
         t["stiffness"].pop("joint_bounds", None)
     if getattr(run, "controller", None) is not None:  # the default limits, spelt out
         t["controller"]["acceleration_limit"] = [float(v) for v in run.controller.settings.acceleration_limit]
+        t["controller"]["jerk_limit"] = [float(v) for v in run.controller.settings.jerk_limit]
     t.pop("output", None)
     return t
 

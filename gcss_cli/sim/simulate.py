@@ -685,6 +685,7 @@ def played_trajectories(inp: SimInputs) -> tuple[Played, Played] | None:
                  np.asarray(a["controller_waypoint"], float), np.asarray(a["controller_phase"], int))
     settings = ControllerSettings(rate_hz=c.rate_hz, velocity_limit=np.asarray(a["controller_velocity_limit"], float),
                                   acceleration_limit=np.asarray(a["controller_acceleration_limit"], float),
+                                  jerk_limit=np.asarray(a["controller_jerk_limit"], float),
                                   approach=False, rest_to_rest=c.rest_to_rest)
     b = plan(np.asarray(a["t"], float), np.asarray(a["baseline_q"], float), bool(a["timed"]), inp.arm.q0, settings)
     return _path_only(opt), Played(b.t, b.q, b.waypoint, b.phase)

@@ -258,12 +258,15 @@ class Controller(Strict):
     """The controller-rate trajectory (`controller.csv`); every key optional.
 
     rate_hz 1000: the Panda's (libfranka) and ros2_control's usual joint-impedance rate.
-    acceleration_limit [rad/s²] per joint: default the vendor's where published (Panda:
-    libfranka kMaxJointAcceleration); velocity limits are the URDF's."""
+    acceleration_limit [rad/s²] and jerk_limit [rad/s³] per joint: default the vendor's where
+    published (Panda: libfranka kMaxJointAcceleration, kMaxJointJerk); velocity limits are
+    the URDF's."""
 
     rate_hz: Float = Field(1000.0, gt=0, le=100_000, description="Hz, controller sample rate")
     acceleration_limit: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = Field(
         None, description="rad/s² per joint; default the vendor's (Panda: libfranka)")
+    jerk_limit: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=1)] | None = Field(
+        None, description="rad/s³ per joint; default the vendor's (Panda: libfranka)")
     velocity_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the URDF velocity limits used")
     acceleration_scale: Float = Field(1.0, gt=0, le=1, description="fraction of the acceleration limits used")
     approach: bool = Field(True, description="start with a rest-to-rest move from robot.q0 to the first waypoint")
