@@ -14,6 +14,7 @@ from tests.conftest import invoke, write_task
 
 # libfranka include/franka/rate_limiting.h, kMaxJointAcceleration [rad/s²]; typed here, not imported
 PANDA_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+PANDA_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])  # kMaxJointJerk [rad/s³]
 BOLT_START, BOLT_END = np.array([0.45, -0.20, 0.30]), np.array([0.45, 0.20, 0.30])
 
 
@@ -34,18 +35,23 @@ def _columns(header, data, prefix):
     return data[:, [k for k, h in enumerate(header) if h.startswith(prefix)]]
 
 
-@pytest.mark.parametrize("timed", [False, True], ids=["untimed", "timed"])
+@pytest.mark.parametrize("timed", [False, True], ids=["example-untimed", "timed"])
 def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
-    """1 kHz; q̇ and q̈ are the derivatives of q (finite differences); every |q̇|, |q̈| within the
-    URDF velocity and libfranka acceleration limits; it starts at q0 and ends at the last
-    waypoint at rest, passes through every waypoint of joints.csv, and the end effector stays
-    on the bolt line, pointing down, between waypoints (Pinocchio FK, verify's thresholds)."""
+    """1 kHz; q̇ and q̈ are the derivatives of q; recomputed from q alone (finite differences at
+    1 kHz, the rest state held before the first and after the last sample), velocity,
+    acceleration and jerk stay within the URDF velocity and libfranka's acceleration and jerk
+    limits (FD tolerance 2 % / 5 %); it starts at q0 and ends at the last waypoint at rest with
+    q̈ = 0, passes through every waypoint of joints.csv, and the end effector stays on the bolt
+    line, pointing down, between waypoints (Pinocchio FK, verify's thresholds). Untimed: the
+    project's example, tasks/bolt_pulling_controller.yaml, as it is (its axis error ≤ 0.1°)."""
     import pinocchio as pin
 
     from gcss_cli.model.robots import load_arm
+    from tests.conftest import ROOT
 
     out = tmp_path / "out"
-    r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", timed), "-o", out, "--no-plots", "--no-recording")
+    task = _bolt(tmp_path, "bolt", timed) if timed else ROOT / "tasks" / "bolt_pulling_controller.yaml"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
     assert r.exit_code == 0, r.stdout + r.stderr
     header, d = _read(out / "controller.csv")
     t, phase = d[:, 0], d[:, 1]
@@ -53,26 +59,34 @@ def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     assert q.shape[1] == qd.shape[1] == qdd.shape[1] == 7
     assert np.allclose(np.diff(t), 1e-3, rtol=0, atol=1e-12)
 
-    # derivatives, by the trapezoid rule over each 1 ms step: q̇ integrates to q everywhere (q is
-    # C¹; the rule's error is ≤ dt²/8 times an acceleration step), q̈ to q̇ away from the steps
-    # of the time-optimal profile (there, within one step's jump)
+    # derivatives, by the trapezoid rule over each 1 ms step: q̇ integrates to q and q̈ to q̇ (q̈
+    # is continuous with |q⃛| ≤ j: the rule's error is at most dt²/8 times a jump of q⃛, ≤ 2j)
     dt = 1e-3
     res_q = np.abs(np.diff(q, axis=0) - 0.5 * dt * (qd[1:] + qd[:-1])).max(axis=1)
     assert res_q.max() < 1e-5
     res_qd = np.abs(np.diff(qd, axis=0) - 0.5 * dt * (qdd[1:] + qdd[:-1])).max(axis=1)
-    assert np.mean(res_qd < 1e-5) > 0.9
-    assert res_qd.max() <= dt * 2 * np.abs(qdd).max()
+    assert np.all(res_qd <= dt**2 / 4 * PANDA_JERK.max())
 
     arm = load_arm("panda")
+    ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)  # at rest before and after
+    v_fd = np.diff(ext, axis=0) / dt
+    a_fd = np.diff(v_fd, axis=0) / dt
+    j_fd = np.diff(a_fd, axis=0) / dt
+    assert np.all(np.abs(v_fd) <= arm.velocity_limit * 1.02)
+    assert np.all(np.abs(a_fd) <= PANDA_ACCELERATION * 1.02)
+    assert np.all(np.abs(j_fd) <= PANDA_JERK * 1.05)
     assert np.all(np.abs(qd) <= arm.velocity_limit * (1 + 1e-6))
     assert np.all(np.abs(qdd) <= PANDA_ACCELERATION * (1 + 1e-6))
+    assert np.abs(qdd[[0, -1]]).max() < 1e-6 and np.abs(qd[[0, -1]]).max() < 1e-6  # at rest, no q̈ step
+    if not timed:
+        assert np.abs(_columns(header, d, "axis_error_deg")[phase != 0]).max() <= 0.1
 
     rep = json.loads((out / "report.json").read_text())
     q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
     _, joints = _read(out / "joints.csv")
     wp = joints[:, 1:]
     assert np.allclose(q[0], q0, atol=1e-12) and np.abs(qd[0]).max() < 1e-9
-    assert np.allclose(q[-1], wp[-1], atol=1e-9) and np.abs(qd[-1]).max() < 1e-6
+    assert np.allclose(q[-1], wp[-1], atol=1e-9)
     assert phase[0] == 0 and phase[-1] != 0  # approach first, marked
     # through every waypoint: the sample nearest each waypoint's time is as far from it as its
     # velocity and the acceleration limit allow over that time (at most half a period)
@@ -153,6 +167,12 @@ def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path
     assert not check["passed"] and check["value"] > 1
     fits = float(re.search(r"trajectory\.duration \(or the CSV's times stretched\) of ([0-9.]+) s fits",
                            check["detail"]).group(1))
+    # the export refuses the failing folder, naming the check, and writes it with --force
+    e = invoke(runner, "export", tmp_path / "fast", "--ros2", tmp_path / "fast.mcap")
+    assert e.exit_code == 1 and "controller_acceleration" in e.stderr and "--force" in e.stderr
+    assert not (tmp_path / "fast.mcap").exists()
+    e = invoke(runner, "export", tmp_path / "fast", "--ros2", tmp_path / "fast.mcap", "--force")
+    assert e.exit_code == 0 and (tmp_path / "fast.mcap").is_file(), e.stdout + e.stderr
     assert fits > 1.0
     task.write_text(UR5_CIRCLE.format(duration=fits))
     r = invoke(runner, "optimize", task, "-o", tmp_path / "fits", "--no-plots", "--no-recording")
@@ -168,7 +188,8 @@ def test_ros2_export_reads_back_equal_to_controller_csv(tmp_path, runner):
     r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", True, samples=10), "-o", out, "--no-plots",
                "--no-recording")
     assert r.exit_code in (0, 1), r.stdout + r.stderr
-    e = invoke(runner, "export", out, "--ros2", tmp_path / "bolt.mcap")
+    # 10 waypoints do not hold the pose between them: what is tested here is the file, so --force
+    e = invoke(runner, "export", out, "--ros2", tmp_path / "bolt.mcap", "--force")
     assert e.exit_code == 0, e.stdout + e.stderr
     back = read_mcap(tmp_path / "bolt.mcap")
     header, d = _read(out / "controller.csv")

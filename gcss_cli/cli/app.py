@@ -423,14 +423,17 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
 def export(
     folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize` (with a controller: section)")],
     ros2: Annotated[Path, typer.Option("--ros2", help="write the controller-rate trajectory to this .mcap file")],
+    force: Annotated[bool, typer.Option("--force", help="export even when the folder's controller checks fail")]
+    = False,
 ):
     """Export DIR/controller.csv as ROS 2 messages in an MCAP file: one trajectory_msgs/JointTrajectory on
     /joint_trajectory (what ros2_control's joint_trajectory_controller takes) and a sensor_msgs/JointState
-    per sample on /joint_states."""
+    per sample on /joint_states. A folder whose controller checks fail (DIR/report.json: limits, pose
+    between waypoints) is refused with exit 1, naming the checks, unless --force is given."""
     from gcss_cli.cli.terminal import console
     from gcss_cli.output.export_ros2 import export_folder
 
-    path = export_folder(folder, ros2)
+    path = export_folder(folder, ros2, force=force)
     console().print(f"wrote {path}")
 
 

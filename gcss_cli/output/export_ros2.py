@@ -109,14 +109,42 @@ def read_mcap(path: str | Path) -> dict[str, Any]:
             "states_q": np.array([s.position for s in states]), "states_qd": np.array([s.velocity for s in states])}
 
 
-def export_folder(folder: str | Path, target: str | Path) -> Path:
-    """DIR/controller.csv (joint names from DIR/result.npz) → an MCAP file."""
+class FailingTrajectory(OutputError):
+    """The folder's controller checks fail: the trajectory is not exported without --force (exit 1)."""
+
+    exit_code = 1
+
+
+def failing_controller_checks(folder: Path) -> list[dict]:
+    """The controller checks (`controller_*`) that DIR/report.json records as failed; `OutputError`
+    when report.json is missing, unreadable or has no checks."""
+    from gcss_cli.output.files import read_report_json
+
+    rep, why = read_report_json(folder / "report.json")
+    checks = rep.get("checks")
+    if not isinstance(checks, list):
+        raise OutputError(why or "no checks recorded (run `gcss optimize` or `gcss verify` on the folder)",
+                          file=folder / "report.json")
+    return [c for c in checks if isinstance(c, dict) and str(c.get("name", "")).startswith("controller_")
+            and not c.get("passed", False)]
+
+
+def export_folder(folder: str | Path, target: str | Path, force: bool = False) -> Path:
+    """DIR/controller.csv (joint names from DIR/result.npz) → an MCAP file. A folder whose
+    controller checks fail (report.json) is refused with `FailingTrajectory` naming them,
+    unless `force`."""
     from gcss_cli.control.controller import read_csv
     from gcss_cli.output.files import load_result
 
     folder = Path(folder)
     names = [str(j) for j in load_result(folder, ("joint_names",))["joint_names"]]
     data = read_csv(folder / "controller.csv", names)
+    failing = failing_controller_checks(folder)
+    if failing and not force:
+        raise FailingTrajectory(
+            "the controller checks fail, so the trajectory is not one the arm should play: "
+            + "; ".join(f"{c['name']}: {c.get('detail', '')}" for c in failing)
+            + " (fix the task, or export anyway with --force)", file=folder / "report.json")
     n = len(names)
     q, qd, qdd = data[:, 3:3 + n], data[:, 3 + n:3 + 2 * n], data[:, 3 + 2 * n:3 + 3 * n]
     return write_mcap(target, names, data[:, 0], q, qd, qdd)
