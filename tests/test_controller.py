@@ -268,7 +268,7 @@ def test_approach_is_a_jerk_limited_rest_to_rest_move():
     seg = approach(q0, q1, lim, 1e-5)
     h = 1e-4
     tau = np.arange(0.0, seg.duration + h, h)
-    q, qd, qdd, qddd, _, phase = seg.evaluate(tau)
+    q, qd, qdd, _, _, phase = seg.evaluate(tau)
     assert np.allclose(q[0], q0) and np.allclose(q[-1], q1, atol=1e-12)
     assert np.abs(qd[[0, -1]]).max() < 1e-9 and np.abs(qdd[[0, -1]]).max() < 1e-6
     ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)

@@ -219,7 +219,8 @@ def test_the_controller_rate_trajectory_uses_kj_between_waypoints(tmp_path):
     from gcss_cli.output.folder import verify_folder
 
     r = run(write_task(tmp_path, EXAMPLE, **{"trajectory.samples": 12, "solver.strategy": "greedy",
-                                             "controller": {"rate_hz": 200, "acceleration_limit": [20, 20, 20]}}))
+                                             "controller": {"rate_hz": 200, "acceleration_limit": [20, 20, 20],
+                                                            "jerk_limit": [2000, 2000, 2000]}}))
     assert r.schedule.kept, r.schedule.note
     out = tmp_path / "out"
     write_run(r, out, plots=False, recording=False, quiet=True)

@@ -96,7 +96,19 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
                     solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
-                    kj_rate=kj_rate)
+                    kj_rate=kj_rate, motion_limits=_motion_limits(arm, task) if path.timed else None)
+
+
+def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None:
+    """The controller's acceleration and jerk limits [rad/s², rad/s³] as it uses them, when the
+    task has a `controller:` section (the limits were checked with the other problems)."""
+    if task.controller is None:
+        return None
+    from gcss_cli.control.controller import arm_limit
+
+    scale = task.controller.acceleration_scale
+    return (scale * np.asarray(arm_limit(arm, task, "acceleration"), float),
+            scale * np.asarray(arm_limit(arm, task, "jerk"), float))
 
 
 def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:

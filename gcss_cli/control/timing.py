@@ -106,7 +106,7 @@ class Clock:
         interpolated on a grid of `step` [s], then refined by Newton steps."""
         tau = np.linspace(0.0, self.duration, max(2, math.ceil(self.duration / step) + 1))
         s = self(tau)[0]
-        out = np.interp(s_target, s, tau)
+        out: np.ndarray = np.asarray(np.interp(s_target, s, tau), float)
         for _ in range(NEWTON_STEPS):
             v, sd, _, _ = self(out)
             moving = sd > 1e-12

@@ -59,6 +59,9 @@ class Resolved:
     # (n,) largest change of Kj: [N·m/rad/s] when the path is timed, [N·m/rad per waypoint]
     # when not; None: Kj is constant along the path
     kj_rate: np.ndarray | None = None
+    # ((n,) acceleration [rad/s²], (n,) jerk [rad/s³]) within which a controller plays a timed
+    # path (its `controller:` section); None: the trajectory method knows only the step bounds
+    motion_limits: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def scheduled(self) -> bool:

@@ -3,7 +3,9 @@
 For each waypoint: minimise the surrogate of Eq. 9/10 over q subject to the held pose
 components (Eq. 12), with bounds = joint limits ∩ q_prev ± step, where step is
 v_max·Δt when the path is timed (so the output is executable) and the jump threshold
-otherwise. Warm-started from the previous waypoint's optimum.
+otherwise; a timed path with a controller also keeps its finite-difference accelerations
+and jerks within the controller's limits (`difference_limits`). Warm-started from the
+previous waypoint's optimum.
 """
 
 from __future__ import annotations
@@ -72,6 +74,116 @@ def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(ratio), ratio, 0.0)
 
 
+# A timed path with a controller is played as the C² spline through its waypoints. Its q̈ at
+# waypoint k, M_k, solves (λ_k M_{k−1} + 2 M_k + μ_k M_{k+1})/3 = d_k (d_k the finite-difference
+# acceleration there, λ_k + μ_k = 1); the matrix has row sums 1 and an inverse of ∞-norm ≤ 3, so
+# |M_k − d_k| ≤ max |λ d_{k−1} − d_k + μ d_{k+1}|. The trajectory problem bounds |d| by
+# ACCELERATION_MARGIN·a and that curvature of d by (1 − ACCELERATION_MARGIN)·a: then |M| ≤ a at
+# the interior waypoints, and q̈ is linear between them. The spline's jerk (M_{k+1} − M_k)/h_k is
+# then within JERK_MARGIN·j + 2(1 − ACCELERATION_MARGIN)·a/h of the finite-difference jerk's bound
+# JERK_MARGIN·j. Its velocity can exceed the mean Δq/h (held to v by the step bound) by up to
+# a·h/2 while it accelerates (a step bound of v·h − a·h²/2 would cover that, but it halved the
+# steps of sparse waypoints and lost the pose on the bolt path): the controller's check has the
+# last word.
+# The velocity at the waypoints (central differences) stays within VELOCITY_MARGIN·v as well:
+# the spline's velocity at a waypoint is the central difference up to h·|ΔM|/12.
+ACCELERATION_MARGIN = 0.8
+JERK_MARGIN = 0.8
+VELOCITY_MARGIN = 0.95
+
+
+@dataclass(frozen=True)
+class DifferenceLimit:
+    """|Σ_m coeff[r, m] q_{r+m}| ≤ bound per joint for every row r: a finite-difference quantity
+    over `order` + 1 consecutive waypoints (2: the central velocity [rad/s] or the acceleration
+    [rad/s²], 3: the jerk [rad/s³], 4: the acceleration's curvature [rad/s²])."""
+
+    order: int
+    coeff: np.ndarray  # (N − order, order + 1)
+    bound: np.ndarray  # (n,)
+
+    def values(self, q: np.ndarray) -> np.ndarray:
+        """(N − order, n) the finite differences of q (N, n)."""
+        rows = len(self.coeff)
+        return sum(self.coeff[:, m, None] * q[m:m + rows] for m in range(self.order + 1))
+
+
+def difference_limits(res: Resolved) -> list[DifferenceLimit]:
+    """The velocity, acceleration and jerk bounds at the waypoints of a timed path with
+    `res.motion_limits` (non-uniform times: a_i = (v_i − v_{i−1}) / ((h_{i−1} + h_i)/2), v_i = (q_{i+1} − q_i)/h_i, and the jerk
+    (a_{i+1} − a_i)/h_i); [] otherwise."""
+    if res.motion_limits is None or not res.path.timed or res.path.n < 3:
+        return []
+    h = np.diff(res.path.t)
+    v = np.stack([-1.0 / h, 1.0 / h], axis=1)  # (N−1, 2)
+    half = 0.5 * (h[:-1] + h[1:])
+    acc = np.zeros((len(h) - 1, 3))
+    acc[:, :2] -= v[:-1] / half[:, None]
+    acc[:, 1:] += v[1:] / half[:, None]
+    span = (h[:-1] + h[1:])[:, None]  # the velocity at waypoints 1..N−2, central differences
+    central = np.hstack([-1.0 / span, np.zeros_like(span), 1.0 / span])
+    out = [DifferenceLimit(2, central, VELOCITY_MARGIN * res.arm.velocity_limit),
+           DifferenceLimit(2, acc, ACCELERATION_MARGIN * res.motion_limits[0])]
+    if res.path.n >= 5:  # the curvature of d at waypoints 2..N−3: λ d_{k−1} − d_k + μ d_{k+1}
+        lam = h[1:-2] / (h[1:-2] + h[2:-1])
+        curve = np.zeros((len(acc) - 2, 5))
+        curve[:, :3] += lam[:, None] * acc[:-2]
+        curve[:, 1:4] -= acc[1:-1]
+        curve[:, 2:] += (1.0 - lam)[:, None] * acc[2:]
+        out.append(DifferenceLimit(4, curve, (1.0 - ACCELERATION_MARGIN) * res.motion_limits[0]))
+    if res.path.n >= 4:
+        jerk = np.zeros((len(acc) - 1, 4))
+        jerk[:, :3] -= acc[:-1] / h[1:-1, None]
+        jerk[:, 1:] += acc[1:] / h[1:-1, None]
+        out.append(DifferenceLimit(3, jerk, JERK_MARGIN * res.motion_limits[1]))
+    return out
+
+
+def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple | None:
+    """The difference bounds as linear rows over the stacked q (N·n): (L (r, N·n) scipy sparse,
+    bound (r,)); None without bounds."""
+    if not limits:
+        return None
+    from scipy.sparse import coo_matrix, vstack
+
+    mats, bounds = [], []
+    for d in limits:
+        rows, order = len(d.coeff), d.order
+        r, m, j = np.meshgrid(np.arange(rows), np.arange(order + 1), np.arange(n), indexing="ij")
+        mats.append(coo_matrix((d.coeff[r, m].ravel(), ((r * n + j).ravel(), ((r + m) * n + j).ravel())),
+                               shape=(rows * n, (rows + order) * n)))
+        bounds.append(np.tile(d.bound, rows))
+    return vstack(mats).tocsr(), np.concatenate(bounds)
+
+
+def difference_ratio(res: Resolved, q: np.ndarray) -> float:
+    """The largest finite-difference acceleration or jerk of q (N, n) over its bound (0 without)."""
+    return max((float((np.abs(d.values(q)) / d.bound).max(initial=0.0)) for d in difference_limits(res)),
+               default=0.0)
+
+
+def difference_box(limits: list[DifferenceLimit], i: int, q: np.ndarray, known: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """lo, hi (n,) narrowed so that waypoint i keeps every difference bound whose other
+    waypoints are `known` (their rows of q (N, n) given); a joint whose box would be empty
+    (the known waypoints leave no room, e.g. at a joint limit) keeps lo, hi."""
+    lo, hi = lo.copy(), hi.copy()
+    for d in limits:
+        for r in (i - d.order, i):  # the rows that end at i and that start at i
+            if not 0 <= r < len(d.coeff):
+                continue
+            cols = np.arange(r, r + d.order + 1)
+            if not known[cols[cols != i]].all():
+                continue
+            c = d.coeff[r]
+            rest = sum(c[m] * q[r + m] for m in range(d.order + 1) if r + m != i)
+            a, b = (-d.bound - rest) / c[i - r], (d.bound - rest) / c[i - r]
+            new_lo, new_hi = np.maximum(lo, np.minimum(a, b)), np.minimum(hi, np.maximum(a, b))
+            fits = new_lo <= new_hi
+            lo, hi = np.where(fits, new_lo, lo), np.where(fits, new_hi, hi)
+    return lo, hi
+
+
 def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None,
                     j: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Joint limits ∩ q_prev ± step, q_prev being the solution at the neighbour j (default i−1)."""
@@ -124,22 +236,33 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
     s = res.solver
     q_before = None
     exact = False  # the previous waypoint met the axis exactly
+    limits = difference_limits(res)
+    known = np.zeros(res.path.n, bool)  # waypoints solved by this sweep (and its start)
+    if prev_index is not None:
+        known[prev_index] = True
     for done, i in enumerate(order, start=1):
         prob = problem_at(res, i, kj)
-        lo, hi = waypoint_bounds(res, i, q_prev, prev_index)
+        step_lo, step_hi = waypoint_bounds(res, i, q_prev, prev_index)
         start = q_first if q_prev is None else q_prev
         if guide is not None:
             start = guide[i]
         elif q_before is not None:
             start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
-        start = np.clip(start, lo, hi)
-        if s.method == "slsqp":  # gn-sqp restores feasibility itself
-            start = project_to_pose(prob, start, lo, hi)
-        w = solve_waypoint(prob, start, lo, hi, s, zero_residual=exact)
+        # within the difference bounds where the pose can be held there, else the step bounds only
+        # (the pose first: the controller's checks then name the acceleration)
+        boxes = [difference_box(limits, i, out_q, known, step_lo, step_hi)] if limits else []
+        for lo, hi in boxes + [(step_lo, step_hi)]:
+            x0 = np.clip(start, lo, hi)
+            if s.method == "slsqp":  # gn-sqp restores feasibility itself
+                x0 = project_to_pose(prob, x0, lo, hi)
+            w = solve_waypoint(prob, x0, lo, hi, s, zero_residual=exact)
+            if w.constraint_violation <= s.ctol:
+                break
         w.success = w.success and w.constraint_violation <= s.ctol
         w.axis_error_deg = prob.axis_error_deg(w.q)  # kinematics at w.q are cached: only the eigen-decomposition
         results[i] = w
         out_q[i] = w.q
+        known[i] = True
         q_before, q_prev, prev_index = q_prev, w.q, i
         exact = w.axis_error_deg < 1e-6
         if progress is not None:

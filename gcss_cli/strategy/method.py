@@ -44,7 +44,18 @@ import numpy as np
 
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
+from gcss_cli.core.sweep import (
+    Optimized,
+    difference_limits,
+    difference_matrix,
+    difference_ratio,
+    dp_cost,
+    greedy,
+    problem_at,
+    solve_waypoint,
+    step_limit,
+    step_ratios,
+)
 from gcss_cli.core.verify import LIMIT_TOL, STEP_TOL
 from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
@@ -145,7 +156,8 @@ def step_bounds(res: Resolved) -> np.ndarray:
 
 def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     """Does q (N,n) hold the pose to the solver tolerance at every waypoint and keep every
-    step within its bound? (and if not, why)"""
+    step (and, with `res.motion_limits`, every finite-difference acceleration and jerk)
+    within its bound? (and if not, why)"""
     b = batch.BatchKinematics(res.arm)(q)
     h, _ = batch.pose_residual(b, res.path.position, res.path.rotation, res.pose_idx, jacobian=False)
     worst = float(np.abs(h).max(initial=0.0))
@@ -154,6 +166,9 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     ratio = step_ratios(res, q)
     if ratio.size and ratio.max() > 1.0 + STEP_TOL:
         return False, f"a joint step is {ratio.max():.6g}× its bound"
+    over = difference_ratio(res, q)
+    if over > 1.0 + STEP_TOL:
+        return False, f"a joint's acceleration or jerk between waypoints is {over:.6g}× its bound"
     lo, hi = res.arm.lower, res.arm.upper
     if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
         return False, "outside the joint limits"
@@ -165,7 +180,8 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
     return wholepath.PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
                              mode=res.mode, alpha=res.alpha, position=res.path.position,
                              rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
-                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res))
+                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
+                             linear=difference_matrix(difference_limits(res), res.arm.n))
 
 
 BASELINE_STAGE = "baseline IK"
@@ -272,6 +288,12 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     if sampled is None:
         return None
     limit = res.verify.max_axis_error_deg
+    # the search's path starts a refinement where no candidate is kept (the refinements hold the bounds)
+    start = found or Candidate(GLOBAL_STAGE, sampled.q, axis_errors(res, sampled.q, kj), s.search)
+
+    def worst() -> float:
+        return float(s.best().error_deg.max()) if s.candidates else np.inf
+
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
     # read only by the two stages below: not worth its solves where neither can run
     each_can_meet = (bool({EXACT_STAGE, GUIDED_STAGE} - without) and not s.out_of_time()
@@ -281,8 +303,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # round, so the axis can turn through a corner as fast as the joints allow
     exact = None
     if (EXACT_STAGE not in without and each_can_meet and all(f is not None for f in frames)
-            and s.best().error_deg.max() > limit and not s.out_of_time()):
-        exact = _whole_path(s, EXACT_STAGE, found or s.best(), frames)
+            and worst() > limit and not s.out_of_time()):
+        exact = _whole_path(s, EXACT_STAGE, found or (s.best() if s.candidates else start), frames)
     # The per-waypoint solves from the global search's configurations, where each waypoint
     # can meet the axis: they polish a path that meets the threshold and give the whole-path
     # problem a start on the search's branch. Not where the axis is already held exactly
@@ -295,8 +317,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
-    if NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
-        _whole_path(s, NLP_STAGE, s.best())
+    if NLP_STAGE not in without and worst() > limit and not s.out_of_time():
+        _whole_path(s, NLP_STAGE, s.best() if s.candidates else start)
     return sampled.best_error_deg, sampled.best_q
 
 

@@ -4,7 +4,8 @@ Variables: the configurations q_1..q_N [rad] (and, with a stiffness schedule, th
 stiffness Kj_1..Kj_N [N·m/rad]). Constraints: the held pose components at every waypoint
 (Eq. 12, equalities), the joint limits (bounds), every joint step within its bound
 |q_{k+1} − q_k| ≤ v_max·Δt (or the jump threshold when untimed; linear inequalities),
-and for a schedule its bounds and rate limit. Objective, in the paper's order of
+for a timed path with a controller its finite-difference accelerations and jerks (linear
+inequalities, `PathNLP.linear`), and for a schedule its bounds and rate limit. Objective, in the paper's order of
 priority: the axis error first — Σ_k e_k, the summed axis error [rad] itself (what the
 mean reports and what the global search minimises), smoothed where it vanishes — then the
 ellipse's elongation β (Eq. 11) with a small weight, so β only decides between
@@ -94,6 +95,9 @@ class PathNLP:
     # the smoothed |sin e| it did not within MAX_ITER on tasks/planar_3r_arc_schedule.yaml:
     # 6.2° against 0.03°)
     axis_term: str = "angle"
+    # further linear rows over q: |L q| ≤ bound ((r, N·n) scipy sparse, (r,)): the finite-difference
+    # accelerations and jerks of a timed path with a controller (`core.sweep.difference_limits`)
+    linear: tuple | None = None
 
     @property
     def n_wp(self) -> int:
@@ -303,9 +307,13 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     blocks = [_pose_pattern(nw, k, n), (diff.row + nw * k, diff.col, diff.data)]
     if p.scheduled:
         blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nq, diff.data))
+    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
+    lin = None if p.linear is None else p.linear[0].tocoo()
+    if lin is not None:
+        blocks.append((lin.row + n_g, lin.col, lin.data))
+        n_g += lin.shape[0]
     rows = np.concatenate([b[0] for b in blocks])
     cols = np.concatenate([b[1] for b in blocks])
-    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
     jac_sparsity = ca.Sparsity.triplet(n_g, nx, rows.tolist(), cols.tolist())
     order = np.lexsort((rows, cols))  # casadi stores column-major
     constant = np.concatenate([b[2] for b in blocks[1:]])
@@ -315,6 +323,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         d = [np.diff(x[:nq].reshape(nw, n), axis=0).ravel()]
         if p.scheduled:
             d.append(np.diff(x[nq:].reshape(nw, n), axis=0).ravel())
+        if lin is not None:
+            d.append(lin @ x[:nq])
         return np.concatenate([h] + d)
 
     def g_jacobian(x):
@@ -333,6 +343,9 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append((p.kj_rate / _kj_scale(p)).ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
         ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
+    if p.linear is not None:
+        lbg.append(-(1.0 - STEP_ROOM) * p.linear[1])
+        ubg.append((1.0 - STEP_ROOM) * p.linear[1])
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
@@ -370,13 +383,15 @@ def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndar
     grad[: nw * n] += np.einsum("wkn,wk->wn", pose_jac, lam_h).ravel()
     blocks = [(0, lam_g[nw * k: nw * k + (nw - 1) * n])]
     if p.scheduled:
-        blocks.append((nw * n, lam_g[nw * k + (nw - 1) * n:]))
+        blocks.append((nw * n, lam_g[nw * k + (nw - 1) * n: nw * k + 2 * (nw - 1) * n]))
     for start, lam in blocks:  # d_k = x_{k+1} − x_k: ∂/∂x_{k+1} = +λ_k, ∂/∂x_k = −λ_k
         lam = lam.reshape(nw - 1, n)
         part = np.zeros((nw, n))
         part[1:] += lam
         part[:-1] -= lam
         grad[start: start + nw * n] += part.ravel()
+    if p.linear is not None:
+        grad[: nw * n] += p.linear[0].T @ lam_g[len(lam_g) - p.linear[0].shape[0]:]
     return float(np.abs(grad + lam_x).max())
 
 
