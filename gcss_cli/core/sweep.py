@@ -110,8 +110,9 @@ class DifferenceLimit:
 
 def difference_limits(res: Resolved) -> list[DifferenceLimit]:
     """The velocity, acceleration and jerk bounds at the waypoints of a timed path with
-    `res.motion_limits` (non-uniform times: a_i = (v_i − v_{i−1}) / ((h_{i−1} + h_i)/2), v_i = (q_{i+1} − q_i)/h_i, and the jerk
-    (a_{i+1} − a_i)/h_i); [] otherwise."""
+    `res.motion_limits`, in this order: central velocity, acceleration, its curvature (N ≥ 5),
+    jerk (N ≥ 4); [] otherwise. Non-uniform times h_i: a_i = (v_i − v_{i−1}) / ((h_{i−1} + h_i)/2)
+    with v_i = (q_{i+1} − q_i)/h_i, and the jerk (a_{i+1} − a_i)/h_i."""
     if res.motion_limits is None or not res.path.timed or res.path.n < 3:
         return []
     h = np.diff(res.path.t)
