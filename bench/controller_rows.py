@@ -32,6 +32,26 @@ def run(task: dict, folder: Path, name: str) -> dict:
     return json.loads((out / "report.json").read_text())
 
 
+def played_ratios(task: dict, folder: Path, name: str) -> str:
+    """The largest |q̇|, |q̈|, |q⃛| over the limits when the run `name` (made without a
+    controller section) is played by the controller stage: did that trajectory meet them?"""
+    import numpy as np
+
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.control.controller import plan as plan_controller
+    from gcss_cli.control.controller import settings_for
+
+    path = folder / f"{name}_played.yaml"
+    path.write_text(yaml.safe_dump({**task, "controller": {}}))
+    t, _, res = load_and_resolve(path)
+    data = np.loadtxt(folder / name / "joints.csv", delimiter=",", skiprows=1)
+    st = settings_for(res, t)
+    s = plan_controller(data[:, 0], data[:, 1:], True, res.arm.q0, st)
+    on = s.phase != 0
+    return " ".join(f"{float((np.abs(x[on]) / lim).max()):.3f}" for x, lim in
+                    ((s.qd, st.v_max), (s.qdd, st.a_max), (s.qddd, st.j_max)))
+
+
 def summary(rep: dict) -> str:
     """Mean axis error and the controller's limit ratios and verdict of a report."""
     mean = rep["metrics"]["optimized"]["axis_error_deg"]["mean"]
@@ -54,7 +74,8 @@ def main() -> None:
             task.pop("simulate", None)
             plain = run(task, folder, f"row{k}")
             played = run({**task, "controller": {}}, folder, f"row{k}c")
-            line = f"{label}: without controller {summary(plain)}; with {summary(played)}"
+            line = (f"{label}: without controller {summary(plain)} (played: v/a/j "
+                    f"{played_ratios(task, folder, f'row{k}')}); with {summary(played)}")
             hint = next((re.search(r"of ([0-9.]+) s fits", c["detail"]) for c in played["checks"]
                          if c["name"] in LIMITS and not c["passed"]), None)
             if hint:

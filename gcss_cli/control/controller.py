@@ -456,11 +456,6 @@ def settings_for(res, task) -> ControllerSettings:
                               approach=c.approach, rest_to_rest=c.rest_to_rest)
 
 
-def acceleration_limit(res, task) -> list[float]:
-    """The acceleration limits [rad/s²] a task's controller uses (`arm_limit`)."""
-    return arm_limit(res.arm, task, "acceleration")
-
-
 def limit_problems(arm, task) -> list:
     """The controller's acceleration and jerk limits that a task with a `controller:` section
     lacks for its arm (no vendor default known) or gives with the wrong count, as `Problem`s
