@@ -85,6 +85,9 @@ class Candidate:
     q: np.ndarray  # (N,n) [rad]
     error_deg: np.ndarray  # (N,) axis error
     search: int | None = None  # the global search it comes from (1, 2, …)
+    # keeps the controller's velocity, acceleration and jerk at the waypoints (timed paths with
+    # a controller: `core.sweep.difference_limits`); the best playable candidate wins
+    playable: bool = True
 
     @property
     def label(self) -> str:
@@ -118,18 +121,28 @@ class Search:
         return float(dp_cost(c.error_deg, self.res.verify.max_axis_error_deg).sum())
 
     def best(self) -> Candidate:
-        return min(self.candidates, key=self.cost)
+        """The candidate of least cost among those a controller can play (all when none can)."""
+        return min([c for c in self.candidates if c.playable] or self.candidates, key=self.cost)
+
+    def settled(self) -> bool:
+        """Is the best candidate playable and within the axis threshold everywhere?"""
+        return bool(self.candidates) and self.best().playable and \
+            float(self.best().error_deg.max()) <= self.res.verify.max_axis_error_deg
 
     def add(self, name: str, q: np.ndarray, t0: float, note: str = "") -> Candidate | None:
-        """Keep q as a candidate when it is executable (pose held, steps within bounds)."""
+        """Keep q as a candidate when it is executable (pose held, steps within bounds); it is
+        playable when it also keeps the controller's limits at the waypoints (`difference_ratio`)."""
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
-        dropped = "" if ok else f"not kept: {why}"
+        over = difference_ratio(self.res, q) if ok else 0.0
+        playable = over <= 1.0 + STEP_TOL
+        dropped = f"not kept: {why}" if not ok else "" if playable else \
+            f"kept, not playable: a velocity, acceleration or jerk at the waypoints is {over:.4g}× its bound"
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
                                  "; ".join(t for t in (note, dropped) if t), self.search))
         if not ok:
             return None
-        c = Candidate(name, q, err, self.search)
+        c = Candidate(name, q, err, self.search, playable)
         self.candidates.append(c)
         return c
 
@@ -156,8 +169,7 @@ def step_bounds(res: Resolved) -> np.ndarray:
 
 def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     """Does q (N,n) hold the pose to the solver tolerance at every waypoint and keep every
-    step (and, with `res.motion_limits`, every finite-difference acceleration and jerk)
-    within its bound? (and if not, why)"""
+    step within its bound? (and if not, why)"""
     b = batch.BatchKinematics(res.arm)(q)
     h, _ = batch.pose_residual(b, res.path.position, res.path.rotation, res.pose_idx, jacobian=False)
     worst = float(np.abs(h).max(initial=0.0))
@@ -166,9 +178,6 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     ratio = step_ratios(res, q)
     if ratio.size and ratio.max() > 1.0 + STEP_TOL:
         return False, f"a joint step is {ratio.max():.6g}× its bound"
-    over = difference_ratio(res, q)
-    if over > 1.0 + STEP_TOL:
-        return False, f"a joint's acceleration or jerk between waypoints is {over:.6g}× its bound"
     lo, hi = res.arm.lower, res.arm.upper
     if np.any(q < lo - LIMIT_TOL) or np.any(q > hi + LIMIT_TOL):
         return False, "outside the joint limits"
@@ -202,8 +211,8 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
     limit_s = res.solver.time_limit_s
     s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
     sweep = greedy(res, kj, q_start, (lambda i, n: progress("sweep", i, n)) if progress else None)
-    first = s.add("sweep", sweep.q, t_start)
-    done = first is not None and first.error_deg.max() <= res.verify.max_axis_error_deg
+    s.add("sweep", sweep.q, t_start)
+    done = s.settled()
     if res.solver.strategy == "greedy" or done:
         return _result(s, sweep)
     if baseline_q is not None and BASELINE_STAGE not in without:
@@ -291,8 +300,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # the search's path starts a refinement where no candidate is kept (the refinements hold the bounds)
     start = found or Candidate(GLOBAL_STAGE, sampled.q, axis_errors(res, sampled.q, kj), s.search)
 
-    def worst() -> float:
-        return float(s.best().error_deg.max()) if s.candidates else np.inf
+    def worst() -> float:  # the best candidate's largest axis error [deg]; ∞ while none is playable
+        return float(s.best().error_deg.max()) if s.candidates and s.best().playable else np.inf
 
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
     # read only by the two stages below: not worth its solves where neither can run
