@@ -105,11 +105,7 @@ def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> 
             task, raw = task_from_dict(source, "task", base_dir), source
         task_file = Path(base_dir or ".") / f"{task.name or 'task'}.yaml"
     try:
-        res = resolve(task, task_file)
-        if task.controller is not None:  # its limits, before any stage computes
-            from gcss_cli.control.controller import check_limits
-
-            check_limits(res, task)
+        res = resolve(task, task_file)  # every problem of the task, the controller's limits too
     except GcssError as e:
         raise with_file(e, task_file) from None
     return task, raw, res

@@ -71,6 +71,10 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                                                                                       "stiffness.schedule.rate_limit")
         if wrong_count is not None:
             problems.append(wrong_count)
+    if task.controller is not None:  # the limits the controller needs, named before anything is computed
+        from gcss_cli.control.controller import limit_problems
+
+        problems += limit_problems(arm, task)
     if problems:
         problems += reach_problems(arm, task.trajectory, task.constraints.pose, base)  # one report for all
         raise RobotError([Problem(p.reason, p.field, p.file or str(task_file)) for p in problems])
@@ -99,7 +103,8 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
                     solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
                     kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation,
-                    clearance_unchecked=unchecked)
+                    clearance_unchecked=unchecked,
+                    motion_limits=_motion_limits(arm, task) if path.timed else None)
 
 
 def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | str | None:
@@ -153,6 +158,18 @@ def _frame_with_z(normal: np.ndarray) -> np.ndarray:
     x = np.cross(helper, z)
     x /= np.linalg.norm(x)
     return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None:
+    """The controller's acceleration and jerk limits [rad/s², rad/s³] as it uses them, when the
+    task has a `controller:` section (the limits were checked with the other problems)."""
+    if task.controller is None:
+        return None
+    from gcss_cli.control.controller import arm_limit
+
+    scale = task.controller.acceleration_scale
+    return (scale * np.asarray(arm_limit(arm, task, "acceleration"), float),
+            scale * np.asarray(arm_limit(arm, task, "jerk"), float))
 
 
 def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:

@@ -64,6 +64,9 @@ class Resolved:
     clearance: Clearance | None = None
     clearance_activation: float = 0.05  # [m] pairs within this of the margin enter the constraints
     clearance_unchecked: str = ""  # why the scene could not be checked (its check fails then), or ""
+    # ((n,) acceleration [rad/s²], (n,) jerk [rad/s³]) within which a controller plays a timed
+    # path (its `controller:` section); None: the trajectory method knows only the step bounds
+    motion_limits: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def scheduled(self) -> bool:

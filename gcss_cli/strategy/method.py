@@ -44,7 +44,18 @@ import numpy as np
 from gcss_cli import host
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import Optimized, dp_cost, greedy, problem_at, solve_waypoint, step_limit, step_ratios
+from gcss_cli.core.sweep import (
+    Optimized,
+    difference_limits,
+    difference_matrix,
+    difference_ratio,
+    dp_cost,
+    greedy,
+    problem_at,
+    solve_waypoint,
+    step_limit,
+    step_ratios,
+)
 from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
 from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
@@ -75,6 +86,9 @@ class Candidate:
     q: np.ndarray  # (N,n) [rad]
     error_deg: np.ndarray  # (N,) axis error
     search: int | None = None  # the global search it comes from (1, 2, …)
+    # keeps the controller's velocity, acceleration and jerk at the waypoints (timed paths with
+    # a controller: `core.sweep.difference_limits`); the best playable candidate wins
+    playable: bool = True
 
     @property
     def label(self) -> str:
@@ -108,18 +122,28 @@ class Search:
         return float(dp_cost(c.error_deg, self.res.verify.max_axis_error_deg).sum())
 
     def best(self) -> Candidate:
-        return min(self.candidates, key=self.cost)
+        """The candidate of least cost among those a controller can play (all when none can)."""
+        return min([c for c in self.candidates if c.playable] or self.candidates, key=self.cost)
+
+    def settled(self) -> bool:
+        """Is the best candidate playable and within the axis threshold everywhere?"""
+        return bool(self.candidates) and self.best().playable and \
+            float(self.best().error_deg.max()) <= self.res.verify.max_axis_error_deg
 
     def add(self, name: str, q: np.ndarray, t0: float, note: str = "") -> Candidate | None:
-        """Keep q as a candidate when it is executable (pose held, steps within bounds)."""
+        """Keep q as a candidate when it is executable (pose held, steps within bounds); it is
+        playable when it also keeps the controller's limits at the waypoints (`difference_ratio`)."""
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
-        dropped = "" if ok else f"not kept: {why}"
+        over = difference_ratio(self.res, q) if ok else 0.0
+        playable = over <= 1.0 + STEP_TOL
+        dropped = f"not kept: {why}" if not ok else "" if playable else \
+            f"kept, not playable: a velocity, acceleration or jerk at the waypoints is {over:.4g}× its bound"
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
                                  "; ".join(t for t in (note, dropped) if t), self.search))
         if not ok:
             return None
-        c = Candidate(name, q, err, self.search)
+        c = Candidate(name, q, err, self.search, playable)
         self.candidates.append(c)
         return c
 
@@ -171,7 +195,8 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
                              mode=res.mode, alpha=res.alpha, position=res.path.position,
                              rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
                              lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
-                             clearance=res.clearance)
+                             clearance=res.clearance,
+                             linear=difference_matrix(difference_limits(res), res.arm.n))
 
 
 BASELINE_STAGE = "baseline IK"
@@ -192,8 +217,8 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
     limit_s = res.solver.time_limit_s
     s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
     sweep = greedy(res, kj, q_start, (lambda i, n: progress("sweep", i, n)) if progress else None)
-    first = s.add("sweep", sweep.q, t_start)
-    done = first is not None and first.error_deg.max() <= res.verify.max_axis_error_deg
+    s.add("sweep", sweep.q, t_start)
+    done = s.settled()
     if res.solver.strategy == "greedy" or done:
         return _result(s, sweep)
     if baseline_q is not None and BASELINE_STAGE not in without:
@@ -279,6 +304,12 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     if sampled is None:
         return None
     limit = res.verify.max_axis_error_deg
+    # the search's path starts a refinement where no candidate is kept (the refinements hold the bounds)
+    start = found or Candidate(GLOBAL_STAGE, sampled.q, axis_errors(res, sampled.q, kj), s.search)
+
+    def worst() -> float:  # the best candidate's largest axis error [deg]; ∞ while none is playable
+        return float(s.best().error_deg.max()) if s.candidates and s.best().playable else np.inf
+
     frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
     # read only by the two stages below: not worth its solves where neither can run
     each_can_meet = (bool({EXACT_STAGE, GUIDED_STAGE} - without) and not s.out_of_time()
@@ -288,8 +319,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # round, so the axis can turn through a corner as fast as the joints allow
     exact = None
     if (EXACT_STAGE not in without and each_can_meet and all(f is not None for f in frames)
-            and s.best().error_deg.max() > limit and not s.out_of_time()):
-        exact = _whole_path(s, EXACT_STAGE, found or s.best(), frames)
+            and worst() > limit and not s.out_of_time()):
+        exact = _whole_path(s, EXACT_STAGE, found or (s.best() if s.candidates else start), frames)
     # The per-waypoint solves from the global search's configurations, where each waypoint
     # can meet the axis: they polish a path that meets the threshold and give the whole-path
     # problem a start on the search's branch. Not where the axis is already held exactly
@@ -302,8 +333,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         guided = greedy(res, kj, sampled.q[0], (lambda i, n: progress(GUIDED_STAGE, i, n)) if progress else None,
                         guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
-    if NLP_STAGE not in without and s.best().error_deg.max() > limit and not s.out_of_time():
-        _whole_path(s, NLP_STAGE, s.best())
+    if NLP_STAGE not in without and worst() > limit and not s.out_of_time():
+        _whole_path(s, NLP_STAGE, s.best() if s.candidates else start)
     return sampled.best_error_deg, sampled.best_q
 
 

@@ -4,7 +4,8 @@ Variables: the configurations q_1..q_N [rad] (and, with a stiffness schedule, th
 stiffness Kj_1..Kj_N [N·m/rad]). Constraints: the held pose components at every waypoint
 (Eq. 12, equalities), the joint limits (bounds), every joint step within its bound
 |q_{k+1} − q_k| ≤ v_max·Δt (or the jump threshold when untimed; linear inequalities),
-and for a schedule its bounds and rate limit. Objective, in the paper's order of
+for a timed path with a controller its finite-difference accelerations and jerks (linear
+inequalities, `PathNLP.linear`), and for a schedule its bounds and rate limit. Objective, in the paper's order of
 priority: the axis error first — Σ_k e_k, the summed axis error [rad] itself (what the
 mean reports and what the global search minimises), smoothed where it vanishes — then the
 ellipse's elongation β (Eq. 11) with a small weight, so β only decides between
@@ -102,6 +103,9 @@ class PathNLP:
     # 6.2° against 0.03°)
     axis_term: str = "angle"
     clearance: Clearance | None = None  # the scene's pairs (`model.clearance`); None: none checked
+    # further linear rows over q: |L q| ≤ bound ((r, N·n) scipy sparse, (r,)): the finite-difference
+    # accelerations and jerks of a timed path with a controller (`core.sweep.difference_limits`)
+    linear: tuple | None = None
 
     @property
     def n_wp(self) -> int:
@@ -329,7 +333,11 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     if p.scheduled:
         blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nq, diff.data))
     n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
-    clear_rows = clearance_pairs(p, q_start)  # after the rows above: d − margin ≥ 0
+    lin = None if p.linear is None else p.linear[0].tocoo()
+    if lin is not None:
+        blocks.append((lin.row + n_g, lin.col, lin.data))
+        n_g += lin.shape[0]
+    clear_rows = clearance_pairs(p, q_start)  # last, after the rows above: d − margin ≥ 0
     blocks.append((n_g + np.repeat(np.arange(len(clear_rows)), n),
                    (clear_rows[:, :1] * n + np.arange(n)).ravel(), None))
     n_g += len(clear_rows)
@@ -350,6 +358,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         d = [np.diff(x[:nq].reshape(nw, n), axis=0).ravel()]
         if p.scheduled:
             d.append(np.diff(x[nq:].reshape(nw, n), axis=0).ravel())
+        if lin is not None:
+            d.append(lin @ x[:nq])
         return np.concatenate([h] + d + [clear(x)[0]])
 
     def g_jacobian(x):
@@ -369,6 +379,9 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         ubg.append((p.kj_rate / _kj_scale(p)).ravel())
         lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
         ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
+    if p.linear is not None:
+        lbg.append(-(1.0 - STEP_ROOM) * p.linear[1])
+        ubg.append((1.0 - STEP_ROOM) * p.linear[1])
     lbg.append(np.zeros(len(clear_rows)))
     ubg.append(np.full(len(clear_rows), np.inf))
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
@@ -404,7 +417,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     return NLPResult(q=q.copy(), kj=np.array(kj), converged=bool(stats["success"]),
                      status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
                      constraint_violation=float(np.abs(pose).max(initial=0.0)),
-                     stationarity=stationarity(p, xs, a, lam_g, np.array(sol["lam_x"]).ravel() + clear_part,
+                     stationarity=stationarity(p, xs, a, lam_g[: len(lam_g) - len(clear_rows)],
+                                               np.array(sol["lam_x"]).ravel() + clear_part,
                                                axis=exact_axis is None),
                      time_s=time.perf_counter() - t0)
 
@@ -412,8 +426,9 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
 def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray,
                  axis: bool = True) -> float:
     """‖∇f + J_gᵀ λ_g + λ_x‖∞: the first-order optimality (KKT) residual at x, for the
-    multipliers of the constraints g = (pose residuals, joint steps[, Kj steps]) and of the
-    bounds, computed here from the problem's own derivatives."""
+    multipliers of the constraints g = (pose residuals, joint steps[, Kj steps][, linear rows])
+    and of the bounds (the clearance rows' share comes with `lam_x`), computed here from the
+    problem's own derivatives."""
     n, nw, k = p.kin.n, p.n_wp, pose_jac.shape[1]  # k: nonlinear constraint rows per waypoint
     grad = objective_and_gradient(p, x, axis=axis)[1].copy()
     lam_h = lam_g[: nw * k].reshape(nw, k)
@@ -427,6 +442,8 @@ def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndar
         part[1:] += lam
         part[:-1] -= lam
         grad[start: start + nw * n] += part.ravel()
+    if p.linear is not None:
+        grad[: nw * n] += p.linear[0].T @ lam_g[len(lam_g) - p.linear[0].shape[0]:]
     return float(np.abs(grad + lam_x).max())
 
 
