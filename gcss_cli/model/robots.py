@@ -344,8 +344,10 @@ def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
 
 
-# q0 values outside their limits by more than this factor, which lie within them read as degrees, get "degrees?"
-DEGREES_FAR = 2.0
+# q0 values outside their limits by more than this factor, which lie within them read as degrees, get "degrees?":
+# a joint angle in degrees is 57× its value in radians, while a typo in radians (−10 for −1.0) is a few times
+# the limit, and is named joint by joint
+DEGREES_FAR = 5.0
 
 
 def q0_problems(arm: Arm, q0) -> list[Problem]:
