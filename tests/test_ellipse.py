@@ -65,39 +65,6 @@ def test_singular_compliance_is_flagged_not_infinite():
     assert np.isfinite(e.lambda_max) and np.isfinite(e.ratio)
 
 
-@pytest.mark.parametrize("mode", ["along", "perpendicular"])
-@pytest.mark.parametrize("alpha", [1.2, 1e6])
-@pytest.mark.parametrize("m", [2, 3])
-def test_surrogate_gradient_and_residual_against_finite_differences(mode, alpha, m):
-    rng = np.random.default_rng(7)
-    n, p = 6, 4
-    js0 = rng.standard_normal((m, n))
-    djs = rng.standard_normal((m, n, p))  # J_S(x) = js0 + Σ x_k djs[..., k] (linear in x)
-    kj = rng.uniform(20, 1200, n)
-    d = rng.standard_normal(m)
-    d /= np.linalg.norm(d)
-
-    def js_at(x):
-        return js0 + djs @ x
-
-    x0 = 0.1 * rng.standard_normal(p)
-    g, grad = ellipse.surrogate_and_gradient(js_at(x0), djs, kj, d, mode, alpha)
-    r, jr = ellipse.residual_and_jacobian(js_at(x0), djs, kj, d, mode, alpha)
-    assert r @ r == pytest.approx(g, rel=1e-12, abs=1e-15)
-    eps = 1e-6
-    fd = np.zeros(p)
-    fd_r = np.zeros((m, p))
-    for k in range(p):
-        e = np.zeros(p)
-        e[k] = eps
-        fd[k] = (ellipse.surrogate_and_gradient(js_at(x0 + e), None, kj, d, mode, alpha)[0]
-                 - ellipse.surrogate_and_gradient(js_at(x0 - e), None, kj, d, mode, alpha)[0]) / (2 * eps)
-        fd_r[:, k] = (ellipse.residual_and_jacobian(js_at(x0 + e), djs, kj, d, mode, alpha)[0]
-                      - ellipse.residual_and_jacobian(js_at(x0 - e), djs, kj, d, mode, alpha)[0]) / (2 * eps)
-    np.testing.assert_allclose(grad, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
-    np.testing.assert_allclose(jr, fd_r, atol=1e-7 * max(1.0, np.abs(fd_r).max()))
-
-
 def test_exact_axis_conditions_hand_computed():
     # C = R(φ) diag(1, 4) R(φ)ᵀ (Kj = I, J_S = R diag(1, 2)): its major stiffness axis is
     # R(φ)·e1, C12 = cos φ sin φ (1 − 4), tr C = 5
@@ -132,22 +99,107 @@ def test_exact_axis_conditions_hand_computed():
     assert ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "perpendicular") is None
 
 
-@pytest.mark.parametrize("mode,m", [("along", 2), ("perpendicular", 2), ("along", 3)])
-def test_exact_axis_conditions_gradient_against_finite_differences(mode, m):
-    rng = np.random.default_rng(11)
-    n, p = 6, 4
-    js0 = rng.standard_normal((m, n))
-    djs = rng.standard_normal((m, n, p))  # J_S(x) = js0 + Σ x_k djs[..., k]
-    kj = rng.uniform(20, 1200, n)
-    d = rng.standard_normal(m)
-    a, b = ellipse.axis_frame(d / np.linalg.norm(d), mode)
-    x0 = 0.1 * rng.standard_normal(p)
-    _, _, d_eq, d_ineq = ellipse.exact_axis_conditions(js0 + djs @ x0, djs, kj, a, b, 0.02)
+# Every derivative of the kernel against central finite differences (as mink's
+# test_jacobians), on a batch of (2, 3) configurations whose J_S is linear in p variables:
+# J_S(x) = js0 + Σ_k x_k djs[..., k]. Each case maps (inputs, x) to (value, derivative with
+# the variables on the last axis).
+BATCH, N_JOINTS, N_VARS = (2, 3), 6, 4
+
+
+def _inputs(m: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    d = rng.standard_normal(BATCH + (m,))
+    return {"js0": rng.standard_normal(BATCH + (m, N_JOINTS)), "djs": rng.standard_normal(BATCH + (m, N_JOINTS, N_VARS)),
+            "kj": rng.uniform(20, 1200, BATCH + (N_JOINTS,)), "d": d / np.linalg.norm(d, axis=-1, keepdims=True),
+            "x0": 0.1 * rng.standard_normal(N_VARS)}
+
+
+def _js(i: dict, x: np.ndarray) -> np.ndarray:
+    return i["js0"] + i["djs"] @ x
+
+
+def _ellipse_at(i: dict, x: np.ndarray, grad: bool):
+    js = _js(i, x)
+    e = ellipse.decompose(ellipse.compliance(js, i["kj"]))
+    return e, (ellipse.compliance_derivative(js, i["djs"], i["kj"]) if grad else None)
+
+
+def _major(i: dict, x: np.ndarray, grad: bool):
+    e, dc = _ellipse_at(i, x, grad)
+    u0 = _ellipse_at(i, i["x0"], False)[0].major  # the eigenvector's sign, held to the one at x0
+    sign = np.sign(np.einsum("...a,...a->...", e.major, u0))[..., None]
+    return sign * e.major, (None if dc is None else np.moveaxis(sign[..., None] * ellipse.axis_derivative(e, dc), -2, -1))
+
+
+def _frame(i: dict, mode: str):
+    frames = [ellipse.axis_frame(d, mode) for d in i["d"].reshape(-1, i["d"].shape[-1])]
+    a = np.array([f[0] for f in frames]).reshape(i["d"].shape)
+    return a, np.array([f[1] for f in frames]).reshape(a.shape[:-1] + (a.shape[-1] - 1, a.shape[-1]))
+
+
+def _ratio(i: dict, x: np.ndarray, grad: bool):
+    e, dc = _ellipse_at(i, x, grad)
+    return e.ratio, (None if dc is None else ellipse.ratio_derivative(e, dc))
+
+
+def _axis_residual(i: dict, x: np.ndarray, grad: bool):
+    e, dc = _ellipse_at(i, x, grad)
+    r, dr = ellipse.axis_residual(e.major, i["d"], None if dc is None else ellipse.axis_derivative(e, dc), i["mode"])
+    return r, (None if dr is None else np.moveaxis(dr, -2, -1))
+
+
+CASES = {
+    "compliance": lambda i, x, g: (ellipse.compliance(_js(i, x), i["kj"]),
+                                   np.moveaxis(ellipse.compliance_derivative(_js(i, x), i["djs"], i["kj"]), -3, -1)
+                                   if g else None),
+    "major axis": _major,
+    "ratio": _ratio,
+    "axis residual": _axis_residual,
+    "surrogate": lambda i, x, g: ellipse.surrogate_and_gradient(_js(i, x), i["djs"] if g else None, i["kj"], i["d"],
+                                                                i["mode"], i["alpha"]),
+    "Gauss-Newton residual": lambda i, x, g: ellipse.residual_and_jacobian(_js(i, x), i["djs"] if g else None, i["kj"],
+                                                                           i["d"], i["mode"], i["alpha"]),
+    "exact-axis equalities": lambda i, x, g: ellipse.exact_axis_conditions(
+        _js(i, x), i["djs"] if g else None, i["kj"], *_frame(i, i["mode"]))[0::2],
+    "exact-axis inequalities": lambda i, x, g: ellipse.exact_axis_conditions(
+        _js(i, x), i["djs"] if g else None, i["kj"], *_frame(i, i["mode"]))[1::2],
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("mode,m,alpha", [("along", 2, 1e6), ("perpendicular", 2, 1e6), ("along", 3, 1e6),
+                                          ("along", 3, 1.2)])
+def test_every_derivative_against_finite_differences(name, mode, m, alpha):
+    """∂C, ∂u, ∂ρ, ∂r, the surrogate's gradient, the Gauss–Newton Jacobian and the exact-axis
+    conditions' Jacobians (α = 1.2 caps β, so the ratio's term drops out; α = 1e6 keeps it)."""
+    i = _inputs(m, seed=7) | {"mode": mode, "alpha": alpha}
+    f = CASES[name]
+    _, deriv = f(i, i["x0"], True)
     eps = 1e-6
-    for k in range(p):
-        e = np.zeros(p)
-        e[k] = eps
-        up = ellipse.exact_axis_conditions(js0 + djs @ (x0 + e), None, kj, a, b, 0.02)
-        down = ellipse.exact_axis_conditions(js0 + djs @ (x0 - e), None, kj, a, b, 0.02)
-        np.testing.assert_allclose(d_eq[:, k], (up[0] - down[0]) / (2 * eps), rtol=1e-5, atol=1e-9)
-        np.testing.assert_allclose(d_ineq[:, k], (up[1] - down[1]) / (2 * eps), rtol=1e-5, atol=1e-9)
+    fd = np.stack([(f(i, i["x0"] + eps * e, False)[0] - f(i, i["x0"] - eps * e, False)[0]) / (2 * eps)
+                   for e in np.eye(N_VARS)], axis=-1)
+    assert deriv.shape == fd.shape
+    np.testing.assert_allclose(deriv, fd, rtol=1e-5, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("m", [2, 3])
+def test_the_stiffness_derivative_against_finite_differences(m):
+    """∂C/∂k_i = −J_i J_iᵀ / k_i², the derivative a stiffness schedule's variables need."""
+    i = _inputs(m, seed=3)
+    dk = ellipse.compliance_stiffness_derivative(i["js0"], i["kj"])  # (…, n, m, m)
+    eps = 1e-4
+    for j in range(N_JOINTS):
+        step = eps * np.eye(N_JOINTS)[j]
+        fd = (ellipse.compliance(i["js0"], i["kj"] + step) - ellipse.compliance(i["js0"], i["kj"] - step)) / (2 * eps)
+        np.testing.assert_allclose(dk[..., j, :, :], fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+
+
+def test_one_waypoint_is_the_batch_without_a_batch_shape():
+    """The per-waypoint call (no leading shape) gives the batch's row: the kernel has no
+    second, unbatched implementation."""
+    i = _inputs(3, seed=5) | {"mode": "along", "alpha": 1e6}
+    one = {k: (v[1, 2] if k in ("js0", "djs", "kj", "d") else v) for k, v in i.items()}
+    for name in ("Gauss-Newton residual", "surrogate", "exact-axis inequalities"):
+        batched, single = CASES[name](i, i["x0"], True), CASES[name](one, one["x0"], True)
+        np.testing.assert_allclose(single[0], batched[0][1, 2], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(single[1], batched[1][1, 2], rtol=1e-12, atol=1e-15)

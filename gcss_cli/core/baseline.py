@@ -49,8 +49,7 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
         while not ok and tries < RESTARTS:
             # local minimum or limit: restart near the previous configuration, then wider
             spread = 0.3 * (tries + 1)
-            lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-            hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+            lo, hi = arm.sampling_range
             start = np.clip(q_prev + spread * rng.standard_normal(arm.n), lo, hi)
             qj, ok, ej = solve_ik(arm, start, path.position[i], path.rotation[i], res.pose_idx)
             if ej < err:

@@ -58,43 +58,32 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
     (n,) or one row per waypoint (N,n)."""
     n_wp = len(q)
     kj = kj_per_waypoint(kj, n_wp)
-    m = res.sel.shape[0]
-    out = {k: np.zeros(n_wp) for k in ("theta", "beta", "ratio", "lmax", "lmin", "f")}
-    major = np.zeros((n_wp, 3))
-    axes = np.zeros((n_wp, 3, m))
-    stiff = np.zeros((n_wp, m))
+    js = np.zeros((n_wp, res.sel.shape[0], res.arm.n))
     perr = np.zeros((n_wp, 3))
     rerr = np.zeros((n_wp, 3))
     eep = np.zeros((n_wp, 3))
-    singular = np.zeros(n_wp, dtype=bool)
-    held = res.pose_idx
     for i in range(n_wp):
         k = kinematics(res.arm, q[i])
-        e = ellipse.decompose(ellipse.compliance(res.sel @ k.jv, kj[i]))
-        th = ellipse.axis_angle(e.major, res.desired[i])
-        out["theta"][i] = th
-        out["ratio"][i] = e.ratio
-        out["beta"][i] = ellipse.beta(e.ratio, res.alpha)
-        out["lmax"][i], out["lmin"][i] = e.lambda_max, e.lambda_min
-        out["f"][i] = ellipse.objective(th, out["beta"][i], res.mode)
-        major[i] = res.sel.T @ e.major
-        axes[i] = res.sel.T @ e.vectors
-        stiff[i] = 1.0 / e.sigma
-        singular[i] = e.singular
+        js[i] = res.sel @ k.jv
         perr[i], rerr[i] = pose_errors(k, res.path.position[i], res.path.rotation[i])
         eep[i] = k.position
+    e = ellipse.decompose(ellipse.compliance(js, kj))
+    theta = ellipse.axis_angle(e.major, res.desired)
+    beta = ellipse.beta(e.ratio, res.alpha)
+    held = res.pose_idx
     pos_held = held[held < 3]
     rot_held = held[held >= 3] - 3
-    theta_deg = np.rad2deg(out["theta"])
+    theta_deg = np.rad2deg(theta)
     return Evaluation(
         theta_deg=theta_deg,
         axis_error_deg=theta_deg if res.mode == "along" else 90.0 - theta_deg,
-        beta=out["beta"], ratio=out["ratio"], lambda_max=out["lmax"], lambda_min=out["lmin"],
-        objective=out["f"], major_axis=major, axes=axes, stiffness=stiff,
+        beta=beta, ratio=e.ratio, lambda_max=e.lambda_max, lambda_min=e.lambda_min,
+        objective=ellipse.objective(theta, beta, res.mode), major_axis=e.major @ res.sel, axes=res.sel.T @ e.vectors,
+        stiffness=1.0 / e.sigma,
         position_error=perr, rotation_error=rerr,
         held_position_error_m=np.linalg.norm(perr[:, pos_held], axis=1) if pos_held.size else np.zeros(n_wp),
         held_rotation_error_rad=np.abs(rerr[:, rot_held]).max(axis=1) if rot_held.size else np.zeros(n_wp),
-        ee_position=eep, singular=singular,
+        ee_position=eep, singular=e.singular,
     )
 
 

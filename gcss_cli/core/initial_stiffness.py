@@ -144,14 +144,9 @@ def held_objective(res: Resolved, idx: np.ndarray, q: np.ndarray, logk: np.ndarr
     """Eq. 13 (exact f, Eq. 8–11) with the configurations held at q (k×n), for many
     log Kj at once (s×n) → (s,). One batched eigen-decomposition of the compliances."""
     js = np.stack([res.sel @ kinematics(res.arm, q[j]).jv for j in range(len(idx))])  # k×m×n
-    d = res.desired[idx]
-    c = np.einsum("jan,sn,jbn->sjab", js, np.exp(-logk), js)
-    sigma, vectors = np.linalg.eigh(c)
-    cos = np.minimum(1.0, np.abs(np.einsum("sja,ja->sj", vectors[..., 0], d)))
-    theta = np.arccos(cos)
-    beta = np.minimum(sigma[..., -1] / np.maximum(sigma[..., 0], 1e-300), res.alpha)
-    err = theta if res.mode == "along" else np.pi / 2 - theta
-    return (err / beta).sum(axis=1)
+    e = ellipse.decompose(ellipse.compliance(js, np.exp(logk)[:, None, :]))  # (s, k) ellipses
+    theta = ellipse.theta(e.major, res.desired[idx])
+    return ellipse.objective(theta, ellipse.beta(e.ratio, res.alpha), res.mode).sum(axis=1)
 
 
 def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> InitialStiffness:

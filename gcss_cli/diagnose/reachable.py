@@ -41,8 +41,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
     arm, s = res.arm, res.solver
     rng = np.random.default_rng(seed)
-    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    lo_f, hi_f = arm.sampling_range
     n_wp = res.path.n
     best = np.full(n_wp, np.inf)
     best_q = np.zeros((n_wp, arm.n))
@@ -149,7 +148,7 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     missed = np.flatnonzero((axis_error_deg > limit_deg) & (bound_deg <= limit_deg))
     if missed.size == 0 or len(desired) < 2:
         return None
-    turn = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(desired[1:] * desired[:-1], axis=1)), 0.0, 1.0)))
+    turn = np.rad2deg(ellipse.theta(desired[1:], desired[:-1]))
     near = np.zeros(len(turn), dtype=bool)
     for i in missed:
         near[max(0, i - NEAR_CORNER):i + NEAR_CORNER] = True
@@ -288,8 +287,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     hi = np.r_[arm.upper, arm.upper, np.inf]
     rng = np.random.default_rng(seed)
     near = np.atleast_2d(q_near)
-    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    lo_f, hi_f = arm.sampling_range
     best = None
     for s in range(starts):
         # a third each: around the given configurations (each once as it is), farther from

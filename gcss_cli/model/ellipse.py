@@ -1,24 +1,38 @@
 """The stiffness ellipse/ellipsoid and the GCSS objective (paper Eq. 2–11; docs/method.md).
 
-Pure numpy, no robot: inputs are the task-space Jacobian `J_S` (m×n, m = 2 or 3),
-the joint stiffness `kj` (n,) [N·m/rad] and the desired major axis `d` (m,).
-Everything is computed on the compliance `C = J_S Kj⁻¹ J_Sᵀ` [m/N], so nothing is
-inverted near a singularity: the stiffness eigenvalues are `λ = 1/σ(C)` [N/m] and the
-major stiffness axis is the eigenvector of the smallest compliance σ.
+Pure numpy, no robot: inputs are the task-space Jacobian `J_S` (…, m, n), m = 2 or 3,
+the joint stiffness `kj` (…, n) [N·m/rad] and the desired major axis `d` (…, m); every
+function takes any leading batch shape `…` (a waypoint, a path, samples × waypoints), and
+one waypoint is the case without one. Everything is computed on the compliance
+`C = J_S Kj⁻¹ J_Sᵀ` [m/N], so nothing is inverted near a singularity: the stiffness
+eigenvalues are `λ = 1/σ(C)` [N/m] and the major stiffness axis is the eigenvector of the
+smallest compliance σ.
+
+Derivatives with respect to p variables x come from `djs` (…, m, n, p) = ∂J_S/∂x_k and are
+laid out variables first: ∂C (…, p, m, m), ∂u (…, p, m), ∂ρ (…, p).
 """
 
+# mypy: disable-error-code="no-any-return"
+# (numpy types the results of its operators as Any; the annotations say what they are)
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-# Below this compliance eigen-gap (relative) the major axis is undefined: the
-# eigenvector derivative 1/(σ0 − σi) is clipped there instead of blowing up.
-_GAP_FLOOR = 1e-9
-# A compliance eigenvalue below this fraction of the largest marks a singular direction
-# (stiffness → ∞): the waypoint is flagged and its numbers clipped, never inf/NaN.
+# a scalar or an array of any batch shape (numpy's arithmetic is typed Any: returns are cast)
+Values = float | np.ndarray
+
+# The floors of the decomposition, each a rule that keeps every reported number finite:
+# the largest compliance eigenvalue is held above TINY_COMPLIANCE [m/N] (1/σ stays finite
+# in float64, whose largest value is 1.8e308) …
+TINY_COMPLIANCE = 1e-280
+# … and a compliance eigenvalue below SINGULAR_RATIO times the largest marks a singular
+# direction (stiffness → ∞): it is raised to that fraction and the waypoint flagged.
 SINGULAR_RATIO = 1e-12
+# Below this compliance eigen-gap (relative to the largest σ) the major axis is undefined:
+# the eigenvector derivative 1/(σ0 − σi) is clipped there instead of blowing up.
+GAP_FLOOR = 1e-9
 
 AXES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2), "xyz": (0, 1, 2)}
 
@@ -28,165 +42,188 @@ def selection(space: str) -> np.ndarray:
     return np.eye(3)[list(AXES[space])]
 
 
+def _t(a: np.ndarray) -> np.ndarray:
+    """The transpose of the last two axes (a stack of matrices)."""
+    return np.swapaxes(a, -1, -2)
+
+
 def compliance(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """Cartesian compliance C = J_S Kj⁻¹ J_Sᵀ [m/N] (inverse of Eq. 2)."""
-    return (js / kj) @ js.T
+    """Cartesian compliance C = J_S Kj⁻¹ J_Sᵀ (…, m, m) [m/N] (inverse of Eq. 2).
+
+    Args:
+        js: task-space Jacobian (…, m, n) [m/rad].
+        kj: joint stiffness (…, n) [N·m/rad], broadcast against the batch of `js`.
+    """
+    return (js / np.expand_dims(kj, -2)) @ _t(js)
+
+
+def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """∂C/∂x_k = t + tᵀ with t = ∂J_S K⁻¹ J_Sᵀ, for all p variables at once: (…, p, m, m).
+
+    Args:
+        js: task-space Jacobian (…, m, n) [m/rad].
+        djs: its derivatives (…, m, n, p), ∂J_S/∂x_k.
+        kj: joint stiffness (…, n) [N·m/rad], held constant.
+    """
+    t = np.moveaxis(djs, -1, -3) @ np.expand_dims(_t(js / np.expand_dims(kj, -2)), -3)
+    return t + _t(t)
+
+
+def compliance_stiffness_derivative(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
+    """∂C/∂k_i = −J_i J_iᵀ / k_i² (…, n, m, m) [m/N per N·m/rad], J_i the i-th column of J_S."""
+    cols = np.moveaxis(js, -1, -2)  # (…, n, m)
+    return -(cols[..., :, None] * cols[..., None, :]) / (kj * kj)[..., None, None]
 
 
 @dataclass
 class Ellipse:
-    """Eigen-decomposition of the Cartesian stiffness (Eq. 3–6), in S coordinates."""
+    """Eigen-decomposition of the Cartesian stiffness (Eq. 3–6), in S coordinates, for any
+    leading batch shape `…` (none for one waypoint)."""
 
-    sigma: np.ndarray  # compliance eigenvalues ascending [m/N]
-    vectors: np.ndarray  # columns: eigenvectors; column 0 is the major stiffness axis
-    singular: bool  # some direction has (numerically) zero compliance
+    sigma: np.ndarray  # (…, m) compliance eigenvalues ascending [m/N], floored (see `decompose`)
+    vectors: np.ndarray  # (…, m, m) columns: eigenvectors; column 0 is the major stiffness axis
+    singular: np.ndarray  # (…,) bool: some direction has (numerically) zero compliance
 
     @property
     def major(self) -> np.ndarray:
-        return self.vectors[:, 0]
+        """The major stiffness axis (…, m), unit (its sign is arbitrary)."""
+        return self.vectors[..., :, 0]
 
     @property
-    def lambda_max(self) -> float:
+    def lambda_max(self) -> np.ndarray:
         """Largest stiffness eigenvalue [N/m] (Eq. 5)."""
-        return 1.0 / self.sigma[0]
+        return 1.0 / self.sigma[..., 0]
 
     @property
-    def lambda_min(self) -> float:
+    def lambda_min(self) -> np.ndarray:
         """Smallest stiffness eigenvalue [N/m] (Eq. 6)."""
-        return 1.0 / self.sigma[-1]
+        return 1.0 / self.sigma[..., -1]
 
     @property
-    def ratio(self) -> float:
-        """λmax/λmin = σmax/σmin."""
-        return self.sigma[-1] / self.sigma[0]
+    def ratio(self) -> np.ndarray:
+        """ρ = λmax/λmin = σmax/σmin."""
+        return self.sigma[..., -1] / self.sigma[..., 0]
 
 
 def decompose(c: np.ndarray) -> Ellipse:
-    """Symmetric eigen-decomposition of the compliance, guarded against singularity."""
-    c = 0.5 * (c + c.T)
+    """Symmetric eigen-decomposition of the compliance (…, m, m) [m/N], guarded against
+    singularity: σ is floored at max(SINGULAR_RATIO·σmax, TINY_COMPLIANCE), so 1/σ and the
+    ratio stay finite, and a floored waypoint is flagged `singular`."""
     sigma, vectors = np.linalg.eigh(c)
-    top = max(float(sigma[-1]), 1e-280)
-    floor = max(top * SINGULAR_RATIO, 1e-280)  # 1/floor stays finite
-    singular = bool(sigma[0] <= floor)
-    sigma = np.maximum(sigma, floor)
-    return Ellipse(sigma=sigma, vectors=vectors, singular=singular)
+    top = np.maximum(sigma[..., -1:], TINY_COMPLIANCE)
+    floor = np.maximum(top * SINGULAR_RATIO, TINY_COMPLIANCE)
+    return Ellipse(sigma=np.maximum(sigma, floor), vectors=vectors, singular=sigma[..., 0] <= floor[..., 0])
 
 
-def axis_angle(major: np.ndarray, desired: np.ndarray) -> float:
-    """θ = arcsin(|U_max × U_d|) [rad] in [0, π/2] (Eq. 8); eigenvector sign is irrelevant."""
-    u = major / np.linalg.norm(major)
-    d = desired / np.linalg.norm(desired)
-    c = min(1.0, abs(float(u @ d)))
-    s = np.sqrt(max(0.0, 1.0 - c * c))  # |u × d| for unit vectors, in any dimension
-    return float(np.arcsin(min(1.0, s)))
+def theta(u: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """θ [rad] in [0, π/2] (Eq. 8) between unit vectors u and d (…, m); u's sign is irrelevant."""
+    return np.arccos(np.clip(np.abs(np.einsum("...a,...a->...", u, d)), 0.0, 1.0))
 
 
-def beta(ratio: float, alpha: float) -> float:
+def axis_angle(major: np.ndarray, desired: np.ndarray) -> np.ndarray:
+    """θ = ∠(U_max, U_d) [rad] in [0, π/2] (Eq. 8) of vectors of any length (…, m)."""
+    return theta(major / np.linalg.norm(major, axis=-1, keepdims=True),
+                 desired / np.linalg.norm(desired, axis=-1, keepdims=True))
+
+
+def beta(ratio: Values, alpha: float) -> Values:
     """β = min(λmax/λmin, α) (Eq. 11)."""
-    return min(ratio, alpha)
+    return np.minimum(ratio, alpha)
 
 
-def objective(theta: float, b: float, mode: str) -> float:
+def objective(theta: Values, b: Values, mode: str) -> Values:
     """f = θ/β (along, Eq. 9) or (π/2 − θ)/β (perpendicular, Eq. 10)."""
-    return (theta if mode == "along" else np.pi / 2 - theta) / b
+    return axis_error(theta, mode) / b
 
 
-def axis_error(theta: float, mode: str) -> float:
+def axis_error(theta: Values, mode: str) -> Values:
     """The figure every report shows [rad]: θ (along) or π/2 − θ (perpendicular)."""
     return theta if mode == "along" else np.pi / 2 - theta
 
 
-def _fit(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float):
-    """Ellipse, u·d, the fit term (sin²θ or cos²θ), the ratio and β at one configuration."""
+def axis_error_deg(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str) -> np.ndarray:
+    """Axis error [deg] (Eq. 8; θ or 90° − θ) of J_S (…, m, n) with Kj (…, n) against unit d (…, m)."""
+    return np.rad2deg(axis_error(theta(decompose(compliance(js, kj)).major, d), mode))
+
+
+def axis_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
+    """∂u (…, p, m) of the major axis u from ∂C (…, p, m, m): Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi),
+    the gap floored at GAP_FLOOR·σmax."""
+    v, s = e.vectors, e.sigma
+    proj = (dc @ v[..., None, :, :1])[..., 0] @ v  # (…, p, m): v_iᵀ ∂C u
+    gap = s[..., :1] - s[..., 1:]
+    floor = GAP_FLOOR * s[..., -1:]
+    gap = np.where(np.abs(gap) < floor, -floor, gap)
+    return (proj[..., 1:] / gap[..., None, :]) @ _t(v[..., :, 1:])
+
+
+def ratio_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
+    """∂ρ (…, p) of ρ = σmax/σmin from ∂C (…, p, m, m): ∂σ_i = v_iᵀ ∂C v_i."""
+    v, s = e.vectors, e.sigma
+    ds0 = ((dc @ v[..., None, :, :1]) * v[..., None, :, :1]).sum(axis=-2)[..., 0]
+    dsl = ((dc @ v[..., None, :, -1:]) * v[..., None, :, -1:]).sum(axis=-2)[..., 0]
+    s0, sl = s[..., :1], s[..., -1:]
+    return (dsl * s0 - sl * ds0) / (s0 * s0)
+
+
+def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The axis residual r (…, m) with ‖r‖² = sin²(axis error): r = (I − uuᵀ)d along, (u·d)u
+    perpendicular (both invariant to u's sign), and ∂r (…, p, m) from ∂u (None when du is)."""
+    ud = np.einsum("...a,...a->...", u, d)
+    along = ud[..., None] * u
+    r = d - along if mode == "along" else along
+    if du is None:
+        return r, None
+    drud = (du @ d[..., :, None]) * u[..., None, :] + ud[..., None, None] * du  # ∂((u·d)u)
+    return r, (-drud if mode == "along" else drud)
+
+
+def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float
+               ) -> tuple[Ellipse, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The ellipse and β, and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many
+    configurations."""
     e = decompose(compliance(js, kj))
-    ud = float(e.major @ d)
-    fit = 1.0 - ud * ud if mode == "along" else ud * ud
-    return e, ud, fit, e.ratio, min(e.ratio, alpha)
+    b = np.minimum(e.ratio, alpha)  # β (Eq. 11) of every configuration
+    if djs is None:
+        return e, b, None, None
+    dc = compliance_derivative(js, djs, kj)
+    return e, b, axis_derivative(e, dc), np.where((e.ratio < alpha)[..., None], ratio_derivative(e, dc), 0.0)
 
 
 def surrogate_and_gradient(
     js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
-) -> tuple[float, np.ndarray | None]:
-    """Smooth surrogate g of the objective and its gradient.
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Smooth surrogate g of the objective and its gradient (…, p) (None when djs is None).
 
-    g = sin²θ/β (along) or cos²θ/β (perpendicular); sin²θ = 1 − (u·d)² is smooth
-    where θ is not, and has the same minimisers. `djs` (m×n×p) holds ∂J_S/∂x_k for
-    the p variables x; None skips the gradient. Eigenvector derivative:
-    ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi).
+    g = sin²θ/β (along) or cos²θ/β (perpendicular), sin²θ = 1 − (u·d)²: smooth where θ is
+    not, with the same minimisers. `djs` (…, m, n, p) holds ∂J_S/∂x_k for the p variables x.
     """
-    e, ud, fit, r, b = _fit(js, kj, d, mode, alpha)
+    e, b, du, db = _fit_terms(js, djs, kj, alpha)
+    u = e.major
+    ud = np.einsum("...a,...a->...", u, d)
+    fit = 1.0 - ud * ud if mode == "along" else ud * ud
     g = fit / b
-    if djs is None:
+    if du is None or db is None:
         return g, None
-    # ∂C/∂x_k = ∂J K⁻¹ Jᵀ + J K⁻¹ ∂Jᵀ, for all k at once: (m, m, p)
-    jk = js / kj  # m×n
-    t = np.einsum("anp,bn->abp", djs, jk)
-    dc = t + t.transpose(1, 0, 2)
-    return g, _surrogate_grad_from_dc(e, d, dc, ud, fit, r, b, alpha, mode)
-
-
-def _surrogate_grad_from_dc(e: Ellipse, d, dc, ud, fit, r, b, alpha, mode) -> np.ndarray:
-    v = e.vectors
-    s = e.sigma
-    u = v[:, 0]
-    dcu = np.einsum("abp,b->ap", dc, u)  # ∂C u, (m, p)
-    proj = v.T @ dcu  # v_iᵀ ∂C u, (m, p)
-    gap = s[0] - s[1:]
-    gap = np.where(np.abs(gap) < _GAP_FLOOR * s[-1], -_GAP_FLOOR * s[-1], gap)
-    coef = (v[:, 1:].T @ d) / gap  # (m-1,)
-    d_ud = coef @ proj[1:]  # ∂(u·d), (p,)
-    dfit = (-2.0 if mode == "along" else 2.0) * ud * d_ud
-    grad = dfit / b
-    if r < alpha:
-        ds0 = proj[0]  # u0ᵀ ∂C u0
-        vl = v[:, -1]
-        dsl = np.einsum("a,abp,b->p", vl, dc, vl)
-        dr = (dsl * s[0] - s[-1] * ds0) / (s[0] * s[0])
-        grad = grad - fit / (b * b) * dr
-    return grad
+    dfit = (-2.0 if mode == "along" else 2.0) * ud[..., None] * (du @ d[..., :, None])[..., 0]
+    return g, dfit / b[..., None] - (fit / (b * b))[..., None] * db
 
 
 def residual_and_jacobian(
-    js: np.ndarray, djs: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares form of the surrogate: g = ‖r‖² with
-
-    r = (I − uuᵀ)d/√β (along: ‖r‖² = sin²θ/β) or r = (u·d)u/√β (perpendicular:
-    ‖r‖² = cos²θ/β); both are invariant to the eigenvector's sign. Returns r (m,) and
-    ∂r/∂x (m×p) for a Gauss–Newton solver (None when djs is None). Written with batched matmuls (variables
-    first): this runs once per solver iteration.
-    """
-    jk = js / kj
-    c = jk @ js.T
-    sigma, v = np.linalg.eigh(c)
-    top = max(float(sigma[-1]), 1e-280)
-    sigma = np.maximum(sigma, max(top * SINGULAR_RATIO, 1e-280))
-    u = v[:, 0]
-    ud = float(u @ d)
-    ratio = sigma[-1] / sigma[0]
-    b = min(ratio, alpha)
-    sb = np.sqrt(b)
-    if djs is None:  # the residual alone (a trial point that may end the solve)
-        return ((d - ud * u) if mode == "along" else ud * u) / sb, None
-    t = djs.transpose(2, 0, 1) @ jk.T  # (p, m, m): ∂J K⁻¹ Jᵀ
-    dc = t + t.transpose(0, 2, 1)
-    proj = (dc @ u) @ v  # (p, m): v_iᵀ ∂C u
-    gap = sigma[0] - sigma[1:]
-    gap = np.where(np.abs(gap) < _GAP_FLOOR * sigma[-1], -_GAP_FLOOR * sigma[-1], gap)
-    du = (proj[:, 1:] / gap) @ v[:, 1:].T  # (p, m)
-    dud = du @ d  # (p,)
-    if mode == "along":
-        r = (d - ud * u) / sb
-        drt = -(dud[:, None] * u + ud * du) / sb  # (p, m)
-    else:
-        r = ud * u / sb
-        drt = (dud[:, None] * u + ud * du) / sb
-    if ratio < alpha:
-        vl = v[:, -1]
-        dsl = (dc @ vl) @ vl
-        dratio = (dsl * sigma[0] - sigma[-1] * proj[:, 0]) / (sigma[0] * sigma[0])
-        drt = drt - dratio[:, None] * r / (2.0 * b)
-    return r, drt.T
+    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Least-squares form of the surrogate: g = ‖r‖² with r = `axis_residual`/√β (along:
+    ‖r‖² = sin²θ/β; perpendicular: cos²θ/β). Returns r (…, m) and ∂r/∂x (…, m, p) for a
+    Gauss–Newton solver (None when djs is None)."""
+    e, b, du, db = _fit_terms(js, djs, kj, alpha)
+    r, dr = axis_residual(e.major, d, du, mode)
+    sb = np.sqrt(b)[..., None]
+    r = r / sb
+    if dr is None or db is None:  # the residual alone (a trial point that may end the solve)
+        return r, None
+    drt = dr / sb[..., None] - db[..., :, None] * r[..., None, :] / (2.0 * b[..., None, None])
+    return r, _t(drt)
 
 
 # The margin of the exact-axis conditions: (σmax − σmin)/tr C ≥ this, so the wanted axis is
@@ -213,41 +250,48 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
     return d, vt[1:]
 
 
+def _quad(x: np.ndarray, m: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """xᵀ M y over the batch: x, y (…, m), M (…, m, m) → (…,)."""
+    return np.einsum("...a,...ab,...b->...", x, m, y)
+
+
 def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,
-                          margin: float = EXACT_MARGIN):
-    """The major axis exactly along `a` as smooth conditions on the compliance C (Eq. 2),
-    normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
-    eigenvector of C) and inequalities ≥ 0 that make it the one of least compliance with
-    room to spare — in a plane (bᵀCb − aᵀCa)/tr C − margin, i.e. λmax/λmin ≥
-    (1 + margin)/(1 − margin); in 3-D the trace and determinant of
+                          margin: float = EXACT_MARGIN
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The major axis exactly along `a` (…, m) as smooth conditions on the compliance C
+    (Eq. 2), normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
+    eigenvector of C; B (…, m−1, m) from `axis_frame`) and inequalities ≥ 0 that make it the
+    one of least compliance with room to spare — in a plane (bᵀCb − aᵀCa)/tr C − margin,
+    i.e. λmax/λmin ≥ (1 + margin)/(1 − margin); in 3-D the trace and determinant of
     M = BᵀCB/tr C − (aᵀCa/tr C + margin)·I (both ≥ 0: M is positive semidefinite).
 
     Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
     the axis through a round ellipse to turn it quickly (a polyline's corner).
-    Returns (eq (m−1,), ineq (1 or 2,), ∂eq (m−1, p), ∂ineq (·, p)); the derivatives are
-    None when djs (m×n×p, ∂J_S/∂x_k) is None."""
-    jk = js / kj
-    c = jk @ js.T
-    tr = np.trace(c)
+    Returns (eq (…, m−1), ineq (…, 1 or 2), ∂eq (…, m−1, p), ∂ineq (…, ·, p)); the
+    derivatives are None when djs (…, m, n, p), ∂J_S/∂x_k, is None."""
+    c = compliance(js, kj)
+    tr = np.asarray(np.trace(c, axis1=-2, axis2=-1))[..., None, None]
     cn = c / tr
-    eq = b @ cn @ a
-    m_mat = None
-    if len(a) == 2:
-        ineq = np.array([b[0] @ cn @ b[0] - a @ cn @ a - margin])
+    eq = np.einsum("...ka,...ab,...b->...k", b, cn, a)
+    aca = _quad(a, cn, a)
+    planar = a.shape[-1] == 2
+    if planar:
+        ineq = (_quad(b[..., 0, :], cn, b[..., 0, :]) - aca - margin)[..., None]
     else:
-        m_mat = b @ cn @ b.T - (a @ cn @ a + margin) * np.eye(2)
-        ineq = np.array([np.trace(m_mat), np.linalg.det(m_mat)])
+        mm = np.einsum("...ka,...ab,...lb->...kl", b, cn, b) - (aca + margin)[..., None, None] * np.eye(2)
+        ineq = np.stack([mm[..., 0, 0] + mm[..., 1, 1], np.linalg.det(mm)], axis=-1)
     if djs is None:
         return eq, ineq, None, None
-    t = np.einsum("anp,bn->abp", djs, jk)
-    dc = t + t.transpose(1, 0, 2)  # ∂C/∂x_k (m, m, p)
-    dcn = (dc - cn[:, :, None] * np.einsum("aap->p", dc)[None, None]) / tr  # ∂(C/tr C)
-    d_eq = np.einsum("ka,abp,b->kp", b, dcn, a)
-    d_aca = np.einsum("a,abp,b->p", a, dcn, a)
-    if m_mat is None:
-        d_ineq = (np.einsum("a,abp,b->p", b[0], dcn, b[0]) - d_aca)[None]
+    dc = compliance_derivative(js, djs, kj)  # (…, p, m, m)
+    dcn = (dc - cn[..., None, :, :] * np.trace(dc, axis1=-2, axis2=-1)[..., None, None]) / tr[..., None, :, :]
+    d_eq = np.einsum("...ka,...pab,...b->...kp", b, dcn, a)
+    d_aca = np.einsum("...a,...pab,...b->...p", a, dcn, a)
+    if planar:
+        b0 = b[..., 0, :]
+        d_ineq = (np.einsum("...a,...pab,...b->...p", b0, dcn, b0) - d_aca)[..., None, :]
     else:
-        dm = np.einsum("ka,abp,lb->klp", b, dcn, b) - d_aca[None, None] * np.eye(2)[:, :, None]
-        d_det = (dm[0, 0] * m_mat[1, 1] + m_mat[0, 0] * dm[1, 1] - dm[0, 1] * m_mat[1, 0] - m_mat[0, 1] * dm[1, 0])
-        d_ineq = np.stack([dm[0, 0] + dm[1, 1], d_det])
+        dm = np.einsum("...ka,...pab,...lb->...klp", b, dcn, b) - d_aca[..., None, None, :] * np.eye(2)[:, :, None]
+        d_det = (dm[..., 0, 0, :] * mm[..., 1, 1, None] + mm[..., 0, 0, None] * dm[..., 1, 1, :]
+                 - dm[..., 0, 1, :] * mm[..., 1, 0, None] - mm[..., 0, 1, None] * dm[..., 1, 0, :])
+        d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], d_det], axis=-2)
     return eq, ineq, d_eq, d_ineq

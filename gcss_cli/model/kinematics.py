@@ -101,8 +101,7 @@ def free_joints(arm: Arm, pose_idx: np.ndarray, samples: int = 6, seed: int = 0)
     the Cartesian stiffness (J_v does not depend on it), so any value of it is as good as
     another. Tested at `samples` random configurations within the limits."""
     rng = np.random.default_rng(seed)
-    lo = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-    hi = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    lo, hi = arm.sampling_range
     held_rot = [int(i) - 3 for i in pose_idx if i >= 3]
     free = np.ones(arm.n, dtype=bool)
     for _ in range(samples):

@@ -58,7 +58,14 @@ class Arm:
 
     @property
     def n(self) -> int:
+        """Number of actuated joints."""
         return len(self.joint_names)
+
+    @property
+    def sampling_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite joint limits to sample within (n,) each [rad]: a continuous joint's ±∞ as ±π."""
+        return (np.where(np.isfinite(self.lower), self.lower, -np.pi),
+                np.where(np.isfinite(self.upper), self.upper, np.pi))
 
     def to_pin(self, q: np.ndarray) -> np.ndarray:
         """Joint angles (n,) → Pinocchio configuration (nq,)."""

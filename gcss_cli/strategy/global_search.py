@@ -82,14 +82,6 @@ def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np
     return np.clip(qs - step, lo, hi)
 
 
-def _axis_error_deg(res: Resolved, i: int, js: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """Axis error [deg] of every sample (batched Eq. 8; θ or 90° − θ)."""
-    c = (js / kj) @ js.transpose(0, 2, 1)
-    _, v = np.linalg.eigh(c)
-    theta = np.arccos(np.clip(np.abs(v[:, :, 0] @ res.desired[i]), 0.0, 1.0))  # θ of ellipse.axis_angle
-    return np.rad2deg(ellipse.axis_error(theta, res.mode))
-
-
 def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
     """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it;
     returns those that reached it (walked and thinned with the others, the rest would only
@@ -175,8 +167,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
     kin = BatchKinematics(arm)
     rng = np.random.default_rng(seed)
     keep = ~free_joints(arm, res.pose_idx)
-    lo_f = np.where(np.isfinite(arm.lower), arm.lower, -np.pi)
-    hi_f = np.where(np.isfinite(arm.upper), arm.upper, np.pi)
+    lo_f, hi_f = arm.sampling_range
     stride = int(np.ceil(n_wp / MAX_SAMPLED_WAYPOINTS))
     at = sorted(set(range(0, n_wp, stride)) | {n_wp - 1})
     limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in itertools.pairwise(at))]
@@ -208,7 +199,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
         if not on.any():
             return None
         samples.append(carried[on])
-        errors.append(_axis_error_deg(res, i, js[on], kj))
+        errors.append(ellipse.axis_error_deg(js[on], kj, res.desired[i], res.mode))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
             carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
         if progress is not None:

@@ -127,10 +127,7 @@ def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
     """Axis error [deg] at every waypoint of q (N,n) with Kj (n,) or (N,n) [N·m/rad], by its
     definition (Eq. 8), batched."""
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
-    k = kj_per_waypoint(kj, len(q))
-    e = np.linalg.eigh((js / k[:, None, :]) @ js.transpose(0, 2, 1))[1][:, :, 0]
-    theta = np.rad2deg(np.arccos(np.clip(np.abs(np.einsum("ma,ma->m", e, res.desired)), 0.0, 1.0)))
-    return theta if res.mode == "along" else 90.0 - theta
+    return ellipse.axis_error_deg(js, kj_per_waypoint(kj, len(q)), res.desired, res.mode)
 
 
 def _rows(res: Resolved) -> np.ndarray:

@@ -131,38 +131,19 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
     """Per waypoint the axis residual r_k (N,m) with ‖r_k‖² = sin²(axis error_k) —
     r = (I − uuᵀ)d along, (u·d)u perpendicular, u the major stiffness axis — its Jacobian
     (N,m,p) in the waypoint's own variables (q_k, then Kj_k when scheduled), λmax/λmin (N,)
-    and its gradient (N,p). Eigenvector derivative ∂u = Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi)."""
+    and its gradient (N,p), from the batched kernel of `ellipse` (`axis_residual`,
+    `axis_derivative`, `ratio_derivative`)."""
     q, kj = _split(p, x)
     b = p.kin(q)
     js = b.jv[:, p.rows]
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]  # (N, m, n, n)
-    jk = js / kj[:, None, :]
-    c = jk @ js.transpose(0, 2, 1)
-    t = np.einsum("manp,mbn->mabp", djs, jk)
-    dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q (N, m, m, n)
-    if p.scheduled:  # ∂C/∂k_i = −J_i J_iᵀ / k_i², J_i the i-th column of J_S
-        dc = np.concatenate([dc, -np.einsum("mai,mbi->mabi", js, js) * (_kj_scale(p) / (kj * kj))[:, None, None, :]],
-                            axis=3)
-    sigma, v = np.linalg.eigh(c)
-    top = np.maximum(sigma[:, -1:], 1e-280)
-    sigma = np.maximum(sigma, 1e-12 * top)
-    u, d = v[:, :, 0], p.desired
-    ud = np.einsum("ma,ma->m", u, d)
-    proj = np.einsum("mai,mabp,mb->mip", v, dc, u)  # v_iᵀ ∂C u
-    gap = sigma[:, :1] - sigma[:, 1:]
-    floor = 1e-9 * sigma[:, -1:]
-    gap = np.where(np.abs(gap) < floor, -floor, gap)
-    du = np.einsum("mai,mip->map", v[:, :, 1:], proj[:, 1:] / gap[:, :, None])  # (N, m, p)
-    dud = np.einsum("map,ma->mp", du, d)
-    drud = dud[:, None, :] * u[:, :, None] + ud[:, None, None] * du  # ∂((u·d)u)
-    if p.mode == "along":
-        r, jr = d - ud[:, None] * u, -drud
-    else:
-        r, jr = ud[:, None] * u, drud
-    ratio = sigma[:, -1] / sigma[:, 0]
-    dsig = np.einsum("mai,mabp,mbi->mip", v, dc, v)
-    dratio = (dsig[:, -1] * sigma[:, :1] - sigma[:, -1:] * dsig[:, 0]) / (sigma[:, :1] ** 2)
-    return r, jr, ratio, dratio
+    dc = ellipse.compliance_derivative(js, djs, kj)  # ∂C/∂q (N, n, m, m)
+    if p.scheduled:
+        dk = ellipse.compliance_stiffness_derivative(js, kj) * _kj_scale(p)[:, None, None]
+        dc = np.concatenate([dc, dk], axis=1)
+    e = ellipse.decompose(ellipse.compliance(js, kj))
+    r, jr = ellipse.axis_residual(e.major, p.desired, ellipse.axis_derivative(e, dc), p.mode)
+    return r, np.swapaxes(jr, 1, 2), e.ratio, ellipse.ratio_derivative(e, dc)
 
 
 def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -218,32 +199,10 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.
     (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities."""
     q, kj = _split(p, x)
     b = p.kin(q)
-    js = b.jv[:, p.rows]
-    djs = batch.linear_jacobian_derivative(b)[:, p.rows]
     a = np.array([f[0] for f in frames])  # (N, m)
     basis = np.array([f[1] for f in frames])  # (N, m−1, m)
-    margin = ellipse.EXACT_MARGIN
-    jk = js / kj[:, None, :]
-    c = jk @ js.transpose(0, 2, 1)
-    tr = np.trace(c, axis1=1, axis2=2)
-    cn = c / tr[:, None, None]
-    eq = np.einsum("mka,mab,mb->mk", basis, cn, a)
-    aca = np.einsum("ma,mab,mb->m", a, cn, a)
-    t = np.einsum("manp,mbn->mabp", djs, jk)
-    dc = t + t.transpose(0, 2, 1, 3)  # ∂C/∂q
-    dcn = (dc - cn[..., None] * np.einsum("maap->mp", dc)[:, None, None, :]) / tr[:, None, None, None]
-    d_eq = np.einsum("mka,mabp,mb->mkp", basis, dcn, a)
-    d_aca = np.einsum("ma,mabp,mb->mp", a, dcn, a)
-    if a.shape[1] == 2:
-        ineq = (np.einsum("ma,mab,mb->m", basis[:, 0], cn, basis[:, 0]) - aca - margin)[:, None]
-        d_ineq = (np.einsum("ma,mabp,mb->mp", basis[:, 0], dcn, basis[:, 0]) - d_aca)[:, None]
-    else:  # the trace and determinant of M = BᵀCB/tr C − (aᵀCa/tr C + margin)·I
-        mm = np.einsum("mka,mab,mlb->mkl", basis, cn, basis) - (aca + margin)[:, None, None] * np.eye(2)
-        dm = np.einsum("mka,mabp,mlb->mklp", basis, dcn, basis) - d_aca[:, None, None, :] * np.eye(2)[:, :, None]
-        ineq = np.stack([mm[:, 0, 0] + mm[:, 1, 1], np.linalg.det(mm)], axis=1)
-        d_det = (dm[:, 0, 0] * mm[:, 1, 1, None] + mm[:, 0, 0, None] * dm[:, 1, 1]
-                 - dm[:, 0, 1] * mm[:, 1, 0, None] - mm[:, 0, 1, None] * dm[:, 1, 0])
-        d_ineq = np.stack([dm[:, 0, 0] + dm[:, 1, 1], d_det], axis=1)
+    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(
+        b.jv[:, p.rows], batch.linear_jacobian_derivative(b)[:, p.rows], kj, a, basis)
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
