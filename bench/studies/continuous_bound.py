@@ -1,6 +1,6 @@
 """An independent bound for *executable* trajectories on infeasible Panda tasks across the motion.
 
-The per-waypoint bound (`bench/bound_check.py`) ignores continuity. This script asks what
+The per-waypoint bound (`bench/studies/bound_check.py`) ignores continuity. This script asks what
 any trajectory within the velocity limits (timed) or the jump threshold (untimed) can
 reach on average, with Pinocchio alone (none of gcss's code beyond reading the task):
 
@@ -22,7 +22,7 @@ continuity costs) and the mean that `gcss optimize` reaches (the default strateg
 runs it on the first COUNT random tasks of `make bench-hard` (`bench/hard_tasks.py`, seed
 1: timed Panda polylines, gripper down, random Kj) instead of the bolt path.
 
-Run: `.venv/bin/python bench/continuous_bound.py [--untimed] [--slack 1.05] [--grid 800]
+Run: `.venv/bin/python bench/studies/continuous_bound.py [--untimed] [--slack 1.05] [--grid 800]
 [--task FILE] [--hard 20]` (about 1 min a task).
 """
 
@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import yaml
-from bound_check import ROOT, panda  # bench/ is the script's folder
+from bound_check import ROOT, panda  # the script's folder
 from scipy.spatial import cKDTree
 
 JOINTS = slice(0, 6)  # joint 7 moves neither the held pose nor J_v

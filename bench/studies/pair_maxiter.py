@@ -3,7 +3,7 @@ as the largest joint step over its bound and the waypoint) with SLSQP capped at 
 several iteration counts (`reachable.PAIR_MAXITER`), on the 20 random tasks of `make
 bench-hard` and the infeasible polyline, with the diagnose stage's time (not run by CI).
 
-    .venv/bin/python bench/pair_maxiter.py [--maxiter 100 40]
+    .venv/bin/python bench/studies/pair_maxiter.py [--maxiter 100 40]
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/: the shared helpers
 
 from hard_tasks import random_task, resolved_tasks
 from method_runs import run_method
@@ -25,7 +25,7 @@ from gcss_cli.core.baseline import track
 from gcss_cli.diagnose import reachable
 from gcss_cli.diagnose.diagnosis import diagnose
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def main() -> int:

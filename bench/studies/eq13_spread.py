@@ -4,7 +4,7 @@ configurations and from the same configurations changed by 1e-13 rad, each start
 solver, iterations, Eq. 13 value and Kj, and the trajectory method's mean axis error
 with the Kj chosen (not run by CI).
 
-    .venv/bin/python bench/eq13_spread.py "feasible 5 comp 7"
+    .venv/bin/python bench/studies/eq13_spread.py "feasible 5 comp 7"
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/: the shared helpers
 
 from compare import task_set
 from method_runs import run_method

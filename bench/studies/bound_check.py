@@ -10,7 +10,7 @@ prints that minimum next to the bound `gcss optimize` reports (its diagnose stag
 of multi-start and the global search's samples of the self-motion manifold, each waypoint
 alone) at y = −0.2, −0.1, 0, 0.1 and 0.2 m.
 
-Run: `.venv/bin/python bench/bound_check.py [--grid 400] [--seeds 12]` (about 1 min).
+Run: `.venv/bin/python bench/studies/bound_check.py [--grid 400] [--seeds 12]` (about 1 min).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 import pinocchio as pin
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def panda():

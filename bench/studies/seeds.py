@@ -6,7 +6,7 @@ and 1, the better result kept). Per task: the mean axis error [deg] of each run 
 whether it passes every check. Tasks: the hard rows of `make bench`, the three new-user
 tasks, the near-reversal polyline, and `--hard COUNT` random tasks of `make bench-hard`.
 
-Run: `.venv/bin/python bench/seeds.py [--seeds 4] [--hard 0]` (about 4 s a task and seed).
+Run: `.venv/bin/python bench/studies/seeds.py [--seeds 4] [--hard 0]` (about 4 s a task and seed).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-import ablation  # bench/ is the script's folder
+import ablation  # this folder; it puts bench/ on sys.path for the shared helpers
 from method_runs import ROOT, run_method
 
 from gcss_cli.api.pipeline import load_and_resolve

@@ -15,7 +15,7 @@ A stage *pays* when some task gets worse without it by more than PAYS_DEG in mea
 error, or passes with it and fails without it. The last table says, per variant, on how
 many tasks that happens.
 
-Run: `.venv/bin/python bench/ablation.py [--hard COUNT] [--seed 1] [--feasible COUNT] [--no-bench]
+Run: `.venv/bin/python bench/studies/ablation.py [--hard COUNT] [--seed 1] [--feasible COUNT] [--no-bench]
 [--no-users]`
 (a few seconds per task and variant).
 """
@@ -23,12 +23,16 @@ Run: `.venv/bin/python bench/ablation.py [--hard COUNT] [--seed 1] [--feasible C
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from hard_tasks import random_task, resolved_tasks  # bench/ is the script's folder
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/: the shared helpers
+
+from hard_tasks import random_task, resolved_tasks
 from method_runs import ROOT, MethodRun, hard_rows, run_method
 
 from gcss_cli.api.pipeline import load_and_resolve
