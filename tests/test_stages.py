@@ -148,3 +148,21 @@ def test_eq13_gn_sqp_and_scipy_slsqp_both_reach_zero(bolt):
         run = replace(res, kj_bounds=np.array([[20.0, 1200.0]] * res.arm.n), solver=replace(res.solver, method=method))
         ini = choose_stiffness(run, base.q)
         assert ini.objective < 1e-6, (method, ini.objective)
+
+
+@pytest.mark.parametrize("method,given,applied", [("gn-sqp", None, 1e-8), ("slsqp", None, 1e-10),
+                                                  ("gn-sqp", 1e-12, 1e-12), ("slsqp", 1e-7, 1e-7)])
+def test_the_task_s_ftol_is_what_the_waypoint_solver_receives(tmp_path, monkeypatch, method, given, applied):
+    """`solver.ftol` from the file reaches the solver as it is (no clamp), and where the file
+    gives none the method's documented default applies."""
+    from gcss_cli.core import sqp, sweep
+
+    path = write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 5, "solver.method": method,
+                                                    "solver.ftol": given})
+    _, _, res = load_and_resolve(path)
+    seen = []
+    monkeypatch.setattr(sqp, "solve_gn_sqp", lambda *a, tol, **k: seen.append(tol))
+    monkeypatch.setattr(sweep, "solve_slsqp", lambda prob, q, lo, hi, ftol, maxiter: seen.append(ftol))
+    lo, hi = sweep.waypoint_bounds(res, 0, None)
+    sweep.solve_waypoint(sweep.problem_at(res, 0, res.kj), res.arm.q0, lo, hi, res.solver)
+    assert seen == [applied]

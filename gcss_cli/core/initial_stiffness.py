@@ -75,7 +75,7 @@ def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarr
 
     res = minimize(fun, np.clip(x0, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)),
                    constraints=[{"type": "eq", "fun": stacked.constraint, "jac": stacked.constraint_jac}],
-                   options={"ftol": solver.ftol, "maxiter": solver.maxiter})
+                   options={"ftol": solver.ftol_for("slsqp"), "maxiter": solver.maxiter})
     x = np.clip(res.x, lo, hi)
     viol = float(np.abs(stacked.constraint(x)).max())
     kj, qs = stacked.split(x)

@@ -10,12 +10,18 @@ import numpy as np
 from gcss_cli.model.robots import Arm
 from gcss_cli.task.path import SampledPath
 
+# The waypoint solvers' stopping tolerance where the task gives no `solver.ftol`, a rule per
+# method: gn-sqp stops once an iteration lowers ‖r‖² by less than this fraction (below 1e-8
+# Gauss–Newton on a nonzero residual only adds linear-rate iterations); scipy's SLSQP once
+# its objective changes by less than this absolute amount.
+DEFAULT_FTOL = {"gn-sqp": 1e-8, "slsqp": 1e-10}
+
 
 @dataclass(frozen=True)
 class SolverSettings:
     """The solver options of a task (see `task.Solver` for their meaning and units)."""
 
-    ftol: float = 1e-10
+    ftol: float | None = None  # None: DEFAULT_FTOL of the method (`ftol_for`)
     ctol: float = 1e-6
     maxiter: int = 200
     method: str = "gn-sqp"
@@ -26,6 +32,11 @@ class SolverSettings:
     time_limit_s: float | None = None
     searches: int = 2
     seed: int = 0
+
+    def ftol_for(self, method: str | None = None) -> float:
+        """The stopping tolerance of `method` (default: the task's `method`): `ftol` as the
+        task gives it, else DEFAULT_FTOL of the method."""
+        return self.ftol if self.ftol is not None else DEFAULT_FTOL[method or self.method]
 
 
 @dataclass(frozen=True)

@@ -104,13 +104,13 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
     """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp.
     `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper)."""
     if solver.method == "slsqp":
-        return solve_slsqp(prob, q_init, lo, hi, solver.ftol, solver.maxiter)
+        return solve_slsqp(prob, q_init, lo, hi, solver.ftol_for(), solver.maxiter)
     from gcss_cli.core.sqp import ZERO_RESIDUAL_START_TOL, solve_gn_sqp
 
-    # gn-sqp reads ftol as a relative decrease; below 1e-8 it only adds linear-rate iterations
-    # (an SLSQP continuation where Gauss–Newton stalls took 3/4 of the sweep's time on an
-    # infeasible bolt task and changed its mean axis error by 0.01°: measured, removed)
-    return solve_gn_sqp(prob, q_init, lo, hi, tol=max(solver.ftol, 1e-8), maxiter=solver.maxiter,
+    # gn-sqp reads ftol as a relative decrease (`setting.DEFAULT_FTOL` says why its default is
+    # 1e-8); where Gauss–Newton stalls nothing takes over (an SLSQP continuation took 3/4 of
+    # the sweep's time on an infeasible bolt task and changed its mean axis error by 0.01°)
+    return solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol_for(), maxiter=solver.maxiter,
                         ctol=min(1e-10, solver.ctol), start_tol=ZERO_RESIDUAL_START_TOL if zero_residual else None)
 
 

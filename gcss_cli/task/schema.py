@@ -230,7 +230,8 @@ class Stiffness(Strict):
 
 
 class Solver(Strict):
-    ftol: Float = Field(1e-10, gt=0)
+    ftol: Float | None = Field(None, gt=0, description="the waypoint solver's stopping tolerance; default: 1e-8 for "
+                                                       "gn-sqp (relative decrease), 1e-10 for slsqp (absolute)")
     ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
     maxiter: Int = Field(200, ge=1)
     method: Literal["gn-sqp", "slsqp"] = Field("gn-sqp", description="gn-sqp: gcss's Gauss–Newton SQP; slsqp: scipy's (the paper's)")
