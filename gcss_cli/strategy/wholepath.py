@@ -37,6 +37,10 @@ BETA_WEIGHT = 1e-4
 # the axis error e [rad] smoothed as √(e² + s²): quadratic below s (0.6° here), so the
 # objective is differentiable where the axis is met, and ≈ e above it
 AXIS_SMOOTHING = 0.01
+# below this sin e the factor e / sin e of ∂e is its limit 1 (the two differ by e²/6 < 2e-17)
+SMALL_SINE = 1e-8
+# cos e is floored here in ∂e = r·∂r / (sin e cos e): at e = 90° r·∂r vanishes with cos e
+COS_FLOOR = 1e-9
 # IPOPT iterations. Converged solves here take 12-150; on hard 10 of `make bench-hard` the
 # whole-path problem needs 357 (44.56° mean, where 200 stop it at 44.77°). Of the 74 tasks of
 # bench/compare.py's four sets no other mean moved by more than 0.04°; the five whose
@@ -175,8 +179,8 @@ def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = T
         root = np.sqrt(e * e + AXIS_SMOOTHING**2)
         # ∂e = r·∂r / (sin e cos e), with e / sin e → 1 as e → 0; as e → 90° (its maximum,
         # a kink) r·∂r vanishes with cos e, and the floor only keeps 0/0 finite
-        e_over_sin = np.where(sin_e > 1e-8, e / np.maximum(sin_e, 1e-300), 1.0)  # (max: no 0/0 warning)
-        factor = e_over_sin / (np.maximum(cos_e, 1e-9) * root)
+        e_over_sin = np.divide(e, sin_e, out=np.ones_like(e), where=sin_e > SMALL_SINE)
+        factor = e_over_sin / (np.maximum(cos_e, COS_FLOOR) * root)
         value = float(root.sum() * axis + s @ s)
         grad = np.einsum("map,ma->mp", jr, r) * factor[:, None] * axis + 2.0 * s[:, None] * ds
     n = p.kin.n
