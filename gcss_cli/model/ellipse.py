@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# a scalar or an array of any batch shape (numpy's arithmetic is typed Any: returns are cast)
+# a scalar or an array of any batch shape
 Values = float | np.ndarray
 
 # The floors of the decomposition, each a rule that keeps every reported number finite:
