@@ -128,7 +128,7 @@ def _major(i: dict, x: np.ndarray, grad: bool):
     e, dc = _ellipse_at(i, x, grad)
     u0 = _ellipse_at(i, i["x0"], False)[0].major  # the eigenvector's sign, held to the one at x0
     sign = np.sign(np.einsum("...a,...a->...", e.major, u0))[..., None]
-    return sign * e.major, (None if dc is None else np.moveaxis(sign[..., None] * ellipse.axis_derivative(e, dc), -2, -1))
+    return sign * e.major, (None if dc is None else sign[..., None] * ellipse.axis_derivative(e, dc))
 
 
 def _frame(i: dict, mode: str):
@@ -144,14 +144,12 @@ def _ratio(i: dict, x: np.ndarray, grad: bool):
 
 def _axis_residual(i: dict, x: np.ndarray, grad: bool):
     e, dc = _ellipse_at(i, x, grad)
-    r, dr = ellipse.axis_residual(e.major, i["d"], None if dc is None else ellipse.axis_derivative(e, dc), i["mode"])
-    return r, (None if dr is None else np.moveaxis(dr, -2, -1))
+    return ellipse.axis_residual(e.major, i["d"], None if dc is None else ellipse.axis_derivative(e, dc), i["mode"])
 
 
 CASES = {
     "compliance": lambda i, x, g: (ellipse.compliance(_js(i, x), i["kj"]),
-                                   np.moveaxis(ellipse.compliance_derivative(_js(i, x), i["djs"], i["kj"]), -3, -1)
-                                   if g else None),
+                                   ellipse.compliance_derivative(_js(i, x), i["djs"], i["kj"]) if g else None),
     "major axis": _major,
     "ratio": _ratio,
     "axis residual": _axis_residual,
@@ -186,12 +184,12 @@ def test_every_derivative_against_finite_differences(name, mode, m, alpha):
 def test_the_stiffness_derivative_against_finite_differences(m):
     """∂C/∂k_i = −J_i J_iᵀ / k_i², the derivative a stiffness schedule's variables need."""
     i = _inputs(m, seed=3)
-    dk = ellipse.compliance_stiffness_derivative(i["js0"], i["kj"])  # (…, n, m, m)
+    dk = ellipse.compliance_stiffness_derivative(i["js0"], i["kj"])  # (…, m, m, n)
     eps = 1e-4
     for j in range(N_JOINTS):
         step = eps * np.eye(N_JOINTS)[j]
         fd = (ellipse.compliance(i["js0"], i["kj"] + step) - ellipse.compliance(i["js0"], i["kj"] - step)) / (2 * eps)
-        np.testing.assert_allclose(dk[..., j, :, :], fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
+        np.testing.assert_allclose(dk[..., j], fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max())
 
 
 def test_one_waypoint_is_the_batch_without_a_batch_shape():

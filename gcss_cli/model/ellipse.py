@@ -9,7 +9,7 @@ eigenvalues are `λ = 1/σ(C)` [N/m] and the major stiffness axis is the eigenve
 smallest compliance σ.
 
 Derivatives with respect to p variables x come from `djs` (…, m, n, p) = ∂J_S/∂x_k and are
-laid out variables first: ∂C (…, p, m, m), ∂u (…, p, m), ∂ρ (…, p).
+laid out variables last: ∂C (…, m, m, p), ∂u (…, m, p), ∂ρ (…, p).
 """
 
 # mypy: disable-error-code="no-any-return"
@@ -58,21 +58,21 @@ def compliance(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
 
 
 def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """∂C/∂x_k = t + tᵀ with t = ∂J_S K⁻¹ J_Sᵀ, for all p variables at once: (…, p, m, m).
+    """∂C/∂x_k = t + tᵀ with t = ∂J_S K⁻¹ J_Sᵀ, for all p variables at once: (…, m, m, p).
 
     Args:
         js: task-space Jacobian (…, m, n) [m/rad].
         djs: its derivatives (…, m, n, p), ∂J_S/∂x_k.
         kj: joint stiffness (…, n) [N·m/rad], held constant.
     """
-    t = np.moveaxis(djs, -1, -3) @ np.expand_dims(_t(js / np.expand_dims(kj, -2)), -3)
-    return t + _t(t)
+    t = np.einsum("...anp,...bn->...abp", djs, js / np.expand_dims(kj, -2))
+    return t + np.swapaxes(t, -3, -2)
 
 
-def compliance_stiffness_derivative(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
-    """∂C/∂k_i = −J_i J_iᵀ / k_i² (…, n, m, m) [m/N per N·m/rad], J_i the i-th column of J_S."""
-    cols = np.moveaxis(js, -1, -2)  # (…, n, m)
-    return -(cols[..., :, None] * cols[..., None, :]) / (kj * kj)[..., None, None]
+def compliance_stiffness_derivative(js: np.ndarray, kj: np.ndarray, scale: Values = 1.0) -> np.ndarray:
+    """∂C/∂(k_i/s_i) = −s_i J_i J_iᵀ / k_i² (…, m, m, n) [m/N per N·m/rad], J_i the i-th column of
+    J_S, for stiffness variables k_i/s_i (`scale` s (n,), default 1: the stiffness itself)."""
+    return -np.einsum("...ai,...bi->...abi", js, js) * np.expand_dims(scale / (kj * kj), (-3, -2))
 
 
 @dataclass
@@ -147,35 +147,33 @@ def axis_error_deg(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str) -> 
 
 
 def axis_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
-    """∂u (…, p, m) of the major axis u from ∂C (…, p, m, m): Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi),
+    """∂u (…, m, p) of the major axis u from ∂C (…, m, m, p): Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi),
     the gap floored at GAP_FLOOR·σmax."""
     v, s = e.vectors, e.sigma
-    proj = (dc @ v[..., None, :, :1])[..., 0] @ v  # (…, p, m): v_iᵀ ∂C u
+    proj = np.einsum("...ai,...abp,...b->...ip", v, dc, v[..., :, 0])  # v_iᵀ ∂C u
     gap = s[..., :1] - s[..., 1:]
     floor = GAP_FLOOR * s[..., -1:]
     gap = np.where(np.abs(gap) < floor, -floor, gap)
-    return (proj[..., 1:] / gap[..., None, :]) @ _t(v[..., :, 1:])
+    return np.einsum("...ai,...ip->...ap", v[..., :, 1:], proj[..., 1:, :] / gap[..., :, None])
 
 
 def ratio_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
-    """∂ρ (…, p) of ρ = σmax/σmin from ∂C (…, p, m, m): ∂σ_i = v_iᵀ ∂C v_i."""
+    """∂ρ (…, p) of ρ = σmax/σmin from ∂C (…, m, m, p): ∂σ_i = v_iᵀ ∂C v_i."""
     v, s = e.vectors, e.sigma
-    ds0 = ((dc @ v[..., None, :, :1]) * v[..., None, :, :1]).sum(axis=-2)[..., 0]
-    dsl = ((dc @ v[..., None, :, -1:]) * v[..., None, :, -1:]).sum(axis=-2)[..., 0]
-    s0, sl = s[..., :1], s[..., -1:]
-    return (dsl * s0 - sl * ds0) / (s0 * s0)
+    dsig = np.einsum("...ai,...abp,...bi->...ip", v, dc, v)
+    return (dsig[..., -1, :] * s[..., :1] - s[..., -1:] * dsig[..., 0, :]) / (s[..., :1] ** 2)
 
 
 def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
                   ) -> tuple[np.ndarray, np.ndarray | None]:
     """The axis residual r (…, m) with ‖r‖² = sin²(axis error): r = (I − uuᵀ)d along, (u·d)u
-    perpendicular (both invariant to u's sign), and ∂r (…, p, m) from ∂u (None when du is)."""
+    perpendicular (both invariant to u's sign), and ∂r (…, m, p) from ∂u (None when du is)."""
     ud = np.einsum("...a,...a->...", u, d)
-    along = ud[..., None] * u
-    r = d - along if mode == "along" else along
+    r = d - ud[..., None] * u if mode == "along" else ud[..., None] * u
     if du is None:
         return r, None
-    drud = (du @ d[..., :, None]) * u[..., None, :] + ud[..., None, None] * du  # ∂((u·d)u)
+    dud = np.einsum("...ap,...a->...p", du, d)
+    drud = dud[..., None, :] * u[..., :, None] + ud[..., None, None] * du  # ∂((u·d)u)
     return r, (-drud if mode == "along" else drud)
 
 
@@ -206,7 +204,7 @@ def surrogate_and_gradient(
     g = fit / b
     if du is None or db is None:
         return g, None
-    dfit = (-2.0 if mode == "along" else 2.0) * ud[..., None] * (du @ d[..., :, None])[..., 0]
+    dfit = (-2.0 if mode == "along" else 2.0) * ud[..., None] * np.einsum("...ap,...a->...p", du, d)
     return g, dfit / b[..., None] - (fit / (b * b))[..., None] * db
 
 
@@ -222,8 +220,7 @@ def residual_and_jacobian(
     r = r / sb
     if dr is None or db is None:  # the residual alone (a trial point that may end the solve)
         return r, None
-    drt = dr / sb[..., None] - db[..., :, None] * r[..., None, :] / (2.0 * b[..., None, None])
-    return r, _t(drt)
+    return r, dr / sb[..., None] - r[..., :, None] * db[..., None, :] / (2.0 * b[..., None, None])
 
 
 # The margin of the exact-axis conditions: (σmax − σmin)/tr C ≥ this, so the wanted axis is
@@ -282,15 +279,15 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
         ineq = np.stack([mm[..., 0, 0] + mm[..., 1, 1], np.linalg.det(mm)], axis=-1)
     if djs is None:
         return eq, ineq, None, None
-    dc = compliance_derivative(js, djs, kj)  # (…, p, m, m)
-    dcn = (dc - cn[..., None, :, :] * np.trace(dc, axis1=-2, axis2=-1)[..., None, None]) / tr[..., None, :, :]
-    d_eq = np.einsum("...ka,...pab,...b->...kp", b, dcn, a)
-    d_aca = np.einsum("...a,...pab,...b->...p", a, dcn, a)
+    dc = compliance_derivative(js, djs, kj)  # (…, m, m, p)
+    dcn = (dc - cn[..., None] * np.einsum("...aap->...p", dc)[..., None, None, :]) / tr[..., None]
+    d_eq = np.einsum("...ka,...abp,...b->...kp", b, dcn, a)
+    d_aca = np.einsum("...a,...abp,...b->...p", a, dcn, a)
     if planar:
         b0 = b[..., 0, :]
-        d_ineq = (np.einsum("...a,...pab,...b->...p", b0, dcn, b0) - d_aca)[..., None, :]
+        d_ineq = (np.einsum("...a,...abp,...b->...p", b0, dcn, b0) - d_aca)[..., None, :]
     else:
-        dm = np.einsum("...ka,...pab,...lb->...klp", b, dcn, b) - d_aca[..., None, None, :] * np.eye(2)[:, :, None]
+        dm = np.einsum("...ka,...abp,...lb->...klp", b, dcn, b) - d_aca[..., None, None, :] * np.eye(2)[:, :, None]
         d_det = (dm[..., 0, 0, :] * mm[..., 1, 1, None] + mm[..., 0, 0, None] * dm[..., 1, 1, :]
                  - dm[..., 0, 1, :] * mm[..., 1, 0, None] - mm[..., 0, 1, None] * dm[..., 1, 0, :])
         d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], d_det], axis=-2)

@@ -141,13 +141,12 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
     b = p.kin(q)
     js = b.jv[:, p.rows]
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]  # (N, m, n, n)
-    dc = ellipse.compliance_derivative(js, djs, kj)  # ∂C/∂q (N, n, m, m)
-    if p.scheduled:
-        dk = ellipse.compliance_stiffness_derivative(js, kj) * _kj_scale(p)[:, None, None]
-        dc = np.concatenate([dc, dk], axis=1)
+    dc = ellipse.compliance_derivative(js, djs, kj)  # ∂C/∂q (N, m, m, n)
+    if p.scheduled:  # then ∂C/∂(Kj/kj_scale)
+        dc = np.concatenate([dc, ellipse.compliance_stiffness_derivative(js, kj, _kj_scale(p))], axis=3)
     e = ellipse.decompose(ellipse.compliance(js, kj))
     r, jr = ellipse.axis_residual(e.major, p.desired, ellipse.axis_derivative(e, dc), p.mode)
-    return r, np.swapaxes(jr, 1, 2), e.ratio, ellipse.ratio_derivative(e, dc)
+    return r, jr, e.ratio, ellipse.ratio_derivative(e, dc)
 
 
 def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
