@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench bench-hard lint clean
+.PHONY: install demo test test-slow bench bench-hard lint clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "need $(PY) on PATH (or make PY=python3)"; exit 2; }
@@ -19,8 +19,11 @@ demo: $(STAMP)  ## run the bolt-pulling example; outputs in out/bolt-pulling
 	$(BIN)/gcss optimize tasks/bolt_pulling.yaml -o out/bolt-pulling
 	@echo "outputs: out/bolt-pulling (open the recording with: $(BIN)/rerun out/bolt-pulling/recording.rrd)"
 
-test: $(STAMP)  ## run the test suite, on every core (pytest-xdist; tests sharing a module fixture on one worker)
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest tests -n auto --dist loadgroup
+test: $(STAMP)  ## run the test suite but its slow end-to-end tier, on every core (pytest-xdist; tests sharing a module fixture on one worker)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest tests -n auto --dist loadgroup -m "not slow"
+
+test-slow: $(STAMP)  ## the slow tier: end-to-end runs of hard tasks, studies and controller reruns (CI runs it after make test)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest tests -n auto --dist loadgroup -m slow
 
 bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 	$(BIN)/python bench/bench.py

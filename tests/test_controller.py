@@ -35,7 +35,7 @@ def _columns(header, data, prefix):
     return data[:, [k for k, h in enumerate(header) if h.startswith(prefix)]]
 
 
-@pytest.mark.parametrize("timed", [False, True], ids=["example-untimed", "timed"])
+@pytest.mark.parametrize("timed", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["example-untimed", "timed"])
 def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     """1 kHz; q̇ and q̈ are the derivatives of q; recomputed from q alone (finite differences at
     1 kHz, the rest state held before the first and after the last sample), velocity,
@@ -118,6 +118,7 @@ def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     assert v.exit_code == 0, v.stdout + v.stderr
 
 
+@pytest.mark.slow
 def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runner):
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
@@ -153,6 +154,7 @@ controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], jerk_limit: [40, 40, 40, 4
 """
 
 
+@pytest.mark.slow
 def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path, runner):
     """A full 5 cm circle in 1 s: the UR5 (6 components held, so the waypoints are the IK's)
     needs more than 4 rad/s²; the named duration passes."""
@@ -181,6 +183,7 @@ def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path
     assert np.abs(_columns(header, d, "qdd_")).max() <= 4 * (1 + 1e-6)
 
 
+@pytest.mark.slow
 def test_ros2_export_reads_back_equal_to_controller_csv(tmp_path, runner):
     from gcss_cli.output.export_ros2 import read_mcap
 
@@ -203,6 +206,7 @@ def test_ros2_export_reads_back_equal_to_controller_csv(tmp_path, runner):
     assert np.abs(back["states_t"] - d[:, 0]).max() <= 1e-9
 
 
+@pytest.mark.slow
 def test_verify_notices_an_edited_controller_csv(tmp_path, runner):
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "bolt", False, samples=10), "-o", out, "--no-plots",
@@ -282,6 +286,7 @@ def test_approach_is_a_jerk_limited_rest_to_rest_move():
     assert np.all(phase == 0)
 
 
+@pytest.mark.slow
 def test_simulate_plays_the_controller_trajectory(tmp_path, runner):
     """With a controller stage, the simulated reference is controller.csv from the first path
     sample on (the approach is not simulated), its end the path's end; one verdict line per

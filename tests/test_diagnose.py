@@ -34,6 +34,7 @@ def test_failed_task_reports_the_per_waypoint_bound(tmp_path, runner):
     np.testing.assert_allclose(evaluate(res, z["bound_q"], z["kj"]).axis_error_deg, bound, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_report_says_where_the_bound_is_not_one_executable_path(tmp_path, runner):
     """Bolt path, perpendicular with the along Kj: the per-waypoint best configurations sit
     on mirror branches (q1 of opposite sign), so the bound's configurations jump by many
@@ -85,6 +86,7 @@ def test_sharpest_turn_is_taken_next_to_the_misses_only():
     assert 3.0 < CORNER_DEG and sharpest_turn(desired, err, bound, 1.0) is None
 
 
+@pytest.mark.slow
 def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     """Each waypoint alone reaches the axis, but a velocity-bound trajectory cannot turn it by
     10.9° within one waypoint: the report names the corner, recomputable from the desired
@@ -121,6 +123,7 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     assert f"of {needed:.3g} s on (now {GENTLE_CORNER_TASK['trajectory']['duration']:.3g} s)" in text
 
 
+@pytest.mark.slow
 def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path):
     """On GENTLE_CORNER_TASK's path: at the corner the closest configurations holding the
     axis exactly at two neighbouring waypoints are more than a step bound apart; on the
@@ -157,6 +160,7 @@ def test_closest_exact_pair_is_on_the_axis_and_its_gap_is_recomputable(tmp_path)
     assert (np.abs(qa - qb)[:6] / step_limit(res_slow, 20)[:6]).max() == pytest.approx(1 / 1.02)
 
 
+@pytest.mark.slow
 def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_path, runner):
     """Where the trajectory misses without a corner to explain it, the report follows the
     configurations that hold the axis exactly over the misses: they hold the pose and the

@@ -89,6 +89,7 @@ def running(pids: set[int]) -> set[int]:
 needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 
 
+@pytest.mark.slow
 @needs_proc
 @pytest.mark.parametrize("stage", list(STAGES))
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
@@ -122,6 +123,7 @@ def test_signal_ends_the_run_at_once_and_keeps_the_earlier_folder(earlier, stage
     assert still_running == set()  # the forked search and the writers had ended by then
 
 
+@pytest.mark.slow
 @needs_proc
 @pytest.mark.parametrize("stage", list(STAGES))
 def test_kill_9_leaves_no_process_behind(earlier, stage):

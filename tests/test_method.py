@@ -27,6 +27,7 @@ def ur5(tmp_path_factory):
     return res, track(res)
 
 
+@pytest.mark.slow
 def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur5):
     res, base = ur5
     sweep = greedy(res, res.kj, base.q[0])
@@ -44,6 +45,7 @@ def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur
     assert np.abs(h).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     res, base = ur5
     out = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
@@ -54,6 +56,7 @@ def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
 
 
+@pytest.mark.slow
 def test_searches_side_by_side_give_what_they_give_one_after_the_other(tmp_path, monkeypatch):
     """Two global searches (seeds 0 and 1): forked beside each other, or in this process one
     after the other (one core), the same stages and the same trajectory; each search's
@@ -73,6 +76,7 @@ def test_searches_side_by_side_give_what_they_give_one_after_the_other(tmp_path,
     assert {s.get("search") for s in forked.stages if s["stage"] == method.GLOBAL_STAGE} == {1, 2}
 
 
+@pytest.mark.slow
 def test_result_is_never_worse_than_the_sweep_or_the_baseline_ik(tmp_path):
     """The bolt path across the motion, untimed: the method's result costs no more than the
     paper's sweep (a run of its own with strategy greedy) or the baseline IK trajectory,
@@ -94,6 +98,7 @@ def test_result_is_never_worse_than_the_sweep_or_the_baseline_ik(tmp_path):
     assert checks["joint_step_ratio"].passed and checks["position_error_m"].passed
 
 
+@pytest.mark.slow
 def test_corner_task_is_met_through_the_whole_path_problem(tmp_path):
     """A timed polyline whose desired axis turns by 53° in one waypoint: the per-waypoint
     sweeps miss from the corner on; the whole-path problem turns the axis in time."""
@@ -104,6 +109,7 @@ def test_corner_task_is_met_through_the_whole_path_problem(tmp_path):
     assert r.optimized.chosen in (method.EXACT_STAGE, method.NLP_STAGE)
 
 
+@pytest.mark.slow
 def test_a_time_budget_returns_an_executable_trajectory_and_says_so(tmp_path, runner):
     task = write_task(tmp_path, "bolt_pulling", **{"stiffness.mode": "perpendicular", "trajectory.samples": 40,
                                                    "solver.time_limit_s": 0.01, "simulate": None})
@@ -117,6 +123,7 @@ def test_a_time_budget_returns_an_executable_trajectory_and_says_so(tmp_path, ru
     assert checks["joint_step_ratio"]["passed"] and checks["position_error_m"]["passed"]
 
 
+@pytest.mark.slow
 def test_greedy_strategy_is_the_sweep_alone(ur5):
     res, base = ur5
     from dataclasses import replace
@@ -140,6 +147,7 @@ def test_a_smooth_curve_has_no_corner_and_a_polyline_kink_is_one():
     assert turn.waypoint == 19 and turn.turn_deg == pytest.approx(53.13, abs=0.01)
 
 
+@pytest.mark.slow
 def test_the_global_search_keeps_the_better_branch_whatever_its_seed():
     # The Panda CSV path of bench/tasks: each waypoint's self-motion manifold is a curve.
     # Carried from pose to pose the samples bunch up, and before they were walked along

@@ -10,6 +10,7 @@ import re
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from scipy.interpolate import CubicSpline
 
 from tests.conftest import TASKS, invoke
@@ -79,6 +80,7 @@ def _controller_checks(out) -> dict:
     return {c["name"]: c for c in rep["checks"] if c["name"].startswith("controller_")}
 
 
+@pytest.mark.slow
 def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner):
     """80 rows, 8 s: the controller checks pass, or the duration the hint names passes them on
     the first rerun (the CSV's times stretched to it, as the hint says). The axis threshold is

@@ -191,6 +191,7 @@ def local_study(tmp_path_factory):
     return tmp, r
 
 
+@pytest.mark.slow
 def test_local_study_rows_best_folder_and_heat_map(local_study):
     tmp, r = local_study
     rows = rows_of(tmp / "local")
@@ -255,6 +256,7 @@ def cluster(tmp_path_factory):
                     p.kill()
 
 
+@pytest.mark.slow
 def test_scheduler_study_gives_the_local_rows(local_study, cluster):
     tmp, _ = local_study
     r = gcss("place", "t.yaml", "-o", "remote", "--scheduler", cluster, "--no-plots", "--no-recording", cwd=tmp)
@@ -266,6 +268,7 @@ def test_scheduler_study_gives_the_local_rows(local_study, cluster):
     assert not (tmp / "remote" / "best" / "plots").exists() and not (tmp / "remote" / "best" / "recording.rrd").exists()
 
 
+@pytest.mark.slow
 def test_killed_study_resumes_to_the_same_rows(local_study, cluster):
     tmp, _ = local_study
     p = gcss("place", "t.yaml", "-o", "killed", "--scheduler", cluster, "--no-plots", "--no-recording", cwd=tmp,

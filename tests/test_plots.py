@@ -109,6 +109,7 @@ def _pixels(fig) -> np.ndarray:
     return np.asarray(fig.canvas.buffer_rgba(), dtype=int).copy()
 
 
+@pytest.mark.slow
 def test_layered_figures_draw_what_a_full_redraw_draws_and_prepared_ones_the_same(run_dir):
     """A plot is its task layer with the result's artists drawn on top. `prepare` (the
     writer's way while the task is solved) draws the task layers from the task's keys

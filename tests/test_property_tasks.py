@@ -7,6 +7,7 @@ import math
 import tempfile
 from pathlib import Path
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -68,6 +69,7 @@ def dump(task: dict, folder: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 @settings(max_examples=6, **SETTINGS)
 @given(task=valid_tasks())
 def test_valid_tasks_run(task):

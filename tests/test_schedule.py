@@ -48,6 +48,7 @@ def _axis_errors_by_pinocchio(urdf: str, frame: str, q: np.ndarray, kj: np.ndarr
     return np.rad2deg(np.arccos(np.minimum(cos, 1.0)))
 
 
+@pytest.mark.slow
 def test_example_no_constant_kj_serves_the_arc_and_the_schedule_does(tmp_path):
     import yaml
 
@@ -114,6 +115,7 @@ def _constant_kj_axis_errors(task) -> np.ndarray:
     return evaluate(res, optimize(res, kj, base.q[0], baseline_q=base.q).q, kj).axis_error_deg
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", SMALL)
 def test_the_schedule_is_nowhere_worse_than_constant_kj(tmp_path, case):
     base, changes = SMALL[case]
@@ -127,6 +129,7 @@ def test_the_schedule_is_nowhere_worse_than_constant_kj(tmp_path, case):
     assert all(c.passed for c in scheduled.verification.checks if c.name.startswith("kj_"))
 
 
+@pytest.mark.slow
 def test_rate_limit_zero_gives_the_constant_kj_result(tmp_path):
     changes = {"trajectory.samples": 15, "solver.strategy": "greedy"}
     constant = run(write_task(tmp_path, EXAMPLE, "constant", **changes, **{"stiffness.schedule": None}))
@@ -162,6 +165,7 @@ def test_schedule_without_bounds_and_a_rate_per_joint_of_the_wrong_length_name_t
         run(write_task(tmp_path, EXAMPLE, **{"stiffness.schedule.rate_limit": [1, 2]}))
 
 
+@pytest.mark.slow
 def test_plots_recording_and_simulation_use_the_schedule(tmp_path):
     import rerun as rr
     from rerun.chunk import RrdReader
@@ -215,6 +219,7 @@ def test_plots_recording_and_simulation_use_the_schedule(tmp_path):
     assert gap.max() > 2 * p.summary["tolerance"]  # and not with the constant Kj
 
 
+@pytest.mark.slow
 def test_the_controller_rate_trajectory_uses_kj_between_waypoints(tmp_path):
     from gcss_cli.output.folder import verify_folder
 
