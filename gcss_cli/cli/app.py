@@ -54,6 +54,9 @@ def _flags_without_type() -> None:
 _flags_without_type()
 
 
+INTERRUPTED = "interrupted"  # the word a Ctrl-C ends a command with, wherever it lands
+
+
 def _fail(message: str, code: int = 2) -> None:
     from rich.markup import escape
 
@@ -82,7 +85,7 @@ def handles_errors(fn):
             except GcssError as e:
                 _fail(str(e), e.exit_code)
             except KeyboardInterrupt as e:
-                how = "terminated (SIGTERM)" if getattr(e, "signum", None) == signal.SIGTERM else "interrupted"
+                how = "terminated (SIGTERM)" if getattr(e, "signum", None) == signal.SIGTERM else INTERRUPTED
                 _fail(f"{how}; earlier outputs were left as they were", getattr(e, "exit_code", 130))
 
     return wrapper
@@ -813,7 +816,15 @@ def robots():
 
 
 def main() -> None:
-    app(prog_name="gcss")
+    """The `gcss` command. A Ctrl-C before a command's own handler is installed (while typer
+    builds the commands) still ends with the one line and exit 130, not a traceback."""
+    try:
+        app(prog_name="gcss")
+    except KeyboardInterrupt:
+        try:
+            _fail(f"{INTERRUPTED}; earlier outputs were left as they were", 130)
+        except typer.Exit:
+            raise SystemExit(130) from None
 
 
 if __name__ == "__main__":
