@@ -179,20 +179,29 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["diagnose"] = time.perf_counter() - t0
     ctl = None
     if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
-        from gcss_cli.control.controller import run_controller, sample_active
-
         t0 = stage("controller")
-        ctl = run_controller(res, task, opt.q, kj_used)
-        if act is not None:  # what the controller adds, at every sample
-            ctl.active = sample_active(ctl.samples, act.optimized.k_world)
-        ver.checks += ctl.checks
-        if res.clearance is not None:  # between the waypoints too, at every controller sample
-            ver.checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
-                                              exact_below=res.clearance.margin + BIND_TOL))
+        ctl = run_controller_stage(res, task, ver, opt.q, kj_used, act)
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act)
+
+
+def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray,
+                         act: ActiveResult | None):
+    """The controller-rate trajectory of q (N,n) [rad] with kj [N·m/rad], the active stiffness
+    at every sample where there is one; its checks, and the clearance between the waypoints,
+    join verify's."""
+    from gcss_cli.control.controller import run_controller, sample_active
+
+    ctl = run_controller(res, task, q, kj)
+    if act is not None:  # what the controller adds, at every sample
+        ctl.active = sample_active(ctl.samples, act.optimized.k_world)
+    ver.checks += ctl.checks
+    if res.clearance is not None:  # between the waypoints too, at every controller sample
+        ver.checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
+                                          exact_below=res.clearance.margin + BIND_TOL))
+    return ctl
 
 
 def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,

@@ -36,33 +36,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                    problems=problems)
     n = arm.n
     st = task.stiffness
-    kj = None
-    lo_k, hi_k = KJ_RANGE
-    if st.joint is not None:
-        kj = np.asarray(st.joint, dtype=float)
-        wrong_count = joint_count_problem(st.joint, arm, "stiffness.joint")
-        if wrong_count is not None:
-            problems.append(wrong_count)
-        for k, v in enumerate(kj):
-            if not lo_k <= v <= hi_k:
-                problems.append(Problem(f"{v:g} N·m/rad is outside the supported range {lo_k:g} … {hi_k:g}",
-                                        field=f"stiffness.joint[{k}]"))
-    bounds = None
-    if st.joint_bounds is not None:
-        try:
-            bounds = np.asarray(st.bound_pairs(n), dtype=float)
-        except ValueError as e:
-            problems.append(Problem(str(e), field="stiffness.joint_bounds"))
-        else:
-            if bounds.shape != (n, 2):
-                problems.append(Problem(
-                    f"has {len(bounds)} pairs; give one pair or {n} (one per joint of '{arm.name}')",
-                    field="stiffness.joint_bounds"))
-                bounds = None
-            elif not np.all((bounds >= lo_k) & (bounds <= hi_k)):
-                problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
-                                        field="stiffness.joint_bounds"))
-                bounds = None
+    kj, bounds = _stiffness_values(st, arm, problems)
     kj_rate = None
     if st.schedule is not None:
         rate = st.schedule.rate_limit
@@ -105,6 +79,40 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                     kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation,
                     clearance_unchecked=unchecked,
                     motion_limits=_motion_limits(arm, task) if path.timed else None)
+
+
+def _stiffness_values(st, arm: Arm, problems: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The task's fixed Kj (n,) and Kj bounds (n, 2) [N·m/rad], each None when not given or
+    wrong; what is wrong is appended to `problems`, naming the field."""
+    n = arm.n
+    kj = None
+    lo_k, hi_k = KJ_RANGE
+    if st.joint is not None:
+        kj = np.asarray(st.joint, dtype=float)
+        wrong_count = joint_count_problem(st.joint, arm, "stiffness.joint")
+        if wrong_count is not None:
+            problems.append(wrong_count)
+        for k, v in enumerate(kj):
+            if not lo_k <= v <= hi_k:
+                problems.append(Problem(f"{v:g} N·m/rad is outside the supported range {lo_k:g} … {hi_k:g}",
+                                        field=f"stiffness.joint[{k}]"))
+    bounds = None
+    if st.joint_bounds is not None:
+        try:
+            bounds = np.asarray(st.bound_pairs(n), dtype=float)
+        except ValueError as e:
+            problems.append(Problem(str(e), field="stiffness.joint_bounds"))
+        else:
+            if bounds.shape != (n, 2):
+                problems.append(Problem(
+                    f"has {len(bounds)} pairs; give one pair or {n} (one per joint of '{arm.name}')",
+                    field="stiffness.joint_bounds"))
+                bounds = None
+            elif not np.all((bounds >= lo_k) & (bounds <= hi_k)):
+                problems.append(Problem(f"bounds must lie in the supported range {lo_k:g} … {hi_k:g} N·m/rad",
+                                        field="stiffness.joint_bounds"))
+                bounds = None
+    return kj, bounds
 
 
 def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | str | None:

@@ -120,7 +120,6 @@ def optimize(
             active_line,
             checks_table,
             comparison_table,
-            pose_shortfall,
             shortfall,
             timings_line,
         )
@@ -174,6 +173,19 @@ def optimize(
         out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}; outputs in {folder}", soft_wrap=True)
         raise typer.Exit(1)
     out.print(f"[red]FAIL[/] ({failed}){': ' + miss if miss else ''}")
+    _explain_failure(out, r, miss)
+    out.print(f"outputs in {folder}")
+    raise typer.Exit(1)
+
+
+def _explain_failure(out, r, miss: str) -> None:
+    """Why a run failed, after its FAIL line: what each waypoint alone could reach, where the
+    scene's clearance binds, a lost pose, and the hints that apply (each naming a key the task
+    takes); `miss` is the axis shortfall's text ("" where the axis was met)."""
+    from gcss_cli.cli.summary import pose_shortfall
+    from gcss_cli.output import files as outputs
+
+    ev = r.verification.evaluation
     d = r.diagnosis
     if d is not None and miss:
         rs = outputs.reachable_summary(ev.axis_error_deg, d.bound_deg, r.resolved.verify.max_axis_error_deg,
@@ -214,8 +226,6 @@ def optimize(
     for c in r.verification.checks:  # the controller's and the active part's failures say where and what fits
         if c.name.startswith(("controller_", "active_")) and not c.passed:
             out.print(f"{c.name}: {escape(c.detail)}")
-    out.print(f"outputs in {folder}")
-    raise typer.Exit(1)
 
 
 # Eq. 13 is not the axis error along the path: its Kj can make that worse (a fixed Kj's mean
