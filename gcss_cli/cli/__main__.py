@@ -1,5 +1,5 @@
 """`python -m gcss_cli.cli`: the command line."""
 
-from gcss_cli.cli.app import main
+from gcss_cli.cli.entry import main
 
 main()

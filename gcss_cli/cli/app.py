@@ -19,6 +19,7 @@ import typer
 # spin on the core that the output writers import and draw on (docs/recording.md).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+from gcss_cli.cli.entry import INTERRUPTED, KEPT
 from gcss_cli.errors import GcssError
 
 # a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
@@ -54,9 +55,6 @@ def _flags_without_type() -> None:
 _flags_without_type()
 
 
-INTERRUPTED = "interrupted"  # the word a Ctrl-C ends a command with, wherever it lands
-
-
 def _fail(message: str, code: int = 2) -> None:
     from rich.markup import escape
 
@@ -86,7 +84,7 @@ def handles_errors(fn):
                 _fail(str(e), e.exit_code)
             except KeyboardInterrupt as e:
                 how = "terminated (SIGTERM)" if getattr(e, "signum", None) == signal.SIGTERM else INTERRUPTED
-                _fail(f"{how}; earlier outputs were left as they were", getattr(e, "exit_code", 130))
+                _fail(f"{how}; {KEPT}", getattr(e, "exit_code", 130))
 
     return wrapper
 
@@ -826,16 +824,8 @@ def robots():
 
 
 def main() -> None:
-    """The `gcss` command. A Ctrl-C before a command's own handler is installed (while typer
-    builds the commands) still ends with the one line and exit 130, not a traceback."""
-    try:
-        app(prog_name="gcss")
-    except KeyboardInterrupt:
-        try:
-            _fail(f"{INTERRUPTED}; earlier outputs were left as they were", 130)
-        except typer.Exit:
-            raise SystemExit(130) from None
-
+    """The command line (the `gcss` script is `gcss_cli.cli.entry.main`, which also covers its imports)."""
+    app(prog_name="gcss")
 
 if __name__ == "__main__":
     main()

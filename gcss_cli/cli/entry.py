@@ -1,0 +1,21 @@
+"""The `gcss` command's entry point: a Ctrl-C at any moment of its start-up (while typer and
+the command modules are still being imported) ends with the one line and exit 130, as one
+during a command does. It imports nothing until it is called."""
+
+from __future__ import annotations
+
+INTERRUPTED = "interrupted"  # the word a Ctrl-C ends a command with, wherever it lands
+KEPT = "earlier outputs were left as they were"
+
+
+def main() -> None:
+    """Run the command line (`gcss_cli.cli.app`)."""
+    import sys
+
+    try:
+        from gcss_cli.cli.app import app
+
+        app(prog_name="gcss")
+    except KeyboardInterrupt:
+        sys.stderr.write(f"error: {INTERRUPTED}; {KEPT}\n")
+        raise SystemExit(130) from None
