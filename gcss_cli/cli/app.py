@@ -19,7 +19,7 @@ import typer
 # spin on the core that the output writers import and draw on (docs/recording.md).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from gcss_cli.cli.entry import INTERRUPTED, KEPT
+from gcss_cli.cli.messages import INTERRUPTED, KEPT
 from gcss_cli.errors import GcssError
 
 # a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint

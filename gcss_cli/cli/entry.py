@@ -4,8 +4,7 @@ during a command does. It imports nothing until it is called."""
 
 from __future__ import annotations
 
-INTERRUPTED = "interrupted"  # the word a Ctrl-C ends a command with, wherever it lands
-KEPT = "earlier outputs were left as they were"
+from gcss_cli.cli.messages import INTERRUPTED, KEPT
 
 
 def main() -> None:
