@@ -25,6 +25,7 @@ from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
 from gcss_cli.core.sweep import Optimized
 from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
+from gcss_cli.diagnose.certificate import Certificate, certify, refined
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
 from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
@@ -49,6 +50,7 @@ class Run:
     controller: object = None  # controller.ControllerResult when the task has a `controller:` section
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
     active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
+    certificate: Certificate | None = None  # the certificate stage, with `solver.certify` (diagnose/certificate.py)
 
     @property
     def kj_path(self) -> np.ndarray:
@@ -112,10 +114,12 @@ def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> 
 
 
 def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = None,
-        base_dir: str | Path | None = None, on_resolved: Callable[[Resolved], None] | None = None) -> Run:
+        base_dir: str | Path | None = None, on_resolved: Callable[[Resolved], None] | None = None,
+        certify_result: bool = False) -> Run:
     """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2).
     `on_resolved(resolved)` is called once the task is resolved, before any stage computes
-    (to start work that needs the task but not its result)."""
+    (to start work that needs the task but not its result). `certify_result` runs the
+    certificate stage as `solver.certify: true` does."""
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -146,6 +150,13 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     t0 = time.perf_counter()
     opt = optimize(res, kj, base.q[0], baseline_q=base.q, progress=progress)
     timings["optimize"] = time.perf_counter() - t0
+
+    cert = None
+    if res.solver.certify or certify_result:  # the bound, and its best sampled path as a candidate
+        t0 = stage("certificate")
+        cert = certify(res, kj, opt.q)
+        opt = refined(res, kj, opt, cert)
+        timings["certificate"] = time.perf_counter() - t0
 
     sched = None
     if res.scheduled:  # Kj per waypoint, from the constant-Kj result (strategy/schedule.py)
@@ -184,7 +195,8 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
-               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act)
+               verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act,
+               certificate=cert)
 
 
 def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray,

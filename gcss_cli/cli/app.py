@@ -99,6 +99,8 @@ def optimize(
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/recording.rrd")] = False,
     quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only the verdict line")] = False,
     yes: Annotated[bool, typer.Option("--yes", help="go ahead with a task estimated to take minutes or gigabytes")] = False,
+    certify: Annotated[bool, typer.Option("--certify", help="also bound the mean axis error of any executable "
+                                                            "trajectory (as solver.certify: true)")] = False,
 ):
     """Run every stage (resolve, baseline IK, initial stiffness, optimise, verify) and write the outputs.
 
@@ -116,6 +118,7 @@ def optimize(
         from gcss_cli.api.preflight import load_task
         from gcss_cli.cli.summary import (
             active_line,
+            certificate_line,
             checks_table,
             comparison_table,
             shortfall,
@@ -142,7 +145,7 @@ def optimize(
             writers.prepare(outputs.task_arrays(res), res.scheduled)
 
         try:
-            r = run(task, progress=progress_cb, on_resolved=resolved)
+            r = run(task, progress=progress_cb, on_resolved=resolved, certify_result=certify)
         except BaseException:
             finish(False)
             raise
@@ -158,6 +161,8 @@ def optimize(
         out.print(timings_line(r.timings_s))
         if r.active is not None:
             out.print(active_line(r.active.summary()))
+        if r.certificate is not None:
+            out.print(certificate_line(r.certificate.summary(float(ev.axis_error_deg.mean()))), soft_wrap=True)
     # with an active stiffness the axis check is the total's; the passive shortfall is not a miss
     miss = shortfall(ev, r.resolved.verify.max_axis_error_deg) if r.active is None else ""
     if r.passed:

@@ -100,3 +100,16 @@ def active_line(summary: dict) -> str:
     return (f"active stiffness (largest eigenvalue) along the optimised trajectory: mean "
             f"{o['effort_mean_N_per_m']:.4g} N/m, max {o['effort_max_N_per_m']:.4g} N/m, zero at "
             f"{o['zero_waypoints']} waypoints; along the baseline IK: mean {b['effort_mean_N_per_m']:.4g} N/m{saved}")
+
+
+def certificate_line(summary: dict) -> str:
+    """One line on the certificate (report.json's `reachable.certificate`): the lower bound on
+    any executable trajectory's mean axis error, the result's gap to it, or why there is none."""
+    if not summary["computed"]:
+        return f"certificate: not computed ({summary['reason']})"
+    closed = "" if summary["walks_closed"] else "; a walk along a self-motion curve did not close: an estimate only"
+    return (f"certificate: no executable trajectory has a mean axis error below {summary['lower_bound_deg']:.3f}° "
+            f"(covering radius {summary['covering_radius_step_bounds']:.3g} step bounds, "
+            f"{summary['samples_per_waypoint']:.0f} samples a waypoint, {summary['time_s']:.0f} s; assumptions in "
+            f"report.json); the result's mean {summary['trajectory_mean_deg']:.3f}° is {summary['gap_deg']:.3f}° "
+            f"above it{closed}")

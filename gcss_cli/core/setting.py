@@ -33,6 +33,7 @@ class SolverSettings:
     time_limit_s: float | None = None
     searches: int = 2
     seed: int = 0
+    certify: bool = False  # the certificate stage (`diagnose.certificate`)
 
     def ftol_for(self, method: str | None = None) -> float:
         """The stopping tolerance of `method` (default: the task's `method`): `ftol` as the

@@ -246,6 +246,9 @@ def report_dict(run, task_dict: dict) -> dict:
         rep["reachable"] = reachable_summary(run.verification.evaluation.axis_error_deg, d.bound_deg,
                                              run.resolved.verify.max_axis_error_deg, d.bound_jumps, d.axis_turn,
                                              d.corner_room, d.exact_branch, d.exact_branch_room)
+    if getattr(run, "certificate", None) is not None:  # the certified bound and the gap (diagnose/certificate.py)
+        rep.setdefault("reachable", {})["certificate"] = run.certificate.summary(
+            float(run.verification.evaluation.axis_error_deg.mean()))
     if run.initial is not None:
         ini = run.initial
         rep["initial_stiffness"] = {"kj": ini.kj.tolist(), "waypoints": ini.waypoints.tolist(),

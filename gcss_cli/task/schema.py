@@ -256,6 +256,9 @@ class Solver(Strict):
     initial_stiffness_waypoints: Int = Field(3, ge=3, description="Eq. 13 uses 3: first, middle, last")
     initial_stiffness_starts: Int = Field(4, ge=1)
     jump_threshold_rad: Float = Field(0.5, gt=0, description="largest joint step between waypoints when untimed")
+    certify: Bool = Field(False, description="also compute a lower bound on the mean axis error of any executable "
+                                             "trajectory and the result's gap to it, where each waypoint's "
+                                             "self-motion is a curve (docs/diagnostics.md)")
 
 
 class Verify(Strict):
