@@ -122,3 +122,10 @@ def test_report_has_the_certificate(tmp_path, runner):
     assert 0.0 < c["lower_bound_deg"] <= c["trajectory_mean_deg"]
     assert c["walks_closed"] and c["assumptions"]
     assert c["step_slack"] == pytest.approx(1 + 2 * c["covering_radius_step_bounds"])
+
+
+def test_not_computed_where_the_curve_needs_too_many_samples(tmp_path):
+    res = bolt(tmp_path, samples=2)
+    c = cert.certify(res, res.kj, track(res).q, cert.CertifySettings(walk=0.2, cell=0.1, seeds=60, max_samples=5))
+    assert not c.computed
+    assert "more than 5 samples" in c.reason

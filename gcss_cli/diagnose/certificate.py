@@ -37,7 +37,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import Optimized, dp_cost, step_limit
+from gcss_cli.core.sweep import Optimized, difference_ratio, dp_cost, step_limit
+from gcss_cli.core.verify import STEP_TOL
 from gcss_cli.model import batch, ellipse
 from gcss_cli.model.kinematics import free_joints
 
@@ -51,6 +52,7 @@ class CertifySettings:
     seeds: int = 300  # random seeds at the first waypoint and every `seed_every`-th
     seed_every: int = 10
     max_rounds: int = 2000  # walking rounds per waypoint at most (then the walk is not closed)
+    max_samples: int = 20000  # samples per waypoint at most (then no certificate: the cost would run away)
     newton_steps: int = 12  # Gauss–Newton steps onto the pose
     on_pose: float = 1e-9  # a projected point holds the pose when its residual is below this [m, rad]
     arc: float = 1.01  # the curve between a sample and its walked point is at most this × their distance
@@ -203,6 +205,8 @@ def sample_curve(curve: _Curve, seeds: np.ndarray, scale: np.ndarray) -> tuple[n
             return qs, radius, True
         fresh = fresh[_thin(fresh[:, rel] / scale, s.cell)]
         qs, frontier = np.vstack([qs, fresh]), fresh
+        if len(qs) > s.max_samples:
+            break
     return qs, float("nan"), False
 
 
@@ -286,6 +290,9 @@ def sample_curves(res: Resolved, kj: np.ndarray, q: np.ndarray, rel: np.ndarray,
         qs, radius, ok = sample_curve(curve, np.vstack(seeds), scale)
         if not len(qs):
             raise ValueError(f"no configuration holds the pose at waypoint {i}")
+        if len(qs) > s.max_samples:
+            raise ValueError(f"waypoint {i}'s self-motion needs more than {s.max_samples} samples at its step bound "
+                             f"({float(scale.min()):.3g} rad)")
         qs[:, ~rel] = q[i, ~rel]
         err = ellipse.axis_error_deg(kin(qs).jv[:, rows], kj, res.desired[i], res.mode)
         out.q.append(qs)
@@ -332,8 +339,8 @@ CERTIFICATE_STAGE = "certificate's path, whole-path problem"
 
 def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) -> Optimized:
     """opt, or the certificate's best path through its samples refined by the whole-path
-    problem where that is executable and costs less (`core.sweep.dp_cost`); the stage is
-    added to opt's stages either way."""
+    problem where that is executable (and playable by a controller at the waypoints) and
+    costs less (`core.sweep.dp_cost`); the stage is added to opt's stages either way."""
     from gcss_cli.strategy import wholepath
     from gcss_cli.strategy.method import axis_errors, executable, path_nlp
 
@@ -348,6 +355,8 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
     if not ok:  # the samples' path itself is executable: keep it then
         q = cert.feasible_q
         ok, why = executable(res, q)
+    if ok and difference_ratio(res, q) > 1.0 + STEP_TOL:  # a controller could not play it at the waypoints
+        ok, why = False, "a velocity, acceleration or jerk at the waypoints is above its bound"
     err = axis_errors(res, q, kj)
     limit = res.verify.max_axis_error_deg
     better = ok and dp_cost(err, limit).sum() < dp_cost(axis_errors(res, opt.q, kj), limit).sum()
