@@ -129,3 +129,17 @@ def test_not_computed_where_the_curve_needs_too_many_samples(tmp_path):
     c = cert.certify(res, res.kj, track(res).q, cert.CertifySettings(walk=0.2, cell=0.1, seeds=60, max_samples=5))
     assert not c.computed
     assert "more than 5 samples" in c.reason
+
+
+def test_certificate_line_names_the_bound_and_the_gap():
+    from gcss_cli.cli.summary import certificate_line
+
+    c = cert.Certificate(computed=True, lower_bound_deg=26.9, closed=True, covering_radius=0.02,
+                         samples_per_waypoint=1000.0, time_s=90.0)
+    s = c.summary(27.15)
+    assert s["gap_deg"] == pytest.approx(0.25)
+    line = certificate_line(s)
+    assert "below 26.900°" in line and "0.250° above it" in line
+    s["lower_bound_deg"] = None
+    assert "no path through the samples" in certificate_line(s)
+    assert "not computed (the self-motion" in certificate_line({"computed": False, "reason": "the self-motion has 3"})

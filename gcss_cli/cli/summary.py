@@ -108,6 +108,9 @@ def certificate_line(summary: dict) -> str:
     if not summary["computed"]:
         return f"certificate: not computed ({summary['reason']})"
     closed = "" if summary["walks_closed"] else "; a walk along a self-motion curve did not close: an estimate only"
+    if summary["lower_bound_deg"] is None:
+        return ("certificate: no path through the samples keeps its steps within the widened step bounds: no "
+                f"trajectory within the step bounds reaches every waypoint (assumptions in report.json){closed}")
     return (f"certificate: no executable trajectory has a mean axis error below {summary['lower_bound_deg']:.3f}° "
             f"(covering radius {summary['covering_radius_step_bounds']:.3g} step bounds, "
             f"{summary['samples_per_waypoint']:.0f} samples a waypoint, {summary['time_s']:.0f} s; assumptions in "

@@ -86,7 +86,7 @@ class Certificate:
     time_s: float = 0.0
     settings: CertifySettings = field(default_factory=CertifySettings)
 
-    def summary(self, trajectory_mean_deg: float) -> dict:
+    def summary(self, trajectory_mean_deg: float) -> dict[str, object]:
         """report.json's `reachable.certificate`, against the result's mean axis error [deg]."""
         if not self.computed:
             return {"computed": False, "reason": self.reason}
@@ -159,7 +159,8 @@ class _Curve:
             x = q.copy()
             x[:, self.rel] += sign * step * t
             ends.append(ellipse.axis_error_deg(self.kin(x).jv[:, rows], kj, self.res.desired[self.i], self.res.mode))
-        return np.abs(ends[0] - ends[1]) / (2.0 * step)
+        rate: np.ndarray = np.abs(ends[0] - ends[1]) / (2.0 * step)
+        return rate
 
 
 def _thin(x: np.ndarray, cell: float) -> np.ndarray:
