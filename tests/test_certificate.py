@@ -18,7 +18,7 @@ from gcss_cli.diagnose import certificate as cert
 from gcss_cli.model import batch
 
 # coarse, so that a test takes a second or two; the bound holds at any resolution
-COARSE = cert.CertifySettings(walk=0.2, cell=0.1, seeds=60)
+COARSE = cert.CertifySettings(walk=0.2, cell=0.1, seeds=40)
 
 
 def bolt(tmp_path, samples: int = 4, **changes):
@@ -78,7 +78,7 @@ def test_the_covering_radius_holds_for_fresh_points_of_the_curve(tmp_path):
 
 
 def test_bound_is_below_every_executable_trajectory(tmp_path):
-    res = bolt(tmp_path)
+    res = bolt(tmp_path, samples=3)
     base = track(res)
     c = cert.certify(res, res.kj, base.q, COARSE)
     assert c.computed and c.closed
@@ -143,3 +143,21 @@ def test_certificate_line_names_the_bound_and_the_gap():
     s["lower_bound_deg"] = None
     assert "no path through the samples" in certificate_line(s)
     assert "not computed (the self-motion" in certificate_line({"computed": False, "reason": "the self-motion has 3"})
+
+
+@pytest.mark.slow
+def test_refined_keeps_the_better_of_the_result_and_the_certificate_path(tmp_path):
+    from gcss_cli.core.sweep import greedy
+
+    res = bolt(tmp_path)
+    base = track(res)
+    opt = greedy(res, res.kj, base.q[0])
+    before = verify(res, opt.q, res.kj).evaluation.axis_error_deg.mean()
+    c = cert.certify(res, res.kj, opt.q, COARSE)
+    out = cert.refined(res, res.kj, opt, c)
+    after = verify(res, out.q, res.kj).evaluation.axis_error_deg.mean()
+    assert after <= before
+    assert out.stages[-1]["stage"] == cert.CERTIFICATE_STAGE
+    assert (out.chosen == cert.CERTIFICATE_STAGE) == (after < before)
+    assert c.lower_bound_deg <= after
+    assert next(ch for ch in verify(res, out.q, res.kj).checks if ch.name == "joint_step_ratio").passed

@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, difference_ratio, dp_cost, step_limit
-from gcss_cli.core.verify import STEP_TOL
+from gcss_cli.core.verify import STEP_TOL, verify
 from gcss_cli.model import batch, ellipse
 from gcss_cli.model.kinematics import free_joints
 
@@ -294,6 +294,8 @@ def sample_curves(res: Resolved, kj: np.ndarray, q: np.ndarray, rel: np.ndarray,
         if len(qs) > s.max_samples:
             raise ValueError(f"waypoint {i}'s self-motion needs more than {s.max_samples} samples at its step bound "
                              f"({float(scale.min()):.3g} rad)")
+        if not ok:  # an estimate only (`closed` says so): the radius the walks would give
+            radius = s.arc * s.walk / 2 + s.cell
         qs[:, ~rel] = q[i, ~rel]
         err = ellipse.axis_error_deg(kin(qs).jv[:, rows], kj, res.desired[i], res.mode)
         out.q.append(qs)
@@ -314,6 +316,8 @@ def certify(res: Resolved, kj: np.ndarray, q: np.ndarray, settings: CertifySetti
     rel, why = curve_joints(res)
     if rel is None:
         return Certificate(computed=False, reason=why, settings=s)
+    if not all(np.isfinite(step_limit(res, i)[rel]).all() for i in range(1, res.path.n)):
+        return Certificate(computed=False, reason="a joint that counts has no velocity limit", settings=s)
     try:
         sc = sample_curves(res, kj, q, rel, s)
     except ValueError as e:
@@ -359,8 +363,7 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
     if ok and difference_ratio(res, q) > 1.0 + STEP_TOL:  # a controller could not play it at the waypoints
         ok, why = False, "a velocity, acceleration or jerk at the waypoints is above its bound"
     err = axis_errors(res, q, kj)
-    limit = res.verify.max_axis_error_deg
-    better = ok and dp_cost(err, limit).sum() < dp_cost(axis_errors(res, opt.q, kj), limit).sum()
+    better = ok and _verified_better(res, kj, q, opt.q)
     opt.stages.append({"stage": CERTIFICATE_STAGE, "time_s": time.perf_counter() - t0,
                        "mean_axis_error_deg": float(err.mean()), "max_axis_error_deg": float(err.max()),
                        "note": f"{sol.status}, {sol.iterations} iterations" + ("" if ok else f"; not kept: {why}")})
@@ -369,3 +372,15 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
         for i, w in enumerate(opt.waypoints):
             w.q, w.axis_error_deg, w.success = q[i], float(err[i]), True
     return opt
+
+
+def _verified_better(res: Resolved, kj: np.ndarray, q: np.ndarray, q_now: np.ndarray) -> bool:
+    """Does verify's independent recomputation find q (N,n) of less cost (`dp_cost`) than
+    q_now, passing every check other than the axis that q_now passes?"""
+    new, now = verify(res, q, kj), verify(res, q_now, kj)
+    kept = {c.name for c in now.checks if c.passed and c.name != "axis_error_deg"}
+    if any(c.name in kept and not c.passed for c in new.checks):
+        return False
+    limit = res.verify.max_axis_error_deg
+    return bool(dp_cost(new.evaluation.axis_error_deg, limit).sum() < dp_cost(now.evaluation.axis_error_deg,
+                                                                                 limit).sum())
