@@ -220,8 +220,12 @@ def covered_error(x: np.ndarray, err: np.ndarray, rate: np.ndarray, radius: floa
     if not np.isfinite(radius):
         return np.zeros(len(err))
     tree = cKDTree(x)
-    near = tree.query_ball_point(x, 2.0 * radius, p=np.inf)
-    return np.array([max(0.0, float(err[nb].min() - radius * rate[nb].max())) for nb in near])
+    pairs = tree.sparse_distance_matrix(tree, 2.0 * radius, p=np.inf, output_type="coo_matrix")
+    row, col = np.r_[pairs.row, np.arange(len(x))], np.r_[pairs.col, np.arange(len(x))]  # each sees itself too
+    least, fastest = err.astype(float).copy(), rate.astype(float).copy()
+    np.minimum.at(least, row, err[col])
+    np.maximum.at(fastest, row, rate[col])
+    return np.maximum(least - radius * fastest, 0.0)
 
 
 def _least_path(samples: list[np.ndarray], costs: list[np.ndarray], limits: list[np.ndarray]
@@ -237,10 +241,10 @@ def _least_path(samples: list[np.ndarray], costs: list[np.ndarray], limits: list
         row, col = pairs.row, pairs.col
         if not len(row):
             return None
-        order = np.lexsort((cost[row], col))
-        first = order[np.r_[True, col[order][1:] != col[order][:-1]]]
         best, prev = np.full(len(b), np.inf), np.full(len(b), -1)
-        best[col[first]], prev[col[first]] = cost[row[first]], row[first]
+        np.minimum.at(best, col, cost[row])
+        hit = cost[row] == best[col]  # a predecessor of least cost (the last of them)
+        prev[col[hit]] = row[hit]
         cost = best + costs[i]
         back.append(prev)
         if not np.isfinite(cost).any():
