@@ -161,3 +161,8 @@ def test_refined_keeps_the_better_of_the_result_and_the_certificate_path(tmp_pat
     assert (out.chosen == cert.CERTIFICATE_STAGE) == (after < before)
     assert c.lower_bound_deg <= after
     assert next(ch for ch in verify(res, out.q, res.kj).checks if ch.name == "joint_step_ratio").passed
+
+
+def test_the_task_file_field_reaches_the_solver_settings(tmp_path):
+    assert bolt(tmp_path, **{"solver.certify": True}).solver.certify
+    assert not bolt(tmp_path).solver.certify
