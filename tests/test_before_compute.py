@@ -185,7 +185,7 @@ def corner_hint_text(trajectory) -> str:
 
     from rich.console import Console
 
-    from gcss_cli.cli.app import _corner_hints, _exact_branch_hints
+    from gcss_cli.cli.hints import corner_hints, exact_branch_hints
 
     turn = SimpleNamespace(turn_deg=90.0, waypoint=10, missed=3, pair_step_bounds=2.5, pair_waypoint=10)
     branch = SimpleNamespace(start=20, end=30, waypoint=25, joint="panda_joint4", times_bound=2.0, set_dims=0)
@@ -194,8 +194,8 @@ def corner_hint_text(trajectory) -> str:
         path=SimpleNamespace(timed=True)), diagnosis=SimpleNamespace(axis_turn=turn, corner_room=room,
                                                                     exact_branch=branch, exact_branch_room=room))
     out = Console(record=True, width=400)
-    _corner_hints(out, r)
-    _exact_branch_hints(out, r)
+    corner_hints(out, r)
+    exact_branch_hints(out, r)
     return out.export_text()
 
 
@@ -227,7 +227,7 @@ def test_controller_hints_name_keys_the_path_takes():
 
 def test_the_joint_bounds_hint_promises_nothing():
     """Following it made the per-waypoint reachable mean worse (26.9° → 44°) on a task."""
-    from gcss_cli.cli.app import KJ_HINT
+    from gcss_cli.cli.hints import KJ_HINT
 
     assert "stiffness.joint_bounds" in KJ_HINT and "better or worse" in KJ_HINT
 
@@ -244,12 +244,12 @@ def test_validate_notes_a_large_task(runner, tmp_path):
 def test_command_line_disturbances_read_numbers_as_the_task_file_does():
     import pytest
 
-    from gcss_cli.cli.app import _simulate_settings
+    from gcss_cli.cli.simulate import simulate_settings
     from gcss_cli.errors import TaskError
     from gcss_cli.task.simulate import Simulate
 
     def settings(text: str) -> Simulate:
-        return _simulate_settings(Simulate(), [text], None, False, None, None, None, None, False)
+        return simulate_settings(Simulate(), [text], None, False, None, None, None, None, False)
 
     assert settings("{force: [1e1, 0, -2.5E-1]}").disturbances[0].force == [10.0, 0.0, -0.25]
     with pytest.raises(TaskError, match=r"simulate\.disturbances\.0\.force\.0"):

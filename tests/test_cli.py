@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcss_cli.cli.app import VELOCITY_BINDS
+from gcss_cli.cli.hints import VELOCITY_BINDS
 from tests.conftest import TASKS, invoke, write_task
 
 EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
