@@ -10,7 +10,7 @@ import time as _time
 IMPORTED_AT = _time.perf_counter()  # the CLI's timings_s.total counts from here: the package's imports too
 __version__ = "0.1.0"
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from gcss_cli.errors import GcssError, OutputError, PathError, RobotError, TaskError
 
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from gcss_cli.task.schema import Task, task_from_dict
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     import importlib
 
     where = _LAZY.get(name)

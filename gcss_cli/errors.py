@@ -1,8 +1,10 @@
 """One error root for gcss. Every user-facing failure is a `GcssError` with a file,
-a field and a reason, so the CLI can print one clear line and exit 2."""
+a field and a reason, so the CLI can print one clear line and exit 2.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +52,7 @@ class OutputError(GcssError):
     """An output folder cannot be written or read back."""
 
 
-def index_ranges(idx) -> str:
+def index_ranges(idx: Iterable[int]) -> str:
     """Waypoint indices for a message: [0, 1, 2, 5, 7, 8] → '0–2, 5, 7–8'."""
     idx = [int(i) for i in idx]
     out, start = [], None

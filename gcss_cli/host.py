@@ -61,7 +61,8 @@ def _raise(signum: int, frame: object) -> None:
 def interrupts_polled() -> Iterator[None]:
     """Within the block, an interrupting signal is only recorded, for the code that runs there
     to poll `received()` and stop (a solver's iteration callback); `Interrupted` is raised
-    when the block ends. For a library that would catch the exception (and print it)."""
+    when the block ends. For a library that would catch the exception (and print it).
+    """
     _polled.append(True)
     try:
         yield
@@ -77,7 +78,8 @@ def received() -> int | None:
 
 def check() -> None:
     """Raise `Interrupted` when an interrupting signal was received (after a library call that
-    may have caught the exception its handler raised)."""
+    may have caught the exception its handler raised).
+    """
     signum = received()
     if signum is not None:
         raise Interrupted(signum)
@@ -87,7 +89,8 @@ def check() -> None:
 def interrupts_raise() -> Iterator[None]:
     """Within the block, SIGINT and SIGTERM raise `Interrupted` in the main thread (also a
     SIGINT that a background shell job inherited ignored); the handlers before are restored
-    after. Elsewhere than the main thread, nothing changes."""
+    after. Elsewhere than the main thread, nothing changes.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -103,7 +106,8 @@ def interrupts_raise() -> Iterator[None]:
 @contextmanager
 def interrupts_deferred() -> Iterator[None]:
     """Hold SIGINT and SIGTERM for the few instructions of the block (a folder swap), then
-    raise `Interrupted` for the first that came."""
+    raise `Interrupted` for the first that came.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -123,7 +127,8 @@ def interrupts_deferred() -> Iterator[None]:
 def _held_while_forking() -> Iterator[None]:
     """Block SIGINT and SIGTERM in this thread while it forks: a child starts with them
     blocked and unblocks them once its own handlers are set (`_child_start`), so it never
-    runs the parent's handler; the parent gets a signal that came meanwhile afterwards."""
+    runs the parent's handler; the parent gets a signal that came meanwhile afterwards.
+    """
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
@@ -137,7 +142,8 @@ def _held_while_forking() -> Iterator[None]:
 def end_with_parent(parent: int) -> None:
     """In a child just forked from `parent` (a pid): end it when the parent ends, however the
     parent ends (`kill -9` included). Linux: the kernel sends SIGKILL (PR_SET_PDEATHSIG);
-    elsewhere a daemon thread polls the parent every PARENT_POLL_S."""
+    elsewhere a daemon thread polls the parent every PARENT_POLL_S.
+    """
     armed = False
     if sys.platform.startswith("linux"):
         import ctypes
@@ -179,7 +185,8 @@ def forked_pool(workers: int, initializer: Callable[..., Any] | None = None, ini
                 start: Callable[[], Any] | None = int) -> ProcessPoolExecutor:
     """A pool of `workers` forked processes that end with this one (see the module's
     docstring); `initializer(*initargs)` runs in each first. `start` (a picklable call) is
-    submitted at once, so that the processes fork now (None: at the first submit)."""
+    submitted at once, so that the processes fork now (None: at the first submit).
+    """
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"), initializer=_child_start,
                                initargs=(os.getpid(), initializer, initargs))
     if start is not None:
@@ -206,7 +213,8 @@ def stopped_with(pool: ProcessPoolExecutor) -> Iterator[ProcessPoolExecutor]:
     """Use `pool` in the block; shut it down after, and when the block fails (an interrupt
     included) end its processes first, so that the failure is not held up by their work.
     A pool broken by the same interrupt (its processes got the signal too) raises
-    `Interrupted`, not `BrokenProcessPool`."""
+    `Interrupted`, not `BrokenProcessPool`.
+    """
     try:
         yield pool
     except BrokenProcessPool:
@@ -234,5 +242,6 @@ def umask() -> int:
 
 def follow_umask(path: Path, folder: bool) -> None:
     """Give `path` the mode a plain `mkdir` or `open` would have given it (0777 or 0666 less
-    the umask): for what `tempfile` made private (0700 / 0600) before it takes its final name."""
+    the umask): for what `tempfile` made private (0700 / 0600) before it takes its final name.
+    """
     os.chmod(path, (0o777 if folder else 0o666) & ~umask())

@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import Scheduled, schedule
 from gcss_cli.task.schema import Task
 
+if TYPE_CHECKING:
+    from gcss_cli.control.controller import ControllerResult
+
 
 @dataclass
 class Run:
@@ -46,14 +50,15 @@ class Run:
     verification: Verification
     diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
     timings_s: dict[str, float] = field(default_factory=dict)
-    controller: object = None  # controller.ControllerResult when the task has a `controller:` section
+    controller: ControllerResult | None = None  # when the task has a `controller:` section
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
     active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
 
     @property
     def kj_path(self) -> np.ndarray:
         """(N, n) joint stiffness at every waypoint [N·m/rad]: the schedule's when it was
-        kept, else the constant Kj on every row."""
+        kept, else the constant Kj on every row.
+        """
         if self.schedule is not None:
             return self.schedule.kj
         return np.tile(self.kj, (self.resolved.path.n, 1))
@@ -75,6 +80,7 @@ class Run:
 
     @property
     def joint_names(self) -> list[str]:
+        """The arm's actuated joints, in the order of q's columns."""
         return list(self.resolved.arm.joint_names)
 
     @property
@@ -94,7 +100,8 @@ TaskSource = str | Path | dict | Task
 def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
     """Load a task (a YAML file's path, a mapping as read from YAML, or a `Task`) and
     resolve it against the robot. Relative paths in a mapping or `Task` (URDF, CSV)
-    resolve against `base_dir` (default: the working directory)."""
+    resolve against `base_dir` (default: the working directory).
+    """
     if isinstance(source, (str, Path)):
         task_file = Path(source)
         task, raw = load_task(task_file)
@@ -115,7 +122,8 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         base_dir: str | Path | None = None, on_resolved: Callable[[Resolved], None] | None = None) -> Run:
     """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2).
     `on_resolved(resolved)` is called once the task is resolved, before any stage computes
-    (to start work that needs the task but not its result)."""
+    (to start work that needs the task but not its result).
+    """
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -188,10 +196,11 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
 
 
 def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray,
-                         act: ActiveResult | None):
+                         act: ActiveResult | None) -> ControllerResult:
     """The controller-rate trajectory of q (N,n) [rad] with kj [N·m/rad], the active stiffness
     at every sample where there is one; its checks, and the clearance between the waypoints,
-    join verify's."""
+    join verify's.
+    """
     from gcss_cli.control.controller import run_controller, sample_active
 
     ctl = run_controller(res, task, q, kj)
@@ -207,7 +216,8 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
 def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,
                baseline_kj: np.ndarray) -> ActiveResult:
     """The active-stiffness stage on the optimised q and the baseline IK; its checks replace
-    verify's `axis_error_deg` (the total's now) and join the others."""
+    verify's `axis_error_deg` (the total's now) and join the others.
+    """
     assert task.stiffness.active is not None
     settings = ActiveSettings.of(task.stiffness.active)
     act = active_stage(res, q, kj, baseline_q, baseline_kj, settings, passive_axis_check(ver.checks))
@@ -221,7 +231,8 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
     mapping or a `Task`) with joint stiffness kj (n,) [N·m/rad] (default the task's
     `stiffness.joint`), and check the task's `verify` thresholds, the joint limits and the
     step bounds (with `stiffness.active`, on the total stiffness): what `gcss verify` does,
-    without files. Raises `GcssError` for bad input."""
+    without files. Raises `GcssError` for bad input.
+    """
     from gcss_cli.errors import GcssError
 
     task, _, res = load_and_resolve(source, base_dir)

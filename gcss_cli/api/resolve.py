@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Sequence, Sized
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +16,7 @@ from gcss_cli.model.kinematics import POSE_INDEX, kinematics
 from gcss_cli.model.robots import Arm, beyond_reach, load_arm
 from gcss_cli.task.path import sample_path
 from gcss_cli.task.scene import MountingPlane
-from gcss_cli.task.schema import Task
+from gcss_cli.task.schema import Stiffness, Task, Trajectory
 
 # A tangent whose projection onto S is shorter than this has no direction in S.
 MIN_PROJECTED_TANGENT = 1e-6
@@ -81,9 +81,10 @@ def resolve(task: Task, task_file: Path) -> Resolved:
                     motion_limits=_motion_limits(arm, task) if path.timed else None)
 
 
-def _stiffness_values(st, arm: Arm, problems: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
+def _stiffness_values(st: Stiffness, arm: Arm, problems: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The task's fixed Kj (n,) and Kj bounds (n, 2) [N·m/rad], each None when not given or
-    wrong; what is wrong is appended to `problems`, naming the field."""
+    wrong; what is wrong is appended to `problems`, naming the field.
+    """
     n = arm.n
     kj = None
     lo_k, hi_k = KJ_RANGE
@@ -118,7 +119,8 @@ def _stiffness_values(st, arm: Arm, problems: list[Problem]) -> tuple[np.ndarray
 def scene_clearance(task: Task, arm: Arm, task_file: Path) -> Clearance | str | None:
     """The task's `scene:` as the arm's `Clearance` (None when no pair is checked; why not,
     when the URDF's collision meshes cannot be loaded); a missing file of the task raises
-    `GcssError` naming its field."""
+    `GcssError` naming its field.
+    """
     sc, base = task.scene, task_file.parent
     problems: list[Problem] = []
 
@@ -170,7 +172,8 @@ def _frame_with_z(normal: np.ndarray) -> np.ndarray:
 
 def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None:
     """The controller's acceleration and jerk limits [rad/s², rad/s³] as it uses them, when the
-    task has a `controller:` section (the limits were checked with the other problems)."""
+    task has a `controller:` section (the limits were checked with the other problems).
+    """
     if task.controller is None:
         return None
     from gcss_cli.control.controller import arm_limit
@@ -180,7 +183,7 @@ def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None
             scale * np.asarray(arm_limit(arm, task, "jerk"), float))
 
 
-def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:
+def joint_count_problem(values: Sized, arm: Arm, field: str) -> Problem | None:
     """A per-joint list whose length is not the arm's number of actuated joints, or None."""
     if len(values) == arm.n:
         return None
@@ -188,10 +191,11 @@ def joint_count_problem(values, arm: Arm, field: str) -> Problem | None:
                    f"({', '.join(arm.joint_names)})", field=field)
 
 
-def reach_problems(arm: Arm, trajectory, pose: Sequence[str], base: Path) -> list[Problem]:
+def reach_problems(arm: Arm, trajectory: Trajectory, pose: Sequence[str], base: Path) -> list[Problem]:
     """The path's waypoints that lie beyond the arm's reach (`robots.beyond_reach`, no IK),
     for a report that collects every problem of a file; the path's own problem (e.g. a bad
-    CSV) when it cannot be sampled; [] when the position is not held."""
+    CSV) when it cannot be sampled; [] when the position is not held.
+    """
     if not {"x", "y", "z"} <= set(pose):
         return []
     k0 = kinematics(arm, arm.q0)

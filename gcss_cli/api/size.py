@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from gcss_cli.core.setting import Resolved
 from gcss_cli.errors import GcssError
 from gcss_cli.task.path import path_keys
+from gcss_cli.task.schema import Trajectory
 
 SECONDS_PER_WAYPOINT = 173.0 / 200_000  # s, the sweep, verify and the outputs together
 MEMORY_BASE_BYTES = 236e6  # the imported libraries and the arm, whatever the path
@@ -54,10 +55,11 @@ def size_estimate(res: Resolved) -> SizeEstimate:
                         n * OUTPUT_PER_WAYPOINT_BYTES)
 
 
-def check_size(res: Resolved, trajectory, go_ahead: bool) -> SizeEstimate:
+def check_size(res: Resolved, trajectory: Trajectory, go_ahead: bool) -> SizeEstimate:
     """The estimate; `GcssError` (exit 2, nothing computed) when the run is large and neither
     `go_ahead` (`--yes`) nor `solver.time_limit_s` says to proceed. `trajectory` is the task's
-    section, for the key that sets the waypoint count."""
+    section, for the key that sets the waypoint count.
+    """
     est = size_estimate(res)
     if est.large and not go_ahead and res.solver.time_limit_s is None:
         raise GcssError(f"{est.text()} (estimated from {SECONDS_PER_WAYPOINT * 1e3:.2g} ms, "

@@ -7,6 +7,7 @@ Exit codes: 0 all checks pass, 1 a check fails (outputs are still written),
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated
 
@@ -84,7 +85,7 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
         out.print(f"large: {size.text()}; `gcss optimize` goes ahead only with --yes or a solver.time_limit_s")
 
 
-def _metres(p) -> str:
+def _metres(p: Iterable[float]) -> str:
     """A point [m] at mm resolution, without '-0'."""
     return "[" + ", ".join(f"{round(float(v), 3) + 0.0:g}" for v in p) + "]"
 
@@ -176,7 +177,7 @@ def place(
 
 @app.command()
 @handles_errors
-def robots():
+def robots() -> None:
     """List the arms gcss loads by robot.name: example-robot-data's fixed-base serial arms, with their
     joints, end-effector frame and URDF velocity limits. Any other arm: give its URDF (robot.urdf)."""
     from rich.markup import escape

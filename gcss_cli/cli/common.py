@@ -1,5 +1,6 @@
 """What every command shares: the typer application, the error handling that turns gcss
-errors and signals into one message and an exit code, and the default output folder."""
+errors and signals into one message and an exit code, and the default output folder.
+"""
 
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ app = typer.Typer(
 
 def _flags_without_type() -> None:
     """Help without `<bool>` after a flag (`--no-plots`, `--help`): a flag takes no value.
-    Typer 0.29 prints the type of every option, flags included; only the flags' is dropped."""
+    Typer 0.29 prints the type of every option, flags included; only the flags' is dropped.
+    """
     from typer.core import TyperOption
 
     shown = TyperOption.display_type_rich
@@ -68,7 +70,8 @@ def fail(message: str, code: int = 2) -> NoReturn:
 
 def handles_errors(fn: Callable[P, R]) -> Callable[P, R]:
     """Turn gcss errors into one message and exit 2; Ctrl-C into exit 130 and SIGTERM into exit
-    143 (128 + the signal's number, as a shell reports a process the signal ended), in any stage."""
+    143 (128 + the signal's number, as a shell reports a process the signal ended), in any stage.
+    """
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:

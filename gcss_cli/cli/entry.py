@@ -1,6 +1,7 @@
 """The `gcss` command's entry point: a Ctrl-C at any moment of its start-up (while typer and
 the command modules are still being imported) ends with the one line and exit 130, as one
-during a command does. At load it imports only `messages`, which imports nothing."""
+during a command does. At load it imports only `messages`, which imports nothing.
+"""
 
 from __future__ import annotations
 

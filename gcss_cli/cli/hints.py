@@ -1,5 +1,6 @@
 """Why an `optimize` run failed, printed after its FAIL line: what each waypoint alone could
-reach, where the clearance binds, and the hints that apply, each naming a key the task takes."""
+reach, where the clearance binds, and the hints that apply, each naming a key the task takes.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ VELOCITY_BINDS = 0.95
 def explain_failure(out: Console, r: Run, miss: str) -> None:
     """Why a run failed, after its FAIL line: what each waypoint alone could reach, where the
     scene's clearance binds, a lost pose, and the hints that apply (each naming a key the task
-    takes); `miss` is the axis shortfall's text ("" where the axis was met)."""
+    takes); `miss` is the axis shortfall's text ("" where the axis was met).
+    """
     from gcss_cli.cli.summary import pose_shortfall
     from gcss_cli.output import files as outputs
 
@@ -75,7 +77,8 @@ KJ_HINT = ("hint: Kj was fixed; stiffness.joint_bounds instead of stiffness.join
 
 def _clearance_lines(out: Console, r: Run) -> None:
     """Where the scene's clearance binds (a link at its margin from an obstacle or another
-    link) on a trajectory that misses the axis: the pair, its waypoints, the axis error there."""
+    link) on a trajectory that misses the axis: the pair, its waypoints, the axis error there.
+    """
     from rich.markup import escape
 
     from gcss_cli.errors import index_ranges
@@ -84,6 +87,7 @@ def _clearance_lines(out: Console, r: Run) -> None:
     if check is None:
         return
     err, limit = r.verification.evaluation.axis_error_deg, r.resolved.verify.max_axis_error_deg
+    assert r.resolved.clearance is not None  # the check exists only with a scene's clearance
     for b in check.extra.get("binding", []):
         wp = b["waypoints"]
         above = [i for i in wp if err[i] > limit]
@@ -106,7 +110,8 @@ def _needs(room: tuple[str, float, float], r: Run) -> tuple[str, str]:
 
 def corner_hints(out: Console, r: Run) -> None:
     """The corner next to misses that each waypoint alone meets, and what its closest exact
-    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`)."""
+    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`).
+    """
     if r.diagnosis is None:
         return
     turn, room = r.diagnosis.axis_turn, r.diagnosis.corner_room
@@ -123,6 +128,7 @@ def corner_hints(out: Console, r: Run) -> None:
     from gcss_cli.model.ellipse import guaranteed_ratio
 
     k = turn.pair_waypoint
+    assert k is not None  # with pair_step_bounds
     out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
               f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
               f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
@@ -135,7 +141,8 @@ def corner_hints(out: Console, r: Run) -> None:
 
 def exact_branch_hints(out: Console, r: Run) -> None:
     """How fast the exact-axis configurations move over misses that no corner explains, and
-    what fits them (`Diagnosis.exact_branch`, `Diagnosis.exact_branch_room`)."""
+    what fits them (`Diagnosis.exact_branch`, `Diagnosis.exact_branch_room`).
+    """
     if r.diagnosis is None:
         return
     branch, room = r.diagnosis.exact_branch, r.diagnosis.exact_branch_room

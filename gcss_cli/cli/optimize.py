@@ -107,7 +107,8 @@ def _verdict(r: Run, folder: Path, name: str, quiet: bool) -> None:
 def _progress(quiet: bool) -> tuple[StageProgress | None, Callable[[bool], None]]:
     """Progress on stderr: a bar per stage in a terminal; elsewhere (a CI log, a pipe) a line
     when a stage starts and every LOG_EVERY_S within a long one, with the elapsed time.
-    Returns (the callback, finish(done)): `done` is False when the run failed or was interrupted."""
+    Returns (the callback, finish(done)): `done` is False when the run failed or was interrupted.
+    """
     if quiet:
         return None, lambda done: None
     if not sys.stderr.isatty():

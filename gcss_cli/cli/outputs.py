@@ -40,8 +40,8 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
     if not rrd.is_file():
         raise OutputError("file not found (run `gcss optimize` without --no-recording first)", file=rrd)
     out = console()
-    exe = Path(sys.executable).with_name("rerun")
-    exe = str(exe) if exe.is_file() else shutil.which("rerun")
+    beside = Path(sys.executable).with_name("rerun")
+    exe = str(beside) if beside.is_file() else shutil.which("rerun")
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or exe is None:
         why = "no display (DISPLAY/WAYLAND_DISPLAY unset)" if exe else "the `rerun` viewer executable was not found"
         # the viewer ships with rerun-sdk in gcss's environment, which need not be on PATH
@@ -66,7 +66,8 @@ def export(
     """Export DIR/controller.csv as ROS 2 messages in an MCAP file: one trajectory_msgs/JointTrajectory on
     /joint_trajectory (what ros2_control's joint_trajectory_controller takes) and a sensor_msgs/JointState
     per sample on /joint_states. A folder whose controller checks fail (DIR/report.json: limits, pose
-    between waypoints) is refused with exit 1, naming the checks, unless --force is given."""
+    between waypoints) is refused with exit 1, naming the checks, unless --force is given.
+    """
     from gcss_cli.cli.terminal import console
     from gcss_cli.output.export_ros2 import export_folder
 

@@ -1,5 +1,6 @@
 """`gcss simulate`: the result in MuJoCo against the baseline and uniform stiffness, with the table,
-the verdicts and the probe's agreement with C·F."""
+the verdicts and the probe's agreement with C·F.
+"""
 
 from __future__ import annotations
 

@@ -7,6 +7,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from gcss_cli.core.evaluate import Evaluation, joint_steps
+from gcss_cli.core.verify import Check
 
 
 def _fmt(v: float, unit: str = "") -> str:
@@ -17,7 +18,9 @@ def _fmt(v: float, unit: str = "") -> str:
     return s + unit
 
 
-def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluation, opt_q, kj) -> Table:
+def comparison_table(title: str, base: Evaluation | None, base_q: np.ndarray | None, opt: Evaluation,
+                     opt_q: np.ndarray, kj: np.ndarray) -> Table:
+    """Baseline IK against the optimised trajectory: axis error, β, pose errors, joint steps; Kj below."""
     tab = Table(title=title, title_justify="left")
     tab.add_column("metric")
     if base is not None:
@@ -46,7 +49,8 @@ def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluatio
     return tab
 
 
-def checks_table(checks) -> Table:
+def checks_table(checks: list[Check]) -> Table:
+    """One row per check of verify: result, value, limit and detail."""
     tab = Table(title="checks (verify)", title_justify="left")
     for c in ("check", "result", "value", "limit", "detail"):
         tab.add_column(c, justify="right" if c in ("value", "limit") else "left")
@@ -87,6 +91,7 @@ def shortfall(ev: Evaluation, limit_deg: float) -> str:
 
 
 def timings_line(timings: dict) -> str:
+    """The seconds each stage took, on one line."""
     return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
 
 
@@ -94,7 +99,8 @@ def timings_line(timings: dict) -> str:
 
 def active_line(summary: dict) -> str:
     """One line on the active stiffness (report.json's `active`): the effort along the
-    optimised trajectory and the baseline IK, and what the null-space shaping saves."""
+    optimised trajectory and the baseline IK, and what the null-space shaping saves.
+    """
     o, b, saving = summary["optimized"], summary["baseline"], summary["mean_effort_saving"]
     saved = "" if saving is None else f"; the null-space shaping saves {100 * saving:.1f} % of it"
     return (f"active stiffness (largest eigenvalue) along the optimised trajectory: mean "

@@ -49,14 +49,15 @@ def verify(
 
 def _verify_folder(folder: Path, task: Path | None, out: Console, tables: bool, verdict: bool) -> FolderResult:
     """`gcss verify` of one folder as an `output.ci.FolderResult`: with `tables` its tables,
-    with `verdict` its verdict line, on stdout; an unreadable folder's error on stderr."""
+    with `verdict` its verdict line, on stdout; an unreadable folder's error on stderr.
+    """
     from rich.markup import escape
 
     from gcss_cli.cli.summary import checks_table, comparison_table
     from gcss_cli.cli.terminal import console
     from gcss_cli.output import ci
     from gcss_cli.output import files as outputs
-    from gcss_cli.output.folder import verify_folder
+    from gcss_cli.output.folder import verify_folder, write_verification
 
     err = console(stderr=True)
     try:
@@ -70,7 +71,7 @@ def _verify_folder(folder: Path, task: Path | None, out: Console, tables: bool, 
                                    fv.verification.evaluation, fv.q, fv.kj))
         out.print(checks_table(fv.verification.checks))
     try:
-        outputs.write_verification(folder / "report.json", fv)
+        write_verification(folder / "report.json", fv)
     except GcssError as e:  # the checks stand (in --json and --junit too); the folder is exit 2
         err.print(f"[bold red]error[/]: {escape(str(e))}", soft_wrap=True)
         result.error = str(e)

@@ -20,7 +20,8 @@ HEADER = ["t", *(f"k_{AXES[i]}{AXES[j]}" for i, j in ENTRIES), "effort", "baseli
 
 def csv_rows(run: Any) -> np.ndarray:
     """Rows of active_stiffness.csv: t [s], the world active stiffness's upper triangle [N/m],
-    its largest eigenvalue (the effort) [N/m] and the baseline IK's effort [N/m]."""
+    its largest eigenvalue (the effort) [N/m] and the baseline IK's effort [N/m].
+    """
     act = run.active
     k = act.optimized.k_world
     tri = np.stack([k[:, i, j] for i, j in ENTRIES], axis=1)
@@ -53,7 +54,8 @@ def verify_checks(res: Any, settings: Any, q: np.ndarray, kj: np.ndarray, ver: A
     """`gcss verify` of an active task: verify's checks with the total's (recomputed from
     q (N,n) [rad] and kj [N·m/rad]), and whether active_stiffness.csv holds the same active
     stiffness (relative to the largest effort, ≤ CSV_TOL); and the recomputed active
-    stiffness (N,3,3) [N/m, world]."""
+    stiffness (N,3,3) [N/m, world].
+    """
     from gcss_cli.core.active import along, checks, passive_axis_check, with_active_checks
     from gcss_cli.core.verify import Check
 

@@ -1,5 +1,6 @@
 """`gcss verify DIR…` for a CI pipeline: every folder's result as a JSON object and as
-JUnit XML test cases (one per check), and the exit code of the whole call (the worst)."""
+JUnit XML test cases (one per check), and the exit code of the whole call (the worst).
+"""
 
 from __future__ import annotations
 
@@ -18,7 +19,8 @@ LOAD_CASE = "read the folder"  # the JUnit test case of what kept a folder from 
 @dataclass
 class FolderResult:
     """One folder of `gcss verify`: its checks (`core.verify.Check`), the recomputed metrics
-    (`files.metrics`), and what kept it from being verified or recorded (`error`, exit 2)."""
+    (`files.metrics`), and what kept it from being verified or recorded (`error`, exit 2).
+    """
 
     folder: Path
     checks: list[Any] = field(default_factory=list)
@@ -62,7 +64,8 @@ def _strict(v: Any) -> Any:
 
 def as_json(r: FolderResult) -> dict[str, Any]:
     """A folder as one JSON object: folder, exit_code, passed, error, checks (name, passed,
-    value, limit, detail) and metrics; non-finite numbers as null."""
+    value, limit, detail) and metrics; non-finite numbers as null.
+    """
     return {
         "folder": str(r.folder), "exit_code": r.exit_code, "passed": r.exit_code == PASS,
         "error": r.error or None,
@@ -75,7 +78,8 @@ def as_json(r: FolderResult) -> dict[str, Any]:
 def junit_xml(results: list[FolderResult]) -> str:
     """JUnit XML: a <testsuite> per folder, a <testcase> per check (a <failure> when it fails,
     with its value, limit and detail); a folder that could not be read or recorded has a
-    test case LOAD_CASE with an <error> (and its checks, where they were computed)."""
+    test case LOAD_CASE with an <error> (and its checks, where they were computed).
+    """
     root = ET.Element("testsuites", name="gcss verify")
     totals = {"tests": 0, "failures": 0, "errors": 0}
     for r in results:

@@ -79,7 +79,8 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
 
 def read_mcap(path: str | Path) -> dict[str, Any]:
     """An export read back: joint_names, and from /joint_trajectory t [s], q, qd, qdd; from
-    /joint_states states_t [s], states_q, states_qd."""
+    /joint_states states_t [s], states_q, states_qd.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -97,7 +98,7 @@ def read_mcap(path: str | Path) -> dict[str, Any]:
     if traj is None:
         raise OutputError(f"no {TRAJECTORY_TOPIC} message", file=path)
 
-    def secs(d):
+    def secs(d: Any) -> float:
         return d.sec + d.nanosec * 1e-9
 
     pts = traj.points
@@ -117,7 +118,8 @@ class FailingTrajectory(OutputError):
 
 def failing_controller_checks(folder: Path) -> list[dict]:
     """The controller checks (`controller_*`) that DIR/report.json records as failed; `OutputError`
-    when report.json is missing, unreadable or has no checks."""
+    when report.json is missing, unreadable or has no checks.
+    """
     from gcss_cli.output.files import read_report_json
 
     rep, why = read_report_json(folder / "report.json")
@@ -132,7 +134,8 @@ def failing_controller_checks(folder: Path) -> list[dict]:
 def export_folder(folder: str | Path, target: str | Path, force: bool = False) -> Path:
     """DIR/controller.csv (joint names from DIR/result.npz) → an MCAP file. A folder whose
     controller checks fail (report.json) is refused with `FailingTrajectory` naming them,
-    unless `force`."""
+    unless `force`.
+    """
     from gcss_cli.control.controller import read_csv
     from gcss_cli.output.files import load_result
 

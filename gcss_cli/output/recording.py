@@ -52,137 +52,56 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-MIN_RATIO = 0.08  # thinnest drawn half-axis, as a fraction of the drawn major half-axis
-FLAT_M = 0.002  # thickness (half) of a drawn 2-D ellipse [m]
-DESIRED_HALF = 1.7  # desired line: ± this × L through the centre
-MAJOR_LEN = 1.4  # major-axis line: ± this × L through the centre
-LABEL_GAP = 0.45  # labels sit this × L beyond the line's end (a label is centred on its anchor)
-RED_AT_DEG = 10.0  # axis error drawn fully red (or 10 × threshold when larger)
-LOG_FLOOR_DEG = 1e-6  # axis errors below this are drawn at it on the log scale [deg]
+from gcss_cli.output.recording_geometry import (
+    BASE_SERIES,
+    DESIRED_COLOR,
+    DESIRED_HALF,
+    FLAT_M,
+    GHOST_COLOR,
+    JOINT_PALETTE,
+    LABEL_GAP,
+    LOG_FLOOR_DEG,
+    MAJOR_COLOR,
+    MAJOR_LEN,
+    MIN_RATIO,
+    OPT_SERIES,
+    PATH_COLOR,
+    camera,
+    ellipse_scale,
+    ellipsoid_geometry,
+    error_colors,
+    ghost_segments,
+    scalar,
+)
+from gcss_cli.output.recording_panels import blueprint, kj_schedule, legend_text, recording_name, waypoint_texts
 
-GREEN = np.array([40, 190, 70])
-YELLOW = np.array([240, 200, 30])
-RED = np.array([220, 40, 40])
-DESIRED_COLOR = [40, 110, 255]
-MAJOR_COLOR = [240, 240, 240]  # light: the viewer's background is dark
-PATH_COLOR = [150, 150, 150]
-GHOST_COLOR = [150, 150, 160, 110]
-OPT_SERIES = [40, 160, 60]
-BASE_SERIES = [140, 140, 140]
-JOINT_PALETTE = [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],
-                 [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]]
-
-
-def _scalar(arrays, key, default=None):
-    if key not in arrays:
-        return default
-    v = np.asarray(arrays[key])
-    return v.item() if v.ndim == 0 else v
-
-
-def error_colors(err_deg: np.ndarray, threshold_deg: float) -> np.ndarray:
-    """(N,) axis errors → (N,3) uint8 colours: green ≤ threshold, yellow → red above."""
-    err = np.asarray(err_deg, dtype=float)
-    red_at = max(RED_AT_DEG, 10.0 * threshold_deg)
-    f = np.clip((err - threshold_deg) / max(red_at - threshold_deg, 1e-12), 0.0, 1.0)[:, None]
-    col = YELLOW * (1 - f) + RED * f
-    col = np.where((err <= threshold_deg)[:, None], GREEN, col)
-    col = np.where(np.isfinite(err)[:, None], col, RED)
-    return col.astype(np.uint8)
-
-
-def ellipse_scale(position: np.ndarray) -> float:
-    """Drawn major half-axis L [m]: 25 % of the path's bounding-box diagonal, in [7 cm, 12 cm]."""
-    p = np.asarray(position, dtype=float)
-    diagonal = float(np.linalg.norm(np.ptp(p, axis=0))) if len(p) > 1 else 0.0
-    return float(np.clip(0.25 * diagonal, 0.07, 0.12))
-
-
-def ellipsoid_geometry(axes: np.ndarray, stiffness: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Ellipse axes (N,3,m) world unit columns (major first) and eigenvalues (N,m) [N/m]
-    → half sizes (N,3) [m] (major = `scale`) and quaternions (N,4) xyzw of the drawn ellipsoids."""
-    from scipy.spatial.transform import Rotation
-
-    axes = np.asarray(axes, dtype=float)
-    lam = np.abs(np.asarray(stiffness, dtype=float))
-    n, _, m = axes.shape
-    rot = np.zeros((n, 3, 3))
-    rot[:, :, :m] = axes
-    if m == 1:  # degenerate: any orthonormal completion
-        for i in range(n):
-            a = axes[i, :, 0]
-            h = np.eye(3)[np.argmin(np.abs(a))]
-            b = np.cross(a, h)
-            rot[i, :, 1] = b / np.linalg.norm(b)
-    if m <= 2:
-        rot[:, :, 2] = np.cross(rot[:, :, 0], rot[:, :, 1])
-    else:  # keep it a proper rotation
-        flip = np.linalg.det(rot) < 0
-        rot[flip, :, 2] *= -1
-    # re-orthonormalise (axes are eigenvectors: orthonormal up to rounding)
-    u, _, vt = np.linalg.svd(rot)
-    rot = u @ vt
-    quat = Rotation.from_matrix(rot).as_quat()  # xyzw
-    lmax = lam.max(axis=1, keepdims=True)
-    ratio = np.divide(lam, lmax, out=np.zeros_like(lam), where=lmax > 0)
-    half = np.full((n, 3), FLAT_M)
-    half[:, :m] = scale * np.maximum(ratio, MIN_RATIO)
-    return half, quat
-
-
-def camera(position: np.ndarray, space: str, distance_scale: float = 1.0) -> dict[str, np.ndarray]:
-    """Default eye of the 3-D views: looking at the path's bounding-box centre from the side
-    away from the robot's base, across the path; for a 2-D stiffness plane from 30° off the
-    plane at least, and from below, where the hand does not hide the ellipse: 55° below
-    for xy, 30° for the others. Distance: 1.6 × the path's diagonal + 0.35 m, in [0.95, 3] m. Returns position, look_target
-    and eye_up [m] for `EyeControls3D`."""
-    p = np.asarray(position, dtype=float)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    target = 0.5 * (lo + hi)
-    diagonal = float(np.linalg.norm(hi - lo))
-    outward = np.array([target[0], target[1], 0.0])
-    outward = outward / np.linalg.norm(outward) if np.linalg.norm(outward) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    along = (hi - lo) * [1.0, 1.0, 0.0]
-    if np.linalg.norm(along) > 1e-6 and len(p) > 1:  # principal horizontal direction of the path
-        c = p[:, :2] - p[:, :2].mean(axis=0)
-        _, v = np.linalg.eigh(c.T @ c)
-        a = np.array([*v[:, -1], 0.0])
-        across = np.array([-a[1], a[0], 0.0])
-        across = across if across @ outward >= 0 else -across
-        horizontal = across + 0.35 * a  # a three-quarter view, not end-on nor flat-on
-    else:
-        horizontal = outward
-    normal = {"xz": np.array([0.0, 1.0, 0.0]), "yz": np.array([1.0, 0.0, 0.0])}.get(space)
-    if normal is not None:  # a vertical stiffness plane: look at it from 30° off the plane at least
-        normal = normal if normal @ horizontal >= 0 else -normal
-        horizontal = horizontal / np.linalg.norm(horizontal)
-        if abs(horizontal @ normal) < 0.5:
-            horizontal = horizontal + normal
-    horizontal = horizontal / np.linalg.norm(horizontal)
-    elevation = np.deg2rad(-55.0 if space == "xy" else -30.0)
-    direction = np.cos(elevation) * horizontal + np.array([0.0, 0.0, np.sin(elevation)])
-    distance = float(np.clip(1.6 * diagonal + 0.35, 0.95, 3.0)) * distance_scale
-    return {"position": target + distance * direction, "look_target": target, "eye_up": np.array([0.0, 0.0, 1.0])}
+__all__ = ["FLAT_M", "LOG_FLOOR_DEG", "MIN_RATIO", "blueprint", "camera", "ellipse_scale", "ellipsoid_geometry",
+           "error_colors", "ghost_segments", "kj_schedule", "legend_text", "recording_name", "warm_up",
+           "waypoint_texts", "write_recording"]
 
 
 def _configure_quiet(quiet: bool) -> None:
     """Rerun's Rust side logs warnings (unresolved meshes, …) to stderr unless RUST_LOG says
-    otherwise; read when the first recording starts."""
+    otherwise; read when the first recording starts.
+    """
     if quiet:
         os.environ["RUST_LOG"] = "error"
 
 
-def _time_indexes(rr, arrays, n):
+def _time_indexes(rr: Any, arrays: dict[str, Any], n: int) -> list[Any]:
+    """The timelines of a per-waypoint column: `waypoint`, and `time` [s] for a timed path."""
     idx = [rr.TimeColumn("waypoint", sequence=np.arange(n))]
-    if bool(_scalar(arrays, "timed", False)):
+    if bool(scalar(arrays, "timed", False)):
         idx.append(rr.TimeColumn("time", duration=np.asarray(arrays["t"], dtype=float)))
     return idx
 
 
-def _log_robot(rec, rr, urdf: str, prefix: str, joint_names, q, indexes) -> str:
+def _log_robot(rec: Any, rr: Any, urdf: str, prefix: str, joint_names: list[str], q: np.ndarray,
+               indexes: list[Any]) -> str:
     """Robot visual meshes under `prefix/`, frames `prefix/<link>`, one column of joint transforms per joint."""
     from rerun.urdf import UrdfTree
 
@@ -204,46 +123,7 @@ def _log_robot(rec, rr, urdf: str, prefix: str, joint_names, q, indexes) -> str:
     return root
 
 
-def ghost_segments(urdf: str, end_effector: str, joint_names, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (N,K+1,3) [m] from the URDF root through the joint origins of the chain
-    to the end-effector frame, at each row of `q` (other joints at 0), with the K segments of
-    non-zero length kept: returns (starts (N,K,3), ends (N,K,3))."""
-    import pinocchio as pin
-
-    model = pin.buildModelFromUrdf(urdf)
-    data = model.createData()
-    fid = model.getFrameId(end_effector)
-    if fid >= len(model.frames):
-        raise ValueError(f"frame {end_effector} not in {urdf}")
-    chain, j = [], model.frames[fid].parentJoint
-    while j > 0:
-        chain.append(j)
-        j = model.parents[j]
-    chain.reverse()
-    slots = []
-    for k, name in enumerate(joint_names):
-        if model.existJointName(str(name)):
-            jm = model.joints[model.getJointId(str(name))]
-            slots.append((k, jm.idx_q, jm.nq))
-    base = pin.neutral(model)
-    pts = np.zeros((len(q), len(chain) + 2, 3))
-    for i, row in enumerate(np.asarray(q, dtype=float)):
-        qp = base.copy()
-        for k, iq, nq in slots:
-            if nq == 1:
-                qp[iq] = row[k]
-            else:  # continuous joint: (cos, sin)
-                qp[iq], qp[iq + 1] = np.cos(row[k]), np.sin(row[k])
-        pin.framesForwardKinematics(model, data, qp)
-        for c, jid in enumerate(chain):
-            pts[i, c + 1] = data.oMi[jid].translation
-        pts[i, -1] = data.oMf[fid].translation
-    seg = np.diff(pts, axis=1)
-    keep = np.linalg.norm(seg, axis=2).max(axis=0) > 1e-4  # coincident joint origins (Panda's 1–2, 5–6…)
-    return pts[:, :-1][:, keep], pts[:, 1:][:, keep]
-
-
-def _log_ghost(rec, rr, starts, ends, indexes) -> None:
+def _log_ghost(rec: Any, rr: Any, starts: np.ndarray, ends: np.ndarray, indexes: list[Any]) -> None:
     from scipy.spatial.transform import Rotation
 
     n, k, _ = starts.shape
@@ -267,7 +147,7 @@ SCENE_COLOR = [150, 150, 160, 110]  # obstacles: grey, see-through
 PLANE_HALF_SIZE = 1.0  # [m] the mounting plane is drawn as a square this far around its point
 
 
-def _log_scene(rec, rr, arrays) -> None:
+def _log_scene(rec: Any, rr: Any, arrays: dict[str, Any]) -> None:
     """The task's obstacles (`scene:`), static, under world/scene/<name>."""
     if "obstacle_names" not in arrays:
         return
@@ -295,143 +175,20 @@ def _log_scene(rec, rr, arrays) -> None:
             rec.log(f"{path}/mesh", rr.Asset3D(path=str(mesh)), static=True)
 
 
-def _scalars(rec, rr, path, values, indexes):
+def _scalars(rec: Any, rr: Any, path: str, values: Any, indexes: list[Any]) -> None:
+    """One series' values at every waypoint, as one column."""
     rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
 
-def _series_style(rec, rr, path, name, color, width=2.0):
+def _series_style(rec: Any, rr: Any, path: str, name: str, color: list[int], width: float = 2.0) -> None:
+    """A series' name, colour and line width (static)."""
     rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
-
-
-def kj_schedule(arrays) -> np.ndarray | None:
-    """(N,n) Kj per waypoint [N·m/rad] when it changes along the path (a schedule), else None."""
-    if "kj_path" not in arrays:
-        return None
-    kj = np.asarray(arrays["kj_path"], dtype=float)
-    return kj if kj.ndim == 2 and len(kj) and float(np.ptp(kj, axis=0).max()) > 0 else None
-
-
-def recording_name(arrays) -> str:
-    """The task's `name` (or its file stem), so several open recordings can be told apart."""
-    name = str(_scalar(arrays, "name", "") or "")
-    return name or f"gcss {_scalar(arrays, 'robot', '')} {_scalar(arrays, 'mode', '')}".strip()
-
-
-def blueprint(arrays, eye: dict | None = None):
-    """Default layout: the two robots in large 3-D views side by side, framed on the path,
-    the legend and the current waypoint's numbers on the right, time series below."""
-    import rerun.blueprint as rrb
-
-    threshold = float(_scalar(arrays, "max_axis_error_deg", 0.0))
-    if eye is None:
-        eye = camera(np.asarray(arrays["position"]), str(_scalar(arrays, "space", "xy")))
-
-    def view3d(name, hide):
-        return rrb.Spatial3DView(
-            name=name, origin="/", contents=["+ /**", f"- /{hide}/**"],
-            eye_controls=rrb.EyeControls3D(position=eye["position"], look_target=eye["look_target"],
-                                           eye_up=eye["eye_up"]))
-
-    def series(name, origin, keys, legend=True, floor=None):
-        """A plot whose y range leaves room above the data for its legend (one row a series)."""
-        vals = [np.asarray(arrays[k], dtype=float) for k in keys if k in arrays]
-        axis = None
-        if vals:
-            v = np.concatenate([x.ravel() for x in vals])
-            v = np.log10(np.maximum(v, floor)) if floor else v
-            v = v[np.isfinite(v)]
-            if v.size:
-                lo, hi = float(v.min()), float(v.max())
-                span = max(hi - lo, 0.05 * max(abs(hi), 1.0))
-                top = hi + (0.17 * len(vals) + 0.05) * span if legend else hi + 0.05 * span
-                axis = rrb.ScalarAxis(range=(lo - 0.05 * span, top))
-        return rrb.TimeSeriesView(name=name, origin=origin, axis_y=axis,
-                                  plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.LeftTop, visible=legend))
-
-    top = rrb.Horizontal(
-        view3d("optimised", "baseline"), view3d("baseline IK (grey ghost)", "optimized"),
-        rrb.Vertical(rrb.TextDocumentView(name="legend", origin="/info/legend"),
-                     rrb.TextDocumentView(name="current waypoint", origin="/info/waypoint"), row_shares=[7, 3]),
-        column_shares=[4, 4, 2])
-    schedule = [series("Kj schedule [N·m/rad]", "/series/kj", ["kj_path"])] if kj_schedule(arrays) is not None else []
-    bottom = rrb.Horizontal(
-        series(f"axis error: log₁₀(deg); −1 = 0.1°, threshold {threshold:g}°", "/series/axis_error_log10",
-               ["axis_error_deg", "baseline_axis_error_deg", "max_axis_error_deg"], floor=LOG_FLOOR_DEG),
-        *schedule,
-        series("β (Eq. 11)", "/series/beta", ["beta", "baseline_beta"]),
-        series("λmax, λmin [N/m]", "/series/lambda",
-               ["lambda_max", "baseline_lambda_max", "lambda_min", "baseline_lambda_min"]),
-        series("joint angles [rad]: bright optimised, pale baseline", "/series/joints", ["q", "baseline_q"],
-               legend=False),
-    )
-    timed = bool(_scalar(arrays, "timed", False))
-    return rrb.Blueprint(rrb.Vertical(top, bottom, row_shares=[3, 1.3]),
-                         rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-                         rrb.TimePanel(state="collapsed", timeline="time" if timed else "waypoint"))
-
-
-def _stats(arrays, key: str, threshold: float) -> str:
-    e = np.asarray(arrays[key], dtype=float)
-    return f"{np.nanmean(e):.3g}° | {np.nanmax(e):.3g}° | {int(np.sum(e <= threshold))}/{len(e)}"
-
-
-def legend_text(arrays, checks=None) -> str:
-    """Markdown of the legend panel: colours and shapes, the metrics of both runs, the checks."""
-    threshold = float(_scalar(arrays, "max_axis_error_deg", 0.0))
-    red_at = max(RED_AT_DEG, 10.0 * threshold)
-    perpendicular = str(_scalar(arrays, "mode", "")) == "perpendicular"
-    scale = ellipse_scale(arrays["position"])
-    lines = [
-        f"## {recording_name(arrays)}",
-        (f"{_scalar(arrays, 'robot', '')}, mode {_scalar(arrays, 'mode', '')}, space {_scalar(arrays, 'space', '')}, "
-         f"α = {float(_scalar(arrays, 'alpha', float('nan'))):g}, {len(np.asarray(arrays['q']))} waypoints"),
-        "",
-        f"**Ellipse colour** = axis error: green ≤ threshold {threshold:g}°, yellow just above, red at ≥ {red_at:g}°.",
-        "**Blue thin line**: " + ("the motion direction (major axis wanted across it)." if perpendicular
-                                  else "the desired axis."),
-        "**White line**: the ellipse's major axis.",
-        (f"**Ellipse size** is normalised: major half-axis {scale * 100:.3g} cm, the others ∝ λᵢ/λmax "
-         f"(at least {MIN_RATIO:g} × it); magnitudes in the λ plot."),
-        "**Grey ghost**: the baseline IK robot.",
-        "",
-        "| axis error | mean | max | ≤ threshold |", "|---|---|---|---|",
-    ]
-    if "baseline_axis_error_deg" in arrays:
-        lines.append(f"| baseline IK | {_stats(arrays, 'baseline_axis_error_deg', threshold)} |")
-    lines.append(f"| optimised | {_stats(arrays, 'axis_error_deg', threshold)} |")
-    if checks:
-        lines += ["", "| check | value | limit | |", "|---|---|---|---|"]
-        for c in checks:
-            lines.append(f"| {c.get('name')} | {float(c.get('value', float('nan'))):.3g} | "
-                         f"{float(c.get('limit', float('nan'))):.3g} | {'pass' if c.get('passed') else '**FAIL**'} |")
-    return "\n".join(lines)
-
-
-def waypoint_texts(arrays) -> list[str]:
-    """Markdown of the current-waypoint panel, one per waypoint."""
-    n = len(np.asarray(arrays["q"]))
-    timed = bool(_scalar(arrays, "timed", False))
-    t = np.asarray(arrays["t"], dtype=float) if "t" in arrays else np.zeros(n)
-    cols = [("axis error [°]", "axis_error_deg", "baseline_axis_error_deg", "{:.3g}"),
-            ("β", "beta", "baseline_beta", "{:.3g}"),
-            ("λmax [N/m]", "lambda_max", "baseline_lambda_max", "{:.4g}"),
-            ("λmin [N/m]", "lambda_min", "baseline_lambda_min", "{:.4g}")]
-    have = [(label, np.asarray(arrays[a], dtype=float),
-             np.asarray(arrays[b], dtype=float) if b in arrays else None, fmt)
-            for label, a, b, fmt in cols if a in arrays]
-    out = []
-    for i in range(n):
-        head = f"**waypoint {i} / {n - 1}**" + (f", t = {t[i]:.3f} s" if timed else "")
-        rows = [head, "", "| | optimised | baseline |", "|---|---|---|"]
-        for label, a, b, fmt in have:
-            rows.append(f"| {label} | {fmt.format(a[i])} | {fmt.format(b[i]) if b is not None else ''} |")
-        out.append("\n".join(rows))
-    return out
 
 
 def warm_up() -> None:
     """Import what writing a recording needs (Rerun with its URDF loader, Pinocchio, SciPy's
-    rotations: a quarter of a second), so a worker that calls this early writes at full speed."""
+    rotations: a quarter of a second), so a worker that calls this early writes at full speed.
+    """
     import pinocchio  # noqa: F401
     import rerun
     import rerun.blueprint
@@ -441,12 +198,12 @@ def warm_up() -> None:
     from gcss_cli.model import robots  # noqa: F401
 
 
-
-def _log_ellipses(rec, rr, arrays, entity: str, centers: np.ndarray, idx, scale: float, threshold: float,
-                  keys: tuple, desired: np.ndarray, label_side: np.ndarray, fill: str = "solid",
+def _log_ellipses(rec: Any, rr: Any, arrays: dict[str, Any], entity: str, centers: np.ndarray, idx: list[Any],
+                  scale: float, threshold: float, keys: tuple[str, str, str | None, str], desired: np.ndarray, label_side: np.ndarray, fill: str = "solid",
                   label: str = "major axis") -> None:
     """One run's ellipses (coloured by axis error) and major axes under `entity`; keys: the
-    arrays' (axes, stiffness, major axis or None for the axes' first column, axis error)."""
+    arrays' (axes, stiffness, major axis or None for the axes' first column, axis error).
+    """
     k_axes, k_stiff, k_major, k_err = keys
     half, quat = ellipsoid_geometry(arrays[k_axes], arrays[k_stiff], scale)
     colors = error_colors(arrays[k_err], threshold)
@@ -467,23 +224,22 @@ def _log_ellipses(rec, rr, arrays, entity: str, centers: np.ndarray, idx, scale:
         radii=0.0005, colors=[MAJOR_COLOR], labels=[label], show_labels=True), static=True)
 
 
-def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, quiet: bool = False) -> Path:
+def write_recording(arrays: dict[str, Any], path: Path, checks: list[dict[str, Any]] | None = None,
+                    quiet: bool = False) -> Path:
     """Write the Rerun recording of a run to `path` (see the module docstring for content,
     scale and colours). `checks` (`Check.as_dict()`s) go into the legend panel; `quiet`
     silences Rerun's own log messages. Every per-waypoint quantity is logged as one column
-    (`send_columns`), so 1000 waypoints take a few chunks per entity, not one per waypoint."""
+    (`send_columns`), so 1000 waypoints take a few chunks per entity, not one per waypoint.
+    """
     _configure_quiet(quiet)
     import rerun as rr
-
-    from gcss_cli.model.robots import find_meshes
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     q = np.asarray(arrays["q"], dtype=float)
     n = len(q)
     joint_names = [str(j) for j in np.asarray(arrays["joint_names"])]
-    threshold = float(_scalar(arrays, "max_axis_error_deg", 0.0))
-    has_baseline = "baseline_q" in arrays
+    threshold = float(scalar(arrays, "max_axis_error_deg", 0.0))
     position = np.asarray(arrays["position"], dtype=float)
     scale = ellipse_scale(position)
 
@@ -493,106 +249,133 @@ def write_recording(arrays: dict, path: Path, checks: list[dict] | None = None, 
         rec.send_recording_name(recording_name(arrays))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         idx = _time_indexes(rr, arrays, n)
-
-        # robots: the optimised one with its meshes, the baseline as a ghost
-        urdf = _scalar(arrays, "urdf")
-        if urdf and Path(str(urdf)).is_file():
-            lookup = find_meshes(Path(str(urdf)), [str(d) for d in np.asarray(arrays.get("package_dirs", []))])
-            known = [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
-            os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join(dict.fromkeys(lookup.package_path + known))
-            _log_robot(rec, rr, str(urdf), "optimized", joint_names, q, idx)
-            if has_baseline and "end_effector" in arrays:
-                starts, ends = ghost_segments(str(urdf), str(_scalar(arrays, "end_effector")), joint_names,
-                                              np.asarray(arrays["baseline_q"], dtype=float))
-                _log_ghost(rec, rr, starts, ends, idx)
-
+        _log_robots(rec, rr, arrays, joint_names, q, idx)
         _log_scene(rec, rr, arrays)
-        # path and current waypoint
-        rec.log("world/path", rr.LineStrips3D([position], colors=[PATH_COLOR], radii=0.0008), static=True)
-        rec.send_columns("world/target", indexes=idx, columns=rr.Points3D.columns(positions=position))
-        rec.log("world/target", rr.Points3D.from_fields(colors=[[255, 255, 255]], radii=0.004), static=True)
-
-        # desired axis: a long thin line through the centre, labelled at its tail
-        ee = np.asarray(arrays.get("ee_position", position), dtype=float)
-        desired = np.asarray(arrays["desired_axis"], dtype=float)
-        desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
-        rec.send_columns("world/desired", indexes=idx,
-                         columns=rr.Arrows3D.columns(origins=ee - DESIRED_HALF * scale * desired,
-                                                     vectors=2 * DESIRED_HALF * scale * desired))
-        rec.log("world/desired", rr.Arrows3D.from_fields(colors=[DESIRED_COLOR], radii=0.0012), static=True)
-        perpendicular = str(_scalar(arrays, "mode", "")) == "perpendicular"
-        # labelled beyond its lower end (its tail when level): a hand above the end effector
-        # does not hide the label there; the major axis (sign-free) is labelled at its other end
-        label_side = np.where(desired[:, 2] < -1e-6, 1.0, -1.0)[:, None]
-        rec.send_columns("world/desired_label", indexes=idx, columns=rr.Points3D.columns(
-            positions=ee + label_side * (DESIRED_HALF + LABEL_GAP) * scale * desired))
-        rec.log("world/desired_label", rr.Points3D.from_fields(
-            radii=0.0005, colors=[DESIRED_COLOR], labels=["motion" if perpendicular else "desired"],
-            show_labels=True), static=True)
-
-        # ellipses and major axes
-        runs = [("optimized", ee, "ellipse_axes", "ellipse_stiffness", "major_axis", "axis_error_deg")]
-        if has_baseline and "baseline_ellipse_axes" in arrays:
-            runs.append(("baseline", position, "baseline_ellipse_axes", "baseline_ellipse_stiffness",
-                         "baseline_major_axis", "baseline_axis_error_deg"))
-        for prefix, centers, k_axes, k_stiff, k_major, k_err in runs:
-            _log_ellipses(rec, rr, arrays, f"{prefix}/stiffness", centers, idx, scale, threshold,
-                          (k_axes, k_stiff, k_major, k_err), desired, label_side)
-        if "active_total_ellipse_axes" in arrays:  # the total (passive + active): a wireframe over the passive
-            _log_ellipses(rec, rr, arrays, "optimized/total_stiffness", ee, idx, scale, threshold,
-                          ("active_total_ellipse_axes", "active_total_ellipse_stiffness", None,
-                           "active_total_axis_error_deg"), desired, label_side, fill="MajorWireframe",
-                          label="major axis (total)")
-
+        ee, desired, label_side = _log_path_and_desired(rec, rr, arrays, position, scale, idx)
+        _log_all_ellipses(rec, rr, arrays, position, ee, desired, label_side, scale, threshold, idx)
         # text panels
         rec.log("info/legend", rr.TextDocument(legend_text(arrays, checks), media_type="text/markdown"), static=True)
         rec.send_columns("info/waypoint", indexes=idx, columns=rr.TextDocument.columns(text=waypoint_texts(arrays)))
         rec.log("info/waypoint", rr.TextDocument.from_fields(media_type="text/markdown"), static=True)
 
-        # time series
-        for name, key, color, label in [("optimized", "axis_error_deg", OPT_SERIES, "optimised"),
-                                        ("baseline", "baseline_axis_error_deg", BASE_SERIES, "baseline IK")]:
-            if key in arrays:
-                err = np.asarray(arrays[key], dtype=float)
-                _series_style(rec, rr, f"series/axis_error/{name}", label, color)
-                _scalars(rec, rr, f"series/axis_error/{name}", err, idx)
-                _series_style(rec, rr, f"series/axis_error_log10/{name}", label, color,
-                              2.5 if name == "optimized" else 1.5)
-                _scalars(rec, rr, f"series/axis_error_log10/{name}", np.log10(np.maximum(err, LOG_FLOOR_DEG)), idx)
-        _series_style(rec, rr, "series/axis_error/threshold", "threshold", [220, 60, 60], 1.0)
-        _scalars(rec, rr, "series/axis_error/threshold", np.full(n, threshold), idx)
-        if threshold > 0:
-            _series_style(rec, rr, "series/axis_error_log10/threshold", f"threshold {threshold:g}°", [220, 60, 60], 1.0)
-            _scalars(rec, rr, "series/axis_error_log10/threshold", np.full(n, np.log10(threshold)), idx)
-        for name, key, color, label in [("optimized", "beta", OPT_SERIES, "optimised"),
-                                        ("baseline", "baseline_beta", BASE_SERIES, "baseline IK")]:
-            if key in arrays:
-                _series_style(rec, rr, f"series/beta/{name}", label, color)
-                _scalars(rec, rr, f"series/beta/{name}", arrays[key], idx)
-        for which, shade in (("max", 0), ("min", 1)):
-            for name, key, color, label in [
-                    ("optimized", f"lambda_{which}", [[40, 160, 60], [120, 210, 120]][shade], "optimised"),
-                    ("baseline", f"baseline_lambda_{which}", [[110, 110, 110], [180, 180, 180]][shade], "baseline")]:
-                if key in arrays:
-                    _series_style(rec, rr, f"series/lambda/{which}/{name}", f"λ{which} {label}", color)
-                    _scalars(rec, rr, f"series/lambda/{which}/{name}", arrays[key], idx)
-        kj = kj_schedule(arrays)
-        for k, jn in enumerate(joint_names if kj is not None else []):
-            _series_style(rec, rr, f"series/kj/{jn}", f"Kj {jn}", list(JOINT_PALETTE[k % len(JOINT_PALETTE)]))
-            _scalars(rec, rr, f"series/kj/{jn}", kj[:, k], idx)
-        for run_name, key in (("optimized", "q"), ("baseline", "baseline_q")):
-            if key not in arrays:
-                continue
-            qq = np.asarray(arrays[key], dtype=float)
-            for k, jn in enumerate(joint_names):
-                p = f"series/joints/{run_name}/{jn}"
-                color = np.array(JOINT_PALETTE[k % len(JOINT_PALETTE)], dtype=float)
-                if run_name == "baseline":  # the same hue, pale
-                    color = 0.45 * color + 0.55 * 255
-                _series_style(rec, rr, p, f"{jn} ({run_name})", color.astype(int).tolist(),
-                              2.0 if run_name == "optimized" else 1.2)
-                _scalars(rec, rr, p, qq[:, k], idx)
+        _log_series(rec, rr, arrays, joint_names, threshold, n, idx)
     finally:
         rec.flush()
         rec.disconnect()
     return path
+
+
+def _log_robots(rec: Any, rr: Any, arrays: dict[str, Any], joint_names: list[str], q: np.ndarray,
+                idx: list[Any]) -> None:
+    """The optimised robot with its meshes (their packages put on ROS_PACKAGE_PATH), the baseline as a ghost."""
+    from gcss_cli.model.robots import find_meshes
+
+    has_baseline = "baseline_q" in arrays
+    urdf = scalar(arrays, "urdf")
+    if urdf and Path(str(urdf)).is_file():
+        lookup = find_meshes(Path(str(urdf)), [str(d) for d in np.asarray(arrays.get("package_dirs", []))])
+        known = [d for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
+        os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join(dict.fromkeys(lookup.package_path + known))
+        _log_robot(rec, rr, str(urdf), "optimized", joint_names, q, idx)
+        if has_baseline and "end_effector" in arrays:
+            starts, ends = ghost_segments(str(urdf), str(scalar(arrays, "end_effector")), joint_names,
+                                          np.asarray(arrays["baseline_q"], dtype=float))
+            _log_ghost(rec, rr, starts, ends, idx)
+
+
+def _log_path_and_desired(rec: Any, rr: Any, arrays: dict[str, Any], position: np.ndarray, scale: float,
+                          idx: list[Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The path, the current waypoint and the desired axis; returns the ellipses' centres (the
+    end effector), the unit desired axes and the side (±1) the desired line is labelled at.
+    """
+    # path and current waypoint
+    rec.log("world/path", rr.LineStrips3D([position], colors=[PATH_COLOR], radii=0.0008), static=True)
+    rec.send_columns("world/target", indexes=idx, columns=rr.Points3D.columns(positions=position))
+    rec.log("world/target", rr.Points3D.from_fields(colors=[[255, 255, 255]], radii=0.004), static=True)
+
+    # desired axis: a long thin line through the centre, labelled at its tail
+    ee = np.asarray(arrays.get("ee_position", position), dtype=float)
+    desired = np.asarray(arrays["desired_axis"], dtype=float)
+    desired = desired / np.maximum(np.linalg.norm(desired, axis=1, keepdims=True), 1e-12)
+    rec.send_columns("world/desired", indexes=idx,
+                     columns=rr.Arrows3D.columns(origins=ee - DESIRED_HALF * scale * desired,
+                                                 vectors=2 * DESIRED_HALF * scale * desired))
+    rec.log("world/desired", rr.Arrows3D.from_fields(colors=[DESIRED_COLOR], radii=0.0012), static=True)
+    perpendicular = str(scalar(arrays, "mode", "")) == "perpendicular"
+    # labelled beyond its lower end (its tail when level): a hand above the end effector
+    # does not hide the label there; the major axis (sign-free) is labelled at its other end
+    label_side = np.where(desired[:, 2] < -1e-6, 1.0, -1.0)[:, None]
+    rec.send_columns("world/desired_label", indexes=idx, columns=rr.Points3D.columns(
+        positions=ee + label_side * (DESIRED_HALF + LABEL_GAP) * scale * desired))
+    rec.log("world/desired_label", rr.Points3D.from_fields(
+        radii=0.0005, colors=[DESIRED_COLOR], labels=["motion" if perpendicular else "desired"],
+        show_labels=True), static=True)
+
+    return ee, desired, label_side
+
+
+def _log_all_ellipses(rec: Any, rr: Any, arrays: dict[str, Any], position: np.ndarray, ee: np.ndarray,
+                      desired: np.ndarray, label_side: np.ndarray, scale: float, threshold: float,
+                      idx: list[Any]) -> None:
+    """The optimised and baseline ellipses with their major axes, and the total's with an active stiffness."""
+    has_baseline = "baseline_q" in arrays
+    runs = [("optimized", ee, "ellipse_axes", "ellipse_stiffness", "major_axis", "axis_error_deg")]
+    if has_baseline and "baseline_ellipse_axes" in arrays:
+        runs.append(("baseline", position, "baseline_ellipse_axes", "baseline_ellipse_stiffness",
+                     "baseline_major_axis", "baseline_axis_error_deg"))
+    for prefix, centers, k_axes, k_stiff, k_major, k_err in runs:
+        _log_ellipses(rec, rr, arrays, f"{prefix}/stiffness", centers, idx, scale, threshold,
+                      (k_axes, k_stiff, k_major, k_err), desired, label_side)
+    if "active_total_ellipse_axes" in arrays:  # the total (passive + active): a wireframe over the passive
+        _log_ellipses(rec, rr, arrays, "optimized/total_stiffness", ee, idx, scale, threshold,
+                      ("active_total_ellipse_axes", "active_total_ellipse_stiffness", None,
+                       "active_total_axis_error_deg"), desired, label_side, fill="MajorWireframe",
+                      label="major axis (total)")
+
+
+def _log_series(rec: Any, rr: Any, arrays: dict[str, Any], joint_names: list[str], threshold: float, n: int,
+                idx: list[Any]) -> None:
+    """The time series: axis error (linear and log₁₀), β, λmax/λmin, the Kj schedule and the joints."""
+    for name, key, color, label in [("optimized", "axis_error_deg", OPT_SERIES, "optimised"),
+                                    ("baseline", "baseline_axis_error_deg", BASE_SERIES, "baseline IK")]:
+        if key in arrays:
+            err = np.asarray(arrays[key], dtype=float)
+            _series_style(rec, rr, f"series/axis_error/{name}", label, color)
+            _scalars(rec, rr, f"series/axis_error/{name}", err, idx)
+            _series_style(rec, rr, f"series/axis_error_log10/{name}", label, color,
+                          2.5 if name == "optimized" else 1.5)
+            _scalars(rec, rr, f"series/axis_error_log10/{name}", np.log10(np.maximum(err, LOG_FLOOR_DEG)), idx)
+    _series_style(rec, rr, "series/axis_error/threshold", "threshold", [220, 60, 60], 1.0)
+    _scalars(rec, rr, "series/axis_error/threshold", np.full(n, threshold), idx)
+    if threshold > 0:
+        _series_style(rec, rr, "series/axis_error_log10/threshold", f"threshold {threshold:g}°", [220, 60, 60], 1.0)
+        _scalars(rec, rr, "series/axis_error_log10/threshold", np.full(n, np.log10(threshold)), idx)
+    for name, key, color, label in [("optimized", "beta", OPT_SERIES, "optimised"),
+                                    ("baseline", "baseline_beta", BASE_SERIES, "baseline IK")]:
+        if key in arrays:
+            _series_style(rec, rr, f"series/beta/{name}", label, color)
+            _scalars(rec, rr, f"series/beta/{name}", arrays[key], idx)
+    for which, shade in (("max", 0), ("min", 1)):
+        for name, key, color, label in [
+                ("optimized", f"lambda_{which}", [[40, 160, 60], [120, 210, 120]][shade], "optimised"),
+                ("baseline", f"baseline_lambda_{which}", [[110, 110, 110], [180, 180, 180]][shade], "baseline")]:
+            if key in arrays:
+                _series_style(rec, rr, f"series/lambda/{which}/{name}", f"λ{which} {label}", color)
+                _scalars(rec, rr, f"series/lambda/{which}/{name}", arrays[key], idx)
+    kj = kj_schedule(arrays)
+    for k, jn in enumerate(joint_names if kj is not None else []):
+        assert kj is not None
+        _series_style(rec, rr, f"series/kj/{jn}", f"Kj {jn}", list(JOINT_PALETTE[k % len(JOINT_PALETTE)]))
+        _scalars(rec, rr, f"series/kj/{jn}", kj[:, k], idx)
+    for run_name, key in (("optimized", "q"), ("baseline", "baseline_q")):
+        if key not in arrays:
+            continue
+        qq = np.asarray(arrays[key], dtype=float)
+        for k, jn in enumerate(joint_names):
+            p = f"series/joints/{run_name}/{jn}"
+            hue = np.array(JOINT_PALETTE[k % len(JOINT_PALETTE)], dtype=float)
+            if run_name == "baseline":  # the same hue, pale
+                hue = 0.45 * hue + 0.55 * 255
+            _series_style(rec, rr, p, f"{jn} ({run_name})", hue.astype(int).tolist(),
+                          2.0 if run_name == "optimized" else 1.2)
+            _scalars(rec, rr, p, qq[:, k], idx)

@@ -12,9 +12,12 @@ other.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
+from types import TracebackType
+from typing import Any, Self
 
 from gcss_cli import host
 
@@ -43,25 +46,25 @@ def _preload_recording(quiet: bool) -> None:
     warm_up()
 
 
-def _prepare_plots(arrays: dict, scheduled: bool) -> None:
+def _prepare_plots(arrays: dict[str, Any], scheduled: bool) -> None:
     from gcss_cli.output.plots import prepare
 
     prepare(arrays, scheduled=scheduled)
 
 
-def _write_plots(arrays: dict, folder: Path) -> list[Path]:
+def _write_plots(arrays: dict[str, Any], folder: Path) -> list[Path]:
     from gcss_cli.output.plots import write_plots
 
     return write_plots(arrays, folder, parallel=True)
 
 
-def _write_recording(arrays: dict, path: Path, checks, quiet: bool) -> Path:
+def _write_recording(arrays: dict[str, Any], path: Path, checks: list[dict[str, Any]] | None, quiet: bool) -> Path:
     from gcss_cli.output.recording import write_recording
 
     return write_recording(arrays, path, checks=checks, quiet=quiet)
 
 
-def _done(fn, *args) -> Future:
+def _done(fn: Callable[..., Any], *args: Any) -> Future[Any]:
     f: Future = Future()
     try:
         f.set_result(fn(*args))
@@ -73,7 +76,7 @@ def _done(fn, *args) -> Future:
 class Writers:
     """Worker processes for the plots and the recording; start them early, `close()` at the end."""
 
-    def __init__(self, plots: bool = True, recording: bool = True, quiet: bool = False):
+    def __init__(self, plots: bool = True, recording: bool = True, quiet: bool = False) -> None:
         self.quiet = quiet
         self._pools: dict[str, ProcessPoolExecutor] = {}
         self.start(plots=plots, recording=recording)
@@ -81,7 +84,8 @@ class Writers:
     def start(self, plots: bool = False, recording: bool = False) -> None:
         """Fork the named workers that are not running yet; each imports its library at once.
         A worker forked after this process has imported what it needs (NumPy, Pinocchio) shares
-        those imports; one forked before imports them again, on the other core."""
+        those imports; one forked before imports them again, on the other core.
+        """
         if not host.fork_available():
             return
         # forked now, so the imports overlap the solve; they end with this process (host.forked_pool)
@@ -90,23 +94,28 @@ class Writers:
         if recording and "recording" not in self._pools:
             self._pools["recording"] = host.forked_pool(1, _preload_recording, (self.quiet,))
 
-    def submit(self, worker: str, fn, *args) -> Future:
+    def submit(self, worker: str, fn: Callable[..., Any], *args: Any) -> Future[Any]:
         """fn(*args) in the "plots" or the "recording" worker (in this process, at once, where
-        there is none); fn and args must pickle."""
+        there is none); fn and args must pickle.
+        """
         pool = self._pools.get(worker)
         return pool.submit(fn, *args) if pool else _done(fn, *args)
 
-    def prepare(self, arrays: dict, scheduled: bool = False) -> None:
+    def prepare(self, arrays: dict[str, Any], scheduled: bool = False) -> None:
         """Have the plots worker draw the plots' task layers from a task's arrays
         (`files.task_arrays`) while the task is solved (`plots.prepare`); nothing where there
-        is no worker."""
+        is no worker.
+        """
         if "plots" in self._pools:
             self._pools["plots"].submit(_prepare_plots, arrays, scheduled)
 
-    def plots(self, arrays: dict, folder: Path) -> Future:
+    def plots(self, arrays: dict[str, Any], folder: Path) -> Future[list[Path]]:
+        """Write the PNGs of `arrays` into `folder` in the plots worker (`plots.write_plots`)."""
         return self.submit("plots", _write_plots, arrays, folder)
 
-    def recording(self, arrays: dict, path: Path, checks=None) -> Future:
+    def recording(self, arrays: dict[str, Any], path: Path,
+                  checks: list[dict[str, Any]] | None = None) -> Future[Path]:
+        """Write the recording of `arrays` to `path` in the recording worker (`recording.write_recording`)."""
         return self.submit("recording", _write_recording, arrays, path, checks, self.quiet)
 
     def close(self, abort: bool = False) -> None:
@@ -123,7 +132,7 @@ class Writers:
         self._pools.clear()
 
     @contextmanager
-    def stopped_on_error(self):
+    def stopped_on_error(self) -> Iterator[None]:
         """Kill the workers at once when the block fails, before its temporary folder goes."""
         try:
             yield
@@ -131,8 +140,9 @@ class Writers:
             self.close(abort=True)
             raise
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         self.close(abort=exc_type is not None)

@@ -28,7 +28,8 @@ class Controller:
 
     def step(self, q_ref: np.ndarray, f_ext: np.ndarray | None, p_ref: np.ndarray | None = None) -> None:
         """One step towards q_ref [rad]; with `k_active`, also the Cartesian spring and damper
-        J_vᵀ (K_a (p_ref − p) − D_c ṗ) towards p_ref [m, world] (`_cartesian_damping`)."""
+        J_vᵀ (K_a (p_ref − p) − D_c ṗ) towards p_ref [m, world] (`_cartesian_damping`).
+        """
         mj, sm = self.mj, self.sm
         m, d = sm.model, sm.data
         mj.mj_step1(m, d)
@@ -49,7 +50,8 @@ class Controller:
 
     def _cartesian_damping(self) -> np.ndarray:
         """D_c = 2ζ Σᵢ sqrt(kᵢ mᵢ) uᵢuᵢᵀ [N·s/m] over the eigenpairs (kᵢ, uᵢ) of the active
-        stiffness, mᵢ = 1/(uᵢᵀ J M⁻¹ Jᵀ uᵢ) the arm's effective mass along uᵢ (after mj_step1)."""
+        stiffness, mᵢ = 1/(uᵢᵀ J M⁻¹ Jᵀ uᵢ) the arm's effective mass along uᵢ (after mj_step1).
+        """
         m, d = self.sm.model, self.sm.data
         jm = np.empty_like(self.jacp)
         self.mj.mj_solveM(m, d, jm, self.jacp)  # rows of J M⁻¹

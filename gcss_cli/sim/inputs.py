@@ -1,5 +1,6 @@
 """What `gcss simulate` reads from an output folder: result.npz, task.yaml and the arm, and
-the quantities every scenario derives from them (path axes, times, stiffness per waypoint)."""
+the quantities every scenario derives from them (path axes, times, stiffness per waypoint).
+"""
 
 from __future__ import annotations
 
@@ -23,7 +24,8 @@ DEFAULT_UNIFORM = (20.0, 1200.0)  # N·m/rad: the paper's compliant and stiff mo
 @dataclass
 class SimInputs:
     """An output folder as `gcss simulate` reads it: result.npz's arrays, the task, its
-    `simulate:` settings (with the command line's overrides) and the arm."""
+    `simulate:` settings (with the command line's overrides) and the arm.
+    """
 
     folder: Path
     arrays: dict[str, Any]
@@ -64,7 +66,8 @@ def load_inputs(folder: Path) -> SimInputs:
 
 def scheduled_kj(arrays: dict[str, Any]) -> np.ndarray:
     """(N,n) joint stiffness at every waypoint [N·m/rad]: result.npz's `kj_path` (a
-    stiffness schedule, or the constant Kj on every row), else `kj` on every row."""
+    stiffness schedule, or the constant Kj on every row), else `kj` on every row.
+    """
     q = np.asarray(arrays["q"], float)
     if "kj_path" in arrays and np.shape(arrays["kj_path"]) == q.shape:
         return np.asarray(arrays["kj_path"], float)
@@ -100,7 +103,8 @@ def path_frames(tangent: np.ndarray) -> np.ndarray:
 
 def trajectory_times(arrays: dict[str, Any], sim: Simulate) -> np.ndarray:
     """(N,) time of each waypoint from 0 [s]: result.npz's `t` when timed, else spread evenly over
-    `simulate.duration` (default max(1 s, 1 s per 100 waypoints))."""
+    `simulate.duration` (default max(1 s, 1 s per 100 waypoints)).
+    """
     t = np.asarray(arrays["t"], float)
     n = len(t)
     if bool(arrays["timed"]):
@@ -111,6 +115,7 @@ def trajectory_times(arrays: dict[str, Any], sim: Simulate) -> np.ndarray:
 
 def active_world(arrays: dict[str, Any], key: str = "active_k_world") -> np.ndarray | None:
     """(N,3,3) active Cartesian stiffness per waypoint [N/m, world] from result.npz
-    (`active_k_world` for the optimised q, `baseline_active_k_world` for the baseline), or None."""
+    (`active_k_world` for the optimised q, `baseline_active_k_world` for the baseline), or None.
+    """
     k = arrays.get(key)
     return None if k is None else np.asarray(k, float)

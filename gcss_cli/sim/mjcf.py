@@ -1,5 +1,6 @@
 """The arm in MuJoCo: the URDF rewritten for MuJoCo, the bolt at the end effector, the
-optional rigid slot, and the check that MuJoCo's end effector is Pinocchio's."""
+optional rigid slot, and the check that MuJoCo's end effector is Pinocchio's.
+"""
 
 from __future__ import annotations
 

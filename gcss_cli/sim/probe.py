@@ -1,5 +1,6 @@
 """The static probe: the end effector pushed at each waypoint, its settled deflection in MuJoCo
-against the linear prediction C·F."""
+against the linear prediction C·F.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ SETTLE_CHECK_STEPS = 50  # steps between settle checks
 def linear_deflection(arm: Arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray,
                       k_active: np.ndarray | None = None) -> np.ndarray:
     """C·F [m] with C = J_v Kj⁻¹ J_vᵀ (world-aligned linear Jacobian); with an active Cartesian
-    stiffness K_a (3×3, world) [N/m], the total's: C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ."""
+    stiffness K_a (3×3, world) [N/m], the total's: C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ.
+    """
     from gcss_cli.model.kinematics import kinematics
 
     jv = kinematics(arm, q).jv
@@ -33,7 +35,8 @@ def linear_deflection(arm: Arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray,
 
 def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:
     """The static probe at `simulate.probe.waypoints` waypoints, in free space (no slot) with the
-    URDF's joint friction and damping set aside, against C·F (`linear_deflection`)."""
+    URDF's joint friction and damping set aside, against C·F (`linear_deflection`).
+    """
     a, pr, sim = inp.arrays, inp.sim.probe, inp.sim
     q_wp = np.asarray(a["q"], float)
     kj = scheduled_kj(a)

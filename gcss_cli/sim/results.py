@@ -11,7 +11,8 @@ import numpy as np
 @dataclass
 class ScenarioResult:
     """One scenario's samples every RECORD_DT (time [s], end effector and reference [m, world],
-    forces [N, world], errors in path axes [m]) and its simulation.json summary."""
+    forces [N, world], errors in path axes [m]) and its simulation.json summary.
+    """
 
     name: str
     kj: np.ndarray
@@ -29,7 +30,8 @@ class ScenarioResult:
 @dataclass
 class Played:
     """A controller-rate trajectory to play (controller.Samples' arrays): t (M,) [s], q (M,n)
-    [rad], the fractional waypoint index (M,) and the phase (M,) (0: approach from q0)."""
+    [rad], the fractional waypoint index (M,) and the phase (M,) (0: approach from q0).
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -40,7 +42,8 @@ class Played:
 @dataclass
 class ProbeResult:
     """The static probe per waypoint: force [N], MuJoCo's and the linear deflection [m], the
-    relative error and the settling time [s]; and its summary."""
+    relative error and the settling time [s]; and its summary.
+    """
 
     force: np.ndarray  # (N,3)
     deflection_sim: np.ndarray  # (N,3)

@@ -1,5 +1,6 @@
 """One scenario: the controller tracks the trajectory in MuJoCo, with the task's disturbances,
-the optional slot and force limit; what it records and its summary."""
+the optional slot and force limit; what it records and its summary.
+"""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ RECORD_DT = 0.01  # s between stored samples
 class _Reference:
     """What the scenario tracks, against time: samples at t_wp (M,) [s] of the joint angles
     q_wp (M,n) [rad], the path's position and tangent (M,3), the stiffness schedule (M,n) and the
-    active stiffness (M,9) where the scenario has them; approach_end [s] (−1 without an approach)."""
+    active stiffness (M,9) where the scenario has them; approach_end [s] (−1 without an approach).
+    """
 
     t_wp: np.ndarray
     q_wp: np.ndarray
@@ -44,7 +46,8 @@ class _Reference:
 def _reference(inp: SimInputs, q_wp: np.ndarray, kj: np.ndarray, played: Played | None,
                k_active: np.ndarray | None) -> _Reference:
     """The waypoints linear in time, or the played samples with the path target (and schedules)
-    at each sample's fractional waypoint index."""
+    at each sample's fractional waypoint index.
+    """
     a = inp.arrays
     kj_wp = kj if kj.ndim == 2 else None
     ka_wp = None if k_active is None else np.asarray(k_active, float).reshape(len(k_active), 9)
@@ -113,7 +116,8 @@ class _Record:
 def _play(sm: SimModel, ctl: Controller, ref: _Reference, tm: _Timed, sim: Simulate, name: str,
           steps: int) -> _Record:
     """Step MuJoCo through the scenario: the force limit checked on the low-passed interaction
-    force, a stop freezing the reference where it is (a collision reflex)."""
+    force, a stop freezing the reference where it is (a collision reflex).
+    """
     d = sm.data
     t_end = ref.t_wp[-1]
     every = max(1, round(RECORD_DT / sim.timestep))
@@ -197,7 +201,8 @@ def run_scenario(sm: SimModel, inp: SimInputs, name: str, q_wp: np.ndarray, kj: 
     trajectory) or, without one, the waypoints q_wp linearly in time, with joint stiffness
     kj [N·m/rad]: constant (n,) or a schedule (N,n), one row per waypoint, interpolated
     between waypoints like the reference; with `k_active` (N,3,3) [N/m, world], an active
-    Cartesian stiffness towards the path's position, interpolated the same way."""
+    Cartesian stiffness towards the path's position, interpolated the same way.
+    """
     sim = inp.sim
     kj = np.asarray(kj, float)
     ref = _reference(inp, q_wp, kj, played, k_active)

@@ -115,7 +115,8 @@ def simulate(inp: SimInputs, progress: Callable[[str], None] | None = None) -> S
 def verdicts(scenarios: dict[str, dict[str, Any]]) -> list[str]:
     """One line per comparison of gcss with another scenario: the along-path error (what the
     stiffness along the motion is for), the peak force the limit sees, and whether each
-    reached the end; 'better' only when gcss is no worse on all three."""
+    reached the end; 'better' only when gcss is no worse on all three.
+    """
     g = scenarios.get("gcss")
     if g is None:
         return []
@@ -139,7 +140,8 @@ def verdicts(scenarios: dict[str, dict[str, Any]]) -> list[str]:
 def played_trajectories(inp: SimInputs) -> tuple[Played, Played] | None:
     """(optimised, baseline) controller-rate trajectories when the run has a controller stage:
     the optimised one as in result.npz (= controller.csv), the baseline IK's planned by the same
-    settings and limits; None without a controller stage."""
+    settings and limits; None without a controller stage.
+    """
     a, c = inp.arrays, inp.task.controller
     if c is None or "controller_t" not in a:
         return None
@@ -158,7 +160,8 @@ def played_trajectories(inp: SimInputs) -> tuple[Played, Played] | None:
 def _path_only(p: Played) -> Played:
     """The played trajectory from its first path sample on, times from 0 there: the approach
     from q0 is not simulated (it would cross the slot's walls to reach the path's start); the
-    arm starts at rest at the first waypoint, as the approach leaves it."""
+    arm starts at rest at the first waypoint, as the approach leaves it.
+    """
     on = np.flatnonzero(p.phase != 0)
     k = int(on[0]) if on.size else 0
     return Played(p.t[k:] - p.t[k], p.q[k:], p.waypoint[k:], p.phase[k:])

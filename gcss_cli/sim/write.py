@@ -1,5 +1,6 @@
 """`gcss simulate`'s files: simulation.npz, simulation.json, plots/simulation_*.png and
-simulation.rrd, each written atomically."""
+simulation.rrd, each written atomically.
+"""
 
 from __future__ import annotations
 
@@ -138,7 +139,8 @@ def write_plots(s: Simulation, plot_dir: Path) -> list[Path]:
 
 def write_recording(s: Simulation, path: Path) -> Path:
     """A separate Rerun file (appending to recording.rrd is not supported by rerun's writer):
-    timeline `sim_time`; open both files in one viewer to see them together."""
+    timeline `sim_time`; open both files in one viewer to see them together.
+    """
     import rerun as rr
 
     def write(tmp: Path) -> None:

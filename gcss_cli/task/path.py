@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from gcss_cli.errors import PathError, Problem
-from gcss_cli.task.schema import CirclePath, CsvPath, LinePath, Orientation, PolylinePath
+from gcss_cli.task.trajectory import CirclePath, CsvPath, LinePath, Orientation, PolylinePath, Trajectory
 
 # Consecutive waypoints closer than this [m] have no tangent.
 MIN_STEP_M = 1e-9
@@ -30,17 +30,20 @@ class SampledPath:
 
     @property
     def n(self) -> int:
+        """The number of waypoints."""
         return len(self.t)
 
     @property
     def quat_xyzw(self) -> np.ndarray:
+        """(N,4) the orientation at each waypoint as quaternions (x, y, z, w)."""
         return Rotation.from_matrix(self.rotation).as_quat()
 
 
 @dataclass(frozen=True)
 class PathKeys:
     """What a message names to give a path more (or fewer) waypoints or more time, in keys its
-    type takes: a CSV path has neither `trajectory.samples` nor `trajectory.duration`."""
+    type takes: a CSV path has neither `trajectory.samples` nor `trajectory.duration`.
+    """
 
     samples: str  # the setting that sets the number of waypoints
     duration: str  # the setting that sets the path's duration [s]
@@ -49,7 +52,7 @@ class PathKeys:
     more_time: str
 
 
-def path_keys(spec) -> PathKeys:
+def path_keys(spec: Trajectory) -> PathKeys:
     """`PathKeys` of a trajectory section (`task.schema.Trajectory`)."""
     if isinstance(spec, CsvPath):
         return PathKeys(samples="the CSV file's lines (trajectory.file)",
@@ -63,6 +66,7 @@ def path_keys(spec) -> PathKeys:
 
 
 def orientation_matrix(o: Orientation) -> np.ndarray:
+    """The rotation matrix (world) of an `orientation:` mapping (rpy_deg: x-y-z Euler angles [deg])."""
     if o.rpy_deg is not None:
         return Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
     return Rotation.from_quat(o.quat_xyzw).as_matrix()
@@ -101,7 +105,8 @@ def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """t, positions and optional quaternions of a waypoint CSV; `PathError` naming the line and
-    column. Lines count from 1 as in an editor (the header is line 1); waypoints from 0."""
+    column. Lines count from 1 as in an editor (the header is line 1); waypoints from 0.
+    """
     field = "trajectory.file"
     if not path.exists():
         raise PathError(f"CSV file not found: {path}", field=field)
@@ -132,7 +137,9 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     has_q = bool(some_q)
     cols = need + (quat_cols if has_q else [])
     index = [header.index(c) for c in cols]
-    data, lines, bad = [], [], []
+    data: list[list[float]] = []
+    lines: list[int] = []
+    bad: list[str] = []
     for r, row in enumerate(rows[1:], start=2):
         if not any(cell.strip() for cell in row):
             continue
@@ -151,9 +158,9 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         data.append(vals)
         lines.append(r)
     if bad:  # every bad cell at once, in the file's order
-        shown = bad[:CSV_PROBLEMS_SHOWN] + ([f"{path}: and {len(bad) - CSV_PROBLEMS_SHOWN} more bad cells"]
+        listed = bad[:CSV_PROBLEMS_SHOWN] + ([f"{path}: and {len(bad) - CSV_PROBLEMS_SHOWN} more bad cells"]
                                             if len(bad) > CSV_PROBLEMS_SHOWN else [])
-        raise PathError([Problem(text, field=field) for text in shown])
+        raise PathError([Problem(text, field=field) for text in listed])
     if len(data) < 2:
         raise PathError(f"{path}: needs at least 2 waypoint lines, found {len(data)}", field=field)
     a = np.array(data)
@@ -177,7 +184,7 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     return t, a[:, 1:4], quat
 
 
-def sample_path(spec, start_position: np.ndarray, start_rotation: np.ndarray, base_dir: Path) -> SampledPath:
+def sample_path(spec: Trajectory, start_position: np.ndarray, start_rotation: np.ndarray, base_dir: Path) -> SampledPath:
     """Waypoints of a trajectory spec. `start_*` (FK of q0) fill omitted start/orientation."""
     rot = orientation_matrix(spec.orientation) if spec.orientation is not None else start_rotation
     if isinstance(spec, CsvPath):

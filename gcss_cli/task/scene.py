@@ -1,5 +1,6 @@
 """The `scene:` section of a task: what the arm must stay clear of (reference:
-docs/task-file.md, "scene")."""
+docs/task-file.md, "scene").
+"""
 
 from __future__ import annotations
 
@@ -26,7 +27,8 @@ class _Strict(BaseModel):
 
 class MountingPlane(_Strict):
     """The surface the arm stands on: a plane through `point` with unit `normal` towards
-    the arm [m, world]; the solid below it is an obstacle."""
+    the arm [m, world]; the solid below it is an obstacle.
+    """
 
     point: Vec3 = [0.0, 0.0, 0.0]
     normal: Vec3 = [0.0, 0.0, 1.0]
@@ -39,22 +41,29 @@ class MountingPlane(_Strict):
 
 
 class CylinderSize(_Strict):
+    """A cylinder's radius and length [m]."""
+
     radius: Positive = Field(description="m")
     length: Positive = Field(description="m, along the cylinder's local z")
 
 
 class SphereSize(_Strict):
+    """A sphere's radius [m]."""
+
     radius: Positive = Field(description="m")
 
 
 class MeshFile(_Strict):
+    """A mesh file, scaled per axis; its convex hull is the obstacle."""
+
     file: str = Field(description="STL, OBJ, DAE … relative to the task file; its convex hull is used")
     scale: Annotated[list[Positive], Field(min_length=3, max_length=3)] = [1.0, 1.0, 1.0]
 
 
 class Obstacle(_Strict):
     """One fixed shape: exactly one of box, cylinder, sphere or mesh, placed at `position`
-    [m, world] turned by `rpy_deg` [deg] (roll, pitch, yaw about the world's x, y, z)."""
+    [m, world] turned by `rpy_deg` [deg] (roll, pitch, yaw about the world's x, y, z).
+    """
 
     name: str | None = None
     box: Annotated[list[Positive], Field(min_length=3, max_length=3)] | None = Field(
@@ -75,7 +84,7 @@ class Obstacle(_Strict):
 
     @property
     def shape(self) -> str:
-        """box | cylinder | sphere | mesh."""
+        """Box | cylinder | sphere | mesh."""
         return next(k for k in ("box", "cylinder", "sphere", "mesh") if getattr(self, k) is not None)
 
 

@@ -7,14 +7,15 @@ when the tangent is vertical), normal = along × lateral.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from gcss_cli.task.types import Bool, Float, Int
 
 Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
-SCENARIOS = ("gcss", "baseline", "compliant", "stiff")
+Scenario = Literal["gcss", "baseline", "compliant", "stiff"]
+SCENARIOS: tuple[Scenario, ...] = ("gcss", "baseline", "compliant", "stiff")
 
 
 class _Strict(BaseModel):
@@ -30,7 +31,7 @@ class ForceDisturbance(_Strict):
     end: Float | None = Field(None, gt=0, description="s; none = until the end of the run")
 
     @model_validator(mode="after")
-    def _order(self):
+    def _order(self) -> Self:
         if self.end is not None and self.end <= self.start:
             raise ValueError(f"end {self.end} must be after start {self.start}")
         return self
@@ -38,7 +39,8 @@ class ForceDisturbance(_Strict):
 
 class Slot(_Strict):
     """A rigid slot (two boxes) along the path from its start, rotated about the start by
-    `angle_deg` about the path normal — the paper's rotated aluminium profile."""
+    `angle_deg` about the path normal — the paper's rotated aluminium profile.
+    """
 
     angle_deg: Float = Field(0.0, ge=-45, le=45)
     length: Float | None = Field(None, gt=0, description="m; default 2/3 of the path length (then free space)")
@@ -51,7 +53,8 @@ class Slot(_Strict):
 
 class Probe(_Strict):
     """Static deflection probe: hold each waypoint, push with `force` N along and `force` N
-    across the path, settle, compare with the linear prediction C·F."""
+    across the path, settle, compare with the linear prediction C·F.
+    """
 
     force: Float = Field(2.0, gt=0, description="N per axis (along and lateral)")
     waypoints: Int | None = Field(None, ge=2, description="probe this many waypoints evenly spread; none = all")
@@ -73,13 +76,13 @@ class Simulate(_Strict):
     force_filter: Float = Field(0.01, ge=0, description="s: first-order low-pass of the force the limit sees "
                                 "(a robot's external-force estimate is filtered; 0 = raw)")
     uniform_stiffness: Annotated[list[Annotated[Float, Field(gt=0)]], Field(min_length=2, max_length=2)] | None = None
-    scenarios: list[Literal["gcss", "baseline", "compliant", "stiff"]] = list(SCENARIOS)
+    scenarios: list[Scenario] = list(SCENARIOS)
     disturbances: list[ForceDisturbance] = []
     slot: Slot | None = None
     probe: Probe = Probe()
 
     @model_validator(mode="after")
-    def _checks(self):
+    def _checks(self) -> Self:
         if len(set(self.scenarios)) != len(self.scenarios) or not self.scenarios:
             raise ValueError("scenarios: give each of gcss, baseline, compliant, stiff at most once (at least one)")
         if self.uniform_stiffness is not None and self.uniform_stiffness[0] > self.uniform_stiffness[1]:

@@ -8,14 +8,14 @@ do numbers of NumPy types.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BeforeValidator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from pydantic import Strict as StrictMode
 from pydantic_core import PydanticCustomError
 
 
-def _a_number(v):
+def _a_number(v: Any) -> Any:
     """Refuse booleans and text where a number belongs."""
     if isinstance(v, bool):
         raise PydanticCustomError("bool_not_number", "expected a number, found a boolean")
@@ -24,7 +24,7 @@ def _a_number(v):
     return v
 
 
-def _a_whole_number(v):
+def _a_whole_number(v: Any) -> Any:
     """Refuse booleans and text where a whole number belongs."""
     if isinstance(v, (bool, str, bytes)):
         raise PydanticCustomError("not_whole_number", "expected a whole number")
@@ -34,3 +34,12 @@ def _a_whole_number(v):
 Float = Annotated[float, BeforeValidator(_a_number)]
 Int = Annotated[int, BeforeValidator(_a_whole_number)]
 Bool = Annotated[bool, StrictMode()]  # only true or false
+Vec3 = Annotated[list[Float], Field(min_length=3, max_length=3)]
+
+
+class Strict(BaseModel):
+    """Base for every section: unknown keys are errors, NaN/inf refused; the scalar types
+    (`task.types`) refuse a value of another kind (`alpha: "10"`).
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
