@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 
 @dataclass
@@ -37,7 +38,7 @@ class GcssError(Exception):
 class TaskError(GcssError):
     """The task file is missing, unreadable or does not follow the schema."""
 
-    raw: dict | None = None  # the mapping that failed the schema, so its valid sections can still be checked
+    raw: dict[str, Any] | None = None  # the mapping that failed the schema, so its valid sections can still be checked
 
 
 class RobotError(GcssError):

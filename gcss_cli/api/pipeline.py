@@ -6,12 +6,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gcss_cli.api.preflight import load_task, task_from_dict
-from gcss_cli.api.resolve import Resolved, resolve, with_file
+from gcss_cli.api.resolve import resolve, with_file
 from gcss_cli.core.active import (
     ActiveResult,
     ActiveSettings,
@@ -24,6 +24,7 @@ from gcss_cli.core.active import (
 from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
+from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized
 from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
@@ -94,10 +95,10 @@ class Run:
         return self.verification.evaluation.beta
 
 
-TaskSource = str | Path | dict | Task
+TaskSource = str | Path | dict[str, Any] | Task
 
 
-def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
+def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict[str, Any], Resolved]:
     """Load a task (a YAML file's path, a mapping as read from YAML, or a `Task`) and
     resolve it against the robot. Relative paths in a mapping or `Task` (URDF, CSV)
     resolve against `base_dir` (default: the working directory).

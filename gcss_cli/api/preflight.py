@@ -9,6 +9,7 @@ both messages at once instead of one per attempt.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from pydantic import TypeAdapter, ValidationError
 
@@ -18,7 +19,7 @@ from gcss_cli.task.schema import load_task as _load_task
 from gcss_cli.task.schema import task_from_dict as _task_from_dict
 
 
-def load_task(path: str | Path) -> tuple[Task, dict]:
+def load_task(path: str | Path) -> tuple[Task, dict[str, Any]]:
     """`task.load_task`, with the robot and reach problems of the valid sections added to a schema error."""
     try:
         return _load_task(path)
@@ -26,7 +27,7 @@ def load_task(path: str | Path) -> tuple[Task, dict]:
         raise _with_section_problems(e, Path(path).parent, str(path)) from None
 
 
-def task_from_dict(raw: dict, file: str = "", base_dir: str | Path | None = None) -> Task:
+def task_from_dict(raw: dict[str, Any], file: str = "", base_dir: str | Path | None = None) -> Task:
     """`task.task_from_dict`, likewise; relative URDF and CSV paths resolve against `base_dir`."""
     try:
         return _task_from_dict(raw, file)
@@ -46,7 +47,7 @@ def _with_section_problems(err: TaskError, base: Path, file: str) -> TaskError:
     return out
 
 
-def section_problems(raw: dict, base: Path) -> list[Problem]:
+def section_problems(raw: dict[str, Any], base: Path) -> list[Problem]:
     """Robot, joint and reach problems of the sections of `raw` that pass the schema on their own."""
     from gcss_cli.api.resolve import joint_count_problem, reach_problems
     from gcss_cli.model.robots import load_arm

@@ -22,6 +22,8 @@ from gcss_cli.cli.simulate import simulate
 from gcss_cli.cli.verify import verify
 from gcss_cli.errors import GcssError
 
+__all__ = ["app", "main"]
+
 # the commands in the order `gcss --help` lists them
 app.command()(optimize)
 app.command()(verify)

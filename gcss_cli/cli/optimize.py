@@ -15,7 +15,7 @@ from gcss_cli.cli.hints import explain_failure
 if TYPE_CHECKING:
 
     from gcss_cli.api.pipeline import Run
-    from gcss_cli.api.resolve import Resolved
+    from gcss_cli.core.setting import Resolved
 
 StageProgress = Callable[[str, int, int], None]  # (stage, done, total)
 

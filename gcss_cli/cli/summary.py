@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from rich.markup import escape
 from rich.table import Table
@@ -26,7 +29,7 @@ def comparison_table(title: str, base: Evaluation | None, base_q: np.ndarray | N
     if base is not None:
         tab.add_column("baseline IK", justify="right")
     tab.add_column("optimised", justify="right")
-    rows = [
+    rows: list[tuple[str, Callable[[Evaluation, np.ndarray], Any]]] = [
         ("axis error max [deg]", lambda e, q: e.axis_error_deg.max()),
         ("axis error mean [deg]", lambda e, q: e.axis_error_deg.mean()),
         ("axis error p95 [deg]", lambda e, q: np.percentile(e.axis_error_deg, 95)),
@@ -37,7 +40,7 @@ def comparison_table(title: str, base: Evaluation | None, base_q: np.ndarray | N
         ("largest joint step [rad]", lambda e, q: joint_steps(q).max() if len(q) > 1 else 0.0),
     ]
     for name, fn in rows:
-        cells = [_fmt(float(fn(base, base_q)))] if base is not None else []
+        cells = [_fmt(float(fn(base, base_q)))] if base is not None and base_q is not None else []
         tab.add_row(escape(name), *cells, _fmt(float(fn(opt, opt_q))))
     kj = np.asarray(kj, dtype=float)
     if kj.ndim == 2 and np.ptp(kj, axis=0).max() > 0:  # a schedule: each joint's range along the path
@@ -52,8 +55,8 @@ def comparison_table(title: str, base: Evaluation | None, base_q: np.ndarray | N
 def checks_table(checks: list[Check]) -> Table:
     """One row per check of verify: result, value, limit and detail."""
     tab = Table(title="checks (verify)", title_justify="left")
-    for c in ("check", "result", "value", "limit", "detail"):
-        tab.add_column(c, justify="right" if c in ("value", "limit") else "left")
+    for col in ("check", "result", "value", "limit", "detail"):
+        tab.add_column(col, justify="right" if col in ("value", "limit") else "left")
     for c in checks:
         tab.add_row(c.name, "[green]pass[/]" if c.passed else "[red]FAIL[/]", _fmt(c.value), _fmt(c.limit),
                     escape(c.detail))
@@ -90,14 +93,14 @@ def shortfall(ev: Evaluation, limit_deg: float) -> str:
             f"mean {ev.axis_error_deg.mean():.3g}°")
 
 
-def timings_line(timings: dict) -> str:
+def timings_line(timings: dict[str, float]) -> str:
     """The seconds each stage took, on one line."""
     return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
 
 
 
 
-def active_line(summary: dict) -> str:
+def active_line(summary: dict[str, Any]) -> str:
     """One line on the active stiffness (report.json's `active`): the effort along the
     optimised trajectory and the baseline IK, and what the null-space shaping saves.
     """

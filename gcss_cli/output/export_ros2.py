@@ -37,7 +37,7 @@ JOINT_STATE_MSGDEF = ("std_msgs/Header header\nstring[] name\nfloat64[] position
                       "float64[] effort\n" + _SEP + _HEADER + _SEP + _TIME)
 
 
-def _stamp(t_s: float) -> dict:
+def _stamp(t_s: float) -> dict[str, int]:
     """[s] → {sec, nanosec}, rounded to the nanosecond."""
     ns = round(float(t_s) * 1e9)
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
@@ -70,7 +70,7 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
                                 {"header": {"stamp": _stamp(t[k]), "frame_id": ""}, "name": names,
                                  "position": q[k].tolist(), "velocity": qd[k].tolist(), "effort": []},
                                 log_time=ns, publish_time=ns)
-            w.finish()
+            w.finish()  # type: ignore[no-untyped-call]
         tmp.replace(path)
     except OSError as e:
         raise OutputError(f"cannot write: {e}", file=path) from e
@@ -99,7 +99,7 @@ def read_mcap(path: str | Path) -> dict[str, Any]:
         raise OutputError(f"no {TRAJECTORY_TOPIC} message", file=path)
 
     def secs(d: Any) -> float:
-        return d.sec + d.nanosec * 1e-9
+        return float(d.sec + d.nanosec * 1e-9)
 
     pts = traj.points
     return {"joint_names": list(traj.joint_names),
@@ -116,7 +116,7 @@ class FailingTrajectory(OutputError):
     exit_code = 1
 
 
-def failing_controller_checks(folder: Path) -> list[dict]:
+def failing_controller_checks(folder: Path) -> list[dict[str, Any]]:
     """The controller checks (`controller_*`) that DIR/report.json records as failed; `OutputError`
     when report.json is missing, unreadable or has no checks.
     """

@@ -54,7 +54,7 @@ if TYPE_CHECKING:
     from concurrent.futures import Future
 
     from gcss_cli.api.pipeline import Run
-    from gcss_cli.api.resolve import Resolved
+    from gcss_cli.core.setting import Resolved
     from gcss_cli.model.robots import MeshLookup
     from gcss_cli.output.writers import Writers
 

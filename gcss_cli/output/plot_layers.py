@@ -95,7 +95,9 @@ def axis_error_result(plt: Any, parts: Any, arrays: dict[str, Any]) -> list[Any]
         floor = max(pos.min(), pos.max() * 1e-9, 1e-9)
         ax.set_yscale("log")
         _few_ticks(ax.yaxis, log=True)
-    clip = (lambda v: np.maximum(v, floor)) if floor else (lambda v: v)
+    def clip(v: np.ndarray) -> np.ndarray:
+        return np.maximum(v, floor) if floor else v
+
     if base is not None:
         ax.plot(x, clip(base), color=BASE_COLOR, lw=1.8, ls="--", label=f"baseline IK (max {np.nanmax(base):.3g}°)")
     ax.plot(x, clip(opt), color=OPT_COLOR, lw=2.2, label=f"optimised (max {np.nanmax(opt):.3g}°)")
@@ -132,7 +134,8 @@ def _plot_kj_schedule(ax: Any, x: np.ndarray, kj: np.ndarray, arrays: dict[str, 
         for v in np.unique(bounds):
             ax.axhline(v, color="0.5", lw=0.8, ls=":")
     ax.set_yscale("log")  # after the bounds, which widen the limits only on a linear axis
-    return ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
+    legend: list[Any] = ax.legend(loc="best", fontsize=8, ncol=min(kj.shape[1], 4))
+    return legend
 
 
 SPINES = ("left", "bottom")  # the frame lines STYLE keeps
@@ -237,7 +240,7 @@ def _outline(center2: np.ndarray, axes3: np.ndarray, half: np.ndarray, plane: tu
     w = np.sqrt(np.maximum(w, 0.0))
     t = np.linspace(0, 2 * np.pi, n)
     pts = v @ (w[:, None] * np.vstack([np.cos(t), np.sin(t)]))
-    return center2[:, None] + pts
+    return np.asarray(center2[:, None] + pts)
 
 
 class EllipsesFrame(NamedTuple):

@@ -65,7 +65,7 @@ def _write_recording(arrays: dict[str, Any], path: Path, checks: list[dict[str, 
 
 
 def _done(fn: Callable[..., Any], *args: Any) -> Future[Any]:
-    f: Future = Future()
+    f: Future[Any] = Future()
     try:
         f.set_result(fn(*args))
     except Exception as e:  # noqa: BLE001 (re-raised by .result(), as from a worker)

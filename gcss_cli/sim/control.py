@@ -59,7 +59,8 @@ class Controller:
         assert self.k_active is not None  # only called with an active stiffness
         k, u = np.linalg.eigh(self.k_active)
         mass = 1.0 / np.maximum(np.einsum("ji,jk,ki->i", u, lam_inv, u), 1e-12)
-        return (u * (2.0 * self.zeta * np.sqrt(np.maximum(k, 0.0) * mass))) @ u.T
+        damping: np.ndarray = (u * (2.0 * self.zeta * np.sqrt(np.maximum(k, 0.0) * mass))) @ u.T
+        return damping
 
     def contact_force(self) -> np.ndarray:
         """World force of the slot on the bolt [N]."""

@@ -108,7 +108,7 @@ def trajectory_times(arrays: dict[str, Any], sim: Simulate) -> np.ndarray:
     t = np.asarray(arrays["t"], float)
     n = len(t)
     if bool(arrays["timed"]):
-        return t - t[0]
+        return np.asarray(t - t[0])
     dur = sim.duration if sim.duration is not None else max(1.0, n / 100.0)
     return np.linspace(0.0, dur, n)
 

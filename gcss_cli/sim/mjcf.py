@@ -30,7 +30,7 @@ def require_mujoco() -> ModuleType:
     except ImportError as e:
         raise SimulatorMissing(f"the simulator needs MuJoCo, which is not installed ({e}); "
                                "install it with: pip install gcss[sim]") from None
-    return mujoco
+    return mujoco  # type: ignore[no-any-return]  # mujoco's stubs give no module type
 
 
 def _mujoco_urdf_text(urdf: Path, joint_names: list[str], armature: float) -> str:
@@ -167,7 +167,7 @@ def ee_position(sm: SimModel, q: np.ndarray) -> np.ndarray:
     d.qpos[sm.qadr] = q
     d.qvel[:] = 0.0
     mujoco.mj_kinematics(sm.model, d)
-    return d.site_xpos[sm.site].copy()
+    return np.array(d.site_xpos[sm.site])
 
 
 def reset(sm: SimModel, q: np.ndarray) -> None:

@@ -29,8 +29,8 @@ def linear_deflection(arm: Arm, q: np.ndarray, kj: np.ndarray, f: np.ndarray,
 
     jv = kinematics(arm, q).jv
     if k_active is None:
-        return jv @ ((jv.T @ f) / kj)
-    return jv @ np.linalg.solve(np.diag(kj) + jv.T @ k_active @ jv, jv.T @ f)
+        return np.asarray(jv @ ((jv.T @ f) / kj))
+    return np.asarray(jv @ np.linalg.solve(np.diag(kj) + jv.T @ k_active @ jv, jv.T @ f))
 
 
 def probe(sm: SimModel, inp: SimInputs) -> ProbeResult:

@@ -36,7 +36,7 @@ class SampledPath:
     @property
     def quat_xyzw(self) -> np.ndarray:
         """(N,4) the orientation at each waypoint as quaternions (x, y, z, w)."""
-        return Rotation.from_matrix(self.rotation).as_quat()
+        return np.asarray(Rotation.from_matrix(self.rotation).as_quat())
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,8 @@ def path_keys(spec: Trajectory) -> PathKeys:
 def orientation_matrix(o: Orientation) -> np.ndarray:
     """The rotation matrix (world) of an `orientation:` mapping (rpy_deg: x-y-z Euler angles [deg])."""
     if o.rpy_deg is not None:
-        return Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix()
-    return Rotation.from_quat(o.quat_xyzw).as_matrix()
+        return np.asarray(Rotation.from_euler("xyz", o.rpy_deg, degrees=True).as_matrix())
+    return np.asarray(Rotation.from_quat(o.quat_xyzw).as_matrix())
 
 
 def tangents(position: np.ndarray) -> np.ndarray:
@@ -92,7 +92,7 @@ def tangents(position: np.ndarray) -> np.ndarray:
     # a path that turns back on itself: central difference vanishes → use the forward step
     back = norm < MIN_STEP_M
     d[back] = (np.roll(position, -1, axis=0) - position)[back]
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    return np.asarray(d / np.linalg.norm(d, axis=1, keepdims=True))
 
 
 def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

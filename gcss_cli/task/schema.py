@@ -76,7 +76,7 @@ _BOUND_WORDS = {"greater_than": (">", "gt"), "greater_than_equal": ("≥", "ge")
 
 def _message(e: dict[str, Any]) -> str:
     """One pydantic error → 'what is allowed; found what'."""
-    t, ctx, msg = e["type"], e.get("ctx") or {}, e["msg"]
+    t, ctx, msg = e["type"], e.get("ctx") or {}, str(e["msg"])
     found = f"; found {_found(e['input'])}" if "input" in e else ""
     if t == "missing":
         return "required key is missing"
@@ -188,7 +188,7 @@ def _yaml_loader() -> Any:
     """A SafeLoader that records duplicate mapping keys (PyYAML keeps the last one silently)."""
     import yaml
 
-    class Loader(yaml.SafeLoader):
+    class Loader(yaml.SafeLoader):  # type: ignore[misc]  # PyYAML has no types here
         duplicates: ClassVar[list[str]] = []
 
     Loader.duplicates = []
