@@ -2,6 +2,10 @@
 
 Exit codes: 0 all checks pass, 1 a check fails (outputs are still written),
 2 bad input (one message naming file, field and reason; nothing written).
+
+The commands live in a module per group (`optimize`, `verify`, `simulate`, `outputs`: plot,
+view, export; what they share in `common`); this one registers them in the order `--help`
+lists them and holds `validate`, `place` and `robots`.
 """
 
 from __future__ import annotations

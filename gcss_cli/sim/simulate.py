@@ -30,6 +30,10 @@ stiffness their trajectory needs (result.npz `active_k_world`, `baseline_active_
 interpolated like the reference) with a Cartesian damper D_c = 2ζ Σᵢ sqrt(kᵢ mᵢ) uᵢuᵢᵀ
 over its eigenpairs (mᵢ the arm's effective mass along uᵢ); the probe adds it too and
 expects the total stiffness's deflection, C = J_v (Kj + J_vᵀ K_a J_v)⁻¹ J_vᵀ.
+
+Modules: `inputs` (what is read from DIR), `mjcf` (the model), `control` (the controller),
+`scenario`, `probe`, `results` (their dataclasses) and `write` (the files); this one runs
+them in order and re-exports their public names.
 """
 
 from __future__ import annotations
