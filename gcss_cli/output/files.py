@@ -1,7 +1,9 @@
-"""Writers and readers of the output folder (docs/outputs.md), apart from the math.
+"""The writer of a run's output folder (docs/outputs.md), apart from the math.
 
 A run is written into a temporary sibling folder and renamed into place only when
-complete, so an earlier output folder is never half-overwritten.
+complete, so an earlier output folder is never half-overwritten (`target`). The readers
+are in `readers`, report.json's and task.yaml's contents in `report`; this module
+re-exports their public names.
 """
 
 from __future__ import annotations
