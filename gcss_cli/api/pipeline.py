@@ -6,11 +6,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gcss_cli.api.preflight import load_task, task_from_dict
-from gcss_cli.api.resolve import Resolved, resolve, with_file
+from gcss_cli.api.resolve import resolve, with_file
 from gcss_cli.core.active import (
     ActiveResult,
     ActiveSettings,
@@ -23,6 +24,7 @@ from gcss_cli.core.active import (
 from gcss_cli.core.baseline import Baseline, track
 from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
+from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized
 from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
 from gcss_cli.diagnose.certificate import Certificate, certify, refined
@@ -31,6 +33,9 @@ from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import Scheduled, schedule
 from gcss_cli.task.schema import Task
+
+if TYPE_CHECKING:
+    from gcss_cli.control.controller import ControllerResult
 
 
 @dataclass
@@ -47,7 +52,7 @@ class Run:
     verification: Verification
     diagnosis: Diagnosis | None = None  # when the axis check fails: why, and what would help
     timings_s: dict[str, float] = field(default_factory=dict)
-    controller: object = None  # controller.ControllerResult when the task has a `controller:` section
+    controller: ControllerResult | None = None  # when the task has a `controller:` section
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
     active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
     certificate: Certificate | None = None  # the certificate stage, with `solver.certify` (diagnose/certificate.py)
@@ -55,7 +60,8 @@ class Run:
     @property
     def kj_path(self) -> np.ndarray:
         """(N, n) joint stiffness at every waypoint [N·m/rad]: the schedule's when it was
-        kept, else the constant Kj on every row."""
+        kept, else the constant Kj on every row.
+        """
         if self.schedule is not None:
             return self.schedule.kj
         return np.tile(self.kj, (self.resolved.path.n, 1))
@@ -77,6 +83,7 @@ class Run:
 
     @property
     def joint_names(self) -> list[str]:
+        """The arm's actuated joints, in the order of q's columns."""
         return list(self.resolved.arm.joint_names)
 
     @property
@@ -90,13 +97,14 @@ class Run:
         return self.verification.evaluation.beta
 
 
-TaskSource = str | Path | dict | Task
+TaskSource = str | Path | dict[str, Any] | Task
 
 
-def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict, Resolved]:
+def load_and_resolve(source: TaskSource, base_dir: str | Path | None = None) -> tuple[Task, dict[str, Any], Resolved]:
     """Load a task (a YAML file's path, a mapping as read from YAML, or a `Task`) and
     resolve it against the robot. Relative paths in a mapping or `Task` (URDF, CSV)
-    resolve against `base_dir` (default: the working directory)."""
+    resolve against `base_dir` (default: the working directory).
+    """
     if isinstance(source, (str, Path)):
         task_file = Path(source)
         task, raw = load_task(task_file)
@@ -119,7 +127,8 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2).
     `on_resolved(resolved)` is called once the task is resolved, before any stage computes
     (to start work that needs the task but not its result). `certify_result` runs the
-    certificate stage as `solver.certify: true` does."""
+    certificate stage as `solver.certify: true` does.
+    """
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 
@@ -161,14 +170,7 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
     sched = None
     if res.scheduled:  # Kj per waypoint, from the constant-Kj result (strategy/schedule.py)
         t0 = stage("schedule")
-        sched = schedule(res, kj, opt)
-        if sched.kept:
-            opt.q, opt.chosen = sched.q, f"{opt.chosen} + schedule"
-            for i, w in enumerate(opt.waypoints):
-                w.q, w.axis_error_deg = sched.q[i], float(sched.axis_error_deg[i])
-        opt.stages.append({"stage": "schedule", "time_s": sched.time_s,
-                           "mean_axis_error_deg": float(sched.axis_error_deg.mean()),
-                           "max_axis_error_deg": float(sched.axis_error_deg.max()), "note": sched.note})
+        sched = run_schedule_stage(res, kj, opt)
         timings["schedule"] = time.perf_counter() - t0
     kj_used = kj if sched is None else sched.kj
 
@@ -199,11 +201,27 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
                certificate=cert)
 
 
+def run_schedule_stage(res: Resolved, kj: np.ndarray, opt: Optimized) -> Scheduled:
+    """The stiffness schedule from the constant-Kj result `opt` (Kj [N·m/rad]); where it is kept,
+    its trajectory becomes `opt`'s, and the stage joins `opt.stages` either way.
+    """
+    sched = schedule(res, kj, opt)
+    if sched.kept:
+        opt.q, opt.chosen = sched.q, f"{opt.chosen} + schedule"
+        for i, w in enumerate(opt.waypoints):
+            w.q, w.axis_error_deg = sched.q[i], float(sched.axis_error_deg[i])
+    opt.stages.append({"stage": "schedule", "time_s": sched.time_s,
+                       "mean_axis_error_deg": float(sched.axis_error_deg.mean()),
+                       "max_axis_error_deg": float(sched.axis_error_deg.max()), "note": sched.note})
+    return sched
+
+
 def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray,
-                         act: ActiveResult | None):
+                         act: ActiveResult | None) -> ControllerResult:
     """The controller-rate trajectory of q (N,n) [rad] with kj [N·m/rad], the active stiffness
     at every sample where there is one; its checks, and the clearance between the waypoints,
-    join verify's."""
+    join verify's.
+    """
     from gcss_cli.control.controller import run_controller, sample_active
 
     ctl = run_controller(res, task, q, kj)
@@ -219,7 +237,8 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
 def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,
                baseline_kj: np.ndarray) -> ActiveResult:
     """The active-stiffness stage on the optimised q and the baseline IK; its checks replace
-    verify's `axis_error_deg` (the total's now) and join the others."""
+    verify's `axis_error_deg` (the total's now) and join the others.
+    """
     assert task.stiffness.active is not None
     settings = ActiveSettings.of(task.stiffness.active)
     act = active_stage(res, q, kj, baseline_q, baseline_kj, settings, passive_axis_check(ver.checks))
@@ -233,7 +252,8 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
     mapping or a `Task`) with joint stiffness kj (n,) [N·m/rad] (default the task's
     `stiffness.joint`), and check the task's `verify` thresholds, the joint limits and the
     step bounds (with `stiffness.active`, on the total stiffness): what `gcss verify` does,
-    without files. Raises `GcssError` for bad input."""
+    without files. Raises `GcssError` for bad input.
+    """
     from gcss_cli.errors import GcssError
 
     task, _, res = load_and_resolve(source, base_dir)

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from rich.markup import escape
 from rich.table import Table
 
 from gcss_cli.core.evaluate import Evaluation, joint_steps
+from gcss_cli.core.verify import Check
 
 
 def _fmt(v: float, unit: str = "") -> str:
@@ -17,13 +21,15 @@ def _fmt(v: float, unit: str = "") -> str:
     return s + unit
 
 
-def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluation, opt_q, kj) -> Table:
+def comparison_table(title: str, base: Evaluation | None, base_q: np.ndarray | None, opt: Evaluation,
+                     opt_q: np.ndarray, kj: np.ndarray) -> Table:
+    """Baseline IK against the optimised trajectory: axis error, β, pose errors, joint steps; Kj below."""
     tab = Table(title=title, title_justify="left")
     tab.add_column("metric")
     if base is not None:
         tab.add_column("baseline IK", justify="right")
     tab.add_column("optimised", justify="right")
-    rows = [
+    rows: list[tuple[str, Callable[[Evaluation, np.ndarray], Any]]] = [
         ("axis error max [deg]", lambda e, q: e.axis_error_deg.max()),
         ("axis error mean [deg]", lambda e, q: e.axis_error_deg.mean()),
         ("axis error p95 [deg]", lambda e, q: np.percentile(e.axis_error_deg, 95)),
@@ -34,7 +40,7 @@ def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluatio
         ("largest joint step [rad]", lambda e, q: joint_steps(q).max() if len(q) > 1 else 0.0),
     ]
     for name, fn in rows:
-        cells = [_fmt(float(fn(base, base_q)))] if base is not None else []
+        cells = [_fmt(float(fn(base, base_q)))] if base is not None and base_q is not None else []
         tab.add_row(escape(name), *cells, _fmt(float(fn(opt, opt_q))))
     kj = np.asarray(kj, dtype=float)
     if kj.ndim == 2 and np.ptp(kj, axis=0).max() > 0:  # a schedule: each joint's range along the path
@@ -46,10 +52,11 @@ def comparison_table(title: str, base: Evaluation | None, base_q, opt: Evaluatio
     return tab
 
 
-def checks_table(checks) -> Table:
+def checks_table(checks: list[Check]) -> Table:
+    """One row per check of verify: result, value, limit and detail."""
     tab = Table(title="checks (verify)", title_justify="left")
-    for c in ("check", "result", "value", "limit", "detail"):
-        tab.add_column(c, justify="right" if c in ("value", "limit") else "left")
+    for col in ("check", "result", "value", "limit", "detail"):
+        tab.add_column(col, justify="right" if col in ("value", "limit") else "left")
     for c in checks:
         tab.add_row(c.name, "[green]pass[/]" if c.passed else "[red]FAIL[/]", _fmt(c.value), _fmt(c.limit),
                     escape(c.detail))
@@ -86,15 +93,17 @@ def shortfall(ev: Evaluation, limit_deg: float) -> str:
             f"mean {ev.axis_error_deg.mean():.3g}°")
 
 
-def timings_line(timings: dict) -> str:
+def timings_line(timings: dict[str, float]) -> str:
+    """The seconds each stage took, on one line."""
     return escape("time [s]: ") + ", ".join(f"{k} {v:.3f}" for k, v in timings.items())
 
 
 
 
-def active_line(summary: dict) -> str:
+def active_line(summary: dict[str, Any]) -> str:
     """One line on the active stiffness (report.json's `active`): the effort along the
-    optimised trajectory and the baseline IK, and what the null-space shaping saves."""
+    optimised trajectory and the baseline IK, and what the null-space shaping saves.
+    """
     o, b, saving = summary["optimized"], summary["baseline"], summary["mean_effort_saving"]
     saved = "" if saving is None else f"; the null-space shaping saves {100 * saving:.1f} % of it"
     return (f"active stiffness (largest eigenvalue) along the optimised trajectory: mean "
@@ -102,9 +111,10 @@ def active_line(summary: dict) -> str:
             f"{o['zero_waypoints']} waypoints; along the baseline IK: mean {b['effort_mean_N_per_m']:.4g} N/m{saved}")
 
 
-def certificate_line(summary: dict) -> str:
+def certificate_line(summary: dict[str, Any]) -> str:
     """One line on the certificate (report.json's `reachable.certificate`): the lower bound on
-    any executable trajectory's mean axis error, the result's gap to it, or why there is none."""
+    any executable trajectory's mean axis error, the result's gap to it, or why there is none.
+    """
     if not summary["computed"]:
         return f"certificate: not computed ({summary['reason']})"
     closed = "" if summary["walks_closed"] else "; a walk along a self-motion curve did not close: an estimate only"

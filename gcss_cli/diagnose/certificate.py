@@ -102,7 +102,8 @@ class Certificate:
 
 def curve_joints(res: Resolved) -> tuple[np.ndarray | None, str]:
     """(mask (n,) of the joints that move something that counts, "") where the self-motion
-    is a curve in them; (None, why not) otherwise."""
+    is a curve in them; (None, why not) otherwise.
+    """
     arm = res.arm
     rel = ~free_joints(arm, res.pose_idx)
     dims = int(rel.sum()) - len(res.pose_idx)
@@ -130,7 +131,8 @@ class _Curve:
     def project(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Gauss–Newton on the joints that count (the others kept) from q (M,n): the
         configurations reached, whether each holds the pose, whether each is within the
-        joint limits."""
+        joint limits.
+        """
         q = np.array(q, dtype=float)
         lo, hi = self.res.arm.lower, self.res.arm.upper
         for _ in range(self.s.newton_steps):
@@ -150,7 +152,8 @@ class _Curve:
     def error_rates(self, q: np.ndarray, kj: np.ndarray, scale: np.ndarray, step: float = 1e-6) -> np.ndarray:
         """(M,) |de/ds| [deg per step bound] of the axis error e along the curve at q, s its
         length measured by the largest joint's motion over its step bound (central
-        differences along the tangent)."""
+        differences along the tangent).
+        """
         t = self.tangents(q)
         t = t / np.abs(t / scale).max(axis=1, keepdims=True)  # one step bound on the largest joint
         rows = batch.select_rows(self.res.sel)
@@ -173,7 +176,8 @@ def sample_curve(curve: _Curve, seeds: np.ndarray, scale: np.ndarray) -> tuple[n
     """Samples (M,n) of the waypoint's self-motion curve from `seeds` (K,n), scale (count,)
     the step bound of the joints that count [rad]; the covering radius r [step bounds]; whether
     every walk closed (module's docstring: it did not where a walked point lost the pose
-    inside the joint limits, or after `max_rounds`)."""
+    inside the joint limits, or after `max_rounds`).
+    """
     s, rel = curve.s, curve.rel
     q, on, inside = curve.project(seeds)
     qs = q[on & inside]
@@ -216,7 +220,8 @@ def covered_error(x: np.ndarray, err: np.ndarray, rate: np.ndarray, radius: floa
     have: samples x (M,d) in step bounds, their errors err [deg] and rates along the curve
     [deg per step bound]. Such a point is within `radius` of a sample b within 2·radius of
     the sample (covering), so its error is at least e_b − radius·(the largest rate of the
-    samples within 2·radius), the rate between samples taken to be at most that largest."""
+    samples within 2·radius), the rate between samples taken to be at most that largest.
+    """
     if not np.isfinite(radius):
         return np.zeros(len(err))
     tree = cKDTree(x)
@@ -232,7 +237,8 @@ def _least_path(samples: list[np.ndarray], costs: list[np.ndarray], limits: list
                 ) -> tuple[float, list[int]] | None:
     """The least summed cost over one sample per waypoint with every step within its limit
     (limits[i−1] (d,) [rad] per joint between waypoints i−1 and i; samples (M_i, d)): the
-    sum and the samples' indices; None when no path links the waypoints."""
+    sum and the samples' indices; None when no path links the waypoints.
+    """
     cost = costs[0].astype(float).copy()
     back = []
     for i in range(1, len(samples)):
@@ -261,7 +267,8 @@ def _least_path(samples: list[np.ndarray], costs: list[np.ndarray], limits: list
 class SampledCurves:
     """Every waypoint's samples (M_i,n) [rad], their axis errors and covered-error bounds
     [deg] (`covered_error`), covering radii [step bounds] and scales (the step bound of the
-    joints that count there [rad]), and whether each waypoint's walk closed."""
+    joints that count there [rad]), and whether each waypoint's walk closed.
+    """
 
     rel: np.ndarray  # (n,) the joints that count
     q: list[np.ndarray]
@@ -275,7 +282,8 @@ class SampledCurves:
 def sample_curves(res: Resolved, kj: np.ndarray, q: np.ndarray, rel: np.ndarray, s: CertifySettings) -> SampledCurves:
     """Samples of every waypoint's self-motion curve (`sample_curve`), seeded by the previous
     waypoint's samples, the trajectory q (N,n) [rad] (whose free joints' values every sample
-    takes) and, at the first waypoint and every `seed_every`-th, random seeds."""
+    takes) and, at the first waypoint and every `seed_every`-th, random seeds.
+    """
     arm, n_wp = res.arm, res.path.n
     kin = batch.BatchKinematics(arm)
     rows = batch.select_rows(res.sel)
@@ -314,7 +322,8 @@ def certify(res: Resolved, kj: np.ndarray, q: np.ndarray, settings: CertifySetti
     """The certified lower bound on the mean axis error of any executable trajectory of the
     task with Kj kj (n,) [N·m/rad] (module's docstring), sampled from the trajectory q
     (N,n) [rad] and random seeds, and the best executable path through the samples (its
-    free joints' values q's)."""
+    free joints' values q's).
+    """
     s = settings or CertifySettings()
     t0 = time.perf_counter()
     rel, why = curve_joints(res)
@@ -349,7 +358,8 @@ CERTIFICATE_STAGE = "certificate's path, whole-path problem"
 def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) -> Optimized:
     """opt, or the certificate's best path through its samples refined by the whole-path
     problem where that is executable (and playable by a controller at the waypoints) and
-    costs less (`core.sweep.dp_cost`); the stage is added to opt's stages either way."""
+    costs less (`core.sweep.dp_cost`); the stage is added to opt's stages either way.
+    """
     from gcss_cli.strategy import wholepath
     from gcss_cli.strategy.method import axis_errors, executable, path_nlp
 
@@ -380,7 +390,8 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
 
 def _verified_better(res: Resolved, kj: np.ndarray, q: np.ndarray, q_now: np.ndarray) -> bool:
     """Does verify's independent recomputation find q (N,n) of less cost (`dp_cost`) than
-    q_now, passing every check other than the axis that q_now passes?"""
+    q_now, passing every check other than the axis that q_now passes?
+    """
     new, now = verify(res, q, kj), verify(res, q_now, kj)
     kept = {c.name for c in now.checks if c.passed and c.name != "axis_error_deg"}
     if any(c.name in kept and not c.passed for c in new.checks):

@@ -37,7 +37,7 @@ JOINT_STATE_MSGDEF = ("std_msgs/Header header\nstring[] name\nfloat64[] position
                       "float64[] effort\n" + _SEP + _HEADER + _SEP + _TIME)
 
 
-def _stamp(t_s: float) -> dict:
+def _stamp(t_s: float) -> dict[str, int]:
     """[s] → {sec, nanosec}, rounded to the nanosecond."""
     ns = round(float(t_s) * 1e9)
     return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
@@ -70,7 +70,7 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
                                 {"header": {"stamp": _stamp(t[k]), "frame_id": ""}, "name": names,
                                  "position": q[k].tolist(), "velocity": qd[k].tolist(), "effort": []},
                                 log_time=ns, publish_time=ns)
-            w.finish()
+            w.finish()  # type: ignore[no-untyped-call]
         tmp.replace(path)
     except OSError as e:
         raise OutputError(f"cannot write: {e}", file=path) from e
@@ -79,7 +79,8 @@ def write_mcap(path: str | Path, joint_names: list[str], t: np.ndarray, q: np.nd
 
 def read_mcap(path: str | Path) -> dict[str, Any]:
     """An export read back: joint_names, and from /joint_trajectory t [s], q, qd, qdd; from
-    /joint_states states_t [s], states_q, states_qd."""
+    /joint_states states_t [s], states_q, states_qd.
+    """
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -97,8 +98,8 @@ def read_mcap(path: str | Path) -> dict[str, Any]:
     if traj is None:
         raise OutputError(f"no {TRAJECTORY_TOPIC} message", file=path)
 
-    def secs(d):
-        return d.sec + d.nanosec * 1e-9
+    def secs(d: Any) -> float:
+        return float(d.sec + d.nanosec * 1e-9)
 
     pts = traj.points
     return {"joint_names": list(traj.joint_names),
@@ -115,9 +116,10 @@ class FailingTrajectory(OutputError):
     exit_code = 1
 
 
-def failing_controller_checks(folder: Path) -> list[dict]:
+def failing_controller_checks(folder: Path) -> list[dict[str, Any]]:
     """The controller checks (`controller_*`) that DIR/report.json records as failed; `OutputError`
-    when report.json is missing, unreadable or has no checks."""
+    when report.json is missing, unreadable or has no checks.
+    """
     from gcss_cli.output.files import read_report_json
 
     rep, why = read_report_json(folder / "report.json")
@@ -132,7 +134,8 @@ def failing_controller_checks(folder: Path) -> list[dict]:
 def export_folder(folder: str | Path, target: str | Path, force: bool = False) -> Path:
     """DIR/controller.csv (joint names from DIR/result.npz) → an MCAP file. A folder whose
     controller checks fail (report.json) is refused with `FailingTrajectory` naming them,
-    unless `force`."""
+    unless `force`.
+    """
     from gcss_cli.control.controller import read_csv
     from gcss_cli.output.files import load_result
 
