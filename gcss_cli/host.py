@@ -236,3 +236,17 @@ def follow_umask(path: Path, folder: bool) -> None:
     """Give `path` the mode a plain `mkdir` or `open` would have given it (0777 or 0666 less
     the umask): for what `tempfile` made private (0700 / 0600) before it takes its final name."""
     os.chmod(path, (0o777 if folder else 0o666) & ~umask())
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """The BLAS libraries NumPy and SciPy load (OpenBLAS, MKL) run on one thread inside the
+    block, whatever OPENBLAS_NUM_THREADS says: a sum split over threads adds in another
+    order, and on a task whose Eq. 13 or sweep passes near a tie (two stiffnesses equal) the
+    last bits decide the result. With it, the CLI and the API, with any thread setting,
+    compute the same joints."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+

@@ -91,11 +91,14 @@ def test_exact_axis_conditions_hand_computed():
     # 3-D along: the ellipsoid's major axis meets both equalities and both inequalities
     js3 = np.diag([1.0, 2.0, 3.0])
     a, b = ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "along")
-    eq, ineq, _, _ = ellipse.exact_axis_conditions(js3, None, np.ones(3), a, b, 0.02)
+    eq, ineq, _, _ = ellipse.exact_axis_conditions(js3, None, np.ones(3), a, b, 0.02, ratio=1.5)
     np.testing.assert_allclose(eq, 0.0, atol=1e-15)
-    # M = diag(4, 9)/14 − (1/14 + 0.02)·I in some basis of the plane: trace and determinant
-    m = np.array([4 / 14, 9 / 14]) - (1 / 14 + 0.02)
+    # M = (diag(4, 9) − 1.5·1·I)/14 in some basis of the plane: trace and determinant
+    m = (np.array([4.0, 9.0]) - 1.5) / 14
     np.testing.assert_allclose(ineq, [m.sum(), m.prod()], rtol=1e-12)
+    # λ1/λ2 = 4 here: a ratio above it makes M indefinite (a negative determinant)
+    assert ellipse.exact_axis_conditions(js3, None, np.ones(3), a, b, ratio=4.5)[1][1] < 0
+    assert ellipse.major_ratio(ellipse.decompose(ellipse.compliance(js3, np.ones(3)))) == pytest.approx(4.0)
     assert ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "perpendicular") is None
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcss_cli import host
 from gcss_cli.api.preflight import load_task, task_from_dict
 from gcss_cli.api.resolve import Resolved, resolve, with_file
 from gcss_cli.core.active import (
@@ -115,7 +116,15 @@ def run(source: TaskSource, progress: Callable[[str, int, int], None] | None = N
         base_dir: str | Path | None = None, on_resolved: Callable[[Resolved], None] | None = None) -> Run:
     """Run every stage on a task (see `load_and_resolve`). Raises `GcssError` for bad input (exit 2).
     `on_resolved(resolved)` is called once the task is resolved, before any stage computes
-    (to start work that needs the task but not its result)."""
+    (to start work that needs the task but not its result). BLAS runs on one thread
+    throughout (`host.one_blas_thread`), so the result does not depend on the machine's
+    thread settings."""
+    with host.one_blas_thread():
+        return _run(source, progress, base_dir, on_resolved)
+
+
+def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
+         base_dir: str | Path | None, on_resolved: Callable[[Resolved], None] | None) -> Run:
     timings: dict[str, float] = {}
     t_all = time.perf_counter()
 

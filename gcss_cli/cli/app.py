@@ -190,8 +190,10 @@ def _explain_failure(out, r, miss: str) -> None:
                                        d.bound_jumps, d.axis_turn, d.corner_room, d.exact_branch,
                                        d.exact_branch_room)
         out.print(f"each waypoint alone can reach: mean {rs['bound_mean_deg']:.3g}°, max {rs['bound_max_deg']:.3g}° "
-                  f"(multi-start bound); the trajectory: mean {rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
-                  f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj "
+                  f"(multi-start estimate: the best found, not a proven bound); the trajectory: mean "
+                  f"{rs['trajectory_mean_deg']:.3g}°. Above the threshold, "
+                  f"{rs['waypoints_limited_by_robot_and_kj']} waypoints are limited by the robot and Kj as far as the "
+                  "starts found "
                   f"({rs['waypoints_robot_limited_and_above_bound']} of them also by the trajectory, more than the "
                   f"threshold above their bound), {rs['waypoints_limited_by_trajectory']} by the trajectory alone "
                   f"(continuity, velocity limits)")

@@ -35,6 +35,12 @@ class Evaluation:
     held_rotation_error_rad: np.ndarray  # (N,) max |.| over held rx,ry,rz
     ee_position: np.ndarray  # (N,3) [m]
     singular: np.ndarray  # (N,) bool: compliance numerically singular
+    # (N,) λ1/λ2, the largest stiffness over the second largest (`ellipse.major_ratio`): near 1
+    # the major axis is barely defined, and a small joint error turns it far
+    major_ratio: np.ndarray | None = None
+    # (N,) [deg] how far the major axis turns, at most, under a joint error of JOINT_ERROR_RAD
+    # (first order: the largest singular value of ∂u/∂q times it)
+    axis_turn_deg: np.ndarray | None = None
 
     def summary(self) -> dict:
         e = self.axis_error_deg
@@ -44,7 +50,34 @@ class Evaluation:
             "position_error_m_max": float(self.held_position_error_m.max()),
             "orientation_error_rad_max": float(self.held_rotation_error_rad.max()),
             "singular_waypoints": [int(i) for i in np.flatnonzero(self.singular)],
+            # in 3-D (in a plane it is λmax/λmin, `beta`): how distinct the major axis is
+            **({"major_ratio": {"min": float(self.major_ratio.min()),
+                                "per_waypoint": [float(v) for v in self.major_ratio]}}
+               if self.major_ratio is not None and self.stiffness.shape[1] == 3 else {}),
+            **({"axis_turn_deg_per_joint_error": {"joint_error_rad": JOINT_ERROR_RAD,
+                                                  "mean": float(self.axis_turn_deg.mean()),
+                                                  "max": float(self.axis_turn_deg.max())}}
+               if self.axis_turn_deg is not None and self.stiffness.shape[1] == 3 else {}),
         }
+
+
+JOINT_ERROR_RAD = 1e-3  # the joint error [rad] whose effect on the major axis the report states
+
+
+def axis_turn_deg(res: Resolved, q: np.ndarray, kj: np.ndarray, joint_error_rad: float = JOINT_ERROR_RAD
+                  ) -> np.ndarray:
+    """(N,) [deg] the largest turn of the major axis under a joint error of norm
+    `joint_error_rad` [rad] at each waypoint of q (N,n), to first order: ‖∂u/∂q‖₂ times it
+    (`ellipse.axis_derivative`; large where the two stiffest directions nearly cross)."""
+    from gcss_cli.model import batch
+
+    b = batch.BatchKinematics(res.arm)(q)
+    rows = batch.select_rows(res.sel)
+    js, djs = b.jv[:, rows], batch.linear_jacobian_derivative(b)[:, rows]
+    kj = kj_per_waypoint(kj, len(q))
+    du = ellipse.axis_derivative(ellipse.decompose(ellipse.compliance(js, kj)),
+                                 ellipse.compliance_derivative(js, djs, kj))
+    return np.rad2deg(np.linalg.norm(du, ord=2, axis=(-2, -1)) * joint_error_rad)
 
 
 def kj_per_waypoint(kj: np.ndarray, n_wp: int) -> np.ndarray:
@@ -83,7 +116,8 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
         position_error=perr, rotation_error=rerr,
         held_position_error_m=np.linalg.norm(perr[:, pos_held], axis=1) if pos_held.size else np.zeros(n_wp),
         held_rotation_error_rad=np.abs(rerr[:, rot_held]).max(axis=1) if rot_held.size else np.zeros(n_wp),
-        ee_position=eep, singular=e.singular,
+        ee_position=eep, singular=e.singular, major_ratio=ellipse.major_ratio(e),
+        axis_turn_deg=axis_turn_deg(res, q, kj) if js.shape[1] == 3 else None,
     )
 
 

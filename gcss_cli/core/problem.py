@@ -41,7 +41,7 @@ class WaypointProblem:
         self._q: np.ndarray | None = None
         self._key = b""
         self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
-        self._axis: tuple | None = None  # (Kin, frame, exact_axis_conditions) last computed
+        self._axis: tuple | None = None  # (Kin, frame, exact_axis_conditions, margin) last computed
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
@@ -115,16 +115,19 @@ class WaypointProblem:
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
                                              self.alpha)[0]
 
-    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True):
-        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`.
+    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True,
+                   margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO):
+        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`
+        and the margins `margin` (a plane) and `ratio` (3-D).
         Computed once a point and frame: SLSQP asks for the equalities and the margins, then
         for both Jacobians, at the same q (the derivatives are added once they are asked for;
         the values are the same either way)."""
         k = self.kin(q)
         hit = self._axis
-        if hit is None or hit[0] is not k or hit[1] is not frame or (grad and hit[2][2] is None):
+        if (hit is None or hit[0] is not k or hit[1] is not frame or hit[3] != (margin, ratio)
+                or (grad and hit[2][2] is None)):
             hit = (k, frame, ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj,
-                                                           *frame))
+                                                           *frame, margin=margin, ratio=ratio), (margin, ratio))
             self._axis = hit
         return hit[2]
 

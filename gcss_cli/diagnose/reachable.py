@@ -13,9 +13,10 @@ import numpy as np
 
 from gcss_cli.core.problem import project_to_pose, stack_blocks
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import problem_at, solve_waypoint, step_limit, step_ratios, waypoint_bounds
+from gcss_cli.core.sweep import problem_at, solve_waypoint, step_limit, step_ratios
 from gcss_cli.model import ellipse
 from gcss_cli.model.kinematics import free_joints
+from gcss_cli.strategy.exact import exact_step
 
 
 @dataclass
@@ -165,51 +166,6 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
 
 
 EXACT_BOUND_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
-EXACT_STEP_MAXITER = 100
-
-
-def step_weights(lim: np.ndarray) -> np.ndarray:
-    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
-    distance in step bounds."""
-    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
-
-
-def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
-               q_prev: np.ndarray | None = None, prev: int | None = None) -> np.ndarray | None:
-    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
-    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions`, margin
-    kept), within one step bound of q_prev at waypoint `prev` when given; None where SLSQP
-    finds none."""
-    from scipy.optimize import minimize
-
-    frame = ellipse.axis_frame(res.desired[i], res.mode)
-    if frame is None:
-        return None
-    prob = problem_at(res, i, kj)
-    lo, hi = waypoint_bounds(res, i, q_prev, prev)
-    w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
-
-    def fun(x):
-        r = x - target
-        return 0.5 * float(r @ (w * r)), w * r
-
-    def eq(x):
-        return np.concatenate([prob.constraint(x), prob.exact_axis(x, frame, grad=False)[0]])
-
-    def eq_jac(x):
-        return np.vstack([prob.constraint_jac(x), prob.exact_axis(x, frame)[2]])
-
-    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
-            {"type": "ineq", "fun": lambda x: prob.exact_axis(x, frame, grad=False)[1],
-             "jac": lambda x: prob.exact_axis(x, frame)[3]}]
-    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
-                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
-    x = np.clip(x, lo, hi)
-    if np.abs(eq(x)).max() > res.solver.ctol or prob.exact_axis(x, frame, grad=False)[1].min() < -1e-9:
-        return None
-    return x
-
-
 PAIR_STARTS = 30  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
 # SLSQP iterations a start: the starts that find a pair converge within it, and those that
 # do not stop sooner (`bench/pair_maxiter.py`: the same pairs as with 100 on every task it runs)

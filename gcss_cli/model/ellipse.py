@@ -228,6 +228,18 @@ def residual_and_jacobian(
 EXACT_MARGIN = 0.02
 
 
+# … and in 3-D, where the two largest stiffnesses may be close while λmax/λmin is large, the
+# margin is on their ratio: λ1/λ2 ≥ this, so the major axis is distinct (not at a crossing
+# of the two stiffest directions, where it is undefined)
+MAJOR_RATIO = 1.01
+
+
+def major_ratio(e: Ellipse) -> np.ndarray:
+    """λ1/λ2 = σ1/σ0 (…,): the largest stiffness over the second largest (1 where the two
+    stiffest directions cross and the major axis is undefined)."""
+    return e.sigma[..., 1] / e.sigma[..., 0]
+
+
 def guaranteed_ratio(margin: float = EXACT_MARGIN) -> float:
     """The least λmax/λmin that the margin of `exact_axis_conditions` leaves in a plane."""
     return (1 + margin) / (1 - margin)
@@ -253,14 +265,15 @@ def _quad(x: np.ndarray, m: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,
-                          margin: float = EXACT_MARGIN
+                          margin: float = EXACT_MARGIN, ratio: float = MAJOR_RATIO
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The major axis exactly along `a` (…, m) as smooth conditions on the compliance C
     (Eq. 2), normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
     eigenvector of C; B (…, m−1, m) from `axis_frame`) and inequalities ≥ 0 that make it the
     one of least compliance with room to spare — in a plane (bᵀCb − aᵀCa)/tr C − margin,
     i.e. λmax/λmin ≥ (1 + margin)/(1 − margin); in 3-D the trace and determinant of
-    M = BᵀCB/tr C − (aᵀCa/tr C + margin)·I (both ≥ 0: M is positive semidefinite).
+    M = (BᵀCB − ratio·aᵀCa·I)/tr C (both ≥ 0: M is positive semidefinite), i.e. the two
+    largest stiffnesses keep λ1/λ2 ≥ `ratio` (`major_ratio`).
 
     Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
     the axis through a round ellipse to turn it quickly (a polyline's corner).
@@ -275,7 +288,7 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     if planar:
         ineq = (_quad(b[..., 0, :], cn, b[..., 0, :]) - aca - margin)[..., None]
     else:
-        mm = np.einsum("...ka,...ab,...lb->...kl", b, cn, b) - (aca + margin)[..., None, None] * np.eye(2)
+        mm = np.einsum("...ka,...ab,...lb->...kl", b, cn, b) - (ratio * aca)[..., None, None] * np.eye(2)
         ineq = np.stack([mm[..., 0, 0] + mm[..., 1, 1], np.linalg.det(mm)], axis=-1)
     if djs is None:
         return eq, ineq, None, None
@@ -287,7 +300,8 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
         b0 = b[..., 0, :]
         d_ineq = (np.einsum("...a,...abp,...b->...p", b0, dcn, b0) - d_aca)[..., None, :]
     else:
-        dm = np.einsum("...ka,...abp,...lb->...klp", b, dcn, b) - d_aca[..., None, None, :] * np.eye(2)[:, :, None]
+        dm = (np.einsum("...ka,...abp,...lb->...klp", b, dcn, b)
+              - ratio * d_aca[..., None, None, :] * np.eye(2)[:, :, None])
         d_det = (dm[..., 0, 0, :] * mm[..., 1, 1, None] + mm[..., 0, 0, None] * dm[..., 1, 1, :]
                  - dm[..., 0, 1, :] * mm[..., 1, 0, None] - mm[..., 0, 1, None] * dm[..., 1, 0, :])
         d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], d_det], axis=-2)

@@ -197,11 +197,12 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
 
 
 BASELINE_STAGE = "baseline IK"
+EXACT_START_STAGE = "sweep from an exact-axis start"
 GLOBAL_STAGE = "global search"
 GUIDED_STAGE = "sweep along the global search"
 EXACT_STAGE = "whole-path problem, axis held exactly"
 NLP_STAGE = "whole-path problem"
-STAGES = (BASELINE_STAGE, GLOBAL_STAGE, GUIDED_STAGE, EXACT_STAGE, NLP_STAGE)
+STAGES = (BASELINE_STAGE, EXACT_START_STAGE, GLOBAL_STAGE, GUIDED_STAGE, EXACT_STAGE, NLP_STAGE)
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
@@ -220,10 +221,69 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         return _result(s, sweep)
     if baseline_q is not None and BASELINE_STAGE not in without:
         s.add(BASELINE_STAGE, baseline_q, time.perf_counter())
+    starts = _exact_start_sweeps(s, sweep, baseline_q) if EXACT_START_STAGE not in without else []
+    if EXACT_STAGE not in without and not s.settled():
+        _exact_from_sweeps(s, starts)
+    if s.settled():
+        return _result(s, sweep)
     sampled_q = _searches(s, sweep, without)
     out = _result(s, sweep)
     out.sampled_q = sampled_q
     return out
+
+
+# Random starts of the exact-axis solve at the first waypoint, after the sweep's and the
+# baseline's configurations (`exact.exact_starts`), and the most sweeps run from what they find
+EXACT_STARTS = 8
+EXACT_SWEEPS = 4
+
+
+def _exact_start_sweeps(s: Search, sweep: Optimized, baseline_q: np.ndarray | None) -> list[np.ndarray]:
+    """Sweeps started from configurations that hold the axis exactly at the first waypoint
+    (`exact.exact_starts`: smooth conditions with a margin, so a start is never at a
+    crossing of the two stiffest directions), until one meets the threshold everywhere;
+    each joins the candidates. Returns the starts found (none where the mode has no single
+    axis, perpendicular in 3-D)."""
+    from gcss_cli.strategy.exact import SAME_START_RAD, exact_starts
+
+    res, t0 = s.res, time.perf_counter()
+    if s.out_of_time() or ellipse.axis_frame(res.desired[0], res.mode) is None:
+        return []
+    guesses = [sweep.q[0]] + ([baseline_q[0]] if baseline_q is not None else [])
+    starts = exact_starts(res, s.kj, guesses, EXACT_STARTS, seed=res.solver.seed)
+    if not starts:
+        s.stages.append(Stage(EXACT_START_STAGE, time.perf_counter() - t0,
+                              note="no configuration holds the axis exactly at waypoint 0 (from the starts tried)"))
+    # a start where the sweep began is the sweep again
+    fresh = [q0 for q0 in starts if np.abs(q0 - sweep.q[0]).max() > SAME_START_RAD]
+    for k, q0 in enumerate(fresh[:EXACT_SWEEPS]):
+        if s.settled() or s.out_of_time():
+            break
+        progress = (lambda i, n: s.progress(EXACT_START_STAGE, i, n)) if s.progress else None
+        s.add(EXACT_START_STAGE, greedy(res, s.kj, q0, progress).q, t0,
+              note=f"start {k + 1} of {len(fresh)} new ones")
+        t0 = time.perf_counter()
+    return starts
+
+
+def _exact_from_sweeps(s: Search, starts: list[np.ndarray]) -> None:
+    """The whole-path problem with the axis held exactly, from the best sweep, where every
+    waypoint alone can hold the axis exactly (`exact.each_holds_exactly`, from several
+    starts a waypoint) and some start holds it at the first: the refiner runs on what the
+    waypoints can do, not on whether one local solve from a sample missed."""
+    from gcss_cli.strategy.exact import each_holds_exactly
+
+    res = s.res
+    frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
+    if not starts or any(f is None for f in frames) or not s.candidates or s.out_of_time():
+        return
+    best, t0 = s.best(), time.perf_counter()
+    if not each_holds_exactly(res, s.kj, best.q, best.error_deg, starts):
+        s.stages.append(Stage(EXACT_STAGE, time.perf_counter() - t0,
+                              note=f"not run from {best.label}: a waypoint holds the axis exactly from none of "
+                                   "the starts tried"))
+        return
+    _whole_path(s, EXACT_STAGE, best, frames)
 
 
 def _cores() -> int:
@@ -364,7 +424,12 @@ def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None 
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)
-    c = s.add(name, q, t0, note=f"from {start.label}: {sol.status}, {sol.iterations} iterations")
+    note = f"from {start.label}: {sol.status}, {sol.iterations} iterations"
+    if exact_axis is not None and sol.status == "Infeasible_Problem_Detected":
+        # not a solution of the problem asked: said so, and judged only as a trajectory like any other
+        note += (" (IPOPT found the axis held exactly, with its margin, infeasible from this "
+                 "start; the result is kept only as an executable trajectory)")
+    c = s.add(name, q, t0, note=note)
     if s.progress:
         s.progress(name, 1, 1)
     return c

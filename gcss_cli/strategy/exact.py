@@ -1,0 +1,142 @@
+"""Configurations that hold the major axis exactly, found with conditions that stay smooth
+through eigenvalue crossings.
+
+Where the two stiffest directions cross (λ₁ = λ₂), the major axis is undefined and the
+axis error θ is discontinuous; a solver minimising θ (or Eq. 9/10's surrogate) from a
+random start ends there often (on the xArm7 holding only the position, 3-D ellipsoid:
+about half the starts). The conditions of `ellipse.exact_axis_conditions` — the desired
+axis an eigenvector of the compliance, and the margin between it and the next stiffness
+as inequalities — are smooth there and exclude the crossing, so a solve either finds a
+configuration that holds the axis with a distinct major axis or reports that it found
+none.
+
+`exact_step` is that solve at one waypoint (the configuration nearest a target);
+`exact_starts` runs it from several starts at the first waypoint, so the sweep can start
+on a branch that holds the axis instead of at a crossing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcss_cli.core.problem import project_to_pose
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.sweep import problem_at, step_limit, waypoint_bounds
+from gcss_cli.model import ellipse
+
+EXACT_STEP_MAXITER = 100  # SLSQP iterations of one exact-axis solve
+# Two exact-axis configurations closer than this [rad] (largest joint difference) are one
+# start: a sweep from either follows the same branch
+SAME_START_RAD = 1e-3
+
+
+def step_weights(lim: np.ndarray) -> np.ndarray:
+    """1/step bound² per joint (0 where a joint has no velocity limit): a joint-space
+    distance in step bounds."""
+    return np.where(np.isfinite(lim), 1.0 / np.maximum(lim, 1e-12), 0.0) ** 2
+
+
+def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
+               q_prev: np.ndarray | None = None, prev: int | None = None,
+               margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO) -> np.ndarray | None:
+    """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
+    that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions` with
+    `margin` in a plane, `ratio` in 3-D), within one step bound of q_prev at waypoint `prev` when given; None where
+    SLSQP from `start` finds none, or the mode has no single axis (perpendicular in 3-D).
+
+    Args:
+        res: the resolved task.
+        kj: joint stiffness (n,) [N·m/rad].
+        i: the waypoint.
+        start: where SLSQP starts (n,) [rad].
+        target: the configuration to stay near (n,) [rad].
+        q_prev: the neighbour's configuration (n,) [rad] whose step bound applies, if any.
+        prev: the neighbour's waypoint index.
+        margin: in a plane, the least (σmax − σmin)/tr C.
+        ratio: in 3-D, the least λ1/λ2 of the two largest stiffnesses.
+    """
+    from scipy.optimize import minimize
+
+    frame = ellipse.axis_frame(res.desired[i], res.mode)
+    if frame is None:
+        return None
+    prob = problem_at(res, i, kj)
+    lo, hi = waypoint_bounds(res, i, q_prev, prev)
+    w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
+
+    def conditions(x: np.ndarray, grad: bool) -> tuple:
+        return prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio)  # type: ignore[no-any-return]
+
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
+        r = x - target
+        return 0.5 * float(r @ (w * r)), w * r
+
+    def eq(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([prob.constraint(x), conditions(x, False)[0]])
+
+    def eq_jac(x: np.ndarray) -> np.ndarray:
+        return np.vstack([prob.constraint_jac(x), conditions(x, True)[2]])
+
+    cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
+            {"type": "ineq", "fun": lambda x: conditions(x, False)[1], "jac": lambda x: conditions(x, True)[3]}]
+    x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
+                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+    x = np.clip(x, lo, hi)
+    if np.abs(eq(x)).max() > res.solver.ctol or conditions(x, False)[1].min() < -1e-9:
+        return None
+    return np.asarray(x)
+
+
+def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count: int, seed: int,
+                 i: int = 0) -> list[np.ndarray]:
+    """Distinct configurations at waypoint i that hold the pose and the major axis exactly
+    with its margin (`exact_step`), from each of `guesses` (n,) and then from `count`
+    random configurations within the arm's sampling range (projected onto the pose),
+    in the order found; [] where there is no single axis to hold or none is found.
+
+    Args:
+        res: the resolved task.
+        kj: joint stiffness (n,) [N·m/rad].
+        guesses: configurations (n,) [rad] tried first (the sweep's, the baseline's).
+        count: random starts after the guesses.
+        seed: their random seed (the same starts on every run).
+        i: the waypoint.
+    """
+    if ellipse.axis_frame(res.desired[i], res.mode) is None:
+        return []
+    arm = res.arm
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.sampling_range
+    prob = problem_at(res, i, kj)
+    tries = list(guesses) + [project_to_pose(prob, rng.uniform(lo, hi), arm.lower, arm.upper, steps=20)
+                             for _ in range(count)]
+    found: list[np.ndarray] = []
+    for start in tries:
+        x = exact_step(res, kj, i, start, start)
+        if x is not None and all(np.abs(x - f).max() > SAME_START_RAD for f in found):
+            found.append(x)
+    return found
+
+
+def each_holds_exactly(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray,
+                       starts: list[np.ndarray]) -> bool:
+    """Can every waypoint alone (joint limits only) hold the pose and the major axis exactly
+    (`exact_step`)? A waypoint of q (N,n) whose axis error error_deg[i] [deg] is above
+    the threshold is tried from q[i], then from the previous waypoint's exact
+    configuration, then from each of `starts` (n,): no single local solve answers no.
+    The first waypoint that none of them holds answers no (after few solves on a task
+    that cannot hold the axis)."""
+    limit = res.verify.max_axis_error_deg
+    prev: np.ndarray | None = None
+    for i in range(len(q)):
+        if error_deg[i] <= limit:
+            prev = q[i]
+            continue
+        tries = [q[i]] + ([prev] if prev is not None else []) + list(starts)
+        prev = next((x for x in (exact_step(res, kj, i, t, t) for t in tries) if x is not None), None)
+        if prev is None:
+            return False
+    return True
+
+
+__all__ = ["each_holds_exactly", "exact_starts", "exact_step", "step_weights"]

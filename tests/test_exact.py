@@ -1,0 +1,109 @@
+"""Exact-axis configurations (strategy/exact.py) and the method's stages built on them,
+on the xArm7 holding only the tool position with the 3-D ellipsoid along the motion."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import gcss_cli
+from gcss_cli import host
+from gcss_cli.api.pipeline import load_and_resolve
+from gcss_cli.model import batch, ellipse
+from gcss_cli.strategy import exact
+from tests.conftest import ROOT
+
+# a Kj at which the two stiffest directions cross on part of waypoint 0's self-motion
+XARM_KJ = np.array([854.2, 1187.9, 56.2, 543.3, 97.2, 20.7, 63.1])
+TASK = {"name": "xarm7-position", "robot": {"name": "xarm7"},
+        "trajectory": {"type": "line", "start": [0.1872, -0.2613, 0.2106], "offset": [0.0162, 0.136, 0.0911],
+                       "samples": 6, "duration": 0.5},
+        "constraints": {"pose": ["x", "y", "z"]},
+        "stiffness": {"mode": "along", "alpha": 5, "space": "xyz", "joint": XARM_KJ.tolist()}}
+
+
+@pytest.fixture(scope="module")
+def xarm():
+    return load_and_resolve(TASK)[2]
+
+
+def test_exact_starts_hold_the_pose_and_the_axis_with_a_distinct_major_axis(xarm):
+    res = xarm
+    starts = exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)
+    assert starts, "some random start reaches a configuration that holds the axis"
+    q = np.stack(starts)
+    b = batch.BatchKinematics(res.arm)(q)
+    # recomputed from the kinematics: the position held, the axis along the motion, and the
+    # two largest stiffnesses apart by the ratio the conditions keep (no crossing)
+    np.testing.assert_allclose(b.position, np.broadcast_to(res.path.position[0], (len(q), 3)), atol=1e-8)
+    js = b.jv[:, batch.select_rows(res.sel)]
+    e = ellipse.decompose(ellipse.compliance(js, XARM_KJ))
+    assert np.all(ellipse.axis_error_deg(js, XARM_KJ, res.desired[0], "along") < 1e-4)
+    assert np.all(ellipse.major_ratio(e) >= ellipse.MAJOR_RATIO * (1 - 1e-6))
+    assert all(np.abs(a - c).max() > exact.SAME_START_RAD for i, a in enumerate(starts) for c in starts[:i])
+
+
+def test_exact_step_is_none_where_no_axis_can_be_held(xarm):
+    # perpendicular in 3-D: the major axis may be anywhere in a plane, no single axis to hold
+    res = load_and_resolve({**TASK, "stiffness": {**TASK["stiffness"], "mode": "perpendicular"}})[2]
+    assert exact.exact_starts(res, XARM_KJ, [res.arm.q0], count=1, seed=0) == []
+    # a ratio of the two largest stiffnesses no configuration reaches: the solve says none
+    q0 = exact.exact_starts(xarm, XARM_KJ, [], count=4, seed=0)[0]
+    assert exact.exact_step(xarm, XARM_KJ, 0, q0, q0) is not None
+    assert exact.exact_step(xarm, XARM_KJ, 0, q0, q0, ratio=1e3) is None
+
+
+def test_one_blas_thread_inside_the_block_only():
+    from threadpoolctl import threadpool_info
+
+    before = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+    with host.one_blas_thread():
+        assert all(p["num_threads"] == 1 for p in threadpool_info() if p["user_api"] == "blas")
+    assert [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"] == before
+
+
+JOINTS = """
+import json, sys
+import gcss_cli
+r = gcss_cli.optimize_task(json.loads(sys.argv[1]))
+print(json.dumps(r.q.tolist()))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_same_joints_with_one_and_two_blas_threads(threads):
+    task = {**TASK, "trajectory": {**TASK["trajectory"], "samples": 20, "duration": 2.0},
+            "stiffness": {k: v for k, v in TASK["stiffness"].items() if k != "joint"} | {"joint_bounds": [20, 1200]}}
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "PYTHONPATH": str(ROOT)}
+    out = subprocess.run([sys.executable, "-c", JOINTS, json.dumps(task)], env=env, capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    here = gcss_cli.optimize_task(task).q  # this process: pytest's BLAS setting
+    np.testing.assert_allclose(np.array(json.loads(out.stdout)), here, atol=1e-9, rtol=0)
+
+
+def test_axis_turn_is_the_major_axis_derivative_by_finite_differences(xarm):
+    from gcss_cli.core.evaluate import axis_turn_deg
+
+    res = xarm
+    q = exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)[0]
+    rows = batch.select_rows(res.sel)
+    kin = batch.BatchKinematics(res.arm)
+
+    def major(x):
+        return ellipse.decompose(ellipse.compliance(kin(x[None]).jv[0, rows], XARM_KJ)).major
+
+    u0, h = major(q), 1e-6
+    cols = []
+    for j in range(res.arm.n):
+        dq = np.zeros(res.arm.n)
+        dq[j] = h
+        up, um = major(q + dq), major(q - dq)
+        cols.append((up * np.sign(up @ u0) - um * np.sign(um @ u0)) / (2 * h))
+    expected = np.rad2deg(np.linalg.norm(np.stack(cols, axis=1), ord=2) * 1e-3)
+    assert axis_turn_deg(res, q[None], XARM_KJ)[0] == pytest.approx(expected, rel=1e-4)
