@@ -107,3 +107,22 @@ def test_axis_turn_is_the_major_axis_derivative_by_finite_differences(xarm):
         cols.append((up * np.sign(up @ u0) - um * np.sign(um @ u0)) / (2 * h))
     expected = np.rad2deg(np.linalg.norm(np.stack(cols, axis=1), ord=2) * 1e-3)
     assert axis_turn_deg(res, q[None], XARM_KJ)[0] == pytest.approx(expected, rel=1e-4)
+
+
+def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm):
+    from dataclasses import replace
+
+    from gcss_cli.core.verify import verify
+
+    q0 = exact.exact_starts(xarm, XARM_KJ, [], count=4, seed=0)[0]
+    q = np.repeat(q0[None], xarm.path.n, axis=0)
+    js = batch.BatchKinematics(xarm.arm)(q[:1]).jv[:, batch.select_rows(xarm.sel)]
+    ratio = float(ellipse.major_ratio(ellipse.decompose(ellipse.compliance(js, XARM_KJ)))[0])
+    ver = verify(xarm, q, XARM_KJ)
+    assert "major_ratio" not in [c.name for c in ver.checks]  # not asked: not checked
+    summary = ver.evaluation.summary()["major_ratio"]  # but reported at every waypoint
+    assert summary["per_waypoint"][0] == pytest.approx(ratio, rel=1e-9) and len(summary["per_waypoint"]) == len(q)
+    for limit, passed in ((ratio * 0.99, True), (ratio * 1.01, False)):
+        res = replace(xarm, verify=replace(xarm.verify, min_major_ratio=limit))
+        check = next(c for c in verify(res, q, XARM_KJ).checks if c.name == "major_ratio")
+        assert check.passed is passed and check.value == pytest.approx(ratio, rel=1e-9)

@@ -47,6 +47,7 @@ class Thresholds:
     max_axis_error_deg: float = 1.0
     max_position_error_m: float = 1e-4
     max_orientation_error_rad: float = 1e-3
+    min_major_ratio: float | None = None  # 3-D along: least λ1/λ2 at every waypoint (None: not checked)
 
 
 @dataclass
