@@ -25,6 +25,11 @@ from gcss_cli.core.sweep import problem_at, step_limit, waypoint_bounds
 from gcss_cli.model import ellipse
 
 EXACT_STEP_MAXITER = 100  # SLSQP iterations of one exact-axis solve
+# … and of one start of `exact_starts`: a start that reaches the exact axis converges well
+# within it (as the closest exact pair's starts, `diagnose.reachable.PAIR_MAXITER`), and one
+# that does not stops sooner (on a task where no start holds the axis, 10 starts at 100
+# iterations took half as long as a global search)
+START_MAXITER = 40
 # Two exact-axis configurations closer than this [rad] (largest joint difference) are one
 # start: a sweep from either follows the same branch
 SAME_START_RAD = 1e-3
@@ -38,7 +43,8 @@ def step_weights(lim: np.ndarray) -> np.ndarray:
 
 def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
                q_prev: np.ndarray | None = None, prev: int | None = None,
-               margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO) -> np.ndarray | None:
+               margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO,
+               maxiter: int = EXACT_STEP_MAXITER) -> np.ndarray | None:
     """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
     that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions` with
     `margin` in a plane, `ratio` in 3-D), within one step bound of q_prev at waypoint `prev` when given; None where
@@ -54,6 +60,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
         prev: the neighbour's waypoint index.
         margin: in a plane, the least (σmax − σmin)/tr C.
         ratio: in 3-D, the least λ1/λ2 of the two largest stiffnesses.
+        maxiter: SLSQP's iteration limit.
     """
     from scipy.optimize import minimize
 
@@ -64,7 +71,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
     w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
 
-    def conditions(x: np.ndarray, grad: bool) -> tuple:
+    def conditions(x: np.ndarray, grad: bool) -> tuple[np.ndarray, ...]:
         return prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio)  # type: ignore[no-any-return]
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -80,7 +87,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
             {"type": "ineq", "fun": lambda x: conditions(x, False)[1], "jac": lambda x: conditions(x, True)[3]}]
     x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
-                 options={"maxiter": EXACT_STEP_MAXITER, "ftol": 1e-12}).x
+                 options={"maxiter": maxiter, "ftol": 1e-12}).x
     x = np.clip(x, lo, hi)
     if np.abs(eq(x)).max() > res.solver.ctol or conditions(x, False)[1].min() < -1e-9:
         return None
@@ -112,7 +119,7 @@ def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count
                              for _ in range(count)]
     found: list[np.ndarray] = []
     for start in tries:
-        x = exact_step(res, kj, i, start, start)
+        x = exact_step(res, kj, i, start, start, maxiter=START_MAXITER)
         if x is not None and all(np.abs(x - f).max() > SAME_START_RAD for f in found):
             found.append(x)
     return found

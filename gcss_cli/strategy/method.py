@@ -234,7 +234,7 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
 
 # Random starts of the exact-axis solve at the first waypoint, after the sweep's and the
 # baseline's configurations (`exact.exact_starts`), and the most sweeps run from what they find
-EXACT_STARTS = 8
+EXACT_STARTS = 6
 EXACT_SWEEPS = 4
 
 
