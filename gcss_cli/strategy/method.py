@@ -398,15 +398,20 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
 def _each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> bool:
     """Can every waypoint alone (joint limits only) meet the axis threshold? Where its best
     sample q[i] (error_deg[i] [deg]) does not, the waypoint's optimum from it is tried,
-    the worst first; the first that still misses answers no (on an infeasible task, after
-    one solve instead of one per waypoint)."""
+    the worst first, and where that misses too (it can end where the two stiffest
+    directions cross), the exact-axis solve from the sample (`exact.exact_step`); the first
+    waypoint that both miss answers no (on an infeasible task, after two solves instead of
+    two per waypoint)."""
+    from gcss_cli.strategy.exact import exact_step
+
     limit = res.verify.max_axis_error_deg
     for i in np.argsort(-error_deg):
         if error_deg[i] <= limit:
             return True
         prob = problem_at(res, int(i), kj)
         w = solve_waypoint(prob, q[i], res.arm.lower, res.arm.upper, res.solver)
-        if w.constraint_violation > res.solver.ctol or prob.axis_error_deg(w.q) > limit:
+        missed = w.constraint_violation > res.solver.ctol or prob.axis_error_deg(w.q) > limit
+        if missed and exact_step(res, kj, int(i), q[i], q[i]) is None:
             return False
     return True
 
