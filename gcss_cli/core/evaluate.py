@@ -86,9 +86,10 @@ def kj_per_waypoint(kj: np.ndarray, n_wp: int) -> np.ndarray:
     return np.broadcast_to(kj, (n_wp, kj.shape[-1])) if kj.ndim == 1 else kj
 
 
-def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
+def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray, axis_turn: bool = False) -> Evaluation:
     """Recompute every figure from joint angles q (N,n) and stiffness kj [N·m/rad], constant
-    (n,) or one row per waypoint (N,n)."""
+    (n,) or one row per waypoint (N,n); with `axis_turn`, in 3-D also `axis_turn_deg` (it
+    needs ∂J/∂q: what verify reports, not every evaluation)."""
     n_wp = len(q)
     kj = kj_per_waypoint(kj, n_wp)
     js = np.zeros((n_wp, res.sel.shape[0], res.arm.n))
@@ -117,7 +118,7 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Evaluation:
         held_position_error_m=np.linalg.norm(perr[:, pos_held], axis=1) if pos_held.size else np.zeros(n_wp),
         held_rotation_error_rad=np.abs(rerr[:, rot_held]).max(axis=1) if rot_held.size else np.zeros(n_wp),
         ee_position=eep, singular=e.singular, major_ratio=ellipse.major_ratio(e),
-        axis_turn_deg=axis_turn_deg(res, q, kj) if js.shape[1] == 3 else None,
+        axis_turn_deg=axis_turn_deg(res, q, kj) if axis_turn and js.shape[1] == 3 and np.isfinite(q).all() else None,
     )
 
 

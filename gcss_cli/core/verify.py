@@ -53,7 +53,7 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     check the task's `verify` thresholds; with a stiffness schedule, also Kj's bounds and
     rate limit."""
     v = res.verify
-    ev = evaluate(res, q, kj)
+    ev = evaluate(res, q, kj, axis_turn=True)
     checks = []
     if not np.all(np.isfinite(q)):
         bad = np.argwhere(~np.isfinite(q))[0]
