@@ -15,7 +15,7 @@ import gcss_cli
 from gcss_cli import host
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.model import batch, ellipse
-from gcss_cli.strategy import exact
+from gcss_cli.strategy import exact, method
 from tests.conftest import ROOT
 
 # a Kj at which the two stiffest directions cross on part of waypoint 0's self-motion
@@ -126,3 +126,20 @@ def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm
         res = replace(xarm, verify=replace(xarm.verify, min_major_ratio=limit))
         check = next(c for c in verify(res, q, XARM_KJ).checks if c.name == "major_ratio")
         assert check.passed is passed and check.value == pytest.approx(ratio, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_position_held_xarm7_is_met_by_a_sweep_from_an_exact_axis_start():
+    """bench/tasks/xarm7_position_3d_a.yaml: the sweep from the IK solution misses (1.6° at
+    most); a sweep from a configuration holding the axis exactly at waypoint 0 meets it,
+    before any global search."""
+    out = gcss_cli.optimize_task(ROOT / "bench" / "tasks" / "xarm7_position_3d_a.yaml")
+    stages = [st["stage"] for st in out.optimized.stages]
+    assert out.optimized.chosen == method.EXACT_START_STAGE and method.GLOBAL_STAGE not in stages
+    assert out.optimized.stages[0]["max_axis_error_deg"] > 1.0  # the plain sweep misses
+    res = out.resolved
+    js = batch.BatchKinematics(res.arm)(out.q).jv[:, batch.select_rows(res.sel)]
+    error = ellipse.axis_error_deg(js, np.broadcast_to(out.kj, out.q.shape), res.desired, res.mode)
+    assert out.passed and error.max() <= res.verify.max_axis_error_deg
+    ok, why = method.executable(res, out.q)
+    assert ok, why
