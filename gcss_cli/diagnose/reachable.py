@@ -1,8 +1,9 @@
-"""What each waypoint alone can reach: a multi-start bound on the axis error.
+"""What each waypoint alone can reach: a multi-start estimate of the least axis error
+(the best found, not a proven bound; the code and the report keep the name `bound`).
 
 Shown next to the trajectory's axis error when a task fails, so the user sees
-whether the limit is the robot and Kj (the bound itself is high) or the trajectory
-(continuity and velocity limits keep it above a low bound).
+whether the limit is the robot and Kj (the estimate itself is high) or the trajectory
+(continuity and velocity limits keep it above a low estimate).
 """
 
 from __future__ import annotations
