@@ -1,6 +1,7 @@
 # Benchmark task (issue 35): the xArm7 holding only the tool position (x, y, z: a 4-D
 # self-motion manifold), the 3-D ellipsoid along a short timed line, Kj by Eq. 13.
-# The sweep from the IK solution misses; the global search and its refinements meet it after minutes.
+# The sweep meets it; with OPENBLAS_NUM_THREADS=2, Eq. 13 chose another Kj before BLAS ran on one
+# thread inside every run (joints up to 0.79 rad apart): the reproducibility case.
 name: xarm7_position_3d_b
 robot:
   name: xarm7
