@@ -5,25 +5,31 @@ Stiffness Shaping", J. Intell. Robot. Syst. 2024. Equation numbers in docstrings
 the paper's.
 """
 
+from __future__ import annotations
+
 import time as _time
 
 IMPORTED_AT = _time.perf_counter()  # the CLI's timings_s.total counts from here: the package's imports too
 __version__ = "0.1.0"
 
-from typing import TYPE_CHECKING, Any
+# Everything is imported on first use (PEP 562): `gcss --help` and `import gcss_cli` need not
+# load Pinocchio, scipy and the pipeline (half a second), and the `gcss` entry point imports
+# nothing it cannot interrupt cleanly (not even `typing`) before its Ctrl-C handler runs.
+TYPE_CHECKING = False  # typing.TYPE_CHECKING's value at run time; type checkers take it as true
 
-from gcss_cli.errors import GcssError, OutputError, PathError, RobotError, TaskError
-
-# The rest of the API is imported on first use (PEP 562): `gcss --help` and `import
-# gcss_cli` need not load Pinocchio, scipy and the pipeline (half a second).
-_LAZY = {"Run": "gcss_cli.api.pipeline", "load_and_resolve": "gcss_cli.api.pipeline",
+_LAZY = {"GcssError": "gcss_cli.errors", "OutputError": "gcss_cli.errors", "PathError": "gcss_cli.errors",
+         "RobotError": "gcss_cli.errors", "TaskError": "gcss_cli.errors",
+         "Run": "gcss_cli.api.pipeline", "load_and_resolve": "gcss_cli.api.pipeline",
          "verify_trajectory": "gcss_cli.api.pipeline", "optimize_task": ("gcss_cli.api.pipeline", "run"),
          "write_run": "gcss_cli.output.files", "Task": "gcss_cli.task.schema",
          "task_from_dict": "gcss_cli.task.schema"}
 
 if TYPE_CHECKING:
+    from typing import Any
+
     from gcss_cli.api.pipeline import Run, load_and_resolve, verify_trajectory
     from gcss_cli.api.pipeline import run as optimize_task
+    from gcss_cli.errors import GcssError, OutputError, PathError, RobotError, TaskError
     from gcss_cli.output.files import write_run
     from gcss_cli.task.schema import Task, task_from_dict
 
