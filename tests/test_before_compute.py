@@ -121,7 +121,7 @@ def test_place_says_how_many_placements_before_starting(runner, tmp_path):
     data["trajectory"] = {"type": "csv", "file": "p.csv", "orientation": {"rpy_deg": [180, 0, 0]}}
     r = invoke(runner, "place", write(tmp_path, data), "-o", tmp_path / "study")
     assert r.exit_code == 2
-    assert "36placements(x3×y3×rotation_deg2×settings2)tosolve" in flat(r.stdout), r.stdout
+    assert "36placements(x3×y3×rotation_deg2×settings2)toscreen,thensolve" in flat(r.stdout), r.stdout
 
 
 def test_validate_gives_the_grid_size_and_the_placements_beyond_reach(runner, tmp_path):

@@ -226,6 +226,29 @@ def test_local_study_rows_best_folder_and_heat_map(local_study):
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
+def test_screened_study_gives_the_pass_fail_and_best_of_a_full_solve_of_each(local_study):
+    """The default study (screened) against `--no-screen` (every placement solved in full):
+    the same reachability, pass/fail and best placement; a row screened out fails when solved,
+    above its bound; a row solved in both is the same row."""
+    tmp, _ = local_study
+    r = gcss("place", "t.yaml", "-o", "full", "--workers", "2", "--no-screen", "--no-plots", "--no-recording",
+             cwd=tmp)
+    assert r.returncode in (0, 1), r.stderr
+    col = {c: k for k, c in enumerate(COLUMNS)}
+    screened, full = rows_of(tmp / "local"), rows_of(tmp / "full")
+    assert {row[col["screened"]] for row in full} <= {"solved", "unreachable"}
+    assert {row[col["screened"]] for row in screened} >= {"bound_fails", "solved", "unreachable"}
+    for a, b in zip(screened, full, strict=True):
+        assert (a[col["reachable"]], a[col["passed"]]) == (b[col["reachable"]], b[col["passed"]])
+        if a[col["screened"]] in ("bound_fails", "dominated"):
+            assert b[col["passed"]] == "false" and float(b[col["axis_error_max_deg"]]) >= float(a[col["bound_max_deg"]])
+        else:
+            assert a == b
+    best = [json.loads((tmp / d / "study.json").read_text())["best"] for d in ("local", "full")]
+    assert best[0]["index"] == best[1]["index"] and best[0]["axis_error_max_deg"] == best[1]["axis_error_max_deg"]
+
+
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A Dask scheduler and one worker as separate processes on the loopback interface."""

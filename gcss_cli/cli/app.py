@@ -733,73 +733,22 @@ def place(
     resume: Annotated[bool, typer.Option("--resume", help="keep the rows of DIR/placements.csv and solve only the rest")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/placements.png and DIR/best/plots/*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/best/recording.rrd")] = False,
+    no_screen: Annotated[bool, typer.Option("--no-screen", help="solve every placement in full (no bound screens any out)")] = False,
 ):
-    """A placement study: solve the task with its path moved over the grid of its placement: section
-    (offsets, rotations about the vertical, stiffness settings), on Dask.
+    """A placement study: the task with its path moved over the grid of its placement: section
+    (offsets, rotations about the vertical, stiffness settings), on Dask. Each placement is screened
+    first (reachability, a bound on its axis error); those that could pass or be the best are solved in full.
 
     Writes DIR/placements.csv (one row per placement, streamed), DIR/placements.png (heat map; not with --no-plots),
     DIR/study.json and DIR/best/ (the best placement's usual output folder; its task.yaml is the moved task).
     Exit 0 when some placement meets every check, 1 when none does, 2 on bad input.
     """
-    from rich.markup import escape
-
-    from gcss_cli.cli.terminal import console
-    from gcss_cli.study.place import run_study
-    from gcss_cli.task.schema import load_task
+    from gcss_cli.cli.placing import run_place
 
     if workers is not None and scheduler:
         _fail("give --workers (a local cluster) or --scheduler (an existing one), not both")
-    spec, _ = load_task(task)
-    folder = output or Path("out") / f"{spec.name or task.stem}-placement"
-    out = console()
-    if spec.placement is not None:  # said before the study starts: a grid larger than meant is seen at once
-        from gcss_cli.study.place import grid_size
-
-        out.print(f"{grid_size(spec.placement)} to solve")
-    bar, state = None, {}
-    if sys.stderr.isatty():
-        from rich.console import Console
-        from rich.progress import Progress
-
-        bar = Progress(transient=True, console=Console(stderr=True))
-
-    def progress(done: int, total: int, row) -> None:
-        if bar is None:
-            return
-        if not state:
-            bar.start()
-            state["id"] = bar.add_task("placements", total=total)
-        state["passed"] = state.get("passed", 0) + int(row is not None and row.passed)
-        bar.update(state["id"], completed=done, description=f"placements ({state['passed']} meet)")
-
-    try:
-        study = run_study(task, folder, workers=workers, scheduler=scheduler, resume=resume, plots=not no_plots,
-                          recording=not no_recording, progress=progress)
-    finally:
-        if bar is not None:
-            bar.stop()
-    n, reach, ok = len(study.rows), len(study.reachable), study.passed
-    out.print(f"{n} placements{f' ({study.resumed} resumed)' if study.resumed else ''}: {reach} reachable, "
-              f"{len(ok)} meet every check (max axis error ≤ {study.threshold_deg:g}°); {study.seconds:.1f} s")
-
-    def where(r) -> str:
-        x, y, z = r.offset
-        return (f"placement {r.index} (offset [{x:g}, {y:g}, {z:g}] m, rotated {r.rotation_deg:g}°"
-                + (f", {escape(r.setting)}" if r.setting else "") + ")")
-
-    if 0 < len(ok) <= 10:
-        out.print("meet: " + "; ".join(where(r) for r in ok))
-    b = study.best
-    if b is None:
-        out.print("[red]no placement is reachable[/]")
-    else:
-        out.print(f"best: {where(b)}: max axis error {b.axis_error_max_deg:.3g}°, mean {b.axis_error_mean_deg:.3g}°"
-                  + (f" → {study.best_folder}" if study.best_folder else ""))
-        if study.best_reproduced is False:
-            out.print("[red]warning[/]: solving the best placement again gave other axis errors than its row")
-    out.print(f"outputs in {folder}: placements.csv, " + ("" if no_plots else "placements.png, ") + "study.json"
-              + (", best/" if study.best_folder else ""))
-    raise typer.Exit(0 if ok else 1)
+    raise typer.Exit(run_place(task, output, workers, scheduler, resume, plots=not no_plots,
+                               recording=not no_recording, screen=not no_screen))
 
 
 @app.command()

@@ -23,17 +23,22 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from gcss_cli.errors import GcssError, OutputError, PathError, Problem, TaskError
+from gcss_cli.study.screen import unreachable_note
 
 COLUMNS = ["index", "setting", "x_m", "y_m", "z_m", "rotation_deg", "reachable", "passed", "axis_error_max_deg",
-           "axis_error_mean_deg", "beta_mean", "bound_max_deg", "bound_mean_deg", "failed_checks", "note", "seconds"]
+           "axis_error_mean_deg", "beta_mean", "bound_max_deg", "bound_mean_deg", "failed_checks", "note", "screened",
+           "seconds"]
+# what a placement got: its baseline IK failed; its bound shows it cannot pass (and some placement
+# passes); its bound is above the best placement's max error (and none passes); a full solve
+OUTCOMES = ("unreachable", "bound_fails", "dominated", "solved")
 CSV_NAME, STUDY_NAME, HEATMAP_NAME, BEST_NAME = "placements.csv", "study.json", "placements.png", "best"
 
 
@@ -58,7 +63,9 @@ class Placement:
 class PlacementResult:
     """One row of placements.csv. Axis errors [deg] and β are of the optimised trajectory,
     recomputed by verify; the bound is what each waypoint alone can reach (computed when the
-    axis check fails); all None when the placement is unreachable."""
+    axis check fails); all None when the placement is unreachable. A row screened out
+    (`screened` bound_fails or dominated) has no trajectory: its `bound_max_deg` is the
+    screen's lower bound on every trajectory's max axis error (`study.screen`)."""
 
     index: int
     setting: str
@@ -73,6 +80,7 @@ class PlacementResult:
     bound_mean_deg: float | None = None
     failed_checks: str = ""
     note: str = ""
+    screened: str = "solved"  # one of OUTCOMES
     seconds: float = 0.0
 
     def cells(self) -> list[str]:
@@ -82,7 +90,7 @@ class PlacementResult:
         return [str(self.index), self.setting, *(num(v) for v in self.offset), num(self.rotation_deg),
                 str(self.reachable).lower(), str(self.passed).lower(), num(self.axis_error_max_deg),
                 num(self.axis_error_mean_deg), num(self.beta_mean), num(self.bound_max_deg), num(self.bound_mean_deg),
-                self.failed_checks, self.note, f"{self.seconds:.3f}"]
+                self.failed_checks, self.note, self.screened, f"{self.seconds:.3f}"]
 
     @classmethod
     def from_cells(cls, cells: list[str]) -> PlacementResult:
@@ -99,12 +107,16 @@ class PlacementResult:
                 raise ValueError(f"{key}: {c[key]!r}")
             return c[key] == "true"
 
+        if c["screened"] not in OUTCOMES:
+            raise ValueError(f"screened: {c['screened']!r}")
+
         return cls(index=int(c["index"]), setting=c["setting"],
                    offset=(float(c["x_m"]), float(c["y_m"]), float(c["z_m"])), rotation_deg=float(c["rotation_deg"]),
                    reachable=flag("reachable"), passed=flag("passed"), axis_error_max_deg=num("axis_error_max_deg"),
                    axis_error_mean_deg=num("axis_error_mean_deg"), beta_mean=num("beta_mean"),
                    bound_max_deg=num("bound_max_deg"), bound_mean_deg=num("bound_mean_deg"),
-                   failed_checks=c["failed_checks"], note=c["note"], seconds=float(c["seconds"]))
+                   failed_checks=c["failed_checks"], note=c["note"], screened=c["screened"],
+                   seconds=float(c["seconds"]))
 
 
 def grid(placement) -> list[Placement]:
@@ -229,17 +241,17 @@ def solve_placement(placement: Placement, task: dict, base_dir: str) -> Placemen
 
     cache_arms()
     row = PlacementResult(index=placement.index, setting=placement.setting_name, offset=placement.offset,
-                          rotation_deg=placement.rotation_deg, reachable=False, passed=False)
+                          rotation_deg=placement.rotation_deg, reachable=False, passed=False, screened="unreachable")
     t0 = time.perf_counter()
     try:
         run = optimize_task(task, base_dir=base_dir)
     except PathError as e:
-        row.note = " ".join(p.reason for p in e.problems).split(". ")[0]  # the first sentence: how many, which
+        row.note = unreachable_note(e)
         row.seconds = time.perf_counter() - t0
         return row
     row.seconds = time.perf_counter() - t0
     err = run.axis_error_deg
-    row.reachable, row.passed = True, bool(run.passed)
+    row.reachable, row.passed, row.screened = True, bool(run.passed), "solved"
     row.axis_error_max_deg, row.axis_error_mean_deg = float(err.max()), float(err.mean())
     row.beta_mean = float(run.beta.mean())
     if run.diagnosis is not None:  # the per-waypoint bound, computed where a placement misses the axis
@@ -266,23 +278,29 @@ class Study:
 
     @property
     def passed(self) -> list[PlacementResult]:
+        """The rows that meet every check."""
         return [r for r in self.rows if r.passed]
 
     @property
     def reachable(self) -> list[PlacementResult]:
+        """The rows whose baseline IK follows the path."""
         return [r for r in self.rows if r.reachable]
+
+    def count(self, outcome: str) -> int:
+        """How many rows got `outcome` (one of OUTCOMES)."""
+        return sum(r.screened == outcome for r in self.rows)
 
 
 def best_of(rows: list[PlacementResult]) -> PlacementResult | None:
-    """The best reachable row: passing first, then the smallest max and mean axis error,
+    """The best row solved in full: passing first, then the smallest max and mean axis error,
     then the lowest index (so ties do not depend on the order rows arrived in)."""
-    ok = [r for r in rows if r.reachable]
+    ok = [r for r in rows if r.reachable and r.screened == "solved"]
     return min(ok, key=lambda r: (not r.passed, r.axis_error_max_deg, r.axis_error_mean_deg, r.index), default=None)
 
 
-def _study_tasks(task_file: Path) -> tuple[object, list[Placement], list[dict]]:
-    """Load and check the task, and build every placement's task; bad input raises
-    `GcssError` here, before any worker starts."""
+def study_tasks(task_file: Path) -> tuple[Any, Any, list[Placement], list[dict]]:
+    """Load and check the task, and build every placement's task: (the task, it resolved,
+    the placements, their tasks). Bad input raises `GcssError` here, before any worker starts."""
     from gcss_cli.api.pipeline import load_and_resolve
 
     task, _, resolved = load_and_resolve(task_file)
@@ -302,16 +320,17 @@ def _study_tasks(task_file: Path) -> tuple[object, list[Placement], list[dict]]:
         except GcssError as e:
             raise TaskError([Problem(f"{p.field}: {p.reason}" if p.field else p.reason,
                                      field=f"placement.settings[{s}]", file=str(task_file)) for p in e.problems]) from None
-    return task, placements, tasks
+    return task, resolved, placements, tasks
 
 
-def _study_hash(tasks: list[dict]) -> str:
+def study_hash(tasks: list[dict]) -> str:
+    """A fingerprint of every placement's task (for `--resume`)."""
     import hashlib
 
     return hashlib.sha256(json.dumps(tasks, sort_keys=True).encode()).hexdigest()
 
 
-def _read_rows(path: Path, count: int) -> list[PlacementResult]:
+def read_rows(path: Path, count: int) -> list[PlacementResult]:
     """Rows of an earlier run's placements.csv; a line cut short by a kill is dropped."""
     try:
         lines = list(csv.reader(io.StringIO(path.read_text(encoding="utf-8"))))
@@ -328,7 +347,8 @@ def _read_rows(path: Path, count: int) -> list[PlacementResult]:
     return [rows[i] for i in sorted(rows)]
 
 
-def _write_csv(path: Path, rows: list[PlacementResult]) -> None:
+def write_csv(path: Path, rows: list[PlacementResult]) -> None:
+    """placements.csv with `rows`, replaced whole."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLUMNS)
@@ -339,7 +359,7 @@ def _write_csv(path: Path, rows: list[PlacementResult]) -> None:
     os.replace(tmp, path)
 
 
-def _prepare_folder(folder: Path, digest: str, resume: bool) -> bool:
+def prepare_folder(folder: Path, digest: str, resume: bool) -> bool:
     """Check the study folder; True when its rows belong to this study and are resumed."""
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"output path exists and is not a folder: {folder}", field="output")
@@ -360,146 +380,13 @@ def _prepare_folder(folder: Path, digest: str, resume: bool) -> bool:
     return True
 
 
-def _client(workers: int | None, scheduler: str | None):
-    """A Dask client: on the scheduler at `scheduler`, else on a new LocalCluster of
-    `workers` single-threaded processes (default: the machine's cores)."""
-    import logging
-
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="10s"), None
-        except (OSError, TimeoutError, ValueError) as e:
-            raise GcssError(f"cannot connect to the Dask scheduler at {scheduler}: {e}", field="--scheduler") from None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
-    return Client(cluster), cluster
-
-
-def _kill_workers(cluster) -> None:
-    """SIGKILL the worker processes of a LocalCluster (their unfinished placements are lost
-    anyway): its close then takes a fraction of a second, not the seconds a busy worker
-    keeps a graceful close waiting."""
-    import signal
-
-    for nanny in list(getattr(cluster, "workers", {}).values()):
-        pid = getattr(nanny, "pid", None)
-        if hasattr(nanny, "close_gracefully"):
-            nanny.close_gracefully(reason="gcss-interrupted")  # a worker that exits now is not restarted
-        if pid:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except OSError:
-                pass
-
-
-def run_study(task_file: str | Path, folder: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-              resume: bool = False, best: bool = True, plots: bool = True, recording: bool = True,
-              progress: Callable[[int, int, PlacementResult | None], None] | None = None) -> Study:
-    """Solve every placement of the task's `placement:` section on Dask and write
-    `folder/placements.csv`, `folder/placements.png` (with `plots`), `folder/study.json` and,
-    with `best`, the best placement's output folder `folder/best/` (its PNGs with `plots`,
-    its recording with `recording`). `progress(done, total, row)` is
-    called as rows arrive (row None for the rows resumed). Raises `GcssError` for bad input.
-    The heat map and the best folder's plots and recording are drawn in writer processes
-    started before the study (`output.writers`), so their imports overlap it."""
-    from gcss_cli.output.writers import Writers
-
-    t0 = time.perf_counter()
-    task_file, folder = Path(task_file), Path(folder)
-    task, placements, tasks = _study_tasks(task_file)
-    digest = _study_hash(tasks)
-    resumed = _prepare_folder(folder, digest, resume)
-    rows = _read_rows(folder / CSV_NAME, len(placements)) if resumed else []
-    # forked before the Dask client starts its threads (a fork copies only the calling thread)
-    with Writers(plots=plots, recording=best and recording) as writers:
-        from gcss_cli.output import files as outputs
-
-        csv_path = folder / CSV_NAME
-        done = {r.index for r in rows}
-        todo = [i for i in range(len(placements)) if i not in done]
-        total = len(placements)
-        client, cluster = _client(workers, scheduler) if todo else (None, None)  # a bad address: nothing written
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            if not resumed:  # an earlier study's best folder and heat map must not pass for this one's
-                for stale in (folder / HEATMAP_NAME, _heatmap_part(folder / HEATMAP_NAME)):
-                    stale.unlink(missing_ok=True)
-                if (folder / BEST_NAME).is_dir() and any((folder / BEST_NAME / m).exists() for m in outputs.OUTPUT_MARKERS):
-                    import shutil
-
-                    shutil.rmtree(folder / BEST_NAME)
-            outputs.write_json(folder / STUDY_NAME, {"study_sha256": digest, "task": str(task_file),
-                                                     "placements": total, "columns": COLUMNS})
-            _write_csv(csv_path, rows)  # the kept rows only: a line cut short by a kill is gone
-            if progress is not None:
-                progress(len(rows), total, None)
-            if todo:
-                from dask.distributed import as_completed
-
-                base_dir = str(task_file.parent.resolve())
-                futures = client.map(solve_placement, [placements[i] for i in todo], [tasks[i] for i in todo],
-                                     [base_dir] * len(todo),
-                                     key=[f"gcss-place-{digest[:12]}-{i}" for i in todo], pure=False)
-                with csv_path.open("a", newline="", encoding="utf-8") as fh:
-                    writer = csv.writer(fh, lineterminator="\n")
-                    for fut in as_completed(futures):
-                        row = fut.result()
-                        writer.writerow(row.cells())
-                        fh.flush()  # streamed: an interrupted study keeps every row it finished
-                        rows.append(row)
-                        if progress is not None:
-                            progress(len(rows), total, row)
-        except BaseException:
-            if cluster is not None:  # an interrupt or a failure: no graceful close, which waits for busy workers
-                _kill_workers(cluster)
-            raise
-        finally:
-            if client is not None:
-                client.close()
-            if cluster is not None:
-                cluster.close()
-        rows.sort(key=lambda r: r.index)
-        _write_csv(csv_path, rows)
-        study = Study(folder=folder, placements=placements, rows=rows, best=best_of(rows), best_folder=None,
-                      best_reproduced=None, resumed=len(done), seconds=0.0,
-                      threshold_deg=task.verify.max_axis_error_deg, files=[csv_path])
-        # a copy: the arguments are pickled to the worker while this thread goes on filling `study`
-        heatmap = (writers.submit("plots", write_heatmap, replace(study, files=[]), folder / HEATMAP_NAME)
-                   if plots else None)
-        if best and study.best is not None:
-            from gcss_cli import optimize_task
-
-            b = study.best
-            run = optimize_task(tasks[b.index], base_dir=task_file.parent)
-            study.best_reproduced = (float(run.axis_error_deg.max()) == b.axis_error_max_deg
-                                     and float(run.axis_error_deg.mean()) == b.axis_error_mean_deg)
-            study.best_folder = outputs.write_run(run, folder / BEST_NAME, plots=plots, recording=recording,
-                                                  writers=writers)
-            study.files.append(study.best_folder)
-        if heatmap is not None:  # drawn while the best placement was solved again
-            study.files.append(heatmap.result())
-        study.seconds = time.perf_counter() - t0
-        outputs.write_json(folder / STUDY_NAME, {
-            "study_sha256": digest, "task": str(task_file), "placements": total, "columns": COLUMNS,
-            "reachable": len(study.reachable), "passed": len(study.passed),
-            "max_axis_error_deg": study.threshold_deg,
-            "best": None if study.best is None else {"index": study.best.index, "passed": study.best.passed,
-                                                     "axis_error_max_deg": study.best.axis_error_max_deg,
-                                                     "folder": BEST_NAME if study.best_folder else None,
-                                                     "reproduced": study.best_reproduced},
-            "resumed_rows": study.resumed, "seconds": study.seconds})
-        study.files.append(folder / STUDY_NAME)
-        return study
-
-
 def _spacing(values: list[float]) -> float:
     """Mean step [m] between sorted grid offsets; 0.1 m for a single one."""
     return float(np.diff(sorted(values)).mean()) if len(values) > 1 else 0.1
 
 
-def _heatmap_part(path: Path) -> Path:
+def heatmap_part(path: Path) -> Path:
+    """Where the heat map is drawn before it is renamed to `path`."""
     return path.with_name(path.stem + ".part.png")  # written first, then renamed: whole or absent
 
 
@@ -531,7 +418,8 @@ def write_heatmap(study: Study, path: Path) -> Path:
     keys = list(panels)
     rots = sorted({k[2] for k in keys})
     rows_of = list(dict.fromkeys(k[:2] for k in keys))  # (setting, z) in grid order
-    errors = [r.axis_error_max_deg for r in study.rows if r.reachable]
+    errors = [r.axis_error_max_deg if r.screened == "solved" else r.bound_max_deg for r in study.rows if r.reachable]
+    errors = [e for e in errors if e is not None]
     norm = Normalize(vmin=0.0, vmax=max(errors) if errors else 1.0)
     cmap = matplotlib.colormaps["viridis"]
     ncol, nrow = len(rots), len(rows_of)
@@ -545,8 +433,8 @@ def write_heatmap(study: Study, path: Path) -> Path:
         for p in members:
             r = by_index.get(p.index)
             i, j = ys.index(p.offset[1]), xs.index(p.offset[0])
-            if r is not None and r.reachable:
-                grid_err[i, j] = r.axis_error_max_deg
+            if r is not None and r.reachable:  # a screened row: its bound, below any trajectory's error
+                grid_err[i, j] = r.axis_error_max_deg if r.screened == "solved" else r.bound_max_deg
         ax.set_facecolor("#d0d0d0")
         ax.pcolormesh(xe, ye, np.ma.masked_invalid(grid_err), cmap=cmap, norm=norm)
         for p in members:
@@ -558,6 +446,8 @@ def write_heatmap(study: Study, path: Path) -> Path:
                 ax.plot(x, y, "x", color="#707070", ms=8)
             elif r.passed:
                 ax.plot(x, y, "o", mfc="none", mec="white", ms=11, mew=2)
+            elif r.screened != "solved":
+                ax.plot(x, y, "v", mfc="none", mec="white", ms=7, mew=1)
             if study.best is not None and p.index == study.best.index:
                 ax.plot(x, y, "*", color="red", ms=14, mec="k")
             if p.is_original:
@@ -571,12 +461,14 @@ def write_heatmap(study: Study, path: Path) -> Path:
         ax.set_ylabel("y offset [m]")
         ax.set_title(", ".join(s for s in (name, f"z {z:+g} m" if len({k[1] for k in keys}) > 1 else "",
                                            f"rotated {rot:g}°") if s), fontsize=10)
-    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="max axis error [deg]", shrink=0.8)
+    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="max axis error [deg] (▽: its bound)",
+                 shrink=0.8)
     passed, reach = len(study.passed), len(study.reachable)
     fig.suptitle(f"{len(study.rows)} placements: {reach} reachable, {passed} meet max axis error ≤ "
-                 f"{study.threshold_deg:g}°\n○ meets, × unreachable, ★ best, red frame: the task's own placement",
+                 f"{study.threshold_deg:g}°\n○ meets, ▽ screened out (coloured by its bound), × unreachable, ★ best, "
+                 "red frame: the task's own placement",
                  fontsize=10)
-    part = _heatmap_part(path)  # the writer may be stopped mid-way
+    part = heatmap_part(path)  # the writer may be stopped mid-way
     fig.savefig(part, dpi=110)
     plt.close(fig)
     os.replace(part, path)
