@@ -251,7 +251,7 @@ def test_screened_study_gives_the_pass_fail_and_best_of_a_full_solve_of_each(loc
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """A Dask scheduler and one worker as separate processes on the loopback interface."""
+    """A Dask scheduler and two worker processes (one `dask worker`), separate processes on the loopback interface."""
     tmp = tmp_path_factory.mktemp("cluster")
     dask = Path(sys.executable).with_name("dask")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
@@ -265,7 +265,7 @@ def cluster(tmp_path_factory):
         while not info.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         address = json.loads(info.read_text())["address"]
-        worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
+        worker = subprocess.Popen([dask, "worker", address, "--nthreads", "1", "--nworkers", "2", "--no-dashboard",
                                    "--host", "127.0.0.1"], env=env, cwd=tmp, stdout=subprocess.DEVNULL,
                                   stderr=subprocess.DEVNULL)
         yield address

@@ -129,7 +129,8 @@ class Dispatch:
         if not s.reachable:
             self.emit(screened_row(p, s, "unreachable", self.threshold_deg))
         elif s.could_pass(self.threshold_deg):  # the lowest estimate first: the best is found early
-            self._submit("solve", s.index, solve_placement, (p, self.tasks[s.index], self.base_dir), -s.estimate_deg)
+            self._submit("solve", s.index, solve_placement, (p, self.tasks[s.index], self.base_dir),
+                         -min(s.estimate_deg, 180.0))
         elif any(r.passed for r in self._solved):
             self.emit(screened_row(p, s, "bound_fails", self.threshold_deg))
         else:
