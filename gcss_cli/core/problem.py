@@ -95,13 +95,14 @@ class WaypointProblem:
         return self._rows_of[1]
 
     def clearance_gap(self, q: np.ndarray) -> float:
-        """min(d) − margin [m] over the pairs closer than margin + activation (activation
-        when none is; +inf without a scene)."""
+        """min(d) − margin [m] over the pairs whose bounding spheres come within the margin
+        (activation when none does; +inf without a scene): exact wherever some pair is
+        closer than the margin, ≥ 0 where none is — what a solver compares with 0 — so coal
+        runs only for pairs that could be too close."""
         if self.clearance is None:
             return float("inf")
         c = self.clearance
-        near = c.distances(q, c.margin + self.activation)
-        return min([d.distance - c.margin for d in near], default=self.activation)
+        return min([d.distance - c.margin for d in c.distances(q, c.margin)], default=self.activation)
 
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""

@@ -241,6 +241,7 @@ class Clearance:
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
         self._data = arm.model.createData()
+        self._state_of: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None  # see `_state`
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
@@ -262,11 +263,17 @@ class Clearance:
         """Whether any pair is checked."""
         return bool(self.pairs)
 
-    def _frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every joint frame in the world at joint angles q (n,): (J,3,3), (J,3) [m]."""
-        pin.forwardKinematics(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
-        oMi = self._data.oMi
-        return np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
+    def _state(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joint frames (J,3,3), (J,3) [m] and the pairs' sphere bounds (pairs,) [m] at
+        joint angles q (n,), with the joint Jacobians at q left in `self._data`; kept for the
+        last q asked (a solver asks for the gap and the rows at the same point)."""
+        key = np.asarray(q, dtype=float).tobytes()
+        if self._state_of is None or self._state_of[0] != key:
+            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
+            frames = np.array([m.homogeneous for m in self._data.oMi])  # one conversion a joint
+            rot, pos = frames[:, :3, :3], frames[:, :3, 3]
+            self._state_of = (key, (rot, pos, self._bounds(rot[None], pos[None])[0]))
+        return self._state_of[1]
 
     def _broad_phase(self, pairs: list[tuple[int, int]]) -> None:
         """The sphere pairs of every pair (a sphere against the plane: its row alone)."""
@@ -291,6 +298,12 @@ class Clearance:
         self._sph_normal = np.array([self.geometries[b].normal if self.geometries[b].normal is not None
                                      else np.zeros(3) for b in plane_of]).reshape(-1, 3)
         self._sph_offset = np.array([self.geometries[b].offset for b in plane_of])
+        # `_bounds`' operands: sphere against sphere (a, b, radius sum) and sphere against plane
+        # (a, normal, offset + radius)
+        far, plane = ~self._sph_plane, self._sph_plane
+        sa_far, sb_far, sa_plane = self._sa[far], self._sb[far], self._sa[plane]
+        self._sphere_pairs = (sa_far, sb_far, self._sph_radius[sa_far] + self._sph_radius[sb_far])
+        self._plane_pairs = (sa_plane, self._sph_normal[plane], self._sph_offset[plane] + self._sph_radius[sa_plane])
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
@@ -299,13 +312,11 @@ class Clearance:
             return np.zeros((len(rot), 0))
         j = self._sph_joint
         centres = (rot[:, j] @ self._sph_centre[:, :, None])[..., 0] + pos[:, j]  # (M, S, 3)
-        sa, sb, plane = self._sa, self._sb, self._sph_plane
-        gaps = np.empty((len(rot), len(sa)))
-        far = ~plane
-        gaps[:, far] = (np.linalg.norm(centres[:, sa[far]] - centres[:, sb[far]], axis=2)
-                        - self._sph_radius[sa[far]] - self._sph_radius[sb[far]])
-        gaps[:, plane] = ((centres[:, sa[plane]] * self._sph_normal[plane]).sum(axis=2) - self._sph_offset[plane]
-                          - self._sph_radius[sa[plane]])
+        (a, b, radii), (ap, normal, offset) = self._sphere_pairs, self._plane_pairs
+        gaps = np.empty((len(rot), len(self._sa)))
+        diff = centres[:, a] - centres[:, b]
+        gaps[:, ~self._sph_plane] = np.sqrt(np.einsum("msk,msk->ms", diff, diff)) - radii
+        gaps[:, self._sph_plane] = np.einsum("msk,sk->ms", centres[:, ap], normal) - offset
         return np.minimum.reduceat(gaps, self._seg, axis=1)
 
     def _transform(self, rot: np.ndarray, pos: np.ndarray, i: int) -> coal.Transform3s:
@@ -327,8 +338,7 @@ class Clearance:
     def distances(self, q: np.ndarray, within: float) -> list[Distance]:
         """Signed distances [m] at joint angles q (n,) of the pairs whose bounding spheres
         come within `within` [m] of each other (the others are farther than that)."""
-        rot, pos = self._frames(q)
-        lb = self._bounds(rot[None], pos[None])[0]
+        rot, pos, lb = self._state(q)
         return [self._distance(rot, pos, int(k)) for k in np.flatnonzero(lb < within)]
 
     def least(self, q: np.ndarray) -> Distance | None:
@@ -337,8 +347,7 @@ class Clearance:
         without pairs."""
         if not self.pairs:
             return None
-        rot, pos = self._frames(q)
-        lb = self._bounds(rot[None], pos[None])[0]
+        rot, pos, lb = self._state(q)
         best: Distance | None = None
         for k in np.argsort(lb):
             if best is not None and lb[k] >= best.distance:
@@ -354,10 +363,8 @@ class Clearance:
         One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches)."""
         values, grads, which = [], [], []
         if self.pairs:
-            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
-            oMi = self._data.oMi
-            rot, pos = np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
-            for k in np.flatnonzero(self._bounds(rot[None], pos[None])[0] < self.margin + within):
+            rot, pos, lb = self._state(q)  # the joint Jacobians at q are in self._data
+            for k in np.flatnonzero(lb < self.margin + within):
                 d = self._distance(rot, pos, int(k))
                 if d.distance >= self.margin + within:
                     continue
