@@ -42,6 +42,7 @@ class WaypointProblem:
         self._key = b""
         self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
         self._axis: tuple | None = None  # (Kin, frame, exact_axis_conditions) last computed
+        self._ellipse: tuple | None = None  # (Kin, kj, Ellipse) last computed
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
@@ -108,13 +109,23 @@ class WaypointProblem:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
-                                             self.alpha)
+                                             self.alpha, self.ellipse(q))
 
     def residual_value(self, q: np.ndarray) -> np.ndarray:
         """r alone, without its derivative (cheaper: no ∂J/∂q)."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
-                                             self.alpha)[0]
+                                             self.alpha, self.ellipse(q))[0]
+
+    def ellipse(self, q: np.ndarray) -> ellipse.Ellipse:
+        """The decomposition of the compliance at q (Eq. 3–6), computed once per q and Kj
+        (the solver's last residual and the reported axis error share it)."""
+        k = self.kin(q)
+        hit = self._ellipse
+        if hit is None or hit[0] is not k or hit[1] is not self.kj:
+            hit = (k, self.kj, ellipse.decompose(ellipse.compliance(k.jv[self._rows], self.kj)))
+            self._ellipse = hit
+        return hit[2]
 
     def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True):
         """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`.
@@ -135,8 +146,8 @@ class WaypointProblem:
 
     def axis_error_deg(self, q: np.ndarray) -> float:
         """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
-        e = ellipse.decompose(ellipse.compliance(self.js(q), self.kj))
-        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, self.desired), self.mode)))
+        major = self.ellipse(q).major
+        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(major, self.desired), self.mode)))
 
 
 def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,

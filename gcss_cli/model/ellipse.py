@@ -177,11 +177,11 @@ def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
     return r, (-drud if mode == "along" else drud)
 
 
-def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float
+def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float, e: Ellipse | None = None
                ) -> tuple[Ellipse, np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """The ellipse and β, and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many
-    configurations."""
-    e = decompose(compliance(js, kj))
+    """The ellipse (`e` when given: `decompose(compliance(js, kj))` computed already) and β,
+    and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many configurations."""
+    e = decompose(compliance(js, kj)) if e is None else e
     b = np.minimum(e.ratio, alpha)  # β (Eq. 11) of every configuration
     if djs is None:
         return e, b, None, None
@@ -209,12 +209,14 @@ def surrogate_and_gradient(
 
 
 def residual_and_jacobian(
-    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
+    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float,
+    e: Ellipse | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares form of the surrogate: g = ‖r‖² with r = `axis_residual`/√β (along:
     ‖r‖² = sin²θ/β; perpendicular: cos²θ/β). Returns r (…, m) and ∂r/∂x (…, m, p) for a
-    Gauss–Newton solver (None when djs is None)."""
-    e, b, du, db = _fit_terms(js, djs, kj, alpha)
+    Gauss–Newton solver (None when djs is None); `e`: `decompose(compliance(js, kj))` when
+    the caller has it already."""
+    e, b, du, db = _fit_terms(js, djs, kj, alpha, e)
     r, dr = axis_residual(e.major, d, du, mode)
     sb = np.sqrt(b)[..., None]
     r = r / sb
