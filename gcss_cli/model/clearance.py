@@ -241,7 +241,9 @@ class Clearance:
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
         self._data = arm.model.createData()
-        self._state_of: tuple[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None  # see `_state`
+        # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
+        self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._reach = self._sphere_reach()
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
@@ -267,13 +269,43 @@ class Clearance:
         """The joint frames (J,3,3), (J,3) [m] and the pairs' sphere bounds (pairs,) [m] at
         joint angles q (n,), with the joint Jacobians at q left in `self._data`; kept for the
         last q asked (a solver asks for the gap and the rows at the same point)."""
-        key = np.asarray(q, dtype=float).tobytes()
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
         if self._state_of is None or self._state_of[0] != key:
-            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
+            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(q))
             frames = np.array([m.homogeneous for m in self._data.oMi])  # one conversion a joint
             rot, pos = frames[:, :3, :3], frames[:, :3, 3]
-            self._state_of = (key, (rot, pos, self._bounds(rot[None], pos[None])[0]))
-        return self._state_of[1]
+            self._state_of = (key, q.copy(), (rot, pos, self._bounds(rot[None], pos[None])[0]))
+        return self._state_of[2]
+
+    def _sphere_reach(self) -> np.ndarray | None:
+        """(S, n) ρ such that a sphere centre moves by at most Σ_i ρ[s, i]·|Δq_i| [m] between any
+        two configurations: turning revolute joint i moves it by at most its distance to the
+        joint's origin, which the link lengths along the chain bound whatever the joints do;
+        a prismatic joint moves it by its own change. None when a prismatic joint's range is
+        unbounded (no such bound)."""
+        model, arm = self.arm.model, self.arm
+        rho = np.zeros((len(self._sph_joint), arm.n))
+        for s, (j, c) in enumerate(zip(self._sph_joint, self._sph_centre)):
+            reach = float(np.linalg.norm(c))  # from the origin of its joint
+            for i, kind, _, iv in reversed(self._chains[int(j)]):
+                rho[s, iv] = reach if kind == "R" else 1.0
+                extension = 0.0 if kind == "R" else max(abs(arm.lower[iv]), abs(arm.upper[iv]))
+                if not np.isfinite(extension):
+                    return None
+                reach += float(np.linalg.norm(model.jointPlacements[i].translation)) + extension
+        return rho
+
+    def _apart(self, q: np.ndarray, within: float) -> bool:
+        """Whether no pair's spheres can come within `within` [m] at q (n,): the sphere bounds
+        at the last configuration whose state is kept, less twice the farthest any sphere can
+        have moved from there (`_sphere_reach`), are at least that far apart (conservative
+        advancement)."""
+        if self._state_of is None or self._reach is None:
+            return False
+        _, q_ref, (_, _, lb) = self._state_of
+        move = float((self._reach @ np.abs(np.asarray(q, dtype=float) - q_ref)).max(initial=0.0))
+        return bool(lb.min(initial=np.inf) - 2.0 * move >= within)
 
     def _broad_phase(self, pairs: list[tuple[int, int]]) -> None:
         """The sphere pairs of every pair (a sphere against the plane: its row alone)."""
@@ -338,6 +370,8 @@ class Clearance:
     def distances(self, q: np.ndarray, within: float) -> list[Distance]:
         """Signed distances [m] at joint angles q (n,) of the pairs whose bounding spheres
         come within `within` [m] of each other (the others are farther than that)."""
+        if self._apart(q, within):
+            return []
         rot, pos, lb = self._state(q)
         return [self._distance(rot, pos, int(k)) for k in np.flatnonzero(lb < within)]
 
@@ -362,7 +396,7 @@ class Clearance:
         at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,).
         One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches)."""
         values, grads, which = [], [], []
-        if self.pairs:
+        if self.pairs and not self._apart(q, self.margin + within):
             rot, pos, lb = self._state(q)  # the joint Jacobians at q are in self._data
             for k in np.flatnonzero(lb < self.margin + within):
                 d = self._distance(rot, pos, int(k))
