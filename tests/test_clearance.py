@@ -55,6 +55,69 @@ def test_batched_clear_and_least_agree_with_each_configuration(panda_scene):
     np.testing.assert_array_equal(plane.clear(qs), d >= 0.0)
 
 
+def _sphere_centres(arm, c, q):
+    """Every bounding sphere's centre in the world at q (S,3) [m], from Pinocchio's joint
+    placements (an independent forward kinematics)."""
+    import pinocchio as pin
+
+    data = arm.model.createData()
+    pin.forwardKinematics(arm.model, data, arm.to_pin(q))
+    spheres = [(g.joint, row[:3]) for g in c.geometries for row in g.spheres]
+    return np.array([data.oMi[j].rotation @ centre + data.oMi[j].translation for j, centre in spheres])
+
+
+def test_no_sphere_moves_farther_than_its_reach_bound(panda_scene):
+    """The conservative-advancement bound of `distances`: each sphere centre moves by at most
+    Σ_i ρ_i·|Δq_i| between two configurations, near and far apart."""
+    arm, c = panda_scene
+    rng = np.random.default_rng(7)
+    reach = c._reach
+    for scale in (1e-4, 1e-2, 0.5, 2.0):
+        q0 = np.clip(arm.q0 + 0.8 * rng.standard_normal(arm.n), arm.lower, arm.upper)
+        q1 = q0 + scale * rng.standard_normal(arm.n)
+        moved = np.linalg.norm(_sphere_centres(arm, c, q1) - _sphere_centres(arm, c, q0), axis=1)
+        bound = reach @ np.abs(q1 - q0)
+        assert np.all(moved <= bound + 1e-12), scale
+    step = np.zeros(arm.n)
+    step[0] = 1e-3  # the first joint alone: the hand turns about the base at a good part of the reach
+    moved = np.linalg.norm(_sphere_centres(arm, c, arm.q0 + step) - _sphere_centres(arm, c, arm.q0), axis=1)
+    assert moved.max() > 0.25 * (reach @ step).max()  # not loose by orders of magnitude
+
+
+def test_distances_near_a_kept_configuration_match_a_fresh_clearance(panda_scene):
+    """`distances` after a nearby configuration (the kept state, conservative advancement)
+    gives the pairs and distances a fresh object computes from scratch, and the solver's gap
+    is exact wherever a pair is closer than the margin."""
+    from gcss_cli.core.problem import WaypointProblem
+
+    arm, c = panda_scene
+    fresh = Clearance(arm, c.scene, c.margin, srdf=arm.srdf_path)
+    rng = np.random.default_rng(11)
+    qs = np.clip(arm.q0 + 0.8 * rng.standard_normal((20, arm.n)), arm.lower, arm.upper)
+    prob = WaypointProblem(arm, np.eye(3)[:2], np.ones(arm.n), "along", 10.0, np.zeros(3), np.eye(3),
+                           np.array([1.0, 0.0]), np.arange(6), clearance=c)
+    seen_close = seen_apart = False
+    for q in qs:
+        least = fresh.least(q).distance
+        for dq in (1e-7, 1e-3):
+            q1 = q + dq * rng.standard_normal(arm.n)
+            for within in (least + 1e-6, least - 1e-6, 0.5 * least, c.margin):
+                c.distances(q, within)  # keep q's state
+                got = {d.pair: d.distance for d in c.distances(q1, within)}
+                want = {d.pair: d.distance for d in fresh.distances(q1, within)}
+                assert got.keys() == want.keys()
+                np.testing.assert_allclose(list(got.values()), list(want.values()), atol=1e-12)
+            c.distances(q, c.margin)
+            gap, exact = prob.clearance_gap(q1), fresh.least(q1).distance - c.margin
+            if exact < 0:
+                seen_close = True
+                assert gap == pytest.approx(exact, abs=1e-12)
+            else:
+                seen_apart = True
+                assert gap >= 0
+    assert seen_close and seen_apart
+
+
 def _joints(folder):
     rows = (folder / "joints.csv").read_text().splitlines()
     return np.array([r.split(",") for r in rows[1:]], dtype=float)[:, 1:]

@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from gcss_cli.model.batch import BatchKinematics, joint_axis
+from gcss_cli.model.kinematics import cross
 from gcss_cli.model.robots import Arm, default_package_dirs
 
 MOUNTING_PLANE = "mounting plane"
@@ -273,7 +274,9 @@ class Clearance:
         key = q.tobytes()
         if self._state_of is None or self._state_of[0] != key:
             pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(q))
-            frames = np.array([m.homogeneous for m in self._data.oMi])  # one conversion a joint
+            oMi, frames = self._data.oMi, np.empty((self.arm.model.njoints, 4, 4))
+            for i in range(len(frames)):  # one conversion a joint (iterating over oMi copies each)
+                frames[i] = oMi[i].homogeneous
             rot, pos = frames[:, :3, :3], frames[:, :3, 3]
             self._state_of = (key, q.copy(), (rot, pos, self._bounds(rot[None], pos[None])[0]))
         return self._state_of[2]
@@ -415,7 +418,7 @@ class Clearance:
         if joint == 0:
             return np.zeros((3, self.arm.n))
         j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return np.asarray(j[:3] - np.cross(p - pos[joint], j[3:].T).T)
+        return np.asarray(j[:3] - cross(p - pos[joint], j[3:].T).T)
 
     def rows_along(self, qs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`rows` for given pairs at many configurations: rows (R,2) of (configuration, pair)
