@@ -333,12 +333,19 @@ class Clearance:
         self._sph_normal = np.array([self.geometries[b].normal if self.geometries[b].normal is not None
                                      else np.zeros(3) for b in plane_of]).reshape(-1, 3)
         self._sph_offset = np.array([self.geometries[b].offset for b in plane_of])
-        # `_bounds`' operands: sphere against sphere (a, b, radius sum) and sphere against plane
-        # (a, normal, offset + radius)
+        # `_bounds`' operands as matrices over the sphere centres (S,3): the differences of the
+        # sphere pairs (+1, −1 rows) with their radius sums, and the plane rows' normals (over the
+        # S·3 coordinates) with offset + radius
         far, plane = ~self._sph_plane, self._sph_plane
         sa_far, sb_far, sa_plane = self._sa[far], self._sb[far], self._sa[plane]
-        self._sphere_pairs = (sa_far, sb_far, self._sph_radius[sa_far] + self._sph_radius[sb_far])
-        self._plane_pairs = (sa_plane, self._sph_normal[plane], self._sph_offset[plane] + self._sph_radius[sa_plane])
+        n_sph = len(self._sph_radius)
+        pick = np.zeros((len(sa_far), n_sph))
+        pick[np.arange(len(sa_far)), sa_far] = 1.0
+        pick[np.arange(len(sa_far)), sb_far] -= 1.0
+        along = np.zeros((len(sa_plane), n_sph, 3))
+        along[np.arange(len(sa_plane)), sa_plane] = self._sph_normal[plane]
+        self._sphere_pairs = (pick, self._sph_radius[sa_far] + self._sph_radius[sb_far])
+        self._plane_pairs = (along.reshape(len(sa_plane), -1).T, self._sph_offset[plane] + self._sph_radius[sa_plane])
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
@@ -347,11 +354,11 @@ class Clearance:
             return np.zeros((len(rot), 0))
         j = self._sph_joint
         centres = (rot[:, j] @ self._sph_centre[:, :, None])[..., 0] + pos[:, j]  # (M, S, 3)
-        (a, b, radii), (ap, normal, offset) = self._sphere_pairs, self._plane_pairs
+        (pick, radii), (along, offset) = self._sphere_pairs, self._plane_pairs
         gaps = np.empty((len(rot), len(self._sa)))
-        diff = centres[:, a] - centres[:, b]
+        diff = pick @ centres  # (M, F, 3)
         gaps[:, ~self._sph_plane] = np.sqrt(np.einsum("msk,msk->ms", diff, diff)) - radii
-        gaps[:, self._sph_plane] = np.einsum("msk,sk->ms", centres[:, ap], normal) - offset
+        gaps[:, self._sph_plane] = centres.reshape(len(rot), -1) @ along - offset
         return np.minimum.reduceat(gaps, self._seg, axis=1)
 
     def _transform(self, rot: np.ndarray, pos: np.ndarray, i: int) -> coal.Transform3s:
