@@ -8,7 +8,8 @@ and for hard tasks, where the `global` strategy (the default: sweep, global sear
 whole-path problem) is set against the `greedy` one (the sweep alone) and the
 per-waypoint bound of the diagnose stage (each waypoint alone). Run with `make bench`
 (`python bench/bench.py [N ...]`, default N = 100 1000 for the examples); no test asserts
-a time.
+a time. `python bench/bench.py --sweep-ratio [N [REPEATS]]` (default 1000 3) times the
+optimise stage against the yardstick alone, side by side, several times in one run.
 """
 
 from __future__ import annotations
@@ -169,6 +170,29 @@ def main(sizes=(100, 1000)):
         cells = [f"{v:{fmt}}" if np.isfinite(v) else "" for v, fmt in zip(r[2:6], (".3f", ".2f", ".3g", ".3g"))]
         print(f"| {r[0]} | {r[1]} | " + " | ".join(cells) + f" | {speed} |")
 
+def sweep_ratio(n: int = 1000, repeats: int = 3) -> None:
+    """The optimise stage (the default strategy; on this feasible task the sweep is the result)
+    against the yardstick on the bolt path with n waypoints, side by side `repeats` times in
+    this run: each time, ms per waypoint of both, their ratio and the largest axis error of
+    each; then the median ratio and its spread."""
+    with tempfile.TemporaryDirectory() as tmp:
+        _, _, res = load_and_resolve(task_file(Path(tmp), "bolt_pulling", n))
+    base = track(res)
+    print(f"planar bolt xy, N={n}: the optimise stage against the yardstick FD-SLSQP, side by side")
+    print("| run | yardstick ms/waypoint | gcss ms/waypoint | speed-up | axis error max, yardstick / gcss [deg] |")
+    print("| ---: | ---: | ---: | ---: | ---: |")
+    ratios = []
+    for k in range(1, repeats + 1):
+        t0 = time.perf_counter()
+        qy, _ = yardstick(res, res.kj, base.q[0])
+        t_y = time.perf_counter() - t0
+        r = run_method(res, res.kj, base.q)
+        ratios.append(t_y / r.seconds)
+        print(f"| {k} | {1e3 * t_y / n:.3f} | {r.ms_per_waypoint:.3f} | {ratios[-1]:.2f}× | "
+              f"{evaluate(res, qy, res.kj).axis_error_deg.max():.3g} / {r.axis_error_deg.max():.3g} |")
+    print(f"\nspeed-up: median {np.median(ratios):.2f}×, spread {min(ratios):.2f}–{max(ratios):.2f}× over {repeats} runs")
+
+
 def yardstick_process(path: Path) -> None:
     """The straightforward version as a whole process: resolve, baseline start, FD-SLSQP loop."""
     _, _, res = load_and_resolve(path)
@@ -196,6 +220,8 @@ def whole_processes(n: int = 1000) -> None:
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--yardstick-process"]:
         yardstick_process(Path(sys.argv[2]))
+    elif sys.argv[1:2] == ["--sweep-ratio"]:
+        sweep_ratio(*(int(a) for a in sys.argv[2:4]))
     else:
         main(tuple(int(a) for a in sys.argv[1:]) or (100, 1000))
         whole_processes()
