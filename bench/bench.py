@@ -179,18 +179,21 @@ def sweep_ratio(n: int = 1000, repeats: int = 3) -> None:
         _, _, res = load_and_resolve(task_file(Path(tmp), "bolt_pulling", n))
     base = track(res)
     print(f"planar bolt xy, N={n}: the optimise stage against the yardstick FD-SLSQP, side by side")
-    print("| run | yardstick ms/waypoint | gcss ms/waypoint | speed-up | axis error max, yardstick / gcss [deg] |")
-    print("| ---: | ---: | ---: | ---: | ---: |")
-    ratios = []
+    print("| run | yardstick ms/waypoint | gcss ms/waypoint | speed-up | speed-up in CPU time | "
+          "axis error max, yardstick / gcss [deg] |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: |")
+    ratios, cpu_ratios = [], []
     for k in range(1, repeats + 1):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         qy, _ = yardstick(res, res.kj, base.q[0])
-        t_y = time.perf_counter() - t0
+        t_y, c_y = time.perf_counter() - t0, time.process_time() - c0
         r = run_method(res, res.kj, base.q)
         ratios.append(t_y / r.seconds)
-        print(f"| {k} | {1e3 * t_y / n:.3f} | {r.ms_per_waypoint:.3f} | {ratios[-1]:.2f}× | "
+        cpu_ratios.append(c_y / r.cpu_seconds)
+        print(f"| {k} | {1e3 * t_y / n:.3f} | {r.ms_per_waypoint:.3f} | {ratios[-1]:.2f}× | {cpu_ratios[-1]:.2f}× | "
               f"{evaluate(res, qy, res.kj).axis_error_deg.max():.3g} / {r.axis_error_deg.max():.3g} |")
-    print(f"\nspeed-up: median {np.median(ratios):.2f}×, spread {min(ratios):.2f}–{max(ratios):.2f}× over {repeats} runs")
+    for name, v in (("speed-up", ratios), ("in CPU time", cpu_ratios)):
+        print(f"{name}: median {np.median(v):.2f}×, spread {min(v):.2f}–{max(v):.2f}× over {repeats} runs")
 
 
 def yardstick_process(path: Path) -> None:

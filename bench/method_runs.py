@@ -38,6 +38,7 @@ class MethodRun:
     axis_error_deg: np.ndarray  # (N,)
     largest_step: float  # largest joint step over its bound (≤ 1 when executable)
     passed: bool  # every check of verify (axis, pose, steps, limits)
+    cpu_seconds: float = float("nan")  # this process's CPU time over the same span as `seconds`
 
     @property
     def ms_per_waypoint(self) -> float:
@@ -51,12 +52,12 @@ def run_method(res: Resolved, kj: np.ndarray, baseline_q: np.ndarray, without: f
     trajectory baseline_q (N,n) [rad] as a candidate); `solver` changes solver settings,
     `without` leaves stages out (`method.STAGES`)."""
     res = with_solver(res, **solver) if solver else res
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     opt = optimize(res, kj, baseline_q[0], baseline_q=baseline_q, without=without)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     ver = verify(res, opt.q, kj)
     ratios = step_ratios(res, opt.q) if len(opt.q) > 1 else np.zeros(1)
-    return MethodRun(opt, seconds, ver.evaluation.axis_error_deg, float(ratios.max()), ver.passed)
+    return MethodRun(opt, seconds, ver.evaluation.axis_error_deg, float(ratios.max()), ver.passed, cpu)
 
 
 def example_task(base: str, samples: int | None = None, **changes) -> dict:

@@ -118,6 +118,28 @@ def test_distances_near_a_kept_configuration_match_a_fresh_clearance(panda_scene
     assert seen_close and seen_apart
 
 
+def test_a_step_certified_free_meets_no_clearance_row(panda_scene):
+    """`step_free` (the solver skips the clearance rows where it holds): wherever it says so,
+    every pair's distance at q is above the margin and so is its linearisation along dq, as a
+    fresh object's rows of all pairs say."""
+    arm, c = panda_scene
+    fresh = Clearance(arm, c.scene, c.margin, srdf=arm.srdf_path)
+    rng = np.random.default_rng(5)
+    said = []
+    for _ in range(30):
+        q_ref = np.clip(arm.q0 + 0.6 * rng.standard_normal(arm.n), arm.lower, arm.upper)
+        c.distances(q_ref, c.margin)  # keep q_ref's state
+        for scale in (1e-4, 1e-2, 0.1):
+            q = q_ref + scale * rng.standard_normal(arm.n)
+            dq = scale * rng.standard_normal(arm.n)
+            free = c.step_free(q, dq)
+            said.append(free)
+            if free:
+                values, grads, _ = fresh.rows(q, 10.0)  # every pair
+                assert values.min() > 0 and (values + grads @ dq).min() > 0
+    assert any(said) and not all(said)
+
+
 def _joints(folder):
     rows = (folder / "joints.csv").read_text().splitlines()
     return np.array([r.split(",") for r in rows[1:]], dtype=float)[:, 1:]

@@ -95,6 +95,12 @@ class WaypointProblem:
             self._rows_of = (key, (c, g))
         return self._rows_of[1]
 
+    def clearance_step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether every pair is certainly farther than the margin at q and stays so along the
+        linearised step dq [rad] (`Clearance.step_free`): then no clearance row can change
+        the step (True without a scene)."""
+        return self.clearance is None or self.clearance.step_free(q, dq)
+
     def clearance_gap(self, q: np.ndarray) -> float:
         """min(d) − margin [m] over the pairs whose bounding spheres come within the margin
         (activation when none does; +inf without a scene): exact wherever some pair is

@@ -172,15 +172,20 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         jtj = jr.T @ jr
         scale = 1.0 + np.trace(jtj)
         rhs = -jr.T @ r
-        c, g = prob.clearance_rows(q) if clear else (None, None)
+        c = g = None  # the clearance rows at q, computed once a step could meet one
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
         accepted = stationary = False
         for trial in range(LM_TRIALS):
             rr = jtj.copy()
             rr.flat[::len(rr) + 1] += mu * scale  # the diagonal
-            dq = _bounded_step(rr, rhs, a, h, q, lo, hi) if c is None or not c.size else _clear_step(
-                rr, rhs, a, h, q, lo, hi, c, g)
+            dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
+            # where no clearance row can be active or met by dq, the rows leave the step as it is
+            if clear and not prob.clearance_step_free(q, dq):
+                if c is None:
+                    c, g = prob.clearance_rows(q)
+                if c.size:
+                    dq = _clear_step(rr, rhs, a, h, q, lo, hi, c, g)
             lin = r + jr @ dq
             if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f and gap >= -CLEAR_TOL:
                 stationary = True  # the model at the current damping promises nothing more

@@ -244,7 +244,7 @@ class Clearance:
         self._data = arm.model.createData()
         # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
         self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
-        self._reach = self._sphere_reach()
+        self._reach, self._point_reach = self._reaches()
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
@@ -281,28 +281,47 @@ class Clearance:
             self._state_of = (key, q.copy(), (rot, pos, self._bounds(rot[None], pos[None])[0]))
         return self._state_of[2]
 
-    def _sphere_reach(self) -> np.ndarray | None:
+    def _reaches(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """(S, n) ρ such that a sphere centre moves by at most Σ_i ρ[s, i]·|Δq_i| [m] between any
-        two configurations: turning revolute joint i moves it by at most its distance to the
-        joint's origin, which the link lengths along the chain bound whatever the joints do;
-        a prismatic joint moves it by its own change. None when a prismatic joint's range is
-        unbounded (no such bound)."""
+        two configurations — turning revolute joint i moves it by at most its distance to the
+        joint's origin, which the link lengths along the chain bound whatever the joints do; a
+        prismatic joint moves it by its own change — and the same for any point within each
+        sphere (its radius added to the revolute joints' ρ). (None, None) when a prismatic
+        joint's range is unbounded (no such bound)."""
         model, arm = self.arm.model, self.arm
         rho = np.zeros((len(self._sph_joint), arm.n))
+        point = np.zeros_like(rho)
         for s, (j, c) in enumerate(zip(self._sph_joint, self._sph_centre)):
             reach = float(np.linalg.norm(c))  # from the origin of its joint
             for i, kind, _, iv in reversed(self._chains[int(j)]):
                 rho[s, iv] = reach if kind == "R" else 1.0
+                point[s, iv] = reach + self._sph_radius[s] if kind == "R" else 1.0
                 extension = 0.0 if kind == "R" else max(abs(arm.lower[iv]), abs(arm.upper[iv]))
                 if not np.isfinite(extension):
-                    return None
+                    return None, None
                 reach += float(np.linalg.norm(model.jointPlacements[i].translation)) + extension
-        return rho
+        return rho, point
+
+    def step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether every pair is certainly farther than the margin at q (n,) and its linearised
+        distance d + ∂d/∂q·dq stays so for the step dq [rad]: the kept sphere bounds, less twice
+        the motion to q and twice the farthest a point of a sphere moves under dq at first order
+        (|J(p)·dq| ≤ Σ_i (ρ_i + radius)·|dq_i|, `_reaches`), are above the margin. Needs no
+        kinematics at q."""
+        if not self.pairs:
+            return True
+        if self._state_of is None or self._point_reach is None:
+            return False
+        _, q_ref, (_, _, lb) = self._state_of
+        assert self._reach is not None
+        move = float((self._reach @ np.abs(np.asarray(q, dtype=float) - q_ref)).max(initial=0.0))
+        step = float((self._point_reach @ np.abs(dq)).max(initial=0.0))
+        return bool(lb.min() - 2.0 * (move + step) > self.margin)
 
     def _apart(self, q: np.ndarray, within: float) -> bool:
         """Whether no pair's spheres can come within `within` [m] at q (n,): the sphere bounds
         at the last configuration whose state is kept, less twice the farthest any sphere can
-        have moved from there (`_sphere_reach`), are at least that far apart (conservative
+        have moved from there (`_reaches`), are at least that far apart (conservative
         advancement)."""
         if self._state_of is None or self._reach is None:
             return False
@@ -345,7 +364,7 @@ class Clearance:
         along = np.zeros((len(sa_plane), n_sph, 3))
         along[np.arange(len(sa_plane)), sa_plane] = self._sph_normal[plane]
         self._sphere_pairs = (pick, self._sph_radius[sa_far] + self._sph_radius[sb_far])
-        self._plane_pairs = (along.reshape(len(sa_plane), -1).T, self._sph_offset[plane] + self._sph_radius[sa_plane])
+        self._plane_pairs = (along.reshape(len(sa_plane), 3 * n_sph).T, self._sph_offset[plane] + self._sph_radius[sa_plane])
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
