@@ -245,6 +245,13 @@ class Clearance:
         # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
         self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
         self._reach, self._point_reach = self._reaches()
+        # the same per geometry (G, n): the largest over its spheres (0 for a fixed one)
+        self._geometry_reach = self._geometry_point_reach = None
+        if self._reach is not None and self._point_reach is not None:
+            self._geometry_reach = np.zeros((len(self.geometries), arm.n))
+            self._geometry_point_reach = np.zeros((len(self.geometries), arm.n))
+            np.maximum.at(self._geometry_reach, self._sph_owner, self._reach)
+            np.maximum.at(self._geometry_point_reach, self._sph_owner, self._point_reach)
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
@@ -302,32 +309,37 @@ class Clearance:
                 reach += float(np.linalg.norm(model.jointPlacements[i].translation)) + extension
         return rho, point
 
+    def _advanced_bounds(self, q: np.ndarray, dq: np.ndarray | None = None) -> np.ndarray | None:
+        """(pairs,) lower bounds [m] of the pairs' distances at q (n,) without kinematics there:
+        the kept configuration's sphere bounds less how far each side's spheres can have moved
+        since (`_reaches`, the largest over a geometry's spheres) and, with dq, less how far
+        the points of both sides move under dq at first order; None without a kept state or a
+        bound."""
+        if self._state_of is None or self._geometry_reach is None or self._geometry_point_reach is None:
+            return None
+        _, q_ref, (_, _, lb) = self._state_of
+        motion = self._geometry_reach @ np.abs(np.asarray(q, dtype=float) - q_ref)
+        if dq is not None:
+            motion = motion + self._geometry_point_reach @ np.abs(dq)
+        return np.asarray(lb - motion[self._a] - motion[self._b])
+
     def step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
         """Whether every pair is certainly farther than the margin at q (n,) and its linearised
-        distance d + ∂d/∂q·dq stays so for the step dq [rad]: the kept sphere bounds, less twice
-        the motion to q and twice the farthest a point of a sphere moves under dq at first order
-        (|J(p)·dq| ≤ Σ_i (ρ_i + radius)·|dq_i|, `_reaches`), are above the margin. Needs no
+        distance d + ∂d/∂q·dq stays so for the step dq [rad]: the kept sphere bounds less how
+        much closer the pair can have come and how far its points move under dq at first order
+        (|J(p)·dq| ≤ Σ_i (ρ_i + radius)·|dq_i|, `_reaches`) are above the margin. Needs no
         kinematics at q."""
         if not self.pairs:
             return True
-        if self._state_of is None or self._point_reach is None:
-            return False
-        _, q_ref, (_, _, lb) = self._state_of
-        assert self._reach is not None
-        move = float((self._reach @ np.abs(np.asarray(q, dtype=float) - q_ref)).max(initial=0.0))
-        step = float((self._point_reach @ np.abs(dq)).max(initial=0.0))
-        return bool(lb.min() - 2.0 * (move + step) > self.margin)
+        lb = self._advanced_bounds(q, dq)
+        return lb is not None and bool(lb.min() > self.margin)
 
     def _apart(self, q: np.ndarray, within: float) -> bool:
         """Whether no pair's spheres can come within `within` [m] at q (n,): the sphere bounds
-        at the last configuration whose state is kept, less twice the farthest any sphere can
-        have moved from there (`_reaches`), are at least that far apart (conservative
-        advancement)."""
-        if self._state_of is None or self._reach is None:
-            return False
-        _, q_ref, (_, _, lb) = self._state_of
-        move = float((self._reach @ np.abs(np.asarray(q, dtype=float) - q_ref)).max(initial=0.0))
-        return bool(lb.min(initial=np.inf) - 2.0 * move >= within)
+        at the last configuration whose state is kept, less how much closer each pair can have
+        come since (`_advanced_bounds`), are at least that far apart (conservative advancement)."""
+        lb = self._advanced_bounds(q)
+        return lb is not None and bool(lb.min(initial=np.inf) >= within)
 
     def _broad_phase(self, pairs: list[tuple[int, int]]) -> None:
         """The sphere pairs of every pair (a sphere against the plane: its row alone)."""
@@ -335,7 +347,7 @@ class Clearance:
         self._sph_joint = np.array([self.geometries[i].joint for i, _ in sph], dtype=int)
         self._sph_centre = np.array([row[:3] for _, row in sph]).reshape(-1, 3)
         self._sph_radius = np.array([row[3] for _, row in sph])
-        owner = np.array([i for i, _ in sph], dtype=int)
+        owner = self._sph_owner = np.array([i for i, _ in sph], dtype=int)
         sa: list[int] = []
         sb: list[int] = []
         seg: list[int] = []
