@@ -54,7 +54,7 @@ def compliance(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
         js: task-space Jacobian (…, m, n) [m/rad].
         kj: joint stiffness (…, n) [N·m/rad], broadcast against the batch of `js`.
     """
-    return (js / np.expand_dims(kj, -2)) @ _t(js)
+    return (js / np.asarray(kj)[..., None, :]) @ _t(js)
 
 
 def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np.ndarray:
@@ -65,7 +65,7 @@ def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np
         djs: its derivatives (…, m, n, p), ∂J_S/∂x_k.
         kj: joint stiffness (…, n) [N·m/rad], held constant.
     """
-    t = np.einsum("...anp,...bn->...abp", djs, js / np.expand_dims(kj, -2))
+    t = np.einsum("...anp,...bn->...abp", djs, js / np.asarray(kj)[..., None, :])
     return t + np.swapaxes(t, -3, -2)
 
 
