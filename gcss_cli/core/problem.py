@@ -42,6 +42,7 @@ class WaypointProblem:
         self._key = b""
         self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
         self._axis: tuple | None = None  # (Kin, frame, exact_axis_conditions, margin) last computed
+        self._ellipse: tuple | None = None  # (Kin, kj, Ellipse) last computed
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
@@ -94,26 +95,43 @@ class WaypointProblem:
             self._rows_of = (key, (c, g))
         return self._rows_of[1]
 
+    def clearance_step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether every pair is certainly farther than the margin at q and stays so along the
+        linearised step dq [rad] (`Clearance.step_free`): then no clearance row can change
+        the step (True without a scene)."""
+        return self.clearance is None or self.clearance.step_free(q, dq)
+
     def clearance_gap(self, q: np.ndarray) -> float:
-        """min(d) − margin [m] over the pairs closer than margin + activation (activation
-        when none is; +inf without a scene)."""
+        """min(d) − margin [m] over the pairs whose bounding spheres come within the margin
+        (activation when none does; +inf without a scene): exact wherever some pair is
+        closer than the margin, ≥ 0 where none is — what a solver compares with 0 — so coal
+        runs only for pairs that could be too close."""
         if self.clearance is None:
             return float("inf")
         c = self.clearance
-        near = c.distances(q, c.margin + self.activation)
-        return min([d.distance - c.margin for d in near], default=self.activation)
+        return min([d.distance - c.margin for d in c.distances(q, c.margin)], default=self.activation)
 
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
-                                             self.alpha)
+                                             self.alpha, self.ellipse(q))
 
     def residual_value(self, q: np.ndarray) -> np.ndarray:
         """r alone, without its derivative (cheaper: no ∂J/∂q)."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
-                                             self.alpha)[0]
+                                             self.alpha, self.ellipse(q))[0]
+
+    def ellipse(self, q: np.ndarray) -> ellipse.Ellipse:
+        """The decomposition of the compliance at q (Eq. 3–6), computed once per q and Kj
+        (the solver's last residual and the reported axis error share it)."""
+        k = self.kin(q)
+        hit = self._ellipse
+        if hit is None or hit[0] is not k or hit[1] is not self.kj:
+            hit = (k, self.kj, ellipse.decompose(ellipse.compliance(k.jv[self._rows], self.kj)))
+            self._ellipse = hit
+        return hit[2]
 
     def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True,
                    margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO):
@@ -137,8 +155,8 @@ class WaypointProblem:
 
     def axis_error_deg(self, q: np.ndarray) -> float:
         """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
-        e = ellipse.decompose(ellipse.compliance(self.js(q), self.kj))
-        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(e.major, self.desired), self.mode)))
+        major = self.ellipse(q).major
+        return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(major, self.desired), self.mode)))
 
 
 def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,

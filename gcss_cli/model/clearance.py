@@ -29,6 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from gcss_cli.model.batch import BatchKinematics, joint_axis
+from gcss_cli.model.kinematics import cross
 from gcss_cli.model.robots import Arm, default_package_dirs
 
 MOUNTING_PLANE = "mounting plane"
@@ -241,6 +242,16 @@ class Clearance:
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
         self._data = arm.model.createData()
+        # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
+        self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        self._reach, self._point_reach = self._reaches()
+        # the same per geometry (G, n): the largest over its spheres (0 for a fixed one)
+        self._geometry_reach = self._geometry_point_reach = None
+        if self._reach is not None and self._point_reach is not None:
+            self._geometry_reach = np.zeros((len(self.geometries), arm.n))
+            self._geometry_point_reach = np.zeros((len(self.geometries), arm.n))
+            np.maximum.at(self._geometry_reach, self._sph_owner, self._reach)
+            np.maximum.at(self._geometry_point_reach, self._sph_owner, self._point_reach)
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
@@ -262,11 +273,73 @@ class Clearance:
         """Whether any pair is checked."""
         return bool(self.pairs)
 
-    def _frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every joint frame in the world at joint angles q (n,): (J,3,3), (J,3) [m]."""
-        pin.forwardKinematics(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
-        oMi = self._data.oMi
-        return np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
+    def _state(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joint frames (J,3,3), (J,3) [m] and the pairs' sphere bounds (pairs,) [m] at
+        joint angles q (n,), with the joint Jacobians at q left in `self._data`; kept for the
+        last q asked (a solver asks for the gap and the rows at the same point)."""
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if self._state_of is None or self._state_of[0] != key:
+            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(q))
+            oMi, frames = self._data.oMi, np.empty((self.arm.model.njoints, 4, 4))
+            for i in range(len(frames)):  # one conversion a joint (iterating over oMi copies each)
+                frames[i] = oMi[i].homogeneous
+            rot, pos = frames[:, :3, :3], frames[:, :3, 3]
+            self._state_of = (key, q.copy(), (rot, pos, self._bounds(rot[None], pos[None])[0]))
+        return self._state_of[2]
+
+    def _reaches(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(S, n) ρ such that a sphere centre moves by at most Σ_i ρ[s, i]·|Δq_i| [m] between any
+        two configurations — turning revolute joint i moves it by at most its distance to the
+        joint's origin, which the link lengths along the chain bound whatever the joints do; a
+        prismatic joint moves it by its own change — and the same for any point within each
+        sphere (its radius added to the revolute joints' ρ). (None, None) when a prismatic
+        joint's range is unbounded (no such bound)."""
+        model, arm = self.arm.model, self.arm
+        rho = np.zeros((len(self._sph_joint), arm.n))
+        point = np.zeros_like(rho)
+        for s, (j, c) in enumerate(zip(self._sph_joint, self._sph_centre)):
+            reach = float(np.linalg.norm(c))  # from the origin of its joint
+            for i, kind, _, iv in reversed(self._chains[int(j)]):
+                rho[s, iv] = reach if kind == "R" else 1.0
+                point[s, iv] = reach + self._sph_radius[s] if kind == "R" else 1.0
+                extension = 0.0 if kind == "R" else max(abs(arm.lower[iv]), abs(arm.upper[iv]))
+                if not np.isfinite(extension):
+                    return None, None
+                reach += float(np.linalg.norm(model.jointPlacements[i].translation)) + extension
+        return rho, point
+
+    def _advanced_bounds(self, q: np.ndarray, dq: np.ndarray | None = None) -> np.ndarray | None:
+        """(pairs,) lower bounds [m] of the pairs' distances at q (n,) without kinematics there:
+        the kept configuration's sphere bounds less how far each side's spheres can have moved
+        since (`_reaches`, the largest over a geometry's spheres) and, with dq, less how far
+        the points of both sides move under dq at first order; None without a kept state or a
+        bound."""
+        if self._state_of is None or self._geometry_reach is None or self._geometry_point_reach is None:
+            return None
+        _, q_ref, (_, _, lb) = self._state_of
+        motion = self._geometry_reach @ np.abs(np.asarray(q, dtype=float) - q_ref)
+        if dq is not None:
+            motion = motion + self._geometry_point_reach @ np.abs(dq)
+        return np.asarray(lb - motion[self._a] - motion[self._b])
+
+    def step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
+        """Whether every pair is certainly farther than the margin at q (n,) and its linearised
+        distance d + ∂d/∂q·dq stays so for the step dq [rad]: the kept sphere bounds less how
+        much closer the pair can have come and how far its points move under dq at first order
+        (|J(p)·dq| ≤ Σ_i (ρ_i + radius)·|dq_i|, `_reaches`) are above the margin. Needs no
+        kinematics at q."""
+        if not self.pairs:
+            return True
+        lb = self._advanced_bounds(q, dq)
+        return lb is not None and bool(lb.min() > self.margin)
+
+    def _apart(self, q: np.ndarray, within: float) -> bool:
+        """Whether no pair's spheres can come within `within` [m] at q (n,): the sphere bounds
+        at the last configuration whose state is kept, less how much closer each pair can have
+        come since (`_advanced_bounds`), are at least that far apart (conservative advancement)."""
+        lb = self._advanced_bounds(q)
+        return lb is not None and bool(lb.min(initial=np.inf) >= within)
 
     def _broad_phase(self, pairs: list[tuple[int, int]]) -> None:
         """The sphere pairs of every pair (a sphere against the plane: its row alone)."""
@@ -274,7 +347,7 @@ class Clearance:
         self._sph_joint = np.array([self.geometries[i].joint for i, _ in sph], dtype=int)
         self._sph_centre = np.array([row[:3] for _, row in sph]).reshape(-1, 3)
         self._sph_radius = np.array([row[3] for _, row in sph])
-        owner = np.array([i for i, _ in sph], dtype=int)
+        owner = self._sph_owner = np.array([i for i, _ in sph], dtype=int)
         sa: list[int] = []
         sb: list[int] = []
         seg: list[int] = []
@@ -291,6 +364,19 @@ class Clearance:
         self._sph_normal = np.array([self.geometries[b].normal if self.geometries[b].normal is not None
                                      else np.zeros(3) for b in plane_of]).reshape(-1, 3)
         self._sph_offset = np.array([self.geometries[b].offset for b in plane_of])
+        # `_bounds`' operands as matrices over the sphere centres (S,3): the differences of the
+        # sphere pairs (+1, −1 rows) with their radius sums, and the plane rows' normals (over the
+        # S·3 coordinates) with offset + radius
+        far, plane = ~self._sph_plane, self._sph_plane
+        sa_far, sb_far, sa_plane = self._sa[far], self._sb[far], self._sa[plane]
+        n_sph = len(self._sph_radius)
+        pick = np.zeros((len(sa_far), n_sph))
+        pick[np.arange(len(sa_far)), sa_far] = 1.0
+        pick[np.arange(len(sa_far)), sb_far] -= 1.0
+        along = np.zeros((len(sa_plane), n_sph, 3))
+        along[np.arange(len(sa_plane)), sa_plane] = self._sph_normal[plane]
+        self._sphere_pairs = (pick, self._sph_radius[sa_far] + self._sph_radius[sb_far])
+        self._plane_pairs = (along.reshape(len(sa_plane), 3 * n_sph).T, self._sph_offset[plane] + self._sph_radius[sa_plane])
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
@@ -299,13 +385,11 @@ class Clearance:
             return np.zeros((len(rot), 0))
         j = self._sph_joint
         centres = (rot[:, j] @ self._sph_centre[:, :, None])[..., 0] + pos[:, j]  # (M, S, 3)
-        sa, sb, plane = self._sa, self._sb, self._sph_plane
-        gaps = np.empty((len(rot), len(sa)))
-        far = ~plane
-        gaps[:, far] = (np.linalg.norm(centres[:, sa[far]] - centres[:, sb[far]], axis=2)
-                        - self._sph_radius[sa[far]] - self._sph_radius[sb[far]])
-        gaps[:, plane] = ((centres[:, sa[plane]] * self._sph_normal[plane]).sum(axis=2) - self._sph_offset[plane]
-                          - self._sph_radius[sa[plane]])
+        (pick, radii), (along, offset) = self._sphere_pairs, self._plane_pairs
+        gaps = np.empty((len(rot), len(self._sa)))
+        diff = pick @ centres  # (M, F, 3)
+        gaps[:, ~self._sph_plane] = np.sqrt(np.einsum("msk,msk->ms", diff, diff)) - radii
+        gaps[:, self._sph_plane] = centres.reshape(len(rot), -1) @ along - offset
         return np.minimum.reduceat(gaps, self._seg, axis=1)
 
     def _transform(self, rot: np.ndarray, pos: np.ndarray, i: int) -> coal.Transform3s:
@@ -327,8 +411,9 @@ class Clearance:
     def distances(self, q: np.ndarray, within: float) -> list[Distance]:
         """Signed distances [m] at joint angles q (n,) of the pairs whose bounding spheres
         come within `within` [m] of each other (the others are farther than that)."""
-        rot, pos = self._frames(q)
-        lb = self._bounds(rot[None], pos[None])[0]
+        if self._apart(q, within):
+            return []
+        rot, pos, lb = self._state(q)
         return [self._distance(rot, pos, int(k)) for k in np.flatnonzero(lb < within)]
 
     def least(self, q: np.ndarray) -> Distance | None:
@@ -337,8 +422,7 @@ class Clearance:
         without pairs."""
         if not self.pairs:
             return None
-        rot, pos = self._frames(q)
-        lb = self._bounds(rot[None], pos[None])[0]
+        rot, pos, lb = self._state(q)
         best: Distance | None = None
         for k in np.argsort(lb):
             if best is not None and lb[k] >= best.distance:
@@ -353,11 +437,9 @@ class Clearance:
         at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,).
         One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches)."""
         values, grads, which = [], [], []
-        if self.pairs:
-            pin.computeJointJacobians(self.arm.model, self._data, self.arm.to_pin(np.asarray(q, dtype=float)))
-            oMi = self._data.oMi
-            rot, pos = np.array([m.rotation for m in oMi]), np.array([m.translation for m in oMi])
-            for k in np.flatnonzero(self._bounds(rot[None], pos[None])[0] < self.margin + within):
+        if self.pairs and not self._apart(q, self.margin + within):
+            rot, pos, lb = self._state(q)  # the joint Jacobians at q are in self._data
+            for k in np.flatnonzero(lb < self.margin + within):
                 d = self._distance(rot, pos, int(k))
                 if d.distance >= self.margin + within:
                     continue
@@ -374,7 +456,7 @@ class Clearance:
         if joint == 0:
             return np.zeros((3, self.arm.n))
         j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return np.asarray(j[:3] - np.cross(p - pos[joint], j[3:].T).T)
+        return np.asarray(j[:3] - cross(p - pos[joint], j[3:].T).T)
 
     def rows_along(self, qs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`rows` for given pairs at many configurations: rows (R,2) of (configuration, pair)

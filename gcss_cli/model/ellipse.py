@@ -54,7 +54,7 @@ def compliance(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
         js: task-space Jacobian (…, m, n) [m/rad].
         kj: joint stiffness (…, n) [N·m/rad], broadcast against the batch of `js`.
     """
-    return (js / np.expand_dims(kj, -2)) @ _t(js)
+    return (js / np.asarray(kj)[..., None, :]) @ _t(js)
 
 
 def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np.ndarray:
@@ -65,7 +65,7 @@ def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np
         djs: its derivatives (…, m, n, p), ∂J_S/∂x_k.
         kj: joint stiffness (…, n) [N·m/rad], held constant.
     """
-    t = np.einsum("...anp,...bn->...abp", djs, js / np.expand_dims(kj, -2))
+    t = np.einsum("...anp,...bn->...abp", djs, js / np.asarray(kj)[..., None, :])
     return t + np.swapaxes(t, -3, -2)
 
 
@@ -177,11 +177,11 @@ def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
     return r, (-drud if mode == "along" else drud)
 
 
-def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float
+def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float, e: Ellipse | None = None
                ) -> tuple[Ellipse, np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """The ellipse and β, and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many
-    configurations."""
-    e = decompose(compliance(js, kj))
+    """The ellipse (`e` when given: `decompose(compliance(js, kj))` computed already) and β,
+    and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many configurations."""
+    e = decompose(compliance(js, kj)) if e is None else e
     b = np.minimum(e.ratio, alpha)  # β (Eq. 11) of every configuration
     if djs is None:
         return e, b, None, None
@@ -209,12 +209,14 @@ def surrogate_and_gradient(
 
 
 def residual_and_jacobian(
-    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float
+    js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, d: np.ndarray, mode: str, alpha: float,
+    e: Ellipse | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares form of the surrogate: g = ‖r‖² with r = `axis_residual`/√β (along:
     ‖r‖² = sin²θ/β; perpendicular: cos²θ/β). Returns r (…, m) and ∂r/∂x (…, m, p) for a
-    Gauss–Newton solver (None when djs is None)."""
-    e, b, du, db = _fit_terms(js, djs, kj, alpha)
+    Gauss–Newton solver (None when djs is None); `e`: `decompose(compliance(js, kj))` when
+    the caller has it already."""
+    e, b, du, db = _fit_terms(js, djs, kj, alpha, e)
     r, dr = axis_residual(e.major, d, du, mode)
     sb = np.sqrt(b)[..., None]
     r = r / sb
