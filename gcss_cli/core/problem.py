@@ -115,15 +115,15 @@ class WaypointProblem:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
-                                             self.alpha, self.ellipse(q))
+                                             self.alpha, self.decomposition(q))
 
     def residual_value(self, q: np.ndarray) -> np.ndarray:
         """r alone, without its derivative (cheaper: no ∂J/∂q)."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
-                                             self.alpha, self.ellipse(q))[0]
+                                             self.alpha, self.decomposition(q))[0]
 
-    def ellipse(self, q: np.ndarray) -> ellipse.Ellipse:
+    def decomposition(self, q: np.ndarray) -> ellipse.Ellipse:
         """The decomposition of the compliance at q (Eq. 3–6), computed once per q and Kj
         (the solver's last residual and the reported axis error share it)."""
         k = self.kin(q)
@@ -155,7 +155,7 @@ class WaypointProblem:
 
     def axis_error_deg(self, q: np.ndarray) -> float:
         """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
-        major = self.ellipse(q).major
+        major = self.decomposition(q).major
         return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(major, self.desired), self.mode)))
 
 
