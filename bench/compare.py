@@ -10,10 +10,16 @@ milliseconds per waypoint, and the whole command's wall time.
 Task sets (`--set`, repeatable): `bench` (the rows of `make bench` with an optimiser to
 compare: the hard ones and the examples), `users` (a Kinova circle, a timed UR10 line, a
 Panda on a CSV path), `hard` (the random tasks of `make bench-hard`), `feasible` (those of
-`bench/feasible_tasks.py`, default and `--pose x,y,z`).
+`bench/feasible_tasks.py`, default and `--pose x,y,z`), `stress` (`bench/stress.py`'s random tasks over
+six arms, every held set, space, mode and shape, timed and untimed; `--count`, `--seed`).
+A run longer than `--timeout` seconds is recorded as a timeout. Each row also says whether
+the run's trajectory keeps this checkout's default scene clearance (`clear`: revisions
+without a scene are judged by this checkout's checker).
 
 Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set users] ...
-[--count 20] [--task LABEL]`; `--only-new` skips the revision (this checkout alone).
+[--count 20] [--seed 35] [--timeout 300] [--json ROWS] [--task LABEL]`; `--only-new` skips the
+revision (this checkout alone); `--against-rows ROWS` takes the revision's rows from an
+earlier run's `--json` file instead of running it (tasks must be identical).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +39,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT))  # this checkout's package, not an installed one
 
 # the command line of either layout (gcss_cli.cli.app now, gcss_cli.cli before the layered package)
 CLI = ("import sys\ntry:\n    from gcss_cli.cli.app import main\nexcept ModuleNotFoundError:\n"
@@ -46,7 +54,7 @@ def _file(path: str) -> dict:
     return data
 
 
-def task_set(name: str, count: int) -> list[tuple[str, dict]]:
+def task_set(name: str, count: int, seed: int = 35) -> Iterable[tuple[str, dict]]:
     from method_runs import example_task
 
     if name == "bench":
@@ -86,19 +94,30 @@ def task_set(name: str, count: int) -> list[tuple[str, dict]]:
             out += [(f"feasible {tag} {k}", random_task(rng, "panda", "perpendicular", "xy", pose, f"feas{k}", True))
                     for k in range(count)]
         return out
+    if name == "stress":
+        from stress import stress_tasks
+
+        return stress_tasks(count, seed)
     raise SystemExit(f"unknown set {name}")
 
 
-def run(tree: Path, task: dict, folder: Path) -> dict:
-    """One `gcss optimize` in a fresh process with `tree`'s package; the report and wall time."""
+def run(tree: Path, task: dict, folder: Path, timeout: float) -> dict:
+    """One `gcss optimize` in a fresh process with `tree`'s package; the report and wall
+    time, `{"timeout": True}` when it runs longer than `timeout` [s], `{"error": ...}` when
+    it exits other than 0 or 1. `clear`: whether its trajectory keeps the default scene's
+    clearance, judged by this checkout's checker (older revisions have none)."""
     folder.mkdir(parents=True, exist_ok=True)
     task_path = folder / "task.in.yaml"
     task_path.write_text(yaml.safe_dump(task))
     out = folder / "out"
     env = dict(os.environ, PYTHONPATH=str(tree))
     t0 = time.perf_counter()
-    p = subprocess.run([sys.executable, "-c", CLI, "optimize", str(task_path), "-o", str(out), "--no-plots",
-                        "--no-recording", "-q"], env=env, capture_output=True, text=True, cwd=folder, check=False)
+    try:
+        p = subprocess.run([sys.executable, "-c", CLI, "optimize", str(task_path), "-o", str(out), "--no-plots",
+                            "--no-recording", "-q"], env=env, capture_output=True, text=True, cwd=folder,
+                           check=False, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"timeout": True, "wall_s": time.perf_counter() - t0}
     wall = time.perf_counter() - t0
     if p.returncode not in (0, 1):
         return {"error": (p.stderr or p.stdout).strip().splitlines()[-1:], "wall_s": wall}
@@ -110,45 +129,93 @@ def run(tree: Path, task: dict, folder: Path) -> dict:
             "step": checks.get("joint_step_ratio", {}).get("value", float("nan")),
             "pos": checks.get("position_error_m", {}).get("value", float("nan")),
             "baseline_mean": rep["metrics"]["baseline"]["axis_error_deg"]["mean"],
+            "axis_passed": checks.get("axis_error_deg", {}).get("passed"), "clear": _clear(task, out / "joints.csv"),
             "opt_ms_wp": 1e3 * rep["timings_s"]["optimize"] / n, "total_s": rep["timings_s"]["total"], "wall_s": wall}
 
 
-def main() -> None:
+def _clear(task: dict, joints_csv: Path) -> bool | None:
+    """Whether the joints of `joints_csv` keep the task's scene clearance (this checkout's
+    default scene: the plane z = 0 and the arm's own links), or None where it cannot be checked."""
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.core.verify import clearance_check
+
+    try:
+        _, _, res = load_and_resolve(task)
+        q = np.loadtxt(joints_csv, delimiter=",", skiprows=1, ndmin=2)[:, 1:]
+    except Exception:  # noqa: BLE001 - a task this checkout refuses, or no joints.csv: not judged
+        return None
+    return None if res.clearance is None else bool(clearance_check(res, q).passed)
+
+
+def _saved_rows(path: Path | None) -> dict[str, dict]:
+    """The revision's rows of an earlier `--json` file by task label (with the task they ran)."""
+    if path is None:
+        return {}
+    return {r["task"]: r for r in json.loads(path.read_text())}
+
+
+def _arguments() -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", default=None,
                     help="git revision to compare with; `dp`: the last one with the earlier dp strategy")
+    ap.add_argument("--against-rows", type=Path, default=None,
+                    help="a --json file of an earlier run: its revision's rows stand for the revision's runs on "
+                         "the same tasks (the task must be identical), so only this checkout runs")
     ap.add_argument("--only-new", action="store_true", help="run this checkout alone")
     ap.add_argument("--set", action="append", dest="sets", default=None)
     ap.add_argument("--count", type=int, default=20, help="tasks in the random sets")
-    ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    ap.add_argument("--seed", type=int, default=35, help="the stress set's seed (bench/stress.py)")
+    ap.add_argument("--timeout", type=float, default=300.0, help="seconds a run may take; longer is a timeout")
+    ap.add_argument("--json", type=Path, default=None, help="also write the rows here (after each task)")
+    ap.add_argument("--save-tasks", type=Path, default=None, help="also write each task's YAML into this folder")
     ap.add_argument("--task", action="append", dest="labels", default=None,
                     help="only the task with this label (repeatable)")
-    a = ap.parse_args()
-    tasks = [t for s in (a.sets or ["bench", "users"]) for t in task_set(s, a.count)
-             if a.labels is None or t[0] in a.labels]
+    return ap.parse_args()
+
+
+def _old_tree(a: argparse.Namespace, tmp: Path) -> Path | None:
+    """The revision checked out into a temporary worktree, or None when it does not run."""
+    if not a.against or a.only_new or a.against_rows:
+        return None
+    if a.against == "dp":  # the parent of the commit that deleted the dp strategy's module
+        gone = subprocess.run(["git", "-C", str(ROOT), "log", "--diff-filter=D", "--format=%H", "-1", "--",
+                               "gcss_cli/trajectory.py"], check=True, capture_output=True, text=True)
+        a.against = gone.stdout.strip() + "^"
+    tree = tmp / "old"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), a.against], check=True)
+    return tree
+
+
+def main() -> None:
+    a = _arguments()
+    # drawn one at a time (the stress set checks each task's reach), so the first rows come early
+    tasks = (t for s in (a.sets or ["bench", "users"]) for t in task_set(s, a.count, a.seed)
+             if a.labels is None or t[0] in a.labels)
+    saved = _saved_rows(a.against_rows)
+    if a.save_tasks:
+        a.save_tasks.mkdir(parents=True, exist_ok=True)
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        old_tree = None
-        if a.against and not a.only_new:
-            if a.against == "dp":  # the parent of the commit that deleted the dp strategy's module
-                gone = subprocess.run(["git", "-C", str(ROOT), "log", "--diff-filter=D", "--format=%H", "-1", "--",
-                                       "gcss_cli/trajectory.py"], check=True, capture_output=True, text=True)
-                a.against = gone.stdout.strip() + "^"
-            old_tree = tmp / "old"
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(old_tree), a.against],
-                           check=True)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        old_tree = _old_tree(a, tmp)
         try:
             for k, (label, task) in enumerate(tasks):
-                new = run(ROOT, task, tmp / f"{k}" / "new")
-                old = run(old_tree, task, tmp / f"{k}" / "old") if old_tree else None
-                rows.append({"task": label, "new": new, "old": old})
+                if a.save_tasks:
+                    (a.save_tasks / f"{label}.yaml").write_text(yaml.safe_dump(task, sort_keys=False))
+                new = run(ROOT, task, tmp / f"{k}" / "new", a.timeout)
+                if old_tree is not None:
+                    old = run(old_tree, task, tmp / f"{k}" / "old", a.timeout)
+                elif label in saved and saved[label].get("spec") == task:
+                    old = saved[label]["old"]
+                else:
+                    old = None
+                rows.append({"task": label, "spec": task, "new": new, "old": old})
                 print(_row(rows[-1]), flush=True)
+                if a.json:
+                    a.json.write_text(json.dumps(rows, indent=1))
         finally:
             if old_tree is not None:
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old_tree)], check=False)
-    if a.json:
-        a.json.write_text(json.dumps(rows, indent=1))
 
 
 HEADER = ("| task | mean new / old [deg] | max new / old [deg] | passed new / old | step/bound new | "
@@ -157,8 +224,10 @@ HEADER = ("| task | mean new / old [deg] | max new / old [deg] | passed new / ol
 
 def _row(r: dict) -> str:
     n, o = r["new"], r["old"] or {}
-    if "error" in n:
-        return f"| {r['task']} | error: {n['error']} |"
+    for side, d in (("new", n), ("old", o)):
+        if "error" in d or "timeout" in d:
+            what = "timeout" if "timeout" in d else f"error: {d['error']}"
+            return f"| {r['task']} | {side} {what} ({d['wall_s']:.0f} s) |"
 
     def f(d, k, fmt):
         return format(d[k], fmt) if k in d else "–"
