@@ -19,7 +19,8 @@ without a scene are judged by this checkout's checker).
 Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set users] ...
 [--count 20] [--seed 35] [--timeout 300] [--json ROWS] [--task LABEL]`; `--only-new` skips the
 revision (this checkout alone); `--against-rows ROWS` takes the revision's rows from an
-earlier run's `--json` file instead of running it (tasks must be identical).
+earlier run's `--json` file instead of running it (tasks must be identical; `--against-side new`
+takes that run's checkout rows instead).
 """
 
 from __future__ import annotations
@@ -161,6 +162,9 @@ def _arguments() -> argparse.Namespace:
     ap.add_argument("--against-rows", type=Path, default=None,
                     help="a --json file of an earlier run: its revision's rows stand for the revision's runs on "
                          "the same tasks (the task must be identical), so only this checkout runs")
+    ap.add_argument("--against-side", choices=["old", "new"], default="old",
+                    help="which runs of --against-rows stand for the revision: its revision's (old) or its "
+                         "checkout's (new, e.g. main's rows to compare a branch with)")
     ap.add_argument("--only-new", action="store_true", help="run this checkout alone")
     ap.add_argument("--set", action="append", dest="sets", default=None)
     ap.add_argument("--count", type=int, default=20, help="tasks in the random sets")
@@ -206,7 +210,7 @@ def main() -> None:
                 if old_tree is not None:
                     old = run(old_tree, task, tmp / f"{k}" / "old", a.timeout)
                 elif label in saved and saved[label].get("spec") == task:
-                    old = saved[label]["old"]
+                    old = saved[label][a.against_side]
                 else:
                     old = None
                 rows.append({"task": label, "spec": task, "new": new, "old": old})
