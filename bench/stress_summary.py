@@ -7,7 +7,7 @@ the revision's passes, or when this checkout's mean axis error is more than `--m
 its own run; the `clear` column of the rows (this checkout's checker on its joints) says
 whether its passing trajectory also keeps the default scene's clearance.
 
-Run: `.venv/bin/python bench/stress_summary.py ROWS [--margin 0.1] [--copy-to DIR]`
+Run: `.venv/bin/python bench/stress_summary.py ROWS [--margin 0.1] [--by held] [--copy-to DIR]`
 prints markdown; `--copy-to` writes the YAML files of the lost and unfinished tasks there.
 """
 
@@ -94,13 +94,14 @@ def _group(rows: list[dict], margin: float, label: str) -> str:
             f"{mean[0]} / {mean[1]} | {ms[0]} / {ms[1]} |")
 
 
-def table(rows: list[dict], margin: float) -> str:
-    """Markdown table: counts per arm, per held set and over all tasks."""
+def table(rows: list[dict], margin: float, by: tuple[str, ...] = ("arm", "held")) -> str:
+    """Markdown table: counts per value of each factor in `by` (keys of a task's kind:
+    arm, held, space, mode, timed, shape, kj) and over all tasks."""
     head = ("| tasks | count | passed new / revision | timeout or error new / revision | lost | "
             "mean axis error new / revision [deg] | optimise ms/waypoint new / revision |\n"
             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     lines = [head]
-    for key in ("arm", "held"):
+    for key in by:
         for value in sorted({_kind(r["spec"])[key] for r in rows}):
             group = [r for r in rows if _kind(r["spec"])[key] == value]
             lines.append(_group(group, margin, f"{key} {value}"))
@@ -112,10 +113,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rows", type=Path)
     ap.add_argument("--margin", type=float, default=0.1, help="deg: a mean this far above the revision's is lost")
+    ap.add_argument("--by", action="append", default=None,
+                    help="break the table down by this factor (arm, held, space, mode, timed, shape, kj; repeatable; "
+                         "default arm and held)")
     ap.add_argument("--copy-to", type=Path, default=None, help="write the lost and unfinished tasks' YAML files here")
     a = ap.parse_args()
     rows = [r for r in json.loads(a.rows.read_text()) if r["old"] is not None]
-    print(table(rows, a.margin))
+    print(table(rows, a.margin, tuple(a.by or ("arm", "held"))))
     print(f"\nThe tasks lost ({len(rows)} compared):\n")
     print(losses(rows, a.margin))
     print("\nThis checkout did not finish (timeout or error):\n")
