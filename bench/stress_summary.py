@@ -3,9 +3,11 @@ against the revision, and pass/fail counts, means and times by arm and by held s
 
 A task is lost when this checkout's run fails (a failed check, a timeout or an error) and
 the revision's passes, or when this checkout's mean axis error is more than `--margin`
-(0.1°) above the revision's. A revision without a scene is not checked for clearance by
-its own run; the `clear` column of the rows (this checkout's checker on its joints) says
-whether its passing trajectory also keeps the default scene's clearance.
+(0.1°) above the revision's. A loss counts as one only where the revision's trajectory
+answers the task: it holds the position (within verify.max_position_error_m's default),
+keeps every joint step within its bound and keeps the default scene's clearance (`clear`
+in the rows: this checkout's checker on its joints, as a revision without a scene does not
+check it); the others are listed and counted apart ("lost to a flawed result").
 
 Run: `.venv/bin/python bench/stress_summary.py ROWS [--margin 0.1] [--by held] [--copy-to DIR]`
 prints markdown; `--copy-to` writes the YAML files of the lost and unfinished tasks there.
@@ -32,17 +34,43 @@ def passed(run: dict | None) -> bool:
     return done(run) and bool(run["passed"])  # type: ignore[index]
 
 
+POSITION_TOL = 1e-4  # m: verify.max_position_error_m's default (the stress tasks keep it)
+STEP_TOL = 1e-6  # relative slack on a joint step's bound for round-off
+
+
+def flaws(run: dict) -> str:
+    """What makes a finished run's trajectory no answer to the task, whatever its axis error:
+    the held position missed, a joint step over its bound, the scene's clearance broken
+    ('' when none)."""
+    out = []
+    if run["pos"] > POSITION_TOL:
+        out.append(f"held position missed by {run['pos']:.2g} m")
+    if run["step"] > 1 + STEP_TOL:
+        out.append(f"a joint step {run['step']:.3g} × its bound")
+    if run.get("clear") is False:
+        out.append("not clear of the scene")
+    return ", ".join(out)
+
+
 def lost(row: dict, margin: float) -> str:
-    """Why this checkout loses the task ('' when it does not)."""
+    """Why this checkout loses the task ('' when it does not); a loss against a revision's
+    trajectory with `flaws` says them in brackets."""
     new, old = row["new"], row["old"]
     if not done(old):
         return ""
+    why = ""
     if passed(old) and not passed(new):
-        return "fails where the revision passes" + ("" if old.get("clear", True) is not False
-                                                    else " (the revision's trajectory is not clear)")
-    if done(new) and new["mean"] > old["mean"] + margin:
-        return f"mean {new['mean'] - old['mean']:.2f}° above"
-    return ""
+        why = "fails where the revision passes"
+    elif done(new) and new["mean"] > old["mean"] + margin:
+        why = f"mean {new['mean'] - old['mean']:.2f}° above"
+    if why and flaws(old):
+        why += f" (the revision's trajectory: {flaws(old)})"
+    return why
+
+
+def fair_loss(row: dict, margin: float) -> bool:
+    """A loss against a revision's trajectory that holds the pose, steps and clearance."""
+    return bool(lost(row, margin)) and not flaws(row["old"])
 
 
 def _num(run: dict | None, key: str, fmt: str) -> str:
@@ -64,7 +92,7 @@ def losses(rows: list[dict], margin: float) -> str:
             n, o = r["new"], r["old"]
             out.append(f"- `{r['task']}.yaml` ({kind_label(r['spec'])}): {why}; mean new {_num(n, 'mean', '.3f')}° / "
                        f"revision {_num(o, 'mean', '.3f')}°, max {_num(n, 'max', '.3g')}° / {_num(o, 'max', '.3g')}°, "
-                       f"passed {passed(n)} / {passed(o)}, revision clear: {o.get('clear')}")
+                       f"passed {passed(n)} / {passed(o)}")
     return "\n".join(out) or "- none"
 
 
@@ -86,18 +114,19 @@ def _group(rows: list[dict], margin: float, label: str) -> str:
     old_pass = sum(passed(r["old"]) for r in rows)
     new_out = sum(not done(r["new"]) for r in rows)
     old_out = sum(not done(r["old"]) for r in rows)
-    worse = sum(bool(lost(r, margin)) for r in rows)
+    worse = sum(fair_loss(r, margin) for r in rows)
+    flawed = sum(bool(lost(r, margin)) for r in rows) - worse
     both = [r for r in rows if done(r["new"]) and done(r["old"])]
     mean = [_mean([r[side]["mean"] for r in both], ".2f") for side in ("new", "old")]
     ms = [_mean([r[side]["opt_ms_wp"] for r in both], ".0f") for side in ("new", "old")]
-    return (f"| {label} | {len(rows)} | {new_pass} / {old_pass} | {new_out} / {old_out} | {worse} | "
+    return (f"| {label} | {len(rows)} | {new_pass} / {old_pass} | {new_out} / {old_out} | {worse} + {flawed} | "
             f"{mean[0]} / {mean[1]} | {ms[0]} / {ms[1]} |")
 
 
 def table(rows: list[dict], margin: float, by: tuple[str, ...] = ("arm", "held")) -> str:
     """Markdown table: counts per value of each factor in `by` (keys of a task's kind:
     arm, held, space, mode, timed, shape, kj) and over all tasks."""
-    head = ("| tasks | count | passed new / revision | timeout or error new / revision | lost | "
+    head = ("| tasks | count | passed new / revision | timeout or error new / revision | lost + lost to a flawed result | "
             "mean axis error new / revision [deg] | optimise ms/waypoint new / revision |\n"
             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     lines = [head]

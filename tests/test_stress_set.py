@@ -48,10 +48,11 @@ def test_kind_label_names_every_factor() -> None:
     assert stress.kind_label(task) == "ur5 xyz+rx,ry yz perpendicular timed circle eq13 N=24"
 
 
-def _run(mean: float | None, passed: bool, clear: bool | None = True) -> dict:
+def _run(mean: float | None, passed: bool, clear: bool | None = True, pos: float = 0.0, step: float = 0.5) -> dict:
     if mean is None:
         return {"timeout": True, "wall_s": 300.0}
-    return {"mean": mean, "max": 2 * mean, "passed": passed, "clear": clear, "opt_ms_wp": 10.0}
+    return {"mean": mean, "max": 2 * mean, "passed": passed, "clear": clear, "pos": pos, "step": step,
+            "opt_ms_wp": 10.0}
 
 
 @pytest.mark.parametrize(("new", "old", "lost"), [
@@ -66,6 +67,13 @@ def test_lost_follows_the_issue_rule(new: dict, old: dict, lost: str) -> None:
     assert stress_summary.lost({"new": new, "old": old}, 0.1) == lost
 
 
-def test_a_loss_against_a_trajectory_that_is_not_clear_says_so() -> None:
-    why = stress_summary.lost({"new": _run(0.5, False), "old": _run(0.0, True, clear=False)}, 0.1)
-    assert why.endswith("(the revision's trajectory is not clear)")
+@pytest.mark.parametrize(("old", "flaw"), [
+    (_run(0.0, False, pos=0.05), "held position missed by 0.05 m"),
+    (_run(0.0, False, step=1.2), "a joint step 1.2 × its bound"),
+    (_run(0.0, True, clear=False), "not clear of the scene"),
+])
+def test_a_loss_to_a_flawed_trajectory_is_counted_apart(old: dict, flaw: str) -> None:
+    row = {"new": _run(0.5, False), "old": old}
+    assert stress_summary.lost(row, 0.1).endswith(f"(the revision's trajectory: {flaw})")
+    assert not stress_summary.fair_loss(row, 0.1)
+    assert stress_summary.fair_loss({"new": _run(0.5, False), "old": _run(0.0, True)}, 0.1)
