@@ -26,7 +26,7 @@ def _resolved(t, v=1.0, a=1.0, j=1.0, n=1):
 def test_difference_rows_of_a_cubic_are_its_derivatives():
     """q = t³ at uniform spacing h: the central velocity is 3t² + h², the acceleration 6t, the
     jerk 6 and the acceleration's curvature 0 (hand-computed; the rows in task time)."""
-    from gcss_cli.core.sweep import ACCELERATION_MARGIN, JERK_MARGIN, VELOCITY_MARGIN, difference_limits
+    from gcss_cli.core.sweep import ACCELERATION_MARGIN, JERK_MARGIN, SPLINE_SHARE, VELOCITY_MARGIN, difference_limits
 
     h = 0.1
     t = 0.3 + h * np.arange(9)
@@ -36,8 +36,11 @@ def test_difference_rows_of_a_cubic_are_its_derivatives():
     assert np.allclose(acceleration.values(q)[:, 0], 6 * t[1:-1])
     assert np.allclose(jerk.values(q), 6.0)
     assert np.allclose(curvature.values(q), 0.0, atol=1e-9)
-    assert velocity.bound[0] == VELOCITY_MARGIN * 2.0 and acceleration.bound[0] == ACCELERATION_MARGIN * 3.0
-    assert jerk.bound[0] == JERK_MARGIN * 5.0 and curvature.bound[0] == (1 - ACCELERATION_MARGIN) * 3.0
+    share = SPLINE_SHARE
+    assert velocity.bound[0] == pytest.approx(VELOCITY_MARGIN * share * 2.0)
+    assert acceleration.bound[0] == pytest.approx(ACCELERATION_MARGIN * share * 3.0)
+    assert jerk.bound[0] == pytest.approx(JERK_MARGIN * share * 5.0)
+    assert curvature.bound[0] == pytest.approx((1 - ACCELERATION_MARGIN) * share * 3.0)
 
 
 def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints():
@@ -61,13 +64,22 @@ def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints()
     assert worst <= 1.0
 
 
-def _csv_task(tmp_path, name: str, duration: float) -> object:
-    """A new user's timed Panda task: 80 CSV rows over `duration` s (30 cm along y, smooth
-    start and stop), the major axis across the motion, `controller: {}`; one global search."""
+def _csv_points(shape: str, s: np.ndarray) -> np.ndarray:
+    """Points (M, 3) [m] at path parameters s ∈ [0, 1]: "line" 30 cm along y; "s-curve" 36 cm
+    along y swaying ±8 cm in x and rising 10 cm."""
+    if shape == "line":
+        return np.stack([np.full_like(s, 0.45), -0.15 + 0.30 * s, np.full_like(s, 0.30)], axis=1)
+    return np.stack([0.45 + 0.08 * np.sin(2 * np.pi * s), -0.18 + 0.36 * s, 0.25 + 0.10 * s], axis=1)
+
+
+def _csv_task(tmp_path, name: str, duration: float, shape: str = "line") -> object:
+    """A new user's timed Panda task: 80 CSV rows over `duration` s along `shape` (`_csv_points`)
+    with a smooth start and stop, the major axis across the motion, `controller: {}`; one
+    global search."""
     t = np.linspace(0.0, duration, 80)
-    y = -0.15 + 0.30 * (0.5 - 0.5 * np.cos(np.pi * t / duration))
+    p = _csv_points(shape, 0.5 - 0.5 * np.cos(np.pi * t / duration))
     csv = tmp_path / f"{name}.csv"
-    csv.write_text("t,x,y,z\n" + "".join(f"{ti:.6f},0.45,{yi:.6f},0.30\n" for ti, yi in zip(t, y)))
+    csv.write_text("t,x,y,z\n" + "".join(f"{ti:.6f},{x:.6f},{y:.6f},{z:.6f}\n" for ti, (x, y, z) in zip(t, p)))
     task = (TASKS / "panda_csv_path.yaml").read_text().replace("paths/panda_line_smooth.csv", csv.name)
     task = task.replace("mode: along", "mode: perpendicular") + "solver: {searches: 1}\ncontroller: {}\n"
     path = tmp_path / f"{name}.yaml"
@@ -81,12 +93,14 @@ def _controller_checks(out) -> dict:
 
 
 @pytest.mark.slow
-def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner):
+@pytest.mark.parametrize("shape", ["line", "s-curve"])
+def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner, shape):
     """80 rows, 8 s: the controller checks pass, or the duration the hint names passes them on
     the first rerun (the CSV's times stretched to it, as the hint says). The axis threshold is
-    not what is tested (this task cannot meet 1°)."""
+    not what is tested (these tasks cannot meet 1°)."""
     out = tmp_path / "first"
-    r = invoke(runner, "optimize", _csv_task(tmp_path, "first", 8.0), "-o", out, "--no-plots", "--no-recording")
+    r = invoke(runner, "optimize", _csv_task(tmp_path, "first", 8.0, shape), "-o", out, "--no-plots",
+               "--no-recording")
     assert r.exit_code in (0, 1), r.stdout + r.stderr
     failing = [c for c in _controller_checks(out).values() if not c["passed"]]
     limits = [c for c in failing if c["name"] in ("controller_velocity", "controller_acceleration", "controller_jerk")]
@@ -95,7 +109,7 @@ def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path
         hint = re.search(r"of ([0-9.]+) s fits", limits[0]["detail"])
         assert hint, limits[0]["detail"]
         out = tmp_path / "rerun"
-        r = invoke(runner, "optimize", _csv_task(tmp_path, "rerun", float(hint.group(1))), "-o", out, "--no-plots",
+        r = invoke(runner, "optimize", _csv_task(tmp_path, "rerun", float(hint.group(1)), shape), "-o", out, "--no-plots",
                    "--no-recording")
         assert r.exit_code in (0, 1), r.stdout + r.stderr
     checks = _controller_checks(out)

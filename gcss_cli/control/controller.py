@@ -30,6 +30,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
+from gcss_cli.control.onpath import knots_on_path
 from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
 from gcss_cli.control.timing import Clock, Geometry, Limits, fastest, motion, profile, ramped
 from gcss_cli.core.verify import Check
@@ -48,16 +49,14 @@ RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
 # a suggested duration gets this much extra over the one that meets the limits exactly, so the
 # rest-to-rest ramps have acceleration left
 DURATION_SLACK = 1.05
-# the pose error between waypoints is taken to fall with the square of their spacing: the spline
-# alone would give the 4th power (cubic interpolation of a smooth curve), but the optimised
-# waypoints themselves change with the density
-SPLINE_ORDER = 2
 
 # Vendor-published per-joint acceleration limits [rad/s²], by example-robot-data name.
 # panda: libfranka include/franka/rate_limiting.h, kMaxJointAcceleration (Franka Emika).
 ACCELERATION_LIMITS = {"panda": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
 # Vendor-published per-joint jerk limits [rad/s³]; panda: the same header, kMaxJointJerk.
 JERK_LIMITS = {"panda": (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)}
+# where each arm's default acceleration and jerk limits come from (`gcss robots`)
+LIMIT_SOURCES = {"panda": "libfranka (rate_limiting.h)"}
 
 
 @dataclass(frozen=True)
@@ -176,9 +175,17 @@ def _spline_geometry(spline: CubicSpline, end: float) -> Geometry:
     return geometry
 
 
-def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
-    """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
-    the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
+def _knot_index(q: np.ndarray, u: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:
+    """(the knots' fractional waypoint indices (K,), the waypoint count N, which knots are
+    waypoints (K,) bool); u None: every knot is a waypoint."""
+    u = np.arange(len(q), dtype=float) if u is None else np.asarray(u, float)
+    return u, round(float(u[-1])) + 1, np.isclose(u, np.round(u))
+
+
+def untimed_path(q: np.ndarray, limits: Limits, step: float, u: np.ndarray | None = None) -> Segment:
+    """Rest-to-rest timing of the C² joint spline through the knots q (K, n) [rad] at fractional
+    waypoint indices u (K,) (default: the waypoints, u = 0, 1, …; the spline's parameter is the
+    waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
     v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits on a
     grid of `step` [s] (`timing`)."""
     import toppra
@@ -186,9 +193,9 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
     import toppra.constraint as tcon
 
     toppra.setup_logging("WARNING")
-    n_wp = len(q)
+    knots, n_wp, _ = _knot_index(q, u)
     idx = np.arange(n_wp, dtype=float)
-    path = toppra.SplineInterpolator(idx, q)
+    path = toppra.SplineInterpolator(knots, q)
     grid = np.linspace(0.0, n_wp - 1.0, GRID_PER_WAYPOINT * (n_wp - 1) + 1)
     v, a = limits.v, limits.a
     constraints = [tcon.JointVelocityConstraint(np.c_[-v, v]),
@@ -205,21 +212,23 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
     dt = 2 * ds / (sd[1:] + sd[:-1])
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
     base = profile(t_grid, np.vstack([0.5 * sdd, sd[:-1], grid[:-1]]), pad=1.0 + t_grid[-1])
-    geometry = _spline_geometry(CubicSpline(idx, q, bc_type="not-a-knot"), n_wp - 1.0)
+    geometry = _spline_geometry(CubicSpline(knots, q, bc_type="not-a-knot"), n_wp - 1.0)
     clock = fastest(base, float(t_grid[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
     return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: s,
                     clock.time_of(idx, step), "toppra, jerk-limited (filtered)")
 
 
-def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True) -> Segment:
-    """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
+def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True,
+               u: np.ndarray | None = None) -> Segment:
+    """The C² joint spline through the knots q (K, n) [rad] at their times t (K,) [s] and
+    fractional waypoint indices u (K,) (default: the waypoints, u = 0, 1, …).
 
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
     moving averages of width w (`timing.ramped`): ṡ rises from 0 to 1 over 2w with bounded s⃛,
     w the smallest that keeps the ramps within the limits; between the ramps the task's timing
     is kept."""
     t = np.asarray(t, float) - float(t[0])
-    n_wp = len(t)
+    knots, _, at_waypoint = _knot_index(q, u)
     duration = float(t[-1])
     geometry = _spline_geometry(CubicSpline(t, q, bc_type="not-a-knot"), duration)
     base = profile(np.array([0.0, duration]), np.array([[1.0], [0.0]]), pad=1.0 + duration)
@@ -234,8 +243,7 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         on_ramp = (tau < ramp) | (tau > clock.duration - ramp) if ramp > 0 else np.zeros(len(tau), bool)
         return np.where(on_ramp, RAMP, PATH)
 
-    idx = np.arange(n_wp, dtype=float)
-    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, idx), clock.time_of(t, step),
+    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, knots), clock.time_of(t[at_waypoint], step),
                     "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""))
 
 
@@ -287,18 +295,20 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
                    waypoint_times=wp_times, approach_s=0.0, method=segments[-1].method)
 
 
-def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
+def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings,
+         u: np.ndarray | None = None) -> Samples:
     """The whole controller trajectory of waypoints q_wp (N, n) [rad] (times t_wp [s] when
-    `timed`): an approach from q0 [rad] when settings.approach, then the path."""
+    `timed`): an approach from q0 [rad] when settings.approach, then the path. With u (K,), q_wp
+    and t_wp are knots at those fractional waypoint indices (`onpath.knots_on_path`)."""
     limits = settings.limits
     step = limits.grid_step(settings.rate_hz, GRID_SLACK)
     segments = []
     if settings.approach:
         segments.append(approach(q0, q_wp[0], limits, step))
     if timed:
-        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest))
+        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest, u))
     else:
-        segments.append(untimed_path(q_wp, limits, step))
+        segments.append(untimed_path(q_wp, limits, step, u))
     out = sample(segments, settings.rate_hz)
     out.approach_s = segments[0].duration if settings.approach else 0.0
     return out
@@ -391,8 +401,7 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
                 keys: PathKeys | None = None) -> list[Check]:
     """The held pose between waypoints (samples off the approach) within the verify
     thresholds. A failure names the stretches of waypoint intervals, the largest joint step
-    there and an estimate of the waypoint count that holds it (error ∝ spacing²), in
-    `keys.samples` (default a line's)."""
+    there and what can help (`keys.samples`, default a line's, a rounder path)."""
     samples_key = (keys or path_keys(None)).samples
     n_waypoints = len(q_waypoints)
     steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
@@ -410,11 +419,11 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
             bad = np.unique(np.minimum(np.floor(s.waypoint[on & (err > limit)]).astype(int), n_waypoints - 2))
             runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
             spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
-            guess = math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER)) + 1
             detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
-                       f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
-                       f"({samples_key}, about {guess} if the error falls with the square of the spacing; "
-                       f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
+                       f"largest joint step there {float(steps[bad].max()):.3g} rad) although the spline runs "
+                       "through knots moved onto the path between them: there the pose is out of the arm's reach "
+                       "from the spline (a joint limit, a singularity) or the path turns more sharply than "
+                       f"the knots resolve; denser waypoints ({samples_key}, now {n_waypoints}) or a rounder path")
         out.append(Check(name, ok, worst, limit, detail))
     return out
 
@@ -464,12 +473,20 @@ def settings_for(res, task) -> ControllerSettings:
 
 
 def limit_problems(arm, task) -> list:
-    """The controller's acceleration and jerk limits that a task with a `controller:` section
-    lacks for its arm (no vendor default known) or gives with the wrong count, as `Problem`s
-    naming `controller.<kind>_limit`; [] without a controller section or when all is given."""
-    from gcss_cli.errors import TaskError
+    """The controller's limits that a task with a `controller:` section lacks for its arm, as
+    `Problem`s: the URDF's velocity limits (a joint without `<limit velocity>`, named with the
+    URDF file and `robot`), and the acceleration and jerk limits (no vendor default known, or
+    the wrong count: `controller.<kind>_limit`); [] without a controller section or when all
+    is given."""
+    from gcss_cli.errors import Problem, TaskError
 
     out = []
+    unlimited = [name for name, v in zip(arm.joint_names, arm.velocity_limit) if not math.isfinite(float(v))]
+    if task.controller is not None and unlimited:
+        out.append(Problem(f"the URDF gives no velocity limit (<limit velocity=...>, rad/s) for "
+                           f"{', '.join(unlimited)}; the controller stage plays and checks the trajectory "
+                           "within the URDF's velocity limits: add them to the URDF (robot.urdf)",
+                           "robot", str(arm.urdf_path or "")))
     for kind in ("acceleration", "jerk") if task.controller is not None else ():
         try:
             arm_limit(arm, task, kind)
@@ -535,6 +552,19 @@ def sample_active(s: Samples, k_world: np.ndarray) -> np.ndarray:
     return sample_kj(s, np.asarray(k_world, float).reshape(len(k_world), 9)).reshape(-1, 3, 3)
 
 
+def pose_targets(res, task) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The task's pose at fractional waypoint indices u (M,) → (position (M, 3) [m], rotation
+    (M, 3, 3)), from the path's own definition between waypoints (`fine_path`)."""
+    fine, g = fine_path(res, task)
+    ones = np.ones((len(fine.position), 1))
+
+    def targets(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pos, rot, _ = path_targets(np.asarray(u, float) * g, fine.position, fine.rotation, ones)
+        return pos, rot
+
+    return targets
+
+
 def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
     by forward kinematics (the verify stage's `evaluate`) against the path's target there;
@@ -542,8 +572,7 @@ def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     from gcss_cli.core.evaluate import evaluate
     from gcss_cli.task.path import SampledPath
 
-    fine, g = fine_path(res, task)
-    pos, rot, _ = path_targets(s.waypoint * g, fine.position, fine.rotation, np.ones((len(fine.position), 1)))
+    pos, rot = pose_targets(res, task)(s.waypoint)
     _, _, axis = path_targets(s.waypoint, res.path.position, res.path.rotation, res.desired)
     dense = SampledPath(t=s.t, position=pos, rotation=rot, tangent=np.zeros_like(pos), timed=True)
     ev = evaluate(replace(res, path=dense, desired=axis), s.q, sample_kj(s, kj))
@@ -556,16 +585,19 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     from gcss_cli.errors import GcssError
 
     settings = settings_for(res, task)
+    timed = res.path.timed
+    t_wp = res.path.t if timed else np.arange(len(q), dtype=float)
+    u, t_knots, q_knots = knots_on_path(res.arm, res.pose_idx, t_wp, q, pose_targets(res, task),
+                                        (res.verify.max_position_error_m, res.verify.max_orientation_error_rad))
     try:
-        s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings)
+        s = plan(t_knots, q_knots, timed, res.arm.q0, settings, u)
     except ControllerFailure as e:
         raise GcssError(str(e), field="controller") from None
     perr, rerr, axis = evaluate_samples(res, task, s, kj)
     v = res.verify
-    timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(res.path.t, q, settings.limits) if timed else None,
+                          timing_need(t_knots, q_knots, settings.limits) if timed else None,
                           keys=path_keys(task.trajectory))
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
                           keys=path_keys(task.trajectory))
