@@ -115,3 +115,40 @@ def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path
     checks = _controller_checks(out)
     assert all(c["passed"] for c in checks.values()), [c["detail"] for c in checks.values() if not c["passed"]]
     assert {"controller_velocity", "controller_acceleration", "controller_jerk"} <= set(checks)
+
+
+def test_knots_between_waypoints_hold_the_pose_a_null_space_chord_leaves():
+    """Two Panda waypoints at the same pose, 0.5 rad apart along the self-motion: the joint
+    spline between them leaves the pose by more than 0.1 mm; the knots `knots_on_path` puts
+    between them hold it (Gauss–Newton to 1e-9), the waypoints stay as given, and the spline
+    through the knots stays within a quarter of verify's 0.1 mm at every point between them."""
+    from scipy.interpolate import CubicSpline
+
+    from gcss_cli.control.onpath import knots_on_path
+    from gcss_cli.model.batch import BatchKinematics, pose_residual, project_onto_pose
+    from gcss_cli.model.robots import load_arm
+
+    arm = load_arm("panda")
+    kin = BatchKinematics(arm)
+    idx = np.arange(6)
+    qa = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    b = kin(qa[None])
+    p, rot = b.position[0], b.rotation[0]
+    null = np.linalg.svd(np.concatenate([b.jv[0], b.jw[0]]))[2][-1]  # the self-motion direction
+    qb = project_onto_pose(kin, (qa + 0.5 * null)[None], p, rot, idx, arm.lower, arm.upper, steps=20)[0]
+    q, t = np.stack([qa, qb]), np.array([0.0, 1.0])
+
+    def targets(u):
+        return np.tile(p, (len(u), 1)), np.tile(rot, (len(u), 1, 1))
+
+    def miss(qs):
+        h, _ = pose_residual(kin(qs), p, rot, idx, jacobian=False)
+        return np.linalg.norm(h[:, :3], axis=1)
+
+    tt = np.linspace(0.0, 1.0, 101)
+    assert miss(CubicSpline(t, q)(tt)).max() > 1e-4
+    u, tk, qk = knots_on_path(arm, idx, t, q, targets, (1e-4, 1e-3))
+    assert u[0] == 0.0 and u[-1] == 1.0 and np.all(np.diff(u) > 0) and np.allclose(tk, u)
+    assert np.array_equal(qk[0], qa) and np.array_equal(qk[-1], qb)
+    assert miss(qk).max() < 1e-9
+    assert miss(CubicSpline(tk, qk, bc_type="not-a-knot")(tt)).max() <= 0.25e-4
