@@ -147,7 +147,7 @@ def test_knots_between_waypoints_hold_the_pose_a_null_space_chord_leaves():
 
     tt = np.linspace(0.0, 1.0, 101)
     assert miss(CubicSpline(t, q)(tt)).max() > 1e-4
-    u, tk, qk = knots_on_path(arm, idx, t, q, targets, (1e-4, 1e-3))
+    u, tk, qk = knots_on_path(arm, idx, t, q, targets)
     assert u[0] == 0.0 and u[-1] == 1.0 and np.all(np.diff(u) > 0) and np.allclose(tk, u)
     assert np.array_equal(qk[0], qa) and np.array_equal(qk[-1], qb)
     assert miss(qk).max() < 1e-9

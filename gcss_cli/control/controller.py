@@ -12,8 +12,8 @@ Pure functions on arrays (no task schema inside the math):
   slower there than the task's, and the samples say so in `phase`).
 - `sample`: everything at the controller rate: t, q, q̇, q̈, the phase and the fractional
   waypoint index (where on the task's path the sample is).
-- `path_targets`: the task's pose and desired axis at a fractional waypoint index (position
-  interpolated linearly, rotation by slerp, axis linearly then normalised, between waypoints).
+- the task's pose between waypoints and the knots on it that the joint spline runs through:
+  `onpath.py`.
 - `limit_checks`, `pose_checks`: verify-style checks on the samples, naming where they fail
   and what would fix it (the duration that fits, the waypoint density that holds the pose).
 
@@ -28,9 +28,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation
 
-from gcss_cli.control.onpath import knots_on_path
+from gcss_cli.control.onpath import knots_on_path, path_targets, pose_targets
 from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
 from gcss_cli.control.timing import Clock, Geometry, Limits, fastest, motion, profile, ramped
 from gcss_cli.core.verify import Check
@@ -314,24 +313,6 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
     return out
 
 
-def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
-    """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
-    between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
-    (its sign aligned with the earlier waypoint's: an axis has no sign)."""
-    n_wp = len(position)
-    k = np.clip(np.floor(u).astype(int), 0, max(n_wp - 2, 0))
-    f = (u - k)[:, None]
-    k1 = np.minimum(k + 1, n_wp - 1)
-    pos = (1 - f) * position[k] + f * position[k1]
-    r0 = Rotation.from_matrix(rotation[k])
-    rel = (r0.inv() * Rotation.from_matrix(rotation[k1])).as_rotvec()
-    rot = (r0 * Rotation.from_rotvec(f * rel)).as_matrix()
-    a1 = axis[k1] * np.sign(np.sum(axis[k] * axis[k1], axis=1, keepdims=True) + 1e-300)
-    ax = (1 - f) * axis[k] + f * a1
-    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
-    return pos, rot, ax
-
-
 def _where(s: Samples, m: int) -> str:
     """'t = 1.234 s (path, between waypoints 3 and 4)' for sample m."""
     if s.phase[m] == APPROACH:
@@ -364,11 +345,12 @@ def played_derivatives(q: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.nd
 
 def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
                  task_duration: float | None = None, need: float | None = None,
-                 keys: PathKeys | None = None) -> list[Check]:
+                 keys: PathKeys | None = None, caveat: str = "") -> list[Check]:
     """|q̇| ≤ v_max, |q̈| ≤ a_max and |q⃛| ≤ j_max at every sample (the jerk also as the arm sees
     it, `played_derivatives`). For a timed path of `task_duration` [s] whose spline needs `need`
     times more time (`timing_need`), a failure names the duration that fits (`keys.duration`,
-    default a line's), with DURATION_SLACK left for the ramps from/to rest."""
+    default a line's), with DURATION_SLACK left for the ramps from/to rest, and `caveat`: why
+    a rerun at it may need more (`hint_caveat`)."""
     duration_key = (keys or path_keys(None)).duration
     out = []
     fd_jerk = played_derivatives(s.q, settings.rate_hz)[2]
@@ -391,8 +373,31 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
             if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
                 fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
                 detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} "
-                           f"of {fits:g} s fits (now {task_duration:g} s)")
+                           f"of {fits:g} s fits (now {task_duration:g} s)" + caveat)
         out.append(Check(name, ok, worst, 1.0, detail))
+    return out
+
+
+# the knots' correction counts as the cause of a limit failure when the spline through the knots
+# needs this many times the time the waypoints' spline alone needs
+CORRECTION_FACTOR = 1.02
+
+
+def hint_caveat(rows_ratio: float, need_waypoints: float, need_knots: float) -> str:
+    """What can keep a rerun at the hinted duration from fitting: the waypoints break the
+    trajectory problem's rows by `rows_ratio` (> 1: the method found no trajectory within
+    them), or the knots' correction makes the spline need `need_knots` times more time where
+    the waypoints' spline alone needs `need_waypoints` (a longer duration allows larger joint
+    steps, which need more correction); "" when neither."""
+    out = ""
+    if rows_ratio > 1.0 + RATIO_TOL:
+        out += (f"; the waypoints break the trajectory problem's limit rows ({rows_ratio:.3g}× their bound): "
+                "the trajectory method found none within them at this timing, so a rerun may need more")
+    if need_knots > CORRECTION_FACTOR * max(need_waypoints, 1e-12):
+        out += (f"; holding the pose between the waypoints takes the time up to {need_knots:.3g}× (the waypoints' "
+                f"spline alone: {need_waypoints:.3g}×): the joint steps between them leave the path and the "
+                "correction back onto it grows with the steps, which a longer duration allows, so a rerun may "
+                "need more; denser waypoints shrink the steps")
     return out
 
 
@@ -421,9 +426,11 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
             spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
             detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
                        f"largest joint step there {float(steps[bad].max()):.3g} rad) although the spline runs "
-                       "through knots moved onto the path between them: there the pose is out of the arm's reach "
-                       "from the spline (a joint limit, a singularity) or the path turns more sharply than "
-                       f"the knots resolve; denser waypoints ({samples_key}, now {n_waypoints}) or a rounder path")
+                       "through knots moved onto the path between them: there the path turns more sharply than a "
+                       "motion at its speed can follow (a corner passed at speed is rounded at any duration: "
+                       "round it, or add points so it turns gradually), or the pose is out of the arm's reach "
+                       f"from the spline (a joint limit, a singularity; denser waypoints, {samples_key}, now "
+                       f"{n_waypoints}, help there)")
         out.append(Check(name, ok, worst, limit, detail))
     return out
 
@@ -515,27 +522,6 @@ def arm_limit(arm, task, kind: str) -> list[float]:
     return list(given)
 
 
-FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
-
-
-def fine_path(res, task):
-    """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
-    resampled by the path's own definition, so a target between waypoints lies on the path
-    (not on the chord); a CSV path is its own waypoints (G = 1)."""
-    from gcss_cli.model.kinematics import kinematics
-    from gcss_cli.task.path import sample_path
-
-    spec, n_wp = task.trajectory, res.path.n
-    if spec.type == "csv" or n_wp < 2:
-        return res.path, 1
-    g = max(1, min(FINE_PER_WAYPOINT, 2_000_000 // n_wp))
-    full = spec.type == "circle" and abs(spec.sweep_deg) >= 360.0  # sampled without its repeated end point
-    k0 = kinematics(res.arm, res.arm.q0)
-    fine = sample_path(spec.model_copy(update={"samples": g * n_wp if full else g * (n_wp - 1) + 1}),
-                       k0.position, k0.rotation, res.task_file.parent)
-    return fine, g
-
-
 def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
     """Kj [N·m/rad] at every sample: constant (n,) as given; a schedule (N, n), one row per
     waypoint, interpolated at each sample's fractional waypoint index → (M, n)."""
@@ -552,19 +538,6 @@ def sample_active(s: Samples, k_world: np.ndarray) -> np.ndarray:
     return sample_kj(s, np.asarray(k_world, float).reshape(len(k_world), 9)).reshape(-1, 3, 3)
 
 
-def pose_targets(res, task) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """The task's pose at fractional waypoint indices u (M,) → (position (M, 3) [m], rotation
-    (M, 3, 3)), from the path's own definition between waypoints (`fine_path`)."""
-    fine, g = fine_path(res, task)
-    ones = np.ones((len(fine.position), 1))
-
-    def targets(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        pos, rot, _ = path_targets(np.asarray(u, float) * g, fine.position, fine.rotation, ones)
-        return pos, rot
-
-    return targets
-
-
 def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
     by forward kinematics (the verify stage's `evaluate`) against the path's target there;
@@ -579,6 +552,16 @@ def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     return ev.held_position_error_m, ev.held_rotation_error_rad, ev.axis_error_deg
 
 
+def _caveat(res, q: np.ndarray, t_knots: np.ndarray, q_knots: np.ndarray, settings: ControllerSettings) -> str:
+    """`hint_caveat` for waypoints q (N, n) [rad] of a timed path and their knots."""
+    if not res.path.timed:
+        return ""
+    from gcss_cli.core.sweep import difference_ratio
+
+    return hint_caveat(difference_ratio(res, q), timing_need(res.path.t, q, settings.limits),
+                       timing_need(t_knots, q_knots, settings.limits))
+
+
 def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
     """The controller stage on a resolved task with a `controller:` section and the optimised
     waypoints q (N, n) [rad]."""
@@ -587,8 +570,7 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     settings = settings_for(res, task)
     timed = res.path.timed
     t_wp = res.path.t if timed else np.arange(len(q), dtype=float)
-    u, t_knots, q_knots = knots_on_path(res.arm, res.pose_idx, t_wp, q, pose_targets(res, task),
-                                        (res.verify.max_position_error_m, res.verify.max_orientation_error_rad))
+    u, t_knots, q_knots = knots_on_path(res.arm, res.pose_idx, t_wp, q, pose_targets(res, task))
     try:
         s = plan(t_knots, q_knots, timed, res.arm.q0, settings, u)
     except ControllerFailure as e:
@@ -598,7 +580,7 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
                           timing_need(t_knots, q_knots, settings.limits) if timed else None,
-                          keys=path_keys(task.trajectory))
+                          keys=path_keys(task.trajectory), caveat=_caveat(res, q, t_knots, q_knots, settings))
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
                           keys=path_keys(task.trajectory))
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None

@@ -13,6 +13,9 @@ spline point is kept, only the pose is corrected). The controller's spline runs 
 waypoints and these knots, so between waypoints it holds the pose to the interpolation error
 of knots `per_waypoint` times denser (a cubic through points of a smooth curve: that spacing
 to the fourth power).
+
+The targets between waypoints (`pose_targets`) are the path's own definition: line, polyline
+and circle resampled (`fine_path`), a CSV path's rows joined by a cubic spline in their times.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
-from gcss_cli.model.batch import BatchKinematics, pose_residual, project_onto_pose
+from gcss_cli.model.batch import BatchKinematics, project_onto_pose
 from gcss_cli.model.robots import Arm
 
 # knots per waypoint interval (the waypoints included once): each projected onto the pose
@@ -30,9 +34,6 @@ KNOTS_PER_WAYPOINT = 8
 # the knots' total is capped at this: a path of very many waypoints gets fewer per interval
 MAX_KNOTS = 400_000
 PROJECTION_STEPS = 6  # Gauss–Newton steps per knot (quadratic convergence from millimetres)
-# a knot is added halfway between two knots where the spline misses this fraction of the verify
-# thresholds there, at most REFINE_ROUNDS times (each halves the spacing locally)
-REFINE_FRACTION, REFINE_ROUNDS = 0.25, 5
 
 # the task's target at fractional waypoint indices u (M,): (position (M, 3) [m], rotation (M, 3, 3))
 Targets = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -44,57 +45,89 @@ def knot_count(n_waypoints: int, per_waypoint: int = KNOTS_PER_WAYPOINT) -> int:
     return max(1, min(per_waypoint, MAX_KNOTS // max(n_waypoints - 1, 1)))
 
 
-def _held_errors(kin: BatchKinematics, q: np.ndarray, targets: Targets, u: np.ndarray,
-                 pose_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(held position error [m], held rotation error [rad]) of configurations q (M, n) against
-    the targets at u (M,), as the verify stage measures them (norm, largest component)."""
-    pos, rot = targets(u)
-    h, _ = pose_residual(kin(q), pos, rot, np.arange(6), jacobian=False)
-    p_idx, r_idx = pose_idx[pose_idx < 3], pose_idx[pose_idx >= 3]
-    return (np.linalg.norm(h[:, p_idx], axis=1) if p_idx.size else np.zeros(len(q)),
-            np.abs(h[:, r_idx]).max(axis=1) if r_idx.size else np.zeros(len(q)))
-
-
 def knots_on_path(arm: Arm, pose_idx: np.ndarray, t: np.ndarray, q: np.ndarray, targets: Targets,
-                  tolerance: tuple[float, float], per_waypoint: int = KNOTS_PER_WAYPOINT,
-                  rounds: int = REFINE_ROUNDS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  per_waypoint: int = KNOTS_PER_WAYPOINT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(u (K,), t (K,) [s], q (K, n) [rad]): the waypoints q (N, n) at times t (N,) [s] (the
     waypoint index for an untimed path) with `per_waypoint − 1` knots between each two, at
     evenly spaced fractional indices u, on the cubic spline through the waypoints and then
-    projected onto the held pose components `pose_idx` of `targets(u)`. Then, `rounds` times,
-    a projected knot is added halfway between two knots wherever the spline through the knots
-    misses REFINE_FRACTION of `tolerance` (position [m], rotation [rad]) there: near a corner
-    of the path the knots grow denser, and what turning there costs in acceleration is the
-    timing's to meet. Without held components, or with `per_waypoint` 1, the waypoints alone."""
+    projected onto the held pose components `pose_idx` of `targets(u)`. Without held
+    components, or with `per_waypoint` 1, the waypoints alone.
+
+    The knots are evenly spaced and not refined where the spline through them misses the path:
+    there the path turns more sharply than a motion at its speed can follow (a polyline's
+    corner), and knots that follow the corner would ask the arm for an acceleration that grows
+    without bound as they close in on it; the pose check names such a stretch instead."""
     t, q, pose_idx = np.asarray(t, float), np.asarray(q, float), np.asarray(pose_idx)
     n_wp = len(q)
     g = knot_count(n_wp, per_waypoint)
     if g <= 1 or n_wp < 2 or len(pose_idx) == 0:
         return np.arange(n_wp, dtype=float), t, q
-    kin = BatchKinematics(arm)
-    wp_index = np.arange(n_wp, dtype=float)
-
-    def project(u: np.ndarray, q_guess: np.ndarray) -> np.ndarray:
-        pos, rot = targets(u)
-        return project_onto_pose(kin, q_guess, pos, rot, pose_idx, arm.lower, arm.upper, steps=PROJECTION_STEPS)
-
     u = np.arange(g * (n_wp - 1) + 1) / g
-    tk = np.interp(u, wp_index, t)
+    tk = np.interp(u, np.arange(n_wp, dtype=float), t)
     qk = CubicSpline(t, q, bc_type="not-a-knot")(tk)
     between = (np.arange(len(u)) % g) != 0
-    qk[between] = project(u[between], qk[between])
+    pos, rot = targets(u[between])
+    qk[between] = project_onto_pose(BatchKinematics(arm), qk[between], pos, rot, pose_idx, arm.lower, arm.upper,
+                                    steps=PROJECTION_STEPS)
     qk[~between] = q  # the waypoints exactly
-    limit = REFINE_FRACTION * np.asarray(tolerance, float)
-    for _ in range(rounds):
-        u_mid = 0.5 * (u[1:] + u[:-1])
-        t_mid = np.interp(u_mid, wp_index, t)
-        q_mid = CubicSpline(tk, qk, bc_type="not-a-knot")(t_mid)
-        pe, re = _held_errors(kin, q_mid, targets, u_mid, pose_idx)
-        miss = (pe > limit[0]) | (re > limit[1])
-        if not miss.any() or len(u) + int(miss.sum()) > MAX_KNOTS:
-            break
-        order = np.argsort(np.concatenate([u, u_mid[miss]]), kind="stable")
-        u = np.concatenate([u, u_mid[miss]])[order]
-        tk = np.concatenate([tk, t_mid[miss]])[order]
-        qk = np.concatenate([qk, project(u_mid[miss], q_mid[miss])])[order]
     return u, tk, qk
+
+
+def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
+    """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
+    between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
+    (its sign aligned with the earlier waypoint's: an axis has no sign)."""
+    n_wp = len(position)
+    k = np.clip(np.floor(u).astype(int), 0, max(n_wp - 2, 0))
+    f = (u - k)[:, None]
+    k1 = np.minimum(k + 1, n_wp - 1)
+    pos = (1 - f) * position[k] + f * position[k1]
+    r0 = Rotation.from_matrix(rotation[k])
+    rel = (r0.inv() * Rotation.from_matrix(rotation[k1])).as_rotvec()
+    rot = (r0 * Rotation.from_rotvec(f * rel)).as_matrix()
+    a1 = axis[k1] * np.sign(np.sum(axis[k] * axis[k1], axis=1, keepdims=True) + 1e-300)
+    ax = (1 - f) * axis[k] + f * a1
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    return pos, rot, ax
+
+
+FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
+
+
+def fine_path(res, task):
+    """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
+    resampled by the path's own definition, so a target between waypoints lies on the path
+    (not on the chord); a CSV path is its own waypoints (G = 1)."""
+    from gcss_cli.model.kinematics import kinematics
+    from gcss_cli.task.path import sample_path
+
+    spec, n_wp = task.trajectory, res.path.n
+    if spec.type == "csv" or n_wp < 2:
+        return res.path, 1
+    g = max(1, min(FINE_PER_WAYPOINT, 2_000_000 // n_wp))
+    full = spec.type == "circle" and abs(spec.sweep_deg) >= 360.0  # sampled without its repeated end point
+    k0 = kinematics(res.arm, res.arm.q0)
+    fine = sample_path(spec.model_copy(update={"samples": g * n_wp if full else g * (n_wp - 1) + 1}),
+                       k0.position, k0.rotation, res.task_file.parent)
+    return fine, g
+
+
+def pose_targets(res, task) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The task's pose at fractional waypoint indices u (M,) → (position (M, 3) [m], rotation
+    (M, 3, 3)), from the path's own definition between waypoints (`fine_path`). A CSV path's
+    rows are samples of a motion: between them its position follows the cubic spline through
+    the rows at their times (not-a-knot; rows on a line stay on it), its rotation the slerp."""
+    fine, g = fine_path(res, task)
+    ones = np.ones((len(fine.position), 1))
+    smooth = None
+    if task.trajectory.type == "csv" and len(fine.position) >= 3 and fine.timed:
+        smooth = CubicSpline(fine.t, fine.position, bc_type="not-a-knot")
+
+    def targets(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u = np.asarray(u, float)
+        pos, rot, _ = path_targets(u * g, fine.position, fine.rotation, ones)
+        if smooth is not None:
+            pos = smooth(np.interp(u, np.arange(len(fine.t), dtype=float), fine.t))
+        return pos, rot
+
+    return targets
