@@ -94,8 +94,9 @@ def _controller_checks(out) -> dict:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("shape", ["line", pytest.param("s-curve", marks=pytest.mark.xfail(strict=True, reason=(
-    "known gap: at 8 s the acceleration check fails; at the hinted 9.87 s the knots' correction of the larger "
-    "joint steps takes the velocity to 1.03x its limit (the hint says a rerun may need more)")))])
+    "known gap: at 8 s the acceleration check fails (1.37x); at the hinted 9.87 s the waypoints' own spline fits "
+    "(0.90x) but the knots' correction of their larger joint steps takes the acceleration to 4.98x between "
+    "waypoints 29 and 30 (the hint says a rerun may need more)")))])
 def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner, shape):
     """80 rows, 8 s: the controller checks pass, or the duration the hint names passes them on
     the first rerun (the CSV's times stretched to it, as the hint says). The axis threshold is
