@@ -21,6 +21,7 @@ and circle resampled (`fine_path`), a CSV path's rows joined by a cubic spline i
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -28,6 +29,11 @@ from scipy.spatial.transform import Rotation
 
 from gcss_cli.model.batch import BatchKinematics, project_onto_pose
 from gcss_cli.model.robots import Arm
+
+if TYPE_CHECKING:
+    from gcss_cli.core.setting import Resolved
+    from gcss_cli.task.path import SampledPath
+    from gcss_cli.task.schema import Task
 
 # knots per waypoint interval (the waypoints included once): each projected onto the pose
 KNOTS_PER_WAYPOINT = 8
@@ -73,7 +79,8 @@ def knots_on_path(arm: Arm, pose_idx: np.ndarray, t: np.ndarray, q: np.ndarray, 
     return u, tk, qk
 
 
-def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
+def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray,
+                 axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
     between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
     (its sign aligned with the earlier waypoint's: an axis has no sign)."""
@@ -88,13 +95,13 @@ def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis
     a1 = axis[k1] * np.sign(np.sum(axis[k] * axis[k1], axis=1, keepdims=True) + 1e-300)
     ax = (1 - f) * axis[k] + f * a1
     ax /= np.linalg.norm(ax, axis=1, keepdims=True)
-    return pos, rot, ax
+    return pos, np.asarray(rot, float), ax
 
 
 FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
 
 
-def fine_path(res, task):
+def fine_path(res: Resolved, task: Task) -> tuple[SampledPath, int]:
     """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
     resampled by the path's own definition, so a target between waypoints lies on the path
     (not on the chord); a CSV path is its own waypoints (G = 1)."""
@@ -112,7 +119,7 @@ def fine_path(res, task):
     return fine, g
 
 
-def pose_targets(res, task) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+def pose_targets(res: Resolved, task: Task) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """The task's pose at fractional waypoint indices u (M,) → (position (M, 3) [m], rotation
     (M, 3, 3)), from the path's own definition between waypoints (`fine_path`). A CSV path's
     rows are samples of a motion: between them its position follows the cubic spline through
