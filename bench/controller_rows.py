@@ -45,8 +45,11 @@ USER_LIMITS = {"ur5": (10.0, 5000.0), "xarm7": (10.0, 5000.0)}
 
 def with_controller(task: dict) -> dict:
     """The task with `controller: {}` (USER_LIMITS for an arm without vendor limits)."""
-    limits = USER_LIMITS.get(task["robot"].get("name", ""))
-    n = len(task["stiffness"].get("joint") or task["stiffness"]["joint_bounds"])
+    from gcss_cli.model.robots import load_arm
+
+    name = task["robot"].get("name", "")
+    limits = USER_LIMITS.get(name)
+    n = load_arm(name=name).n if limits is not None else 0
     section = {} if limits is None else {"acceleration_limit": [limits[0]] * n, "jerk_limit": [limits[1]] * n}
     return {**task, "controller": section}
 
