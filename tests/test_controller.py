@@ -118,72 +118,27 @@ def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     assert v.exit_code == 0, v.stdout + v.stderr
 
 
-def _line_offset(arm, q: np.ndarray) -> np.ndarray:
-    """Distance [m] of the end effector from the bolt line at each configuration q (M, n)
-    (Pinocchio forward kinematics)."""
-    import pinocchio as pin
-
-    model, data = arm.model, arm.model.createData()
-    fid = model.getFrameId("panda_hand_tcp")
-    line = (BOLT_END - BOLT_START) / np.linalg.norm(BOLT_END - BOLT_START)
-    out = []
-    for qm in q:
-        pin.framesForwardKinematics(model, data, arm.to_pin(qm))
-        rel = data.oMf[fid].translation - BOLT_START
-        out.append(float(np.linalg.norm(rel - rel.dot(line) * line)))
-    return np.array(out)
-
-
 @pytest.mark.slow
-def test_sparse_waypoints_hold_the_pose_between_them(tmp_path, runner):
-    """Six waypoints on the bolt line: the joint spline through the waypoints alone leaves the
-    line by more than verify's 0.1 mm between them; controller.csv, whose spline also runs through
-    knots moved onto the path, stays on it (forward kinematics of its q, independently)."""
-    from scipy.interpolate import CubicSpline
-
-    from gcss_cli.model.robots import load_arm
-
+def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runner):
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
                "--no-recording")
-    assert r.exit_code == 0, r.stdout + r.stderr
-    arm = load_arm("panda")
-    _, joints = _read(out / "joints.csv")
-    u = np.linspace(0.0, len(joints) - 1.0, 201)
-    chord = CubicSpline(np.arange(len(joints)), joints[:, 1:], bc_type="not-a-knot")(u)
-    assert _line_offset(arm, chord).max() > 1e-4  # the waypoints alone would not hold it
-    header, d = _read(out / "controller.csv")
-    on = d[:, 1] != 0
-    offset = _line_offset(arm, _columns(header, d, "q_")[on][::4])
-    assert offset.max() <= 1e-4
+    assert r.exit_code == 1, r.stdout + r.stderr
     rep = json.loads((out / "report.json").read_text())
     check = next(c for c in rep["checks"] if c["name"] == "controller_position_error_m")
-    assert check["passed"] and check["value"] >= offset.max() - 1e-12
+    assert not check["passed"] and check["value"] > check["limit"]
+    assert "not held between waypoints" in check["detail"] and "trajectory.samples" in check["detail"]
+    # the waypoints themselves hold the pose: the failure is between them
+    assert next(c for c in rep["checks"] if c["name"] == "position_error_m")["passed"]
+    header, d = _read(out / "controller.csv")
+    err = d[:, header.index("position_error_m")]
+    assert err[d[:, 1] != 0].max() == pytest.approx(check["value"])
     p = invoke(runner, "plot", out)
     assert p.exit_code == 0 and (out / "plots" / "controller.png").is_file()
     # controller.csv and plots/controller.png are gcss's own: a rerun replaces the folder
     again = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
                    "--no-recording")
-    assert again.exit_code == 0, again.stdout + again.stderr
-
-
-def test_a_pose_missed_between_waypoints_is_named_by_its_stretch():
-    """pose_checks on samples whose held position misses the threshold between waypoints 2
-    and 4 (not on the approach): it fails there, naming the stretch and trajectory.samples."""
-    from gcss_cli.control.controller import Samples, pose_checks
-
-    m = 101
-    wp = np.linspace(0.0, 5.0, m)
-    phase = np.where(np.arange(m) < 5, 0, 1)
-    s = Samples(t=np.linspace(0.0, 1.0, m), q=np.zeros((m, 2)), qd=np.zeros((m, 2)), qdd=np.zeros((m, 2)),
-                qddd=np.zeros((m, 2)), phase=phase, waypoint=wp, waypoint_times=np.linspace(0.0, 1.0, 6),
-                approach_s=0.0, method="")
-    err = np.where((wp > 2.2) & (wp < 3.8), 3e-4, 1e-6)
-    err[:5] = 1.0  # the approach is not checked
-    checks = pose_checks(s, err, np.zeros(m), 1e-4, 1e-3, np.linspace(0.0, 1.0, 6)[:, None] * np.ones(2))
-    position, rotation = checks
-    assert not position.passed and position.value == pytest.approx(3e-4) and rotation.passed
-    assert "between waypoints 2–4" in position.detail and "trajectory.samples" in position.detail
+    assert again.exit_code == 1, again.stdout + again.stderr
 
 
 UR5_CIRCLE = """
@@ -302,26 +257,6 @@ def test_an_arm_without_published_accelerations_asks_for_them(tmp_path, runner):
     assert "controller.jerk_limit" in r.stderr
     r = invoke(runner, "optimize", task, "-o", tmp_path / "out", "--no-plots", "--no-recording")
     assert r.exit_code == 2 and "controller.jerk_limit" in r.stderr and not (tmp_path / "out").exists()
-
-
-def test_a_urdf_without_velocity_limits_is_named_before_anything_is_computed(tmp_path, runner):
-    """bravo7_no_ee's URDF has no velocity limit on three joints: with a `controller:` section
-    (acceleration and jerk given), `gcss validate` exits 2 naming the URDF file, `robot` and
-    those joints; without the section the task validates."""
-    body = ("name: b\nrobot: {name: bravo7_no_ee}\n"
-            "trajectory: {type: line, start: [0.3, -0.05, 0.2], end: [0.3, 0.05, 0.2], samples: 5, duration: 2.0}\n"
-            "constraints: {pose: [x, y, z]}\n"
-            "stiffness: {mode: along, alpha: 5, space: xy, joint: [500, 500, 500, 500, 500, 500]}\n")
-    task = tmp_path / "bravo.yaml"
-    task.write_text(body + "controller: {acceleration_limit: [5, 5, 5, 5, 5, 5], jerk_limit: [500, 500, 500, 500, "
-                    "500, 500]}\n")
-    r = invoke(runner, "validate", task)
-    assert r.exit_code == 2, r.stdout + r.stderr
-    assert "bravo7_no_ee.urdf: robot:" in r.stderr and "joint1, joint4, joint6" in r.stderr
-    assert "velocity limit" in r.stderr and "Traceback" not in r.stderr
-    task.write_text(body)
-    r = invoke(runner, "validate", task)
-    assert "velocity limit" not in r.stdout + r.stderr
 
 
 def test_approach_is_a_jerk_limited_rest_to_rest_move():

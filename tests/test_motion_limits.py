@@ -26,7 +26,7 @@ def _resolved(t, v=1.0, a=1.0, j=1.0, n=1):
 def test_difference_rows_of_a_cubic_are_its_derivatives():
     """q = t³ at uniform spacing h: the central velocity is 3t² + h², the acceleration 6t, the
     jerk 6 and the acceleration's curvature 0 (hand-computed; the rows in task time)."""
-    from gcss_cli.core.sweep import ACCELERATION_MARGIN, JERK_MARGIN, SPLINE_SHARE, VELOCITY_MARGIN, difference_limits
+    from gcss_cli.core.sweep import ACCELERATION_MARGIN, JERK_MARGIN, VELOCITY_MARGIN, difference_limits
 
     h = 0.1
     t = 0.3 + h * np.arange(9)
@@ -36,11 +36,8 @@ def test_difference_rows_of_a_cubic_are_its_derivatives():
     assert np.allclose(acceleration.values(q)[:, 0], 6 * t[1:-1])
     assert np.allclose(jerk.values(q), 6.0)
     assert np.allclose(curvature.values(q), 0.0, atol=1e-9)
-    share = SPLINE_SHARE
-    assert velocity.bound[0] == pytest.approx(VELOCITY_MARGIN * share * 2.0)
-    assert acceleration.bound[0] == pytest.approx(ACCELERATION_MARGIN * share * 3.0)
-    assert jerk.bound[0] == pytest.approx(JERK_MARGIN * share * 5.0)
-    assert curvature.bound[0] == pytest.approx((1 - ACCELERATION_MARGIN) * share * 3.0)
+    assert velocity.bound[0] == VELOCITY_MARGIN * 2.0 and acceleration.bound[0] == ACCELERATION_MARGIN * 3.0
+    assert jerk.bound[0] == JERK_MARGIN * 5.0 and curvature.bound[0] == (1 - ACCELERATION_MARGIN) * 3.0
 
 
 def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints():
@@ -64,22 +61,13 @@ def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints()
     assert worst <= 1.0
 
 
-def _csv_points(shape: str, s: np.ndarray) -> np.ndarray:
-    """Points (M, 3) [m] at path parameters s ∈ [0, 1]: "line" 30 cm along y; "s-curve" 36 cm
-    along y swaying ±8 cm in x and rising 10 cm."""
-    if shape == "line":
-        return np.stack([np.full_like(s, 0.45), -0.15 + 0.30 * s, np.full_like(s, 0.30)], axis=1)
-    return np.stack([0.45 + 0.08 * np.sin(2 * np.pi * s), -0.18 + 0.36 * s, 0.25 + 0.10 * s], axis=1)
-
-
-def _csv_task(tmp_path, name: str, duration: float, shape: str = "line") -> object:
-    """A new user's timed Panda task: 80 CSV rows over `duration` s along `shape` (`_csv_points`)
-    with a smooth start and stop, the major axis across the motion, `controller: {}`; one
-    global search."""
+def _csv_task(tmp_path, name: str, duration: float) -> object:
+    """A new user's timed Panda task: 80 CSV rows over `duration` s (30 cm along y, smooth
+    start and stop), the major axis across the motion, `controller: {}`; one global search."""
     t = np.linspace(0.0, duration, 80)
-    p = _csv_points(shape, 0.5 - 0.5 * np.cos(np.pi * t / duration))
+    y = -0.15 + 0.30 * (0.5 - 0.5 * np.cos(np.pi * t / duration))
     csv = tmp_path / f"{name}.csv"
-    csv.write_text("t,x,y,z\n" + "".join(f"{ti:.6f},{x:.6f},{y:.6f},{z:.6f}\n" for ti, (x, y, z) in zip(t, p)))
+    csv.write_text("t,x,y,z\n" + "".join(f"{ti:.6f},0.45,{yi:.6f},0.30\n" for ti, yi in zip(t, y)))
     task = (TASKS / "panda_csv_path.yaml").read_text().replace("paths/panda_line_smooth.csv", csv.name)
     task = task.replace("mode: along", "mode: perpendicular") + "solver: {searches: 1}\ncontroller: {}\n"
     path = tmp_path / f"{name}.yaml"
@@ -93,17 +81,12 @@ def _controller_checks(out) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("shape", ["line", pytest.param("s-curve", marks=pytest.mark.xfail(strict=True, reason=(
-    "known gap: at 8 s the acceleration check fails (1.37x); at the hinted 9.87 s the waypoints' own spline fits "
-    "(0.90x) but the knots' correction of their larger joint steps takes the acceleration to 4.98x between "
-    "waypoints 29 and 30 (the hint says a rerun may need more)")))])
-def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner, shape):
+def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path, runner):
     """80 rows, 8 s: the controller checks pass, or the duration the hint names passes them on
     the first rerun (the CSV's times stretched to it, as the hint says). The axis threshold is
-    not what is tested (these tasks cannot meet 1°)."""
+    not what is tested (this task cannot meet 1°)."""
     out = tmp_path / "first"
-    r = invoke(runner, "optimize", _csv_task(tmp_path, "first", 8.0, shape), "-o", out, "--no-plots",
-               "--no-recording")
+    r = invoke(runner, "optimize", _csv_task(tmp_path, "first", 8.0), "-o", out, "--no-plots", "--no-recording")
     assert r.exit_code in (0, 1), r.stdout + r.stderr
     failing = [c for c in _controller_checks(out).values() if not c["passed"]]
     limits = [c for c in failing if c["name"] in ("controller_velocity", "controller_acceleration", "controller_jerk")]
@@ -112,46 +95,9 @@ def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path
         hint = re.search(r"of ([0-9.]+) s fits", limits[0]["detail"])
         assert hint, limits[0]["detail"]
         out = tmp_path / "rerun"
-        r = invoke(runner, "optimize", _csv_task(tmp_path, "rerun", float(hint.group(1)), shape), "-o", out, "--no-plots",
+        r = invoke(runner, "optimize", _csv_task(tmp_path, "rerun", float(hint.group(1))), "-o", out, "--no-plots",
                    "--no-recording")
         assert r.exit_code in (0, 1), r.stdout + r.stderr
     checks = _controller_checks(out)
     assert all(c["passed"] for c in checks.values()), [c["detail"] for c in checks.values() if not c["passed"]]
     assert {"controller_velocity", "controller_acceleration", "controller_jerk"} <= set(checks)
-
-
-def test_knots_between_waypoints_hold_the_pose_a_null_space_chord_leaves():
-    """Two Panda waypoints at the same pose, 0.5 rad apart along the self-motion: the joint
-    spline between them leaves the pose by more than 0.1 mm; the knots `knots_on_path` puts
-    between them hold it (Gauss–Newton to 1e-9), the waypoints stay as given, and the spline
-    through the knots stays within a quarter of verify's 0.1 mm at every point between them."""
-    from scipy.interpolate import CubicSpline
-
-    from gcss_cli.control.onpath import knots_on_path
-    from gcss_cli.model.batch import BatchKinematics, pose_residual, project_onto_pose
-    from gcss_cli.model.robots import load_arm
-
-    arm = load_arm("panda")
-    kin = BatchKinematics(arm)
-    idx = np.arange(6)
-    qa = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-    b = kin(qa[None])
-    p, rot = b.position[0], b.rotation[0]
-    null = np.linalg.svd(np.concatenate([b.jv[0], b.jw[0]]))[2][-1]  # the self-motion direction
-    qb = project_onto_pose(kin, (qa + 0.5 * null)[None], p, rot, idx, arm.lower, arm.upper, steps=20)[0]
-    q, t = np.stack([qa, qb]), np.array([0.0, 1.0])
-
-    def targets(u):
-        return np.tile(p, (len(u), 1)), np.tile(rot, (len(u), 1, 1))
-
-    def miss(qs):
-        h, _ = pose_residual(kin(qs), p, rot, idx, jacobian=False)
-        return np.linalg.norm(h[:, :3], axis=1)
-
-    tt = np.linspace(0.0, 1.0, 101)
-    assert miss(CubicSpline(t, q)(tt)).max() > 1e-4
-    u, tk, qk = knots_on_path(arm, idx, t, q, targets)
-    assert u[0] == 0.0 and u[-1] == 1.0 and np.all(np.diff(u) > 0) and np.allclose(tk, u)
-    assert np.array_equal(qk[0], qa) and np.array_equal(qk[-1], qb)
-    assert miss(qk).max() < 1e-9
-    assert miss(CubicSpline(tk, qk, bc_type="not-a-knot")(tt)).max() <= 0.25e-4

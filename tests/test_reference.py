@@ -24,8 +24,6 @@ def test_robots_lists_the_arms_with_joints_end_effector_and_velocity_limits(runn
         assert flat(arm.frame_name) in text
     # the Panda's URDF: 2.175 rad/s on joints 1-4, 2.61 on 5-7
     assert "2.175" in text and "2.61" in text
-    # where the controller's acceleration and jerk limits come from: libfranka for the Panda, the task otherwise
-    assert "libfranka" in text and "controller.acceleration_limit" in text
     for not_an_arm in ("allegro_right_hand", "baxter", "tiago", "double_pendulum"):
         assert not_an_arm not in names
 

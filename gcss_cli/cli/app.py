@@ -133,25 +133,20 @@ def place(
 @handles_errors
 def robots() -> None:
     """List the arms gcss loads by robot.name: example-robot-data's fixed-base serial arms, with their
-    joints, end-effector frame, URDF velocity limits and where the controller's acceleration and jerk
-    limits come from. Any other arm: give its URDF (robot.urdf)."""
+    joints, end-effector frame and URDF velocity limits. Any other arm: give its URDF (robot.urdf)."""
     from rich.markup import escape
     from rich.table import Table
 
     from gcss_cli.cli.terminal import console
-    from gcss_cli.control.controller import LIMIT_SOURCES
     from gcss_cli.model.robots import arms
 
     tab = Table(title="arms by robot.name (example-robot-data)", caption="end effector and joints: gcss's defaults "
-                "(robot.end_effector, robot.locked_joints change them); velocity limits: the URDF's; the controller's "
-                "acceleration and jerk limits: the vendor's where known, else the task's controller.acceleration_limit "
-                "and controller.jerk_limit", caption_justify="left")
-    for col in ("name", "joints", "end effector", "velocity limits [rad/s]", "acceleration, jerk"):
+                "(robot.end_effector, robot.locked_joints change them); velocity limits: the URDF's", caption_justify="left")
+    for col in ("name", "joints", "end effector", "velocity limits [rad/s]"):
         tab.add_column(escape(col))  # rich would read "[rad/s]" as markup and drop it
     for a in arms():
         tab.add_row(a.name, f"{len(a.joint_names)}: {', '.join(a.joint_names)}", a.end_effector,
-                    ", ".join("none" if v == float("inf") else f"{v:.4g}" for v in a.velocity_limit),
-                    LIMIT_SOURCES.get(a.name, "the task's"))
+                    ", ".join("none" if v == float("inf") else f"{v:.4g}" for v in a.velocity_limit))
     console().print(tab)
 
 

@@ -12,8 +12,8 @@ Pure functions on arrays (no task schema inside the math):
   slower there than the task's, and the samples say so in `phase`).
 - `sample`: everything at the controller rate: t, q, q̇, q̈, the phase and the fractional
   waypoint index (where on the task's path the sample is).
-- the task's pose between waypoints and the knots on it that the joint spline runs through:
-  `onpath.py`.
+- `path_targets`: the task's pose and desired axis at a fractional waypoint index (position
+  interpolated linearly, rotation by slerp, axis linearly then normalised, between waypoints).
 - `limit_checks`, `pose_checks`: verify-style checks on the samples, naming where they fail
   and what would fix it (the duration that fits, the waypoint density that holds the pose).
 
@@ -28,8 +28,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation
 
-from gcss_cli.control.onpath import knots_on_path, path_targets, pose_targets
 from gcss_cli.control.phases import APPROACH, PATH, PHASE_NAMES, RAMP
 from gcss_cli.control.timing import Clock, Geometry, Limits, fastest, motion, profile, ramped
 from gcss_cli.core.verify import Check
@@ -48,14 +48,16 @@ RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
 # a suggested duration gets this much extra over the one that meets the limits exactly, so the
 # rest-to-rest ramps have acceleration left
 DURATION_SLACK = 1.05
+# the pose error between waypoints is taken to fall with the square of their spacing: the spline
+# alone would give the 4th power (cubic interpolation of a smooth curve), but the optimised
+# waypoints themselves change with the density
+SPLINE_ORDER = 2
 
 # Vendor-published per-joint acceleration limits [rad/s²], by example-robot-data name.
 # panda: libfranka include/franka/rate_limiting.h, kMaxJointAcceleration (Franka Emika).
 ACCELERATION_LIMITS = {"panda": (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)}
 # Vendor-published per-joint jerk limits [rad/s³]; panda: the same header, kMaxJointJerk.
 JERK_LIMITS = {"panda": (7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0)}
-# where each arm's default acceleration and jerk limits come from (`gcss robots`)
-LIMIT_SOURCES = {"panda": "libfranka (rate_limiting.h)"}
 
 
 @dataclass(frozen=True)
@@ -174,17 +176,9 @@ def _spline_geometry(spline: CubicSpline, end: float) -> Geometry:
     return geometry
 
 
-def _knot_index(q: np.ndarray, u: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:
-    """(the knots' fractional waypoint indices (K,), the waypoint count N, which knots are
-    waypoints (K,) bool); u None: every knot is a waypoint."""
-    u = np.arange(len(q), dtype=float) if u is None else np.asarray(u, float)
-    return u, round(float(u[-1])) + 1, np.isclose(u, np.round(u))
-
-
-def untimed_path(q: np.ndarray, limits: Limits, step: float, u: np.ndarray | None = None) -> Segment:
-    """Rest-to-rest timing of the C² joint spline through the knots q (K, n) [rad] at fractional
-    waypoint indices u (K,) (default: the waypoints, u = 0, 1, …; the spline's parameter is the
-    waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
+def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
+    """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
+    the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
     v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits on a
     grid of `step` [s] (`timing`)."""
     import toppra
@@ -192,9 +186,9 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float, u: np.ndarray | Non
     import toppra.constraint as tcon
 
     toppra.setup_logging("WARNING")
-    knots, n_wp, _ = _knot_index(q, u)
+    n_wp = len(q)
     idx = np.arange(n_wp, dtype=float)
-    path = toppra.SplineInterpolator(knots, q)
+    path = toppra.SplineInterpolator(idx, q)
     grid = np.linspace(0.0, n_wp - 1.0, GRID_PER_WAYPOINT * (n_wp - 1) + 1)
     v, a = limits.v, limits.a
     constraints = [tcon.JointVelocityConstraint(np.c_[-v, v]),
@@ -211,23 +205,21 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float, u: np.ndarray | Non
     dt = 2 * ds / (sd[1:] + sd[:-1])
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
     base = profile(t_grid, np.vstack([0.5 * sdd, sd[:-1], grid[:-1]]), pad=1.0 + t_grid[-1])
-    geometry = _spline_geometry(CubicSpline(knots, q, bc_type="not-a-knot"), n_wp - 1.0)
+    geometry = _spline_geometry(CubicSpline(idx, q, bc_type="not-a-knot"), n_wp - 1.0)
     clock = fastest(base, float(t_grid[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
     return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: s,
                     clock.time_of(idx, step), "toppra, jerk-limited (filtered)")
 
 
-def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True,
-               u: np.ndarray | None = None) -> Segment:
-    """The C² joint spline through the knots q (K, n) [rad] at their times t (K,) [s] and
-    fractional waypoint indices u (K,) (default: the waypoints, u = 0, 1, …).
+def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True) -> Segment:
+    """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
 
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
     moving averages of width w (`timing.ramped`): ṡ rises from 0 to 1 over 2w with bounded s⃛,
     w the smallest that keeps the ramps within the limits; between the ramps the task's timing
     is kept."""
     t = np.asarray(t, float) - float(t[0])
-    knots, _, at_waypoint = _knot_index(q, u)
+    n_wp = len(t)
     duration = float(t[-1])
     geometry = _spline_geometry(CubicSpline(t, q, bc_type="not-a-knot"), duration)
     base = profile(np.array([0.0, duration]), np.array([[1.0], [0.0]]), pad=1.0 + duration)
@@ -242,7 +234,8 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         on_ramp = (tau < ramp) | (tau > clock.duration - ramp) if ramp > 0 else np.zeros(len(tau), bool)
         return np.where(on_ramp, RAMP, PATH)
 
-    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, knots), clock.time_of(t[at_waypoint], step),
+    idx = np.arange(n_wp, dtype=float)
+    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, idx), clock.time_of(t, step),
                     "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""))
 
 
@@ -294,23 +287,39 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
                    waypoint_times=wp_times, approach_s=0.0, method=segments[-1].method)
 
 
-def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings,
-         u: np.ndarray | None = None) -> Samples:
+def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
     """The whole controller trajectory of waypoints q_wp (N, n) [rad] (times t_wp [s] when
-    `timed`): an approach from q0 [rad] when settings.approach, then the path. With u (K,), q_wp
-    and t_wp are knots at those fractional waypoint indices (`onpath.knots_on_path`)."""
+    `timed`): an approach from q0 [rad] when settings.approach, then the path."""
     limits = settings.limits
     step = limits.grid_step(settings.rate_hz, GRID_SLACK)
     segments = []
     if settings.approach:
         segments.append(approach(q0, q_wp[0], limits, step))
     if timed:
-        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest, u))
+        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest))
     else:
-        segments.append(untimed_path(q_wp, limits, step, u))
+        segments.append(untimed_path(q_wp, limits, step))
     out = sample(segments, settings.rate_hz)
     out.approach_s = segments[0].duration if settings.approach else 0.0
     return out
+
+
+def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
+    """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
+    between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
+    (its sign aligned with the earlier waypoint's: an axis has no sign)."""
+    n_wp = len(position)
+    k = np.clip(np.floor(u).astype(int), 0, max(n_wp - 2, 0))
+    f = (u - k)[:, None]
+    k1 = np.minimum(k + 1, n_wp - 1)
+    pos = (1 - f) * position[k] + f * position[k1]
+    r0 = Rotation.from_matrix(rotation[k])
+    rel = (r0.inv() * Rotation.from_matrix(rotation[k1])).as_rotvec()
+    rot = (r0 * Rotation.from_rotvec(f * rel)).as_matrix()
+    a1 = axis[k1] * np.sign(np.sum(axis[k] * axis[k1], axis=1, keepdims=True) + 1e-300)
+    ax = (1 - f) * axis[k] + f * a1
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    return pos, rot, ax
 
 
 def _where(s: Samples, m: int) -> str:
@@ -345,12 +354,11 @@ def played_derivatives(q: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.nd
 
 def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str],
                  task_duration: float | None = None, need: float | None = None,
-                 keys: PathKeys | None = None, caveat: str = "") -> list[Check]:
+                 keys: PathKeys | None = None) -> list[Check]:
     """|q̇| ≤ v_max, |q̈| ≤ a_max and |q⃛| ≤ j_max at every sample (the jerk also as the arm sees
     it, `played_derivatives`). For a timed path of `task_duration` [s] whose spline needs `need`
     times more time (`timing_need`), a failure names the duration that fits (`keys.duration`,
-    default a line's), with DURATION_SLACK left for the ramps from/to rest, and `caveat`: why
-    a rerun at it may need more (`hint_caveat`)."""
+    default a line's), with DURATION_SLACK left for the ramps from/to rest."""
     duration_key = (keys or path_keys(None)).duration
     out = []
     fd_jerk = played_derivatives(s.q, settings.rate_hz)[2]
@@ -373,31 +381,8 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
             if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
                 fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
                 detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} "
-                           f"of {fits:g} s fits (now {task_duration:g} s)" + caveat)
+                           f"of {fits:g} s fits (now {task_duration:g} s)")
         out.append(Check(name, ok, worst, 1.0, detail))
-    return out
-
-
-# the knots' correction counts as the cause of a limit failure when the spline through the knots
-# needs this many times the time the waypoints' spline alone needs
-CORRECTION_FACTOR = 1.02
-
-
-def hint_caveat(rows_ratio: float, need_waypoints: float, need_knots: float) -> str:
-    """What can keep a rerun at the hinted duration from fitting: the waypoints break the
-    trajectory problem's rows by `rows_ratio` (> 1: the method found no trajectory within
-    them), or the knots' correction makes the spline need `need_knots` times more time where
-    the waypoints' spline alone needs `need_waypoints` (a longer duration allows larger joint
-    steps, which need more correction); "" when neither."""
-    out = ""
-    if rows_ratio > 1.0 + RATIO_TOL:
-        out += (f"; the waypoints break the trajectory problem's limit rows ({rows_ratio:.3g}× their bound): "
-                "the trajectory method found none within them at this timing, so a rerun may need more")
-    if need_knots > CORRECTION_FACTOR * max(need_waypoints, 1e-12):
-        out += (f"; holding the pose between the waypoints takes the time up to {need_knots:.3g}× (the waypoints' "
-                f"spline alone: {need_waypoints:.3g}×): the joint steps between them leave the path and the "
-                "correction back onto it grows with the steps, which a longer duration allows, so a rerun may "
-                "need more; denser waypoints shrink the steps")
     return out
 
 
@@ -406,7 +391,8 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
                 keys: PathKeys | None = None) -> list[Check]:
     """The held pose between waypoints (samples off the approach) within the verify
     thresholds. A failure names the stretches of waypoint intervals, the largest joint step
-    there and what can help (`keys.samples`, default a line's, a rounder path)."""
+    there and an estimate of the waypoint count that holds it (error ∝ spacing²), in
+    `keys.samples` (default a line's)."""
     samples_key = (keys or path_keys(None)).samples
     n_waypoints = len(q_waypoints)
     steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
@@ -424,13 +410,11 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
             bad = np.unique(np.minimum(np.floor(s.waypoint[on & (err > limit)]).astype(int), n_waypoints - 2))
             runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1)
             spans = ", ".join(f"{r[0]}–{r[-1] + 1}" for r in runs[:6]) + (" …" if len(runs) > 6 else "")
+            guess = math.ceil((n_waypoints - 1) * (worst / limit) ** (1.0 / SPLINE_ORDER)) + 1
             detail += (f"; not held between waypoints {spans} ({bad.size} of {n_waypoints - 1} intervals; "
-                       f"largest joint step there {float(steps[bad].max()):.3g} rad) although the spline runs "
-                       "through knots moved onto the path between them: there the path turns more sharply than a "
-                       "motion at its speed can follow (a corner passed at speed is rounded at any duration: "
-                       "round it, or add points so it turns gradually), or the pose is out of the arm's reach "
-                       f"from the spline (a joint limit, a singularity; denser waypoints, {samples_key}, now "
-                       f"{n_waypoints}, help there)")
+                       f"largest joint step there {float(steps[bad].max()):.3g} rad): denser waypoints "
+                       f"({samples_key}, about {guess} if the error falls with the square of the spacing; "
+                       f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
         out.append(Check(name, ok, worst, limit, detail))
     return out
 
@@ -480,20 +464,12 @@ def settings_for(res, task) -> ControllerSettings:
 
 
 def limit_problems(arm, task) -> list:
-    """The controller's limits that a task with a `controller:` section lacks for its arm, as
-    `Problem`s: the URDF's velocity limits (a joint without `<limit velocity>`, named with the
-    URDF file and `robot`), and the acceleration and jerk limits (no vendor default known, or
-    the wrong count: `controller.<kind>_limit`); [] without a controller section or when all
-    is given."""
-    from gcss_cli.errors import Problem, TaskError
+    """The controller's acceleration and jerk limits that a task with a `controller:` section
+    lacks for its arm (no vendor default known) or gives with the wrong count, as `Problem`s
+    naming `controller.<kind>_limit`; [] without a controller section or when all is given."""
+    from gcss_cli.errors import TaskError
 
     out = []
-    unlimited = [name for name, v in zip(arm.joint_names, arm.velocity_limit) if not math.isfinite(float(v))]
-    if task.controller is not None and unlimited:
-        out.append(Problem(f"the URDF gives no velocity limit (<limit velocity=...>, rad/s) for "
-                           f"{', '.join(unlimited)}; the controller stage plays and checks the trajectory "
-                           "within the URDF's velocity limits: add them to the URDF (robot.urdf)",
-                           "robot", str(arm.urdf_path or "")))
     for kind in ("acceleration", "jerk") if task.controller is not None else ():
         try:
             arm_limit(arm, task, kind)
@@ -522,6 +498,27 @@ def arm_limit(arm, task, kind: str) -> list[float]:
     return list(given)
 
 
+FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
+
+
+def fine_path(res, task):
+    """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
+    resampled by the path's own definition, so a target between waypoints lies on the path
+    (not on the chord); a CSV path is its own waypoints (G = 1)."""
+    from gcss_cli.model.kinematics import kinematics
+    from gcss_cli.task.path import sample_path
+
+    spec, n_wp = task.trajectory, res.path.n
+    if spec.type == "csv" or n_wp < 2:
+        return res.path, 1
+    g = max(1, min(FINE_PER_WAYPOINT, 2_000_000 // n_wp))
+    full = spec.type == "circle" and abs(spec.sweep_deg) >= 360.0  # sampled without its repeated end point
+    k0 = kinematics(res.arm, res.arm.q0)
+    fine = sample_path(spec.model_copy(update={"samples": g * n_wp if full else g * (n_wp - 1) + 1}),
+                       k0.position, k0.rotation, res.task_file.parent)
+    return fine, g
+
+
 def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
     """Kj [N·m/rad] at every sample: constant (n,) as given; a schedule (N, n), one row per
     waypoint, interpolated at each sample's fractional waypoint index → (M, n)."""
@@ -545,21 +542,12 @@ def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     from gcss_cli.core.evaluate import evaluate
     from gcss_cli.task.path import SampledPath
 
-    pos, rot = pose_targets(res, task)(s.waypoint)
+    fine, g = fine_path(res, task)
+    pos, rot, _ = path_targets(s.waypoint * g, fine.position, fine.rotation, np.ones((len(fine.position), 1)))
     _, _, axis = path_targets(s.waypoint, res.path.position, res.path.rotation, res.desired)
     dense = SampledPath(t=s.t, position=pos, rotation=rot, tangent=np.zeros_like(pos), timed=True)
     ev = evaluate(replace(res, path=dense, desired=axis), s.q, sample_kj(s, kj))
     return ev.held_position_error_m, ev.held_rotation_error_rad, ev.axis_error_deg
-
-
-def _caveat(res, q: np.ndarray, t_knots: np.ndarray, q_knots: np.ndarray, settings: ControllerSettings) -> str:
-    """`hint_caveat` for waypoints q (N, n) [rad] of a timed path and their knots."""
-    if not res.path.timed:
-        return ""
-    from gcss_cli.core.sweep import difference_ratio
-
-    return hint_caveat(difference_ratio(res, q), timing_need(res.path.t, q, settings.limits),
-                       timing_need(t_knots, q_knots, settings.limits))
 
 
 def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
@@ -568,19 +556,17 @@ def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult
     from gcss_cli.errors import GcssError
 
     settings = settings_for(res, task)
-    timed = res.path.timed
-    t_wp = res.path.t if timed else np.arange(len(q), dtype=float)
-    u, t_knots, q_knots = knots_on_path(res.arm, res.pose_idx, t_wp, q, pose_targets(res, task))
     try:
-        s = plan(t_knots, q_knots, timed, res.arm.q0, settings, u)
+        s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings)
     except ControllerFailure as e:
         raise GcssError(str(e), field="controller") from None
     perr, rerr, axis = evaluate_samples(res, task, s, kj)
     v = res.verify
+    timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(t_knots, q_knots, settings.limits) if timed else None,
-                          keys=path_keys(task.trajectory), caveat=_caveat(res, q, t_knots, q_knots, settings))
+                          timing_need(res.path.t, q, settings.limits) if timed else None,
+                          keys=path_keys(task.trajectory))
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
                           keys=path_keys(task.trajectory))
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None

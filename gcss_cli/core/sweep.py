@@ -87,11 +87,6 @@ def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
 # last word.
 # The velocity at the waypoints (central differences) stays within VELOCITY_MARGIN·v as well:
 # the spline's velocity at a waypoint is the central difference up to h·|ΔM|/12.
-# The controller plays the spline through the waypoints and knots moved onto the path between
-# them (control/onpath.py); that correction adds velocity and acceleration that these rows do
-# not see (up to 6 % of a limit on the bench rows, growing with the joint steps): the rows hold
-# the waypoints' spline to SPLINE_SHARE of each limit, the rest is left to it.
-SPLINE_SHARE = 0.9
 ACCELERATION_MARGIN = 0.8
 JERK_MARGIN = 0.8
 VELOCITY_MARGIN = 0.95
@@ -128,21 +123,20 @@ def difference_limits(res: Resolved) -> list[DifferenceLimit]:
     acc[:, 1:] += v[1:] / half[:, None]
     span = (h[:-1] + h[1:])[:, None]  # the velocity at waypoints 1..N−2, central differences
     central = np.hstack([-1.0 / span, np.zeros_like(span), 1.0 / span])
-    a_max, j_max = SPLINE_SHARE * res.motion_limits[0], SPLINE_SHARE * res.motion_limits[1]
-    out = [DifferenceLimit(2, central, VELOCITY_MARGIN * SPLINE_SHARE * res.arm.velocity_limit),
-           DifferenceLimit(2, acc, ACCELERATION_MARGIN * a_max)]
+    out = [DifferenceLimit(2, central, VELOCITY_MARGIN * res.arm.velocity_limit),
+           DifferenceLimit(2, acc, ACCELERATION_MARGIN * res.motion_limits[0])]
     if res.path.n >= 5:  # the curvature of d at waypoints 2..N−3: λ d_{k−1} − d_k + μ d_{k+1}
         lam = h[1:-2] / (h[1:-2] + h[2:-1])
         curve = np.zeros((len(acc) - 2, 5))
         curve[:, :3] += lam[:, None] * acc[:-2]
         curve[:, 1:4] -= acc[1:-1]
         curve[:, 2:] += (1.0 - lam)[:, None] * acc[2:]
-        out.append(DifferenceLimit(4, curve, (1.0 - ACCELERATION_MARGIN) * a_max))
+        out.append(DifferenceLimit(4, curve, (1.0 - ACCELERATION_MARGIN) * res.motion_limits[0]))
     if res.path.n >= 4:
         jerk = np.zeros((len(acc) - 1, 4))
         jerk[:, :3] -= acc[:-1] / h[1:-1, None]
         jerk[:, 1:] += acc[1:] / h[1:-1, None]
-        out.append(DifferenceLimit(3, jerk, JERK_MARGIN * j_max))
+        out.append(DifferenceLimit(3, jerk, JERK_MARGIN * res.motion_limits[1]))
     return out
 
 
