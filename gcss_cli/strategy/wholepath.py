@@ -238,6 +238,45 @@ def clearance_constraints(p: PathNLP, x: np.ndarray, rows: np.ndarray) -> tuple[
     return p.clearance.rows_along(_split(p, x)[0], rows)
 
 
+def _bounds(p: PathNLP, per_wp_lb: np.ndarray, per_wp_ub: np.ndarray,
+            n_clear: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(lbg, ubg, lbx, ubx) of the whole-path problem, in `solve`'s row order: the rows of each
+    waypoint (`per_wp_lb/ub`), the joint steps within their bounds less STEP_ROOM, the Kj steps
+    and bounds when scheduled, the linear rows, then the n_clear clearance rows (≥ 0)."""
+    nw = p.n_wp
+    lbg = [np.tile(per_wp_lb, nw), -(1.0 - STEP_ROOM) * p.step.ravel()]
+    ubg = [np.tile(per_wp_ub, nw), (1.0 - STEP_ROOM) * p.step.ravel()]
+    lbx = [np.tile(p.lower, nw)]
+    ubx = [np.tile(p.upper, nw)]
+    if p.scheduled:
+        lbg.append(-(p.kj_rate / _kj_scale(p)).ravel())
+        ubg.append((p.kj_rate / _kj_scale(p)).ravel())
+        lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
+        ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
+    if p.linear is not None:
+        lbg.append(-(1.0 - STEP_ROOM) * p.linear[1])
+        ubg.append((1.0 - STEP_ROOM) * p.linear[1])
+    lbg.append(np.zeros(n_clear))
+    ubg.append(np.full(n_clear, np.inf))
+    return np.concatenate(lbg), np.concatenate(ubg), np.concatenate(lbx), np.concatenate(ubx)
+
+
+def _ipopt_options(max_iter: int, time_limit_s: float | None, stop: object) -> dict:
+    """IPOPT's options for the whole-path problem: limited-memory Hessian, the tolerances named
+    above, the start kept (KEEP_START), the wall-time limit and the iteration callback `stop`."""
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.hessian_approximation": "limited-memory",
+            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
+            "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
+            "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
+            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL,
+            **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
+    if time_limit_s is not None:
+        opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
+    opts["iteration_callback"] = stop
+    return opts
+
+
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
           time_limit_s: float | None = None, exact_axis: list | None = None) -> NLPResult:
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
@@ -332,39 +371,16 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
                       ca.Sparsity.dense(1, nx), lambda x: obj(x)[1][None, :], raised)
     g_fun = _callback("g", nx, ca.Sparsity.dense(n_g, 1), g_value, jac_sparsity, g_jacobian, raised)
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
-    lbg = [np.tile(per_wp_lb, nw), -(1.0 - STEP_ROOM) * p.step.ravel()]
-    ubg = [np.tile(per_wp_ub, nw), (1.0 - STEP_ROOM) * p.step.ravel()]
-    lbx = [np.tile(p.lower, nw)]
-    ubx = [np.tile(p.upper, nw)]
-    if p.scheduled:
-        lbg.append(-(p.kj_rate / _kj_scale(p)).ravel())
-        ubg.append((p.kj_rate / _kj_scale(p)).ravel())
-        lbx.append(np.tile(p.kj_bounds[:, 0] / _kj_scale(p), nw))
-        ubx.append(np.tile(p.kj_bounds[:, 1] / _kj_scale(p), nw))
-    if p.linear is not None:
-        lbg.append(-(1.0 - STEP_ROOM) * p.linear[1])
-        ubg.append((1.0 - STEP_ROOM) * p.linear[1])
-    lbg.append(np.zeros(len(clear_rows)))
-    ubg.append(np.full(len(clear_rows), np.inf))
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.hessian_approximation": "limited-memory",
-            "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
-            "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
-            "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
-            "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL,
-            **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
-    if time_limit_s is not None:
-        opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
+    lbg, ubg, lbx_a, ubx_a = _bounds(p, per_wp_lb, per_wp_ub, len(clear_rows))
     stop = _stop_on_interrupt(nx, n_g)  # IPOPT asks it after every iteration
-    opts["iteration_callback"] = stop
-    lbx_a, ubx_a = np.concatenate(lbx), np.concatenate(ubx)
+    opts = _ipopt_options(max_iter, time_limit_s, stop)
     x0 = np.clip(x0, lbx_a, ubx_a)
     # an interrupt (Ctrl-C, SIGTERM) is only recorded while CasADi runs (building the solver
     # calls back into Python too), the iteration callback stops IPOPT, and it is raised after:
     # raised in a callback, CasADi would catch it or turn it into a RuntimeError
     with host.interrupts_polled():
         solver = ca.nlpsol("gcss_path", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
-        sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=lbg, ubg=ubg)
     if raised:  # Python's own Ctrl-C (a library caller's, without the polled handler) ends the run too
         raise raised[0]
     stats = solver.stats()
