@@ -153,10 +153,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
     r, jr = prob.residual(q)
     h = prob.constraint(q)
     f = float(r @ r)
-    message = "iteration limit"
-    success = False
-    it = 0
-    mu = MU
+    message, success, it, mu = "iteration limit", False, 0, MU
     hmax0 = _hmax(h)
     clear = getattr(prob, "clearance", None) is not None
     gap = prob.clearance_gap(q) if clear else np.inf  # least d − margin [m] of the pairs near the margin

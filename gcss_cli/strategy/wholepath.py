@@ -26,7 +26,9 @@ from).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -238,6 +240,66 @@ def clearance_constraints(p: PathNLP, x: np.ndarray, rows: np.ndarray) -> tuple[
     return p.clearance.rows_along(_split(p, x)[0], rows)
 
 
+def _memo(cache: dict, name: str, x: np.ndarray, compute: Callable[[], Any]) -> Any:
+    """compute()'s value at x, computed once for the last x asked under `name`."""
+    key = x.tobytes()
+    if cache.get(name + "_key") != key:
+        cache[name + "_key"], cache[name] = key, compute()
+    return cache[name]
+
+
+def _waypoint_rows(p: PathNLP, x: np.ndarray, exact_axis: list | None) -> tuple[np.ndarray, np.ndarray]:
+    """(values, Jacobian blocks) of the rows of each waypoint: the pose residuals, then the
+    exact-axis conditions when `exact_axis` gives a frame per waypoint."""
+    h, a = pose_constraints(p, x)
+    if exact_axis is not None:
+        e, de, _ = exact_axis_constraints(p, x, exact_axis)
+        h = np.concatenate([h.reshape(p.n_wp, len(p.pose_idx)), e], axis=1).ravel()
+        a = np.concatenate([a, de], axis=1)
+    return h, a
+
+
+def _waypoint_row_bounds(p: PathNLP, x0: np.ndarray, exact_axis: list | None) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of one waypoint's rows: the pose residuals = 0, then the exact-axis
+    equalities = 0 and its margins ≥ 0."""
+    lb, ub = np.zeros(len(p.pose_idx)), np.zeros(len(p.pose_idx))
+    if exact_axis is None:
+        return lb, ub
+    e0, _, n_eq = exact_axis_constraints(p, x0, exact_axis)
+    n_in = e0.shape[1] - n_eq
+    return np.r_[lb, np.zeros(n_eq + n_in)], np.r_[ub, np.zeros(n_eq), np.full(n_in, np.inf)]
+
+
+def _jacobian_layout(p: PathNLP, k: int, q_start: np.ndarray, nx: int) -> tuple:
+    """The constraint rows' layout: g = (k rows per waypoint, joint steps ((N−1)·n)[, Kj steps],
+    the linear rows, the clearance rows of the pairs near q_start (N,n) [rad]), evaluated by one
+    callback with its sparse Jacobian, so casadi differentiates nothing itself. Returns (the
+    number of rows, the linear rows (COO) or None, the clearance pairs, casadi's sparsity, the
+    column-major order of the triplets, the constant Jacobian entries)."""
+    import casadi as ca
+
+    n, nw = p.kin.n, p.n_wp
+    diff = _difference_matrix(nw, n)
+    blocks = [_pose_pattern(nw, k, n), (diff.row + nw * k, diff.col, diff.data)]
+    if p.scheduled:
+        blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nw * n, diff.data))
+    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
+    lin = None if p.linear is None else p.linear[0].tocoo()
+    if lin is not None:
+        blocks.append((lin.row + n_g, lin.col, lin.data))
+        n_g += lin.shape[0]
+    clear_rows = clearance_pairs(p, q_start)  # last, after the rows above: d − margin ≥ 0
+    blocks.append((n_g + np.repeat(np.arange(len(clear_rows)), n),
+                   (clear_rows[:, :1] * n + np.arange(n)).ravel(), None))
+    n_g += len(clear_rows)
+    rows = np.concatenate([b[0] for b in blocks])
+    cols = np.concatenate([b[1] for b in blocks])
+    jac_sparsity = ca.Sparsity.triplet(n_g, nx, rows.tolist(), cols.tolist())
+    order = np.lexsort((rows, cols))  # casadi stores column-major
+    constant = np.concatenate([b[2] for b in blocks[1:-1]])
+    return n_g, lin, clear_rows, jac_sparsity, order, constant
+
+
 def _bounds(p: PathNLP, per_wp_lb: np.ndarray, per_wp_ub: np.ndarray,
             n_clear: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(lbg, ubg, lbx, ubx) of the whole-path problem, in `solve`'s row order: the rows of each
@@ -294,65 +356,23 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         kj0 = np.broadcast_to(p.kj if kj_start is None else kj_start, (nw, n)) / _kj_scale(p)
         x0 = np.concatenate([x0, kj0.ravel()])
 
-    cache: dict = {}
+    cache: dict = {}  # each callback's value at the last x it was asked at (IPOPT asks again)
 
     def terms(x):
-        key = x.tobytes()
-        if cache.get("r_key") != key:
-            cache["r_key"], cache["r"] = key, axis_residuals(p, x)
-        return cache["r"]
+        return _memo(cache, "r", x, lambda: axis_residuals(p, x))
 
     def obj(x):
-        key = x.tobytes()
-        if cache.get("f_key") != key:
-            cache["f_key"], cache["f"] = key, objective_and_gradient(p, x, terms(x), axis=exact_axis is None)
-        return cache["f"]
+        return _memo(cache, "f", x, lambda: objective_and_gradient(p, x, terms(x), axis=exact_axis is None))
 
     def cons(x):  # per waypoint: the pose residuals, then the exact-axis conditions when asked
-        key = ("h", x.tobytes())
-        if cache.get("h_key") != key:
-            h, a = pose_constraints(p, x)
-            if exact_axis is not None:
-                e, de, _ = exact_axis_constraints(p, x, exact_axis)
-                h = np.concatenate([h.reshape(nw, len(p.pose_idx)), e], axis=1).ravel()
-                a = np.concatenate([a, de], axis=1)
-            cache["h_key"], cache["h"] = key, (h, a)
-        return cache["h"]
+        return _memo(cache, "h", x, lambda: _waypoint_rows(p, x, exact_axis))
 
-    per_wp_lb, per_wp_ub = np.zeros(k), np.zeros(k)
-    if exact_axis is not None:
-        e0, _, n_eq = exact_axis_constraints(p, x0, exact_axis)
-        n_in = e0.shape[1] - n_eq
-        per_wp_lb = np.r_[per_wp_lb, np.zeros(n_eq + n_in)]
-        per_wp_ub = np.r_[per_wp_ub, np.zeros(n_eq), np.full(n_in, np.inf)]
-        k = len(per_wp_lb)  # rows per waypoint from here on
-
-    # g = (pose residuals (N·k), joint steps ((N−1)·n)[, Kj steps]): one callback with its
-    # sparse Jacobian, so casadi differentiates nothing itself
-    diff = _difference_matrix(nw, n)
-    blocks = [_pose_pattern(nw, k, n), (diff.row + nw * k, diff.col, diff.data)]
-    if p.scheduled:
-        blocks.append((diff.row + nw * k + (nw - 1) * n, diff.col + nq, diff.data))
-    n_g = nw * k + (nw - 1) * n * (2 if p.scheduled else 1)
-    lin = None if p.linear is None else p.linear[0].tocoo()
-    if lin is not None:
-        blocks.append((lin.row + n_g, lin.col, lin.data))
-        n_g += lin.shape[0]
-    clear_rows = clearance_pairs(p, q_start)  # last, after the rows above: d − margin ≥ 0
-    blocks.append((n_g + np.repeat(np.arange(len(clear_rows)), n),
-                   (clear_rows[:, :1] * n + np.arange(n)).ravel(), None))
-    n_g += len(clear_rows)
-    rows = np.concatenate([b[0] for b in blocks])
-    cols = np.concatenate([b[1] for b in blocks])
-    jac_sparsity = ca.Sparsity.triplet(n_g, nx, rows.tolist(), cols.tolist())
-    order = np.lexsort((rows, cols))  # casadi stores column-major
-    constant = np.concatenate([b[2] for b in blocks[1:-1]])
+    per_wp_lb, per_wp_ub = _waypoint_row_bounds(p, x0, exact_axis)
+    k = len(per_wp_lb)  # rows per waypoint
+    n_g, lin, clear_rows, jac_sparsity, order, constant = _jacobian_layout(p, k, q_start, nx)
 
     def clear(x):
-        key = x.tobytes()
-        if cache.get("c_key") != key:
-            cache["c_key"], cache["c"] = key, clearance_constraints(p, x, clear_rows)
-        return cache["c"]
+        return _memo(cache, "c", x, lambda: clearance_constraints(p, x, clear_rows))
 
     def g_value(x):
         h, _ = cons(x)
@@ -383,21 +403,27 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         sol = solver(x0=x0, lbx=lbx_a, ubx=ubx_a, lbg=lbg, ubg=ubg)
     if raised:  # Python's own Ctrl-C (a library caller's, without the polled handler) ends the run too
         raise raised[0]
-    stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
+    return _result(p, xs, sol, solver.stats(), cons(xs), clear(xs)[1], clear_rows, exact_axis is None, t0)
+
+
+def _result(p: PathNLP, xs: np.ndarray, sol: dict, stats: dict, rows: tuple, clear_jac: np.ndarray,
+            clear_rows: np.ndarray, axis: bool, t0: float) -> NLPResult:
+    """The solve's `NLPResult` at IPOPT's point xs: the pose rows' largest residual, and the
+    stationarity with the clearance rows' share J_cᵀ λ_c added to the bound multipliers."""
+    n, nw, nx = p.kin.n, p.n_wp, len(xs)
     q, kj = _split(p, xs)
-    h, a = cons(xs)
-    pose = h.reshape(nw, k)[:, : len(p.pose_idx)]
+    h, a = rows
+    pose = h.reshape(nw, -1)[:, : len(p.pose_idx)]
     lam_g = np.array(sol["lam_g"]).ravel()
     lam_c = lam_g[len(lam_g) - len(clear_rows):]
     clear_part = np.zeros(nx)  # J_cᵀ λ_c, the clearance rows' share of the stationarity
-    np.add.at(clear_part, (clear_rows[:, :1] * n + np.arange(n)).ravel(), (clear(xs)[1] * lam_c[:, None]).ravel())
+    np.add.at(clear_part, (clear_rows[:, :1] * n + np.arange(n)).ravel(), (clear_jac * lam_c[:, None]).ravel())
     return NLPResult(q=q.copy(), kj=np.array(kj), converged=bool(stats["success"]),
                      status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
                      constraint_violation=float(np.abs(pose).max(initial=0.0)),
                      stationarity=stationarity(p, xs, a, lam_g[: len(lam_g) - len(clear_rows)],
-                                               np.array(sol["lam_x"]).ravel() + clear_part,
-                                               axis=exact_axis is None),
+                                               np.array(sol["lam_x"]).ravel() + clear_part, axis=axis),
                      time_s=time.perf_counter() - t0)
 
 
