@@ -36,7 +36,8 @@ app.command()(verify)
 @handles_errors
 def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
     """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
-    waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation."""
+    waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation.
+    """
     import numpy as np
 
     from gcss_cli.api.pipeline import load_and_resolve
@@ -133,7 +134,8 @@ def place(
 @handles_errors
 def robots() -> None:
     """List the arms gcss loads by robot.name: example-robot-data's fixed-base serial arms, with their
-    joints, end-effector frame and URDF velocity limits. Any other arm: give its URDF (robot.urdf)."""
+    joints, end-effector frame and URDF velocity limits. Any other arm: give its URDF (robot.urdf).
+    """
     from rich.markup import escape
     from rich.table import Table
 

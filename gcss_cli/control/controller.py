@@ -66,7 +66,8 @@ class ControllerSettings:
 
     velocity_limit [rad/s], acceleration_limit [rad/s²] and jerk_limit [rad/s³] are the arm's;
     the scales in (0, 1] multiply them for planning and checking (the jerk by
-    acceleration_scale: a slower arm changes its acceleration more slowly too)."""
+    acceleration_scale: a slower arm changes its acceleration more slowly too).
+    """
 
     rate_hz: float
     velocity_limit: np.ndarray
@@ -102,7 +103,8 @@ class ControllerSettings:
 class Segment:
     """A piece of motion: `evaluate(tau)` at local times tau ∈ [0, duration] [s] gives
     q [rad], q̇ [rad/s], q̈ [rad/s²], q⃛ [rad/s³] (each (M, n)), the fractional waypoint index
-    (M,) and the phase code (M,)."""
+    (M,) and the phase code (M,).
+    """
 
     duration: float
     evaluate: Callable[[np.ndarray], tuple[np.ndarray, ...]]
@@ -113,7 +115,8 @@ class Segment:
 def _windows(limits: Limits) -> list[float]:
     """Filter widths [s] tried for a time-optimal clock: multiples of the time the fastest-jerking
     joint needs to build up its acceleration (a/j, where a trapezoid plus one filter is the
-    double-S profile)."""
+    double-S profile).
+    """
     base = float(np.min(limits.a / limits.j))
     return [base * f for f in WINDOW_FACTORS]
 
@@ -132,7 +135,8 @@ def _segment(clock: Clock, geometry: Geometry, phase_of: Callable[[np.ndarray], 
 def approach(q_from: np.ndarray, q_to: np.ndarray, limits: Limits, step: float) -> Segment:
     """Rest-to-rest straight joint-space move q_from → q_to [rad] within the limits: the path
     parameter s ∈ [0, 1] follows the time-optimal trapezoid (ṡ ≤ min_j v_j/|Δq_j|,
-    s̈ ≤ min_j a_j/|Δq_j|) filtered to a jerk-limited clock (`timing`), on a grid of `step` [s]."""
+    s̈ ≤ min_j a_j/|Δq_j|) filtered to a jerk-limited clock (`timing`), on a grid of `step` [s].
+    """
     dq = np.asarray(q_to, float) - np.asarray(q_from, float)
     span = np.abs(dq)
     moving = span > 0
@@ -180,7 +184,8 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
     """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
     the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
     v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits on a
-    grid of `step` [s] (`timing`)."""
+    grid of `step` [s] (`timing`).
+    """
     import toppra
     import toppra.algorithm as talgo
     import toppra.constraint as tcon
@@ -217,7 +222,8 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
     moving averages of width w (`timing.ramped`): ṡ rises from 0 to 1 over 2w with bounded s⃛,
     w the smallest that keeps the ramps within the limits; between the ramps the task's timing
-    is kept."""
+    is kept.
+    """
     t = np.asarray(t, float) - float(t[0])
     n_wp = len(t)
     duration = float(t[-1])
@@ -247,7 +253,8 @@ class ControllerFailure(Exception):
 class Samples:
     """The trajectory at the controller rate: t (M,) [s], q (M,n) [rad], qd (M,n) [rad/s],
     qdd (M,n) [rad/s²], qddd (M,n) [rad/s³], phase (M,) codes, waypoint (M,) fractional
-    waypoint index, and each waypoint's time (N,) [s]."""
+    waypoint index, and each waypoint's time (N,) [s].
+    """
 
     t: np.ndarray
     q: np.ndarray
@@ -263,7 +270,8 @@ class Samples:
 
 def sample(segments: list[Segment], rate_hz: float) -> Samples:
     """Concatenate segments and sample them every 1/rate_hz [s]. The last sample is at or less
-    than one period after the end, where each segment holds its end state."""
+    than one period after the end, where each segment holds its end state.
+    """
     dt = 1.0 / rate_hz
     total = sum(s.duration for s in segments)
     k = np.arange(math.ceil(total * rate_hz - 1e-9) + 1)
@@ -289,7 +297,8 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
 
 def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
     """The whole controller trajectory of waypoints q_wp (N, n) [rad] (times t_wp [s] when
-    `timed`): an approach from q0 [rad] when settings.approach, then the path."""
+    `timed`): an approach from q0 [rad] when settings.approach, then the path.
+    """
     limits = settings.limits
     step = limits.grid_step(settings.rate_hz, GRID_SLACK)
     segments = []
@@ -307,7 +316,8 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
 def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray, axis: np.ndarray):
     """The task's target at fractional waypoint indices u (M,): position (M,3) [m] linear
     between waypoints, rotation (M,3,3) by slerp, desired axis (M,m) linear then unit
-    (its sign aligned with the earlier waypoint's: an axis has no sign)."""
+    (its sign aligned with the earlier waypoint's: an axis has no sign).
+    """
     n_wp = len(position)
     k = np.clip(np.floor(u).astype(int), 0, max(n_wp - 2, 0))
     f = (u - k)[:, None]
@@ -333,7 +343,8 @@ def _where(s: Samples, m: int) -> str:
 def timing_need(t: np.ndarray, q: np.ndarray, limits: Limits) -> float:
     """How many times longer the task's timing must be for the joint spline through the
     waypoints q (N, n) [rad] at times t [s] to stay within the limits (≤ 1: it fits).
-    Stretching every time by c divides velocities by c, accelerations by c², jerks by c³."""
+    Stretching every time by c divides velocities by c, accelerations by c², jerks by c³.
+    """
     t = np.asarray(t, float) - float(t[0])
     spline = CubicSpline(t, q, bc_type="not-a-knot")
     tt = np.linspace(0.0, t[-1], max(2001, 20 * len(t)))
@@ -344,7 +355,8 @@ def timing_need(t: np.ndarray, q: np.ndarray, limits: Limits) -> float:
 def played_derivatives(q: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Velocity, acceleration and jerk the arm's controller sees: backward differences of the
     commanded positions q (M, n) [rad] at the controller rate, with the rest state (the first
-    and the last row) held before and after → (M + 1, n), (M + 2, n), (M + 3, n)."""
+    and the last row) held before and after → (M + 1, n), (M + 2, n), (M + 3, n).
+    """
     ext = np.vstack([q[:1], q[:1], q[:1], q, q[-1:], q[-1:], q[-1:]])
     v = np.diff(ext, axis=0) * rate_hz
     a = np.diff(v, axis=0) * rate_hz
@@ -358,7 +370,8 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
     """|q̇| ≤ v_max, |q̈| ≤ a_max and |q⃛| ≤ j_max at every sample (the jerk also as the arm sees
     it, `played_derivatives`). For a timed path of `task_duration` [s] whose spline needs `need`
     times more time (`timing_need`), a failure names the duration that fits (`keys.duration`,
-    default a line's), with DURATION_SLACK left for the ramps from/to rest."""
+    default a line's), with DURATION_SLACK left for the ramps from/to rest.
+    """
     duration_key = (keys or path_keys(None)).duration
     out = []
     fd_jerk = played_derivatives(s.q, settings.rate_hz)[2]
@@ -392,7 +405,8 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
     """The held pose between waypoints (samples off the approach) within the verify
     thresholds. A failure names the stretches of waypoint intervals, the largest joint step
     there and an estimate of the waypoint count that holds it (error ∝ spacing²), in
-    `keys.samples` (default a line's)."""
+    `keys.samples` (default a line's).
+    """
     samples_key = (keys or path_keys(None)).samples
     n_waypoints = len(q_waypoints)
     steps = np.abs(np.diff(q_waypoints, axis=0)).max(axis=1) if n_waypoints > 1 else np.zeros(0)
@@ -466,7 +480,8 @@ def settings_for(res, task) -> ControllerSettings:
 def limit_problems(arm, task) -> list:
     """The controller's acceleration and jerk limits that a task with a `controller:` section
     lacks for its arm (no vendor default known) or gives with the wrong count, as `Problem`s
-    naming `controller.<kind>_limit`; [] without a controller section or when all is given."""
+    naming `controller.<kind>_limit`; [] without a controller section or when all is given.
+    """
     from gcss_cli.errors import TaskError
 
     out = []
@@ -481,7 +496,8 @@ def limit_problems(arm, task) -> list:
 def arm_limit(arm, task, kind: str) -> list[float]:
     """The task's controller.<kind>_limit (kind "acceleration" [rad/s²] or "jerk" [rad/s³]),
     else the vendor's for the arm; `TaskError` naming the field when neither exists or the
-    count is wrong."""
+    count is wrong.
+    """
     from gcss_cli.errors import TaskError
 
     field, unit = f"controller.{kind}_limit", {"acceleration": "rad/s²", "jerk": "rad/s³"}[kind]
@@ -504,7 +520,8 @@ FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets betw
 def fine_path(res, task):
     """(the task's path sampled `G` times finer, G): line, polyline and circle paths are
     resampled by the path's own definition, so a target between waypoints lies on the path
-    (not on the chord); a CSV path is its own waypoints (G = 1)."""
+    (not on the chord); a CSV path is its own waypoints (G = 1).
+    """
     from gcss_cli.model.kinematics import kinematics
     from gcss_cli.task.path import sample_path
 
@@ -521,7 +538,8 @@ def fine_path(res, task):
 
 def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
     """Kj [N·m/rad] at every sample: constant (n,) as given; a schedule (N, n), one row per
-    waypoint, interpolated at each sample's fractional waypoint index → (M, n)."""
+    waypoint, interpolated at each sample's fractional waypoint index → (M, n).
+    """
     kj = np.asarray(kj, float)
     if kj.ndim == 1:
         return kj
@@ -531,14 +549,16 @@ def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
 
 def sample_active(s: Samples, k_world: np.ndarray) -> np.ndarray:
     """The active Cartesian stiffness (N, 3, 3) [N/m, world], one per waypoint, at every sample's
-    fractional waypoint index → (M, 3, 3) (a convex combination of PSD matrices: PSD)."""
+    fractional waypoint index → (M, 3, 3) (a convex combination of PSD matrices: PSD).
+    """
     return sample_kj(s, np.asarray(k_world, float).reshape(len(k_world), 9)).reshape(-1, 3, 3)
 
 
 def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
     """(held position error [m], held rotation error [rad], axis error [deg]) at every sample,
     by forward kinematics (the verify stage's `evaluate`) against the path's target there;
-    kj (n,) or a schedule (N, n) (`sample_kj`)."""
+    kj (n,) or a schedule (N, n) (`sample_kj`).
+    """
     from gcss_cli.core.evaluate import evaluate
     from gcss_cli.task.path import SampledPath
 
@@ -552,7 +572,8 @@ def evaluate_samples(res, task, s: Samples, kj: np.ndarray):
 
 def run_controller(res, task, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
     """The controller stage on a resolved task with a `controller:` section and the optimised
-    waypoints q (N, n) [rad]."""
+    waypoints q (N, n) [rad].
+    """
     from gcss_cli.errors import GcssError
 
     settings = settings_for(res, task)
@@ -584,7 +605,8 @@ def csv_header(joint_names: list[str], active: bool = False) -> list[str]:
     """controller.csv's columns: t [s], phase (0 approach, 1 path, 2 ramp), waypoint
     (fractional index), q_<joint> [rad], qd_<joint> [rad/s], qdd_<joint> [rad/s²], and the
     held position [m], orientation [rad] and axis [deg] errors; with `active`, then the active
-    Cartesian stiffness's upper triangle ka_xx … ka_zz [N/m, world]."""
+    Cartesian stiffness's upper triangle ka_xx … ka_zz [N/m, world].
+    """
     return (CSV_FIXED + [f"q_{j}" for j in joint_names] + [f"qd_{j}" for j in joint_names]
             + [f"qdd_{j}" for j in joint_names] + CSV_TAIL + (CSV_ACTIVE if active else []))
 
@@ -645,7 +667,8 @@ def read_csv(path, joint_names: list[str]) -> np.ndarray:
 def verify_csv(res, task, q: np.ndarray, kj: np.ndarray, path, k_active: np.ndarray | None = None) -> list[Check]:
     """`gcss verify`: the controller stage recomputed from the waypoints q (joints.csv), its
     checks, and whether controller.csv equals the recomputation (with the active stiffness
-    k_active (N, 3, 3) [N/m, world] per waypoint, when the task has one)."""
+    k_active (N, 3, 3) [N/m, world] per waypoint, when the task has one).
+    """
     from pathlib import Path
 
     path = Path(path)

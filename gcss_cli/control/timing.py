@@ -48,14 +48,16 @@ class Limits:
     def grid_step(self, rate_hz: float, slack: float) -> float:
         """Spacing [s] of the grid on which the limits are enforced: at most 1/8 of a controller
         period, and small enough that between two grid points q̈ changes by at most `slack`·a
-        (|q⃛| ≤ j moves q̈ by at most j·h/2 away from the nearer grid point)."""
+        (|q⃛| ≤ j moves q̈ by at most j·h/2 away from the nearer grid point).
+        """
         return float(min(1.0 / (8.0 * rate_hz), 2.0 * slack * np.min(self.a / self.j)))
 
 
 def profile(breaks: np.ndarray, coefficients: np.ndarray, pad: float) -> PPoly:
     """A base profile p(t) on [breaks[0] = 0, breaks[-1] = T] (piecewise polynomial, `coefficients`
     as scipy's PPoly: highest power first, (k, m)), extended by `pad` [s] at rest on both sides:
-    p = 0 before 0, p = p(T) after T."""
+    p = 0 before 0, p = p(T) after T.
+    """
     c = np.asarray(coefficients, float)
     k = c.shape[0]
     end = float(np.polyval(c[:, -1], breaks[-1] - breaks[-2]))
@@ -66,7 +68,8 @@ def profile(breaks: np.ndarray, coefficients: np.ndarray, pad: float) -> PPoly:
 
 class Clock:
     """s(τ) = (B_{w₂} B_{w₁} p)(τ/c) for a base profile p on [0, T] (module docstring); no
-    windows: s = p(τ/c). Its duration is c·(T + Σw)."""
+    windows: s = p(τ/c). Its duration is c·(T + Σw).
+    """
 
     def __init__(self, p: PPoly, base_duration: float, windows: tuple[float, ...], stretch: float = 1.0) -> None:
         self.p, self.base_duration, self.windows, self.stretch = p, float(base_duration), tuple(windows), stretch
@@ -103,7 +106,8 @@ class Clock:
 
     def time_of(self, s_target: np.ndarray, step: float) -> np.ndarray:
         """Wall times [s] at which the clock reaches each s_target (nondecreasing clock):
-        interpolated on a grid of `step` [s], then refined by Newton steps."""
+        interpolated on a grid of `step` [s], then refined by Newton steps.
+        """
         tau = np.linspace(0.0, self.duration, max(2, math.ceil(self.duration / step) + 1))
         s = self(tau)[0]
         out: np.ndarray = np.asarray(np.interp(s_target, s, tau), float)
@@ -126,7 +130,8 @@ def motion(geometry: Geometry, clock: Clock, tau: np.ndarray) -> tuple[np.ndarra
 def peak_ratios(geometry: Geometry, clock: Clock, limits: Limits, step: float,
                 spans: list[tuple[float, float]] | None = None) -> np.ndarray:
     """Largest |q̇|/v, |q̈|/a, |q⃛|/j over a grid of `step` [s] on the clock's duration (or on the
-    wall-time `spans` only) → (3,)."""
+    wall-time `spans` only) → (3,).
+    """
     spans = spans if spans is not None else [(0.0, clock.duration)]
     tau = np.concatenate([np.linspace(lo, hi, max(2, math.ceil((hi - lo) / step) + 1)) for lo, hi in spans])
     _, _, qd, qdd, qddd = motion(geometry, clock, tau)
@@ -136,7 +141,8 @@ def peak_ratios(geometry: Geometry, clock: Clock, limits: Limits, step: float,
 
 def need(ratios: np.ndarray) -> float:
     """The uniform stretch that brings peak ratios (velocity, acceleration, jerk) to 1: c with
-    rv/c, ra/c², rj/c³ ≤ 1."""
+    rv/c, ra/c², rj/c³ ≤ 1.
+    """
     return float(max(ratios[0], math.sqrt(ratios[1]), math.cbrt(ratios[2])))
 
 
@@ -145,7 +151,8 @@ def fastest(p: PPoly, base_duration: float, geometry: Geometry, limits: Limits, 
     """Among the filter widths `windows` [s] (w₁ = w₂ = w), the clock of p stretched to `margin`
     of every limit with the shortest duration. The widths are compared on a grid COARSE times
     `step` [s]; the chosen one's stretch is then fitted on the grid of `step`, twice (the second
-    time on the grid of the stretched clock)."""
+    time on the grid of the stretched clock).
+    """
     best: Clock | None = None
     for w in windows:
         clock = Clock(p, base_duration, (w, w))
@@ -163,7 +170,8 @@ def ramped(p: PPoly, base_duration: float, geometry: Geometry, limits: Limits, w
     """The task's own clock p (ṡ = 1 between its ends) started and stopped at rest by two filters
     of equal width w: the smallest w in `windows` (ascending) whose ramps (ṡ < 1: the first and last
     2w [s]) stay within `margin` of every limit, else the one whose ramps need the least stretch;
-    the task's timing between the ramps is kept (no stretch)."""
+    the task's timing between the ramps is kept (no stretch).
+    """
     best, best_need = None, math.inf
     for w in windows:
         if w > 0.5 * base_duration:

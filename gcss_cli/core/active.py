@@ -69,7 +69,8 @@ class ActiveAlong:
 
 def along(res: Resolved, q: np.ndarray, kj: np.ndarray, settings: ActiveSettings) -> ActiveAlong:
     """The least active stiffness at every waypoint of q (N,n) [rad] with Kj [N·m/rad], (n,)
-    or (N,n), and the total's figures (recomputed from the sum, not from the solve)."""
+    or (N,n), and the total's figures (recomputed from the sum, not from the solve).
+    """
     n_wp, m = len(q), res.sel.shape[0]
     kjw = kj_per_waypoint(kj, n_wp)
     thr, ratio = np.deg2rad(res.verify.max_axis_error_deg), settings.ratio(res.alpha)
@@ -91,7 +92,8 @@ def along(res: Resolved, q: np.ndarray, kj: np.ndarray, settings: ActiveSettings
 def checks(res: Resolved, act: ActiveAlong, settings: ActiveSettings, passive_axis: Check | None) -> list[Check]:
     """The total's axis error (replacing the passive `axis_error_deg` check, whose worst value
     the detail keeps), its ratio λmax/λmin ≥ the settings' ratio where the active part acts,
-    the active part PSD and within its bound."""
+    the active part PSD and within its bound.
+    """
     out = []
     i = int(np.argmax(act.total_axis_error_deg))
     val, lim = float(act.total_axis_error_deg[i]), res.verify.max_axis_error_deg
@@ -135,7 +137,8 @@ class ActiveResult:
 
     def summary(self) -> dict[str, Any]:
         """report.json's `active`: both trajectories' effort and the saving (1 − optimised/baseline
-        mean effort; null when the baseline needs none)."""
+        mean effort; null when the baseline needs none).
+        """
         o, b = self.optimized.summary(), self.baseline.summary()
         base_mean = b["effort_mean_N_per_m"]
         saving = None if base_mean == 0.0 else 1.0 - o["effort_mean_N_per_m"] / base_mean
@@ -154,10 +157,10 @@ def active_stage(res: Resolved, q: np.ndarray, kj: np.ndarray, baseline_q: np.nd
 
 
 def passive_axis_check(checks: list[Check]) -> Check | None:
-    """verify's `axis_error_deg` check (of the passive stiffness), or None."""
+    """Verify's `axis_error_deg` check (of the passive stiffness), or None."""
     return next((c for c in checks if c.name == "axis_error_deg"), None)
 
 
 def with_active_checks(checks: list[Check], active_checks: list[Check]) -> list[Check]:
-    """verify's checks with the passive `axis_error_deg` replaced by the active stage's checks."""
+    """Verify's checks with the passive `axis_error_deg` replaced by the active stage's checks."""
     return active_checks + [c for c in checks if c.name != "axis_error_deg"]

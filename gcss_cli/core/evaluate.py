@@ -68,7 +68,8 @@ def axis_turn_deg(res: Resolved, q: np.ndarray, kj: np.ndarray, joint_error_rad:
                   ) -> np.ndarray:
     """(N,) [deg] the largest turn of the major axis under a joint error of norm
     `joint_error_rad` [rad] at each waypoint of q (N,n), to first order: ‖∂u/∂q‖₂ times it
-    (`ellipse.axis_derivative`; large where the two stiffest directions nearly cross)."""
+    (`ellipse.axis_derivative`; large where the two stiffest directions nearly cross).
+    """
     from gcss_cli.model import batch
 
     b = batch.BatchKinematics(res.arm)(q)
@@ -89,7 +90,8 @@ def kj_per_waypoint(kj: np.ndarray, n_wp: int) -> np.ndarray:
 def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray, axis_turn: bool = False) -> Evaluation:
     """Recompute every figure from joint angles q (N,n) and stiffness kj [N·m/rad], constant
     (n,) or one row per waypoint (N,n); with `axis_turn`, in 3-D also `axis_turn_deg` (it
-    needs ∂J/∂q: what verify reports, not every evaluation)."""
+    needs ∂J/∂q: what verify reports, not every evaluation).
+    """
     n_wp = len(q)
     kj = kj_per_waypoint(kj, n_wp)
     js = np.zeros((n_wp, res.sel.shape[0], res.arm.n))

@@ -65,8 +65,9 @@ def _subset(res: Resolved, idx: np.ndarray) -> Resolved:
 
 
 def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> tuple:
-    """scipy SLSQP on the stacked problem: g = ‖r‖², ∇g = 2 Jᵣᵀ r (analytic).
-    Returns (Kj, q (k×n), success, iterations, constraint violation)."""
+    """Scipy SLSQP on the stacked problem: g = ‖r‖², ∇g = 2 Jᵣᵀ r (analytic).
+    Returns (Kj, q (k×n), success, iterations, constraint violation).
+    """
     from scipy.optimize import minimize
 
     def fun(x):
@@ -91,13 +92,14 @@ GN_ITERATIONS = 15  # per start; a zero-residual start converges in 3–6
 class StackedProblem:
     """Eq. 13 as one least-squares problem in x = (log Kj, q_1, …, q_k), in the interface
     `sqp.solve_gn_sqp` takes: r(x) stacks the waypoints' residuals (‖r‖² = Σ surrogate),
-    h(x) their pose constraints (no Kj columns)."""
+    h(x) their pose constraints (no Kj columns).
+    """
 
     def __init__(self, problems: list[WaypointProblem], n: int):
         self.problems, self.n, self.k = problems, n, len(problems)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """x → (Kj [N·m/rad], q (k×n) [rad])."""
+        """X → (Kj [N·m/rad], q (k×n) [rad])."""
         return np.exp(x[:self.n]), x[self.n:].reshape(self.k, self.n)
 
     def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +122,7 @@ class StackedProblem:
         return np.concatenate(rs), np.vstack(rows)
 
     def residual_value(self, x: np.ndarray) -> np.ndarray:
-        """r alone (a trial point), without derivatives."""
+        """R alone (a trial point), without derivatives."""
         kj, qs = self.split(x)
         return np.concatenate([ellipse.residual_and_jacobian(pr.js(qs[j]), None, kj, pr.desired, pr.mode,
                                                              pr.alpha)[0] for j, pr in enumerate(self.problems)])
@@ -142,7 +144,8 @@ class StackedProblem:
 
 def held_objective(res: Resolved, idx: np.ndarray, q: np.ndarray, logk: np.ndarray) -> np.ndarray:
     """Eq. 13 (exact f, Eq. 8–11) with the configurations held at q (k×n), for many
-    log Kj at once (s×n) → (s,). One batched eigen-decomposition of the compliances."""
+    log Kj at once (s×n) → (s,). One batched eigen-decomposition of the compliances.
+    """
     js = np.stack([res.sel @ kinematics(res.arm, q[j]).jv for j in range(len(idx))])  # k×m×n
     e = ellipse.decompose(ellipse.compliance(js, np.exp(logk)[:, None, :]))  # (s, k) ellipses
     theta = ellipse.theta(e.major, res.desired[idx])

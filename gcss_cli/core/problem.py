@@ -1,5 +1,6 @@
 """One waypoint's optimisation problem (Eq. 7–12): objective, pose constraints and
-their analytic derivatives at joint angles q, with the kinematics cached per q."""
+their analytic derivatives at joint angles q, with the kinematics cached per q.
+"""
 
 from __future__ import annotations
 
@@ -86,7 +87,8 @@ class WaypointProblem:
 
     def clearance_rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The clearance constraints c(q) ≥ 0 of the pairs closer than margin + activation:
-        c = d − margin (k,) [m] and ∂c/∂q (k,n) [m/rad]; none without a scene."""
+        c = d − margin (k,) [m] and ∂c/∂q (k,n) [m/rad]; none without a scene.
+        """
         if self.clearance is None:
             return np.zeros(0), np.zeros((0, self.arm.n))
         key = np.asarray(q, dtype=float).tobytes()
@@ -98,14 +100,16 @@ class WaypointProblem:
     def clearance_step_free(self, q: np.ndarray, dq: np.ndarray) -> bool:
         """Whether every pair is certainly farther than the margin at q and stays so along the
         linearised step dq [rad] (`Clearance.step_free`): then no clearance row can change
-        the step (True without a scene)."""
+        the step (True without a scene).
+        """
         return self.clearance is None or self.clearance.step_free(q, dq)
 
     def clearance_gap(self, q: np.ndarray) -> float:
         """min(d) − margin [m] over the pairs whose bounding spheres come within the margin
         (activation when none does; +inf without a scene): exact wherever some pair is
         closer than the margin, ≥ 0 where none is — what a solver compares with 0 — so coal
-        runs only for pairs that could be too close."""
+        runs only for pairs that could be too close.
+        """
         if self.clearance is None:
             return float("inf")
         c = self.clearance
@@ -118,14 +122,15 @@ class WaypointProblem:
                                              self.alpha, self.decomposition(q))
 
     def residual_value(self, q: np.ndarray) -> np.ndarray:
-        """r alone, without its derivative (cheaper: no ∂J/∂q)."""
+        """R alone, without its derivative (cheaper: no ∂J/∂q)."""
         k = self.kin(q)
         return ellipse.residual_and_jacobian(k.jv[self._rows], None, self.kj, self.desired, self.mode,
                                              self.alpha, self.decomposition(q))[0]
 
     def decomposition(self, q: np.ndarray) -> ellipse.Ellipse:
         """The decomposition of the compliance at q (Eq. 3–6), computed once per q and Kj
-        (the solver's last residual and the reported axis error share it)."""
+        (the solver's last residual and the reported axis error share it).
+        """
         k = self.kin(q)
         hit = self._ellipse
         if hit is None or hit[0] is not k or hit[1] is not self.kj:
@@ -139,7 +144,8 @@ class WaypointProblem:
         and the margins `margin` (a plane) and `ratio` (3-D).
         Computed once a point and frame: SLSQP asks for the equalities and the margins, then
         for both Jacobians, at the same q (the derivatives are added once they are asked for;
-        the values are the same either way)."""
+        the values are the same either way).
+        """
         k = self.kin(q)
         hit = self._axis
         if (hit is None or hit[0] is not k or hit[1] is not frame or hit[3] != (margin, ratio)
@@ -163,7 +169,8 @@ def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: 
                     tol: float = 1e-12) -> np.ndarray:
     """Minimum-norm Newton steps on the pose constraints h(q) = 0 alone, clipped to [lo, hi]:
     a feasible point in the same null-space branch, without objective derivatives.
-    `prob` is anything with `constraint` and `constraint_jac`."""
+    `prob` is anything with `constraint` and `constraint_jac`.
+    """
     for _ in range(steps):
         h = prob.constraint(q)
         if h.size == 0 or np.abs(h).max() <= tol:
@@ -175,7 +182,8 @@ def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: 
 
 def stack_blocks(parts: list[np.ndarray], n: int, at: list[int] | None = None, width: int | None = None) -> np.ndarray:
     """Per-waypoint Jacobians (rows_j, n) stacked row-wise, each in its waypoint's n columns:
-    block at[j] (default j) of a matrix `width` columns wide (default len(parts)·n)."""
+    block at[j] (default j) of a matrix `width` columns wide (default len(parts)·n).
+    """
     at = list(range(len(parts))) if at is None else at
     out = np.zeros((sum(len(p) for p in parts), len(parts) * n if width is None else width))
     r = 0

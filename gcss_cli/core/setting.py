@@ -37,7 +37,8 @@ class SolverSettings:
 
     def ftol_for(self, method: str | None = None) -> float:
         """The stopping tolerance of `method` (default: the task's `method`): `ftol` as the
-        task gives it, else DEFAULT_FTOL of the method."""
+        task gives it, else DEFAULT_FTOL of the method.
+        """
         return self.ftol if self.ftol is not None else DEFAULT_FTOL[method or self.method]
 
 
@@ -54,7 +55,8 @@ class Thresholds:
 @dataclass
 class Resolved:
     """Everything the later stages need, checked against the robot: arrays and small
-    settings, no schema inside."""
+    settings, no schema inside.
+    """
 
     task_file: Path  # where the task came from (for messages)
     arm: Arm

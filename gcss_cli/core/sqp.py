@@ -80,7 +80,8 @@ def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, fre
 def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
     """The step of the bound-constrained QP, by a primal active set from dq = 0: move
     towards the equality-constrained step until a bound blocks, fix that variable there;
-    release a fixed one whose multiplier says the model would rather move it inside."""
+    release a fixed one whose multiplier says the model would rather move it inside.
+    """
     dq, _ = _solve_kkt(rr, rhs, a, h)
     if np.all(q + dq >= lo) and np.all(q + dq <= hi):
         return dq  # the common case: no bound in the way, the equality-constrained step is the QP's
@@ -122,7 +123,8 @@ def _clear_step(rr, rhs, a, h, q, lo, hi, c: np.ndarray, g: np.ndarray) -> np.nd
     a working set of rows held as equalities, starting from those active or violated now;
     a row the step would violate joins it, a row whose multiplier says the model would
     rather leave it leaves (least squares on the free variables: H·dq − rhs = −Aᵀλ + G_Wᵀμ,
-    μ ≥ 0)."""
+    μ ≥ 0).
+    """
     work = c <= 0.0
     dq = np.zeros(len(q))
     for _ in range(2 * len(c) + 2):
@@ -146,7 +148,8 @@ def _clear_step(rr, rhs, a, h, q, lo, hi, c: np.ndarray, g: np.ndarray) -> np.nd
 def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10, start_tol: float | None = None):
     """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
-    first projected onto the pose to within `start_tol` (default ctol)."""
+    first projected onto the pose to within `start_tol` (default ctol).
+    """
     t0 = time.perf_counter()
     q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
                         tol=ctol if start_tol is None else start_tol)

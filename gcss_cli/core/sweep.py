@@ -62,13 +62,15 @@ def dp_cost(axis_error_deg: np.ndarray, limit_deg: float) -> np.ndarray:
     """What a waypoint's axis error costs in the trajectory method [deg]: the error, plus
     EXCESS_WEIGHT times its excess over the threshold, so a path that meets the threshold
     everywhere beats one that is better on average but misses it somewhere; where
-    every path misses, it still minimises the mean."""
+    every path misses, it still minimises the mean.
+    """
     return axis_error_deg + EXCESS_WEIGHT * np.maximum(axis_error_deg - limit_deg, 0.0)
 
 
 def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
     """Each joint step of the trajectory q (N×n) over its step limit, (N−1, n); a joint
-    without a velocity limit in the URDF counts 0."""
+    without a velocity limit in the URDF counts 0.
+    """
     limits = np.stack([step_limit(res, i) for i in range(1, len(q))])
     ratio = np.abs(np.diff(q, axis=0)) / limits
     return np.where(np.isfinite(ratio), ratio, 0.0)
@@ -96,7 +98,8 @@ VELOCITY_MARGIN = 0.95
 class DifferenceLimit:
     """|Σ_m coeff[r, m] q_{r+m}| ≤ bound per joint for every row r: a finite-difference quantity
     over `order` + 1 consecutive waypoints (2: the central velocity [rad/s] or the acceleration
-    [rad/s²], 3: the jerk [rad/s³], 4: the acceleration's curvature [rad/s²])."""
+    [rad/s²], 3: the jerk [rad/s³], 4: the acceleration's curvature [rad/s²]).
+    """
 
     order: int
     coeff: np.ndarray  # (N − order, order + 1)
@@ -112,7 +115,8 @@ def difference_limits(res: Resolved) -> list[DifferenceLimit]:
     """The velocity, acceleration and jerk bounds at the waypoints of a timed path with
     `res.motion_limits`, in this order: central velocity, acceleration, its curvature (N ≥ 5),
     jerk (N ≥ 4); [] otherwise. Non-uniform times h_i: a_i = (v_i − v_{i−1}) / ((h_{i−1} + h_i)/2)
-    with v_i = (q_{i+1} − q_i)/h_i, and the jerk (a_{i+1} − a_i)/h_i."""
+    with v_i = (q_{i+1} − q_i)/h_i, and the jerk (a_{i+1} − a_i)/h_i.
+    """
     if res.motion_limits is None or not res.path.timed or res.path.n < 3:
         return []
     h = np.diff(res.path.t)
@@ -142,7 +146,8 @@ def difference_limits(res: Resolved) -> list[DifferenceLimit]:
 
 def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple | None:
     """The difference bounds as linear rows over the stacked q (N·n): (L (r, N·n) scipy sparse,
-    bound (r,)); None without bounds."""
+    bound (r,)); None without bounds.
+    """
     if not limits:
         return None
     from scipy.sparse import coo_matrix, vstack
@@ -167,7 +172,8 @@ def difference_box(limits: list[DifferenceLimit], i: int, q: np.ndarray, known: 
                    hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """lo, hi (n,) narrowed so that waypoint i keeps every difference bound whose other
     waypoints are `known` (their rows of q (N, n) given); a joint whose box would be empty
-    (the known waypoints leave no room, e.g. at a joint limit) keeps lo, hi."""
+    (the known waypoints leave no room, e.g. at a joint limit) keeps lo, hi.
+    """
     lo, hi = lo.copy(), hi.copy()
     for d in limits:
         for r in (i - d.order, i):  # the rows that end at i and that start at i
@@ -198,7 +204,7 @@ def waypoint_bounds(res: Resolved, i: int, q_prev: np.ndarray | None,
 
 def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 ftol: float, maxiter: int) -> WaypointResult:
-    """scipy's SLSQP on one waypoint, analytic gradients (the paper's solver)."""
+    """Scipy's SLSQP on one waypoint, analytic gradients (the paper's solver)."""
     from scipy.optimize import Bounds, minimize
 
     t0 = time.perf_counter()
@@ -225,7 +231,8 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
 def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver,
                    zero_residual: bool = False) -> WaypointResult:
     """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp.
-    `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper)."""
+    `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper).
+    """
     if solver.method == "slsqp":
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol_for(), solver.maxiter)
     from gcss_cli.core.sqp import ZERO_RESIDUAL_START_TOL, solve_gn_sqp
@@ -243,7 +250,8 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
     each bounded by the step limit from the previous one; fills out_q and results. Each
     solve starts from the previous solution extrapolated along the path, or from
-    `guide[i]` (N,n) when given (a trajectory whose branch the sweep should follow)."""
+    `guide[i]` (N,n) when given (a trajectory whose branch the sweep should follow).
+    """
     s = res.solver
     q_before = None
     exact = False  # the previous waypoint met the axis exactly
@@ -287,7 +295,8 @@ def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimize
 def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None,
            guide: np.ndarray | None = None) -> Optimized:
     """The paper's scheme: from the IK solution of the first waypoint, each waypoint
-    warm-started from the previous optimum (or from `guide`, see `sweep`)."""
+    warm-started from the previous optimum (or from `guide`, see `sweep`).
+    """
     q = np.zeros((res.path.n, res.arm.n))
     results: dict[int, WaypointResult] = {}
     sweep(res, kj, range(res.path.n), q_start if guide is None else guide[0], q, results, progress=progress,

@@ -1,5 +1,6 @@
 """Stage 5 — verify: recompute every figure from the joint trajectory alone and check
-it against the task's thresholds. Used after optimise and by `gcss verify`."""
+it against the task's thresholds. Used after optimise and by `gcss verify`.
+"""
 
 from __future__ import annotations
 
@@ -51,7 +52,8 @@ def _worst(values: np.ndarray) -> tuple[float, int]:
 def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     """Recompute from q (N,n) and kj [N·m/rad] ((n,) constant, or (N,n) per waypoint) and
     check the task's `verify` thresholds; with a stiffness schedule, also Kj's bounds and
-    rate limit."""
+    rate limit.
+    """
     v = res.verify
     ev = evaluate(res, q, kj, axis_turn=True)
     checks = []
@@ -104,7 +106,8 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
 
 def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
     """Kj (N,n) [N·m/rad] within the task's joint_bounds at every waypoint, and each joint's
-    change between waypoints within the schedule's rate limit (relative slack KJ_TOL)."""
+    change between waypoints within the schedule's rate limit (relative slack KJ_TOL).
+    """
     names = res.arm.joint_names
     out = []
     if res.kj_bounds is not None:
@@ -134,7 +137,8 @@ def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearan
     against the margin: the pair and the configuration (a `where`, numbered by `index`,
     default 0…M−1) where it is least, and the pairs that bind (within BIND_TOL of the
     margin or closer) with where they do. Distances are exact where some pair comes
-    within `exact_below` [m] (`Clearance.least_along`)."""
+    within `exact_below` [m] (`Clearance.least_along`).
+    """
     c = res.clearance
     assert c is not None
     dist, pair = c.least_along(q, exact_below)

@@ -45,7 +45,8 @@ def diagnose(res: Resolved, kj: np.ndarray, opt: Optimized, axis_error_deg: np.n
     """Everything the report says about a missed axis (see the module's docstring). The
     bound is the best of the trajectory's and the baseline IK's configurations and of each
     waypoint solved alone from the global search's best sample (`opt.sampled_q`; random
-    seeds where there is none) and from its neighbours' best (`waypoint_bound`)."""
+    seeds where there is none) and from its neighbours' best (`waypoint_bound`).
+    """
     found = waypoint_bound(res, kj, [opt.q, baseline_q], starts=4, seeds=opt.sampled_q)
     jumps = branch_jumps(res, found.q) if len(found.q) > 1 else None
     turn = corner_near_misses(res, kj, opt.q, axis_error_deg, found.best_axis_error_deg, [baseline_q, found.q])

@@ -40,7 +40,8 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
     branch. The manifold is sampled far more densely than a few random seeds: after it,
     they change no bound of `make bench` or `make bench-hard`. Every start counts
     once it holds the pose, not only the optimum reached from it: the optimum minimises
-    θ/β (Eq. 9/10), so it can trade a little axis error for a higher β."""
+    θ/β (Eq. 9/10), so it can trade a little axis error for a higher β.
+    """
     arm, s = res.arm, res.solver
     rng = np.random.default_rng(seed)
     lo_f, hi_f = arm.sampling_range
@@ -103,7 +104,8 @@ def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
     position nor a held rotation left out. Many large ones: the bound lies on branches
     a continuous trajectory cannot follow, so the trajectory stays above it. A continuous
     (unbounded) joint's step is taken modulo one turn: a configuration and the same one a
-    turn further are the same pose, not a jump."""
+    turn further are the same pose, not a jump.
+    """
     q = unwrapped(res, bound_q)
     ratio = step_ratios(res, q)
     ratio[:, free_joints(res.arm, res.pose_idx)] = 0.0
@@ -113,8 +115,9 @@ def branch_jumps(res: Resolved, bound_q: np.ndarray) -> BranchJumps:
 
 
 def unwrapped(res: Resolved, q: np.ndarray) -> np.ndarray:
-    """q (N,n) with each continuous joint's values shifted by whole turns so that no step of
-    it exceeds half a turn (np.unwrap); bounded joints unchanged."""
+    """Q (N,n) with each continuous joint's values shifted by whole turns so that no step of
+    it exceeds half a turn (np.unwrap); bounded joints unchanged.
+    """
     out = np.array(q, dtype=float)
     continuous = ~np.isfinite(res.arm.lower) & ~np.isfinite(res.arm.upper)
     if continuous.any():
@@ -146,7 +149,8 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     waypoints within NEAR_CORNER of a waypoint that the trajectory misses although it alone
     meets the threshold; None when there is no such miss or no turn above CORNER_DEG there.
     The axis turns only as fast as the joints let it, so a corner of the path is where a
-    timed trajectory misses first."""
+    timed trajectory misses first.
+    """
     missed = np.flatnonzero((axis_error_deg > limit_deg) & (bound_deg <= limit_deg))
     if missed.size == 0 or len(desired) < 2:
         return None
@@ -177,7 +181,8 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
     """The pose and the major axis held exactly (`ellipse.exact_axis_conditions`) at waypoints
     k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
     margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
-    in 3-D)."""
+    in 3-D).
+    """
     frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
     if any(f is None for f in frames):
         return None
@@ -212,7 +217,8 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     their distance as the largest joint step over its step bound (v_max·Δt, or the jump
     threshold), and the two configurations. Above 1, no executable
     trajectory holds the axis exactly at both (as far as the starts find). None when the
-    mode has no single axis (perpendicular in 3-D) or no start finds a pair."""
+    mode has no single axis (perpendicular in 3-D) or no start finds a pair.
+    """
     from scipy.optimize import minimize
 
     arm, n = res.arm, res.arm.n
@@ -280,7 +286,8 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
     at the steps whose two waypoints the per-waypoint search found to hold the axis exactly
     on their own (`bound_deg` (N,) at most EXACT_BOUND_DEG): a pair needs both.
     Above 1: no executable trajectory holds the axis exactly through the corner.
-    Unchanged where no pair is found or the mode has no single axis."""
+    Unchanged where no pair is found or the mode has no single axis.
+    """
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
         if max(bound_deg[k], bound_deg[k + 1]) > EXACT_BOUND_DEG:
@@ -298,7 +305,8 @@ def room_for_steps(res: Resolved, times_bound: float | None) -> tuple[str, float
     """What brings steps of `times_bound` × the step bound within one: the step bound scales
     with the path's duration when timed (every Δt with it) and is the jump threshold when
     not, so either times that factor. (setting, that value, the task's); None when the
-    steps are within the bound already or unknown."""
+    steps are within the bound already or unknown.
+    """
     if times_bound is None or times_bound <= 1.0:
         return None
     if res.path.timed:
@@ -311,14 +319,16 @@ def room_for_steps(res: Resolved, times_bound: float | None) -> tuple[str, float
 def room_for_exact_pair(res: Resolved, turn: AxisTurn) -> tuple[str, float, float] | None:
     """What would bring the closest exact pair found at the corner (`exact_pair_gap`) within
     one step bound (`room_for_steps`). A closer pair may need less; the steps into and out
-    of the corner may need more."""
+    of the corner may need more.
+    """
     return room_for_steps(res, turn.pair_step_bounds)
 
 
 @dataclass
 class ExactBranch:
     """An exact-axis track over the misses: how fast the configurations that hold the axis
-    exactly move there."""
+    exactly move there.
+    """
 
     start: int  # the track starts at this waypoint (next to the misses)…
     end: int  # …and holds the axis exactly up to this one
@@ -334,7 +344,8 @@ def _exact_track_untimed(res: Resolved, kj: np.ndarray, q_start: np.ndarray, ord
     each the one nearest the previous (joints scaled by their step bounds, no step bound
     kept): where the exact-axis configurations are isolated points per waypoint (a Panda
     with 5 pose components held and rz free), this follows its branch. None where a step
-    finds none."""
+    finds none.
+    """
     track = [q_start]
     for i in order[1:]:
         start = track[-1] if len(track) < 2 else 2.0 * track[-1] - track[-2]  # extrapolated along the branch
@@ -357,7 +368,8 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     configurations are isolated points at each waypoint (`set_dims` 0), the track is their
     branch, and a slower one would have to be another branch; where they form a set of
     higher dimension, a slower track through it may exist. None when there is no such run,
-    the mode has no single axis, or the track is lost on the way."""
+    the mode has no single axis, or the track is lost on the way.
+    """
     limit = res.verify.max_axis_error_deg
     missed = (axis_error_deg > limit) & (bound_deg <= EXACT_BOUND_DEG)
     if not missed.any():
@@ -392,6 +404,7 @@ def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
                        bound_deg: np.ndarray, seeds: list[np.ndarray] = ()) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
-    when there is no such corner."""
+    when there is no such corner.
+    """
     turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg)
     return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds)

@@ -38,7 +38,8 @@ EIGENVECTOR_TOL = 1e-15
 
 def passive_stiffness(js: np.ndarray, kj: np.ndarray) -> np.ndarray:
     """The passive Cartesian stiffness K_p = C⁻¹ (m×m) [N/m] of J_S (m×n) and Kj (n,) [N·m/rad],
-    from the guarded decomposition of the compliance (finite near a singularity)."""
+    from the guarded decomposition of the compliance (finite near a singularity).
+    """
     e = ellipse.decompose(ellipse.compliance(js, kj))
     k: np.ndarray = (e.vectors / e.sigma) @ e.vectors.T
     return k
@@ -51,7 +52,8 @@ def total_ellipse(k: np.ndarray) -> ellipse.Ellipse:
 
 def axis_met(k: np.ndarray, d: np.ndarray, mode: str, max_axis_error_rad: float) -> bool:
     """Whether the major axis of a stiffness K (m×m) [N/m] meets the task's axis at a waypoint:
-    axis error (θ along, π/2 − θ perpendicular) ≤ `max_axis_error_rad`, the figure verify checks."""
+    axis error (θ along, π/2 − θ perpendicular) ≤ `max_axis_error_rad`, the figure verify checks.
+    """
     e = total_ellipse(k)
     return bool(ellipse.axis_error(ellipse.axis_angle(e.major, d), mode) <= max_axis_error_rad)
 
@@ -60,7 +62,8 @@ def target_axis(k_p: np.ndarray, d: np.ndarray, mode: str) -> np.ndarray:
     """The unit axis the total's major axis is put on: d (along); in a plane d turned by 90°
     (perpendicular); in 3-D perpendicular, the passive stiffness's stiffest direction within
     the plane normal to d (the top eigenvector of K_p restricted to it), so the active part
-    works with the passive ellipsoid rather than against it."""
+    works with the passive ellipsoid rather than against it.
+    """
     frame = ellipse.axis_frame(d, mode)
     if frame is not None:
         return np.asarray(frame[0], dtype=float)
@@ -72,7 +75,8 @@ def target_axis(k_p: np.ndarray, d: np.ndarray, mode: str) -> np.ndarray:
 
 def _complement(a: np.ndarray) -> np.ndarray:
     """Orthonormal rows B ((m−1)×m) spanning the directions normal to the unit vector a
-    (the kernel's frame of an axis held `along` a)."""
+    (the kernel's frame of an axis held `along` a).
+    """
     frame = ellipse.axis_frame(a, "along")
     assert frame is not None
     return np.asarray(frame[1], dtype=float)
@@ -85,7 +89,8 @@ def least_active(k_p: np.ndarray, a: np.ndarray, alpha: float, margin: float = R
 
     The minimiser is rank one and the same in every unitarily invariant norm; its largest
     eigenvalue (= trace) is `effort(K_a)`. Zero when K_p already satisfies the conditions. In 3-D
-    the root is bracketed to the relative width `rtol`, on its feasible side."""
+    the root is bracketed to the relative width `rtol`, on its feasible side.
+    """
     a = a / np.linalg.norm(a)
     b = _complement(a)
     k_p = 0.5 * (k_p + k_p.T)
@@ -113,7 +118,8 @@ def least_active(k_p: np.ndarray, a: np.ndarray, alpha: float, margin: float = R
 
 def _feasible_root(excess: Callable[[float], float], hi: float, rtol: float) -> float:
     """The least x in (0, hi] with excess(x) ≤ 0, for a decreasing `excess` with excess(hi) ≤ 0,
-    by bisection that keeps the feasible end (so the result always meets the condition)."""
+    by bisection that keeps the feasible end (so the result always meets the condition).
+    """
     if excess(hi) > 0.0:  # round-off at the bound itself
         return hi
     lo = 0.0
@@ -138,7 +144,8 @@ def waypoint_active(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str, al
     """The active stiffness K_a (m×m) [N/m] at one waypoint: zero where the passive stiffness
     of J_S (m×n) and Kj (n,) [N·m/rad] meets the axis threshold alone (`axis_met`: what the
     passive result is verified on, so a task that passes without the active part needs none),
-    else `least_active` on `target_axis`, whose total also reaches the ratio `alpha`."""
+    else `least_active` on `target_axis`, whose total also reaches the ratio `alpha`.
+    """
     k_p = passive_stiffness(js, kj)
     if axis_met(k_p, d, mode, max_axis_error_rad):
         return np.zeros_like(k_p)

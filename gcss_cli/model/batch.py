@@ -32,7 +32,8 @@ def joint_axis(joint) -> tuple[str, np.ndarray]:
 @dataclass
 class Batch:
     """Kinematics of M configurations: end-effector position (M,3) [m] and rotation
-    (M,3,3) in the world, linear and angular frame Jacobians (M,3,n), world-aligned."""
+    (M,3,3) in the world, linear and angular frame Jacobians (M,3,n), world-aligned.
+    """
 
     position: np.ndarray
     rotation: np.ndarray
@@ -95,7 +96,8 @@ class BatchKinematics:
     def joint_placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every joint frame in the world for joint angles q (M,n) [rad]: rotations
         (M, njoints, 3, 3) and origins (M, njoints, 3) [m], as Pinocchio's `data.oMi`
-        (index 0 is the world)."""
+        (index 0 is the world).
+        """
         q = np.atleast_2d(q)
         rot, pos = self._walk(q)
         r = np.stack([_times(rot[i], self._unturn[i]) for i in range(len(self._joints) + 1)], axis=1)
@@ -131,18 +133,19 @@ def _turn_onto(axis: np.ndarray) -> np.ndarray:
 
 
 def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """r (M,3,3) @ v (3,) as one (3M×3)·(3,) product (a broadcast matmul costs ~10× more)."""
+    """R (M,3,3) @ v (3,) as one (3M×3)·(3,) product (a broadcast matmul costs ~10× more)."""
     return (np.ascontiguousarray(r).reshape(-1, 3) @ v).reshape(r.shape[:-1])
 
 
 def _times(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """r (M,3,3) @ c (3,3) as one (3M×3)·(3×3) product (a batched matmul of 3×3s is slower)."""
+    """R (M,3,3) @ c (3,3) as one (3M×3)·(3×3) product (a batched matmul of 3×3s is slower)."""
     return (np.ascontiguousarray(r).reshape(-1, 3) @ c).reshape(r.shape)
 
 
 def linear_jacobian_derivative(b: Batch) -> np.ndarray:
     """∂J_v/∂q (M,3,n,n): [..., k, j] = ∂(column k)/∂q_j, as `kinematics.linear_jacobian_derivative`
-    for each configuration: ∂J_v,k/∂q_j = ω_min(j,k) × J_v,max(j,k)."""
+    for each configuration: ∂J_v,k/∂q_j = ω_min(j,k) × J_v,max(j,k).
+    """
     w = b.jw.transpose(0, 2, 1)  # (M, n, 3)
     jv = b.jv.transpose(0, 2, 1)
     c = cross(w[:, :, None, :], jv[:, None, :, :])  # c[:, a, b] = ω_a × J_v,b
@@ -178,7 +181,8 @@ def pose_residual(b: Batch, target_p: np.ndarray, target_R: np.ndarray, idx: np.
                   jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """The held pose components' residual (M,k) — position p − p_d [m] and log3(R_dᵀR) [rad]
     about the target's own axes, as `kinematics.pose_residual` — and its Jacobian (M,k,n).
-    Targets are (3,), (3,3) or one per configuration (M,3), (M,3,3)."""
+    Targets are (3,), (3,3) or one per configuration (M,3), (M,3,3).
+    """
     log = log3(np.swapaxes(target_R, -1, -2) @ b.rotation)
     h = np.concatenate([b.position - target_p, log], axis=1)[:, idx]
     if not jacobian:
@@ -194,7 +198,8 @@ def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray,
     """Minimum-norm Gauss–Newton steps on the held pose for every configuration (M,n) at once,
     each against its own target ((M,3), (M,3,3)) or one shared target, within the limits: a
     joint the step would push through its limit is held there and the step taken by the
-    others (clipping alone converges only linearly at a limit)."""
+    others (clipping alone converges only linearly at a limit).
+    """
 
     def step(a, h):
         aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])

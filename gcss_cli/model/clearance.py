@@ -105,7 +105,8 @@ def _spheres(shape: coal.CollisionGeometry, rotation: np.ndarray, translation: n
     """Spheres (S,4) (centre in the joint's frame, radius [m]) whose union holds the shape.
     A hull lies in the cylinder around its vertices' principal axis that holds them all
     (a cylinder is convex); that cylinder is cut into S pieces of about its diameter's
-    length, each inside one sphere. A primitive: the sphere around its bounding box."""
+    length, each inside one sphere. A primitive: the sphere around its bounding box.
+    """
     if points is None:
         shape.computeLocalAABB()
         box = shape.aabb_local
@@ -157,7 +158,8 @@ _GEOMETRIES: dict[tuple[object, ...], list[Geometry]] = {}
 def _arm_geometries(arm: Arm, package_dirs: Sequence[Path | str]) -> list[Geometry]:
     """The arm's collision shapes from its URDF, on the joints of `arm.model` (the locked
     joints' shapes ride on their parents, at the arm's reference configuration); shared
-    between calls for the same URDF (the shapes are never changed)."""
+    between calls for the same URDF (the shapes are never changed).
+    """
     path = Path(arm.urdf_path)
     key = (str(path), path.stat().st_mtime_ns if path.is_file() else None, tuple(arm.locked_joints),
            None if arm.reference is None else arm.reference.tobytes(), tuple(str(d) for d in package_dirs))
@@ -259,7 +261,8 @@ class Clearance:
     def scene_arrays(self) -> dict[str, np.ndarray]:
         """The obstacles as arrays (for result.npz and the recording): names, shapes, sizes
         (K,3) [m] (box: edge lengths; cylinder: radius, length, 0; sphere: radius, 0, 0; a
-        mesh: its scale), positions (K,3) [m], rotations (K,3,3), mesh files ("" if none)."""
+        mesh: its scale), positions (K,3) [m], rotations (K,3,3), mesh files ("" if none).
+        """
         size = [list(o.size)[:3] + [0.0] * (3 - len(o.size[:3])) for o in self.scene]
         return {"obstacle_names": np.array([o.name for o in self.scene], dtype=str),
                 "obstacle_shapes": np.array([o.shape for o in self.scene], dtype=str),
@@ -276,7 +279,8 @@ class Clearance:
     def _state(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The joint frames (J,3,3), (J,3) [m] and the pairs' sphere bounds (pairs,) [m] at
         joint angles q (n,), with the joint Jacobians at q left in `self._data`; kept for the
-        last q asked (a solver asks for the gap and the rows at the same point)."""
+        last q asked (a solver asks for the gap and the rows at the same point).
+        """
         q = np.asarray(q, dtype=float)
         key = q.tobytes()
         if self._state_of is None or self._state_of[0] != key:
@@ -294,7 +298,8 @@ class Clearance:
         joint's origin, which the link lengths along the chain bound whatever the joints do; a
         prismatic joint moves it by its own change — and the same for any point within each
         sphere (its radius added to the revolute joints' ρ). (None, None) when a prismatic
-        joint's range is unbounded (no such bound)."""
+        joint's range is unbounded (no such bound).
+        """
         model, arm = self.arm.model, self.arm
         rho = np.zeros((len(self._sph_joint), arm.n))
         point = np.zeros_like(rho)
@@ -314,7 +319,8 @@ class Clearance:
         the kept configuration's sphere bounds less how far each side's spheres can have moved
         since (`_reaches`, the largest over a geometry's spheres) and, with dq, less how far
         the points of both sides move under dq at first order; None without a kept state or a
-        bound."""
+        bound.
+        """
         if self._state_of is None or self._geometry_reach is None or self._geometry_point_reach is None:
             return None
         _, q_ref, (_, _, lb) = self._state_of
@@ -328,7 +334,8 @@ class Clearance:
         distance d + ∂d/∂q·dq stays so for the step dq [rad]: the kept sphere bounds less how
         much closer the pair can have come and how far its points move under dq at first order
         (|J(p)·dq| ≤ Σ_i (ρ_i + radius)·|dq_i|, `_reaches`) are above the margin. Needs no
-        kinematics at q."""
+        kinematics at q.
+        """
         if not self.pairs:
             return True
         lb = self._advanced_bounds(q, dq)
@@ -337,7 +344,8 @@ class Clearance:
     def _apart(self, q: np.ndarray, within: float) -> bool:
         """Whether no pair's spheres can come within `within` [m] at q (n,): the sphere bounds
         at the last configuration whose state is kept, less how much closer each pair can have
-        come since (`_advanced_bounds`), are at least that far apart (conservative advancement)."""
+        come since (`_advanced_bounds`), are at least that far apart (conservative advancement).
+        """
         lb = self._advanced_bounds(q)
         return lb is not None and bool(lb.min(initial=np.inf) >= within)
 
@@ -380,7 +388,8 @@ class Clearance:
 
     def _bounds(self, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Sphere lower bounds (M, pairs) [m] of the pairs' distances for joint frames
-        (M,J,3,3), (M,J,3) (joint 0: the world, the identity)."""
+        (M,J,3,3), (M,J,3) (joint 0: the world, the identity).
+        """
         if not self.pairs:
             return np.zeros((len(rot), 0))
         j = self._sph_joint
@@ -410,7 +419,8 @@ class Clearance:
 
     def distances(self, q: np.ndarray, within: float) -> list[Distance]:
         """Signed distances [m] at joint angles q (n,) of the pairs whose bounding spheres
-        come within `within` [m] of each other (the others are farther than that)."""
+        come within `within` [m] of each other (the others are farther than that).
+        """
         if self._apart(q, within):
             return []
         rot, pos, lb = self._state(q)
@@ -419,7 +429,8 @@ class Clearance:
     def least(self, q: np.ndarray) -> Distance | None:
         """The pair of least signed distance at q (n,) (exact: a pair is skipped only when
         its bounding spheres are farther apart than the least distance found); None
-        without pairs."""
+        without pairs.
+        """
         if not self.pairs:
             return None
         rot, pos, lb = self._state(q)
@@ -435,7 +446,8 @@ class Clearance:
     def rows(self, q: np.ndarray, within: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The constraints d − margin ≥ 0 of the pairs closer than margin + `within` [m]
         at q (n,): values (k,) [m], their gradients (k,n) [m/rad] and the pair indices (k,).
-        One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches)."""
+        One configuration: Pinocchio's frames and joint Jacobians (`rows_along` batches).
+        """
         values, grads, which = [], [], []
         if self.pairs and not self._apart(q, self.margin + within):
             rot, pos, lb = self._state(q)  # the joint Jacobians at q are in self._data
@@ -452,7 +464,8 @@ class Clearance:
 
     def _point_jacobian(self, pos: np.ndarray, joint: int, p: np.ndarray) -> np.ndarray:
         """Velocity Jacobian (3,n) [m/rad] of the world point p fixed to `joint`'s link
-        (after `pin.computeJointJacobians`): J_v − [p − o]× J_ω."""
+        (after `pin.computeJointJacobians`): J_v − [p − o]× J_ω.
+        """
         if joint == 0:
             return np.zeros((3, self.arm.n))
         j = pin.getJointJacobian(self.arm.model, self._data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
@@ -460,7 +473,8 @@ class Clearance:
 
     def rows_along(self, qs: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`rows` for given pairs at many configurations: rows (R,2) of (configuration, pair)
-        of qs (M,n); values (R,) [m] and gradients (R,n) [m/rad] (frames and Jacobians batched)."""
+        of qs (M,n); values (R,) [m] and gradients (R,n) [m/rad] (frames and Jacobians batched).
+        """
         values, grads = np.empty(len(rows)), np.zeros((len(rows), self.arm.n))
         if not len(rows):
             return values, grads
@@ -491,7 +505,8 @@ class Clearance:
         """The least signed distance [m] at every configuration of qs (M,n) and its pair
         (M,) (−1 without pairs): exact where it is below `exact_below` [m] and where it is
         the least of all (branch and bound over the bounding spheres); elsewhere a lower
-        bound of it (≥ exact_below)."""
+        bound of it (≥ exact_below).
+        """
         dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
         if not self.pairs or not len(qs):
             return dist, pair
@@ -512,7 +527,8 @@ class Clearance:
     def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Which configurations of qs (M,n) keep every pair at least margin − tol apart
         (M,) bool: the bounding spheres batched, the mounting plane against the hulls'
-        vertices, coal only for the other pairs whose spheres come that close."""
+        vertices, coal only for the other pairs whose spheres come that close.
+        """
         m = len(qs)
         ok = np.ones(m, dtype=bool)
         if not self.pairs or not m:
@@ -536,7 +552,8 @@ class Clearance:
 
     def _pair_distances(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> np.ndarray:
         """Signed distances (M,) [m] of geometries a and b for joint frames (M,J,3,3), (M,J,3):
-        b's placement relative to a's computed batched, one coal call a configuration."""
+        b's placement relative to a's computed batched, one coal call a configuration.
+        """
         ra, ta = self._placed(rot, pos, a)
         rb, tb = self._placed(rot, pos, b)
         rel_r = ra.transpose(0, 2, 1) @ rb
@@ -548,7 +565,8 @@ class Clearance:
     def _placed_rows(self, rot: np.ndarray, pos: np.ndarray, at: np.ndarray,
                      geometry: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Geometries' rotations (R,3,3) and positions (R,3) in the world, row r being
-        geometry[r] at configuration at[r] of the frames (M,J,3,3), (M,J,3)."""
+        geometry[r] at configuration at[r] of the frames (M,J,3,3), (M,J,3).
+        """
         j = self._joint[geometry]
         r = rot[at, j]
         local_r = np.array([self.geometries[g].rotation for g in geometry])

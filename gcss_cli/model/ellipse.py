@@ -71,14 +71,16 @@ def compliance_derivative(js: np.ndarray, djs: np.ndarray, kj: np.ndarray) -> np
 
 def compliance_stiffness_derivative(js: np.ndarray, kj: np.ndarray, scale: Values = 1.0) -> np.ndarray:
     """∂C/∂(k_i/s_i) = −s_i J_i J_iᵀ / k_i² (…, m, m, n) [m/N per N·m/rad], J_i the i-th column of
-    J_S, for stiffness variables k_i/s_i (`scale` s (n,), default 1: the stiffness itself)."""
+    J_S, for stiffness variables k_i/s_i (`scale` s (n,), default 1: the stiffness itself).
+    """
     return -np.einsum("...ai,...bi->...abi", js, js) * np.expand_dims(scale / (kj * kj), (-3, -2))
 
 
 @dataclass
 class Ellipse:
     """Eigen-decomposition of the Cartesian stiffness (Eq. 3–6), in S coordinates, for any
-    leading batch shape `…` (none for one waypoint)."""
+    leading batch shape `…` (none for one waypoint).
+    """
 
     sigma: np.ndarray  # (…, m) compliance eigenvalues ascending [m/N], floored (see `decompose`)
     vectors: np.ndarray  # (…, m, m) columns: eigenvectors; column 0 is the major stiffness axis
@@ -108,7 +110,8 @@ class Ellipse:
 def decompose(c: np.ndarray) -> Ellipse:
     """Symmetric eigen-decomposition of the compliance (…, m, m) [m/N], guarded against
     singularity: σ is floored at max(SINGULAR_RATIO·σmax, TINY_COMPLIANCE), so 1/σ and the
-    ratio stay finite, and a floored waypoint is flagged `singular`."""
+    ratio stay finite, and a floored waypoint is flagged `singular`.
+    """
     sigma, vectors = np.linalg.eigh(c)
     top = np.maximum(sigma[..., -1:], TINY_COMPLIANCE)
     floor = np.maximum(top * SINGULAR_RATIO, TINY_COMPLIANCE)
@@ -132,7 +135,7 @@ def beta(ratio: Values, alpha: float) -> Values:
 
 
 def objective(theta: Values, b: Values, mode: str) -> Values:
-    """f = θ/β (along, Eq. 9) or (π/2 − θ)/β (perpendicular, Eq. 10)."""
+    """F = θ/β (along, Eq. 9) or (π/2 − θ)/β (perpendicular, Eq. 10)."""
     return axis_error(theta, mode) / b
 
 
@@ -148,7 +151,8 @@ def axis_error_deg(js: np.ndarray, kj: np.ndarray, d: np.ndarray, mode: str) -> 
 
 def axis_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
     """∂u (…, m, p) of the major axis u from ∂C (…, m, m, p): Σ_{i>0} v_i (v_iᵀ ∂C u)/(σ0 − σi),
-    the gap floored at GAP_FLOOR·σmax."""
+    the gap floored at GAP_FLOOR·σmax.
+    """
     v, s = e.vectors, e.sigma
     proj = np.einsum("...ai,...abp,...b->...ip", v, dc, v[..., :, 0])  # v_iᵀ ∂C u
     gap = s[..., :1] - s[..., 1:]
@@ -167,7 +171,8 @@ def ratio_derivative(e: Ellipse, dc: np.ndarray) -> np.ndarray:
 def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
                   ) -> tuple[np.ndarray, np.ndarray | None]:
     """The axis residual r (…, m) with ‖r‖² = sin²(axis error): r = (I − uuᵀ)d along, (u·d)u
-    perpendicular (both invariant to u's sign), and ∂r (…, m, p) from ∂u (None when du is)."""
+    perpendicular (both invariant to u's sign), and ∂r (…, m, p) from ∂u (None when du is).
+    """
     ud = np.einsum("...a,...a->...", u, d)
     r = d - ud[..., None] * u if mode == "along" else ud[..., None] * u
     if du is None:
@@ -180,7 +185,8 @@ def axis_residual(u: np.ndarray, d: np.ndarray, du: np.ndarray | None, mode: str
 def _fit_terms(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, alpha: float, e: Ellipse | None = None
                ) -> tuple[Ellipse, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The ellipse (`e` when given: `decompose(compliance(js, kj))` computed already) and β,
-    and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many configurations."""
+    and with djs ∂u and ∂β = ∂ρ where ρ < α (else 0), at one or many configurations.
+    """
     e = decompose(compliance(js, kj)) if e is None else e
     b = np.minimum(e.ratio, alpha)  # β (Eq. 11) of every configuration
     if djs is None:
@@ -215,7 +221,8 @@ def residual_and_jacobian(
     """Least-squares form of the surrogate: g = ‖r‖² with r = `axis_residual`/√β (along:
     ‖r‖² = sin²θ/β; perpendicular: cos²θ/β). Returns r (…, m) and ∂r/∂x (…, m, p) for a
     Gauss–Newton solver (None when djs is None); `e`: `decompose(compliance(js, kj))` when
-    the caller has it already."""
+    the caller has it already.
+    """
     e, b, du, db = _fit_terms(js, djs, kj, alpha, e)
     r, dr = axis_residual(e.major, d, du, mode)
     sb = np.sqrt(b)[..., None]
@@ -238,7 +245,8 @@ MAJOR_RATIO = 1.01
 
 def major_ratio(e: Ellipse) -> np.ndarray:
     """λ1/λ2 = σ1/σ0 (…,): the largest stiffness over the second largest (1 where the two
-    stiffest directions cross and the major axis is undefined)."""
+    stiffest directions cross and the major axis is undefined).
+    """
     return e.sigma[..., 1] / e.sigma[..., 0]
 
 
@@ -251,7 +259,8 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
     """The unit vector `a` the major axis must lie along and an orthonormal basis B (m−1, m)
     of the directions it must not: along: a = d; perpendicular in a plane: a = d rotated
     by 90°. None for perpendicular in 3-D, where the major axis may be anywhere in the
-    plane normal to d (no single axis to hold it to)."""
+    plane normal to d (no single axis to hold it to).
+    """
     if len(d) == 2:
         normal = np.array([-d[1], d[0]])
         return (d, normal[None]) if mode == "along" else (normal, d[None])
@@ -280,7 +289,8 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
     the axis through a round ellipse to turn it quickly (a polyline's corner).
     Returns (eq (…, m−1), ineq (…, 1 or 2), ∂eq (…, m−1, p), ∂ineq (…, ·, p)); the
-    derivatives are None when djs (…, m, n, p), ∂J_S/∂x_k, is None."""
+    derivatives are None when djs (…, m, n, p), ∂J_S/∂x_k, is None.
+    """
     c = compliance(js, kj)
     tr = np.asarray(np.trace(c, axis1=-2, axis2=-1))[..., None, None]
     cn = c / tr

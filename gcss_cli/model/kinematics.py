@@ -19,7 +19,7 @@ POSE_INDEX = {"x": 0, "y": 1, "z": 2, "rx": 3, "ry": 4, "rz": 5}
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis (length 3), broadcasting; np.cross costs ~20× more on small arrays."""
+    """A × b over the last axis (length 3), broadcasting; np.cross costs ~20× more on small arrays."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -72,7 +72,8 @@ def _lower(n: int) -> np.ndarray:
 
 def pose_residual(kin: Kin, target_p: np.ndarray, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Eq. 12 residual on the held components: position p − p_d [m] (world) and
-    log3(R_dᵀ R) [rad] about the target frame's own axes."""
+    log3(R_dᵀ R) [rad] about the target frame's own axes.
+    """
     r = np.empty(6)
     r[:3] = kin.position - target_p
     r[3:] = pin.log3(target_R.T @ kin.rotation)
@@ -99,7 +100,8 @@ def free_joints(arm: Arm, pose_idx: np.ndarray, samples: int = 6, seed: int = 0)
     component, at every configuration: e.g. a last joint whose axis carries the tool frame
     when the rotation about it is free. Such a joint changes neither the pose residual nor
     the Cartesian stiffness (J_v does not depend on it), so any value of it is as good as
-    another. Tested at `samples` random configurations within the limits."""
+    another. Tested at `samples` random configurations within the limits.
+    """
     rng = np.random.default_rng(seed)
     lo, hi = arm.sampling_range
     held_rot = [int(i) - 3 for i in pose_idx if i >= 3]

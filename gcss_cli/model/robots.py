@@ -179,7 +179,8 @@ ARM_MIN_JOINTS = 6
 def arms() -> tuple[ArmInfo, ...]:
     """The fixed-base example-robot-data robots that load as a serial arm of at least
     ARM_MIN_JOINTS joints with gcss's defaults (hands, humanoids, mobile bases left out),
-    by name."""
+    by name.
+    """
     from example_robot_data.robots_loader import ROBOTS
 
     out = []
@@ -202,7 +203,8 @@ def cache_arms() -> None:
     """Keep each arm `load_arm` loads in this process from now on, keyed by its robot spec
     (name, URDF path and modification time, end effector, locked joints). The Pinocchio
     model and data are shared between the arms it returns, so one process must not use
-    two of them at once (one thread per process)."""
+    two of them at once (one thread per process).
+    """
     global _arm_cache
     if _arm_cache is None:
         _arm_cache = {}
@@ -342,7 +344,8 @@ def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
 
 def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float] | None]:
     """Which of `positions` (N,3) [m] lie outside the ball of `reach(arm)`: (mask (N,),
-    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal."""
+    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal.
+    """
     ball = reach(arm)
     n = len(positions)
     if ball is None:
@@ -398,7 +401,8 @@ class MeshLookup:
 
 def default_package_dirs() -> list[Path]:
     """Folders searched for `package://` meshes after `robot.package_dirs`: the entries of
-    ROS_PACKAGE_PATH, then example-robot-data's share folder."""
+    ROS_PACKAGE_PATH, then example-robot-data's share folder.
+    """
     import os
     import sysconfig
 

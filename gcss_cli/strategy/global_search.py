@@ -64,7 +64,8 @@ class SampledPath:
 def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray, waypoints: tuple[int, ...]):
     """For every sample (M,n): the pose residual against each of the waypoints' targets
     (T,M,k), its Jacobian (M,k,n) at the first target (used for the next one too: a
-    Gauss–Newton step one waypoint ahead), and J_S (M,m,n)."""
+    Gauss–Newton step one waypoint ahead), and J_S (M,m,n).
+    """
     b = kin(qs)
     path = res.path
     h = np.empty((len(waypoints), len(qs), len(res.pose_idx)))
@@ -85,7 +86,8 @@ def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np
 def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
     """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it;
     returns those that reached it (walked and thinned with the others, the rest would only
-    take up room in the sample set)."""
+    take up room in the sample set).
+    """
     seeds = seeds.copy()
     todo = np.arange(len(seeds))
     for step in range(SEED_STEPS + 1):
@@ -102,7 +104,8 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
     """Index of the first occurrence of every distinct row of `cells` (M,d) (integer-valued
     floats), as np.unique(..., axis=0, return_index=True), which sorts rows lexicographically:
     here the rows are numbered in mixed radix when the number fits in 62 bits, and sorted as
-    one integer (a fifth of the time on 2500 samples of 7 joints)."""
+    one integer (a fifth of the time on 2500 samples of 7 joints).
+    """
     if not len(cells):
         return np.zeros(0, dtype=int)
     low = cells.min(axis=0)
@@ -116,7 +119,8 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
     """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
     (a random subset: measured against coarser cells, which lost the UR5 arc's and the
-    Kinova circle's branches)."""
+    Kinova circle's branches).
+    """
     cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
     qs = qs[np.sort(_first_of_each_row(cells))]
     if len(qs) > SAMPLES:
@@ -129,7 +133,8 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways or one, and
     project back onto the pose: fills the gaps between random seeds, so the linking can
-    move along the manifold as fast as the step bound allows."""
+    move along the manifold as fast as the step bound allows.
+    """
     arm = res.arm
     for _ in range(rounds):
         _, a, _ = _measure(res, kin, qs, (i,))
@@ -162,7 +167,8 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
     MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
     them. `q_free` (N,n) gives the values of the free joints (`kinematics.free_joints`),
     which the samples ignore. None when some sampled waypoint has no sample on its pose.
-    `progress(done, total)` hears of each sampled waypoint."""
+    `progress(done, total)` hears of each sampled waypoint.
+    """
     arm, n_wp = res.arm, res.path.n
     kin = BatchKinematics(arm)
     rng = np.random.default_rng(seed)
@@ -230,7 +236,8 @@ def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.
     [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
     waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad] and from
     one of the sample's NEIGHBOURS nearest at k−1. Returns the path's samples (K,n) and
-    their errors (K,), or None when no path exists."""
+    their errors (K,), or None when no path exists.
+    """
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
 
     count = len(samples)

@@ -65,7 +65,8 @@ from gcss_cli.strategy import wholepath
 @dataclass
 class Stage:
     """What one stage of the method produced: its name, seconds and the axis error [deg]
-    of its trajectory (mean, max), or why it was skipped."""
+    of its trajectory (mean, max), or why it was skipped.
+    """
 
     name: str
     time_s: float
@@ -132,7 +133,8 @@ class Search:
 
     def add(self, name: str, q: np.ndarray, t0: float, note: str = "") -> Candidate | None:
         """Keep q as a candidate when it is executable (pose held, steps within bounds); it is
-        playable when it also keeps the controller's limits at the waypoints (`difference_ratio`)."""
+        playable when it also keeps the controller's limits at the waypoints (`difference_ratio`).
+        """
         ok, why = executable(self.res, q)
         err = axis_errors(self.res, q, self.kj)
         over = difference_ratio(self.res, q) if ok else 0.0
@@ -150,7 +152,8 @@ class Search:
 
 def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
     """Axis error [deg] at every waypoint of q (N,n) with Kj (n,) or (N,n) [N·m/rad], by its
-    definition (Eq. 8), batched."""
+    definition (Eq. 8), batched.
+    """
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
     return ellipse.axis_error_deg(js, kj_per_waypoint(kj, len(q)), res.desired, res.mode)
 
@@ -161,13 +164,15 @@ def _rows(res: Resolved) -> np.ndarray:
 
 def step_bounds(res: Resolved) -> np.ndarray:
     """(N−1, n) largest joint step between consecutive waypoints [rad]: v_max·Δt when timed
-    (+inf for a joint the URDF gives no velocity limit), the jump threshold when not."""
+    (+inf for a joint the URDF gives no velocity limit), the jump threshold when not.
+    """
     return np.stack([step_limit(res, i) for i in range(1, res.path.n)]) if res.path.n > 1 else np.zeros((0, res.arm.n))
 
 
 def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     """Does q (N,n) hold the pose to the solver tolerance at every waypoint and keep every
-    step within its bound? (and if not, why)"""
+    step within its bound? (and if not, why)
+    """
     b = batch.BatchKinematics(res.arm)(q)
     h, _ = batch.pose_residual(b, res.path.position, res.path.rotation, res.pose_idx, jacobian=False)
     worst = float(np.abs(h).max(initial=0.0))
@@ -210,7 +215,8 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
              without: frozenset[str] = frozenset()) -> Optimized:
     """The trajectory of the task (see the module's docstring). `progress(stage, done,
     total)` hears of every stage; `res.solver.time_limit_s` bounds the search. `without`
-    names stages to leave out (STAGES; for ablation studies, bench/ablation.py)."""
+    names stages to leave out (STAGES; for ablation studies, bench/ablation.py).
+    """
     t_start = time.perf_counter()
     limit_s = res.solver.time_limit_s
     s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
@@ -243,7 +249,8 @@ def _exact_start_sweeps(s: Search, sweep: Optimized, baseline_q: np.ndarray | No
     (`exact.exact_starts`: smooth conditions with a margin, so a start is never at a
     crossing of the two stiffest directions), until one meets the threshold everywhere;
     each joins the candidates. Returns the starts found (none where the mode has no single
-    axis, perpendicular in 3-D)."""
+    axis, perpendicular in 3-D).
+    """
     from gcss_cli.strategy.exact import SAME_START_RAD, exact_starts
 
     res, t0 = s.res, time.perf_counter()
@@ -270,7 +277,8 @@ def _exact_from_sweeps(s: Search, starts: list[np.ndarray]) -> None:
     """The whole-path problem with the axis held exactly, from the best sweep, where every
     waypoint alone can hold the axis exactly (`exact.each_holds_exactly`, from several
     starts a waypoint) and some start holds it at the first: the refiner runs on what the
-    waypoints can do, not on whether one local solve from a sample missed."""
+    waypoints can do, not on whether one local solve from a sample missed.
+    """
     from gcss_cli.strategy.exact import each_holds_exactly
 
     res = s.res
@@ -297,7 +305,8 @@ def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset
     """Search `index` (0, 1, …; random seed `solver.seed` + index) on a copy of `base` (the
     sweep's and the baseline's candidates only, so every search sees the same start
     wherever it runs): (its candidates, its stages, its best samples, whether the budget
-    ended it)."""
+    ended it).
+    """
     s = replace(base, candidates=list(base.candidates), stages=[], progress=progress, search=index + 1)
     best = _search(s, sweep, base.res.solver.seed + index, without)
     return s.candidates[len(base.candidates):], s.stages, best, s.budget_ended
@@ -314,7 +323,8 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> np.ndarra
     beside it, as many at once as there are cores beyond this one; with one core, no fork
     or in a daemonic worker process, one after the other (the same result either way).
     Returns each waypoint's lowest-error sample over the searches (N,n) [rad], None when
-    none found a linked path."""
+    none found a linked path.
+    """
     global _FORKED
     count = s.res.solver.searches
     side = min(count - 1, _cores() - 1)
@@ -345,7 +355,8 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> np.ndarra
 def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> tuple[np.ndarray, np.ndarray] | None:
     """One global search (random seed `seed`) and the stages that refine it; their
     candidates join `s`. Returns each waypoint's best sample (error [deg] (N,),
-    configuration (N,n)), None when it found no linked path."""
+    configuration (N,n)), None when it found no linked path.
+    """
     from gcss_cli.strategy.global_search import search as global_search
 
     res, kj, progress = s.res, s.kj, s.progress
@@ -401,7 +412,8 @@ def _each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.n
     the worst first, and where that misses too (it can end where the two stiffest
     directions cross), the exact-axis solve from the sample (`exact.exact_step`); the first
     waypoint that both miss answers no (on an infeasible task, after two solves instead of
-    two per waypoint)."""
+    two per waypoint).
+    """
     from gcss_cli.strategy.exact import exact_step
 
     limit = res.verify.max_axis_error_deg
@@ -418,7 +430,8 @@ def _each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.n
 
 def _whole_path(s: Search, name: str, start: Candidate, exact_axis: list | None = None) -> Candidate | None:
     """The whole-path problem from `start`; its solution, on the pose, joins the candidates
-    (and is returned; None when it is not executable)."""
+    (and is returned; None when it is not executable).
+    """
     res = s.res
     t0 = time.perf_counter()
     if s.progress:

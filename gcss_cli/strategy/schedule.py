@@ -57,7 +57,8 @@ class Scheduled:
 def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     """Kj per waypoint (and the configurations with it), started from the constant-Kj
     result `optimized` with Kj kj (n,) [N·m/rad]; the constant result where the schedule
-    is not better (see the module's docstring)."""
+    is not better (see the module's docstring).
+    """
     t0 = time.perf_counter()
     n_wp = res.path.n
     constant_kj = np.array(kj_per_waypoint(kj, n_wp))
@@ -116,13 +117,15 @@ def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
     """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, each from the
     constant-Kj result (the best is kept): the bounds' geometric mean and the upper bound.
     The problem is local, and where L-BFGS's steps go depends on the scaling (measured:
-    neither scaling alone served every small task of tests/test_schedule.py)."""
+    neither scaling alone served every small task of tests/test_schedule.py).
+    """
     return [np.sqrt(bounds[:, 0] * bounds[:, 1]), bounds[:, 1].copy()]
 
 
 def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps: np.ndarray, scale: np.ndarray):
     """(q, Kj, IPOPT's result) of the whole-path problem with Kj variables scaled by `scale`,
-    projected onto the pose and checked executable, or why not (str)."""
+    projected onto the pose and checked executable, or why not (str).
+    """
     assert res.kj_bounds is not None
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale

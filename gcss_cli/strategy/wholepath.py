@@ -150,7 +150,8 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
     r = (I − uuᵀ)d along, (u·d)u perpendicular, u the major stiffness axis — its Jacobian
     (N,m,p) in the waypoint's own variables (q_k, then Kj_k when scheduled), λmax/λmin (N,)
     and its gradient (N,p), from the batched kernel of `ellipse` (`axis_residual`,
-    `axis_derivative`, `ratio_derivative`)."""
+    `axis_derivative`, `ratio_derivative`).
+    """
     q, kj = _split(p, x)
     b = p.kin(q)
     js = b.jv[:, p.rows]
@@ -166,7 +167,8 @@ def axis_residuals(p: PathNLP, x: np.ndarray):
 def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """β's term as residuals s_k (N,) with Jacobians (N,p): s = √w (1/ρ − 1/α)/(1 − 1/α) where
     ρ = λmax/λmin < α, else 0 — 1 for a round ellipse, 0 from α on (Eq. 11: β = min(ρ, α)),
-    continuously differentiable, unlike the min itself."""
+    continuously differentiable, unlike the min itself.
+    """
     scale = np.sqrt(BETA_WEIGHT) / (1.0 - 1.0 / p.alpha)
     short = ratio < p.alpha
     s = np.where(short, scale * (1.0 / ratio - 1.0 / p.alpha), 0.0)
@@ -177,7 +179,8 @@ def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[n
 def objective_and_gradient(p: PathNLP, x: np.ndarray, terms=None, axis: bool = True) -> tuple[float, np.ndarray]:
     """Σ_k √(e_k² + AXIS_SMOOTHING²), e_k the axis error [rad] (Σ_k sin² e_k with
     `p.axis_term` "squared") + Σ_k s_k² (β's term, `beta_residuals`), and its gradient;
-    β's term alone with `axis` False (where constraints hold the axis exactly)."""
+    β's term alone with `axis` False (where constraints hold the axis exactly).
+    """
     r, jr, ratio, dratio = axis_residuals(p, x) if terms is None else terms
     s, ds = beta_residuals(p, ratio, dratio)
     rr = np.einsum("ma,ma->m", r, r)
@@ -213,7 +216,8 @@ def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True):
 def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.ndarray, np.ndarray, int]:
     """`ellipse.exact_axis_conditions` at every waypoint at once (frames[k] = `ellipse.axis_frame`
     of its desired axis): values (N, e) — the m−1 equalities Bᵀ(C/tr C)a, then the inequalities
-    (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities."""
+    (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities.
+    """
     q, kj = _split(p, x)
     b = p.kin(q)
     a = np.array([f[0] for f in frames])  # (N, m)
@@ -225,7 +229,8 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list) -> tuple[np.
 
 def clearance_pairs(p: PathNLP, q: np.ndarray) -> np.ndarray:
     """The (waypoint, pair) rows (R,2) of the clearance constraints: the pairs closer than
-    margin + CLEARANCE_WITHIN at each waypoint of q (N,n)."""
+    margin + CLEARANCE_WITHIN at each waypoint of q (N,n).
+    """
     if p.clearance is None:
         return np.zeros((0, 2), dtype=int)
     rows = [(w, k) for w in range(p.n_wp) for k in p.clearance.rows(q[w], CLEARANCE_WITHIN)[2]]
@@ -233,8 +238,9 @@ def clearance_pairs(p: PathNLP, q: np.ndarray) -> np.ndarray:
 
 
 def clearance_constraints(p: PathNLP, x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """d − margin ≥ 0 of the (waypoint, pair) rows (R,2): values (R,) [m], gradients in
-    their waypoint's joints (R,n) [m/rad]."""
+    """D − margin ≥ 0 of the (waypoint, pair) rows (R,2): values (R,) [m], gradients in
+    their waypoint's joints (R,n) [m/rad].
+    """
     if p.clearance is None or not len(rows):
         return np.zeros(0), np.zeros((0, p.kin.n))
     return p.clearance.rows_along(_split(p, x)[0], rows)
@@ -250,7 +256,8 @@ def _memo(cache: dict, name: str, x: np.ndarray, compute: Callable[[], Any]) -> 
 
 def _waypoint_rows(p: PathNLP, x: np.ndarray, exact_axis: list | None) -> tuple[np.ndarray, np.ndarray]:
     """(values, Jacobian blocks) of the rows of each waypoint: the pose residuals, then the
-    exact-axis conditions when `exact_axis` gives a frame per waypoint."""
+    exact-axis conditions when `exact_axis` gives a frame per waypoint.
+    """
     h, a = pose_constraints(p, x)
     if exact_axis is not None:
         e, de, _ = exact_axis_constraints(p, x, exact_axis)
@@ -261,7 +268,8 @@ def _waypoint_rows(p: PathNLP, x: np.ndarray, exact_axis: list | None) -> tuple[
 
 def _waypoint_row_bounds(p: PathNLP, x0: np.ndarray, exact_axis: list | None) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds of one waypoint's rows: the pose residuals = 0, then the exact-axis
-    equalities = 0 and its margins ≥ 0."""
+    equalities = 0 and its margins ≥ 0.
+    """
     lb, ub = np.zeros(len(p.pose_idx)), np.zeros(len(p.pose_idx))
     if exact_axis is None:
         return lb, ub
@@ -275,7 +283,8 @@ def _jacobian_layout(p: PathNLP, k: int, q_start: np.ndarray, nx: int) -> tuple:
     the linear rows, the clearance rows of the pairs near q_start (N,n) [rad]), evaluated by one
     callback with its sparse Jacobian, so casadi differentiates nothing itself. Returns (the
     number of rows, the linear rows (COO) or None, the clearance pairs, casadi's sparsity, the
-    column-major order of the triplets, the constant Jacobian entries)."""
+    column-major order of the triplets, the constant Jacobian entries).
+    """
     import casadi as ca
 
     n, nw = p.kin.n, p.n_wp
@@ -304,7 +313,8 @@ def _bounds(p: PathNLP, per_wp_lb: np.ndarray, per_wp_ub: np.ndarray,
             n_clear: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(lbg, ubg, lbx, ubx) of the whole-path problem, in `solve`'s row order: the rows of each
     waypoint (`per_wp_lb/ub`), the joint steps within their bounds less STEP_ROOM, the Kj steps
-    and bounds when scheduled, the linear rows, then the n_clear clearance rows (≥ 0)."""
+    and bounds when scheduled, the linear rows, then the n_clear clearance rows (≥ 0).
+    """
     nw = p.n_wp
     lbg = [np.tile(per_wp_lb, nw), -(1.0 - STEP_ROOM) * p.step.ravel()]
     ubg = [np.tile(per_wp_ub, nw), (1.0 - STEP_ROOM) * p.step.ravel()]
@@ -325,7 +335,8 @@ def _bounds(p: PathNLP, per_wp_lb: np.ndarray, per_wp_ub: np.ndarray,
 
 def _ipopt_options(max_iter: int, time_limit_s: float | None, stop: object) -> dict:
     """IPOPT's options for the whole-path problem: limited-memory Hessian, the tolerances named
-    above, the start kept (KEEP_START), the wall-time limit and the iteration callback `stop`."""
+    above, the start kept (KEEP_START), the wall-time limit and the iteration callback `stop`.
+    """
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.hessian_approximation": "limited-memory",
             "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
@@ -344,7 +355,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
     With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
     exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
-    turn the axis through a corner) and β alone is the objective."""
+    turn the axis through a corner) and β alone is the objective.
+    """
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -410,7 +422,8 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
 def _result(p: PathNLP, xs: np.ndarray, sol: dict, stats: dict, rows: tuple, clear_jac: np.ndarray,
             clear_rows: np.ndarray, axis: bool, t0: float) -> NLPResult:
     """The solve's `NLPResult` at IPOPT's point xs: the pose rows' largest residual, and the
-    stationarity with the clearance rows' share J_cᵀ λ_c added to the bound multipliers."""
+    stationarity with the clearance rows' share J_cᵀ λ_c added to the bound multipliers.
+    """
     n, nw, nx = p.kin.n, p.n_wp, len(xs)
     q, kj = _split(p, xs)
     h, a = rows
@@ -432,7 +445,8 @@ def stationarity(p: PathNLP, x: np.ndarray, pose_jac: np.ndarray, lam_g: np.ndar
     """‖∇f + J_gᵀ λ_g + λ_x‖∞: the first-order optimality (KKT) residual at x, for the
     multipliers of the constraints g = (pose residuals, joint steps[, Kj steps][, linear rows])
     and of the bounds (the clearance rows' share comes with `lam_x`), computed here from the
-    problem's own derivatives."""
+    problem's own derivatives.
+    """
     n, nw, k = p.kin.n, p.n_wp, pose_jac.shape[1]  # k: nonlinear constraint rows per waypoint
     grad = objective_and_gradient(p, x, axis=axis)[1].copy()
     lam_h = lam_g[: nw * k].reshape(nw, k)
@@ -469,7 +483,8 @@ def _difference_matrix(nw: int, n: int):
 
 def _stop_on_interrupt(nx: int, n_g: int):
     """IPOPT's intermediate callback (CasADi's `iteration_callback`): stop the solve once an
-    interrupting signal was received (`host.received`)."""
+    interrupting signal was received (`host.received`).
+    """
     import casadi as ca
 
     class Stop(ca.Callback):
@@ -503,7 +518,8 @@ def _callback(name: str, nx: int, out_sparsity, fn, jac_sparsity, jac_fn, raised
     """A casadi function of x (nx,) evaluated by numpy, with its Jacobian also by numpy.
     A KeyboardInterrupt (or SystemExit) that an evaluation raises is appended to `raised`
     (CasADi catches it and only ends the solve with "NonIpopt_Exception_Thrown"), for the
-    caller to raise again; an error ends the solve with that status, as before."""
+    caller to raise again; an error ends the solve with that status, as before.
+    """
     import casadi as ca
 
     def kept(f):

@@ -45,7 +45,8 @@ CSV_NAME, STUDY_NAME, HEATMAP_NAME, BEST_NAME = "placements.csv", "study.json", 
 @dataclass(frozen=True)
 class Placement:
     """One point of the grid: the path rotated by `rotation_deg` [deg] about the vertical
-    through the pivot, then shifted by `offset` [m, world]; with one stiffness setting."""
+    through the pivot, then shifted by `offset` [m, world]; with one stiffness setting.
+    """
 
     index: int
     offset: tuple[float, float, float]
@@ -65,7 +66,8 @@ class PlacementResult:
     recomputed by verify; the bound is what each waypoint alone can reach (computed when the
     axis check fails); all None when the placement is unreachable. A row screened out
     (`screened` bound_fails or dominated) has no trajectory: its `bound_max_deg` is the
-    screen's lower bound on every trajectory's max axis error (`study.screen`)."""
+    screen's lower bound on every trajectory's max axis error (`study.screen`).
+    """
 
     index: int
     setting: str
@@ -121,7 +123,8 @@ class PlacementResult:
 
 def grid(placement) -> list[Placement]:
     """Every placement of a task's `placement:` section, in index order: settings outermost,
-    then rotations, z, y and x (x varies fastest)."""
+    then rotations, z, y and x (x varies fastest).
+    """
     settings = placement.settings or [None]
     out = []
     for s, setting in enumerate(settings):
@@ -136,7 +139,8 @@ def grid(placement) -> list[Placement]:
 
 def grid_size(placement) -> str:
     """'36 placements (x 3 × y 3 × rotation_deg 2 × settings 2)': how many the grid gives and
-    from which axes (those with one value left out), for a message before the study starts."""
+    from which axes (those with one value left out), for a message before the study starts.
+    """
     axes = [(k, len(getattr(placement, k).grid())) for k in ("x", "y", "z", "rotation_deg")]
     axes.append(("settings", len(placement.settings or [None])))
     count = math.prod(n for _, n in axes)
@@ -146,7 +150,8 @@ def grid_size(placement) -> str:
 
 def beyond_reach_placements(task, resolved) -> list[int]:
     """Indices of the placements whose moved path leaves the arm's reach (`robots.beyond_reach`,
-    no IK): the check `gcss validate` makes of a `placement:` section."""
+    no IK): the check `gcss validate` makes of a `placement:` section.
+    """
     from pydantic import TypeAdapter
 
     from gcss_cli.api.resolve import reach_problems
@@ -174,7 +179,8 @@ def moved_task(task, resolved, placement: Placement) -> dict:
     orientation, both taken from the arm's q0 when omitted) are written out; the URDF path
     is made absolute, so the mapping means the same in any folder. The original placement
     keeps every number of the task as it was. `task` is the loaded task, `resolved` the
-    same task resolved against the robot (`api.pipeline.load_and_resolve`)."""
+    same task resolved against the robot (`api.pipeline.load_and_resolve`).
+    """
     t = task.model_dump(mode="json", exclude_none=True)
     pl = t.pop("placement")
     t.pop("output", None)
@@ -235,7 +241,8 @@ def moved_task(task, resolved, placement: Placement) -> dict:
 def solve_placement(placement: Placement, task: dict, base_dir: str) -> PlacementResult:
     """Solve one placement's task (what a Dask worker runs). The arm is loaded once per
     process (`robots.cache_arms`); `PathError` (the arm cannot follow the moved path) gives
-    an unreachable row."""
+    an unreachable row.
+    """
     from gcss_cli import optimize_task
     from gcss_cli.model.robots import cache_arms
 
@@ -293,14 +300,16 @@ class Study:
 
 def best_of(rows: list[PlacementResult]) -> PlacementResult | None:
     """The best row solved in full: passing first, then the smallest max and mean axis error,
-    then the lowest index (so ties do not depend on the order rows arrived in)."""
+    then the lowest index (so ties do not depend on the order rows arrived in).
+    """
     ok = [r for r in rows if r.reachable and r.screened == "solved"]
     return min(ok, key=lambda r: (not r.passed, r.axis_error_max_deg, r.axis_error_mean_deg, r.index), default=None)
 
 
 def study_tasks(task_file: Path) -> tuple[Any, Any, list[Placement], list[dict]]:
     """Load and check the task, and build every placement's task: (the task, it resolved,
-    the placements, their tasks). Bad input raises `GcssError` here, before any worker starts."""
+    the placements, their tasks). Bad input raises `GcssError` here, before any worker starts.
+    """
     from gcss_cli.api.pipeline import load_and_resolve
 
     task, _, resolved = load_and_resolve(task_file)
@@ -402,7 +411,8 @@ def _edges(values: list[float], single: float = 0.1) -> np.ndarray:
 def write_heatmap(study: Study, path: Path) -> Path:
     """One panel per (setting, z, rotation): the x–y offsets coloured by the max axis error
     [deg], unreachable cells grey and crossed, passing cells circled, the best starred and
-    the original placement framed."""
+    the original placement framed.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
