@@ -34,7 +34,7 @@ app.command()(verify)
 
 @app.command()
 @handles_errors
-def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
+def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]) -> None:
     """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
     waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation.
     """
@@ -84,9 +84,10 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
         from gcss_cli.errors import index_ranges
         from gcss_cli.study.place import beyond_reach_placements, grid_size
 
-        far = beyond_reach_placements(t, res)
-        out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(far)} move the path beyond the arm's reach "
-                                                             f"(placements {index_ranges(far)})" if far else ""))
+        leaving = beyond_reach_placements(t, res)
+        out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(leaving)} move the path beyond the arm's "
+                                                             f"reach (placements {index_ranges(leaving)})"
+                                                             if leaving else ""))
     if large:
         out.print(f"large: {size.text()}; `gcss optimize` goes ahead only with --yes or a solver.time_limit_s")
 
@@ -113,7 +114,7 @@ def place(
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/placements.png and DIR/best/plots/*.png")] = False,
     no_recording: Annotated[bool, typer.Option("--no-recording", help="skip DIR/best/recording.rrd")] = False,
     no_screen: Annotated[bool, typer.Option("--no-screen", help="solve every placement in full (no bound screens any out)")] = False,
-):
+) -> None:
     """A placement study: the task with its path moved over the grid of its placement: section
     (offsets, rotations about the vertical, stiffness settings), on Dask. Each placement is screened
     first (reachability, a bound on its axis error); those that could pass or be the best are solved in full.

@@ -23,6 +23,8 @@ RESTARTS = 8
 
 @dataclass
 class Baseline:
+    """The plain IK's joint trajectory: what the arm does without null-space reconfiguration."""
+
     q: np.ndarray  # (N,n) [rad]
     residual: np.ndarray  # (N,) final IK residual norm
 
@@ -65,7 +67,8 @@ def track(res: Resolved, seed: int = 0) -> Baseline:
     return Baseline(q=q, residual=resid)
 
 
-def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float]], ball) -> str:
+def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float]],
+                        ball: tuple[np.ndarray, float] | None) -> str:
     """Which waypoints, where, and how far the arm stays from them."""
     path = res.path
     idx = [i for i, _, _ in unreachable]
@@ -73,6 +76,7 @@ def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float
     for i, miss, err in unreachable[:3]:
         at = [round(float(v), 4) for v in path.position[i]]
         if np.isnan(err):
+            assert ball is not None  # a NaN error marks a waypoint refused by the reach ball
             lines.append(f"waypoint {i} at {at} m lies {miss:.3g} m beyond the arm's reach "
                          f"(at most {ball[1]:.3g} m from {[round(float(v), 3) for v in ball[0]]})")
         else:

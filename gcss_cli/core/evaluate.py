@@ -7,6 +7,7 @@ used alike for the baseline, the optimised result and `verify`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,8 @@ class Evaluation:
     # (first order: the largest singular value of ∂u/∂q times it)
     axis_turn_deg: np.ndarray | None = None
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
+        """The figures report.json keeps: axis error max/mean/p95 [deg], β, held pose errors."""
         e = self.axis_error_deg
         return {
             "axis_error_deg": {"max": float(e.max()), "mean": float(e.mean()), "p95": float(np.percentile(e, 95))},
@@ -78,7 +80,8 @@ def axis_turn_deg(res: Resolved, q: np.ndarray, kj: np.ndarray, joint_error_rad:
     kj = kj_per_waypoint(kj, len(q))
     du = ellipse.axis_derivative(ellipse.decompose(ellipse.compliance(js, kj)),
                                  ellipse.compliance_derivative(js, djs, kj))
-    return np.rad2deg(np.linalg.norm(du, ord=2, axis=(-2, -1)) * joint_error_rad)
+    turn: np.ndarray = np.rad2deg(np.linalg.norm(du, ord=2, axis=(-2, -1)) * joint_error_rad)
+    return turn
 
 
 def kj_per_waypoint(kj: np.ndarray, n_wp: int) -> np.ndarray:
@@ -105,7 +108,7 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray, axis_turn: bool = Fal
         eep[i] = k.position
     e = ellipse.decompose(ellipse.compliance(js, kj))
     theta = ellipse.axis_angle(e.major, res.desired)
-    beta = ellipse.beta(e.ratio, res.alpha)
+    beta = np.asarray(ellipse.beta(e.ratio, res.alpha))
     held = res.pose_idx
     pos_held = held[held < 3]
     rot_held = held[held >= 3] - 3
@@ -114,7 +117,7 @@ def evaluate(res: Resolved, q: np.ndarray, kj: np.ndarray, axis_turn: bool = Fal
         theta_deg=theta_deg,
         axis_error_deg=theta_deg if res.mode == "along" else 90.0 - theta_deg,
         beta=beta, ratio=e.ratio, lambda_max=e.lambda_max, lambda_min=e.lambda_min,
-        objective=ellipse.objective(theta, beta, res.mode), major_axis=e.major @ res.sel, axes=res.sel.T @ e.vectors,
+        objective=np.asarray(ellipse.objective(theta, beta, res.mode)), major_axis=e.major @ res.sel, axes=res.sel.T @ e.vectors,
         stiffness=1.0 / e.sigma,
         position_error=perr, rotation_error=rerr,
         held_position_error_m=np.linalg.norm(perr[:, pos_held], axis=1) if pos_held.size else np.zeros(n_wp),

@@ -20,25 +20,29 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.problem import WaypointProblem
-from gcss_cli.core.setting import Resolved
+from gcss_cli.core.setting import Resolved, SolverSettings
 from gcss_cli.core.sqp import solve_gn_sqp
 from gcss_cli.core.sweep import problem_at
 from gcss_cli.model import ellipse
+from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.kinematics import kinematics
 
 
 @dataclass
 class InitialStiffness:
+    """Eq. 13's result: the chosen Kj, the waypoints it was chosen on and their configurations."""
+
     kj: np.ndarray  # (n,) chosen joint stiffness [N·m/rad]
     waypoints: np.ndarray  # indices used in Eq. 13
     q: np.ndarray  # (k,n) configurations found at those waypoints [rad]
     objective: float  # Eq. 13 with the exact f of Eq. 9/10
-    starts: list[dict]  # per start: kj, objective, success, iterations
+    starts: list[dict[str, Any]]  # per start: kj, objective, success, iterations
     time_s: float
 
 
@@ -64,13 +68,14 @@ def _subset(res: Resolved, idx: np.ndarray) -> Resolved:
     return replace(res, path=path, desired=res.desired[idx])
 
 
-def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver) -> tuple:
+def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+           solver: SolverSettings) -> tuple[np.ndarray, np.ndarray, bool, int, float]:
     """Scipy SLSQP on the stacked problem: g = ‖r‖², ∇g = 2 Jᵣᵀ r (analytic).
     Returns (Kj, q (k×n), success, iterations, constraint violation).
     """
     from scipy.optimize import minimize
 
-    def fun(x):
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         r, jac = stacked.residual(x)
         return float(r @ r), 2.0 * jac.T @ r
 
@@ -95,7 +100,9 @@ class StackedProblem:
     h(x) their pose constraints (no Kj columns).
     """
 
-    def __init__(self, problems: list[WaypointProblem], n: int):
+    clearance: Clearance | None = None  # Eq. 13 is solved without the scene
+
+    def __init__(self, problems: list[WaypointProblem], n: int) -> None:
         self.problems, self.n, self.k = problems, n, len(problems)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,6 +110,7 @@ class StackedProblem:
         return np.exp(x[:self.n]), x[self.n:].reshape(self.k, self.n)
 
     def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The stacked residual r (Σk_j,) and ∂r/∂x (Σk_j, n + k·n)."""
         kj, qs = self.split(x)
         n, diag = self.n, np.arange(self.n)
         rs, rows = [], []
@@ -114,6 +122,7 @@ class StackedProblem:
             dlog[:, diag, diag] = -0.5 * js
             r, dr = ellipse.residual_and_jacobian(js, np.concatenate([dlog, pr._djs(pr.kin(qs[j]))], axis=2), kj,
                                                   pr.desired, pr.mode, pr.alpha)
+            assert dr is not None  # asked for with the derivatives
             block = np.zeros((len(r), len(x)))
             block[:, :n] = dr[:, :n]
             block[:, n + j * n:n + (j + 1) * n] = dr[:, n:]
@@ -128,10 +137,12 @@ class StackedProblem:
                                                              pr.alpha)[0] for j, pr in enumerate(self.problems)])
 
     def constraint(self, x: np.ndarray) -> np.ndarray:
+        """The waypoints' pose residuals, stacked."""
         _, qs = self.split(x)
         return np.concatenate([pr.constraint(qs[j]) for j, pr in enumerate(self.problems)])
 
     def constraint_jac(self, x: np.ndarray) -> np.ndarray:
+        """Their Jacobian: block j in q_j's columns, none in log Kj's."""
         _, qs = self.split(x)
         n = self.n
         blocks = [pr.constraint_jac(qs[j]) for j, pr in enumerate(self.problems)]
@@ -141,6 +152,18 @@ class StackedProblem:
             a[j * m:(j + 1) * m, n + j * n:n + (j + 1) * n] = b
         return a
 
+    def clearance_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """No clearance rows (no scene in Eq. 13)."""
+        return np.zeros(0), np.zeros((0, len(x)))
+
+    def clearance_step_free(self, x: np.ndarray, dx: np.ndarray) -> bool:
+        """Always free: no scene."""
+        return True
+
+    def clearance_gap(self, x: np.ndarray) -> float:
+        """+inf: no scene."""
+        return float("inf")
+
 
 def held_objective(res: Resolved, idx: np.ndarray, q: np.ndarray, logk: np.ndarray) -> np.ndarray:
     """Eq. 13 (exact f, Eq. 8–11) with the configurations held at q (k×n), for many
@@ -149,7 +172,8 @@ def held_objective(res: Resolved, idx: np.ndarray, q: np.ndarray, logk: np.ndarr
     js = np.stack([res.sel @ kinematics(res.arm, q[j]).jv for j in range(len(idx))])  # k×m×n
     e = ellipse.decompose(ellipse.compliance(js, np.exp(logk)[:, None, :]))  # (s, k) ellipses
     theta = ellipse.theta(e.major, res.desired[idx])
-    return ellipse.objective(theta, ellipse.beta(e.ratio, res.alpha), res.mode).sum(axis=1)
+    f: np.ndarray = np.asarray(ellipse.objective(theta, ellipse.beta(e.ratio, res.alpha), res.mode)).sum(axis=1)
+    return f
 
 
 def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> InitialStiffness:
@@ -169,7 +193,9 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
     n = res.arm.n
     idx = eq13_waypoints(res.path.n, s.initial_stiffness_waypoints)
     q_held = q_baseline[idx]
-    logb = np.log(res.kj_bounds)
+    assert res.kj_bounds is not None  # resolved before this stage (the task's or the arm's)
+    kj_bounds = res.kj_bounds
+    logb = np.log(kj_bounds)
     rng = np.random.default_rng(seed)
     draws = np.vstack([logb.mean(axis=1), rng.uniform(logb[:, 0], logb[:, 1], size=(SEED_SAMPLES, n))])
     held = held_objective(res, idx, q_held, draws)
@@ -181,8 +207,9 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
     sub = _subset(res, idx)
     starts = []
 
-    def record(logk0, kj, qs, ok, nit, viol, solver_name):
-        kj = np.clip(kj, res.kj_bounds[:, 0], res.kj_bounds[:, 1])  # exp(log) round-off at a bound
+    def record(logk0: np.ndarray, kj: np.ndarray, qs: np.ndarray, ok: bool, nit: int, viol: float,
+               solver_name: str) -> None:
+        kj = np.clip(kj, kj_bounds[:, 0], kj_bounds[:, 1])  # exp(log) round-off at a bound
         ev = evaluate(sub, qs, kj)
         f = float(ev.objective.sum()) if viol <= s.ctol else np.inf
         starts.append({"kj_seed": np.exp(logk0).tolist(), "kj": kj.tolist(), "objective": f,
@@ -214,6 +241,6 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
                             starts=starts, time_s=time.perf_counter() - t0)
 
 
-def _rank(start: dict) -> tuple[float, float]:
+def _rank(start: dict[str, Any]) -> tuple[float, float]:
     """Lower Eq. 13 first (values in the same TIE-wide bin equal), then the larger mean β."""
     return (np.floor(start["objective"] / TIE) if np.isfinite(start["objective"]) else np.inf, -start["beta_mean"])

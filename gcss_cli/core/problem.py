@@ -5,6 +5,7 @@ their analytic derivatives at joint angles q, with the kinematics cached per q.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -12,6 +13,19 @@ from gcss_cli.model import ellipse
 from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.kinematics import Kin, kinematics, linear_jacobian_derivative, pose_residual, pose_residual_jacobian
 from gcss_cli.model.robots import Arm
+
+# `ellipse.exact_axis_conditions`: the equalities, the margins and their Jacobians (None unasked)
+ExactAxis = tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]
+
+
+class PoseConstraints(Protocol):
+    """Anything with the held pose's residual h(q) and its Jacobian ∂h/∂q."""
+
+    def constraint(self, q: np.ndarray) -> np.ndarray:
+        """The residual h(q) (k,)."""
+
+    def constraint_jac(self, q: np.ndarray) -> np.ndarray:
+        """∂h/∂q (k,n)."""
 
 
 @dataclass
@@ -32,57 +46,69 @@ class WaypointProblem:
 
     def __init__(self, arm: Arm, sel: np.ndarray, kj: np.ndarray, mode: str, alpha: float,
                  target_p: np.ndarray, target_R: np.ndarray, desired: np.ndarray, pose_idx: np.ndarray,
-                 clearance: Clearance | None = None, activation: float = 0.05):
+                 clearance: Clearance | None = None, activation: float = 0.05) -> None:
         self.arm, self.sel, self.kj, self.mode, self.alpha = arm, sel, kj, mode, alpha
         # the scene's pairs closer than margin + activation [m] are inequality constraints
         self.clearance, self.activation = clearance, activation
-        self._rows_of: tuple | None = None  # (q key, clearance rows) last computed
+        self._rows_of: tuple[bytes, tuple[np.ndarray, np.ndarray]] | None = None  # (q key, clearance rows) last computed
         self._rows = np.argmax(sel, axis=1)  # S picks rows of J_v: index them instead of multiplying
         self.target_p, self.target_R, self.desired, self.pose_idx = target_p, target_R, desired, pose_idx
         self._q: np.ndarray | None = None
         self._key = b""
-        self._h, self._h_of = None, None  # pose residual and the Kin it belongs to
-        self._axis: tuple | None = None  # (Kin, frame, exact_axis_conditions, margin) last computed
-        self._ellipse: tuple | None = None  # (Kin, kj, Ellipse) last computed
+        self._h: np.ndarray = np.zeros(0)  # pose residual ...
+        self._h_of: Kin | None = None  # ... and the Kin it belongs to
+        # (Kin, frame, exact_axis_conditions, (margin, ratio)) last computed
+        self._axis: tuple[Kin, tuple[np.ndarray, np.ndarray], ExactAxis, tuple[float, float]] | None = None
+        self._ellipse: tuple[Kin, np.ndarray, ellipse.Ellipse] | None = None  # (Kin, kj, Ellipse) last computed
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
         self._g = 0.0
-        self._grad = None
+        self._grad = np.zeros(arm.n)
 
     def kin(self, q: np.ndarray) -> Kin:
+        """The kinematics at q (n,) [rad], computed once per q."""
         key = np.asarray(q, dtype=float).tobytes()  # cheaper than array_equal on 7 floats
         if key != self._key:
             self._key, self._q = key, np.array(q, dtype=float)
             self._kin = kinematics(self.arm, self._q)
             self._grad_kj = None
+        assert self._kin is not None  # set with the key, which starts empty
         return self._kin
 
     def js(self, q: np.ndarray) -> np.ndarray:
         """Task-space Jacobian J_S = S·J_v (m×n) [m/rad]."""
-        return self.kin(q).jv[self._rows]
+        js: np.ndarray = self.kin(q).jv[self._rows]
+        return js
 
     def value_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """The surrogate g(q) and ∇g (n,) [1/rad], cached per q and Kj."""
         k = self.kin(q)
         if self._grad_kj is not self.kj:
-            self._g, self._grad = ellipse.surrogate_and_gradient(
+            g, grad = ellipse.surrogate_and_gradient(
                 k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode, self.alpha
             )
+            assert grad is not None  # asked for with ∂J_S/∂q
+            self._g, self._grad = float(g), grad
             self._grad_kj = self.kj
         return self._g, self._grad
 
     def value(self, q: np.ndarray) -> float:
+        """The surrogate g(q)."""
         return self.value_and_grad(q)[0]
 
     def grad(self, q: np.ndarray) -> np.ndarray:
+        """∇g(q) (n,) [1/rad]."""
         return self.value_and_grad(q)[1]
 
     def constraint(self, q: np.ndarray) -> np.ndarray:
+        """The held pose components' residual h(q) (k,) [m, rad]."""
         k = self.kin(q)
         if self._h_of is not k:  # solvers ask for h at the same q several times
             self._h, self._h_of = pose_residual(k, self.target_p, self.target_R, self.pose_idx), k
         return self._h
 
     def constraint_jac(self, q: np.ndarray) -> np.ndarray:
+        """∂h/∂q (k,n) [m/rad, 1]."""
         return pose_residual_jacobian(self.kin(q), self.target_R, self.pose_idx)
 
     def clearance_rows(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +144,10 @@ class WaypointProblem:
     def residual(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Gauss–Newton residual r (‖r‖² = surrogate) and ∂r/∂q."""
         k = self.kin(q)
-        return ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
-                                             self.alpha, self.decomposition(q))
+        r, jac = ellipse.residual_and_jacobian(k.jv[self._rows], self._djs(k), self.kj, self.desired, self.mode,
+                                               self.alpha, self.decomposition(q))
+        assert jac is not None  # asked for with ∂J_S/∂q
+        return r, jac
 
     def residual_value(self, q: np.ndarray) -> np.ndarray:
         """R alone, without its derivative (cheaper: no ∂J/∂q)."""
@@ -139,7 +167,7 @@ class WaypointProblem:
         return hit[2]
 
     def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True,
-                   margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO):
+                   margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO) -> ExactAxis:
         """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`
         and the margins `margin` (a plane) and `ratio` (3-D).
         Computed once a point and frame: SLSQP asks for the equalities and the margins, then
@@ -157,7 +185,8 @@ class WaypointProblem:
 
     def _djs(self, k: Kin) -> np.ndarray:
         """∂J_S/∂q (m×n×n): the stiffness-space rows of ∂J_v/∂q."""
-        return linear_jacobian_derivative(k)[self._rows]
+        djs: np.ndarray = linear_jacobian_derivative(k)[self._rows]
+        return djs
 
     def axis_error_deg(self, q: np.ndarray) -> float:
         """Axis error [deg] by its definition (Eq. 8; θ or 90° − θ), not the surrogate."""
@@ -165,7 +194,7 @@ class WaypointProblem:
         return float(np.rad2deg(ellipse.axis_error(ellipse.axis_angle(major, self.desired), self.mode)))
 
 
-def project_to_pose(prob, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,
+def project_to_pose(prob: PoseConstraints, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int = 3,
                     tol: float = 1e-12) -> np.ndarray:
     """Minimum-norm Newton steps on the pose constraints h(q) = 0 alone, clipped to [lo, hi]:
     a feasible point in the same null-space branch, without objective derivatives.

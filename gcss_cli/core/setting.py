@@ -85,14 +85,18 @@ class Resolved:
 
     @property
     def scheduled(self) -> bool:
+        """Whether Kj changes along the path (a schedule, within `kj_rate`)."""
         return self.kj_rate is not None
 
     def kj_steps(self) -> np.ndarray:
         """(N−1, n) largest change of Kj between consecutive waypoints [N·m/rad]."""
         assert self.kj_rate is not None
         dt = np.diff(self.path.t) if self.path.timed else np.ones(self.path.n - 1)
-        return dt[:, None] * self.kj_rate[None, :]
+        steps: np.ndarray = dt[:, None] * self.kj_rate[None, :]
+        return steps
 
     @property
     def desired_world(self) -> np.ndarray:
-        return self.desired @ self.sel
+        """The desired direction per waypoint in world coordinates (N,3), unit."""
+        world: np.ndarray = self.desired @ self.sel
+        return world

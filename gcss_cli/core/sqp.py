@@ -17,10 +17,41 @@ solver) stays available as `solver.method: slsqp`.
 from __future__ import annotations
 
 import time
+from typing import Protocol
 
 import numpy as np
 
-from gcss_cli.core.problem import WaypointProblem, WaypointResult, project_to_pose
+from gcss_cli.core.problem import WaypointResult, project_to_pose
+from gcss_cli.model.clearance import Clearance
+
+
+class LeastSquaresProblem(Protocol):
+    """What `solve_gn_sqp` asks of a problem in x (p,): min ‖r(x)‖² s.t. h(x) = 0, with the
+    clearance rows c(x) ≥ 0 where `clearance` is not None (`problem.WaypointProblem`).
+    """
+
+    clearance: Clearance | None
+
+    def residual(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The residual r (k,) and ∂r/∂x (k,p)."""
+
+    def residual_value(self, x: np.ndarray) -> np.ndarray:
+        """R (k,) alone, for a trial point."""
+
+    def constraint(self, x: np.ndarray) -> np.ndarray:
+        """The equality constraints h (c,)."""
+
+    def constraint_jac(self, x: np.ndarray) -> np.ndarray:
+        """∂h/∂x (c,p)."""
+
+    def clearance_rows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The clearance rows c (k,) [m] and ∂c/∂x (k,p) of the pairs near their margin."""
+
+    def clearance_step_free(self, x: np.ndarray, dx: np.ndarray) -> bool:
+        """Whether no clearance row can bind along the step dx."""
+
+    def clearance_gap(self, x: np.ndarray) -> float:
+        """The least distance over the margin [m] of the pairs near it."""
 
 # ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
 # far below any axis-error threshold (the reported θ is always recomputed exactly).
@@ -77,7 +108,8 @@ def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, fre
     return dq, lam
 
 
-def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
+def _bounded_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> np.ndarray:
     """The step of the bound-constrained QP, by a primal active set from dq = 0: move
     towards the equality-constrained step until a bound blocks, fix that variable there;
     release a fixed one whose multiplier says the model would rather move it inside.
@@ -118,7 +150,8 @@ def _bounded_step(rr, rhs, a, h, q, lo, hi) -> np.ndarray:
     return dq
 
 
-def _clear_step(rr, rhs, a, h, q, lo, hi, c: np.ndarray, g: np.ndarray) -> np.ndarray:
+def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q: np.ndarray, lo: np.ndarray,
+                hi: np.ndarray, c: np.ndarray, g: np.ndarray) -> np.ndarray:
     """The step of the QP with the clearance rows c + g·dq ≥ 0 as well (c (k,) [m], g (k,n)):
     a working set of rows held as equalities, starting from those active or violated now;
     a row the step would violate joins it, a row whose multiplier says the model would
@@ -145,25 +178,26 @@ def _clear_step(rr, rhs, a, h, q, lo, hi, c: np.ndarray, g: np.ndarray) -> np.nd
     return dq
 
 
-def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10, start_tol: float | None = None):
+def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10,
+                 start_tol: float | None = None) -> WaypointResult:
     """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
     first projected onto the pose to within `start_tol` (default ctol).
     """
     t0 = time.perf_counter()
     q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
                         tol=ctol if start_tol is None else start_tol)
-    r, jr = prob.residual(q)
+    r, jr_now = prob.residual(q)
+    jr: np.ndarray | None = jr_now  # None at an accepted trial point until the next iteration needs it
     h = prob.constraint(q)
     f = float(r @ r)
     message, success, it, mu = "iteration limit", False, 0, MU
     hmax0 = _hmax(h)
-    clear = getattr(prob, "clearance", None) is not None
+    clear = prob.clearance is not None
     gap = prob.clearance_gap(q) if clear else np.inf  # least d − margin [m] of the pairs near the margin
     if f < F_SMALL and hmax0 <= ctol and gap >= -CLEAR_TOL:  # warm start already optimal
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
-    lazy = hasattr(prob, "residual_value")  # trial points: r first, ∂r only if the solve goes on
     f_window = f  # ‖r‖² STALL_ITERATIONS iterations ago
     for it in range(1, maxiter + 1):
         if jr is None:
@@ -172,7 +206,7 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
         jtj = jr.T @ jr
         scale = 1.0 + np.trace(jtj)
         rhs = -jr.T @ r
-        c = g = None  # the clearance rows at q, computed once a step could meet one
+        rows: tuple[np.ndarray, np.ndarray] | None = None  # the clearance rows at q, once a step could meet one
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
         accepted = stationary = False
@@ -182,16 +216,16 @@ def solve_gn_sqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: 
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
             # where no clearance row can be active or met by dq, the rows leave the step as it is
             if clear and not prob.clearance_step_free(q, dq):
-                if c is None:
-                    c, g = prob.clearance_rows(q)
-                if c.size:
-                    dq = _clear_step(rr, rhs, a, h, q, lo, hi, c, g)
+                if rows is None:
+                    rows = prob.clearance_rows(q)
+                if rows[0].size:
+                    dq = _clear_step(rr, rhs, a, h, q, lo, hi, *rows)
             lin = r + jr @ dq
             if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f and gap >= -CLEAR_TOL:
                 stationary = True  # the model at the current damping promises nothing more
                 break
             q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
-            r_try, jr_try = (prob.residual_value(q_try), None) if lazy else prob.residual(q_try)
+            r_try, jr_try = prob.residual_value(q_try), None  # r first, ∂r only if the solve goes on
             h_try = prob.constraint(q_try)
             f_try = float(r_try @ r_try)
             feasible = _hmax(h_try) <= max(ctol, _hmax(h))

@@ -11,16 +11,25 @@ previous waypoint's optimum.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gcss_cli.core.problem import WaypointProblem, WaypointResult, project_to_pose
-from gcss_cli.core.setting import Resolved
+from gcss_cli.core.setting import Resolved, SolverSettings
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
+
+Progress = Callable[[int, int], None]  # (waypoints done, of how many)
 
 
 @dataclass
 class Optimized:
+    """A joint trajectory from the trajectory method, with each waypoint's solve."""
+
     q: np.ndarray  # (N,n) [rad]
     waypoints: list[WaypointResult]
     # the global searches' lowest-error sample at each waypoint [rad], when they ran: seeds
@@ -28,19 +37,22 @@ class Optimized:
     sampled_q: np.ndarray | None = None  # (N,n)
     chosen: str = "sweep"  # the stage of the method whose trajectory is the result
     chosen_search: int | None = None  # and the global search it belongs to (1, 2, …), if any
-    stages: list[dict] = field(default_factory=list)  # what each stage of the method produced
+    stages: list[dict[str, Any]] = field(default_factory=list)  # what each stage of the method produced
     budget_ended: bool = False  # solver.time_limit_s stopped the search
 
     @property
     def iterations(self) -> np.ndarray:
+        """Solver iterations per waypoint (N,)."""
         return np.array([w.iterations for w in self.waypoints])
 
     @property
     def failures(self) -> list[int]:
+        """The waypoints whose solve failed."""
         return [i for i, w in enumerate(self.waypoints) if not w.success]
 
 
 def problem_at(res: Resolved, i: int, kj: np.ndarray) -> WaypointProblem:
+    """Waypoint i's problem (Eq. 7–12) at joint stiffness kj (n,) [N·m/rad]."""
     p = res.path
     return WaypointProblem(res.arm, res.sel, kj, res.mode, res.alpha, p.position[i], p.rotation[i],
                            res.desired[i], res.pose_idx, res.clearance, res.clearance_activation)
@@ -50,7 +62,8 @@ def step_limit(res: Resolved, i: int, j: int | None = None) -> np.ndarray:
     """Largest joint change allowed between waypoints j (default i−1) and i [rad]."""
     j = i - 1 if j is None else j
     if res.path.timed:
-        return res.arm.velocity_limit * abs(res.path.t[i] - res.path.t[j])
+        step: np.ndarray = res.arm.velocity_limit * abs(res.path.t[i] - res.path.t[j])
+        return step
     return np.full(res.arm.n, res.solver.jump_threshold_rad)
 
 
@@ -108,7 +121,8 @@ class DifferenceLimit:
     def values(self, q: np.ndarray) -> np.ndarray:
         """(N − order, n) the finite differences of q (N, n)."""
         rows = len(self.coeff)
-        return sum(self.coeff[:, m, None] * q[m:m + rows] for m in range(self.order + 1))
+        diff: np.ndarray = sum(self.coeff[:, m, None] * q[m:m + rows] for m in range(self.order + 1))
+        return diff
 
 
 def difference_limits(res: Resolved) -> list[DifferenceLimit]:
@@ -144,7 +158,7 @@ def difference_limits(res: Resolved) -> list[DifferenceLimit]:
     return out
 
 
-def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple | None:
+def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple[csr_matrix, np.ndarray] | None:
     """The difference bounds as linear rows over the stacked q (N·n): (L (r, N·n) scipy sparse,
     bound (r,)); None without bounds.
     """
@@ -211,11 +225,11 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
     x0 = np.clip(q_init, lo, hi)
     constraints = [{"type": "eq", "fun": prob.constraint, "jac": prob.constraint_jac}]
     if prob.clearance is not None:  # the least clearance of the pairs near the margin, ≥ 0
-        def gap(q):
+        def gap(q: np.ndarray) -> np.ndarray:
             c, _ = prob.clearance_rows(q)
             return np.array([c.min() if c.size else prob.activation])
 
-        def gap_jac(q):
+        def gap_jac(q: np.ndarray) -> np.ndarray:
             c, g = prob.clearance_rows(q)
             return g[[int(np.argmin(c))]] if c.size else np.zeros((1, len(q)))
 
@@ -228,7 +242,7 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
                           constraint_violation=viol, time_s=time.perf_counter() - t0)
 
 
-def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver,
+def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver: SolverSettings,
                    zero_residual: bool = False) -> WaypointResult:
     """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp.
     `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper).
@@ -244,9 +258,9 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
                         ctol=min(1e-10, solver.ctol), start_tol=ZERO_RESIDUAL_START_TOL if zero_residual else None)
 
 
-def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.ndarray,
+def sweep(res: Resolved, kj: np.ndarray, order: Sequence[int], q_first: np.ndarray, out_q: np.ndarray,
           results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
-          progress=None, guide: np.ndarray | None = None) -> None:
+          progress: Progress | None = None, guide: np.ndarray | None = None) -> None:
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
     each bounded by the step limit from the previous one; fills out_q and results. Each
     solve starts from the previous solution extrapolated along the path, or from
@@ -265,7 +279,7 @@ def sweep(res: Resolved, kj: np.ndarray, order, q_first: np.ndarray, out_q: np.n
         start = q_first if q_prev is None else q_prev
         if guide is not None:
             start = guide[i]
-        elif q_before is not None:
+        elif q_before is not None and q_prev is not None:
             start = 2.0 * q_prev - q_before  # first-order extrapolation along the path
         # within the difference bounds where the pose can be held there, else the step bounds only
         # (the pose first: the controller's checks then name the acceleration)
@@ -292,7 +306,7 @@ def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimize
     return Optimized(q=q, waypoints=[results[i] for i in range(len(q))])
 
 
-def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress=None,
+def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress: Progress | None = None,
            guide: np.ndarray | None = None) -> Optimized:
     """The paper's scheme: from the IK solution of the first waypoint, each waypoint
     warm-started from the previous optimum (or from `guide`, see `sweep`).

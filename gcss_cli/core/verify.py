@@ -5,6 +5,7 @@ it against the task's thresholds. Used after optimise and by `gcss verify`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -22,25 +23,31 @@ BIND_TOL = 1e-4  # [m] a pair within this of the margin binds (its constraint is
 
 @dataclass
 class Check:
+    """One verify check: its name, whether it passed, the value found against its limit."""
+
     name: str
     passed: bool
     value: float
     limit: float
     detail: str = ""
-    extra: dict = field(default_factory=dict)  # more of the check's findings, for report.json
+    extra: dict[str, Any] = field(default_factory=dict)  # more of the check's findings, for report.json
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
+        """The check as report.json writes it (its extra findings merged in)."""
         return {"name": self.name, "passed": self.passed, "value": self.value, "limit": self.limit,
                 "detail": self.detail, **self.extra}
 
 
 @dataclass
 class Verification:
+    """The verify stage's checks and the evaluation they were made on."""
+
     checks: list[Check]
     evaluation: Evaluation
 
     @property
     def passed(self) -> bool:
+        """Whether every check passed."""
         return all(c.passed for c in self.checks)
 
 

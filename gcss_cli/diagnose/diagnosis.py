@@ -31,13 +31,17 @@ from gcss_cli.diagnose.reachable import (
 
 @dataclass
 class Diagnosis:
+    """What the report says of a missed axis: the per-waypoint bound, branch jumps, the sharpest
+    corner and the exact-axis branch, each with the setting that would make room (or None).
+    """
+
     bound_deg: np.ndarray  # (N,) lowest axis error found for each waypoint alone [deg]
     bound_q: np.ndarray  # (N,n) where [rad]
     bound_jumps: BranchJumps | None
     axis_turn: AxisTurn | None
-    corner_room: tuple | None
+    corner_room: tuple[str, float, float] | None  # (setting, value that makes room, the task's)
     exact_branch: ExactBranch | None
-    exact_branch_room: tuple | None
+    exact_branch_room: tuple[str, float, float] | None
 
 
 def diagnose(res: Resolved, kj: np.ndarray, opt: Optimized, axis_error_deg: np.ndarray,

@@ -8,11 +8,12 @@ whether the limit is the robot and Kj (the estimate itself is high) or the traje
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from gcss_cli.core.problem import project_to_pose, stack_blocks
+from gcss_cli.core.problem import WaypointProblem, project_to_pose, stack_blocks
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import problem_at, solve_waypoint, step_limit, step_ratios
 from gcss_cli.model import ellipse
@@ -22,6 +23,8 @@ from gcss_cli.strategy.exact import exact_step
 
 @dataclass
 class WaypointBound:
+    """The lowest axis error found for each waypoint solved alone, and where."""
+
     best_axis_error_deg: np.ndarray  # (N,) lowest axis error found for each waypoint alone
     q: np.ndarray  # (N,n) where it was found
 
@@ -177,34 +180,45 @@ PAIR_STARTS = 30  # multi-start of the closest exact pair (`closest_exact_pair` 
 PAIR_MAXITER = 40
 
 
-def pair_conditions(res: Resolved, kj: np.ndarray, k: int, width: int):
+def _asked(jacobian: np.ndarray | None) -> np.ndarray:
+    """A Jacobian of `exact_axis` asked for with its derivatives (never None then)."""
+    assert jacobian is not None
+    return jacobian
+
+
+Conditions = Callable[[np.ndarray], np.ndarray]  # x ↦ values, or x ↦ their Jacobian
+
+
+def pair_conditions(res: Resolved, kj: np.ndarray, k: int,
+                    width: int) -> tuple[Conditions, Conditions, Conditions, Conditions] | None:
     """The pose and the major axis held exactly (`ellipse.exact_axis_conditions`) at waypoints
     k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
     margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
     in 3-D).
     """
-    frames = [ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1)]
-    if any(f is None for f in frames):
+    frame_k, frame_k1 = (ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1))
+    if frame_k is None or frame_k1 is None:
         return None
+    frames = (frame_k, frame_k1)
     n = res.arm.n
     probs = [problem_at(res, i, kj) for i in (k, k + 1)]
 
-    def each(x):
+    def each(x: np.ndarray) -> Iterator[tuple[WaypointProblem, tuple[np.ndarray, np.ndarray], np.ndarray]]:
         return zip(probs, frames, (x[:n], x[n:2 * n]))
 
-    def eq(x):
+    def eq(x: np.ndarray) -> np.ndarray:
         return np.concatenate([part for p, f, q in each(x)
                                for part in (p.constraint(q), p.exact_axis(q, f, grad=False)[0])])
 
-    def eq_jac(x):
-        return stack_blocks([np.vstack([p.constraint_jac(q), p.exact_axis(q, f)[2]]) for p, f, q in each(x)], n,
-                            width=width)
+    def eq_jac(x: np.ndarray) -> np.ndarray:
+        return stack_blocks([np.vstack([p.constraint_jac(q), _asked(p.exact_axis(q, f)[2])]) for p, f, q in each(x)],
+                            n, width=width)
 
-    def margins(x):
+    def margins(x: np.ndarray) -> np.ndarray:
         return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
 
-    def margins_jac(x):
-        return stack_blocks([p.exact_axis(q, f)[3] for p, f, q in each(x)], n, width=width)
+    def margins_jac(x: np.ndarray) -> np.ndarray:
+        return stack_blocks([_asked(p.exact_axis(q, f)[3]) for p, f, q in each(x)], n, width=width)
 
     return eq, eq_jac, margins, margins_jac
 
@@ -229,21 +243,21 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     # joints without a velocity limit, or that move nothing that counts (`free_joints`), are left out
     scale = np.where(free_joints(arm, res.pose_idx), np.inf, step_limit(res, k + 1))
 
-    def parts(x):
+    def parts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return x[:n], x[n:2 * n]
 
     # x = (q_k, q_k+1, t): minimise t with |q_k − q_k+1| ≤ t · step bound, per joint
     d = np.zeros((n, 2 * n + 1))
     d[:, :n], d[:, n:2 * n] = np.diag(1 / scale), -np.diag(1 / scale)
 
-    def ineq(x):
+    def ineq(x: np.ndarray) -> np.ndarray:
         return np.concatenate([margins(x), x[-1] - d @ x, x[-1] + d @ x])
 
     t_col = np.zeros((n, 2 * n + 1))
     t_col[:, -1] = 1.0
     t_grad = t_col[0]  # ∂t/∂x
 
-    def ineq_jac(x):
+    def ineq_jac(x: np.ndarray) -> np.ndarray:
         return np.vstack([margins_jac(x), t_col - d, t_col + d])
 
     lo = np.r_[arm.lower, arm.lower, 0.0]
@@ -279,7 +293,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
 
 
 def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn, bound_deg: np.ndarray,
-                   seeds: list[np.ndarray] = ()) -> AxisTurn:
+                   seeds: Sequence[np.ndarray] = ()) -> AxisTurn:
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
     trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK),
@@ -401,7 +415,7 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
 
 
 def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
-                       bound_deg: np.ndarray, seeds: list[np.ndarray] = ()) -> AxisTurn | None:
+                       bound_deg: np.ndarray, seeds: Sequence[np.ndarray] = ()) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
     when there is no such corner.
