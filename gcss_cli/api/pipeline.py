@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -180,7 +180,7 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
     sched = None
     if res.scheduled:  # Kj per waypoint, from the constant-Kj result (strategy/schedule.py)
         t0 = stage("schedule")
-        sched = run_schedule_stage(res, kj, opt)
+        sched, opt = run_schedule_stage(res, kj, opt)
         timings["schedule"] = time.perf_counter() - t0
     kj_used = kj if sched is None else sched.kj
 
@@ -192,7 +192,7 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
     act = None
     if task.stiffness.active is not None:  # the least active stiffness that completes the shape (core/active.py)
         t0 = stage("active stiffness")
-        act = run_active(res, task, ver, opt.q, kj_used, base.q, kj)
+        act, ver = run_active(res, task, ver, opt.q, kj_used, base.q, kj)
         timings["active"] = time.perf_counter() - t0
 
     diagnosis = None
@@ -203,7 +203,7 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
     ctl = None
     if task.controller is not None:  # the controller-rate trajectory and its checks (controller.py)
         t0 = stage("controller")
-        ctl = run_controller_stage(res, task, ver, opt.q, kj_used, act)
+        ctl, ver = run_controller_stage(res, task, ver, opt.q, kj_used, act)
         timings["controller"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
@@ -211,49 +211,45 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
                certificate=cert)
 
 
-def run_schedule_stage(res: Resolved, kj: np.ndarray, opt: Optimized) -> Scheduled:
-    """The stiffness schedule from the constant-Kj result `opt` (Kj [N·m/rad]); where it is kept,
-    its trajectory becomes `opt`'s, and the stage joins `opt.stages` either way.
+def run_schedule_stage(res: Resolved, kj: np.ndarray, opt: Optimized) -> tuple[Scheduled, Optimized]:
+    """The stiffness schedule from the constant-Kj result `opt` (Kj [N·m/rad]), and the result
+    after it: `opt` with the stage among its stages, and the schedule's trajectory where it is kept.
     """
     sched = schedule(res, kj, opt)
     if sched.kept:
-        opt.q, opt.chosen = sched.q, f"{opt.chosen} + schedule"
-        for i, w in enumerate(opt.waypoints):
-            w.q, w.axis_error_deg = sched.q[i], float(sched.axis_error_deg[i])
-    opt.stages.append({"stage": "schedule", "time_s": sched.time_s,
-                       "mean_axis_error_deg": float(sched.axis_error_deg.mean()),
-                       "max_axis_error_deg": float(sched.axis_error_deg.max()), "note": sched.note})
-    return sched
+        opt = opt.with_trajectory(sched.q, sched.axis_error_deg, f"{opt.chosen} + schedule", opt.chosen_search)
+    return sched, opt.with_stage({"stage": "schedule", "time_s": sched.time_s,
+                                  "mean_axis_error_deg": float(sched.axis_error_deg.mean()),
+                                  "max_axis_error_deg": float(sched.axis_error_deg.max()), "note": sched.note})
 
 
 def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray,
-                         act: ActiveResult | None) -> ControllerResult:
+                         act: ActiveResult | None) -> tuple[ControllerResult, Verification]:
     """The controller-rate trajectory of q (N,n) [rad] with kj [N·m/rad], the active stiffness
-    at every sample where there is one; its checks, and the clearance between the waypoints,
-    join verify's.
+    at every sample where there is one; and `ver` with its checks, and the clearance between
+    the waypoints, after verify's.
     """
     from gcss_cli.control.controller import run_controller, sample_active
 
     ctl = run_controller(res, task, q, kj)
     if act is not None:  # what the controller adds, at every sample
-        ctl.active = sample_active(ctl.samples, act.optimized.k_world)
-    ver.checks += ctl.checks
+        ctl = replace(ctl, active=sample_active(ctl.samples, act.optimized.k_world))
+    checks = [*ver.checks, *ctl.checks]
     if res.clearance is not None:  # between the waypoints too, at every controller sample
-        ver.checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
-                                          exact_below=res.clearance.margin + BIND_TOL))
-    return ctl
+        checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
+                                      exact_below=res.clearance.margin + BIND_TOL))
+    return ctl, replace(ver, checks=checks)
 
 
 def run_active(res: Resolved, task: Task, ver: Verification, q: np.ndarray, kj: np.ndarray, baseline_q: np.ndarray,
-               baseline_kj: np.ndarray) -> ActiveResult:
-    """The active-stiffness stage on the optimised q and the baseline IK; its checks replace
-    verify's `axis_error_deg` (the total's now) and join the others.
+               baseline_kj: np.ndarray) -> tuple[ActiveResult, Verification]:
+    """The active-stiffness stage on the optimised q and the baseline IK, and `ver` with the
+    stage's checks in place of its `axis_error_deg` (the total's now), after the others.
     """
     assert task.stiffness.active is not None
     settings = ActiveSettings.of(task.stiffness.active)
     act = active_stage(res, q, kj, baseline_q, baseline_kj, settings, passive_axis_check(ver.checks))
-    ver.checks = with_active_checks(ver.checks, act.checks)
-    return act
+    return act, replace(ver, checks=with_active_checks(ver.checks, act.checks))
 
 
 def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None = None,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -49,6 +49,21 @@ class Optimized:
     def failures(self) -> list[int]:
         """The waypoints whose solve failed."""
         return [i for i, w in enumerate(self.waypoints) if not w.success]
+
+    def with_stage(self, stage: dict[str, Any]) -> Optimized:
+        """A copy with `stage` (what a later stage produced) after the stages so far."""
+        return replace(self, stages=[*self.stages, stage])
+
+    def with_trajectory(self, q: np.ndarray, axis_error_deg: np.ndarray, chosen: str,
+                        chosen_search: int | None = None, success: bool | None = None) -> Optimized:
+        """A copy whose result is the trajectory q (N,n) [rad], with its axis error (N,) [deg],
+        made by the stage `chosen` (of the global search `chosen_search`); each waypoint's
+        solve keeps its figures, its success set to `success` where given.
+        """
+        waypoints = [replace(w, q=q[i], axis_error_deg=float(axis_error_deg[i]),
+                             success=w.success if success is None else success)
+                     for i, w in enumerate(self.waypoints)]
+        return replace(self, q=q, waypoints=waypoints, chosen=chosen, chosen_search=chosen_search)
 
 
 def problem_at(res: Resolved, i: int, kj: np.ndarray) -> WaypointProblem:

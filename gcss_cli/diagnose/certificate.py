@@ -358,7 +358,8 @@ CERTIFICATE_STAGE = "certificate's path, whole-path problem"
 def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) -> Optimized:
     """opt, or the certificate's best path through its samples refined by the whole-path
     problem where that is executable (and playable by a controller at the waypoints) and
-    costs less (`core.sweep.dp_cost`); the stage is added to opt's stages either way.
+    costs less (`core.sweep.dp_cost`), as a new `Optimized`; the stage is added to its
+    stages either way.
     """
     from gcss_cli.strategy import wholepath
     from gcss_cli.strategy.method import axis_errors, executable, path_nlp
@@ -378,14 +379,10 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
         ok, why = False, "a velocity, acceleration or jerk at the waypoints is above its bound"
     err = axis_errors(res, q, kj)
     better = ok and _verified_better(res, kj, q, opt.q)
-    opt.stages.append({"stage": CERTIFICATE_STAGE, "time_s": time.perf_counter() - t0,
-                       "mean_axis_error_deg": float(err.mean()), "max_axis_error_deg": float(err.max()),
-                       "note": f"{sol.status}, {sol.iterations} iterations" + ("" if ok else f"; not kept: {why}")})
-    if better:
-        opt.q, opt.chosen, opt.chosen_search = q, CERTIFICATE_STAGE, None
-        for i, w in enumerate(opt.waypoints):
-            w.q, w.axis_error_deg, w.success = q[i], float(err[i]), True
-    return opt
+    opt = opt.with_stage({"stage": CERTIFICATE_STAGE, "time_s": time.perf_counter() - t0,
+                          "mean_axis_error_deg": float(err.mean()), "max_axis_error_deg": float(err.max()),
+                          "note": f"{sol.status}, {sol.iterations} iterations" + ("" if ok else f"; not kept: {why}")})
+    return opt.with_trajectory(q, err, CERTIFICATE_STAGE, success=True) if better else opt
 
 
 def _verified_better(res: Resolved, kj: np.ndarray, q: np.ndarray, q_now: np.ndarray) -> bool:
