@@ -66,7 +66,7 @@ def test_report_says_where_the_bound_is_not_one_executable_path(tmp_path, runner
 
 
 def test_sharpest_turn_is_taken_next_to_the_misses_only():
-    from gcss_cli.diagnose.reachable import CORNER_DEG, NEAR_CORNER, sharpest_turn
+    from gcss_cli.diagnose.reachable import DIAGNOSE, sharpest_turn
 
     ang = np.deg2rad(np.r_[np.zeros(20), np.full(20, 30.0), np.full(20, 33.0)])  # turns of 30° (19→20) and 3°
     desired = np.stack([np.cos(ang), np.sin(ang)], axis=1)
@@ -80,10 +80,10 @@ def test_sharpest_turn_is_taken_next_to_the_misses_only():
     assert sharpest_turn(desired, err, bound, 1.0) is None
     bound[:] = 0.0
     err[:] = 0.0
-    err[19 + NEAR_CORNER + 2] = 5.0  # a miss too far from the corner to be put down to it
+    err[19 + DIAGNOSE.near_corner + 2] = 5.0  # a miss too far from the corner to be put down to it
     assert sharpest_turn(desired, err, bound, 1.0) is None
-    err[41] = 5.0  # next to the 3° turn: below CORNER_DEG
-    assert 3.0 < CORNER_DEG and sharpest_turn(desired, err, bound, 1.0) is None
+    err[41] = 5.0  # next to the 3° turn: below DIAGNOSE.corner_deg
+    assert 3.0 < DIAGNOSE.corner_deg and sharpest_turn(desired, err, bound, 1.0) is None
 
 
 @pytest.mark.slow
@@ -95,7 +95,7 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
 
     import yaml
 
-    from gcss_cli.diagnose.reachable import CORNER_DEG
+    from gcss_cli.diagnose.reachable import DIAGNOSE
     from tests.conftest import invoke
 
     task = tmp_path / "corner.yaml"
@@ -110,7 +110,7 @@ def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     i = turn["from_waypoint"]
     d = z["desired_axis"]
     assert np.rad2deg(np.arccos(abs(d[i] @ d[i + 1]))) == pytest.approx(turn["turn_deg"], abs=1e-9)
-    assert turn["turn_deg"] > CORNER_DEG and f"{turn['turn_deg']:.3g}°" in text
+    assert turn["turn_deg"] > DIAGNOSE.corner_deg and f"{turn['turn_deg']:.3g}°" in text
     missed = np.flatnonzero((z["axis_error_deg"] > 1.0) & (z["bound_axis_error_deg"] <= 1.0))
     assert missed.size and np.all(np.abs(missed - i) <= 10)
     # the closest exact-axis configurations there are more than one step bound apart

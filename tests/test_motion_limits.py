@@ -26,7 +26,7 @@ def _resolved(t, v=1.0, a=1.0, j=1.0, n=1):
 def test_difference_rows_of_a_cubic_are_its_derivatives():
     """q = t³ at uniform spacing h: the central velocity is 3t² + h², the acceleration 6t, the
     jerk 6 and the acceleration's curvature 0 (hand-computed; the rows in task time)."""
-    from gcss_cli.core.sweep import ACCELERATION_MARGIN, JERK_MARGIN, VELOCITY_MARGIN, difference_limits
+    from gcss_cli.core.sweep import MARGINS, difference_limits
 
     h = 0.1
     t = 0.3 + h * np.arange(9)
@@ -36,8 +36,8 @@ def test_difference_rows_of_a_cubic_are_its_derivatives():
     assert np.allclose(acceleration.values(q)[:, 0], 6 * t[1:-1])
     assert np.allclose(jerk.values(q), 6.0)
     assert np.allclose(curvature.values(q), 0.0, atol=1e-9)
-    assert velocity.bound[0] == VELOCITY_MARGIN * 2.0 and acceleration.bound[0] == ACCELERATION_MARGIN * 3.0
-    assert jerk.bound[0] == JERK_MARGIN * 5.0 and curvature.bound[0] == (1 - ACCELERATION_MARGIN) * 3.0
+    assert velocity.bound[0] == MARGINS.velocity * 2.0 and acceleration.bound[0] == MARGINS.acceleration * 3.0
+    assert jerk.bound[0] == MARGINS.jerk * 5.0 and curvature.bound[0] == (1 - MARGINS.acceleration) * 3.0
 
 
 def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints():

@@ -1,6 +1,6 @@
 """The closest exact-axis pair the diagnose stage reports (`diagnose.reachable.closest_exact_pair`,
 as the largest joint step over its bound and the waypoint) with SLSQP capped at each of
-several iteration counts (`reachable.PAIR_MAXITER`), on the 20 random tasks of `make
+several iteration counts (`reachable.DiagnoseTuning.pair_maxiter`), on the 20 random tasks of `make
 bench-hard` and the infeasible polyline, with the diagnose stage's time (not run by CI).
 
     .venv/bin/python bench/studies/pair_maxiter.py [--maxiter 100 40]
@@ -22,8 +22,8 @@ from method_runs import run_method
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.diagnose import reachable
 from gcss_cli.diagnose.diagnosis import diagnose
+from gcss_cli.diagnose.reachable import DiagnoseTuning
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -48,9 +48,9 @@ def main() -> int:
             continue  # met: no diagnose stage
         cells = []
         for m in a.maxiter:
-            reachable.PAIR_MAXITER = m
             t0 = time.perf_counter()
-            turn = diagnose(res, res.kj, run.opt, run.axis_error_deg, base.q).axis_turn
+            turn = diagnose(res, res.kj, run.opt, run.axis_error_deg, base.q,
+                            DiagnoseTuning(pair_maxiter=m)).axis_turn
             pair = ("no corner" if turn is None else "none found" if turn.pair_step_bounds is None
                     else f"{turn.pair_step_bounds:.6g} @ {turn.pair_waypoint}")
             cells += [pair, f"{time.perf_counter() - t0:.2f}"]

@@ -6,7 +6,7 @@ space together with Kj (pose constraints kept): holding them at the baseline giv
 poor Kj. Kj is optimised in log space (f depends only on stiffness ratios).
 
 Fast because of three choices, measured in `make bench`:
-- seeds: Eq. 13 at the baseline configurations, vectorised over SEED_SAMPLES
+- seeds: Eq. 13 at the baseline configurations, vectorised over `Eq13Tuning.seed_samples`
   log-uniform Kj draws (one batched eigen-decomposition, ~1 ms); the best few seed
   the joint solve. Draws near the optimum of the held problem start the joint solve in
   a good basin (the geometric mean of the bounds often starts it at a saddle, θ ≈ 90°).
@@ -88,10 +88,19 @@ def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarr
     return kj, qs, bool(res.success) and viol <= solver.ctol, int(res.nit), viol
 
 
-SEED_SAMPLES = 512  # log-uniform Kj draws scored at the baseline configurations
-TIE = 1e-6  # Eq. 13 values in the same bin of this width [rad] count as equal; the larger mean β then wins
-POLISH_ABOVE = 1e-6  # a best Eq. 13 above this is polished by SLSQP (nonzero residual)
-GN_ITERATIONS = 15  # per start; a zero-residual start converges in 3–6
+@dataclass(frozen=True)
+class Eq13Tuning:
+    """The initial-stiffness stage's knobs; each default with the rule it follows."""
+
+    # log-uniform Kj draws scored at the baseline configurations: one batched
+    # eigen-decomposition of 512·k compliances takes about a millisecond
+    seed_samples: int = 512
+    tie: float = 1e-6  # Eq. 13 values in the same bin of this width [rad] count as equal; the larger mean β wins
+    polish_above: float = 1e-6  # a best Eq. 13 above this is polished by SLSQP (a nonzero residual)
+    gn_iterations: int = 15  # Gauss–Newton iterations a start: a zero-residual start converges in 3–6
+
+
+EQ13 = Eq13Tuning()
 
 
 class StackedProblem:
@@ -176,15 +185,16 @@ def held_objective(res: Resolved, idx: np.ndarray, q: np.ndarray, logk: np.ndarr
     return f
 
 
-def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> InitialStiffness:
+def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0,
+                     tuning: Eq13Tuning = EQ13) -> InitialStiffness:
     """Eq. 13, multi-start.
 
-    1. Score SEED_SAMPLES log-uniform Kj draws with the configurations held at the
+    1. Score `tuning.seed_samples` log-uniform Kj draws with the configurations held at the
        baseline (vectorised); the best `solver.initial_stiffness_starts` seed step 2.
     2. Kj and the configurations together (pose constraints kept): Gauss–Newton SQP
        (`solver.method: gn-sqp`) or scipy SLSQP with analytic gradients (`slsqp`).
-       Where the best stays above POLISH_ABOVE, SLSQP polishes the two best.
-    3. The lowest Eq. 13 wins; among values in the same TIE-wide bin the largest mean β (Eq. 11) —
+       Where the best stays above `tuning.polish_above`, SLSQP polishes the two best.
+    3. The lowest Eq. 13 wins; among values in the same `tuning.tie`-wide bin the largest mean β (Eq. 11) —
        with θ = 0 Eq. 13 no longer sees β, but a stiffer major axis is what the task is for.
        A start with θ = 0 and β = α at every waypoint ends the search (nothing ranks higher).
     """
@@ -197,7 +207,7 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
     kj_bounds = res.kj_bounds
     logb = np.log(kj_bounds)
     rng = np.random.default_rng(seed)
-    draws = np.vstack([logb.mean(axis=1), rng.uniform(logb[:, 0], logb[:, 1], size=(SEED_SAMPLES, n))])
+    draws = np.vstack([logb.mean(axis=1), rng.uniform(logb[:, 0], logb[:, 1], size=(tuning.seed_samples, n))])
     held = held_objective(res, idx, q_held, draws)
     seeds = draws[np.argsort(held, kind="stable")[: s.initial_stiffness_starts]]
 
@@ -221,18 +231,18 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
         if s.method == "slsqp":
             record(logk0, *_slsqp(stacked, x0, lo, hi, s), "slsqp")
         else:
-            r = solve_gn_sqp(stacked, x0, lo, hi, maxiter=GN_ITERATIONS, ctol=min(s.ctol, 1e-10))
+            r = solve_gn_sqp(stacked, x0, lo, hi, maxiter=tuning.gn_iterations, ctol=min(s.ctol, 1e-10))
             kj, qs = stacked.split(r.q)
             record(logk0, kj, qs, r.success, r.iterations, r.constraint_violation, "gn-sqp")
-        if starts[-1]["objective"] < TIE and starts[-1]["beta_mean"] >= res.alpha * (1 - 1e-9):
+        if starts[-1]["objective"] < tuning.tie and starts[-1]["beta_mean"] >= res.alpha * (1 - 1e-9):
             break  # θ = 0 and β = α everywhere: no other start can rank higher
-    ranked = sorted(starts, key=_rank)
-    if s.method != "slsqp" and ranked[0]["objective"] > POLISH_ABOVE:
+    ranked = sorted(starts, key=lambda start: _rank(start, tuning.tie))
+    if s.method != "slsqp" and ranked[0]["objective"] > tuning.polish_above:
         for start in ranked[:2]:
             if np.isfinite(start["objective"]):
                 x0 = np.concatenate([np.log(start["kj"]), start["_q"].ravel()])
                 record(x0[:n], *_slsqp(stacked, x0, lo, hi, s), "slsqp polish")
-        ranked = sorted(starts, key=_rank)
+        ranked = sorted(starts, key=lambda start: _rank(start, tuning.tie))
     best = ranked[0]
     qs = best["_q"]
     for start in starts:
@@ -241,6 +251,6 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0) -> In
                             starts=starts, time_s=time.perf_counter() - t0)
 
 
-def _rank(start: dict[str, Any]) -> tuple[float, float]:
-    """Lower Eq. 13 first (values in the same TIE-wide bin equal), then the larger mean β."""
-    return (np.floor(start["objective"] / TIE) if np.isfinite(start["objective"]) else np.inf, -start["beta_mean"])
+def _rank(start: dict[str, Any], tie: float) -> tuple[float, float]:
+    """Lower Eq. 13 first (values in the same `tie`-wide bin equal), then the larger mean β."""
+    return (np.floor(start["objective"] / tie) if np.isfinite(start["objective"]) else np.inf, -start["beta_mean"])

@@ -17,6 +17,7 @@ solver) stays available as `solver.method: slsqp`.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -53,22 +54,31 @@ class LeastSquaresProblem(Protocol):
     def clearance_gap(self, x: np.ndarray) -> float:
         """The least distance over the margin [m] of the pairs near it."""
 
-# ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
-# far below any axis-error threshold (the reported θ is always recomputed exactly).
-F_SMALL = 1e-14
-# Stop when the Gauss–Newton model predicts a relative decrease below this.
-PREDICTED_TOL = 1e-9
-LM_TRIALS = 6  # damping raised ×100 per rejected trial: up to 1e12 × the initial (gradient-like steps)
-# On a stretch where the axis is met exactly (zero residual), a warm start this close to
-# its pose is not projected first: the SQP step restores the pose on the way.
-ZERO_RESIDUAL_START_TOL = 1e-5
-MU = 1e-10  # Levenberg damping relative to ‖R‖² (keeps the KKT matrix regular)
-# Stop when STALL_ITERATIONS iterations together lowered ‖r‖² by less than STALL_TOL of it:
-# far from a zero residual Gauss–Newton converges linearly, and on the Kinova circle's sweep
-# four waypoints spent 700 iterations to move their axis error by 0.1°
-STALL_ITERATIONS = 10
-STALL_TOL = 1e-3
-CLEAR_TOL = 1e-7  # [m] a clearance constraint counts as held to this
+@dataclass(frozen=True)
+class GaussNewtonTuning:
+    """The Gauss–Newton SQP's knobs; each default with the rule it follows."""
+
+    # ‖r‖² below this counts as zero: sin²θ/β = 1e-14 is θ < 2e-5 degrees for β ≤ 10,
+    # far below any axis-error threshold (the reported θ is always recomputed exactly)
+    zero_residual: float = 1e-14
+    # stop when the Gauss–Newton model predicts a relative decrease below this
+    predicted_decrease: float = 1e-9
+    # rejected trials an iteration: the damping rises ×100 per trial, so the last is 1e12 × the
+    # first, a gradient-like step
+    damping_trials: int = 6
+    damping: float = 1e-10  # Levenberg damping relative to 1 + trace(RᵀR) (keeps the KKT matrix regular)
+    # on a stretch where the axis is met exactly (zero residual), a warm start this close to
+    # its pose [m, rad] is not projected first: the SQP step restores the pose on the way
+    zero_residual_start: float = 1e-5
+    # stop when `stall_iterations` iterations together lowered ‖r‖² by less than `stall_decrease`
+    # of it: far from a zero residual Gauss–Newton converges linearly (on the Kinova circle's
+    # sweep four waypoints spent 700 iterations to move their axis error by 0.1°)
+    stall_iterations: int = 10
+    stall_decrease: float = 1e-3
+    clearance_tol: float = 1e-7  # [m] a clearance constraint counts as held to this
+
+
+GAUSS_NEWTON = GaussNewtonTuning()
 
 
 def _hmax(h: np.ndarray) -> float:
@@ -151,8 +161,8 @@ def _bounded_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray,
 
 
 def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q: np.ndarray, lo: np.ndarray,
-                hi: np.ndarray, c: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """The step of the QP with the clearance rows c + g·dq ≥ 0 as well (c (k,) [m], g (k,n)):
+                hi: np.ndarray, c: np.ndarray, g: np.ndarray, tol: float) -> np.ndarray:
+    """The step of the QP with the clearance rows c + g·dq ≥ −tol as well (c (k,) [m], g (k,n)):
     a working set of rows held as equalities, starting from those active or violated now;
     a row the step would violate joins it, a row whose multiplier says the model would
     rather leave it leaves (least squares on the free variables: H·dq − rhs = −Aᵀλ + G_Wᵀμ,
@@ -163,7 +173,7 @@ def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q
     for _ in range(2 * len(c) + 2):
         dq = _bounded_step(rr, rhs, np.vstack([a, g[work]]), np.concatenate([h, c[work]]), q, lo, hi)
         lin = c + g @ dq
-        out = ~work & (lin < -CLEAR_TOL)
+        out = ~work & (lin < -tol)
         if out.any():
             work[int(np.argmin(np.where(out, lin, np.inf)))] = True
             continue
@@ -180,25 +190,26 @@ def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q
 
 def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10,
-                 start_tol: float | None = None) -> WaypointResult:
+                 start_tol: float | None = None, tuning: GaussNewtonTuning = GAUSS_NEWTON) -> WaypointResult:
     """Minimise ‖r(q)‖² s.t. h(q) = 0 and bounds; returns a `WaypointResult`. The start is
     first projected onto the pose to within `start_tol` (default ctol).
     """
     t0 = time.perf_counter()
+    f_small, clear_tol = tuning.zero_residual, tuning.clearance_tol
     q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
                         tol=ctol if start_tol is None else start_tol)
     r, jr_now = prob.residual(q)
     jr: np.ndarray | None = jr_now  # None at an accepted trial point until the next iteration needs it
     h = prob.constraint(q)
     f = float(r @ r)
-    message, success, it, mu = "iteration limit", False, 0, MU
+    message, success, it, mu = "iteration limit", False, 0, tuning.damping
     hmax0 = _hmax(h)
     clear = prob.clearance is not None
     gap = prob.clearance_gap(q) if clear else np.inf  # least d − margin [m] of the pairs near the margin
-    if f < F_SMALL and hmax0 <= ctol and gap >= -CLEAR_TOL:  # warm start already optimal
+    if f < f_small and hmax0 <= ctol and gap >= -clear_tol:  # warm start already optimal
         return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
                               time_s=time.perf_counter() - t0)
-    f_window = f  # ‖r‖² STALL_ITERATIONS iterations ago
+    f_window = f  # ‖r‖² `stall_iterations` iterations ago
     for it in range(1, maxiter + 1):
         if jr is None:
             jr = prob.residual(q)[1]
@@ -210,7 +221,7 @@ def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, 
         # Levenberg–Marquardt on the constraint manifold: a rejected trial raises the
         # damping (shorter, more gradient-like step), an accepted one lowers it.
         accepted = stationary = False
-        for trial in range(LM_TRIALS):
+        for trial in range(tuning.damping_trials):
             rr = jtj.copy()
             rr.flat[::len(rr) + 1] += mu * scale  # the diagonal
             dq = _bounded_step(rr, rhs, a, h, q, lo, hi)
@@ -219,9 +230,9 @@ def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, 
                 if rows is None:
                     rows = prob.clearance_rows(q)
                 if rows[0].size:
-                    dq = _clear_step(rr, rhs, a, h, q, lo, hi, *rows)
+                    dq = _clear_step(rr, rhs, a, h, q, lo, hi, *rows, clear_tol)
             lin = r + jr @ dq
-            if trial == 0 and it > 1 and f - float(lin @ lin) <= PREDICTED_TOL * f and gap >= -CLEAR_TOL:
+            if trial == 0 and it > 1 and f - float(lin @ lin) <= tuning.predicted_decrease * f and gap >= -clear_tol:
                 stationary = True  # the model at the current damping promises nothing more
                 break
             q_try = project_to_pose(prob, np.clip(q + dq, lo, hi), lo, hi, steps=6, tol=ctol)
@@ -231,10 +242,10 @@ def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, 
             feasible = _hmax(h_try) <= max(ctol, _hmax(h))
             # clearance: never lost where it holds; where it does not, any step that gains it is taken
             gap_try = prob.clearance_gap(q_try) if clear else np.inf
-            restores = gap < -CLEAR_TOL and gap_try > gap
-            if feasible and gap_try >= min(gap, 0.0) - CLEAR_TOL and (f_try <= f or restores):
+            restores = gap < -clear_tol and gap_try > gap
+            if feasible and gap_try >= min(gap, 0.0) - clear_tol and (f_try <= f or restores):
                 accepted = True
-                mu = max(MU, mu * 0.1)
+                mu = max(tuning.damping, mu * 0.1)
                 break
             mu *= 100.0
         if not accepted:
@@ -242,17 +253,17 @@ def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, 
                 message, success = "converged", _hmax(h) <= ctol
                 break
             message = "no descent"
-            success = _hmax(h) <= ctol and gap >= -CLEAR_TOL
+            success = _hmax(h) <= ctol and gap >= -clear_tol
             break
         moved = float(np.abs(q_try - q).max())
         improvement = f - f_try
         q, r, jr, h, f, gap = q_try, r_try, jr_try, h_try, f_try, gap_try
         hmax = _hmax(h)
-        if hmax <= ctol and gap >= -CLEAR_TOL and (moved < 1e-10 or improvement <= tol * f or f < F_SMALL):
+        if hmax <= ctol and gap >= -clear_tol and (moved < 1e-10 or improvement <= tol * f or f < f_small):
             message, success = "converged", True
             break
-        if it % STALL_ITERATIONS == 0:
-            if hmax <= ctol and gap >= -CLEAR_TOL and f_window - f < STALL_TOL * f:
+        if it % tuning.stall_iterations == 0:
+            if hmax <= ctol and gap >= -clear_tol and f_window - f < tuning.stall_decrease * f:
                 message, success = "stalled", True
                 break
             f_window = f

@@ -108,18 +108,27 @@ def step_ratios(res: Resolved, q: np.ndarray) -> np.ndarray:
 # waypoint k, M_k, solves (λ_k M_{k−1} + 2 M_k + μ_k M_{k+1})/3 = d_k (d_k the finite-difference
 # acceleration there, λ_k + μ_k = 1); the matrix has row sums 1 and an inverse of ∞-norm ≤ 3, so
 # |M_k − d_k| ≤ max |λ d_{k−1} − d_k + μ d_{k+1}|. The trajectory problem bounds |d| by
-# ACCELERATION_MARGIN·a and that curvature of d by (1 − ACCELERATION_MARGIN)·a: then |M| ≤ a at
-# the interior waypoints, and q̈ is linear between them. The spline's jerk (M_{k+1} − M_k)/h_k is
-# then within JERK_MARGIN·j + 2(1 − ACCELERATION_MARGIN)·a/h of the finite-difference jerk's bound
-# JERK_MARGIN·j. Its velocity can exceed the mean Δq/h (held to v by the step bound) by up to
+# acceleration·a and that curvature of d by (1 − acceleration)·a (the margins below): then |M| ≤ a
+# at the interior waypoints, and q̈ is linear between them. The spline's jerk (M_{k+1} − M_k)/h_k
+# is then within jerk·j + 2(1 − acceleration)·a/h of the finite-difference jerk's bound
+# jerk·j. Its velocity can exceed the mean Δq/h (held to v by the step bound) by up to
 # a·h/2 while it accelerates (a step bound of v·h − a·h²/2 would cover that, but it halved the
 # steps of sparse waypoints and lost the pose on the bolt path): the controller's check has the
 # last word.
-# The velocity at the waypoints (central differences) stays within VELOCITY_MARGIN·v as well:
+# The velocity at the waypoints (central differences) stays within velocity·v as well:
 # the spline's velocity at a waypoint is the central difference up to h·|ΔM|/12.
-ACCELERATION_MARGIN = 0.8
-JERK_MARGIN = 0.8
-VELOCITY_MARGIN = 0.95
+@dataclass(frozen=True)
+class DifferenceMargins:
+    """The shares of the controller's limits that the finite differences at the waypoints may
+    use (the rest covers the spline between them, as derived above).
+    """
+
+    velocity: float = 0.95
+    acceleration: float = 0.8  # the acceleration's curvature gets 1 − this
+    jerk: float = 0.8
+
+
+MARGINS = DifferenceMargins()
 
 
 @dataclass(frozen=True)
@@ -140,7 +149,7 @@ class DifferenceLimit:
         return diff
 
 
-def difference_limits(res: Resolved) -> list[DifferenceLimit]:
+def difference_limits(res: Resolved, margins: DifferenceMargins = MARGINS) -> list[DifferenceLimit]:
     """The velocity, acceleration and jerk bounds at the waypoints of a timed path with
     `res.motion_limits`, in this order: central velocity, acceleration, its curvature (N ≥ 5),
     jerk (N ≥ 4); [] otherwise. Non-uniform times h_i: a_i = (v_i − v_{i−1}) / ((h_{i−1} + h_i)/2)
@@ -156,20 +165,20 @@ def difference_limits(res: Resolved) -> list[DifferenceLimit]:
     acc[:, 1:] += v[1:] / half[:, None]
     span = (h[:-1] + h[1:])[:, None]  # the velocity at waypoints 1..N−2, central differences
     central = np.hstack([-1.0 / span, np.zeros_like(span), 1.0 / span])
-    out = [DifferenceLimit(2, central, VELOCITY_MARGIN * res.arm.velocity_limit),
-           DifferenceLimit(2, acc, ACCELERATION_MARGIN * res.motion_limits[0])]
+    out = [DifferenceLimit(2, central, margins.velocity * res.arm.velocity_limit),
+           DifferenceLimit(2, acc, margins.acceleration * res.motion_limits[0])]
     if res.path.n >= 5:  # the curvature of d at waypoints 2..N−3: λ d_{k−1} − d_k + μ d_{k+1}
         lam = h[1:-2] / (h[1:-2] + h[2:-1])
         curve = np.zeros((len(acc) - 2, 5))
         curve[:, :3] += lam[:, None] * acc[:-2]
         curve[:, 1:4] -= acc[1:-1]
         curve[:, 2:] += (1.0 - lam)[:, None] * acc[2:]
-        out.append(DifferenceLimit(4, curve, (1.0 - ACCELERATION_MARGIN) * res.motion_limits[0]))
+        out.append(DifferenceLimit(4, curve, (1.0 - margins.acceleration) * res.motion_limits[0]))
     if res.path.n >= 4:
         jerk = np.zeros((len(acc) - 1, 4))
         jerk[:, :3] -= acc[:-1] / h[1:-1, None]
         jerk[:, 1:] += acc[1:] / h[1:-1, None]
-        out.append(DifferenceLimit(3, jerk, JERK_MARGIN * res.motion_limits[1]))
+        out.append(DifferenceLimit(3, jerk, margins.jerk * res.motion_limits[1]))
     return out
 
 
@@ -264,13 +273,13 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
     """
     if solver.method == "slsqp":
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol_for(), solver.maxiter)
-    from gcss_cli.core.sqp import ZERO_RESIDUAL_START_TOL, solve_gn_sqp
+    from gcss_cli.core.sqp import GAUSS_NEWTON, solve_gn_sqp
 
     # gn-sqp reads ftol as a relative decrease (`setting.DEFAULT_FTOL` says why its default is
     # 1e-8); where Gauss–Newton stalls nothing takes over (an SLSQP continuation took 3/4 of
     # the sweep's time on an infeasible bolt task and changed its mean axis error by 0.01°)
     return solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol_for(), maxiter=solver.maxiter,
-                        ctol=min(1e-10, solver.ctol), start_tol=ZERO_RESIDUAL_START_TOL if zero_residual else None)
+                        ctol=min(1e-10, solver.ctol), start_tol=GAUSS_NEWTON.zero_residual_start if zero_residual else None)
 
 
 def sweep(res: Resolved, kj: np.ndarray, order: Sequence[int], q_first: np.ndarray, out_q: np.ndarray,

@@ -29,15 +29,32 @@ class WaypointBound:
     q: np.ndarray  # (N,n) where it was found
 
 
-RANDOM_EVERY = 4  # random restarts at every 4th waypoint (and the ends); continuation links the rest
+@dataclass(frozen=True)
+class DiagnoseTuning:
+    """The diagnose stage's knobs; each default with the rule it follows."""
+
+    random_every: int = 4  # random restarts at every 4th waypoint (and the ends); continuation links the rest
+    corner_deg: float = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner…
+    kink: float = 3.0  # …when it is also this many times the mean turn of the steps around it (a smooth curve is none)
+    near_corner: int = 10  # [waypoints] a miss this close to a corner is put down to it
+    exact_bound_deg: float = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
+    pair_starts: int = 30  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
+    # SLSQP iterations a start of the closest exact pair: the starts that find a pair converge
+    # within it, and those that do not stop sooner (`bench/studies/pair_maxiter.py`: the same
+    # pairs as with 100 on every task it runs)
+    pair_maxiter: int = 40
+
+
+DIAGNOSE = DiagnoseTuning()
 
 
 def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], starts: int = 8,
-                   seed: int = 0, seeds: np.ndarray | None = None) -> WaypointBound:
+                   seed: int = 0, seeds: np.ndarray | None = None,
+                   tuning: DiagnoseTuning = DIAGNOSE) -> WaypointBound:
     """Per waypoint, within the joint limits only (no step bounds): the best of the given
     trajectories' q_i, one start per waypoint from `seeds` (N,n) — the best of the sampled
     self-motion manifold (`strategy.global_search`) — or, where none are given, `starts`
-    random null-space seeds (at every RANDOM_EVERY-th waypoint and the ends), and
+    random null-space seeds (at every `tuning.random_every`-th waypoint and the ends), and
     continuation — a forward pass seeded by the previous waypoint's best and a backward
     pass seeded by the next one's, so a good solution found anywhere spreads along its
     branch. The manifold is sampled far more densely than a few random seeds: after it,
@@ -77,7 +94,7 @@ def waypoint_bound(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], sta
             consider(i, seeds[i])
         if i > 0 and np.isfinite(best[i - 1]):
             consider(i, best_q[i - 1])
-        if seeds is None and (i % RANDOM_EVERY == 0 or i == n_wp - 1):
+        if seeds is None and (i % tuning.random_every == 0 or i == n_wp - 1):
             anchor = guesses[0][i] if guesses else best_q[i]
             for k in range(starts):
                 if best[i] < 1e-6:
@@ -128,18 +145,13 @@ def unwrapped(res: Resolved, q: np.ndarray) -> np.ndarray:
     return out
 
 
-CORNER_DEG = 5.0  # a turn of the desired axis between neighbouring waypoints above this is a corner…
-KINK = 3.0  # …when it is also this many times the mean turn of the steps around it (a smooth curve is none)
-NEAR_CORNER = 10  # waypoints: a miss this close to a corner is put down to it
-
-
 @dataclass
 class AxisTurn:
     """A sharp turn of the desired axis next to waypoints the trajectory misses."""
 
     waypoint: int  # the desired axis turns from this waypoint to the next
     turn_deg: float
-    missed: int  # waypoints within NEAR_CORNER of it that miss although each alone meets the threshold
+    missed: int  # waypoints within `near_corner` of it that miss although each alone meets the threshold
     # filled in by `exact_pair_gap`: the widest of the closest exact pairs at the corner
     # (`closest_exact_pair`), as the largest joint step over its bound, and where
     pair_step_bounds: float | None = None
@@ -147,10 +159,11 @@ class AxisTurn:
 
 
 def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
-                  limit_deg: float) -> AxisTurn | None:
+                  limit_deg: float, tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
     """The sharpest turn of the desired axis (N,m; sign irrelevant) between neighbouring
-    waypoints within NEAR_CORNER of a waypoint that the trajectory misses although it alone
-    meets the threshold; None when there is no such miss or no turn above CORNER_DEG there.
+    waypoints within `tuning.near_corner` of a waypoint that the trajectory misses although it
+    alone meets the threshold; None when there is no such miss or no corner there (a turn above
+    `tuning.corner_deg` and `tuning.kink` times the turns around it).
     The axis turns only as fast as the joints let it, so a corner of the path is where a
     timed trajectory misses first.
     """
@@ -160,24 +173,17 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     turn = np.rad2deg(ellipse.theta(desired[1:], desired[:-1]))
     near = np.zeros(len(turn), dtype=bool)
     for i in missed:
-        near[max(0, i - NEAR_CORNER):i + NEAR_CORNER] = True
+        near[max(0, i - tuning.near_corner):i + tuning.near_corner] = True
     # a corner is where the path's tangent turns at once: sharper than the steps around it
     # (a sine or an arc sampled coarsely turns as much per step, but everywhere)
     kernel = np.r_[np.ones(3), 0.0, np.ones(3)] / 6.0
     around = np.convolve(np.pad(turn, 3, mode="edge"), kernel, mode="valid")
-    corner = (turn > CORNER_DEG) & (turn > KINK * around)
+    corner = (turn > tuning.corner_deg) & (turn > tuning.kink * around)
     if not np.any(near & corner):
         return None
     k = int(np.argmax(np.where(near & corner, turn, -1.0)))
-    close = int(np.sum(np.abs(missed - k - 0.5) <= NEAR_CORNER))
+    close = int(np.sum(np.abs(missed - k - 0.5) <= tuning.near_corner))
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
-
-
-EXACT_BOUND_DEG = 1e-3  # a waypoint whose bound is below this holds the axis exactly on its own
-PAIR_STARTS = 30  # multi-start of the closest exact pair (`closest_exact_pair` says how they are spread)
-# SLSQP iterations a start: the starts that find a pair converge within it, and those that
-# do not stop sooner (`bench/pair_maxiter.py`: the same pairs as with 100 on every task it runs)
-PAIR_MAXITER = 40
 
 
 def _asked(jacobian: np.ndarray | None) -> np.ndarray:
@@ -223,8 +229,8 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int,
     return eq, eq_jac, margins, margins_jac
 
 
-def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, starts: int = PAIR_STARTS,
-                       seed: int = 0) -> tuple[float, np.ndarray, np.ndarray] | None:
+def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, seed: int = 0,
+                       tuning: DiagnoseTuning = DIAGNOSE) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
     (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
     from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits:
@@ -266,6 +272,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     near = np.atleast_2d(q_near)
     lo_f, hi_f = arm.sampling_range
     best = None
+    starts = tuning.pair_starts
     for s in range(starts):
         # a third each: around the given configurations (each once as it is), farther from
         # them, and anywhere within the joint limits (the exact-axis set has several branches)
@@ -280,7 +287,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
             q0 = rng.uniform(lo_f, hi_f)
         x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
         x = minimize(lambda x: (x[-1], t_grad.copy()), x0, jac=True, method="SLSQP",
-                     bounds=list(zip(lo, hi)), options={"maxiter": PAIR_MAXITER},
+                     bounds=list(zip(lo, hi)), options={"maxiter": tuning.pair_maxiter},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
         if np.abs(eq(x)).max() > res.solver.ctol or ineq(x).min() < -1e-9:
@@ -293,20 +300,20 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
 
 
 def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn, bound_deg: np.ndarray,
-                   seeds: Sequence[np.ndarray] = ()) -> AxisTurn:
+                   seeds: Sequence[np.ndarray] = (), tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn:
     """`turn` with the widest closest exact pair (`closest_exact_pair`) over the steps into,
     across and out of it (waypoints k−1 → k, k → k+1, k+1 → k+2), searched around the
     trajectory q (N,n) and the trajectories `seeds` (each (N,n), e.g. the baseline IK),
     at the steps whose two waypoints the per-waypoint search found to hold the axis exactly
-    on their own (`bound_deg` (N,) at most EXACT_BOUND_DEG): a pair needs both.
+    on their own (`bound_deg` (N,) at most `tuning.exact_bound_deg`): a pair needs both.
     Above 1: no executable trajectory holds the axis exactly through the corner.
     Unchanged where no pair is found or the mode has no single axis.
     """
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
-        if max(bound_deg[k], bound_deg[k + 1]) > EXACT_BOUND_DEG:
+        if max(bound_deg[k], bound_deg[k + 1]) > tuning.exact_bound_deg:
             continue
-        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]))
+        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]), tuning=tuning)
         if found is not None and (widest is None or found[0] > widest[0]):
             widest = (found[0], k)
     if widest is None:
@@ -371,7 +378,7 @@ def _exact_track_untimed(res: Resolved, kj: np.ndarray, q_start: np.ndarray, ord
 
 
 def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
-                       bound_deg: np.ndarray) -> ExactBranch | None:
+                       bound_deg: np.ndarray, tuning: DiagnoseTuning = DIAGNOSE) -> ExactBranch | None:
     """How fast the axis, held exactly, makes the joints move over the stretch from the first
     to the last miss of trajectory q (N,n) that each waypoint alone can hold exactly: from
     the trajectory's configuration just before it (or just after it, backward, when it starts
@@ -385,7 +392,7 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     the mode has no single axis, or the track is lost on the way.
     """
     limit = res.verify.max_axis_error_deg
-    missed = (axis_error_deg > limit) & (bound_deg <= EXACT_BOUND_DEG)
+    missed = (axis_error_deg > limit) & (bound_deg <= tuning.exact_bound_deg)
     if not missed.any():
         return None
     a = int(np.argmax(missed))
@@ -415,10 +422,11 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
 
 
 def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_deg: np.ndarray,
-                       bound_deg: np.ndarray, seeds: Sequence[np.ndarray] = ()) -> AxisTurn | None:
+                       bound_deg: np.ndarray, seeds: Sequence[np.ndarray] = (),
+                       tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
     when there is no such corner.
     """
-    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg)
-    return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds)
+    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg, tuning)
+    return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds, tuning)

@@ -26,7 +26,7 @@ from gcss_cli.model import ellipse
 
 EXACT_STEP_MAXITER = 100  # SLSQP iterations of one exact-axis solve
 # … and of one start of `exact_starts`: a start that reaches the exact axis converges well
-# within it (as the closest exact pair's starts, `diagnose.reachable.PAIR_MAXITER`), and one
+# within it (as the closest exact pair's starts, `diagnose.reachable.DiagnoseTuning.pair_maxiter`), and one
 # that does not stops sooner (on a task where no start holds the axis, 10 starts at 100
 # iterations took half as long as a global search)
 START_MAXITER = 40
