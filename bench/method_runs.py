@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def with_solver(res: Resolved, **changes) -> Resolved:
     """The same resolved task with some solver settings changed (e.g. strategy="greedy",
     method="slsqp"); `Resolved.solver` is frozen, so this is a copy."""
-    return replace(res, solver=replace(res.solver, **changes))
+    return replace(res, solver=res.solver.model_copy(update=changes))
 
 
 @dataclass

@@ -123,7 +123,7 @@ def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm
     summary = ver.evaluation.summary()["major_ratio"]  # but reported at every waypoint
     assert summary["per_waypoint"][0] == pytest.approx(ratio, rel=1e-9) and len(summary["per_waypoint"]) == len(q)
     for limit, passed in ((ratio * 0.99, True), (ratio * 1.01, False)):
-        res = replace(xarm, verify=replace(xarm.verify, min_major_ratio=limit))
+        res = replace(xarm, verify=xarm.verify.model_copy(update={"min_major_ratio": limit}))
         check = next(c for c in verify(res, q, XARM_KJ).checks if c.name == "major_ratio")
         assert check.passed is passed and check.value == pytest.approx(ratio, rel=1e-9)
 

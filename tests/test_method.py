@@ -128,7 +128,7 @@ def test_greedy_strategy_is_the_sweep_alone(ur5):
     res, base = ur5
     from dataclasses import replace
 
-    greedy_res = replace(res, solver=replace(res.solver, strategy="greedy"))
+    greedy_res = replace(res, solver=res.solver.model_copy(update={"strategy": "greedy"}))
     out = method.optimize(greedy_res, res.kj, base.q[0], baseline_q=base.q)
     assert [s["stage"] for s in out.stages] == ["sweep"]
     np.testing.assert_array_equal(out.q, greedy(res, res.kj, base.q[0]).q)

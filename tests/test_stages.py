@@ -145,7 +145,7 @@ def test_eq13_gn_sqp_and_scipy_slsqp_both_reach_zero(bolt):
 
     res, base = bolt
     for method in ("gn-sqp", "slsqp"):  # copies: the module's fixture stays as it was
-        run = replace(res, kj_bounds=np.array([[20.0, 1200.0]] * res.arm.n), solver=replace(res.solver, method=method))
+        run = replace(res, kj_bounds=np.array([[20.0, 1200.0]] * res.arm.n), solver=res.solver.model_copy(update={"method": method}))
         ini = choose_stiffness(run, base.q)
         assert ini.objective < 1e-6, (method, ini.objective)
 

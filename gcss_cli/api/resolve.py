@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from gcss_cli.core.setting import Resolved, SolverSettings, Thresholds
+from gcss_cli.core.setting import Resolved
 from gcss_cli.errors import GcssError, PathError, Problem, RobotError, index_ranges
 from gcss_cli.model import ellipse
 from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
@@ -75,7 +75,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     clearance = None if isinstance(clearance, str) else clearance
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
-                    solver=SolverSettings(**task.solver.model_dump()), verify=Thresholds(**task.verify.model_dump()),
+                    solver=task.solver, verify=task.verify,
                     kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation,
                     clearance_unchecked=unchecked,
                     motion_limits=_motion_limits(arm, task) if path.timed else None)

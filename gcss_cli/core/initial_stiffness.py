@@ -26,12 +26,13 @@ import numpy as np
 
 from gcss_cli.core.evaluate import evaluate
 from gcss_cli.core.problem import WaypointProblem
-from gcss_cli.core.setting import Resolved, SolverSettings
+from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sqp import solve_gn_sqp
 from gcss_cli.core.sweep import problem_at
 from gcss_cli.model import ellipse
 from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.kinematics import kinematics
+from gcss_cli.task.sections import Solver
 
 
 @dataclass
@@ -69,7 +70,7 @@ def _subset(res: Resolved, idx: np.ndarray) -> Resolved:
 
 
 def _slsqp(stacked: StackedProblem, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-           solver: SolverSettings) -> tuple[np.ndarray, np.ndarray, bool, int, float]:
+           solver: Solver) -> tuple[np.ndarray, np.ndarray, bool, int, float]:
     """Scipy SLSQP on the stacked problem: g = ‖r‖², ∇g = 2 Jᵣᵀ r (analytic).
     Returns (Kj, q (k×n), success, iterations, constraint violation).
     """

@@ -1,4 +1,4 @@
-"""What the solvers need to know of a task: arrays and small typed settings, no schema."""
+"""What the solvers need to know of a task: arrays, and the task's solver and verify sections as validated."""
 
 from __future__ import annotations
 
@@ -10,46 +10,7 @@ import numpy as np
 from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.robots import Arm
 from gcss_cli.task.path import SampledPath
-
-# The waypoint solvers' stopping tolerance where the task gives no `solver.ftol`, a rule per
-# method: gn-sqp stops once an iteration lowers ‖r‖² by less than this fraction (below 1e-8
-# Gauss–Newton on a nonzero residual only adds linear-rate iterations); scipy's SLSQP once
-# its objective changes by less than this absolute amount.
-DEFAULT_FTOL = {"gn-sqp": 1e-8, "slsqp": 1e-10}
-
-
-@dataclass(frozen=True)
-class SolverSettings:
-    """The solver options of a task (see `task.Solver` for their meaning and units)."""
-
-    ftol: float | None = None  # None: DEFAULT_FTOL of the method (`ftol_for`)
-    ctol: float = 1e-6
-    maxiter: int = 200
-    method: str = "gn-sqp"
-    strategy: str = "global"
-    initial_stiffness_waypoints: int = 3
-    initial_stiffness_starts: int = 4
-    jump_threshold_rad: float = 0.5
-    time_limit_s: float | None = None
-    searches: int = 2
-    seed: int = 0
-    certify: bool = False  # the certificate stage (`diagnose.certificate`)
-
-    def ftol_for(self, method: str | None = None) -> float:
-        """The stopping tolerance of `method` (default: the task's `method`): `ftol` as the
-        task gives it, else DEFAULT_FTOL of the method.
-        """
-        return self.ftol if self.ftol is not None else DEFAULT_FTOL[method or self.method]
-
-
-@dataclass(frozen=True)
-class Thresholds:
-    """What verify checks: largest axis error [deg], position [m] and orientation [rad] errors."""
-
-    max_axis_error_deg: float = 1.0
-    max_position_error_m: float = 1e-4
-    max_orientation_error_rad: float = 1e-3
-    min_major_ratio: float | None = None  # 3-D along: least λ1/λ2 at every waypoint (None: not checked)
+from gcss_cli.task.sections import Solver, Verify
 
 
 @dataclass
@@ -70,8 +31,8 @@ class Resolved:
     alpha: float  # Eq. 11
     space: str  # xy | xz | yz | xyz
     held: tuple[str, ...]  # held pose components, by name (x, y, z, rx, ry, rz)
-    solver: SolverSettings
-    verify: Thresholds
+    solver: Solver  # the task's sections as validated (frozen): their defaults are the schema's
+    verify: Verify
     # (n,) largest change of Kj: [N·m/rad/s] when the path is timed, [N·m/rad per waypoint]
     # when not; None: Kj is constant along the path
     kj_rate: np.ndarray | None = None

@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcss_cli.core.problem import WaypointProblem, WaypointResult, project_to_pose
-from gcss_cli.core.setting import Resolved, SolverSettings
+from gcss_cli.core.setting import Resolved
+from gcss_cli.task.sections import Solver
 
 if TYPE_CHECKING:
     from scipy.sparse import csr_matrix
@@ -266,7 +267,7 @@ def solve_slsqp(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: n
                           constraint_violation=viol, time_s=time.perf_counter() - t0)
 
 
-def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver: SolverSettings,
+def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray, solver: Solver,
                    zero_residual: bool = False) -> WaypointResult:
     """One waypoint with the task's `solver.method`: gn-sqp (default) or scipy's slsqp.
     `zero_residual`: the previous waypoint met the axis exactly (gn-sqp starts cheaper).
@@ -275,7 +276,7 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
         return solve_slsqp(prob, q_init, lo, hi, solver.ftol_for(), solver.maxiter)
     from gcss_cli.core.sqp import GAUSS_NEWTON, solve_gn_sqp
 
-    # gn-sqp reads ftol as a relative decrease (`setting.DEFAULT_FTOL` says why its default is
+    # gn-sqp reads ftol as a relative decrease (`task.sections.DEFAULT_FTOL` says why its default is
     # 1e-8); where Gauss–Newton stalls nothing takes over (an SLSQP continuation took 3/4 of
     # the sweep's time on an infeasible bolt task and changed its mean axis error by 0.01°)
     return solve_gn_sqp(prob, q_init, lo, hi, tol=solver.ftol_for(), maxiter=solver.maxiter,

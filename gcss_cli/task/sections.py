@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, Self, cast
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from gcss_cli.task.messages import bad
 from gcss_cli.task.types import Bool, Float, Int, Strict
@@ -150,12 +150,25 @@ class Stiffness(Strict):
         return [(float(lo), float(hi)) for lo, hi in pairs]
 
 
+# The waypoint solvers' stopping tolerance where the task gives no `solver.ftol`, a rule per
+# method: gn-sqp stops once an iteration lowers ‖r‖² by less than this fraction (below 1e-8
+# Gauss–Newton on a nonzero residual only adds linear-rate iterations); scipy's SLSQP once
+# its objective changes by less than this absolute amount.
+DEFAULT_FTOL = {"gn-sqp": 1e-8, "slsqp": 1e-10}
+_FTOL_TEXT = {method: f"{value:g}".replace("e-0", "e-") for method, value in DEFAULT_FTOL.items()}  # 1e-8, not 1e-08
+
+
 class Solver(Strict):
     """`solver:` the method, strategy and tolerances of the optimise stage."""
 
-    ftol: Float | None = Field(None, gt=0, description="the waypoint solver's stopping tolerance; default: 1e-8 for "
-                                                       "gn-sqp (relative decrease), 1e-10 for slsqp (absolute)")
-    ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)  # the stages receive it as it is
+
+    ftol: Float | None = Field(None, gt=0, description="the waypoint solver's stopping tolerance; default: "
+                                                       f"{_FTOL_TEXT['gn-sqp']} for gn-sqp (relative decrease), "
+                                                       f"{_FTOL_TEXT['slsqp']} for slsqp (absolute)")
+    ctol: Float = Field(1e-6, gt=0, description="pose constraint tolerance [m, rad]: a waypoint holding the pose to "
+                                                 "this counts as solved (gn-sqp projects onto the pose to 1e-10, or "
+                                                 "to ctol where that is tighter)")
     maxiter: Int = Field(200, ge=1)
     method: Literal["gn-sqp", "slsqp"] = Field("gn-sqp", description="gn-sqp: gcss's Gauss–Newton SQP; slsqp: scipy's (the paper's)")
     strategy: Literal["global", "greedy"] = Field(
@@ -174,9 +187,17 @@ class Solver(Strict):
                                              "trajectory and the result's gap to it, where each waypoint's "
                                              "self-motion is a curve (docs/diagnostics.md)")
 
+    def ftol_for(self, method: str | None = None) -> float:
+        """The stopping tolerance of `method` (default: the task's `method`): `ftol` as the
+        task gives it, else DEFAULT_FTOL of the method.
+        """
+        return self.ftol if self.ftol is not None else DEFAULT_FTOL[method or self.method]
+
 
 class Verify(Strict):
     """`verify:` the thresholds of the independent checks."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)  # the stages receive it as it is
 
     max_axis_error_deg: Float = Field(1.0, ge=0)
     max_position_error_m: Float = Field(1e-4, gt=0)
