@@ -38,8 +38,8 @@ def played_ratios(task: dict, folder: Path, name: str) -> str:
     import numpy as np
 
     from gcss_cli.api.pipeline import load_and_resolve
-    from gcss_cli.control.controller import plan as plan_controller
-    from gcss_cli.control.controller import settings_for
+    from gcss_cli.control.limits import settings_for
+    from gcss_cli.control.planning import plan as plan_controller
 
     path = folder / f"{name}_played.yaml"
     path.write_text(yaml.safe_dump({**task, "controller": {}}))

@@ -264,7 +264,7 @@ def test_approach_is_a_jerk_limited_rest_to_rest_move():
     velocity, acceleration and jerk limits (the derivatives recomputed by finite differences of q),
     and no faster than the jerk-free trapezoid's closed-form minimum (1.5 s) nor much slower than
     that minimum plus the two filters, at the planning margin."""
-    from gcss_cli.control.controller import PLAN_MARGIN, approach
+    from gcss_cli.control.planning import PLAN_MARGIN, approach
     from gcss_cli.control.timing import Limits
 
     q0, q1 = np.zeros(3), np.array([1.0, -0.5, 0.2])

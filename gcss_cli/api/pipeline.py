@@ -232,7 +232,8 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
     at every sample where there is one; its checks, and the clearance between the waypoints,
     join verify's.
     """
-    from gcss_cli.control.controller import run_controller, sample_active
+    from gcss_cli.control.controller import run_controller
+    from gcss_cli.control.targets import sample_active
 
     ctl = run_controller(res, task, q, kj)
     if act is not None:  # what the controller adds, at every sample

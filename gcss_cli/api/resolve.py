@@ -46,7 +46,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
         if wrong_count is not None:
             problems.append(wrong_count)
     if task.controller is not None:  # the limits the controller needs, named before anything is computed
-        from gcss_cli.control.controller import limit_problems
+        from gcss_cli.control.limits import limit_problems
 
         problems += limit_problems(arm, task)
     if problems:
@@ -176,7 +176,7 @@ def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None
     """
     if task.controller is None:
         return None
-    from gcss_cli.control.controller import arm_limit
+    from gcss_cli.control.limits import arm_limit
 
     scale = task.controller.acceleration_scale
     return (scale * np.asarray(arm_limit(arm, task, "acceleration"), float),

@@ -136,7 +136,7 @@ def export_folder(folder: str | Path, target: str | Path, force: bool = False) -
     controller checks fail (report.json) is refused with `FailingTrajectory` naming them,
     unless `force`.
     """
-    from gcss_cli.control.controller import read_csv
+    from gcss_cli.control.csvfile import read_csv
     from gcss_cli.output.files import load_result
 
     folder = Path(folder)

@@ -126,7 +126,7 @@ def _controller_arrays(run: Run) -> dict[str, np.ndarray]:
     ctl = getattr(run, "controller", None)
     if ctl is None:
         return {}
-    from gcss_cli.control.controller import npz_arrays
+    from gcss_cli.control.csvfile import npz_arrays
 
     return npz_arrays(ctl)
 
@@ -150,7 +150,7 @@ def write_core(run: Run, folder: Path) -> dict[str, Any]:
     (folder / "stiffness.csv").write_text(_csv_text(stiffness_header(res.arm.joint_names), rows), encoding="utf-8")
     ctl = getattr(run, "controller", None)
     if ctl is not None:
-        from gcss_cli.control.controller import csv_header, csv_rows
+        from gcss_cli.control.csvfile import csv_header, csv_rows
 
         header = csv_header(res.arm.joint_names, active=ctl.active is not None)
         (folder / "controller.csv").write_text(_csv_text(header, csv_rows(ctl)), encoding="utf-8")

@@ -74,7 +74,7 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
         ver.checks, k_active = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj, ver,
                                              folder / "active_stiffness.csv")
     if task.controller is not None:
-        from gcss_cli.control.controller import verify_csv
+        from gcss_cli.control.csvfile import verify_csv
 
         ver.checks += verify_csv(res, task, q, kj, folder / "controller.csv", k_active)
     report, problem = read_report_json(folder / "report.json")

@@ -149,7 +149,8 @@ def played_trajectories(inp: SimInputs) -> tuple[Played, Played] | None:
     a, c = inp.arrays, inp.task.controller
     if c is None or "controller_t" not in a:
         return None
-    from gcss_cli.control.controller import ControllerSettings, plan
+    from gcss_cli.control.limits import ControllerSettings
+    from gcss_cli.control.planning import plan
 
     opt = Played(np.asarray(a["controller_t"], float), np.asarray(a["controller_q"], float),
                  np.asarray(a["controller_waypoint"], float), np.asarray(a["controller_phase"], int))

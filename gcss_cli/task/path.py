@@ -52,8 +52,10 @@ class PathKeys:
     more_time: str
 
 
-def path_keys(spec: Trajectory) -> PathKeys:
-    """`PathKeys` of a trajectory section (`task.schema.Trajectory`)."""
+def path_keys(spec: Trajectory | None) -> PathKeys:
+    """`PathKeys` of a trajectory section (`task.schema.Trajectory`); None: a sampled path's
+    (line, polyline, circle).
+    """
     if isinstance(spec, CsvPath):
         return PathKeys(samples="the CSV file's lines (trajectory.file)",
                         duration="duration of the CSV file's t column (trajectory.file)",
