@@ -8,7 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
+from gcss_cli.model.clearance import Clearance
+from gcss_cli.model.collision import MOUNTING_PLANE, Obstacle
 from gcss_cli.model.robots import load_arm
 from tests.clearance_recompute import mesh_clearance
 from tests.conftest import ROOT, invoke, write_task

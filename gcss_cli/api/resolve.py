@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from gcss_cli.core.setting import Resolved, SolverSettings, Thresholds
 from gcss_cli.errors import GcssError, PathError, Problem, RobotError, index_ranges
 from gcss_cli.model import ellipse
-from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
+from gcss_cli.model.clearance import Clearance
+from gcss_cli.model.collision import MOUNTING_PLANE, Obstacle
 from gcss_cli.model.kinematics import POSE_INDEX, kinematics
 from gcss_cli.model.robots import Arm, beyond_reach, load_arm
 from gcss_cli.task.path import sample_path

@@ -10,6 +10,7 @@ Pinocchio model (tested against it), for revolute, continuous and prismatic join
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,9 @@ from gcss_cli.model.kinematics import cross
 
 __all__ = ["Batch", "BatchKinematics", "cross", "linear_jacobian_derivative", "pose_residual", "project_onto_pose"]
 from gcss_cli.model.robots import Arm
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 
 def joint_axis(joint) -> tuple[str, np.ndarray]:
@@ -27,6 +31,22 @@ def joint_axis(joint) -> tuple[str, np.ndarray]:
         return kind, np.eye(3)["XYZ".index(name[-1])]
     axis = np.asarray(joint.extract().axis, dtype=float)
     return kind, axis / np.linalg.norm(axis)
+
+
+# per joint i of a model: the joints that move joint i's link, root first, each as
+# (joint index, 'R' or 'P', unit axis in its frame, velocity index)
+JointChains = dict[int, list[tuple[int, str, np.ndarray, int]]]
+
+
+def joint_chains(model: pin.Model) -> JointChains:
+    """The joints that move each joint's link (joint 0, the world: none), root first, with
+    their kind and axis (`joint_axis`) and velocity index.
+    """
+    chains: JointChains = {0: []}
+    for i in range(1, model.njoints):
+        kind, axis = joint_axis(model.joints[i])
+        chains[i] = chains[model.parents[i]] + [(i, kind, axis, int(model.idx_vs[i]))]
+    return chains
 
 
 @dataclass
