@@ -8,7 +8,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from gcss_cli.model.robots import Arm, default_package_dirs
+from gcss_cli.model.meshes import default_package_dirs
+from gcss_cli.model.robots import Arm
 
 
 def mesh_clearance(arm: Arm, q: np.ndarray, srdf, plane_first_joint: int = 2,

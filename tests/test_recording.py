@@ -244,7 +244,7 @@ def test_meshes_are_logged_once(chunks, arrays):
 
     from scipy.spatial.transform import Rotation
 
-    from gcss_cli.model.robots import find_meshes
+    from gcss_cli.model.meshes import find_meshes
 
     blobs = defaultdict(list)  # sha256 → entities
     for c in chunks:
@@ -389,7 +389,7 @@ def own_package(tmp_path_factory) -> Path:
 
 
 def test_package_meshes_are_found_from_the_urdf_dirs_or_ros_package_path(own_package, monkeypatch):
-    from gcss_cli.model.robots import find_meshes
+    from gcss_cli.model.meshes import find_meshes
 
     monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
     inside = find_meshes(own_package / "ws" / "my_pkg" / "urdf" / "panda.urdf")

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     import pinocchio as pin
 
 
-def joint_axis(joint) -> tuple[str, np.ndarray]:
+def joint_axis(joint: pin.JointModel) -> tuple[str, np.ndarray]:
     """('R' revolute or 'P' prismatic, unit axis in the joint frame) of a 1-DoF joint model."""
     name = joint.shortname()
     kind = "P" if name.startswith(("JointModelP", "JointModelPrismatic")) else "R"
@@ -95,6 +95,7 @@ class BatchKinematics:
         self._chain = chain[::-1]  # joints that move the frame, root first
 
     def __call__(self, q: np.ndarray) -> Batch:
+        """The end-effector frame's kinematics at joint angles q (M, n) or (n,) [rad] (`Batch`)."""
         q = np.atleast_2d(q)
         m = len(q)
         rot, pos = self._walk(q)
@@ -123,7 +124,7 @@ class BatchKinematics:
         r = np.stack([_times(rot[i], self._unturn[i]) for i in range(len(self._joints) + 1)], axis=1)
         return r, np.stack([pos[i] for i in range(len(self._joints) + 1)], axis=1)
 
-    def _walk(self, q: np.ndarray) -> tuple[dict, dict]:
+    def _walk(self, q: np.ndarray) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
         """Each joint's (turned) frame rotation (M,3,3) and origin (M,3), by joint index."""
         m = len(q)
         rot = {0: np.broadcast_to(np.eye(3), (m, 3, 3))}
@@ -154,12 +155,14 @@ def _turn_onto(axis: np.ndarray) -> np.ndarray:
 
 def _apply(r: np.ndarray, v: np.ndarray) -> np.ndarray:
     """R (M,3,3) @ v (3,) as one (3M×3)·(3,) product (a broadcast matmul costs ~10× more)."""
-    return (np.ascontiguousarray(r).reshape(-1, 3) @ v).reshape(r.shape[:-1])
+    out: np.ndarray = (np.ascontiguousarray(r).reshape(-1, 3) @ v).reshape(r.shape[:-1])
+    return out
 
 
 def _times(r: np.ndarray, c: np.ndarray) -> np.ndarray:
     """R (M,3,3) @ c (3,3) as one (3M×3)·(3×3) product (a batched matmul of 3×3s is slower)."""
-    return (np.ascontiguousarray(r).reshape(-1, 3) @ c).reshape(r.shape)
+    out: np.ndarray = (np.ascontiguousarray(r).reshape(-1, 3) @ c).reshape(r.shape)
+    return out
 
 
 def linear_jacobian_derivative(b: Batch) -> np.ndarray:
@@ -221,12 +224,13 @@ def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray,
     others (clipping alone converges only linearly at a limit).
     """
 
-    def step(a, h):
+    def step(a: np.ndarray, h: np.ndarray) -> np.ndarray:
         aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
         return (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0]
 
     for _ in range(steps):
         h, a = pose_residual(kin(q), target_p, target_R, idx)
+        assert a is not None  # asked for with jacobian=True
         if np.abs(h).max(initial=0.0) < tol:
             break
         dq = step(a, h)
@@ -240,4 +244,4 @@ def project_onto_pose(kin: BatchKinematics, q: np.ndarray, target_p: np.ndarray,
 
 def select_rows(sel: np.ndarray) -> np.ndarray:
     """Rows of J_v that the stiffness space S (m×3 rows of the identity) picks."""
-    return np.argmax(sel, axis=1)
+    return np.asarray(np.argmax(sel, axis=1))

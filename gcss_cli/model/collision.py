@@ -22,7 +22,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from gcss_cli.model.robots import Arm, default_package_dirs
+from gcss_cli.model.meshes import default_package_dirs
+from gcss_cli.model.robots import Arm
 
 MOUNTING_PLANE = "mounting plane"
 # Joints below this index do not move a geometry relative to the mounting plane (0: the

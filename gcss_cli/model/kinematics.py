@@ -77,7 +77,8 @@ def pose_residual(kin: Kin, target_p: np.ndarray, target_R: np.ndarray, idx: np.
     r = np.empty(6)
     r[:3] = kin.position - target_p
     r[3:] = pin.log3(target_R.T @ kin.rotation)
-    return r[idx]
+    held: np.ndarray = r[idx]
+    return held
 
 
 def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -87,7 +88,8 @@ def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> n
     rel = target_R.T @ kin.rotation
     # d log3(R_dᵀR) = Jlog3 · ω_local, ω_local = Rᵀ ω_world
     jac[3:] = pin.Jlog3(rel) @ (kin.rotation.T @ kin.jw)
-    return jac[idx]
+    held: np.ndarray = jac[idx]
+    return held
 
 
 def pose_errors(kin: Kin, target_p: np.ndarray, target_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -8,17 +8,34 @@ from __future__ import annotations
 
 import functools
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 import pinocchio as pin
 
 from gcss_cli.errors import Problem, RobotError, did_you_mean
 
+
+class ArmDefaults(TypedDict, total=False):
+    """gcss's defaults for an example-robot-data arm (`KNOWN_ARMS`).
+
+    Attributes:
+        end_effector: the end-effector frame.
+        locked_joints: the gripper joints held fixed.
+        q0: a non-singular start configuration, actuated joints only [rad].
+    """
+
+    end_effector: str
+    locked_joints: list[str]
+    q0: list[float]
+
+
 # Defaults per example-robot-data arm: end-effector frame, locked gripper joints and a
 # non-singular start configuration q0 (rad, actuated joints only).
-KNOWN_ARMS: dict[str, dict] = {
+KNOWN_ARMS: dict[str, ArmDefaults] = {
     "panda": {
         "end_effector": "panda_hand_tcp",
         "locked_joints": ["panda_finger_joint1", "panda_finger_joint2"],
@@ -35,6 +52,11 @@ KNOWN_ARMS: dict[str, dict] = {
     "z1": {"end_effector": "gripperStator", "locked_joints": ["jointGripper"], "q0": [0.0, 1.2, -1.0, -0.2, 0.0, 0.0]},
     "kinova": {"end_effector": "j2s6s200_end_effector", "locked_joints": [], "q0": [0.0, 3.6, 1.5, 0.5, 2.5, 0.0]},
 }
+
+
+def _no_joints() -> tuple[np.ndarray, np.ndarray]:
+    """Empty (angle index, pin q index) arrays: no joint of that kind."""
+    return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
 
 
 @dataclass
@@ -56,9 +78,9 @@ class Arm:
     # the full URDF model's configuration the locked joints are held at (None: neutral)
     reference: np.ndarray | None = None
     srdf_path: Path | None = None  # example-robot-data's SRDF of the arm, when it ships one
-    # continuous joints: (angle index, pin q index); plain joints: (angle index, pin q index)
-    _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
-    _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default=None)
+    # plain joints: (angle index, pin q index); continuous joints: (angle index, pin q index of the cos)
+    _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default_factory=_no_joints)
+    _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default_factory=_no_joints)
 
     @property
     def n(self) -> int:
@@ -113,6 +135,8 @@ def _load_full_model(name: str | None,
     from example_robot_data.robots_loader import ROBOTS, getModelPath
 
     names = _erd_names()
+    if name is None:
+        raise RobotError("give robot.name (an example-robot-data arm) or robot.urdf", field="robot.name")
     if name not in names:
         raise RobotError(
             f"unknown robot '{name}'{did_you_mean(name, names)}; the arms of example-robot-data: "
@@ -157,7 +181,7 @@ def _frame_id(model: pin.Model, name: str) -> int:
 
 # Arms loaded in this process by robot spec, once `cache_arms()` turned the cache on (a
 # placement study's worker solves many tasks for one robot); None: every call loads afresh.
-_arm_cache: dict | None = None
+_arm_cache: dict[tuple[object, ...], Arm] | None = None
 
 
 @dataclass(frozen=True)
@@ -220,25 +244,40 @@ def load_arm(
 ) -> Arm:
     """Load, lock the gripper joints and check the end-effector frame and q0.
 
-    With a `problems` list, a bad q0 is appended to it (and the default q0 kept) instead
-    of raised, so the caller can report it together with its own findings.
+    Args:
+        name: an example-robot-data robot (used when `urdf` is None).
+        urdf: a URDF file.
+        end_effector: the end-effector frame; None: the arm's default (`KNOWN_ARMS`), else
+            the model's last frame.
+        locked_joints: joints held fixed; None: the arm's default (its gripper).
+        q0: the start configuration [rad]; None: the arm's default.
+        problems: with a list, a bad q0 is appended to it (and the default q0 kept) instead
+            of raised, so the caller can report it together with its own findings.
+
+    Returns:
+        The arm (a copy of the cached one when `cache_arms` is on).
+
+    Raises:
+        RobotError: naming the field when the robot, a joint or the frame is unknown, the arm
+            is not a fixed-base chain of 1-DoF joints, or q0 is bad (without `problems`).
     """
-    key = None
+    key: tuple[object, ...] | None = None
     if _arm_cache is not None:
         stamp = urdf.stat().st_mtime_ns if urdf is not None and urdf.is_file() else None
         key = (name, str(urdf), stamp, end_effector, None if locked_joints is None else tuple(locked_joints))
-    if key in (_arm_cache or {}):
-        arm = replace(_arm_cache[key])
+    cached = _arm_cache.get(key) if _arm_cache is not None and key is not None else None
+    if cached is not None:
+        arm = replace(cached)
     else:
         arm = _build_arm(name, urdf, end_effector, locked_joints)
-        if key is not None:
+        if _arm_cache is not None and key is not None:
             _arm_cache[key] = replace(arm)
     arm.q0 = arm.q0.copy()
     if q0 is not None:
         found = q0_problems(arm, q0)
-        if found and problems is None:
-            raise RobotError(found)
         if found:
+            if problems is None:
+                raise RobotError(found)
             problems.extend(found)
         else:
             arm.q0 = np.asarray(q0, dtype=float)
@@ -268,7 +307,10 @@ def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
     if locked:
         model = pin.buildReducedModel(model, [model.getJointId(j) for j in locked], q_ref)
     joint_names = [model.names[i] for i in range(1, model.njoints)]
-    plain_a, plain_q, circ_a, circ_q = [], [], [], []
+    plain_a: list[int] = []
+    plain_q: list[int] = []
+    circ_a: list[int] = []
+    circ_q: list[int] = []
     for k, jid in enumerate(range(1, model.njoints)):
         j = model.joints[jid]
         if j.nv != 1 or j.nq not in (1, 2):
@@ -316,7 +358,7 @@ def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
         _plain=(np.array(plain_a, dtype=int), np.array(plain_q, dtype=int)),
         _circle=(np.array(circ_a, dtype=int), np.array(circ_q, dtype=int)),
     )
-    default = defaults.get("q0")
+    default: Sequence[float] | np.ndarray | None = defaults.get("q0")
     if default is None or len(default) != n:
         qn = ref if ref is not None and len(ref) == model.nq else pin.neutral(model)
         default = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
@@ -360,8 +402,17 @@ def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarra
 DEGREES_FAR = 5.0
 
 
-def q0_problems(arm: Arm, q0) -> list[Problem]:
-    """A start configuration's length, finiteness and joint limits, checked against the arm."""
+def q0_problems(arm: Arm, q0: Sequence[float] | np.ndarray) -> list[Problem]:
+    """A start configuration's length, finiteness and joint limits, checked against the arm.
+
+    Args:
+        arm: the arm.
+        q0: the start configuration [rad].
+
+    Returns:
+        One `Problem` per bad value, naming `robot.q0[k]`; one for all when read as degrees
+        every value would lie within the limits; [] when q0 is good.
+    """
     q0 = np.asarray(q0, dtype=float)
     if q0.shape != (arm.n,):
         return [Problem(f"has {q0.size} values; '{arm.name}' has {arm.n} actuated joints "
@@ -388,65 +439,3 @@ def q0_problems(arm: Arm, q0) -> list[Problem]:
 def _within(arm: Arm, q: np.ndarray) -> np.ndarray:
     """(n,) whether each joint of q [rad] lies within the arm's limits (1e-9 slack for round-off)."""
     return (arm.lower - 1e-9 <= q) & (q <= arm.upper + 1e-9)
-
-
-@dataclass(frozen=True)
-class MeshLookup:
-    """Where the visual meshes of a URDF are (`find_meshes`)."""
-
-    package_path: list[str]  # folders that hold the meshes' packages, for ROS_PACKAGE_PATH
-    found: int  # visual meshes found on disk
-    missing: list[str]  # mesh file names, as written in the URDF, found nowhere
-
-
-def default_package_dirs() -> list[Path]:
-    """Folders searched for `package://` meshes after `robot.package_dirs`: the entries of
-    ROS_PACKAGE_PATH, then example-robot-data's share folder.
-    """
-    import os
-    import sysconfig
-
-    dirs = [Path(d) for d in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if d]
-    try:
-        dirs.append(Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share")
-    except KeyError:
-        pass
-    return dirs
-
-
-def find_meshes(urdf: Path, package_dirs=()) -> MeshLookup:
-    """Look up the visual meshes of `urdf` on disk.
-
-    `package://PKG/REST` is `DIR/PKG/REST` for DIR among `package_dirs`, ROS_PACKAGE_PATH,
-    example-robot-data's share folder and the URDF's own ancestor folders (a DIR named PKG
-    itself is the package: `DIR/REST`); `file://` and plain paths are taken relative to the
-    URDF's folder. An unreadable URDF has no meshes here (loading it reports the error).
-    """
-    import xml.etree.ElementTree as ET
-
-    urdf = Path(urdf).resolve()
-    try:
-        names = [m.get("filename", "") for m in ET.parse(urdf).getroot().iterfind(".//visual/geometry/mesh")]
-    except (OSError, ET.ParseError):
-        return MeshLookup([], 0, [])
-    search = [Path(d).expanduser().resolve() for d in package_dirs] + default_package_dirs() + list(urdf.parents)
-    package_path: list[str] = []
-    missing: list[str] = []
-    found = 0
-    for name in dict.fromkeys(names):
-        if name.startswith("package://"):
-            pkg, _, rest = name[len("package://"):].partition("/")
-            hit = next((d for d in search if (d / pkg / rest).is_file()), None)
-            if hit is None:  # a folder named like the package is the package
-                pkg_dir = next((d for d in search if d.name == pkg and (d / rest).is_file()), None)
-                hit = pkg_dir.parent if pkg_dir is not None else None
-            if hit is not None and str(hit) not in package_path:
-                package_path.append(str(hit))
-            ok = hit is not None
-        else:
-            path = Path(name.removeprefix("file://"))
-            ok = (path if path.is_absolute() else urdf.parent / path).is_file()
-        found += ok
-        if not ok:
-            missing.append(name)
-    return MeshLookup(package_path, found, missing)

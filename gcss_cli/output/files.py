@@ -57,7 +57,7 @@ if TYPE_CHECKING:
 
     from gcss_cli.api.pipeline import Run
     from gcss_cli.core.setting import Resolved
-    from gcss_cli.model.robots import MeshLookup
+    from gcss_cli.model.meshes import MeshLookup
     from gcss_cli.output.writers import Writers
 
 __all__ = ["KJ_COLUMN", "OUTPUT_MARKERS", "PARTIAL", "STIFFNESS_HEADER", "WRITTEN_FILES", "WRITTEN_PLOTS",
@@ -197,7 +197,7 @@ def write_run(run: Run, folder: Path, *, overwrite: bool = True, plots: bool = T
                 jobs.append(writers.plots(arrays, tmp / "plots"))
             lookup = None
             if recording:
-                from gcss_cli.model.robots import find_meshes
+                from gcss_cli.model.meshes import find_meshes
 
                 jobs.append(writers.recording(arrays, tmp / "recording.rrd",
                                               [c.as_dict() for c in run.verification.checks]))

@@ -268,7 +268,7 @@ def write_recording(arrays: dict[str, Any], path: Path, checks: list[dict[str, A
 def _log_robots(rec: Any, rr: Any, arrays: dict[str, Any], joint_names: list[str], q: np.ndarray,
                 idx: list[Any]) -> None:
     """The optimised robot with its meshes (their packages put on ROS_PACKAGE_PATH), the baseline as a ghost."""
-    from gcss_cli.model.robots import find_meshes
+    from gcss_cli.model.meshes import find_meshes
 
     has_baseline = "baseline_q" in arrays
     urdf = scalar(arrays, "urdf")
