@@ -33,8 +33,8 @@ from scipy.interpolate import PPoly
 # q, q', q'', q''' of a joint path at parameters s (M,) → four (M, n) arrays
 Geometry = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
 
-NEWTON_STEPS = 4
-COARSE = 8  # the filter widths of `fastest` are compared on a grid this many times coarser  # refinements of a waypoint's time after interpolating the sampled clock
+NEWTON_STEPS = 4  # refinements of a waypoint's time after interpolating the sampled clock (`Clock.time_of`)
+COARSE = 8  # the filter widths of `fastest` are compared on a grid this many times coarser
 
 
 @dataclass(frozen=True)

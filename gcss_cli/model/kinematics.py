@@ -31,7 +31,14 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Kin:
-    """Kinematics at one configuration."""
+    """The end-effector frame's kinematics at one configuration (`kinematics`).
+
+    Attributes:
+        position: (3,) its origin, world [m].
+        rotation: (3, 3) world_R_ee.
+        jv: (3, n) the linear Jacobian, world-aligned [m/rad].
+        jw: (3, n) the angular Jacobian, world [1].
+    """
 
     position: np.ndarray  # (3,) [m] world
     rotation: np.ndarray  # (3,3) world_R_ee
@@ -40,7 +47,7 @@ class Kin:
 
 
 def kinematics(arm: Arm, q: np.ndarray) -> Kin:
-    """FK and Jacobians of the end-effector frame at joint angles q (n,)."""
+    """FK and Jacobians of the end-effector frame at joint angles q (n,) [rad] (`Kin`); uses arm.data."""
     model, data = arm.model, arm.data
     qp = arm.to_pin(q)
     pin.computeJointJacobians(model, data, qp)  # also runs forward kinematics
