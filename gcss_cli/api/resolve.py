@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from gcss_cli.core.setting import Resolved
 from gcss_cli.errors import GcssError, PathError, Problem, RobotError, index_ranges
 from gcss_cli.model import ellipse
-from gcss_cli.model.clearance import MOUNTING_PLANE, Clearance, Obstacle
+from gcss_cli.model.clearance import Clearance
+from gcss_cli.model.collision import MOUNTING_PLANE, Obstacle
 from gcss_cli.model.kinematics import POSE_INDEX, kinematics
 from gcss_cli.model.robots import Arm, beyond_reach, load_arm
 from gcss_cli.task.path import sample_path
@@ -46,7 +47,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
         if wrong_count is not None:
             problems.append(wrong_count)
     if task.controller is not None:  # the limits the controller needs, named before anything is computed
-        from gcss_cli.control.controller import limit_problems
+        from gcss_cli.control.limits import limit_problems
 
         problems += limit_problems(arm, task)
     if problems:
@@ -176,7 +177,7 @@ def _motion_limits(arm: Arm, task: Task) -> tuple[np.ndarray, np.ndarray] | None
     """
     if task.controller is None:
         return None
-    from gcss_cli.control.controller import arm_limit
+    from gcss_cli.control.limits import arm_limit
 
     scale = task.controller.acceleration_scale
     return (scale * np.asarray(arm_limit(arm, task, "acceleration"), float),

@@ -31,7 +31,14 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Kin:
-    """Kinematics at one configuration."""
+    """The end-effector frame's kinematics at one configuration (`kinematics`).
+
+    Attributes:
+        position: (3,) its origin, world [m].
+        rotation: (3, 3) world_R_ee.
+        jv: (3, n) the linear Jacobian, world-aligned [m/rad].
+        jw: (3, n) the angular Jacobian, world [1].
+    """
 
     position: np.ndarray  # (3,) [m] world
     rotation: np.ndarray  # (3,3) world_R_ee
@@ -40,7 +47,7 @@ class Kin:
 
 
 def kinematics(arm: Arm, q: np.ndarray) -> Kin:
-    """FK and Jacobians of the end-effector frame at joint angles q (n,)."""
+    """FK and Jacobians of the end-effector frame at joint angles q (n,) [rad] (`Kin`); uses arm.data."""
     model, data = arm.model, arm.data
     qp = arm.to_pin(q)
     pin.computeJointJacobians(model, data, qp)  # also runs forward kinematics
@@ -77,7 +84,8 @@ def pose_residual(kin: Kin, target_p: np.ndarray, target_R: np.ndarray, idx: np.
     r = np.empty(6)
     r[:3] = kin.position - target_p
     r[3:] = pin.log3(target_R.T @ kin.rotation)
-    return r[idx]
+    held: np.ndarray = r[idx]
+    return held
 
 
 def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -87,7 +95,8 @@ def pose_residual_jacobian(kin: Kin, target_R: np.ndarray, idx: np.ndarray) -> n
     rel = target_R.T @ kin.rotation
     # d log3(R_dᵀR) = Jlog3 · ω_local, ω_local = Rᵀ ω_world
     jac[3:] = pin.Jlog3(rel) @ (kin.rotation.T @ kin.jw)
-    return jac[idx]
+    held: np.ndarray = jac[idx]
+    return held
 
 
 def pose_errors(kin: Kin, target_p: np.ndarray, target_R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -57,7 +57,7 @@ if TYPE_CHECKING:
 
     from gcss_cli.api.pipeline import Run
     from gcss_cli.core.setting import Resolved
-    from gcss_cli.model.robots import MeshLookup
+    from gcss_cli.model.meshes import MeshLookup
     from gcss_cli.output.writers import Writers
 
 __all__ = ["KJ_COLUMN", "OUTPUT_MARKERS", "PARTIAL", "STIFFNESS_HEADER", "WRITTEN_FILES", "WRITTEN_PLOTS",
@@ -126,7 +126,7 @@ def _controller_arrays(run: Run) -> dict[str, np.ndarray]:
     ctl = getattr(run, "controller", None)
     if ctl is None:
         return {}
-    from gcss_cli.control.controller import npz_arrays
+    from gcss_cli.control.csvfile import npz_arrays
 
     return npz_arrays(ctl)
 
@@ -150,7 +150,7 @@ def write_core(run: Run, folder: Path) -> dict[str, Any]:
     (folder / "stiffness.csv").write_text(_csv_text(stiffness_header(res.arm.joint_names), rows), encoding="utf-8")
     ctl = getattr(run, "controller", None)
     if ctl is not None:
-        from gcss_cli.control.controller import csv_header, csv_rows
+        from gcss_cli.control.csvfile import csv_header, csv_rows
 
         header = csv_header(res.arm.joint_names, active=ctl.active is not None)
         (folder / "controller.csv").write_text(_csv_text(header, csv_rows(ctl)), encoding="utf-8")
@@ -197,7 +197,7 @@ def write_run(run: Run, folder: Path, *, overwrite: bool = True, plots: bool = T
                 jobs.append(writers.plots(arrays, tmp / "plots"))
             lookup = None
             if recording:
-                from gcss_cli.model.robots import find_meshes
+                from gcss_cli.model.meshes import find_meshes
 
                 jobs.append(writers.recording(arrays, tmp / "recording.rrd",
                                               [c.as_dict() for c in run.verification.checks]))
