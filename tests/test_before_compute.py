@@ -180,22 +180,22 @@ def named_keys_invalid(text: str, trajectory) -> list[str]:
 
 def corner_hint_text(trajectory) -> str:
     """What `gcss optimize` prints about a corner the joints cannot turn through in time, on a
-    timed path of the given trajectory section."""
+    timed path of the given trajectory section: the diagnosis's hints, as the CLI words them."""
     from types import SimpleNamespace
 
     from rich.console import Console
 
-    from gcss_cli.cli.hints import corner_hints, exact_branch_hints
+    from gcss_cli.cli.hints import render_hint
+    from gcss_cli.diagnose.hints import failure_hints
 
     turn = SimpleNamespace(turn_deg=90.0, waypoint=10, missed=3, pair_step_bounds=2.5, pair_waypoint=10)
     branch = SimpleNamespace(start=20, end=30, waypoint=25, joint="panda_joint4", times_bound=2.0, set_dims=0)
     room = ("duration_s", 12.0, 6.0)
-    r = SimpleNamespace(task=SimpleNamespace(trajectory=trajectory), resolved=SimpleNamespace(
-        path=SimpleNamespace(timed=True)), diagnosis=SimpleNamespace(axis_turn=turn, corner_room=room,
-                                                                    exact_branch=branch, exact_branch_room=room))
+    res = SimpleNamespace(path=SimpleNamespace(timed=True), kj=None, kj_bounds=None)
+    diagnosis = SimpleNamespace(axis_turn=turn, corner_room=room, exact_branch=branch, exact_branch_room=room)
     out = Console(record=True, width=400)
-    corner_hints(out, r)
-    exact_branch_hints(out, r)
+    for hint in failure_hints(res, trajectory, [], diagnosis, axis_missed=True):
+        render_hint(out, hint)
     return out.export_text()
 
 

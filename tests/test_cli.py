@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcss_cli.cli.hints import VELOCITY_BINDS
+from gcss_cli.diagnose.hints import VELOCITY_BINDS
 from tests.conftest import TASKS, invoke, write_task
 
 EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
@@ -120,6 +120,9 @@ def test_perpendicular_with_the_along_kj_is_reported_honestly(tmp_path, runner):
     ratio = next(c for c in rep["checks"] if c["name"] == "joint_step_ratio")["value"]
     assert ratio >= VELOCITY_BINDS
     assert "a longer trajectory.duration" in " ".join(r.stdout.split())
+    # report.json keeps the hints the console words (`diagnose.hints`)
+    binds = next(h for h in rep["hints"] if h["kind"] == "velocity_binds")
+    assert binds["key"] == "trajectory.duration" and binds["facts"]["times_step_bound"] == pytest.approx(ratio)
 
 
 def test_no_duration_hint_when_untimed(tmp_path, runner):

@@ -30,6 +30,7 @@ from gcss_cli.core.sweep import Optimized
 from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
 from gcss_cli.diagnose.certificate import Certificate, certify, refined
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
+from gcss_cli.diagnose.hints import Hint, failure_hints
 from gcss_cli.errors import GcssError
 from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import Scheduled, schedule
@@ -57,6 +58,7 @@ class Run:
     schedule: Scheduled | None = None  # the stiffness schedule stage, when the task has `stiffness.schedule`
     active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
     certificate: Certificate | None = None  # the certificate stage, with `solver.certify` (diagnose/certificate.py)
+    hints: list[Hint] = field(default_factory=list)  # what the diagnosis suggests where the axis is missed
 
     @property
     def kj_path(self) -> np.ndarray:
@@ -205,10 +207,13 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
         t0 = stage("controller")
         ctl, ver = run_controller_stage(res, task, ver, opt.q, kj_used, act)
         timings["controller"] = time.perf_counter() - t0
+    # with an active stiffness the axis check is the total's: a passive shortfall is not a miss
+    missed = act is None and bool((ver.evaluation.axis_error_deg > res.verify.max_axis_error_deg).any())
+    hints = failure_hints(res, task.trajectory, ver.checks, diagnosis, missed)
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act,
-               certificate=cert)
+               certificate=cert, hints=hints)
 
 
 def run_schedule_stage(res: Resolved, kj: np.ndarray, opt: Optimized) -> tuple[Scheduled, Optimized]:

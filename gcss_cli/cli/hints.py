@@ -10,10 +10,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from gcss_cli.api.pipeline import Run
-    from gcss_cli.task.path import PathKeys
-
-# a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
-VELOCITY_BINDS = 0.95
+    from gcss_cli.diagnose.hints import Hint, Room
 
 
 def explain_failure(out: Console, r: Run, miss: str) -> None:
@@ -53,15 +50,8 @@ def explain_failure(out: Console, r: Run, miss: str) -> None:
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)
     if lost:
         out.print(lost)
-    steps = next((c for c in r.verification.checks if c.name == "joint_step_ratio"), None)
-    if miss and r.resolved.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
-        out.print(f"hint: the joint velocity limits bind (largest step {steps.value:.2f}× v_max·Δt); "
-                  f"{_keys(r).more_time} leaves the trajectory more room to reconfigure between waypoints")
-    if miss:
-        corner_hints(out, r)
-        exact_branch_hints(out, r)
-    if r.resolved.kj is not None and r.resolved.kj_bounds is None and miss:
-        out.print(KJ_HINT)
+    for hint in r.hints:
+        render_hint(out, hint)
     from rich.markup import escape
 
     for c in r.verification.checks:  # the controller's and the active part's failures say where and what fits
@@ -98,75 +88,56 @@ def _clearance_lines(out: Console, r: Run) -> None:
                          f"(up to {max(err[i] for i in wp):.3g}° there)"), soft_wrap=True)
 
 
-def _keys(r: Run) -> PathKeys:
-    """The path's keys for a hint (`task.path.path_keys`): each valid for its type."""
-    from gcss_cli.task.path import path_keys
-
-    return path_keys(r.task.trajectory)
-
-
-def _needs(room: tuple[str, float, float], r: Run) -> tuple[str, str]:
-    """(the setting's name for the user, its unit) of a `diagnose.reachable.room_for_steps` result."""
-    return ((_keys(r).duration, "s") if room[0] == "duration_s" else ("solver.jump_threshold_rad", "rad"))
-
-
-def corner_hints(out: Console, r: Run) -> None:
-    """The corner next to misses that each waypoint alone meets, and what its closest exact
-    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`).
-    """
-    if r.diagnosis is None:
-        return
-    turn, room = r.diagnosis.axis_turn, r.diagnosis.corner_room
-    if turn is None:
-        return
-    more = _keys(r).more_time if r.resolved.path.timed else _keys(r).more_samples
-    out.print(f"hint: the desired axis turns by {turn.turn_deg:.3g}° from waypoint {turn.waypoint} to "
-              f"{turn.waypoint + 1} (a corner of the path), and {turn.missed} "
-              f"{'waypoint' if turn.missed == 1 else 'waypoints'} near it miss although each alone meets the "
-              f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
-              f"an arc) or {more} gives it room")
-    if turn.pair_step_bounds is None or turn.pair_step_bounds <= 1.0:
-        return
-    from gcss_cli.model.ellipse import guaranteed_ratio
-
-    k = turn.pair_waypoint
-    assert k is not None  # with pair_step_bounds
-    out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
-              f"(λmax/λmin ≥ {guaranteed_ratio():.3g}) "
-              f"are {turn.pair_step_bounds:.3g}× the step bound apart at the closest found (multi-start): no "
-              f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
-    if room is not None:
-        what, unit = _needs(room, r)
-        out.print(f"that pair fits within one step bound from a {what} of {room[1]:.3g} {unit} "
-                  f"on (now {room[2]:.3g} {unit}); the steps into and out of the corner may need more")
+def render_hint(out: Console, hint: Hint) -> None:
+    """A hint of the diagnosis (`diagnose.hints`) in words, one or two lines."""
+    f = hint.facts
+    if hint.kind == "velocity_binds":
+        out.print(f"hint: the joint velocity limits bind (largest step {f['times_step_bound']:.2f}× v_max·Δt); "
+                  f"{hint.change} leaves the trajectory more room to reconfigure between waypoints")
+    elif hint.kind == "corner":
+        out.print(f"hint: the desired axis turns by {f['turn_deg']:.3g}° from waypoint {f['waypoint']} to "
+                  f"{f['waypoint'] + 1} (a corner of the path), and {f['missed']} "
+                  f"{'waypoint' if f['missed'] == 1 else 'waypoints'} near it miss although each alone meets the "
+                  f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
+                  f"an arc) or {hint.change} gives it room")
+    elif hint.kind == "corner_pair":
+        k = f["waypoint"]
+        out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "
+                  f"(λmax/λmin ≥ {f['min_ratio']:.3g}) "
+                  f"are {f['times_step_bound']:.3g}× the step bound apart at the closest found (multi-start): no "
+                  f"executable trajectory holds the axis exactly through this corner, unless a closer pair exists")
+        if hint.room is not None:
+            out.print(f"that pair fits within one step bound from a {_setting(hint.room)}; the steps into and "
+                      "out of the corner may need more")
+    elif hint.kind == "exact_branch":
+        _render_branch(out, hint)
+    elif hint.kind == "kj_fixed":
+        out.print(KJ_HINT)
 
 
-def exact_branch_hints(out: Console, r: Run) -> None:
-    """How fast the exact-axis configurations move over misses that no corner explains, and
-    what fits them (`Diagnosis.exact_branch`, `Diagnosis.exact_branch_room`).
-    """
-    if r.diagnosis is None:
-        return
-    branch, room = r.diagnosis.exact_branch, r.diagnosis.exact_branch_room
-    if branch is None:
-        return
-    span = f"from waypoint {branch.start} to {branch.end}"
-    step = f"({branch.joint}, waypoint {branch.waypoint} to {branch.waypoint + 1})"
-    isolated = branch.set_dims == 0
+def _setting(room: Room) -> str:
+    """'trajectory.duration of 12 s' with the task's value: what a hint's room says."""
+    return f"{room.key} of {room.value:.3g} {room.unit} on (now {room.now:.3g} {room.unit})"
+
+
+def _render_branch(out: Console, hint: Hint) -> None:
+    """The exact-axis branch's hint (`diagnose.hints`, kind exact_branch) in words."""
+    f = hint.facts
+    span = f"from waypoint {f['start']} to {f['end']}"
+    step = f"({f['joint']}, waypoint {f['waypoint']} to {f['waypoint'] + 1})"
+    isolated = f["set_dims"] == 0
     what = ("the configurations that hold the axis exactly" if isolated else
             "a track through the configurations that hold the axis exactly (each the nearest to the one before)")
-    if branch.times_bound <= 1.0:
+    if f["times_step_bound"] <= 1.0:
         out.print(f"{what} {span} {'stay' if isolated else 'stays'} within the step bounds "
-                  f"(at most {branch.times_bound:.3g}× {step}): the trajectory reaches {'them' if isolated else 'it'} "
-                  f"too late")
+                  f"(at most {f['times_step_bound']:.3g}× {step}): the trajectory reaches "
+                  f"{'them' if isolated else 'it'} too late")
         return
     out.print(f"hint: away from any corner, {what} {span} {'move' if isolated else 'moves'} up to "
-              f"{branch.times_bound:.3g}× the step bound {step}: the path is faster there than the joints may follow "
-              f"{'them' if isolated else 'it'}, "
+              f"{f['times_step_bound']:.3g}× the step bound {step}: the path is faster there than the joints may "
+              f"follow {'them' if isolated else 'it'}, "
               + ("unless another branch is slower (they are isolated points at each waypoint)" if isolated else
-                 f"though a slower track may exist (they form a {branch.set_dims}-D set at each waypoint)"))
-    if room is not None:
-        what, unit = _needs(room, r)
-        out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a {what} of "
-                  f"{room[1]:.3g} {unit} on (now {room[2]:.3g} {unit})"
-                  + ("" if isolated else "; a slower track may need less"))
+                 f"though a slower track may exist (they form a {f['set_dims']}-D set at each waypoint)"))
+    if hint.room is not None:
+        out.print(f"that {'branch' if isolated else 'track'} fits within the step bounds from a "
+                  f"{_setting(hint.room)}" + ("" if isolated else "; a slower track may need less"))

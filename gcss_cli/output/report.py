@@ -165,6 +165,7 @@ def report_dict(run: Run, task_dict: dict[str, Any]) -> dict[str, Any]:
         "metrics": {"baseline": metrics(run.baseline_eval, run.baseline.q),
                     "optimized": metrics(run.verification.evaluation, opt.q)},
         "checks": [c.as_dict() for c in run.verification.checks],
+        "hints": [h.as_dict() for h in run.hints],  # what the diagnosis suggests (`diagnose.hints`)
     }
     ctl, act = getattr(run, "controller", None), getattr(run, "active", None)
     if ctl is not None:

@@ -1,0 +1,111 @@
+"""The changes to a task that a run's diagnosis suggests, as values: the CLI words them after a
+FAIL line and report.json keeps them (`hints`). Each names the task key to change in words its
+path type takes (`task.path.path_keys`), and, where the diagnosis knows one, the value that
+makes room.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+from gcss_cli.core.setting import Resolved
+from gcss_cli.core.verify import Check
+from gcss_cli.diagnose.diagnosis import Diagnosis
+from gcss_cli.model.ellipse import guaranteed_ratio
+from gcss_cli.task.path import path_keys
+from gcss_cli.task.schema import Trajectory
+
+# a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
+VELOCITY_BINDS = 0.95
+
+HintKind = Literal["velocity_binds", "corner", "corner_pair", "exact_branch", "kj_fixed"]
+
+
+@dataclass(frozen=True)
+class Room:
+    """The value of a setting from which what a hint names fits (`diagnose.reachable.room_for_steps`)."""
+
+    key: str  # the setting, in words the task's path type takes (e.g. trajectory.duration)
+    value: float  # from this value on [unit]
+    now: float  # the task's value [unit]
+    unit: str  # "s" or "rad"
+
+
+@dataclass(frozen=True)
+class Hint:
+    """One suggestion of the diagnosis: of what kind, the setting it names (`key`, in words the
+    task's path type takes) and the change (`change`, e.g. "a longer trajectory.duration"; both
+    None where it names none), the value that makes room where one is known, and the figures it
+    rests on (`facts`).
+    """
+
+    kind: HintKind
+    key: str | None
+    change: str | None = None
+    room: Room | None = None
+    facts: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The hint as report.json writes it."""
+        return asdict(self)
+
+
+def failure_hints(res: Resolved, trajectory: Trajectory, checks: list[Check], diagnosis: Diagnosis | None,
+                  axis_missed: bool) -> list[Hint]:
+    """The hints for a run whose axis check failed (`axis_missed`; none otherwise): the velocity
+    limits binding on a timed path, the corner next to misses and its closest exact pair, the
+    exact-axis branch faster than the joints, and a fixed Kj the initial-stiffness stage could choose.
+    """
+    if not axis_missed:
+        return []
+    keys = path_keys(trajectory)
+    out = []
+    steps = next((c for c in checks if c.name == "joint_step_ratio"), None)
+    if res.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
+        out.append(Hint("velocity_binds", keys.duration, keys.more_time, facts={"times_step_bound": steps.value}))
+    if diagnosis is not None:
+        out += _corner_hints(res, trajectory, diagnosis) + _branch_hints(trajectory, diagnosis)
+    if res.kj is not None and res.kj_bounds is None:
+        out.append(Hint("kj_fixed", "stiffness.joint_bounds", "stiffness.joint_bounds instead of stiffness.joint"))
+    return out
+
+
+def _room(room: tuple[str, float, float] | None, trajectory: Trajectory) -> Room | None:
+    """A `room_for_steps` result with the setting named for the task's path type."""
+    if room is None:
+        return None
+    if room[0] == "duration_s":
+        return Room(path_keys(trajectory).duration, room[1], room[2], "s")
+    return Room("solver.jump_threshold_rad", room[1], room[2], "rad")
+
+
+def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[Hint]:
+    """The corner next to misses that each waypoint alone meets, and what its closest exact
+    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`).
+    """
+    turn = d.axis_turn
+    if turn is None:
+        return []
+    keys = path_keys(trajectory)
+    timed = res.path.timed
+    out = [Hint("corner", keys.duration if timed else keys.samples, keys.more_time if timed else keys.more_samples,
+                facts={"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed})]
+    if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
+        out.append(Hint("corner_pair", None, None, _room(d.corner_room, trajectory),
+                        facts={"waypoint": turn.pair_waypoint, "times_step_bound": turn.pair_step_bounds,
+                               "min_ratio": guaranteed_ratio()}))
+    return out
+
+
+def _branch_hints(trajectory: Trajectory, d: Diagnosis) -> list[Hint]:
+    """How fast the exact-axis configurations move over misses that no corner explains, and
+    what fits them (`Diagnosis.exact_branch`, `Diagnosis.exact_branch_room`).
+    """
+    branch = d.exact_branch
+    if branch is None:
+        return []
+    facts = {"start": branch.start, "end": branch.end, "waypoint": branch.waypoint, "joint": branch.joint,
+             "times_step_bound": branch.times_bound, "set_dims": branch.set_dims}
+    room = _room(d.exact_branch_room, trajectory) if branch.times_bound > 1.0 else None
+    return [Hint("exact_branch", None, None, room, facts=facts)]
