@@ -1,4 +1,5 @@
-"""The whole-path problem (wholepath.py): derivatives, and first-order optimality at IPOPT's solution."""
+"""The whole-path problem (pathnlp.py, pathrows.py, wholepath.py): derivatives, and first-order
+optimality at IPOPT's solution."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import pytest
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.strategy import method, wholepath
+from gcss_cli.strategy import method, pathnlp, wholepath
 from tests.conftest import write_task
 
 
@@ -27,7 +28,7 @@ def _fd_gradient(p, x, idx, eps=1e-6):
         xp, xm = x.copy(), x.copy()
         xp[i] += eps
         xm[i] -= eps
-        out.append((wholepath.objective_and_gradient(p, xp)[0] - wholepath.objective_and_gradient(p, xm)[0]) / (2 * eps))
+        out.append((pathnlp.objective_and_gradient(p, xp)[0] - pathnlp.objective_and_gradient(p, xm)[0]) / (2 * eps))
     return np.array(out)
 
 
@@ -38,7 +39,7 @@ def test_objective_gradient_matches_finite_differences(hard, mode, axis_term):
     p = method.path_nlp(res, res.kj)
     p.mode, p.axis_term = mode, axis_term
     x = base.q.ravel() + 0.05 * np.random.default_rng(0).standard_normal(base.q.size)
-    _, g = wholepath.objective_and_gradient(p, x)
+    _, g = pathnlp.objective_and_gradient(p, x)
     idx = np.random.default_rng(1).choice(len(x), 25, replace=False)
     np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx), atol=1e-6)
 
@@ -56,7 +57,7 @@ def test_axis_residual_is_the_sine_of_the_axis_error(hard, mode, space):
     d = rng.standard_normal((res.path.n, len(ellipse.AXES[space])))
     res = replace(res, sel=ellipse.selection(space), mode=mode, desired=d / np.linalg.norm(d, axis=1, keepdims=True))
     p = method.path_nlp(res, res.kj)
-    r = wholepath.axis_residuals(p, base.q.ravel())[0]
+    r = pathnlp.axis_residuals(p, base.q.ravel())[0]
     want = np.sin(np.deg2rad(method.axis_errors(res, base.q, res.kj))) ** 2
     np.testing.assert_allclose(np.sum(r * r, axis=1), want, atol=1e-12)
 
@@ -67,10 +68,10 @@ def test_axis_term_is_the_smoothed_sum_of_the_axis_errors(hard):
     res, base = hard
     p = method.path_nlp(res, res.kj)
     x = base.q.ravel()
-    f_all, _ = wholepath.objective_and_gradient(p, x)
-    f_beta, _ = wholepath.objective_and_gradient(p, x, axis=False)
+    f_all, _ = pathnlp.objective_and_gradient(p, x)
+    f_beta, _ = pathnlp.objective_and_gradient(p, x, axis=False)
     e = np.deg2rad(method.axis_errors(res, base.q, res.kj))
-    np.testing.assert_allclose(f_all - f_beta, np.sqrt(e ** 2 + wholepath.AXIS_SMOOTHING ** 2).sum(),
+    np.testing.assert_allclose(f_all - f_beta, np.sqrt(e ** 2 + pathnlp.AXIS_SMOOTHING ** 2).sum(),
                                rtol=1e-10)
 
 
@@ -83,7 +84,7 @@ def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(h
     rng = np.random.default_rng(2)
     kj = np.broadcast_to(res.kj, base.q.shape) * rng.uniform(0.7, 1.3, base.q.shape)
     x = np.concatenate([base.q.ravel(), kj.ravel()])
-    _, g = wholepath.objective_and_gradient(p, x)
+    _, g = pathnlp.objective_and_gradient(p, x)
     idx = np.r_[rng.choice(base.q.size, 8, replace=False), base.q.size + rng.choice(base.q.size, 12, replace=False)]
     np.testing.assert_allclose(g[idx], _fd_gradient(p, x, idx, eps=1e-4), rtol=1e-4, atol=1e-8)
 
@@ -97,10 +98,10 @@ def test_scaled_stiffness_variables_give_the_same_objective_and_a_scaled_gradien
     p.kj_rate = np.full((res.path.n - 1, n), 50.0)
     rng = np.random.default_rng(3)
     kj = np.broadcast_to(res.kj, base.q.shape) * rng.uniform(0.7, 1.3, base.q.shape)
-    f, g = wholepath.objective_and_gradient(p, np.concatenate([base.q.ravel(), kj.ravel()]))
+    f, g = pathnlp.objective_and_gradient(p, np.concatenate([base.q.ravel(), kj.ravel()]))
     p.kj_scale = np.sqrt(20.0 * 1200.0) * rng.uniform(0.5, 2.0, n)
     xs = np.concatenate([base.q.ravel(), (kj / p.kj_scale).ravel()])
-    fs, gs = wholepath.objective_and_gradient(p, xs)
+    fs, gs = pathnlp.objective_and_gradient(p, xs)
     assert fs == pytest.approx(f, rel=1e-12)
     nq = base.q.size
     np.testing.assert_allclose(gs[:nq], g[:nq], rtol=1e-9, atol=1e-14)
@@ -116,14 +117,14 @@ def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
     assert sol.converged, sol.status
     assert sol.constraint_violation < 1e-8
     # ∇f + J_gᵀλ_g + λ_x ≈ 0, recomputed from the problem's own derivatives and IPOPT's multipliers
-    start_gradient = np.abs(wholepath.objective_and_gradient(p, base.q.ravel())[1]).max()
+    start_gradient = np.abs(pathnlp.objective_and_gradient(p, base.q.ravel())[1]).max()
     assert sol.stationarity < 1e-4 * start_gradient
     steps = np.abs(np.diff(sol.q, axis=0))
     assert np.all(steps <= p.step * (1 + 1e-6))
     ok, why = method.executable(res, sol.q)
     assert ok, why
-    f_start = wholepath.objective_and_gradient(p, base.q.ravel())[0]
-    assert wholepath.objective_and_gradient(p, sol.q.ravel())[0] < f_start
+    f_start = pathnlp.objective_and_gradient(p, base.q.ravel())[0]
+    assert pathnlp.objective_and_gradient(p, sol.q.ravel())[0] < f_start
 
 
 @pytest.mark.parametrize("space", ["xy", "xyz"])
@@ -142,7 +143,7 @@ def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
     p = method.path_nlp(res, res.kj)
     frames = [ellipse.axis_frame(d, "along") for d in res.desired]
     x = base.q.ravel()
-    values, jac, n_eq = wholepath.exact_axis_constraints(p, x, frames)
+    values, jac, n_eq = pathnlp.exact_axis_constraints(p, x, frames)
     b = p.kin(base.q)
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]
     for k, (a, basis) in enumerate(frames):
@@ -155,13 +156,13 @@ def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
         xp, xm = x.copy(), x.copy()
         xp[3 * n + j] += eps
         xm[3 * n + j] -= eps
-        fd = (wholepath.exact_axis_constraints(p, xp, frames)[0][3] - wholepath.exact_axis_constraints(p, xm, frames)[0][3])
+        fd = (pathnlp.exact_axis_constraints(p, xp, frames)[0][3] - pathnlp.exact_axis_constraints(p, xm, frames)[0][3])
         np.testing.assert_allclose(jac[3][:, j], fd / (2 * eps), atol=1e-6)
 
 
 def _interrupt_at_evaluation(monkeypatch, k: int, action):
     """Run `action()` at the k-th evaluation of the objective (inside IPOPT's callbacks)."""
-    real = wholepath.objective_and_gradient
+    real = pathnlp.objective_and_gradient
     calls = []
 
     def counted(*args, **kwargs):
@@ -170,7 +171,7 @@ def _interrupt_at_evaluation(monkeypatch, k: int, action):
             action()
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(wholepath, "objective_and_gradient", counted)
+    monkeypatch.setattr(pathnlp, "objective_and_gradient", counted)
     return calls
 
 

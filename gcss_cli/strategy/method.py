@@ -60,6 +60,7 @@ from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
 from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
+from gcss_cli.strategy.pathnlp import PathNLP
 
 
 @dataclass
@@ -191,14 +192,14 @@ def executable(res: Resolved, q: np.ndarray) -> tuple[bool, str]:
     return True, ""
 
 
-def path_nlp(res: Resolved, kj: np.ndarray) -> wholepath.PathNLP:
+def path_nlp(res: Resolved, kj: np.ndarray) -> PathNLP:
     """The whole-path problem of a resolved task with joint stiffness kj (n,)."""
-    return wholepath.PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
-                             mode=res.mode, alpha=res.alpha, position=res.path.position,
-                             rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
-                             lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
-                             clearance=res.clearance,
-                             linear=difference_matrix(difference_limits(res), res.arm.n))
+    return PathNLP(kin=batch.BatchKinematics(res.arm), rows=_rows(res), kj=np.asarray(kj, float),
+                   mode=res.mode, alpha=res.alpha, position=res.path.position,
+                   rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
+                   lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
+                   clearance=res.clearance,
+                   linear=difference_matrix(difference_limits(res), res.arm.n))
 
 
 BASELINE_STAGE = "baseline IK"
