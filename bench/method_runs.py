@@ -50,7 +50,7 @@ def run_method(res: Resolved, kj: np.ndarray, baseline_q: np.ndarray, without: f
     """The trajectory method on `res` with joint stiffness kj (n,) [N·m/rad], started as the
     pipeline starts it (from the baseline IK's first configuration, the baseline IK
     trajectory baseline_q (N,n) [rad] as a candidate); `solver` changes solver settings,
-    `without` leaves stages out (`method.STAGES`)."""
+    `without` leaves stages out (`candidates.STAGES`)."""
     res = with_solver(res, **solver) if solver else res
     t0, c0 = time.perf_counter(), time.process_time()
     opt = optimize(res, kj, baseline_q[0], baseline_q=baseline_q, without=without)

@@ -15,7 +15,7 @@ import gcss_cli
 from gcss_cli import host
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.model import batch, ellipse
-from gcss_cli.strategy import exact, method
+from gcss_cli.strategy import candidates, exact
 from tests.conftest import ROOT
 
 # a Kj at which the two stiffest directions cross on part of waypoint 0's self-motion
@@ -135,11 +135,11 @@ def test_position_held_xarm7_is_met_by_a_sweep_from_an_exact_axis_start():
     before any global search."""
     out = gcss_cli.optimize_task(ROOT / "bench" / "tasks" / "xarm7_position_3d_a.yaml")
     stages = [st["stage"] for st in out.optimized.stages]
-    assert out.optimized.chosen == method.EXACT_START_STAGE and method.GLOBAL_STAGE not in stages
+    assert out.optimized.chosen == candidates.EXACT_START_STAGE and candidates.GLOBAL_STAGE not in stages
     assert out.optimized.stages[0]["max_axis_error_deg"] > 1.0  # the plain sweep misses
     res = out.resolved
     js = batch.BatchKinematics(res.arm)(out.q).jv[:, batch.select_rows(res.sel)]
     error = ellipse.axis_error_deg(js, np.broadcast_to(out.kj, out.q.shape), res.desired, res.mode)
     assert out.passed and error.max() <= res.verify.max_axis_error_deg
-    ok, why = method.executable(res, out.q)
+    ok, why = candidates.executable(res, out.q)
     assert ok, why

@@ -11,7 +11,7 @@ import yaml
 from gcss_cli.api.pipeline import load_and_resolve, run
 from gcss_cli.core.baseline import track
 from gcss_cli.core.sweep import greedy
-from gcss_cli.strategy import method
+from gcss_cli.strategy import candidates, method
 from gcss_cli.strategy.global_search import search
 from tests.cases import CORNER_TASK
 from tests.conftest import ROOT, invoke, write_task
@@ -32,10 +32,10 @@ def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur
     res, base = ur5
     sweep = greedy(res, res.kj, base.q[0])
     found = search(res, res.kj, sweep.q)
-    ok, why = method.executable(res, found.q)
+    ok, why = candidates.executable(res, found.q)
     assert ok, why
-    e_sweep = method.axis_errors(res, sweep.q, res.kj)
-    e_found = method.axis_errors(res, found.q, res.kj)
+    e_sweep = candidates.axis_errors(res, sweep.q, res.kj)
+    e_found = candidates.axis_errors(res, found.q, res.kj)
     assert e_found.mean() < e_sweep.mean() - 1.0  # the sweep's branch misses by 18° on average here
     # its per-waypoint best samples hold the pose too (to the samples' tolerance)
     from gcss_cli.model import batch
@@ -49,9 +49,9 @@ def test_global_search_holds_the_pose_and_the_step_bounds_and_beats_the_sweep(ur
 def test_method_meets_the_axis_where_the_sweep_misses_it(ur5):
     res, base = ur5
     out = method.optimize(res, res.kj, base.q[0], baseline_q=base.q)
-    e = method.axis_errors(res, out.q, res.kj)
+    e = candidates.axis_errors(res, out.q, res.kj)
     assert e.max() <= res.verify.max_axis_error_deg
-    assert method.executable(res, out.q)[0]
+    assert candidates.executable(res, out.q)[0]
     sweep = next(s for s in out.stages if s["stage"] == "sweep")
     assert sweep["max_axis_error_deg"] > 10.0 and out.chosen != "sweep"
 
@@ -73,7 +73,7 @@ def test_searches_side_by_side_give_what_they_give_one_after_the_other(tmp_path,
     assert (forked.chosen, forked.chosen_search) == (alone.chosen, alone.chosen_search)
     assert [{k: v for k, v in s.items() if k != "time_s"} for s in forked.stages] == \
         [{k: v for k, v in s.items() if k != "time_s"} for s in alone.stages]
-    assert {s.get("search") for s in forked.stages if s["stage"] == method.GLOBAL_STAGE} == {1, 2}
+    assert {s.get("search") for s in forked.stages if s["stage"] == candidates.GLOBAL_STAGE} == {1, 2}
 
 
 @pytest.mark.slow
@@ -106,7 +106,7 @@ def test_corner_task_is_met_through_the_whole_path_problem(tmp_path):
     task.write_text(yaml.safe_dump(CORNER_TASK))
     r = run(task)
     assert r.passed, [c for c in r.verification.checks if not c.passed]
-    assert r.optimized.chosen in (method.EXACT_STAGE, method.NLP_STAGE)
+    assert r.optimized.chosen in (candidates.EXACT_STAGE, candidates.NLP_STAGE)
 
 
 @pytest.mark.slow

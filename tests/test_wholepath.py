@@ -8,7 +8,7 @@ import pytest
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.strategy import method, pathnlp, wholepath
+from gcss_cli.strategy import candidates, pathnlp, wholepath
 from tests.conftest import write_task
 
 
@@ -36,7 +36,7 @@ def _fd_gradient(p, x, idx, eps=1e-6):
 @pytest.mark.parametrize("axis_term", ["angle", "squared"])
 def test_objective_gradient_matches_finite_differences(hard, mode, axis_term):
     res, base = hard
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     p.mode, p.axis_term = mode, axis_term
     x = base.q.ravel() + 0.05 * np.random.default_rng(0).standard_normal(base.q.size)
     _, g = pathnlp.objective_and_gradient(p, x)
@@ -56,9 +56,9 @@ def test_axis_residual_is_the_sine_of_the_axis_error(hard, mode, space):
     rng = np.random.default_rng(5)
     d = rng.standard_normal((res.path.n, len(ellipse.AXES[space])))
     res = replace(res, sel=ellipse.selection(space), mode=mode, desired=d / np.linalg.norm(d, axis=1, keepdims=True))
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     r = pathnlp.axis_residuals(p, base.q.ravel())[0]
-    want = np.sin(np.deg2rad(method.axis_errors(res, base.q, res.kj))) ** 2
+    want = np.sin(np.deg2rad(candidates.axis_errors(res, base.q, res.kj))) ** 2
     np.testing.assert_allclose(np.sum(r * r, axis=1), want, atol=1e-12)
 
 
@@ -66,18 +66,18 @@ def test_axis_term_is_the_smoothed_sum_of_the_axis_errors(hard):
     """The objective's axis term is Σ √(e_k² + AXIS_SMOOTHING²), the errors e_k [rad] by
     their definition (Eq. 8)."""
     res, base = hard
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     x = base.q.ravel()
     f_all, _ = pathnlp.objective_and_gradient(p, x)
     f_beta, _ = pathnlp.objective_and_gradient(p, x, axis=False)
-    e = np.deg2rad(method.axis_errors(res, base.q, res.kj))
+    e = np.deg2rad(candidates.axis_errors(res, base.q, res.kj))
     np.testing.assert_allclose(f_all - f_beta, np.sqrt(e ** 2 + pathnlp.AXIS_SMOOTHING ** 2).sum(),
                                rtol=1e-10)
 
 
 def test_objective_gradient_in_a_stiffness_schedule_matches_finite_differences(hard):
     res, base = hard
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     n = res.arm.n
     p.kj_bounds = np.tile([20.0, 1200.0], (n, 1))
     p.kj_rate = np.full((res.path.n - 1, n), 50.0)
@@ -93,7 +93,7 @@ def test_scaled_stiffness_variables_give_the_same_objective_and_a_scaled_gradien
     """x holds Kj / kj_scale: the same Kj gives the same objective, and ∂f/∂(Kj/s) = s ∂f/∂Kj."""
     res, base = hard
     n = res.arm.n
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     p.kj_bounds = np.tile([20.0, 1200.0], (n, 1))
     p.kj_rate = np.full((res.path.n - 1, n), 50.0)
     rng = np.random.default_rng(3)
@@ -112,7 +112,7 @@ def test_scaled_stiffness_variables_give_the_same_objective_and_a_scaled_gradien
 
 def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
     res, base = hard
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     sol = wholepath.solve(p, base.q)
     assert sol.converged, sol.status
     assert sol.constraint_violation < 1e-8
@@ -121,7 +121,7 @@ def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
     assert sol.stationarity < 1e-4 * start_gradient
     steps = np.abs(np.diff(sol.q, axis=0))
     assert np.all(steps <= p.step * (1 + 1e-6))
-    ok, why = method.executable(res, sol.q)
+    ok, why = candidates.executable(res, sol.q)
     assert ok, why
     f_start = pathnlp.objective_and_gradient(p, base.q.ravel())[0]
     assert pathnlp.objective_and_gradient(p, sol.q.ravel())[0] < f_start
@@ -140,7 +140,7 @@ def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
     rng = np.random.default_rng(4)
     desired = rng.standard_normal((res.path.n, len(res.sel)))
     res = replace(res, desired=desired / np.linalg.norm(desired, axis=1, keepdims=True))
-    p = method.path_nlp(res, res.kj)
+    p = candidates.path_nlp(res, res.kj)
     frames = [ellipse.axis_frame(d, "along") for d in res.desired]
     x = base.q.ravel()
     values, jac, n_eq = pathnlp.exact_axis_constraints(p, x, frames)
@@ -185,7 +185,7 @@ def test_ctrl_c_inside_ipopt_ends_the_solve_and_is_raised(hard, monkeypatch):
 
     calls = _interrupt_at_evaluation(monkeypatch, 3, ctrl_c)
     with pytest.raises(KeyboardInterrupt):
-        wholepath.solve(method.path_nlp(res, res.kj), base.q)
+        wholepath.solve(candidates.path_nlp(res, res.kj), base.q)
     assert len(calls) == 3  # IPOPT stopped at the interrupted evaluation
 
 
@@ -200,6 +200,6 @@ def test_sigterm_inside_ipopt_stops_it_at_its_next_iteration(hard, monkeypatch):
     res, base = hard
     calls = _interrupt_at_evaluation(monkeypatch, 3, lambda: os.kill(os.getpid(), signal.SIGTERM))
     with host.interrupts_raise(), pytest.raises(host.Interrupted) as e:
-        wholepath.solve(method.path_nlp(res, res.kj), base.q)
+        wholepath.solve(candidates.path_nlp(res, res.kj), base.q)
     assert e.value.signum == signal.SIGTERM and e.value.exit_code == 143
     assert len(calls) <= 5  # a solve runs to dozens of evaluations

@@ -1,6 +1,6 @@
 """Ablation of the trajectory method: each stage left out in turn, on a set of tasks.
 
-For every stage in `method.STAGES` the method runs without it (`optimize(..., without=
+For every stage in `candidates.STAGES` the method runs without it (`optimize(..., without=
 {stage})`) next to the method with all of them and the sweep alone (strategy greedy), on
 each task of the set: the hard rows of `make bench` (`bench.py`), three tasks a new user
 wrote (`bench/tasks/{kinova_circle,ur10_line,panda_csv}.yaml`), `--hard COUNT` random
@@ -38,7 +38,7 @@ from method_runs import ROOT, MethodRun, hard_rows, run_method
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
 from gcss_cli.core.initial_stiffness import choose_stiffness
-from gcss_cli.strategy.method import STAGES
+from gcss_cli.strategy.candidates import STAGES
 
 PAYS_DEG = 0.1  # a stage pays when leaving it out costs some task more than this in mean axis error [deg]
 USER_TASKS = ("kinova_circle", "ur10_line", "panda_csv")

@@ -361,7 +361,7 @@ def refined(res: Resolved, kj: np.ndarray, opt: Optimized, cert: Certificate) ->
     costs less (`core.sweep.dp_cost`); the stage is added to opt's stages either way.
     """
     from gcss_cli.strategy import wholepath
-    from gcss_cli.strategy.method import axis_errors, executable, path_nlp
+    from gcss_cli.strategy.candidates import axis_errors, executable, path_nlp
 
     if cert.feasible_q is None:
         return opt

@@ -43,7 +43,7 @@ SMALL_SINE = 1e-8
 COS_FLOOR = 1e-9
 # A pair of the scene enters the problem's clearance constraints at a waypoint where it is
 # closer than its margin + this [m] at the start; a solution that brings another pair
-# closer than the margin is not kept (`strategy.method.executable`). Each row costs a coal
+# closer than the margin is not kept (`strategy.candidates.executable`). Each row costs a coal
 # distance per evaluation: 0.1 m gave 125 rows on the UR5 arc and 5× its solve time.
 CLEARANCE_WITHIN = 0.03
 

@@ -28,7 +28,7 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, dp_cost
 from gcss_cli.model import batch
 from gcss_cli.strategy import wholepath
-from gcss_cli.strategy.method import axis_errors, executable, path_nlp
+from gcss_cli.strategy.candidates import axis_errors, executable, path_nlp
 
 # [deg] round-off allowed when comparing the schedule's axis error with the constant one's
 NOT_WORSE_TOL_DEG = 1e-6
@@ -129,7 +129,7 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     assert res.kj_bounds is not None
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
-    p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (wholepath.PathNLP)
+    p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (pathnlp.PathNLP)
     sol = wholepath.solve(p, q0, kj_start=kj0, max_iter=ITERATIONS)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
