@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,6 +55,8 @@ MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (
 
 @dataclass
 class SampledPath:
+    """What the global search found: the linked path and each waypoint's best sample."""
+
     q: np.ndarray  # (N,n) the linked path [rad]: through samples at `waypoints`, straight in between
     waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to MAX_SAMPLED_WAYPOINTS)
     axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to ON_POSE)
@@ -61,7 +64,8 @@ class SampledPath:
     best_error_deg: np.ndarray  # (N,) its axis error
 
 
-def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray, waypoints: tuple[int, ...]):
+def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray,
+             waypoints: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For every sample (M,n): the pose residual against each of the waypoints' targets
     (T,M,k), its Jacobian (M,k,n) at the first target (used for the next one too: a
     Gauss–Newton step one waypoint ahead), and J_S (M,m,n).
@@ -73,6 +77,7 @@ def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray, waypoints: tup
     for t, i in enumerate(waypoints):
         h[t], a_t = batch.pose_residual(b, path.position[i], path.rotation[i], res.pose_idx, jacobian=t == 0)
         a = a_t if t == 0 else a
+    assert a is not None  # asked with its Jacobian at the first target
     return h, a, b.jv[:, batch.select_rows(res.sel)]
 
 
@@ -80,7 +85,8 @@ def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np
     """One minimum-norm Gauss–Newton step on the pose for every sample, clipped to the limits."""
     aat = a @ a.transpose(0, 2, 1) + 1e-10 * np.eye(a.shape[1])
     step = (a.transpose(0, 2, 1) @ np.linalg.solve(aat, h[..., None]))[..., 0]
-    return np.clip(qs - step, lo, hi)
+    moved: np.ndarray = np.clip(qs - step, lo, hi)
+    return moved
 
 
 def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
@@ -116,7 +122,7 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
     return np.unique(cells, axis=0, return_index=True)[1]
 
 
-def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarray:
+def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
     (a random subset: measured against coarser cells, which lost the UR5 arc's and the
     Kinova circle's branches).
@@ -128,8 +134,8 @@ def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng) -> np.ndarra
     return qs
 
 
-def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng,
-             rounds: int, both_ways: bool = True) -> np.ndarray:
+def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray,
+             rng: np.random.Generator, rounds: int, both_ways: bool = True) -> np.ndarray:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways or one, and
     project back onto the pose: fills the gaps between random seeds, so the linking can
@@ -157,17 +163,28 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
 
 def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
     """Largest joint change between waypoints j < i: the sum of the step bounds in between [rad]."""
-    return np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
+    total: np.ndarray = np.sum([step_limit(res, m) for m in range(j + 1, i + 1)], axis=0)
+    return total
 
 
-def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, deadline: float | None = None,
-           seed: int = 0) -> SampledPath | None:
+def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable[[int, int], None] | None = None,
+           deadline: float | None = None, seed: int = 0) -> SampledPath | None:
     """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
     motion term) with every step within STEP_MARGIN of the step bound. Paths longer than
     MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
-    them. `q_free` (N,n) gives the values of the free joints (`kinematics.free_joints`),
-    which the samples ignore. None when some sampled waypoint has no sample on its pose.
-    `progress(done, total)` hears of each sampled waypoint.
+    them. The free joints (`kinematics.free_joints`) are not sampled: they take `q_free`'s values.
+
+    Args:
+        res: the resolved task.
+        kj: joint stiffness (n,) [N·m/rad].
+        q_free: the free joints' values (N,n) [rad] (the other columns are not read).
+        progress: progress(done, total) of the sampled waypoints.
+        deadline: `time.perf_counter()` at which to give up (None: none).
+        seed: the random generator's seed.
+
+    Returns:
+        The linked path and each waypoint's best sample; None when some sampled waypoint has
+        no sample on its pose (clear of the scene), no linked path exists, or the deadline passed.
     """
     arm, n_wp = res.arm, res.path.n
     kin = BatchKinematics(arm)
@@ -177,7 +194,8 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
     stride = int(np.ceil(n_wp / MAX_SAMPLED_WAYPOINTS))
     at = sorted(set(range(0, n_wp, stride)) | {n_wp - 1})
     limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in itertools.pairwise(at))]
-    samples, errors = [], []
+    samples: list[np.ndarray] = []
+    errors: list[np.ndarray] = []
     carried = np.empty((0, arm.n))
     for k, i in enumerate(at):
         if deadline is not None and time.perf_counter() > deadline:
@@ -231,7 +249,8 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress=None, dea
     return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err)
 
 
-def _link(res: Resolved, samples, errors, keep: np.ndarray, limits) -> tuple[np.ndarray, np.ndarray] | None:
+def _link(res: Resolved, samples: list[np.ndarray], errors: list[np.ndarray], keep: np.ndarray,
+          limits: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
     """Least-cost path through the samples of consecutive sampled waypoints (lists of (M_k,n)
     [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
     waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad] and from

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,8 @@ class Scheduled:
     iterations: int = 0
     time_s: float = 0.0
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
+        """The stage as report.json's `schedule` entry (the largest axis errors [deg] of both results)."""
         return {"kept": self.kept, "note": self.note, "status": self.status, "iterations": self.iterations,
                 "time_s": self.time_s, "max_axis_error_deg": float(self.axis_error_deg.max()),
                 "constant_max_axis_error_deg": float(self.constant_axis_error_deg.max())}
@@ -64,9 +66,9 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     constant_kj = np.array(kj_per_waypoint(kj, n_wp))
     constant_err = axis_errors(res, optimized.q, constant_kj)
 
-    def constant(note: str, **kw) -> Scheduled:
+    def constant(note: str, iterations: int = 0) -> Scheduled:
         return Scheduled(optimized.q, constant_kj, False, note, constant_err, constant_err,
-                         time_s=time.perf_counter() - t0, **kw)
+                         iterations=iterations, time_s=time.perf_counter() - t0)
 
     if res.kj_rate is None or res.kj_bounds is None:
         return constant("no schedule in the task")
@@ -80,7 +82,8 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     limit = res.verify.max_axis_error_deg
     constant_cost = dp_cost(constant_err, limit).sum()
     best: Scheduled | None = None
-    notes, iterations = [], 0
+    notes: list[str] = []
+    iterations = 0
     for scale in kj_scales(res.kj_bounds):
         found = _solve(res, kj, optimized.q, constant_kj, steps, scale)
         if isinstance(found, str):
@@ -122,7 +125,8 @@ def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
     return [np.sqrt(bounds[:, 0] * bounds[:, 1]), bounds[:, 1].copy()]
 
 
-def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps: np.ndarray, scale: np.ndarray):
+def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps: np.ndarray,
+           scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, wholepath.NLPResult] | str:
     """(q, Kj, IPOPT's result) of the whole-path problem with Kj variables scaled by `scale`,
     projected onto the pose and checked executable, or why not (str).
     """
@@ -141,5 +145,6 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     if np.any(np.abs(np.diff(k, axis=0)) > steps * (1.0 + 1e-6) + 1e-9 * res.kj_bounds[:, 1]):
         return "Kj changes faster than the rate limit"
     return q, k, sol
+
 
 __all__ = ["Scheduled", "schedule"]
