@@ -19,7 +19,8 @@ from scipy.spatial.transform import Rotation
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.errors import TaskError
-from gcss_cli.study.place import COLUMNS, grid, moved_task
+from gcss_cli.study.grid import grid, moved_task
+from gcss_cli.study.rows import COLUMNS
 from gcss_cli.task.schema import task_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]

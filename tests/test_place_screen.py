@@ -13,7 +13,8 @@ import pytest
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
 from gcss_cli.study import dispatch
-from gcss_cli.study.place import OUTCOMES, Placement, PlacementResult, grid, moved_task
+from gcss_cli.study.grid import Placement, grid, moved_task
+from gcss_cli.study.rows import OUTCOMES, PlacementResult
 from gcss_cli.study.screen import Screen, bound_setting, dense_bound, screen_resolved, screen_waypoints
 from tests.test_place import small_task
 

@@ -82,7 +82,7 @@ def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]):
               "baseline stage of `gcss optimize`)")
     if t.placement is not None:  # `gcss place`: how many placements, and which leave the reach
         from gcss_cli.errors import index_ranges
-        from gcss_cli.study.place import beyond_reach_placements, grid_size
+        from gcss_cli.study.grid import beyond_reach_placements, grid_size
 
         far = beyond_reach_placements(t, res)
         out.print(f"placement: {grid_size(t.placement)}" + (f"; {len(far)} move the path beyond the arm's reach "

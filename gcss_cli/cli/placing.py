@@ -73,7 +73,7 @@ def run_place(task: Path, output: Path | None, workers: int | None, scheduler: s
     meets every check, 1 none does).
     """
     from gcss_cli.cli.terminal import console
-    from gcss_cli.study.place import grid_size
+    from gcss_cli.study.grid import grid_size
     from gcss_cli.study.run import run_study
     from gcss_cli.task.schema import load_task
 

@@ -25,7 +25,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcss_cli.study.place import Placement, PlacementResult, best_of, solve_placement
+from gcss_cli.study.grid import Placement
+from gcss_cli.study.place import solve_placement
+from gcss_cli.study.rows import PlacementResult, best_of
 from gcss_cli.study.screen import Screen, screen_placement
 
 SCREEN_PRIORITY = 1_000_000  # Dask priorities: higher runs first; screens before every full solve
@@ -33,8 +35,8 @@ WAITING_PRIORITY = -1_000_000  # the placements that cannot pass, after every on
 
 
 def outcome(screen: Screen, threshold_deg: float, best: PlacementResult | None) -> str:
-    """What a screened placement gets (one of `place.OUTCOMES`), given the best row solved
-    in full (`place.best_of`) once every placement that could pass has been: a row of its own
+    """What a screened placement gets (one of `rows.OUTCOMES`), given the best row solved
+    in full (`rows.best_of`) once every placement that could pass has been: a row of its own
     ('solved') unless it is unreachable, or its bound exceeds `threshold_deg` [deg] and some
     placement passes ('bound_fails'), or its bound exceeds the best's max axis error
     ('dominated').

@@ -17,24 +17,19 @@ from pathlib import Path
 from typing import Any
 
 from gcss_cli.errors import GcssError
+from gcss_cli.study.grid import Placement
+from gcss_cli.study.heatmap import heatmap_part, write_heatmap
 from gcss_cli.study.place import (
     BEST_NAME,
-    COLUMNS,
     CSV_NAME,
     HEATMAP_NAME,
     STUDY_NAME,
-    Placement,
-    PlacementResult,
     Study,
-    best_of,
-    heatmap_part,
     prepare_folder,
-    read_rows,
     study_hash,
     study_tasks,
-    write_csv,
-    write_heatmap,
 )
+from gcss_cli.study.rows import COLUMNS, PlacementResult, best_of, read_rows, write_csv
 
 # what a study costs on the 2-core machine of docs/placement.md, per waypoint of the path
 # and per worker: a screen, and a full solve where the sweep meets the threshold and where
@@ -232,7 +227,7 @@ def _finish(study: Study, tasks: list[dict[str, Any]], task_file: Path, digest: 
 def _write_summary(study: Study, task_file: Path, digest: str) -> None:
     """study.json: the fingerprint, the counts, the best placement."""
     from gcss_cli.output import files as outputs
-    from gcss_cli.study.place import OUTCOMES
+    from gcss_cli.study.rows import OUTCOMES
 
     b = study.best
     outputs.write_json(study.folder / STUDY_NAME, {
