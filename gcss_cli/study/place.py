@@ -44,6 +44,14 @@ def solve_placement(placement: Placement, task: dict[str, Any], base_dir: str) -
     """Solve one placement's task (what a Dask worker runs). The arm is loaded once per
     process (`robots.cache_arms`); `PathError` (the arm cannot follow the moved path) gives
     an unreachable row.
+
+    Args:
+        placement: the grid point.
+        task: its moved task (`grid.moved_task`).
+        base_dir: the folder the task's relative paths resolve against.
+
+    Returns:
+        The placement's row, with the seconds [s] its solve took.
     """
     from gcss_cli import optimize_task
     from gcss_cli.model.robots import cache_arms
@@ -134,7 +142,20 @@ def study_hash(tasks: list[dict[str, Any]]) -> str:
 
 
 def prepare_folder(folder: Path, digest: str, resume: bool) -> bool:
-    """Check the study folder; True when its rows belong to this study and are resumed."""
+    """Check the study folder before a study writes into it.
+
+    Args:
+        folder: the study's output folder.
+        digest: the study's fingerprint (`study_hash`).
+        resume: whether the rows already in the folder are to be kept.
+
+    Returns:
+        True when the folder's rows belong to this study and are resumed.
+
+    Raises:
+        OutputError: the folder is a file, holds something that is not a placement study, or
+            (with `resume`) holds another study's rows.
+    """
     if folder.exists() and not folder.is_dir():
         raise OutputError(f"output path exists and is not a folder: {folder}", field="output")
     study = folder / STUDY_NAME
