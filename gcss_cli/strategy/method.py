@@ -28,8 +28,8 @@ Every candidate — the sweep, the baseline IK trajectory when it is executable,
 global searches and their refinements — holds the pose and keeps its steps within
 the bounds; the result is the one of least total cost (`core.sweep.dp_cost`), so it is
 never worse than any of them. An optional time budget stops the search early with the
-best candidate so far. The candidates and their checks are `candidates`; the starts
-and refiners of steps 3–5 are `refiners`.
+best candidate so far. The candidates and their checks are `candidates`; the sweeps
+from exact-axis starts and the whole-path refinements are `refiners`.
 """
 
 from __future__ import annotations
