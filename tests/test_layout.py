@@ -1,5 +1,5 @@
 """The size rules of the code (issue 32): no function over 80 lines and no module over 450,
-in the packages that follow them so far (the others are added as they are split)."""
+anywhere in the package."""
 
 from __future__ import annotations
 
@@ -9,18 +9,13 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "gcss_cli"
-FOLLOWING = ["api", "cli", "output", "sim", "task", "errors.py", "host.py", "__init__.py"]
 MAX_FUNCTION_LINES = 80
 MAX_MODULE_LINES = 450
 
 
 def modules() -> list[Path]:
-    """The modules of the packages (and top-level modules) in FOLLOWING."""
-    out: list[Path] = []
-    for name in FOLLOWING:
-        path = PACKAGE / name
-        out += sorted(path.rglob("*.py")) if path.is_dir() else [path]
-    return out
+    """Every module of the package."""
+    return sorted(PACKAGE.rglob("*.py"))
 
 
 @pytest.mark.parametrize("path", modules(), ids=lambda p: str(p.relative_to(PACKAGE)))

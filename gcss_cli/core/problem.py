@@ -18,6 +18,12 @@ from gcss_cli.model.robots import Arm
 ExactAxis = tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]
 
 
+def asked(jacobian: np.ndarray | None) -> np.ndarray:
+    """A Jacobian of `WaypointProblem.exact_axis` asked for with its derivatives (never None then)."""
+    assert jacobian is not None
+    return jacobian
+
+
 class PoseConstraints(Protocol):
     """Anything with the held pose's residual h(q) and its Jacobian ∂h/∂q."""
 

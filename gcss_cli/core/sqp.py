@@ -188,6 +188,18 @@ def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q
     return dq
 
 
+def _start(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+           tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, float]:
+    """The start projected onto the pose to within tol, clipped to [lo, hi], and there: the
+    residual and its Jacobian (None at later trial points until an iteration needs it), the
+    constraints, and the least d − margin [m] of the pairs near the margin (+inf without a scene).
+    """
+    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6, tol=tol)
+    r, jr = prob.residual(q)
+    gap = prob.clearance_gap(q) if prob.clearance is not None else np.inf
+    return q, r, jr, prob.constraint(q), gap
+
+
 def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                  tol: float = 1e-12, maxiter: int = 50, ctol: float = 1e-10,
                  start_tol: float | None = None, tuning: GaussNewtonTuning = GAUSS_NEWTON) -> WaypointResult:
@@ -196,18 +208,12 @@ def solve_gn_sqp(prob: LeastSquaresProblem, q_init: np.ndarray, lo: np.ndarray, 
     """
     t0 = time.perf_counter()
     f_small, clear_tol = tuning.zero_residual, tuning.clearance_tol
-    q = project_to_pose(prob, np.clip(np.asarray(q_init, dtype=float), lo, hi), lo, hi, steps=6,
-                        tol=ctol if start_tol is None else start_tol)
-    r, jr_now = prob.residual(q)
-    jr: np.ndarray | None = jr_now  # None at an accepted trial point until the next iteration needs it
-    h = prob.constraint(q)
+    q, r, jr, h, gap = _start(prob, q_init, lo, hi, ctol if start_tol is None else start_tol)
     f = float(r @ r)
     message, success, it, mu = "iteration limit", False, 0, tuning.damping
-    hmax0 = _hmax(h)
     clear = prob.clearance is not None
-    gap = prob.clearance_gap(q) if clear else np.inf  # least d − margin [m] of the pairs near the margin
-    if f < f_small and hmax0 <= ctol and gap >= -clear_tol:  # warm start already optimal
-        return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=hmax0,
+    if f < f_small and _hmax(h) <= ctol and gap >= -clear_tol:  # warm start already optimal
+        return WaypointResult(q=q, success=True, message="converged", iterations=0, constraint_violation=_hmax(h),
                               time_s=time.perf_counter() - t0)
     f_window = f  # ‖r‖² `stall_iterations` iterations ago
     for it in range(1, maxiter + 1):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcss_cli.core.problem import WaypointProblem, project_to_pose, stack_blocks
+from gcss_cli.core.problem import WaypointProblem, asked, project_to_pose, stack_blocks
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import problem_at, solve_waypoint, step_limit, step_ratios
 from gcss_cli.model import ellipse
@@ -186,12 +186,6 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     return AxisTurn(waypoint=k, turn_deg=float(turn[k]), missed=close)
 
 
-def _asked(jacobian: np.ndarray | None) -> np.ndarray:
-    """A Jacobian of `exact_axis` asked for with its derivatives (never None then)."""
-    assert jacobian is not None
-    return jacobian
-
-
 Conditions = Callable[[np.ndarray], np.ndarray]  # x ↦ values, or x ↦ their Jacobian
 
 
@@ -217,14 +211,14 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int,
                                for part in (p.constraint(q), p.exact_axis(q, f, grad=False)[0])])
 
     def eq_jac(x: np.ndarray) -> np.ndarray:
-        return stack_blocks([np.vstack([p.constraint_jac(q), _asked(p.exact_axis(q, f)[2])]) for p, f, q in each(x)],
+        return stack_blocks([np.vstack([p.constraint_jac(q), asked(p.exact_axis(q, f)[2])]) for p, f, q in each(x)],
                             n, width=width)
 
     def margins(x: np.ndarray) -> np.ndarray:
         return np.concatenate([p.exact_axis(q, f, grad=False)[1] for p, f, q in each(x)])
 
     def margins_jac(x: np.ndarray) -> np.ndarray:
-        return stack_blocks([_asked(p.exact_axis(q, f)[3]) for p, f, q in each(x)], n, width=width)
+        return stack_blocks([asked(p.exact_axis(q, f)[3]) for p, f, q in each(x)], n, width=width)
 
     return eq, eq_jac, margins, margins_jac
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcss_cli.core.problem import project_to_pose
+from gcss_cli.core.problem import ExactAxis, asked, project_to_pose
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import problem_at, step_limit, waypoint_bounds
 from gcss_cli.model import ellipse
@@ -72,8 +72,8 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
     w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
 
-    def conditions(x: np.ndarray, grad: bool) -> tuple[np.ndarray, ...]:
-        return prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio)  # type: ignore[no-any-return]
+    def conditions(x: np.ndarray, grad: bool) -> ExactAxis:
+        return prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio)
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         r = x - target
@@ -83,10 +83,10 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
         return np.concatenate([prob.constraint(x), conditions(x, False)[0]])
 
     def eq_jac(x: np.ndarray) -> np.ndarray:
-        return np.vstack([prob.constraint_jac(x), conditions(x, True)[2]])
+        return np.vstack([prob.constraint_jac(x), asked(conditions(x, True)[2])])
 
     cons = [{"type": "eq", "fun": eq, "jac": eq_jac},
-            {"type": "ineq", "fun": lambda x: conditions(x, False)[1], "jac": lambda x: conditions(x, True)[3]}]
+            {"type": "ineq", "fun": lambda x: conditions(x, False)[1], "jac": lambda x: asked(conditions(x, True)[3])}]
     x = minimize(fun, np.clip(start, lo, hi), jac=True, method="SLSQP", bounds=list(zip(lo, hi)), constraints=cons,
                  options={"maxiter": maxiter, "ftol": 1e-12}).x
     x = np.clip(x, lo, hi)
