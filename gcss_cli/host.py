@@ -89,7 +89,9 @@ def check() -> None:
 def interrupts_raise() -> Iterator[None]:
     """Within the block, SIGINT and SIGTERM raise `Interrupted` in the main thread (also a
     SIGINT that a background shell job inherited ignored); the handlers before are restored
-    after. Elsewhere than the main thread, nothing changes.
+    after, and the signals received are forgotten (the `Interrupted` raised carries its own), so a
+    later call in the same process (a library caller that went on) is not stopped by them.
+    Elsewhere than the main thread, nothing changes.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -101,6 +103,7 @@ def interrupts_raise() -> Iterator[None]:
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+        _received.clear()
 
 
 @contextmanager

@@ -203,3 +203,4 @@ def test_sigterm_inside_ipopt_stops_it_at_its_next_iteration(hard, monkeypatch):
         wholepath.solve(candidates.path_nlp(res, res.kj), base.q)
     assert e.value.signum == signal.SIGTERM and e.value.exit_code == 143
     assert len(calls) <= 5  # a solve runs to dozens of evaluations
+    assert host.received() is None  # forgotten with the block: a later solve in this process runs
