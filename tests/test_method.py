@@ -170,14 +170,14 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
     import itertools
 
     from gcss_cli.core.sweep import MOTION_WEIGHT_DEG_PER_RAD, dp_cost
-    from gcss_cli.strategy.global_search import NEIGHBOURS, STEP_MARGIN, _link
+    from gcss_cli.strategy.global_search import SEARCH, _link
 
     res, _ = ur5
     n, limit = res.arm.n, res.verify.max_axis_error_deg
     rng = np.random.default_rng(3)
     keep = np.ones(n, dtype=bool)
     sizes = [5, 1, 6, 4, 5]
-    assert max(sizes) <= NEIGHBOURS
+    assert max(sizes) <= SEARCH.neighbours
     limits = [np.full(n, 1.0)] * (len(sizes) - 1)
     samples = [rng.uniform(-0.8, 0.8, (m, n)) for m in sizes]
     errors = [rng.uniform(0.0, 2.0 * limit + 5.0, m) for m in sizes]
@@ -186,7 +186,7 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
         c = sum(dp_cost(errors[k][j:j + 1], limit)[0] for k, j in enumerate(path))
         for k in range(1, len(path)):
             step = np.abs(samples[k][path[k]] - samples[k - 1][path[k - 1]])
-            if np.any(step > STEP_MARGIN * limits[k - 1]):
+            if np.any(step > SEARCH.step_margin * limits[k - 1]):
                 return np.inf
             c += MOTION_WEIGHT_DEG_PER_RAD * step.sum()
         return c

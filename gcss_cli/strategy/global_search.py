@@ -7,10 +7,10 @@ configurations no local optimum passes through. Here each waypoint's self-motion
 manifold — the configurations that hold the pose — is covered by samples spaced well
 below the step bound, and dynamic programming over them picks the path of least total
 cost (`core.sweep.dp_cost`) whose every step is within the bound, each sample linked from
-its NEIGHBOURS nearest predecessors within it (a k-nearest graph): a discretised
+its `SearchTuning.neighbours` nearest predecessors within it (a k-nearest graph): a discretised
 global search, as in global redundancy resolution. Samples are carried from waypoint to
 waypoint by one Gauss–Newton step on the pose (they follow the path through their own
-null-space coordinates), thinned to one per cell of CELL step bounds, walked one step
+null-space coordinates), thinned to one per cell of `SearchTuning.cell` step bounds, walked one step
 bound along their manifold every few waypoints so the carry does not bunch them up, and
 topped up with fresh random seeds so branches that open up along the path are found.
 All kinematics are batched (`model.batch`).
@@ -31,26 +31,41 @@ from gcss_cli.model import batch, ellipse
 from gcss_cli.model.batch import BatchKinematics
 from gcss_cli.model.kinematics import free_joints
 
-SAMPLES = 2500  # largest candidate set per waypoint
-CELL = 0.25  # thinning: one sample per cell of this fraction of the step bound (per joint)
-FRESH = 150  # random seeds added every FRESH_EVERY waypoints…
-FRESH_EVERY = 10
-FIRST_SEEDS = 1500  # …and at the first waypoint
-SEED_STEPS = 25  # Gauss–Newton steps that take a random seed onto the pose
-DENSIFY_FIRST = 4  # rounds of tangent walking at the first waypoint…
-DENSIFY = 1  # …and where fresh seeds are added
-SPREAD_EVERY = 2  # elsewhere, a walk one way every this many waypoints, while below half of SAMPLES
-PROJECT_STEPS = 3  # Gauss–Newton steps that take a walked sample back onto the pose
-ON_POSE = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
-STEP_MARGIN = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
-# the linking joins each sample to the cheapest of its NEIGHBOURS nearest samples at the
-# waypoint before that are within the step bound (a k-nearest graph, as in a PRM): one
-# vectorised k-d tree query, 1.5-2 ms instead of 5-12 for every pair within the bound on
-# 2500 samples. On a manifold of more than one dimension more samples than that lie
-# within the bound, so the path is least-cost over this graph, not over every pair: on
-# the 74 tasks of bench/compare.py's four sets, two results moved, by ≤ 0.016 deg
-NEIGHBOURS = 16
-MAX_SAMPLED_WAYPOINTS = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
+
+@dataclass(frozen=True)
+class SearchTuning:
+    """The global search's knobs; each default with the rule it follows."""
+
+    samples: int = 2500  # largest candidate set per waypoint
+    # thinning: one sample per cell of this fraction of the step bound (per joint); coarser
+    # cells lost the UR5 arc's and the Kinova circle's branches
+    cell: float = 0.25
+    fresh: int = 150  # random seeds added every `fresh_every` waypoints…
+    fresh_every: int = 10
+    first_seeds: int = 1500  # …and at the first waypoint
+    seed_steps: int = 25  # Gauss–Newton steps that take a random seed onto the pose
+    densify_first: int = 4  # rounds of tangent walking at the first waypoint…
+    densify: int = 1  # …and where fresh seeds are added
+    # elsewhere, a walk one way every this many waypoints, while below half of `samples`: the
+    # carry pulls samples together (each takes the least-norm step onto the next pose) and the
+    # thinning merges them; on the Panda CSV path of bench/tasks a 1-D manifold keeps a third
+    # of its samples over ten waypoints, and without this walk seeds 0 and 2 lost the better
+    # branch (11.6 and 12.6 deg mean against 7.8); with it every seed keeps it
+    spread_every: int = 2
+    project_steps: int = 3  # Gauss–Newton steps that take a walked sample back onto the pose
+    on_pose: float = 1e-5  # residual norm [m, rad] below which a sample counts as holding the pose
+    step_margin: float = 0.99  # the linked path's steps stay this far inside the bound: room to project onto the pose
+    # the linking joins each sample to the cheapest of its `neighbours` nearest samples at the
+    # waypoint before that are within the step bound (a k-nearest graph, as in a PRM): one
+    # vectorised k-d tree query, 1.5-2 ms instead of 5-12 for every pair within the bound on
+    # 2500 samples. On a manifold of more than one dimension more samples than that lie
+    # within the bound, so the path is least-cost over this graph, not over every pair: on
+    # the 74 tasks of bench/compare.py's four sets, two results moved, by ≤ 0.016 deg
+    neighbours: int = 16
+    max_sampled_waypoints: int = 400  # longer paths are sampled at every k-th waypoint (k·step bound between them)
+
+
+SEARCH = SearchTuning()
 
 
 @dataclass
@@ -58,8 +73,8 @@ class SampledPath:
     """What the global search found: the linked path and each waypoint's best sample."""
 
     q: np.ndarray  # (N,n) the linked path [rad]: through samples at `waypoints`, straight in between
-    waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to MAX_SAMPLED_WAYPOINTS)
-    axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to ON_POSE)
+    waypoints: np.ndarray  # (K,) the waypoints sampled (all of them up to `max_sampled_waypoints`)
+    axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to `on_pose`)
     best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone (the nearest sampled one)
     best_error_deg: np.ndarray  # (N,) its axis error
 
@@ -89,17 +104,17 @@ def _newton(qs: np.ndarray, h: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np
     return moved
 
 
-def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray) -> np.ndarray:
-    """Up to SEED_STEPS Gauss–Newton steps on waypoint i's pose for the seeds still off it;
+def _onto_pose(res: Resolved, kin: BatchKinematics, i: int, seeds: np.ndarray, tuning: SearchTuning) -> np.ndarray:
+    """Up to `tuning.seed_steps` Gauss–Newton steps on waypoint i's pose for the seeds still off it;
     returns those that reached it (walked and thinned with the others, the rest would only
     take up room in the sample set).
     """
     seeds = seeds.copy()
     todo = np.arange(len(seeds))
-    for step in range(SEED_STEPS + 1):
+    for step in range(tuning.seed_steps + 1):
         h, a, _ = _measure(res, kin, seeds[todo], (i,))
-        off = np.linalg.norm(h[0], axis=1) >= ON_POSE
-        if not off.any() or step == SEED_STEPS:
+        off = np.linalg.norm(h[0], axis=1) >= tuning.on_pose
+        if not off.any() or step == tuning.seed_steps:
             break
         todo, h, a = todo[off], h[0][off], a[off]
         seeds[todo] = _newton(seeds[todo], h, a, res.arm.lower, res.arm.upper)
@@ -122,20 +137,20 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
     return np.unique(cells, axis=0, return_index=True)[1]
 
 
-def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One sample per cell (CELL × the step bound, free joints ignored), at most SAMPLES
-    (a random subset: measured against coarser cells, which lost the UR5 arc's and the
-    Kinova circle's branches).
+def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng: np.random.Generator,
+          tuning: SearchTuning) -> np.ndarray:
+    """One sample per cell (`tuning.cell` × the step bound, free joints ignored), at most `tuning.samples`
+    (a random subset).
     """
-    cells = np.floor(qs[:, keep] / (CELL * scale[keep]))
+    cells = np.floor(qs[:, keep] / (tuning.cell * scale[keep]))
     qs = qs[np.sort(_first_of_each_row(cells))]
-    if len(qs) > SAMPLES:
-        qs = qs[rng.choice(len(qs), SAMPLES, replace=False)]
+    if len(qs) > tuning.samples:
+        qs = qs[rng.choice(len(qs), tuning.samples, replace=False)]
     return qs
 
 
 def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray,
-             rng: np.random.Generator, rounds: int, both_ways: bool = True) -> np.ndarray:
+             rng: np.random.Generator, rounds: int, tuning: SearchTuning, both_ways: bool = True) -> np.ndarray:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways or one, and
     project back onto the pose: fills the gaps between random seeds, so the linking can
@@ -154,10 +169,10 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
         step = np.zeros_like(qs)
         step[:, keep] = t * scale[keep]
         new = np.clip(np.vstack([qs + step, qs - step]) if both_ways else qs + step, arm.lower, arm.upper)
-        for _ in range(PROJECT_STEPS):
+        for _ in range(tuning.project_steps):
             hn, an, _ = _measure(res, kin, new, (i,))
             new = _newton(new, hn[0], an, arm.lower, arm.upper)
-        qs = _thin(np.vstack([qs, new]), scale, keep, rng)
+        qs = _thin(np.vstack([qs, new]), scale, keep, rng, tuning)
     return qs
 
 
@@ -168,10 +183,10 @@ def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
 
 
 def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable[[int, int], None] | None = None,
-           deadline: float | None = None, seed: int = 0) -> SampledPath | None:
+           deadline: float | None = None, seed: int = 0, tuning: SearchTuning = SEARCH) -> SampledPath | None:
     """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
-    motion term) with every step within STEP_MARGIN of the step bound. Paths longer than
-    MAX_SAMPLED_WAYPOINTS are sampled at every k-th waypoint, with k step bounds between
+    motion term) with every step within `tuning.step_margin` of the step bound. Paths longer than
+    `tuning.max_sampled_waypoints` are sampled at every k-th waypoint, with k step bounds between
     them. The free joints (`kinematics.free_joints`) are not sampled: they take `q_free`'s values.
 
     Args:
@@ -181,6 +196,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         progress: progress(done, total) of the sampled waypoints.
         deadline: `time.perf_counter()` at which to give up (None: none).
         seed: the random generator's seed.
+        tuning: the search's tuning.
 
     Returns:
         The linked path and each waypoint's best sample; None when some sampled waypoint has
@@ -191,7 +207,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     rng = np.random.default_rng(seed)
     keep = ~free_joints(arm, res.pose_idx)
     lo_f, hi_f = arm.sampling_range
-    stride = int(np.ceil(n_wp / MAX_SAMPLED_WAYPOINTS))
+    stride = int(np.ceil(n_wp / tuning.max_sampled_waypoints))
     at = sorted(set(range(0, n_wp, stride)) | {n_wp - 1})
     limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in itertools.pairwise(at))]
     samples: list[np.ndarray] = []
@@ -201,25 +217,20 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         if deadline is not None and time.perf_counter() > deadline:
             return None
         scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
-        fresh = FIRST_SEEDS if k == 0 else FRESH if k % FRESH_EVERY == 0 else 0
+        fresh = tuning.first_seeds if k == 0 else tuning.fresh if k % tuning.fresh_every == 0 else 0
         if fresh:
-            seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)))
+            seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)), tuning)
             carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
-                               DENSIFY_FIRST if k == 0 else DENSIFY)
-        elif k % SPREAD_EVERY == 0 and 2 * len(carried) <= SAMPLES:
-            # the carry pulls samples together (each takes the least-norm step onto the next
-            # pose) and the thinning merges them: on the Panda CSV path of bench/tasks a 1-D
-            # manifold keeps a third of its samples over ten waypoints, and without this walk
-            # seeds 0 and 2 lost the better branch (11.6 and 12.6 deg mean against 7.8,
-            # bench/seeds.py); with it every seed keeps it
-            carried = _densify(res, kin, i, carried, scale, keep, rng, 1, both_ways=False)
+                               tuning.densify_first if k == 0 else tuning.densify, tuning)
+        elif k % tuning.spread_every == 0 and 2 * len(carried) <= tuning.samples:
+            carried = _densify(res, kin, i, carried, scale, keep, rng, 1, tuning, both_ways=False)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, kin, carried, ahead)
-        off = np.linalg.norm(h[0], axis=1) >= ON_POSE
+        off = np.linalg.norm(h[0], axis=1) >= tuning.on_pose
         if off.any():  # one more step for those the carry left off the pose (fast paths)
             carried[off] = _newton(carried[off], h[0][off], a[off], arm.lower, arm.upper)
             h[:, off], a[off], js[off] = _measure(res, kin, carried[off], ahead)
-        on = np.linalg.norm(h[0], axis=1) < ON_POSE
+        on = np.linalg.norm(h[0], axis=1) < tuning.on_pose
         # the linking sees only the samples clear of the scene; all are carried on (a sample
         # in collision here can be clear further along the path)
         linkable = on.copy()
@@ -230,10 +241,10 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         samples.append(carried[linkable])
         errors.append(ellipse.axis_error_deg(js[linkable], kj, res.desired[i], res.mode))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
-            carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng)
+            carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng, tuning)
         if progress is not None:
             progress(k + 1, len(at))
-    linked = _link(res, samples, errors, keep, limits)
+    linked = _link(res, samples, errors, keep, limits, tuning)
     if linked is None:
         return None
     q_at, err_at = linked
@@ -250,11 +261,11 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
 
 
 def _link(res: Resolved, samples: list[np.ndarray], errors: list[np.ndarray], keep: np.ndarray,
-          limits: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+          limits: list[np.ndarray], tuning: SearchTuning = SEARCH) -> tuple[np.ndarray, np.ndarray] | None:
     """Least-cost path through the samples of consecutive sampled waypoints (lists of (M_k,n)
     [rad] and (M_k,) [deg]; the cost is `dp_cost` plus a small motion term), a step from
-    waypoint k−1 to k allowed only within STEP_MARGIN of limits[k−1] (n,) [rad] and from
-    one of the sample's NEIGHBOURS nearest at k−1. Returns the path's samples (K,n) and
+    waypoint k−1 to k allowed only within `tuning.step_margin` of limits[k−1] (n,) [rad] and from
+    one of the sample's `tuning.neighbours` nearest at k−1. Returns the path's samples (K,n) and
     their errors (K,), or None when no path exists.
     """
     from scipy.spatial import cKDTree  # here: importing it costs more than a task that needs no repair
@@ -264,9 +275,9 @@ def _link(res: Resolved, samples: list[np.ndarray], errors: list[np.ndarray], ke
     cost = dp_cost(errors[0], limit)
     backs = []
     for i in range(1, count):
-        lim = STEP_MARGIN * limits[i - 1][keep]
+        lim = tuning.step_margin * limits[i - 1][keep]
         before, here = samples[i - 1][:, keep], samples[i][:, keep]
-        k = min(NEIGHBOURS, len(before))
+        k = min(tuning.neighbours, len(before))
         dist, src = cKDTree(before / lim).query(here / lim, k=k, distance_upper_bound=1.0, p=np.inf)
         dist, src = dist.reshape(len(here), k), src.reshape(len(here), k)  # k = 1 drops the axis
         within = np.isfinite(dist)

@@ -77,7 +77,7 @@ class PathNLP:
     kj_scale: np.ndarray | None = None
     # the axis term: "angle", Σ √(e² + AXIS_SMOOTHING²) (the summed error e [rad]), or
     # "squared", Σ sin² e (better conditioned: with Kj variables L-BFGS converges on it, on
-    # the smoothed |sin e| it did not within wholepath.MAX_ITER on tasks/planar_3r_arc_schedule.yaml:
+    # the smoothed |sin e| it did not within wholepath.IPOPT.max_iter on tasks/planar_3r_arc_schedule.yaml:
     # 6.2° against 0.03°)
     axis_term: str = "angle"
     clearance: Clearance | None = None  # the scene's pairs (`model.clearance`); None: none checked

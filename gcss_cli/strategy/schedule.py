@@ -56,10 +56,13 @@ class Scheduled:
                 "constant_max_axis_error_deg": float(self.constant_axis_error_deg.max())}
 
 
-def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
+def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized,
+             tuning: wholepath.IpoptTuning = wholepath.IPOPT) -> Scheduled:
     """Kj per waypoint (and the configurations with it), started from the constant-Kj
-    result `optimized` with Kj kj (n,) [N·m/rad]; the constant result where the schedule
-    is not better (see the module's docstring).
+    result `optimized` with Kj kj (n,) [N·m/rad], solved by IPOPT with `tuning` (the whole-path
+    problem's: `bench/studies/schedule_iterations.py` found the results of 400 iterations
+    unchanged with 800 on every task it runs, and those of 200 up to 0.76° worse); the
+    constant result where the schedule is not better (see the module's docstring).
     """
     t0 = time.perf_counter()
     n_wp = res.path.n
@@ -85,7 +88,7 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     notes: list[str] = []
     iterations = 0
     for scale in kj_scales(res.kj_bounds):
-        found = _solve(res, kj, optimized.q, constant_kj, steps, scale)
+        found = _solve(res, kj, optimized.q, constant_kj, steps, scale, tuning)
         if isinstance(found, str):
             notes.append(found)
             continue
@@ -108,12 +111,6 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized) -> Scheduled:
     return best
 
 
-# IPOPT iterations of the scheduled problem (the trajectory method's problem may take
-# wholepath.MAX_ITER). Measured with `gcss optimize tasks/planar_3r_arc_schedule.yaml`: with 400
-# it ends at 0.008° mean, 0.06° max (0.042°, 0.95° with 200), at 1.7× the time. Kept at 200:
-# the test suite's schedule tasks run to the limit, and with 400 tests/test_schedule.py took
-# 49 s instead of 33
-ITERATIONS = 200
 
 
 def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
@@ -126,7 +123,7 @@ def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
 
 
 def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps: np.ndarray,
-           scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, wholepath.NLPResult] | str:
+           scale: np.ndarray, tuning: wholepath.IpoptTuning) -> tuple[np.ndarray, np.ndarray, wholepath.NLPResult] | str:
     """(q, Kj, IPOPT's result) of the whole-path problem with Kj variables scaled by `scale`,
     projected onto the pose and checked executable, or why not (str).
     """
@@ -134,7 +131,7 @@ def _solve(res: Resolved, kj: np.ndarray, q0: np.ndarray, kj0: np.ndarray, steps
     p = path_nlp(res, kj)
     p.kj_bounds, p.kj_rate, p.kj_scale = res.kj_bounds, steps, scale
     p.axis_term = "squared"  # with Kj variables, the better-conditioned axis term (pathnlp.PathNLP)
-    sol = wholepath.solve(p, q0, kj_start=kj0, max_iter=ITERATIONS)
+    sol = wholepath.solve(p, q0, kj_start=kj0, tuning=tuning)
     # where IPOPT stopped short of its tolerance, a few Newton steps restore the pose exactly
     q = batch.project_onto_pose(batch.BatchKinematics(res.arm), sol.q, res.path.position, res.path.rotation,
                                 res.pose_idx, res.arm.lower, res.arm.upper)

@@ -21,30 +21,39 @@ from gcss_cli.strategy import pathnlp, pathrows
 from gcss_cli.strategy.casadi_callbacks import numpy_function, stop_on_interrupt
 from gcss_cli.strategy.pathnlp import Frame, PathNLP
 
-# IPOPT iterations. Converged solves here take 12-150; on hard 10 of `make bench-hard` the
-# whole-path problem needs 357 (44.56° mean, where 200 stop it at 44.77°). Of the 74 tasks of
-# bench/compare.py's four sets no other mean moved by more than 0.04°; the five whose
-# solves reach 200 take 1.5-1.7× as long (the hard rows of `make bench` stop below 60)
-MAX_ITER = 400
-TOL = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
-CONSTRAINT_TOL = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
-# IPOPT also stops once, for 5 iterations in a row, the objective changes by less than
-# ACCEPTABLE_OBJ_CHANGE (relative) with the scaled KKT error below ACCEPTABLE_TOL and the
-# constraints held to ACCEPTABLE_CONSTRAINT_TOL: the axis error no longer moves. Near a
-# solution L-BFGS brings the dual infeasibility down slowly: on the tilted arc of bench/tasks
-# the two solves took 104 and 193 iterations where 40 and 83 reach the same mean axis error
-# to 2e-4 deg.
-ACCEPTABLE_TOL = 1e-3
-ACCEPTABLE_OBJ_CHANGE = 1e-6
-ACCEPTABLE_CONSTRAINT_TOL = 1e-9
-# The start is kept where it is. By default IPOPT moves a start lying on or near a bound
-# inside it, by min(1e-2·max(1, |bound|), 1e-2·(upper − lower)) — for a joint at its limit
-# 0.01-0.06 rad, against step bounds of 0.01-0.5 rad — and the slacks of the step
-# inequalities by 2 % of their bound. A global search's path has joints at their limits,
-# and the constant Kj of Eq. 13 lies on its bounds. On the UR5 arc of tests/test_method.py
-# (one search) the problem from a path at 0.017° mean ended at 4.1° mean; with its start
-# kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
-KEEP_START = 1e-8
+
+@dataclass(frozen=True)
+class IpoptTuning:
+    """IPOPT's options for the whole-path problem; each default with the rule it follows."""
+
+    # Converged solves here take 12-150 iterations; on hard 10 of `make bench-hard` the
+    # whole-path problem needs 357 (44.56° mean, where 200 stop it at 44.77°). Of the 74 tasks
+    # of bench/compare.py's four sets no other mean moved by more than 0.04°; the five whose
+    # solves reach 200 take 1.5-1.7× as long (the hard rows of `make bench` stop below 60)
+    max_iter: int = 400
+    tol: float = 1e-8  # IPOPT's convergence tolerance (scaled KKT error)
+    constraint_tol: float = 1e-10  # pose residual [m, rad] IPOPT must reach: far below verify's thresholds
+    # IPOPT also stops once, for `acceptable_iter` iterations in a row, the objective changes by
+    # less than `acceptable_obj_change` (relative) with the scaled KKT error below
+    # `acceptable_tol` and the constraints held to `acceptable_constraint_tol`: the axis error no
+    # longer moves. Near a solution L-BFGS brings the dual infeasibility down slowly: on the
+    # tilted arc of bench/tasks the two solves took 104 and 193 iterations where 40 and 83 reach
+    # the same mean axis error to 2e-4 deg.
+    acceptable_tol: float = 1e-3
+    acceptable_iter: int = 5
+    acceptable_obj_change: float = 1e-6
+    acceptable_constraint_tol: float = 1e-9
+    # The start is kept where it is. By default IPOPT moves a start lying on or near a bound
+    # inside it, by min(1e-2·max(1, |bound|), 1e-2·(upper − lower)) — for a joint at its limit
+    # 0.01-0.06 rad, against step bounds of 0.01-0.5 rad — and the slacks of the step
+    # inequalities by 2 % of their bound. A global search's path has joints at their limits,
+    # and the constant Kj of Eq. 13 lies on its bounds. On the UR5 arc of tests/test_method.py
+    # (one search) the problem from a path at 0.017° mean ended at 4.1° mean; with its start
+    # kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
+    keep_start: float = 1e-8
+
+
+IPOPT = IpoptTuning()
 
 T = TypeVar("T")
 
@@ -77,18 +86,19 @@ class _Last(Generic[T]):
         return self._last[1]
 
 
-def _ipopt_options(max_iter: int, time_limit_s: float | None, stop: Any) -> dict[str, Any]:
-    """IPOPT's options for the whole-path problem: limited-memory Hessian, the tolerances named
-    above, the start kept (KEEP_START), the wall-time limit and the iteration callback `stop`.
+def _ipopt_options(tuning: IpoptTuning, time_limit_s: float | None, stop: Any) -> dict[str, Any]:
+    """IPOPT's options for the whole-path problem: limited-memory Hessian, `tuning`'s limits and
+    tolerances, the start kept, the wall-time limit and the iteration callback `stop`.
     """
+    t = tuning
     opts: dict[str, Any] = {
         "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
         "ipopt.hessian_approximation": "limited-memory",
-        "ipopt.max_iter": max_iter, "ipopt.tol": TOL, "ipopt.constr_viol_tol": CONSTRAINT_TOL,
-        "ipopt.acceptable_tol": ACCEPTABLE_TOL, "ipopt.acceptable_iter": 5,
-        "ipopt.acceptable_obj_change_tol": ACCEPTABLE_OBJ_CHANGE,
-        "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTRAINT_TOL,
-        **{f"ipopt.{o}": KEEP_START for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
+        "ipopt.max_iter": t.max_iter, "ipopt.tol": t.tol, "ipopt.constr_viol_tol": t.constraint_tol,
+        "ipopt.acceptable_tol": t.acceptable_tol, "ipopt.acceptable_iter": t.acceptable_iter,
+        "ipopt.acceptable_obj_change_tol": t.acceptable_obj_change,
+        "ipopt.acceptable_constr_viol_tol": t.acceptable_constraint_tol,
+        **{f"ipopt.{o}": t.keep_start for o in ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")}}
     if time_limit_s is not None:
         opts["ipopt.max_wall_time"] = max(time_limit_s, 1e-3)
     opts["iteration_callback"] = stop
@@ -106,7 +116,7 @@ def _start(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None) -> np.n
     return x0
 
 
-def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, max_iter: int = MAX_ITER,
+def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, tuning: IpoptTuning = IPOPT,
           time_limit_s: float | None = None, exact_axis: list[Frame] | None = None) -> NLPResult:
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
     With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
@@ -117,7 +127,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
         p: the problem.
         q_start: the start's configurations [rad].
         kj_start: the start's joint stiffnesses [N·m/rad] when scheduled (None: `p.kj`).
-        max_iter: IPOPT's iteration limit.
+        tuning: IPOPT's iteration limit and tolerances.
         time_limit_s: IPOPT's wall-time limit [s] (None: none).
         exact_axis: a frame per waypoint to hold the axis exactly, or None.
 
@@ -165,7 +175,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, m
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
     lbg, ubg, lbx_a, ubx_a = pathrows.bounds(p, per_wp_lb, per_wp_ub, len(layout.clear_rows))
     stop = stop_on_interrupt(nx, layout.n_g)  # IPOPT asks it after every iteration
-    opts = _ipopt_options(max_iter, time_limit_s, stop)
+    opts = _ipopt_options(tuning, time_limit_s, stop)
     x0 = np.clip(x0, lbx_a, ubx_a)
     # an interrupt (Ctrl-C, SIGTERM) is only recorded while CasADi runs (building the solver
     # calls back into Python too), the iteration callback stops IPOPT, and it is raised after:
