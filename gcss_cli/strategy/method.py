@@ -109,8 +109,15 @@ Samples = tuple[np.ndarray, np.ndarray]
 # what one search gave: its candidates, its stages, its best samples, whether the budget ended it
 SearchResult = tuple[list[Candidate], list[Stage], Samples | None, bool]
 
-# what a forked search starts from (inherited by fork, not pickled)
-_FORKED: tuple[Search, Optimized, frozenset[str]] | None = None
+# in a forked search's process: what it searches from, given to the pool as its initializer's
+# arguments (`_receive`; the fork inherits them, nothing is pickled)
+_RECEIVED: tuple[Search, Optimized, frozenset[str]] | None = None
+
+
+def _receive(base: Search, sweep: Optimized, without: frozenset[str]) -> None:
+    """The pool's initializer: keep the searches' common start in this (forked) process."""
+    global _RECEIVED
+    _RECEIVED = (base, sweep, without)
 
 
 def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset[str],
@@ -126,9 +133,9 @@ def _search_alone(base: Search, sweep: Optimized, index: int, without: frozenset
 
 
 def _search_forked(index: int) -> SearchResult:
-    """Search `index` in a forked process, from what the parent left in `_FORKED`."""
-    assert _FORKED is not None  # set by `_searches` before it forks
-    base, sweep, without = _FORKED
+    """Search `index` in a forked process, from the start its pool was given (`_receive`)."""
+    assert _RECEIVED is not None  # set by the pool's initializer
+    base, sweep, without = _RECEIVED
     return _search_alone(base, sweep, index, without)
 
 
@@ -140,19 +147,15 @@ def _searches(s: Search, sweep: Optimized, without: frozenset[str]) -> np.ndarra
     Returns each waypoint's lowest-error sample over the searches (N,n) [rad], None when
     none found a linked path.
     """
-    global _FORKED
     count = s.res.solver.searches
     side = min(count - 1, _cores() - 1)
     # a daemonic process (a Dask or multiprocessing worker) may not start processes of its own
     if side > 0 and host.fork_available() and not multiprocessing.current_process().daemon:
-        _FORKED = (s, sweep, without)
-        try:
-            # the forked searches end with this process, and at once when it is interrupted
-            with host.stopped_with(host.forked_pool(side, start=None)) as pool:
-                jobs = [host.submit_forking(pool, _search_forked, index) for index in range(1, count)]
-                results = [_search_alone(s, sweep, 0, without, s.progress)] + [job.result() for job in jobs]
-        finally:
-            _FORKED = None
+        # the forked searches end with this process, and at once when it is interrupted
+        pool = host.forked_pool(side, initializer=_receive, initargs=(s, sweep, without), start=None)
+        with host.stopped_with(pool):
+            jobs = [host.submit_forking(pool, _search_forked, index) for index in range(1, count)]
+            results = [_search_alone(s, sweep, 0, without, s.progress)] + [job.result() for job in jobs]
     else:
         results = [_search_alone(s, sweep, index, without, s.progress if index == 0 else None)
                    for index in range(count)]
