@@ -32,7 +32,7 @@ bench: $(STAMP)  ## benchmark the solvers and memory (prints tables; see README)
 bench-hard: $(STAMP)  ## random hard tasks: the global strategy against greedy and the per-waypoint bound (several minutes)
 	$(BIN)/python bench/hard_tasks.py --count 20 --seed 1
 
-lint: $(STAMP)  ## ruff (its default rules and the docstring rules) on the code, tests and scripts; mypy strict on the packages pyproject lists; the import layers
+lint: $(STAMP)  ## ruff (its default rules and the docstring rules) on the code, tests and scripts; mypy strict on the whole package; the import layers
 	$(BIN)/ruff check gcss_cli tests bench $(wildcard scripts)
 	$(BIN)/mypy
 	$(BIN)/lint-imports
