@@ -35,8 +35,10 @@ from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
 from gcss_cli.diagnose.diagnosis import diagnose
 from gcss_cli.errors import GcssError
+from gcss_cli.strategy.global_search import SearchTuning
 
-DENSE = {"FIRST_SEEDS": 5000, "FRESH": 500, "SAMPLES": 8000, "CELL": 0.15}  # about 3× global_search.py's own
+# about 3× the global search's own sampling
+DENSE = SearchTuning(first_seeds=5000, fresh=500, samples=8000, cell=0.15)
 CENTRE = {"panda": [0.45, 0.0, 0.35], "xarm7": [0.3, 0.0, 0.45]}  # m: the middle of the sampled box
 
 
@@ -60,18 +62,8 @@ def random_task(rng, robot: str, mode: str, space: str, name: str, timed: bool =
 
 
 def dense_global(res, kj, baseline_q) -> np.ndarray:
-    """The method's axis error [deg] per waypoint with the global search's sampling
-    constants set to DENSE (restored after)."""
-    from gcss_cli.strategy import global_search
-
-    saved = {name: getattr(global_search, name) for name in DENSE}
-    try:
-        for name, value in DENSE.items():
-            setattr(global_search, name, value)
-        return run_method(res, kj, baseline_q).axis_error_deg
-    finally:
-        for name, value in saved.items():
-            setattr(global_search, name, value)
+    """The method's axis error [deg] per waypoint with the global search's sampling DENSE."""
+    return run_method(res, kj, baseline_q, sampling=DENSE).axis_error_deg
 
 
 def diagnosis(res, kj, run, baseline_q):

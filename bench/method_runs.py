@@ -17,6 +17,7 @@ import yaml
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, step_ratios
 from gcss_cli.core.verify import verify
+from gcss_cli.strategy.global_search import SEARCH, SearchTuning
 from gcss_cli.strategy.method import optimize
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,14 +47,14 @@ class MethodRun:
 
 
 def run_method(res: Resolved, kj: np.ndarray, baseline_q: np.ndarray, without: frozenset[str] = frozenset(),
-               **solver) -> MethodRun:
+               sampling: SearchTuning = SEARCH, **solver) -> MethodRun:
     """The trajectory method on `res` with joint stiffness kj (n,) [N·m/rad], started as the
     pipeline starts it (from the baseline IK's first configuration, the baseline IK
     trajectory baseline_q (N,n) [rad] as a candidate); `solver` changes solver settings,
-    `without` leaves stages out (`candidates.STAGES`)."""
+    `without` leaves stages out (`candidates.STAGES`), `sampling` tunes the global search."""
     res = with_solver(res, **solver) if solver else res
     t0, c0 = time.perf_counter(), time.process_time()
-    opt = optimize(res, kj, baseline_q[0], baseline_q=baseline_q, without=without)
+    opt = optimize(res, kj, baseline_q[0], baseline_q=baseline_q, without=without, sampling=sampling)
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     ver = verify(res, opt.q, kj)
     ratios = step_ratios(res, opt.q) if len(opt.q) > 1 else np.zeros(1)

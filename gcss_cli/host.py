@@ -49,6 +49,7 @@ class Interrupted(KeyboardInterrupt):
 
 
 _polled: list[bool] = []  # non-empty within `interrupts_polled`: the handler only records the signal
+_raising: list[bool] = []  # non-empty within `interrupts_raise`: the signals received there are recorded
 
 
 def _raise(signum: int, frame: object) -> None:
@@ -98,9 +99,11 @@ def interrupts_raise() -> Iterator[None]:
         return
     _received.clear()
     previous = {s: signal.signal(s, _raise) for s in INTERRUPTS}
+    _raising.append(True)
     try:
         yield
     finally:
+        _raising.pop()
         for s, handler in previous.items():
             signal.signal(s, handler)
         _received.clear()
@@ -122,7 +125,8 @@ def interrupts_deferred() -> Iterator[None]:
         for s, handler in previous.items():
             signal.signal(s, handler)
     if got:
-        _received.extend(got)
+        if _raising:  # recorded for the enclosing `interrupts_raise` block only (it forgets them at its end)
+            _received.extend(got)
         raise Interrupted(got[0])
 
 

@@ -138,3 +138,21 @@ def test_kill_9_leaves_no_process_behind(earlier, stage):
         time.sleep(0.05)
     assert running(children) == set()
     assert snapshot(out) == before
+
+
+def test_a_caught_signal_does_not_stop_the_next_call_in_the_process():
+    """A library caller catches the `Interrupted` of a signal (inside gcss's handler block, or
+    inside a deferred folder swap outside it) and goes on: nothing of the signal is left for
+    the next solve to find (`host.received()` is what IPOPT's callback polls)."""
+    import os
+
+    from gcss_cli import host
+
+    with pytest.raises(host.Interrupted), host.interrupts_raise():
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(1.0)  # the handler raises here
+    assert host.received() is None
+    with pytest.raises(host.Interrupted), host.interrupts_deferred():
+        os.kill(os.getpid(), signal.SIGTERM)
+    assert host.received() is None
+    host.check()  # raises nothing

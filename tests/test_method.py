@@ -163,7 +163,7 @@ def test_the_global_search_keeps_the_better_branch_whatever_its_seed():
 
 
 def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
-    """Small random sample sets (no more a waypoint than the linking's NEIGHBOURS, so every
+    """Small random sample sets (no more a waypoint than the linking's `SearchTuning.neighbours`, so every
     pair within the bound is a candidate link; one waypoint with a single sample): the
     dynamic programme's path costs what the cheapest of all step-bounded paths, enumerated,
     costs."""

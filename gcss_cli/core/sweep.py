@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 Progress = Callable[[int, int], None]  # (waypoints done, of how many)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Optimized:
     """A joint trajectory from the trajectory method, with each waypoint's solve."""
 
@@ -64,7 +64,8 @@ class Optimized:
         waypoints = [replace(w, q=q[i], axis_error_deg=float(axis_error_deg[i]),
                              success=w.success if success is None else success)
                      for i, w in enumerate(self.waypoints)]
-        return replace(self, q=q, waypoints=waypoints, chosen=chosen, chosen_search=chosen_search)
+        return replace(self, q=q, waypoints=waypoints, chosen=chosen, chosen_search=chosen_search,
+                       stages=list(self.stages))
 
 
 def problem_at(res: Resolved, i: int, kj: np.ndarray) -> WaypointProblem:

@@ -35,8 +35,8 @@ class Room:
 @dataclass(frozen=True)
 class Hint:
     """One suggestion of the diagnosis: of what kind, the setting it names (`key`, in words the
-    task's path type takes) and the change (`change`, e.g. "a longer trajectory.duration"; both
-    None where it names none), the value that makes room where one is known, and the figures it
+    task's path type takes; that of `room` where there is one) and the change (`change`, e.g.
+    "a longer trajectory.duration"; None where the hint states a finding), the value that makes room where one is known, and the figures it
     rests on (`facts`).
     """
 
@@ -92,7 +92,8 @@ def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[H
     out = [Hint("corner", keys.duration if timed else keys.samples, keys.more_time if timed else keys.more_samples,
                 facts={"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed})]
     if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
-        out.append(Hint("corner_pair", None, None, _room(d.corner_room, trajectory),
+        room = _room(d.corner_room, trajectory)
+        out.append(Hint("corner_pair", None if room is None else room.key, None, room,
                         facts={"waypoint": turn.pair_waypoint, "times_step_bound": turn.pair_step_bounds,
                                "min_ratio": guaranteed_ratio()}))
     return out
@@ -108,4 +109,4 @@ def _branch_hints(trajectory: Trajectory, d: Diagnosis) -> list[Hint]:
     facts = {"start": branch.start, "end": branch.end, "waypoint": branch.waypoint, "joint": branch.joint,
              "times_step_bound": branch.times_bound, "set_dims": branch.set_dims}
     room = _room(d.exact_branch_room, trajectory) if branch.times_bound > 1.0 else None
-    return [Hint("exact_branch", None, None, room, facts=facts)]
+    return [Hint("exact_branch", None if room is None else room.key, None, room, facts=facts)]

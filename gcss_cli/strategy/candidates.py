@@ -22,6 +22,7 @@ from gcss_cli.core.sweep import difference_limits, difference_matrix, difference
 from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
 from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
+from gcss_cli.strategy.global_search import SEARCH, SearchTuning
 from gcss_cli.strategy.pathnlp import Frame, PathNLP
 
 # progress(stage, done, total): hears of every stage
@@ -90,6 +91,7 @@ class Search:
     stages: list[Stage] = field(default_factory=list)
     budget_ended: bool = False
     search: int | None = None  # the global search whose stages are being added (1, 2, …)
+    sampling: SearchTuning = SEARCH  # the global search's tuning
 
     def left_s(self) -> float | None:
         """Seconds left of the budget (None without one)."""

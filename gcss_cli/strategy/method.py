@@ -60,10 +60,12 @@ from gcss_cli.strategy.candidates import (
     axis_errors,
     axis_frames,
 )
+from gcss_cli.strategy.global_search import SEARCH, SearchTuning
 
 
 def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.ndarray | None = None,
-             progress: Progress | None = None, without: frozenset[str] = frozenset()) -> Optimized:
+             progress: Progress | None = None, without: frozenset[str] = frozenset(),
+             sampling: SearchTuning = SEARCH) -> Optimized:
     """The trajectory of the task (see the module's docstring).
 
     Args:
@@ -74,13 +76,14 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         progress: progress(stage, done, total) hears of every stage.
         without: stages to leave out (`candidates.STAGES`; for ablation studies,
             bench/studies/ablation.py).
+        sampling: the global search's tuning (`global_search.SearchTuning`).
 
     Returns:
         The best candidate, with the sweep's per-waypoint statistics and every stage's record.
     """
     t_start = time.perf_counter()
     limit_s = res.solver.time_limit_s
-    s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress)
+    s = Search(res, kj, None if limit_s is None else t_start + limit_s, progress, sampling=sampling)
     sweep = greedy(res, kj, q_start, s.stage_progress(SWEEP_STAGE))
     s.add(SWEEP_STAGE, sweep.q, t_start)
     done = s.settled()
@@ -93,10 +96,7 @@ def optimize(res: Resolved, kj: np.ndarray, q_start: np.ndarray, baseline_q: np.
         refiners.exact_from_sweeps(s, starts)
     if s.settled():
         return _result(s, sweep)
-    sampled_q = _searches(s, sweep, without)
-    out = _result(s, sweep)
-    out.sampled_q = sampled_q
-    return out
+    return _result(s, sweep, _searches(s, sweep, without))
 
 
 def _cores() -> int:
@@ -181,7 +181,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     sampled, found = None, None
     if GLOBAL_STAGE not in without and not s.out_of_time():
         t0 = time.perf_counter()
-        sampled = global_search(res, kj, sweep.q, s.stage_progress(GLOBAL_STAGE), deadline=s.deadline, seed=seed)
+        sampled = global_search(res, kj, sweep.q, s.stage_progress(GLOBAL_STAGE), deadline=s.deadline, seed=seed,
+                               tuning=s.sampling)
         if sampled is not None:
             found = s.add(GLOBAL_STAGE, sampled.q, t0)
         else:
@@ -222,20 +223,20 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     return sampled.best_error_deg, sampled.best_q
 
 
-def _result(s: Search, sweep: Optimized) -> Optimized:
-    """The best candidate as the method's result, with the sweep's per-waypoint statistics."""
+def _result(s: Search, sweep: Optimized, sampled_q: np.ndarray | None = None) -> Optimized:
+    """The best candidate as the method's result, with the sweep's per-waypoint statistics
+    and the global searches' best samples `sampled_q` (N,n) [rad] where they ran.
+    """
     best = s.best() if s.candidates else Candidate(SWEEP_STAGE, sweep.q, axis_errors(s.res, sweep.q, s.kj))
-    for i, w in enumerate(sweep.waypoints):
-        w.axis_error_deg = float(best.error_deg[i])
-    if best.name != SWEEP_STAGE:  # the per-waypoint solves' q are not the result's: their successes are the pose's
-        for i, w in enumerate(sweep.waypoints):
-            w.q = best.q[i]
-            w.success = True
-    out = Optimized(q=best.q, waypoints=sweep.waypoints)
-    out.chosen, out.chosen_search = best.name, best.search
-    out.stages = [st.as_dict() for st in s.stages]
-    out.budget_ended = s.budget_ended
-    return out
+    # where another stage's trajectory is the result, the per-waypoint solves' q are not its:
+    # their successes are the pose's
+    moved = best.name != SWEEP_STAGE
+    waypoints = [replace(w, axis_error_deg=float(best.error_deg[i]),
+                         **({"q": best.q[i], "success": True} if moved else {}))
+                 for i, w in enumerate(sweep.waypoints)]
+    return Optimized(q=best.q, waypoints=waypoints, sampled_q=sampled_q, chosen=best.name,
+                     chosen_search=best.search, stages=[st.as_dict() for st in s.stages],
+                     budget_ended=s.budget_ended)
 
 
 __all__ = ["optimize"]

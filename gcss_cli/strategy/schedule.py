@@ -111,8 +111,6 @@ def schedule(res: Resolved, kj: np.ndarray, optimized: Optimized,
     return best
 
 
-
-
 def kj_scales(bounds: np.ndarray) -> list[np.ndarray]:
     """(n,) scales of the Kj variables [N·m/rad] the schedule is solved with, each from the
     constant-Kj result (the best is kept): the bounds' geometric mean and the upper bound.

@@ -161,7 +161,7 @@ _FTOL_TEXT = {method: f"{value:g}".replace("e-0", "e-") for method, value in DEF
 class Solver(Strict):
     """`solver:` the method, strategy and tolerances of the optimise stage."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)  # the stages receive it as it is
+    model_config = ConfigDict(frozen=True)  # the stages receive it as it is (merged with Strict's)
 
     ftol: Float | None = Field(None, gt=0, description="the waypoint solver's stopping tolerance; default: "
                                                        f"{_FTOL_TEXT['gn-sqp']} for gn-sqp (relative decrease), "
@@ -197,7 +197,7 @@ class Solver(Strict):
 class Verify(Strict):
     """`verify:` the thresholds of the independent checks."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)  # the stages receive it as it is
+    model_config = ConfigDict(frozen=True)  # the stages receive it as it is (merged with Strict's)
 
     max_axis_error_deg: Float = Field(1.0, ge=0)
     max_position_error_m: Float = Field(1e-4, gt=0)
