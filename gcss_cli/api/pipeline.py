@@ -282,5 +282,6 @@ def verify_trajectory(source: TaskSource, q: np.ndarray, kj: np.ndarray | None =
     if task.stiffness.active is not None:
         settings = ActiveSettings.of(task.stiffness.active)
         act = along(res, q, kj, settings)
-        ver.checks = with_active_checks(ver.checks, checks(res, act, settings, passive_axis_check(ver.checks)))
+        ver = replace(ver, checks=with_active_checks(ver.checks, checks(res, act, settings,
+                                                                        passive_axis_check(ver.checks))))
     return ver

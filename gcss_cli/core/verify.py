@@ -38,7 +38,7 @@ class Check:
                 "detail": self.detail, **self.extra}
 
 
-@dataclass
+@dataclass(frozen=True)
 class Verification:
     """The verify stage's checks and the evaluation they were made on."""
 

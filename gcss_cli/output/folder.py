@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -66,23 +66,23 @@ def verify_folder(folder: Path, task_file: Path | None = None) -> FolderVerifica
     result = read_result_npz(folder / "result.npz")
     ver = verify(res, q, kj)
     k_active = None
-    _consistency_checks(ver, folder, res, t, q, kj, recorded, result)
+    checks = ver.checks + _consistency_checks(ver, folder, res, t, q, kj, recorded, result)
     if task.stiffness.active is not None:
         from gcss_cli.core.active import ActiveSettings
         from gcss_cli.output.active import verify_checks
 
-        ver.checks, k_active = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj, ver,
-                                             folder / "active_stiffness.csv")
+        checks, k_active = verify_checks(res, ActiveSettings.of(task.stiffness.active), q, kj,
+                                         replace(ver, checks=checks), folder / "active_stiffness.csv")
     if task.controller is not None:
         from gcss_cli.control.csvfile import verify_csv
 
-        ver.checks += verify_csv(res, task, q, kj, folder / "controller.csv", k_active)
+        checks = checks + verify_csv(res, task, q, kj, folder / "controller.csv", k_active)
     report, problem = read_report_json(folder / "report.json")
     if problem:
-        ver.checks.append(Check("report_json_readable", False, 1.0, 0.0,
-                                f"report.json was unreadable ({problem}); rewritten with these checks"))
-    return FolderVerification(resolved=res, q=q, kj=kj, verification=ver, time_s=time.perf_counter() - t0,
-                              report=report)
+        checks = checks + [Check("report_json_readable", False, 1.0, 0.0,
+                                 f"report.json was unreadable ({problem}); rewritten with these checks")]
+    return FolderVerification(resolved=res, q=q, kj=kj, verification=replace(ver, checks=checks),
+                              time_s=time.perf_counter() - t0, report=report)
 
 
 def _kj_as_run(res: Resolved, recorded: np.ndarray | None, folder: Path, task_file: Path) -> np.ndarray:
@@ -101,41 +101,44 @@ def _kj_as_run(res: Resolved, recorded: np.ndarray | None, folder: Path, task_fi
 
 
 def _consistency_checks(ver: Verification, folder: Path, res: Resolved, t: np.ndarray, q: np.ndarray,
-                        kj: np.ndarray, recorded: np.ndarray | None, result: dict[str, np.ndarray] | None) -> None:
-    """Append the checks that the folder's files agree: all present, result.npz's q and
-    joints.csv, joints.csv's times and the task's, stiffness.csv and the recomputation.
+                        kj: np.ndarray, recorded: np.ndarray | None,
+                        result: dict[str, np.ndarray] | None) -> list[Check]:
+    """The checks that the folder's files agree: all present, result.npz's q and joints.csv,
+    joints.csv's times and the task's, stiffness.csv and the recomputation (of `ver`).
     """
+    out: list[Check] = []
     n_cols = len(stiffness_header(res.arm.joint_names))
     # an output folder of `gcss optimize` holds these too: a missing one is reported by name
     if any((folder / m).exists() for m in OUTPUT_MARKERS if m != "joints.csv"):
         absent = [f for f in ("task.yaml", "stiffness.csv", "result.npz") if not (folder / f).exists()]
-        ver.checks.append(Check("outputs_complete", not absent, float(len(absent)), 0.0,
-                                f"missing in {folder}: {', '.join(absent)}" if absent else "all present"))
+        out.append(Check("outputs_complete", not absent, float(len(absent)), 0.0,
+                         f"missing in {folder}: {', '.join(absent)}" if absent else "all present"))
     if result is not None:
         rq = result.get("q")
         same = rq is not None and rq.shape == q.shape and bool(np.array_equal(rq, q))
         diff = float(np.abs(rq - q).max()) if same is False and rq is not None and rq.shape == q.shape else 0.0
-        ver.checks.append(Check("result_npz_matches", same, diff, 0.0,
-                                "result.npz q equals joints.csv" if same else
-                                "result.npz q differs from joints.csv (one of them was edited or is stale)"))
+        out.append(Check("result_npz_matches", same, diff, 0.0,
+                         "result.npz q equals joints.csv" if same else
+                         "result.npz q differs from joints.csv (one of them was edited or is stale)"))
     if not np.allclose(t, res.path.t, rtol=0, atol=1e-9):
         k = int(np.argmax(np.abs(t - res.path.t)))
-        ver.checks.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
-                                f"joints.csv t on line {k + 2} (waypoint {k}) differs from the task's waypoint "
-                                "time"))
+        out.append(Check("times_match_task", False, float(abs(t[k] - res.path.t[k])), 1e-9,
+                         f"joints.csv t on line {k + 2} (waypoint {k}) differs from the task's waypoint "
+                         "time"))
     if recorded is not None:
         ev = ver.evaluation
         if recorded.shape != (res.path.n, n_cols):
-            ver.checks.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
-                                    f"stiffness.csv has {recorded.shape[0]} rows of {recorded.shape[1]} columns; "
-                                    f"the task has {res.path.n} waypoints and {res.arm.n} joints (truncated?)"))
+            out.append(Check("stiffness_csv_matches", False, float(recorded.shape[0]), float(res.path.n),
+                             f"stiffness.csv has {recorded.shape[0]} rows of {recorded.shape[1]} columns; "
+                             f"the task has {res.path.n} waypoints and {res.arm.n} joints (truncated?)"))
         else:
             diff = max(float(np.abs(recorded[:, 1] - ev.axis_error_deg).max()),
                        float(np.abs(recorded[:, 3] - ev.beta).max()),
                        float(np.abs(recorded[:, len(STIFFNESS_HEADER):] / kj - 1.0).max()))  # the task's Kj (constant), relative
-            ver.checks.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
-                                    "stiffness.csv axis error, β and Kj vs. recomputed from joints.csv and the task"
-                                    + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
+            out.append(Check("stiffness_csv_matches", diff <= 1e-6, diff, 1e-6,
+                             "stiffness.csv axis error, β and Kj vs. recomputed from joints.csv and the task"
+                             + ("" if diff <= 1e-6 else f" (worst on {_worst_row(recorded, ev)})")))
+    return out
 
 
 def write_verification(path: Path, fv: FolderVerification) -> None:
