@@ -59,6 +59,9 @@ class Run:
     active: ActiveResult | None = None  # the active-stiffness stage, when the task has `stiffness.active`
     certificate: Certificate | None = None  # the certificate stage, with `solver.certify` (diagnose/certificate.py)
     hints: list[Hint] = field(default_factory=list)  # what the diagnosis suggests where the axis is missed
+    # some waypoint above the axis threshold without an active stiffness (with one, the axis
+    # check is the total's: a passive shortfall is not a miss)
+    axis_missed: bool = False
 
     @property
     def kj_path(self) -> np.ndarray:
@@ -213,7 +216,7 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act,
-               certificate=cert, hints=hints)
+               certificate=cert, hints=hints, axis_missed=missed)
 
 
 def run_schedule_stage(res: Resolved, kj: np.ndarray, opt: Optimized) -> tuple[Scheduled, Optimized]:

@@ -97,8 +97,7 @@ def _verdict(r: Run, folder: Path, name: str, quiet: bool) -> None:
             out.print(active_line(r.active.summary()))
         if r.certificate is not None:
             out.print(certificate_line(r.certificate.summary(float(ev.axis_error_deg.mean()))), soft_wrap=True)
-    # with an active stiffness the axis check is the total's; the passive shortfall is not a miss
-    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg) if r.active is None else ""
+    miss = shortfall(ev, r.resolved.verify.max_axis_error_deg) if r.axis_missed else ""
     if r.passed:
         out.print(f"[green]PASS[/]: outputs in {folder}", soft_wrap=True)
         raise typer.Exit(0)
