@@ -191,10 +191,12 @@ def corner_hint_text(trajectory) -> str:
     turn = SimpleNamespace(turn_deg=90.0, waypoint=10, missed=3, pair_step_bounds=2.5, pair_waypoint=10)
     branch = SimpleNamespace(start=20, end=30, waypoint=25, joint="panda_joint4", times_bound=2.0, set_dims=0)
     room = ("duration_s", 12.0, 6.0)
-    res = SimpleNamespace(path=SimpleNamespace(timed=True), kj=None, kj_bounds=None)
-    diagnosis = SimpleNamespace(axis_turn=turn, corner_room=room, exact_branch=branch, exact_branch_room=room)
+    res = SimpleNamespace(path=SimpleNamespace(timed=True), kj=None, kj_bounds=None,
+                          verify=SimpleNamespace(max_axis_error_deg=1.0))
+    diagnosis = SimpleNamespace(axis_turn=turn, corner_room=room, exact_branch=branch, exact_branch_room=room,
+                                bound_deg=np.zeros(40))
     out = Console(record=True, width=400)
-    for hint in failure_hints(res, trajectory, [], diagnosis, axis_missed=True):
+    for hint in failure_hints(res, trajectory, [], diagnosis, np.full(40, 5.0), axis_missed=True):
         render_hint(out, hint)
     return out.export_text()
 

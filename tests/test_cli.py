@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,13 +117,21 @@ def test_perpendicular_with_the_along_kj_is_reported_honestly(tmp_path, runner):
     assert (out / "joints.csv").exists() and (out / "report.json").exists()
     rep = json.loads((out / "report.json").read_text())
     assert rep["passed"] is False and rep["metrics"]["optimized"]["axis_error_deg"]["max"] > 1.0
-    # timed, and dp's branch switch runs joints at their velocity limit: the duration hint
+    # the joints run at their velocity limit, but every waypoint that misses misses alone too
+    # (the robot and Kj, not the trajectory): no duration hint, which would not help
     ratio = next(c for c in rep["checks"] if c["name"] == "joint_step_ratio")["value"]
-    assert ratio >= VELOCITY_BINDS
-    assert "a longer trajectory.duration" in " ".join(r.stdout.split())
-    # report.json keeps the hints the console words (`diagnose.hints`)
-    binds = next(h for h in rep["hints"] if h["kind"] == "velocity_binds")
-    assert binds["key"] == "trajectory.duration" and binds["facts"]["times_step_bound"] == pytest.approx(ratio)
+    assert ratio >= VELOCITY_BINDS and rep["reachable"]["waypoints_limited_by_trajectory"] == 0
+    assert "trajectory.duration" not in r.stdout
+    # report.json keeps the hints the console words (`diagnose.hints`); following the Kj hint,
+    # with the bounds it names, passes
+    kj = next(h for h in rep["hints"] if h["kind"] == "kj_fixed")
+    assert kj["key"] == "stiffness.joint_bounds" and kj["facts"]["suggested_bounds"] == [20.0, 1200.0]
+    data = yaml.safe_load(Path(task).read_text())
+    del data["stiffness"]["joint"]
+    data["stiffness"]["joint_bounds"] = kj["facts"]["suggested_bounds"]
+    Path(task).write_text(yaml.safe_dump(data))
+    again = invoke(runner, "optimize", task, "-o", tmp_path / "again", "--no-plots", "--no-recording")
+    assert again.exit_code == 0, again.stdout + again.stderr
 
 
 def test_no_duration_hint_when_untimed(tmp_path, runner):

@@ -192,6 +192,12 @@ def test_report_says_how_fast_the_exact_axis_branch_moves_away_from_corners(tmp_
     duration = FAST_LINE_TASK["trajectory"]["duration"]
     assert branch["needs_duration_s"] == pytest.approx(branch["times_step_bound"] * duration)
     assert f"of {branch['needs_duration_s']:.3g} s on (now {duration:.3g} s)" in text
+    # waypoints that miss although each alone meets the threshold, at the velocity limit: the
+    # duration hint too, in report.json as in the console
+    hints = {h["kind"]: h for h in json.loads((out / "report.json").read_text())["hints"]}
+    assert hints["velocity_binds"]["facts"]["waypoints_limited_by_trajectory"] == rep[
+        "waypoints_limited_by_trajectory"] > 0 and "the joint velocity limits bind" in text
+    assert hints["exact_branch"]["room"]["value"] == pytest.approx(branch["needs_duration_s"])
 
     _, _, res = load_and_resolve(task)
     found = exact_branch_speed(res, res.kj, z["q"], z["axis_error_deg"], z["bound_axis_error_deg"])

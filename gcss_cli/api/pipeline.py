@@ -212,7 +212,7 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
         timings["controller"] = time.perf_counter() - t0
     # with an active stiffness the axis check is the total's: a passive shortfall is not a miss
     missed = act is None and bool((ver.evaluation.axis_error_deg > res.verify.max_axis_error_deg).any())
-    hints = failure_hints(res, task.trajectory, ver.checks, diagnosis, missed)
+    hints = failure_hints(res, task.trajectory, ver.checks, diagnosis, ver.evaluation.axis_error_deg, missed)
     timings["total"] = time.perf_counter() - t_all
     return Run(task=task, resolved=res, baseline=base, baseline_eval=base_eval, initial=initial, kj=kj, optimized=opt,
                verification=ver, diagnosis=diagnosis, timings_s=timings, controller=ctl, schedule=sched, active=act,

@@ -34,7 +34,7 @@ app.command()(verify)
 
 @app.command()
 @handles_errors
-def validate(task: Annotated[Path, typer.Argument(help="task YAML file")]) -> None:
+def validate(task: Annotated[Path, typer.Argument(metavar="TASK", help="task YAML file")]) -> None:
     """Check the task file against the schema and the robot (joints, frame), and that IK reaches every
     waypoint from q0; print where the end effector is at q0 and how far the path lies from it. No optimisation.
     """
@@ -106,7 +106,7 @@ app.command()(simulate)
 @app.command()
 @handles_errors
 def place(
-    task: Annotated[Path, typer.Argument(help="task YAML file with a placement: section")],
+    task: Annotated[Path, typer.Argument(metavar="TASK", help="task YAML file with a placement: section")],
     output: Annotated[Path | None, typer.Option("-o", "--output", help="study folder (default: out/<name>-placement)")] = None,
     workers: Annotated[int | None, typer.Option("--workers", min=1, help="local Dask worker processes (default: the machine's cores)")] = None,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")] = None,

@@ -112,7 +112,8 @@ def render_hint(out: Console, hint: Hint) -> None:
     elif hint.kind == "exact_branch":
         _render_branch(out, hint)
     elif hint.kind == "kj_fixed":
-        out.print(KJ_HINT)
+        low, high = f["suggested_bounds"]
+        out.print(f"{KJ_HINT}; the fixed Kj's range, stiffness.joint_bounds: [{low:.4g}, {high:.4g}], is a start")
 
 
 def _setting(room: Room) -> str:

@@ -22,7 +22,7 @@ StageProgress = Callable[[str, int, int], None]  # (stage, done, total)
 
 @handles_errors
 def optimize(
-    task: Annotated[Path, typer.Argument(help="task YAML file")],
+    task: Annotated[Path, typer.Argument(metavar="TASK", help="task YAML file")],
     output: Annotated[Path | None, typer.Option("-o", "--output", help="output folder (default: task's `output`, else out/<name>)")] = None,
     no_overwrite: Annotated[bool, typer.Option("--no-overwrite", help="refuse to run when the output folder exists")] = False,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="skip DIR/plots/*.png")] = False,

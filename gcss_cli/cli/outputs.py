@@ -15,7 +15,7 @@ _PLOT_KEYS = ("t", "q", "joint_names", "position", "desired_axis", "major_axis",
 
 
 @handles_errors
-def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]) -> None:
+def plot(folder: Annotated[Path, typer.Argument(metavar="DIR", help="output folder of `gcss optimize`")]) -> None:
     """Redraw DIR/plots/*.png (axis error, joint angles, stiffness ellipses) from DIR/result.npz."""
     from gcss_cli.cli.terminal import console
     from gcss_cli.output.files import load_result
@@ -27,7 +27,7 @@ def plot(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
 
 
 @handles_errors
-def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")]) -> None:
+def view(folder: Annotated[Path, typer.Argument(metavar="DIR", help="output folder of `gcss optimize`")]) -> None:
     """Open DIR/recording.rrd in the Rerun viewer (without a display: print how to open it)."""
     import os
     import shutil
@@ -58,7 +58,7 @@ def view(folder: Annotated[Path, typer.Argument(help="output folder of `gcss opt
 
 @handles_errors
 def export(
-    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize` (with a controller: section)")],
+    folder: Annotated[Path, typer.Argument(metavar="DIR", help="output folder of `gcss optimize` (with a controller: section)")],
     ros2: Annotated[Path, typer.Option("--ros2", help="write the controller-rate trajectory to this .mcap file")],
     force: Annotated[bool, typer.Option("--force", help="export even when the folder's controller checks fail")]
     = False,

@@ -68,7 +68,7 @@ def simulate_settings(base: Simulate, disturbance: list[str] | None, slot_angle:
 
 @handles_errors
 def simulate(
-    folder: Annotated[Path, typer.Argument(help="output folder of `gcss optimize`")],
+    folder: Annotated[Path, typer.Argument(metavar="DIR", help="output folder of `gcss optimize`")],
     disturbance: Annotated[list[str] | None, typer.Option("-d", "--disturbance", help="EE force as a YAML mapping, e.g. '{force: [-10, 0, 0], frame: path, start: 1.0, end: 3.0}' (path axes: along, lateral, normal); repeatable; replaces the task's simulate.disturbances")] = None,
     slot_angle: Annotated[float | None, typer.Option("--slot-angle", help="add/rotate the rigid slot along the path by this angle \\[deg] about its start")] = None,
     no_slot: Annotated[bool, typer.Option("--no-slot", help="drop the task's slot")] = False,

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 @handles_errors
 def verify(
-    folders: Annotated[list[Path], typer.Argument(help="output folders of `gcss optimize` (one or more)")],
+    folders: Annotated[list[Path], typer.Argument(metavar="DIR...", help="output folders of `gcss optimize` (one or more)")],
     task: Annotated[Path | None, typer.Option("--task", help="task file (default: DIR/task.yaml)")] = None,
     quiet: Annotated[bool, typer.Option("-q", "--quiet", help="print only each folder's verdict line")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="print a JSON array on stdout instead of the tables: one object per folder (checks with their values and limits, metrics)")] = False,

@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.verify import Check
 from gcss_cli.diagnose.diagnosis import Diagnosis
@@ -52,22 +54,32 @@ class Hint:
 
 
 def failure_hints(res: Resolved, trajectory: Trajectory, checks: list[Check], diagnosis: Diagnosis | None,
-                  axis_missed: bool) -> list[Hint]:
-    """The hints for a run whose axis check failed (`axis_missed`; none otherwise): the velocity
-    limits binding on a timed path, the corner next to misses and its closest exact pair, the
-    exact-axis branch faster than the joints, and a fixed Kj the initial-stiffness stage could choose.
+                  axis_error_deg: np.ndarray, axis_missed: bool) -> list[Hint]:
+    """The hints for a run whose axis check failed (`axis_missed`; none otherwise), on its axis
+    error (N,) [deg]: the velocity limits binding on a timed path where some waypoint that
+    misses could meet the threshold alone (more time cannot help one that cannot), the
+    corner next to misses and its closest exact pair, the exact-axis branch faster than the
+    joints, and a fixed Kj the initial-stiffness stage could choose.
     """
     if not axis_missed:
         return []
     keys = path_keys(trajectory)
     out = []
     steps = next((c for c in checks if c.name == "joint_step_ratio"), None)
-    if res.path.timed and steps is not None and steps.value >= VELOCITY_BINDS:
-        out.append(Hint("velocity_binds", keys.duration, keys.more_time, facts={"times_step_bound": steps.value}))
+    limit = res.verify.max_axis_error_deg
+    by_trajectory = (axis_error_deg > limit) if diagnosis is None else (axis_error_deg > limit) & (
+        diagnosis.bound_deg <= limit)
+    if res.path.timed and steps is not None and steps.value >= VELOCITY_BINDS and by_trajectory.any():
+        out.append(Hint("velocity_binds", keys.duration, keys.more_time,
+                        facts={"times_step_bound": steps.value, "waypoints_limited_by_trajectory":
+                               int(by_trajectory.sum())}))
     if diagnosis is not None:
         out += _corner_hints(res, trajectory, diagnosis) + _branch_hints(trajectory, diagnosis)
     if res.kj is not None and res.kj_bounds is None:
-        out.append(Hint("kj_fixed", "stiffness.joint_bounds", "stiffness.joint_bounds instead of stiffness.joint"))
+        # the fixed Kj's range as the bounds to try (Eq. 13 then chooses within it)
+        bounds = [float(res.kj.min()), float(res.kj.max())]
+        out.append(Hint("kj_fixed", "stiffness.joint_bounds", "stiffness.joint_bounds instead of stiffness.joint",
+                        facts={"suggested_bounds": bounds}))
     return out
 
 
