@@ -155,8 +155,10 @@ def _run(source: TaskSource, progress: Callable[[str, int, int], None] | None,
     t0 = stage("resolve")
     task, _, res = load_and_resolve(source, base_dir)
     timings["resolve"] = time.perf_counter() - t0
-    if on_resolved:
+    if on_resolved:  # timed: it starts work of the caller's (the CLI starts its output writers)
+        t0 = time.perf_counter()
         on_resolved(res)
+        timings["on_resolved"] = time.perf_counter() - t0
 
     t0 = stage("baseline IK")
     base = track(res)
