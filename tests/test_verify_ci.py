@@ -110,3 +110,25 @@ def test_unwritable_junit_file_is_exit_2(template, tmp_path, runner):
     r = invoke(runner, "verify", out, "--junit", tmp_path / "no" / "such" / "r.xml")
     assert r.exit_code == 2 and "--junit" in r.stderr and "Traceback" not in r.stderr
     assert os.listdir(out) == os.listdir(template)
+
+
+def test_a_what_if_task_leaves_the_report_as_it_is(template, tmp_path, runner):
+    """`--task OTHER.yaml` checks the folder's joints against another task (a stricter
+    threshold here, which they fail); the folder's record stays its own task's, and the
+    console says so. The folder's own task.yaml given as --task records as usual."""
+    import yaml
+
+    out = copy(template, tmp_path / "out")
+    report = out / "report.json"
+    before = report.read_bytes()
+    other = yaml.safe_load((out / "task.yaml").read_text())
+    other.setdefault("verify", {})["max_axis_error_deg"] = 1e-12
+    (tmp_path / "other.yaml").write_text(yaml.safe_dump(other))
+    r = invoke(runner, "verify", out, "--task", tmp_path / "other.yaml")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    assert report.read_bytes() == before and "left as it is" in " ".join(r.stdout.split())
+    same = tmp_path / "same.yaml"
+    same.write_bytes((out / "task.yaml").read_bytes())
+    r = invoke(runner, "verify", out, "--task", same)
+    assert r.exit_code == 0, r.stdout + r.stderr
+    assert "verified" in json.loads(report.read_text())["metrics"]

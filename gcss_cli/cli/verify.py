@@ -24,7 +24,8 @@ def verify(
     as_json: Annotated[bool, typer.Option("--json", help="print a JSON array on stdout instead of the tables: one object per folder (checks with their values and limits, metrics)")] = False,
     junit: Annotated[Path | None, typer.Option("--junit", help="write a JUnit XML report to this file: one test case per check per folder")] = None,
 ) -> None:
-    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json,
+    """Recompute everything from DIR/joints.csv and the task, check the thresholds, write DIR/report.json
+    (not with a --task other than DIR/task.yaml: a what-if leaves the record as it is),
     for each folder given (more than one: then a summary line).
 
     Exit 0 when every check passes, 1 when one fails, 2 when a file is missing or unreadable or report.json
@@ -45,6 +46,14 @@ def verify(
     elif len(results) > 1:
         out.print(ci.summary_line(results))
     raise typer.Exit(ci.worst_exit_code(results))
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether a and b are the same file, or files of the same bytes."""
+    try:
+        return a.resolve() == b.resolve() or a.read_bytes() == b.read_bytes()
+    except OSError:
+        return False
 
 
 def _verify_folder(folder: Path, task: Path | None, out: Console, tables: bool, verdict: bool) -> FolderResult:
@@ -70,14 +79,20 @@ def _verify_folder(folder: Path, task: Path | None, out: Console, tables: bool, 
         out.print(comparison_table(f"verify {folder}: recomputed from joints.csv", None, None,
                                    fv.verification.evaluation, fv.q, fv.kj))
         out.print(checks_table(fv.verification.checks))
+    # the folder's record is of its own task: checked against another (a what-if), it stays
+    own = task is None or _same_file(Path(task), folder / "task.yaml")
     try:
-        write_verification(folder / "report.json", fv)
+        if own:
+            write_verification(folder / "report.json", fv)
     except GcssError as e:  # the checks stand (in --json and --junit too); the folder is exit 2
         err.print(f"[bold red]error[/]: {escape(str(e))}", soft_wrap=True)
         result.error = str(e)
         return result
     if not verdict:
         return result
+    if not own:
+        out.print(escape(f"{folder / 'report.json'} left as it is: checked against {task}, not the folder's "
+                         "task.yaml"), soft_wrap=True)
     failed = ", ".join(c.name for c in result.checks if not c.passed)
     line = "[green]PASS[/]" if not failed else f"[red]FAIL[/] ({failed})"
     out.print(f"{line}: {escape(str(folder))}", soft_wrap=True)
