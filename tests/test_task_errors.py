@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import yaml
 
@@ -358,6 +360,8 @@ def test_partially_reachable_line(tmp_path, runner):
     assert "waypoint(s) 0" not in err  # the first waypoints are reachable
     assert "–9" in err  # … the far end is not
     assert "closest IK solution is" in err
+    # the one number a user needs to move the path: how far the arm reaches, and from where
+    assert re.search(r"reaches at most [0-9.]+ m from \[", " ".join(err.split())), err
 
 
 # --- every problem of a file in one report: schema, robot, frame, joints, reach ----------------------------

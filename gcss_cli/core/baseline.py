@@ -81,8 +81,10 @@ def unreachable_message(res: Resolved, unreachable: list[tuple[int, float, float
                          f"(at most {ball[1]:.3g} m from {[round(float(v), 3) for v in ball[0]]})")
         else:
             lines.append(f"waypoint {i} at {at} m: the closest IK solution is {miss:.3g} m away "
-                         f"(pose residual {err:.3g})")
+                         f"(pose residual {err:.3g}, metres and radians of the held components)")
     more = f"; … and {len(unreachable) - 3} more" if len(unreachable) > 3 else ""
+    reach = "" if ball is None else (f" (the arm reaches at most {ball[1]:.3g} m from "
+                                     f"{[round(float(v), 3) for v in ball[0]]} m)")
     return (f"{len(unreachable)} of {path.n} waypoints cannot be reached from q0 with the held pose components "
             f"{', '.join(res.held)}: waypoint(s) {index_ranges(idx)}. " + "; ".join(lines) + more
-            + ". Move the path closer to the robot, or hold fewer pose components (constraints.pose)")
+            + f". Move the path closer to the robot{reach}, or hold fewer pose components (constraints.pose)")
