@@ -14,6 +14,7 @@ import numpy as np
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.verify import Check
 from gcss_cli.diagnose.diagnosis import Diagnosis
+from gcss_cli.diagnose.reachable import limited_by_trajectory
 from gcss_cli.model.ellipse import guaranteed_ratio
 from gcss_cli.task.path import path_keys
 from gcss_cli.task.schema import Trajectory
@@ -67,8 +68,8 @@ def failure_hints(res: Resolved, trajectory: Trajectory, checks: list[Check], di
     out = []
     steps = next((c for c in checks if c.name == "joint_step_ratio"), None)
     limit = res.verify.max_axis_error_deg
-    by_trajectory = (axis_error_deg > limit) if diagnosis is None else (axis_error_deg > limit) & (
-        diagnosis.bound_deg <= limit)
+    by_trajectory = (axis_error_deg > limit if diagnosis is None
+                     else limited_by_trajectory(axis_error_deg, diagnosis.bound_deg, limit))
     if res.path.timed and steps is not None and steps.value >= VELOCITY_BINDS and by_trajectory.any():
         out.append(Hint("velocity_binds", keys.duration, keys.more_time,
                         facts={"times_step_bound": steps.value, "waypoints_limited_by_trajectory":

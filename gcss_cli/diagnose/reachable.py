@@ -158,6 +158,15 @@ class AxisTurn:
     pair_waypoint: int | None = None
 
 
+def limited_by_trajectory(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_deg: float) -> np.ndarray:
+    """The waypoints (N,) bool that the trajectory misses (axis error [deg] above limit_deg)
+    although each alone meets the threshold (its per-waypoint bound [deg] does): what the
+    trajectory, not the robot and Kj, limits.
+    """
+    limited: np.ndarray = (axis_error_deg > limit_deg) & (bound_deg <= limit_deg)
+    return limited
+
+
 def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
                   limit_deg: float, tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
     """The sharpest turn of the desired axis (N,m; sign irrelevant) between neighbouring
@@ -167,7 +176,7 @@ def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np
     The axis turns only as fast as the joints let it, so a corner of the path is where a
     timed trajectory misses first.
     """
-    missed = np.flatnonzero((axis_error_deg > limit_deg) & (bound_deg <= limit_deg))
+    missed = np.flatnonzero(limited_by_trajectory(axis_error_deg, bound_deg, limit_deg))
     if missed.size == 0 or len(desired) < 2:
         return None
     turn = np.rad2deg(ellipse.theta(desired[1:], desired[:-1]))

@@ -100,6 +100,8 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
     with `branch` (`diagnose.reachable.exact_branch_speed`), how fast the exact-axis configurations
     move over misses away from corners, and with `branch_room`, what that needs.
     """
+    from gcss_cli.diagnose.reachable import limited_by_trajectory  # here: only a failed run needs it
+
     gap = axis_error_deg - bound_deg
     robot_limited = (axis_error_deg > limit_deg) & (bound_deg > limit_deg)
     out: dict[str, Any] = {
@@ -108,7 +110,7 @@ def reachable_summary(axis_error_deg: np.ndarray, bound_deg: np.ndarray, limit_d
         "trajectory_mean_deg": float(axis_error_deg.mean()), "trajectory_max_deg": float(axis_error_deg.max()),
         "gap_mean_deg": float(gap.mean()),
         "waypoints_limited_by_robot_and_kj": int(robot_limited.sum()),
-        "waypoints_limited_by_trajectory": int(((axis_error_deg > limit_deg) & (bound_deg <= limit_deg)).sum()),
+        "waypoints_limited_by_trajectory": int(limited_by_trajectory(axis_error_deg, bound_deg, limit_deg).sum()),
         # of the robot-limited ones: where the trajectory is still more than the threshold
         # above what the waypoint alone reaches (continuity and velocity limits cost that much)
         "waypoints_robot_limited_and_above_bound": int((robot_limited & (gap > limit_deg)).sum()),
