@@ -9,13 +9,14 @@ same constant-Kj result (not run by CI).
 from __future__ import annotations
 
 import argparse
-import copy
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
-import yaml
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/: the shared helpers
+
+from method_runs import example_task
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
@@ -24,38 +25,16 @@ from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import schedule
 from gcss_cli.strategy.wholepath import IPOPT
 
-ROOT = Path(__file__).resolve().parents[2]
-TASKS = ROOT / "tasks"
-
-
-def _task(name: str, **changes: Any) -> dict[str, Any]:
-    """tasks/NAME.yaml with dotted keys changed (None removes one) and a Kj schedule."""
-    task: dict[str, Any] = yaml.safe_load((TASKS / f"{name}.yaml").read_text())
-    task = copy.deepcopy(task)
-    for key, value in changes.items():
-        *path, last = key.split(".")
-        node = task
-        for part in path:
-            node = node.setdefault(part, {})
-        if value is None:
-            node.pop(last, None)
-        else:
-            node[last] = value
-    task["stiffness"].setdefault("schedule", {"rate_limit": 100.0})
-    task.pop("simulate", None)
-    return task
+TASKS = Path(__file__).resolve().parents[2] / "tasks"
 
 
 CASES = {
     "planar 3R arc (the example)": ("planar_3r_arc_schedule", {}),
     "planar 3R, untimed, perpendicular": ("planar_3r_urdf", {"trajectory.samples": 12, "trajectory.duration": None,
-                                                           "stiffness.mode": "perpendicular",
-                                                           "stiffness.joint": None,
-                                                           "stiffness.joint_bounds": [10, 300]}),
+                                                           "stiffness.mode": "perpendicular"}),
     "Panda 3-D insertion, untimed": ("insertion_3d", {"trajectory.samples": 12, "trajectory.duration": None,
-                                                      "solver.strategy": "greedy", "verify.max_axis_error_deg": 0.1,
-                                                      "stiffness.joint": None,
-                                                      "stiffness.joint_bounds": [20, 1200]}),
+                                                      "solver.strategy": "greedy",
+                                                      "verify.max_axis_error_deg": 0.1}),
 }
 
 
@@ -66,7 +45,9 @@ def main() -> int:
     print("| task | " + " | ".join(f"{m} iterations: max / mean [deg], time [s]" for m in a.limits) + " |")
     print("| --- |" + " ---: |" * len(a.limits))
     for label, (name, changes) in CASES.items():
-        res = load_and_resolve(_task(name, **changes), base_dir=TASKS)[2]
+        task = example_task(name, **changes)  # without its solver: section, so with the defaults
+        task["stiffness"].setdefault("schedule", {"rate_limit": 100.0})
+        res = load_and_resolve(task, base_dir=TASKS)[2]
         base = track(res)
         kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj
         opt = optimize(res, kj, base.q[0], baseline_q=base.q)
