@@ -1,14 +1,18 @@
-"""The timed Panda rows of `make bench`'s hard tasks played by a controller (`controller: {}`).
+"""The timed Panda rows of `make bench`'s hard tasks (or, with `--hard`, the tasks of
+`make bench-hard`) played by a controller (`controller: {}`).
 
 For each row: the mean axis error without a controller section (the trajectory method knows
 only the step bounds) and with one (it also knows the controller's velocity, acceleration
 and jerk at the waypoints), the largest |q̇|, |q̈|, |q⃛| over the limits on the path and
-whether the controller checks pass; where a limit check fails, the task is run again once at
-the duration its hint names. Run with `python bench/controller_rows.py` (several minutes).
+whether the controller checks pass, and the played duration; where a limit check fails, the task
+is run again once at the duration its hint names. Run with `python bench/controller_rows.py`
+(several minutes) or `python bench/controller_rows.py --hard --count 20 --seed 1` (the 20 tasks
+of `make bench-hard`, about half an hour).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import subprocess
@@ -16,8 +20,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import yaml
-from method_runs import hard_rows  # bench/ is the script's folder
+from hard_tasks import random_task  # bench/ is the script's folder
+from method_runs import hard_rows
 
 LIMITS = ("controller_velocity", "controller_acceleration", "controller_jerk")
 
@@ -27,26 +33,27 @@ def run(task: dict, folder: Path, name: str) -> dict:
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(task))
     out = folder / name
-    subprocess.run([sys.executable, "-m", "gcss_cli.cli", "optimize", str(path), "-o", str(out), "-q", "--no-plots",
-                    "--no-recording"], capture_output=True, check=False)
+    r = subprocess.run([sys.executable, "-m", "gcss_cli.cli", "optimize", str(path), "-o", str(out), "-q",
+                        "--no-plots", "--no-recording"], capture_output=True, check=False, text=True)
+    if not (out / "report.json").is_file():  # e.g. a random path the arm cannot reach
+        return {"error": (r.stderr.strip().splitlines() or ["no report"])[0][:100]}
     return json.loads((out / "report.json").read_text())
 
 
 def played_ratios(task: dict, folder: Path, name: str) -> str:
     """The largest |q̇|, |q̈|, |q⃛| over the limits when the run `name` (made without a
     controller section) is played by the controller stage: did that trajectory meet them?"""
-    import numpy as np
 
     from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.control.controller import played
     from gcss_cli.control.limits import settings_for
-    from gcss_cli.control.planning import plan as plan_controller
 
     path = folder / f"{name}_played.yaml"
     path.write_text(yaml.safe_dump({**task, "controller": {}}))
     t, _, res = load_and_resolve(path)
     data = np.loadtxt(folder / name / "joints.csv", delimiter=",", skiprows=1)
     st = settings_for(res, t)
-    s = plan_controller(data[:, 0], data[:, 1:], True, res.arm.q0, st)
+    s = played(res, t, data[:, 1:], st)
     on = s.phase != 0
     return " ".join(f"{float((np.abs(x[on]) / lim).max()):.3f}" for x, lim in
                     ((s.qd, st.v_max), (s.qdd, st.a_max), (s.qddd, st.j_max)))
@@ -60,19 +67,40 @@ def summary(rep: dict) -> str:
         return f"{mean:.3f}°"
     ratios = " ".join(f"{checks[n]['value']:.3f}" for n in LIMITS)
     failing = [n for n, c in checks.items() if n.startswith("controller_") and not c["passed"]]
-    return f"{mean:.3f}°, v/a/j {ratios}, {'pass' if not failing else 'FAIL ' + ','.join(failing)}"
+    played = rep.get("controller", {}).get("duration_s", float("nan"))
+    return (f"{mean:.3f}°, v/a/j {ratios}, played {played:.2f} s, "
+            f"{'pass' if not failing else 'FAIL ' + ','.join(failing)}")
+
+
+def rows(folder: Path, args: argparse.Namespace) -> list[tuple[str, dict]]:
+    """(label, task) of the timed Panda rows: make bench's hard rows, or make bench-hard's tasks."""
+    if args.hard:
+        rng = np.random.default_rng(args.seed)
+        return [(f"bench-hard task {k}", random_task(rng, "panda", "perpendicular", "xy", f"random-{k}"))
+                for k in range(args.count)]
+    out = []
+    for label, path in hard_rows(folder):
+        task = yaml.safe_load(Path(path).read_text())
+        if ("Panda" in label or "bolt" in label) and (task["trajectory"].get("duration") is not None
+                                                      or task["trajectory"]["type"] == "csv"):
+            out.append((label, task))
+    return out
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hard", action="store_true", help="the tasks of make bench-hard instead")
+    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        for k, (label, path) in enumerate(hard_rows(folder)):
-            task = yaml.safe_load(Path(path).read_text())
-            if "Panda" not in label and "bolt" not in label or task["trajectory"].get("duration") is None \
-                    and task["trajectory"]["type"] != "csv":
-                continue
+        for k, (label, task) in enumerate(rows(folder, args)):
             task.pop("simulate", None)
             plain = run(task, folder, f"row{k}")
+            if "error" in plain:
+                print(f"{label}: skipped ({plain['error']})", flush=True)
+                continue
             played = run({**task, "controller": {}}, folder, f"row{k}c")
             line = (f"{label}: without controller {summary(plain)} (played: v/a/j "
                     f"{played_ratios(task, folder, f'row{k}')}); with {summary(played)}")

@@ -119,26 +119,48 @@ def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
 
 
 @pytest.mark.slow
-def test_sparse_waypoints_fail_the_pose_check_naming_the_stretch(tmp_path, runner):
+def test_sparse_waypoints_are_held_on_the_path_between_them(tmp_path, runner):
+    """6 waypoints on the 40 cm bolt line: the joint spline alone leaves the line between them
+    (millimetres); the played trajectory is on the line and pointing down at every sample,
+    recomputed from controller.csv by Pinocchio's forward kinematics, within the limits."""
+    import pinocchio as pin
+
+    from gcss_cli.control.limits import ControllerSettings
+    from gcss_cli.control.planning import plan
+    from gcss_cli.model.robots import load_arm
+
     out = tmp_path / "out"
     r = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
                "--no-recording")
-    assert r.exit_code == 1, r.stdout + r.stderr
-    rep = json.loads((out / "report.json").read_text())
-    check = next(c for c in rep["checks"] if c["name"] == "controller_position_error_m")
-    assert not check["passed"] and check["value"] > check["limit"]
-    assert "not held between waypoints" in check["detail"] and "trajectory.samples" in check["detail"]
-    # the waypoints themselves hold the pose: the failure is between them
-    assert next(c for c in rep["checks"] if c["name"] == "position_error_m")["passed"]
+    assert r.exit_code == 0, r.stdout + r.stderr
     header, d = _read(out / "controller.csv")
-    err = d[:, header.index("position_error_m")]
-    assert err[d[:, 1] != 0].max() == pytest.approx(check["value"])
-    p = invoke(runner, "plot", out)
-    assert p.exit_code == 0 and (out / "plots" / "controller.png").is_file()
-    # controller.csv and plots/controller.png are gcss's own: a rerun replaces the folder
-    again = invoke(runner, "optimize", _bolt(tmp_path, "sparse", False, samples=6), "-o", out, "--no-plots",
-                   "--no-recording")
-    assert again.exit_code == 1, again.stdout + again.stderr
+    q, phase = _columns(header, d, "q_"), d[:, 1]
+    arm = load_arm("panda")
+    model, data = arm.model, arm.model.createData()
+    fid = model.getFrameId("panda_hand_tcp")
+    line = (BOLT_END - BOLT_START) / np.linalg.norm(BOLT_END - BOLT_START)
+    off, tilt = [], []
+    for m in np.flatnonzero(phase != 0)[::7]:
+        pin.framesForwardKinematics(model, data, arm.to_pin(q[m]))
+        rel = data.oMf[fid].translation - BOLT_START
+        off.append(float(np.linalg.norm(rel - rel.dot(line) * line)))
+        tilt.append(float(np.arccos(np.clip(-data.oMf[fid].rotation[2, 2], -1, 1))))
+    assert max(off) <= 1e-4 and max(tilt) <= 1e-3 * np.sqrt(2)
+    rep = json.loads((out / "report.json").read_text())
+    checks = {c["name"]: c for c in rep["checks"]}
+    assert checks["controller_position_error_m"]["passed"] and checks["controller_acceleration"]["passed"]
+    # what it corrects: the spline through the same waypoints, unheld, leaves the line
+    joints = _read(out / "joints.csv")[1][:, 1:]
+    settings_q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+    st = ControllerSettings(rate_hz=1000.0, velocity_limit=arm.velocity_limit, acceleration_limit=PANDA_ACCELERATION,
+                            jerk_limit=PANDA_JERK, approach=False, rest_to_rest=True)
+    raw = plan(np.linspace(0, 1, len(joints)), joints, False, settings_q0, st)
+    spline_off = 0.0
+    for m in range(0, len(raw.q), 7):
+        pin.framesForwardKinematics(model, data, arm.to_pin(raw.q[m]))
+        rel = data.oMf[fid].translation - BOLT_START
+        spline_off = max(spline_off, float(np.linalg.norm(rel - rel.dot(line) * line)))
+    assert spline_off > 1e-4
 
 
 UR5_CIRCLE = """
@@ -334,3 +356,63 @@ simulate: {hold: 0.2, probe: {waypoints: 3}, scenarios: [gcss]}
     assert probe["passed"] and probe["unsettled_waypoint_indices"] == []
     assert max(probe["urdf_joint_friction_set_aside_Nm"]) == pytest.approx(2.0)
     assert "friction (up to 2 N·m)" in s.stdout and "aside" in s.stdout
+
+
+POLYLINE = """
+name: corner
+robot: {name: panda}
+trajectory:
+  type: polyline
+  points: [[0.45, -0.15, 0.30], [0.45, 0.10, 0.30], [0.55, 0.10, 0.24]]
+  orientation: {rpy_deg: [180, 0, 0]}
+  samples: 30
+  duration: 3.0
+constraints: {pose: [x, y, z, rx, ry]}
+stiffness: {mode: along, alpha: 10, space: xy, joint: [300, 300, 300, 300, 300, 300, 300]}
+solver: {searches: 1}
+verify: {max_axis_error_deg: 90}
+controller: {}
+"""
+
+
+def test_a_polyline_is_played_on_its_segments_at_rest_at_the_corner(tmp_path, runner):
+    """A 90° corner at 0.1 m/s: the played trajectory stops at the corner (q̇ = 0 there) and
+    stays on the two segments at every sample (distance to the polyline by Pinocchio FK of
+    controller.csv within verify's 0.1 mm), within the limits recomputed from q alone."""
+    import pinocchio as pin
+
+    from gcss_cli.model.robots import load_arm
+
+    task = tmp_path / "corner.yaml"
+    task.write_text(POLYLINE)
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 0, r.stdout + r.stderr
+    header, d = _read(out / "controller.csv")
+    q, qd, phase, wp = _columns(header, d, "q_"), _columns(header, d, "qd_"), d[:, 1], d[:, 2]
+    corner = 0.25 / 0.25 / (1 + np.hypot(0.10, 0.06) / 0.25) * 29  # the corner's waypoint index
+    at = int(np.argmin(np.abs(wp - corner) + (phase == 0) * 1e9))
+    # at rest there: the sample nearest the stop (within 1 ms of it) moves 1e-4 of the peak speed
+    assert abs(wp[at] - corner) < 1e-6 and np.abs(qd[at]).max() < 1e-4 * np.abs(qd).max()
+    a, b, c = np.array([0.45, -0.15, 0.30]), np.array([0.45, 0.10, 0.30]), np.array([0.55, 0.10, 0.24])
+
+    def off(p, s, e):
+        f = np.clip((p - s) @ (e - s) / ((e - s) @ (e - s)), 0.0, 1.0)
+        return float(np.linalg.norm(p - s - f * (e - s)))
+
+    arm = load_arm("panda")
+    model, data = arm.model, arm.model.createData()
+    fid = model.getFrameId("panda_hand_tcp")
+    worst = 0.0
+    for m in np.flatnonzero(phase != 0)[::5]:
+        pin.framesForwardKinematics(model, data, arm.to_pin(q[m]))
+        p = data.oMf[fid].translation
+        worst = max(worst, min(off(p, a, b), off(p, b, c)))
+    assert worst <= 1e-4
+    ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)
+    v = np.diff(ext, axis=0) * 1e3
+    acc = np.diff(v, axis=0) * 1e3
+    jerk = np.diff(acc, axis=0) * 1e3
+    assert np.all(np.abs(v) <= arm.velocity_limit * 1.02)
+    assert np.all(np.abs(acc) <= PANDA_ACCELERATION * 1.02)
+    assert np.all(np.abs(jerk) <= PANDA_JERK * 1.05)

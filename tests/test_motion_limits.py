@@ -16,9 +16,9 @@ from scipy.interpolate import CubicSpline
 from tests.conftest import TASKS, invoke
 
 
-def _resolved(t, v=1.0, a=1.0, j=1.0, n=1):
-    """What `difference_limits` reads of a resolved task: times, limits."""
-    path = SimpleNamespace(t=np.asarray(t, float), timed=True, n=len(t))
+def _resolved(t, v=1.0, a=1.0, j=1.0, n=1, corners=()):
+    """What `difference_limits` reads of a resolved task: times, limits, the path's corners."""
+    path = SimpleNamespace(t=np.asarray(t, float), timed=True, n=len(t), corners=np.asarray(corners, float))
     return SimpleNamespace(path=path, arm=SimpleNamespace(velocity_limit=np.full(n, v), n=n),
                            motion_limits=(np.full(n, a), np.full(n, j)))
 
@@ -38,6 +38,28 @@ def test_difference_rows_of_a_cubic_are_its_derivatives():
     assert np.allclose(curvature.values(q), 0.0, atol=1e-9)
     assert velocity.bound[0] == MARGINS.velocity * 2.0 and acceleration.bound[0] == MARGINS.acceleration * 3.0
     assert jerk.bound[0] == MARGINS.jerk * 5.0 and curvature.bound[0] == (1 - MARGINS.acceleration) * 3.0
+
+
+@pytest.mark.parametrize("corner", [4.0, 4.5])
+def test_no_row_couples_the_waypoints_on_either_side_of_a_corner(corner):
+    """The arm stops at a corner, so a kink there (q = |t − t_c|, its velocity jumping from −1 to
+    1) is bounded by no row; every row that stays on one side keeps its coefficients (the same
+    values as without the corner), and such a row of the kink is 0 (a straight line each side)."""
+    from gcss_cli.core.sweep import difference_limits
+
+    t = 0.1 * np.arange(10)
+    tc = 0.1 * corner
+    q = np.abs(t - tc)[:, None]
+    plain = difference_limits(_resolved(t))
+    cut = difference_limits(_resolved(t, corners=[corner]))
+    for k, (a, b) in enumerate(zip(plain, cut)):
+        start = np.arange(len(a.coeff))
+        across = (start < corner - 1e-6) & (corner < start + a.order - 1e-6)
+        assert across.any() and np.all(b.coeff[across] == 0)
+        assert np.array_equal(b.coeff[~across], a.coeff[~across])
+        if k > 0:  # (the first, the central velocity, is the slope ±1 on either side)
+            assert np.allclose(b.values(q)[~across], 0.0, atol=1e-9)
+            assert np.abs(a.values(q)[across]).max() > 1.0  # what the corner would have asked
 
 
 def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints():

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from gcss_cli.control.limits import ControllerSettings
 from gcss_cli.control.phases import APPROACH, PHASE_NAMES
@@ -35,24 +34,25 @@ def _where(s: Samples, m: int) -> str:
     return f"t = {s.t[m]:.3f} s ({PHASE_NAMES[int(s.phase[m])]}, between waypoints {k} and {k + 1})"
 
 
-def timing_need(t: np.ndarray, q: np.ndarray, limits: Limits) -> float:
-    """How many times longer the task's timing must be for the joint spline through the
-    waypoints to stay within the limits.
+def timing_need(s: Samples, limits: Limits) -> float:
+    """How many times longer the task's timing must be for the played path to stay within the
+    limits: the largest |q̇|/v, |q̈|/a, |q⃛|/j of the path's samples (not the approach).
 
-    Stretching every time by c divides velocities by c, accelerations by c², jerks by c³.
+    Stretching every time by c divides velocities by c, accelerations by c², jerks by c³; the
+    path held on the task's pose (`hold`) is the same curve at any timing, so this holds for it.
 
     Args:
-        t: (N,) the waypoints' times [s].
-        q: (N, n) the waypoints [rad].
+        s: the samples as played.
         limits: the joint limits.
 
     Returns:
         The least stretch c that fits (≤ 1: the task's timing fits as it is).
     """
-    t = np.asarray(t, float) - float(t[0])
-    spline = CubicSpline(t, q, bc_type="not-a-knot")
-    tt = np.linspace(0.0, t[-1], max(2001, 20 * len(t)))
-    ratios = [float((np.abs(spline(tt, d)) / lim).max()) for d, lim in ((1, limits.v), (2, limits.a), (3, limits.j))]
+    on = s.phase != APPROACH
+    if not on.any():
+        return 0.0
+    ratios = [float((np.abs(x[on]) / lim).max()) for x, lim in ((s.qd, limits.v), (s.qdd, limits.a),
+                                                                  (s.qddd, limits.j))]
     return max(ratios[0], math.sqrt(ratios[1]), math.cbrt(ratios[2]))
 
 

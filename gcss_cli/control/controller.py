@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcss_cli.control.checks import limit_checks, pose_checks, timing_need
+from gcss_cli.control.hold import corner_stops, hold_pose
 from gcss_cli.control.limits import ControllerSettings, settings_for
 from gcss_cli.control.phases import APPROACH
 from gcss_cli.control.planning import ControllerFailure, Samples, plan
@@ -83,6 +84,17 @@ class ControllerResult:
                 "path_axis_error_deg_mean": float(self.axis_error_deg[on].mean()) if on.any() else 0.0}
 
 
+def played(res: Resolved, task: Task, q: np.ndarray, settings: ControllerSettings) -> Samples:
+    """The trajectory the arm plays through the waypoints q (N, n) [rad]: planned within the
+    limits (at rest at the path's corners) and held on the task's pose at every sample (`hold`).
+
+    Raises:
+        ControllerFailure: when no timing within the limits is found.
+    """
+    s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings, corner_stops(res, task, q))
+    return hold_pose(res, task, s, settings.rate_hz)
+
+
 def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> ControllerResult:
     """The controller stage on a resolved task with a `controller:` section.
 
@@ -102,7 +114,7 @@ def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> 
 
     settings = settings_for(res, task)
     try:
-        s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings)
+        s = played(res, task, q, settings)
     except ControllerFailure as e:
         raise GcssError(str(e), field="controller") from None
     perr, rerr, axis = evaluate_samples(res, task, s, kj)
@@ -110,7 +122,7 @@ def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> 
     timed = res.path.timed
     checks = limit_checks(s, settings, list(res.arm.joint_names),
                           float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(res.path.t, q, settings.limits) if timed else None,
+                          timing_need(s, settings.limits) if timed else None,
                           keys=path_keys(task.trajectory))
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
                           keys=path_keys(task.trajectory))

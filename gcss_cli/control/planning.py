@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -48,12 +49,15 @@ class Segment:
         evaluate: the motion at local times (M,) [s], as above.
         waypoint_times: (N,) the local time of each waypoint [s], path segments only; else None.
         method: how it was timed, for the report.
+        waypoint_index: which waypoints `waypoint_times` are of (a piece of the path between
+            stops); None: 0, 1, ….
     """
 
     duration: float
     evaluate: Callable[[np.ndarray], tuple[np.ndarray, ...]]
     waypoint_times: np.ndarray | None = None  # (N,) local time of each waypoint [s], path segments only
     method: str = ""
+    waypoint_index: np.ndarray | None = None  # which waypoints waypoint_times are of (default 0, 1, …)
 
 
 def _windows(limits: Limits) -> list[float]:
@@ -67,7 +71,7 @@ def _windows(limits: Limits) -> list[float]:
 
 def _segment(clock: Clock, geometry: Geometry, phase_of: Callable[[np.ndarray], np.ndarray],
              index_of: Callable[[np.ndarray], np.ndarray], waypoint_times: np.ndarray | None,
-             method: str) -> Segment:
+             method: str, waypoint_index: np.ndarray | None = None) -> Segment:
     """The segment that plays `geometry` under `clock`, with the phase code and the
     fractional waypoint index as functions of the local time and the path parameter.
     """
@@ -77,7 +81,8 @@ def _segment(clock: Clock, geometry: Geometry, phase_of: Callable[[np.ndarray], 
         s, q, qd, qdd, qddd = motion(geometry, clock, tau)
         return q, qd, qdd, qddd, index_of(s), phase_of(tau)
 
-    return Segment(clock.duration, evaluate, waypoint_times=waypoint_times, method=method)
+    return Segment(clock.duration, evaluate, waypoint_times=waypoint_times, method=method,
+                   waypoint_index=waypoint_index)
 
 
 def approach(q_from: np.ndarray, q_to: np.ndarray, limits: Limits, step: float) -> Segment:
@@ -123,6 +128,43 @@ def approach(q_from: np.ndarray, q_to: np.ndarray, limits: Limits, step: float) 
                     None, "double-S (filtered trapezoid)")
 
 
+def _whole(u: np.ndarray) -> np.ndarray:
+    """Which knots (fractional waypoint indices u) are waypoints: a whole index."""
+    return np.asarray(np.abs(u - np.round(u)) < 1e-9)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A point inside the path where the arm comes to rest (a polyline's corner).
+
+    Attributes:
+        index: its fractional waypoint index.
+        q: (n,) the configuration there [rad] (on the task's pose).
+    """
+
+    index: float
+    q: np.ndarray
+
+
+def pieces(t_wp: np.ndarray, q_wp: np.ndarray, stops: list[Stop]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The path cut at its stops: per piece (times (K,) [s] or knot parameters, configurations
+    (K, n) [rad], fractional waypoint indices (K,)) of the waypoints inside it and a stop at each
+    inner end. A waypoint within 1e-6 of a stop's index is the stop.
+    """
+    n_wp = len(q_wp)
+    idx = np.arange(n_wp, dtype=float)
+    cuts = sorted((float(np.round(c.index)) if abs(c.index - np.round(c.index)) < 1e-6 else c.index, c.q)
+                  for c in stops if 0.0 < c.index < n_wp - 1.0)
+    bounds = [(0.0, q_wp[0])] + [(u, np.asarray(qc, float)) for u, qc in cuts] + [(n_wp - 1.0, q_wp[-1])]
+    out = []
+    for (a, qa), (b, qb) in pairwise(bounds):
+        inner = idx[(idx > a + 1e-9) & (idx < b - 1e-9)]
+        u = np.concatenate([[a], inner, [b]])
+        q = np.vstack([qa[None], q_wp[inner.astype(int)], qb[None]])
+        out.append((np.interp(u, idx, t_wp), q, u))
+    return out
+
+
 def _hold(q: np.ndarray, tau: np.ndarray, u: float, phase: int) -> tuple[np.ndarray, ...]:
     """`Segment.evaluate` of a segment at rest at q [rad]: waypoint index u, phase code `phase`."""
     tau = np.atleast_1d(np.asarray(tau, float))
@@ -141,7 +183,7 @@ def _spline_geometry(spline: CubicSpline, end: float) -> Geometry:
     return geometry
 
 
-def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
+def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray | None = None) -> Segment:
     """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
     the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
     v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits
@@ -151,9 +193,11 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
         q: (N, n) the waypoints [rad].
         limits: the joint limits planned with.
         step: the grid on which the limits are enforced [s] (`Limits.grid_step`).
+        index: (N,) each knot's fractional waypoint index (default 0, 1, …): a piece of the
+            path between stops (`plan`).
 
     Returns:
-        The path segment (phase PATH), with each waypoint's time.
+        The path segment (phase PATH), with the time of each knot at a whole waypoint index.
 
     Raises:
         ControllerFailure: when toppra finds no parametrisation within the limits.
@@ -184,11 +228,14 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float) -> Segment:
     base = profile(t_grid, np.vstack([0.5 * sdd, sd[:-1], grid[:-1]]), pad=1.0 + t_grid[-1])
     geometry = _spline_geometry(CubicSpline(idx, q, bc_type="not-a-knot"), n_wp - 1.0)
     clock = fastest(base, float(t_grid[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
-    return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: s,
-                    clock.time_of(idx, step), "toppra, jerk-limited (filtered)")
+    u = idx if index is None else np.asarray(index, float)
+    whole = _whole(u)
+    return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: np.interp(s, idx, u),
+                    clock.time_of(idx[whole], step), "toppra, jerk-limited (filtered)", np.round(u[whole]))
 
 
-def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True) -> Segment:
+def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True,
+               index: np.ndarray | None = None) -> Segment:
     """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
 
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
@@ -202,9 +249,12 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         limits: the joint limits the ramps are fitted to.
         step: the grid on which the limits are enforced [s] (`Limits.grid_step`).
         rest_to_rest: whether the path starts and ends at rest.
+        index: (N,) each knot's fractional waypoint index (default 0, 1, …): a piece of the
+            path between stops (`plan`).
 
     Returns:
-        The path segment (phase PATH, RAMP on the ramps), with each waypoint's time.
+        The path segment (phase PATH, RAMP on the ramps), with the time of each knot at a whole
+        waypoint index.
     """
     t = np.asarray(t, float) - float(t[0])
     n_wp = len(t)
@@ -222,9 +272,10 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         on_ramp = (tau < ramp) | (tau > clock.duration - ramp) if ramp > 0 else np.zeros(len(tau), bool)
         return np.where(on_ramp, RAMP, PATH)
 
-    idx = np.arange(n_wp, dtype=float)
-    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, idx), clock.time_of(t, step),
-                    "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""))
+    u = np.arange(n_wp, dtype=float) if index is None else np.asarray(index, float)
+    return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, u), clock.time_of(t[_whole(u)], step),
+                    "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""),
+                    np.round(u[_whole(u)]))
 
 
 class ControllerFailure(Exception):
@@ -282,7 +333,8 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
     t = k * dt
     parts = []
     start = 0.0
-    wp_times = None
+    wp_times: list[np.ndarray] = []
+    wp_index: list[np.ndarray] = []
     for i, seg in enumerate(segments):
         end = start + seg.duration
         last = i == len(segments) - 1
@@ -290,17 +342,23 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
         if sel.any():
             parts.append(seg.evaluate(t[sel] - start))
         if seg.waypoint_times is not None:
-            wp_times = start + seg.waypoint_times
+            wp_times.append(start + seg.waypoint_times)
+            wp_index.append(seg.waypoint_index if seg.waypoint_index is not None
+                            else np.arange(len(seg.waypoint_times), dtype=float))
         start = end
     q, qd, qdd, qddd, u, phase = (np.concatenate(p) for p in zip(*parts))
-    if wp_times is None:
+    if not wp_times:
         raise ValueError("sample() needs a path segment (one with waypoint times)")
+    # a waypoint where two pieces meet is the first's end and the second's start: the first counts
+    _, first = np.unique(np.concatenate(wp_index), return_index=True)
     return Samples(t=t, q=q, qd=qd, qdd=qdd, qddd=qddd, phase=phase.astype(int), waypoint=u,
-                   waypoint_times=wp_times, approach_s=0.0, method=segments[-1].method)
+                   waypoint_times=np.concatenate(wp_times)[first], approach_s=0.0, method=segments[-1].method)
 
 
-def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings) -> Samples:
-    """The whole controller trajectory: an approach from q0 when settings.approach, then the path.
+def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings,
+         stops: list[Stop] | None = None) -> Samples:
+    """The whole controller trajectory: an approach from q0 when settings.approach, then the path,
+    at rest at each of its `stops` (each piece between them timed on its own, rest to rest).
 
     Args:
         t_wp: (N,) the waypoints' times [s] (used when `timed`).
@@ -309,6 +367,7 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
             (`untimed_path`).
         q0: (n,) the arm's start configuration [rad].
         settings: the limits, rate and options.
+        stops: where inside the path the arm comes to rest (a polyline's corners).
 
     Returns:
         The samples at settings.rate_hz.
@@ -321,10 +380,11 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
     segments = []
     if settings.approach:
         segments.append(approach(q0, q_wp[0], limits, step))
-    if timed:
-        segments.append(timed_path(t_wp, q_wp, limits, step, settings.rest_to_rest))
-    else:
-        segments.append(untimed_path(q_wp, limits, step))
+    parts = pieces(np.asarray(t_wp, float), np.asarray(q_wp, float), stops or [])
+    for t, q, u in parts:
+        # a path with stops is played rest to rest piece by piece, its ends too
+        segments.append(timed_path(t, q, limits, step, settings.rest_to_rest or len(parts) > 1, index=u) if timed
+                        else untimed_path(q, limits, step, index=u))
     out = sample(segments, settings.rate_hz)
     out.approach_s = segments[0].duration if settings.approach else 0.0
     return out

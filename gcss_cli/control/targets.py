@@ -18,7 +18,6 @@ if TYPE_CHECKING:
     from gcss_cli.core.setting import Resolved
     from gcss_cli.task.schema import Task
 
-FINE_PER_WAYPOINT = 32  # path points per waypoint interval for the targets between waypoints
 
 
 def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray,
@@ -50,27 +49,6 @@ def path_targets(u: np.ndarray, position: np.ndarray, rotation: np.ndarray,
     return pos, rot, ax
 
 
-def fine_path(res: Resolved, task: Task) -> tuple[SampledPath, int]:
-    """The task's path sampled G times finer than its waypoints, and G.
-
-    Line, polyline and circle paths are resampled by the path's own definition, so a target
-    between waypoints lies on the path (not on the chord); a CSV path is its own waypoints
-    (G = 1). G is FINE_PER_WAYPOINT, less for very long paths (at most 2·10⁶ points).
-    """
-    from gcss_cli.model.kinematics import kinematics
-    from gcss_cli.task.path import sample_path
-
-    spec, n_wp = task.trajectory, res.path.n
-    if spec.type == "csv" or n_wp < 2:
-        return res.path, 1
-    g = max(1, min(FINE_PER_WAYPOINT, 2_000_000 // n_wp))
-    full = spec.type == "circle" and abs(spec.sweep_deg) >= 360.0  # sampled without its repeated end point
-    k0 = kinematics(res.arm, res.arm.q0)
-    fine = sample_path(spec.model_copy(update={"samples": g * n_wp if full else g * (n_wp - 1) + 1}),
-                       k0.position, k0.rotation, res.task_file.parent)
-    return fine, g
-
-
 def sample_kj(s: Samples, kj: np.ndarray) -> np.ndarray:
     """The joint stiffness at every sample.
 
@@ -97,22 +75,22 @@ def sample_active(s: Samples, k_world: np.ndarray) -> np.ndarray:
 
 def evaluate_samples(res: Resolved, task: Task, s: Samples,
                      kj: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The samples' errors against the path's target there, by forward kinematics (the verify
-    stage's `evaluate`).
+    """The samples' errors against the path's target there (on the path itself, `hold.targets`),
+    by forward kinematics (the verify stage's `evaluate`).
 
     Args:
         res: the resolved task.
-        task: the task (its path is resampled finer, `fine_path`).
+        task: the task (its path, evaluated between the waypoints).
         s: the samples.
         kj: (n,) the joint stiffness [N·m/rad], or (N, n) a schedule (`sample_kj`).
 
     Returns:
         (M,) each: the held position error [m], the held rotation error [rad], the axis error [deg].
     """
+    from gcss_cli.control.hold import targets
     from gcss_cli.core.evaluate import evaluate
 
-    fine, g = fine_path(res, task)
-    pos, rot, _ = path_targets(s.waypoint * g, fine.position, fine.rotation, np.ones((len(fine.position), 1)))
+    pos, rot = targets(res, task, s.waypoint)
     _, _, axis = path_targets(s.waypoint, res.path.position, res.path.rotation, res.desired)
     dense = SampledPath(t=s.t, position=pos, rotation=rot, tangent=np.zeros_like(pos), timed=True)
     ev = evaluate(replace(res, path=dense, desired=axis), s.q, sample_kj(s, kj))

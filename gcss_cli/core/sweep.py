@@ -181,7 +181,21 @@ def difference_limits(res: Resolved, margins: DifferenceMargins = MARGINS) -> li
         jerk[:, :3] -= acc[:-1] / h[1:-1, None]
         jerk[:, 1:] += acc[1:] / h[1:-1, None]
         out.append(DifferenceLimit(3, jerk, margins.jerk * res.motion_limits[1]))
-    return out
+    return [_off_corners(d, res.path.corners) for d in out]
+
+
+def _off_corners(d: DifferenceLimit, corners: np.ndarray) -> DifferenceLimit:
+    """The difference limit d without its rows whose waypoints lie on both sides of a corner.
+
+    The arm stops at a corner (the controller plays each piece between corners rest to rest),
+    so no difference across it is played; such a row is zeroed (it bounds nothing).
+    """
+    if not corners.size:
+        return d
+    start = np.arange(len(d.coeff), dtype=float)
+    inside = (start[:, None] < corners[None, :] - 1e-6) & (corners[None, :] < start[:, None] + d.order - 1e-6)
+    across: np.ndarray = np.asarray(inside.any(axis=1))
+    return DifferenceLimit(d.order, np.where(across[:, None], 0.0, d.coeff), d.bound)
 
 
 def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple[csr_matrix, np.ndarray] | None:
@@ -223,6 +237,8 @@ def difference_box(limits: list[DifferenceLimit], i: int, q: np.ndarray, known: 
             if not known[cols[cols != i]].all():
                 continue
             c = d.coeff[r]
+            if not c.any():  # a row across a corner (`_off_corners`)
+                continue
             rest = sum(c[m] * q[r + m] for m in range(d.order + 1) if r + m != i)
             a, b = (-d.bound - rest) / c[i - r], (d.bound - rest) / c[i - r]
             new_lo, new_hi = np.maximum(lo, np.minimum(a, b)), np.minimum(hi, np.maximum(a, b))

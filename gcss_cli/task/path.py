@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +20,15 @@ CSV_PROBLEMS_SHOWN = 20
 
 @dataclass
 class SampledPath:
-    """Waypoints of the path: targets, tangents and times."""
+    """Waypoints of the path: targets, tangents and times, and where the path has corners."""
 
     t: np.ndarray  # (N,) [s] when timed, else path parameter in [0, 1]
     position: np.ndarray  # (N,3) [m] world
     rotation: np.ndarray  # (N,3,3) world_R_target
     tangent: np.ndarray  # (N,3) unit tangent, world
     timed: bool
+    # (K,) fractional waypoint indices of the path's corners (`corners`): the arm stops there
+    corners: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n(self) -> int:
@@ -186,6 +188,86 @@ def _read_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     return t, a[:, 1:4], quat
 
 
+def _arc_positions(spec: LinePath | PolylinePath | CirclePath, u: np.ndarray | None, n: int,
+                   start_position: np.ndarray) -> np.ndarray:
+    """Positions (M, 3) [m] of a line, polyline or circle of n waypoints at fractional waypoint
+    indices u (M,) ∈ [0, n − 1] (None: at the waypoints), by the path's own definition (evenly by
+    arc length; a full circle without its repeated end point).
+    """
+    # at the waypoints, the grid is numpy's linspace, as the waypoints have always been sampled
+    s = np.linspace(0.0, 1.0, n) if u is None else np.asarray(u, float) / (n - 1)
+    if isinstance(spec, LinePath):
+        p0 = np.array(spec.start, float) if spec.start is not None else start_position
+        p1 = np.array(spec.end, float) if spec.end is not None else p0 + np.array(spec.offset, float)
+        if np.linalg.norm(p1 - p0) < MIN_STEP_M * n:
+            raise PathError("line has zero length: start and end coincide", field="trajectory.end")
+        return np.asarray(p0 + s[:, None] * (p1 - p0))
+    if isinstance(spec, PolylinePath):
+        pts, cum = _polyline(spec)
+        arc = s * cum[-1]
+        return np.stack([np.interp(arc, cum, pts[:, k]) for k in range(3)], axis=1)
+    e1, e2 = _circle_basis(np.array(spec.normal, float))
+    ang = np.deg2rad(spec.start_angle_deg + s * spec.sweep_deg)
+    if abs(spec.sweep_deg) >= 360.0:
+        # a full circle would repeat its first point at the end
+        turn = np.linspace(0, 2 * np.pi, n, endpoint=False) if u is None else 2 * np.pi * np.asarray(u, float) / n
+        ang = np.deg2rad(spec.start_angle_deg) + np.sign(spec.sweep_deg) * turn
+    return np.asarray(np.array(spec.center, float)
+                      + spec.radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2))
+
+
+def _polyline(spec: PolylinePath) -> tuple[np.ndarray, np.ndarray]:
+    """A polyline's points (K, 3) [m] and the arc length at each (K,) [m]."""
+    pts = np.array(spec.points, float)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    zero = np.flatnonzero(seg < MIN_STEP_M)
+    if zero.size:
+        raise PathError(f"points {zero[0]} and {zero[0] + 1} coincide", field=f"trajectory.points[{zero[0] + 1}]")
+    return pts, np.concatenate([[0.0], np.cumsum(seg)])
+
+
+def corners(spec: Trajectory, n: int) -> np.ndarray:
+    """The fractional waypoint indices (K,) ∈ (0, n − 1) of a path's corners: a polyline's
+    inner points, where its direction jumps (none for other paths). Only at rest can a held
+    pose follow such a corner: the velocity along the path changes its direction there.
+    """
+    if not isinstance(spec, PolylinePath):
+        return np.zeros(0)
+    _, cum = _polyline(spec)
+    return np.asarray(cum[1:-1] / cum[-1] * (n - 1))
+
+
+def pose_at(spec: Trajectory, path: SampledPath, u: np.ndarray,
+            start_position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The path's target pose at fractional waypoint indices u (M,): position (M, 3) [m] and
+    rotation (M, 3, 3) [world], on the path itself (not on the chord between waypoints).
+
+    A line, polyline or circle is evaluated by its definition (the rotation is its one
+    orientation); a CSV path between its rows by a cubic spline in time through the rows'
+    positions and a C² rotation spline (scipy's `RotationSpline`) through their rotations,
+    the smoothest curve through what the file gives.
+
+    Args:
+        spec: the trajectory section.
+        path: the path sampled into its waypoints (`sample_path`).
+        u: (M,) fractional waypoint indices ∈ [0, N − 1].
+        start_position: FK of q0 [m] (a line without `start`).
+
+    Returns:
+        The position (M, 3) [m] and rotation (M, 3, 3) at each u.
+    """
+    u = np.clip(np.asarray(u, float), 0.0, path.n - 1.0)
+    if isinstance(spec, CsvPath):
+        from scipy.interpolate import CubicSpline
+        from scipy.spatial.transform import RotationSpline
+
+        t = np.interp(u, np.arange(path.n, dtype=float), path.t)
+        pos = CubicSpline(path.t, path.position, bc_type="not-a-knot")(t)
+        rots = RotationSpline(path.t, Rotation.from_matrix(path.rotation))(t).as_matrix()
+        return np.asarray(pos), np.asarray(rots)
+    return _arc_positions(spec, u, path.n, start_position), np.repeat(path.rotation[:1], len(u), axis=0)
+
+
 def sample_path(spec: Trajectory, start_position: np.ndarray, start_rotation: np.ndarray, base_dir: Path) -> SampledPath:
     """Waypoints of a trajectory spec. `start_*` (FK of q0) fill omitted start/orientation."""
     rot = orientation_matrix(spec.orientation) if spec.orientation is not None else start_rotation
@@ -194,31 +276,9 @@ def sample_path(spec: Trajectory, start_position: np.ndarray, start_rotation: np
         rots = Rotation.from_quat(quat).as_matrix() if quat is not None else np.repeat(rot[None], len(t), axis=0)
         return SampledPath(t=t - t[0], position=pos, rotation=rots, tangent=tangents(pos), timed=True)
     n = spec.samples
+    pos = _arc_positions(spec, None, n, start_position)
     s = np.linspace(0.0, 1.0, n)
-    if isinstance(spec, LinePath):
-        p0 = np.array(spec.start, float) if spec.start is not None else start_position
-        p1 = np.array(spec.end, float) if spec.end is not None else p0 + np.array(spec.offset, float)
-        if np.linalg.norm(p1 - p0) < MIN_STEP_M * n:
-            raise PathError("line has zero length: start and end coincide", field="trajectory.end")
-        pos = p0 + s[:, None] * (p1 - p0)
-    elif isinstance(spec, PolylinePath):
-        pts = np.array(spec.points, float)
-        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-        zero = np.flatnonzero(seg < MIN_STEP_M)
-        if zero.size:
-            raise PathError(f"points {zero[0]} and {zero[0] + 1} coincide", field=f"trajectory.points[{zero[0] + 1}]")
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        arc = s * cum[-1]
-        pos = np.stack([np.interp(arc, cum, pts[:, k]) for k in range(3)], axis=1)
-    elif isinstance(spec, CirclePath):
-        e1, e2 = _circle_basis(np.array(spec.normal, float))
-        ang = np.deg2rad(spec.start_angle_deg + s * spec.sweep_deg)
-        if abs(spec.sweep_deg) >= 360.0:
-            # a full circle would repeat its first point at the end
-            ang = np.deg2rad(spec.start_angle_deg) + np.sign(spec.sweep_deg) * np.linspace(0, 2 * np.pi, n, endpoint=False)
-        pos = np.array(spec.center, float) + spec.radius * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)
-    else:  # pragma: no cover - the schema admits no other type
-        raise PathError(f"unknown trajectory type {type(spec).__name__}", field="trajectory.type")
     t = s * spec.duration if spec.duration is not None else s
     rots = np.repeat(rot[None], n, axis=0)
-    return SampledPath(t=t, position=pos, rotation=rots, tangent=tangents(pos), timed=spec.duration is not None)
+    return SampledPath(t=t, position=pos, rotation=rots, tangent=tangents(pos), timed=spec.duration is not None,
+                       corners=corners(spec, n))
