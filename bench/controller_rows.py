@@ -1,5 +1,6 @@
-"""The timed Panda rows of `make bench`'s hard tasks (or, with `--hard`, the tasks of
-`make bench-hard`) played by a controller (`controller: {}`).
+"""The timed rows of `make bench` (or, with `--hard`, the tasks of `make bench-hard`) played by
+a controller (`controller: {}`; for the UR5 and the xArm7, which publish no acceleration and jerk
+limits, USER_LIMITS).
 
 For each row: the mean axis error without a controller section (the trajectory method knows
 only the step bounds) and with one (it also knows the controller's velocity, acceleration
@@ -23,9 +24,23 @@ from pathlib import Path
 import numpy as np
 import yaml
 from hard_tasks import random_task  # bench/ is the script's folder
-from method_runs import hard_rows
+from method_runs import hard_rows, task_file
 
 LIMITS = ("controller_velocity", "controller_acceleration", "controller_jerk")
+# rad/s², rad/s³ per joint for arms without published acceleration and jerk limits (user-given,
+# as a user of such an arm would give them: not vendor figures)
+USER_LIMITS = {"ur5": (10.0, 5000.0), "xarm7": (10.0, 5000.0)}
+
+
+def with_controller(task: dict) -> dict:
+    """The task with `controller: {}` (USER_LIMITS for an arm without vendor limits)."""
+    from gcss_cli.model.robots import load_arm
+
+    name = task["robot"].get("name", "")
+    limits = USER_LIMITS.get(name)
+    n = load_arm(name=name).n if limits is not None else 0
+    section = {} if limits is None else {"acceleration_limit": [limits[0]] * n, "jerk_limit": [limits[1]] * n}
+    return {**task, "controller": section}
 
 
 def run(task: dict, folder: Path, name: str) -> dict:
@@ -49,7 +64,7 @@ def played_ratios(task: dict, folder: Path, name: str) -> str:
     from gcss_cli.control.limits import settings_for
 
     path = folder / f"{name}_played.yaml"
-    path.write_text(yaml.safe_dump({**task, "controller": {}}))
+    path.write_text(yaml.safe_dump(with_controller(task)))
     t, _, res = load_and_resolve(path)
     data = np.loadtxt(folder / name / "joints.csv", delimiter=",", skiprows=1)
     st = settings_for(res, t)
@@ -73,16 +88,19 @@ def summary(rep: dict) -> str:
 
 
 def rows(folder: Path, args: argparse.Namespace) -> list[tuple[str, dict]]:
-    """(label, task) of the timed Panda rows: make bench's hard rows, or make bench-hard's tasks."""
+    """(label, task) of the timed rows: make bench's (its solver rows at N = 100 and its hard
+    rows), or make bench-hard's tasks."""
     if args.hard:
         rng = np.random.default_rng(args.seed)
         return [(f"bench-hard task {k}", random_task(rng, "panda", "perpendicular", "xy", f"random-{k}"))
                 for k in range(args.count)]
+    solver_rows = [("planar bolt xy, N=100", task_file(folder, "bolt_pulling", 100)),
+                   ("3-D xyz, N=100", task_file(folder, "insertion_3d", 100, **{
+                       "stiffness.joint": [1200.0, 1200.0, 20.0, 259.0, 134.5, 20.0, 30.8]}))]
     out = []
-    for label, path in hard_rows(folder):
+    for label, path in solver_rows + hard_rows(folder):
         task = yaml.safe_load(Path(path).read_text())
-        if ("Panda" in label or "bolt" in label) and (task["trajectory"].get("duration") is not None
-                                                      or task["trajectory"]["type"] == "csv"):
+        if task["trajectory"].get("duration") is not None or task["trajectory"]["type"] == "csv":
             out.append((label, task))
     return out
 
@@ -101,14 +119,14 @@ def main() -> None:
             if "error" in plain:
                 print(f"{label}: skipped ({plain['error']})", flush=True)
                 continue
-            played = run({**task, "controller": {}}, folder, f"row{k}c")
+            played = run(with_controller(task), folder, f"row{k}c")
             line = (f"{label}: without controller {summary(plain)} (played: v/a/j "
                     f"{played_ratios(task, folder, f'row{k}')}); with {summary(played)}")
             hint = next((re.search(r"of ([0-9.]+) s fits", c["detail"]) for c in played["checks"]
                          if c["name"] in LIMITS and not c["passed"]), None)
             if hint:
-                again = {**task, "controller": {}, "trajectory": {**task["trajectory"],
-                                                                   "duration": float(hint.group(1))}}
+                again = {**with_controller(task), "trajectory": {**task["trajectory"],
+                                                                  "duration": float(hint.group(1))}}
                 line += f"; at the hinted {hint.group(1)} s: {summary(run(again, folder, f'row{k}h'))}"
             print(line, flush=True)
 

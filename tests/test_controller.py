@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -180,8 +181,6 @@ controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], jerk_limit: [40, 40, 40, 4
 def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path, runner):
     """A full 5 cm circle in 1 s: the UR5 (6 components held, so the waypoints are the IK's)
     needs more than 4 rad/s²; the named duration passes."""
-    import re
-
     task = tmp_path / "fast.yaml"
     task.write_text(UR5_CIRCLE.format(duration=1.0))
     r = invoke(runner, "optimize", task, "-o", tmp_path / "fast", "--no-plots", "--no-recording")
@@ -416,3 +415,24 @@ def test_a_polyline_is_played_on_its_segments_at_rest_at_the_corner(tmp_path, ru
     assert np.all(np.abs(v) <= arm.velocity_limit * 1.02)
     assert np.all(np.abs(acc) <= PANDA_ACCELERATION * 1.02)
     assert np.all(np.abs(jerk) <= PANDA_JERK * 1.05)
+
+
+def test_validate_names_urdf_joints_without_velocity_limits_for_a_controller(tmp_path, runner):
+    """A URDF whose joints give no velocity limit (`velocity="0"`): with `controller:` (acceleration and jerk
+    given) `gcss validate` exits 2 naming the URDF file and the joints; without a controller
+    section the same file validates."""
+    from tests.conftest import ROOT
+
+    urdf = (ROOT / "tasks" / "robots" / "planar_3r.urdf").read_text()
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "planar_3r.urdf").write_text(re.sub(r' velocity="[0-9.]+"', ' velocity="0"', urdf))
+    task = (ROOT / "tasks" / "planar_3r_urdf.yaml").read_text()
+    (tmp_path / "plain.yaml").write_text(task)
+    (tmp_path / "ctrl.yaml").write_text(task + "controller: {acceleration_limit: [5, 5, 5], jerk_limit: [50, 50, 50]}\n")
+    plain = invoke(runner, "validate", tmp_path / "plain.yaml")
+    assert plain.exit_code == 0, plain.stdout + plain.stderr
+    r = invoke(runner, "validate", tmp_path / "ctrl.yaml")
+    assert r.exit_code == 2, r.stdout + r.stderr
+    assert "planar_3r.urdf" in r.stderr and "no velocity limit" in r.stderr
+    assert all(j in r.stderr for j in ("joint1", "joint2", "joint3")), r.stderr
+    assert "Traceback" not in r.stderr

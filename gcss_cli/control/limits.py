@@ -93,20 +93,27 @@ def settings_for(res: Resolved, task: Task) -> ControllerSettings:
 
 
 def limit_problems(arm: Arm, task: Task) -> list[Problem]:
-    """The controller's acceleration and jerk limits that a task with a `controller:` section
-    lacks for its arm (no vendor default known) or gives with the wrong count.
+    """The controller's limits that a task with a `controller:` section lacks for its arm: the
+    URDF's velocity limits (a joint without `<limit velocity>`), and the acceleration and jerk
+    limits (no vendor default known) or a wrong count of them.
 
     Args:
         arm: the task's arm.
         task: the task.
 
     Returns:
-        One `Problem` per missing or miscounted limit, naming `controller.<kind>_limit`; [] without
-        a controller section or when all is given.
+        One `Problem` per missing or miscounted limit, naming `robot` and the URDF file, or
+        `controller.<kind>_limit`; [] without a controller section or when all is given.
     """
-    from gcss_cli.errors import TaskError
+    from gcss_cli.errors import Problem, TaskError
 
     out: list[Problem] = []
+    unlimited = [name for name, v in zip(arm.joint_names, arm.velocity_limit) if not np.isfinite(v)]
+    if task.controller is not None and unlimited:
+        out.append(Problem(f"the URDF gives no velocity limit (<limit velocity=...>, rad/s) for "
+                           f"{', '.join(unlimited)}; the controller stage plays and checks the trajectory "
+                           "within the URDF's velocity limits: add them to the URDF", field="robot",
+                           file=str(arm.urdf_path or "")))
     for kind in ("acceleration", "jerk") if task.controller is not None else ():
         try:
             arm_limit(arm, task, kind)
