@@ -436,3 +436,23 @@ def test_validate_names_urdf_joints_without_velocity_limits_for_a_controller(tmp
     assert "planar_3r.urdf" in r.stderr and "no velocity limit" in r.stderr
     assert all(j in r.stderr for j in ("joint1", "joint2", "joint3")), r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_the_joint_limit_check_names_the_joint_and_the_excursion():
+    """Two joints, the second passing its upper limit 1.0 rad by 2 mrad at one sample: the check
+    fails with 0.002 rad and names that joint; within the limits (and for a joint with none) it
+    passes with 0."""
+    from gcss_cli.control.checks import joint_limit_check
+    from gcss_cli.control.planning import Samples
+
+    q = np.zeros((5, 2))
+    q[3, 1] = 1.002
+    q[:, 0] = 50.0  # no limits on the first joint
+    zeros = np.zeros_like(q)
+    s = Samples(t=np.arange(5) * 1e-3, q=q, qd=zeros, qdd=zeros, qddd=zeros, phase=np.ones(5, int),
+                waypoint=np.linspace(0, 1, 5), waypoint_times=np.array([0.0, 4e-3]), approach_s=0.0, method="")
+    lower, upper = np.array([-np.inf, -1.0]), np.array([np.inf, 1.0])
+    check = joint_limit_check(s, lower, upper, ["a", "b"], 1e-9)
+    assert not check.passed and check.value == pytest.approx(0.002) and check.detail.startswith("b ")
+    q[3, 1] = 0.999
+    assert joint_limit_check(s, lower, upper, ["a", "b"], 1e-9).passed

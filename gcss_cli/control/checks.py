@@ -159,3 +159,29 @@ def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np
                        f"now {n_waypoints}) or smaller joint steps let the interpolation follow the path")
         out.append(Check(name, ok, worst, limit, detail))
     return out
+
+
+def joint_limit_check(s: Samples, lower: np.ndarray, upper: np.ndarray, joint_names: list[str],
+                      tol: float) -> Check:
+    """The played positions within the joint limits at every sample (`controller_joint_limits_rad`):
+    the spline between two waypoints near a limit can overshoot it by up to a·h²/8.
+
+    Args:
+        s: the samples as played.
+        lower: (n,) the lower joint limits [rad] (−inf: none).
+        upper: (n,) the upper joint limits [rad].
+        joint_names: the joints' names, for the detail.
+        tol: the excursion tolerated for round-off [rad] (verify's, at the waypoints).
+
+    Returns:
+        The check on the largest excursion beyond a limit [rad] (limit 0).
+    """
+    over = np.maximum(lower - s.q, s.q - upper)
+    over = np.where(np.isfinite(over), over, -np.inf)
+    m, j = np.unravel_index(int(np.argmax(over)), over.shape)
+    worst = float(over[m, j])
+    if worst <= tol:
+        return Check("controller_joint_limits_rad", True, max(worst, 0.0), 0.0, "all inside")
+    return Check("controller_joint_limits_rad", False, worst, 0.0,
+                 f"{joint_names[j]} {worst:.3g} rad beyond its limit at {_where(s, int(m))}; "
+                 f"{int((over > tol).any(axis=1).sum())} samples beyond")
