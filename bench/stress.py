@@ -108,7 +108,7 @@ def _arm(name: str):  # an Arm, loaded once per name
 
 def draw(rng: np.random.Generator, arm_name: str, name: str) -> dict:
     """One random task for `arm_name` (its factors drawn from `rng`), not yet checked."""
-    from gcss_cli.model.robots import reach
+    from gcss_cli.model.reach import reach
 
     arm = _arm(arm_name)
     ball = reach(arm)

@@ -14,7 +14,8 @@ from gcss_cli.model import ellipse
 from gcss_cli.model.clearance import Clearance
 from gcss_cli.model.collision import MOUNTING_PLANE, Obstacle
 from gcss_cli.model.kinematics import POSE_INDEX, kinematics
-from gcss_cli.model.robots import Arm, beyond_reach, load_arm
+from gcss_cli.model.reach import beyond_reach
+from gcss_cli.model.robots import Arm, load_arm
 from gcss_cli.task.path import sample_path
 from gcss_cli.task.scene import MountingPlane
 from gcss_cli.task.schema import Stiffness, Task, Trajectory
@@ -74,12 +75,17 @@ def resolve(task: Task, task_file: Path) -> Resolved:
     clearance = scene_clearance(task, arm, task_file)
     unchecked = clearance if isinstance(clearance, str) else ""
     clearance = None if isinstance(clearance, str) else clearance
+    motion_limits = _motion_limits(arm, task) if path.timed else None
+    if motion_limits is not None and path.n > 1:
+        # the played spline between two waypoints inside the limits overshoots them by at most
+        # a·h²/8 (|q̈| ≤ a): the waypoints keep that much room, so the played motion stays inside
+        arm = arm.within(motion_limits[0] * float(np.diff(path.t).max()) ** 2 / 8.0)
     return Resolved(task_file=task_file, arm=arm, path=path, sel=sel, desired=desired, pose_idx=pose_idx, kj=kj,
                     kj_bounds=bounds, mode=st.mode, alpha=st.alpha, space=st.space, held=tuple(task.constraints.pose),
                     solver=task.solver, verify=task.verify,
                     kj_rate=kj_rate, clearance=clearance, clearance_activation=task.scene.activation,
                     clearance_unchecked=unchecked,
-                    motion_limits=_motion_limits(arm, task) if path.timed else None)
+                    motion_limits=motion_limits)
 
 
 def _stiffness_values(st: Stiffness, arm: Arm, problems: list[Problem]) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -193,7 +199,7 @@ def joint_count_problem(values: Sized, arm: Arm, field: str) -> Problem | None:
 
 
 def reach_problems(arm: Arm, trajectory: Trajectory, pose: Sequence[str], base: Path) -> list[Problem]:
-    """The path's waypoints that lie beyond the arm's reach (`robots.beyond_reach`, no IK),
+    """The path's waypoints that lie beyond the arm's reach (`reach.beyond_reach`, no IK),
     for a report that collects every problem of a file; the path's own problem (e.g. a bad
     CSV) when it cannot be sampled; [] when the position is not held.
     """

@@ -45,7 +45,7 @@ def validate(task: Annotated[Path, typer.Argument(metavar="TASK", help="task YAM
     from gcss_cli.cli.terminal import console
     from gcss_cli.core.baseline import track
     from gcss_cli.model.kinematics import kinematics
-    from gcss_cli.model.robots import reach
+    from gcss_cli.model.reach import reach
     from gcss_cli.output.files import check_target
 
     t, _, res = load_and_resolve(task)  # with the controller's limits

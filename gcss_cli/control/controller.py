@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcss_cli.control.checks import joint_limit_check, limit_checks, pose_checks, timing_need
-from gcss_cli.control.hold import corner_stops, hold_pose
+from gcss_cli.control.hold import corner_stops, hold_pose, holder
 from gcss_cli.control.limits import ControllerSettings, settings_for
 from gcss_cli.control.phases import APPROACH
 from gcss_cli.control.planning import ControllerFailure, Samples, plan
@@ -91,7 +91,7 @@ def played(res: Resolved, task: Task, q: np.ndarray, settings: ControllerSetting
     Raises:
         ControllerFailure: when no timing within the limits is found.
     """
-    s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings, corner_stops(res, task, q))
+    s = plan(res.path.t, q, res.path.timed, res.arm.q0, settings, corner_stops(res, task, q), holder(res, task))
     return hold_pose(res, task, s, settings.rate_hz)
 
 
@@ -126,6 +126,6 @@ def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> 
                           keys=path_keys(task.trajectory))
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
                           keys=path_keys(task.trajectory))
-    checks.append(joint_limit_check(s, res.arm.lower, res.arm.upper, list(res.arm.joint_names), LIMIT_TOL))
+    checks.append(joint_limit_check(s, *res.arm.urdf_limits, list(res.arm.joint_names), LIMIT_TOL))
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None
     return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m, kj_samples)

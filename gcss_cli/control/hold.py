@@ -16,6 +16,7 @@ the pose at every controller sample, whatever the spacing or the duration:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -56,6 +57,18 @@ def _onto_pose(res: Resolved, q: np.ndarray, position: np.ndarray, rotation: np.
     free = np.full(res.arm.n, np.inf)
     return batch.project_onto_pose(batch.BatchKinematics(res.arm), q, position, rotation, res.pose_idx, -free, free,
                                    steps=PROJECTION_STEPS)
+
+
+def holder(res: Resolved, task: Task) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The function that moves configurations q (M, n) [rad] at fractional waypoint indices
+    u (M,) onto the held pose there (`planning.Hold`).
+    """
+
+    def hold(u: np.ndarray, q: np.ndarray) -> np.ndarray:
+        position, rotation = targets(res, task, u)
+        return _onto_pose(res, q, position, rotation)
+
+    return hold
 
 
 def corner_stops(res: Resolved, task: Task, q: np.ndarray) -> list[Stop]:

@@ -128,6 +128,28 @@ def approach(q_from: np.ndarray, q_to: np.ndarray, limits: Limits, step: float) 
                     None, "double-S (filtered trapezoid)")
 
 
+# A function that moves configurations (M, n) [rad] at fractional waypoint indices (M,) onto the
+# task's pose (`control.hold`): the path's geometry is the spline through knots so held
+Hold = Callable[[np.ndarray, np.ndarray], np.ndarray]
+KNOTS_PER_INTERVAL = 8  # held knots per waypoint interval of the path's geometry
+
+
+def _held_knots(param: np.ndarray, q: np.ndarray, u: np.ndarray, hold: Hold | None) -> tuple[np.ndarray, np.ndarray]:
+    """The knots (parameters (K,), configurations (K, n)) of the path's joint spline: the waypoints
+    q at their parameters, and with `hold`, KNOTS_PER_INTERVAL per interval of the spline through
+    them moved onto the task's pose, so that the geometry the clock is fitted to is (nearly) the
+    held motion itself: its curvature on the pose is in the accelerations the timing sees.
+    """
+    if hold is None or len(param) < 2:
+        return param, q
+    dense = np.concatenate([np.linspace(a, b, KNOTS_PER_INTERVAL, endpoint=False) for a, b in pairwise(param)]
+                           + [param[-1:]])
+    guess = CubicSpline(param, q, bc_type="not-a-knot")(dense)
+    held = hold(np.interp(dense, param, u), guess)
+    held[::KNOTS_PER_INTERVAL] = q  # the waypoints as they are
+    return dense, held
+
+
 def _whole(u: np.ndarray) -> np.ndarray:
     """Which knots (fractional waypoint indices u) are waypoints: a whole index."""
     return np.asarray(np.abs(u - np.round(u)) < 1e-9)
@@ -183,7 +205,8 @@ def _spline_geometry(spline: CubicSpline, end: float) -> Geometry:
     return geometry
 
 
-def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray | None = None) -> Segment:
+def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray | None = None,
+                 hold: Hold | None = None) -> Segment:
     """Rest-to-rest timing of the C² joint spline through the waypoints q (N, n) [rad] (parameter:
     the waypoint index) within |q̇| ≤ v, |q̈| ≤ a, |q⃛| ≤ j: toppra's time-optimal profile under
     v and a, filtered to a jerk-limited clock and stretched to PLAN_MARGIN of the limits
@@ -195,6 +218,8 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray |
         step: the grid on which the limits are enforced [s] (`Limits.grid_step`).
         index: (N,) each knot's fractional waypoint index (default 0, 1, …): a piece of the
             path between stops (`plan`).
+        hold: moves configurations onto the task's pose (`_held_knots`); None: the spline
+            through the waypoints alone.
 
     Returns:
         The path segment (phase PATH), with the time of each knot at a whole waypoint index.
@@ -209,7 +234,9 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray |
     toppra.setup_logging("WARNING")
     n_wp = len(q)
     idx = np.arange(n_wp, dtype=float)
-    path = toppra.SplineInterpolator(idx, q)
+    u = idx if index is None else np.asarray(index, float)
+    knots, q_knots = _held_knots(idx, q, u, hold)
+    path = toppra.SplineInterpolator(knots, q_knots)
     grid = np.linspace(0.0, n_wp - 1.0, GRID_PER_WAYPOINT * (n_wp - 1) + 1)
     v, a = limits.v, limits.a
     constraints = [tcon.JointVelocityConstraint(np.c_[-v, v]),
@@ -226,16 +253,15 @@ def untimed_path(q: np.ndarray, limits: Limits, step: float, index: np.ndarray |
     dt = 2 * ds / (sd[1:] + sd[:-1])
     t_grid = np.concatenate([[0.0], np.cumsum(dt)])
     base = profile(t_grid, np.vstack([0.5 * sdd, sd[:-1], grid[:-1]]), pad=1.0 + t_grid[-1])
-    geometry = _spline_geometry(CubicSpline(idx, q, bc_type="not-a-knot"), n_wp - 1.0)
+    geometry = _spline_geometry(CubicSpline(knots, q_knots, bc_type="not-a-knot"), n_wp - 1.0)
     clock = fastest(base, float(t_grid[-1]), geometry, limits, _windows(limits), step, PLAN_MARGIN)
-    u = idx if index is None else np.asarray(index, float)
     whole = _whole(u)
     return _segment(clock, geometry, lambda tau: np.full(len(tau), PATH), lambda s: np.interp(s, idx, u),
                     clock.time_of(idx[whole], step), "toppra, jerk-limited (filtered)", np.round(u[whole]))
 
 
 def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_to_rest: bool = True,
-               index: np.ndarray | None = None) -> Segment:
+               index: np.ndarray | None = None, hold: Hold | None = None) -> Segment:
     """The C² joint spline through the waypoints q (N, n) [rad] at their times t (N,) [s].
 
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
@@ -251,6 +277,8 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         rest_to_rest: whether the path starts and ends at rest.
         index: (N,) each knot's fractional waypoint index (default 0, 1, …): a piece of the
             path between stops (`plan`).
+        hold: moves configurations onto the task's pose (`_held_knots`); None: the spline
+            through the waypoints alone.
 
     Returns:
         The path segment (phase PATH, RAMP on the ramps), with the time of each knot at a whole
@@ -259,7 +287,9 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
     t = np.asarray(t, float) - float(t[0])
     n_wp = len(t)
     duration = float(t[-1])
-    geometry = _spline_geometry(CubicSpline(t, q, bc_type="not-a-knot"), duration)
+    u = np.arange(n_wp, dtype=float) if index is None else np.asarray(index, float)
+    knots, q_knots = _held_knots(t, q, u, hold)
+    geometry = _spline_geometry(CubicSpline(knots, q_knots, bc_type="not-a-knot"), duration)
     base = profile(np.array([0.0, duration]), np.array([[1.0], [0.0]]), pad=1.0 + duration)
     if rest_to_rest:
         windows = [RAMP_MIN_S * RAMP_GROWTH**k for k in range(200) if RAMP_MIN_S * RAMP_GROWTH**k <= duration]
@@ -272,7 +302,6 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
         on_ramp = (tau < ramp) | (tau > clock.duration - ramp) if ramp > 0 else np.zeros(len(tau), bool)
         return np.where(on_ramp, RAMP, PATH)
 
-    u = np.arange(n_wp, dtype=float) if index is None else np.asarray(index, float)
     return _segment(clock, geometry, phase_of, lambda s: np.interp(s, t, u), clock.time_of(t[_whole(u)], step),
                     "cubic spline at the task's times" + (", jerk-limited ramps from/to rest" if rest_to_rest else ""),
                     np.round(u[_whole(u)]))
@@ -356,7 +385,7 @@ def sample(segments: list[Segment], rate_hz: float) -> Samples:
 
 
 def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settings: ControllerSettings,
-         stops: list[Stop] | None = None) -> Samples:
+         stops: list[Stop] | None = None, hold: Hold | None = None) -> Samples:
     """The whole controller trajectory: an approach from q0 when settings.approach, then the path,
     at rest at each of its `stops` (each piece between them timed on its own, rest to rest).
 
@@ -368,6 +397,8 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
         q0: (n,) the arm's start configuration [rad].
         settings: the limits, rate and options.
         stops: where inside the path the arm comes to rest (a polyline's corners).
+        hold: moves configurations onto the task's pose: the path's geometry runs through
+            knots so held (`_held_knots`).
 
     Returns:
         The samples at settings.rate_hz.
@@ -383,8 +414,8 @@ def plan(t_wp: np.ndarray, q_wp: np.ndarray, timed: bool, q0: np.ndarray, settin
     parts = pieces(np.asarray(t_wp, float), np.asarray(q_wp, float), stops or [])
     for t, q, u in parts:
         # a path with stops is played rest to rest piece by piece, its ends too
-        segments.append(timed_path(t, q, limits, step, settings.rest_to_rest or len(parts) > 1, index=u) if timed
-                        else untimed_path(q, limits, step, index=u))
+        segments.append(timed_path(t, q, limits, step, settings.rest_to_rest or len(parts) > 1, index=u, hold=hold)
+                        if timed else untimed_path(q, limits, step, index=u, hold=hold))
     out = sample(segments, settings.rate_hz)
     out.approach_s = segments[0].duration if settings.approach else 0.0
     return out

@@ -15,7 +15,7 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.errors import PathError, index_ranges
 from gcss_cli.model.ik import solve_ik
 from gcss_cli.model.kinematics import kinematics
-from gcss_cli.model.robots import beyond_reach
+from gcss_cli.model.reach import beyond_reach
 
 REACH_TOL = 1e-8  # [m, rad] residual below which a waypoint counts as reached
 RESTARTS = 8

@@ -7,7 +7,6 @@ continuous joints whose Pinocchio configuration is (cos, sin); `Arm.to_pin(q)` m
 from __future__ import annotations
 
 import functools
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -81,6 +80,22 @@ class Arm:
     # plain joints: (angle index, pin q index); continuous joints: (angle index, pin q index of the cos)
     _plain: tuple[np.ndarray, np.ndarray] = field(repr=False, default_factory=_no_joints)
     _circle: tuple[np.ndarray, np.ndarray] = field(repr=False, default_factory=_no_joints)
+    # the URDF's joint limits where `lower`, `upper` are narrowed (`within`); None: they are the URDF's
+    hard_limits: tuple[np.ndarray, np.ndarray] | None = None
+
+    @property
+    def urdf_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The URDF's joint limits (n,) each [rad], whatever `within` narrowed."""
+        return self.hard_limits if self.hard_limits is not None else (self.lower, self.upper)
+
+    def within(self, margin: np.ndarray) -> Arm:
+        """A copy whose joint limits are narrowed by margin (n,) [rad] on each side, at most to
+        the middle of their range; `urdf_limits` keeps the URDF's.
+        """
+        lo, hi = self.urdf_limits
+        room = np.where(np.isfinite(hi - lo), 0.5 * (hi - lo), np.inf)
+        m = np.minimum(np.asarray(margin, float), 0.999 * room)
+        return replace(self, lower=lo + m, upper=hi - m, hard_limits=(lo, hi))
 
     @property
     def n(self) -> int:
@@ -364,36 +379,6 @@ def _build_arm(name: str | None, urdf: Path | None, end_effector: str | None,
         default = arm.from_pin(qn) if len(qn) == model.nq else np.zeros(n)
     arm.q0 = np.clip(np.asarray(default, dtype=float), lower, upper)
     return arm
-
-
-def reach(arm: Arm) -> tuple[np.ndarray, float] | None:
-    """(centre, radius) [m] of a ball the end-effector frame never leaves, or None.
-
-    For revolute joints the distance between consecutive joint origins is fixed, so the
-    frame stays within Σ link lengths of the first joint's origin (which the base fixes).
-    Prismatic joints change lengths: no bound then.
-    """
-    model, data = arm.model, arm.model.createData()
-    if any(model.joints[j].shortname().startswith(("JointModelP", "JointModelPrismatic"))
-           for j in range(1, model.njoints)):
-        return None
-    pin.framesForwardKinematics(model, data, arm.to_pin(arm.q0))
-    origins = [np.array(data.oMi[j].translation) for j in range(1, model.njoints)]
-    origins.append(np.array(data.oMf[arm.frame_id].translation))
-    radius = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(origins)))
-    return origins[0], radius
-
-
-def beyond_reach(arm: Arm, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, float] | None]:
-    """Which of `positions` (N,3) [m] lie outside the ball of `reach(arm)`: (mask (N,),
-    distance beyond the ball (N,) [m], the ball or None). No IK: a fast, certain refusal.
-    """
-    ball = reach(arm)
-    n = len(positions)
-    if ball is None:
-        return np.zeros(n, dtype=bool), np.zeros(n), None
-    beyond = np.linalg.norm(np.asarray(positions) - ball[0], axis=1) - ball[1]
-    return beyond > ball[1] * 1e-9 + 1e-9, beyond, ball
 
 
 # q0 values outside their limits by more than this factor, which lie within them read as degrees, get "degrees?":

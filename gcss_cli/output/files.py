@@ -87,7 +87,7 @@ def task_arrays(res: Resolved) -> dict[str, np.ndarray]:
         "position": res.path.position, "quat_xyzw": res.path.quat_xyzw, "tangent": res.path.tangent,
         "desired_axis": res.desired_world,
         "kj_bounds": res.kj_bounds if res.kj_bounds is not None else np.full((res.arm.n, 2), np.nan),
-        "lower": res.arm.lower, "upper": res.arm.upper, "velocity_limit": res.arm.velocity_limit,
+        "lower": res.arm.urdf_limits[0], "upper": res.arm.urdf_limits[1], "velocity_limit": res.arm.velocity_limit,
         "timed": np.array(res.path.timed), "mode": np.array(res.mode), "space": np.array(res.space),
         "alpha": np.array(res.alpha), "max_axis_error_deg": np.array(res.verify.max_axis_error_deg),
         "robot": np.array(res.arm.name), "end_effector": np.array(res.arm.frame_name),

@@ -70,7 +70,7 @@ def grid_size(placement: PlacementSection) -> str:
 
 
 def beyond_reach_placements(task: Task, resolved: Resolved) -> list[int]:
-    """Indices of the placements whose moved path leaves the arm's reach (`robots.beyond_reach`,
+    """Indices of the placements whose moved path leaves the arm's reach (`reach.beyond_reach`,
     no IK): the check `gcss validate` makes of a `placement:` section.
     """
     from pydantic import TypeAdapter
