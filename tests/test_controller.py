@@ -374,6 +374,7 @@ controller: {}
 """
 
 
+@pytest.mark.slow
 def test_a_polyline_is_played_on_its_segments_at_rest_at_the_corner(tmp_path, runner):
     """A 90° corner at 0.1 m/s: the played trajectory stops at the corner (q̇ = 0 there) and
     stays on the two segments at every sample (distance to the polyline by Pinocchio FK of
