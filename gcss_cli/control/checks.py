@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from gcss_cli.control.limits import ControllerSettings
-from gcss_cli.control.phases import APPROACH, PHASE_NAMES
+from gcss_cli.control.phases import APPROACH, PHASE_NAMES, RAMP
 from gcss_cli.control.planning import Samples
 from gcss_cli.control.timing import Limits
 from gcss_cli.core.verify import Check
@@ -111,6 +111,10 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
                 fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
                 detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} "
                            f"of {fits:g} s fits (now {task_duration:g} s)")
+                if s.phase[m] == RAMP:
+                    detail += ("; for these waypoints: the worst is on a ramp to or from rest (a corner or an "
+                               "end), which the trajectory problem does not see, so a rerun that moves as fast "
+                               "into the stop may need more")
         out.append(Check(name, ok, worst, 1.0, detail))
     return out
 
