@@ -6,7 +6,8 @@ For each row: the mean axis error without a controller section (the trajectory m
 only the step bounds) and with one (it also knows the controller's velocity, acceleration
 and jerk at the waypoints), the largest |q̇|, |q̈|, |q⃛| over the limits on the path and
 whether the controller checks pass, and the played duration; where a limit check fails, the task
-is run again once at the duration its hint names. Run with `python bench/controller_rows.py`
+is run again once at the duration its hint names. It prints the rows as the markdown table
+docs/controller.md shows. Run with `python bench/controller_rows.py`
 (several minutes) or `python bench/controller_rows.py --hard --count 20 --seed 1` (the 20 tasks
 of `make bench-hard`, about half an hour).
 """
@@ -70,21 +71,26 @@ def played_ratios(task: dict, folder: Path, name: str) -> str:
     st = settings_for(res, t)
     s = played(res, t, data[:, 1:], st)
     on = s.phase != 0
-    return " ".join(f"{float((np.abs(x[on]) / lim).max()):.3f}" for x, lim in
+    return "/".join(f"{float((np.abs(x[on]) / lim).max()):.3f}" for x, lim in
                     ((s.qd, st.v_max), (s.qdd, st.a_max), (s.qddd, st.j_max)))
 
 
-def summary(rep: dict) -> str:
-    """Mean axis error and the controller's limit ratios and verdict of a report."""
-    mean = rep["metrics"]["optimized"]["axis_error_deg"]["mean"]
+def mean_of(rep: dict) -> str:
+    """A report's mean axis error [deg], 3 decimals."""
+    return f"{rep['metrics']['optimized']['axis_error_deg']['mean']:.3f}"
+
+
+def controller_cells(rep: dict) -> list[str]:
+    """v/a/j ratios, the played duration [s] and the controller checks' verdict of a report."""
     checks = {c["name"]: c for c in rep["checks"]}
-    if "controller_velocity" not in checks:
-        return f"{mean:.3f}°"
-    ratios = " ".join(f"{checks[n]['value']:.3f}" for n in LIMITS)
-    failing = [n for n, c in checks.items() if n.startswith("controller_") and not c["passed"]]
-    played = rep.get("controller", {}).get("duration_s", float("nan"))
-    return (f"{mean:.3f}°, v/a/j {ratios}, played {played:.2f} s, "
-            f"{'pass' if not failing else 'FAIL ' + ','.join(failing)}")
+    ratios = "/".join(f"{checks[n]['value']:.3f}" for n in LIMITS)
+    failing = [n.removeprefix("controller_") for n, c in checks.items() if n.startswith("controller_")
+               and not c["passed"]]
+    return [ratios, f"{rep['controller']['duration_s']:.2f}", "pass" if not failing else "FAIL " + ", ".join(failing)]
+
+
+HEADER = ("| row | without: mean [deg] | played v/a/j | with: mean [deg] | v/a/j | played [s] | checks | "
+          "at the hint |\n| --- | ---: | --- | ---: | --- | ---: | --- | --- |")
 
 
 def rows(folder: Path, args: argparse.Namespace) -> list[tuple[str, dict]]:
@@ -111,24 +117,27 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
+    print(HEADER, flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for k, (label, task) in enumerate(rows(folder, args)):
             task.pop("simulate", None)
             plain = run(task, folder, f"row{k}")
             if "error" in plain:
-                print(f"{label}: skipped ({plain['error']})", flush=True)
+                print(f"| {label} | skipped: {plain['error']} |||||||", flush=True)
                 continue
             played = run(with_controller(task), folder, f"row{k}c")
-            line = (f"{label}: without controller {summary(plain)} (played: v/a/j "
-                    f"{played_ratios(task, folder, f'row{k}')}); with {summary(played)}")
+            cells = [label, mean_of(plain), played_ratios(task, folder, f"row{k}"), mean_of(played),
+                     *controller_cells(played), ""]
             hint = next((re.search(r"of ([0-9.]+) s fits", c["detail"]) for c in played["checks"]
                          if c["name"] in LIMITS and not c["passed"]), None)
             if hint:
-                again = {**with_controller(task), "trajectory": {**task["trajectory"],
-                                                                  "duration": float(hint.group(1))}}
-                line += f"; at the hinted {hint.group(1)} s: {summary(run(again, folder, f'row{k}h'))}"
-            print(line, flush=True)
+                again = run({**with_controller(task), "trajectory": {**task["trajectory"],
+                                                                      "duration": float(hint.group(1))}},
+                            folder, f"row{k}h")
+                ratios, _, verdict = controller_cells(again)
+                cells[-1] = f"{hint.group(1)} s: {mean_of(again)}°, {ratios}, {verdict}"
+            print("| " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":
