@@ -108,12 +108,11 @@ def hold_pose(res: Resolved, task: Task, s: Samples, rate_hz: float) -> Samples:
     position, rotation = targets(res, task, s.waypoint[on])
     q = s.q.copy()
     q[on] = _onto_pose(res, s.q[on], position, rotation)
-    dt = 1.0 / rate_hz
-    d1 = np.gradient(q - s.q, dt, axis=0) if len(q) > 1 else np.zeros_like(q)
-    d2 = np.gradient(d1, dt, axis=0) if len(q) > 1 else np.zeros_like(q)
-    d3 = np.gradient(d2, dt, axis=0) if len(q) > 1 else np.zeros_like(q)
     # the correction is a function of the planned state and of the target, both at rest where
     # the plan is: its derivatives vanish there (the differences would show the stencil's error)
-    rest = ~(s.qd.any(axis=1) | s.qdd.any(axis=1) | s.qddd.any(axis=1))
-    d1[rest], d2[rest], d3[rest] = 0.0, 0.0, 0.0
-    return replace(s, q=q, qd=s.qd + d1, qdd=s.qdd + d2, qddd=s.qddd + d3)
+    rest: np.ndarray = np.asarray(~(s.qd.any(axis=1) | s.qdd.any(axis=1) | s.qddd.any(axis=1)))
+    derivatives, d = [], q - s.q
+    for _ in range(3):
+        d = np.gradient(d, 1.0 / rate_hz, axis=0) if len(d) > 1 else np.zeros_like(d)
+        derivatives.append(np.where(rest[:, None], 0.0, d))
+    return replace(s, q=q, qd=s.qd + derivatives[0], qdd=s.qdd + derivatives[1], qddd=s.qddd + derivatives[2])
