@@ -4,8 +4,10 @@ limits, USER_LIMITS).
 
 For each row: the mean axis error without a controller section (the trajectory method knows
 only the step bounds) and with one (it also knows the controller's velocity, acceleration
-and jerk at the waypoints), the largest |q̇|, |q̈|, |q⃛| over the limits on the path and
-whether the controller checks pass, and the played duration; where a limit check fails, the task
+and jerk at the waypoints); without, the waypoints' finite differences over the trajectory
+problem's bounds on them; with, the largest |q̇|, |q̈|, |q⃛| over the limits as played, the
+stretch the waypoints' timing needs (`controller_waypoint_timing`), the played duration and
+whether the controller checks pass; where a limit check fails, the task
 is run again once at the duration its hint names. It prints the rows as the markdown table
 docs/controller.md shows. Run with `python bench/controller_rows.py`
 (several minutes) or `python bench/controller_rows.py --hard --count 20 --seed 1` (the 20 tasks
@@ -56,23 +58,22 @@ def run(task: dict, folder: Path, name: str) -> dict:
     return json.loads((out / "report.json").read_text())
 
 
-def played_ratios(task: dict, folder: Path, name: str) -> str:
-    """The largest |q̇|, |q̈|, |q⃛| over the limits when the run `name` (made without a
-    controller section) is played by the controller stage: did that trajectory meet them?"""
+def waypoint_ratios(task: dict, folder: Path, name: str) -> str:
+    """The waypoints' largest finite-difference velocity, acceleration (its curvature too) and jerk
+    over the trajectory problem's bounds (`difference_limits`) for the run `name`, made without
+    a controller section: did that trajectory keep them?"""
 
     from gcss_cli.api.pipeline import load_and_resolve
-    from gcss_cli.control.controller import played
-    from gcss_cli.control.limits import settings_for
+    from gcss_cli.core.sweep import difference_limits
 
     path = folder / f"{name}_played.yaml"
     path.write_text(yaml.safe_dump(with_controller(task)))
-    t, _, res = load_and_resolve(path)
-    data = np.loadtxt(folder / name / "joints.csv", delimiter=",", skiprows=1)
-    st = settings_for(res, t)
-    s = played(res, t, data[:, 1:], st)
-    on = s.phase != 0
-    return "/".join(f"{float((np.abs(x[on]) / lim).max()):.3f}" for x, lim in
-                    ((s.qd, st.v_max), (s.qdd, st.a_max), (s.qddd, st.j_max)))
+    _, _, res = load_and_resolve(path)
+    q = np.loadtxt(folder / name / "joints.csv", delimiter=",", skiprows=1)[:, 1:]
+    worst = dict.fromkeys((1, 2, 3), 0.0)
+    for d in difference_limits(res):
+        worst[d.degree] = max(worst[d.degree], float((np.abs(d.values(q)) / d.bound).max(initial=0.0)))
+    return "/".join(f"{worst[k]:.3f}" for k in (1, 2, 3))
 
 
 def mean_of(rep: dict) -> str:
@@ -81,16 +82,19 @@ def mean_of(rep: dict) -> str:
 
 
 def controller_cells(rep: dict) -> list[str]:
-    """v/a/j ratios, the played duration [s] and the controller checks' verdict of a report."""
+    """The played v/a/j ratios, the stretch the waypoints' timing needs, the played duration [s]
+    and the controller checks' verdict of a report."""
     checks = {c["name"]: c for c in rep["checks"]}
     ratios = "/".join(f"{checks[n]['value']:.3f}" for n in LIMITS)
     failing = [n.removeprefix("controller_") for n, c in checks.items() if n.startswith("controller_")
                and not c["passed"]]
-    return [ratios, f"{rep['controller']['duration_s']:.2f}", "pass" if not failing else "FAIL " + ", ".join(failing)]
+    return [ratios, f"{checks['controller_waypoint_timing']['value']:.3f}", f"{rep['controller']['duration_s']:.2f}",
+            "pass" if not failing else "FAIL " + ", ".join(failing)]
 
 
-HEADER = ("| row | without: mean [deg] | played v/a/j | with: mean [deg] | v/a/j | played [s] | checks | "
-          "at the hint |\n| --- | ---: | --- | ---: | --- | ---: | --- | --- |")
+HEADER = ("| row | without: mean [deg] | waypoints' v/a/j | with: mean [deg] | played v/a/j | "
+          "waypoints need | played [s] | checks | at the hint |\n"
+          "| --- | ---: | --- | ---: | --- | ---: | ---: | --- | --- |")
 
 
 def rows(folder: Path, args: argparse.Namespace) -> list[tuple[str, dict]]:
@@ -127,16 +131,17 @@ def main() -> None:
                 print(f"| {label} | skipped: {plain['error']} |||||||", flush=True)
                 continue
             played = run(with_controller(task), folder, f"row{k}c")
-            cells = [label, mean_of(plain), played_ratios(task, folder, f"row{k}"), mean_of(played),
+            cells = [label, mean_of(plain), waypoint_ratios(task, folder, f"row{k}"), mean_of(played),
                      *controller_cells(played), ""]
             hint = next((re.search(r"of ([0-9.]+) s fits", c["detail"]) for c in played["checks"]
-                         if c["name"] in LIMITS and not c["passed"]), None)
+                         if c["name"].startswith("controller_") and not c["passed"]
+                         and re.search(r"of ([0-9.]+) s fits", c["detail"])), None)
             if hint:
                 again = run({**with_controller(task), "trajectory": {**task["trajectory"],
                                                                       "duration": float(hint.group(1))}},
                             folder, f"row{k}h")
-                ratios, _, verdict = controller_cells(again)
-                cells[-1] = f"{hint.group(1)} s: {mean_of(again)}°, {ratios}, {verdict}"
+                ratios, need, _, verdict = controller_cells(again)
+                cells[-1] = f"{hint.group(1)} s: {mean_of(again)}°, {ratios}, needs {need}, {verdict}"
             print("| " + " | ".join(cells) + " |", flush=True)
 
 

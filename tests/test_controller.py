@@ -180,19 +180,20 @@ controller: {{acceleration_limit: [4, 4, 4, 4, 4, 4], jerk_limit: [40, 40, 40, 4
 @pytest.mark.slow
 def test_too_short_duration_names_the_one_that_fits_and_that_one_passes(tmp_path, runner):
     """A full 5 cm circle in 1 s: the UR5 (6 components held, so the waypoints are the IK's)
-    needs more than 4 rad/s²; the named duration passes."""
+    needs more than 4 rad/s² at the task's timing (the played motion may pass, ramping from rest
+    slowly enough, but the waypoints do not keep the task's timing); the named duration passes."""
     task = tmp_path / "fast.yaml"
     task.write_text(UR5_CIRCLE.format(duration=1.0))
     r = invoke(runner, "optimize", task, "-o", tmp_path / "fast", "--no-plots", "--no-recording")
     assert r.exit_code == 1, r.stdout + r.stderr
     rep = json.loads((tmp_path / "fast" / "report.json").read_text())
-    check = next(c for c in rep["checks"] if c["name"] == "controller_acceleration")
+    check = next(c for c in rep["checks"] if c["name"] == "controller_waypoint_timing")
     assert not check["passed"] and check["value"] > 1
     fits = float(re.search(r"trajectory\.duration of ([0-9.]+) s fits",
                            check["detail"]).group(1))
     # the export refuses the failing folder, naming the check, and writes it with --force
     e = invoke(runner, "export", tmp_path / "fast", "--ros2", tmp_path / "fast.mcap")
-    assert e.exit_code == 1 and "controller_acceleration" in e.stderr and "--force" in e.stderr
+    assert e.exit_code == 1 and "controller_waypoint_timing" in e.stderr and "--force" in e.stderr
     assert not (tmp_path / "fast.mcap").exists()
     e = invoke(runner, "export", tmp_path / "fast", "--ros2", tmp_path / "fast.mcap", "--force")
     assert e.exit_code == 0 and (tmp_path / "fast.mcap").is_file(), e.stdout + e.stderr
@@ -306,6 +307,33 @@ def test_approach_is_a_jerk_limited_rest_to_rest_move():
     assert 1.5 <= seg.duration <= (1.5 + 2 * 2.0 / 40.0) / PLAN_MARGIN + 1e-9  # two filters of width a/j
     assert np.all(phase == 0)
 
+
+def test_a_piece_too_short_for_its_ramps_is_played_slower_within_the_limits():
+    """A timed piece of 0.2 s at 0.9 of the velocity limit: starting from rest within the
+    acceleration limit takes at least 0.9·v/a = 0.45 s, more than the piece, so its ramps from
+    and to rest cannot be kept apart. Played, it still starts and ends at rest on its end
+    configurations, passes its waypoints in order, and stays within every limit (finite
+    differences of q)."""
+    from gcss_cli.control.planning import timed_path
+    from gcss_cli.control.timing import Limits
+
+    lim = Limits(np.ones(2), np.full(2, 2.0), np.full(2, 40.0))
+    t = np.linspace(0.0, 0.2, 5)
+    q = np.outer(t, [0.9, -0.45])  # 0.9 rad/s on the first joint
+    seg = timed_path(t, q, lim, 1e-4)
+    h = 1e-4
+    tau = np.arange(0.0, seg.duration + h, h)
+    qs, qd, qdd, _, _, _ = seg.evaluate(tau)
+    assert np.allclose(qs[0], q[0], atol=1e-12) and np.allclose(qs[-1], q[-1], atol=1e-9)
+    assert np.abs(qd[[0, -1]]).max() < 1e-9 and np.abs(qdd[[0, -1]]).max() < 1e-6
+    ext = np.vstack([qs[:1]] * 3 + [qs] + [qs[-1:]] * 3)
+    v = np.diff(ext, axis=0) / h
+    a = np.diff(v, axis=0) / h
+    j = np.diff(a, axis=0) / h
+    assert np.all(np.abs(v) <= lim.v * 1.001) and np.all(np.abs(a) <= lim.a * 1.001)
+    assert np.all(np.abs(j) <= lim.j * 1.001)
+    assert seg.duration > 0.45 and np.all(np.diff(seg.waypoint_times) > 0)
+    assert np.allclose(seg.evaluate(seg.waypoint_times)[0], q, atol=1e-6)  # each waypoint at its time
 
 @pytest.mark.slow
 def test_simulate_plays_the_controller_trajectory(tmp_path, runner):

@@ -83,6 +83,23 @@ def test_the_bounds_hold_the_played_splines_acceleration_at_interior_waypoints()
     assert worst <= 1.0
 
 
+def test_the_stretch_the_waypoints_need_brings_every_row_to_its_bound():
+    """A random timed path too fast for its bounds: `difference_need` names c > 1, and the same
+    waypoints at the times stretched by c have their largest row exactly at its bound (the
+    velocity row scales as 1/c, the acceleration and its curvature as 1/c², the jerk as 1/c³);
+    stretched by 0.99 c, some row is over."""
+    from gcss_cli.core.sweep import difference_limits, difference_need
+
+    rng = np.random.default_rng(5)
+    t = np.concatenate([[0.0], np.cumsum(rng.uniform(0.05, 0.1, 11))])
+    q = np.cumsum(rng.normal(size=(12, 3)), axis=0)
+    c, k, row, joint = difference_need(difference_limits(_resolved(t, 1.0, 2.0, 30.0, n=3)), q)
+    assert c > 1.0 and k >= 0 and 0 <= row < 12 and 0 <= joint < 3
+    for scale, expect in ((c, 1.0), (0.99 * c, None)):
+        again = difference_need(difference_limits(_resolved(scale * t, 1.0, 2.0, 30.0, n=3)), q)[0]
+        assert (np.isclose(again, expect, rtol=1e-9) if expect else again > 1.0)
+
+
 def _csv_task(tmp_path, name: str, duration: float) -> object:
     """A new user's timed Panda task: 80 CSV rows over `duration` s (30 cm along y, smooth
     start and stop), the major axis across the motion, `controller: {}`; one global search."""
@@ -111,7 +128,8 @@ def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path
     r = invoke(runner, "optimize", _csv_task(tmp_path, "first", 8.0), "-o", out, "--no-plots", "--no-recording")
     assert r.exit_code in (0, 1), r.stdout + r.stderr
     failing = [c for c in _controller_checks(out).values() if not c["passed"]]
-    limits = [c for c in failing if c["name"] in ("controller_velocity", "controller_acceleration", "controller_jerk")]
+    limits = [c for c in failing if c["name"] in ("controller_velocity", "controller_acceleration", "controller_jerk",
+                                                  "controller_waypoint_timing")]
     assert len(limits) == len(failing), [c["detail"] for c in failing]  # only the timing can be at fault
     if limits:
         hint = re.search(r"of ([0-9.]+) s fits", limits[0]["detail"])
@@ -122,4 +140,4 @@ def test_a_timed_csv_path_passes_the_controller_checks_or_its_hint_does(tmp_path
         assert r.exit_code in (0, 1), r.stdout + r.stderr
     checks = _controller_checks(out)
     assert all(c["passed"] for c in checks.values()), [c["detail"] for c in checks.values() if not c["passed"]]
-    assert {"controller_velocity", "controller_acceleration", "controller_jerk"} <= set(checks)
+    assert {"controller_velocity", "controller_acceleration", "controller_jerk", "controller_waypoint_timing"} <= set(checks)

@@ -10,9 +10,10 @@ import math
 import numpy as np
 
 from gcss_cli.control.limits import ControllerSettings
-from gcss_cli.control.phases import APPROACH, PHASE_NAMES, RAMP
+from gcss_cli.control.phases import APPROACH, PHASE_NAMES
 from gcss_cli.control.planning import Samples
 from gcss_cli.control.timing import Limits
+from gcss_cli.core.sweep import DifferenceLimit, difference_need
 from gcss_cli.core.verify import Check
 from gcss_cli.task.path import PathKeys, path_keys
 
@@ -108,15 +109,56 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
             samples = int(over.any(axis=1).sum())
             detail += f"; {samples} samples over"
             if task_duration is not None and need is not None and (s.phase[over.any(axis=1)] != APPROACH).any():
-                fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
-                detail += (f"; the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} "
-                           f"of {fits:g} s fits (now {task_duration:g} s)")
-                if s.phase[m] == RAMP:
-                    detail += ("; for these waypoints: the worst is on a ramp to or from rest (a corner or an "
-                               "end), which the trajectory problem does not see, so a rerun that moves as fast "
-                               "into the stop may need more")
+                detail += "; " + _duration_hint(need, task_duration, duration_key)
         out.append(Check(name, ok, worst, 1.0, detail))
     return out
+
+
+def _duration_hint(need: float, task_duration: float, duration_key: str) -> str:
+    """'the waypoints' timing needs 1.3× more time: a duration of 5.2 s fits (now 4 s)'."""
+    fits = math.ceil(task_duration * max(need, 1.0) * DURATION_SLACK * 100) / 100
+    return (f"the waypoints' timing needs {max(need, 1.0):.3g}× more time: a {duration_key} of {fits:g} s fits "
+            f"(now {task_duration:g} s)")
+
+
+def _row_name(d: DifferenceLimit) -> str:
+    """What a finite-difference row bounds, for the detail."""
+    return {1: "velocity", 2: "acceleration" if d.order == 2 else "acceleration's curvature", 3: "jerk"}[d.degree]
+
+
+def waypoint_timing_check(limits: list[DifferenceLimit], q: np.ndarray, joint_names: list[str],
+                          task_duration: float, need: float, keys: PathKeys | None = None) -> Check:
+    """The waypoints at the task's times within the trajectory problem's bounds on their finite
+    differences (`controller_waypoint_timing`; `core.sweep.difference_limits`: shares of the
+    velocity, acceleration and jerk limits, no row across a corner).
+
+    The played motion ramps from and to rest at the path's ends and corners as slowly as the
+    limits need (a ramp may take a whole short piece), so its samples alone would pass a path
+    whose timing is too fast everywhere by playing it slower. Between the stops the arm keeps
+    the task's timing, and these bounds are what keeps the spline there within the limits; a
+    longer duration scales them (`difference_need`), which is what the hint relies on.
+
+    Args:
+        limits: the difference bounds of the resolved task.
+        q: (N, n) the waypoints [rad].
+        joint_names: the joints' names, for the detail.
+        task_duration: the path's duration [s].
+        need: the stretch the hint names (the largest of this check's and the played samples').
+        keys: the path's task keys the hint names.
+
+    Returns:
+        The check on the stretch the waypoints need (limit 1).
+    """
+    value, k, row, j = difference_need(limits, q)
+    if k < 0:
+        return Check("controller_waypoint_timing", True, 0.0, 1.0, "no finite-difference bounds (too few waypoints)")
+    d = limits[k]
+    detail = (f"largest stretch the waypoints' {_row_name(d)} needs: {value:.3g} ({joint_names[j]}, waypoints "
+              f"{row}–{row + d.order})")
+    ok = value <= 1.0 + RATIO_TOL
+    if not ok:
+        detail += "; " + _duration_hint(need, task_duration, (keys or path_keys(None)).duration)
+    return Check("controller_waypoint_timing", ok, value, 1.0, detail)
 
 
 def pose_checks(s: Samples, position_error_m: np.ndarray, rotation_error_rad: np.ndarray,

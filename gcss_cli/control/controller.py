@@ -20,12 +20,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gcss_cli.control.checks import joint_limit_check, limit_checks, pose_checks, timing_need
+from gcss_cli.control.checks import (
+    joint_limit_check,
+    limit_checks,
+    pose_checks,
+    timing_need,
+    waypoint_timing_check,
+)
 from gcss_cli.control.hold import corner_stops, hold_pose, holder
 from gcss_cli.control.limits import ControllerSettings, settings_for
 from gcss_cli.control.phases import APPROACH
 from gcss_cli.control.planning import ControllerFailure, Samples, plan
 from gcss_cli.control.targets import evaluate_samples, sample_kj
+from gcss_cli.core.sweep import difference_limits, difference_need
 from gcss_cli.core.verify import LIMIT_TOL, Check
 from gcss_cli.task.path import path_keys
 
@@ -119,13 +126,17 @@ def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> 
         raise GcssError(str(e), field="controller") from None
     perr, rerr, axis = evaluate_samples(res, task, s, kj)
     v = res.verify
-    timed = res.path.timed
-    checks = limit_checks(s, settings, list(res.arm.joint_names),
-                          float(res.path.t[-1] - res.path.t[0]) if timed else None,
-                          timing_need(s, settings.limits) if timed else None,
-                          keys=path_keys(task.trajectory))
-    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q,
-                          keys=path_keys(task.trajectory))
-    checks.append(joint_limit_check(s, *res.arm.urdf_limits, list(res.arm.joint_names), LIMIT_TOL))
+    keys = path_keys(task.trajectory)
+    names = list(res.arm.joint_names)
+    if res.path.timed:
+        duration = float(res.path.t[-1] - res.path.t[0])
+        rows = difference_limits(res)
+        need = max(timing_need(s, settings.limits), difference_need(rows, q)[0])
+        checks = limit_checks(s, settings, names, duration, need, keys=keys)
+        checks.append(waypoint_timing_check(rows, q, names, duration, need, keys))
+    else:
+        checks = limit_checks(s, settings, names, keys=keys)
+    checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q, keys=keys)
+    checks.append(joint_limit_check(s, *res.arm.urdf_limits, names, LIMIT_TOL))
     kj_samples = sample_kj(s, kj) if np.ndim(kj) == 2 else None
     return ControllerResult(settings, s, perr, rerr, axis, checks, v.max_position_error_m, kj_samples)

@@ -35,6 +35,7 @@ GRID_SLACK = 0.01
 WINDOW_FACTORS = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
 # ramp filter widths tried for a timed path: RAMP_MIN_S [s], growing by RAMP_GROWTH
 RAMP_MIN_S, RAMP_GROWTH = 1e-3, 1.25
+RAMP_MAX_FACTOR = 20.0  # the widest ramp filter tried, as a multiple of the piece's task duration
 GRID_PER_WAYPOINT = 8  # toppra grid points per waypoint interval
 
 
@@ -266,8 +267,9 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
 
     With `rest_to_rest`, the path's clock (the task's time) starts and ends at rest through two
     moving averages of width w (`timing.ramped`): ṡ rises from 0 to 1 over 2w with bounded s⃛,
-    w the smallest that keeps the ramps within the limits; between the ramps the task's timing
-    is kept.
+    w the smallest that keeps the ramps within the limits (up to RAMP_MAX_FACTOR times the
+    duration); between the ramps the task's timing is kept. A piece too short for two ramps of
+    that width is played slower throughout (the ramps meet).
 
     Args:
         t: (N,) the waypoints' times [s] (shifted to start at 0).
@@ -292,7 +294,8 @@ def timed_path(t: np.ndarray, q: np.ndarray, limits: Limits, step: float, rest_t
     geometry = _spline_geometry(CubicSpline(knots, q_knots, bc_type="not-a-knot"), duration)
     base = profile(np.array([0.0, duration]), np.array([[1.0], [0.0]]), pad=1.0 + duration)
     if rest_to_rest:
-        windows = [RAMP_MIN_S * RAMP_GROWTH**k for k in range(200) if RAMP_MIN_S * RAMP_GROWTH**k <= duration]
+        widest = RAMP_MAX_FACTOR * duration
+        windows = [RAMP_MIN_S * RAMP_GROWTH**k for k in range(200) if RAMP_MIN_S * RAMP_GROWTH**k <= widest]
         clock = ramped(base, duration, geometry, limits, windows, step, PLAN_MARGIN)
     else:
         clock = Clock(base, duration, ())

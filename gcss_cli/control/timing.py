@@ -171,13 +171,18 @@ def ramped(p: PPoly, base_duration: float, geometry: Geometry, limits: Limits, w
     of equal width w: the smallest w in `windows` (ascending) whose ramps (ṡ < 1: the first and last
     2w [s]) stay within `margin` of every limit, else the one whose ramps need the least stretch;
     the task's timing between the ramps is kept (no stretch).
+
+    A ramp's own acceleration q' s̈ falls as 1/w and its jerk as 1/w², and once w exceeds the
+    piece's duration T, ṡ ≤ T/w everywhere: a wide enough w fits any piece. Where 2w exceeds half the played duration the two ramps meet
+    (the whole piece is checked): the piece never reaches the task's speed, it is played slower
+    throughout, still rest to rest (a short piece between two stops).
     """
     best, best_need = None, math.inf
     for w in windows:
-        if w > 0.5 * base_duration:
-            break
         clock = Clock(p, base_duration, (w, w))
-        r = peak_ratios(geometry, clock, limits, step, [(0.0, 2 * w), (clock.duration - 2 * w, clock.duration)])
+        ramps = [(0.0, 2 * w), (clock.duration - 2 * w, clock.duration)] if 4 * w < clock.duration \
+            else [(0.0, clock.duration)]
+        r = peak_ratios(geometry, clock, limits, step, ramps)
         if (r <= margin).all():
             return clock
         if need(r) < best_need:

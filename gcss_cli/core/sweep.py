@@ -137,12 +137,15 @@ MARGINS = DifferenceMargins()
 class DifferenceLimit:
     """|Σ_m coeff[r, m] q_{r+m}| ≤ bound per joint for every row r: a finite-difference quantity
     over `order` + 1 consecutive waypoints (2: the central velocity [rad/s] or the acceleration
-    [rad/s²], 3: the jerk [rad/s³], 4: the acceleration's curvature [rad/s²]).
+    [rad/s²], 3: the jerk [rad/s³], 4: the acceleration's curvature [rad/s²]), a time derivative
+    of `degree` (1 velocity, 2 acceleration, 3 jerk: stretching the path's times by c divides
+    its values by c^degree).
     """
 
     order: int
     coeff: np.ndarray  # (N − order, order + 1)
     bound: np.ndarray  # (n,)
+    degree: int = 1
 
     def values(self, q: np.ndarray) -> np.ndarray:
         """(N − order, n) the finite differences of q (N, n)."""
@@ -167,20 +170,20 @@ def difference_limits(res: Resolved, margins: DifferenceMargins = MARGINS) -> li
     acc[:, 1:] += v[1:] / half[:, None]
     span = (h[:-1] + h[1:])[:, None]  # the velocity at waypoints 1..N−2, central differences
     central = np.hstack([-1.0 / span, np.zeros_like(span), 1.0 / span])
-    out = [DifferenceLimit(2, central, margins.velocity * res.arm.velocity_limit),
-           DifferenceLimit(2, acc, margins.acceleration * res.motion_limits[0])]
+    out = [DifferenceLimit(2, central, margins.velocity * res.arm.velocity_limit, 1),
+           DifferenceLimit(2, acc, margins.acceleration * res.motion_limits[0], 2)]
     if res.path.n >= 5:  # the curvature of d at waypoints 2..N−3: λ d_{k−1} − d_k + μ d_{k+1}
         lam = h[1:-2] / (h[1:-2] + h[2:-1])
         curve = np.zeros((len(acc) - 2, 5))
         curve[:, :3] += lam[:, None] * acc[:-2]
         curve[:, 1:4] -= acc[1:-1]
         curve[:, 2:] += (1.0 - lam)[:, None] * acc[2:]
-        out.append(DifferenceLimit(4, curve, (1.0 - margins.acceleration) * res.motion_limits[0]))
+        out.append(DifferenceLimit(4, curve, (1.0 - margins.acceleration) * res.motion_limits[0], 2))
     if res.path.n >= 4:
         jerk = np.zeros((len(acc) - 1, 4))
         jerk[:, :3] -= acc[:-1] / h[1:-1, None]
         jerk[:, 1:] += acc[1:] / h[1:-1, None]
-        out.append(DifferenceLimit(3, jerk, margins.jerk * res.motion_limits[1]))
+        out.append(DifferenceLimit(3, jerk, margins.jerk * res.motion_limits[1], 3))
     return [_off_corners(d, res.path.corners) for d in out]
 
 
@@ -195,7 +198,7 @@ def _off_corners(d: DifferenceLimit, corners: np.ndarray) -> DifferenceLimit:
     start = np.arange(len(d.coeff), dtype=float)
     inside = (start[:, None] < corners[None, :] - 1e-6) & (corners[None, :] < start[:, None] + d.order - 1e-6)
     across: np.ndarray = np.asarray(inside.any(axis=1))
-    return DifferenceLimit(d.order, np.where(across[:, None], 0.0, d.coeff), d.bound)
+    return DifferenceLimit(d.order, np.where(across[:, None], 0.0, d.coeff), d.bound, d.degree)
 
 
 def difference_matrix(limits: list[DifferenceLimit], n: int) -> tuple[csr_matrix, np.ndarray] | None:
@@ -220,6 +223,21 @@ def difference_ratio(res: Resolved, q: np.ndarray) -> float:
     """The largest finite-difference acceleration or jerk of q (N, n) over its bound (0 without)."""
     return max((float((np.abs(d.values(q)) / d.bound).max(initial=0.0)) for d in difference_limits(res)),
                default=0.0)
+
+
+def difference_need(limits: list[DifferenceLimit], q: np.ndarray) -> tuple[float, int, int, int]:
+    """The uniform stretch of the path's times that brings every finite difference of q (N, n)
+    within its bound: c = max over rows of (|value|/bound)^(1/degree) (≤ 1: it fits as it is),
+    and where it is largest: (c, the index into `limits`, the row's first waypoint, the joint);
+    (0, −1, −1, −1) without rows.
+    """
+    best = (0.0, -1, -1, -1)
+    for k, d in enumerate(limits):
+        ratio = (np.abs(d.values(q)) / d.bound) ** (1.0 / d.degree)
+        if ratio.size and float(ratio.max()) > best[0]:
+            r, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            best = (float(ratio[r, j]), k, int(r), int(j))
+    return best
 
 
 def difference_box(limits: list[DifferenceLimit], i: int, q: np.ndarray, known: np.ndarray, lo: np.ndarray,
