@@ -110,6 +110,8 @@ def test_axis_turn_is_the_major_axis_derivative_by_finite_differences(xarm):
 
 
 def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm):
+    """λ1/λ2 at every waypoint in the summary; the check `major_ratio` by default at the ratio the
+    exact-axis conditions ask, passing just below the ratio found and failing just above it."""
     from dataclasses import replace
 
     from gcss_cli.core.verify import verify
@@ -119,13 +121,14 @@ def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm
     js = batch.BatchKinematics(xarm.arm)(q[:1]).jv[:, batch.select_rows(xarm.sel)]
     ratio = float(ellipse.major_ratio(ellipse.decompose(ellipse.compliance(js, XARM_KJ)))[0])
     ver = verify(xarm, q, XARM_KJ)
-    assert "major_ratio" not in [c.name for c in ver.checks]  # not asked: not checked
-    summary = ver.evaluation.summary()["major_ratio"]  # but reported at every waypoint
+    summary = ver.evaluation.summary()["major_ratio"]  # reported at every waypoint
     assert summary["per_waypoint"][0] == pytest.approx(ratio, rel=1e-9) and len(summary["per_waypoint"]) == len(q)
-    for limit, passed in ((ratio * 0.99, True), (ratio * 1.01, False)):
+    for limit, passed in ((max(1.0, ratio * 0.99), True), (ratio * 1.01, False)):
         res = replace(xarm, verify=xarm.verify.model_copy(update={"min_major_ratio": limit}))
         check = next(c for c in verify(res, q, XARM_KJ).checks if c.name == "major_ratio")
         assert check.passed is passed and check.value == pytest.approx(ratio, rel=1e-9)
+    default = next(c for c in ver.checks if c.name == "major_ratio")
+    assert default.limit == ellipse.MAJOR_RATIO and default.passed is (ratio >= ellipse.MAJOR_RATIO)
 
 
 @pytest.mark.slow

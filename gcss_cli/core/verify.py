@@ -71,8 +71,7 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     val, i = _worst(ev.axis_error_deg)
     checks.append(Check("axis_error_deg", val <= v.max_axis_error_deg, val, v.max_axis_error_deg,
                         f"worst at waypoint {i}"))
-    if v.min_major_ratio is not None and ev.major_ratio is not None and ev.stiffness.shape[1] == 3 \
-            and res.mode == "along":
+    if ev.major_ratio is not None and ev.stiffness.shape[1] == 3 and res.mode == "along":
         i = int(np.argmin(ev.major_ratio))
         val = float(ev.major_ratio[i])
         checks.append(Check("major_ratio", val >= v.min_major_ratio, val, v.min_major_ratio,

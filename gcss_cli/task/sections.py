@@ -202,9 +202,10 @@ class Verify(Strict):
     max_axis_error_deg: Float = Field(1.0, ge=0)
     max_position_error_m: Float = Field(1e-4, gt=0)
     max_orientation_error_rad: Float = Field(1e-3, gt=0)
-    min_major_ratio: Float | None = Field(None, ge=1, description="3-D ellipsoid along the motion: the least "
-                                                                   "λ1/λ2 (largest over second-largest stiffness) "
-                                                                   "at every waypoint; default not checked")
+    min_major_ratio: Float = Field(1.01, ge=1, description="3-D ellipsoid along the motion: the least λ1/λ2 "
+                                                            "(largest over second-largest stiffness) at every "
+                                                            "waypoint, so the major axis is distinct; the ratio the "
+                                                            "exact-axis conditions ask (1 accepts any)")
 
 
 class Controller(Strict):
