@@ -49,6 +49,32 @@ class Distance:
     normal: np.ndarray
 
 
+@dataclass(frozen=True)
+class Known:
+    """Lower bounds of the pairs' signed distances (M, pairs) [m] at configurations q (M,n)
+    [rad] (exact where computed), carried with samples that move on (`Clearance.clear_known`):
+    where each side's points move by at most δ_a, δ_b (`SphereBounds.geometry_point_reach`
+    · |Δq|), a pair's distance falls by at most δ_a + δ_b.
+    """
+
+    q: np.ndarray
+    lower: np.ndarray
+
+    def take(self, rows: np.ndarray) -> Known:
+        """The rows `rows` (indices or a mask)."""
+        return Known(self.q[rows], self.lower[rows])
+
+    @staticmethod
+    def none(q: np.ndarray, pairs: int) -> Known:
+        """Nothing known at configurations q (M,n) of `pairs` pairs."""
+        return Known(np.array(q, dtype=float), np.full((len(q), pairs), -np.inf))
+
+    @staticmethod
+    def stack(parts: Sequence[Known]) -> Known:
+        """The rows of `parts`, one after the other."""
+        return Known(np.vstack([p.q for p in parts]), np.vstack([p.lower for p in parts]))
+
+
 class Clearance:
     """The arm's clearance to a scene and to itself (see the module's docstring).
 
@@ -286,26 +312,47 @@ class Clearance:
         (M,) bool: the bounding spheres batched, the mounting plane against the hulls'
         vertices, coal only for the other pairs whose spheres come that close.
         """
+        return self.clear_known(qs, tol)[0]
+
+    def clear_known(self, qs: np.ndarray, tol: float = 0.0, known: Known | None = None) -> tuple[np.ndarray, Known]:
+        """`clear`, for configurations that moved on from others whose pair distances are
+        known: a pair is certainly far enough apart where its known bound at the earlier
+        configuration less how far its points can have moved since (`Known`) is, so coal runs
+        only where neither that nor the bounding spheres say so (the same answer as `clear`).
+
+        Args:
+            qs: the configurations (M,n) [rad].
+            tol: how far below the margin a pair may come [m].
+            known: the pairs' distance bounds at earlier configurations, one a row of qs; None: none.
+
+        Returns:
+            (which keep the margin (M,) bool, the pairs' distance bounds at qs: exact where coal
+            or the plane's vertices gave them).
+        """
         m = len(qs)
         ok = np.ones(m, dtype=bool)
         if not self.pairs or not m:
-            return ok
+            return ok, Known(np.array(qs, dtype=float), np.full((m, len(self.pairs)), -np.inf))
         rot, pos = self._kin.joint_placements(qs)
         limit = self.margin - tol
-        bounds = self._spheres.bounds(rot, pos)
+        lower = np.array(self._spheres.bounds(rot, pos))
+        reach = self._spheres.geometry_point_reach
+        if known is not None and reach is not None:  # each side's points moved by at most reach·|Δq|
+            moved = np.abs(qs - known.q) @ reach.T  # (M, geometries)
+            np.maximum(lower, known.lower - moved[:, self._a] - moved[:, self._b], out=lower)
         for k, (a, b) in enumerate(self.pairs):
             ga, gb = self.geometries[a], self.geometries[b]
-            lb = bounds[:, k]
-            close = np.flatnonzero(ok & (lb < limit))
+            close = np.flatnonzero(ok & (lower[:, k] < limit))
             if not close.size:
                 continue
             if gb.normal is not None and ga.points is not None:  # a hull's distance to a plane: its lowest vertex
                 up = rot[close, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
-                low = (ga.points @ up.T).min(axis=0) + pos[close, ga.joint] @ gb.normal - gb.offset
-                ok[close] = low >= limit
-                continue
-            ok[close] = self._pair_distances(rot[close], pos[close], a, b) >= limit
-        return ok
+                d = (ga.points @ up.T).min(axis=0) + pos[close, ga.joint] @ gb.normal - gb.offset
+            else:
+                d = self._pair_distances(rot[close], pos[close], a, b)
+            lower[close, k] = d
+            ok[close] = d >= limit
+        return ok, Known(np.array(qs, dtype=float), lower)
 
     def _pair_distances(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> np.ndarray:
         """Signed distances (M,) [m] of geometries a and b for joint frames (M,J,3,3), (M,J,3):
@@ -340,4 +387,4 @@ class Clearance:
 
 
 
-__all__ = ["Clearance", "Distance"]
+__all__ = ["Clearance", "Distance", "Known"]

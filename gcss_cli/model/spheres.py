@@ -53,7 +53,7 @@ class SphereBounds:
 
     def _sphere_rows(self, geometries: list[Geometry], pairs: list[tuple[int, int]]) -> None:
         """The sphere pairs of every pair (a sphere against the plane: its row alone), and
-        `bounds`' operands as matrices over the sphere centres.
+        `bounds`' operands.
         """
         sph = [(i, row) for i, g in enumerate(geometries) for row in g.spheres]
         self._sph_joint = np.array([geometries[i].joint for i, _ in sph], dtype=int)
@@ -76,19 +76,11 @@ class SphereBounds:
         sph_normal = np.array([geometries[b].normal if geometries[b].normal is not None
                                else np.zeros(3) for b in plane_of]).reshape(-1, 3)
         sph_offset = np.array([geometries[b].offset for b in plane_of])
-        # `bounds`' operands as matrices over the sphere centres (S,3): the differences of the
-        # sphere pairs (+1, −1 rows) with their radius sums, and the plane rows' normals (over the
-        # S·3 coordinates) with offset + radius
+        # `bounds`' operands: the sphere pairs' two centres and their radius sums, and the plane
+        # rows' centres, normals and offset + radius
         far, plane = ~self._sph_plane, self._sph_plane
-        sa_far, sb_far, sa_plane = self._sa[far], self._sb[far], self._sa[plane]
-        n_sph = len(self._sph_radius)
-        pick = np.zeros((len(sa_far), n_sph))
-        pick[np.arange(len(sa_far)), sa_far] = 1.0
-        pick[np.arange(len(sa_far)), sb_far] -= 1.0
-        along = np.zeros((len(sa_plane), n_sph, 3))
-        along[np.arange(len(sa_plane)), sa_plane] = sph_normal[plane]
-        self._sphere_pairs = (pick, self._sph_radius[sa_far] + self._sph_radius[sb_far])
-        self._plane_pairs = (along.reshape(len(sa_plane), 3 * n_sph).T, sph_offset[plane] + self._sph_radius[sa_plane])
+        self._sphere_pairs = (self._sa[far], self._sb[far], self._sph_radius[self._sa[far]] + self._sph_radius[self._sb[far]])
+        self._plane_pairs = (self._sa[plane], sph_normal[plane], sph_offset[plane] + self._sph_radius[self._sa[plane]])
 
     def _reaches(self, arm: Arm, chains: JointChains) -> tuple[np.ndarray | None, np.ndarray | None]:
         """(S, n) ρ such that a sphere centre moves by at most Σ_i ρ[s, i]·|Δq_i| [m] between any
@@ -124,14 +116,20 @@ class SphereBounds:
         """
         if not self._n_pairs:
             return np.zeros((len(rot), 0))
+        # every array has the configurations last (contiguous): sums and differences over
+        # spheres are then row operations, and the reduction over each pair's rows one pass
         j = self._sph_joint
-        centres = (rot[:, j] @ self._sph_centre[:, :, None])[..., 0] + pos[:, j]  # (M, S, 3)
-        (pick, radii), (along, offset) = self._sphere_pairs, self._plane_pairs
-        gaps = np.empty((len(rot), len(self._sa)))
-        diff = pick @ centres  # (M, F, 3)
-        gaps[:, ~self._sph_plane] = np.sqrt(np.einsum("msk,msk->ms", diff, diff)) - radii
-        gaps[:, self._sph_plane] = centres.reshape(len(rot), -1) @ along - offset
-        return np.minimum.reduceat(gaps, self._seg, axis=1)
+        rot_t = np.ascontiguousarray(rot.transpose(1, 2, 3, 0))[j]  # (S, 3, 3, M)
+        centres = np.ascontiguousarray(pos.transpose(1, 2, 0))[j]  # (S, 3, M)
+        for k in range(3):
+            centres += rot_t[:, :, k, :] * self._sph_centre[:, k, None, None]
+        (sa, sb, radii), (sa_plane, normal, offset) = self._sphere_pairs, self._plane_pairs
+        gaps = np.empty((len(self._sa), len(rot)))
+        diff = centres[sa] - centres[sb]  # (F, 3, M)
+        diff *= diff
+        gaps[~self._sph_plane] = np.sqrt(diff.sum(axis=1)) - radii[:, None]
+        gaps[self._sph_plane] = (centres[sa_plane] * normal[:, :, None]).sum(axis=1) - offset[:, None]
+        return np.minimum.reduceat(gaps, self._seg, axis=0).T
 
     def advanced(self, bounds: np.ndarray, q_ref: np.ndarray, q: np.ndarray,
                  dq: np.ndarray | None = None) -> np.ndarray | None:

@@ -29,6 +29,7 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import MOTION_WEIGHT_DEG_PER_RAD, dp_cost, step_limit
 from gcss_cli.model import batch, ellipse
 from gcss_cli.model.batch import BatchKinematics
+from gcss_cli.model.clearance import Known
 from gcss_cli.model.kinematics import free_joints
 
 
@@ -139,22 +140,25 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
 
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng: np.random.Generator,
           tuning: SearchTuning) -> np.ndarray:
-    """One sample per cell (`tuning.cell` × the step bound, free joints ignored), at most `tuning.samples`
-    (a random subset).
+    """The rows of qs kept: one sample per cell (`tuning.cell` × the step bound, free joints
+    ignored), at most `tuning.samples` (a random subset).
     """
     cells = np.floor(qs[:, keep] / (tuning.cell * scale[keep]))
-    qs = qs[np.sort(_first_of_each_row(cells))]
-    if len(qs) > tuning.samples:
-        qs = qs[rng.choice(len(qs), tuning.samples, replace=False)]
-    return qs
+    rows = np.sort(_first_of_each_row(cells))
+    if len(rows) > tuning.samples:
+        rows = rows[rng.choice(len(rows), tuning.samples, replace=False)]
+    return rows
 
 
-def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale: np.ndarray, keep: np.ndarray,
-             rng: np.random.Generator, rounds: int, tuning: SearchTuning, both_ways: bool = True) -> np.ndarray:
+def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, known: Known | None, scale: np.ndarray,
+             keep: np.ndarray, rng: np.random.Generator, rounds: int, tuning: SearchTuning,
+             both_ways: bool = True) -> tuple[np.ndarray, Known | None]:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways or one, and
     project back onto the pose: fills the gaps between random seeds, so the linking can
-    move along the manifold as fast as the step bound allows.
+    move along the manifold as fast as the step bound allows. Returns the samples and what
+    is known of their clearance (`known`, one row a sample: a walked sample inherits its
+    origin's).
     """
     arm = res.arm
     for _ in range(rounds):
@@ -163,7 +167,7 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
         _, _, vt = np.linalg.svd(ak, full_matrices=True)
         null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
         if null.shape[1] == 0:
-            return qs
+            return qs, known
         t = np.einsum("md,mdk->mk", rng.standard_normal((len(qs), null.shape[1])), null)
         t /= np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-12)  # one step bound on the largest joint
         step = np.zeros_like(qs)
@@ -172,8 +176,23 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, scale:
         for _ in range(tuning.project_steps):
             hn, an, _ = _measure(res, kin, new, (i,))
             new = _newton(new, hn[0], an, arm.lower, arm.upper)
-        qs = _thin(np.vstack([qs, new]), scale, keep, rng, tuning)
-    return qs
+        both = np.vstack([qs, new])
+        rows = _thin(both, scale, keep, rng, tuning)
+        if known is not None:  # row r of `both` is sample r mod len(qs) or walked from it
+            known = known.take(rows % len(qs))
+        qs = both[rows]
+    return qs, known
+
+
+def _clear_of_scene(res: Resolved, qs: np.ndarray, on: np.ndarray,
+                    known: Known | None) -> tuple[np.ndarray, Known | None]:
+    """Which samples (M,n) are on the pose (`on`, (M,) bool) and clear of the scene, and what
+    the check found of those on the pose (`Clearance.clear_known`; `known` holds a row per sample).
+    """
+    linkable = on.copy()
+    if res.clearance is not None and known is not None and on.any():
+        linkable[on], known = res.clearance.clear_known(qs[on], known=known.take(on))
+    return linkable, known
 
 
 def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
@@ -213,6 +232,9 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     samples: list[np.ndarray] = []
     errors: list[np.ndarray] = []
     carried = np.empty((0, arm.n))
+    # what the clearance checks found of the carried samples, one row each (None: no scene)
+    pairs = len(res.clearance.pairs) if res.clearance is not None else 0
+    known = Known.none(carried, pairs) if res.clearance is not None else None
     for k, i in enumerate(at):
         if deadline is not None and time.perf_counter() > deadline:
             return None
@@ -220,10 +242,11 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         fresh = tuning.first_seeds if k == 0 else tuning.fresh if k % tuning.fresh_every == 0 else 0
         if fresh:
             seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)), tuning)
-            carried = _densify(res, kin, i, np.vstack([carried, seeds]), scale, keep, rng,
-                               tuning.densify_first if k == 0 else tuning.densify, tuning)
+            known = None if known is None else Known.stack([known, Known.none(seeds, pairs)])
+            carried, known = _densify(res, kin, i, np.vstack([carried, seeds]), known, scale, keep, rng,
+                                      tuning.densify_first if k == 0 else tuning.densify, tuning)
         elif k % tuning.spread_every == 0 and 2 * len(carried) <= tuning.samples:
-            carried = _densify(res, kin, i, carried, scale, keep, rng, 1, tuning, both_ways=False)
+            carried, known = _densify(res, kin, i, carried, known, scale, keep, rng, 1, tuning, both_ways=False)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, kin, carried, ahead)
         off = np.linalg.norm(h[0], axis=1) >= tuning.on_pose
@@ -233,15 +256,15 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         on = np.linalg.norm(h[0], axis=1) < tuning.on_pose
         # the linking sees only the samples clear of the scene; all are carried on (a sample
         # in collision here can be clear further along the path)
-        linkable = on.copy()
-        if res.clearance is not None and on.any():
-            linkable[on] = res.clearance.clear(carried[on])
+        linkable, known = _clear_of_scene(res, carried, on, known)
         if not linkable.any():
             return None
         samples.append(carried[linkable])
         errors.append(ellipse.axis_error_deg(js[linkable], kj, res.desired[i], res.mode))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
-            carried = _thin(_newton(carried[on], h[1][on], a[on], arm.lower, arm.upper), scale, keep, rng, tuning)
+            carried = _newton(carried[on], h[1][on], a[on], arm.lower, arm.upper)
+            rows = _thin(carried, scale, keep, rng, tuning)
+            carried, known = carried[rows], None if known is None else known.take(rows)
         if progress is not None:
             progress(k + 1, len(at))
     linked = _link(res, samples, errors, keep, limits, tuning)
