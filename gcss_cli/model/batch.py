@@ -206,6 +206,9 @@ def pose_residual(b: Batch, target_p: np.ndarray, target_R: np.ndarray, idx: np.
     about the target's own axes, as `kinematics.pose_residual` — and its Jacobian (M,k,n).
     Targets are (3,), (3,3) or one per configuration (M,3), (M,3,3).
     """
+    idx = np.asarray(idx)
+    if not np.any(idx >= 3):  # the position alone: the rotation's residual and its Jacobian are not read
+        return (b.position - target_p)[:, idx], (b.jv[:, idx] if jacobian else None)
     log = log3(np.swapaxes(target_R, -1, -2) @ b.rotation)
     h = np.concatenate([b.position - target_p, log], axis=1)[:, idx]
     if not jacobian:

@@ -107,6 +107,10 @@ class Clearance:
         for i, chain in chains.items():
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
+        # every geometry's shape and placement on its joint, by geometry index
+        self._shapes = [g.shape for g in self.geometries]
+        self._local_r = np.array([g.rotation for g in self.geometries], dtype=float).reshape(-1, 3, 3)
+        self._local_t = np.array([g.translation for g in self.geometries], dtype=float).reshape(-1, 3)
         self._data = arm.model.createData()
         # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
         self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
@@ -263,16 +267,16 @@ class Clearance:
             return values, grads
         rot, pos = self._kin.joint_placements(qs)
         at, pair = rows[:, 0], rows[:, 1]
-        p1, p2, normal = np.empty((len(rows), 3)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
         ra, ta = self._placed_rows(rot, pos, at, self._a[pair])
         rb, tb = self._placed_rows(rot, pos, at, self._b[pair])
-        for r, k in enumerate(pair):
-            a, b = self.pairs[int(k)]
+        shapes, request, found = self._shapes, self._request, []
+        for r, (a, b) in enumerate(zip(self._a[pair].tolist(), self._b[pair].tolist())):
             res = coal.DistanceResult()
-            d = coal.distance(self.geometries[a].shape, coal.Transform3s(ra[r], ta[r]), self.geometries[b].shape,
-                              coal.Transform3s(rb[r], tb[r]), self._request, res)
-            values[r] = d - self.margin
-            p1[r], p2[r], normal[r] = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
+            d = coal.distance(shapes[a], coal.Transform3s(ra[r], ta[r]), shapes[b], coal.Transform3s(rb[r], tb[r]),
+                              request, res)
+            found.append((d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal))
+        values = np.array([f[0] for f in found]) - self.margin
+        p1, p2, normal = (np.array([f[i] for f in found]).reshape(-1, 3) for i in (1, 2, 3))
         ja, jb = self._joint[self._a[pair]], self._joint[self._b[pair]]
         for m, kind, axis, iv in self._joints:
             w = rot[at, m] @ axis  # joint m's axis in the world (R,3)
@@ -373,8 +377,7 @@ class Clearance:
         """
         j = self._joint[geometry]
         r = rot[at, j]
-        local_r = np.array([self.geometries[g].rotation for g in geometry])
-        local_t = np.array([self.geometries[g].translation for g in geometry])
+        local_r, local_t = self._local_r[geometry], self._local_t[geometry]
         return r @ local_r, (r @ local_t[:, :, None])[:, :, 0] + pos[at, j]
 
     def _placed(self, rot: np.ndarray, pos: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ compliance). The rows in IPOPT's order and their bounds are `pathrows`; the solv
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -84,6 +84,8 @@ class PathNLP:
     # further linear rows over q: |L q| ≤ bound ((r, N·n) scipy sparse, (r,)): the finite-difference
     # accelerations and jerks of a timed path with a controller (`core.sweep.difference_limits`)
     linear: tuple[Any, np.ndarray] | None = None
+    # (q's bytes, kinematics, ∂J_S/∂q) at the last q evaluated (`_kinematics`)
+    _kin_of: tuple[bytes, batch.Batch, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def n_wp(self) -> int:
@@ -126,9 +128,8 @@ def axis_residuals(p: PathNLP, x: np.ndarray) -> AxisTerms:
         (r, ∂r/∂x_k, λmax/λmin, its gradient), each with the waypoints first.
     """
     q, kj = split(p, x)
-    b = p.kin(q)
+    b, djs = _kinematics(p, q)
     js = b.jv[:, p.rows]
-    djs = batch.linear_jacobian_derivative(b)[:, p.rows]  # (N, m, n, n)
     dc = ellipse.compliance_derivative(js, djs, kj)  # ∂C/∂q (N, m, m, n)
     if p.scheduled:  # then ∂C/∂(Kj/kj_scale)
         dc = np.concatenate([dc, ellipse.compliance_stiffness_derivative(js, kj, kj_scale(p))], axis=3)
@@ -136,6 +137,17 @@ def axis_residuals(p: PathNLP, x: np.ndarray) -> AxisTerms:
     r, jr = ellipse.axis_residual(e.major, p.desired, ellipse.axis_derivative(e, dc), p.mode)
     assert jr is not None  # asked with the axis' derivative
     return r, jr, e.ratio, ellipse.ratio_derivative(e, dc)
+
+
+def _kinematics(p: PathNLP, q: np.ndarray) -> tuple[batch.Batch, np.ndarray]:
+    """The batched kinematics at q (N,n) [rad] and ∂J_S/∂q (N,m,n,n), kept for the last q asked:
+    IPOPT asks for the objective and the constraints at the same point, and each needs them.
+    """
+    key = q.tobytes()
+    if p._kin_of is None or p._kin_of[0] != key:
+        b = p.kin(q)
+        p._kin_of = (key, b, batch.linear_jacobian_derivative(b)[:, p.rows])
+    return p._kin_of[1], p._kin_of[2]
 
 
 def beta_residuals(p: PathNLP, ratio: np.ndarray, dratio: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +212,7 @@ def objective_and_gradient(p: PathNLP, x: np.ndarray, terms: AxisTerms | None = 
 def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
     """Stacked pose residuals (N·k,) [m, rad] and their Jacobian blocks (N,k,n) (None without `jacobian`)."""
     q, _ = split(p, x)
-    b = p.kin(q)
+    b = _kinematics(p, q)[0]
     h, a = batch.pose_residual(b, p.position, p.rotation, p.pose_idx, jacobian)
     return h.ravel(), a
 
@@ -211,11 +223,10 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list[Frame]) -> tu
     (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities.
     """
     q, kj = split(p, x)
-    b = p.kin(q)
+    b, djs = _kinematics(p, q)
     a = np.array([f[0] for f in frames])  # (N, m)
     basis = np.array([f[1] for f in frames])  # (N, m−1, m)
-    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(
-        b.jv[:, p.rows], batch.linear_jacobian_derivative(b)[:, p.rows], kj, a, basis)
+    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[:, p.rows], djs, kj, a, basis)
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
