@@ -337,23 +337,29 @@ class Clearance:
         ok = np.ones(m, dtype=bool)
         if not self.pairs or not m:
             return ok, Known(np.array(qs, dtype=float), np.full((m, len(self.pairs)), -np.inf))
-        rot, pos = self._kin.joint_placements(qs)
         limit = self.margin - tol
-        lower = np.array(self._spheres.bounds(rot, pos))
+        lower = np.full((m, len(self.pairs)), -np.inf)
         reach = self._spheres.geometry_point_reach
         if known is not None and reach is not None:  # each side's points moved by at most reach·|Δq|
             moved = np.abs(qs - known.q) @ reach.T  # (M, geometries)
-            np.maximum(lower, known.lower - moved[:, self._a] - moved[:, self._b], out=lower)
+            lower = known.lower - moved[:, self._a] - moved[:, self._b]
+        # the configurations some pair of which is not certainly clear yet: their frames and spheres
+        todo = np.flatnonzero((lower < limit).any(axis=1))
+        if not todo.size:
+            return ok, Known(np.array(qs, dtype=float), lower)
+        rot, pos = self._kin.joint_placements(qs[todo])
+        lower[todo] = np.maximum(lower[todo], self._spheres.bounds(rot, pos))
         for k, (a, b) in enumerate(self.pairs):
             ga, gb = self.geometries[a], self.geometries[b]
-            close = np.flatnonzero(ok & (lower[:, k] < limit))
-            if not close.size:
+            close_t = np.flatnonzero(ok[todo] & (lower[todo, k] < limit))  # into todo
+            if not close_t.size:
                 continue
+            close = todo[close_t]
             if gb.normal is not None and ga.points is not None:  # a hull's distance to a plane: its lowest vertex
-                up = rot[close, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
-                d = (ga.points @ up.T).min(axis=0) + pos[close, ga.joint] @ gb.normal - gb.offset
+                up = rot[close_t, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
+                d = (ga.points @ up.T).min(axis=0) + pos[close_t, ga.joint] @ gb.normal - gb.offset
             else:
-                d = self._pair_distances(rot[close], pos[close], a, b)
+                d = self._pair_distances(rot[close_t], pos[close_t], a, b)
             lower[close, k] = d
             ok[close] = d >= limit
         return ok, Known(np.array(qs, dtype=float), lower)
