@@ -49,6 +49,32 @@ class Distance:
     normal: np.ndarray
 
 
+@dataclass(frozen=True)
+class Known:
+    """Lower bounds of the pairs' signed distances (M, pairs) [m] at configurations q (M,n)
+    [rad] (exact where computed), carried with samples that move on (`Clearance.clear_known`):
+    where each side's points move by at most δ_a, δ_b (`SphereBounds.geometry_point_reach`
+    · |Δq|), a pair's distance falls by at most δ_a + δ_b.
+    """
+
+    q: np.ndarray
+    lower: np.ndarray
+
+    def take(self, rows: np.ndarray) -> Known:
+        """The rows `rows` (indices or a mask)."""
+        return Known(self.q[rows], self.lower[rows])
+
+    @staticmethod
+    def none(q: np.ndarray, pairs: int) -> Known:
+        """Nothing known at configurations q (M,n) of `pairs` pairs."""
+        return Known(np.array(q, dtype=float), np.full((len(q), pairs), -np.inf))
+
+    @staticmethod
+    def stack(parts: Sequence[Known]) -> Known:
+        """The rows of `parts`, one after the other."""
+        return Known(np.vstack([p.q for p in parts]), np.vstack([p.lower for p in parts]))
+
+
 class Clearance:
     """The arm's clearance to a scene and to itself (see the module's docstring).
 
@@ -81,6 +107,10 @@ class Clearance:
         for i, chain in chains.items():
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
+        # every geometry's shape and placement on its joint, by geometry index
+        self._shapes = [g.shape for g in self.geometries]
+        self._local_r = np.array([g.rotation for g in self.geometries], dtype=float).reshape(-1, 3, 3)
+        self._local_t = np.array([g.translation for g in self.geometries], dtype=float).reshape(-1, 3)
         self._data = arm.model.createData()
         # (key, q, (frames, origins, sphere bounds)) of the last q whose state was computed (`_state`)
         self._state_of: tuple[bytes, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
@@ -237,16 +267,16 @@ class Clearance:
             return values, grads
         rot, pos = self._kin.joint_placements(qs)
         at, pair = rows[:, 0], rows[:, 1]
-        p1, p2, normal = np.empty((len(rows), 3)), np.empty((len(rows), 3)), np.empty((len(rows), 3))
         ra, ta = self._placed_rows(rot, pos, at, self._a[pair])
         rb, tb = self._placed_rows(rot, pos, at, self._b[pair])
-        for r, k in enumerate(pair):
-            a, b = self.pairs[int(k)]
+        shapes, request, found = self._shapes, self._request, []
+        for r, (a, b) in enumerate(zip(self._a[pair].tolist(), self._b[pair].tolist())):
             res = coal.DistanceResult()
-            d = coal.distance(self.geometries[a].shape, coal.Transform3s(ra[r], ta[r]), self.geometries[b].shape,
-                              coal.Transform3s(rb[r], tb[r]), self._request, res)
-            values[r] = d - self.margin
-            p1[r], p2[r], normal[r] = res.getNearestPoint1(), res.getNearestPoint2(), res.normal
+            d = coal.distance(shapes[a], coal.Transform3s(ra[r], ta[r]), shapes[b], coal.Transform3s(rb[r], tb[r]),
+                              request, res)
+            found.append((d, res.getNearestPoint1(), res.getNearestPoint2(), res.normal))
+        values = np.array([f[0] for f in found]) - self.margin
+        p1, p2, normal = (np.array([f[i] for f in found]).reshape(-1, 3) for i in (1, 2, 3))
         ja, jb = self._joint[self._a[pair]], self._joint[self._b[pair]]
         for m, kind, axis, iv in self._joints:
             w = rot[at, m] @ axis  # joint m's axis in the world (R,3)
@@ -286,26 +316,53 @@ class Clearance:
         (M,) bool: the bounding spheres batched, the mounting plane against the hulls'
         vertices, coal only for the other pairs whose spheres come that close.
         """
+        return self.clear_known(qs, tol)[0]
+
+    def clear_known(self, qs: np.ndarray, tol: float = 0.0, known: Known | None = None) -> tuple[np.ndarray, Known]:
+        """`clear`, for configurations that moved on from others whose pair distances are
+        known: a pair is certainly far enough apart where its known bound at the earlier
+        configuration less how far its points can have moved since (`Known`) is, so coal runs
+        only where neither that nor the bounding spheres say so (the same answer as `clear`).
+
+        Args:
+            qs: the configurations (M,n) [rad].
+            tol: how far below the margin a pair may come [m].
+            known: the pairs' distance bounds at earlier configurations, one a row of qs; None: none.
+
+        Returns:
+            (which keep the margin (M,) bool, the pairs' distance bounds at qs: exact where coal
+            or the plane's vertices gave them).
+        """
         m = len(qs)
         ok = np.ones(m, dtype=bool)
         if not self.pairs or not m:
-            return ok
-        rot, pos = self._kin.joint_placements(qs)
+            return ok, Known(np.array(qs, dtype=float), np.full((m, len(self.pairs)), -np.inf))
         limit = self.margin - tol
-        bounds = self._spheres.bounds(rot, pos)
+        lower = np.full((m, len(self.pairs)), -np.inf)
+        reach = self._spheres.geometry_point_reach
+        if known is not None and reach is not None:  # each side's points moved by at most reach·|Δq|
+            moved = np.abs(qs - known.q) @ reach.T  # (M, geometries)
+            lower = known.lower - moved[:, self._a] - moved[:, self._b]
+        # the configurations some pair of which is not certainly clear yet: their frames and spheres
+        todo = np.flatnonzero((lower < limit).any(axis=1))
+        if not todo.size:
+            return ok, Known(np.array(qs, dtype=float), lower)
+        rot, pos = self._kin.joint_placements(qs[todo])
+        lower[todo] = np.maximum(lower[todo], self._spheres.bounds(rot, pos))
         for k, (a, b) in enumerate(self.pairs):
             ga, gb = self.geometries[a], self.geometries[b]
-            lb = bounds[:, k]
-            close = np.flatnonzero(ok & (lb < limit))
-            if not close.size:
+            close_t = np.flatnonzero(ok[todo] & (lower[todo, k] < limit))  # into todo
+            if not close_t.size:
                 continue
+            close = todo[close_t]
             if gb.normal is not None and ga.points is not None:  # a hull's distance to a plane: its lowest vertex
-                up = rot[close, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
-                low = (ga.points @ up.T).min(axis=0) + pos[close, ga.joint] @ gb.normal - gb.offset
-                ok[close] = low >= limit
-                continue
-            ok[close] = self._pair_distances(rot[close], pos[close], a, b) >= limit
-        return ok
+                up = rot[close_t, ga.joint].transpose(0, 2, 1) @ gb.normal  # the normal in the link's axes (M,3)
+                d = (ga.points @ up.T).min(axis=0) + pos[close_t, ga.joint] @ gb.normal - gb.offset
+            else:
+                d = self._pair_distances(rot[close_t], pos[close_t], a, b)
+            lower[close, k] = d
+            ok[close] = d >= limit
+        return ok, Known(np.array(qs, dtype=float), lower)
 
     def _pair_distances(self, rot: np.ndarray, pos: np.ndarray, a: int, b: int) -> np.ndarray:
         """Signed distances (M,) [m] of geometries a and b for joint frames (M,J,3,3), (M,J,3):
@@ -326,8 +383,7 @@ class Clearance:
         """
         j = self._joint[geometry]
         r = rot[at, j]
-        local_r = np.array([self.geometries[g].rotation for g in geometry])
-        local_t = np.array([self.geometries[g].translation for g in geometry])
+        local_r, local_t = self._local_r[geometry], self._local_t[geometry]
         return r @ local_r, (r @ local_t[:, :, None])[:, :, 0] + pos[at, j]
 
     def _placed(self, rot: np.ndarray, pos: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
@@ -340,4 +396,4 @@ class Clearance:
 
 
 
-__all__ = ["Clearance", "Distance"]
+__all__ = ["Clearance", "Distance", "Known"]
