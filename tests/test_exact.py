@@ -48,6 +48,24 @@ def test_exact_starts_hold_the_pose_and_the_axis_with_a_distinct_major_axis(xarm
     assert all(np.abs(a - c).max() > exact.SAME_START_RAD for i, a in enumerate(starts) for c in starts[:i])
 
 
+def test_the_exact_conditions_aim_at_the_tasks_major_ratio(xarm):
+    """At this Kj the default start's λ1/λ2 is held at the conditions' 1.01 (the condition is
+    active); a task asking 1.03 (`verify.min_major_ratio`) gets a start that reaches 1.03,
+    recomputed from the kinematics; asking 1 (accept any) still aims at MAJOR_RATIO."""
+    from dataclasses import replace
+
+    def ratios(res):
+        starts = exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)
+        assert starts
+        js = batch.BatchKinematics(res.arm)(np.stack(starts)).jv[:, batch.select_rows(res.sel)]
+        return ellipse.major_ratio(ellipse.decompose(ellipse.compliance(js, XARM_KJ)))
+
+    asks = replace(xarm, verify=xarm.verify.model_copy(update={"min_major_ratio": 1.03}))
+    anything = replace(xarm, verify=xarm.verify.model_copy(update={"min_major_ratio": 1.0}))
+    assert asks.major_ratio == 1.03 and anything.major_ratio == ellipse.MAJOR_RATIO
+    assert ratios(xarm).min() < 1.03 <= ratios(asks).min() * (1 + 1e-6)
+
+
 def test_exact_step_is_none_where_no_axis_can_be_held(xarm):
     # perpendicular in 3-D: the major axis may be anywhere in a plane, no single axis to hold
     res = load_and_resolve({**TASK, "stiffness": {**TASK["stiffness"], "mode": "perpendicular"}})[2]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from gcss_cli.model.clearance import Clearance
+from gcss_cli.model.ellipse import MAJOR_RATIO
 from gcss_cli.model.robots import Arm
 from gcss_cli.task.path import SampledPath
 from gcss_cli.task.sections import Solver, Verify
@@ -55,6 +56,14 @@ class Resolved:
         dt = np.diff(self.path.t) if self.path.timed else np.ones(self.path.n - 1)
         steps: np.ndarray = dt[:, None] * self.kj_rate[None, :]
         return steps
+
+    @property
+    def major_ratio(self) -> float:
+        """The least λ1/λ2 the exact-axis conditions ask in 3-D: the task's
+        `verify.min_major_ratio`, and at least `ellipse.MAJOR_RATIO` (where the two largest
+        stiffnesses are equal the major axis is undefined, so 1 is never aimed at).
+        """
+        return max(MAJOR_RATIO, float(self.verify.min_major_ratio))
 
     @property
     def desired_world(self) -> np.ndarray:

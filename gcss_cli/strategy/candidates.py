@@ -213,4 +213,4 @@ def path_nlp(res: Resolved, kj: np.ndarray) -> PathNLP:
                    rotation=res.path.rotation, desired=res.desired, pose_idx=res.pose_idx,
                    lower=res.arm.lower, upper=res.arm.upper, step=step_bounds(res),
                    clearance=res.clearance,
-                   linear=difference_matrix(difference_limits(res), res.arm.n))
+                   linear=difference_matrix(difference_limits(res), res.arm.n), major_ratio=res.major_ratio)

@@ -44,7 +44,7 @@ def step_weights(lim: np.ndarray) -> np.ndarray:
 
 def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target: np.ndarray,
                q_prev: np.ndarray | None = None, prev: int | None = None,
-               margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO,
+               margin: float = ellipse.EXACT_MARGIN, ratio: float | None = None,
                maxiter: int = EXACT_STEP_MAXITER) -> np.ndarray | None:
     """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
     that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions` with
@@ -60,7 +60,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
         q_prev: the neighbour's configuration (n,) [rad] whose step bound applies, if any.
         prev: the neighbour's waypoint index.
         margin: in a plane, the least (σmax − σmin)/tr C.
-        ratio: in 3-D, the least λ1/λ2 of the two largest stiffnesses.
+        ratio: in 3-D, the least λ1/λ2 of the two largest stiffnesses (None: `res.major_ratio`).
         maxiter: SLSQP's iteration limit.
     """
     from scipy.optimize import minimize
@@ -68,6 +68,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     frame = ellipse.axis_frame(res.desired[i], res.mode)
     if frame is None:
         return None
+    ratio = res.major_ratio if ratio is None else ratio
     prob = problem_at(res, i, kj)
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
     w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))

@@ -84,6 +84,7 @@ class PathNLP:
     # further linear rows over q: |L q| ≤ bound ((r, N·n) scipy sparse, (r,)): the finite-difference
     # accelerations and jerks of a timed path with a controller (`core.sweep.difference_limits`)
     linear: tuple[Any, np.ndarray] | None = None
+    major_ratio: float = ellipse.MAJOR_RATIO  # the least λ1/λ2 the exact-axis conditions ask in 3-D
     # (q's bytes, kinematics, ∂J_S/∂q) at the last q evaluated (`_kinematics`)
     _kin_of: tuple[bytes, batch.Batch, np.ndarray] | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -226,7 +227,7 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list[Frame]) -> tu
     b, djs = _kinematics(p, q)
     a = np.array([f[0] for f in frames])  # (N, m)
     basis = np.array([f[1] for f in frames])  # (N, m−1, m)
-    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[:, p.rows], djs, kj, a, basis)
+    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[:, p.rows], djs, kj, a, basis, ratio=p.major_ratio)
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 

@@ -204,8 +204,8 @@ class Verify(Strict):
     max_orientation_error_rad: Float = Field(1e-3, gt=0)
     min_major_ratio: Float = Field(1.01, ge=1, description="3-D ellipsoid along the motion: the least λ1/λ2 "
                                                             "(largest over second-largest stiffness) at every "
-                                                            "waypoint, so the major axis is distinct; the ratio the "
-                                                            "exact-axis conditions ask (1 accepts any)")
+                                                            "waypoint, so the major axis is distinct; the exact-axis "
+                                                            "conditions ask it too (at least 1.01); 1 accepts any")
 
 
 class Controller(Strict):
