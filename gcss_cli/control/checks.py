@@ -18,8 +18,9 @@ from gcss_cli.core.verify import Check
 from gcss_cli.task.path import PathKeys, path_keys
 
 RATIO_TOL = 1e-6  # relative slack of the limit checks for round-off
-# a suggested duration gets this much extra over the one that meets the limits exactly, so the
-# rest-to-rest ramps have acceleration left
+# a suggested duration gets this much extra over the one that meets the limits exactly: the rerun
+# optimises the waypoints again, and the motion held on the pose between them may need a little
+# more than the waypoints' bounds say
 DURATION_SLACK = 1.05
 # the pose error between waypoints is taken to fall with the square of their spacing: the spline
 # alone would give the 4th power (cubic interpolation of a smooth curve), but the optimised
@@ -75,7 +76,7 @@ def limit_checks(s: Samples, settings: ControllerSettings, joint_names: list[str
     """|q̇| ≤ v_max, |q̈| ≤ a_max and |q⃛| ≤ j_max at every sample (the jerk also as the arm sees
     it, `played_derivatives`). For a timed path of `task_duration` [s] whose spline needs `need`
     times more time (`timing_need`), a failure names the duration that fits (`keys.duration`,
-    default a line's), with DURATION_SLACK left for the ramps from/to rest.
+    default a line's), DURATION_SLACK longer.
 
     Args:
         s: the samples.
