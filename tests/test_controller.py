@@ -281,6 +281,18 @@ def test_an_arm_without_published_accelerations_asks_for_them(tmp_path, runner):
     assert r.exit_code == 2 and "controller.jerk_limit" in r.stderr and not (tmp_path / "out").exists()
 
 
+def _assert_within_by_differences(q, h, lim):
+    """The velocity, acceleration and jerk of q (M, n) sampled every h [s], recomputed by finite
+    differences with the rest state held before and after, each within its limit (0.1 % for
+    the differences' own error)."""
+    ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)
+    v = np.diff(ext, axis=0) / h
+    a = np.diff(v, axis=0) / h
+    j = np.diff(a, axis=0) / h
+    assert np.all(np.abs(v) <= lim.v * 1.001) and np.all(np.abs(a) <= lim.a * 1.001)
+    assert np.all(np.abs(j) <= lim.j * 1.001)
+
+
 def test_approach_is_a_jerk_limited_rest_to_rest_move():
     """Rest to rest along a straight joint line: q̇ = q̈ = 0 at both ends, every joint within its
     velocity, acceleration and jerk limits (the derivatives recomputed by finite differences of q),
@@ -297,12 +309,7 @@ def test_approach_is_a_jerk_limited_rest_to_rest_move():
     q, qd, qdd, _, _, phase = seg.evaluate(tau)
     assert np.allclose(q[0], q0) and np.allclose(q[-1], q1, atol=1e-12)
     assert np.abs(qd[[0, -1]]).max() < 1e-9 and np.abs(qdd[[0, -1]]).max() < 1e-6
-    ext = np.vstack([q[:1]] * 3 + [q] + [q[-1:]] * 3)
-    v = np.diff(ext, axis=0) / h
-    a = np.diff(v, axis=0) / h
-    j = np.diff(a, axis=0) / h
-    assert np.all(np.abs(v) <= lim.v * 1.001) and np.all(np.abs(a) <= lim.a * 1.001)
-    assert np.all(np.abs(j) <= lim.j * 1.001)
+    _assert_within_by_differences(q, h, lim)
     assert np.abs(qd - np.gradient(q, h, axis=0)).max() < 1e-3  # q̇ is the derivative of q
     assert 1.5 <= seg.duration <= (1.5 + 2 * 2.0 / 40.0) / PLAN_MARGIN + 1e-9  # two filters of width a/j
     assert np.all(phase == 0)
@@ -326,14 +333,10 @@ def test_a_piece_too_short_for_its_ramps_is_played_slower_within_the_limits():
     qs, qd, qdd, _, _, _ = seg.evaluate(tau)
     assert np.allclose(qs[0], q[0], atol=1e-12) and np.allclose(qs[-1], q[-1], atol=1e-9)
     assert np.abs(qd[[0, -1]]).max() < 1e-9 and np.abs(qdd[[0, -1]]).max() < 1e-6
-    ext = np.vstack([qs[:1]] * 3 + [qs] + [qs[-1:]] * 3)
-    v = np.diff(ext, axis=0) / h
-    a = np.diff(v, axis=0) / h
-    j = np.diff(a, axis=0) / h
-    assert np.all(np.abs(v) <= lim.v * 1.001) and np.all(np.abs(a) <= lim.a * 1.001)
-    assert np.all(np.abs(j) <= lim.j * 1.001)
+    _assert_within_by_differences(qs, h, lim)
     assert seg.duration > 0.45 and np.all(np.diff(seg.waypoint_times) > 0)
     assert np.allclose(seg.evaluate(seg.waypoint_times)[0], q, atol=1e-6)  # each waypoint at its time
+
 
 @pytest.mark.slow
 def test_simulate_plays_the_controller_trajectory(tmp_path, runner):
