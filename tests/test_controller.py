@@ -488,3 +488,30 @@ def test_the_joint_limit_check_names_the_joint_and_the_excursion():
     assert not check.passed and check.value == pytest.approx(0.002) and check.detail.startswith("b ")
     q[3, 1] = 0.999
     assert joint_limit_check(s, lower, upper, ["a", "b"], 1e-9).passed
+
+
+@pytest.mark.slow
+def test_an_approach_through_the_table_is_named_and_its_hint_passes(tmp_path, runner):
+    """A task whose optimised first configuration is reached from robot.q0 by a straight joint
+    move through the mounting plane: controller_clearance_m fails at a sample of the approach
+    and says so; following its hint (controller.approach: false) passes that check."""
+    import yaml
+
+    from tests.conftest import ROOT
+
+    task = yaml.safe_load((ROOT / "tests" / "data" / "ur5_approach_through_table.yaml").read_text())
+    first = tmp_path / "first.yaml"
+    first.write_text(yaml.safe_dump(task))
+    r = invoke(runner, "optimize", first, "-o", tmp_path / "first", "--no-plots", "--no-recording")
+    assert r.exit_code == 1, r.stdout + r.stderr
+    rep = json.loads((tmp_path / "first" / "report.json").read_text())
+    check = next(c for c in rep["checks"] if c["name"] == "controller_clearance_m")
+    header, d = _read(tmp_path / "first" / "controller.csv")
+    assert not check["passed"] and d[check["sample"], header.index("phase")] == 0  # in the approach
+    assert "approach from robot.q0" in check["detail"] and "controller.approach: false" in check["detail"]
+    task["controller"]["approach"] = False
+    again = tmp_path / "again.yaml"
+    again.write_text(yaml.safe_dump(task))
+    invoke(runner, "optimize", again, "-o", tmp_path / "again", "--no-plots", "--no-recording")
+    rep = json.loads((tmp_path / "again" / "report.json").read_text())
+    assert next(c for c in rep["checks"] if c["name"] == "controller_clearance_m")["passed"]

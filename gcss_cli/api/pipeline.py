@@ -239,7 +239,8 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
     at every sample where there is one; and `ver` with its checks, and the clearance between
     the waypoints, after verify's.
     """
-    from gcss_cli.control.controller import run_controller
+    from gcss_cli.control.controller import APPROACH_NOT_CLEAR, run_controller
+    from gcss_cli.control.phases import APPROACH
     from gcss_cli.control.targets import sample_active
 
     ctl = run_controller(res, task, q, kj)
@@ -247,8 +248,11 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
         ctl = replace(ctl, active=sample_active(ctl.samples, act.optimized.k_world))
     checks = [*ver.checks, *ctl.checks]
     if res.clearance is not None:  # between the waypoints too, at every controller sample
-        checks.append(clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
-                                      exact_below=res.clearance.margin + BIND_TOL))
+        check = clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
+                                exact_below=res.clearance.margin + BIND_TOL)
+        if not check.passed and ctl.samples.phase[check.extra["sample"]] == APPROACH:
+            check = replace(check, detail=check.detail + "; " + APPROACH_NOT_CLEAR)
+        checks.append(check)
     return ctl, replace(ver, checks=checks)
 
 

@@ -41,6 +41,12 @@ if TYPE_CHECKING:
     from gcss_cli.task.schema import Task
 
 
+# what a clearance failure during the approach from q0 adds: that move is not planned around the scene
+APPROACH_NOT_CLEAR = ("it is in the approach from robot.q0, a straight joint-space move that is not planned around "
+                      "the scene: give a robot.q0 from which that move is clear, or set controller.approach: false "
+                      "and bring the arm to the first waypoint with a motion planner")
+
+
 @dataclass
 class ControllerResult:
     """The controller-rate trajectory, what the task asks of it at every sample, and its checks.
