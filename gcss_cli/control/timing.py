@@ -173,9 +173,10 @@ def ramped(p: PPoly, base_duration: float, geometry: Geometry, limits: Limits, w
     the task's timing between the ramps is kept (no stretch).
 
     A ramp's own acceleration q' s̈ falls as 1/w and its jerk as 1/w², and once w exceeds the
-    piece's duration T, ṡ ≤ T/w everywhere: a wide enough w fits any piece. Where 2w exceeds half the played duration the two ramps meet
-    (the whole piece is checked): the piece never reaches the task's speed, it is played slower
-    throughout, still rest to rest (a short piece between two stops).
+    piece's duration T, ṡ ≤ T/w everywhere: a wide enough w fits any piece. Where 2w exceeds
+    half the played duration the two ramps meet (the whole piece is checked): the piece never
+    reaches the task's speed, it is played slower throughout, still rest to rest (a short piece
+    between two stops).
     """
     best, best_need = None, math.inf
     for w in windows:
