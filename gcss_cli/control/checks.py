@@ -13,7 +13,7 @@ from gcss_cli.control.limits import ControllerSettings
 from gcss_cli.control.phases import APPROACH, PHASE_NAMES
 from gcss_cli.control.planning import Samples
 from gcss_cli.control.timing import Limits
-from gcss_cli.core.sweep import DifferenceLimit, difference_need
+from gcss_cli.core.sweep import DifferenceLimit
 from gcss_cli.core.verify import Check
 from gcss_cli.task.path import PathKeys, path_keys
 
@@ -127,8 +127,9 @@ def _row_name(d: DifferenceLimit) -> str:
     return {1: "velocity", 2: "acceleration" if d.order == 2 else "acceleration's curvature", 3: "jerk"}[d.degree]
 
 
-def waypoint_timing_check(limits: list[DifferenceLimit], q: np.ndarray, joint_names: list[str],
-                          task_duration: float, need: float, keys: PathKeys | None = None) -> Check:
+def waypoint_timing_check(limits: list[DifferenceLimit], at_waypoints: tuple[float, int, int, int],
+                          joint_names: list[str], task_duration: float, need: float,
+                          keys: PathKeys | None = None) -> Check:
     """The waypoints at the task's times within the trajectory problem's bounds on their finite
     differences (`controller_waypoint_timing`; `core.sweep.difference_limits`: shares of the
     velocity, acceleration and jerk limits, no row across a corner).
@@ -141,7 +142,8 @@ def waypoint_timing_check(limits: list[DifferenceLimit], q: np.ndarray, joint_na
 
     Args:
         limits: the difference bounds of the resolved task.
-        q: (N, n) the waypoints [rad].
+        at_waypoints: `difference_need(limits, q)` of the waypoints q: the stretch they need and
+            where.
         joint_names: the joints' names, for the detail.
         task_duration: the path's duration [s].
         need: the stretch the hint names (the largest of this check's and the played samples').
@@ -150,7 +152,7 @@ def waypoint_timing_check(limits: list[DifferenceLimit], q: np.ndarray, joint_na
     Returns:
         The check on the stretch the waypoints need (limit 1).
     """
-    value, k, row, j = difference_need(limits, q)
+    value, k, row, j = at_waypoints
     if k < 0:
         return Check("controller_waypoint_timing", True, 0.0, 1.0, "no finite-difference bounds (too few waypoints)")
     d = limits[k]

@@ -137,9 +137,10 @@ def run_controller(res: Resolved, task: Task, q: np.ndarray, kj: np.ndarray) -> 
     if res.path.timed:
         duration = float(res.path.t[-1] - res.path.t[0])
         rows = difference_limits(res)
-        need = max(timing_need(s, settings.limits), difference_need(rows, q)[0])
+        at_waypoints = difference_need(rows, q)
+        need = max(timing_need(s, settings.limits), at_waypoints[0])
         checks = limit_checks(s, settings, names, duration, need, keys=keys)
-        checks.append(waypoint_timing_check(rows, q, names, duration, need, keys))
+        checks.append(waypoint_timing_check(rows, at_waypoints, names, duration, need, keys))
     else:
         checks = limit_checks(s, settings, names, keys=keys)
     checks += pose_checks(s, perr, rerr, v.max_position_error_m, v.max_orientation_error_rad, q, keys=keys)
