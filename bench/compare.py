@@ -19,8 +19,9 @@ without a scene are judged by this checkout's checker).
 Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set users] ...
 [--count 20] [--seed 35] [--timeout 300] [--json ROWS] [--task LABEL]`; `--only-new` skips the
 revision (this checkout alone); `--against-rows ROWS` takes the revision's rows from an
-earlier run's `--json` file instead of running it (tasks must be identical; `--against-side new`
-takes that run's checkout rows instead).
+earlier run's `--json` file instead of running it (tasks must be identical; with `--against REV`
+the revision still runs the tasks those rows do not have; `--against-side new` takes that run's
+checkout rows instead).
 """
 
 from __future__ import annotations
@@ -161,7 +162,8 @@ def _arguments() -> argparse.Namespace:
                     help="git revision to compare with; `dp`: the last one with the earlier dp strategy")
     ap.add_argument("--against-rows", type=Path, default=None,
                     help="a --json file of an earlier run: its revision's rows stand for the revision's runs on "
-                         "the same tasks (the task must be identical), so only this checkout runs")
+                         "the same tasks (the task must be identical), so only this checkout runs them; with "
+                         "--against the revision runs the other tasks")
     ap.add_argument("--against-side", choices=["old", "new"], default="old",
                     help="which runs of --against-rows stand for the revision: its revision's (old) or its "
                          "checkout's (new, e.g. main's rows to compare a branch with)")
@@ -179,7 +181,7 @@ def _arguments() -> argparse.Namespace:
 
 def _old_tree(a: argparse.Namespace, tmp: Path) -> Path | None:
     """The revision checked out into a temporary worktree, or None when it does not run."""
-    if not a.against or a.only_new or a.against_rows:
+    if not a.against or a.only_new:
         return None
     if a.against == "dp":  # the parent of the commit that deleted the dp strategy's module
         gone = subprocess.run(["git", "-C", str(ROOT), "log", "--diff-filter=D", "--format=%H", "-1", "--",
@@ -207,10 +209,10 @@ def main() -> None:
                 if a.save_tasks:
                     (a.save_tasks / f"{label}.yaml").write_text(yaml.safe_dump(task, sort_keys=False))
                 new = run(ROOT, task, tmp / f"{k}" / "new", a.timeout)
-                if old_tree is not None:
-                    old = run(old_tree, task, tmp / f"{k}" / "old", a.timeout)
-                elif label in saved and saved[label].get("spec") == task:
+                if label in saved and saved[label].get("spec") == task:
                     old = saved[label][a.against_side]
+                elif old_tree is not None:  # a task the saved rows do not have: the revision runs it
+                    old = run(old_tree, task, tmp / f"{k}" / "old", a.timeout)
                 else:
                     old = None
                 rows.append({"task": label, "spec": task, "new": new, "old": old})
