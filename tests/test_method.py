@@ -196,3 +196,29 @@ def test_the_linking_finds_the_least_cost_path_within_the_step_bounds(ur5):
     q, _ = _link(res, samples, errors, keep, limits)
     found = tuple(int(np.flatnonzero((samples[k] == q[k]).all(axis=1))[0]) for k in range(len(sizes)))
     assert cost(found) == pytest.approx(cost(best), abs=1e-9)
+
+
+def _searched(tmp_path, tuning, **changes):
+    """The global search on the bolt task with `changes`, from the sweep's trajectory."""
+    from gcss_cli.strategy.global_search import SearchTuning
+
+    tmp_path.mkdir()
+    _, _, res = load_and_resolve(write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 12, **changes}))
+    base = track(res)
+    return search(res, res.kj, greedy(res, res.kj, base.q[0]).q, tuning=SearchTuning(**tuning))
+
+
+def test_the_global_search_says_whether_its_samples_covered_the_manifolds(tmp_path):
+    # five components held by seven joints, one of which (the flange) moves none of them:
+    # each waypoint's self-motion is a curve, a few hundred cells of a quarter step bound
+    curve = _searched(tmp_path / "a", {})
+    assert curve.coverage.dimension == 1
+    assert curve.coverage.as_dict()["complete"] and curve.coverage.note() == ""
+    assert 0 < curve.coverage.cells.max() <= 2500
+    # the position alone: the joints that move it less three, a 3-D manifold that takes
+    # more cells than a cap of 200 samples can keep
+    space = _searched(tmp_path / "b", {"samples": 200}, **{"constraints.pose": ["x", "y", "z"]})
+    cov = space.coverage
+    assert cov.dimension == 3 and cov.capped >= 1 and int(cov.cells.max()) > 200
+    assert not cov.as_dict()["complete"]
+    assert "3-dimensional" in cov.note() and f"{cov.capped} of {len(cov.cells)}" in cov.note()

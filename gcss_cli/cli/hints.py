@@ -13,6 +13,13 @@ if TYPE_CHECKING:
     from gcss_cli.diagnose.hints import Hint, Room
 
 
+def _coverage_line(out: Console, r: Run) -> None:
+    """The first global search's note where its samples could not cover a self-motion manifold."""
+    uncovered = [st for st in r.optimized.stages if not st.get("coverage", {"complete": True})["complete"]]
+    if uncovered:
+        out.print(f"global search: {uncovered[0]['note']} (report.json: solver.stages, coverage)", soft_wrap=True)
+
+
 def explain_failure(out: Console, r: Run, miss: str) -> None:
     """Why a run failed, after its FAIL line: what each waypoint alone could reach, where the
     scene's clearance binds, a lost pose, and the hints that apply (each naming a key the task
@@ -45,6 +52,7 @@ def explain_failure(out: Console, r: Run, miss: str) -> None:
                       f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
                       f"trajectory pays for switching between them")
     if miss:
+        _coverage_line(out, r)
         _clearance_lines(out, r)
     v = r.resolved.verify
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)

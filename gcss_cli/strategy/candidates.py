@@ -53,12 +53,14 @@ class Stage:
     max_deg: float = float("nan")
     note: str = ""
     search: int | None = None  # which of the global searches (1, 2, …) the stage belongs to
+    coverage: dict[str, Any] | None = None  # a global search's: did its samples cover the manifolds
 
     def as_dict(self) -> dict[str, Any]:
-        """The stage as report.json's `solver.stages` entry (search and note only when set)."""
+        """The stage as report.json's `solver.stages` entry (search, note and coverage only when set)."""
         return {"stage": self.name, **({"search": self.search} if self.search is not None else {}),
                 "time_s": self.time_s, "mean_axis_error_deg": self.mean_deg, "max_axis_error_deg": self.max_deg,
-                **({"note": self.note} if self.note else {})}
+                **({"note": self.note} if self.note else {}),
+                **({"coverage": self.coverage} if self.coverage is not None else {})}
 
 
 @dataclass
@@ -125,7 +127,8 @@ class Search:
         return bool(self.candidates) and self.best().playable and \
             float(self.best().error_deg.max()) <= self.res.verify.max_axis_error_deg
 
-    def add(self, name: str, q: np.ndarray, t0: float, note: str = "") -> Candidate | None:
+    def add(self, name: str, q: np.ndarray, t0: float, note: str = "",
+            coverage: dict[str, Any] | None = None) -> Candidate | None:
         """Keep q as a candidate when it is executable (pose held, steps within bounds); it is
         playable when it also keeps the controller's limits at the waypoints (`difference_ratio`).
 
@@ -134,6 +137,7 @@ class Search:
             q: its trajectory (N,n) [rad].
             t0: `time.perf_counter()` when the stage began.
             note: what the stage says of itself (report.json's stage note).
+            coverage: a global search's coverage of the manifolds (`global_search.Coverage`).
 
         Returns:
             The candidate kept, None when q is not executable (its stage says why).
@@ -145,7 +149,7 @@ class Search:
         dropped = f"not kept: {why}" if not ok else "" if playable else \
             f"kept, not playable: a velocity, acceleration or jerk at the waypoints is {over:.4g}× its bound"
         self.stages.append(Stage(name, time.perf_counter() - t0, float(err.mean()), float(err.max()),
-                                 "; ".join(t for t in (note, dropped) if t), self.search))
+                                 "; ".join(t for t in (note, dropped) if t), self.search, coverage))
         if not ok:
             return None
         c = Candidate(name, q, err, self.search, playable)

@@ -69,6 +69,50 @@ class SearchTuning:
 SEARCH = SearchTuning()
 
 
+@dataclass(frozen=True)
+class Coverage:
+    """Whether the samples covered every sampled waypoint's self-motion manifold.
+
+    The covering argument: where every cell (`cell` step bounds a side, per joint that
+    counts) that a branch passes through holds a sample, every configuration of the
+    branch is within `cell` step bounds of a sample on every joint. An executable
+    trajectory's configurations then map onto samples whose steps exceed its own by at
+    most 2·`cell` step bounds, so every trajectory whose steps stay within
+    `SearchTuning.step_margin` − 2·`cell` of their bound (0.49 by default) passes
+    within `cell` step bounds of a path the linking allows (given that the sample it maps
+    to is among the `SearchTuning.neighbours` nearest). A curve of length L step bounds
+    takes about L/`cell` cells; a d-dimensional manifold about (L/`cell`)^d, so from d = 2
+    on the `samples` cap can bind. Where it binds, cells were dropped at random and the
+    argument does not hold there; where it does not, the argument rests on the seeds and
+    walks having reached every branch (not proven).
+    """
+
+    dimension: int  # of the self-motion manifold: the joints that count less the held pose components
+    cell: float  # the cell's side [step bounds]
+    samples: int  # the most samples kept at a waypoint
+    cells: np.ndarray  # (K,) the most cells that held a sample at each sampled waypoint
+
+    @property
+    def capped(self) -> int:
+        """How many sampled waypoints had more cells than samples kept."""
+        return int((self.cells > self.samples).sum())
+
+    def note(self) -> str:
+        """The stage's note where the samples could not cover a manifold ("" where they did)."""
+        if not self.capped:
+            return ""
+        return (f"the samples could not cover the {self.dimension}-dimensional self-motion manifold: at "
+                f"{self.capped} of {len(self.cells)} sampled waypoints more cells of {self.cell:g} step bounds "
+                f"held a sample than the {self.samples} kept (up to {int(self.cells.max())}), so a branch may be "
+                "missed")
+
+    def as_dict(self) -> dict[str, object]:
+        """report.json's `coverage` of the global search's stage."""
+        return {"complete": self.capped == 0, "manifold_dimension": self.dimension, "cell_step_bounds": self.cell,
+                "sampled_waypoints": len(self.cells), "waypoints_capped": self.capped,
+                "cells_max": int(self.cells.max(initial=0)), "samples_cap": self.samples}
+
+
 @dataclass
 class SampledPath:
     """What the global search found: the linked path and each waypoint's best sample."""
@@ -78,6 +122,7 @@ class SampledPath:
     axis_error_deg: np.ndarray  # (K,) at the path's samples (on the pose to `on_pose`)
     best_q: np.ndarray  # (N,n) the lowest-error sample at each waypoint alone (the nearest sampled one)
     best_error_deg: np.ndarray  # (N,) its axis error
+    coverage: Coverage  # whether the samples covered the manifolds
 
 
 def _measure(res: Resolved, kin: BatchKinematics, qs: np.ndarray,
@@ -139,35 +184,38 @@ def _first_of_each_row(cells: np.ndarray) -> np.ndarray:
 
 
 def _thin(qs: np.ndarray, scale: np.ndarray, keep: np.ndarray, rng: np.random.Generator,
-          tuning: SearchTuning) -> np.ndarray:
+          tuning: SearchTuning) -> tuple[np.ndarray, int]:
     """The rows of qs kept: one sample per cell (`tuning.cell` × the step bound, free joints
-    ignored), at most `tuning.samples` (a random subset).
+    ignored), at most `tuning.samples` (a random subset); and how many cells held a sample
+    (more than `tuning.samples`: some were dropped, and the samples no longer cover them).
     """
     cells = np.floor(qs[:, keep] / (tuning.cell * scale[keep]))
     rows = np.sort(_first_of_each_row(cells))
-    if len(rows) > tuning.samples:
-        rows = rows[rng.choice(len(rows), tuning.samples, replace=False)]
-    return rows
+    found = len(rows)
+    if found > tuning.samples:
+        rows = rows[rng.choice(found, tuning.samples, replace=False)]
+    return rows, found
 
 
 def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, known: Known | None, scale: np.ndarray,
              keep: np.ndarray, rng: np.random.Generator, rounds: int, tuning: SearchTuning,
-             both_ways: bool = True) -> tuple[np.ndarray, Known | None]:
+             both_ways: bool = True) -> tuple[np.ndarray, Known | None, int]:
     """Walk every sample one step bound along a random direction of its manifold's tangent
     (the null space of the held pose rows, free joints left out), both ways or one, and
     project back onto the pose: fills the gaps between random seeds, so the linking can
-    move along the manifold as fast as the step bound allows. Returns the samples and what
+    move along the manifold as fast as the step bound allows. Returns the samples, what
     is known of their clearance (`known`, one row a sample: a walked sample inherits its
-    origin's).
+    origin's) and the cells the last round's samples held (`_thin`; 0 when none ran).
     """
     arm = res.arm
+    found = 0
     for _ in range(rounds):
         _, a, _ = _measure(res, kin, qs, (i,))
         ak = a[:, :, keep] * scale[keep]  # in step-bound units
         _, _, vt = np.linalg.svd(ak, full_matrices=True)
         null = vt[:, ak.shape[1]:, :]  # (M, d, |keep|)
         if null.shape[1] == 0:
-            return qs, known
+            return qs, known, found
         t = np.einsum("md,mdk->mk", rng.standard_normal((len(qs), null.shape[1])), null)
         t /= np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-12)  # one step bound on the largest joint
         step = np.zeros_like(qs)
@@ -177,11 +225,11 @@ def _densify(res: Resolved, kin: BatchKinematics, i: int, qs: np.ndarray, known:
             hn, an, _ = _measure(res, kin, new, (i,))
             new = _newton(new, hn[0], an, arm.lower, arm.upper)
         both = np.vstack([qs, new])
-        rows = _thin(both, scale, keep, rng, tuning)
+        rows, found = _thin(both, scale, keep, rng, tuning)
         if known is not None:  # row r of `both` is sample r mod len(qs) or walked from it
             known = known.take(rows % len(qs))
         qs = both[rows]
-    return qs, known
+    return qs, known, found
 
 
 def _clear_of_scene(res: Resolved, qs: np.ndarray, on: np.ndarray,
@@ -231,6 +279,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     limits = [np.where(np.isfinite(lim), lim, np.pi) for lim in (_span_limit(res, j, i) for j, i in itertools.pairwise(at))]
     samples: list[np.ndarray] = []
     errors: list[np.ndarray] = []
+    cells = np.zeros(len(at), dtype=int)  # the most cells that held a sample at each sampled waypoint
     carried = np.empty((0, arm.n))
     # what the clearance checks found of the carried samples, one row each (None: no scene)
     pairs = len(res.clearance.pairs) if res.clearance is not None else 0
@@ -243,10 +292,13 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         if fresh:
             seeds = _onto_pose(res, kin, i, rng.uniform(lo_f, hi_f, size=(fresh, arm.n)), tuning)
             known = None if known is None else Known.stack([known, Known.none(seeds, pairs)])
-            carried, known = _densify(res, kin, i, np.vstack([carried, seeds]), known, scale, keep, rng,
-                                      tuning.densify_first if k == 0 else tuning.densify, tuning)
+            carried, known, found = _densify(res, kin, i, np.vstack([carried, seeds]), known, scale, keep, rng,
+                                             tuning.densify_first if k == 0 else tuning.densify, tuning)
+            cells[k] = max(cells[k], found)
         elif k % tuning.spread_every == 0 and 2 * len(carried) <= tuning.samples:
-            carried, known = _densify(res, kin, i, carried, known, scale, keep, rng, 1, tuning, both_ways=False)
+            carried, known, found = _densify(res, kin, i, carried, known, scale, keep, rng, 1, tuning,
+                                             both_ways=False)
+            cells[k] = max(cells[k], found)
         ahead = (i, at[k + 1]) if k + 1 < len(at) else (i,)
         h, a, js = _measure(res, kin, carried, ahead)
         off = np.linalg.norm(h[0], axis=1) >= tuning.on_pose
@@ -263,7 +315,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         errors.append(ellipse.axis_error_deg(js[linkable], kj, res.desired[i], res.mode))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
             carried = _newton(carried[on], h[1][on], a[on], arm.lower, arm.upper)
-            rows = _thin(carried, scale, keep, rng, tuning)
+            rows, cells[k + 1] = _thin(carried, scale, keep, rng, tuning)
             carried, known = carried[rows], None if known is None else known.take(rows)
         if progress is not None:
             progress(k + 1, len(at))
@@ -280,7 +332,10 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     q[:, ~keep] = q_free[:, ~keep]
     best_q[:, ~keep] = q_free[:, ~keep]
     q = batch.project_onto_pose(kin, q, res.path.position, res.path.rotation, res.pose_idx, arm.lower, arm.upper)
-    return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err)
+    coverage = Coverage(dimension=int(keep.sum()) - len(res.pose_idx), cell=tuning.cell, samples=tuning.samples,
+                        cells=cells)
+    return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err,
+                       coverage=coverage)
 
 
 def _link(res: Resolved, samples: list[np.ndarray], errors: list[np.ndarray], keep: np.ndarray,

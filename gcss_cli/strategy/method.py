@@ -184,7 +184,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         sampled = global_search(res, kj, sweep.q, s.stage_progress(GLOBAL_STAGE), deadline=s.deadline, seed=seed,
                                tuning=s.sampling)
         if sampled is not None:
-            found = s.add(GLOBAL_STAGE, sampled.q, t0)
+            found = s.add(GLOBAL_STAGE, sampled.q, t0, note=sampled.coverage.note(),
+                          coverage=sampled.coverage.as_dict())
         else:
             s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path", search=s.search))
     if sampled is None:
