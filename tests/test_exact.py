@@ -164,3 +164,27 @@ def test_position_held_xarm7_is_met_by_a_sweep_from_an_exact_axis_start():
     assert out.passed and error.max() <= res.verify.max_axis_error_deg
     ok, why = candidates.executable(res, out.q)
     assert ok, why
+
+
+def test_a_waypoint_whose_major_axis_is_not_distinct_does_not_meet_the_axis(xarm):
+    """A 3-D 'along' candidate is judged on λ1/λ2 too: distinct_axes recomputed from the
+    stiffness matrix's eigenvalues (numpy's eigvalsh of (J Kj⁻¹ Jᵀ)⁻¹), and a candidate whose
+    axis error is within the threshold at a crossing neither settles the search nor wins over
+    a costlier one that meets the task."""
+    res = xarm
+    rng = np.random.default_rng(4)
+    q = np.stack([exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)[0]] * res.path.n)
+    q_cross = q + rng.normal(0.0, 0.3, q.shape)  # some waypoints near a crossing, some not
+    for trial in (q, q_cross):
+        js = batch.BatchKinematics(res.arm)(trial).jv[:, batch.select_rows(res.sel)]
+        lam = np.linalg.eigvalsh(np.linalg.inv(js @ np.diag(1 / XARM_KJ) @ js.transpose(0, 2, 1)))
+        np.testing.assert_array_equal(candidates.distinct_axes(res, trial, XARM_KJ),
+                                      lam[:, 2] / lam[:, 1] >= res.verify.min_major_ratio)
+    n = res.path.n
+    s = candidates.Search(res, XARM_KJ, None, None)
+    crossing = candidates.Candidate("a", q, np.zeros(n), distinct=np.arange(n) != 2)  # error 0, crossing at 2
+    meeting = candidates.Candidate("b", q, np.full(n, 0.05), distinct=np.ones(n, bool))
+    s.candidates = [crossing]
+    assert s.cost(crossing) < s.cost(meeting) and not s.meets(crossing) and not s.settled()
+    s.candidates.append(meeting)
+    assert s.best() is meeting and s.settled()

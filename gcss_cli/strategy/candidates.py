@@ -74,6 +74,14 @@ class Candidate:
     # keeps the controller's velocity, acceleration and jerk at the waypoints (timed paths with
     # a controller: `core.sweep.difference_limits`); the best playable candidate wins
     playable: bool = True
+    # (N,) whether the major axis is distinct at each waypoint: λ1/λ2 ≥ verify.min_major_ratio
+    # for a 3-D ellipsoid along the motion (where they cross the axis is undefined, whatever
+    # its error says), True everywhere else; None: True everywhere
+    distinct: np.ndarray | None = None
+
+    def judged_deg(self) -> np.ndarray:
+        """The axis error [deg] as the task judges it: ∞ where the major axis is not distinct."""
+        return self.error_deg if self.distinct is None else np.where(self.distinct, self.error_deg, np.inf)
 
     @property
     def label(self) -> str:
@@ -118,14 +126,20 @@ class Search:
         """The candidate's total cost [deg] (`core.sweep.dp_cost` summed over the path)."""
         return float(dp_cost(c.error_deg, self.res.verify.max_axis_error_deg).sum())
 
+    def meets(self, c: Candidate) -> bool:
+        """Is the candidate within the axis threshold, its major axis distinct, at every waypoint?"""
+        return float(c.judged_deg().max()) <= self.res.verify.max_axis_error_deg
+
     def best(self) -> Candidate:
-        """The candidate of least cost among those a controller can play (all when none can)."""
-        return min([c for c in self.candidates if c.playable] or self.candidates, key=self.cost)
+        """Among the candidates a controller can play (all when none can): one that meets the
+        axis everywhere (`meets`) before one that does not, then the least cost.
+        """
+        return min([c for c in self.candidates if c.playable] or self.candidates,
+                   key=lambda c: (not self.meets(c), self.cost(c)))
 
     def settled(self) -> bool:
-        """Is the best candidate playable and within the axis threshold everywhere?"""
-        return bool(self.candidates) and self.best().playable and \
-            float(self.best().error_deg.max()) <= self.res.verify.max_axis_error_deg
+        """Is the best candidate playable and does it meet the axis everywhere (`meets`)?"""
+        return bool(self.candidates) and self.best().playable and self.meets(self.best())
 
     def add(self, name: str, q: np.ndarray, t0: float, note: str = "",
             coverage: dict[str, Any] | None = None) -> Candidate | None:
@@ -152,7 +166,7 @@ class Search:
                                  "; ".join(t for t in (note, dropped) if t), self.search, coverage))
         if not ok:
             return None
-        c = Candidate(name, q, err, self.search, playable)
+        c = Candidate(name, q, err, self.search, playable, distinct_axes(self.res, q, self.kj))
         self.candidates.append(c)
         return c
 
@@ -163,6 +177,19 @@ def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
     """
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
     return ellipse.axis_error_deg(js, kj_per_waypoint(kj, len(q)), res.desired, res.mode)
+
+
+def distinct_axes(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray | None:
+    """(N,) whether the major axis is distinct at each waypoint of q (N,n) [rad], λ1/λ2 ≥
+    `verify.min_major_ratio`, for a 3-D ellipsoid along the motion; None for every other
+    task (and where the ratio asked is 1), whose axis is judged by its error alone.
+    """
+    if res.mode != "along" or len(res.sel) != 3 or res.verify.min_major_ratio <= 1.0:
+        return None
+    js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
+    e = ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
+    distinct: np.ndarray = ellipse.major_ratio(e) >= res.verify.min_major_ratio
+    return distinct
 
 
 def _rows(res: Resolved) -> np.ndarray:

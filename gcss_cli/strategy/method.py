@@ -190,12 +190,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
             s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path", search=s.search))
     if sampled is None:
         return None
-    limit = res.verify.max_axis_error_deg
     # the search's path starts a refinement where no candidate is kept (the refinements hold the bounds)
     start = found or Candidate(GLOBAL_STAGE, sampled.q, axis_errors(res, sampled.q, kj), s.search)
-
-    def worst() -> float:  # the best candidate's largest axis error [deg]; ∞ while none is playable
-        return float(s.best().error_deg.max()) if s.candidates and s.best().playable else np.inf
 
     frames = axis_frames(res)
     # read only by the two stages below: not worth its solves where neither can run
@@ -206,7 +202,7 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # round, so the axis can turn through a corner as fast as the joints allow
     exact = None
     if (EXACT_STAGE not in without and each_can_meet and frames is not None
-            and worst() > limit and not s.out_of_time()):
+            and not s.settled() and not s.out_of_time()):
         exact = refiners.whole_path(s, EXACT_STAGE, found or (s.best() if s.candidates else start), frames)
     # The per-waypoint solves from the global search's configurations, where each waypoint
     # can meet the axis: they polish a path that meets the threshold and give the whole-path
@@ -215,11 +211,11 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # (there Eq. 9/10's division by β trades axis error for elongation: on the bolt path
     # across the motion they end 10° above the search they started from)
     if (GUIDED_STAGE not in without and each_can_meet
-            and (exact is None or exact.error_deg.max() > limit) and not s.out_of_time()):
+            and (exact is None or not s.meets(exact)) and not s.out_of_time()):
         t0 = time.perf_counter()
         guided = greedy(res, kj, sampled.q[0], s.stage_progress(GUIDED_STAGE), guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
-    if NLP_STAGE not in without and worst() > limit and not s.out_of_time():
+    if NLP_STAGE not in without and not s.settled() and not s.out_of_time():
         refiners.whole_path(s, NLP_STAGE, s.best() if s.candidates else start)
     return sampled.best_error_deg, sampled.best_q
 

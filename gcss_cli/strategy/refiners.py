@@ -82,7 +82,7 @@ def exact_from_sweeps(s: Search, starts: list[np.ndarray]) -> None:
     if not starts or frames is None or not s.candidates or s.out_of_time():
         return
     best, t0 = s.best(), time.perf_counter()
-    if not each_holds_exactly(res, s.kj, best.q, best.error_deg, starts):
+    if not each_holds_exactly(res, s.kj, best.q, best.judged_deg(), starts):
         s.stages.append(Stage(EXACT_STAGE, time.perf_counter() - t0,
                               note=f"not run from {best.label}: a waypoint holds the axis exactly from none of "
                                    "the starts tried"))
