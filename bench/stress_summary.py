@@ -5,9 +5,10 @@ A task is lost when this checkout's run fails (a failed check, a timeout or an e
 the revision's passes, or when this checkout's mean axis error is more than `--margin`
 (0.1°) above the revision's. A loss counts as one only where the revision's trajectory
 answers the task: it holds the position (within verify.max_position_error_m's default),
-keeps every joint step within its bound and keeps the default scene's clearance (`clear`
+keeps every joint step within its bound, keeps the default scene's clearance (`clear`
 in the rows: this checkout's checker on its joints, as a revision without a scene does not
-check it); the others are listed and counted apart ("lost to a flawed result").
+check it) and, on a 3-D task along the motion, a distinct major axis (`distinct`, judged
+the same way); the others are listed and counted apart ("lost to a flawed result").
 
 Run: `.venv/bin/python bench/stress_summary.py ROWS [--margin 0.1] [--by held] [--copy-to DIR]`
 prints markdown; `--copy-to` writes the YAML files of the lost and unfinished tasks there.
@@ -40,8 +41,8 @@ STEP_TOL = 1e-6  # relative slack on a joint step's bound for round-off
 
 def flaws(run: dict) -> str:
     """What makes a finished run's trajectory no answer to the task, whatever its axis error:
-    the held position missed, a joint step over its bound, the scene's clearance broken
-    ('' when none)."""
+    the held position missed, a joint step over its bound, the scene's clearance broken, no
+    distinct major axis ('' when none)."""
     out = []
     if run["pos"] > POSITION_TOL:
         out.append(f"held position missed by {run['pos']:.2g} m")
@@ -49,6 +50,8 @@ def flaws(run: dict) -> str:
         out.append(f"a joint step {run['step']:.3g} × its bound")
     if run.get("clear") is False:
         out.append("not clear of the scene")
+    if run.get("distinct") is False:
+        out.append("no distinct major axis (λ1/λ2 below verify.min_major_ratio)")
     return ", ".join(out)
 
 
