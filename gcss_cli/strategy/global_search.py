@@ -322,8 +322,22 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     linked = _link(res, samples, errors, keep, limits, tuning)
     if linked is None:
         return None
+    coverage = Coverage(dimension=int(keep.sum()) - len(res.pose_idx), cell=tuning.cell, samples=tuning.samples,
+                        cells=cells)
+    return _sampled_path(res, kin, np.array(at), stride, samples, errors, linked, q_free, keep, coverage)
+
+
+def _sampled_path(res: Resolved, kin: BatchKinematics, at: np.ndarray, stride: int, samples: list[np.ndarray],
+                  errors: list[np.ndarray], linked: tuple[np.ndarray, np.ndarray], q_free: np.ndarray,
+                  keep: np.ndarray, coverage: Coverage) -> SampledPath:
+    """The search's result from the linked samples at the sampled waypoints `at` (K,, every
+    `stride`-th and the last): the path
+    interpolated to every waypoint and put on the pose, each waypoint's best sample (of its
+    nearest sampled waypoint), the free joints `q_free`'s (N,n) [rad].
+    """
+    n_wp, n = res.path.n, res.arm.n
     q_at, err_at = linked
-    q = np.stack([np.interp(np.arange(n_wp), at, q_at[:, j]) for j in range(arm.n)], axis=1)
+    q = np.stack([np.interp(np.arange(n_wp), at, q_at[:, j]) for j in range(n)], axis=1)
     nearest = np.searchsorted(at, np.arange(n_wp) - stride / 2)  # each waypoint's nearest sampled one
     nearest = np.clip(nearest, 0, len(at) - 1)
     best_k = [int(np.argmin(e)) for e in errors]
@@ -331,10 +345,9 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     best_err = np.array([errors[k][best_k[k]] for k in nearest])
     q[:, ~keep] = q_free[:, ~keep]
     best_q[:, ~keep] = q_free[:, ~keep]
-    q = batch.project_onto_pose(kin, q, res.path.position, res.path.rotation, res.pose_idx, arm.lower, arm.upper)
-    coverage = Coverage(dimension=int(keep.sum()) - len(res.pose_idx), cell=tuning.cell, samples=tuning.samples,
-                        cells=cells)
-    return SampledPath(q=q, waypoints=np.array(at), axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err,
+    q = batch.project_onto_pose(kin, q, res.path.position, res.path.rotation, res.pose_idx, res.arm.lower,
+                                res.arm.upper)
+    return SampledPath(q=q, waypoints=at, axis_error_deg=err_at, best_q=best_q, best_error_deg=best_err,
                        coverage=coverage)
 
 
