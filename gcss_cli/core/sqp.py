@@ -132,7 +132,16 @@ def _bounded_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray,
     free = ~(((q <= lo) & (rhs < 0)) | ((q >= hi) & (rhs > 0)))
     dq = np.zeros(n)
     scale = 1e-14 * (1.0 + np.abs(rhs).max())
-    for _ in range(3 * n + 3):
+    cap = 3 * n + 3
+    seen: dict[bytes, int] = {}  # each iteration's (free, dq) as it starts, and where it was first
+    tops: list[np.ndarray] = []
+    for it in range(cap):
+        key = free.tobytes() + dq.tobytes()
+        if key in seen:  # a cycle (inconsistent rows): where the loop would be at its cap
+            first = seen[key]
+            return tops[first + (cap - first) % (it - first)]
+        seen[key] = it
+        tops.append(dq.copy())
         target, lam = _kkt_step(rr, rhs, a, h, free, dq)
         p = target - dq
         # ratio test: the largest fraction of p that keeps every free variable in bounds
@@ -170,8 +179,21 @@ def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q
     """
     work = c <= 0.0
     dq = np.zeros(len(q))
-    for _ in range(2 * len(c) + 2):
+    cap = 2 * len(c) + 2
+    # the step is a function of the working set alone: where a set comes back the sets cycle
+    # (more rows held than the joints can meet), and the step is the one the loop would end
+    # on at its cap, without the iterations up to it (a fifth of them on stress task 0's
+    # per-waypoint bound, where 11 rows are near their margin)
+    seen: dict[bytes, int] = {}
+    steps: list[np.ndarray] = []
+    for it in range(cap):
+        key = work.tobytes()
+        if key in seen:
+            first = seen[key]
+            return steps[first + (cap - 1 - first) % (it - first)]
+        seen[key] = it
         dq = _bounded_step(rr, rhs, np.vstack([a, g[work]]), np.concatenate([h, c[work]]), q, lo, hi)
+        steps.append(dq)
         lin = c + g @ dq
         out = ~work & (lin < -tol)
         if out.any():
