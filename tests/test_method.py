@@ -222,3 +222,25 @@ def test_the_global_search_says_whether_its_samples_covered_the_manifolds(tmp_pa
     assert cov.dimension == 3 and cov.capped >= 1 and int(cov.cells.max()) > 200
     assert not cov.as_dict()["complete"]
     assert "3-dimensional" in cov.note() and f"{cov.capped} of {len(cov.cells)}" in cov.note()
+
+
+@pytest.mark.slow
+def test_a_failed_task_says_where_the_samples_did_not_cover_the_manifold(tmp_path, runner):
+    """The bolt path with only the position held, across the motion with a Kj that misses
+    it (alternately stiff and soft joints): a 3-D self-motion manifold at every waypoint,
+    more cells than the cap keeps; the console's diagnosis says so, naming the report's key,
+    and report.json's global-search stages carry the coverage, with the dimension counted
+    by hand (7 joints, the flange's moves no held component, 3 held)."""
+    task = write_task(tmp_path, "bolt_pulling", **{"stiffness.mode": "perpendicular", "trajectory.samples": 12,
+                                                   "constraints.pose": ["x", "y", "z"], "simulate": None,
+                                                   "stiffness.joint": [20, 1200, 20, 1200, 20, 1200, 20]})
+    out = tmp_path / "out"
+    r = invoke(runner, "optimize", task, "-o", out, "--no-plots", "--no-recording")
+    assert r.exit_code == 1
+    text = " ".join(r.stdout.split())
+    assert "the samples could not cover the 3-dimensional self-motion manifold" in text
+    assert "solver.stages, coverage" in text
+    stages = [s for s in json.loads((out / "report.json").read_text())["solver"]["stages"] if "coverage" in s]
+    assert stages and all(s["coverage"]["manifold_dimension"] == 7 - 1 - 3 for s in stages)
+    assert any(not s["coverage"]["complete"] and s["coverage"]["cells_max"] > s["coverage"]["samples_cap"]
+               for s in stages)

@@ -17,7 +17,7 @@ def _coverage_line(out: Console, r: Run) -> None:
     """The first global search's note where its samples could not cover a self-motion manifold."""
     uncovered = [st for st in r.optimized.stages if not st.get("coverage", {"complete": True})["complete"]]
     if uncovered:
-        out.print(f"global search: {uncovered[0]['note']} (report.json: solver.stages, coverage)", soft_wrap=True)
+        out.print(f"global search: {uncovered[0]['note']} (report.json: solver.stages, coverage)")
 
 
 def explain_failure(out: Console, r: Run, miss: str) -> None:
