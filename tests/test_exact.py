@@ -129,7 +129,7 @@ def test_axis_turn_is_the_major_axis_derivative_by_finite_differences(xarm):
 
 def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm):
     """λ1/λ2 at every waypoint in the summary; the check `major_ratio` by default at the ratio the
-    exact-axis conditions ask, passing just below the ratio found and failing just above it."""
+    exact-axis conditions ask, passing with a limit 1 % below the ratio found and failing 1 % above it."""
     from dataclasses import replace
 
     from gcss_cli.core.verify import verify
@@ -145,8 +145,11 @@ def test_verify_checks_the_ratio_of_the_two_largest_stiffnesses_where_asked(xarm
         res = replace(xarm, verify=xarm.verify.model_copy(update={"min_major_ratio": limit}))
         check = next(c for c in verify(res, q, XARM_KJ).checks if c.name == "major_ratio")
         assert check.passed is passed and check.value == pytest.approx(ratio, rel=1e-9)
+    # the exact-axis start holds λ1/λ2 at the ratio asked to the solver's tolerance (a hair
+    # below 1.01): verify's check, by default at that ratio, passes it
     default = next(c for c in ver.checks if c.name == "major_ratio")
-    assert default.limit == ellipse.MAJOR_RATIO and default.passed is (ratio >= ellipse.MAJOR_RATIO)
+    assert ratio == pytest.approx(ellipse.MAJOR_RATIO, rel=1e-9)
+    assert default.limit == ellipse.MAJOR_RATIO and default.passed
 
 
 @pytest.mark.slow
@@ -167,23 +170,38 @@ def test_position_held_xarm7_is_met_by_a_sweep_from_an_exact_axis_start():
 
 
 def test_a_waypoint_whose_major_axis_is_not_distinct_does_not_meet_the_axis(xarm):
-    """A 3-D 'along' candidate is judged on λ1/λ2 too: distinct_axes recomputed from the
-    stiffness matrix's eigenvalues (numpy's eigvalsh of (J Kj⁻¹ Jᵀ)⁻¹), and a candidate whose
-    axis error is within the threshold at a crossing neither settles the search nor wins over
-    a costlier one that meets the task."""
+    """A 3-D 'along' candidate is judged on λ1/λ2 too. `distinct_axes` against the stiffness
+    matrix's eigenvalues (numpy's eigvalsh of (J Kj⁻¹ Jᵀ)⁻¹) at waypoint optima from random
+    starts (a few end where the two stiffest directions cross) and at an exact-axis start
+    (held at the ratio asked, to the solver's tolerance); a candidate kept by `Search.add`
+    carries the same judgement; and one whose axis error is within the threshold at a
+    crossing neither settles the search nor wins over a costlier one that meets the task."""
+    from gcss_cli.core.sweep import greedy, problem_at, solve_waypoint
+
     res = xarm
     rng = np.random.default_rng(4)
-    q = np.stack([exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)[0]] * res.path.n)
-    q_cross = q + rng.normal(0.0, 0.3, q.shape)  # some waypoints near a crossing, some not
-    for trial in (q, q_cross):
-        js = batch.BatchKinematics(res.arm)(trial).jv[:, batch.select_rows(res.sel)]
+    prob = problem_at(res, 0, XARM_KJ)
+    lo, hi = np.maximum(res.arm.lower, -np.pi), np.minimum(res.arm.upper, np.pi)
+    start = exact.exact_starts(res, XARM_KJ, [], count=4, seed=0)[0]
+    q = np.stack([solve_waypoint(prob, rng.uniform(lo, hi), res.arm.lower, res.arm.upper, res.solver).q
+                  for _ in range(8)] + [start])
+
+    def ratios(q):
+        js = batch.BatchKinematics(res.arm)(q).jv[:, batch.select_rows(res.sel)]
         lam = np.linalg.eigvalsh(np.linalg.inv(js @ np.diag(1 / XARM_KJ) @ js.transpose(0, 2, 1)))
-        np.testing.assert_array_equal(candidates.distinct_axes(res, trial, XARM_KJ),
-                                      lam[:, 2] / lam[:, 1] >= res.verify.min_major_ratio)
-    n = res.path.n
+        return lam[:, 2] / lam[:, 1]
+
+    want = ratios(q) >= res.verify.min_major_ratio * (1 - 1e-6)
+    assert want[-1] and not want.all(), ratios(q)  # the exact start counts; some optima are at a crossing
+    np.testing.assert_array_equal(candidates.distinct_axes(res, q, XARM_KJ), want)
     s = candidates.Search(res, XARM_KJ, None, None)
-    crossing = candidates.Candidate("a", q, np.zeros(n), distinct=np.arange(n) != 2)  # error 0, crossing at 2
-    meeting = candidates.Candidate("b", q, np.full(n, 0.05), distinct=np.ones(n, bool))
+    swept = s.add("sweep", greedy(res, XARM_KJ, start).q, 0.0)
+    assert swept is not None
+    np.testing.assert_array_equal(swept.distinct, ratios(swept.q) >= res.verify.min_major_ratio * (1 - 1e-6))
+    n = res.path.n
+    path = swept.q
+    crossing = candidates.Candidate("a", path, np.zeros(n), distinct=np.arange(n) != 2)  # error 0, crossing at 2
+    meeting = candidates.Candidate("b", path, np.full(n, 0.05), distinct=np.ones(n, bool))
     s.candidates = [crossing]
     assert s.cost(crossing) < s.cost(meeting) and not s.meets(crossing) and not s.settled()
     s.candidates.append(meeting)

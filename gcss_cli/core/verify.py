@@ -18,6 +18,16 @@ LIMIT_TOL = 1e-9  # [rad] slack on joint limits for round-off
 STEP_TOL = 1e-6  # relative slack on the velocity bound
 KJ_TOL = 1e-6  # relative slack on the joint stiffness bounds and rate limit
 CLEAR_TOL = 1e-6  # [m] slack on the clearance margin for round-off
+# relative slack on verify.min_major_ratio: where the exact-axis conditions hold λ1/λ2 at the
+# task's ratio (their constraint active), a solver meets it only to its tolerance
+# (1.01 − 3e-12 on the xArm7 start of tests/test_exact.py)
+RATIO_TOL = 1e-6
+
+
+def axis_distinct(major_ratio: np.ndarray, min_major_ratio: float) -> np.ndarray:
+    """Where λ1/λ2 (…,) reaches `verify.min_major_ratio`, less round-off (`RATIO_TOL`)."""
+    distinct: np.ndarray = major_ratio >= min_major_ratio * (1.0 - RATIO_TOL)
+    return distinct
 BIND_TOL = 1e-4  # [m] a pair within this of the margin binds (its constraint is active)
 
 
@@ -74,7 +84,8 @@ def verify(res: Resolved, q: np.ndarray, kj: np.ndarray) -> Verification:
     if ev.major_ratio is not None and ev.stiffness.shape[1] == 3 and res.mode == "along":
         i = int(np.argmin(ev.major_ratio))
         val = float(ev.major_ratio[i])
-        checks.append(Check("major_ratio", val >= v.min_major_ratio, val, v.min_major_ratio,
+        checks.append(Check("major_ratio", bool(axis_distinct(np.array(val), v.min_major_ratio)), val,
+                            v.min_major_ratio,
                             f"least λ1/λ2 at waypoint {i}"))
     val, i = _worst(ev.held_position_error_m)
     checks.append(Check("position_error_m", val <= v.max_position_error_m, val, v.max_position_error_m,

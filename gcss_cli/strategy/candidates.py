@@ -19,7 +19,7 @@ import numpy as np
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import difference_limits, difference_matrix, difference_ratio, dp_cost, step_limit, step_ratios
-from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL
+from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL, axis_distinct
 from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy.global_search import SEARCH, SearchTuning
@@ -181,15 +181,14 @@ def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
 
 def distinct_axes(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray | None:
     """(N,) whether the major axis is distinct at each waypoint of q (N,n) [rad], λ1/λ2 ≥
-    `verify.min_major_ratio`, for a 3-D ellipsoid along the motion; None for every other
+    `verify.min_major_ratio` (as verify judges it, `axis_distinct`), for a 3-D ellipsoid along the motion; None for every other
     task (and where the ratio asked is 1), whose axis is judged by its error alone.
     """
     if res.mode != "along" or len(res.sel) != 3 or res.verify.min_major_ratio <= 1.0:
         return None
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
     e = ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
-    distinct: np.ndarray = ellipse.major_ratio(e) >= res.verify.min_major_ratio
-    return distinct
+    return axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio)
 
 
 def _rows(res: Resolved) -> np.ndarray:
