@@ -100,3 +100,25 @@ def test_cycling_steps_are_the_steps_at_the_iteration_cap():
         np.testing.assert_array_equal(sqp._bounded_step(rr, rhs, *rows, q, lo, hi), want)
     # the instances do exercise the cycles (else the comparison would prove nothing)
     assert cycles["clear"] > 10 and cycles["bounded"] > 0, cycles
+
+
+def test_the_cycle_index_is_where_the_sequence_is_at_the_cap():
+    """On random maps of a small state set (every sequence of one ends in a cycle): the state
+    at the cap, iterated there, is the state at `cycle_index` of the first repeat."""
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        m = int(rng.integers(1, 12))
+        step = rng.integers(0, m, m)
+        seq = [int(rng.integers(0, m))]
+        cap = int(rng.integers(0, 40))
+        while len(seq) <= max(cap, m):
+            seq.append(int(step[seq[-1]]))
+        first_seen: dict[int, int] = {}
+        for repeat, state in enumerate(seq):
+            if state in first_seen:
+                break
+            first_seen[state] = repeat
+        first = first_seen[seq[repeat]]
+        if cap >= first:
+            k = sqp.cycle_index(first, repeat, cap)
+            assert k < repeat and seq[k] == seq[cap]

@@ -118,6 +118,14 @@ def _kkt_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, fre
     return dq, lam
 
 
+def cycle_index(first: int, repeat: int, last: int) -> int:
+    """In a sequence whose state at index `repeat` is the one at `first` < `repeat` (each state
+    a function of the one before, so it repeats with period repeat − first from `first`
+    on): the index below `repeat` whose state the sequence has at index `last` ≥ `first`.
+    """
+    return first + (last - first) % (repeat - first)
+
+
 def _bounded_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q: np.ndarray, lo: np.ndarray,
                   hi: np.ndarray) -> np.ndarray:
     """The step of the bound-constrained QP, by a primal active set from dq = 0: move
@@ -139,7 +147,7 @@ def _bounded_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray,
         key = free.tobytes() + dq.tobytes()
         if key in seen:  # a cycle (inconsistent rows): where the loop would be at its cap
             first = seen[key]
-            return tops[first + (cap - first) % (it - first)]
+            return tops[cycle_index(first, it, cap)]
         seen[key] = it
         tops.append(dq.copy())
         target, lam = _kkt_step(rr, rhs, a, h, free, dq)
@@ -190,7 +198,7 @@ def _clear_step(rr: np.ndarray, rhs: np.ndarray, a: np.ndarray, h: np.ndarray, q
         key = work.tobytes()
         if key in seen:
             first = seen[key]
-            return steps[first + (cap - 1 - first) % (it - first)]
+            return steps[cycle_index(first, it, cap - 1)]
         seen[key] = it
         dq = _bounded_step(rr, rhs, np.vstack([a, g[work]]), np.concatenate([h, c[work]]), q, lo, hi)
         steps.append(dq)
