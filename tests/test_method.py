@@ -213,14 +213,14 @@ def test_the_global_search_says_whether_its_samples_covered_the_manifolds(tmp_pa
     # each waypoint's self-motion is a curve, a few hundred cells of a quarter step bound
     curve = _searched(tmp_path / "a", {})
     assert curve.coverage.dimension == 1
-    assert curve.coverage.as_dict()["complete"] and curve.coverage.note() == ""
+    assert not curve.coverage.as_dict()["cells_dropped"] and curve.coverage.note() == ""
     assert 0 < curve.coverage.cells.max() <= 2500
     # the position alone: the joints that move it less three, a 3-D manifold that takes
     # more cells than a cap of 200 samples can keep
     space = _searched(tmp_path / "b", {"samples": 200}, **{"constraints.pose": ["x", "y", "z"]})
     cov = space.coverage
     assert cov.dimension == 3 and cov.capped >= 1 and int(cov.cells.max()) > 200
-    assert not cov.as_dict()["complete"]
+    assert cov.as_dict()["cells_dropped"] and cov.as_dict()["note"] == cov.note()
     assert "3-dimensional" in cov.note() and f"{cov.capped} of {len(cov.cells)}" in cov.note()
 
 
@@ -242,5 +242,5 @@ def test_a_failed_task_says_where_the_samples_did_not_cover_the_manifold(tmp_pat
     assert "solver.stages, coverage" in text
     stages = [s for s in json.loads((out / "report.json").read_text())["solver"]["stages"] if "coverage" in s]
     assert stages and all(s["coverage"]["manifold_dimension"] == 7 - 1 - 3 for s in stages)
-    assert any(not s["coverage"]["complete"] and s["coverage"]["cells_max"] > s["coverage"]["samples_cap"]
+    assert any(s["coverage"]["cells_dropped"] and s["coverage"]["cells_max"] > s["coverage"]["samples_cap"]
                for s in stages)

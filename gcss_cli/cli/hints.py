@@ -15,9 +15,9 @@ if TYPE_CHECKING:
 
 def _coverage_line(out: Console, r: Run) -> None:
     """The first global search's note where its samples could not cover a self-motion manifold."""
-    uncovered = [st for st in r.optimized.stages if not st.get("coverage", {"complete": True})["complete"]]
-    if uncovered:
-        out.print(f"global search: {uncovered[0]['note']} (report.json: solver.stages, coverage)")
+    dropped = [st["coverage"] for st in r.optimized.stages if st.get("coverage", {}).get("cells_dropped")]
+    if dropped:
+        out.print(f"global search: {dropped[0]['note']} (report.json: solver.stages, coverage)")
 
 
 def explain_failure(out: Console, r: Run, miss: str) -> None:
@@ -51,8 +51,8 @@ def explain_failure(out: Console, r: Run, miss: str) -> None:
                       f"{big['joint']} {big['step_rad']:.3g} rad from waypoint {big['from_waypoint']} to "
                       f"{big['from_waypoint'] + 1} ({big['times_step_bound']:.3g}× the bound); a continuous "
                       f"trajectory pays for switching between them")
+    _coverage_line(out, r)
     if miss:
-        _coverage_line(out, r)
         _clearance_lines(out, r)
     v = r.resolved.verify
     lost = pose_shortfall(ev, v.max_position_error_m, v.max_orientation_error_rad)

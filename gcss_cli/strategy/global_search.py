@@ -71,7 +71,8 @@ SEARCH = SearchTuning()
 
 @dataclass(frozen=True)
 class Coverage:
-    """Whether the samples covered every sampled waypoint's self-motion manifold.
+    """Where the samples' cap dropped cells of a sampled waypoint's self-motion manifold (a
+    necessary condition of covering it, not a proof).
 
     The covering argument: where every cell (`cell` step bounds a side, per joint that
     counts) that a branch passes through holds a sample, every configuration of the
@@ -108,7 +109,8 @@ class Coverage:
 
     def as_dict(self) -> dict[str, object]:
         """report.json's `coverage` of the global search's stage."""
-        return {"complete": self.capped == 0, "manifold_dimension": self.dimension, "cell_step_bounds": self.cell,
+        return {"cells_dropped": self.capped > 0, "note": self.note(), "manifold_dimension": self.dimension,
+                "cell_step_bounds": self.cell,
                 "sampled_waypoints": len(self.cells), "waypoints_capped": self.capped,
                 "cells_max": int(self.cells.max(initial=0)), "samples_cap": self.samples}
 

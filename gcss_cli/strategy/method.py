@@ -26,8 +26,9 @@ decides the result), side by side in forked processes where there are cores.
 
 Every candidate — the sweep, the baseline IK trajectory when it is executable, the
 global searches and their refinements — holds the pose and keeps its steps within
-the bounds; the result is the one of least total cost (`core.sweep.dp_cost`), so it is
-never worse than any of them. An optional time budget stops the search early with the
+the bounds; the result is one that meets the axis everywhere where one does
+(`Search.meets`), else the one of least total cost (`core.sweep.dp_cost`), so it is never
+worse than any of them. An optional time budget stops the search early with the
 best candidate so far. The candidates and their checks are `candidates`; the sweeps
 from exact-axis starts and the whole-path refinements are `refiners`.
 """
