@@ -244,3 +244,22 @@ def test_a_failed_task_says_where_the_samples_did_not_cover_the_manifold(tmp_pat
     assert stages and all(s["coverage"]["manifold_dimension"] == 7 - 1 - 3 for s in stages)
     assert any(s["coverage"]["cells_dropped"] and s["coverage"]["cells_max"] > s["coverage"]["samples_cap"]
                for s in stages)
+
+
+def test_a_search_that_links_no_path_says_why_with_its_coverage(ur5):
+    import time
+
+    from gcss_cli.strategy.global_search import Unlinked
+
+    res, base = ur5
+    late = search(res, res.kj, base.q, deadline=time.perf_counter() - 1.0)
+    assert isinstance(late, Unlinked) and "time budget" in late.why
+    assert late.coverage.as_dict()["sampled_waypoints"] == 0 and not late.coverage.as_dict()["cells_dropped"]
+    # every step bound zero: samples exist at every waypoint, but no path links them
+    from dataclasses import replace
+
+    frozen = replace(res, solver=res.solver.model_copy(update={"jump_threshold_rad": 1e-9}),
+                     path=replace(res.path, timed=False))
+    stuck = search(frozen, res.kj, base.q)
+    assert isinstance(stuck, Unlinked) and "no linked path" in stuck.why, stuck
+    assert stuck.coverage.as_dict()["sampled_waypoints"] == res.path.n

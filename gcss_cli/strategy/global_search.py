@@ -115,6 +115,14 @@ class Coverage:
                 "cells_max": int(self.cells.max(initial=0)), "samples_cap": self.samples}
 
 
+@dataclass(frozen=True)
+class Unlinked:
+    """A global search that found no path: why, and the coverage of the waypoints sampled."""
+
+    why: str
+    coverage: Coverage
+
+
 @dataclass
 class SampledPath:
     """What the global search found: the linked path and each waypoint's best sample."""
@@ -252,7 +260,7 @@ def _span_limit(res: Resolved, j: int, i: int) -> np.ndarray:
 
 
 def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable[[int, int], None] | None = None,
-           deadline: float | None = None, seed: int = 0, tuning: SearchTuning = SEARCH) -> SampledPath | None:
+           deadline: float | None = None, seed: int = 0, tuning: SearchTuning = SEARCH) -> SampledPath | Unlinked:
     """DP over dense pose-holding samples: the least total cost (`dp_cost`, plus a small
     motion term) with every step within `tuning.step_margin` of the step bound. Paths longer than
     `tuning.max_sampled_waypoints` are sampled at every k-th waypoint, with k step bounds between
@@ -268,8 +276,9 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         tuning: the search's tuning.
 
     Returns:
-        The linked path and each waypoint's best sample; None when some sampled waypoint has
-        no sample on its pose (clear of the scene), no linked path exists, or the deadline passed.
+        The linked path and each waypoint's best sample; `Unlinked` (why, and the coverage so
+        far) when some sampled waypoint has no sample on its pose (clear of the scene), no
+        linked path exists, or the deadline passed.
     """
     arm, n_wp = res.arm, res.path.n
     kin = BatchKinematics(arm)
@@ -288,7 +297,7 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
     known = Known.none(carried, pairs) if res.clearance is not None else None
     for k, i in enumerate(at):
         if deadline is not None and time.perf_counter() > deadline:
-            return None
+            return Unlinked("the time budget ended it", _coverage(res, keep, tuning, cells[:k]))
         scale = limits[max(k - 1, 0)] if limits else np.full(arm.n, np.pi)
         fresh = tuning.first_seeds if k == 0 else tuning.fresh if k % tuning.fresh_every == 0 else 0
         if fresh:
@@ -312,7 +321,8 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         # in collision here can be clear further along the path)
         linkable, known = _clear_of_scene(res, carried, on, known)
         if not linkable.any():
-            return None
+            return Unlinked(f"no sample on the pose and clear of the scene at waypoint {i}",
+                            _coverage(res, keep, tuning, cells[:k + 1]))
         samples.append(carried[linkable])
         errors.append(ellipse.axis_error_deg(js[linkable], kj, res.desired[i], res.mode))
         if k + 1 < len(at):  # carried onto the next sampled waypoint's pose (same kinematics), then thinned
@@ -322,11 +332,16 @@ def search(res: Resolved, kj: np.ndarray, q_free: np.ndarray, progress: Callable
         if progress is not None:
             progress(k + 1, len(at))
     linked = _link(res, samples, errors, keep, limits, tuning)
+    coverage = _coverage(res, keep, tuning, cells)
     if linked is None:
-        return None
-    coverage = Coverage(dimension=int(keep.sum()) - len(res.pose_idx), cell=tuning.cell, samples=tuning.samples,
-                        cells=cells)
+        return Unlinked("no linked path: no sequence of samples within the step bounds", coverage)
     return _sampled_path(res, kin, np.array(at), stride, samples, errors, linked, q_free, keep, coverage)
+
+
+def _coverage(res: Resolved, keep: np.ndarray, tuning: SearchTuning, cells: np.ndarray) -> Coverage:
+    """The coverage of the sampled waypoints whose most cells held are `cells` (K,)."""
+    return Coverage(dimension=int(keep.sum()) - len(res.pose_idx), cell=tuning.cell, samples=tuning.samples,
+                    cells=cells)
 
 
 def _sampled_path(res: Resolved, kin: BatchKinematics, at: np.ndarray, stride: int, samples: list[np.ndarray],

@@ -176,21 +176,21 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     candidates join `s`. Returns each waypoint's best sample (error [deg] (N,),
     configuration (N,n)), None when it found no linked path.
     """
+    from gcss_cli.strategy.global_search import Unlinked
     from gcss_cli.strategy.global_search import search as global_search
 
     res, kj = s.res, s.kj
-    sampled, found = None, None
-    if GLOBAL_STAGE not in without and not s.out_of_time():
-        t0 = time.perf_counter()
-        sampled = global_search(res, kj, sweep.q, s.stage_progress(GLOBAL_STAGE), deadline=s.deadline, seed=seed,
-                               tuning=s.sampling)
-        if sampled is not None:
-            found = s.add(GLOBAL_STAGE, sampled.q, t0, note=sampled.coverage.note(),
-                          coverage=sampled.coverage.as_dict())
-        else:
-            s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note="no linked path", search=s.search))
-    if sampled is None:
+    if GLOBAL_STAGE in without or s.out_of_time():
         return None
+    t0 = time.perf_counter()
+    sampled = global_search(res, kj, sweep.q, s.stage_progress(GLOBAL_STAGE), deadline=s.deadline, seed=seed,
+                           tuning=s.sampling)
+    if isinstance(sampled, Unlinked):
+        note = "; ".join(t for t in (sampled.why, sampled.coverage.note()) if t)
+        s.stages.append(Stage(GLOBAL_STAGE, time.perf_counter() - t0, note=note, search=s.search,
+                              coverage=sampled.coverage.as_dict()))
+        return None
+    found = s.add(GLOBAL_STAGE, sampled.q, t0, note=sampled.coverage.note(), coverage=sampled.coverage.as_dict())
     # the search's path starts a refinement where no candidate is kept (the refinements hold the bounds)
     start = found or Candidate(GLOBAL_STAGE, sampled.q, axis_errors(res, sampled.q, kj), s.search)
 
