@@ -132,7 +132,7 @@ def run(tree: Path, task: dict, folder: Path, timeout: float) -> dict:
             "pos": checks.get("position_error_m", {}).get("value", float("nan")),
             "baseline_mean": rep["metrics"]["baseline"]["axis_error_deg"]["mean"],
             "axis_passed": checks.get("axis_error_deg", {}).get("passed"), "clear": _clear(task, out / "joints.csv"),
-            "distinct": _distinct(task, out / "joints.csv", rep["kj"]),
+            "distinct": _distinct(task, out / "joints.csv", _kj_path(out, rep["kj"])),
             "opt_ms_wp": 1e3 * rep["timings_s"]["optimize"] / n, "total_s": rep["timings_s"]["total"], "wall_s": wall}
 
 
@@ -150,8 +150,17 @@ def _clear(task: dict, joints_csv: Path) -> bool | None:
     return None if res.clearance is None else bool(clearance_check(res, q).passed)
 
 
-def _distinct(task: dict, joints_csv: Path, kj: list[float]) -> bool | None:
-    """Whether the joints of `joints_csv` keep a distinct major axis with Kj `kj` (λ1/λ2 at
+def _kj_path(out: Path, kj: list[float]) -> np.ndarray:
+    """Kj at every waypoint (N,n) from the folder's result.npz (a schedule's), else the constant `kj`
+    (an older revision's folder may have no `kj_path`)."""
+    try:
+        return np.asarray(np.load(out / "result.npz")["kj_path"])
+    except (OSError, KeyError):
+        return np.asarray(kj)
+
+
+def _distinct(task: dict, joints_csv: Path, kj: np.ndarray) -> bool | None:
+    """Whether the joints of `joints_csv` keep a distinct major axis with Kj `kj` ((n,) or (N,n)) (λ1/λ2 at
     least this checkout's `verify.min_major_ratio` at every waypoint) on a 3-D task along the
     motion, judged by this checkout's verify (older revisions had no such check); None elsewhere."""
     from gcss_cli.api.pipeline import load_and_resolve
@@ -164,7 +173,7 @@ def _distinct(task: dict, joints_csv: Path, kj: list[float]) -> bool | None:
         return None
     if res.mode != "along" or len(res.sel) != 3:
         return None
-    ratio = evaluate(res, q, np.asarray(kj)).major_ratio
+    ratio = evaluate(res, q, kj).major_ratio
     return None if ratio is None else bool(ratio.min() >= res.verify.min_major_ratio)
 
 
