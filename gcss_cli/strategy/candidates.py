@@ -157,7 +157,7 @@ class Search:
             The candidate kept, None when q is not executable (its stage says why).
         """
         ok, why = executable(self.res, q)
-        err = axis_errors(self.res, q, self.kj)
+        err, distinct = axis_judgement(self.res, q, self.kj)
         over = difference_ratio(self.res, q) if ok else 0.0
         playable = over <= 1.0 + STEP_TOL
         dropped = f"not kept: {why}" if not ok else "" if playable else \
@@ -166,7 +166,7 @@ class Search:
                                  "; ".join(t for t in (note, dropped) if t), self.search, coverage))
         if not ok:
             return None
-        c = Candidate(name, q, err, self.search, playable, distinct_axes(self.res, q, self.kj))
+        c = Candidate(name, q, err, self.search, playable, distinct)
         self.candidates.append(c)
         return c
 
@@ -175,20 +175,29 @@ def axis_errors(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray:
     """Axis error [deg] at every waypoint of q (N,n) with Kj (n,) or (N,n) [N·m/rad], by its
     definition (Eq. 8), batched.
     """
+    return axis_judgement(res, q, kj)[0]
+
+
+def axis_judgement(res: Resolved, q: np.ndarray, kj: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """At every waypoint of q (N,n) [rad] with Kj (n,) or (N,n) [N·m/rad]: the axis error [deg]
+    (N,) by its definition (Eq. 8), and whether the major axis is distinct (`distinct_axes`),
+    from one batch of kinematics and eigen-decompositions.
+    """
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
-    return ellipse.axis_error_deg(js, kj_per_waypoint(kj, len(q)), res.desired, res.mode)
+    e = ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
+    err: np.ndarray = np.rad2deg(ellipse.axis_error(ellipse.theta(e.major, res.desired), res.mode))
+    if res.mode != "along" or len(res.sel) != 3 or res.verify.min_major_ratio <= 1.0:
+        return err, None
+    return err, axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio)
 
 
 def distinct_axes(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray | None:
     """(N,) whether the major axis is distinct at each waypoint of q (N,n) [rad], λ1/λ2 ≥
-    `verify.min_major_ratio` (as verify judges it, `axis_distinct`), for a 3-D ellipsoid along the motion; None for every other
-    task (and where the ratio asked is 1), whose axis is judged by its error alone.
+    `verify.min_major_ratio` (as verify judges it, `axis_distinct`), for a 3-D ellipsoid
+    along the motion; None for every other task (and where the ratio asked is 1), whose axis
+    is judged by its error alone.
     """
-    if res.mode != "along" or len(res.sel) != 3 or res.verify.min_major_ratio <= 1.0:
-        return None
-    js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
-    e = ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
-    return axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio)
+    return axis_judgement(res, q, kj)[1]
 
 
 def _rows(res: Resolved) -> np.ndarray:
