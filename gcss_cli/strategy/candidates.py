@@ -183,21 +183,31 @@ def axis_judgement(res: Resolved, q: np.ndarray, kj: np.ndarray) -> tuple[np.nda
     (N,) by its definition (Eq. 8), and whether the major axis is distinct (`distinct_axes`),
     from one batch of kinematics and eigen-decompositions.
     """
-    js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
-    e = ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
+    e = _ellipses(res, q, kj)
     err: np.ndarray = np.rad2deg(ellipse.axis_error(ellipse.theta(e.major, res.desired), res.mode))
-    if res.mode != "along" or len(res.sel) != 3 or res.verify.min_major_ratio <= 1.0:
-        return err, None
-    return err, axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio)
+    return err, _distinct(res, e)
 
 
 def distinct_axes(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray | None:
-    """(N,) whether the major axis is distinct at each waypoint of q (N,n) [rad], λ1/λ2 ≥
+    """(N,) whether the major axis is distinct at each configuration of q (N,n) [rad], λ1/λ2 ≥
     `verify.min_major_ratio` (as verify judges it, `axis_distinct`), for a 3-D ellipsoid
     along the motion; None for every other task (and where the ratio asked is 1), whose axis
     is judged by its error alone.
     """
-    return axis_judgement(res, q, kj)[1]
+    return None if not _judges_ratio(res) else _distinct(res, _ellipses(res, q, kj))
+
+
+def _judges_ratio(res: Resolved) -> bool:
+    return res.mode == "along" and len(res.sel) == 3 and res.verify.min_major_ratio > 1.0
+
+
+def _distinct(res: Resolved, e: ellipse.Ellipse) -> np.ndarray | None:
+    return axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio) if _judges_ratio(res) else None
+
+
+def _ellipses(res: Resolved, q: np.ndarray, kj: np.ndarray) -> ellipse.Ellipse:
+    js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
+    return ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
 
 
 def _rows(res: Resolved) -> np.ndarray:
