@@ -178,6 +178,30 @@ def test_a_box_the_unconstrained_optimum_passes_through_is_cleared_and_named(tmp
     assert block.least_along(_joints(out))[0].min() >= 0.01 - 1e-6
 
 
+def test_the_whole_path_problem_adds_the_pairs_its_solution_comes_close_to(tmp_path):
+    """Its clearance rows are the pairs near the start; from a start far from the block the
+    solution of one solve passes through it, and the rounds that add the pairs the solution
+    comes close to end clear of it (a fresh object of the block alone says), the pose held."""
+    from dataclasses import replace
+
+    from gcss_cli.api.pipeline import load_and_resolve
+    from gcss_cli.core.baseline import track
+    from gcss_cli.strategy import pathnlp, wholepath
+    from gcss_cli.strategy.candidates import path_nlp
+
+    _, _, res = load_and_resolve(write_task(tmp_path, "clearance/bolt_fixture", "fixture", **{"trajectory.samples": 20}))
+    start = track(res).q
+    assert res.kj is not None  # the task's fixed Kj
+    p = path_nlp(res, res.kj)
+    assert len(pathnlp.clearance_pairs(p, start)) == 0  # no pair near the start
+    block = Clearance(load_arm("panda"), [Obstacle("fixture", "box", (0.08, 0.08, 0.08), (0.0, 0.25, 0.65))], 0.0)
+    once = wholepath.solve(p, start, tuning=replace(wholepath.IPOPT, clearance_rounds=0))
+    assert block.least_along(once.q)[0].min() < 0.0
+    sol = wholepath.solve(p, start)
+    assert block.least_along(sol.q)[0].min() >= 0.01 - 1e-6
+    assert sol.constraint_violation < 1e-9 and sol.iterations > once.iterations
+
+
 @pytest.mark.parametrize("name, code", [("ur5_line_position", 0), ("ur5_line_five", 1)])
 def test_ur5_on_its_table_stays_clear_and_passes_or_misses_honestly(tmp_path, runner, name, code):
     out = tmp_path / "out"

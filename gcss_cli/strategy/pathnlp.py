@@ -231,13 +231,13 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list[Frame]) -> tu
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
-def clearance_pairs(p: PathNLP, q: np.ndarray) -> np.ndarray:
+def clearance_pairs(p: PathNLP, q: np.ndarray, within: float = CLEARANCE_WITHIN) -> np.ndarray:
     """The (waypoint, pair) rows (R,2) of the clearance constraints: the pairs closer than
-    margin + CLEARANCE_WITHIN at each waypoint of q (N,n) [rad].
+    margin + `within` [m] at each waypoint of q (N,n) [rad].
     """
     if p.clearance is None:
         return np.zeros((0, 2), dtype=int)
-    rows = [(w, k) for w in range(p.n_wp) for k in p.clearance.rows(q[w], CLEARANCE_WITHIN)[2]]
+    rows = [(w, k) for w in range(p.n_wp) for k in p.clearance.rows(q[w], within)[2]]
     return np.array(rows, dtype=int).reshape(-1, 2)
 
 

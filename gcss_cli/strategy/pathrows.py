@@ -69,10 +69,11 @@ def waypoint_row_bounds(p: PathNLP, x0: np.ndarray, exact_axis: list[Frame] | No
     return np.r_[lb, np.zeros(n_eq + n_in)], np.r_[ub, np.zeros(n_eq), np.full(n_in, np.inf)]
 
 
-def jacobian_layout(p: PathNLP, k: int, q_start: np.ndarray, nx: int) -> Layout:
+def jacobian_layout(p: PathNLP, k: int, clear_rows: np.ndarray, nx: int) -> Layout:
     """The constraint rows' layout: g = (k rows per waypoint, joint steps ((N−1)·n)[, Kj steps],
-    the linear rows, the clearance rows of the pairs near q_start (N,n) [rad]), evaluated by one
-    callback with its sparse Jacobian over the nx variables, so casadi differentiates nothing itself.
+    the linear rows, the clearance rows `clear_rows` ((R,2) of (waypoint, pair),
+    `pathnlp.clearance_pairs`)), evaluated by one callback with its sparse Jacobian over the
+    nx variables, so casadi differentiates nothing itself.
     """
     import casadi as ca
 
@@ -86,7 +87,7 @@ def jacobian_layout(p: PathNLP, k: int, q_start: np.ndarray, nx: int) -> Layout:
     if lin is not None:
         blocks.append((lin.row + n_g, lin.col, lin.data))
         n_g += lin.shape[0]
-    clear_rows = pathnlp.clearance_pairs(p, q_start)  # last, after the rows above: d − margin ≥ 0
+    # the clearance rows come last, after the rows above: d − margin ≥ 0
     blocks.append((n_g + np.repeat(np.arange(len(clear_rows)), n),
                    (clear_rows[:, :1] * n + np.arange(n)).ravel(), None))
     n_g += len(clear_rows)

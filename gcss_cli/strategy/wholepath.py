@@ -51,6 +51,12 @@ class IpoptTuning:
     # (one search) the problem from a path at 0.017° mean ended at 4.1° mean; with its start
     # kept, at 0.018° (keeping only the slacks' start, and μ capped at 1e-4, at 4.9°).
     keep_start: float = 1e-8
+    # The clearance rows are the pairs near the start (`pathnlp.CLEARANCE_WITHIN`). Where the
+    # solution brings another pair closer than its margin, the problem is solved again from the
+    # solution with that pair's rows added (constraint generation, as TrajOpt adds contacts);
+    # each round adds a row, so the rounds end. On the Panda corner of bench/tasks a round
+    # more makes the first search's axis-exact solution clear (it was dropped).
+    clearance_rounds: int = 4
 
 
 IPOPT = IpoptTuning()
@@ -121,7 +127,10 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, t
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
     With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
     exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
-    turn the axis through a corner) and β alone is the objective.
+    turn the axis through a corner) and β alone is the objective. The clearance constraints
+    are those of the pairs near q_start; where the solution brings another pair closer than
+    its margin, it is solved again from there with that pair added, up to
+    `tuning.clearance_rounds` times (the result's iterations and time are the rounds' sum).
 
     Args:
         p: the problem.
@@ -138,6 +147,32 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, t
         KeyboardInterrupt, SystemExit: raised in a callback during the solve.
         host.Interrupted: a signal received during the solve under `host.interrupts_raise`.
     """
+    t0 = time.perf_counter()
+    rows = pathnlp.clearance_pairs(p, q_start)
+    iterations = 0
+    for _ in range(tuning.clearance_rounds + 1):
+        left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t0)
+        sol = _solve_with_rows(p, q_start, kj_start, tuning, left, exact_axis, rows)
+        iterations += sol.iterations
+        closer = _rows_not_in(pathnlp.clearance_pairs(p, sol.q, within=0.0), rows)
+        if not len(closer) or sol.status == "Maximum_WallTime_Exceeded":
+            break
+        rows = np.unique(np.vstack([rows, pathnlp.clearance_pairs(p, sol.q)]), axis=0)
+        q_start, kj_start = sol.q, (sol.kj if p.scheduled else None)
+    sol.iterations, sol.time_s = iterations, time.perf_counter() - t0
+    return sol
+
+
+def _rows_not_in(found: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The (waypoint, pair) rows of `found` (R,2) that `rows` (R',2) does not hold."""
+    held = {(int(w), int(k)) for w, k in rows}
+    return np.array([r for r in found if (int(r[0]), int(r[1])) not in held], dtype=int).reshape(-1, 2)
+
+
+def _solve_with_rows(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None, tuning: IpoptTuning,
+                     time_limit_s: float | None, exact_axis: list[Frame] | None,
+                     clear_rows: np.ndarray) -> NLPResult:
+    """One IPOPT solve of the whole-path problem with the clearance rows `clear_rows` (R,2)."""
     import casadi as ca
 
     t0 = time.perf_counter()
@@ -151,7 +186,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, t
     # per waypoint: the pose residuals, then the exact-axis conditions when asked
     cons = _Last(lambda x: pathrows.waypoint_rows(p, x, exact_axis))
     per_wp_lb, per_wp_ub = pathrows.waypoint_row_bounds(p, x0, exact_axis)
-    layout = pathrows.jacobian_layout(p, len(per_wp_lb), q_start, nx)
+    layout = pathrows.jacobian_layout(p, len(per_wp_lb), clear_rows, nx)
     lin = layout.linear
     clear = _Last(lambda x: pathnlp.clearance_constraints(p, x, layout.clear_rows))
 
