@@ -206,3 +206,59 @@ def test_a_waypoint_whose_major_axis_is_not_distinct_does_not_meet_the_axis(xarm
     assert s.cost(crossing) < s.cost(meeting) and not s.meets(crossing) and not s.settled()
     s.candidates.append(meeting)
     assert s.best() is meeting and s.settled()
+
+
+def _branch_reach(targets: np.ndarray, width: float):
+    """A waypoint solve on a 1-joint toy: from a start within `width` of waypoint i's target
+    it reaches the target, from elsewhere nothing; the calls are counted."""
+    calls = []
+
+    def reach(i, start):
+        calls.append(i)
+        return targets[i].copy() if abs(float(start[0]) - float(targets[i][0])) < width else None
+    return reach, calls
+
+
+def test_each_reached_spreads_a_solution_along_its_branch():
+    """Where a waypoint's own sample is off its branch, the neighbours' solutions reach it by
+    continuation (from either side); one waypoint no start reaches answers no."""
+    n_wp = 12
+    targets = np.linspace(0.0, 1.1, n_wp)[:, None]  # the branch moves 0.1 a waypoint
+    q = targets.copy()
+    error = np.zeros(n_wp)
+    q[5:8] += 3.0  # samples far off the branch, above the threshold
+    error[5:8] = [5.0, 9.0, 7.0]
+    reach, calls = _branch_reach(targets, 0.15)
+    assert exact.each_reached(q, error, 1.0, reach)
+    assert 6 in calls and calls.index(6) == 0  # the worst first, from its own sample
+    # its own sample alone (the earlier test) would have said no
+    assert all(reach(i, q[i]) is None for i in (5, 6, 7))
+    # a gap in the branch wider than a solve reaches: every start misses waypoint 6
+    gapped = targets.copy()
+    gapped[6:] += 1.0
+    reach, _ = _branch_reach(gapped, 0.15)
+    assert not exact.each_reached(q, error, 1.0, reach)
+    # a further start that is on the branch there makes it reachable again
+    assert exact.each_reached(q, error, 1.0, reach, starts=[gapped[6]])
+
+
+def test_a_given_pair_that_holds_the_axis_bounds_the_closest_pair(xarm):
+    """The closest exact pair is never farther apart than a pair it is given that holds the
+    axis at both waypoints, even with no other start; what it returns holds the pose and the axis."""
+    from dataclasses import replace
+
+    from gcss_cli.core.sweep import problem_at, step_limit
+    from gcss_cli.diagnose.reachable import DIAGNOSE, closest_exact_pair
+    from gcss_cli.model.kinematics import free_joints
+
+    qa = exact.exact_starts(xarm, XARM_KJ, [], count=4, seed=0)[0]
+    qb = exact.exact_step(xarm, XARM_KJ, 1, qa + 0.3, qa + 0.3)
+    assert qb is not None
+    scale = np.where(free_joints(xarm.arm, xarm.pose_idx), np.inf, step_limit(xarm, 1))
+    given = float(np.max(np.abs(qa - qb) / scale))
+    found = closest_exact_pair(xarm, XARM_KJ, 0, qa, tuning=replace(DIAGNOSE, pair_starts=0), pairs=[(qa, qb)])
+    assert found is not None and found[0] <= given + 1e-9
+    assert found[0] == pytest.approx(float(np.max(np.abs(found[1] - found[2]) / scale)))
+    for i, q in ((0, found[1]), (1, found[2])):
+        prob = problem_at(xarm, i, XARM_KJ)
+        assert np.abs(prob.constraint(q)).max() < 1e-6 and prob.axis_error_deg(q) < 0.01

@@ -233,9 +233,12 @@ def pair_conditions(res: Resolved, kj: np.ndarray, k: int,
 
 
 def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray, seed: int = 0,
-                       tuning: DiagnoseTuning = DIAGNOSE) -> tuple[float, np.ndarray, np.ndarray] | None:
+                       tuning: DiagnoseTuning = DIAGNOSE,
+                       pairs: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
     (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
+    from `pairs` (configurations (n,) at k and k+1; one that holds the axis at both counts
+    as found itself, so the result is never farther apart than it), then
     from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits:
     their distance as the largest joint step over its step bound (v_max·Δt, or the jump
     threshold), and the two configurations. Above 1, no executable
@@ -276,7 +279,12 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     lo_f, hi_f = arm.sampling_range
     best = None
     starts = tuning.pair_starts
-    for s in range(starts):
+
+    def start(s: int) -> np.ndarray:
+        if s < len(pairs):  # a given pair, its gap as t
+            qa, qb = pairs[s]
+            return np.r_[qa, qb, np.max(np.abs(d @ np.r_[qa, qb, 0.0]))]
+        s -= len(pairs)
         # a third each: around the given configurations (each once as it is), farther from
         # them, and anywhere within the joint limits (the exact-axis set has several branches)
         centre = near[s % len(near)]
@@ -288,17 +296,21 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
             q0 = centre + rng.normal(0.0, 1.0, n)
         else:
             q0 = rng.uniform(lo_f, hi_f)
-        x0 = np.clip(np.r_[q0, q0, 10.0], lo, np.where(np.isfinite(hi), hi, 1e9))
+        return np.r_[q0, q0, 10.0]
+
+    for s in range(len(pairs) + starts):
+        x0 = np.clip(start(s), lo, np.where(np.isfinite(hi), hi, 1e9))
         x = minimize(lambda x: (x[-1], t_grad.copy()), x0, jac=True, method="SLSQP",
-                     bounds=list(zip(lo, hi)), options={"maxiter": tuning.pair_maxiter},
+                     bounds=list(zip(lo, hi)), options={"maxiter": tuning.pair_maxiter * (4 if s < len(pairs) else 1)},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
-        if np.abs(eq(x)).max() > res.solver.ctol or ineq(x).min() < -1e-9:
-            continue
-        qa, qb = parts(x)
-        gap = float(np.max(np.abs(qa - qb) / scale))
-        if best is None or gap < best[0]:
-            best = (gap, qa.copy(), qb.copy())
+        for y in (x, x0):  # the start too: a given pair holding the axis counts as found
+            if np.abs(eq(y)).max() > res.solver.ctol or ineq(y).min() < -1e-9:
+                continue
+            qa, qb = parts(y)
+            gap = float(np.max(np.abs(qa - qb) / scale))
+            if best is None or gap < best[0]:
+                best = (gap, qa.copy(), qb.copy())
     return best
 
 
@@ -316,7 +328,10 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
         if max(bound_deg[k], bound_deg[k + 1]) > tuning.exact_bound_deg:
             continue
-        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]), tuning=tuning)
+        # the seeds' configurations at k and k+1 start a pair each (where each alone holds the
+        # axis there, as the per-waypoint bound's do, the start is a pair already)
+        found = closest_exact_pair(res, kj, k, np.stack([q[k]] + [t[k] for t in seeds]), tuning=tuning,
+                                   pairs=[(t[k], t[k + 1]) for t in seeds])
         if found is not None and (widest is None or found[0] > widest[0]):
             widest = (found[0], k)
     if widest is None:

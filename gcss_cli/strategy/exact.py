@@ -17,6 +17,8 @@ on a branch that holds the axis instead of at a crossing.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 
 from gcss_cli.core.problem import ExactAxis, asked, project_to_pose
@@ -127,26 +129,62 @@ def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count
     return found
 
 
-def each_holds_exactly(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray,
-                       starts: list[np.ndarray]) -> bool:
-    """Can every waypoint alone (joint limits only) hold the pose and the major axis exactly
-    (`exact_step`)? A waypoint of q (N,n) whose axis error error_deg[i] [deg] is above
-    the threshold is tried from q[i], then from the previous waypoint's exact
-    configuration, then from each of `starts` (n,): no single local solve answers no.
-    The first waypoint that none of them holds answers no (after few solves on a task
-    that cannot hold the axis).
+Reach = Callable[[int, np.ndarray], "np.ndarray | None"]  # (waypoint, start) ↦ a configuration that meets, or None
+
+
+def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: Reach,
+                 starts: Sequence[np.ndarray] = ()) -> bool:
+    """Does every waypoint alone (joint limits only) have a configuration that meets? Waypoint
+    i is met where error_deg[i] ≤ limit_deg (by q[i] itself), else where `reach(i, start)`
+    finds one from q[i] or one of `starts`, else by continuation: from the nearest met
+    waypoint on either side, each waypoint between reached from the one before it — the way
+    the per-waypoint bound spreads a solution along its branch — so no single local solve
+    answers no. The worst waypoint first; the first reached by none of them answers no
+    (after few solves on a task that cannot meet it).
+
+    Args:
+        q: a configuration per waypoint (N,n) [rad] (a trajectory, or each waypoint's best sample).
+        error_deg: their axis errors (N,) [deg].
+        limit_deg: the threshold [deg].
+        reach: the local solve at one waypoint from a start.
+        starts: further starts (n,) [rad] tried at every waypoint above the threshold.
     """
-    limit = res.verify.max_axis_error_deg
-    prev: np.ndarray | None = None
-    for i in range(len(q)):
-        if error_deg[i] <= limit:
-            prev = q[i]
+    n_wp = len(q)
+    at: list[np.ndarray | None] = [q[i] if error_deg[i] <= limit_deg else None for i in range(n_wp)]
+
+    def walk(i: int, step: int) -> bool:
+        j = i - step  # the nearest met waypoint on the side the walk comes from
+        while 0 <= j < n_wp and at[j] is None:
+            j -= step
+        if not 0 <= j < n_wp:
+            return False
+        for w in range(j + step, i + step, step):
+            prev = at[w - step]
+            assert prev is not None  # met, or reached by this walk
+            x = at[w] if at[w] is not None else reach(w, prev)
+            if x is None:
+                return False
+            at[w] = x
+        return True
+
+    for i in (int(k) for k in np.argsort(-error_deg, kind="stable")):
+        if at[i] is not None:
             continue
-        tries = [q[i]] + ([prev] if prev is not None else []) + list(starts)
-        prev = next((x for x in (exact_step(res, kj, i, t, t) for t in tries) if x is not None), None)
-        if prev is None:
+        at[i] = next((x for x in (reach(i, t) for t in [q[i], *starts]) if x is not None), None)
+        if at[i] is None and not walk(i, 1) and not walk(i, -1):
             return False
     return True
 
 
-__all__ = ["each_holds_exactly", "exact_starts", "exact_step", "step_weights"]
+def each_holds_exactly(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray,
+                       starts: list[np.ndarray]) -> bool:
+    """Can every waypoint alone (joint limits only) hold the pose and the major axis exactly
+    (`exact_step`)? A waypoint of q (N,n) whose axis error error_deg[i] [deg] is above the
+    threshold is tried from q[i], from each of `starts` (n,), then by continuation from the
+    nearest waypoints that hold it (`each_reached`).
+    """
+    return each_reached(q, error_deg, res.verify.max_axis_error_deg,
+                        lambda i, t: exact_step(res, kj, i, t, t), starts)
+
+
+__all__ = ["each_holds_exactly", "each_reached", "exact_starts", "exact_step", "step_weights"]

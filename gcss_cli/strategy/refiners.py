@@ -93,10 +93,9 @@ def exact_from_sweeps(s: Search, starts: list[np.ndarray]) -> None:
 def each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.ndarray) -> bool:
     """Can every waypoint alone (joint limits only) meet the axis threshold? Where its best
     sample q[i] (error_deg[i] [deg]) does not, the waypoint's optimum from it is tried,
-    the worst first, and where that misses too (it can end where the two stiffest
-    directions cross), the exact-axis solve from the sample (`exact.exact_step`); the first
-    waypoint that both miss answers no (on an infeasible task, after two solves instead of
-    two per waypoint).
+    and where that misses too (it can end where the two stiffest directions cross), the
+    exact-axis solve from it (`exact.exact_step`); then the same from the neighbours by
+    continuation (`exact.each_reached`): no single local solve answers no.
 
     Args:
         res: the resolved task.
@@ -105,20 +104,20 @@ def each_can_meet(res: Resolved, kj: np.ndarray, q: np.ndarray, error_deg: np.nd
         error_deg: its axis error (N,) [deg].
 
     Returns:
-        True when every waypoint meets `verify.max_axis_error_deg` from its sample.
+        True when every waypoint meets `verify.max_axis_error_deg`.
     """
-    from gcss_cli.strategy.exact import exact_step
+    from gcss_cli.strategy.exact import each_reached, exact_step
 
     limit = res.verify.max_axis_error_deg
-    for i in np.argsort(-error_deg):
-        if error_deg[i] <= limit:
-            return True
-        prob = problem_at(res, int(i), kj)
-        w = solve_waypoint(prob, q[i], res.arm.lower, res.arm.upper, res.solver)
-        missed = w.constraint_violation > res.solver.ctol or prob.axis_error_deg(w.q) > limit
-        if missed and exact_step(res, kj, int(i), q[i], q[i]) is None:
-            return False
-    return True
+
+    def reach(i: int, start: np.ndarray) -> np.ndarray | None:
+        prob = problem_at(res, i, kj)
+        w = solve_waypoint(prob, start, res.arm.lower, res.arm.upper, res.solver)
+        if w.constraint_violation <= res.solver.ctol and prob.axis_error_deg(w.q) <= limit:
+            return w.q
+        return exact_step(res, kj, i, start, start)
+
+    return each_reached(q, error_deg, limit, reach)
 
 
 def whole_path(s: Search, name: str, start: Candidate, exact_axis: list[Frame] | None = None) -> Candidate | None:
