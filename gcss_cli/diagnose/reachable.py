@@ -283,7 +283,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     def start(s: int) -> np.ndarray:
         if s < len(pairs):  # a given pair, its gap as t
             qa, qb = pairs[s]
-            return np.r_[qa, qb, np.max(np.abs(d @ np.r_[qa, qb, 0.0]))]
+            return np.concatenate([qa, qb, [np.max(np.abs(d @ np.r_[qa, qb, 0.0]))]])
         s -= len(pairs)
         # a third each: around the given configurations (each once as it is), farther from
         # them, and anywhere within the joint limits (the exact-axis set has several branches)
@@ -296,7 +296,7 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
             q0 = centre + rng.normal(0.0, 1.0, n)
         else:
             q0 = rng.uniform(lo_f, hi_f)
-        return np.r_[q0, q0, 10.0]
+        return np.concatenate([q0, q0, [10.0]])
 
     for s in range(len(pairs) + starts):
         x0 = np.clip(start(s), lo, np.where(np.isfinite(hi), hi, 1e9))
