@@ -221,25 +221,50 @@ def _branch_reach(targets: np.ndarray, width: float):
 
 def test_each_reached_spreads_a_solution_along_its_branch():
     """Where a waypoint's own sample is off its branch, the neighbours' solutions reach it by
-    continuation (from either side); one waypoint no start reaches answers no."""
+    continuation, from whichever side its branch goes on; a waypoint no start reaches answers no."""
     n_wp = 12
-    targets = np.linspace(0.0, 1.1, n_wp)[:, None]  # the branch moves 0.1 a waypoint
-    q = targets.copy()
+    branch = np.linspace(0.0, 1.1, n_wp)[:, None]  # the branch moves 0.1 a waypoint
     error = np.zeros(n_wp)
-    q[5:8] += 3.0  # samples far off the branch, above the threshold
-    error[5:8] = [5.0, 9.0, 7.0]
-    reach, calls = _branch_reach(targets, 0.15)
+    error[5:8] = [5.0, 9.0, 7.0]  # their samples, 3 off the branch, miss
+
+    def off(b):
+        q = b.copy()
+        q[5:8] += 3.0
+        return q
+
+    reach, calls = _branch_reach(branch, 0.15)
+    assert exact.each_reached(off(branch), error, 1.0, reach)
+    assert calls[0] == 6  # the worst first, from its own sample
+    # the branch jumps between waypoints 4 and 5: only the walk from the right reaches 5–7
+    jumps = branch.copy()
+    jumps[:5] -= 1.0
+    reach, _ = _branch_reach(jumps, 0.15)
+    assert exact.each_reached(off(jumps), error, 1.0, reach)
+    # waypoint 6 alone, apart from both neighbours: no start reaches it…
+    apart = branch.copy()
+    apart[6] += 1.0
+    reach, _ = _branch_reach(apart, 0.15)
+    assert not exact.each_reached(off(apart), error, 1.0, reach)
+    # …but a further start on its branch does
+    assert exact.each_reached(off(apart), error, 1.0, reach, starts=[apart[6]])
+
+
+def test_each_reached_waits_while_no_waypoint_meets():
+    """With every sample above the threshold, a waypoint its own sample misses is reached once
+    the others are, by continuation; where every sample misses, each is tried once and the
+    answer is no."""
+    n_wp = 8
+    branch = np.linspace(0.0, 0.7, n_wp)[:, None]
+    q = branch.copy()
+    q[3] += 3.0
+    error = np.full(n_wp, 5.0)
+    error[3] = 9.0
+    reach, calls = _branch_reach(branch, 0.15)
     assert exact.each_reached(q, error, 1.0, reach)
-    assert 6 in calls and calls.index(6) == 0  # the worst first, from its own sample
-    # its own sample alone (the earlier test) would have said no
-    assert all(reach(i, q[i]) is None for i in (5, 6, 7))
-    # a gap in the branch wider than a solve reaches: every start misses waypoint 6
-    gapped = targets.copy()
-    gapped[6:] += 1.0
-    reach, _ = _branch_reach(gapped, 0.15)
-    assert not exact.each_reached(q, error, 1.0, reach)
-    # a further start that is on the branch there makes it reachable again
-    assert exact.each_reached(q, error, 1.0, reach, starts=[gapped[6]])
+    assert calls[0] == 3
+    reach, calls = _branch_reach(branch, 0.15)
+    assert not exact.each_reached(branch + 3.0, error, 1.0, reach)
+    assert sorted(calls) == list(range(n_wp))
 
 
 def test_a_given_pair_that_holds_the_axis_bounds_the_closest_pair(xarm):
@@ -258,7 +283,6 @@ def test_a_given_pair_that_holds_the_axis_bounds_the_closest_pair(xarm):
     given = float(np.max(np.abs(qa - qb) / scale))
     found = closest_exact_pair(xarm, XARM_KJ, 0, qa, tuning=replace(DIAGNOSE, pair_starts=0), pairs=[(qa, qb)])
     assert found is not None and found[0] <= given + 1e-9
-    assert found[0] == pytest.approx(float(np.max(np.abs(found[1] - found[2]) / scale)))
     for i, q in ((0, found[1]), (1, found[2])):
         prob = problem_at(xarm, i, XARM_KJ)
         assert np.abs(prob.constraint(q)).max() < 1e-6 and prob.axis_error_deg(q) < 0.01

@@ -280,10 +280,13 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     best = None
     starts = tuning.pair_starts
 
+    def gap(qa: np.ndarray, qb: np.ndarray) -> float:
+        return float(np.max(np.abs(qa - qb) / scale))
+
     def start(s: int) -> np.ndarray:
         if s < len(pairs):  # a given pair, its gap as t
             qa, qb = pairs[s]
-            return np.concatenate([qa, qb, [np.max(np.abs(d @ np.r_[qa, qb, 0.0]))]])
+            return np.concatenate([qa, qb, [gap(qa, qb)]])
         s -= len(pairs)
         # a third each: around the given configurations (each once as it is), farther from
         # them, and anywhere within the joint limits (the exact-axis set has several branches)
@@ -301,16 +304,15 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     for s in range(len(pairs) + starts):
         x0 = np.clip(start(s), lo, np.where(np.isfinite(hi), hi, 1e9))
         x = minimize(lambda x: (x[-1], t_grad.copy()), x0, jac=True, method="SLSQP",
-                     bounds=list(zip(lo, hi)), options={"maxiter": tuning.pair_maxiter * (4 if s < len(pairs) else 1)},
+                     bounds=list(zip(lo, hi)), options={"maxiter": tuning.pair_maxiter},
                      constraints=[{"type": "eq", "fun": eq, "jac": eq_jac},
                                   {"type": "ineq", "fun": ineq, "jac": ineq_jac}]).x
-        for y in (x, x0):  # the start too: a given pair holding the axis counts as found
+        for y in (x, x0) if s < len(pairs) else (x,):  # a given pair holding the axis counts as found
             if np.abs(eq(y)).max() > res.solver.ctol or ineq(y).min() < -1e-9:
                 continue
             qa, qb = parts(y)
-            gap = float(np.max(np.abs(qa - qb) / scale))
-            if best is None or gap < best[0]:
-                best = (gap, qa.copy(), qb.copy())
+            if best is None or gap(qa, qb) < best[0]:
+                best = (gap(qa, qb), qa.copy(), qb.copy())
     return best
 
 

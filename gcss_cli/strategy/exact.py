@@ -17,6 +17,7 @@ on a branch that holds the axis instead of at a crossing.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -139,8 +140,9 @@ def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: 
     finds one from q[i] or one of `starts`, else by continuation: from the nearest met
     waypoint on either side, each waypoint between reached from the one before it — the way
     the per-waypoint bound spreads a solution along its branch — so no single local solve
-    answers no. The worst waypoint first; the first reached by none of them answers no
-    (after few solves on a task that cannot meet it).
+    answers no. The worst waypoint first; one that no met waypoint reaches by continuation
+    answers no (a walk stops at its first miss), and while no waypoint is met at all, one
+    that its own starts miss waits until another is.
 
     Args:
         q: a configuration per waypoint (N,n) [rad] (a trajectory, or each waypoint's best sample).
@@ -158,21 +160,37 @@ def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: 
             j -= step
         if not 0 <= j < n_wp:
             return False
-        for w in range(j + step, i + step, step):
+        for w in range(j + step, i + step, step):  # none of these is met yet: j is the nearest
             prev = at[w - step]
             assert prev is not None  # met, or reached by this walk
-            x = at[w] if at[w] is not None else reach(w, prev)
+            x = reach(w, prev)
             if x is None:
                 return False
             at[w] = x
         return True
 
-    for i in (int(k) for k in np.argsort(-error_deg, kind="stable")):
+    queue = deque(int(k) for k in np.argsort(-error_deg, kind="stable") if at[k] is None)
+    tried: set[int] = set()
+    waited = 0  # waypoints put back in a row while none is met
+    while queue:
+        i = queue.popleft()
         if at[i] is not None:
             continue
-        at[i] = next((x for x in (reach(i, t) for t in [q[i], *starts]) if x is not None), None)
-        if at[i] is None and not walk(i, 1) and not walk(i, -1):
+        if i not in tried:
+            tried.add(i)
+            at[i] = next((x for x in (reach(i, t) for t in [q[i], *starts]) if x is not None), None)
+            if at[i] is not None:
+                waited = 0
+                continue
+        if any(x is not None for x in at):
+            if not walk(i, 1) and not walk(i, -1):
+                return False
+            waited = 0
+        elif waited > len(queue):  # every waypoint tried on its own, none met
             return False
+        else:
+            queue.append(i)
+            waited += 1
     return True
 
 

@@ -231,14 +231,18 @@ def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list[Frame]) -> tu
     return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
 
 
-def clearance_pairs(p: PathNLP, q: np.ndarray, within: float = CLEARANCE_WITHIN) -> np.ndarray:
-    """The (waypoint, pair) rows (R,2) of the clearance constraints: the pairs closer than
-    margin + `within` [m] at each waypoint of q (N,n) [rad].
+def clearance_pairs(p: PathNLP, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (waypoint, pair) rows (R,2) of the clearance constraints — the pairs closer than
+    margin + CLEARANCE_WITHIN at each waypoint of q (N,n) [rad] — and their d − margin (R,) [m].
     """
     if p.clearance is None:
-        return np.zeros((0, 2), dtype=int)
-    rows = [(w, k) for w in range(p.n_wp) for k in p.clearance.rows(q[w], within)[2]]
-    return np.array(rows, dtype=int).reshape(-1, 2)
+        return np.zeros((0, 2), dtype=int), np.zeros(0)
+    rows, values = [], []
+    for w in range(p.n_wp):
+        v, _, which = p.clearance.rows(q[w], CLEARANCE_WITHIN)
+        rows += [(w, int(k)) for k in which]
+        values.append(v)
+    return np.array(rows, dtype=int).reshape(-1, 2), np.concatenate(values)
 
 
 def clearance_constraints(p: PathNLP, x: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

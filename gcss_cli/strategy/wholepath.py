@@ -148,25 +148,22 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, t
         host.Interrupted: a signal received during the solve under `host.interrupts_raise`.
     """
     t0 = time.perf_counter()
-    rows = pathnlp.clearance_pairs(p, q_start)
+    rows = pathnlp.clearance_pairs(p, q_start)[0]
     iterations = 0
-    for _ in range(tuning.clearance_rounds + 1):
+    for round_ in range(max(0, tuning.clearance_rounds) + 1):
         left = None if time_limit_s is None else time_limit_s - (time.perf_counter() - t0)
+        if round_ and left is not None and left <= 0:
+            break  # the budget ended with the round before: its point is the result
         sol = _solve_with_rows(p, q_start, kj_start, tuning, left, exact_axis, rows)
         iterations += sol.iterations
-        closer = _rows_not_in(pathnlp.clearance_pairs(p, sol.q, within=0.0), rows)
-        if not len(closer) or sol.status == "Maximum_WallTime_Exceeded":
+        near, gap = pathnlp.clearance_pairs(p, sol.q)
+        held = {(int(w), int(k)) for w, k in rows}
+        if sol.status == "Maximum_WallTime_Exceeded" or all((int(w), int(k)) in held for w, k in near[gap < 0]):
             break
-        rows = np.unique(np.vstack([rows, pathnlp.clearance_pairs(p, sol.q)]), axis=0)
+        rows = np.unique(np.vstack([rows, near]), axis=0)
         q_start, kj_start = sol.q, (sol.kj if p.scheduled else None)
     sol.iterations, sol.time_s = iterations, time.perf_counter() - t0
     return sol
-
-
-def _rows_not_in(found: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """The (waypoint, pair) rows of `found` (R,2) that `rows` (R',2) does not hold."""
-    held = {(int(w), int(k)) for w, k in rows}
-    return np.array([r for r in found if (int(r[0]), int(r[1])) not in held], dtype=int).reshape(-1, 2)
 
 
 def _solve_with_rows(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None, tuning: IpoptTuning,
