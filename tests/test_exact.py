@@ -249,10 +249,10 @@ def test_each_reached_spreads_a_solution_along_its_branch():
     assert exact.each_reached(off(apart), error, 1.0, reach, starts=[apart[6]])
 
 
-def test_each_reached_waits_while_no_waypoint_meets():
-    """With every sample above the threshold, a waypoint its own sample misses is reached once
-    the others are, by continuation; where every sample misses, each is tried once and the
-    answer is no."""
+def test_each_reached_starts_from_the_least_error_while_no_waypoint_meets():
+    """With every sample above the threshold, a waypoint its own sample misses is reached by
+    continuation from the waypoint of least error once that one is met; where that one's
+    own sample misses too, the answer is no after the two."""
     n_wp = 8
     branch = np.linspace(0.0, 0.7, n_wp)[:, None]
     q = branch.copy()
@@ -262,9 +262,13 @@ def test_each_reached_waits_while_no_waypoint_meets():
     reach, calls = _branch_reach(branch, 0.15)
     assert exact.each_reached(q, error, 1.0, reach)
     assert calls[0] == 3
+    error[5] = 2.0  # the least error: the continuation's start
+    reach, calls = _branch_reach(branch, 0.15)
+    assert exact.each_reached(q, error, 1.0, reach)
+    assert calls[:4] == [3, 5, 4, 3]  # 3 alone, the seed 5, then 5 → 4 → 3
     reach, calls = _branch_reach(branch, 0.15)
     assert not exact.each_reached(branch + 3.0, error, 1.0, reach)
-    assert sorted(calls) == list(range(n_wp))
+    assert calls == [3, 5]
 
 
 def test_a_given_pair_that_holds_the_axis_bounds_the_closest_pair(xarm):

@@ -141,8 +141,10 @@ def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: 
     waypoint on either side, each waypoint between reached from the one before it — the way
     the per-waypoint bound spreads a solution along its branch — so no single local solve
     answers no. The worst waypoint first; one that no met waypoint reaches by continuation
-    answers no (a walk stops at its first miss), and while no waypoint is met at all, one
-    that its own starts miss waits until another is.
+    answers no (a walk stops at its first miss). While no waypoint is met at all, the one of
+    least error is tried next, to start the continuation from; where its own starts miss too,
+    the answer is no (after four solves on a task whose samples all miss, as an infeasible
+    one's do).
 
     Args:
         q: a configuration per waypoint (N,n) [rad] (a trajectory, or each waypoint's best sample).
@@ -170,8 +172,8 @@ def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: 
         return True
 
     queue = deque(int(k) for k in np.argsort(-error_deg, kind="stable") if at[k] is None)
+    seed = int(np.argmin(error_deg))  # with none met, the likeliest start of a continuation
     tried: set[int] = set()
-    waited = 0  # waypoints put back in a row while none is met
     while queue:
         i = queue.popleft()
         if at[i] is not None:
@@ -180,17 +182,14 @@ def each_reached(q: np.ndarray, error_deg: np.ndarray, limit_deg: float, reach: 
             tried.add(i)
             at[i] = next((x for x in (reach(i, t) for t in [q[i], *starts]) if x is not None), None)
             if at[i] is not None:
-                waited = 0
                 continue
         if any(x is not None for x in at):
             if not walk(i, 1) and not walk(i, -1):
                 return False
-            waited = 0
-        elif waited > len(queue):  # every waypoint tried on its own, none met
-            return False
+        elif seed not in tried:
+            queue.extendleft([i, seed])  # the seed first, then i again
         else:
-            queue.append(i)
-            waited += 1
+            return False
     return True
 
 
