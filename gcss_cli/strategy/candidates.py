@@ -130,12 +130,12 @@ class Search:
         """Is the candidate within the axis threshold, its major axis distinct, at every waypoint?"""
         return float(c.judged_deg().max()) <= self.res.verify.max_axis_error_deg
 
-    def best(self) -> Candidate:
-        """Among the candidates a controller can play (all when none can): one that meets the
-        axis everywhere (`meets`) before one that does not, then the least cost.
+    def best(self, among: list[Candidate] | None = None) -> Candidate:
+        """Among the candidates (or `among`) a controller can play (all when none can): one
+        that meets the axis everywhere (`meets`) before one that does not, then the least cost.
         """
-        return min([c for c in self.candidates if c.playable] or self.candidates,
-                   key=lambda c: (not self.meets(c), self.cost(c)))
+        pool = self.candidates if among is None else among
+        return min([c for c in pool if c.playable] or pool, key=lambda c: (not self.meets(c), self.cost(c)))
 
     def settled(self) -> bool:
         """Is the best candidate playable and does it meet the axis everywhere (`meets`)?"""

@@ -217,7 +217,11 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
         guided = greedy(res, kj, sampled.q[0], s.stage_progress(GUIDED_STAGE), guide=sampled.q)
         s.add(GUIDED_STAGE, guided.q, t0)
     if NLP_STAGE not in without and not s.settled() and not s.out_of_time():
-        refiners.whole_path(s, NLP_STAGE, s.best() if s.candidates else start)
+        # the first search refines the best candidate; every other search the best of its own,
+        # so no two searches solve the same problem from the same start (the candidates they
+        # share, the sweeps before the searches, are the first search's to refine)
+        own = s.candidates if s.search == 1 else [c for c in s.candidates if c.search == s.search]
+        refiners.whole_path(s, NLP_STAGE, s.best(own) if own else start)
     return sampled.best_error_deg, sampled.best_q
 
 
