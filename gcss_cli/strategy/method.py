@@ -18,7 +18,8 @@ refined as one whole-path problem.
    configuration, so they converge on the branch it chose (they polish a search that
    meets the threshold, and start step 5 there).
 5. **Whole-path problem**, where the best so far still misses: minimising the axis error
-   summed over the path (then β), from the best candidate.
+   summed over the path (then β), from the best candidate (in the searches after the
+   first, the best of the search's own).
 
 Steps 2–5 run `res.solver.searches` times from different random seeds (the global
 search is randomised, and on hard tasks which branch it starts the refinements on
