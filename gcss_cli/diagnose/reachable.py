@@ -236,14 +236,12 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
                        tuning: DiagnoseTuning = DIAGNOSE,
                        pairs: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> tuple[float, np.ndarray, np.ndarray] | None:
     """The closest two configurations that hold the pose and the major axis exactly
-    (`ellipse.exact_axis_conditions`) at waypoints k and k+1, found by multi-start SLSQP
-    from `pairs` (configurations (n,) at k and k+1; one that holds the axis at both counts
-    as found itself, so the result is never farther apart than it), then
-    from around `q_near` ((n,) or several (m, n)) and anywhere within the joint limits:
-    their distance as the largest joint step over its step bound (v_max·Δt, or the jump
-    threshold), and the two configurations. Above 1, no executable
-    trajectory holds the axis exactly at both (as far as the starts find). None when the
-    mode has no single axis (perpendicular in 3-D) or no start finds a pair.
+    (`ellipse.exact_axis_conditions`) at waypoints k and k+1, by multi-start SLSQP from
+    `pairs` ((n,) at k and k+1; one holding the axis at both counts as found itself), then
+    around `q_near` ((n,) or (m, n)) and anywhere within the joint limits: their distance as
+    the largest joint step over its step bound (v_max·Δt, or the jump threshold), and the
+    two. Above 1, no executable trajectory holds the axis exactly at both (as far as the
+    starts find). None when the mode has no single axis (perpendicular in 3-D) or none is found.
     """
     from scipy.optimize import minimize
 
