@@ -56,6 +56,51 @@ def test_batched_clear_and_least_agree_with_each_configuration(panda_scene):
     np.testing.assert_array_equal(plane.clear(qs), d >= 0.0)
 
 
+def _dense_path(arm, seed, samples=400):
+    """Joint angles (samples, n) [rad] along a smooth random motion from q0, densely sampled
+    as the controller's samples are."""
+    rng = np.random.default_rng(seed)
+    knots = arm.q0 + np.cumsum(0.6 * rng.standard_normal((4, arm.n)), axis=0)
+    s = np.linspace(0.0, 3.0, samples)
+    return np.clip(np.array([np.interp(s, np.arange(4), knots[:, j]) for j in range(arm.n)]).T, arm.lower, arm.upper)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_least_along_a_dense_path_is_exact_where_it_must_be(panda_scene, seed):
+    """With a finite `exact_below`, each configuration's least distance is the exact one
+    where that is below `exact_below`, at least `exact_below` elsewhere, and the least of
+    all is exact, against coal at every configuration (the bounds carried from one
+    configuration to the next skip most of these calls; they must not skip a needed one)."""
+    arm, c = panda_scene
+    qs = _dense_path(arm, seed)
+    exact = np.array([c.least(q).distance for q in qs])
+    below = c.margin + 0.05
+    least, pair = c.least_along(qs, below)
+    near = exact < below
+    np.testing.assert_allclose(least[near], exact[near], atol=1e-12)
+    assert (least[~near] >= below).all() and (least <= exact + 1e-12).all()
+    assert least.min() == pytest.approx(exact.min(), abs=1e-12)
+    assert pair[np.argmin(least)] == c.least(qs[np.argmin(exact)]).pair
+
+
+def test_known_distances_carried_along_give_the_same_verdict_as_fresh_ones(panda_scene):
+    """`clear_known` with the pairs' bounds known at the previous configuration (a pair's
+    distance falls at most as fast as its two sides can move apart from each other) says
+    what `clear` says at every configuration of a dense path, the margin set near the
+    path's distances so that both verdicts occur."""
+    arm, c = panda_scene
+    qs = _dense_path(arm, 2)
+    exact = np.array([c.least(q).distance for q in qs])
+    tol = c.margin - float(np.median(exact))  # half the configurations are within the margin less tol
+    fresh = c.clear(qs, tol)
+    assert fresh.any() and (~fresh).any()
+    carried, known = [], None
+    for q in qs:
+        ok, known = c.clear_known(q[None], tol, known)
+        carried.append(bool(ok[0]))
+    np.testing.assert_array_equal(carried, fresh)
+
+
 def _sphere_centres(arm, c, q):
     """Every bounding sphere's centre in the world at q (S,3) [m], from Pinocchio's joint
     placements (an independent forward kinematics)."""

@@ -11,6 +11,7 @@ the point p fixed to its link (o the link's joint origin, world-aligned axes).
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,6 +108,7 @@ class Clearance:
         for i, chain in chains.items():
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
+        self._pair_reach = self._relative_reach()
         # every geometry's shape and placement on its joint, by geometry index
         self._shapes = [g.shape for g in self.geometries]
         self._local_r = np.array([g.rotation for g in self.geometries], dtype=float).reshape(-1, 3, 3)
@@ -117,6 +119,23 @@ class Clearance:
         self._kin = BatchKinematics(arm)
         self._request = coal.DistanceRequest()
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
+
+    def _relative_reach(self) -> np.ndarray | None:
+        """(pairs, n) [m/rad]: pair k's distance falls by at most Σ_i reach[k, i]·|Δq_i| between
+        any two configurations. A joint that moves both sides moves them rigidly together (their
+        distance stays); one that moves one side moves its points by at most that side's
+        `SphereBounds.geometry_point_reach`. None as that.
+        """
+        reach = self._spheres.geometry_point_reach
+        if reach is None:
+            return None
+        out = np.zeros((len(self.pairs), self.arm.n))
+        for k, (a, b) in enumerate(self.pairs):
+            for m, _, _, iv in self._joints:
+                moves_a, moves_b = self._moves[self._joint[a], m], self._moves[self._joint[b], m]
+                if moves_a != moves_b:
+                    out[k, iv] = reach[a if moves_a else b, iv]
+        return out
 
     def scene_arrays(self) -> dict[str, np.ndarray]:
         """The obstacles as arrays (for result.npz and the recording): names, shapes, sizes
@@ -293,23 +312,56 @@ class Clearance:
         (M,) (−1 without pairs): exact where it is below `exact_below` [m] and where it is
         the least of all (branch and bound over the bounding spheres); elsewhere a lower
         bound of it (≥ exact_below).
+
+        Each exact distance also bounds the same pair at the other configurations: less how
+        far either side's points can have moved since (`SphereBounds.geometry_point_reach`
+        · |Δq|). On a densely sampled path (the controller's samples) that bound is far
+        tighter than the spheres', so most entries need no exact distance.
         """
         dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
         if not self.pairs or not len(qs):
             return dist, pair
         rot, pos = self._kin.joint_placements(qs)
-        values = self._spheres.bounds(rot, pos)  # a lower bound of each (configuration, pair), made exact below
-        flat = values.ravel().copy()
+        values = self._spheres.bounds(rot, pos)  # lower bounds (configuration, pair) [m]: exact once computed
+        exact = np.zeros(values.shape, dtype=bool)
         least = np.full(len(qs), np.inf)  # each configuration's least exact distance so far
-        for e in np.argsort(flat):  # entries in order of their bound: those that could be a least
-            if flat[e] >= exact_below and flat[e] >= least.min():
+
+        def compute(i: int, k: int) -> None:
+            d = self._distance_only(rot[i], pos[i], k)
+            values[i, k], exact[i, k] = d, True
+            least[i] = min(least[i], d)
+            if self._pair_reach is not None:  # d bounds the pair everywhere, less how much closer it can come
+                bound = d - np.abs(qs - qs[i]) @ self._pair_reach[k]
+                values[:, k] = np.where(exact[:, k], values[:, k], np.maximum(values[:, k], bound))
+
+        # the configuration of least bound first: its least is an upper bound of the least of all
+        first = int(np.argmin(values.min(axis=1)))
+        for k in np.argsort(values[first]):
+            if values[first, k] >= least[first]:
                 break
-            i, k = divmod(int(e), len(self.pairs))
-            if flat[e] >= least[i]:
-                continue  # configuration i's least is exact already
-            values[i, k] = self._distance(rot[i], pos[i], k).distance
-            least[i] = min(least[i], values[i, k])
+            compute(first, int(k))
+        best = least[first]  # the least exact distance so far
+        i_all, k_all = np.nonzero(~exact & (values < max(exact_below, best)))
+        heap = list(zip(values[i_all, k_all].tolist(), i_all.tolist(), k_all.tolist()))
+        heapq.heapify(heap)
+        while heap:  # branch and bound: the entry of least bound first
+            bound, i, k = heapq.heappop(heap)
+            if bound >= exact_below and bound >= best:
+                break  # every other entry is at least as far: neither below exact_below nor the least of all
+            if exact[i, k] or bound >= least[i]:
+                continue  # computed, or not configuration i's least
+            if values[i, k] > bound:  # tightened since it was queued
+                heapq.heappush(heap, (float(values[i, k]), i, k))
+                continue
+            compute(i, k)
+            best = min(best, least[i])
         return values.min(axis=1), values.argmin(axis=1)
+
+    def _distance_only(self, rot: np.ndarray, pos: np.ndarray, k: int) -> float:
+        """Pair k's signed distance [m] for joint frames (J,3,3), (J,3), without `_distance`'s points."""
+        a, b = self.pairs[k]
+        return float(coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
+                                   self._transform(rot, pos, b), self._request, coal.DistanceResult()))
 
     def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Which configurations of qs (M,n) keep every pair at least margin − tol apart
@@ -339,10 +391,9 @@ class Clearance:
             return ok, Known(np.array(qs, dtype=float), np.full((m, len(self.pairs)), -np.inf))
         limit = self.margin - tol
         lower = np.full((m, len(self.pairs)), -np.inf)
-        reach = self._spheres.geometry_point_reach
-        if known is not None and reach is not None:  # each side's points moved by at most reach·|Δq|
-            moved = np.abs(qs - known.q) @ reach.T  # (M, geometries)
-            lower = known.lower - moved[:, self._a] - moved[:, self._b]
+        reach = self._pair_reach
+        if known is not None and reach is not None:  # how much closer each pair can have come
+            lower = known.lower - np.abs(qs - known.q) @ reach.T
         # the configurations some pair of which is not certainly clear yet: their frames and spheres
         todo = np.flatnonzero((lower < limit).any(axis=1))
         if not todo.size:
