@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from gcss_cli.cli.app import app
 
 ROOT = Path(__file__).resolve().parents[1]
+PROBED = 7  # of the fixture's 20 waypoints: the probe settles the arm at each, MuJoCo's costliest part
 
 
 def _invoke(*args):
@@ -38,7 +39,7 @@ def _small_bolt_task(folder: Path, **simulate) -> Path:
 def simulated(tmp_path_factory):
     """An output folder and `gcss simulate` of it, both run with the umask 022."""
     tmp = tmp_path_factory.mktemp("sim")
-    task = _small_bolt_task(tmp)
+    task = _small_bolt_task(tmp, probe={"waypoints": PROBED})
     out = tmp / "out"
     mask = os.umask(0o022)
     try:
@@ -107,8 +108,9 @@ def test_probe_matches_independent_linear_prediction(simulated):
     fid = model.getFrameId("panda_hand_tcp")
     f = z["probe_force"]
     d_sim = z["probe_deflection_sim"]
-    assert np.all(np.isfinite(d_sim))
-    for k in range(len(q)):
+    probed = np.flatnonzero(np.isfinite(d_sim).all(axis=1))
+    assert len(probed) == PROBED and probed[0] == 0 and probed[-1] == len(q) - 1  # evenly spread, ends included
+    for k in probed:
         jv = pin.computeFrameJacobian(model, data, arm.to_pin(q[k]), fid, pin.LOCAL_WORLD_ALIGNED)[:3]
         c = jv @ np.diag(1.0 / kj) @ jv.T
         lin = c @ f[k]
