@@ -86,6 +86,52 @@ def test_sharpest_turn_is_taken_next_to_the_misses_only():
     assert 3.0 < DIAGNOSE.corner_deg and sharpest_turn(desired, err, bound, 1.0) is None
 
 
+@pytest.mark.parametrize("timed", [False, True])
+def test_the_corner_hint_offers_more_samples_only_where_they_spread_the_turn(tmp_path, timed):
+    """At a polyline's vertex the desired axis turns within one step however densely the path
+    is sampled: on an untimed path (a step bound per waypoint) the corner hint does not offer
+    more samples, and says how far the axis turns in one step at twice them, as the task
+    resolved with twice its samples has it; on a timed one, a longer duration gives the
+    joints more time for that step."""
+    from types import SimpleNamespace
+
+    import yaml
+    from rich.console import Console
+
+    from gcss_cli.cli.hints import render_hint
+    from gcss_cli.diagnose.hints import failure_hints
+
+    task = {**GENTLE_CORNER_TASK, "name": "vertex",
+            "trajectory": {**GENTLE_CORNER_TASK["trajectory"], "samples": 30,
+                           "points": [[0.45, -0.15, 0.3], [0.5, 0.0, 0.3], [0.4, 0.1, 0.3]]}}
+    if not timed:
+        task["trajectory"].pop("duration")
+    path = tmp_path / "vertex.yaml"
+    path.write_text(yaml.safe_dump(task))
+    loaded, _, res = load_and_resolve(path)
+    turn = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(res.desired[1:] * res.desired[:-1], axis=1)), 0, 1)))
+    k = int(np.argmax(turn))
+    diagnosis = SimpleNamespace(axis_turn=SimpleNamespace(turn_deg=float(turn[k]), waypoint=k, missed=2,
+                                                          pair_step_bounds=None),
+                                exact_branch=None, bound_deg=np.zeros(res.path.n))
+    hints = failure_hints(res, loaded.trajectory, [], diagnosis, np.full(res.path.n, 5.0), axis_missed=True)
+    corner = next(h for h in hints if h.kind == "corner")
+    out = Console(record=True, width=400)
+    render_hint(out, corner)
+    text = out.export_text()
+    if timed:
+        assert corner.change == "a longer trajectory.duration" and "or a longer trajectory.duration gives it" in text
+        return
+    task["trajectory"]["samples"] = 60
+    path.write_text(yaml.safe_dump(task))
+    dense = load_and_resolve(path)[2].desired
+    twice = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(dense[1:] * dense[:-1], axis=1)), 0, 1))).max()
+    assert corner.facts["turn_deg_twice_samples"] == pytest.approx(twice, abs=1e-9)
+    assert twice > 0.75 * turn[k]  # the vertex's turn stays within one step
+    assert corner.change is None and "more samples do not" in text and "trajectory.samples" not in text, text
+    assert f"{twice:.3g}° at twice the samples" in text
+
+
 @pytest.mark.slow
 def test_report_names_the_corner_where_the_trajectory_misses(tmp_path, runner):
     """Each waypoint alone reaches the axis, but a velocity-bound trajectory cannot turn it by

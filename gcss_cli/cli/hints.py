@@ -103,11 +103,14 @@ def render_hint(out: Console, hint: Hint) -> None:
         out.print(f"hint: the joint velocity limits bind (largest step {f['times_step_bound']:.2f}× v_max·Δt); "
                   f"{hint.change} leaves the trajectory more room to reconfigure between waypoints")
     elif hint.kind == "corner":
+        missed = "1 waypoint near it misses" if f["missed"] == 1 else f"{f['missed']} waypoints near it miss"
+        remedy = (f"or {hint.change} gives it room" if hint.change is not None else
+                  "gives it room; more samples do not: the turn stays within one step "
+                  f"({f['turn_deg_twice_samples']:.3g}° at twice the samples)")
         out.print(f"hint: the desired axis turns by {f['turn_deg']:.3g}° from waypoint {f['waypoint']} to "
-                  f"{f['waypoint'] + 1} (a corner of the path), and {f['missed']} "
-                  f"{'waypoint' if f['missed'] == 1 else 'waypoints'} near it miss although each alone meets the "
+                  f"{f['waypoint'] + 1} (a corner of the path), and {missed} although each alone meets the "
                   f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
-                  f"an arc) or {hint.change} gives it room")
+                  f"an arc) {remedy}")
     elif hint.kind == "corner_pair":
         k = f["waypoint"]
         out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "

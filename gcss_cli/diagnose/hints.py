@@ -7,6 +7,7 @@ makes room.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -15,12 +16,16 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.verify import Check
 from gcss_cli.diagnose.diagnosis import Diagnosis
 from gcss_cli.diagnose.reachable import limited_by_trajectory
-from gcss_cli.model.ellipse import guaranteed_ratio
-from gcss_cli.task.path import path_keys
-from gcss_cli.task.schema import Trajectory
+from gcss_cli.model.ellipse import guaranteed_ratio, theta
+from gcss_cli.model.kinematics import kinematics
+from gcss_cli.task.path import path_keys, sample_path
+from gcss_cli.task.schema import CsvPath, Trajectory
 
 # a failing timed run whose largest joint step is this close to v_max·Δt gets the duration hint
 VELOCITY_BINDS = 0.95
+# twice the samples halve the turn per step of a smooth bend and leave a polyline's vertex
+# within one step: an untimed corner is hinted more samples only where its turn falls below this
+SPREAD_BY_SAMPLES = 0.75
 
 HintKind = Literal["velocity_binds", "corner", "corner_pair", "exact_branch", "kj_fixed"]
 
@@ -102,14 +107,33 @@ def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[H
         return []
     keys = path_keys(trajectory)
     timed = res.path.timed
-    out = [Hint("corner", keys.duration if timed else keys.samples, keys.more_time if timed else keys.more_samples,
-                facts={"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed})]
+    facts: dict[str, Any] = {"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed}
+    change: str | None = keys.more_time if timed else keys.more_samples
+    if not timed:  # followed: the sharpest turn with twice the samples
+        facts["turn_deg_twice_samples"] = twice = _turn_with_twice_the_samples(res, trajectory)
+        if twice is not None and twice > SPREAD_BY_SAMPLES * turn.turn_deg:
+            change = None  # more samples leave the turn within one step
+    out = [Hint("corner", keys.duration if timed else keys.samples, change, facts=facts)]
     if turn.pair_step_bounds is not None and turn.pair_step_bounds > 1.0:
         room = _room(d.corner_room, trajectory)
         out.append(Hint("corner_pair", None if room is None else room.key, None, room,
                         facts={"waypoint": turn.pair_waypoint, "times_step_bound": turn.pair_step_bounds,
                                "min_ratio": guaranteed_ratio()}))
     return out
+
+
+def _turn_with_twice_the_samples(res: Resolved, trajectory: Trajectory) -> float | None:
+    """The sharpest turn [deg] of the desired axis between neighbouring waypoints of the path
+    sampled at twice its `samples` (None for a path given by its points, a CSV file).
+    """
+    if isinstance(trajectory, CsvPath):
+        return None
+    k0 = kinematics(res.arm, res.arm.q0)
+    dense = sample_path(trajectory.model_copy(update={"samples": 2 * trajectory.samples}), k0.position, k0.rotation,
+                        Path("."))
+    proj = dense.tangent @ res.sel.T
+    desired = proj / np.maximum(np.linalg.norm(proj, axis=1), 1e-12)[:, None]
+    return float(np.rad2deg(theta(desired[1:], desired[:-1])).max())
 
 
 def _branch_hints(trajectory: Trajectory, d: Diagnosis) -> list[Hint]:
