@@ -65,16 +65,18 @@ def _dense_path(arm, seed, samples=400):
     return np.clip(np.array([np.interp(s, np.arange(4), knots[:, j]) for j in range(arm.n)]).T, arm.lower, arm.upper)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_least_along_a_dense_path_is_exact_where_it_must_be(panda_scene, seed):
+@pytest.mark.parametrize(("seed", "below"), [(0, 0.06), (1, 0.06), (0, -0.01)])
+def test_least_along_a_dense_path_is_exact_where_it_must_be(panda_scene, seed, below):
     """With a finite `exact_below`, each configuration's least distance is the exact one
     where that is below `exact_below`, at least `exact_below` elsewhere, and the least of
     all is exact, against coal at every configuration (the bounds carried from one
-    configuration to the next skip most of these calls; they must not skip a needed one)."""
+    configuration to the next skip most of these calls; they must not skip a needed one).
+    `below` < 0: below the least of all (a clear path, as the controller's check mostly sees),
+    else relative to the margin [m]."""
     arm, c = panda_scene
     qs = _dense_path(arm, seed)
     exact = np.array([c.least(q).distance for q in qs])
-    below = c.margin + 0.05
+    below = exact.min() + below if below < 0 else c.margin + below
     least, pair = c.least_along(qs, below)
     near = exact < below
     np.testing.assert_allclose(least[near], exact[near], atol=1e-12)
@@ -99,6 +101,25 @@ def test_known_distances_carried_along_give_the_same_verdict_as_fresh_ones(panda
         ok, known = c.clear_known(q[None], tol, known)
         carried.append(bool(ok[0]))
     np.testing.assert_array_equal(carried, fresh)
+
+
+def test_a_pairs_distance_falls_no_faster_than_its_sides_move_apart(panda_scene):
+    """A pair's exact distance at q, carried to a nearby q' (`clear_known`), may not say the
+    pair is clear where it is not: at 40 random q, q' a step against the gradient of the
+    closest pair's distance (where it falls fastest), with the margin just above the least
+    distance at q' (so `clear` says no), `clear_known` from every pair's exact distance at q
+    says no as well. (The bound has slack: here the closest pair falls at most 0.4 times as
+    fast as it allows, so a bound a third as large passes; a tenth fails.)"""
+    arm, c = panda_scene
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        q = np.clip(arm.q0 + 0.8 * rng.standard_normal(arm.n), arm.lower, arm.upper)
+        values, grads, _ = c.rows(q, 100.0)
+        q2 = np.clip(q - rng.uniform(0.002, 0.05) * np.sign(grads[np.argmin(values)]), arm.lower, arm.upper)
+        _, known = c.clear_known(q[None], c.margin - 100.0)  # every pair's distance at q, exact
+        tol = c.margin - (c.least(q2).distance + 1e-6)  # the least pair at q2 is just inside the margin
+        assert not c.clear(q2[None], tol)[0]
+        assert not c.clear_known(q2[None], tol, known)[0][0]
 
 
 def _sphere_centres(arm, c, q):

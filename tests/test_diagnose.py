@@ -86,13 +86,26 @@ def test_sharpest_turn_is_taken_next_to_the_misses_only():
     assert 3.0 < DIAGNOSE.corner_deg and sharpest_turn(desired, err, bound, 1.0) is None
 
 
-@pytest.mark.parametrize("timed", [False, True])
-def test_the_corner_hint_offers_more_samples_only_where_they_spread_the_turn(tmp_path, timed):
+def _turns_deg(desired):
+    return np.rad2deg(np.arccos(np.clip(np.abs(np.sum(desired[1:] * desired[:-1], axis=1)), 0, 1)))
+
+
+def _rounded_corner_points():
+    """A 90° vertex, then a 90° bend of 3 cm radius through 12 points 4 mm apart (finer than
+    the samples, 11 mm apart)."""
+    bend = [[0.49 + 0.03 * float(np.cos(a)), 0.03 + 0.03 * float(np.sin(a)), 0.3] for a in np.linspace(0, np.pi / 2, 12)]
+    return [[0.42, -0.05, 0.3], [0.52, -0.05, 0.3], *bend, [0.40, 0.06, 0.3]]
+
+
+@pytest.mark.parametrize("case", ["vertex", "vertex timed", "rounded"])
+def test_the_corner_hint_offers_more_samples_only_where_they_spread_the_turn(tmp_path, case):
     """At a polyline's vertex the desired axis turns within one step however densely the path
     is sampled: on an untimed path (a step bound per waypoint) the corner hint does not offer
-    more samples, and says how far the axis turns in one step at twice them, as the task
-    resolved with twice its samples has it; on a timed one, a longer duration gives the
-    joints more time for that step."""
+    more samples there, and says how far the axis turns in one step at twice them, as the
+    task resolved with twice its samples has it; a bend through points finer than the
+    samples turns half as much per step at twice them, so there it offers them (a sharp
+    vertex elsewhere on the path does not change that). On a timed path, a longer duration
+    gives the joints more time for the step."""
     from types import SimpleNamespace
 
     import yaml
@@ -101,16 +114,20 @@ def test_the_corner_hint_offers_more_samples_only_where_they_spread_the_turn(tmp
     from gcss_cli.cli.hints import render_hint
     from gcss_cli.diagnose.hints import failure_hints
 
-    task = {**GENTLE_CORNER_TASK, "name": "vertex",
-            "trajectory": {**GENTLE_CORNER_TASK["trajectory"], "samples": 30,
-                           "points": [[0.45, -0.15, 0.3], [0.5, 0.0, 0.3], [0.4, 0.1, 0.3]]}}
-    if not timed:
+    points = _rounded_corner_points() if case == "rounded" else [[0.45, -0.15, 0.3], [0.5, 0.0, 0.3], [0.4, 0.1, 0.3]]
+    task = {**GENTLE_CORNER_TASK, "name": "corner",
+            "trajectory": {**GENTLE_CORNER_TASK["trajectory"], "samples": 30, "points": points}}
+    if case != "vertex timed":
         task["trajectory"].pop("duration")
-    path = tmp_path / "vertex.yaml"
+    path = tmp_path / "corner.yaml"
     path.write_text(yaml.safe_dump(task))
     loaded, _, res = load_and_resolve(path)
-    turn = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(res.desired[1:] * res.desired[:-1], axis=1)), 0, 1)))
-    k = int(np.argmax(turn))
+    turn = _turns_deg(res.desired)
+    if case == "rounded":  # the corner the diagnosis names: on the bend, not at the sharper vertex
+        on_bend = np.linalg.norm(res.path.position[:-1] - np.array(points[7]), axis=1) < 0.015
+        k = int(np.argmax(np.where(on_bend, turn, -1.0)))
+    else:
+        k = int(np.argmax(turn))
     diagnosis = SimpleNamespace(axis_turn=SimpleNamespace(turn_deg=float(turn[k]), waypoint=k, missed=2,
                                                           pair_step_bounds=None),
                                 exact_branch=None, bound_deg=np.zeros(res.path.n))
@@ -119,13 +136,18 @@ def test_the_corner_hint_offers_more_samples_only_where_they_spread_the_turn(tmp
     out = Console(record=True, width=400)
     render_hint(out, corner)
     text = out.export_text()
-    if timed:
+    if case == "vertex timed":
         assert corner.change == "a longer trajectory.duration" and "or a longer trajectory.duration gives it" in text
         return
     task["trajectory"]["samples"] = 60
     path.write_text(yaml.safe_dump(task))
-    dense = load_and_resolve(path)[2].desired
-    twice = np.rad2deg(np.arccos(np.clip(np.abs(np.sum(dense[1:] * dense[:-1], axis=1)), 0, 1))).max()
+    dense = _turns_deg(load_and_resolve(path)[2].desired)
+    if case == "rounded":
+        assert dense.max() > 0.75 * turn[k]  # the sharp vertex elsewhere
+        assert corner.change == "more trajectory.samples" and "or more trajectory.samples gives it room" in text, text
+        assert corner.facts["turn_deg_twice_samples"] < 0.75 * turn[k]
+        return
+    twice = dense.max()  # one vertex: the path's sharpest turn is the corner's
     assert corner.facts["turn_deg_twice_samples"] == pytest.approx(twice, abs=1e-9)
     assert twice > 0.75 * turn[k]  # the vertex's turn stays within one step
     assert corner.change is None and "more samples do not" in text and "trajectory.samples" not in text, text

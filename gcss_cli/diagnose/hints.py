@@ -110,7 +110,7 @@ def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[H
     facts: dict[str, Any] = {"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed}
     change: str | None = keys.more_time if timed else keys.more_samples
     if not timed:  # followed: the sharpest turn with twice the samples
-        facts["turn_deg_twice_samples"] = twice = _turn_with_twice_the_samples(res, trajectory)
+        facts["turn_deg_twice_samples"] = twice = _turn_with_twice_the_samples(res, trajectory, turn.waypoint)
         if twice is not None and twice > SPREAD_BY_SAMPLES * turn.turn_deg:
             change = None  # more samples leave the turn within one step
     out = [Hint("corner", keys.duration if timed else keys.samples, change, facts=facts)]
@@ -122,18 +122,22 @@ def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[H
     return out
 
 
-def _turn_with_twice_the_samples(res: Resolved, trajectory: Trajectory) -> float | None:
+def _turn_with_twice_the_samples(res: Resolved, trajectory: Trajectory, waypoint: int) -> float | None:
     """The sharpest turn [deg] of the desired axis between neighbouring waypoints of the path
-    sampled at twice its `samples` (None for a path given by its points, a CSV file).
+    sampled at twice its `samples`, over the stretch from a step before the turn from
+    `waypoint` to the next to a step after it (None for a CSV file's path).
     """
     if isinstance(trajectory, CsvPath):
         return None
     k0 = kinematics(res.arm, res.arm.q0)
-    dense = sample_path(trajectory.model_copy(update={"samples": 2 * trajectory.samples}), k0.position, k0.rotation,
-                        Path("."))
+    n = trajectory.samples
+    dense = sample_path(trajectory.model_copy(update={"samples": 2 * n}), k0.position, k0.rotation, Path("."))
     proj = dense.tangent @ res.sel.T
     desired = proj / np.maximum(np.linalg.norm(proj, axis=1), 1e-12)[:, None]
-    return float(np.rad2deg(theta(desired[1:], desired[:-1])).max())
+    turn = np.rad2deg(theta(desired[1:], desired[:-1]))  # step j: path parameter j/(2n−1) to (j+1)/(2n−1)
+    scale = (2 * n - 1) / (n - 1)
+    first, last = max(int(np.floor((waypoint - 1) * scale)), 0), int(np.ceil((waypoint + 2) * scale))
+    return float(turn[first:last].max())
 
 
 def _branch_hints(trajectory: Trajectory, d: Diagnosis) -> list[Hint]:

@@ -54,8 +54,7 @@ class Distance:
 class Known:
     """Lower bounds of the pairs' signed distances (M, pairs) [m] at configurations q (M,n)
     [rad] (exact where computed), carried with samples that move on (`Clearance.clear_known`):
-    where each side's points move by at most δ_a, δ_b (`SphereBounds.geometry_point_reach`
-    · |Δq|), a pair's distance falls by at most δ_a + δ_b.
+    a pair's distance falls by at most its relative reach · |Δq| (`Clearance._relative_reach`).
     """
 
     q: np.ndarray
@@ -109,6 +108,7 @@ class Clearance:
             self._moves[i, [c[0] for c in chain]] = True
         self._joint = np.array([g.joint for g in self.geometries], dtype=int)
         self._pair_reach = self._relative_reach()
+        self._prismatic = np.array([iv for _, kind, _, iv in self._joints if kind == "P"], dtype=int)
         # every geometry's shape and placement on its joint, by geometry index
         self._shapes = [g.shape for g in self.geometries]
         self._local_r = np.array([g.rotation for g in self.geometries], dtype=float).reshape(-1, 3, 3)
@@ -121,10 +121,9 @@ class Clearance:
         self._request.gjk_tolerance = self._request.epa_tolerance = DISTANCE_TOL
 
     def _relative_reach(self) -> np.ndarray | None:
-        """(pairs, n) [m/rad]: pair k's distance falls by at most Σ_i reach[k, i]·|Δq_i| between
-        any two configurations. A joint that moves both sides moves them rigidly together (their
-        distance stays); one that moves one side moves its points by at most that side's
-        `SphereBounds.geometry_point_reach`. None as that.
+        """(pairs, n) [m/rad]: pair k's distance falls by at most Σ_i reach[k, i]·|Δq_i|. A joint that
+        moves both sides moves them rigidly together; one that moves one side, its points by at
+        most that side's `SphereBounds.geometry_point_reach` (None as that).
         """
         reach = self._spheres.geometry_point_reach
         if reach is None:
@@ -313,10 +312,10 @@ class Clearance:
         the least of all (branch and bound over the bounding spheres); elsewhere a lower
         bound of it (≥ exact_below).
 
-        Each exact distance also bounds the same pair at the other configurations: less how
-        far either side's points can have moved since (`SphereBounds.geometry_point_reach`
-        · |Δq|). On a densely sampled path (the controller's samples) that bound is far
-        tighter than the spheres', so most entries need no exact distance.
+        Each exact distance also bounds the same pair at the other configurations, less how
+        much closer it can have come (`_relative_reach`; only between configurations within
+        the prismatic joints' ranges, where their reach holds). On a densely sampled path (the
+        controller's samples) that is far tighter than the spheres' bound.
         """
         dist, pair = np.full(len(qs), np.inf), np.full(len(qs), -1)
         if not self.pairs or not len(qs):
@@ -325,13 +324,14 @@ class Clearance:
         values = self._spheres.bounds(rot, pos)  # lower bounds (configuration, pair) [m]: exact once computed
         exact = np.zeros(values.shape, dtype=bool)
         least = np.full(len(qs), np.inf)  # each configuration's least exact distance so far
+        slide = self._prismatic
+        within = np.all((qs[:, slide] >= self.arm.lower[slide]) & (qs[:, slide] <= self.arm.upper[slide]), axis=1)
 
         def compute(i: int, k: int) -> None:
             d = self._distance_only(rot[i], pos[i], k)
-            values[i, k], exact[i, k] = d, True
-            least[i] = min(least[i], d)
-            if self._pair_reach is not None:  # d bounds the pair everywhere, less how much closer it can come
-                bound = d - np.abs(qs - qs[i]) @ self._pair_reach[k]
+            values[i, k], exact[i, k], least[i] = d, True, min(least[i], d)
+            if self._pair_reach is not None and within[i]:  # d bounds the pair elsewhere, less how much closer
+                bound = np.where(within, d - np.abs(qs - qs[i]) @ self._pair_reach[k], -np.inf)
                 values[:, k] = np.where(exact[:, k], values[:, k], np.maximum(values[:, k], bound))
 
         # the configuration of least bound first: its least is an upper bound of the least of all
