@@ -61,8 +61,7 @@ def resolve(task: Task, task_file: Path) -> Resolved:
         raise PathError("the sampled path is not finite (overflow in the path's numbers?)", field="trajectory",
                         file=task_file)
     sel = ellipse.selection(st.space)
-    proj = path.tangent @ sel.T
-    norm = np.linalg.norm(proj, axis=1)
+    desired, norm = ellipse.desired_axes(path.tangent, sel)
     flat = np.flatnonzero(norm < MIN_PROJECTED_TANGENT)
     if flat.size:
         raise PathError(
@@ -70,7 +69,6 @@ def resolve(task: Task, task_file: Path) -> Resolved:
             f"{', '.join(map(str, flat[:8]))}{' …' if flat.size > 8 else ''}: no desired axis there; "
             "choose a space that contains the motion (e.g. xyz)",
             field="stiffness.space", file=task_file)
-    desired = proj / norm[:, None]
     pose_idx = np.array([POSE_INDEX[c] for c in task.constraints.pose], dtype=int)
     clearance = scene_clearance(task, arm, task_file)
     unchecked = clearance if isinstance(clearance, str) else ""

@@ -42,6 +42,16 @@ def selection(space: str) -> np.ndarray:
     return np.eye(3)[list(AXES[space])]
 
 
+def desired_axes(tangent: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The desired axis at each waypoint: its unit tangent (N,3) projected onto the stiffness
+    space S (m×3) and normalised (N,m), and the projection's length (N,) before it (near 0:
+    the motion has no component in the space, so no axis there).
+    """
+    proj = tangent @ sel.T
+    norm = np.linalg.norm(proj, axis=1)
+    return proj / np.maximum(norm, np.finfo(float).tiny)[:, None], norm
+
+
 def _t(a: np.ndarray) -> np.ndarray:
     """The transpose of the last two axes (a stack of matrices)."""
     return np.swapaxes(a, -1, -2)
