@@ -215,10 +215,8 @@ class Clearance:
 
     def _distance(self, rot: np.ndarray, pos: np.ndarray, k: int) -> Distance:
         """Pair k's signed distance for joint frames (J,3,3), (J,3)."""
-        a, b = self.pairs[k]
         r = coal.DistanceResult()
-        coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
-                      self._transform(rot, pos, b), self._request, r)
+        self._distance_only(rot, pos, k, r)
         return Distance(k, float(r.min_distance), np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2()),
                         np.array(r.normal))
 
@@ -357,11 +355,13 @@ class Clearance:
             best = min(best, least[i])
         return values.min(axis=1), values.argmin(axis=1)
 
-    def _distance_only(self, rot: np.ndarray, pos: np.ndarray, k: int) -> float:
-        """Pair k's signed distance [m] for joint frames (J,3,3), (J,3), without `_distance`'s points."""
+    def _distance_only(self, rot: np.ndarray, pos: np.ndarray, k: int, result: coal.DistanceResult | None = None
+                       ) -> float:
+        """Pair k's signed distance [m] for joint frames (J,3,3), (J,3); `result` receives coal's points."""
         a, b = self.pairs[k]
         return float(coal.distance(self.geometries[a].shape, self._transform(rot, pos, a), self.geometries[b].shape,
-                                   self._transform(rot, pos, b), self._request, coal.DistanceResult()))
+                                   self._transform(rot, pos, b), self._request,
+                                   coal.DistanceResult() if result is None else result))
 
     def clear(self, qs: np.ndarray, tol: float = 0.0) -> np.ndarray:
         """Which configurations of qs (M,n) keep every pair at least margin − tol apart
