@@ -124,12 +124,12 @@ def strategy_case(label, path, rows):
     throughout; the global row names the stage whose trajectory is the result), and the
     per-waypoint bound (each waypoint alone, multi-start) that the diagnose stage reports
     next to them, with the diagnose stage's own time."""
-    from gcss_cli.core.initial_stiffness import choose_stiffness
+    from gcss_cli.core.initial_stiffness import task_kj
     from gcss_cli.diagnose.diagnosis import diagnose
 
     _, _, res = load_and_resolve(path)
     base = track(res)
-    kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj  # bounds: Eq. 13 first
+    kj = task_kj(res, base.q)  # bounds: Eq. 13 first
     for strategy in ("greedy", "global"):
         r = run_method(res, kj, base.q, strategy=strategy)
         name = f"strategy {strategy}" + (f" (result: {r.opt.chosen})" if strategy == "global" else "")

@@ -19,7 +19,7 @@ from method_runs import run_method
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.core.initial_stiffness import choose_stiffness
+from gcss_cli.core.initial_stiffness import task_kj
 from gcss_cli.strategy.global_search import SearchTuning
 
 
@@ -27,7 +27,7 @@ def rows(task: Path, caps: list[int]) -> list[str]:
     """One markdown row per cap of `task`."""
     _, _, res = load_and_resolve(task)
     base = track(res)
-    kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj
+    kj = task_kj(res, base.q)
     out = []
     for cap in caps:
         r = run_method(res, kj, base.q, sampling=SearchTuning(samples=cap))

@@ -37,7 +37,7 @@ from method_runs import ROOT, MethodRun, hard_rows, run_method
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.core.initial_stiffness import choose_stiffness
+from gcss_cli.core.initial_stiffness import task_kj
 from gcss_cli.strategy.candidates import STAGES
 
 PAYS_DEG = 0.1  # a stage pays when leaving it out costs some task more than this in mean axis error [deg]
@@ -104,7 +104,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for k, (label, res) in enumerate(task_set(Path(tmp), args)):
             base = track(res)
-            kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj  # bounds: Eq. 13 first
+            kj = task_kj(res, base.q)  # bounds: Eq. 13 first
             if k == 0:  # untimed: the first run in a process also pays for imports (casadi) and first calls
                 run_method(res, kj, base.q)
             runs = variants(res, kj, base.q)

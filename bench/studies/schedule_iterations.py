@@ -20,7 +20,7 @@ from method_runs import example_task
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.core.initial_stiffness import choose_stiffness
+from gcss_cli.core.initial_stiffness import task_kj
 from gcss_cli.strategy.method import optimize
 from gcss_cli.strategy.schedule import schedule
 from gcss_cli.strategy.wholepath import IPOPT
@@ -49,7 +49,7 @@ def main() -> int:
         task["stiffness"].setdefault("schedule", {"rate_limit": 100.0})
         res = load_and_resolve(task, base_dir=TASKS)[2]
         base = track(res)
-        kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj
+        kj = task_kj(res, base.q)
         opt = optimize(res, kj, base.q[0], baseline_q=base.q)
         cells = []
         for limit in a.limits:

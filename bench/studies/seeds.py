@@ -20,7 +20,7 @@ from method_runs import ROOT, run_method
 
 from gcss_cli.api.pipeline import load_and_resolve
 from gcss_cli.core.baseline import track
-from gcss_cli.core.initial_stiffness import choose_stiffness
+from gcss_cli.core.initial_stiffness import task_kj
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
                       load_and_resolve(ROOT / "bench/tasks/panda_polyline_reversal.yaml")[2]))
         for label, res in tasks:
             base = track(res)
-            kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj
+            kj = task_kj(res, base.q)
             cells = []
             for seed in range(args.seeds):
                 cells.append(run_method(res, kj, base.q, searches=1, seed=seed))

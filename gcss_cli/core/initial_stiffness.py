@@ -252,6 +252,13 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0,
                             starts=starts, time_s=time.perf_counter() - t0)
 
 
+def task_kj(res: Resolved, q_baseline: np.ndarray) -> np.ndarray:
+    """The joint stiffness (n,) [N·m/rad] a run uses: the task's (`stiffness.joint`), else
+    Eq. 13's choice (`choose_stiffness`) from the baseline IK q_baseline (N,n) [rad].
+    """
+    return res.kj if res.kj is not None else choose_stiffness(res, q_baseline).kj
+
+
 def _rank(start: dict[str, Any], tie: float) -> tuple[float, float]:
     """Lower Eq. 13 first (values in the same `tie`-wide bin equal), then the larger mean β."""
     return (np.floor(start["objective"] / tie) if np.isfinite(start["objective"]) else np.inf, -start["beta_mean"])

@@ -191,7 +191,7 @@ def screen_placement(index: int, task: dict[str, Any], base_dir: str) -> Screen:
     """
     from gcss_cli.api.pipeline import load_and_resolve
     from gcss_cli.core.baseline import track
-    from gcss_cli.core.initial_stiffness import choose_stiffness
+    from gcss_cli.core.initial_stiffness import task_kj
     from gcss_cli.model.robots import cache_arms
 
     cache_arms()
@@ -203,7 +203,7 @@ def screen_placement(index: int, task: dict[str, Any], base_dir: str) -> Screen:
         return Screen(index=index, reachable=False, note=unreachable_note(e), seconds=time.perf_counter() - t0)
     if res.scheduled or loaded.stiffness.active is not None:  # the axis check is not on a constant Kj's ellipse
         return Screen(index=index, reachable=True, seconds=time.perf_counter() - t0)
-    kj = res.kj if res.kj is not None else choose_stiffness(res, base.q).kj
+    kj = task_kj(res, base.q)
     found = screen_resolved(res, kj, base.q, index)
     return Screen(index=index, reachable=True, estimate_deg=found.estimate_deg, bound_deg=found.bound_deg,
                   waypoint=found.waypoint, seconds=time.perf_counter() - t0)
