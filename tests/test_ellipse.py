@@ -102,6 +102,36 @@ def test_exact_axis_conditions_hand_computed():
     assert ellipse.axis_frame(np.array([1.0, 0.0, 0.0]), "perpendicular") is None
 
 
+def test_exact_axis_within_a_plane_hand_computed():
+    # C = diag(1, 1/4, 1/9) (J_S = diag(1, 1/2, 1/3), Kj = I): stiffnesses 1, 4, 9, major axis z
+    js = np.diag([1.0, 0.5, 1.0 / 3.0])
+    tr = 1 + 1 / 4 + 1 / 9
+    x, y, z = np.eye(3)
+
+    def within(normal: np.ndarray, ratio: float = 1.5):
+        f = ellipse.exact_frame(normal, "perpendicular")
+        assert f.in_plane and f.equalities == 1
+        return ellipse.exact_axis_conditions(js, None, np.ones(3), f.axis, f.basis, ratio=ratio, in_plane=True)[:2]
+
+    # major axis z lies in the planes normal to x and to y: the equality holds; normal to x the
+    # complement (x, y) has compliances 1 and 1/4 against the axis's 1/9: M = (diag(1, 1/4) − r/9·I)/tr C
+    for normal in (x, y, (x + y) / np.sqrt(2)):
+        eq, ineq = within(normal)
+        assert eq[0] == pytest.approx(0.0, abs=1e-15)
+    m = (np.array([1.0, 0.25]) - 1.5 / 9) / tr
+    np.testing.assert_allclose(within(x)[1], [m.sum(), m.prod()], rtol=1e-12)
+    # λ1/λ2 = 9/4 here: a ratio above it makes M indefinite
+    assert within(x, ratio=2.3)[1][1] < 0 < within(x, ratio=2.2)[1][1]
+    # normal to z, the plane's stiffest direction is y (compliance 1/4), not an eigenvector of
+    # C's least compliance: the equality holds (y is an eigenvector) but z in the complement
+    # is stiffer, so the determinant is negative
+    eq, ineq = within(z)
+    assert eq[0] == pytest.approx(0.0, abs=1e-15) and ineq[1] < 0
+    # a plane that holds no eigenvector: its stiffest direction is none, the equality is off zero
+    tilted = np.ones(3) / np.sqrt(3)
+    assert abs(within(tilted)[0][0]) > 1e-3
+
+
 # Every derivative of the kernel against central finite differences (as mink's
 # test_jacobians), on a batch of (2, 3) configurations whose J_S is linear in p variables:
 # J_S(x) = js0 + Σ_k x_k djs[..., k]. Each case maps (inputs, x) to (value, derivative with
@@ -134,10 +164,12 @@ def _major(i: dict, x: np.ndarray, grad: bool):
     return sign * e.major, (None if dc is None else sign[..., None] * ellipse.axis_derivative(e, dc))
 
 
-def _frame(i: dict, mode: str):
-    frames = [ellipse.axis_frame(d, mode) for d in i["d"].reshape(-1, i["d"].shape[-1])]
-    a = np.array([f[0] for f in frames]).reshape(i["d"].shape)
-    return a, np.array([f[1] for f in frames]).reshape(a.shape[:-1] + (a.shape[-1] - 1, a.shape[-1]))
+def _exact(i: dict, x: np.ndarray, grad: bool):
+    frames = [ellipse.exact_frame(d, i["mode"]) for d in i["d"].reshape(-1, i["d"].shape[-1])]
+    a = np.array([f.axis for f in frames]).reshape(i["d"].shape)
+    b = np.array([f.basis for f in frames]).reshape(a.shape[:-1] + (a.shape[-1] - 1, a.shape[-1]))
+    return ellipse.exact_axis_conditions(_js(i, x), i["djs"] if grad else None, i["kj"], a, b,
+                                         in_plane=frames[0].in_plane)
 
 
 def _ratio(i: dict, x: np.ndarray, grad: bool):
@@ -160,16 +192,14 @@ CASES = {
                                                                 i["mode"], i["alpha"]),
     "Gauss-Newton residual": lambda i, x, g: ellipse.residual_and_jacobian(_js(i, x), i["djs"] if g else None, i["kj"],
                                                                            i["d"], i["mode"], i["alpha"]),
-    "exact-axis equalities": lambda i, x, g: ellipse.exact_axis_conditions(
-        _js(i, x), i["djs"] if g else None, i["kj"], *_frame(i, i["mode"]))[0::2],
-    "exact-axis inequalities": lambda i, x, g: ellipse.exact_axis_conditions(
-        _js(i, x), i["djs"] if g else None, i["kj"], *_frame(i, i["mode"]))[1::2],
+    "exact-axis equalities": lambda i, x, g: _exact(i, x, g)[0::2],
+    "exact-axis inequalities": lambda i, x, g: _exact(i, x, g)[1::2],
 }
 
 
 @pytest.mark.parametrize("name", list(CASES))
 @pytest.mark.parametrize("mode,m,alpha", [("along", 2, 1e6), ("perpendicular", 2, 1e6), ("along", 3, 1e6),
-                                          ("along", 3, 1.2)])
+                                          ("along", 3, 1.2), ("perpendicular", 3, 1e6)])
 def test_every_derivative_against_finite_differences(name, mode, m, alpha):
     """∂C, ∂u, ∂ρ, ∂r, the surrogate's gradient, the Gauss–Newton Jacobian and the exact-axis
     conditions' Jacobians (α = 1.2 caps β, so the ratio's term drops out; α = 1e6 keeps it)."""

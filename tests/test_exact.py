@@ -66,10 +66,21 @@ def test_the_exact_conditions_aim_at_the_tasks_major_ratio(xarm):
     assert ratios(xarm).min() < 1.03 <= ratios(asks).min() * (1 + 1e-6)
 
 
-def test_exact_step_is_none_where_no_axis_can_be_held(xarm):
-    # perpendicular in 3-D: the major axis may be anywhere in a plane, no single axis to hold
+def test_perpendicular_in_3d_holds_the_axis_within_the_plane():
+    # perpendicular in 3-D: the major axis anywhere in the plane normal to the motion, distinct
     res = load_and_resolve({**TASK, "stiffness": {**TASK["stiffness"], "mode": "perpendicular"}})[2]
-    assert exact.exact_starts(res, XARM_KJ, [res.arm.q0], count=1, seed=0) == []
+    starts = exact.exact_starts(res, XARM_KJ, [res.arm.q0], count=4, seed=0)
+    assert starts, "some start reaches a configuration whose major axis is normal to the motion"
+    b = batch.BatchKinematics(res.arm)(np.stack(starts))
+    np.testing.assert_allclose(b.position, np.broadcast_to(res.path.position[0], (len(starts), 3)), atol=1e-8)
+    js = b.jv[:, batch.select_rows(res.sel)]
+    e = ellipse.decompose(ellipse.compliance(js, XARM_KJ))
+    assert np.all(np.abs(e.major @ res.desired[0]) < 1e-6)
+    assert np.all(ellipse.axis_error_deg(js, XARM_KJ, res.desired[0], "perpendicular") < 1e-4)
+    assert np.all(ellipse.major_ratio(e) >= ellipse.MAJOR_RATIO * (1 - 1e-6))
+
+
+def test_exact_step_is_none_where_no_axis_can_be_held(xarm):
     # a ratio of the two largest stiffnesses no configuration reaches: the solve says none
     q0 = exact.exact_starts(xarm, XARM_KJ, [], count=4, seed=0)[0]
     assert exact.exact_step(xarm, XARM_KJ, 0, q0, q0) is not None

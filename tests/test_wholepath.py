@@ -127,8 +127,8 @@ def test_solution_is_a_kkt_point_holding_the_pose_and_the_step_bounds(hard):
     assert pathnlp.objective_and_gradient(p, sol.q.ravel())[0] < f_start
 
 
-@pytest.mark.parametrize("space", ["xy", "xyz"])
-def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
+@pytest.mark.parametrize("space,mode", [("xy", "along"), ("xyz", "along"), ("xyz", "perpendicular")])
+def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space, mode):
     """The batched exact-axis conditions equal `ellipse.exact_axis_conditions` waypoint by
     waypoint, values and Jacobians (the latter also against finite differences)."""
     from dataclasses import replace
@@ -136,21 +136,22 @@ def test_exact_axis_constraints_are_the_per_waypoint_conditions(hard, space):
     from gcss_cli.model import batch, ellipse
 
     res, base = hard
-    res = replace(res, sel=ellipse.selection(space), mode="along")
+    res = replace(res, sel=ellipse.selection(space), mode=mode)
     rng = np.random.default_rng(4)
     desired = rng.standard_normal((res.path.n, len(res.sel)))
     res = replace(res, desired=desired / np.linalg.norm(desired, axis=1, keepdims=True))
     p = candidates.path_nlp(res, res.kj)
-    frames = [ellipse.axis_frame(d, "along") for d in res.desired]
+    frames = [ellipse.exact_frame(d, mode) for d in res.desired]
     x = base.q.ravel()
     values, jac, n_eq = pathnlp.exact_axis_constraints(p, x, frames)
     b = p.kin(base.q)
     djs = batch.linear_jacobian_derivative(b)[:, p.rows]
-    for k, (a, basis) in enumerate(frames):
-        eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[k, p.rows], djs[k], res.kj, a, basis)
+    for k, f in enumerate(frames):
+        eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[k, p.rows], djs[k], res.kj, f.axis, f.basis,
+                                                               in_plane=f.in_plane)
         np.testing.assert_allclose(values[k], np.r_[eq, ineq], atol=1e-12)
         np.testing.assert_allclose(jac[k], np.r_[d_eq, d_ineq], atol=1e-10)
-    assert n_eq == len(res.sel) - 1
+    assert n_eq == (1 if mode == "perpendicular" else len(res.sel) - 1)
     eps, n = 1e-6, res.arm.n
     for j in range(n):
         xp, xm = x.copy(), x.copy()

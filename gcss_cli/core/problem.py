@@ -64,7 +64,7 @@ class WaypointProblem:
         self._h: np.ndarray = np.zeros(0)  # pose residual ...
         self._h_of: Kin | None = None  # ... and the Kin it belongs to
         # (Kin, frame, exact_axis_conditions, (margin, ratio)) last computed
-        self._axis: tuple[Kin, tuple[np.ndarray, np.ndarray], ExactAxis, tuple[float, float]] | None = None
+        self._axis: tuple[Kin, ellipse.ExactFrame, ExactAxis, tuple[float, float]] | None = None
         self._ellipse: tuple[Kin, np.ndarray, ellipse.Ellipse] | None = None  # (Kin, kj, Ellipse) last computed
         self._kin: Kin | None = None
         self._grad_kj: np.ndarray | None = None  # kj the cached value and gradient belong to (None: stale)
@@ -172,9 +172,9 @@ class WaypointProblem:
             self._ellipse = hit
         return hit[2]
 
-    def exact_axis(self, q: np.ndarray, frame: tuple[np.ndarray, np.ndarray], grad: bool = True,
+    def exact_axis(self, q: np.ndarray, frame: ellipse.ExactFrame, grad: bool = True,
                    margin: float = ellipse.EXACT_MARGIN, ratio: float = ellipse.MAJOR_RATIO) -> ExactAxis:
-        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.axis_frame(desired, mode)`
+        """`ellipse.exact_axis_conditions` at q, for frame = `ellipse.exact_frame(desired, mode)`
         and the margins `margin` (a plane) and `ratio` (3-D).
         Computed once a point and frame: SLSQP asks for the equalities and the margins, then
         for both Jacobians, at the same q (the derivatives are added once they are asked for;
@@ -185,7 +185,8 @@ class WaypointProblem:
         if (hit is None or hit[0] is not k or hit[1] is not frame or hit[3] != (margin, ratio)
                 or (grad and hit[2][2] is None)):
             hit = (k, frame, ellipse.exact_axis_conditions(k.jv[self._rows], self._djs(k) if grad else None, self.kj,
-                                                           *frame, margin=margin, ratio=ratio), (margin, ratio))
+                                                           frame.axis, frame.basis, margin=margin, ratio=ratio,
+                                                           in_plane=frame.in_plane), (margin, ratio))
             self._axis = hit
         return hit[2]
 

@@ -199,20 +199,16 @@ Conditions = Callable[[np.ndarray], np.ndarray]  # x ↦ values, or x ↦ their 
 
 
 def pair_conditions(res: Resolved, kj: np.ndarray, k: int,
-                    width: int) -> tuple[Conditions, Conditions, Conditions, Conditions] | None:
+                    width: int) -> tuple[Conditions, Conditions, Conditions, Conditions]:
     """The pose and the major axis held exactly (`ellipse.exact_axis_conditions`) at waypoints
     k and k+1, on x = (q_k, q_k+1, …) of `width` entries: (eq, eq_jac, margins,
-    margins_jac), the margins ≥ 0; None when the mode has no single axis (perpendicular
-    in 3-D).
+    margins_jac), the margins ≥ 0.
     """
-    frame_k, frame_k1 = (ellipse.axis_frame(res.desired[i], res.mode) for i in (k, k + 1))
-    if frame_k is None or frame_k1 is None:
-        return None
-    frames = (frame_k, frame_k1)
+    frames = tuple(ellipse.exact_frame(res.desired[i], res.mode) for i in (k, k + 1))
     n = res.arm.n
     probs = [problem_at(res, i, kj) for i in (k, k + 1)]
 
-    def each(x: np.ndarray) -> Iterator[tuple[WaypointProblem, tuple[np.ndarray, np.ndarray], np.ndarray]]:
+    def each(x: np.ndarray) -> Iterator[tuple[WaypointProblem, ellipse.ExactFrame, np.ndarray]]:
         return zip(probs, frames, (x[:n], x[n:2 * n]))
 
     def eq(x: np.ndarray) -> np.ndarray:
@@ -241,15 +237,12 @@ def closest_exact_pair(res: Resolved, kj: np.ndarray, k: int, q_near: np.ndarray
     around `q_near` ((n,) or (m, n)) and anywhere within the joint limits: their distance as
     the largest joint step over its step bound (v_max·Δt, or the jump threshold), and the
     two. Above 1, no executable trajectory holds the axis exactly at both (as far as the
-    starts find). None when the mode has no single axis (perpendicular in 3-D) or none is found.
+    starts find). None when none is found.
     """
     from scipy.optimize import minimize
 
     arm, n = res.arm, res.arm.n
-    held = pair_conditions(res, kj, k, 2 * n + 1)
-    if held is None:
-        return None
-    eq, eq_jac, margins, margins_jac = held
+    eq, eq_jac, margins, margins_jac = pair_conditions(res, kj, k, 2 * n + 1)
     # joints without a velocity limit, or that move nothing that counts (`free_joints`), are left out
     scale = np.where(free_joints(arm, res.pose_idx), np.inf, step_limit(res, k + 1))
 
@@ -322,7 +315,7 @@ def exact_pair_gap(res: Resolved, kj: np.ndarray, q: np.ndarray, turn: AxisTurn,
     at the steps whose two waypoints the per-waypoint search found to hold the axis exactly
     on their own (`bound_deg` (N,) at most `tuning.exact_bound_deg`): a pair needs both.
     Above 1: no executable trajectory holds the axis exactly through the corner.
-    Unchanged where no pair is found or the mode has no single axis.
+    Unchanged where no pair is found.
     """
     widest = None
     for k in range(max(0, turn.waypoint - 1), min(res.path.n - 1, turn.waypoint + 2)):
@@ -406,8 +399,8 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     may move (from a duration that many times longer on, it fits). Where the exact-axis
     configurations are isolated points at each waypoint (`set_dims` 0), the track is their
     branch, and a slower one would have to be another branch; where they form a set of
-    higher dimension, a slower track through it may exist. None when there is no such run,
-    the mode has no single axis, or the track is lost on the way.
+    higher dimension, a slower track through it may exist. None when there is no such run
+    or the track is lost on the way.
     """
     limit = res.verify.max_axis_error_deg
     missed = (axis_error_deg > limit) & (bound_deg <= tuning.exact_bound_deg)
@@ -433,8 +426,8 @@ def exact_branch_speed(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
     free = free_joints(res.arm, res.pose_idx)
     ratio[:, free] = 0.0
     k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    # joints that count, less the held pose components and the exact-axis conditions (m − 1)
-    dims = int((~free).sum()) - len(res.pose_idx) - (res.desired.shape[1] - 1)
+    # joints that count, less the held pose components and the exact-axis conditions
+    dims = int((~free).sum()) - len(res.pose_idx) - ellipse.exact_frame(res.desired[0], res.mode).equalities
     return ExactBranch(start=order[0], end=order[-1], times_bound=float(ratio[k, j]), waypoint=order[0] + int(k),
                        joint=res.arm.joint_names[j], q=track, set_dims=max(dims, 0))
 

@@ -17,6 +17,7 @@ laid out variables last: ∂C (…, m, m, p), ∂u (…, m, p), ∂ρ (…, p).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -269,7 +270,7 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
     """The unit vector `a` the major axis must lie along and an orthonormal basis B (m−1, m)
     of the directions it must not: along: a = d; perpendicular in a plane: a = d rotated
     by 90°. None for perpendicular in 3-D, where the major axis may be anywhere in the
-    plane normal to d (no single axis to hold it to).
+    plane normal to d (no single axis to hold it to; `exact_frame` holds it to that plane).
     """
     if len(d) == 2:
         normal = np.array([-d[1], d[0]])
@@ -285,8 +286,39 @@ def _quad(x: np.ndarray, m: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.einsum("...a,...ab,...b->...", x, m, y)
 
 
+class ExactFrame(NamedTuple):
+    """What `exact_axis_conditions` holds the major axis to at a waypoint: exactly along
+    `axis` (m,), `basis` (m−1, m) the orthonormal rows normal to it (`axis_frame`); or, with
+    `in_plane` (perpendicular in 3-D), anywhere in the plane normal to `axis` that `basis` spans.
+    """
+
+    axis: np.ndarray
+    basis: np.ndarray
+    in_plane: bool = False
+
+    @property
+    def equalities(self) -> int:
+        """How many equalities hold the axis: m − 1 for a single axis, 1 within a plane (the
+        codimension of the configurations that hold it, on the self-motion manifold).
+        """
+        return 1 if self.in_plane else len(self.axis) - 1
+
+
+def exact_frame(d: np.ndarray, mode: str) -> ExactFrame:
+    """The frame the exact-axis conditions hold the major axis to for desired axis d (m,) and
+    `mode`: `axis_frame`'s single axis where there is one; perpendicular in 3-D, the plane
+    normal to d (the axis may turn within it, so it needs no turn where d turns about it).
+    """
+    fixed = axis_frame(d, mode)
+    if fixed is not None:
+        return ExactFrame(*fixed)
+    along = axis_frame(d, "along")
+    assert along is not None  # every axis has its normal plane
+    return ExactFrame(*along, in_plane=True)
+
+
 def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,
-                          margin: float = EXACT_MARGIN, ratio: float = MAJOR_RATIO
+                          margin: float = EXACT_MARGIN, ratio: float = MAJOR_RATIO, in_plane: bool = False
                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """The major axis exactly along `a` (…, m) as smooth conditions on the compliance C
     (Eq. 2), normalised by tr C so they are unit-free: equalities Bᵀ C a / tr C = 0 (a is an
@@ -296,14 +328,25 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     M = (BᵀCB − ratio·aᵀCa·I)/tr C (both ≥ 0: M is positive semidefinite), i.e. the two
     largest stiffnesses keep λ1/λ2 ≥ `ratio` (`major_ratio`).
 
+    With `in_plane` (3-D; `ExactFrame`), the major axis anywhere in the plane normal to `a`
+    that the rows of B span: the axis held is the plane's own stiffest direction
+    u = Bᵀw, w the eigenvector of the least eigenvalue μ1 of C_p = B C Bᵀ / tr C, and the one
+    equality is aᵀ C u / tr C = 0 (u is then an eigenvector of C); the inequalities are those
+    above on the complement (a, Bᵀw2). u is smooth where μ1 < μ2, which the margin keeps
+    (μ2 ≥ ratio·μ1), and its sign is chosen with w's first entry ≥ 0.
+
     Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
     the axis through a round ellipse to turn it quickly (a polyline's corner).
-    Returns (eq (…, m−1), ineq (…, 1 or 2), ∂eq (…, m−1, p), ∂ineq (…, ·, p)); the
+    Returns (eq (…, m−1; 1 in_plane), ineq (…, 1 or 2), ∂eq (…, ·, p), ∂ineq (…, ·, p)); the
     derivatives are None when djs (…, m, n, p), ∂J_S/∂x_k, is None.
     """
     c = compliance(js, kj)
     tr = np.asarray(np.trace(c, axis1=-2, axis2=-1))[..., None, None]
     cn = c / tr
+    dc = None if djs is None else compliance_derivative(js, djs, kj)  # (…, m, m, p)
+    dcn = None if dc is None else (dc - cn[..., None] * np.einsum("...aap->...p", dc)[..., None, None, :]) / tr[..., None]
+    if in_plane:
+        return _in_plane_conditions(cn, dcn, a, b, ratio)
     eq = np.einsum("...ka,...ab,...b->...k", b, cn, a)
     aca = _quad(a, cn, a)
     planar = a.shape[-1] == 2
@@ -312,10 +355,8 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     else:
         mm = np.einsum("...ka,...ab,...lb->...kl", b, cn, b) - (ratio * aca)[..., None, None] * np.eye(2)
         ineq = np.stack([mm[..., 0, 0] + mm[..., 1, 1], np.linalg.det(mm)], axis=-1)
-    if djs is None:
+    if dcn is None:
         return eq, ineq, None, None
-    dc = compliance_derivative(js, djs, kj)  # (…, m, m, p)
-    dcn = (dc - cn[..., None] * np.einsum("...aap->...p", dc)[..., None, None, :]) / tr[..., None]
     d_eq = np.einsum("...ka,...abp,...b->...kp", b, dcn, a)
     d_aca = np.einsum("...a,...abp,...b->...p", a, dcn, a)
     if planar:
@@ -324,7 +365,44 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     else:
         dm = (np.einsum("...ka,...abp,...lb->...klp", b, dcn, b)
               - ratio * d_aca[..., None, None, :] * np.eye(2)[:, :, None])
-        d_det = (dm[..., 0, 0, :] * mm[..., 1, 1, None] + mm[..., 0, 0, None] * dm[..., 1, 1, :]
-                 - dm[..., 0, 1, :] * mm[..., 1, 0, None] - mm[..., 0, 1, None] * dm[..., 1, 0, :])
-        d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], d_det], axis=-2)
+        d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], _det2_derivative(mm, dm)], axis=-2)
+    return eq, ineq, d_eq, d_ineq
+
+
+def _det2_derivative(mm: np.ndarray, dm: np.ndarray) -> np.ndarray:
+    """∂ det M (…, p) of 2×2 matrices M (…, 2, 2) from ∂M (…, 2, 2, p)."""
+    return (dm[..., 0, 0, :] * mm[..., 1, 1, None] + mm[..., 0, 0, None] * dm[..., 1, 1, :]
+            - dm[..., 0, 1, :] * mm[..., 1, 0, None] - mm[..., 0, 1, None] * dm[..., 1, 0, :])
+
+
+def _in_plane_conditions(cn: np.ndarray, dcn: np.ndarray | None, d: np.ndarray, plane: np.ndarray, ratio: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """`exact_axis_conditions` with `in_plane`: cn = C/tr C (…, 3, 3), dcn its derivative
+    (…, 3, 3, p) or None, d the plane's normal (…, 3), plane its basis rows (…, 2, 3).
+    """
+    mu, w = np.linalg.eigh(np.einsum("...ka,...ab,...lb->...kl", plane, cn, plane))
+    w = w * np.where(w[..., :1, :] < 0, -1.0, 1.0)  # each eigenvector's first entry ≥ 0
+    u, u2 = (np.einsum("...ka,...k->...a", plane, w[..., :, j]) for j in (0, 1))  # stiffest, then the other
+    eq = _quad(d, cn, u)[..., None]
+    s, dd = _quad(d, cn, u2), _quad(d, cn, d)
+    mm = np.empty(mu.shape[:-1] + (2, 2))
+    mm[..., 0, 0], mm[..., 1, 1] = dd - ratio * mu[..., 0], mu[..., 1] - ratio * mu[..., 0]
+    mm[..., 0, 1] = mm[..., 1, 0] = s
+    ineq = np.stack([mm[..., 0, 0] + mm[..., 1, 1], mm[..., 0, 0] * mm[..., 1, 1] - s * s], axis=-1)
+    if dcn is None:
+        return eq, ineq, None, None
+
+    def quad_d(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.einsum("...a,...abp,...b->...p", x, dcn, y)
+
+    # ∂u = u2·γ/(μ1 − μ2) and ∂u2 = −u·γ/(μ1 − μ2), γ = u2ᵀ ∂C_p u (first-order eigenvector
+    # perturbation in the plane); the gap is floored where the solver passes a round section
+    gamma = quad_d(u2, u) / np.minimum(mu[..., 0] - mu[..., 1], -GAP_FLOOR * np.abs(mu[..., 1]))[..., None]
+    d_eq = (quad_d(d, u) + s[..., None] * gamma)[..., None, :]
+    d_mu1, d_mu2 = quad_d(u, u), quad_d(u2, u2)
+    dm = np.empty(mm.shape + d_mu1.shape[-1:])
+    dm[..., 0, 0, :] = quad_d(d, d) - ratio * d_mu1
+    dm[..., 1, 1, :] = d_mu2 - ratio * d_mu1
+    dm[..., 0, 1, :] = dm[..., 1, 0, :] = quad_d(d, u2) - eq * gamma
+    d_ineq = np.stack([dm[..., 0, 0, :] + dm[..., 1, 1, :], _det2_derivative(mm, dm)], axis=-2)
     return eq, ineq, d_eq, d_ineq

@@ -214,13 +214,9 @@ def _rows(res: Resolved) -> np.ndarray:
     return batch.select_rows(res.sel)
 
 
-def axis_frames(res: Resolved) -> list[Frame] | None:
-    """Every waypoint's `ellipse.axis_frame` (the axis to hold exactly), None when some
-    waypoint has none (perpendicular in 3-D).
-    """
-    frames = [ellipse.axis_frame(d, res.mode) for d in res.desired]
-    kept = [f for f in frames if f is not None]
-    return kept if len(kept) == len(frames) else None
+def axis_frames(res: Resolved) -> list[Frame]:
+    """Every waypoint's `ellipse.exact_frame`: what the axis is held to exactly."""
+    return [ellipse.exact_frame(d, res.mode) for d in res.desired]
 
 
 def step_bounds(res: Resolved) -> np.ndarray:

@@ -51,8 +51,9 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
                maxiter: int = EXACT_STEP_MAXITER) -> np.ndarray | None:
     """The configuration at waypoint i nearest `target` (joints scaled by their step bounds)
     that holds the pose and the major axis exactly (`ellipse.exact_axis_conditions` with
-    `margin` in a plane, `ratio` in 3-D), within one step bound of q_prev at waypoint `prev` when given; None where
-    SLSQP from `start` finds none, or the mode has no single axis (perpendicular in 3-D).
+    `margin` in a plane, `ratio` in 3-D), within one step bound of q_prev at waypoint `prev` when given (perpendicular in 3-D:
+    the major axis anywhere in the plane normal to the desired axis, `ellipse.exact_frame`); None
+    where SLSQP from `start` finds none.
 
     Args:
         res: the resolved task.
@@ -68,9 +69,7 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     """
     from scipy.optimize import minimize
 
-    frame = ellipse.axis_frame(res.desired[i], res.mode)
-    if frame is None:
-        return None
+    frame = ellipse.exact_frame(res.desired[i], res.mode)
     ratio = res.major_ratio if ratio is None else ratio
     prob = problem_at(res, i, kj)
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
@@ -104,7 +103,7 @@ def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count
     """Distinct configurations at waypoint i that hold the pose and the major axis exactly
     with its margin (`exact_step`), from each of `guesses` (n,) and then from `count`
     random configurations within the arm's sampling range (projected onto the pose),
-    in the order found; [] where there is no single axis to hold or none is found.
+    in the order found; [] where none is found.
 
     Args:
         res: the resolved task.
@@ -114,8 +113,6 @@ def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count
         seed: their random seed (the same starts on every run).
         i: the waypoint.
     """
-    if ellipse.axis_frame(res.desired[i], res.mode) is None:
-        return []
     arm = res.arm
     rng = np.random.default_rng(seed)
     lo, hi = arm.sampling_range

@@ -47,9 +47,9 @@ COS_FLOOR = 1e-9
 # distance per evaluation: 0.1 m gave 125 rows on the UR5 arc and 5× its solve time.
 CLEARANCE_WITHIN = 0.03
 
-# the unit vector the major axis must lie along and the basis of the directions it must not
-# (`ellipse.axis_frame`), one per waypoint for the problem with the axis held exactly
-Frame = tuple[np.ndarray, np.ndarray]
+# what the major axis is held to (`ellipse.exact_frame`), one per waypoint for the problem with
+# the axis held exactly
+Frame = ellipse.ExactFrame
 # per waypoint: the axis residual r (N,m), its Jacobian (N,m,p), λmax/λmin (N,) and its gradient (N,p)
 AxisTerms = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -219,16 +219,18 @@ def pose_constraints(p: PathNLP, x: np.ndarray, jacobian: bool = True) -> tuple[
 
 
 def exact_axis_constraints(p: PathNLP, x: np.ndarray, frames: list[Frame]) -> tuple[np.ndarray, np.ndarray, int]:
-    """`ellipse.exact_axis_conditions` at every waypoint at once (frames[k] = `ellipse.axis_frame`
-    of its desired axis): values (N, e) — the m−1 equalities Bᵀ(C/tr C)a, then the inequalities
-    (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities.
+    """`ellipse.exact_axis_conditions` at every waypoint at once (frames[k] = `ellipse.exact_frame`
+    of its desired axis; one mode, so all or none `in_plane`): values (N, e) — the equalities,
+    then the inequalities (≥ 0) — their Jacobians in q (N, e, n), and the number of equalities.
     """
     q, kj = split(p, x)
     b, djs = _kinematics(p, q)
-    a = np.array([f[0] for f in frames])  # (N, m)
-    basis = np.array([f[1] for f in frames])  # (N, m−1, m)
-    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[:, p.rows], djs, kj, a, basis, ratio=p.major_ratio)
-    return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), a.shape[1] - 1
+    a = np.array([f.axis for f in frames])  # (N, m)
+    basis = np.array([f.basis for f in frames])  # (N, m−1, m)
+    eq, ineq, d_eq, d_ineq = ellipse.exact_axis_conditions(b.jv[:, p.rows], djs, kj, a, basis, ratio=p.major_ratio,
+                                                           in_plane=frames[0].in_plane)
+    assert d_eq is not None and d_ineq is not None  # asked with djs
+    return np.concatenate([eq, ineq], axis=1), np.concatenate([d_eq, d_ineq], axis=1), eq.shape[1]
 
 
 def clearance_pairs(p: PathNLP, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ import numpy as np
 
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, greedy, problem_at, solve_waypoint
-from gcss_cli.model import batch, ellipse
+from gcss_cli.model import batch
 from gcss_cli.strategy import wholepath
 from gcss_cli.strategy.candidates import (
     EXACT_STAGE,
@@ -42,12 +42,12 @@ def exact_start_sweeps(s: Search, sweep: Optimized, baseline_q: np.ndarray | Non
         baseline_q: the baseline IK trajectory (N,n) [rad], its first configuration a guess.
 
     Returns:
-        The starts found (n,) [rad] (none where the mode has no single axis, perpendicular in 3-D).
+        The starts found (n,) [rad].
     """
     from gcss_cli.strategy.exact import SAME_START_RAD, exact_starts
 
     res, t0 = s.res, time.perf_counter()
-    if s.out_of_time() or ellipse.axis_frame(res.desired[0], res.mode) is None:
+    if s.out_of_time():
         return []
     guesses = [sweep.q[0]] + ([baseline_q[0]] if baseline_q is not None else [])
     starts = exact_starts(res, s.kj, guesses, EXACT_STARTS, seed=res.solver.seed)
@@ -79,7 +79,7 @@ def exact_from_sweeps(s: Search, starts: list[np.ndarray]) -> None:
 
     res = s.res
     frames = axis_frames(res)
-    if not starts or frames is None or not s.candidates or s.out_of_time():
+    if not starts or not s.candidates or s.out_of_time():
         return
     best, t0 = s.best(), time.perf_counter()
     if not each_holds_exactly(res, s.kj, best.q, best.judged_deg(), starts):
