@@ -205,3 +205,24 @@ def test_sigterm_inside_ipopt_stops_it_at_its_next_iteration(hard, monkeypatch):
     assert e.value.signum == signal.SIGTERM and e.value.exit_code == 143
     assert len(calls) <= 5  # a solve runs to dozens of evaluations
     assert host.received() is None  # forgotten with the block: a later solve in this process runs
+
+
+def test_a_stalled_violation_stops_the_exact_axis_solve_and_a_falling_one_does_not():
+    """`FeasibilityStall` on hand-made violation sequences: rows g ≤ 0 whose violation is g.
+    It stops where the least violation of the last window is above half the least before it,
+    never while the violation keeps halving, nor once it is below the acceptable tolerance."""
+    from dataclasses import replace
+
+    tuning = replace(wholepath.IPOPT, stall_window=3, stall_factor=0.5)
+
+    def stops(violations):
+        stall = wholepath.FeasibilityStall(np.full(1, -np.inf), np.zeros(1), tuning)
+        return [stall(np.array([v])) for v in violations]
+
+    assert stops([1.0, 0.9, 0.8, 0.7, 0.6]) == [False, False, False, True, True]
+    assert not any(stops([1.0, 0.6, 0.45, 0.3, 0.2, 0.1, 0.05, 0.03]))
+    # a rise within the window does not hide that the least violation fell enough
+    assert not any(stops([1.0, 0.4, 5.0, 5.0, 0.1, 5.0, 5.0, 0.04]))
+    # rows within their bounds (g below the upper bound) are no violation
+    assert not any(stops([-1.0] * 6))
+    assert not any(stops([1.0] + [0.1 * tuning.acceptable_constraint_tol] * 6))

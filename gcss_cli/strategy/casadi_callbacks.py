@@ -24,13 +24,15 @@ R = TypeVar("R")
 NumpyFn = Callable[[np.ndarray], np.ndarray]
 
 
-def stop_on_interrupt(nx: int, n_g: int) -> ca.Callback:
+def stop_on_interrupt(nx: int, n_g: int, stalled: Callable[[np.ndarray], bool] | None = None) -> ca.Callback:
     """IPOPT's intermediate callback (CasADi's `iteration_callback`): stop the solve once an
-    interrupting signal was received (`host.received`).
+    interrupting signal was received (`host.received`), or once `stalled` says so.
 
     Args:
         nx: the number of variables.
         n_g: the number of constraint rows.
+        stalled: stalled(g) of the constraint rows' values (n_g,) at each iterate: True stops the
+            solve (None: never).
 
     Returns:
         The callback, to pass as the `iteration_callback` option.
@@ -59,7 +61,12 @@ def stop_on_interrupt(nx: int, n_g: int) -> ca.Callback:
             return ca.Sparsity.dense(size, 1) if size else ca.Sparsity(0, 0)
 
         def eval(self, arg: Sequence[ca.DM]) -> list[ca.DM]:
-            return [ca.DM(1.0 if host.received() is not None else 0.0)]
+            stop = host.received() is not None
+            if not stop and stalled is not None:
+                stop = stalled(np.array(arg[g_in]).ravel())
+            return [ca.DM(1.0 if stop else 0.0)]
+
+    g_in = [str(ca.nlpsol_out(i)) for i in range(int(ca.nlpsol_n_out()))].index("g")
 
     return Stop()
 

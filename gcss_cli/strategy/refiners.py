@@ -147,6 +147,10 @@ def whole_path(s: Search, name: str, start: Candidate, exact_axis: list[Frame] |
         # not a solution of the problem asked: said so, and judged only as a trajectory like any other
         note += (" (IPOPT found the axis held exactly, with its margin, infeasible from this "
                  "start; the result is kept only as an executable trajectory)")
+    if sol.status == wholepath.STALLED:
+        note += (f" (the constraints' violation fell less than {1 / wholepath.IPOPT.stall_factor:g}-fold in "
+                 f"{wholepath.IPOPT.stall_window} iterations: the axis held exactly is not reached from this start; "
+                 "the result is kept only as an executable trajectory)")
     c = s.add(name, q, t0, note=note)
     if s.progress:
         s.progress(name, 1, 1)

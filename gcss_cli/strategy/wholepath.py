@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -57,9 +57,42 @@ class IpoptTuning:
     # each round adds a row, so the rounds end. On the Panda corner of bench/tasks a round
     # more makes the first search's axis-exact solution clear (it was dropped).
     clearance_rounds: int = 4
+    # With the axis held exactly the problem asks for feasibility (β is its objective), and
+    # where its constraints' violation stops falling IPOPT seldom recovers: on stress task 44
+    # of bench/stress.py (UR5, position held, 3-D across the motion) solves sat at a violation
+    # of 1.2e-2 from their 40th iteration to their limit (10-19 s each). Such a solve stops
+    # (`STALLED`) once the least violation over its last `stall_window` iterations is above
+    # `stall_factor` times the least before them; the exact solves that succeeded on the Panda
+    # corner of bench/tasks fell at least sevenfold in every 100 iterations.
+    stall_window: int = 100
+    stall_factor: float = 0.5
 
 
 IPOPT = IpoptTuning()
+# the status of a solve with the axis held exactly that stopped where its violation stalled
+STALLED = "Feasibility_Stalled"
+
+
+@dataclass
+class FeasibilityStall:
+    """The stall test of `IpoptTuning.stall_window`: fed the constraint rows' values at every
+    iterate; `stalled` once it said stop.
+    """
+
+    lower: np.ndarray  # (n_g,) the rows' bounds
+    upper: np.ndarray
+    tuning: IpoptTuning
+    violation: list[float] = field(default_factory=list)  # [m, rad, …] the largest at each iterate
+    stalled: bool = False
+
+    def __call__(self, g: np.ndarray) -> bool:
+        self.violation.append(float(np.maximum(np.maximum(self.lower - g, g - self.upper), 0.0).max(initial=0.0)))
+        w, v = self.tuning.stall_window, self.violation
+        if len(v) > w:
+            before, recent = min(v[:-w]), min(v[-w:])
+            self.stalled = min(before, recent) > self.tuning.acceptable_constraint_tol and (
+                recent > self.tuning.stall_factor * before)
+        return self.stalled
 
 T = TypeVar("T")
 
@@ -158,7 +191,7 @@ def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, t
         iterations += sol.iterations
         near, gap = pathnlp.clearance_pairs(p, sol.q)
         held = {(int(w), int(k)) for w, k in rows}
-        if sol.status == "Maximum_WallTime_Exceeded" or all((int(w), int(k)) in held for w, k in near[gap < 0]):
+        if sol.status in ("Maximum_WallTime_Exceeded", STALLED) or all((int(w), int(k)) in held for w, k in near[gap < 0]):
             break
         rows = np.unique(np.vstack([rows, near]), axis=0)
         q_start, kj_start = sol.q, (sol.kj if p.scheduled else None)
@@ -206,7 +239,10 @@ def _solve_with_rows(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | Non
     g_fun = numpy_function("g", nx, ca.Sparsity.dense(layout.n_g, 1), g_value, layout.sparsity, g_jacobian, raised)
     x = ca.MX.sym("x", nx)  # f_fun, g_fun must outlive the solve: they are locals until it returns
     lbg, ubg, lbx_a, ubx_a = pathrows.bounds(p, per_wp_lb, per_wp_ub, len(layout.clear_rows))
-    stop = stop_on_interrupt(nx, layout.n_g)  # IPOPT asks it after every iteration
+    # the axis held exactly: a solve whose violation stalls stops (`IpoptTuning.stall_window`)
+    stall = None if exact_axis is None else FeasibilityStall(np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float),
+                                                             tuning)
+    stop = stop_on_interrupt(nx, layout.n_g, stall)  # IPOPT asks it after every iteration
     opts = _ipopt_options(tuning, time_limit_s, stop)
     x0 = np.clip(x0, lbx_a, ubx_a)
     # an interrupt (Ctrl-C, SIGTERM) is only recorded while CasADi runs (building the solver
@@ -218,7 +254,10 @@ def _solve_with_rows(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | Non
     if raised:  # Python's own Ctrl-C (a library caller's, without the polled handler) ends the run too
         raise raised[0]
     xs = np.array(sol["x"]).ravel()
-    return _result(p, xs, sol, solver.stats(), cons(xs), clear(xs)[1], layout.clear_rows, exact_axis is None, t0)
+    stats = dict(solver.stats())
+    if stall is not None and stall.stalled:
+        stats["return_status"] = STALLED
+    return _result(p, xs, sol, stats, cons(xs), clear(xs)[1], layout.clear_rows, exact_axis is None, t0)
 
 
 def _result(p: PathNLP, xs: np.ndarray, sol: dict[str, Any], stats: dict[str, Any],
