@@ -303,3 +303,45 @@ def test_a_continuous_joints_whole_turn_is_no_jump():
     real = base.q.copy()
     real[40:, continuous[0]] += 1.0  # not a whole turn: a real jump of the joint
     assert branch_jumps(res, real).times_bound > 1.0
+
+
+@pytest.mark.parametrize("binds_at", [[14], [25]])
+def test_the_corner_hint_promises_no_room_where_the_clearance_binds_at_its_misses(tmp_path, binds_at):
+    """Where the scene's clearance binds at a waypoint near the corner that misses the axis,
+    the corner hint names the pair and its waypoints and does not say that a rounder corner
+    gives room (on stress task 44 with its scene rounding the corner lost more waypoints);
+    a pair that binds at a miss far from the corner leaves the hint as it is."""
+    from types import SimpleNamespace
+
+    import yaml
+    from rich.console import Console
+
+    from gcss_cli.cli.hints import render_hint
+    from gcss_cli.core.verify import Check
+    from gcss_cli.diagnose.hints import failure_hints
+    from gcss_cli.diagnose.reachable import DIAGNOSE
+
+    task = {**GENTLE_CORNER_TASK, "name": "corner", "trajectory": {**GENTLE_CORNER_TASK["trajectory"], "samples": 30}}
+    path = tmp_path / "corner.yaml"
+    path.write_text(yaml.safe_dump(task))
+    loaded, _, res = load_and_resolve(path)
+    k = int(np.argmax(_turns_deg(res.desired)))
+    assert (abs(binds_at[0] - k - 0.5) <= DIAGNOSE.near_corner) == (binds_at == [14]), k  # near the corner, or far
+    diagnosis = SimpleNamespace(axis_turn=SimpleNamespace(turn_deg=40.0, waypoint=k, missed=1, pair_step_bounds=None),
+                                exact_branch=None, bound_deg=np.zeros(res.path.n))
+    err = np.zeros(res.path.n)
+    err[binds_at] = 5.0
+    # the pair binds at a waypoint that meets the axis too: that one is not named
+    clearance = Check("collision_clearance_m", True, 0.01, 0.01, "",
+                      extra={"binding": [{"pair": "link5–mounting plane", "waypoints": [*binds_at, 0]}]})
+    corner = next(h for h in failure_hints(res, loaded.trajectory, [clearance], diagnosis, err, axis_missed=True)
+                  if h.kind == "corner")
+    out = Console(record=True, width=400)
+    render_hint(out, corner)
+    text = out.export_text()
+    if binds_at == [14]:
+        assert corner.facts["clearance_binds"] == {"link5–mounting plane": [14]}
+        assert "clearance binds near it too (link5–mounting plane at waypoint 14)" in text, text
+        assert "gives it room" not in text and "may not give it room" in text
+    else:
+        assert "clearance_binds" not in corner.facts and "gives it room" in text and "clearance" not in text

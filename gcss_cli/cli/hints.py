@@ -107,10 +107,22 @@ def render_hint(out: Console, hint: Hint) -> None:
         remedy = (f"or {hint.change} gives it room" if hint.change is not None else
                   "gives it room; more samples do not: the turn stays within one step "
                   f"({f['turn_deg_twice_samples']:.3g}° at twice the samples)")
-        out.print(f"hint: the desired axis turns by {f['turn_deg']:.3g}° from waypoint {f['waypoint']} to "
-                  f"{f['waypoint'] + 1} (a corner of the path), and {missed} although each alone meets the "
-                  f"axis: it turns only as fast as the joints let it. A rounder corner (more polyline points, "
-                  f"an arc) {remedy}")
+        turn = (f"hint: the desired axis turns by {f['turn_deg']:.3g}° from waypoint {f['waypoint']} to "
+                f"{f['waypoint'] + 1} (a corner of the path), and {missed} although each alone meets the axis")
+        binds = f.get("clearance_binds")
+        if binds:  # the corner is not the only limit there: nothing is promised of rounding it
+            from rich.markup import escape
+
+            from gcss_cli.errors import index_ranges
+
+            where = "; ".join(f"{pair} at waypoint{'s' if len(w) > 1 else ''} {index_ranges(w)}"
+                              for pair, w in binds.items())
+            out.print(escape(f"{turn}; the scene's clearance binds near it too ({where}), so a rounder corner "
+                             f"(more polyline points, an arc) may not give it room: the arm is held at its "
+                             f"clearance margin there"), soft_wrap=True)
+        else:
+            out.print(f"{turn}: it turns only as fast as the joints let it. A rounder corner (more polyline "
+                      f"points, an arc) {remedy}")
     elif hint.kind == "corner_pair":
         k = f["waypoint"]
         out.print(f"the configurations that hold the axis exactly at waypoints {k} and {k + 1} "

@@ -15,7 +15,7 @@ import numpy as np
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.verify import Check
 from gcss_cli.diagnose.diagnosis import Diagnosis
-from gcss_cli.diagnose.reachable import limited_by_trajectory
+from gcss_cli.diagnose.reachable import DIAGNOSE, limited_by_trajectory
 from gcss_cli.model.ellipse import desired_axes, guaranteed_ratio, theta
 from gcss_cli.model.kinematics import kinematics
 from gcss_cli.task.path import path_keys, sample_path
@@ -80,7 +80,8 @@ def failure_hints(res: Resolved, trajectory: Trajectory, checks: list[Check], di
                         facts={"times_step_bound": steps.value, "waypoints_limited_by_trajectory":
                                int(by_trajectory.sum())}))
     if diagnosis is not None:
-        out += _corner_hints(res, trajectory, diagnosis) + _branch_hints(trajectory, diagnosis)
+        out += (_corner_hints(res, trajectory, diagnosis, _clearance_binds(checks, axis_error_deg, limit))
+                + _branch_hints(trajectory, diagnosis))
     if res.kj is not None and res.kj_bounds is None:
         # the fixed Kj's range as the bounds to try (Eq. 13 then chooses within it)
         bounds = [float(res.kj.min()), float(res.kj.max())]
@@ -98,9 +99,24 @@ def _room(room: tuple[str, float, float] | None, trajectory: Trajectory) -> Room
     return Room("solver.jump_threshold_rad", room[1], room[2], "rad")
 
 
-def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[Hint]:
+def _clearance_binds(checks: list[Check], axis_error_deg: np.ndarray, limit_deg: float) -> dict[str, list[int]]:
+    """The scene's pairs that bind (at their clearance margin) at waypoints that miss the axis
+    threshold `limit_deg` [deg]: pair name → those waypoints ({} without a scene).
+    """
+    check = next((c for c in checks if c.name == "collision_clearance_m"), None)
+    binding = [] if check is None else check.extra.get("binding", [])
+    missed = {b["pair"]: [int(i) for i in b["waypoints"] if axis_error_deg[i] > limit_deg] for b in binding}
+    return {pair: wps for pair, wps in missed.items() if wps}
+
+
+def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis,
+                  clearance_binds: dict[str, list[int]]) -> list[Hint]:
     """The corner next to misses that each waypoint alone meets, and what its closest exact
-    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`).
+    pair needs (`Diagnosis.axis_turn`, `Diagnosis.corner_room`). Where the scene's clearance
+    binds at missed waypoints near the corner (`clearance_binds`, pair → waypoints), the
+    hint names the pair and promises nothing of a rounder corner: the corner is then not
+    the only limit (on stress task 44 of bench/stress.py, rounding the corner that binds
+    against the mounting plane lost more waypoints).
     """
     turn = d.axis_turn
     if turn is None:
@@ -108,6 +124,11 @@ def _corner_hints(res: Resolved, trajectory: Trajectory, d: Diagnosis) -> list[H
     keys = path_keys(trajectory)
     timed = res.path.timed
     facts: dict[str, Any] = {"turn_deg": turn.turn_deg, "waypoint": turn.waypoint, "missed": turn.missed}
+    near = {pair: [i for i in wps if abs(i - turn.waypoint - 0.5) <= DIAGNOSE.near_corner]
+            for pair, wps in clearance_binds.items()}
+    near = {pair: wps for pair, wps in near.items() if wps}
+    if near:
+        facts["clearance_binds"] = near
     change: str | None = keys.more_time if timed else keys.more_samples
     if not timed:  # followed: the sharpest turn with twice the samples
         facts["turn_deg_twice_samples"] = twice = _turn_with_twice_the_samples(res, trajectory, turn.waypoint)

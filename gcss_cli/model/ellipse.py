@@ -329,7 +329,7 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     largest stiffnesses keep λ1/λ2 ≥ `ratio` (`major_ratio`).
 
     With `in_plane` (3-D; `ExactFrame`), the major axis anywhere in the plane normal to `a`
-    that the rows of B span: the axis held is the plane's own stiffest direction
+    that the rows of B span: the axis held is the plane's direction of least compliance
     u = Bᵀw, w the eigenvector of the least eigenvalue μ1 of C_p = B C Bᵀ / tr C, and the one
     equality is aᵀ C u / tr C = 0 (u is then an eigenvector of C); the inequalities are those
     above on the complement (a, Bᵀw2). u is smooth where μ1 < μ2, which the margin keeps

@@ -86,6 +86,7 @@ class FeasibilityStall:
     stalled: bool = False
 
     def __call__(self, g: np.ndarray) -> bool:
+        """Record the iterate's rows g (n_g,); whether the solve has stalled (stop it)."""
         self.violation.append(float(np.maximum(np.maximum(self.lower - g, g - self.upper), 0.0).max(initial=0.0)))
         w, v = self.tuning.stall_window, self.violation
         if len(v) > w:
