@@ -127,6 +127,17 @@ def test_exact_axis_within_a_plane_hand_computed():
     # is stiffer, so the determinant is negative
     eq, ineq = within(z)
     assert eq[0] == pytest.approx(0.0, abs=1e-15) and ineq[1] < 0
+    # the coupling dᵀCu2 counts: C's major axis x (compliance 1) lies in the plane normal to z,
+    # its other axes (y ± z)/√2 (compliances 1.2 and 10) are not d: M's diagonal is 5.6 − r
+    # either way, and only its determinant (5.6 − r)² − 4.4² says whether λ1/λ2 = 1.2 ≥ r
+    root = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 1.0], [0.0, 1.0, -1.0]]).T / np.array([1.0, np.sqrt(2), np.sqrt(2)])
+    js_c = root @ np.diag(np.sqrt([1.0, 1.2, 10.0]))
+    f = ellipse.exact_frame(z, "perpendicular")
+    for r, sign in ((1.5, -1), (1.1, 1)):
+        eq, ineq, _, _ = ellipse.exact_axis_conditions(js_c, None, np.ones(3), f.axis, f.basis, ratio=r, in_plane=True)
+        assert eq[0] == pytest.approx(0.0, abs=1e-12)
+        np.testing.assert_allclose(ineq, [2 * (5.6 - r) / 12.2, ((5.6 - r) ** 2 - 4.4**2) / 12.2**2], rtol=1e-9)
+        assert np.sign(ineq[1]) == sign
     # a plane that holds no eigenvector: its stiffest direction is none, the equality is off zero
     tilted = np.ones(3) / np.sqrt(3)
     assert abs(within(tilted)[0][0]) > 1e-3
@@ -234,3 +245,25 @@ def test_one_waypoint_is_the_batch_without_a_batch_shape():
         batched, single = CASES[name](i, i["x0"], True), CASES[name](one, one["x0"], True)
         np.testing.assert_allclose(single[0], batched[0][1, 2], rtol=1e-13, atol=1e-15)
         np.testing.assert_allclose(single[1], batched[1][1, 2], rtol=1e-12, atol=1e-15)
+
+
+def test_a_facing_plane_frame_keeps_the_equality_continuous_over_a_quarter_turn():
+    """In a plane frame u's sign is chosen against the first basis row; facing it onto an
+    axis (`ellipse.facing`) keeps the equality continuous while the axis turns up to a quarter
+    turn from there, in either direction (a tilted major axis: the equality is off zero)."""
+    z = np.array([0.0, 0.0, 1.0])
+    start = np.array([np.cos(0.7), np.sin(0.7), 0.0])
+    frame = ellipse.facing(ellipse.exact_frame(z, "perpendicular"), start + 0.3 * z)
+    np.testing.assert_allclose(frame.basis[0], start, atol=1e-12)
+    np.testing.assert_allclose(frame.basis @ z, 0.0, atol=1e-12)
+    values = []
+    for phi in np.linspace(-1.45, 1.45, 59):  # the axis turned by phi within the plane, tilted 0.2 rad out of it
+        c, s = np.cos(0.7 + phi), np.sin(0.7 + phi)
+        major = np.array([c * np.cos(0.2), s * np.cos(0.2), np.sin(0.2)])
+        rest = np.linalg.svd(major[None])[2][1:]
+        js = np.vstack([major, rest]).T @ np.diag(np.sqrt([1.0, 3.0, 5.0]))  # compliances 1 (major), 3, 5
+        values.append(ellipse.exact_axis_conditions(js, None, np.ones(3), frame.axis, frame.basis, in_plane=True)[0][0])
+    steps = np.abs(np.diff(values))
+    assert np.abs(values).min() > 0.05 and steps.max() < 0.1 * np.abs(values).min(), (np.abs(values).min(), steps.max())
+    along = ellipse.exact_frame(z, "along")
+    assert ellipse.facing(along, start) is along  # a single axis has no sign to choose

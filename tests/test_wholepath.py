@@ -208,21 +208,25 @@ def test_sigterm_inside_ipopt_stops_it_at_its_next_iteration(hard, monkeypatch):
 
 
 def test_a_stalled_violation_stops_the_exact_axis_solve_and_a_falling_one_does_not():
-    """`FeasibilityStall` on hand-made violation sequences: rows g ≤ 0 whose violation is g.
-    It stops where the least violation of the last window is above half the least before it,
-    never while the violation keeps halving, nor once it is below the acceptable tolerance."""
+    """`FeasibilityStall` on hand-made violation sequences (the first is the start's): it
+    stops where the least violation of the last window is above half the least before it
+    (the start left out), never while the violation keeps halving, nor below the floor."""
     from dataclasses import replace
 
-    tuning = replace(wholepath.IPOPT, stall_window=3, stall_factor=0.5)
+    tuning = replace(wholepath.IPOPT, stall_window=3, stall_factor=0.5, stall_floor=1e-6)
 
-    def stops(violations):
-        stall = wholepath.FeasibilityStall(np.full(1, -np.inf), np.zeros(1), tuning)
-        return [stall(np.array([v])) for v in violations]
+    def stops(violations, lower=-np.inf, upper=0.0):
+        # one row lower ≤ g ≤ upper, fed g = upper + v (above it) or lower − v (below it)
+        stall = wholepath.FeasibilityStall(np.full(1, lower), np.full(1, upper), tuning)
+        return [stall(np.array([upper + v if np.isfinite(upper) else lower - v])) for v in violations]
 
-    assert stops([1.0, 0.9, 0.8, 0.7, 0.6]) == [False, False, False, True, True]
+    assert stops([1.0, 0.9, 0.8, 0.7, 0.6, 0.5]) == [False, False, False, False, True, True]
+    assert stops([1.0, 0.9, 0.8, 0.7, 0.6, 0.5], lower=0.0, upper=np.inf)[-1]  # below a lower bound too
     assert not any(stops([1.0, 0.6, 0.45, 0.3, 0.2, 0.1, 0.05, 0.03]))
+    # a nearly feasible start that IPOPT leaves before it converges is no stall
+    assert not any(stops([1e-3, 0.1, 0.05, 0.02, 0.01, 0.005]))
     # a rise within the window does not hide that the least violation fell enough
-    assert not any(stops([1.0, 0.4, 5.0, 5.0, 0.1, 5.0, 5.0, 0.04]))
-    # rows within their bounds (g below the upper bound) are no violation
+    assert not any(stops([1.0, 1.0, 0.4, 5.0, 5.0, 0.1, 5.0, 5.0, 0.04]))
+    # rows within their bounds are no violation; below the floor it is no stall
     assert not any(stops([-1.0] * 6))
-    assert not any(stops([1.0] + [0.1 * tuning.acceptable_constraint_tol] * 6))
+    assert not any(stops([1.0] + [0.5 * tuning.stall_floor] * 6))

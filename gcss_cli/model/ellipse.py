@@ -281,6 +281,22 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
     return d, vt[1:]
 
 
+def facing(frame: ExactFrame, major: np.ndarray) -> ExactFrame:
+    """An `in_plane` frame whose first basis row is the unit `major` (m,) projected into the
+    plane: `exact_axis_conditions` then chooses u's sign against it, so the sign flips only
+    where the axis has turned a quarter turn within the plane from `major` (a solve's start).
+    The frame as it is where it is not `in_plane` or `major` is normal to the plane.
+    """
+    if not frame.in_plane:
+        return frame
+    first = major - frame.axis * float(frame.axis @ major)
+    norm = float(np.linalg.norm(first))
+    if norm < 1e-9:
+        return frame
+    first = first / norm
+    return ExactFrame(frame.axis, np.stack([first, np.cross(frame.axis, first)]), in_plane=True)
+
+
 def _quad(x: np.ndarray, m: np.ndarray, y: np.ndarray) -> np.ndarray:
     """xᵀ M y over the batch: x, y (…, m), M (…, m, m) → (…,)."""
     return np.einsum("...a,...ab,...b->...", x, m, y)
@@ -332,8 +348,10 @@ def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray
     that the rows of B span: the axis held is the plane's direction of least compliance
     u = Bᵀw, w the eigenvector of the least eigenvalue μ1 of C_p = B C Bᵀ / tr C, and the one
     equality is aᵀ C u / tr C = 0 (u is then an eigenvector of C); the inequalities are those
-    above on the complement (a, Bᵀw2). u is smooth where μ1 < μ2, which the margin keeps
-    (μ2 ≥ ratio·μ1), and its sign is chosen with w's first entry ≥ 0.
+    above on the complement (a, Bᵀw2). u is smooth where μ1 < μ2, which the ratio keeps
+    (μ2 ≥ ratio·μ1), up to its sign, chosen with w's first entry ≥ 0: where u crosses B's
+    second row the equality and its Jacobian change sign (its zeros stay), so a solve
+    should start with B's first row on its axis (`facing`), a quarter turn from the flip.
 
     Unlike θ, these stay smooth where the ellipse is nearly round, so a solver can pass
     the axis through a round ellipse to turn it quickly (a polyline's corner).
@@ -397,7 +415,7 @@ def _in_plane_conditions(cn: np.ndarray, dcn: np.ndarray | None, d: np.ndarray, 
 
     # ∂u = u2·γ/(μ1 − μ2) and ∂u2 = −u·γ/(μ1 − μ2), γ = u2ᵀ ∂C_p u (first-order eigenvector
     # perturbation in the plane); the gap is floored where the solver passes a round section
-    gamma = quad_d(u2, u) / np.minimum(mu[..., 0] - mu[..., 1], -GAP_FLOOR * np.abs(mu[..., 1]))[..., None]
+    gamma = quad_d(u2, u) / np.minimum(mu[..., 0] - mu[..., 1], -GAP_FLOOR)[..., None]  # cn has unit trace
     d_eq = (quad_d(d, u) + s[..., None] * gamma)[..., None, :]
     d_mu1, d_mu2 = quad_d(u, u), quad_d(u2, u2)
     dm = np.empty(mm.shape + d_mu1.shape[-1:])

@@ -203,8 +203,7 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     # hold it exactly at all of them at once: smooth constraints even where the ellipse is
     # round, so the axis can turn through a corner as fast as the joints allow
     exact = None
-    if (EXACT_STAGE not in without and each_can_meet and frames is not None
-            and not s.settled() and not s.out_of_time()):
+    if EXACT_STAGE not in without and each_can_meet and not s.settled() and not s.out_of_time():
         exact = refiners.whole_path(s, EXACT_STAGE, found or (s.best() if s.candidates else start), frames)
     # The per-waypoint solves from the global search's configurations, where each waypoint
     # can meet the axis: they polish a path that meets the threshold and give the whole-path

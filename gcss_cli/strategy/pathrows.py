@@ -43,7 +43,7 @@ def waypoint_rows(p: PathNLP, x: np.ndarray, exact_axis: list[Frame] | None) -> 
     Args:
         p: the problem.
         x: its variables.
-        exact_axis: a frame per waypoint (`ellipse.axis_frame`), or None.
+        exact_axis: a frame per waypoint (`ellipse.exact_frame`), or None.
 
     Returns:
         (values (N·k,), Jacobian blocks in each waypoint's joints (N,k,n)), k rows a waypoint.

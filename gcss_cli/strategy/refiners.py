@@ -11,7 +11,7 @@ import numpy as np
 
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized, greedy, problem_at, solve_waypoint
-from gcss_cli.model import batch
+from gcss_cli.model import batch, ellipse
 from gcss_cli.strategy import wholepath
 from gcss_cli.strategy.candidates import (
     EXACT_STAGE,
@@ -136,6 +136,10 @@ def whole_path(s: Search, name: str, start: Candidate, exact_axis: list[Frame] |
     t0 = time.perf_counter()
     if s.progress:
         s.progress(name, 0, 1)
+    if exact_axis is not None:  # a plane's frame faces the start's axis (`ellipse.facing`)
+        kin = batch.BatchKinematics(res.arm)(start.q)
+        major = ellipse.decompose(ellipse.compliance(kin.jv[:, batch.select_rows(res.sel)], s.kj)).major
+        exact_axis = [ellipse.facing(f, u) for f, u in zip(exact_axis, major)]
     sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis)
     if sol.status == "Maximum_WallTime_Exceeded":
         s.budget_ended = True

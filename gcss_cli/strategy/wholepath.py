@@ -62,10 +62,13 @@ class IpoptTuning:
     # of bench/stress.py (UR5, position held, 3-D across the motion) solves sat at a violation
     # of 1.2e-2 from their 40th iteration to their limit (10-19 s each). Such a solve stops
     # (`STALLED`) once the least violation over its last `stall_window` iterations is above
-    # `stall_factor` times the least before them; the exact solves that succeeded on the Panda
-    # corner of bench/tasks fell at least sevenfold in every 100 iterations.
+    # `stall_factor` times the least before them, the start left out (IPOPT may leave a nearly
+    # feasible start before it converges); the exact solves that succeeded on the Panda corner
+    # of bench/tasks fell at least sevenfold in every 100 iterations. Below `stall_floor`
+    # [m, rad] (`solver.ctol`'s default: the pose as held as the method asks) it is no stall.
     stall_window: int = 100
     stall_factor: float = 0.5
+    stall_floor: float = 1e-6
 
 
 IPOPT = IpoptTuning()
@@ -89,10 +92,9 @@ class FeasibilityStall:
         """Record the iterate's rows g (n_g,); whether the solve has stalled (stop it)."""
         self.violation.append(float(np.maximum(np.maximum(self.lower - g, g - self.upper), 0.0).max(initial=0.0)))
         w, v = self.tuning.stall_window, self.violation
-        if len(v) > w:
-            before, recent = min(v[:-w]), min(v[-w:])
-            self.stalled = min(before, recent) > self.tuning.acceptable_constraint_tol and (
-                recent > self.tuning.stall_factor * before)
+        if len(v) > w + 1:  # v[0] is the start's
+            before, recent = min(v[1:-w]), min(v[-w:])
+            self.stalled = recent > self.tuning.stall_floor and recent > self.tuning.stall_factor * before
         return self.stalled
 
 T = TypeVar("T")
@@ -159,7 +161,7 @@ def _start(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None) -> np.n
 def solve(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | None = None, tuning: IpoptTuning = IPOPT,
           time_limit_s: float | None = None, exact_axis: list[Frame] | None = None) -> NLPResult:
     """Solve the whole-path problem from q_start (N,n) (and kj_start (N,n) when scheduled).
-    With `exact_axis` (a frame per waypoint, `ellipse.axis_frame`), the major axis is held
+    With `exact_axis` (a frame per waypoint, `ellipse.exact_frame`), the major axis is held
     exactly at every waypoint as constraints (smooth where the ellipse is round, so it can
     turn the axis through a corner) and β alone is the objective. The clearance constraints
     are those of the pairs near q_start; where the solution brings another pair closer than
