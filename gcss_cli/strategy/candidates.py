@@ -183,7 +183,7 @@ def axis_judgement(res: Resolved, q: np.ndarray, kj: np.ndarray) -> tuple[np.nda
     (N,) by its definition (Eq. 8), and whether the major axis is distinct (`distinct_axes`),
     from one batch of kinematics and eigen-decompositions.
     """
-    e = _ellipses(res, q, kj)
+    e = ellipses(res, q, kj)
     err: np.ndarray = np.rad2deg(ellipse.axis_error(ellipse.theta(e.major, res.desired), res.mode))
     return err, _distinct(res, e)
 
@@ -194,7 +194,7 @@ def distinct_axes(res: Resolved, q: np.ndarray, kj: np.ndarray) -> np.ndarray | 
     along the motion; None for every other task (and where the ratio asked is 1), whose axis
     is judged by its error alone.
     """
-    return None if not _judges_ratio(res) else _distinct(res, _ellipses(res, q, kj))
+    return None if not _judges_ratio(res) else _distinct(res, ellipses(res, q, kj))
 
 
 def _judges_ratio(res: Resolved) -> bool:
@@ -205,7 +205,8 @@ def _distinct(res: Resolved, e: ellipse.Ellipse) -> np.ndarray | None:
     return axis_distinct(ellipse.major_ratio(e), res.verify.min_major_ratio) if _judges_ratio(res) else None
 
 
-def _ellipses(res: Resolved, q: np.ndarray, kj: np.ndarray) -> ellipse.Ellipse:
+def ellipses(res: Resolved, q: np.ndarray, kj: np.ndarray) -> ellipse.Ellipse:
+    """The stiffness ellipses of the trajectory q (N,n) [rad] with Kj (n,) or (N,n) [N·m/rad]."""
     js = batch.BatchKinematics(res.arm)(q).jv[:, _rows(res)]
     return ellipse.decompose(ellipse.compliance(js, kj_per_waypoint(kj, len(q))))
 

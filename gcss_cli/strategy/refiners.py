@@ -20,6 +20,7 @@ from gcss_cli.strategy.candidates import (
     Search,
     Stage,
     axis_frames,
+    ellipses,
     path_nlp,
 )
 from gcss_cli.strategy.pathnlp import Frame
@@ -137,9 +138,7 @@ def whole_path(s: Search, name: str, start: Candidate, exact_axis: list[Frame] |
     if s.progress:
         s.progress(name, 0, 1)
     if exact_axis is not None:  # a plane's frame faces the start's axis (`ellipse.facing`)
-        kin = batch.BatchKinematics(res.arm)(start.q)
-        major = ellipse.decompose(ellipse.compliance(kin.jv[:, batch.select_rows(res.sel)], s.kj)).major
-        exact_axis = [ellipse.facing(f, u) for f, u in zip(exact_axis, major)]
+        exact_axis = [ellipse.facing(f, u) for f, u in zip(exact_axis, ellipses(res, start.q, s.kj).major)]
     sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis)
     if sol.status == "Maximum_WallTime_Exceeded":
         s.budget_ended = True
