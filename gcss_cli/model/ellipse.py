@@ -281,22 +281,6 @@ def axis_frame(d: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray] | None
     return d, vt[1:]
 
 
-def facing(frame: ExactFrame, major: np.ndarray) -> ExactFrame:
-    """An `in_plane` frame whose first basis row is the unit `major` (m,) projected into the
-    plane: `exact_axis_conditions` then chooses u's sign against it, so the sign flips only
-    where the axis has turned a quarter turn within the plane from `major` (a solve's start).
-    The frame as it is where it is not `in_plane` or `major` is normal to the plane.
-    """
-    if not frame.in_plane:
-        return frame
-    first = major - frame.axis * float(frame.axis @ major)
-    norm = float(np.linalg.norm(first))
-    if norm < 1e-9:
-        return frame
-    first = first / norm
-    return ExactFrame(frame.axis, np.stack([first, np.cross(frame.axis, first)]), in_plane=True)
-
-
 def _quad(x: np.ndarray, m: np.ndarray, y: np.ndarray) -> np.ndarray:
     """xᵀ M y over the batch: x, y (…, m), M (…, m, m) → (…,)."""
     return np.einsum("...a,...ab,...b->...", x, m, y)
@@ -331,6 +315,22 @@ def exact_frame(d: np.ndarray, mode: str) -> ExactFrame:
     along = axis_frame(d, "along")
     assert along is not None  # every axis has its normal plane
     return ExactFrame(*along, in_plane=True)
+
+
+def facing(frame: ExactFrame, major: np.ndarray) -> ExactFrame:
+    """An `in_plane` frame whose first basis row is the unit `major` (m,) projected into the
+    plane: `exact_axis_conditions` then chooses u's sign against it, so the sign flips only
+    where the axis has turned a quarter turn within the plane from `major` (a solve's start).
+    The frame as it is where it is not `in_plane` or `major` is normal to the plane.
+    """
+    if not frame.in_plane:
+        return frame
+    first = major - frame.axis * float(frame.axis @ major)
+    norm = float(np.linalg.norm(first))
+    if norm < 1e-9:
+        return frame
+    first = first / norm
+    return ExactFrame(frame.axis, np.stack([first, np.cross(frame.axis, first)]), in_plane=True)
 
 
 def exact_axis_conditions(js: np.ndarray, djs: np.ndarray | None, kj: np.ndarray, a: np.ndarray, b: np.ndarray,

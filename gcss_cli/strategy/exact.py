@@ -70,8 +70,9 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     from scipy.optimize import minimize
 
     prob = problem_at(res, i, kj)
-    # a plane's frame faces the start's axis (`ellipse.facing`)
-    frame = ellipse.facing(ellipse.exact_frame(res.desired[i], res.mode), prob.decomposition(start).major)
+    frame = ellipse.exact_frame(res.desired[i], res.mode)
+    if frame.in_plane:  # a plane's frame faces the start's axis (`ellipse.facing`)
+        frame = ellipse.facing(frame, prob.decomposition(start).major)
     ratio = res.major_ratio if ratio is None else ratio
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
     w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))

@@ -137,7 +137,7 @@ def whole_path(s: Search, name: str, start: Candidate, exact_axis: list[Frame] |
     t0 = time.perf_counter()
     if s.progress:
         s.progress(name, 0, 1)
-    if exact_axis is not None:  # a plane's frame faces the start's axis (`ellipse.facing`)
+    if exact_axis is not None and exact_axis[0].in_plane:  # a plane's frame faces the start's axis (`ellipse.facing`)
         exact_axis = [ellipse.facing(f, u) for f, u in zip(exact_axis, ellipses(res, start.q, s.kj).major)]
     sol = wholepath.solve(path_nlp(res, s.kj), start.q, time_limit_s=s.left_s(), exact_axis=exact_axis)
     if sol.status == "Maximum_WallTime_Exceeded":
