@@ -16,7 +16,15 @@ from tests.conftest import TASKS, invoke, write_task
 EXAMPLES = sorted(p.stem for p in TASKS.glob("*.yaml"))
 
 
-@pytest.mark.parametrize("name", EXAMPLES)
+def _example(name: str):
+    """The example as a parameter; one with a stage after the trajectory method (a controller
+    rerun, a Kj schedule: 6-8 s each) runs in the slow tier."""
+    task = yaml.safe_load((TASKS / f"{name}.yaml").read_text())
+    extra = "controller" in task or "schedule" in task.get("stiffness", {})
+    return pytest.param(name, marks=pytest.mark.slow) if extra else name
+
+
+@pytest.mark.parametrize("name", [_example(n) for n in EXAMPLES])
 def test_every_example_task_runs_and_verifies(tmp_path, runner, name):
     task = write_task(tmp_path, name, simulate=None)  # as shipped
     out = tmp_path / "out"
