@@ -21,7 +21,8 @@ Run: `.venv/bin/python bench/compare.py --against REV|dp [--set bench] [--set us
 revision (this checkout alone); `--against-rows ROWS` takes the revision's rows from an
 earlier run's `--json` file instead of running it (tasks must be identical; with `--against REV`
 the revision still runs the tasks those rows do not have; `--against-side new` takes that run's
-checkout rows instead).
+checkout rows instead); `--no-scene` runs this checkout with the scene off, as revisions before
+it ran.
 """
 
 from __future__ import annotations
@@ -103,11 +104,13 @@ def task_set(name: str, count: int, seed: int = 35) -> Iterable[tuple[str, dict]
     raise SystemExit(f"unknown set {name}")
 
 
-def run(tree: Path, task: dict, folder: Path, timeout: float) -> dict:
+def run(tree: Path, task: dict, folder: Path, timeout: float, judged: dict | None = None) -> dict:
     """One `gcss optimize` in a fresh process with `tree`'s package; the report and wall
     time, `{"timeout": True}` when it runs longer than `timeout` [s], `{"error": ...}` when
-    it exits other than 0 or 1. `clear`: whether its trajectory keeps the default scene's
-    clearance, judged by this checkout's checker (older revisions have none)."""
+    it exits other than 0 or 1. `clear`: whether its trajectory keeps the clearance of the
+    scene of `judged` (default: `task`; a task without `scene` has the default scene),
+    judged by this checkout's checker (older revisions have none)."""
+    judged = task if judged is None else judged
     folder.mkdir(parents=True, exist_ok=True)
     task_path = folder / "task.in.yaml"
     task_path.write_text(yaml.safe_dump(task))
@@ -131,9 +134,13 @@ def run(tree: Path, task: dict, folder: Path, timeout: float) -> dict:
             "step": checks.get("joint_step_ratio", {}).get("value", float("nan")),
             "pos": checks.get("position_error_m", {}).get("value", float("nan")),
             "baseline_mean": rep["metrics"]["baseline"]["axis_error_deg"]["mean"],
-            "axis_passed": checks.get("axis_error_deg", {}).get("passed"), "clear": _clear(task, out / "joints.csv"),
-            "distinct": _distinct(task, out / "joints.csv", _kj_path(out, rep["kj"])),
+            "axis_passed": checks.get("axis_error_deg", {}).get("passed"), "clear": _clear(judged, out / "joints.csv"),
+            "distinct": _distinct(judged, out / "joints.csv", _kj_path(out, rep["kj"])),
             "opt_ms_wp": 1e3 * rep["timings_s"]["optimize"] / n, "total_s": rep["timings_s"]["total"], "wall_s": wall}
+
+
+# the task file's section that turns the scene off (`--no-scene`)
+SCENE_OFF = {"mounting_plane": False, "self_collision": False}
 
 
 def _clear(task: dict, joints_csv: Path) -> bool | None:
@@ -202,6 +209,9 @@ def _arguments() -> argparse.Namespace:
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds a run may take; longer is a timeout")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here (after each task)")
     ap.add_argument("--save-tasks", type=Path, default=None, help="also write each task's YAML into this folder")
+    ap.add_argument("--no-scene", action="store_true",
+                    help="this checkout runs each task with its scene off (as revisions before the scene ran "
+                         "them: the method's cost alone); its clearance is still judged against the task's scene")
     ap.add_argument("--task", action="append", dest="labels", default=None,
                     help="only the task with this label (repeatable)")
     return ap.parse_args()
@@ -236,7 +246,8 @@ def main() -> None:
             for k, (label, task) in enumerate(tasks):
                 if a.save_tasks:
                     (a.save_tasks / f"{label}.yaml").write_text(yaml.safe_dump(task, sort_keys=False))
-                new = run(ROOT, task, tmp / f"{k}" / "new", a.timeout)
+                mine = dict(task, scene=SCENE_OFF) if a.no_scene else task
+                new = run(ROOT, mine, tmp / f"{k}" / "new", a.timeout, judged=task)
                 if label in saved and saved[label].get("spec") == task:
                     old = saved[label][a.against_side]
                 elif old_tree is not None:  # a task the saved rows do not have: the revision runs it
