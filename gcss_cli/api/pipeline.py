@@ -27,7 +27,7 @@ from gcss_cli.core.evaluate import Evaluation, evaluate
 from gcss_cli.core.initial_stiffness import InitialStiffness, choose_stiffness
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import Optimized
-from gcss_cli.core.verify import BIND_TOL, Verification, clearance_check, verify
+from gcss_cli.core.verify import Verification, clearance_check, verify
 from gcss_cli.diagnose.certificate import Certificate, certify, refined
 from gcss_cli.diagnose.diagnosis import Diagnosis, diagnose
 from gcss_cli.diagnose.hints import Hint, failure_hints
@@ -248,8 +248,7 @@ def run_controller_stage(res: Resolved, task: Task, ver: Verification, q: np.nda
         ctl = replace(ctl, active=sample_active(ctl.samples, act.optimized.k_world))
     checks = [*ver.checks, *ctl.checks]
     if res.clearance is not None:  # between the waypoints too, at every controller sample
-        check = clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample",
-                                exact_below=res.clearance.margin + BIND_TOL)
+        check = clearance_check(res, ctl.samples.q, "controller_clearance_m", "sample")
         if not check.passed and ctl.samples.phase[check.extra["sample"]] == APPROACH:
             check = replace(check, detail=check.detail + "; " + APPROACH_NOT_CLEAR)
         checks.append(check)

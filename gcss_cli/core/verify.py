@@ -149,16 +149,18 @@ def schedule_checks(res: Resolved, kj: np.ndarray) -> list[Check]:
 
 
 def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearance_m", where: str = "waypoint",
-                    index: np.ndarray | None = None, exact_below: float = np.inf) -> Check:
+                    index: np.ndarray | None = None) -> Check:
     """The least signed distance [m] of the scene's pairs over the configurations q (M,n)
     against the margin: the pair and the configuration (a `where`, numbered by `index`,
     default 0…M−1) where it is least, and the pairs that bind (within BIND_TOL of the
-    margin or closer) with where they do. Distances are exact where some pair comes
-    within `exact_below` [m] (`Clearance.least_along`).
+    margin or closer) with where they do. What it reports is exact: a configuration's
+    distance is computed exactly where some pair comes within the margin + BIND_TOL, and
+    at the least of all (`Clearance.least_along`); elsewhere a bound above that is enough
+    (on the 1000-waypoint bolt path, exact distances everywhere took a quarter of the sweep).
     """
     c = res.clearance
     assert c is not None
-    dist, pair = c.least_along(q, exact_below)
+    dist, pair = c.least_along(q, c.margin + BIND_TOL)
     index = np.arange(len(q)) if index is None else index
     i = int(np.argmin(dist))
     close = np.flatnonzero(dist <= c.margin + BIND_TOL)
