@@ -345,3 +345,34 @@ def test_the_corner_hint_promises_no_room_where_the_clearance_binds_at_its_misse
         assert "gives it room" not in text and "may not give it room" in text
     else:
         assert "clearance_binds" not in corner.facts and "gives it room" in text and "clearance" not in text
+
+
+def test_across_the_motion_in_3d_a_corner_asks_no_turn_of_the_axis(tmp_path):
+    """Across the motion in 3-D the major axis may lie anywhere in the plane normal to the
+    path: at the gentle corner the tangent turns sharply, but the common normal of both
+    segments lies in both planes, so the report names no corner (its hint would promise
+    room from a slower turn the axis does not need). The planes' common line is checked
+    from the desired axes; the same corner in the xy plane is one."""
+    import yaml
+
+    from gcss_cli.diagnose.reachable import DIAGNOSE, corner_near_misses, sharpest_turn
+
+    found = {}
+    for space in ("xyz", "xy"):
+        task = {**GENTLE_CORNER_TASK, "stiffness": {**GENTLE_CORNER_TASK["stiffness"], "space": space}}
+        path = tmp_path / f"{space}.yaml"
+        path.write_text(yaml.safe_dump(task))
+        _, _, res = load_and_resolve(path)
+        d = res.desired
+        k = int(np.argmax(_turns_deg(d)))
+        err, bound = np.zeros(res.path.n), np.zeros(res.path.n)
+        err[k + 1] = 5.0  # missed next to the corner, met alone
+        turn = sharpest_turn(d, err, bound, 1.0)
+        assert turn is not None and turn.turn_deg > DIAGNOSE.corner_deg, space  # the tangent turns there
+        if space == "xyz":
+            common = np.cross(d[k], d[k + 1])
+            common /= np.linalg.norm(common)
+            assert abs(common @ d[k]) < 1e-9 and abs(common @ d[k + 1]) < 1e-9  # in both normal planes
+            q = np.repeat(np.asarray(res.arm.q0)[None], res.path.n, axis=0)
+            found[space] = corner_near_misses(res, np.asarray(task["stiffness"]["joint"]), q, err, bound)
+    assert found["xyz"] is None

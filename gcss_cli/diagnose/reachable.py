@@ -437,7 +437,12 @@ def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
                        tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
-    when there is no such corner.
+    when there is no such corner, and across the motion in 3-D: there the major axis may lie
+    anywhere in the plane normal to the motion, and the planes of two neighbouring waypoints
+    share a line (the cross product of their normals), so no turn of the path asks the axis
+    to turn between them.
     """
+    if ellipse.exact_frame(res.desired[0], res.mode).in_plane:
+        return None
     turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg, tuning)
     return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds, tuning)
