@@ -27,12 +27,15 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sweep import problem_at, step_limit, waypoint_bounds
 from gcss_cli.model import ellipse
 
-EXACT_STEP_MAXITER = 100  # SLSQP iterations of one exact-axis solve
-# … and of one start of `exact_starts`: a start that reaches the exact axis converges well
-# within it (as the closest exact pair's starts, `diagnose.reachable.DiagnoseTuning.pair_maxiter`), and one
-# that does not stops sooner (on a task where no start holds the axis, 10 starts at 100
-# iterations took half as long as a global search)
-START_MAXITER = 40
+# SLSQP iterations of one exact-axis solve. A solve that reaches the exact axis converges well
+# within it, and one that does not runs to it: with 100, on the Panda corner, tilted arc and
+# xArm7 polyline and lift of bench/tasks, stress tasks 22 and 44 of bench/stress.py (their
+# scene off), the solves that succeeded took at most 27 iterations, while those that failed
+# mostly ran all 100, about 1 s each (15 s of the 26 s optimise stage of stress task 22).
+# The starts of `exact_starts` had 40 already (on a task where no start holds the axis, 10
+# starts at 100 iterations took half as long as a global search), as have the closest exact
+# pair's (`diagnose.reachable.DiagnoseTuning.pair_maxiter`)
+EXACT_STEP_MAXITER = 40
 # Two exact-axis configurations closer than this [rad] (largest joint difference) are one
 # start: a sweep from either follows the same branch
 SAME_START_RAD = 1e-3
@@ -123,7 +126,7 @@ def exact_starts(res: Resolved, kj: np.ndarray, guesses: list[np.ndarray], count
                              for _ in range(count)]
     found: list[np.ndarray] = []
     for start in tries:
-        x = exact_step(res, kj, i, start, start, maxiter=START_MAXITER)
+        x = exact_step(res, kj, i, start, start)
         if x is not None and all(np.abs(x - f).max() > SAME_START_RAD for f in found):
             found.append(x)
     return found
