@@ -263,3 +263,30 @@ def test_a_search_that_links_no_path_says_why_with_its_coverage(ur5):
     stuck = search(frozen, res.kj, base.q)
     assert isinstance(stuck, Unlinked) and "no linked path" in stuck.why, stuck
     assert stuck.coverage.as_dict()["sampled_waypoints"] == res.path.n
+
+
+def test_a_candidate_sweep_stops_where_it_loses_the_pose_and_loses_nothing(tmp_path):
+    """A sweep run only for a candidate (`stop_off_pose`) stops at the first waypoint whose
+    solve does not hold the pose: its solves up to there are the full sweep's, and the full
+    sweep would not have been kept (not executable). Where every waypoint holds the pose the
+    option changes nothing."""
+    _, _, res = load_and_resolve(write_task(tmp_path, "bolt_pulling", **{"trajectory.samples": 20}))
+    base = track(res)
+    held = greedy(res, res.kj, base.q[0])
+    kept = greedy(res, res.kj, base.q[0], stop_off_pose=True)
+    assert kept.off_pose is None
+    np.testing.assert_array_equal(kept.q, held.q)
+    res.path.position[12:] += np.array([1.5, 0.0, 0.0])  # out of the arm's reach from waypoint 12 on
+    full = greedy(res, res.kj, base.q[0])
+    violation = np.array([w.constraint_violation for w in full.waypoints])
+    first = int(np.flatnonzero(violation > res.solver.ctol)[0])
+    assert first == 12
+    stopped = greedy(res, res.kj, base.q[0], stop_off_pose=True)
+    assert stopped.off_pose == (first, pytest.approx(violation[first]))
+    np.testing.assert_array_equal(stopped.q[: first + 1], full.q[: first + 1])
+    ok, why = candidates.executable(res, full.q)
+    assert not ok and why.startswith("pose residual"), why
+    s = candidates.Search(res, res.kj, None, None)
+    assert s.add_sweep("sweep from an exact-axis start", stopped, 0.0) is None and not s.candidates
+    assert s.stages[-1].note == (f"not kept: pose residual {violation[first]:.2g} at waypoint 12 "
+                                 "(the sweep stopped there)")

@@ -40,6 +40,9 @@ class Optimized:
     chosen_search: int | None = None  # and the global search it belongs to (1, 2, …), if any
     stages: list[dict[str, Any]] = field(default_factory=list)  # what each stage of the method produced
     budget_ended: bool = False  # solver.time_limit_s stopped the search
+    # (waypoint, pose residual [m, rad]) where a sweep asked to (`greedy`'s stop_off_pose)
+    # stopped: no configuration there held the pose; None when it ran to the end
+    off_pose: tuple[int, float] | None = None
 
     @property
     def iterations(self) -> np.ndarray:
@@ -320,11 +323,15 @@ def solve_waypoint(prob: WaypointProblem, q_init: np.ndarray, lo: np.ndarray, hi
 
 def sweep(res: Resolved, kj: np.ndarray, order: Sequence[int], q_first: np.ndarray, out_q: np.ndarray,
           results: dict[int, WaypointResult], q_prev: np.ndarray | None = None, prev_index: int | None = None,
-          progress: Progress | None = None, guide: np.ndarray | None = None) -> None:
+          progress: Progress | None = None, guide: np.ndarray | None = None,
+          stop_off_pose: bool = False) -> tuple[int, float] | None:
     """Warm-started solves over the waypoint indices in `order` (forward or backward),
     each bounded by the step limit from the previous one; fills out_q and results. Each
     solve starts from the previous solution extrapolated along the path, or from
     `guide[i]` (N,n) when given (a trajectory whose branch the sweep should follow).
+    With `stop_off_pose`, the sweep stops at the first waypoint where its solve does not
+    hold the pose (the rest of out_q and results are that waypoint's) and returns
+    (waypoint, pose residual [m, rad]); otherwise, or where every waypoint holds it, None.
     """
     s = res.solver
     q_before = None
@@ -360,6 +367,11 @@ def sweep(res: Resolved, kj: np.ndarray, order: Sequence[int], q_first: np.ndarr
         exact = w.axis_error_deg < 1e-6
         if progress is not None:
             progress(done, len(order))
+        if stop_off_pose and w.constraint_violation > s.ctol:
+            for j in order[done:]:
+                results[j], out_q[j] = replace(w, iterations=0, time_s=0.0), w.q
+            return i, w.constraint_violation
+    return None
 
 
 def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimized:
@@ -367,12 +379,14 @@ def _as_optimized(q: np.ndarray, results: dict[int, WaypointResult]) -> Optimize
 
 
 def greedy(res: Resolved, kj: np.ndarray, q_start: np.ndarray, progress: Progress | None = None,
-           guide: np.ndarray | None = None) -> Optimized:
+           guide: np.ndarray | None = None, stop_off_pose: bool = False) -> Optimized:
     """The paper's scheme: from the IK solution of the first waypoint, each waypoint
-    warm-started from the previous optimum (or from `guide`, see `sweep`).
+    warm-started from the previous optimum (or from `guide`, see `sweep`). With
+    `stop_off_pose` it stops where a waypoint's solve does not hold the pose (`Optimized.off_pose`):
+    for a sweep that is only a candidate, which would then not be kept.
     """
     q = np.zeros((res.path.n, res.arm.n))
     results: dict[int, WaypointResult] = {}
-    sweep(res, kj, range(res.path.n), q_start if guide is None else guide[0], q, results, progress=progress,
-          guide=guide)
-    return _as_optimized(q, results)
+    off = sweep(res, kj, range(res.path.n), q_start if guide is None else guide[0], q, results, progress=progress,
+                guide=guide, stop_off_pose=stop_off_pose)
+    return replace(_as_optimized(q, results), off_pose=off)

@@ -18,7 +18,15 @@ import numpy as np
 
 from gcss_cli.core.evaluate import kj_per_waypoint
 from gcss_cli.core.setting import Resolved
-from gcss_cli.core.sweep import difference_limits, difference_matrix, difference_ratio, dp_cost, step_limit, step_ratios
+from gcss_cli.core.sweep import (
+    Optimized,
+    difference_limits,
+    difference_matrix,
+    difference_ratio,
+    dp_cost,
+    step_limit,
+    step_ratios,
+)
 from gcss_cli.core.verify import CLEAR_TOL, LIMIT_TOL, STEP_TOL, axis_distinct
 from gcss_cli.errors import index_ranges
 from gcss_cli.model import batch, ellipse
@@ -140,6 +148,18 @@ class Search:
     def settled(self) -> bool:
         """Is the best candidate playable and does it meet the axis everywhere (`meets`)?"""
         return bool(self.candidates) and self.best().playable and self.meets(self.best())
+
+    def add_sweep(self, name: str, run: Optimized, t0: float, note: str = "") -> Candidate | None:
+        """`add` for a sweep run with `stop_off_pose`: one that stopped where no configuration
+        held the pose (`Optimized.off_pose`) is not kept, and its stage says where.
+        """
+        if run.off_pose is None:
+            return self.add(name, run.q, t0, note)
+        i, residual = run.off_pose
+        why = f"not kept: pose residual {residual:.2g} at waypoint {i} (the sweep stopped there)"
+        self.stages.append(Stage(name, time.perf_counter() - t0, note="; ".join(t for t in (note, why) if t),
+                                 search=self.search))
+        return None
 
     def add(self, name: str, q: np.ndarray, t0: float, note: str = "",
             coverage: dict[str, Any] | None = None) -> Candidate | None:

@@ -214,8 +214,8 @@ def _search(s: Search, sweep: Optimized, seed: int, without: frozenset[str]) -> 
     if (GUIDED_STAGE not in without and each_can_meet
             and (exact is None or not s.meets(exact)) and not s.out_of_time()):
         t0 = time.perf_counter()
-        guided = greedy(res, kj, sampled.q[0], s.stage_progress(GUIDED_STAGE), guide=sampled.q)
-        s.add(GUIDED_STAGE, guided.q, t0)
+        guided = greedy(res, kj, sampled.q[0], s.stage_progress(GUIDED_STAGE), guide=sampled.q, stop_off_pose=True)
+        s.add_sweep(GUIDED_STAGE, guided, t0)
     if NLP_STAGE not in without and not s.settled() and not s.out_of_time():
         # the first search refines the best candidate; every other search the best of its own,
         # so no two searches solve the same problem from the same start (the candidates they

@@ -60,8 +60,9 @@ def exact_start_sweeps(s: Search, sweep: Optimized, baseline_q: np.ndarray | Non
     for k, q0 in enumerate(fresh[:EXACT_SWEEPS]):
         if s.settled() or s.out_of_time():
             break
-        s.add(EXACT_START_STAGE, greedy(res, s.kj, q0, s.stage_progress(EXACT_START_STAGE)).q, t0,
-              note=f"start {k + 1} of {len(fresh)} new ones")
+        # a candidate only: where it loses the pose it would not be kept, so it stops there
+        s.add_sweep(EXACT_START_STAGE, greedy(res, s.kj, q0, s.stage_progress(EXACT_START_STAGE), stop_off_pose=True),
+                    t0, note=f"start {k + 1} of {len(fresh)} new ones")
         t0 = time.perf_counter()
     return starts
 
