@@ -156,7 +156,8 @@ def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearan
     margin or closer) with where they do. What it reports is exact: a configuration's
     distance is computed exactly where some pair comes within the margin + BIND_TOL, and
     at the least of all (`Clearance.least_along`); elsewhere a bound above that is enough
-    (on the 1000-waypoint bolt path, exact distances everywhere took a quarter of the sweep).
+    (on the 1000-waypoint bolt path, exact distances everywhere took a quarter of the optimise
+    stage in a profile).
     """
     c = res.clearance
     assert c is not None
