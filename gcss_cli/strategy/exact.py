@@ -80,15 +80,8 @@ def exact_step(res: Resolved, kj: np.ndarray, i: int, start: np.ndarray, target:
     lo, hi = waypoint_bounds(res, i, q_prev, prev)
     w = step_weights(step_limit(res, i if prev is not None else max(i, 1), prev))
 
-    # SLSQP asks for the equalities, the inequalities and their Jacobians apart, at the same
-    # point: the conditions of the last point are kept (with their derivatives once asked)
-    last: list[tuple[bytes, bool, ExactAxis]] = []
-
     def conditions(x: np.ndarray, grad: bool) -> ExactAxis:
-        key = x.tobytes()
-        if not last or last[0][0] != key or (grad and not last[0][1]):
-            last[:] = [(key, grad, prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio))]
-        return last[0][2]
+        return prob.exact_axis(x, frame, grad=grad, margin=margin, ratio=ratio)
 
     def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         r = x - target
