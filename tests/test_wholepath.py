@@ -217,7 +217,7 @@ def test_a_stalled_violation_stops_the_exact_axis_solve_and_a_falling_one_does_n
 
     def stops(violations, lower=-np.inf, upper=0.0):
         # one row lower ≤ g ≤ upper, fed g = upper + v (above it) or lower − v (below it)
-        stall = wholepath.FeasibilityStall(np.full(1, lower), np.full(1, upper), tuning)
+        stall = wholepath.FeasibilityStall(np.full(1, lower), np.full(1, upper), tuning, np.full(1, np.inf))
         return [stall(np.array([upper + v if np.isfinite(upper) else lower - v])) for v in violations]
 
     assert stops([1.0, 0.9, 0.8, 0.7, 0.6, 0.5]) == [False, False, False, False, True, True]
@@ -230,3 +230,19 @@ def test_a_stalled_violation_stops_the_exact_axis_solve_and_a_falling_one_does_n
     # rows within their bounds are no violation; below the floor it is no stall
     assert not any(stops([-1.0] * 6))
     assert not any(stops([1.0] + [0.5 * tuning.stall_floor] * 6))
+    # the same stalled axis row beside a step row (bound 1, slack 1e-5): the solve stops only
+    # at an iterate whose step is within its slack, so that its point is kept as a trajectory
+    stalled = [1.0, 0.9, 0.8, 0.7, 0.6, 0.5]
+
+    def with_step(step_over):
+        stall = wholepath.FeasibilityStall(np.array([-np.inf, -1.0]), np.array([0.0, 1.0]), tuning,
+                                           np.array([np.inf, 1e-5]))
+        return [stall(np.array([v, 1.0 + s])) for v, s in zip(stalled, step_over)]
+
+    assert with_step([0.0, 0.0, 0.0, 0.0, 0.0, 0.0]) == stops(stalled)  # the step held: as alone
+    assert with_step([0.0, 0.0, 0.0, 0.0, 5e-6, 0.0])[-2:] == [True, True]  # within the slack
+    assert not any(with_step([0.0, 0.0, 0.0, 0.0, 0.013, 0.013]))  # the step 1.3 % over: no stop
+    # the followed violation is the axis row's alone: a stalling step row is not followed
+    stall = wholepath.FeasibilityStall(np.array([-np.inf, -1.0]), np.array([0.0, 1.0]), tuning,
+                                       np.array([np.inf, 1e-5]))
+    assert not any(stall(np.array([0.0, 1.0 + v])) for v in stalled)

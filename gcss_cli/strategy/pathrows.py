@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from gcss_cli.core.verify import CLEAR_TOL
 from gcss_cli.strategy import pathnlp
 from gcss_cli.strategy.pathnlp import Frame, PathNLP
 
@@ -67,6 +68,24 @@ def waypoint_row_bounds(p: PathNLP, x0: np.ndarray, exact_axis: list[Frame] | No
     e0, _, n_eq = pathnlp.exact_axis_constraints(p, x0, exact_axis)
     n_in = e0.shape[1] - n_eq
     return np.r_[lb, np.zeros(n_eq + n_in)], np.r_[ub, np.zeros(n_eq), np.full(n_in, np.inf)]
+
+
+def stop_slack(p: PathNLP, k: int, n_clear: int, pose_tol: float) -> np.ndarray:
+    """(n_g,) in the rows' order (`bounds`): how far beyond its bounds each row may be where
+    a solve with the axis held exactly stops at a stall (`wholepath.FeasibilityStall`) and its
+    point is still kept as a trajectory: the pose residuals `pose_tol` [m, rad] (a few Newton
+    steps restore the pose), the exact-axis conditions inf (the rows the stall follows), the
+    steps STEP_ROOM of their bound (the room they are held inside it), the clearance
+    CLEAR_TOL [m]; k rows per waypoint, the first of them the pose's.
+    """
+    per_wp = np.r_[np.full(len(p.pose_idx), pose_tol), np.full(k - len(p.pose_idx), np.inf)]
+    parts = [np.tile(per_wp, p.n_wp), STEP_ROOM * p.step.ravel()]
+    if p.scheduled:
+        parts.append(np.zeros((p.n_wp - 1) * p.kin.n))
+    if p.linear is not None:
+        parts.append(STEP_ROOM * np.asarray(p.linear[1], dtype=float))
+    parts.append(np.full(n_clear, CLEAR_TOL))
+    return np.concatenate(parts)
 
 
 def jacobian_layout(p: PathNLP, k: int, clear_rows: np.ndarray, nx: int) -> Layout:

@@ -66,6 +66,11 @@ class IpoptTuning:
     # feasible start before it converges); the exact solves that succeeded on the Panda corner
     # of bench/tasks fell at least sevenfold in every 100 iterations. Below `stall_floor`
     # [m, rad] (`solver.ctol`'s default: the pose as held as the method asks) it is no stall.
+    # The violation is the exact-axis conditions', and a solve stops only at an iterate that
+    # holds the other rows (pose, steps, clearance; `FeasibilityStall.slack`), so that what it
+    # stops at is kept as a trajectory: on bench/tasks/panda_polyline_reversal.yaml one solve
+    # stalled with its steps at 1.013× their bound, and run on it ended executable, at 0.036°
+    # mean where the other candidates miss the threshold.
     stall_window: int = 100
     stall_factor: float = 0.5
     stall_floor: float = 1e-6
@@ -79,22 +84,29 @@ STALLED = "Feasibility_Stalled"
 @dataclass
 class FeasibilityStall:
     """The stall test of `IpoptTuning.stall_window`: fed the constraint rows' values at every
-    iterate; `stalled` once it said stop.
+    iterate; `stalled` once it said stop. The violation followed is that of the rows whose
+    `slack` is infinite (the exact-axis conditions); the solve stops only at an iterate whose
+    other rows are within their bounds up to their slack (it is then kept as a trajectory).
     """
 
     lower: np.ndarray  # (n_g,) the rows' bounds
     upper: np.ndarray
     tuning: IpoptTuning
-    violation: list[float] = field(default_factory=list)  # [m, rad, …] the largest at each iterate
+    # (n_g,) how far beyond its bounds a row may be at a stop [m, rad, …]; inf: a followed row
+    slack: np.ndarray
+    violation: list[float] = field(default_factory=list)  # [m, rad, …] the followed rows' largest at each iterate
     stalled: bool = False
 
     def __call__(self, g: np.ndarray) -> bool:
         """Record the iterate's rows g (n_g,); whether the solve has stalled (stop it)."""
-        self.violation.append(float(np.maximum(np.maximum(self.lower - g, g - self.upper), 0.0).max(initial=0.0)))
+        over = np.maximum(np.maximum(self.lower - g, g - self.upper), 0.0)
+        followed = np.isinf(self.slack)
+        self.violation.append(float(over[followed].max(initial=0.0)))
         w, v = self.tuning.stall_window, self.violation
         if len(v) > w + 1:  # v[0] is the start's
             before, recent = min(v[1:-w]), min(v[-w:])
-            self.stalled = recent > self.tuning.stall_floor and recent > self.tuning.stall_factor * before
+            held = bool(np.all(over[~followed] <= self.slack[~followed]))
+            self.stalled = held and recent > self.tuning.stall_floor and recent > self.tuning.stall_factor * before
         return self.stalled
 
 T = TypeVar("T")
@@ -244,7 +256,9 @@ def _solve_with_rows(p: PathNLP, q_start: np.ndarray, kj_start: np.ndarray | Non
     lbg, ubg, lbx_a, ubx_a = pathrows.bounds(p, per_wp_lb, per_wp_ub, len(layout.clear_rows))
     # the axis held exactly: a solve whose violation stalls stops (`IpoptTuning.stall_window`)
     stall = None if exact_axis is None else FeasibilityStall(np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float),
-                                                             tuning)
+                                                             tuning, pathrows.stop_slack(p, len(per_wp_lb),
+                                                                                        len(layout.clear_rows),
+                                                                                        tuning.stall_floor))
     stop = stop_on_interrupt(nx, layout.n_g, stall)  # IPOPT asks it after every iteration
     opts = _ipopt_options(tuning, time_limit_s, stop)
     x0 = np.clip(x0, lbx_a, ubx_a)
