@@ -309,7 +309,8 @@ def test_a_continuous_joints_whole_turn_is_no_jump():
 def test_the_corner_hint_promises_no_room_where_the_clearance_binds_at_its_misses(tmp_path, binds_at):
     """Where the scene's clearance binds at a waypoint near the corner that misses the axis,
     the corner hint names the pair and its waypoints and does not say that a rounder corner
-    gives room (on stress task 44 with its scene rounding the corner lost more waypoints);
+    gives room (on stress task 44 with its scene, when its vertex was still taken for a
+    corner, rounding it lost more waypoints);
     a pair that binds at a miss far from the corner leaves the hint as it is."""
     from types import SimpleNamespace
 
@@ -347,15 +348,15 @@ def test_the_corner_hint_promises_no_room_where_the_clearance_binds_at_its_misse
         assert "clearance_binds" not in corner.facts and "gives it room" in text and "clearance" not in text
 
 
-def test_across_the_motion_in_3d_a_corner_asks_no_turn_of_the_axis(tmp_path):
+def test_across_the_motion_in_3d_a_single_vertex_asks_no_turn_of_the_axis(tmp_path):
     """Across the motion in 3-D the major axis may lie anywhere in the plane normal to the
-    path: at the gentle corner the tangent turns sharply, but the common normal of both
-    segments lies in both planes, so the report names no corner (its hint would promise
-    room from a slower turn the axis does not need). The planes' common line is checked
-    from the desired axes; the same corner in the xy plane is one."""
+    path: at the gentle corner's single vertex the tangent turns sharply, but the common
+    normal of both segments lies in both planes, so the report names no corner there (its
+    hint would promise room from a slower turn the axis does not need); the same vertex in
+    the xy plane is a corner."""
     import yaml
 
-    from gcss_cli.diagnose.reachable import DIAGNOSE, corner_near_misses, sharpest_turn
+    from gcss_cli.diagnose.reachable import corner_near_misses
 
     found = {}
     for space in ("xyz", "xy"):
@@ -363,16 +364,34 @@ def test_across_the_motion_in_3d_a_corner_asks_no_turn_of_the_axis(tmp_path):
         path = tmp_path / f"{space}.yaml"
         path.write_text(yaml.safe_dump(task))
         _, _, res = load_and_resolve(path)
-        d = res.desired
-        k = int(np.argmax(_turns_deg(d)))
-        err, bound = np.zeros(res.path.n), np.zeros(res.path.n)
-        err[k + 1] = 5.0  # missed next to the corner, met alone
-        turn = sharpest_turn(d, err, bound, 1.0)
-        assert turn is not None and turn.turn_deg > DIAGNOSE.corner_deg, space  # the tangent turns there
-        if space == "xyz":
-            common = np.cross(d[k], d[k + 1])
-            common /= np.linalg.norm(common)
-            assert abs(common @ d[k]) < 1e-9 and abs(common @ d[k + 1]) < 1e-9  # in both normal planes
-            q = np.repeat(np.asarray(res.arm.q0)[None], res.path.n, axis=0)
-            found[space] = corner_near_misses(res, np.asarray(task["stiffness"]["joint"]), q, err, bound)
+        k = int(np.argmax(_turns_deg(res.desired)))
+        assert _turns_deg(res.desired)[k] > 5.0, space  # the tangent turns there
+        # missed next to the vertex though each waypoint alone meets it (bound 0.5° < 1°); the
+        # bound above the exact one leaves out the closest-exact-pair search
+        err, bound = np.full(res.path.n, 0.5), np.full(res.path.n, 0.5)
+        err[k + 1] = 5.0
+        q = np.repeat(np.asarray(res.arm.q0)[None], res.path.n, axis=0)
+        found[space] = corner_near_misses(res, np.asarray(task["stiffness"]["joint"]), q, err, bound)
     assert found["xyz"] is None
+    assert found["xy"] is not None and found["xy"].waypoint == k
+
+
+def test_across_the_motion_in_3d_two_close_bends_ask_the_axis_to_turn():
+    """Segments along x, then y for two steps, then z: the lines the normal planes share at
+    the two bends are z and x, so within the plane normal to y the axis has to turn by 90°
+    over the two steps between them (45° a step), which is a corner; one bend asks for none,
+    and a single axis turns as the desired one does."""
+    from gcss_cli.diagnose.reachable import sharpest_turn
+    from gcss_cli.model.ellipse import required_turns_deg
+
+    x, y, z = np.eye(3)
+    desired = np.array([x] * 8 + [y] * 2 + [z] * 8)
+    turns = required_turns_deg(desired, in_plane=True)
+    np.testing.assert_allclose(turns[8:10], [45.0, 45.0])
+    assert np.all(turns[:8] == 0.0) and np.all(turns[10:] == 0.0)
+    np.testing.assert_allclose(required_turns_deg(desired, in_plane=False)[[7, 9]], [90.0, 90.0])
+    assert not required_turns_deg(np.array([x] * 8 + [y] * 8), in_plane=True).any()
+    err, bound = np.zeros(len(desired)), np.zeros(len(desired))
+    err[10] = 5.0
+    turn = sharpest_turn(desired, err, bound, 1.0, in_plane=True)
+    assert turn is not None and turn.turn_deg == pytest.approx(45.0) and turn.waypoint in (8, 9)

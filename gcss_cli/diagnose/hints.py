@@ -16,7 +16,7 @@ from gcss_cli.core.setting import Resolved
 from gcss_cli.core.verify import Check
 from gcss_cli.diagnose.diagnosis import Diagnosis
 from gcss_cli.diagnose.reachable import DIAGNOSE, limited_by_trajectory
-from gcss_cli.model.ellipse import desired_axes, guaranteed_ratio, theta
+from gcss_cli.model.ellipse import desired_axes, exact_frame, guaranteed_ratio, required_turns_deg
 from gcss_cli.model.kinematics import kinematics
 from gcss_cli.task.path import path_keys, sample_path
 from gcss_cli.task.schema import CsvPath, Trajectory
@@ -154,7 +154,8 @@ def _turn_with_twice_the_samples(res: Resolved, trajectory: Trajectory, waypoint
     n = trajectory.samples
     dense = sample_path(trajectory.model_copy(update={"samples": 2 * n}), k0.position, k0.rotation, Path("."))
     desired = desired_axes(dense.tangent, res.sel)[0]
-    turn = np.rad2deg(theta(desired[1:], desired[:-1]))  # step j: path parameter j/(2n−1) to (j+1)/(2n−1)
+    # step j: path parameter j/(2n−1) to (j+1)/(2n−1)
+    turn = required_turns_deg(desired, exact_frame(desired[0], res.mode).in_plane)
     scale = (2 * n - 1) / (n - 1)
     first, last = max(int(np.floor((waypoint - 1) * scale)), 0), int(np.ceil((waypoint + 2) * scale))
     return float(turn[first:last].max())

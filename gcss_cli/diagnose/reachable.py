@@ -168,18 +168,19 @@ def limited_by_trajectory(axis_error_deg: np.ndarray, bound_deg: np.ndarray, lim
 
 
 def sharpest_turn(desired: np.ndarray, axis_error_deg: np.ndarray, bound_deg: np.ndarray,
-                  limit_deg: float, tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
-    """The sharpest turn of the desired axis (N,m; sign irrelevant) between neighbouring
-    waypoints within `tuning.near_corner` of a waypoint that the trajectory misses although it
-    alone meets the threshold; None when there is no such miss or no corner there (a turn above
-    `tuning.corner_deg` and `tuning.kink` times the turns around it).
+                  limit_deg: float, tuning: DiagnoseTuning = DIAGNOSE, in_plane: bool = False) -> AxisTurn | None:
+    """The sharpest turn the desired axes (N,m; sign irrelevant) ask of the major axis
+    (`ellipse.required_turns_deg`; `in_plane`: anywhere in the plane normal to them) between
+    neighbouring waypoints within `tuning.near_corner` of a waypoint that the trajectory misses
+    although it alone meets the threshold; None when there is no such miss or no corner there
+    (a turn above `tuning.corner_deg` and `tuning.kink` times the turns around it).
     The axis turns only as fast as the joints let it, so a corner of the path is where a
     timed trajectory misses first.
     """
     missed = np.flatnonzero(limited_by_trajectory(axis_error_deg, bound_deg, limit_deg))
     if missed.size == 0 or len(desired) < 2:
         return None
-    turn = np.rad2deg(ellipse.theta(desired[1:], desired[:-1]))
+    turn = ellipse.required_turns_deg(desired, in_plane)
     near = np.zeros(len(turn), dtype=bool)
     for i in missed:
         near[max(0, i - tuning.near_corner):i + tuning.near_corner] = True
@@ -437,12 +438,9 @@ def corner_near_misses(res: Resolved, kj: np.ndarray, q: np.ndarray, axis_error_
                        tuning: DiagnoseTuning = DIAGNOSE) -> AxisTurn | None:
     """The report's corner check on trajectory q (N,n): `sharpest_turn` next to the misses at
     the task's threshold, with `exact_pair_gap` there (also searched around `seeds`); None
-    when there is no such corner, and across the motion in 3-D: there the major axis may lie
-    anywhere in the plane normal to the motion, and the planes of two neighbouring waypoints
-    share a line (the cross product of their normals), so no turn of the path asks the axis
-    to turn between them.
+    when there is no such corner. Across the motion in 3-D the turn is the one the plane
+    normal to the motion asks for (`ellipse.required_turns_deg`): none at a single vertex.
     """
-    if ellipse.exact_frame(res.desired[0], res.mode).in_plane:
-        return None
-    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg, tuning)
+    in_plane = ellipse.exact_frame(res.desired[0], res.mode).in_plane
+    turn = sharpest_turn(res.desired, axis_error_deg, bound_deg, res.verify.max_axis_error_deg, tuning, in_plane)
     return None if turn is None else exact_pair_gap(res, kj, q, turn, bound_deg, seeds, tuning)

@@ -16,6 +16,7 @@ laid out variables last: ∂C (…, m, m, p), ∂u (…, m, p), ∂ρ (…, p).
 # (numpy types the results of its operators as Any; the annotations say what they are)
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -315,6 +316,33 @@ def exact_frame(d: np.ndarray, mode: str) -> ExactFrame:
     along = axis_frame(d, "along")
     assert along is not None  # every axis has its normal plane
     return ExactFrame(*along, in_plane=True)
+
+
+# [rad] a turn of the path's direction between waypoints below this (0.06°) is no bend
+# (`required_turns_deg`)
+BEND_RAD = 1e-3
+
+
+def required_turns_deg(desired: np.ndarray, in_plane: bool) -> np.ndarray:
+    """(N−1,) the least turn [deg] of the major axis from each waypoint to the next that the
+    desired axes (N,m) ask for. A single axis: its turn. Within the plane normal to it
+    (perpendicular in 3-D): the planes of two neighbouring waypoints share a line, their
+    normals' cross product c, so a single turn of the path asks for none; between two turns
+    a and b of the path the axis has to go from c_a to c_b (within the normal plane of the
+    stretch between them), spread here evenly over the steps from a to b.
+    """
+    turn: np.ndarray = np.rad2deg(theta(desired[1:], desired[:-1]))
+    if not in_plane:
+        return turn
+    c = np.cross(desired[:-1], desired[1:])
+    norm = np.linalg.norm(c, axis=1)
+    # the steps where the path turns (elsewhere any axis of the plane stays): below BEND_RAD a
+    # step counts as straight, since there the direction of c is set by round-off or noise
+    bends = np.flatnonzero(norm > np.sin(BEND_RAD))
+    out = np.zeros(len(turn))
+    for a, b in itertools.pairwise(bends):
+        out[a + 1:b + 1] = np.rad2deg(float(theta(c[a] / norm[a], c[b] / norm[b]))) / (b - a)
+    return out
 
 
 def facing(frame: ExactFrame, major: np.ndarray) -> ExactFrame:
