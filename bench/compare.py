@@ -144,8 +144,9 @@ SCENE_OFF = {"mounting_plane": False, "self_collision": False}
 
 
 def _clear(task: dict, joints_csv: Path) -> bool | None:
-    """Whether the joints of `joints_csv` keep the task's scene clearance (this checkout's
-    default scene: the plane z = 0 and the arm's own links), or None where it cannot be checked."""
+    """Whether the joints of `joints_csv` keep the clearance of the task's scene (without a
+    `scene` section this checkout's default: the plane z = 0 and the arm's own links), or
+    None where it cannot be checked."""
     from gcss_cli.api.pipeline import load_and_resolve
     from gcss_cli.core.verify import clearance_check
 
@@ -248,13 +249,16 @@ def main() -> None:
                     (a.save_tasks / f"{label}.yaml").write_text(yaml.safe_dump(task, sort_keys=False))
                 mine = dict(task, scene=SCENE_OFF) if a.no_scene else task
                 new = run(ROOT, mine, tmp / f"{k}" / "new", a.timeout, judged=task)
-                if label in saved and saved[label].get("spec") == task:
+                # reused only from a run of the same task, with the scene on or off as this one
+                same = saved.get(label, {}).get("spec") == task and (
+                    a.against_side == "old" or saved[label].get("scene_off", False) == a.no_scene)
+                if same:
                     old = saved[label][a.against_side]
                 elif old_tree is not None:  # a task the saved rows do not have: the revision runs it
                     old = run(old_tree, task, tmp / f"{k}" / "old", a.timeout)
                 else:
                     old = None
-                rows.append({"task": label, "spec": task, "new": new, "old": old})
+                rows.append({"task": label, "spec": task, "scene_off": a.no_scene, "new": new, "old": old})
                 print(_row(rows[-1]), flush=True)
                 if a.json:
                     a.json.write_text(json.dumps(rows, indent=1))

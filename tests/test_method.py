@@ -284,6 +284,10 @@ def test_a_candidate_sweep_stops_where_it_loses_the_pose_and_loses_nothing(tmp_p
     stopped = greedy(res, res.kj, base.q[0], stop_off_pose=True)
     assert stopped.off_pose == (first, pytest.approx(violation[first]))
     np.testing.assert_array_equal(stopped.q[: first + 1], full.q[: first + 1])
+    # nothing solved after it: the rest is the stopping waypoint's configuration, no iterations
+    assert (stopped.q[first + 1:] == stopped.q[first]).all()
+    assert all(w.iterations == 0 for w in stopped.waypoints[first + 1:])
+    assert any(w.iterations > 0 for w in full.waypoints[first + 1:])
     ok, why = candidates.executable(res, full.q)
     assert not ok and why.startswith("pose residual"), why
     s = candidates.Search(res, res.kj, None, None)

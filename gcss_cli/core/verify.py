@@ -155,9 +155,9 @@ def clearance_check(res: Resolved, q: np.ndarray, name: str = "collision_clearan
     default 0…M−1) where it is least, and the pairs that bind (within BIND_TOL of the
     margin or closer) with where they do. What it reports is exact: a configuration's
     distance is computed exactly where some pair comes within the margin + BIND_TOL, and
-    at the least of all (`Clearance.least_along`); elsewhere a bound above that is enough
-    (on the 1000-waypoint bolt path, exact distances everywhere took a quarter of the optimise
-    stage in a profile).
+    at the least of all (`Clearance.least_along`); elsewhere a lower bound ≥ margin + BIND_TOL
+    is enough (profiled on the 1000-waypoint bolt path, exact distances everywhere took a
+    quarter as long as the sweep).
     """
     c = res.clearance
     assert c is not None
