@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from gcss_cli.core.evaluate import evaluate
-from gcss_cli.core.problem import WaypointProblem
+from gcss_cli.core.problem import WaypointProblem, project_to_pose
 from gcss_cli.core.setting import Resolved
 from gcss_cli.core.sqp import solve_gn_sqp
 from gcss_cli.core.sweep import problem_at
@@ -221,6 +221,10 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0,
     def record(logk0: np.ndarray, kj: np.ndarray, qs: np.ndarray, ok: bool, nit: int, viol: float,
                solver_name: str) -> None:
         kj = np.clip(kj, kj_bounds[:, 0], kj_bounds[:, 1])  # exp(log) round-off at a bound
+        if viol > s.ctol:  # a solve stopped short of the pose: Newton steps on the pose alone restore it
+            qs = np.array([project_to_pose(problem_at(res, int(i), kj), q, res.arm.lower, res.arm.upper, steps=6,
+                                           tol=min(s.ctol, 1e-10)) for i, q in zip(idx, qs)])
+            viol = max(float(np.abs(problem_at(res, int(i), kj).constraint(q)).max()) for i, q in zip(idx, qs))
         ev = evaluate(sub, qs, kj)
         f = float(ev.objective.sum()) if viol <= s.ctol else np.inf
         starts.append({"kj_seed": np.exp(logk0).tolist(), "kj": kj.tolist(), "objective": f,
