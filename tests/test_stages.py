@@ -166,3 +166,37 @@ def test_the_task_s_ftol_is_what_the_waypoint_solver_receives(tmp_path, monkeypa
     lo, hi = sweep.waypoint_bounds(res, 0, None)
     sweep.solve_waypoint(sweep.problem_at(res, 0, res.kj), res.arm.q0, lo, hi, res.solver)
     assert seen == [applied]
+
+
+# A timed Panda polyline across the motion, position held, Kj by Eq. 13 (bench/feasible_tasks.py
+# --pose x,y,z, seed 5, task 9): its SLSQP polishes stop at their iteration limit a little off the pose
+POLISHED_TASK = {
+    "name": "feas9", "robot": {"name": "panda"},
+    "trajectory": {"type": "polyline", "points": [[0.4815, 0.174, 0.4347], [0.4086, 0.1955, 0.2875],
+                                                  [0.5276, -0.1371, 0.331]],
+                   "orientation": {"rpy_deg": [180, 0, 0]}, "samples": 60, "duration": 4.699},
+    "constraints": {"pose": ["x", "y", "z"]},
+    "stiffness": {"mode": "perpendicular", "alpha": 10, "space": "xy", "joint_bounds": [20, 1200]},
+    "solver": {"initial_stiffness_waypoints": 3}, "verify": {"max_axis_error_deg": 1.0}}
+
+
+def test_eq13_judges_every_start_on_the_pose_and_its_value_is_recomputed(tmp_path):
+    """Every start of Eq. 13 is judged at configurations on the pose — one that stopped a
+    little off it (here the SLSQP polishes, at their iteration limit) is taken onto it first,
+    not dropped — and the chosen Kj's objective is Eq. 13 recomputed at the returned
+    configurations, which hold the pose at Eq. 13's waypoints."""
+    import yaml
+
+    from gcss_cli.core.initial_stiffness import EQ13, eq13_objective
+    from gcss_cli.core.sweep import problem_at
+
+    path = tmp_path / "feas9.yaml"
+    path.write_text(yaml.safe_dump(POLISHED_TASK))
+    _, _, res = load_and_resolve(path)
+    chosen = choose_stiffness(res, track(res).q)
+    polished = [s for s in chosen.starts if s["solver"] == "slsqp polish"]
+    assert polished and all(np.isfinite(s["objective"]) for s in chosen.starts)
+    assert chosen.objective <= min(s["objective"] for s in chosen.starts) + EQ13.tie  # the best, up to a tie
+    assert chosen.objective == pytest.approx(eq13_objective(res, chosen.waypoints, chosen.q, chosen.kj), rel=1e-9)
+    for i, q in zip(chosen.waypoints, chosen.q):
+        assert np.abs(problem_at(res, int(i), chosen.kj).constraint(q)).max() <= res.solver.ctol
