@@ -318,26 +318,21 @@ def exact_frame(d: np.ndarray, mode: str) -> ExactFrame:
     return ExactFrame(*along, in_plane=True)
 
 
-# [rad] a turn of the path's direction between waypoints below this (0.06°) is no bend
-# (`required_turns_deg`)
-BEND_RAD = 1e-3
+BEND_RAD = 1e-3  # [rad] a turn of the path below this (0.06°) is no bend (`required_turns_deg`)
 
 
 def required_turns_deg(desired: np.ndarray, in_plane: bool) -> np.ndarray:
     """(N−1,) the least turn [deg] of the major axis from each waypoint to the next that the
-    desired axes (N,m) ask for. A single axis: its turn. Within the plane normal to it
-    (perpendicular in 3-D): the planes of two neighbouring waypoints share a line, their
-    normals' cross product c, so a single turn of the path asks for none; between two turns
-    a and b of the path the axis has to go from c_a to c_b (within the normal plane of the
-    stretch between them), spread here evenly over the steps from a to b.
+    desired axes (N,m) ask for: a single axis's own turn; within the plane normal to it
+    (`in_plane`), none at a single bend of the path — neighbouring planes share the line c of
+    their normals' cross product — and between bends a and b the turn from c_a to c_b, spread
+    evenly over the steps from a to b (below BEND_RAD, c's direction is round-off or noise).
     """
     turn: np.ndarray = np.rad2deg(theta(desired[1:], desired[:-1]))
     if not in_plane:
         return turn
     c = np.cross(desired[:-1], desired[1:])
     norm = np.linalg.norm(c, axis=1)
-    # the steps where the path turns (elsewhere any axis of the plane stays): below BEND_RAD a
-    # step counts as straight, since there the direction of c is set by round-off or noise
     bends = np.flatnonzero(norm > np.sin(BEND_RAD))
     out = np.zeros(len(turn))
     for a, b in itertools.pairwise(bends):
