@@ -36,7 +36,8 @@ def _columns(header, data, prefix):
     return data[:, [k for k, h in enumerate(header) if h.startswith(prefix)]]
 
 
-@pytest.mark.parametrize("timed", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["example-untimed", "timed"])
+@pytest.mark.slow  # a controller rerun of the example (4-6 s); tests/test_active.py plays one in the fast tier
+@pytest.mark.parametrize("timed", [False, True], ids=["example-untimed", "timed"])
 def test_controller_csv_recomputed_independently(tmp_path, runner, timed):
     """1 kHz; q̇ and q̈ are the derivatives of q; recomputed from q alone (finite differences at
     1 kHz, the rest state held before the first and after the last sample), velocity,

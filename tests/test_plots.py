@@ -84,6 +84,7 @@ def test_other_stiffness_planes(run_dir, tmp_path, space):
     assert f"{space[0]} [m]" in [ax.get_xlabel() for ax in fig.axes]
 
 
+@pytest.mark.slow  # draws every plot twice, in parallel and in order (4-6 s)
 def test_parallel_drawing_writes_the_same_files_and_names_a_failed_one(run_dir, tmp_path):
     """`parallel=True` (the worker's way: two plots in forked children) gives the same images
     as drawing them one after the other; a child's failure is raised naming its file."""

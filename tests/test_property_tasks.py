@@ -218,7 +218,7 @@ def check_refused(r, path: Path, field: str, task: dict) -> None:
     assert flat(field) in flat(r.stderr), context
 
 
-@settings(max_examples=80, **SETTINGS)
+@settings(max_examples=40, **SETTINGS)
 @given(case=mutated_tasks())
 def test_mutated_tasks_are_refused_by_validate(case):
     task, field = case

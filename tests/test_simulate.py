@@ -51,6 +51,7 @@ def simulated(tmp_path_factory):
     return out, r
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_outputs_follow_the_umask(simulated):
     """With the umask 022, the output folder and what simulate writes into it are readable by
     all (755 folders, 644 files), as a plain mkdir and open make them."""
@@ -62,6 +63,7 @@ def test_outputs_follow_the_umask(simulated):
     assert wrong == {}
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_simulate_runs_and_writes_outputs(simulated):
     out, r = simulated
     assert r.exit_code == 0, r.output + str(r.exception)
@@ -82,6 +84,7 @@ def test_simulate_runs_and_writes_outputs(simulated):
     assert z["probe_force"].shape == (20, 3)
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_the_table_gives_its_units(simulated):
     """Each column's unit is in its header (rich reads "[mm]" as markup unless escaped)."""
     _, r = simulated
@@ -90,6 +93,7 @@ def test_the_table_gives_its_units(simulated):
         assert unit in text, r.output
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_probe_matches_independent_linear_prediction(simulated):
     """C·F recomputed from joints.csv with Pinocchio, independent of the code under test."""
     import pinocchio as pin
@@ -121,6 +125,7 @@ def test_probe_matches_independent_linear_prediction(simulated):
         assert np.isclose(np.linalg.norm(f[k]), 2 * np.sqrt(2))
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_stiff_mode_hits_the_force_limit_in_the_rotated_slot(simulated):
     out, _ = simulated
     rep = json.loads((out / "simulation.json").read_text())
@@ -138,6 +143,7 @@ def test_schema_error_in_simulate_section_exits_2_naming_the_field(tmp_path):
     assert r.exit_code == 2 and "simulate.slot.angle_deg" in r.stderr
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_bad_simulate_section_in_output_folder_exits_2(simulated, tmp_path):
     out, _ = simulated
     import shutil
@@ -151,6 +157,7 @@ def test_bad_simulate_section_in_output_folder_exits_2(simulated, tmp_path):
     assert r.exit_code == 2 and "simulate.disturbances[0].force" in r.stderr
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_cli_disturbance_option_is_validated(simulated):
     out, _ = simulated
     r = _invoke("simulate", out, "--disturbance", "{force: [1, 2, 3], frame: sideways}", "--no-probe")
@@ -162,6 +169,7 @@ def test_not_an_output_folder_exits_2(tmp_path):
     assert r.exit_code == 2 and "not a gcss output folder" in r.stderr
 
 
+@pytest.mark.slow  # the `simulated` fixture: gcss optimize + gcss simulate, 8-10 s
 def test_missing_mujoco_exits_2_with_install_hint(simulated, monkeypatch):
     import sys
 
