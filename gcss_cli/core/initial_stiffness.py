@@ -222,9 +222,11 @@ def choose_stiffness(res: Resolved, q_baseline: np.ndarray, seed: int = 0,
                solver_name: str) -> None:
         kj = np.clip(kj, kj_bounds[:, 0], kj_bounds[:, 1])  # exp(log) round-off at a bound
         if viol > s.ctol:  # a solve stopped short of the pose: Newton steps on the pose alone restore it
-            qs = np.array([project_to_pose(problem_at(res, int(i), kj), q, res.arm.lower, res.arm.upper, steps=6,
-                                           tol=min(s.ctol, 1e-10)) for i, q in zip(idx, qs)])
-            viol = max(float(np.abs(problem_at(res, int(i), kj).constraint(q)).max()) for i, q in zip(idx, qs))
+            # (the stacked problem's waypoint problems: their pose constraints do not depend on Kj)
+            pose = stacked.problems
+            qs = np.array([project_to_pose(pr, q, res.arm.lower, res.arm.upper, steps=6, tol=min(s.ctol, 1e-10))
+                           for pr, q in zip(pose, qs)])
+            viol = max(float(np.abs(pr.constraint(q)).max()) for pr, q in zip(pose, qs))
         ev = evaluate(sub, qs, kj)
         f = float(ev.objective.sum()) if viol <= s.ctol else np.inf
         starts.append({"kj_seed": np.exp(logk0).tolist(), "kj": kj.tolist(), "objective": f,
